@@ -1,0 +1,1 @@
+//! The `autodiff` stage (not built yet: its issue owns this folder).

@@ -1,0 +1,51 @@
+//! `rpgc bench autodiff | env | train`: the hot paths measured on this machine.
+
+mod autodiff;
+mod train;
+
+use std::process::ExitCode;
+
+use super::CliResult;
+use crate::env::bench::random_play;
+
+/// Benchmarks.
+#[derive(Debug, clap::Subcommand)]
+pub enum BenchCommand {
+    /// The autodiff engine: first- and second-order steps of MLP policies.
+    Autodiff(autodiff::Args),
+    /// Env steps per second under uniformly random legal actions, on all cores.
+    Env {
+        /// Env name.
+        #[arg(long)]
+        env: String,
+        /// Number of parallel envs B.
+        #[arg(long, default_value_t = 1024)]
+        envs: usize,
+        /// Vectorized steps T.
+        #[arg(long, default_value_t = 128)]
+        steps: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Training updates per second of a spec on an env.
+    Train(train::Args),
+}
+
+pub fn run(cmd: BenchCommand) -> CliResult {
+    match cmd {
+        BenchCommand::Autodiff(args) => autodiff::run(args),
+        BenchCommand::Train(args) => train::run(args),
+        BenchCommand::Env { env, envs, steps, seed } => {
+            if envs == 0 || steps == 0 {
+                miette::bail!("--envs and --steps must be positive");
+            }
+            // One untimed warm-up pass, as the JaxMARL script runs once before timing.
+            random_play(&env, envs, steps.min(8), seed)?;
+            let t = random_play(&env, envs, steps, seed)?;
+            println!("{} envs={} steps={} seconds={:.3}", t.env, envs, steps, t.seconds);
+            println!("steps/s: {:.0}", t.steps_per_second());
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}

@@ -1,0 +1,61 @@
+//! `rpgc env list | show | replay`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use miette::{Context, IntoDiagnostic};
+
+use super::CliResult;
+use crate::env::{self, ReplayScript};
+
+/// Environment inspection.
+#[derive(Debug, clap::Subcommand)]
+pub enum EnvCommand {
+    /// Every registered env with its observation size, action count and episode length.
+    List,
+    /// Print the initial state of an env as an ASCII picture.
+    Show {
+        /// Env name, e.g. `storm` or `overcooked:cramped_room`.
+        name: String,
+        /// Seed of the reset.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Replay a scripted episode and print one JSON line per step.
+    Replay {
+        /// `{"env": NAME, "reset": {...}, "actions": [[a0, a1], ...]}`.
+        file: PathBuf,
+        /// Also print an ASCII frame per step (to stderr, so stdout stays JSON lines).
+        #[arg(long)]
+        render: bool,
+    },
+}
+
+pub fn run(cmd: EnvCommand) -> CliResult {
+    match cmd {
+        EnvCommand::List => {
+            println!("{:<32} {:>8} {:>8} {:>8}", "name", "obs", "actions", "steps");
+            for spec in env::list() {
+                println!(
+                    "{:<32} {:>8} {:>8} {:>8}",
+                    spec.name, spec.obs_dim, spec.num_actions, spec.episode_len
+                );
+            }
+        }
+        EnvCommand::Show { name, seed } => println!("{}", env::show(&name, seed)?),
+        EnvCommand::Replay { file, render } => {
+            let text = std::fs::read_to_string(&file)
+                .into_diagnostic()
+                .wrap_err_with(|| format!("cannot read {}", file.display()))?;
+            let script: ReplayScript = serde_json::from_str(&text)
+                .map_err(|e| miette::miette!("{}: {e}", file.display()))?;
+            for mut record in env::replay(&script, render)? {
+                if let Some(frame) = record.frame.take() {
+                    eprintln!("t = {}\n{frame}", record.t);
+                }
+                println!("{}", serde_json::to_string(&record).into_diagnostic()?);
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

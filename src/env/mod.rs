@@ -1,0 +1,461 @@
+//! Environments: the games the trainer plays, behind one vectorized interface.
+//!
+//! A game implements [`Game`] for a single instance (rules, observation, legal moves);
+//! [`Vectorized`] runs B instances in parallel on all cores with one seeded ChaCha stream
+//! per instance, auto-resets finished episodes and writes into preallocated buffers, so
+//! stepping allocates nothing. The trainer only sees the object-safe [`VecEnv`].
+//!
+//! Names (`--env`) are `family` or `family:variant`: `matrix:NAME|FILE.ron`, `storm`,
+//! `storm:unobserved`, `overcooked:LAYOUT`, `hanabi:3x3`, ...; [`make`] resolves them.
+
+pub mod bench;
+pub mod hanabi;
+pub mod matrix;
+pub mod overcooked;
+pub mod storm;
+
+use std::collections::BTreeMap;
+
+use ndarray::{Array1, Array2, Array3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Every game here has two seats.
+pub const NUM_AGENTS: usize = 2;
+
+/// Static description of one registered environment variant.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvSpec {
+    /// Registry name, e.g. `storm:unobserved`.
+    pub name: String,
+    /// Length of one agent's flat observation row.
+    pub obs_dim: usize,
+    /// Number of discrete actions (the same for both seats; unavailable ones are masked).
+    pub num_actions: usize,
+    /// Maximum episode length in steps.
+    pub episode_len: usize,
+    /// Factor the trainer applies to `shaped_reward` unless the config overrides it.
+    pub default_shaped_reward_factor: f32,
+}
+
+/// What one step of one game instance returns.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepOutcome {
+    /// The game's reward per seat.
+    pub reward: [f32; NUM_AGENTS],
+    /// Dense shaping reward per seat (Overcooked); zero elsewhere.
+    pub shaped_reward: [f32; NUM_AGENTS],
+    /// The episode ended with this step.
+    pub done: bool,
+}
+
+/// Free-form numeric options of an env family (e.g. Hanabi's `colors`), from the config.
+/// Each family rejects keys it does not know.
+pub type EnvOptions = BTreeMap<String, f64>;
+
+/// One game instance. All randomness is drawn from the `rng` argument, so a run is a
+/// function of the seed alone, whatever the thread count.
+pub trait Game: Clone + Send + Sync {
+    /// The variant this instance plays.
+    fn spec(&self) -> &EnvSpec;
+    /// Start a new episode.
+    fn reset(&mut self, rng: &mut ChaCha8Rng);
+    /// Apply one joint action (both already legal) and advance the state.
+    fn step(&mut self, actions: [usize; NUM_AGENTS], rng: &mut ChaCha8Rng) -> StepOutcome;
+    /// Write seat `agent`'s observation of the current state (`obs_dim` values).
+    fn write_obs(&self, agent: usize, out: &mut [f32]);
+    /// Write seat `agent`'s legal-action mask (`num_actions` values).
+    fn write_legal(&self, agent: usize, out: &mut [bool]);
+    /// A small ASCII picture of the current state, for people.
+    fn render(&self) -> String;
+}
+
+/// The buffers of a vectorized env, owned by it and overwritten by every call.
+#[derive(Clone, Debug)]
+pub struct Batch {
+    /// `[B, 2, obs_dim]`: observation of each seat of each env.
+    pub obs: Array3<f32>,
+    /// `[B, 2, num_actions]`: legal actions of each seat.
+    pub legal: Array3<bool>,
+    /// `[B, 2]`: reward of the last step.
+    pub reward: Array2<f32>,
+    /// `[B, 2]`: shaping reward of the last step.
+    pub shaped_reward: Array2<f32>,
+    /// `[B]`: the last step ended the episode (the env has already been reset, and `obs`
+    /// holds the first observation of the next episode).
+    pub done: Array1<bool>,
+}
+
+impl Batch {
+    fn new(spec: &EnvSpec, num_envs: usize) -> Self {
+        Batch {
+            obs: Array3::zeros((num_envs, NUM_AGENTS, spec.obs_dim)),
+            legal: Array3::from_elem((num_envs, NUM_AGENTS, spec.num_actions), false),
+            reward: Array2::zeros((num_envs, NUM_AGENTS)),
+            shaped_reward: Array2::zeros((num_envs, NUM_AGENTS)),
+            done: Array1::from_elem(num_envs, false),
+        }
+    }
+}
+
+/// B environments stepped together: what the trainer and the benchmarks use.
+pub trait VecEnv: Send {
+    /// The variant.
+    fn spec(&self) -> &EnvSpec;
+    /// B.
+    fn num_envs(&self) -> usize;
+    /// Reset every env; rewards and dones are zeroed.
+    fn reset(&mut self) -> &Batch;
+    /// Step every env with `actions` laid out `[env][seat]` (`2·B` entries).
+    ///
+    /// # Panics
+    /// If an action is out of range or illegal: the trainer samples from the legal mask,
+    /// so this is a bug, never user input (replay files are checked before stepping).
+    fn step(&mut self, actions: &[u32]) -> &Batch;
+    /// The buffers as of the last call.
+    fn batch(&self) -> &Batch;
+    /// ASCII picture of env `index`.
+    fn render(&self, index: usize) -> String;
+}
+
+/// [`VecEnv`] over any [`Game`]: parallel across envs with rayon, one ChaCha8 stream each.
+pub struct Vectorized<G: Game> {
+    games: Vec<G>,
+    rngs: Vec<ChaCha8Rng>,
+    batch: Batch,
+    spec: EnvSpec,
+}
+
+/// Below this many envs per task, rayon's scheduling costs more than the steps.
+const MIN_ENVS_PER_TASK: usize = 32;
+
+impl<G: Game> Vectorized<G> {
+    /// `num_envs` copies of `game`, env `i` drawing from stream `i` of `seed`.
+    pub fn new(game: G, num_envs: usize, seed: u64) -> Self {
+        let spec = game.spec().clone();
+        let rngs = (0..num_envs)
+            .map(|i| {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                rng.set_stream(i as u64);
+                rng
+            })
+            .collect();
+        let batch = Batch::new(&spec, num_envs);
+        Vectorized { games: vec![game; num_envs], rngs, batch, spec }
+    }
+
+    /// The game instances, for tests and rendering.
+    pub fn games(&self) -> &[G] {
+        &self.games
+    }
+}
+
+fn write_views<G: Game>(game: &G, obs: &mut [f32], legal: &mut [bool]) {
+    let od = obs.len() / NUM_AGENTS;
+    let la = legal.len() / NUM_AGENTS;
+    for agent in 0..NUM_AGENTS {
+        game.write_obs(agent, &mut obs[agent * od..(agent + 1) * od]);
+        game.write_legal(agent, &mut legal[agent * la..(agent + 1) * la]);
+    }
+}
+
+impl<G: Game> VecEnv for Vectorized<G> {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn num_envs(&self) -> usize {
+        self.games.len()
+    }
+
+    fn reset(&mut self) -> &Batch {
+        let od = NUM_AGENTS * self.spec.obs_dim;
+        let la = NUM_AGENTS * self.spec.num_actions;
+        let b = &mut self.batch;
+        let obs = b.obs.as_slice_mut().expect("standard layout");
+        let legal = b.legal.as_slice_mut().expect("standard layout");
+        self.games
+            .par_iter_mut()
+            .zip(self.rngs.par_iter_mut())
+            .zip(obs.par_chunks_mut(od))
+            .zip(legal.par_chunks_mut(la))
+            .with_min_len(MIN_ENVS_PER_TASK)
+            .for_each(|(((game, rng), obs), legal)| {
+                game.reset(rng);
+                write_views(game, obs, legal);
+            });
+        b.reward.fill(0.0);
+        b.shaped_reward.fill(0.0);
+        b.done.fill(false);
+        &self.batch
+    }
+
+    fn step(&mut self, actions: &[u32]) -> &Batch {
+        let n = self.games.len();
+        assert_eq!(actions.len(), NUM_AGENTS * n, "one action per seat per env");
+        let od = NUM_AGENTS * self.spec.obs_dim;
+        let la = NUM_AGENTS * self.spec.num_actions;
+        let na = self.spec.num_actions;
+        let b = &mut self.batch;
+        let obs = b.obs.as_slice_mut().expect("standard layout");
+        let legal = b.legal.as_slice_mut().expect("standard layout");
+        let reward = b.reward.as_slice_mut().expect("standard layout");
+        let shaped = b.shaped_reward.as_slice_mut().expect("standard layout");
+        let done = b.done.as_slice_mut().expect("standard layout");
+        self.games
+            .par_iter_mut()
+            .zip(self.rngs.par_iter_mut())
+            .zip(obs.par_chunks_mut(od))
+            .zip(legal.par_chunks_mut(la))
+            .zip(reward.par_chunks_mut(NUM_AGENTS))
+            .zip(shaped.par_chunks_mut(NUM_AGENTS))
+            .zip(done.par_iter_mut())
+            .zip(actions.par_chunks(NUM_AGENTS))
+            .with_min_len(MIN_ENVS_PER_TASK)
+            .for_each(|(((((((game, rng), obs), legal), reward), shaped), done), act)| {
+                let joint = [act[0] as usize, act[1] as usize];
+                for (seat, &a) in joint.iter().enumerate() {
+                    assert!(a < na && legal[seat * na + a], "illegal action {a} for seat {seat}");
+                }
+                let out = game.step(joint, rng);
+                if out.done {
+                    game.reset(rng);
+                }
+                reward.copy_from_slice(&out.reward);
+                shaped.copy_from_slice(&out.shaped_reward);
+                *done = out.done;
+                write_views(game, obs, legal);
+            });
+        &self.batch
+    }
+
+    fn batch(&self) -> &Batch {
+        &self.batch
+    }
+
+    fn render(&self, index: usize) -> String {
+        self.games[index].render()
+    }
+}
+
+/// Why an environment could not be made, replayed or shown.
+#[derive(Debug, thiserror::Error, miette::Diagnostic)]
+pub enum EnvError {
+    /// The name matches no registered family or variant.
+    #[error("unknown environment `{name}`")]
+    #[diagnostic(code(rpgc::env::unknown), help("known environments: {known}"))]
+    Unknown {
+        /// What the user asked for.
+        name: String,
+        /// Comma-separated registered names.
+        known: String,
+    },
+    /// An option key or value the family does not accept.
+    #[error("environment `{env}`: bad option `{key}`: {reason}")]
+    #[diagnostic(code(rpgc::env::option))]
+    BadOption {
+        /// The env name.
+        env: String,
+        /// The option key.
+        key: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A file the env reads (custom matrix game, replay script) is malformed.
+    #[error("{path}: {reason}")]
+    #[diagnostic(code(rpgc::env::file))]
+    File {
+        /// The file.
+        path: String,
+        /// What is wrong, naming the field.
+        reason: String,
+    },
+    /// A replay script is inconsistent with the game (bad reset pins, illegal actions).
+    #[error("replay: {0}")]
+    #[diagnostic(code(rpgc::env::replay))]
+    Replay(String),
+}
+
+/// Every registered variant, in a stable order.
+pub fn list() -> Vec<EnvSpec> {
+    let mut all = matrix::variants();
+    all.extend(storm::variants());
+    all.extend(overcooked::variants());
+    all.extend(hanabi::variants());
+    all
+}
+
+fn split_name(name: &str) -> (&str, &str) {
+    match name.split_once(':') {
+        Some((family, variant)) => (family, variant),
+        None => (name, ""),
+    }
+}
+
+fn unknown(name: &str) -> EnvError {
+    let known: Vec<String> = list().into_iter().map(|s| s.name).collect();
+    EnvError::Unknown { name: name.to_string(), known: known.join(", ") }
+}
+
+/// Make `num_envs` instances of env `name`, seeded from `seed`.
+pub fn make(
+    name: &str,
+    num_envs: usize,
+    seed: u64,
+    options: &EnvOptions,
+) -> Result<Box<dyn VecEnv>, EnvError> {
+    let (family, variant) = split_name(name);
+    match family {
+        "matrix" => matrix::make(variant, num_envs, seed, options),
+        "storm" => storm::make(variant, num_envs, seed, options),
+        "overcooked" => overcooked::make(variant, num_envs, seed, options),
+        "hanabi" => hanabi::make(variant, num_envs, seed, options),
+        _ => Err(unknown(name)),
+    }
+}
+
+/// A scripted episode: `{"env": NAME, "reset": {...}, "actions": [[a0, a1], ...]}`.
+/// `reset` pins every random draw of the episode; its fields are the family's own.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplayScript {
+    /// Registry name of the env.
+    pub env: String,
+    /// Family-specific pins for the random draws.
+    #[serde(default)]
+    pub reset: serde_json::Value,
+    /// Joint actions, one per step.
+    pub actions: Vec<[i64; NUM_AGENTS]>,
+}
+
+/// One line of `rpgc env replay` output.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplayRecord {
+    /// Step index; 0 is the reset.
+    pub t: usize,
+    /// Both seats' observations.
+    pub obs: [Vec<f32>; NUM_AGENTS],
+    /// Both seats' legal masks.
+    pub legal: [Vec<bool>; NUM_AGENTS],
+    /// Reward of the step (absent at reset).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reward: Option<[f32; NUM_AGENTS]>,
+    /// Shaping reward (Overcooked only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shaped_reward: Option<[f32; NUM_AGENTS]>,
+    /// Whether the step ended the episode (absent at reset).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub done: Option<bool>,
+    /// ASCII frame, with `--render`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<String>,
+}
+
+impl ReplayRecord {
+    /// The record of `game`'s current state after step `t` (`outcome` is `None` at reset).
+    pub fn of<G: Game>(game: &G, t: usize, outcome: Option<StepOutcome>, render: bool) -> Self {
+        let spec = game.spec();
+        let obs = std::array::from_fn(|agent| {
+            let mut row = vec![0.0; spec.obs_dim];
+            game.write_obs(agent, &mut row);
+            row
+        });
+        let legal = std::array::from_fn(|agent| {
+            let mut row = vec![false; spec.num_actions];
+            game.write_legal(agent, &mut row);
+            row
+        });
+        ReplayRecord {
+            t,
+            obs,
+            legal,
+            reward: outcome.map(|o| o.reward),
+            shaped_reward: if spec.default_shaped_reward_factor != 0.0 {
+                outcome.map(|o| o.shaped_reward)
+            } else {
+                None
+            },
+            done: outcome.map(|o| o.done),
+            frame: render.then(|| game.render()),
+        }
+    }
+}
+
+/// Check a scripted joint action against the legal masks of the state it is played in.
+pub fn check_action(
+    t: usize,
+    actions: [i64; NUM_AGENTS],
+    legal: &[Vec<bool>; NUM_AGENTS],
+) -> Result<[usize; NUM_AGENTS], EnvError> {
+    let mut joint = [0usize; NUM_AGENTS];
+    for seat in 0..NUM_AGENTS {
+        let a = actions[seat];
+        let n = legal[seat].len();
+        if a < 0 || a as usize >= n {
+            return Err(EnvError::Replay(format!(
+                "step {}: action {a} of seat {seat} is out of range (0..{n})",
+                t + 1
+            )));
+        }
+        if !legal[seat][a as usize] {
+            return Err(EnvError::Replay(format!(
+                "step {}: action {a} of seat {seat} is illegal in that state",
+                t + 1
+            )));
+        }
+        joint[seat] = a as usize;
+    }
+    Ok(joint)
+}
+
+/// Replay a scripted episode, stopping at the first done.
+pub fn replay(script: &ReplayScript, render: bool) -> Result<Vec<ReplayRecord>, EnvError> {
+    let (family, variant) = split_name(&script.env);
+    match family {
+        "matrix" => matrix::replay(variant, &script.reset, &script.actions, render),
+        "storm" => storm::replay(variant, &script.reset, &script.actions, render),
+        "overcooked" => overcooked::replay(variant, &script.reset, &script.actions, render),
+        "hanabi" => hanabi::replay(variant, &script.reset, &script.actions, render),
+        _ => Err(unknown(&script.env)),
+    }
+}
+
+/// The initial state of env `name` under `seed`, as an ASCII picture.
+pub fn show(name: &str, seed: u64) -> Result<String, EnvError> {
+    let mut env = make(name, 1, seed, &EnvOptions::new())?;
+    env.reset();
+    Ok(env.render(0))
+}
+
+/// Read a family's pinned reset field, with an error naming the field.
+pub fn reset_field<T: serde::de::DeserializeOwned>(
+    reset: &serde_json::Value,
+    field: &str,
+) -> Result<T, EnvError> {
+    let value =
+        reset.get(field).ok_or_else(|| EnvError::Replay(format!("`reset.{field}` is missing")))?;
+    serde_json::from_value(value.clone())
+        .map_err(|e| EnvError::Replay(format!("`reset.{field}`: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_split_at_the_first_colon() {
+        assert_eq!(split_name("matrix:dir/x:y.ron"), ("matrix", "dir/x:y.ron"));
+        assert_eq!(split_name("storm"), ("storm", ""));
+    }
+
+    #[test]
+    fn out_of_range_and_illegal_replay_actions_are_errors() {
+        let legal = [vec![true, false], vec![true, true]];
+        assert_eq!(check_action(0, [0, 1], &legal).unwrap(), [0, 1]);
+        assert!(check_action(0, [1, 0], &legal).is_err());
+        assert!(check_action(0, [0, 2], &legal).is_err());
+        assert!(check_action(0, [-1, 0], &legal).is_err());
+    }
+}

@@ -1,0 +1,1 @@
+//! The `eval` stage (not built yet: its issue owns this folder).

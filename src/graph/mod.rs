@@ -1,0 +1,1 @@
+//! The `graph` stage (not built yet: its issue owns this folder).

@@ -1,0 +1,5 @@
+//! The `rpgc` command-line tool; all logic lives in the library's `cli` module.
+
+fn main() -> std::process::ExitCode {
+    rpgc::cli::main()
+}

@@ -1,0 +1,1 @@
+//! The `nn` stage (not built yet: its issue owns this folder).

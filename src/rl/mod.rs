@@ -1,0 +1,1 @@
+//! The `rl` stage (not built yet: its issue owns this folder).

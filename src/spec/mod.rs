@@ -1,0 +1,1 @@
+//! The `spec` stage (not built yet: its issue owns this folder).

@@ -1,0 +1,1 @@
+//! The `train` stage (not built yet: its issue owns this folder).
