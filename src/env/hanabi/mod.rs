@@ -71,3 +71,84 @@ pub fn replay(
     }
     Ok(records)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::ReplayScript;
+
+    #[test]
+    fn the_three_variants_are_registered_with_jaxmarl_sizes() {
+        let specs = variants();
+        let summary: Vec<(&str, usize, usize)> =
+            specs.iter().map(|s| (s.name.as_str(), s.obs_dim, s.num_actions)).collect();
+        assert_eq!(
+            summary,
+            [("hanabi:3x3", 278, 17), ("hanabi:4x4", 447, 19), ("hanabi:5x5", 658, 21)]
+        );
+        assert!(specs.iter().all(|s| s.episode_len > 0 && s.default_shaped_reward_factor == 0.0));
+        assert_eq!(make("", 2, 0, &EnvOptions::new()).unwrap().spec().name, "hanabi:5x5");
+    }
+
+    #[test]
+    fn unknown_options_are_rejected() {
+        let mut options = EnvOptions::new();
+        options.insert("colours".into(), 3.0);
+        assert!(matches!(make("3x3", 1, 0, &options), Err(EnvError::BadOption { .. })));
+    }
+
+    /// Random legal play through the vectorized env: only one seat acts, the other's only move
+    /// is the no-op, episodes end and reset, and a seed fixes everything.
+    #[test]
+    fn vectorized_play_is_legal_and_reproducible() {
+        let run = |seed: u64| {
+            let mut env = make("3x3", 8, seed, &EnvOptions::new()).unwrap();
+            let n = env.spec().num_actions;
+            env.reset();
+            let mut dones = 0;
+            let mut returns = 0.0;
+            for t in 0..200 {
+                let legal = env.batch().legal.clone();
+                let mut actions = vec![0u32; 16];
+                for e in 0..8 {
+                    let counts: Vec<usize> =
+                        (0..2).map(|s| (0..n).filter(|&a| legal[[e, s, a]]).count()).collect();
+                    assert!(counts.contains(&1) && legal[[e, 0, n - 1]] != legal[[e, 1, n - 1]]);
+                    for s in 0..2 {
+                        let choices: Vec<usize> = (0..n).filter(|&a| legal[[e, s, a]]).collect();
+                        actions[2 * e + s] = choices[(t * 7 + e * 3) % choices.len()] as u32;
+                    }
+                }
+                let batch = env.step(&actions);
+                dones += batch.done.iter().filter(|&&d| d).count();
+                returns += batch.reward.column(0).sum();
+            }
+            (dones, returns, env.batch().obs.clone())
+        };
+        let (dones, _, obs) = run(3);
+        assert!(dones > 8, "episodes finish and restart");
+        assert_eq!(run(3).2, obs);
+        assert_ne!(run(4).2, obs);
+    }
+
+    #[test]
+    fn replay_errors_name_the_problem() {
+        let deck: Vec<[i64; 2]> = (0..18).map(|i| [i % 3, [0, 0, 0, 1, 1, 2][(i / 3) as usize]]).collect();
+        let reset = serde_json::json!({ "deck": deck });
+        let records = replay("3x3", &reset, &[[5, 16]], false).unwrap();
+        assert_eq!(records.len(), 2);
+        assert_eq!(records[1].reward, Some([1.0, 1.0]), "the first card, R1, plays");
+        let err = replay("3x3", &reset, &[[16, 16]], false).unwrap_err().to_string();
+        assert!(err.contains("illegal"), "{err}");
+        let err = replay("3x3", &reset, &[[5, 17]], false).unwrap_err().to_string();
+        assert!(err.contains("out of range"), "{err}");
+        let err = replay("3x3", &serde_json::json!({}), &[], false).unwrap_err().to_string();
+        assert!(err.contains("reset.deck"), "{err}");
+        let err = replay("3x3", &serde_json::json!({ "deck": [[0, 0]] }), &[], false)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("reset.deck") && err.contains("18"), "{err}");
+        let script = ReplayScript { env: "hanabi:9x9".into(), reset, actions: vec![] };
+        assert!(crate::env::replay(&script, false).is_err());
+    }
+}
