@@ -20,10 +20,15 @@ fn deck_3x3() -> Vec<[i64; 2]> {
 fn list_names_every_variant_with_its_sizes() {
     let (ok, stdout, _) = rpgc(&["env", "list"]);
     assert!(ok);
-    for (name, obs, actions) in [("hanabi:3x3", 278, 17), ("hanabi:4x4", 447, 19), ("hanabi:5x5", 658, 21)] {
+    for (name, obs, actions) in
+        [("hanabi:3x3", 278, 17), ("hanabi:4x4", 447, 19), ("hanabi:5x5", 658, 21)]
+    {
         let line = stdout.lines().find(|l| l.split_whitespace().next() == Some(name)).expect(name);
         let fields: Vec<&str> = line.split_whitespace().collect();
-        assert_eq!((fields[1], fields[2]), (obs.to_string().as_str(), actions.to_string().as_str()));
+        assert_eq!(
+            (fields[1], fields[2]),
+            (obs.to_string().as_str(), actions.to_string().as_str())
+        );
     }
 }
 
@@ -42,7 +47,8 @@ fn replay_prints_one_json_line_per_step_and_stops_at_done() {
     // Hands R1 Y1 G1 R1 Y1 / G1 R1 Y1 G1 R2. Always playing slot 0: R1, G1, Y1 score, then
     // R1, G1, Y1 again fail and lose the three lives; the last step takes the 3 points back.
     let actions = [[5, 16], [16, 5], [5, 16], [16, 5], [5, 16], [16, 5], [5, 16], [16, 5]];
-    let script = serde_json::json!({"env": "hanabi:3x3", "reset": {"deck": deck_3x3()}, "actions": actions});
+    let script =
+        serde_json::json!({"env": "hanabi:3x3", "reset": {"deck": deck_3x3()}, "actions": actions});
     std::fs::write(&path, script.to_string()).unwrap();
     let (ok, stdout, stderr) = rpgc(&["env", "replay", path.to_str().unwrap(), "--render"]);
     assert!(ok, "{stderr}");

@@ -70,17 +70,16 @@ fn check_variant(variant: &str) {
                 assert_eq!(record.legal[seat], mask(&episode.legal[t][seat]), "{at}: legal {seat}");
             }
             if let Some(obs) = &episode.obs {
-                for seat in 0..2 {
-                    let want: Vec<u32> = obs[t][seat].iter().map(|v| v.to_bits()).collect();
-                    let got: Vec<u32> = record.obs[seat].iter().map(|v| v.to_bits()).collect();
-                    if let Some(i) = (0..want.len()).find(|&i| want.get(i) != got.get(i)) {
+                for (seat, (want, got)) in obs[t].iter().zip(&record.obs).enumerate() {
+                    assert_eq!(want.len(), got.len(), "{at}: obs length");
+                    if let Some(i) =
+                        (0..want.len()).find(|&i| want[i].to_bits() != got[i].to_bits())
+                    {
                         panic!(
-                            "{at}: obs of seat {seat} differs first at {i}: want {} got {:?}",
-                            obs[t][seat][i],
-                            record.obs[seat].get(i)
+                            "{at}: obs of seat {seat} differs first at {i}: want {} got {}",
+                            want[i], got[i]
                         );
                     }
-                    assert_eq!(want.len(), got.len(), "{at}: obs length");
                 }
             }
             assert_eq!(fnv1a64(&record.obs), episode.obs_fnv[t], "{at}: obs digest");

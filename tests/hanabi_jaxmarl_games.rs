@@ -21,7 +21,8 @@ struct Deck {
 }
 
 fn read_gz(name: &str) -> String {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/hanabi/jaxmarl").join(name);
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/hanabi/jaxmarl").join(name);
     let file = std::fs::File::open(&path).expect("fixture present");
     let mut text = String::new();
     flate2::read::GzDecoder::new(file).read_to_string(&mut text).expect("valid gzip");
@@ -38,7 +39,8 @@ fn card(label: &str) -> [i64; 2] {
 #[test]
 fn all_ten_thousand_reference_games_score_as_in_jaxmarl() {
     let decks: Vec<Deck> = serde_json::from_str(&read_gz("decks.json.gz")).expect("decks parse");
-    let moves: Vec<Vec<i64>> = serde_json::from_str(&read_gz("actions.json.gz")).expect("actions parse");
+    let moves: Vec<Vec<i64>> =
+        serde_json::from_str(&read_gz("actions.json.gz")).expect("actions parse");
     let scores: Vec<(usize, f32)> = read_gz("scores.txt.gz")
         .lines()
         .map(|line| {
@@ -72,5 +74,10 @@ fn all_ten_thousand_reference_games_score_as_in_jaxmarl() {
             })
         })
         .collect();
-    assert!(mismatches.is_empty(), "{} of 10000 differ: {:?}", mismatches.len(), &mismatches[..mismatches.len().min(10)]);
+    assert!(
+        mismatches.is_empty(),
+        "{} of 10000 differ: {:?}",
+        mismatches.len(),
+        &mismatches[..mismatches.len().min(10)]
+    );
 }

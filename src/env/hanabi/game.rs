@@ -293,10 +293,10 @@ impl Hanabi {
     /// Remaining copies of each identity: not discarded and not on the fireworks.
     fn unseen_counts(&self, counts: &mut [u8; 64]) {
         let s = &self.state;
-        for id in 0..self.rules.identities() {
-            let on_board =
-                (s.fireworks[id / self.rules.ranks] as usize > id % self.rules.ranks) as u8;
-            counts[id] = self.rules.copies[id] - s.discarded[id] - on_board;
+        let ranks = self.rules.ranks;
+        for (id, (count, &copies)) in counts.iter_mut().zip(&self.rules.copies).enumerate() {
+            let on_board = (s.fireworks[id / ranks] as usize > id % ranks) as u8;
+            *count = copies - s.discarded[id] - on_board;
         }
     }
 
@@ -619,8 +619,8 @@ mod tests {
         let mut joint = [game.rules().noop(); NUM_AGENTS];
         let mover = game.state.current as usize;
         joint[mover] = action;
-        for seat in 0..NUM_AGENTS {
-            assert!(legal(game, seat)[joint[seat]], "seat {seat} may not take {}", joint[seat]);
+        for (seat, &a) in joint.iter().enumerate() {
+            assert!(legal(game, seat)[a], "seat {seat} may not take {a}");
         }
         game.step(joint, &mut ChaCha8Rng::seed_from_u64(0))
     }
@@ -700,7 +700,8 @@ mod tests {
         assert_eq!(game.state.ranks_revealed[0][..5], [0, 2, 0, 0, 2]);
         step(&mut game, 5 + 1); // player 0 plays slot 1 (R2) on an empty red firework: fails
         let s = &game.state;
-        let labels: Vec<String> = s.hands[0][..5].iter().map(|&c| game.rules().card_label(c)).collect();
+        let labels: Vec<String> =
+            s.hands[0][..5].iter().map(|&c| game.rules().card_label(c)).collect();
         assert_eq!(labels, ["R1", "R3", "Y1", "Y2", "G2"]);
         assert_eq!(s.ranks_revealed[0][..5], [0, 0, 0, 2, 0], "hints slide with their cards");
         assert_eq!(s.knowledge[0][4], game.all_identities, "the new card is unknown");

@@ -133,7 +133,8 @@ mod tests {
 
     #[test]
     fn replay_errors_name_the_problem() {
-        let deck: Vec<[i64; 2]> = (0..18).map(|i| [i % 3, [0, 0, 0, 1, 1, 2][(i / 3) as usize]]).collect();
+        let deck: Vec<[i64; 2]> =
+            (0..18).map(|i| [i % 3, [0, 0, 0, 1, 1, 2][(i / 3) as usize]]).collect();
         let reset = serde_json::json!({ "deck": deck });
         let records = replay("3x3", &reset, &[[5, 16]], false).unwrap();
         assert_eq!(records.len(), 2);
