@@ -422,26 +422,28 @@ impl Game for Hanabi {
     /// Only the current player's action matters (the other's is the no-op). An action outside
     /// the legal set is taken as a pass; `Vectorized` and replay never send one.
     fn step(&mut self, actions: [usize; NUM_AGENTS], _rng: &mut ChaCha8Rng) -> StepOutcome {
-        let rules = Arc::clone(&self.rules);
+        // Copied out so that the moves below may borrow `self` mutably (no `Arc` traffic).
+        let (h, identities, deck_size) =
+            (self.rules.hand_size, self.rules.identities(), self.rules.deck_size);
+        let (rank_hints, noop) = (self.rules.rank_hint_start(), self.rules.noop());
         let action = actions[self.state.current as usize];
         let before = self.fireworks_total();
-        let h = rules.hand_size;
         if action < h {
             self.play_or_discard(action, action, false);
         } else if action < 2 * h {
             self.play_or_discard(action, action - h, true);
-        } else if action < rules.rank_hint_start() {
-            let color = action - rules.color_hint_start();
+        } else if action < rank_hints {
+            let color = action - 2 * h;
             self.hint(action, self.color_masks[color], true, color);
-        } else if action < rules.noop() {
-            let rank = action - rules.rank_hint_start();
+        } else if action < noop {
+            let rank = action - rank_hints;
             self.hint(action, self.rank_masks[rank], false, rank);
         }
         let after = self.fireworks_total();
         let s = &mut self.state;
         let out_of_lives = s.life_tokens == 0;
-        let won = after as usize == rules.identities();
-        if s.dealt as usize >= rules.deck_size {
+        let won = after as usize == identities;
+        if s.dealt as usize >= deck_size {
             s.last_round += 1;
         }
         let last_round_over = s.last_round as usize == NUM_AGENTS + 1;
