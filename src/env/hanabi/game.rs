@@ -345,16 +345,25 @@ impl Hanabi {
             (rules.hand_size, rules.colors, rules.ranks, rules.identities());
         let mut counts = [0u8; 64];
         self.unseen_counts(&mut counts);
+        let counts = &counts[..identities];
+        // Most slots know nothing yet: their row is the same normalised count, computed once.
+        // XLA turns JaxMARL's division by the row sum into a product with its reciprocal;
+        // doing the same keeps the last bit identical.
+        let mut fresh = [0.0f32; 64];
+        let fresh_reciprocal = 1.0 / counts.iter().map(|&n| n as u32).sum::<u32>() as f32;
+        for (value, &n) in fresh.iter_mut().zip(counts) {
+            *value = n as f32 * fresh_reciprocal;
+        }
         let per_card = identities + colors + ranks;
         for rel in 0..NUM_AGENTS {
             let player = (agent + rel) % NUM_AGENTS;
             for slot in 0..h {
                 let row = &mut out[(rel * h + slot) * per_card..(rel * h + slot + 1) * per_card];
                 let knowledge = self.state.knowledge[player][slot];
-                if knowledge != 0 {
+                if knowledge == self.all_identities {
+                    row[..identities].copy_from_slice(&fresh[..identities]);
+                } else if knowledge != 0 {
                     let total: u32 = bits(knowledge).map(|id| counts[id] as u32).sum();
-                    // XLA turns JaxMARL's division by the row sum into a product with its
-                    // reciprocal; doing the same keeps the last bit identical.
                     let reciprocal = 1.0 / total as f32;
                     for id in bits(knowledge) {
                         row[id] = counts[id] as f32 * reciprocal;
