@@ -213,6 +213,9 @@ impl Hanabi {
         let max_info = self.rules.max_info_tokens as u8;
         let actor = self.state.current as usize;
         let card = self.state.hands[actor][slot];
+        if card == EMPTY {
+            return; // never legal; a pass rather than a panic
+        }
         let (color, rank) = (self.color_of(card), self.rank_of(card));
         let s = &mut self.state;
         if !play && s.info_tokens < max_info {
@@ -229,7 +232,7 @@ impl Hanabi {
         } else {
             s.discarded[card as usize] += 1;
             if play {
-                s.life_tokens -= 1;
+                s.life_tokens = s.life_tokens.saturating_sub(1);
             }
         }
         // The played card leaves its slot; the others slide down and the new card goes last.
@@ -279,7 +282,7 @@ impl Hanabi {
                 s.knowledge[target][slot] &= !mask;
             }
         }
-        s.info_tokens -= 1;
+        s.info_tokens = s.info_tokens.saturating_sub(1);
         s.last = LastMove {
             actor: actor as u8,
             action: action as u8,
@@ -428,8 +431,9 @@ impl Game for Hanabi {
         self.deal(&deck);
     }
 
-    /// Only the current player's action matters (the other's is the no-op). An action outside
-    /// the legal set is taken as a pass; `Vectorized` and replay never send one.
+    /// Only the current player's action matters (the other's is the no-op). `Vectorized` and
+    /// replay only send legal actions; an illegal one does no harm (the no-op, an out-of-range
+    /// action or an empty slot pass, and tokens never go below zero).
     fn step(&mut self, actions: [usize; NUM_AGENTS], _rng: &mut ChaCha8Rng) -> StepOutcome {
         // Copied out so that the moves below may borrow `self` mutably (no `Arc` traffic).
         let (h, identities, deck_size) =
@@ -900,6 +904,21 @@ mod tests {
         twice[17] = [0, 2]; // a second R3 where only one exists
         assert!(game.reset_from_deck(&twice).unwrap_err().contains("copies"));
         assert!(game.reset_from_deck(&good).is_ok());
+    }
+
+    #[test]
+    fn illegal_actions_sent_directly_do_no_harm() {
+        let mut game = tiny(&[R1, R1, R1, R2, R2, R3]);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        for joint in [[8, 8], [99, 8], [4, 8]] {
+            game.step(joint, &mut rng);
+        }
+        game.state.hands[game.state.current as usize][0] = EMPTY;
+        game.state.info_tokens = 0;
+        game.step([2, 2], &mut rng);
+        game.step([4, 4], &mut rng);
+        assert_eq!(game.state.info_tokens, 0);
+        assert!(obs(&game, 0).iter().all(|v| v.is_finite()));
     }
 
     #[test]
