@@ -69,7 +69,8 @@ fn all_ten_thousand_reference_games_score_as_in_jaxmarl() {
             };
             let last = records.last().expect("at least the reset");
             let got: f32 = records.iter().filter_map(|r| r.reward).map(|r| r[0]).sum();
-            (last.done != Some(true) || got != want).then(|| {
+            let too_long = records.len() - 1 > 94; // the registered episode_len of hanabi:5x5
+            (last.done != Some(true) || got != want || too_long).then(|| {
                 format!("game {index}: return {got} (done {:?}), JaxMARL {want}", last.done)
             })
         })

@@ -107,6 +107,8 @@ mod tests {
             env.reset();
             let mut dones = 0;
             let mut returns = 0.0;
+            let mut lengths = [0usize; 8];
+            let episode_len = env.spec().episode_len;
             for t in 0..200 {
                 let legal = env.batch().legal.clone();
                 let mut actions = vec![0u32; 16];
@@ -120,6 +122,13 @@ mod tests {
                     }
                 }
                 let batch = env.step(&actions);
+                for (length, &done) in lengths.iter_mut().zip(&batch.done) {
+                    *length += 1;
+                    assert!(*length <= episode_len, "episode_len bounds every game");
+                    if done {
+                        *length = 0;
+                    }
+                }
                 dones += batch.done.iter().filter(|&&d| d).count();
                 returns += batch.reward.column(0).sum();
             }
