@@ -49,6 +49,8 @@ fn all_ten_thousand_reference_games_score_as_in_jaxmarl() {
         })
         .collect();
     assert_eq!((decks.len(), moves.len(), scores.len()), (10_000, 10_000, 10_000));
+    let episode_len =
+        env::list().into_iter().find(|s| s.name == "hanabi:5x5").expect("registered").episode_len;
     let mismatches: Vec<String> = scores
         .par_iter()
         .filter_map(|&(index, want)| {
@@ -69,7 +71,7 @@ fn all_ten_thousand_reference_games_score_as_in_jaxmarl() {
             };
             let last = records.last().expect("at least the reset");
             let got: f32 = records.iter().filter_map(|r| r.reward).map(|r| r[0]).sum();
-            let too_long = records.len() - 1 > 94; // the registered episode_len of hanabi:5x5
+            let too_long = records.len() - 1 > episode_len;
             (last.done != Some(true) || got != want || too_long).then(|| {
                 format!("game {index}: return {got} (done {:?}), JaxMARL {want}", last.done)
             })
