@@ -5,7 +5,8 @@
 
 use std::path::PathBuf;
 
-use rpgc::env::{self, ReplayRecord, ReplayScript};
+use rpgc::env::hanabi::Rules;
+use rpgc::env::{self, EnvOptions, ReplayRecord, ReplayScript};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -42,6 +43,50 @@ fn fnv1a64(obs: &[Vec<f32>; 2]) -> String {
     format!("{hash:016x}")
 }
 
+/// How often the replayed episodes exercise each rule, read from seat 0's observations.
+#[derive(Debug, Default)]
+struct Coverage {
+    color_hints: usize,
+    rank_hints: usize,
+    failed_plays: usize,
+    tokens_won: usize,
+    missing_cards: usize,
+    bombs: usize,
+    wins: usize,
+    deck_outs: usize,
+}
+
+impl Coverage {
+    fn add(&mut self, rules: &Rules, records: &[ReplayRecord]) {
+        let layout = rules.layout;
+        let last_action = layout.last_action;
+        for record in &records[1..] {
+            let obs = &record.obs[0];
+            let move_type = &obs[last_action + 2..last_action + 6];
+            self.color_hints += (move_type[2] == 1.0) as usize;
+            self.rank_hints += (move_type[3] == 1.0) as usize;
+            let scored = obs[layout.belief - 2] == 1.0;
+            self.failed_plays += (move_type[0] == 1.0 && !scored) as usize;
+            self.tokens_won += (obs[layout.belief - 1] == 1.0) as usize;
+            self.missing_cards += (obs[layout.board - 2] == 1.0) as usize;
+        }
+        // The final state tells how the game ended: no lives, all fireworks, or the last round.
+        let last = &records.last().expect("records").obs[0];
+        let fireworks = layout.board + rules.deck_size - 2 * rules.hand_size;
+        let lives = fireworks + rules.colors * rules.ranks + rules.max_info_tokens;
+        let won =
+            (0..rules.colors).all(|c| last[fireworks + c * rules.ranks + rules.ranks - 1] == 1.0);
+        if last[lives..lives + rules.max_life_tokens].iter().all(|&v| v == 0.0) {
+            self.bombs += 1;
+        } else if won {
+            self.wins += 1;
+        } else {
+            assert_eq!(last[layout.board], 0.0, "neither bombed nor won: the deck is out");
+            self.deck_outs += 1;
+        }
+    }
+}
+
 fn mask(bits: &str) -> Vec<bool> {
     bits.bytes().map(|b| b == b'1').collect()
 }
@@ -54,6 +99,9 @@ fn check_variant(variant: &str) {
     assert!(fixture.episodes.len() >= 50);
     let spec = env::list().into_iter().find(|s| s.name == fixture.env).expect("registered");
     assert_eq!((spec.obs_dim, spec.num_actions), (fixture.obs_dim, fixture.num_actions));
+    let variant_name = variant;
+    let rules = Rules::from_variant(variant_name, &EnvOptions::new()).expect("registered");
+    let mut coverage = Coverage::default();
     let mut full = 0;
     for (e, episode) in fixture.episodes.iter().enumerate() {
         let script = ReplayScript {
@@ -97,8 +145,17 @@ fn check_variant(variant: &str) {
         }
         assert_eq!(records.last().and_then(|r| r.done), Some(true), "{variant} episode {e} ends");
         full += episode.obs.is_some() as usize;
+        coverage.add(&rules, &records);
     }
     assert!(full >= 1, "{variant}: some episodes carry full observations");
+    // The comparisons above only mean something for the rules the episodes exercise.
+    assert!(coverage.color_hints > 0 && coverage.rank_hints > 0, "{variant}: {coverage:?}");
+    assert!(coverage.failed_plays > 0 && coverage.tokens_won > 0, "{variant}: {coverage:?}");
+    assert!(coverage.missing_cards > 0, "{variant}: {coverage:?}");
+    assert!(
+        coverage.bombs > 0 && coverage.wins > 0 && coverage.deck_outs > 0,
+        "{variant}: {coverage:?}"
+    );
 }
 
 #[test]
