@@ -10,7 +10,7 @@ use std::sync::Arc;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use super::rules::{Rules, MAX_COLORS, MAX_DECK, MAX_HAND};
+use super::rules::{Rules, MAX_COLORS, MAX_DECK, MAX_HAND, MAX_RANKS};
 use crate::env::{EnvSpec, Game, StepOutcome, NUM_AGENTS};
 
 /// A hand slot without a card (after the deck ran out).
@@ -52,7 +52,9 @@ struct State {
     fireworks: [u8; MAX_COLORS],
     /// Cards in the discard pile per identity (failed plays included).
     discarded: [u8; 64],
+    /// Info tokens left.
     info_tokens: u8,
+    /// Lives left.
     life_tokens: u8,
     /// Seat to move.
     current: u8,
@@ -62,6 +64,7 @@ struct State {
     turn: u32,
     /// Sum of rewards so far.
     score: i32,
+    /// The move that led here (meaningless while `turn == 0`).
     last: LastMove,
 }
 
@@ -74,7 +77,7 @@ pub struct Hanabi {
     /// Per colour, the identities of that colour.
     color_masks: [u64; MAX_COLORS],
     /// Per rank, the identities of that rank.
-    rank_masks: [u64; 16],
+    rank_masks: [u64; MAX_RANKS],
     /// The deck before shuffling (every copy of every identity).
     sorted_deck: [u8; MAX_DECK],
     state: State,
@@ -86,7 +89,7 @@ impl Hanabi {
         let identities = rules.identities();
         let all_identities = if identities == 64 { u64::MAX } else { (1u64 << identities) - 1 };
         let mut color_masks = [0u64; MAX_COLORS];
-        let mut rank_masks = [0u64; 16];
+        let mut rank_masks = [0u64; MAX_RANKS];
         for id in 0..identities {
             color_masks[id / rules.ranks] |= 1 << id;
             rank_masks[id % rules.ranks] |= 1 << id;
@@ -405,6 +408,41 @@ impl Hanabi {
     }
 }
 
+impl Hanabi {
+    /// The last move in words, e.g. `player 0 played R1 (scored)`.
+    fn describe_last_move(&self) -> String {
+        let rules = &self.rules;
+        let last = self.state.last;
+        let action = last.action as usize;
+        let actor = last.actor;
+        if action < rules.color_hint_start() {
+            let verb = if action < rules.play_start() { "discarded" } else { "played" };
+            let outcome = match (action >= rules.play_start(), last.scored) {
+                (false, _) => "",
+                (true, true) if last.added_info => " (scored, +1 info)",
+                (true, true) => " (scored)",
+                (true, false) => " (failed: -1 life)",
+            };
+            let card =
+                if last.card == EMPTY { "--".to_string() } else { rules.card_label(last.card) };
+            format!("player {actor} {verb} {card} from slot {}{outcome}", action % rules.hand_size)
+        } else {
+            let what = if action < rules.rank_hint_start() {
+                super::rules::COLOR_LABELS[action - rules.color_hint_start()].to_string()
+            } else {
+                (action - rules.rank_hint_start() + 1).to_string()
+            };
+            let slots: Vec<String> =
+                bits(last.revealed as u64).map(|slot| slot.to_string()).collect();
+            format!(
+                "player {actor} hinted {what} to player {}: slots {}",
+                (actor as usize + 1) % NUM_AGENTS,
+                slots.join(" ")
+            )
+        }
+    }
+}
+
 /// Indices of the set bits of `mask`, lowest first.
 fn bits(mut mask: u64) -> impl Iterator<Item = usize> {
     std::iter::from_fn(move || {
@@ -569,6 +607,9 @@ impl Game for Hanabi {
         }
         let _ =
             writeln!(text, "discards:{}", if discards.is_empty() { " none" } else { &discards });
+        if s.turn > 0 {
+            let _ = writeln!(text, "last move: {}", self.describe_last_move());
+        }
         for player in 0..NUM_AGENTS {
             let marker = if player == s.current as usize { " <- to move" } else { "" };
             let _ = writeln!(text, "player {player}:{}{marker}", self.hand_label(player));
@@ -928,6 +969,13 @@ mod tests {
         let text = game.render();
         assert!(text.contains("score 1"), "{text}");
         assert!(text.contains("fireworks: R1 Y0 G0"), "{text}");
+        assert!(text.contains("last move: player 0 played R1 from slot 0 (scored)"), "{text}");
+        step(&mut game, 13);
+        assert!(
+            game.render().contains("player 1 hinted 1 to player 0: slots 2 4"),
+            "{}",
+            game.render()
+        );
         assert!(text.contains("player 1: G1[??] G1[??] G3[??] R1[??] Y1[??] <- to move"), "{text}");
     }
 }
