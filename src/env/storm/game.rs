@@ -1,0 +1,732 @@
+//! The rules of one STORM game (JaxMARL's `storm_2p`, two agents on a walled G×G grid):
+//! movement and collisions, coin pickups, zapping, the interaction reward, freezes and soft
+//! resets, and the egocentric observation.
+//!
+//! The state keeps JaxMARL's item grid cell for cell, because the observation is read off
+//! that grid and some of its quirks are visible: at a full reset the coins are written after
+//! the agents (an agent spawned on a coin cell is hidden under the coin, and picks it up if it
+//! stays), at a soft reset the agents are written after the coins (the coin is lost).
+//!
+//! Every random draw (spawn pairs, initial directions, collision flips) goes through
+//! [`Draws`], so the same code runs on a seeded ChaCha stream in training and on pinned
+//! draws in `rpgc env replay`.
+
+use std::convert::Infallible;
+
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+use super::Variant;
+use crate::env::{Game, EnvSpec, StepOutcome, NUM_AGENTS};
+
+/// Action indices (JaxMARL `Actions`).
+pub const LEFT: usize = 0;
+/// Turn right: direction − 1 (mod 4).
+pub const RIGHT: usize = 1;
+/// Step one cell in the facing direction (clipped at the walls).
+pub const FORWARD: usize = 2;
+/// Zap the cells in front.
+pub const INTERACT: usize = 3;
+/// Do nothing.
+pub const STAY: usize = 4;
+/// Number of actions.
+pub const NUM_ACTIONS: usize = 5;
+
+/// Grid items (JaxMARL `Items`); walls only exist outside the grid.
+pub(crate) const EMPTY: u8 = 0;
+pub(crate) const RED_AGENT: u8 = 1;
+pub(crate) const BLUE_AGENT: u8 = 2;
+pub(crate) const RED_COIN: u8 = 3;
+pub(crate) const BLUE_COIN: u8 = 4;
+pub(crate) const WALL: u8 = 5;
+pub(crate) const MARKER: u8 = 6;
+
+/// Side of the square observation window.
+pub const OBS_SIZE: usize = 5;
+/// Channels per window cell: self, other, red coin, blue coin, wall, marker, 4 orientations.
+pub const CHANNELS: usize = 10;
+/// Length of one agent's observation: the window, then 6 inventory features.
+pub const OBS_DIM: usize = OBS_SIZE * OBS_SIZE * CHANNELS + 6;
+/// The largest grid any variant uses (8×8).
+pub const MAX_CELLS: usize = 64;
+
+/// Unit steps of the four directions, (dx, dy).
+pub(crate) const STEP: [(i8, i8); 4] = [(0, 1), (1, 0), (0, -1), (-1, 0)];
+
+/// An agent's cell and facing direction (index into [`STEP`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Pos {
+    /// Row.
+    pub x: i8,
+    /// Column.
+    pub y: i8,
+    /// Facing direction 0..4.
+    pub dir: u8,
+}
+
+impl Pos {
+    fn same_cell(self, other: Pos) -> bool {
+        self.x == other.x && self.y == other.y
+    }
+}
+
+/// Where the random draws of a game come from.
+pub trait Draws {
+    /// Why a draw could not be made (pinned draws can run out).
+    type Error;
+    /// A spawn pair (agent 0, agent 1) with initial directions: one entry of `table`
+    /// uniformly, directions uniformly from {0, 1, 2}.
+    fn spawn(&mut self, table: &[[(i8, i8); 2]]) -> Result<[Pos; NUM_AGENTS], Self::Error>;
+    /// Who takes a cell both agents moved onto: `true` for agent 0.
+    fn flip(&mut self) -> Result<bool, Self::Error>;
+}
+
+impl Draws for ChaCha8Rng {
+    type Error = Infallible;
+
+    fn spawn(&mut self, table: &[[(i8, i8); 2]]) -> Result<[Pos; NUM_AGENTS], Infallible> {
+        let pair = table[self.random_range(0..table.len())];
+        // JaxMARL draws directions with randint(0, 3): direction 3 never starts an episode.
+        let d0 = self.random_range(0..3u8);
+        let d1 = self.random_range(0..3u8);
+        Ok([Pos { x: pair[0].0, y: pair[0].1, dir: d0 }, Pos { x: pair[1].0, y: pair[1].1, dir: d1 }])
+    }
+
+    fn flip(&mut self) -> Result<bool, Infallible> {
+        Ok(self.random_range(0..2u8) == 1)
+    }
+}
+
+/// The reward of an interaction, p_red · M_k · p_blueᵀ for each agent k, where p are the
+/// inventory proportions (`inventory[agent][colour]`, both non-empty); in f32 with the operation
+/// order of JaxMARL's `inv1 @ payoff[k] @ inv2.T` under XLA.
+pub fn interaction_reward(
+    payoff: &[[[f32; 2]; 2]; NUM_AGENTS],
+    inventory: [[u8; 2]; NUM_AGENTS],
+) -> [f32; NUM_AGENTS] {
+    // XLA turns `inv / inv.sum()` into a multiplication by the reciprocal, which differs
+    // from a true division in the last bit for some inventories (the reward table shows it).
+    let share = |inv: [u8; 2]| {
+        let scale = 1.0 / (inv[0] as f32 + inv[1] as f32);
+        [inv[0] as f32 * scale, inv[1] as f32 * scale]
+    };
+    let p = share(inventory[0]);
+    let q = share(inventory[1]);
+    std::array::from_fn(|k| {
+        let m = &payoff[k];
+        let v = [p[0] * m[0][0] + p[1] * m[1][0], p[0] * m[0][1] + p[1] * m[1][1]];
+        v[0] * q[0] + v[1] * q[1]
+    })
+}
+
+/// One STORM game.
+#[derive(Clone, Debug)]
+pub struct Storm {
+    variant: &'static Variant,
+    /// Items, row-major `x * size + y`.
+    grid: [u8; MAX_CELLS],
+    agents: [Pos; NUM_AGENTS],
+    /// Coins held: `[agent][colour]`, colour 0 red, 1 blue.
+    inventory: [[u8; 2]; NUM_AGENTS],
+    /// Frozen steps left after an interaction; −1 when not frozen.
+    freeze: i8,
+    /// Steps taken in this episode.
+    t: u16,
+}
+
+impl Storm {
+    /// A game of `variant` in the state JaxMARL's reset gives for the first spawn pair with
+    /// both agents facing direction 0; [`Game::reset`] draws a real start.
+    pub fn new(variant: &'static Variant) -> Self {
+        let pair = variant.spawns[0];
+        Storm::with_agents(
+            variant,
+            [Pos { x: pair[0].0, y: pair[0].1, dir: 0 }, Pos { x: pair[1].0, y: pair[1].1, dir: 0 }],
+        )
+    }
+
+    /// A fresh episode with the agents at `agents` (JaxMARL `_reset_state` with that draw).
+    pub fn with_agents(variant: &'static Variant, agents: [Pos; NUM_AGENTS]) -> Self {
+        let mut game = Storm {
+            variant,
+            grid: [EMPTY; MAX_CELLS],
+            agents,
+            inventory: [[0; 2]; NUM_AGENTS],
+            freeze: -1,
+            t: 0,
+        };
+        game.set(agents[0], RED_AGENT);
+        game.set(agents[1], BLUE_AGENT);
+        game.place_coins();
+        game
+    }
+
+    /// The agents' positions.
+    pub fn agents(&self) -> [Pos; NUM_AGENTS] {
+        self.agents
+    }
+
+    /// Coins held, `[agent][colour]` (colour 0 red, 1 blue).
+    pub fn inventory(&self) -> [[u8; 2]; NUM_AGENTS] {
+        self.inventory
+    }
+
+    /// Frozen steps left (−1: not frozen).
+    pub fn freeze(&self) -> i8 {
+        self.freeze
+    }
+
+    /// Steps taken in this episode.
+    pub fn steps(&self) -> usize {
+        self.t as usize
+    }
+
+    /// The item at `(x, y)`; walls outside the grid.
+    pub fn item(&self, x: i8, y: i8) -> u8 {
+        let g = self.variant.size as i8;
+        if x < 0 || y < 0 || x >= g || y >= g {
+            WALL
+        } else {
+            self.grid[x as usize * self.variant.size + y as usize]
+        }
+    }
+
+    fn index(&self, x: i8, y: i8) -> usize {
+        x as usize * self.variant.size + y as usize
+    }
+
+    fn set(&mut self, p: Pos, item: u8) {
+        let i = self.index(p.x, p.y);
+        self.grid[i] = item;
+    }
+
+    fn place_coins(&mut self) {
+        for &(x, y) in self.variant.red_coins {
+            let i = self.index(x, y);
+            self.grid[i] = RED_COIN;
+        }
+        for &(x, y) in self.variant.blue_coins {
+            let i = self.index(x, y);
+            self.grid[i] = BLUE_COIN;
+        }
+    }
+
+    /// Coins back, agents respawned (written over the coins), inventories cleared.
+    fn soft_reset<D: Draws>(&mut self, draws: &mut D) -> Result<(), D::Error> {
+        let agents = draws.spawn(&self.variant.spawns)?;
+        self.grid = [EMPTY; MAX_CELLS];
+        self.place_coins();
+        self.agents = agents;
+        self.set(agents[0], RED_AGENT);
+        self.set(agents[1], BLUE_AGENT);
+        self.inventory = [[0; 2]; NUM_AGENTS];
+        self.freeze = -1;
+        Ok(())
+    }
+
+    /// The four zap cells of `p` (1 ahead, 2 ahead, ahead-right, ahead-left): ahead cells are
+    /// clipped to the grid, a side cell off the grid falls back to the 1-ahead cell.
+    fn zap_cells(&self, p: Pos) -> [(i8, i8); 4] {
+        let g = self.variant.size as i8;
+        let clip = |v: i8| v.clamp(0, g - 1);
+        let (fx, fy) = STEP[p.dir as usize];
+        let ahead = (clip(p.x + fx), clip(p.y + fy));
+        let ahead2 = (clip(p.x + 2 * fx), clip(p.y + 2 * fy));
+        let side = |d: usize| {
+            let (sx, sy) = STEP[d];
+            let (x, y) = (p.x + fx + sx, p.y + fy + sy);
+            if x < 0 || y < 0 || x >= g || y >= g {
+                ahead
+            } else {
+                (x, y)
+            }
+        };
+        let right = side((p.dir as usize + 1) % 4);
+        let left = side((p.dir as usize + 3) % 4);
+        [ahead, ahead2, right, left]
+    }
+
+    /// Whether `target` stands in a zap cell of `zapper`, then (if `zaps`) mark the empty ones.
+    fn zap(&mut self, zapper: Pos, target: u8, zaps: bool) -> bool {
+        let cells = self.zap_cells(zapper);
+        let hit = cells.iter().any(|&(x, y)| self.item(x, y) == target);
+        if zaps {
+            for (x, y) in cells {
+                let i = self.index(x, y);
+                if self.grid[i] == EMPTY {
+                    self.grid[i] = MARKER;
+                }
+            }
+        }
+        hit
+    }
+
+    /// One step (JaxMARL `_step` up to its end-of-episode reset, which the caller does).
+    pub fn advance<D: Draws>(
+        &mut self,
+        actions: [usize; NUM_AGENTS],
+        draws: &mut D,
+    ) -> Result<StepOutcome, D::Error> {
+        let acts = if self.freeze > 0 { [STAY; NUM_AGENTS] } else { actions };
+        let g = self.variant.size as i8;
+        let old = self.agents;
+        let mut new = old;
+        for (p, &a) in new.iter_mut().zip(acts.iter()) {
+            match a {
+                LEFT => p.dir = (p.dir + 1) % 4,
+                RIGHT => p.dir = (p.dir + 3) % 4,
+                FORWARD => {
+                    let (dx, dy) = STEP[p.dir as usize];
+                    p.x = (p.x + dx).clamp(0, g - 1);
+                    p.y = (p.y + dy).clamp(0, g - 1);
+                }
+                _ => {}
+            }
+        }
+        let moved = [!new[0].same_cell(old[0]), !new[1].same_cell(old[1])];
+        if new[0].same_cell(new[1]) {
+            // Whoever stayed keeps its cell; if both moved a coin flip decides. No swap check.
+            match moved {
+                [true, false] => new[0] = old[0],
+                [false, true] => new[1] = old[1],
+                [true, true] => {
+                    if draws.flip()? {
+                        new[1] = old[1];
+                    } else {
+                        new[0] = old[0];
+                    }
+                }
+                [false, false] => {}
+            }
+        }
+        for (agent, p) in new.iter().enumerate() {
+            match self.item(p.x, p.y) {
+                RED_COIN => self.inventory[agent][0] += 1,
+                BLUE_COIN => self.inventory[agent][1] += 1,
+                _ => {}
+            }
+        }
+        self.set(old[0], EMPTY);
+        self.set(old[1], EMPTY);
+        self.set(new[0], RED_AGENT);
+        self.set(new[1], BLUE_AGENT);
+        self.agents = new;
+
+        // Markers last exactly one observation.
+        let cells = self.variant.size * self.variant.size;
+        for item in &mut self.grid[..cells] {
+            if *item == MARKER {
+                *item = EMPTY;
+            }
+        }
+        let red_zaps = acts[0] == INTERACT;
+        let blue_zaps = acts[1] == INTERACT;
+        let red_hits = self.zap(new[0], BLUE_AGENT, red_zaps);
+        let blue_hits = self.zap(new[1], RED_AGENT, blue_zaps);
+        let holding = |inv: [u8; 2]| inv[0] + inv[1] > 0;
+        let interact = ((red_zaps && red_hits) || (blue_zaps && blue_hits))
+            && holding(self.inventory[0])
+            && holding(self.inventory[1]);
+        let mut reward = if interact {
+            interaction_reward(&self.variant.payoff, self.inventory)
+        } else {
+            [0.0; NUM_AGENTS]
+        };
+        if self.variant.sabotage && new.iter().any(|p| p.x == 0 && p.y == 0) {
+            reward = [-0.1; NUM_AGENTS];
+        }
+
+        let penalty = self.variant.freeze_penalty;
+        if interact {
+            self.freeze = penalty;
+        }
+        if self.freeze > 0 {
+            self.freeze -= 1;
+        }
+        if self.freeze == 0 {
+            self.soft_reset(draws)?;
+        }
+        if interact {
+            self.freeze = penalty;
+        }
+
+        self.t += 1;
+        let done = self.t as usize >= self.variant.spec.episode_len;
+        if done {
+            reward = [0.0; NUM_AGENTS];
+        }
+        Ok(StepOutcome { reward, shaped_reward: [0.0; NUM_AGENTS], done })
+    }
+}
+
+impl Game for Storm {
+    fn spec(&self) -> &EnvSpec {
+        &self.variant.spec
+    }
+
+    fn reset(&mut self, rng: &mut ChaCha8Rng) {
+        let Ok(agents) = rng.spawn(&self.variant.spawns);
+        *self = Storm::with_agents(self.variant, agents);
+    }
+
+    fn step(&mut self, actions: [usize; NUM_AGENTS], rng: &mut ChaCha8Rng) -> StepOutcome {
+        let Ok(outcome) = self.advance(actions, rng);
+        outcome
+    }
+
+    fn write_obs(&self, agent: usize, out: &mut [f32]) {
+        let out = &mut out[..OBS_DIM];
+        out.fill(0.0);
+        let me = self.agents[agent];
+        let other = self.agents[1 - agent];
+        let own_item = if agent == 0 { RED_AGENT } else { BLUE_AGENT };
+        let other_item = if agent == 0 { BLUE_AGENT } else { RED_AGENT };
+        let angle = (other.dir + 4 - me.dir) % 4;
+        let offsets = &self.variant.window[me.dir as usize];
+        for (cell, &(dx, dy)) in offsets.iter().enumerate() {
+            let base = cell * CHANNELS;
+            match self.item(me.x + dx, me.y + dy) {
+                EMPTY => {}
+                item if item == own_item => out[base] = 1.0,
+                item if item == other_item => {
+                    if self.variant.observe_partner {
+                        out[base + 1] = 1.0;
+                        out[base + 6 + angle as usize] = 1.0;
+                    }
+                }
+                item => out[base + item as usize - 1] = 1.0,
+            }
+        }
+        let mine = self.inventory[agent];
+        let theirs = self.inventory[1 - agent];
+        let inv = &mut out[OBS_SIZE * OBS_SIZE * CHANNELS..];
+        inv[0] = mine[0] as f32;
+        inv[1] = mine[1] as f32;
+        inv[2] = if mine[0] + mine[1] > 0 { 1.0 } else { 0.0 };
+        inv[3] = if theirs[0] + theirs[1] > 0 { 1.0 } else { 0.0 };
+        // The partner's inventory is shown only while frozen after an interaction.
+        if self.freeze >= 0 {
+            inv[4] = theirs[0] as f32;
+            inv[5] = theirs[1] as f32;
+        }
+    }
+
+    fn write_legal(&self, _agent: usize, out: &mut [bool]) {
+        // Every action is always allowed; while frozen JaxMARL replaces them by `stay`.
+        out[..NUM_ACTIONS].fill(true);
+    }
+
+    fn render(&self) -> String {
+        let g = self.variant.size as i8;
+        let arrow = |dir: u8| ['>', 'v', '<', '^'][dir as usize];
+        let mut s = String::new();
+        s.push_str(&format!(
+            "{}  step {}/{}  freeze {}\n",
+            self.variant.spec.name, self.t, self.variant.spec.episode_len, self.freeze
+        ));
+        let border: String = std::iter::repeat_n("##", g as usize + 2).collect();
+        s.push_str(&border);
+        s.push('\n');
+        for x in 0..g {
+            s.push_str("##");
+            for y in 0..g {
+                let agent = self.agents.iter().position(|p| p.x == x && p.y == y);
+                let cell = match agent {
+                    Some(a) => format!("{a}{}", arrow(self.agents[a].dir)),
+                    None => match self.item(x, y) {
+                        RED_COIN => "r ".to_string(),
+                        BLUE_COIN => "b ".to_string(),
+                        MARKER => "**".to_string(),
+                        _ => ". ".to_string(),
+                    },
+                };
+                s.push_str(&cell);
+            }
+            s.push_str("##\n");
+        }
+        s.push_str(&border);
+        s.push('\n');
+        for (a, inv) in self.inventory.iter().enumerate() {
+            s.push_str(&format!("agent {a}: red coins {}, blue coins {}\n", inv[0], inv[1]));
+        }
+        s.push_str("(rows x, columns y; 0/1 agents facing > +y, v +x, < -y, ^ -x; r/b coins; ** zap)");
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::storm::{lookup, Pinned};
+    use rand::SeedableRng;
+
+    fn variant(name: &str) -> &'static Variant {
+        lookup(name).expect("registered")
+    }
+
+    fn at(x: i8, y: i8, dir: u8) -> Pos {
+        Pos { x, y, dir }
+    }
+
+    fn no_draws() -> Pinned {
+        Pinned::new(Vec::new(), Vec::new())
+    }
+
+    fn obs(game: &Storm, agent: usize) -> Vec<f32> {
+        let mut out = vec![f32::NAN; OBS_DIM];
+        game.write_obs(agent, &mut out);
+        out
+    }
+
+    /// The 10 channels of window cell [i][j].
+    fn cell(obs: &[f32], i: usize, j: usize) -> &[f32] {
+        let base = (i * OBS_SIZE + j) * CHANNELS;
+        &obs[base..base + CHANNELS]
+    }
+
+    fn one_hot(k: usize) -> [f32; CHANNELS] {
+        let mut v = [0.0; CHANNELS];
+        v[k] = 1.0;
+        v
+    }
+
+    fn step(game: &mut Storm, actions: [usize; 2], draws: &mut Pinned) -> StepOutcome {
+        game.advance(actions, draws).expect("no draw needed")
+    }
+
+    #[test]
+    fn left_turns_add_one_and_right_turns_subtract_one() {
+        let mut g = Storm::with_agents(variant(""), [at(2, 0, 0), at(2, 4, 2)]);
+        step(&mut g, [LEFT, RIGHT], &mut no_draws());
+        assert_eq!(g.agents(), [at(2, 0, 1), at(2, 4, 1)]);
+        step(&mut g, [RIGHT, RIGHT], &mut no_draws());
+        step(&mut g, [RIGHT, STAY], &mut no_draws());
+        assert_eq!(g.agents(), [at(2, 0, 3), at(2, 4, 0)]);
+    }
+
+    #[test]
+    fn forward_follows_the_facing_direction_and_walls_stop_it() {
+        let mut g = Storm::with_agents(variant(""), [at(0, 2, 3), at(4, 2, 1)]);
+        step(&mut g, [FORWARD, FORWARD], &mut no_draws());
+        assert_eq!(g.agents(), [at(0, 2, 3), at(4, 2, 1)]);
+        let mut g = Storm::with_agents(variant(""), [at(0, 2, 0), at(4, 2, 2)]);
+        step(&mut g, [FORWARD, FORWARD], &mut no_draws());
+        assert_eq!(g.agents(), [at(0, 3, 0), at(4, 1, 2)]);
+    }
+
+    #[test]
+    fn stepping_on_a_coin_picks_it_up_until_the_next_soft_reset() {
+        // Blue coins at (1,1) and (3,1), red coins at (1,3) and (3,3).
+        let mut g = Storm::with_agents(variant(""), [at(1, 0, 0), at(3, 4, 2)]);
+        step(&mut g, [FORWARD, FORWARD], &mut no_draws());
+        assert_eq!(g.inventory(), [[0, 1], [1, 0]]);
+        step(&mut g, [FORWARD, FORWARD], &mut no_draws());
+        assert_eq!(g.item(1, 1), EMPTY);
+        assert_eq!(g.item(3, 3), EMPTY);
+        assert_eq!(g.inventory(), [[0, 1], [1, 0]]);
+        let mut draws = Pinned::new(vec![[at(0, 0, 0), at(4, 4, 0)]], Vec::new());
+        g.soft_reset(&mut draws).expect("pinned");
+        assert_eq!((g.item(1, 1), g.item(3, 3)), (BLUE_COIN, RED_COIN));
+        assert_eq!(g.inventory(), [[0, 0], [0, 0]]);
+    }
+
+    #[test]
+    fn a_mover_into_a_standing_agent_reverts() {
+        let mut g = Storm::with_agents(variant(""), [at(2, 0, 0), at(2, 1, 0)]);
+        step(&mut g, [FORWARD, STAY], &mut no_draws());
+        assert_eq!(g.agents(), [at(2, 0, 0), at(2, 1, 0)]);
+        let mut g = Storm::with_agents(variant(""), [at(2, 0, 0), at(2, 1, 2)]);
+        step(&mut g, [LEFT, FORWARD], &mut no_draws());
+        assert_eq!(g.agents(), [at(2, 0, 1), at(2, 1, 2)]);
+    }
+
+    #[test]
+    fn when_both_move_onto_one_cell_the_flip_decides() {
+        for (flip, want) in [(true, [at(2, 1, 0), at(2, 2, 2)]), (false, [at(2, 0, 0), at(2, 1, 2)])]
+        {
+            let mut g = Storm::with_agents(variant(""), [at(2, 0, 0), at(2, 2, 2)]);
+            let mut draws = Pinned::new(Vec::new(), vec![flip]);
+            step(&mut g, [FORWARD, FORWARD], &mut draws);
+            assert_eq!(g.agents(), want);
+        }
+        let mut g = Storm::with_agents(variant(""), [at(2, 0, 0), at(2, 2, 2)]);
+        assert!(g.advance([FORWARD, FORWARD], &mut no_draws()).is_err(), "needs a flip");
+    }
+
+    #[test]
+    fn agents_may_swap_cells() {
+        let mut g = Storm::with_agents(variant(""), [at(2, 1, 0), at(2, 2, 2)]);
+        step(&mut g, [FORWARD, FORWARD], &mut no_draws());
+        assert_eq!(g.agents(), [at(2, 2, 0), at(2, 1, 2)]);
+        assert_eq!((g.item(2, 2), g.item(2, 1)), (RED_AGENT, BLUE_AGENT));
+    }
+
+    #[test]
+    fn zap_cells_are_ahead_two_ahead_and_both_sides_with_the_fallback() {
+        let g = Storm::with_agents(variant(""), [at(2, 1, 0), at(4, 4, 0)]);
+        // Facing +y: right is STEP[1] = +x, left is STEP[3] = −x.
+        assert_eq!(g.zap_cells(at(2, 1, 0)), [(2, 2), (2, 3), (3, 2), (1, 2)]);
+        // In a corner facing +y the left cell is off the grid and falls back to 1 ahead.
+        assert_eq!(g.zap_cells(at(0, 0, 0)), [(0, 1), (0, 2), (1, 1), (0, 1)]);
+        // Facing +x from (0,4): right is STEP[2] = −y, left (+y) is off the grid.
+        assert_eq!(g.zap_cells(at(0, 4, 1)), [(1, 4), (2, 4), (1, 3), (1, 4)]);
+        // Facing a wall every cell clips or falls back onto the agent's own cell.
+        assert_eq!(g.zap_cells(at(0, 4, 0)), [(0, 4); 4]);
+    }
+
+    #[test]
+    fn markers_go_on_empty_zap_cells_and_last_one_observation() {
+        let mut g = Storm::with_agents(variant(""), [at(2, 2, 3), at(4, 4, 0)]);
+        // Facing −x from (2,2): (1,2), (0,2), right (1,3) is a red coin, left (1,1) a blue one.
+        step(&mut g, [INTERACT, STAY], &mut no_draws());
+        assert_eq!((g.item(1, 2), g.item(0, 2)), (MARKER, MARKER));
+        assert_eq!((g.item(1, 3), g.item(1, 1)), (RED_COIN, BLUE_COIN));
+        let o = obs(&g, 0);
+        assert_eq!(cell(&o, 2, 1), one_hot(5));
+        assert_eq!(cell(&o, 2, 2), one_hot(5));
+        step(&mut g, [STAY, STAY], &mut no_draws());
+        assert_eq!((g.item(1, 2), g.item(0, 2)), (EMPTY, EMPTY));
+    }
+
+    #[test]
+    fn zapping_a_partner_needs_both_inventories_then_pays_the_colour_match() {
+        let mut g = Storm::with_agents(variant(""), [at(2, 1, 0), at(2, 3, 0)]);
+        g.inventory = [[1, 1], [0, 0]];
+        let out = step(&mut g, [INTERACT, STAY], &mut no_draws());
+        assert_eq!((out.reward, g.freeze()), ([0.0, 0.0], -1));
+        g.inventory = [[1, 1], [2, 0]];
+        let out = step(&mut g, [INTERACT, STAY], &mut no_draws());
+        // p = (1/2, 1/2), q = (1, 0): the colours match with probability 1/2.
+        assert_eq!(out.reward, [0.5, 0.5]);
+        assert_eq!(g.freeze(), 5);
+        // The partner zapping works too, from its own zap cells (agent 0 2 ahead of it).
+        let mut g = Storm::with_agents(variant(""), [at(2, 1, 0), at(2, 3, 2)]);
+        g.inventory = [[0, 3], [0, 1]];
+        let out = step(&mut g, [STAY, INTERACT], &mut no_draws());
+        assert_eq!(out.reward, [1.0, 1.0]);
+    }
+
+    #[test]
+    fn an_interaction_freezes_both_for_five_steps_then_soft_resets() {
+        let mut g = Storm::with_agents(variant(""), [at(2, 1, 0), at(2, 2, 0)]);
+        g.inventory = [[1, 0], [1, 0]];
+        g.grid[g.index(1, 3)] = EMPTY;
+        step(&mut g, [INTERACT, STAY], &mut no_draws());
+        let before = g.agents();
+        let respawn = [at(0, 0, 2), at(4, 4, 1)];
+        let mut draws = Pinned::new(vec![respawn], Vec::new());
+        for k in 1..=5 {
+            // While frozen the partner's inventory is visible and actions do nothing.
+            assert_eq!(obs(&g, 0)[OBS_DIM - 2..], [1.0, 0.0]);
+            let out = step(&mut g, [FORWARD, INTERACT], &mut draws);
+            assert_eq!(out.reward, [0.0, 0.0]);
+            if k < 5 {
+                assert_eq!((g.agents(), g.freeze()), (before, 5 - k as i8));
+            }
+        }
+        assert_eq!((g.agents(), g.freeze(), g.inventory()), (respawn, -1, [[0, 0], [0, 0]]));
+        assert_eq!(g.item(1, 3), RED_COIN, "coins are back");
+        assert_eq!(obs(&g, 0)[OBS_DIM - 6..], [0.0; 6]);
+    }
+
+    #[test]
+    fn the_episode_ends_after_its_length_with_a_zero_last_reward() {
+        let mut g = Storm::with_agents(variant(""), [at(2, 1, 0), at(2, 2, 0)]);
+        for _ in 0..19 {
+            assert!(!step(&mut g, [STAY, STAY], &mut no_draws()).done);
+        }
+        g.inventory = [[1, 0], [1, 0]];
+        let out = step(&mut g, [INTERACT, STAY], &mut no_draws());
+        assert!(out.done);
+        assert_eq!((out.reward, g.freeze()), ([0.0, 0.0], 5), "interacted, but reward forced to 0");
+    }
+
+    #[test]
+    fn the_window_is_egocentric_with_self_and_other_swapped_for_agent_1() {
+        // Agent 0 at (2,0) facing +y; agent 1 at (2,2) facing −y, so 2 ahead of agent 0.
+        let g = Storm::with_agents(variant(""), [at(2, 0, 0), at(2, 2, 2)]);
+        let o0 = obs(&g, 0);
+        assert_eq!(cell(&o0, 2, 0), one_hot(0));
+        let mut partner = one_hot(1);
+        partner[6 + 2] = 1.0; // relative orientation (2 − 0) mod 4
+        assert_eq!(cell(&o0, 2, 2), partner);
+        assert_eq!(cell(&o0, 1, 1), one_hot(3), "blue coin at (1,1)");
+        assert_eq!(cell(&o0, 3, 3), one_hot(2), "red coin at (3,3)");
+        assert_eq!(cell(&o0, 2, 1), [0.0; CHANNELS]);
+        let o1 = obs(&g, 1);
+        assert_eq!(cell(&o1, 2, 0), one_hot(0), "agent 1 sees itself in the self channel");
+        assert_eq!(cell(&o1, 2, 2), partner);
+        // Facing −y from (2,2), window cell [i][j] is (4 − i, 2 − j).
+        assert_eq!(cell(&o1, 1, 1), one_hot(3), "blue coin at (3,1)");
+        assert_eq!(cell(&o1, 3, 1), one_hot(3), "blue coin at (1,1)");
+        // Walls outside the grid: facing −x from (0,0), cell [i][j] is (−j, i − 2).
+        let g = Storm::with_agents(variant(""), [at(0, 0, 3), at(4, 4, 1)]);
+        let o = obs(&g, 0);
+        assert_eq!(cell(&o, 2, 1), one_hot(4));
+        assert_eq!(cell(&o, 0, 0), one_hot(4), "(0, −2) is off the grid");
+        assert_eq!(cell(&o, 4, 0), [0.0; CHANNELS], "(0, 2) is empty");
+        assert_eq!(o[OBS_DIM - 6..], [0.0; 6]);
+    }
+
+    #[test]
+    fn the_inventory_features_are_own_coins_and_who_holds_any() {
+        let mut g = Storm::with_agents(variant(""), [at(2, 0, 0), at(2, 4, 2)]);
+        g.inventory = [[2, 1], [0, 0]];
+        assert_eq!(obs(&g, 0)[OBS_DIM - 6..], [2.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(obs(&g, 1)[OBS_DIM - 6..], [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn unobserved_storm_hides_the_partner() {
+        let g = Storm::with_agents(variant("unobserved"), [at(2, 0, 0), at(2, 2, 2)]);
+        for agent in 0..2 {
+            let o = obs(&g, agent);
+            assert_eq!(cell(&o, 2, 2), [0.0; CHANNELS]);
+            for c in 0..OBS_SIZE * OBS_SIZE {
+                assert_eq!(o[c * CHANNELS + 1], 0.0);
+                assert!(o[c * CHANNELS + 6..c * CHANNELS + 10].iter().all(|&v| v == 0.0));
+            }
+            assert_eq!(cell(&o, 2, 0), one_hot(0));
+        }
+    }
+
+    #[test]
+    fn sabotage_storm_costs_both_a_tenth_while_either_is_on_the_corner() {
+        let mut g = Storm::with_agents(variant("sabotage"), [at(0, 1, 2), at(4, 4, 0)]);
+        assert_eq!(step(&mut g, [STAY, STAY], &mut no_draws()).reward, [0.0, 0.0]);
+        assert_eq!(step(&mut g, [FORWARD, STAY], &mut no_draws()).reward, [-0.1, -0.1]);
+        assert_eq!(step(&mut g, [STAY, STAY], &mut no_draws()).reward, [-0.1, -0.1]);
+        let mut plain = Storm::with_agents(variant(""), [at(0, 1, 2), at(4, 4, 0)]);
+        assert_eq!(step(&mut plain, [FORWARD, STAY], &mut no_draws()).reward, [0.0, 0.0]);
+    }
+
+    #[test]
+    fn resets_draw_table_pairs_and_directions_0_to_2() {
+        let v = variant("");
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut game = Storm::new(v);
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..2000 {
+            game.reset(&mut rng);
+            let [a, b] = game.agents();
+            assert!(a.dir < 3 && b.dir < 3);
+            let pair = [(a.x, a.y), (b.x, b.y)];
+            assert!(v.spawns.contains(&pair), "{pair:?}");
+            seen.insert(pair);
+            assert_eq!((game.freeze(), game.steps(), game.inventory()), (-1, 0, [[0; 2]; 2]));
+        }
+        // 18 entries, two of them repeated.
+        assert_eq!(seen.len(), 16);
+    }
+
+    #[test]
+    fn at_a_full_reset_coins_cover_agents_on_coin_cells() {
+        // JaxMARL's 8×8 table puts agent 0 on the blue coin at (2,1) for one entry.
+        let v = variant("8x8");
+        let mut g = Storm::with_agents(v, [at(2, 1, 0), at(5, 6, 0)]);
+        assert_eq!((g.item(2, 1), g.item(5, 6)), (BLUE_COIN, RED_COIN));
+        step(&mut g, [STAY, FORWARD], &mut no_draws());
+        assert_eq!(g.inventory(), [[0, 1], [0, 0]], "staying picks the hidden coin up");
+        assert_eq!(g.item(5, 6), EMPTY, "leaving drops the other one");
+    }
+}
