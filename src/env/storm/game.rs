@@ -17,7 +17,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::Variant;
-use crate::env::{Game, EnvSpec, StepOutcome, NUM_AGENTS};
+use crate::env::{EnvSpec, Game, StepOutcome, NUM_AGENTS};
 
 /// Action indices (JaxMARL `Actions`).
 pub const LEFT: usize = 0;
@@ -89,7 +89,10 @@ impl Draws for ChaCha8Rng {
         // JaxMARL draws directions with randint(0, 3): direction 3 never starts an episode.
         let d0 = self.random_range(0..3u8);
         let d1 = self.random_range(0..3u8);
-        Ok([Pos { x: pair[0].0, y: pair[0].1, dir: d0 }, Pos { x: pair[1].0, y: pair[1].1, dir: d1 }])
+        Ok([
+            Pos { x: pair[0].0, y: pair[0].1, dir: d0 },
+            Pos { x: pair[1].0, y: pair[1].1, dir: d1 },
+        ])
     }
 
     fn flip(&mut self) -> Result<bool, Infallible> {
@@ -99,7 +102,7 @@ impl Draws for ChaCha8Rng {
 
 /// The reward of an interaction, p_red · M_k · p_blueᵀ for each agent k, where p are the
 /// inventory proportions (`inventory[agent][colour]`, both non-empty); in f32 with the operation
-/// order of JaxMARL's `inv1 @ payoff[k] @ inv2.T` under XLA.
+/// order of JaxMARL's `inv1 @ payoff[k] @ inv2.T` under XLA (verified for the identity).
 pub fn interaction_reward(
     payoff: &[[[f32; 2]; 2]; NUM_AGENTS],
     inventory: [[u8; 2]; NUM_AGENTS],
@@ -112,10 +115,13 @@ pub fn interaction_reward(
     };
     let p = share(inventory[0]);
     let q = share(inventory[1]);
+    // Inside JaxMARL's jitted step XLA contracts each 2-term dot product into one fused
+    // multiply-add, `fma(x1, y1, x0 * y0)` (checked bitwise on every inventory pair).
+    let dot = |x: [f32; 2], y: [f32; 2]| x[1].mul_add(y[1], x[0] * y[0]);
     std::array::from_fn(|k| {
         let m = &payoff[k];
-        let v = [p[0] * m[0][0] + p[1] * m[1][0], p[0] * m[0][1] + p[1] * m[1][1]];
-        v[0] * q[0] + v[1] * q[1]
+        let v = [dot(p, [m[0][0], m[1][0]]), dot(p, [m[0][1], m[1][1]])];
+        dot(v, q)
     })
 }
 
@@ -141,7 +147,10 @@ impl Storm {
         let pair = variant.spawns[0];
         Storm::with_agents(
             variant,
-            [Pos { x: pair[0].0, y: pair[0].1, dir: 0 }, Pos { x: pair[1].0, y: pair[1].1, dir: 0 }],
+            [
+                Pos { x: pair[0].0, y: pair[0].1, dir: 0 },
+                Pos { x: pair[1].0, y: pair[1].1, dir: 0 },
+            ],
         )
     }
 
@@ -449,7 +458,9 @@ impl Game for Storm {
         for (a, inv) in self.inventory.iter().enumerate() {
             s.push_str(&format!("agent {a}: red coins {}, blue coins {}\n", inv[0], inv[1]));
         }
-        s.push_str("(rows x, columns y; 0/1 agents facing > +y, v +x, < -y, ^ -x; r/b coins; ** zap)");
+        s.push_str(
+            "(rows x, columns y; 0/1 agents facing > +y, v +x, < -y, ^ -x; r/b coins; ** zap)",
+        );
         s
     }
 }
@@ -542,7 +553,8 @@ mod tests {
 
     #[test]
     fn when_both_move_onto_one_cell_the_flip_decides() {
-        for (flip, want) in [(true, [at(2, 1, 0), at(2, 2, 2)]), (false, [at(2, 0, 0), at(2, 1, 2)])]
+        for (flip, want) in
+            [(true, [at(2, 1, 0), at(2, 2, 2)]), (false, [at(2, 0, 0), at(2, 1, 2)])]
         {
             let mut g = Storm::with_agents(variant(""), [at(2, 0, 0), at(2, 2, 2)]);
             let mut draws = Pinned::new(Vec::new(), vec![flip]);

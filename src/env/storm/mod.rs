@@ -223,7 +223,11 @@ impl Draws for Pinned {
 }
 
 /// A pinned pair `[[x, y, dir], [x, y, dir]]`, checked against the grid.
-fn pinned_pair(v: &Variant, field: &str, raw: [[i64; 3]; NUM_AGENTS]) -> Result<[Pos; 2], EnvError> {
+fn pinned_pair(
+    v: &Variant,
+    field: &str,
+    raw: [[i64; 3]; NUM_AGENTS],
+) -> Result<[Pos; 2], EnvError> {
     let g = v.size as i64;
     let mut pair = [Pos { x: 0, y: 0, dir: 0 }; NUM_AGENTS];
     for (agent, [x, y, dir]) in raw.into_iter().enumerate() {
