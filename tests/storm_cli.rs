@@ -150,6 +150,7 @@ fn vectorized_storm_is_reproducible_and_auto_resets() {
     };
     let (a, dones) = run(5);
     assert_eq!(dones, 2 * 64, "every env ends at steps 20 and 40");
-    assert_eq!(a, run(5).0);
+    let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+    assert_eq!(a, one_thread.install(|| run(5).0), "independent of the thread count");
     assert_ne!(a, run(6).0);
 }

@@ -81,10 +81,10 @@ fn check_variant(file: &str, expected_env: &str, min_episodes: usize) {
                 assert!(rec.reward.is_none() && rec.done.is_none(), "{at}");
             } else {
                 let reward = rec.reward.unwrap_or_else(|| panic!("{at}: no reward"));
-                for agent in 0..2 {
+                for (agent, got) in reward.iter().enumerate() {
                     let want = ep.reward[t - 1][agent] as f32;
                     assert_eq!(
-                        reward[agent].to_bits(),
+                        got.to_bits(),
                         want.to_bits(),
                         "{at} agent {agent}: reward"
                     );

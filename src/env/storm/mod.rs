@@ -344,11 +344,10 @@ mod tests {
     #[test]
     fn window_puts_the_agent_at_row_2_column_0_looking_along_the_columns() {
         let w = window_offsets();
-        for dir in 0..4 {
-            assert_eq!(w[dir][2 * game::OBS_SIZE], (0, 0));
+        for (offsets, (fx, fy)) in w.iter().zip(game::STEP) {
+            assert_eq!(offsets[2 * game::OBS_SIZE], (0, 0));
             // [2][4] is 4 cells straight ahead.
-            let (fx, fy) = game::STEP[dir];
-            assert_eq!(w[dir][2 * game::OBS_SIZE + 4], (4 * fx, 4 * fy));
+            assert_eq!(offsets[2 * game::OBS_SIZE + 4], (4 * fx, 4 * fy));
         }
         // Facing +y (dir 0) the window is the unrotated slice: row i is x − 2 + i.
         assert_eq!(w[0][0], (-2, 0));
