@@ -83,11 +83,7 @@ fn check_variant(file: &str, expected_env: &str, min_episodes: usize) {
                 let reward = rec.reward.unwrap_or_else(|| panic!("{at}: no reward"));
                 for (agent, got) in reward.iter().enumerate() {
                     let want = ep.reward[t - 1][agent] as f32;
-                    assert_eq!(
-                        got.to_bits(),
-                        want.to_bits(),
-                        "{at} agent {agent}: reward"
-                    );
+                    assert_eq!(got.to_bits(), want.to_bits(), "{at} agent {agent}: reward");
                 }
                 assert_eq!(rec.done, Some(ep.done[t - 1]), "{at}: done");
                 assert!(rec.shaped_reward.is_none(), "{at}: STORM has no shaped reward");

@@ -384,31 +384,29 @@ impl Game for Storm {
     }
 
     fn write_obs(&self, agent: usize, out: &mut [f32]) {
-        let out = &mut out[..OBS_DIM];
-        out.fill(0.0);
+        let (window, inv) = out[..OBS_DIM].split_at_mut(OBS_SIZE * OBS_SIZE * CHANNELS);
         let me = self.agents[agent];
         let other = self.agents[1 - agent];
-        let own_item = if agent == 0 { RED_AGENT } else { BLUE_AGENT };
-        let other_item = if agent == 0 { BLUE_AGENT } else { RED_AGENT };
-        let angle = (other.dir + 4 - me.dir) % 4;
+        let (own_item, other_item) =
+            if agent == 0 { (RED_AGENT, BLUE_AGENT) } else { (BLUE_AGENT, RED_AGENT) };
+        // The channels of each item as this agent sees it (self first, whatever its colour),
+        // copied per cell: branch-free, since the items under a window are unpredictable.
+        let mut look = [[0.0f32; CHANNELS]; 8];
+        look[own_item as usize][0] = 1.0;
+        if self.variant.observe_partner {
+            look[other_item as usize][1] = 1.0;
+            look[other_item as usize][6 + ((other.dir + 4 - me.dir) % 4) as usize] = 1.0;
+        }
+        for item in [RED_COIN, BLUE_COIN, WALL, MARKER] {
+            look[item as usize][item as usize - 1] = 1.0;
+        }
         let offsets = &self.variant.window[me.dir as usize];
-        for (cell, &(dx, dy)) in offsets.iter().enumerate() {
-            let base = cell * CHANNELS;
-            match self.item(me.x + dx, me.y + dy) {
-                EMPTY => {}
-                item if item == own_item => out[base] = 1.0,
-                item if item == other_item => {
-                    if self.variant.observe_partner {
-                        out[base + 1] = 1.0;
-                        out[base + 6 + angle as usize] = 1.0;
-                    }
-                }
-                item => out[base + item as usize - 1] = 1.0,
-            }
+        for (cell, &(dx, dy)) in window.chunks_exact_mut(CHANNELS).zip(offsets) {
+            cell.copy_from_slice(&look[self.item(me.x + dx, me.y + dy) as usize & 7]);
         }
         let mine = self.inventory[agent];
         let theirs = self.inventory[1 - agent];
-        let inv = &mut out[OBS_SIZE * OBS_SIZE * CHANNELS..];
+        inv.fill(0.0);
         inv[0] = mine[0] as f32;
         inv[1] = mine[1] as f32;
         inv[2] = if mine[0] + mine[1] > 0 { 1.0 } else { 0.0 };
