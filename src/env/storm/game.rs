@@ -19,7 +19,8 @@ use rand_chacha::ChaCha8Rng;
 use super::Variant;
 use crate::env::{EnvSpec, Game, StepOutcome, NUM_AGENTS};
 
-/// Action indices (JaxMARL `Actions`).
+// Actions, with JaxMARL's indices (`Actions`).
+/// Turn left: direction + 1 (mod 4).
 pub const LEFT: usize = 0;
 /// Turn right: direction − 1 (mod 4).
 pub const RIGHT: usize = 1;
@@ -32,7 +33,7 @@ pub const STAY: usize = 4;
 /// Number of actions.
 pub const NUM_ACTIONS: usize = 5;
 
-/// Grid items (JaxMARL `Items`); walls only exist outside the grid.
+// Grid items, with JaxMARL's codes (`Items`); walls only exist outside the grid.
 pub(crate) const EMPTY: u8 = 0;
 pub(crate) const RED_AGENT: u8 = 1;
 pub(crate) const BLUE_AGENT: u8 = 2;
