@@ -25,7 +25,8 @@ fn list_names_every_layout_with_its_sizes() {
         ("overcooked:counter_circuit", 1040),
     ] {
         let line = text.lines().find(|l| l.split_whitespace().next() == Some(name));
-        let fields: Vec<&str> = line.unwrap_or_else(|| panic!("{name} missing")).split_whitespace().collect();
+        let fields: Vec<&str> =
+            line.unwrap_or_else(|| panic!("{name} missing")).split_whitespace().collect();
         assert_eq!(fields[1..], [obs.to_string().as_str(), "6", "400"], "{name}");
     }
 }
@@ -33,7 +34,7 @@ fn list_names_every_layout_with_its_sizes() {
 #[test]
 fn show_draws_the_kitchen() {
     let text = stdout(&rpgc(&["env", "show", "overcooked", "--seed", "3"]));
-    assert!(text.starts_with("WWPWW\nO0 1O\nW   W\nWBWXW\nstep 0/400; agent 0 faces "), "{text}");
+    assert!(text.starts_with("WWPWW\nO0 1O\nW   W\nWBWXW\nstep 0/400\nagent 0: faces "), "{text}");
     assert!(text.contains("pot (2,0): 0 onion(s)"), "{text}");
 }
 
@@ -41,7 +42,8 @@ fn show_draws_the_kitchen() {
 /// against the full observations JaxMARL recorded.
 #[test]
 fn replay_prints_jaxmarls_episode_as_json_lines() {
-    let fixture_path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/overcooked/cramped_room.json");
+    let fixture_path =
+        concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/overcooked/cramped_room.json");
     let fixture: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(fixture_path).unwrap()).unwrap();
     let episode = &fixture["episodes"][0];
@@ -52,7 +54,8 @@ fn replay_prints_jaxmarls_episode_as_json_lines() {
     std::fs::write(&file, script.to_string()).unwrap();
     let out = rpgc(&["env", "replay", file.to_str().unwrap(), "--render"]);
     let text = stdout(&out);
-    let records: Vec<ReplayRecord> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let records: Vec<ReplayRecord> =
+        text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(records.len(), 61);
     for (t, record) in records.iter().enumerate() {
         for agent in 0..2 {
@@ -63,7 +66,9 @@ fn replay_prints_jaxmarls_episode_as_json_lines() {
             assert_eq!(record.obs[agent], expected, "t {t} agent {agent}");
         }
         if t > 0 {
-            let want = |field: &str| -> [f32; 2] { serde_json::from_value(episode[field][t - 1].clone()).unwrap() };
+            let want = |field: &str| -> [f32; 2] {
+                serde_json::from_value(episode[field][t - 1].clone()).unwrap()
+            };
             assert_eq!(record.reward, Some(want("reward")), "t {t}");
             assert_eq!(record.shaped_reward, Some(want("shaped_reward")), "t {t}");
             assert_eq!(record.done, Some(false));
@@ -78,12 +83,20 @@ fn replay_prints_jaxmarls_episode_as_json_lines() {
 fn a_bad_replay_file_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("bad.json");
-    std::fs::write(&file, r#"{"env": "overcooked:coord_ring", "reset": {"dirs": [0, 9]}, "actions": []}"#).unwrap();
+    std::fs::write(
+        &file,
+        r#"{"env": "overcooked:coord_ring", "reset": {"dirs": [0, 9]}, "actions": []}"#,
+    )
+    .unwrap();
     let out = rpgc(&["env", "replay", file.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("reset.dirs[1]"), "{err}");
-    std::fs::write(&file, r#"{"env": "overcooked", "reset": {"dirs": [0, 1]}, "actions": [[0, 7]]}"#).unwrap();
+    std::fs::write(
+        &file,
+        r#"{"env": "overcooked", "reset": {"dirs": [0, 1]}, "actions": [[0, 7]]}"#,
+    )
+    .unwrap();
     let out = rpgc(&["env", "replay", file.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("out of range"), "{err}");
@@ -91,7 +104,16 @@ fn a_bad_replay_file_is_a_clear_error() {
 
 #[test]
 fn bench_reports_steps_per_second() {
-    let text = stdout(&rpgc(&["bench", "env", "--env", "overcooked:counter_circuit", "--envs", "64", "--steps", "8"]));
+    let text = stdout(&rpgc(&[
+        "bench",
+        "env",
+        "--env",
+        "overcooked:counter_circuit",
+        "--envs",
+        "64",
+        "--steps",
+        "8",
+    ]));
     let last = text.lines().last().unwrap();
     let rate: f64 = last.strip_prefix("steps/s: ").unwrap().parse().unwrap();
     assert!(rate > 0.0);

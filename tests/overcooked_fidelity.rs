@@ -19,6 +19,9 @@ struct Fixture {
     episodes: Vec<Episode>,
 }
 
+/// One agent's observation as `(index, value)` pairs of its nonzero entries.
+type SparseObs = Vec<(usize, f32)>;
+
 #[derive(Deserialize)]
 struct Episode {
     reset: serde_json::Value,
@@ -29,7 +32,7 @@ struct Episode {
     legal: Vec<[u32; 2]>,
     obs_digest: Vec<String>,
     #[serde(default)]
-    obs: Option<Vec<[Vec<(usize, f32)>; 2]>>,
+    obs: Option<Vec<[SparseObs; 2]>>,
 }
 
 /// FNV-1a 64 over the little-endian f32 bytes of agent 0's observation then agent 1's,
@@ -72,8 +75,8 @@ fn check_layout(layout: &str) {
             reset: episode.reset.clone(),
             actions: episode.actions.clone(),
         };
-        let records: Vec<ReplayRecord> = env::replay(&script, false)
-            .unwrap_or_else(|err| panic!("{layout} episode {e}: {err}"));
+        let records: Vec<ReplayRecord> =
+            env::replay(&script, false).unwrap_or_else(|err| panic!("{layout} episode {e}: {err}"));
         let steps = episode.actions.len();
         assert_eq!(steps, 400, "{layout} episode {e}: JaxMARL episodes last 400 steps");
         assert_eq!(records.len(), steps + 1, "{layout} episode {e}: one record per state");
@@ -102,20 +105,29 @@ fn check_layout(layout: &str) {
             full_episodes += 1;
             assert_eq!(full.len(), records.len());
             for (t, (sparse, record)) in full.iter().zip(&records).enumerate() {
-                for agent in 0..2 {
+                for (agent, pairs) in sparse.iter().enumerate() {
                     let mut expected = vec![0.0f32; obs_dim];
-                    for &(index, value) in &sparse[agent] {
+                    for &(index, value) in pairs {
                         expected[index] = value;
                     }
-                    let same = expected.iter().zip(&record.obs[agent]).all(|(a, b)| a.to_bits() == b.to_bits());
-                    assert!(same, "{layout} episode {e} t {t} agent {agent}: full observation differs");
+                    let same = expected
+                        .iter()
+                        .zip(&record.obs[agent])
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(
+                        same,
+                        "{layout} episode {e} t {t} agent {agent}: full observation differs"
+                    );
                 }
             }
         }
     }
     assert!(full_episodes >= 1, "{layout}: no episode with full observations");
     // The fixtures must exercise the scoring rules, not only walking about.
-    assert!(deliveries > 0 && shaped_events > 0, "{layout}: {deliveries} deliveries, {shaped_events} shaped");
+    assert!(
+        deliveries > 0 && shaped_events > 0,
+        "{layout}: {deliveries} deliveries, {shaped_events} shaped"
+    );
 }
 
 #[test]

@@ -294,6 +294,9 @@ impl Game for Overcooked {
         out.fill(true);
     }
 
+    /// JaxMARL's grid symbols (`W` counter, `P` pot, `O` onion pile, `B` plate pile, `X`
+    /// delivery spot), `0`/`1` for the agents, `o`/`b`/`d` for an onion, plate or soup on a
+    /// counter; then a line per agent and per pot.
     fn render(&self) -> String {
         let layout = self.layout;
         let mut picture = String::new();
@@ -313,16 +316,16 @@ impl Game for Overcooked {
         for seat in 0..NUM_AGENTS {
             let facing = ["up", "down", "right", "left"][usize::from(self.dir[seat])];
             let _ =
-                write!(picture, "; agent {seat} faces {facing}, holds {}", self.hand[seat].name());
+                write!(picture, "\nagent {seat}: faces {facing}, holds {}", self.hand[seat].name());
         }
         for (&cell, &status) in layout.pots.iter().zip(&self.pot_status) {
             let (x, y) = (cell % layout.width, cell / layout.width);
             let what = match status {
                 POT_READY => "soup ready".to_string(),
-                s if s < POT_FULL => format!("cooking, {s} left"),
+                s if s < POT_FULL => format!("cooking, {s} steps left"),
                 s => format!("{} onion(s)", POT_EMPTY - s),
             };
-            let _ = write!(picture, "; pot ({x},{y}): {what}");
+            let _ = write!(picture, "\npot ({x},{y}): {what}");
         }
         picture
     }
