@@ -33,26 +33,25 @@ pub const SOUP_PICKUP_REWARD: f32 = 5.0;
 /// With this many steps or fewer left, the urgency channel is all ones.
 const URGENCY_CUTOFF: usize = 40;
 
-/// The full state of one kitchen.
+/// The full state of one kitchen. Fields are private so that every state is one the rules
+/// can reach (agents on floor, pot statuses within 0..=23).
 #[derive(Clone, Debug)]
 pub struct Overcooked {
     layout: &'static Layout,
     /// Cell of each agent.
-    pub pos: [u8; NUM_AGENTS],
+    pos: [u8; NUM_AGENTS],
     /// Facing of each agent: 0 up, 1 down, 2 right, 3 left.
-    pub dir: [u8; NUM_AGENTS],
+    dir: [u8; NUM_AGENTS],
     /// What each agent holds.
-    pub hand: [Item; NUM_AGENTS],
+    hand: [Item; NUM_AGENTS],
     /// Status of each pot (see [`POT_EMPTY`]), in the layout's pot order.
-    pub pot_status: [u8; super::layout::MAX_POTS],
-    /// Counters holding an onion, a plate, a soup.
-    pub onions: u64,
-    /// See `onions`.
-    pub plates: u64,
-    /// See `onions`.
-    pub dishes: u64,
+    pot_status: [u8; super::layout::MAX_POTS],
+    /// Counters holding an onion, a plate, a soup (bit `cell`).
+    onions: u64,
+    plates: u64,
+    dishes: u64,
     /// Steps taken this episode.
-    pub step: usize,
+    step: usize,
 }
 
 impl Overcooked {
@@ -74,6 +73,32 @@ impl Overcooked {
     /// The static layout.
     pub fn layout(&self) -> &'static Layout {
         self.layout
+    }
+
+    /// Cell (`y * width + x`) of each agent.
+    pub fn positions(&self) -> [usize; NUM_AGENTS] {
+        self.pos.map(usize::from)
+    }
+
+    /// Facing of each agent: 0 up, 1 down, 2 right, 3 left.
+    pub fn facings(&self) -> [usize; NUM_AGENTS] {
+        self.dir.map(usize::from)
+    }
+
+    /// What each agent holds.
+    pub fn hands(&self) -> [Item; NUM_AGENTS] {
+        self.hand
+    }
+
+    /// Status of each pot, in the layout's pot order: [`POT_EMPTY`] minus the onions in it,
+    /// then the cooking time left, [`POT_READY`] when the soup is done.
+    pub fn pot_statuses(&self) -> &[u8] {
+        &self.pot_status[..self.layout.pots.len()]
+    }
+
+    /// Steps taken this episode.
+    pub fn steps_taken(&self) -> usize {
+        self.step
     }
 
     /// The loose item on counter `cell`.
