@@ -24,12 +24,13 @@ type SparseObs = Vec<(usize, f32)>;
 
 #[derive(Deserialize)]
 struct Episode {
+    policy: String,
     reset: serde_json::Value,
     actions: Vec<[i64; 2]>,
     reward: Vec<[f32; 2]>,
     shaped_reward: Vec<[f32; 2]>,
     done: Vec<u8>,
-    legal: Vec<[u32; 2]>,
+    legal: Vec<u32>,
     obs_digest: Vec<String>,
     #[serde(default)]
     obs: Option<Vec<[SparseObs; 2]>>,
@@ -65,7 +66,9 @@ fn check_layout(layout: &str) {
     let fixture = load(layout);
     assert_eq!(fixture.env, format!("overcooked:{layout}"));
     assert_eq!(fixture.jaxmarl, "0.2.0");
-    assert!(fixture.episodes.len() >= 50, "{layout}: only {} episodes", fixture.episodes.len());
+    let uniform = fixture.episodes.iter().filter(|e| e.policy == "uniform").count();
+    assert!(uniform >= 50, "{layout}: only {uniform} uniformly random episodes");
+    assert!(fixture.episodes.len() > uniform, "{layout}: no cook episodes");
     let obs_dim = env::list().into_iter().find(|s| s.name == fixture.env).unwrap().obs_dim;
     let mut full_episodes = 0;
     let (mut deliveries, mut shaped_events) = (0, 0);
@@ -85,7 +88,8 @@ fn check_layout(layout: &str) {
             assert_eq!(record.t, t);
             assert_eq!(record.obs[0].len(), obs_dim, "{at}");
             assert_eq!(digest(&record.obs), episode.obs_digest[t], "{at}: observation differs");
-            assert_eq!([mask(&record.legal[0]), mask(&record.legal[1])], episode.legal[t], "{at}");
+            let legal = mask(&record.legal[0]) | mask(&record.legal[1]) << 6;
+            assert_eq!(legal, episode.legal[t], "{at}: legal masks");
             if t == 0 {
                 assert!(record.reward.is_none() && record.done.is_none(), "{at}");
                 continue;
