@@ -540,6 +540,48 @@ mod tests {
     }
 
     #[test]
+    fn agent_0_interacts_first_on_a_shared_counter() {
+        // counter_circuit: the counter (2,2) has floor above, (2,1), and below, (2,3).
+        let facing_the_middle = |hands: [Item; 2]| {
+            let mut g = kitchen("counter_circuit", [1, 0]);
+            g.pos = [10, 26];
+            g.hand = hands;
+            play(&mut g, &[[ACT, ACT]]);
+            (g.hand, g.counter_item(18))
+        };
+        // Agent 0 drops, then agent 1 finds the onion and takes it.
+        assert_eq!(
+            facing_the_middle([Item::Onion, Item::Nothing]),
+            ([Item::Nothing, Item::Onion], Item::Nothing)
+        );
+        // Agent 0 finds the counter bare, then agent 1 drops.
+        assert_eq!(
+            facing_the_middle([Item::Nothing, Item::Dish]),
+            ([Item::Nothing, Item::Nothing], Item::Dish)
+        );
+    }
+
+    #[test]
+    fn a_soup_on_a_counter_shows_as_a_ready_three_onion_soup() {
+        let mut g = kitchen("counter_circuit", [1, 0]);
+        g.pos = [10, 26];
+        g.hand = [Item::Dish, Item::Nothing];
+        play(&mut g, &[[ACT, STAY]]);
+        let at = |ch: usize| channel(&g, 1, 2, 2, ch);
+        assert_eq!((at(CH_SOUP_READY), at(CH_ONIONS_IN_SOUP), at(CH_COUNTER)), (1.0, 3.0, 0.0));
+        assert_eq!((at(CH_PLATE), at(CH_ONION), at(CH_COOK_TIME)), (0.0, 0.0, 0.0));
+    }
+
+    #[test]
+    fn pots_and_goals_block_like_counters() {
+        // cramped_room: agent 0 at (2,1) under the pot; agent 1 at (3,2) above the goal.
+        let mut g = kitchen("cramped_room", [1, 0]);
+        g.pos = [7, 13];
+        play(&mut g, &[[UP, DOWN]]);
+        assert_eq!((g.pos, g.dir), ([7, 13], [0, 1]));
+    }
+
+    #[test]
     fn counters_take_and_give_one_item() {
         let mut g = kitchen("cramped_room", [3, 0]);
         play(&mut g, &[[ACT, STAY], [DOWN, STAY], [LEFT, STAY], [ACT, STAY]]);

@@ -212,6 +212,16 @@ mod tests {
     }
 
     #[test]
+    fn a_seed_fixes_the_facings_of_every_env() {
+        let first_obs = |seed: u64| {
+            let mut env = make("coord_ring", 64, seed, &EnvOptions::new()).unwrap();
+            env.reset().obs.clone()
+        };
+        assert_eq!(first_obs(5), first_obs(5));
+        assert_ne!(first_obs(5), first_obs(6));
+    }
+
+    #[test]
     fn vectorized_runs_reset_between_episodes() {
         let mut env = make("counter_circuit", 4, 7, &EnvOptions::new()).unwrap();
         env.reset();
