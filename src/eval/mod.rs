@@ -1,1 +1,2 @@
 //! The `eval` stage (not built yet: its issue owns this folder).
+pub mod plot;
