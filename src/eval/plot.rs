@@ -228,7 +228,8 @@ pub fn heatmap(
         return Err(PlotError::EmptyGrid { path: path.to_path_buf(), rows, cols });
     }
     ensure_font(path)?;
-    let layout = HeatmapLayout::new(row_labels, col_labels, rows, cols);
+    let layout = HeatmapLayout::new(title, row_labels, col_labels, rows, cols)
+        .map_err(|message| PlotError::Draw { path: path.to_path_buf(), message })?;
     let grid = Heatmap { title, row_labels, col_labels, values, scale: ColourScale::of(values) };
     render(path, format, layout.size, |root| grid.draw(root, &layout))
 }
@@ -538,31 +539,53 @@ struct HeatmapLayout {
     column_label_height: i32,
 }
 
-/// Approximate advance of one character at the label size; only sizes the margins.
-const LABEL_CHAR_WIDTH: i32 = 9;
+/// Font sizes of the heatmap's text.
+const LABEL_SIZE: f64 = 15.0;
+const TITLE_SIZE: f64 = 24.0;
 const TITLE_HEIGHT: i32 = 60;
 const AXIS_TITLE_SPACE: i32 = 34;
 const COLOUR_BAR_SPACE: i32 = 130;
 
+/// Pixel width of `text` in the embedded font at `size`, measured on a scratch SVG surface
+/// (the layout is the font's, whichever backend draws later).
+fn text_width(text: &str, size: f64) -> Result<i32, String> {
+    let mut scratch = String::new();
+    let area = SVGBackend::with_string(&mut scratch, (1, 1)).into_drawing_area();
+    let (width, _) = area.estimate_text_size(text, &font(size)).map_err(|e| e.to_string())?;
+    Ok(i32::try_from(width).unwrap_or(i32::MAX))
+}
+
 impl HeatmapLayout {
-    fn new(row_labels: &[String], col_labels: &[String], rows: usize, cols: usize) -> Self {
-        let longest = |labels: &[String]| labels.iter().map(|l| l.chars().count()).max();
-        let row_label_width = longest(row_labels).unwrap_or(0) as i32 * LABEL_CHAR_WIDTH + 16;
-        let col_label_width = longest(col_labels).unwrap_or(0) as i32 * LABEL_CHAR_WIDTH;
+    fn new(
+        title: &str,
+        row_labels: &[String],
+        col_labels: &[String],
+        rows: usize,
+        cols: usize,
+    ) -> Result<Self, String> {
+        let widest = |labels: &[String]| {
+            labels.iter().try_fold(0, |widest, label| {
+                Ok::<i32, String>(text_width(label, LABEL_SIZE)?.max(widest))
+            })
+        };
+        let row_label_width = widest(row_labels)? + 16;
+        let col_label_width = widest(col_labels)?;
         let cells = rows.max(cols) as i32;
         let cell = (800 / cells).clamp(44, 96);
         let vertical_column_labels = col_label_width > cell - 6;
         let column_label_height = if vertical_column_labels { col_label_width + 16 } else { 28 };
         let origin = (20 + AXIS_TITLE_SPACE + row_label_width, TITLE_HEIGHT);
-        let width = origin.0 + cell * cols as i32 + COLOUR_BAR_SPACE;
+        let width = (origin.0 + cell * cols as i32 + COLOUR_BAR_SPACE)
+            .max(text_width(title, TITLE_SIZE)? + 40)
+            .max(480);
         let height = origin.1 + cell * rows as i32 + column_label_height + AXIS_TITLE_SPACE + 20;
-        HeatmapLayout {
-            size: (width.max(480) as u32, height.max(360) as u32),
+        Ok(HeatmapLayout {
+            size: (width as u32, height.max(360) as u32),
             cell,
             origin,
             vertical_column_labels,
             column_label_height,
-        }
+        })
     }
 }
 
@@ -580,7 +603,11 @@ impl Heatmap<'_> {
         root.fill_all(&WHITE)?;
         let (width, _) = root.size();
         let centred = Pos::new(HPos::Center, VPos::Center);
-        root.text(self.title, (width as i32 / 2, TITLE_HEIGHT / 2), &font(24.0).pos(centred))?;
+        root.text(
+            self.title,
+            (width as i32 / 2, TITLE_HEIGHT / 2),
+            &font(TITLE_SIZE).pos(centred),
+        )?;
         self.draw_cells(root, layout)?;
         self.draw_labels(root, layout)?;
         self.draw_colour_bar(root, layout)
@@ -609,7 +636,7 @@ impl Heatmap<'_> {
         let (grid_left, grid_top) = layout.origin;
         let grid_bottom = grid_top + cell * rows as i32;
         let grid_width = cell * cols as i32;
-        let label = font(15.0);
+        let label = font(LABEL_SIZE);
         for (row, name) in self.row_labels.iter().enumerate() {
             let at = (grid_left - 8, grid_top + row as i32 * cell + cell / 2);
             root.text(name, at, &label.pos(Pos::new(HPos::Right, VPos::Center)))?;
@@ -792,7 +819,10 @@ mod tests {
         let (rows, cols) = (agents("seat0-agent-", 3), agents("a", 3));
         heatmap(&path, "Cross-play", &rows, &cols, &grid()).unwrap();
         let (width, height, raw) = decode_png(&fs::read(&path).unwrap());
-        assert_eq!((width, height), HeatmapLayout::new(&rows, &cols, 3, 3).size);
+        assert_eq!(
+            (width, height),
+            HeatmapLayout::new("Cross-play", &rows, &cols, 3, 3).unwrap().size
+        );
         assert!(distinct_rows(width, &raw) > 50, "the picture looks blank");
     }
 
@@ -914,6 +944,29 @@ mod tests {
         assert_eq!(flat, ColourScale { low: 1.5, high: 2.5 });
         assert_eq!(annotation_colour(RGBColor(68, 1, 84)), &WHITE);
         assert_eq!(annotation_colour(RGBColor(253, 231, 37)), &BLACK);
+    }
+
+    #[test]
+    fn markup_and_non_ascii_text_are_safe() {
+        let dir = tempfile::tempdir().unwrap();
+        // Greek is in the embedded subset; the CJK character is not and draws as a box.
+        let title = "return <α & β> für 中";
+        let labels = vec!["σ-agent".to_string(), "ü".to_string()];
+        let values = array![[0.5, 1.0], [f64::INFINITY, -2.0]];
+        for name in ["odd.svg", "odd.png"] {
+            let path = dir.path().join(name);
+            heatmap(&path, title, &labels, &labels, &values).unwrap();
+            line_plot(
+                &path,
+                title,
+                "α",
+                "β",
+                &[Series { name: title.into(), points: vec![(0.0, 1.0)] }],
+            )
+            .unwrap();
+        }
+        let svg = fs::read_to_string(dir.path().join("odd.svg")).unwrap();
+        assert!(svg.contains("return &lt;α &amp; β&gt; für 中"), "title not escaped");
     }
 
     #[test]
