@@ -251,7 +251,7 @@ where
             drawn.map_err(|message| PlotError::Draw { path: path.to_path_buf(), message }).and_then(
                 |()| {
                     fs::write(&temporary, svg.as_bytes()).map_err(|source| PlotError::Io {
-                        path: temporary.clone(),
+                        path: path.to_path_buf(),
                         action: "writing the plot",
                         source,
                     })
@@ -266,13 +266,19 @@ where
             drawn.map_err(|message| PlotError::Draw { path: path.to_path_buf(), message })
         }
     };
-    let renamed = written.and_then(|()| {
-        fs::rename(&temporary, path).map_err(|source| PlotError::Io {
-            path: path.to_path_buf(),
-            action: "moving the finished plot into place",
-            source,
+    let io_error =
+        |action| move |source| PlotError::Io { path: path.to_path_buf(), action, source };
+    // Flush the contents to disk before the rename publishes them, so even a crash right
+    // after leaves either the old file or the whole new one.
+    let renamed = written
+        .and_then(|()| {
+            fs::File::open(&temporary)
+                .and_then(|file| file.sync_all())
+                .map_err(io_error("flushing the plot to disk"))
         })
-    });
+        .and_then(|()| {
+            fs::rename(&temporary, path).map_err(io_error("moving the finished plot into place"))
+        });
     if renamed.is_err() {
         // Best effort: the temporary may never have been created.
         let _ = fs::remove_file(&temporary);
@@ -730,16 +736,37 @@ mod tests {
         array![[1.0, 0.25, -0.5], [0.126, 0.874, 0.3333], [f64::NAN, 0.0, 1.5]]
     }
 
-    /// The PNG's width, height and raw scanlines (filter byte + RGB per row), decoded here
-    /// with a separate inflater rather than the encoder's own crate.
-    fn decode_png(bytes: &[u8]) -> (u32, u32, Vec<u8>) {
+    /// A decoded 8-bit RGB picture.
+    struct Picture {
+        width: usize,
+        height: usize,
+        rgb: Vec<u8>,
+    }
+
+    impl Picture {
+        fn pixel(&self, x: usize, y: usize) -> RGBColor {
+            let at = (y * self.width + x) * 3;
+            RGBColor(self.rgb[at], self.rgb[at + 1], self.rgb[at + 2])
+        }
+
+        fn distinct_colours(&self) -> usize {
+            let mut colours: Vec<&[u8]> = self.rgb.chunks(3).collect();
+            colours.sort_unstable();
+            colours.dedup();
+            colours.len()
+        }
+    }
+
+    /// Decodes a PNG here, independently of the encoder's crate: checks the signature and
+    /// IHDR, inflates the IDAT chunks and undoes the per-row filters (PNG spec, section 9).
+    fn decode_png(bytes: &[u8]) -> Picture {
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "PNG signature");
         assert_eq!(&bytes[12..16], b"IHDR");
         let be = |at: usize| {
             u32::from_be_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]])
         };
-        let (width, height) = (be(16), be(20));
-        assert_eq!((bytes[24], bytes[25]), (8, 2), "8-bit RGB");
+        let (width, height) = (be(16) as usize, be(20) as usize);
+        assert_eq!((bytes[24], bytes[25], bytes[28]), (8, 2, 0), "8-bit RGB, not interlaced");
         let mut compressed = Vec::new();
         let mut at = 8;
         while at + 8 <= bytes.len() {
@@ -751,18 +778,43 @@ mod tests {
         }
         let mut raw = Vec::new();
         flate2::read::ZlibDecoder::new(compressed.as_slice()).read_to_end(&mut raw).unwrap();
-        assert_eq!(raw.len(), height as usize * (1 + width as usize * 3), "scanline bytes");
-        (width, height, raw)
-    }
-
-    /// Distinct RGB triples in the first scanlines' bytes is not meaningful under PNG row
-    /// filters, so count distinct filtered rows instead: a blank picture has identical rows.
-    fn distinct_rows(width: u32, raw: &[u8]) -> usize {
-        let stride = 1 + width as usize * 3;
-        let mut rows: Vec<&[u8]> = raw.chunks(stride).collect();
-        rows.sort();
-        rows.dedup();
-        rows.len()
+        let stride = width * 3;
+        assert_eq!(raw.len(), height * (1 + stride), "scanline bytes");
+        let mut rgb = vec![0u8; height * stride];
+        for y in 0..height {
+            let filter = raw[y * (1 + stride)];
+            let line = &raw[y * (1 + stride) + 1..(y + 1) * (1 + stride)];
+            for i in 0..stride {
+                let left = if i >= 3 { i32::from(rgb[y * stride + i - 3]) } else { 0 };
+                let up = if y > 0 { i32::from(rgb[(y - 1) * stride + i]) } else { 0 };
+                let up_left =
+                    if y > 0 && i >= 3 { i32::from(rgb[(y - 1) * stride + i - 3]) } else { 0 };
+                let predictor = match filter {
+                    0 => 0,
+                    1 => left,
+                    2 => up,
+                    3 => (left + up) / 2,
+                    4 => {
+                        let estimate = left + up - up_left;
+                        let (a, b, c) = (
+                            (estimate - left).abs(),
+                            (estimate - up).abs(),
+                            (estimate - up_left).abs(),
+                        );
+                        if a <= b && a <= c {
+                            left
+                        } else if b <= c {
+                            up
+                        } else {
+                            up_left
+                        }
+                    }
+                    other => panic!("unknown PNG filter {other}"),
+                };
+                rgb[y * stride + i] = (i32::from(line[i]) + predictor) as u8;
+            }
+        }
+        Picture { width, height, rgb }
     }
 
     #[test]
@@ -789,9 +841,17 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("curves.png");
         line_plot(&path, "Training return", "steps", "return", &curves()).unwrap();
-        let (width, height, raw) = decode_png(&fs::read(&path).unwrap());
-        assert_eq!((width, height), LINE_PLOT_SIZE);
-        assert!(distinct_rows(width, &raw) > 50, "the picture looks blank");
+        let picture = decode_png(&fs::read(&path).unwrap());
+        assert_eq!((picture.width as u32, picture.height as u32), LINE_PLOT_SIZE);
+        assert_eq!(picture.pixel(0, 0), WHITE, "background");
+        assert!(picture.distinct_colours() > 20, "the picture looks blank");
+        // The series colours were drawn (the legend and lines use them unblended somewhere).
+        for colour in &PALETTE[..2] {
+            assert!(
+                picture.rgb.chunks(3).any(|p| p == [colour.0, colour.1, colour.2]),
+                "{colour:?}"
+            );
+        }
     }
 
     #[test]
@@ -818,12 +878,19 @@ mod tests {
         let path = dir.path().join("crossplay.png");
         let (rows, cols) = (agents("seat0-agent-", 3), agents("a", 3));
         heatmap(&path, "Cross-play", &rows, &cols, &grid()).unwrap();
-        let (width, height, raw) = decode_png(&fs::read(&path).unwrap());
-        assert_eq!(
-            (width, height),
-            HeatmapLayout::new("Cross-play", &rows, &cols, 3, 3).unwrap().size
-        );
-        assert!(distinct_rows(width, &raw) > 50, "the picture looks blank");
+        let picture = decode_png(&fs::read(&path).unwrap());
+        let layout = HeatmapLayout::new("Cross-play", &rows, &cols, 3, 3).unwrap();
+        assert_eq!((picture.width as u32, picture.height as u32), layout.size);
+        assert!(picture.distinct_colours() > 20, "the picture looks blank");
+        // Each cell, sampled near its corner (clear of the annotation), has its value's colour.
+        let values = grid();
+        let scale = ColourScale::of(&values);
+        for ((row, col), &value) in values.indexed_iter() {
+            let x = layout.origin.0 + col as i32 * layout.cell + 4;
+            let y = layout.origin.1 + row as i32 * layout.cell + 4;
+            let expected = scale.colour(value);
+            assert_eq!(picture.pixel(x as usize, y as usize), expected, "cell ({row}, {col})");
+        }
     }
 
     #[test]
@@ -873,7 +940,7 @@ mod tests {
             Series { name: "constant".into(), points: vec![(3.0, 2.0), (3.0, 2.0)] },
         ];
         line_plot(&path, "flat", "x", "y", &flat).unwrap();
-        decode_png(&fs::read(&path).unwrap());
+        assert!(decode_png(&fs::read(&path).unwrap()).distinct_colours() > 20);
     }
 
     #[test]
@@ -915,8 +982,11 @@ mod tests {
         left.sort();
         assert_eq!(left, ["blocked.png", "blocked.svg"], "a temporary file was left behind");
         // A missing directory fails before anything is created.
-        let missing = dir.path().join("no-such-dir").join("plot.png");
-        assert!(line_plot(&missing, "t", "x", "y", &curves()).is_err());
+        for name in ["plot.png", "plot.svg"] {
+            let missing = dir.path().join("no-such-dir").join(name);
+            let error = line_plot(&missing, "t", "x", "y", &curves()).unwrap_err();
+            assert!(error.to_string().contains(&missing.display().to_string()), "{error}");
+        }
     }
 
     #[test]
