@@ -551,6 +551,8 @@ const TITLE_SIZE: f64 = 24.0;
 const TITLE_HEIGHT: i32 = 60;
 const AXIS_TITLE_SPACE: i32 = 34;
 const COLOUR_BAR_SPACE: i32 = 130;
+/// Most colour steps the colour bar is drawn in.
+const COLOUR_BAR_STRIPS: i32 = 128;
 
 /// Pixel width of `text` in the embedded font at `size`, measured on a scratch SVG surface
 /// (the layout is the font's, whichever backend draws later).
@@ -678,11 +680,13 @@ impl Heatmap<'_> {
         let top = layout.origin.1;
         let height = layout.cell * rows as i32;
         let bar_width = 22;
-        // One strip per pixel row, highest value on top.
-        for offset in 0..height {
-            let t = 1.0 - f64::from(offset) / f64::from((height - 1).max(1));
-            let strip = [(left, top + offset), (left + bar_width, top + offset + 1)];
-            root.rectangle(strip, viridis(t).filled())?;
+        // Uniform strips, highest value on top; 128 are smooth to the eye and keep the SVG
+        // small (one rectangle each).
+        let strips = height.min(COLOUR_BAR_STRIPS);
+        for strip in 0..strips {
+            let t = 1.0 - f64::from(strip) / f64::from((strips - 1).max(1));
+            let (from, to) = (top + height * strip / strips, top + height * (strip + 1) / strips);
+            root.rectangle([(left, from), (left + bar_width, to)], viridis(t).filled())?;
         }
         root.rectangle([(left, top), (left + bar_width, top + height)], BLACK.stroke_width(1))?;
         const TICKS: i32 = 5;
