@@ -395,7 +395,64 @@ struct LinePlot<'a> {
 /// single-point curve stays visible.
 const MARKER_LIMIT: usize = 40;
 
+/// A corner of the plotting area, where the legend may go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Corner {
+    UpperLeft,
+    UpperRight,
+    LowerLeft,
+    LowerRight,
+}
+
+impl Corner {
+    /// In order of preference when several are equally empty.
+    const ALL: [Corner; 4] =
+        [Corner::UpperLeft, Corner::UpperRight, Corner::LowerRight, Corner::LowerLeft];
+
+    fn position(self) -> SeriesLabelPosition {
+        match self {
+            Corner::UpperLeft => SeriesLabelPosition::UpperLeft,
+            Corner::UpperRight => SeriesLabelPosition::UpperRight,
+            Corner::LowerLeft => SeriesLabelPosition::LowerLeft,
+            Corner::LowerRight => SeriesLabelPosition::LowerRight,
+        }
+    }
+
+    /// Whether the point at fractions `(u, v)` of the axes' ranges (0 = left/bottom) lies in
+    /// the part of the plot a legend in this corner would cover.
+    fn covers(self, u: f64, v: f64) -> bool {
+        const REACH_X: f64 = 0.4;
+        const REACH_Y: f64 = 0.3;
+        let left = u <= REACH_X;
+        let right = u >= 1.0 - REACH_X;
+        let top = v >= 1.0 - REACH_Y;
+        let bottom = v <= REACH_Y;
+        match self {
+            Corner::UpperLeft => left && top,
+            Corner::UpperRight => right && top,
+            Corner::LowerLeft => left && bottom,
+            Corner::LowerRight => right && bottom,
+        }
+    }
+}
+
 impl LinePlot<'_> {
+    /// The corner whose legend would hide the fewest points, so rising curves (training
+    /// returns) and falling ones (losses) both stay visible.
+    fn legend_corner(&self) -> Corner {
+        let (x, y) = (self.bounds.x, self.bounds.y);
+        let hidden = |corner: Corner| {
+            let points = self.finite.iter().flatten();
+            points
+                .filter(|(px, py)| {
+                    corner.covers((px - x.0) / (x.1 - x.0), (py - y.0) / (y.1 - y.0))
+                })
+                .count()
+        };
+        // `min_by_key` keeps the first of equals, so ties go to the preferred corner.
+        Corner::ALL.into_iter().min_by_key(|&corner| hidden(corner)).unwrap_or(Corner::UpperLeft)
+    }
+
     fn draw(&self, root: &dyn AnyArea) -> Result<(), String> {
         root.fill_all(&WHITE)?;
         root.line_chart(self, 20)
@@ -441,7 +498,7 @@ impl LinePlot<'_> {
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
+            .position(self.legend_corner().position())
             .label_font(font(15.0))
             .background_style(WHITE.mix(0.85))
             .border_style(RGBColor(160, 160, 160))
@@ -1041,6 +1098,25 @@ mod tests {
         }
         let svg = fs::read_to_string(dir.path().join("odd.svg")).unwrap();
         assert!(svg.contains("return &lt;α &amp; β&gt; für 中"), "title not escaped");
+    }
+
+    #[test]
+    fn the_legend_goes_where_the_curves_are_not() {
+        let plot_of = |points: Vec<(f64, f64)>| {
+            let finite = vec![points.clone()];
+            let bounds = Bounds::of(points.iter()).unwrap();
+            LinePlot { title: "", x_label: "", y_label: "", series: &[], finite: &finite, bounds }
+                .legend_corner()
+        };
+        let rising: Vec<(f64, f64)> = (0..100).map(|i| (f64::from(i), f64::from(i))).collect();
+        let falling: Vec<(f64, f64)> = (0..100).map(|i| (f64::from(i), -f64::from(i))).collect();
+        // High, a dip on the right, high again: only the lower left is clear.
+        let high_then_low: Vec<(f64, f64)> = (0..100)
+            .map(|i| (f64::from(i), if (50..80).contains(&i) { 0.0 } else { 1.0 }))
+            .collect();
+        assert_eq!(plot_of(rising), Corner::UpperLeft);
+        assert_eq!(plot_of(falling), Corner::UpperRight);
+        assert_eq!(plot_of(high_then_low), Corner::LowerLeft);
     }
 
     #[test]
