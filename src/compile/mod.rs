@@ -1,7 +1,311 @@
 //! Compile: the checked algorithm graph becomes a [`Schedule`], the plain typed plan of one
 //! training update that the trainer interprets. This module's types are the interface
 //! between the language (spec → graph → compile) and the trainer.
+//!
+//! [`compile_source`] and [`compile_file`] run the whole front end (parse, expand, graph,
+//! checks, compile); [`check_source`] stops at the checked graph.
 
 pub mod schedule;
 
 pub use schedule::*;
+
+use std::path::Path;
+
+use crate::graph::check::check;
+use crate::graph::{Algorithm, NodeRole, Seating};
+pub use crate::spec::diag::{LangError, Level, Problem, Span};
+use crate::spec::{expand, parse};
+
+/// A spec that passed every check: its graph and the warnings it got.
+#[derive(Clone, Debug)]
+pub struct Checked {
+    /// The algorithm graph.
+    pub algorithm: Algorithm,
+    /// Warnings (no errors), with the source for rendering; `problems` may be empty.
+    pub warnings: LangError,
+}
+
+/// Reads a spec file as UTF-8 text, with errors as diagnostics.
+pub fn read_source(path: &Path) -> Result<String, LangError> {
+    let file = path.display().to_string();
+    let fail = |message: String, help: &str| {
+        LangError::new(&file, "", vec![Problem::unlocated("rpgc::input", message).with_help(help)])
+    };
+    let meta = std::fs::metadata(path)
+        .map_err(|e| fail(format!("cannot read `{file}`: {e}"), "check the path"))?;
+    if meta.is_dir() {
+        return Err(fail(format!("`{file}` is a directory"), "pass a `.rpg` spec file"));
+    }
+    if meta.len() > crate::spec::parse::MAX_SOURCE_BYTES as u64 {
+        return Err(fail(
+            format!(
+                "`{file}` is {} bytes; specs are limited to {} bytes",
+                meta.len(),
+                crate::spec::parse::MAX_SOURCE_BYTES
+            ),
+            "a spec describes one algorithm graph; is this the right file?",
+        ));
+    }
+    let bytes = std::fs::read(path)
+        .map_err(|e| fail(format!("cannot read `{file}`: {e}"), "check the path"))?;
+    String::from_utf8(bytes).map_err(|e| {
+        fail(
+            format!(
+                "`{file}` is not UTF-8 text (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ),
+            "spec files are plain text",
+        )
+    })
+}
+
+/// Parses, expands and checks a spec. Errors (with every warning too) fail it.
+pub fn check_source(name: &str, src: &str, sets: &[(String, f64)]) -> Result<Checked, LangError> {
+    let (alg, problems) = analyze(src, sets);
+    let failed = alg.is_none() || problems.iter().any(Problem::is_error);
+    match alg {
+        Some(algorithm) if !failed => {
+            Ok(Checked { algorithm, warnings: LangError::new(name, src, problems) })
+        }
+        _ => Err(LangError::new(name, src, problems)),
+    }
+}
+
+/// [`check_source`] on a file.
+pub fn check_file(path: &Path, sets: &[(String, f64)]) -> Result<Checked, LangError> {
+    let src = read_source(path)?;
+    check_source(&path.display().to_string(), &src, sets)
+}
+
+/// Every problem of a spec, errors and warnings, and its graph when it got that far.
+pub fn analyze(src: &str, sets: &[(String, f64)]) -> (Option<Algorithm>, Vec<Problem>) {
+    let spec = match parse(src) {
+        Ok(s) => s,
+        Err(problems) => return (None, problems),
+    };
+    let (expanded, mut problems) = expand(&spec, sets);
+    let (alg, build_problems) = Algorithm::build(&expanded);
+    problems.extend(build_problems);
+    problems.extend(check(&alg));
+    (Some(alg), problems)
+}
+
+/// Compiles spec text to a schedule. `name` labels diagnostics (usually the file name).
+/// Warnings do not make it fail.
+pub fn compile_source(
+    name: &str,
+    src: &str,
+    sets: &[(String, f64)],
+) -> Result<Schedule, LangError> {
+    check_source(name, src, sets).map(|c| schedule(&c.algorithm))
+}
+
+/// Compiles a spec file to a schedule.
+pub fn compile_file(path: &Path, sets: &[(String, f64)]) -> Result<Schedule, LangError> {
+    check_file(path, sets).map(|c| schedule(&c.algorithm))
+}
+
+/// The schedule of a checked graph (the semantics in the README's language section).
+pub fn schedule(alg: &Algorithm) -> Schedule {
+    let g = &alg.graph;
+    let agents: Vec<Agent> = g
+        .node_indices()
+        .map(|n| Agent {
+            name: g[n].name.clone(),
+            role: match &g[n].role {
+                NodeRole::Base => Role::Base,
+                NodeRole::Fixed => Role::Fixed,
+                // A checked graph has every manipulator's target resolved.
+                NodeRole::Manipulator { shapes, .. } => {
+                    Role::Manipulator { shapes: shapes.map_or(usize::MAX, |s| s.index()) }
+                }
+            },
+        })
+        .collect();
+    // Terms per learner, with group keys, before groups are numbered.
+    let mut raw: Vec<(usize, [usize; 2], GroupKind, usize, f64)> = Vec::new();
+    for (_, t) in alg.terms() {
+        let kind = match g[t.learner].role {
+            NodeRole::Base => GroupKind::Inner,
+            NodeRole::Manipulator { .. } => GroupKind::Outer,
+            NodeRole::Fixed => continue,
+        };
+        let (l, o, p) = (t.learner.index(), t.owner.index(), t.partner.index());
+        match t.seating {
+            Seating::Both => {
+                raw.push((l, [o, p], kind, 0, t.weight / 2.0));
+                raw.push((l, [p, o], kind, 1, t.weight / 2.0));
+            }
+            Seating::OwnerIn(0) => raw.push((l, [o, p], kind, 0, t.weight)),
+            Seating::OwnerIn(_) => raw.push((l, [p, o], kind, 1, t.weight)),
+        }
+    }
+    let mut groups: Vec<RolloutGroup> = Vec::new();
+    for kind in [GroupKind::Inner, GroupKind::Outer] {
+        for (_, seats, k, _, _) in &raw {
+            if *k == kind && !groups.iter().any(|gr| gr.seats == *seats && gr.kind == kind) {
+                groups.push(RolloutGroup { seats: *seats, kind });
+            }
+        }
+    }
+    let group_id = |seats: [usize; 2], kind: GroupKind| {
+        groups.iter().position(|gr| gr.seats == seats && gr.kind == kind).unwrap_or(0)
+    };
+    let mut learners = Vec::new();
+    let mut bases = Vec::new();
+    let mut manipulators = Vec::new();
+    for want_base in [true, false] {
+        for (id, agent) in agents.iter().enumerate() {
+            let is_base = agent.role == Role::Base;
+            let is_manip = matches!(agent.role, Role::Manipulator { .. });
+            if (want_base && !is_base) || (!want_base && !is_manip) {
+                continue;
+            }
+            let terms: Vec<LossTerm> = raw
+                .iter()
+                .filter(|r| r.0 == id)
+                .map(|&(_, seats, kind, seat, weight)| LossTerm {
+                    group: group_id(seats, kind),
+                    seat,
+                    weight,
+                })
+                .collect();
+            if terms.is_empty() {
+                continue;
+            }
+            if is_base {
+                bases.push(id);
+            } else {
+                manipulators.push(id);
+            }
+            learners.push(Learner { agent: id, terms });
+        }
+    }
+    let inner: Vec<GroupId> =
+        (0..groups.len()).filter(|&i| groups[i].kind == GroupKind::Inner).collect();
+    let outer: Vec<GroupId> =
+        (0..groups.len()).filter(|&i| groups[i].kind == GroupKind::Outer).collect();
+    let all: Vec<GroupId> = (0..groups.len()).collect();
+    let has_manipulators = agents.iter().any(|a| matches!(a.role, Role::Manipulator { .. }));
+    let phases = if has_manipulators {
+        vec![
+            Phase::InnerRollouts { groups: inner },
+            Phase::Lookahead { learners: bases.clone() },
+            Phase::OuterRollouts { groups: outer },
+            Phase::ManipulatorStep { learners: manipulators },
+            Phase::BaseStep { learners: bases },
+            Phase::CriticStep { groups: all },
+        ]
+    } else {
+        vec![
+            Phase::InnerRollouts { groups: inner },
+            Phase::BaseStep { learners: bases },
+            Phase::CriticStep { groups: all },
+        ]
+    };
+    Schedule {
+        algorithm: alg.name.clone(),
+        title: alg.title.clone(),
+        params: alg.params.clone(),
+        agents,
+        groups,
+        learners,
+        phases,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const AP_RPG: &str = r#"
+algorithm ap_rpg "Adversarial policy, rationality-preserving"
+param eps = 0.1
+fixed       victim
+base        adversary
+manipulator adversary_m shapes adversary
+adversary   -> (adversary, adversary_m) : 1 - eps
+adversary   -> (adversary, victim)      : eps
+adversary_m -> (victim, adversary)      : -1
+"#;
+
+    #[test]
+    fn ap_rpg_schedule_by_hand() {
+        let s = compile_source("ap_rpg.rpg", AP_RPG, &[("eps".into(), 0.2)]).expect("compiles");
+        assert_eq!(s.params["eps"], 0.2);
+        let names: Vec<_> = s.agents.iter().map(|a| a.name.as_str()).collect();
+        assert_eq!(names, ["victim", "adversary", "adversary_m"]);
+        assert_eq!(s.agents[2].role, Role::Manipulator { shapes: 1 });
+        // inner: (adv, adv_m), (adv_m, adv), (adv, victim), (victim, adv); outer: (victim, adv), (adv, victim)
+        let seats: Vec<_> = s.groups.iter().map(|g| (g.seats, g.kind)).collect();
+        assert_eq!(
+            seats,
+            [
+                ([1, 2], GroupKind::Inner),
+                ([2, 1], GroupKind::Inner),
+                ([1, 0], GroupKind::Inner),
+                ([0, 1], GroupKind::Inner),
+                ([0, 1], GroupKind::Outer),
+                ([1, 0], GroupKind::Outer),
+            ]
+        );
+        assert_eq!(s.learners.len(), 2);
+        let adv = &s.learners[0];
+        assert_eq!(adv.agent, 1);
+        let w: Vec<_> =
+            adv.terms.iter().map(|t| (t.group, t.seat, (t.weight * 1e9).round() / 1e9)).collect();
+        assert_eq!(w, [(0, 0, 0.4), (1, 1, 0.4), (2, 0, 0.1), (3, 1, 0.1)]);
+        let m = &s.learners[1];
+        assert_eq!(m.agent, 2);
+        let w: Vec<_> = m.terms.iter().map(|t| (t.group, t.seat, t.weight)).collect();
+        assert_eq!(w, [(4, 0, -0.5), (5, 1, -0.5)]);
+        assert_eq!(
+            s.phases,
+            [
+                Phase::InnerRollouts { groups: vec![0, 1, 2, 3] },
+                Phase::Lookahead { learners: vec![1] },
+                Phase::OuterRollouts { groups: vec![4, 5] },
+                Phase::ManipulatorStep { learners: vec![2] },
+                Phase::BaseStep { learners: vec![1] },
+                Phase::CriticStep { groups: vec![0, 1, 2, 3, 4, 5] },
+            ]
+        );
+    }
+
+    #[test]
+    fn pins_self_play_and_plain_actor_critic() {
+        let src = "algorithm x\nbase a\nbase v\nv -> (v@0, a) : 1\na -> (a, v@0) : 2\na -> (a, a) : 1\nv -> (v, a@0) : 1";
+        let s = compile_source("x", src, &[]).expect("compiles");
+        let seats: Vec<_> = s.groups.iter().map(|g| g.seats).collect();
+        assert_eq!(seats, [[1, 0], [0, 0], [0, 1]]);
+        let v = s.learner(1).expect("v learns");
+        assert_eq!(
+            v.terms,
+            [
+                LossTerm { group: 0, seat: 0, weight: 1.0 },
+                LossTerm { group: 2, seat: 1, weight: 1.0 }
+            ]
+        );
+        let a = s.learner(0).expect("a learns");
+        assert_eq!(
+            a.terms,
+            [
+                LossTerm { group: 0, seat: 1, weight: 2.0 },
+                LossTerm { group: 1, seat: 0, weight: 0.5 },
+                LossTerm { group: 1, seat: 1, weight: 0.5 }
+            ]
+        );
+        assert_eq!(s.phases.len(), 3);
+        assert!(!s.has_manipulators());
+    }
+
+    #[test]
+    fn errors_fail_and_warnings_do_not() {
+        let err = compile_source("bad.rpg", "algorithm x\nbase a\na -> (a, b) : 1", &[])
+            .expect_err("unknown agent");
+        assert_eq!(err.problems[0].code, "rpgc::unknown_agent");
+        let ok = check_source("warn.rpg", "algorithm x\nbase a\nbase b\na -> (a, a) : 1", &[])
+            .expect("warning only");
+        assert_eq!(ok.warnings.problems[0].code, "rpgc::untrained");
+    }
+}

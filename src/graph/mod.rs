@@ -1,1 +1,283 @@
-//! The `graph` stage (not built yet: its issue owns this folder).
+//! The `graph` stage: the expanded spec as a petgraph graph (agents are nodes, objective
+//! terms are edges from the learner to the agent whose return the term takes), and the
+//! static checks of the RPO constraint and of well-formedness, all reported at once.
+
+pub mod check;
+pub mod rationalize;
+pub mod render;
+
+use std::collections::{BTreeMap, HashMap};
+
+use petgraph::graph::{DiGraph, EdgeIndex, NodeIndex};
+use serde::Serialize;
+
+use crate::spec::diag::{did_you_mean, Problem, Span};
+use crate::spec::expand::{DeclKind, Expanded, SeatRef};
+
+/// What an agent is.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NodeRole {
+    /// Learns and is kept.
+    Base,
+    /// Shapes a base's learning; `shapes` is `None` when the target name is unknown.
+    Manipulator {
+        /// The shaped agent.
+        #[serde(skip)]
+        shapes: Option<NodeIndex>,
+        /// Its name as written after expansion.
+        shapes_name: String,
+        /// Where that name was written.
+        #[serde(skip)]
+        shapes_span: Span,
+    },
+    /// Pretrained, loaded, never learns.
+    Fixed,
+}
+
+impl NodeRole {
+    /// `base`, `manipulator` or `fixed`.
+    pub fn keyword(&self) -> &'static str {
+        match self {
+            NodeRole::Base => "base",
+            NodeRole::Manipulator { .. } => "manipulator",
+            NodeRole::Fixed => "fixed",
+        }
+    }
+}
+
+/// A node: one agent.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AgentNode {
+    /// Expanded name.
+    pub name: String,
+    /// Role.
+    pub role: NodeRole,
+    /// Where the name was declared.
+    #[serde(skip)]
+    pub span: Span,
+}
+
+/// How the two evaluated agents are seated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Seating {
+    /// Both seat orders are rolled out, each with half the weight.
+    Both,
+    /// The owner (whose return is taken) always sits in this seat.
+    OwnerIn(u8),
+}
+
+/// An edge: `weight · U_owner(owner, partner)` in the learner's objective. The edge runs
+/// from the learner's node to the owner's node.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Term {
+    /// The learner.
+    #[serde(skip)]
+    pub learner: NodeIndex,
+    /// Whose return.
+    #[serde(skip)]
+    pub owner: NodeIndex,
+    /// The owner's partner.
+    #[serde(skip)]
+    pub partner: NodeIndex,
+    /// Seat assignment.
+    pub seating: Seating,
+    /// Weight.
+    pub weight: f64,
+    /// Where the whole edge was written.
+    #[serde(skip)]
+    pub span: Span,
+    /// Spans of the learner, owner, partner names and of the weight expression.
+    #[serde(skip)]
+    pub spans: TermSpans,
+}
+
+/// Source locations of the parts of a term.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TermSpans {
+    /// Learner name.
+    pub learner: Span,
+    /// Owner name.
+    pub owner: Span,
+    /// Partner name.
+    pub partner: Span,
+    /// Weight expression.
+    pub weight: Span,
+}
+
+/// The algorithm graph of one spec.
+#[derive(Clone, Debug)]
+pub struct Algorithm {
+    /// `algorithm NAME`.
+    pub name: String,
+    /// Title.
+    pub title: String,
+    /// Param values after `--set`.
+    pub params: BTreeMap<String, f64>,
+    /// Whether the spec says `allow irrational`.
+    pub allow_irrational: bool,
+    /// Agents (nodes, in declaration order) and terms (edges, in source order).
+    pub graph: DiGraph<AgentNode, Term>,
+}
+
+impl Algorithm {
+    /// The node called `name`.
+    pub fn node(&self, name: &str) -> Option<NodeIndex> {
+        self.graph.node_indices().find(|&n| self.graph[n].name == name)
+    }
+
+    /// Name of a node.
+    pub fn name_of(&self, n: NodeIndex) -> &str {
+        &self.graph[n].name
+    }
+
+    /// Terms in source order.
+    pub fn terms(&self) -> impl Iterator<Item = (EdgeIndex, &Term)> {
+        self.graph.edge_indices().map(move |e| (e, &self.graph[e]))
+    }
+
+    /// Terms whose learner is `n`, in source order.
+    pub fn terms_of(&self, n: NodeIndex) -> impl Iterator<Item = &Term> {
+        self.terms().map(|(_, t)| t).filter(move |t| t.learner == n)
+    }
+
+    /// The manipulators that shape `base`, in declaration order.
+    pub fn manipulators_of(&self, base: NodeIndex) -> Vec<NodeIndex> {
+        self.graph
+            .node_indices()
+            .filter(|&m| matches!(self.graph[m].role, NodeRole::Manipulator { shapes: Some(s), .. } if s == base))
+            .collect()
+    }
+
+    /// Builds the graph from an expansion; unknown names, duplicates and conflicting seat
+    /// pins are reported, and terms that name unknown agents are left out.
+    pub fn build(ex: &Expanded) -> (Algorithm, Vec<Problem>) {
+        let mut problems = Vec::new();
+        let mut graph: DiGraph<AgentNode, Term> = DiGraph::new();
+        let mut by_name: HashMap<String, NodeIndex> = HashMap::new();
+        for decl in &ex.agents {
+            if let Some(&first) = by_name.get(&decl.name) {
+                problems.push(
+                    Problem::error(
+                        "rpgc::duplicate_agent",
+                        format!("agent `{}` is declared twice", decl.name),
+                        decl.span,
+                        "declared again here",
+                    )
+                    .with_label(graph[first].span, "first declared here")
+                    .with_help(
+                        "every agent needs a name of its own; rename or delete one declaration",
+                    ),
+                );
+                continue;
+            }
+            let role = match &decl.kind {
+                DeclKind::Base => NodeRole::Base,
+                DeclKind::Fixed => NodeRole::Fixed,
+                DeclKind::Manipulator { shapes, shapes_span } => NodeRole::Manipulator {
+                    shapes: None,
+                    shapes_name: shapes.clone(),
+                    shapes_span: *shapes_span,
+                },
+            };
+            let n = graph.add_node(AgentNode { name: decl.name.clone(), role, span: decl.span });
+            by_name.insert(decl.name.clone(), n);
+        }
+        let names: Vec<String> = graph.node_weights().map(|a| a.name.clone()).collect();
+        let unknown = |problems: &mut Vec<Problem>, name: &str, span: Span| {
+            let help = match did_you_mean(name, names.iter().map(String::as_str)) {
+                Some(s) => format!("did you mean `{s}`?"),
+                None => format!("declare it with `base {name}`, `fixed {name}` or `manipulator {name} shapes …`"),
+            };
+            problems.push(
+                Problem::error(
+                    "rpgc::unknown_agent",
+                    format!("no agent is called `{name}`"),
+                    span,
+                    "not declared",
+                )
+                .with_help(help),
+            );
+        };
+        for n in graph.node_indices().collect::<Vec<_>>() {
+            if let NodeRole::Manipulator { shapes_name, shapes_span, .. } = &graph[n].role {
+                let (target_name, span) = (shapes_name.clone(), *shapes_span);
+                match by_name.get(&target_name) {
+                    Some(&t) => {
+                        if let NodeRole::Manipulator { shapes, .. } = &mut graph[n].role {
+                            *shapes = Some(t);
+                        }
+                    }
+                    None => unknown(&mut problems, &target_name, span),
+                }
+            }
+        }
+        for t in &ex.terms {
+            let mut resolve = |name: &str, span: Span| {
+                let found = by_name.get(name).copied();
+                if found.is_none() {
+                    unknown(&mut problems, name, span);
+                }
+                found
+            };
+            let learner = resolve(&t.learner, t.learner_span);
+            let owner = resolve(&t.owner.name, t.owner.span);
+            let partner = resolve(&t.partner.name, t.partner.span);
+            let seating = seating(&t.owner, &t.partner, &mut problems);
+            if let (Some(learner), Some(owner), Some(partner), Some(seating)) =
+                (learner, owner, partner, seating)
+            {
+                graph.add_edge(
+                    learner,
+                    owner,
+                    Term {
+                        learner,
+                        owner,
+                        partner,
+                        seating,
+                        weight: t.weight,
+                        span: t.span,
+                        spans: TermSpans {
+                            learner: t.learner_span,
+                            owner: t.owner.span,
+                            partner: t.partner.span,
+                            weight: t.weight_span,
+                        },
+                    },
+                );
+            }
+        }
+        let alg = Algorithm {
+            name: ex.algorithm.clone(),
+            title: ex.title.clone(),
+            params: ex.params.clone(),
+            allow_irrational: ex.allow_irrational.is_some(),
+            graph,
+        };
+        (alg, problems)
+    }
+}
+
+/// The seat assignment of `(owner, partner)`; `None` after reporting contradictory pins.
+fn seating(owner: &SeatRef, partner: &SeatRef, problems: &mut Vec<Problem>) -> Option<Seating> {
+    match (owner.pin, partner.pin) {
+        (None, None) => Some(Seating::Both),
+        (Some(o), None) => Some(Seating::OwnerIn(o)),
+        (None, Some(p)) => Some(Seating::OwnerIn(1 - p)),
+        (Some(o), Some(p)) if o != p => Some(Seating::OwnerIn(o)),
+        (Some(o), Some(_)) => {
+            problems.push(
+                Problem::error(
+                    "rpgc::seat",
+                    format!("`{}` and `{}` are both pinned to seat {o}", owner.name, partner.name),
+                    partner.span,
+                    "same seat as the owner",
+                )
+                .with_label(owner.span, "pinned here")
+                .with_help("pin one of them (the other takes the remaining seat), or pin them to different seats"),
+            );
+            None
+        }
+    }
+}
