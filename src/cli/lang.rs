@@ -1,49 +1,317 @@
-//! `rpgc check | graph | compile | rationalize` (not built yet: the language issue owns it).
+//! `rpgc check | graph | compile | rationalize`: the language front end on the command
+//! line. Diagnostics go to stderr (miette, plain when stderr is not a terminal), results to
+//! stdout. Exit 0 on success, 1 when a spec has errors, 2 for a bad command line.
 
-use std::path::PathBuf;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use serde_json::json;
 
 use super::CliResult;
+use crate::compile::{
+    analyze, check_file, rationalize_source, read_source, schedule, schedule_text, Checked,
+    LangError,
+};
+use crate::graph::render::{to_dot, to_json};
+use crate::spec::diag::Level;
+
+/// `--set name=value`: overrides a `param` of the spec.
+fn parse_set(s: &str) -> Result<(String, f64), String> {
+    let (k, v) = s.split_once('=').ok_or_else(|| format!("`{s}` is not of the form NAME=VALUE"))?;
+    let k = k.trim();
+    if k.is_empty() || !k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        return Err(format!("`{k}` is not a param name"));
+    }
+    let v: f64 = v.trim().parse().map_err(|_| format!("`{v}` is not a number"))?;
+    if !v.is_finite() {
+        return Err(format!("`{v}` is not a finite number"));
+    }
+    Ok((k.to_string(), v))
+}
+
+/// Options shared by every language subcommand.
+#[derive(Debug, clap::Args)]
+pub struct SetArgs {
+    /// Override a param of the spec, e.g. `--set eps=0.2` (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
+    pub sets: Vec<(String, f64)>,
+}
+
+/// Output format of `rpgc check`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum CheckFormat {
+    /// Rendered diagnostics with source excerpts.
+    Human,
+    /// One JSON document listing every diagnostic of every file.
+    Json,
+}
 
 /// Arguments of `rpgc check`.
 #[derive(Debug, clap::Args)]
+#[command(
+    long_about = "Check spec files and report every problem found: syntax, unknown or duplicate \
+names, the rationality (RPO) constraint, manipulator rules, weights. Warnings do not fail the check. \
+Exit status: 0 when no file has errors, 1 when any has, 2 for a bad command line."
+)]
 pub struct CheckArgs {
     /// Spec files.
+    #[arg(required = true, value_name = "FILE")]
     pub files: Vec<PathBuf>,
+    /// How to print diagnostics.
+    #[arg(long, value_enum, default_value = "human")]
+    pub format: CheckFormat,
+    #[command(flatten)]
+    pub set: SetArgs,
+}
+
+/// Output format of `rpgc graph`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum GraphFormat {
+    /// Graphviz dot, styled like the paper's figure (`| dot -Tsvg > graph.svg`).
+    Dot,
+    /// Nodes and edges as JSON.
+    Json,
 }
 
 /// Arguments of `rpgc graph`.
 #[derive(Debug, clap::Args)]
+#[command(long_about = "Print the algorithm graph of a spec: agents as nodes styled by role, \
+each objective term as an arrow out of its learner labelled with its weight and whose return it takes.")]
 pub struct GraphArgs {
     /// Spec file.
     pub file: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "dot")]
+    pub format: GraphFormat,
+    #[command(flatten)]
+    pub set: SetArgs,
 }
 
 /// Arguments of `rpgc compile`.
 #[derive(Debug, clap::Args)]
+#[command(long_about = "Print the training schedule a spec compiles to: agents, rollout groups \
+(ordered seat pairs), each learner's weighted terms and the phases of one update.")]
 pub struct CompileArgs {
     /// Spec file.
     pub file: PathBuf,
+    /// Print the schedule as JSON (the trainer's input) instead of the readable listing.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub set: SetArgs,
 }
 
 /// Arguments of `rpgc rationalize`.
 #[derive(Debug, clap::Args)]
+#[command(long_about = "Apply the RPG transform and print the resulting spec: every base with an \
+irrational term gets a manipulator that takes over its objective; the base best-responds to it \
+(weight 1 - k·eps) and keeps partner-play terms of weight eps with each agent it was evaluated with.")]
 pub struct RationalizeArgs {
     /// Spec file.
     pub file: PathBuf,
+    /// Partner-play weight of the rationalized bases.
+    #[arg(long, default_value_t = 0.1)]
+    pub eps: f64,
+    #[command(flatten)]
+    pub set: SetArgs,
 }
 
-pub fn check(_args: CheckArgs) -> CliResult {
-    miette::bail!("`check` is not built yet")
+/// Prints every problem of `err` to stderr.
+fn report(err: &LangError) {
+    if err.problems.is_empty() {
+        return;
+    }
+    let text = if std::io::stderr().is_terminal() {
+        let handler = miette::GraphicalReportHandler::new_themed(miette::GraphicalTheme::unicode())
+            .with_width(100);
+        let mut out = String::new();
+        for p in &err.problems {
+            let one = LangError { problems: vec![p.clone()], ..err.clone() };
+            let _ = handler.render_report(&mut out, &OneProblem(&one));
+        }
+        out
+    } else {
+        err.render_plain(100)
+    };
+    eprint!("{text}");
 }
 
-pub fn graph(_args: GraphArgs) -> CliResult {
-    miette::bail!("`graph` is not built yet")
+/// A single-problem error rendered as that problem with the file's source.
+struct OneProblem<'a>(&'a LangError);
+
+impl std::fmt::Debug for OneProblem<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Debug::fmt(&self.0.problems[0], f)
+    }
+}
+impl std::fmt::Display for OneProblem<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Display::fmt(&self.0.problems[0], f)
+    }
+}
+impl std::error::Error for OneProblem<'_> {}
+impl miette::Diagnostic for OneProblem<'_> {
+    fn code<'a>(&'a self) -> Option<Box<dyn std::fmt::Display + 'a>> {
+        miette::Diagnostic::code(&self.0.problems[0])
+    }
+    fn severity(&self) -> Option<miette::Severity> {
+        miette::Diagnostic::severity(&self.0.problems[0])
+    }
+    fn help<'a>(&'a self) -> Option<Box<dyn std::fmt::Display + 'a>> {
+        miette::Diagnostic::help(&self.0.problems[0])
+    }
+    fn labels(&self) -> Option<Box<dyn Iterator<Item = miette::LabeledSpan> + '_>> {
+        miette::Diagnostic::labels(&self.0.problems[0])
+    }
+    fn source_code(&self) -> Option<&dyn miette::SourceCode> {
+        Some(self.0.source.as_ref())
+    }
 }
 
-pub fn compile(_args: CompileArgs) -> CliResult {
-    miette::bail!("`compile` is not built yet")
+/// Checks one file; warnings are printed, errors printed and returned as `None`.
+fn load(path: &Path, sets: &[(String, f64)]) -> Option<Checked> {
+    match check_file(path, sets) {
+        Ok(c) => {
+            report(&c.warnings);
+            Some(c)
+        }
+        Err(e) => {
+            report(&e);
+            eprintln!("{}", e.summary());
+            None
+        }
+    }
 }
 
-pub fn rationalize(_args: RationalizeArgs) -> CliResult {
-    miette::bail!("`rationalize` is not built yet")
+/// 1-based line and column of a byte offset.
+fn line_col(src: &str, offset: usize) -> (usize, usize) {
+    let before = &src[..offset.min(src.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+/// `rpgc check FILE...`.
+pub fn check(args: CheckArgs) -> CliResult {
+    let mut any_errors = false;
+    let mut json_files = Vec::new();
+    for path in &args.files {
+        let file = path.display().to_string();
+        let (src, problems) = match read_source(path) {
+            Ok(src) => {
+                let (_, problems) = analyze(&src, &args.set.sets);
+                (src, problems)
+            }
+            Err(e) => (String::new(), e.problems),
+        };
+        let err = LangError::new(&file, &src, problems);
+        any_errors |= err.has_errors();
+        match args.format {
+            CheckFormat::Human => {
+                report(&err);
+                if err.has_errors() {
+                    eprintln!("{}", err.summary());
+                } else {
+                    println!(
+                        "{}: ok ({} warning{})",
+                        file,
+                        err.warning_count(),
+                        if err.warning_count() == 1 { "" } else { "s" }
+                    );
+                }
+            }
+            CheckFormat::Json => {
+                let diags: Vec<_> = err
+                    .problems
+                    .iter()
+                    .map(|p| {
+                        let labels: Vec<_> = p
+                            .labels
+                            .iter()
+                            .map(|l| {
+                                let (line, column) = line_col(&src, l.span.start);
+                                json!({ "start": l.span.start, "end": l.span.end, "line": line, "column": column, "text": l.text })
+                            })
+                            .collect();
+                        json!({
+                            "code": p.code,
+                            "level": match p.level { Level::Error => "error", Level::Warning => "warning" },
+                            "message": p.message,
+                            "labels": labels,
+                            "help": p.help,
+                        })
+                    })
+                    .collect();
+                json_files.push(json!({
+                    "file": file,
+                    "errors": err.error_count(),
+                    "warnings": err.warning_count(),
+                    "diagnostics": diags,
+                }));
+            }
+        }
+    }
+    if let CheckFormat::Json = args.format {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "files": json_files })).unwrap_or_default()
+        );
+    }
+    Ok(if any_errors { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}
+
+/// `rpgc graph FILE --format dot|json`.
+pub fn graph(args: GraphArgs) -> CliResult {
+    let Some(c) = load(&args.file, &args.set.sets) else { return Ok(ExitCode::from(1)) };
+    match args.format {
+        GraphFormat::Dot => print!("{}", to_dot(&c.algorithm)),
+        GraphFormat::Json => {
+            println!("{}", serde_json::to_string_pretty(&to_json(&c.algorithm)).unwrap_or_default())
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `rpgc compile FILE [--json]`.
+pub fn compile(args: CompileArgs) -> CliResult {
+    let Some(c) = load(&args.file, &args.set.sets) else { return Ok(ExitCode::from(1)) };
+    let s = schedule(&c.algorithm);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&s)
+                .map_err(|e| miette::miette!("cannot print the schedule: {e}"))?
+        );
+    } else {
+        print!("{}", schedule_text(&s));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `rpgc rationalize FILE [--eps X]`.
+pub fn rationalize(args: RationalizeArgs) -> CliResult {
+    if !(args.eps.is_finite() && args.eps >= 0.0 && args.eps < 1.0) {
+        eprintln!("error: --eps must be a number in [0, 1), got {}", args.eps);
+        return Ok(ExitCode::from(2));
+    }
+    let file = args.file.display().to_string();
+    let src = match read_source(&args.file) {
+        Ok(s) => s,
+        Err(e) => {
+            report(&e);
+            return Ok(ExitCode::from(1));
+        }
+    };
+    match rationalize_source(&file, &src, &args.set.sets, args.eps) {
+        Ok(text) => {
+            print!("{text}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            report(&e);
+            eprintln!("{}", e.summary());
+            Ok(ExitCode::from(1))
+        }
+    }
 }

@@ -1,0 +1,79 @@
+//! The human-readable form of a [`Schedule`], printed by `rpgc compile`.
+
+use std::fmt::Write;
+
+use super::schedule::*;
+use crate::graph::render::weight_text;
+
+fn group_text(s: &Schedule, g: &RolloutGroup) -> String {
+    let name = |a: AgentId| s.agents.get(a).map_or("?", |x| x.name.as_str());
+    format!("({}, {})", name(g.seats[0]), name(g.seats[1]))
+}
+
+/// The schedule as an indented listing: agents, rollout groups, each learner's objective
+/// and the phases of one update.
+pub fn schedule_text(s: &Schedule) -> String {
+    let name = |a: AgentId| s.agents.get(a).map_or("?", |x| x.name.as_str());
+    let mut out = String::new();
+    let _ = writeln!(out, "algorithm {} \"{}\"", s.algorithm, s.title);
+    if !s.params.is_empty() {
+        let p: Vec<String> =
+            s.params.iter().map(|(k, v)| format!("{k} = {}", weight_text(*v))).collect();
+        let _ = writeln!(out, "params: {}", p.join(", "));
+    }
+    out.push_str("agents:\n");
+    let width = s.agents.iter().map(|a| a.name.len()).max().unwrap_or(0);
+    for (i, a) in s.agents.iter().enumerate() {
+        let role = match &a.role {
+            Role::Base => "base".to_string(),
+            Role::Fixed => "fixed".to_string(),
+            Role::Manipulator { shapes } => format!("manipulator shapes {}", name(*shapes)),
+        };
+        let _ = writeln!(out, "  a{i:<3} {:<width$}  {role}", a.name);
+    }
+    out.push_str("rollout groups (seat 0, seat 1):\n");
+    for (i, g) in s.groups.iter().enumerate() {
+        let kind = match g.kind {
+            GroupKind::Inner => "inner",
+            GroupKind::Outer => "outer",
+        };
+        let _ = writeln!(out, "  g{i:<3} {kind}  {}", group_text(s, g));
+    }
+    out.push_str("learners (objective to maximize):\n");
+    for l in &s.learners {
+        let _ = writeln!(out, "  {}:", name(l.agent));
+        for t in &l.terms {
+            let who =
+                s.groups.get(t.group).and_then(|g| g.seats.get(t.seat)).map_or("?", |a| name(*a));
+            let group = s.groups.get(t.group).map_or("?".to_string(), |g| group_text(s, g));
+            let w = weight_text(t.weight);
+            let sign = if t.weight < 0.0 { "" } else { "+" };
+            let _ = writeln!(
+                out,
+                "    {sign}{w} × return of seat {} ({who}) in g{} {group}",
+                t.seat, t.group
+            );
+        }
+    }
+    out.push_str("phases of one update:\n");
+    let agents = |v: &[AgentId]| v.iter().map(|&a| name(a)).collect::<Vec<_>>().join(", ");
+    let groups = |v: &[GroupId]| v.iter().map(|g| format!("g{g}")).collect::<Vec<_>>().join(" ");
+    for (i, p) in s.phases.iter().enumerate() {
+        let line = match p {
+            Phase::InnerRollouts { groups: g } => format!("inner rollouts: {}", groups(g)),
+            Phase::Lookahead { learners } => {
+                format!("lookahead (× N, differentiable): {}", agents(learners))
+            }
+            Phase::OuterRollouts { groups: g } => {
+                format!("outer rollouts at looked-ahead bases: {}", groups(g))
+            }
+            Phase::ManipulatorStep { learners } => {
+                format!("manipulator step (through the lookahead): {}", agents(learners))
+            }
+            Phase::BaseStep { learners } => format!("base step: {}", agents(learners)),
+            Phase::CriticStep { groups: g } => format!("critic step: {}", groups(g)),
+        };
+        let _ = writeln!(out, "  {}. {line}", i + 1);
+    }
+    out
+}
