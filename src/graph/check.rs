@@ -100,10 +100,8 @@ fn rationality(alg: &Algorithm, out: &mut Vec<Problem>) {
                 "negative weight".to_string(),
             )
         };
-        let mut p = Problem::error("rpgc::rationality", message, span, label).with_label(
-            t.span,
-            "a self-sabotage risk: this term can make the base act against its own interest",
-        );
+        let mut p = Problem::error("rpgc::rationality", message, span, label)
+            .with_label(t.spans.learner, "a base: this term risks self-sabotage");
         if other_owner && negative {
             p = p.with_label(t.spans.weight, "and minimizes it");
         }
