@@ -11,6 +11,7 @@ pub mod text;
 pub use schedule::*;
 pub use text::schedule_text;
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use crate::graph::check::check;
@@ -86,6 +87,10 @@ pub fn analyze(src: &str, sets: &[(String, f64)]) -> (Option<Algorithm>, Vec<Pro
         Err(problems) => return (None, problems),
     };
     let (expanded, mut problems) = expand(&spec, sets);
+    if problems.iter().any(|p| p.code == "rpgc::expansion_limit") {
+        // The expansion is truncated: checking it would only bury the one real problem.
+        return (None, problems);
+    }
     let (alg, build_problems) = Algorithm::build(&expanded);
     problems.extend(build_problems);
     problems.extend(check(&alg));
@@ -173,16 +178,19 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
         }
     }
     let mut groups: Vec<RolloutGroup> = Vec::new();
+    let mut index: HashMap<([usize; 2], GroupKind), GroupId> = HashMap::new();
     for kind in [GroupKind::Inner, GroupKind::Outer] {
         for (_, seats, k, _, _) in &raw {
-            if *k == kind && !groups.iter().any(|gr| gr.seats == *seats && gr.kind == kind) {
+            if *k == kind && !index.contains_key(&(*seats, kind)) {
+                index.insert((*seats, kind), groups.len());
                 groups.push(RolloutGroup { seats: *seats, kind });
             }
         }
     }
-    let group_id = |seats: [usize; 2], kind: GroupKind| {
-        groups.iter().position(|gr| gr.seats == seats && gr.kind == kind).unwrap_or(0)
-    };
+    let mut terms_by_agent: Vec<Vec<LossTerm>> = vec![Vec::new(); agents.len()];
+    for &(l, seats, kind, seat, weight) in &raw {
+        terms_by_agent[l].push(LossTerm { group: index[&(seats, kind)], seat, weight });
+    }
     let mut learners = Vec::new();
     let mut bases = Vec::new();
     let mut manipulators = Vec::new();
@@ -190,19 +198,8 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
         for (id, agent) in agents.iter().enumerate() {
             let is_base = agent.role == Role::Base;
             let is_manip = matches!(agent.role, Role::Manipulator { .. });
-            if (want_base && !is_base) || (!want_base && !is_manip) {
-                continue;
-            }
-            let terms: Vec<LossTerm> = raw
-                .iter()
-                .filter(|r| r.0 == id)
-                .map(|&(_, seats, kind, seat, weight)| LossTerm {
-                    group: group_id(seats, kind),
-                    seat,
-                    weight,
-                })
-                .collect();
-            if terms.is_empty() {
+            if (want_base && !is_base) || (!want_base && !is_manip) || terms_by_agent[id].is_empty()
+            {
                 continue;
             }
             if is_base {
@@ -210,7 +207,7 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
             } else {
                 manipulators.push(id);
             }
-            learners.push(Learner { agent: id, terms });
+            learners.push(Learner { agent: id, terms: std::mem::take(&mut terms_by_agent[id]) });
         }
     }
     let inner: Vec<GroupId> =

@@ -202,7 +202,7 @@ fn manipulator_partners(alg: &Algorithm, out: &mut Vec<Problem>) {
 fn untrained(alg: &Algorithm, out: &mut Vec<Problem>) {
     for n in alg.graph.node_indices() {
         let agent = &alg.graph[n];
-        let has_terms = alg.terms_of(n).next().is_some();
+        let has_terms = alg.terms_of(n).next().is_some() || alg.dropped_learners.contains(&n);
         let what = match agent.role {
             NodeRole::Fixed => continue,
             NodeRole::Base if has_terms || !alg.manipulators_of(n).is_empty() => continue,

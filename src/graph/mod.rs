@@ -9,6 +9,8 @@ pub mod render;
 use std::collections::{BTreeMap, HashMap};
 
 use petgraph::graph::{DiGraph, EdgeIndex, NodeIndex};
+use petgraph::visit::EdgeRef;
+use petgraph::Direction;
 use serde::Serialize;
 
 use crate::spec::diag::{did_you_mean, Problem, Span};
@@ -119,6 +121,11 @@ pub struct Algorithm {
     pub allow_irrational: bool,
     /// Agents (nodes, in declaration order) and terms (edges, in source order).
     pub graph: DiGraph<AgentNode, Term>,
+    /// Per node, the manipulators that shape it, in declaration order (kept beside the
+    /// graph so that checks stay linear in the size of the spec).
+    pub shapers: Vec<Vec<NodeIndex>>,
+    /// Agents that were written as the learner of an edge that an error left out.
+    pub dropped_learners: Vec<NodeIndex>,
 }
 
 impl Algorithm {
@@ -139,15 +146,15 @@ impl Algorithm {
 
     /// Terms whose learner is `n`, in source order.
     pub fn terms_of(&self, n: NodeIndex) -> impl Iterator<Item = &Term> {
-        self.terms().map(|(_, t)| t).filter(move |t| t.learner == n)
+        let mut edges: Vec<EdgeIndex> =
+            self.graph.edges_directed(n, Direction::Outgoing).map(|e| e.id()).collect();
+        edges.sort();
+        edges.into_iter().map(move |e| &self.graph[e])
     }
 
     /// The manipulators that shape `base`, in declaration order.
     pub fn manipulators_of(&self, base: NodeIndex) -> Vec<NodeIndex> {
-        self.graph
-            .node_indices()
-            .filter(|&m| matches!(self.graph[m].role, NodeRole::Manipulator { shapes: Some(s), .. } if s == base))
-            .collect()
+        self.shapers.get(base.index()).cloned().unwrap_or_default()
     }
 
     /// Builds the graph from an expansion; unknown names, duplicates and conflicting seat
@@ -200,6 +207,7 @@ impl Algorithm {
                 .with_help(help),
             );
         };
+        let mut shapers = vec![Vec::new(); graph.node_count()];
         for n in graph.node_indices().collect::<Vec<_>>() {
             if let NodeRole::Manipulator { shapes_name, shapes_span, .. } = &graph[n].role {
                 let (target_name, span) = (shapes_name.clone(), *shapes_span);
@@ -208,11 +216,14 @@ impl Algorithm {
                         if let NodeRole::Manipulator { shapes, .. } = &mut graph[n].role {
                             *shapes = Some(t);
                         }
+                        shapers[t.index()].push(n);
                     }
                     None => unknown(&mut problems, &target_name, span),
                 }
             }
         }
+        let mut dropped_learners: Vec<NodeIndex> =
+            ex.dropped_learners.iter().filter_map(|n| by_name.get(n).copied()).collect();
         for t in &ex.terms {
             let mut resolve = |name: &str, span: Span| {
                 let found = by_name.get(name).copied();
@@ -246,6 +257,8 @@ impl Algorithm {
                         },
                     },
                 );
+            } else if let Some(l) = learner {
+                dropped_learners.push(l);
             }
         }
         let alg = Algorithm {
@@ -254,6 +267,8 @@ impl Algorithm {
             params: ex.params.clone(),
             allow_irrational: ex.allow_irrational.is_some(),
             graph,
+            shapers,
+            dropped_learners,
         };
         (alg, problems)
     }

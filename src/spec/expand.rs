@@ -8,7 +8,7 @@ use super::ast::*;
 use super::diag::{did_you_mean, Problem, Span};
 
 /// Most declarations, edges and loop iterations one file may expand to.
-pub const MAX_EXPANDED: usize = 100_000;
+pub const MAX_EXPANDED: usize = 10_000;
 
 /// What a declaration declares.
 #[derive(Clone, Debug, PartialEq)]
@@ -84,6 +84,9 @@ pub struct Expanded {
     pub agents: Vec<AgentDecl>,
     /// Terms in source order.
     pub terms: Vec<TermDecl>,
+    /// Learners of edges left out because of an error already reported, so that later
+    /// checks do not also call those agents untrained.
+    pub dropped_learners: Vec<String>,
 }
 
 /// Expands `spec` with the `--set` overrides. Returns the expansion (best effort, usable for
@@ -98,6 +101,7 @@ pub fn expand(spec: &SpecFile, sets: &[(String, f64)]) -> (Expanded, Vec<Problem
             allow_irrational: None,
             agents: Vec::new(),
             terms: Vec::new(),
+            dropped_learners: Vec::new(),
         },
         problems: Vec::new(),
         scope: Vec::new(),
@@ -309,6 +313,11 @@ impl Expander {
         let owner = self.seat(&e.owner);
         let partner = self.seat(&e.partner);
         let weight = self.eval(&e.weight);
+        if let Some(l) = &learner {
+            if owner.is_none() || partner.is_none() || weight.is_none() {
+                self.out.dropped_learners.push(l.clone());
+            }
+        }
         if let (Some(learner), Some(owner), Some(partner), Some(weight)) =
             (learner, owner, partner, weight)
         {

@@ -109,7 +109,12 @@ fn syntax_problem(src: &str, e: &pest::error::Error<Rule>) -> Problem {
     };
     let pos = pos.min(src.len());
     let found = src[pos..].chars().next();
-    let end = pos + found.map_or(0, char::len_utf8);
+    let word_len: usize = src[pos..]
+        .chars()
+        .take_while(|c| c.is_alphanumeric() || *c == '_')
+        .map(char::len_utf8)
+        .sum();
+    let end = pos + if word_len > 0 { word_len } else { found.map_or(0, char::len_utf8) };
     let found_text = match found {
         None => "end of file".to_string(),
         Some(c) if c.is_whitespace() => "a line break or space".to_string(),
@@ -156,7 +161,11 @@ fn syntax_problem(src: &str, e: &pest::error::Error<Rule>) -> Problem {
     } else {
         format!("expected {}, found {found_text}", join_or(&expected))
     };
-    let help = if expected.iter().any(|w| w.contains("expression")) {
+    let help = if found_text == "`param`" {
+        "params are declared at the top level, outside loops and `if` blocks"
+    } else if found_text == "`allow`" {
+        "`allow irrational` is written at the top level"
+    } else if expected.iter().any(|w| w.contains("expression")) {
         "an expression is built from numbers, params, loop variables, `+ - * /` and parentheses"
     } else if expected.iter().any(|w| w.contains("algorithm")) {
         "a spec starts with `algorithm NAME \"title\"`"

@@ -1,0 +1,224 @@
+//! Golden files for every stage: rendered diagnostics of the error fixtures (miette, no
+//! colour, 80 columns), the compile output of every spec in specs/, graph drawings and
+//! rationalized specs. `RPGC_BLESS=1 cargo test --test lang_golden` rewrites them.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use rpgc::compile::{check_source, compile_source, rationalize_source, schedule_text, LangError};
+use rpgc::graph::render::{to_dot, to_json};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn fixtures(dir: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(root().join(dir))
+        .unwrap_or_else(|e| panic!("{dir}: {e}"))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "rpg"))
+        .collect();
+    v.sort();
+    assert!(!v.is_empty(), "no fixtures in {dir}");
+    v
+}
+
+/// Compares `actual` with the golden file, or writes it when blessing.
+fn golden(path: &Path, actual: &str) {
+    if std::env::var_os("RPGC_BLESS").is_some() {
+        std::fs::write(path, actual).expect("write golden file");
+        return;
+    }
+    let expected = std::fs::read_to_string(path).unwrap_or_else(|_| {
+        panic!("missing golden file {} (run with RPGC_BLESS=1)", path.display())
+    });
+    assert!(
+        expected == actual,
+        "{} differs:\n--- expected\n{expected}\n--- actual\n{actual}",
+        path.display()
+    );
+}
+
+fn rel(p: &Path) -> String {
+    p.strip_prefix(root()).unwrap_or(p).display().to_string()
+}
+
+/// `// sets: a=1 b=2` on the first line of a fixture.
+fn sets_of(src: &str) -> Vec<(String, f64)> {
+    src.lines()
+        .next()
+        .and_then(|l| l.strip_prefix("// sets:"))
+        .map(|s| {
+            s.split_whitespace()
+                .filter_map(|kv| kv.split_once('='))
+                .map(|(k, v)| (k.to_string(), v.parse().expect("fixture set value")))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn diagnostics(path: &Path) -> LangError {
+    let src = std::fs::read_to_string(path).expect("fixture");
+    match check_source(&rel(path), &src, &sets_of(&src)) {
+        Ok(c) => c.warnings,
+        Err(e) => e,
+    }
+}
+
+fn codes_of(dirs: &[&str]) -> BTreeSet<&'static str> {
+    dirs.iter()
+        .flat_map(|d| fixtures(d))
+        .flat_map(|p| diagnostics(&p).problems)
+        .map(|p| p.code)
+        .collect()
+}
+
+#[test]
+fn error_fixtures_render_as_golden() {
+    for dir in ["tests/fixtures/spec/err", "tests/fixtures/graph/err", "tests/fixtures/compile/err"]
+    {
+        for path in fixtures(dir) {
+            let err = diagnostics(&path);
+            assert!(err.has_errors(), "{} should fail", path.display());
+            golden(
+                &path.with_extension("txt"),
+                &format!("{}{}\n", err.render_plain(80), err.summary()),
+            );
+        }
+    }
+}
+
+#[test]
+fn warning_fixtures_pass_with_warnings() {
+    for path in fixtures("tests/fixtures/graph/warn") {
+        let err = diagnostics(&path);
+        assert!(
+            !err.has_errors() && err.warning_count() > 0,
+            "{}: {}",
+            path.display(),
+            err.summary()
+        );
+        golden(
+            &path.with_extension("txt"),
+            &format!("{}{}\n", err.render_plain(80), err.summary()),
+        );
+    }
+}
+
+#[test]
+fn every_diagnostic_code_has_a_fixture() {
+    let codes = codes_of(&[
+        "tests/fixtures/spec/err",
+        "tests/fixtures/graph/err",
+        "tests/fixtures/graph/warn",
+        "tests/fixtures/compile/err",
+    ]);
+    for code in [
+        "rpgc::syntax",
+        "rpgc::unknown_agent",
+        "rpgc::duplicate_agent",
+        "rpgc::rationality",
+        "rpgc::manipulator_target",
+        "rpgc::two_manipulators",
+        "rpgc::manipulator_unused",
+        "rpgc::manipulator_partner",
+        "rpgc::fixed_learner",
+        "rpgc::untrained",
+        "rpgc::weight",
+        "rpgc::unknown_param",
+        "rpgc::partner_play",
+        "rpgc::seat",
+        "rpgc::index",
+        "rpgc::range",
+        "rpgc::expansion_limit",
+        "rpgc::duplicate_param",
+        "rpgc::shadowed_name",
+    ] {
+        assert!(codes.contains(code), "no fixture produces {code}; got {codes:?}");
+    }
+}
+
+#[test]
+fn spec_ok_fixtures_parse_and_round_trip() {
+    use rpgc::spec::ast::ClearSpans;
+    for path in fixtures("tests/fixtures/spec/ok") {
+        let src = std::fs::read_to_string(&path).expect("fixture");
+        let mut a = rpgc::spec::parse(&src).unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+        let text = rpgc::spec::pretty::pretty(&a);
+        let mut b = rpgc::spec::parse(&text).expect("pretty output parses");
+        a.clear_spans();
+        b.clear_spans();
+        assert_eq!(a, b, "{}", path.display());
+    }
+}
+
+#[test]
+fn design_examples_match_the_shipped_specs() {
+    use rpgc::graph::rationalize::same_shape;
+    for (fixture, spec) in [("design_ad_rpg", "ad_rpg"), ("design_ap_rpg", "ap_rpg")] {
+        let load = |p: PathBuf| {
+            let src = std::fs::read_to_string(&p).expect("file");
+            check_source(&rel(&p), &src, &[])
+                .unwrap_or_else(|e| panic!("{}", e.render_plain(80)))
+                .algorithm
+        };
+        let a = load(root().join(format!("tests/fixtures/spec/ok/{fixture}.rpg")));
+        let b = load(root().join(format!("specs/{spec}.rpg")));
+        if spec == "ad_rpg" {
+            assert!(same_shape(&a, &b), "{spec}");
+        } else {
+            // The shipped AP-RPG pins the victim to the row seat; the DESIGN text does not.
+            assert!(!same_shape(&a, &b));
+            assert_eq!(a.graph.node_count(), b.graph.node_count());
+            assert_eq!(a.graph.edge_count(), b.graph.edge_count());
+        }
+    }
+}
+
+const SPECS: &[&str] =
+    &["sp", "ap", "at", "paired", "ad", "ap_rpg", "at_rpg", "paired_rpg", "paired_a_rpg", "ad_rpg"];
+
+#[test]
+fn compile_output_of_every_spec_is_golden() {
+    for name in SPECS {
+        let path = root().join(format!("specs/{name}.rpg"));
+        let src = std::fs::read_to_string(&path).expect("spec");
+        let s = compile_source(&rel(&path), &src, &[])
+            .unwrap_or_else(|e| panic!("{}", e.render_plain(80)));
+        let dir = root().join("tests/fixtures/compile/ok");
+        golden(&dir.join(format!("{name}.txt")), &schedule_text(&s));
+        golden(
+            &dir.join(format!("{name}.json")),
+            &(serde_json::to_string_pretty(&s).expect("json") + "\n"),
+        );
+        let back: rpgc::compile::Schedule =
+            serde_json::from_str(&serde_json::to_string(&s).expect("json")).expect("parses back");
+        assert_eq!(back, s);
+    }
+}
+
+#[test]
+fn graph_drawings_are_golden() {
+    for name in ["ap_rpg", "ad_rpg", "paired_rpg"] {
+        let path = root().join(format!("specs/{name}.rpg"));
+        let src = std::fs::read_to_string(&path).expect("spec");
+        let alg = check_source(&rel(&path), &src, &[]).expect("checks").algorithm;
+        let dir = root().join("tests/fixtures/graph/ok");
+        golden(&dir.join(format!("{name}.dot")), &to_dot(&alg));
+        golden(
+            &dir.join(format!("{name}.json")),
+            &(serde_json::to_string_pretty(&to_json(&alg)).expect("json") + "\n"),
+        );
+    }
+}
+
+#[test]
+fn rationalized_baselines_are_golden() {
+    for (name, eps) in [("ap", 0.1), ("at", 0.1), ("paired", 0.1), ("ad", 0.05)] {
+        let path = root().join(format!("specs/{name}.rpg"));
+        let src = std::fs::read_to_string(&path).expect("spec");
+        let text = rationalize_source(&format!("specs/{name}.rpg"), &src, &[], eps)
+            .unwrap_or_else(|e| panic!("{}", e.render_plain(80)));
+        golden(&root().join(format!("tests/fixtures/rationalize/ok/{name}.rpg")), &text);
+    }
+}
