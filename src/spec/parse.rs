@@ -487,10 +487,21 @@ impl Builder {
             .map_primary(|p| {
                 let span: Span = sp(&p);
                 match p.as_rule() {
-                    Rule::number => Expr {
-                        kind: ExprKind::Number(p.as_str().parse().unwrap_or(f64::NAN)),
-                        span,
-                    },
+                    Rule::number => {
+                        let v: f64 = p.as_str().parse().unwrap_or(f64::INFINITY);
+                        if !v.is_finite() {
+                            self.problems.push(
+                                Problem::error(
+                                    "rpgc::syntax",
+                                    format!("`{}` is too large for a number", p.as_str()),
+                                    span,
+                                    "out of range",
+                                )
+                                .with_help("numbers must fit a 64-bit float (below about 1.8e308)"),
+                            );
+                        }
+                        Expr { kind: ExprKind::Number(if v.is_finite() { v } else { 0.0 }), span }
+                    }
                     Rule::ident => Expr { kind: ExprKind::Var(p.as_str().to_string()), span },
                     _ => self.expr_unchecked(p),
                 }
@@ -715,6 +726,12 @@ mod tests {
         );
         let p = parse_err("");
         assert!(p.message.contains("algorithm"), "{}", p.message);
+    }
+
+    #[test]
+    fn huge_literals_are_rejected() {
+        let p = parse_err("algorithm a\nparam x = 1e999");
+        assert!(p.message.contains("too large"), "{}", p.message);
     }
 
     #[test]

@@ -1,0 +1,167 @@
+//! End-to-end tests of `rpgc check | graph | compile | rationalize`: exit codes, output
+//! formats, `--set`, and bad input of every kind (missing, empty, binary, huge files).
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn rpgc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rpgc"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("rpgc runs")
+}
+
+fn code(o: &Output) -> i32 {
+    o.status.code().expect("exited normally, not by a signal")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn temp_file(name: &str, bytes: &[u8]) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join(name);
+    std::fs::write(&path, bytes).expect("write");
+    (dir, path)
+}
+
+#[test]
+fn check_exit_codes() {
+    let o = rpgc(&["check", "specs/ap_rpg.rpg", "specs/ad.rpg"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    assert!(stdout(&o).contains("specs/ap_rpg.rpg: ok"));
+    let o = rpgc(&["check", "specs/ap_rpg.rpg", "tests/fixtures/graph/err/rationality.rpg"]);
+    assert_eq!(code(&o), 1);
+    assert!(stderr(&o).contains("rpgc::rationality"), "{}", stderr(&o));
+    // Warnings do not fail.
+    let o = rpgc(&["check", "tests/fixtures/graph/warn/partner_play.rpg"]);
+    assert_eq!(code(&o), 0);
+    assert!(stderr(&o).contains("rpgc::partner_play"));
+    // A bad command line is exit 2.
+    assert_eq!(code(&rpgc(&["check"])), 2);
+    assert_eq!(code(&rpgc(&["check", "--set", "eps", "specs/sp.rpg"])), 2);
+    assert_eq!(code(&rpgc(&["check", "--format", "xml", "specs/sp.rpg"])), 2);
+    assert_eq!(code(&rpgc(&["graph", "specs/sp.rpg", "--format", "png"])), 2);
+}
+
+#[test]
+fn check_json_lists_every_diagnostic() {
+    let o =
+        rpgc(&["check", "--format", "json", "tests/fixtures/graph/err/many.rpg", "specs/sp.rpg"]);
+    assert_eq!(code(&o), 1);
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("json");
+    let files = v["files"].as_array().expect("files");
+    assert_eq!(files.len(), 2);
+    assert_eq!(files[0]["errors"], 7);
+    assert_eq!(files[0]["warnings"], 2);
+    let first = &files[0]["diagnostics"][0];
+    assert_eq!(first["code"], "rpgc::duplicate_agent");
+    assert_eq!(first["labels"][0]["line"], 6);
+    assert_eq!(first["labels"][0]["column"], 6);
+    assert_eq!(files[1]["errors"], 0);
+}
+
+#[test]
+fn set_overrides_params_and_rejects_unknown_names() {
+    let o = rpgc(&["compile", "specs/ad_rpg.rpg", "--json", "--set", "n=3", "--set", "eps=0.1"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("json");
+    assert_eq!(s["agents"].as_array().map(Vec::len), Some(6));
+    assert_eq!(s["params"]["eps"], 0.1);
+    let o = rpgc(&["check", "specs/ad_rpg.rpg", "--set", "lamda=1"]);
+    assert_eq!(code(&o), 1);
+    assert!(
+        stderr(&o).contains("rpgc::unknown_param") && stderr(&o).contains("did you mean `lambda`?"),
+        "{}",
+        stderr(&o)
+    );
+    for cmd in ["graph", "compile", "rationalize"] {
+        let o = rpgc(&[cmd, "specs/ad.rpg", "--set", "nope=1"]);
+        assert_eq!(code(&o), 1, "{cmd}");
+    }
+}
+
+#[test]
+fn graph_formats() {
+    let o = rpgc(&["graph", "specs/ap_rpg.rpg"]);
+    assert_eq!(code(&o), 0);
+    let dot = stdout(&o);
+    assert!(dot.starts_with("digraph \"ap_rpg\""));
+    assert!(dot.contains("\"adversary_m\" -> \"adversary\" [style=dashed"));
+    assert!(dot.contains("label=\"-1 · U_victim(victim@0, adversary)\""), "{dot}");
+    let o = rpgc(&["graph", "specs/ad_rpg.rpg", "--format", "json"]);
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("json");
+    assert_eq!(v["nodes"].as_array().map(Vec::len), Some(4));
+    assert_eq!(v["edges"].as_array().map(Vec::len), Some(10));
+}
+
+#[test]
+fn compile_prints_the_schedule() {
+    let o = rpgc(&["compile", "specs/at_rpg.rpg"]);
+    assert_eq!(code(&o), 0);
+    let text = stdout(&o);
+    assert!(text.contains("manipulator step (through the lookahead): adversary_m"), "{text}");
+    let o = rpgc(&["compile", "specs/at_rpg.rpg", "--json"]);
+    let s: rpgc::compile::Schedule = serde_json::from_str(&stdout(&o)).expect("schedule json");
+    assert!(s.has_manipulators());
+    let o = rpgc(&["compile", "tests/fixtures/graph/err/weight.rpg"]);
+    assert_eq!(code(&o), 1);
+    assert!(stdout(&o).is_empty());
+}
+
+#[test]
+fn rationalize_prints_a_spec_that_checks() {
+    let o = rpgc(&["rationalize", "specs/ad.rpg", "--eps", "0.05"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let (_dir, path) = temp_file("out.rpg", &o.stdout);
+    let o = rpgc(&["check", path.to_str().expect("utf-8 path")]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    assert_eq!(code(&rpgc(&["rationalize", "specs/ad.rpg", "--eps", "2"])), 2);
+    // Errors other than rationality still fail.
+    assert_eq!(code(&rpgc(&["rationalize", "tests/fixtures/graph/err/unknown_agent.rpg"])), 1);
+}
+
+#[test]
+fn bad_input_is_an_error_never_a_crash() {
+    let garbage: Vec<u8> =
+        (0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+    let (_d1, binary) = temp_file("binary.rpg", &garbage);
+    let (_d2, empty) = temp_file("empty.rpg", b"");
+    let (_d3, big) = temp_file("big.rpg", &vec![b'a'; 10 * 1024 * 1024]);
+    let mut almost = b"algorithm big\n".to_vec();
+    almost.extend(std::iter::repeat_n(b"base b\n".as_slice(), 100_000).flatten());
+    let (_d4, long) = temp_file("long.rpg", &almost);
+    let (_d5, text_garbage) =
+        temp_file("text.rpg", "algorithm x\n\u{1F600} -> ((( : ]]]".as_bytes());
+    let cases = [
+        (binary.to_str().expect("path"), "rpgc::input"),
+        (empty.to_str().expect("path"), "rpgc::syntax"),
+        (big.to_str().expect("path"), "rpgc::input"),
+        (long.to_str().expect("path"), "rpgc::expansion_limit"),
+        (text_garbage.to_str().expect("path"), "rpgc::syntax"),
+        ("does/not/exist.rpg", "rpgc::input"),
+        ("specs", "rpgc::input"),
+    ];
+    for (path, want) in cases {
+        for cmd in ["check", "graph", "compile", "rationalize"] {
+            let o = rpgc(&[cmd, path]);
+            assert_eq!(code(&o), 1, "{cmd} {path}: {}", stderr(&o));
+            assert!(stderr(&o).contains(want), "{cmd} {path}: {}", stderr(&o));
+        }
+    }
+}
+
+#[test]
+fn help_explains_each_subcommand() {
+    for cmd in ["check", "graph", "compile", "rationalize"] {
+        let o = rpgc(&[cmd, "--help"]);
+        assert_eq!(code(&o), 0);
+        assert!(stdout(&o).contains("--set"), "{cmd}");
+    }
+}
