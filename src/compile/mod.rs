@@ -329,6 +329,25 @@ adversary_m -> (victim, adversary)      : -1
     }
 
     #[test]
+    fn lang_error_renders_every_problem_with_source() {
+        let src = "algorithm x\nbase a\nbase a\na -> (a, zz) : 1\n";
+        let err = compile_source("two.rpg", src, &[]).expect_err("two errors");
+        let handler =
+            miette::GraphicalReportHandler::new_themed(miette::GraphicalTheme::unicode_nocolor())
+                .with_width(80);
+        let mut out = String::new();
+        handler.render_report(&mut out, &err).expect("renders");
+        assert!(out.contains("two.rpg: 2 errors, 0 warnings"), "{out}");
+        assert!(
+            out.contains("agent `a` is declared twice") && out.contains("no agent is called `zz`"),
+            "{out}"
+        );
+        assert!(out.contains("a -> (a, zz) : 1"), "source excerpt missing: {out}");
+        let report = miette::Report::new(err);
+        assert!(format!("{report:?}").contains("no agent is called `zz`"));
+    }
+
+    #[test]
     fn errors_fail_and_warnings_do_not() {
         let err = compile_source("bad.rpg", "algorithm x\nbase a\na -> (a, b) : 1", &[])
             .expect_err("unknown agent");

@@ -269,3 +269,40 @@ fn partner_play(alg: &Algorithm, out: &mut Vec<Problem>) {
 fn trains_with(alg: &Algorithm, base: NodeIndex, partner: NodeIndex) -> bool {
     alg.terms_of(base).any(|t: &Term| t.owner == base && t.partner == partner)
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::compile::analyze;
+
+    fn codes(src: &str) -> Vec<&'static str> {
+        analyze(src, &[]).1.iter().map(|p| p.code).collect()
+    }
+
+    #[test]
+    fn rationality_flags_other_owner_and_negative_weight_unless_allowed() {
+        let at = "algorithm at\nbase v\nbase a\nv -> (v@0, a) : 1\na -> (v@0, a) : -1\na -> (a, v) : -0.1\n";
+        assert_eq!(codes(at), ["rpgc::rationality", "rpgc::rationality"]);
+        assert!(codes(&format!("{at}allow irrational\n")).is_empty());
+        // Zero weight on the own return is rational.
+        assert!(codes("algorithm z\nbase a\na -> (a, a) : 0\n").is_empty());
+    }
+
+    #[test]
+    fn manipulator_rules() {
+        let ok = "algorithm ok\nfixed v\nbase a\nmanipulator m shapes a\na -> (a, m) : 0.9\na -> (a, v) : 0.1\nm -> (v, a) : -1\n";
+        assert!(codes(ok).is_empty(), "{:?}", codes(ok));
+        // The best response through the owner seat counts as training with the manipulator.
+        let flipped = ok.replace("a -> (a, m) : 0.9", "a -> (m, a) : 0.9");
+        assert_eq!(codes(&flipped), ["rpgc::rationality"]);
+        let unused = ok.replace("a -> (a, m) : 0.9\n", "");
+        assert_eq!(codes(&unused), ["rpgc::manipulator_unused"]);
+        let no_partner_play = ok.replace("a -> (a, v) : 0.1\n", "");
+        assert_eq!(codes(&no_partner_play), ["rpgc::partner_play"]);
+    }
+
+    #[test]
+    fn untrained_ignores_fixed_agents_and_shaped_bases() {
+        assert!(codes("algorithm f\nfixed v\nbase a\na -> (a, v) : 1\n").is_empty());
+        assert_eq!(codes("algorithm f\nbase a\nbase b\na -> (a, a) : 1\n"), ["rpgc::untrained"]);
+    }
+}

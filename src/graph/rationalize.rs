@@ -272,3 +272,41 @@ pub fn same_shape(a: &Algorithm, b: &Algorithm) -> bool {
         |e, f| e == f,
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::compile::{check_source, rationalize_source};
+
+    #[test]
+    fn manipulator_names_keep_indices_and_avoid_collisions() {
+        assert_eq!(manipulator_name("b[0][2]"), "b_m[0][2]");
+        assert_eq!(manipulator_name("adv"), "adv_m");
+        let src = "algorithm c\nallow irrational\nbase a\nbase a_m\na -> (a_m, a) : -1\na_m -> (a_m, a) : 1\n";
+        let text = rationalize_source("c", src, &[], 0.1).expect("rationalizes");
+        assert!(text.contains("manipulator a_m_m shapes a"), "{text}");
+        let alg = check_source("out", &text, &[]).expect("checks").algorithm;
+        let a = alg.node("a").expect("a");
+        let weights: Vec<f64> = alg.terms_of(a).map(|t| t.weight).collect();
+        assert_eq!(weights, [0.9, 0.1]);
+    }
+
+    #[test]
+    fn mixed_seats_leave_partner_play_unpinned() {
+        let src = "algorithm m\nallow irrational\nbase a\nbase v\nv -> (v, a) : 1\na -> (v@0, a) : -1\na -> (a@0, v) : -1\n";
+        let text = rationalize_source("m", src, &[], 0.2).expect("rationalizes");
+        assert!(text.contains("a -> (a, a_m) : 1 - eps"), "{text}");
+        assert!(text.contains("a -> (a, v) : eps"), "{text}");
+        assert!(
+            text.contains("a_m -> (v@0, a) : -1") && text.contains("a_m -> (a@0, v) : -1"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn a_base_with_a_manipulator_and_irrational_terms_is_refused() {
+        let src = "algorithm r\nallow irrational\nbase a\nmanipulator m shapes a\na -> (a, m) : 1\na -> (a, a) : -1\nm -> (a, a) : 1\n";
+        let err = rationalize_source("r", src, &[], 0.1).expect_err("refused");
+        assert_eq!(err.problems[0].code, "rpgc::two_manipulators");
+    }
+}

@@ -29,7 +29,7 @@ pub fn weight_text(w: f64) -> String {
 }
 
 fn quote(s: &str) -> String {
-    format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
+    format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n"))
 }
 
 /// Graphviz dot. Bases are blue ellipses, manipulators orange diamonds with a dashed
