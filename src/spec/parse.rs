@@ -629,6 +629,7 @@ fn ident(pair: Pair<'_, Rule>) -> Ident {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pest::{consumes_to, fails_with, parses_to};
 
     fn parse_ok(src: &str) -> SpecFile {
         match parse(src) {
@@ -642,6 +643,48 @@ mod tests {
             Ok(s) => panic!("{src} parsed: {s:?}"),
             Err(mut p) => p.remove(0),
         }
+    }
+
+    #[test]
+    fn grammar_rules_produce_the_expected_tokens() {
+        parses_to! {
+            parser: RpgParser,
+            input: "b[i]@1",
+            rule: Rule::seat,
+            tokens: [seat(0, 6, [name(0, 4, [ident(0, 1), index(1, 4, [expr(2, 3, [ident(2, 3)])])]), seat_index(5, 6)])]
+        };
+        parses_to! {
+            parser: RpgParser,
+            input: "-x * 2",
+            rule: Rule::expr,
+            tokens: [expr(0, 6, [neg(0, 1), ident(1, 2), mul(3, 4), number(5, 6)])]
+        };
+        parses_to! {
+            parser: RpgParser,
+            input: "allow irrational",
+            rule: Rule::allow,
+            tokens: [allow(0, 16)]
+        };
+    }
+
+    #[test]
+    fn grammar_rules_fail_where_expected() {
+        fails_with! {
+            parser: RpgParser,
+            input: "b -> (b@x, b) : 1",
+            rule: Rule::edge,
+            positives: vec![Rule::seat_index],
+            negatives: vec![],
+            pos: 8
+        };
+        fails_with! {
+            parser: RpgParser,
+            input: "fixed",
+            rule: Rule::ident,
+            positives: vec![Rule::ident],
+            negatives: vec![],
+            pos: 0
+        };
     }
 
     #[test]
