@@ -89,6 +89,33 @@ fn error_fixtures_render_as_golden() {
 }
 
 #[test]
+fn syntax_messages_never_name_grammar_rules() {
+    let rules = [
+        "top_item",
+        "seat_index",
+        "cond_and",
+        "cond_not",
+        "cond_atom",
+        "EOI",
+        "ident",
+        "primary",
+        "for_loop",
+        "if_block",
+        "Rule",
+    ];
+    for path in fixtures("tests/fixtures/spec/err") {
+        for p in diagnostics(&path).problems {
+            let text = format!(
+                "{} {}",
+                p.message,
+                p.labels.iter().map(|l| l.text.as_str()).collect::<String>()
+            );
+            assert!(!rules.iter().any(|r| text.contains(r)), "{}: {text}", path.display());
+        }
+    }
+}
+
+#[test]
 fn warning_fixtures_pass_with_warnings() {
     for path in fixtures("tests/fixtures/graph/warn") {
         let err = diagnostics(&path);

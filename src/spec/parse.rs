@@ -156,6 +156,19 @@ fn syntax_problem(src: &str, e: &pest::error::Error<Rule>) -> Problem {
     let mut seen = std::collections::BTreeSet::new();
     expected.retain(|w| seen.insert(*w));
     expected.sort_by_key(|w| WORD_ORDER.iter().position(|o| o == w).unwrap_or(usize::MAX));
+    if expected.contains(&"an expression") {
+        // A number or a parenthesis is an expression; listing them too only adds noise.
+        expected.retain(|w| *w != "a number" && *w != "`(`");
+    }
+    if found == Some('"') && !src[pos + 1..].lines().next().unwrap_or("").contains('"') {
+        return Problem::error(
+            "rpgc::syntax",
+            "this title has no closing quote",
+            Span::new(pos, end),
+            "opened here",
+        )
+        .with_help("close the title on the same line: `algorithm NAME \"title\"`");
+    }
     let message = if expected.is_empty() {
         format!("unexpected {found_text}")
     } else {
@@ -775,6 +788,11 @@ mod tests {
     fn huge_literals_are_rejected() {
         let p = parse_err("algorithm a\nparam x = 1e999");
         assert!(p.message.contains("too large"), "{}", p.message);
+    }
+
+    #[test]
+    fn byte_order_mark_is_whitespace() {
+        assert_eq!(parse_ok("\u{FEFF}algorithm a\nbase b").items.len(), 1);
     }
 
     #[test]
