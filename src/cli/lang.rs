@@ -50,7 +50,7 @@ pub enum CheckFormat {
 /// Arguments of `rpgc check`.
 #[derive(Debug, clap::Args)]
 #[command(
-    long_about = "Check spec files and report every problem found: syntax, unknown or duplicate \
+    after_help = "Check spec files and report every problem found: syntax, unknown or duplicate \
 names, the rationality (RPO) constraint, manipulator rules, weights. Warnings do not fail the check. \
 Exit status: 0 when no file has errors, 1 when any has, 2 for a bad command line."
 )]
@@ -76,7 +76,7 @@ pub enum GraphFormat {
 
 /// Arguments of `rpgc graph`.
 #[derive(Debug, clap::Args)]
-#[command(long_about = "Print the algorithm graph of a spec: agents as nodes styled by role, \
+#[command(after_help = "Print the algorithm graph of a spec: agents as nodes styled by role, \
 each objective term as an arrow out of its learner labelled with its weight and whose return it takes.")]
 pub struct GraphArgs {
     /// Spec file.
@@ -90,7 +90,7 @@ pub struct GraphArgs {
 
 /// Arguments of `rpgc compile`.
 #[derive(Debug, clap::Args)]
-#[command(long_about = "Print the training schedule a spec compiles to: agents, rollout groups \
+#[command(after_help = "Print the training schedule a spec compiles to: agents, rollout groups \
 (ordered seat pairs), each learner's weighted terms and the phases of one update.")]
 pub struct CompileArgs {
     /// Spec file.
@@ -104,7 +104,7 @@ pub struct CompileArgs {
 
 /// Arguments of `rpgc rationalize`.
 #[derive(Debug, clap::Args)]
-#[command(long_about = "Apply the RPG transform and print the resulting spec: every base with an \
+#[command(after_help = "Apply the RPG transform and print the resulting spec: every base with an \
 irrational term gets a manipulator that takes over its objective; the base best-responds to it \
 (weight 1 - k·eps) and keeps partner-play terms of weight eps with each agent it was evaluated with.")]
 pub struct RationalizeArgs {
