@@ -791,6 +791,32 @@ mod tests {
     }
 
     #[test]
+    fn nesting_at_the_limit_parses_and_expands_on_a_small_stack() {
+        let parens = format!(
+            "algorithm a\nparam x = {}1{}\nbase b\nb -> (b, b) : x",
+            "(".repeat(63),
+            ")".repeat(63)
+        );
+        let loops = format!(
+            "algorithm a\n{}base b b -> (b, b) : 1{}",
+            (0..60).map(|k| format!("for i{k} in 0..1 {{ ")).collect::<String>(),
+            " }".repeat(60)
+        );
+        // 512 KiB: a quarter of a test thread's default stack.
+        let worker = std::thread::Builder::new().stack_size(512 * 1024);
+        let handle = worker
+            .spawn(move || {
+                for src in [parens, loops] {
+                    let (alg, problems) = crate::compile::analyze(&src, &[]);
+                    assert!(problems.is_empty(), "{problems:?}");
+                    assert_eq!(alg.map(|a| a.graph.edge_count()), Some(1));
+                }
+            })
+            .expect("spawn");
+        assert!(handle.join().is_ok());
+    }
+
+    #[test]
     fn byte_order_mark_is_whitespace() {
         assert_eq!(parse_ok("\u{FEFF}algorithm a\nbase b").items.len(), 1);
     }
