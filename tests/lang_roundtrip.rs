@@ -55,12 +55,13 @@ fn cond() -> impl Strategy<Value = Cond> {
         Just(CmpOp::Gt),
         Just(CmpOp::Ge)
     ];
-    let leaf = (cmp, expr(), expr()).prop_map(|(op, a, b)| Cond::Compare(op, a, b));
-    leaf.prop_recursive(3, 12, 3, |inner| {
+    let cond = |kind| Cond { kind, span: Span::default() };
+    let leaf = (cmp, expr(), expr()).prop_map(move |(op, a, b)| cond(CondKind::Compare(op, a, b)));
+    leaf.prop_recursive(3, 12, 3, move |inner| {
         prop_oneof![
-            inner.clone().prop_map(|c| Cond::Not(Box::new(c))),
-            prop::collection::vec(inner.clone(), 2..4).prop_map(Cond::And),
-            prop::collection::vec(inner, 2..4).prop_map(Cond::Or),
+            inner.clone().prop_map(move |c| cond(CondKind::Not(Box::new(c)))),
+            prop::collection::vec(inner.clone(), 2..4).prop_map(move |cs| cond(CondKind::And(cs))),
+            prop::collection::vec(inner, 2..4).prop_map(move |cs| cond(CondKind::Or(cs))),
         ]
     })
 }

@@ -229,7 +229,16 @@ impl CmpOp {
 
 /// A guard condition.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Cond {
+pub struct Cond {
+    /// What it is.
+    pub kind: CondKind,
+    /// Where.
+    pub span: Span,
+}
+
+/// Condition forms.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CondKind {
     /// `a OP b`.
     Compare(CmpOp, Expr, Expr),
     /// `!c`.
@@ -281,13 +290,14 @@ impl ClearSpans for Expr {
 
 impl ClearSpans for Cond {
     fn clear_spans(&mut self) {
-        match self {
-            Cond::Compare(_, a, b) => {
+        self.span.clear_spans();
+        match &mut self.kind {
+            CondKind::Compare(_, a, b) => {
                 a.clear_spans();
                 b.clear_spans();
             }
-            Cond::Not(c) => c.clear_spans(),
-            Cond::And(cs) | Cond::Or(cs) => cs.iter_mut().for_each(ClearSpans::clear_spans),
+            CondKind::Not(c) => c.clear_spans(),
+            CondKind::And(cs) | CondKind::Or(cs) => cs.iter_mut().for_each(ClearSpans::clear_spans),
         }
     }
 }

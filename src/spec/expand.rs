@@ -392,8 +392,8 @@ impl Expander {
     }
 
     fn cond(&mut self, c: &Cond) -> Option<bool> {
-        Some(match c {
-            Cond::Compare(op, a, b) => {
+        Some(match &c.kind {
+            CondKind::Compare(op, a, b) => {
                 let (a, b) = (self.eval(a), self.eval(b));
                 let (a, b) = (a?, b?);
                 match op {
@@ -405,15 +405,15 @@ impl Expander {
                     CmpOp::Ge => a >= b,
                 }
             }
-            Cond::Not(c) => !self.cond(c)?,
-            Cond::And(cs) => {
+            CondKind::Not(c) => !self.cond(c)?,
+            CondKind::And(cs) => {
                 let mut all = true;
                 for c in cs {
                     all &= self.cond(c)?;
                 }
                 all
             }
-            Cond::Or(cs) => {
+            CondKind::Or(cs) => {
                 let mut any = false;
                 for c in cs {
                     any |= self.cond(c)?;

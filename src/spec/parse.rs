@@ -539,43 +539,46 @@ impl Builder {
     }
 
     fn cond_checked(&mut self, pair: Pair<'_, Rule>) -> Cond {
+        let span = sp(&pair);
         if self.too_many_operators(&pair, "condition") {
-            return Cond::And(Vec::new());
+            return Cond { kind: CondKind::And(Vec::new()), span };
         }
         self.cond(pair)
     }
 
     fn cond(&mut self, pair: Pair<'_, Rule>) -> Cond {
+        let span = sp(&pair);
+        let empty = Cond { kind: CondKind::And(Vec::new()), span };
         match pair.as_rule() {
             Rule::cond | Rule::cond_and => {
                 let is_or = pair.as_rule() == Rule::cond;
                 let mut parts: Vec<Cond> = pair.into_inner().map(|p| self.cond(p)).collect();
                 if parts.len() == 1 {
-                    parts.pop().unwrap_or(Cond::And(Vec::new()))
+                    parts.pop().unwrap_or(empty)
                 } else if is_or {
-                    Cond::Or(parts)
+                    Cond { kind: CondKind::Or(parts), span }
                 } else {
-                    Cond::And(parts)
+                    Cond { kind: CondKind::And(parts), span }
                 }
             }
             Rule::cond_not => {
-                let mut nots = 0;
+                let mut nots = Vec::new();
                 let mut inner = None;
                 for p in pair.into_inner() {
                     if p.as_rule() == Rule::not {
-                        nots += 1;
+                        nots.push(sp(&p).start);
                     } else {
                         inner = Some(self.cond(p));
                     }
                 }
-                let mut c = inner.unwrap_or(Cond::And(Vec::new()));
-                for _ in 0..nots {
-                    c = Cond::Not(Box::new(c));
+                let mut c = inner.unwrap_or(empty);
+                for start in nots.into_iter().rev() {
+                    let span = Span::new(start, span.end);
+                    c = Cond { kind: CondKind::Not(Box::new(c)), span };
                 }
                 c
             }
             Rule::compare => {
-                let span: Span = sp(&pair);
                 let mut c = Children::of(pair);
                 match (c.next(), c.next(), c.next()) {
                     (Some(a), Some(op), Some(b)) => {
@@ -587,17 +590,19 @@ impl Builder {
                             "<" => CmpOp::Lt,
                             _ => CmpOp::Gt,
                         };
-                        Cond::Compare(op, self.expr_unchecked(a), self.expr_unchecked(b))
+                        let kind =
+                            CondKind::Compare(op, self.expr_unchecked(a), self.expr_unchecked(b));
+                        Cond { kind, span }
                     }
                     _ => {
                         self.internal(span);
-                        Cond::And(Vec::new())
+                        empty
                     }
                 }
             }
             _ => {
-                self.internal(sp(&pair));
-                Cond::And(Vec::new())
+                self.internal(span);
+                empty
             }
         }
     }
@@ -753,10 +758,14 @@ mod tests {
             "algorithm a\nparam n = 2\nfor i in 0..n { base b[i] for j in 0..n if j != i && !(i < 1 || j >= 2) { b[i] -> (b[i], b[j]) : 1 } }\nif n == 2 { base c }",
         );
         let TopItem::Item(Item::For { body, .. }) = &s.items[1] else { panic!() };
-        let Item::For { guard: Some(Cond::And(parts)), .. } = &body[1] else {
+        let Item::For { guard: Some(Cond { kind: CondKind::And(parts), .. }), .. } = &body[1]
+        else {
             panic!("{:?}", body[1])
         };
-        assert!(matches!(parts[1], Cond::Not(_)));
+        assert!(matches!(parts[1].kind, CondKind::Not(_)));
+        let src = "algorithm a\nparam n = 2\nfor i in 0..n { base b[i] for j in 0..n if j != i && !(i < 1 || j >= 2) { b[i] -> (b[i], b[j]) : 1 } }\nif n == 2 { base c }";
+        assert_eq!(&src[parts[1].span.start..parts[1].span.end], "!(i < 1 || j >= 2)");
+        assert_eq!(&src[parts[0].span.start..parts[0].span.end], "j != i");
         assert!(matches!(s.items[2], TopItem::Item(Item::If { .. })));
     }
 

@@ -135,24 +135,24 @@ pub fn format_number(v: f64) -> String {
 }
 
 fn cond(c: &Cond) -> String {
-    match c {
-        Cond::Compare(op, a, b) => format!("{} {} {}", expr(a), op.symbol(), expr(b)),
-        Cond::Not(x) => match **x {
-            Cond::Compare(..) | Cond::Not(_) => format!("!{}", cond(x)),
+    match &c.kind {
+        CondKind::Compare(op, a, b) => format!("{} {} {}", expr(a), op.symbol(), expr(b)),
+        CondKind::Not(x) => match x.kind {
+            CondKind::Compare(..) | CondKind::Not(_) => format!("!{}", cond(x)),
             _ => format!("!({})", cond(x)),
         },
-        Cond::And(cs) => cs
+        CondKind::And(cs) => cs
             .iter()
-            .map(|c| match c {
-                Cond::And(_) | Cond::Or(_) => format!("({})", cond(c)),
+            .map(|c| match c.kind {
+                CondKind::And(_) | CondKind::Or(_) => format!("({})", cond(c)),
                 _ => cond(c),
             })
             .collect::<Vec<_>>()
             .join(" && "),
-        Cond::Or(cs) => cs
+        CondKind::Or(cs) => cs
             .iter()
-            .map(|c| match c {
-                Cond::Or(_) => format!("({})", cond(c)),
+            .map(|c| match c.kind {
+                CondKind::Or(_) => format!("({})", cond(c)),
                 _ => cond(c),
             })
             .collect::<Vec<_>>()
