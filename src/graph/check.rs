@@ -97,7 +97,7 @@ fn rationality(alg: &Algorithm, out: &mut Vec<Problem>) {
             (
                 format!("base `{me}` minimizes its own return"),
                 t.spans.weight,
-                "negative weight".to_string(),
+                format!("weight {}", crate::graph::render::weight_text(t.weight)),
             )
         };
         let mut p = Problem::error("rpgc::rationality", message, span, label)
@@ -105,12 +105,26 @@ fn rationality(alg: &Algorithm, out: &mut Vec<Problem>) {
         if other_owner && negative {
             p = p.with_label(t.spans.weight, "and minimizes it");
         }
-        let m = format!("{me}_m");
-        p.help = Some(format!(
-            "route it through a manipulator: `manipulator {m} shapes {me}`, move this term to `{m}`, and give \
-             `{me}` the best response `{me} -> ({me}, {m}) : 1 - eps` plus partner-play terms of weight eps \
-             (`rpgc rationalize` does this); or write `allow irrational` for a non-RPG baseline"
-        ));
+        let existing = alg.manipulators_of(t.learner);
+        p.help = Some(match existing.first() {
+            Some(&m) if !other_owner => format!(
+                "a base's terms need weights ≥ 0; `{me}` already has its manipulator `{}`, so this weight \
+                 probably went negative through the params (e.g. 1 - n * eps with n * eps > 1): lower eps",
+                alg.name_of(m)
+            ),
+            Some(&m) => format!(
+                "a base may only maximize its own return: move this term to its manipulator `{}`",
+                alg.name_of(m)
+            ),
+            None => {
+                let m = crate::graph::rationalize::manipulator_name(me);
+                format!(
+                    "route it through a manipulator: `manipulator {m} shapes {me}`, move this term to `{m}`, and \
+                     give `{me}` the best response `{me} -> ({me}, {m}) : 1 - eps` plus partner-play terms of \
+                     weight eps (`rpgc rationalize` does this); or write `allow irrational` for a non-RPG baseline"
+                )
+            }
+        });
         out.push(p);
     }
 }

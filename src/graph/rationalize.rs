@@ -149,7 +149,7 @@ fn base_seat(t: &Term, base: NodeIndex) -> Option<u8> {
 }
 
 /// `b` → `b_m`, `b[0]` → `b_m[0]`.
-fn manipulator_name(base: &str) -> String {
+pub(crate) fn manipulator_name(base: &str) -> String {
     match base.find('[') {
         Some(i) => format!("{}_m{}", &base[..i], &base[i..]),
         None => format!("{base}_m"),
