@@ -94,7 +94,40 @@ pub fn analyze(src: &str, sets: &[(String, f64)]) -> (Option<Algorithm>, Vec<Pro
     let (alg, build_problems) = Algorithm::build(&expanded);
     problems.extend(build_problems);
     problems.extend(check(&alg));
-    (Some(alg), problems)
+    (Some(alg), merge_loop_repeats(problems))
+}
+
+/// One problem per source location: a loop body repeats the same mistake once per
+/// iteration, which is reported once with a count.
+fn merge_loop_repeats(problems: Vec<Problem>) -> Vec<Problem> {
+    let mut out: Vec<(Problem, usize)> = Vec::new();
+    let mut seen: HashMap<(&'static str, Vec<Span>), usize> = HashMap::new();
+    for p in problems {
+        if p.labels.is_empty() {
+            out.push((p, 0));
+            continue;
+        }
+        let key = (p.code, p.labels.iter().map(|l| l.span).collect::<Vec<_>>());
+        match seen.get(&key) {
+            Some(&i) => out[i].1 += 1,
+            None => {
+                seen.insert(key, out.len());
+                out.push((p, 0));
+            }
+        }
+    }
+    out.into_iter()
+        .map(|(mut p, n)| {
+            if n > 0 {
+                p.message = format!(
+                    "{} (and {n} more time{} in other loop iterations)",
+                    p.message,
+                    if n == 1 { "" } else { "s" }
+                );
+            }
+            p
+        })
+        .collect()
 }
 
 /// The RPG transform of spec text (`rpgc rationalize`), as spec text. The input may break
@@ -345,6 +378,30 @@ adversary_m -> (victim, adversary)      : -1
         assert!(out.contains("a -> (a, zz) : 1"), "source excerpt missing: {out}");
         let report = miette::Report::new(err);
         assert!(format!("{report:?}").contains("no agent is called `zz`"));
+    }
+
+    #[test]
+    fn loop_repeats_are_merged_and_out_of_range_indices_explained() {
+        let src =
+            "algorithm x\nparam n = 3\nfor i in 0..n { base b[i] b[i] -> (b[i], b[i + 1]) : 1 }\n";
+        let err = compile_source("x", src, &[]).expect_err("b[3] is unknown");
+        assert_eq!(err.problems.len(), 1, "{:?}", err.problems);
+        let p = &err.problems[0];
+        assert_eq!(p.code, "rpgc::unknown_agent");
+        assert_eq!(p.message, "no agent is called `b[3]`");
+        assert!(
+            p.help.as_deref().is_some_and(|h| h.contains("`b[0]`, `b[1]`, `b[2]`")),
+            "{:?}",
+            p.help
+        );
+        let src =
+            "algorithm x\nparam n = 3\nfor i in 0..n { base b[i] b[i] -> (c[i], b[i]) : 1 }\n";
+        let err = compile_source("x", src, &[]).expect_err("c is unknown");
+        assert_eq!(err.problems.len(), 1);
+        assert_eq!(
+            err.problems[0].message,
+            "no agent is called `c[0]` (and 2 more times in other loop iterations)"
+        );
     }
 
     #[test]

@@ -193,9 +193,27 @@ impl Algorithm {
         }
         let names: Vec<String> = graph.node_weights().map(|a| a.name.clone()).collect();
         let unknown = |problems: &mut Vec<Problem>, name: &str, span: Span| {
-            let help = match did_you_mean(name, names.iter().map(String::as_str)) {
-                Some(s) => format!("did you mean `{s}`?"),
-                None => format!("declare it with `base {name}`, `fixed {name}` or `manipulator {name} shapes …`"),
+            let stem = name.split('[').next().unwrap_or(name);
+            let siblings: Vec<&str> = names
+                .iter()
+                .map(String::as_str)
+                .filter(|n| {
+                    n.len() > stem.len() && n.starts_with(stem) && n[stem.len()..].starts_with('[')
+                })
+                .collect();
+            let help = if name.contains('[') && !siblings.is_empty() {
+                let shown: Vec<String> =
+                    siblings.iter().take(6).map(|s| format!("`{s}`")).collect();
+                let more = if siblings.len() > 6 { ", …" } else { "" };
+                format!(
+                    "the index is out of range: the declared `{stem}` agents are {}{more}",
+                    shown.join(", ")
+                )
+            } else {
+                match did_you_mean(name, names.iter().map(String::as_str)) {
+                    Some(s) => format!("did you mean `{s}`?"),
+                    None => format!("declare it with `base {name}`, `fixed {name}` or `manipulator {name} shapes …`"),
+                }
             };
             problems.push(
                 Problem::error(
