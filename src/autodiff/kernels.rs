@@ -1,0 +1,272 @@
+//! The numerical kernels behind every op, shared by the tape and by the tape-free paths
+//! (rollout forward passes, untaped optimizer steps), so the two give bit-identical numbers.
+//!
+//! All tensors are 2-D (`Array2`); a scalar is `1 × 1`, a row vector `1 × n`. Shape errors are
+//! bugs in the calling code, not user input, and panic with a message naming the op.
+
+use ndarray::{linalg::general_mat_mul, s, Array2, ArrayView2, Axis, Zip};
+
+use super::Real;
+
+/// The shape two operands broadcast to (each dimension equal, or 1 on one side).
+pub fn broadcast_shape(op: &str, a: (usize, usize), b: (usize, usize)) -> (usize, usize) {
+    let dim = |x: usize, y: usize| match (x, y) {
+        (x, y) if x == y => x,
+        (1, y) => y,
+        (x, 1) => x,
+        _ => panic!("{op}: shapes {a:?} and {b:?} do not broadcast"),
+    };
+    (dim(a.0, b.0), dim(a.1, b.1))
+}
+
+/// Shape of a 2-D array as a tuple.
+pub fn shape<F>(a: &ArrayView2<F>) -> (usize, usize) {
+    a.dim()
+}
+
+/// `f(a, b)` elementwise with broadcasting.
+pub fn binary<F: Real>(
+    op: &str,
+    a: ArrayView2<F>,
+    b: ArrayView2<F>,
+    f: impl Fn(F, F) -> F,
+) -> Array2<F> {
+    let sh = broadcast_shape(op, a.dim(), b.dim());
+    if a.dim() == sh && b.dim() == sh {
+        return Zip::from(&a).and(&b).map_collect(|&x, &y| f(x, y));
+    }
+    let (av, bv) = match (a.broadcast(sh), b.broadcast(sh)) {
+        (Some(av), Some(bv)) => (av, bv),
+        _ => panic!("{op}: shapes {:?} and {:?} do not broadcast", a.dim(), b.dim()),
+    };
+    Zip::from(&av).and(&bv).map_collect(|&x, &y| f(x, y))
+}
+
+/// `op(a) · op(b)` where `op` transposes when its flag is set (no copy: transposed views).
+pub fn matmul<F: Real>(a: ArrayView2<F>, b: ArrayView2<F>, ta: bool, tb: bool) -> Array2<F> {
+    let a = if ta { a.reversed_axes() } else { a };
+    let b = if tb { b.reversed_axes() } else { b };
+    assert_eq!(
+        a.ncols(),
+        b.nrows(),
+        "matmul: inner dimensions differ ({:?} · {:?})",
+        a.dim(),
+        b.dim()
+    );
+    let mut out = Array2::zeros((a.nrows(), b.ncols()));
+    general_mat_mul(F::one(), &a, &b, F::zero(), &mut out);
+    out
+}
+
+/// `out = x · w + b` with `b` a `1 × out` row, reusing `out`'s buffer when its shape fits.
+pub fn linear_into<F: Real>(
+    x: ArrayView2<F>,
+    w: ArrayView2<F>,
+    b: ArrayView2<F>,
+    out: &mut Array2<F>,
+) {
+    assert_eq!(x.ncols(), w.nrows(), "linear: input {:?} vs weight {:?}", x.dim(), w.dim());
+    assert_eq!(b.dim(), (1, w.ncols()), "linear: bias {:?} vs weight {:?}", b.dim(), w.dim());
+    let sh = (x.nrows(), w.ncols());
+    if out.dim() != sh {
+        *out = Array2::zeros(sh);
+    }
+    let bias = b.row(0);
+    for mut row in out.rows_mut() {
+        row.assign(&bias);
+    }
+    general_mat_mul(F::one(), &x, &w, F::one(), out);
+}
+
+/// `x · w + b` into a fresh array.
+pub fn linear<F: Real>(x: ArrayView2<F>, w: ArrayView2<F>, b: ArrayView2<F>) -> Array2<F> {
+    let mut out = Array2::zeros((0, 0));
+    linear_into(x, w, b, &mut out);
+    out
+}
+
+/// Sum `a` down to `target` (the inverse of broadcasting `target` up to `a`'s shape).
+pub fn sum_to<F: Real>(a: ArrayView2<F>, target: (usize, usize)) -> Array2<F> {
+    let (r, c) = a.dim();
+    match target {
+        t if t == (r, c) => a.to_owned(),
+        (1, 1) => Array2::from_elem((1, 1), a.iter().copied().sum()),
+        (1, tc) if tc == c => a.sum_axis(Axis(0)).insert_axis(Axis(0)),
+        (tr, 1) if tr == r => a.sum_axis(Axis(1)).insert_axis(Axis(1)),
+        t => panic!("sum_to: cannot reduce {:?} to {t:?}", (r, c)),
+    }
+}
+
+/// Broadcast `a` up to `target`, materialized.
+pub fn broadcast_to<F: Real>(a: ArrayView2<F>, target: (usize, usize)) -> Array2<F> {
+    match a.broadcast(target) {
+        Some(v) => v.to_owned(),
+        None => panic!("broadcast_to: cannot broadcast {:?} to {target:?}", a.dim()),
+    }
+}
+
+/// Row-wise log-softmax over the legal entries of each row; illegal entries get
+/// [`Real::MASKED_LOG_PROB`]. Stable for any finite logits (shifts by the legal row maximum).
+pub fn log_softmax_into<F: Real>(
+    x: ArrayView2<F>,
+    mask: Option<ArrayView2<bool>>,
+    out: &mut Array2<F>,
+) {
+    if let Some(m) = &mask {
+        assert_eq!(m.dim(), x.dim(), "log_softmax: mask {:?} vs logits {:?}", m.dim(), x.dim());
+    }
+    if out.dim() != x.dim() {
+        *out = Array2::zeros(x.dim());
+    }
+    for (i, (xr, mut yr)) in x.rows().into_iter().zip(out.rows_mut()).enumerate() {
+        let legal = |j: usize| mask.as_ref().is_none_or(|m| m[(i, j)]);
+        let mut max = F::neg_infinity();
+        for (j, &v) in xr.iter().enumerate() {
+            if legal(j) && v > max {
+                max = v;
+            }
+        }
+        if max == F::neg_infinity() {
+            yr.fill(F::MASKED_LOG_PROB);
+            continue;
+        }
+        let mut total = F::zero();
+        for (j, &v) in xr.iter().enumerate() {
+            if legal(j) {
+                total += (v - max).exp();
+            }
+        }
+        let lse = max + total.ln();
+        for (j, (y, &v)) in yr.iter_mut().zip(xr.iter()).enumerate() {
+            *y = if legal(j) { v - lse } else { F::MASKED_LOG_PROB };
+        }
+    }
+}
+
+/// Vector-Jacobian product of the masked log-softmax: `m ⊙ (g − p · Σ_legal g)` per row,
+/// with `p = exp(y)` on legal entries.
+pub fn log_softmax_grad<F: Real>(
+    g: ArrayView2<F>,
+    y: ArrayView2<F>,
+    mask: Option<ArrayView2<bool>>,
+) -> Array2<F> {
+    assert_eq!(g.dim(), y.dim(), "log_softmax_grad: g {:?} vs y {:?}", g.dim(), y.dim());
+    let mut out = Array2::zeros(g.dim());
+    for (i, ((gr, yr), mut or)) in
+        g.rows().into_iter().zip(y.rows()).zip(out.rows_mut()).enumerate()
+    {
+        let legal = |j: usize| mask.as_ref().is_none_or(|m| m[(i, j)]);
+        let mut s = F::zero();
+        for (j, &v) in gr.iter().enumerate() {
+            if legal(j) {
+                s += v;
+            }
+        }
+        for (j, (o, (&gv, &yv))) in or.iter_mut().zip(gr.iter().zip(yr.iter())).enumerate() {
+            *o = if legal(j) { gv - yv.exp() * s } else { F::zero() };
+        }
+    }
+    out
+}
+
+/// `g ⊙ (1 − y²)`: the tanh VJP given the tanh output `y`.
+pub fn tanh_grad<F: Real>(g: ArrayView2<F>, y: ArrayView2<F>) -> Array2<F> {
+    assert_eq!(g.dim(), y.dim(), "tanh_grad: g {:?} vs y {:?}", g.dim(), y.dim());
+    Zip::from(&g).and(&y).map_collect(|&g, &y| g * (F::one() - y * y))
+}
+
+/// `g ⊙ [x > 0]`: the relu VJP.
+pub fn relu_grad<F: Real>(g: ArrayView2<F>, x: ArrayView2<F>) -> Array2<F> {
+    assert_eq!(g.dim(), x.dim(), "relu_grad: g {:?} vs x {:?}", g.dim(), x.dim());
+    Zip::from(&g).and(&x).map_collect(|&g, &x| if x > F::zero() { g } else { F::zero() })
+}
+
+/// `a` where `mask` (or, with `negate`, where not `mask`), zero elsewhere.
+pub fn keep<F: Real>(a: ArrayView2<F>, mask: ArrayView2<bool>, negate: bool) -> Array2<F> {
+    assert_eq!(a.dim(), mask.dim(), "keep: tensor {:?} vs mask {:?}", a.dim(), mask.dim());
+    Zip::from(&a).and(&mask).map_collect(|&v, &m| if m != negate { v } else { F::zero() })
+}
+
+/// `a[i, idx[i]]` as an `n × 1` column.
+pub fn gather<F: Real>(a: ArrayView2<F>, idx: &[usize]) -> Array2<F> {
+    assert_eq!(a.nrows(), idx.len(), "gather: {} rows vs {} indices", a.nrows(), idx.len());
+    Array2::from_shape_fn((idx.len(), 1), |(i, _)| {
+        let j = idx[i];
+        assert!(j < a.ncols(), "gather: index {j} out of range for {} columns", a.ncols());
+        a[(i, j)]
+    })
+}
+
+/// The adjoint of [`gather`]: an `n × cols` zero array with `g[i]` at `(i, idx[i])`.
+pub fn scatter<F: Real>(g: ArrayView2<F>, idx: &[usize], cols: usize) -> Array2<F> {
+    assert_eq!(g.dim(), (idx.len(), 1), "scatter: g {:?} vs {} indices", g.dim(), idx.len());
+    let mut out = Array2::zeros((idx.len(), cols));
+    for (i, &j) in idx.iter().enumerate() {
+        assert!(j < cols, "scatter: index {j} out of range for {cols} columns");
+        out[(i, j)] = g[(i, 0)];
+    }
+    out
+}
+
+/// The discounted scan along axis 0 (time) with resets, independently per column.
+///
+/// Forward: `W_t = s_t + λ·W_{t−1}`, with `W_{t−1}` taken as 0 where `resets[t]` is set
+/// (and at `t = 0`). Reverse (the adjoint): `G_t = g_t + λ·G_{t+1}`, the link cut where
+/// `resets[t+1]` is set.
+pub fn scan<F: Real>(
+    s: ArrayView2<F>,
+    lambda: F,
+    resets: ArrayView2<bool>,
+    reverse: bool,
+) -> Array2<F> {
+    assert_eq!(s.dim(), resets.dim(), "scan: tensor {:?} vs resets {:?}", s.dim(), resets.dim());
+    let (t_len, _) = s.dim();
+    let mut out = s.to_owned();
+    if reverse {
+        for t in (0..t_len.saturating_sub(1)).rev() {
+            let (mut head, tail) = out.view_mut().split_at(Axis(0), t + 1);
+            Zip::from(head.row_mut(t)).and(tail.row(0)).and(resets.row(t + 1)).for_each(
+                |w, &next, &r| {
+                    if !r {
+                        *w += lambda * next;
+                    }
+                },
+            );
+        }
+    } else {
+        for t in 1..t_len {
+            let (head, mut tail) = out.view_mut().split_at(Axis(0), t);
+            Zip::from(tail.row_mut(0)).and(head.row(t - 1)).and(resets.row(t)).for_each(
+                |w, &prev, &r| {
+                    if !r {
+                        *w += lambda * prev;
+                    }
+                },
+            );
+        }
+    }
+    out
+}
+
+/// Columns (`axis = 1`) or rows (`axis = 0`) `start .. start + len` of `a`.
+pub fn slice<F: Real>(a: ArrayView2<F>, axis: usize, start: usize, len: usize) -> Array2<F> {
+    let n = a.len_of(Axis(axis));
+    assert!(axis < 2 && start + len <= n, "slice: {start}..{} out of 0..{n}", start + len);
+    match axis {
+        0 => a.slice(s![start..start + len, ..]).to_owned(),
+        _ => a.slice(s![.., start..start + len]).to_owned(),
+    }
+}
+
+/// The adjoint of [`slice`]: `a` placed at `start` along `axis` in zeros of length `total`.
+pub fn pad<F: Real>(a: ArrayView2<F>, axis: usize, start: usize, total: usize) -> Array2<F> {
+    let len = a.len_of(Axis(axis));
+    assert!(axis < 2 && start + len <= total, "pad: {start}+{len} exceeds {total}");
+    let (r, c) = a.dim();
+    let mut out = if axis == 0 { Array2::zeros((total, c)) } else { Array2::zeros((r, total)) };
+    match axis {
+        0 => out.slice_mut(s![start..start + len, ..]).assign(&a),
+        _ => out.slice_mut(s![.., start..start + len]).assign(&a),
+    }
+    out
+}

@@ -1,0 +1,727 @@
+//! The tape: an append-only list of nodes with eager values, and the reverse sweep that turns
+//! it into gradients which are themselves on the tape.
+
+use std::cell::{Ref, RefCell};
+use std::fmt;
+use std::rc::Rc;
+
+use ndarray::{Array2, Axis};
+
+use super::kernels;
+use super::Real;
+
+/// A legal-action (or any boolean) mask, shared between the ops that use it.
+pub type Mask = Rc<Array2<bool>>;
+
+/// One index per row (for example the action each row took), shared between ops.
+pub type Indices = Rc<[usize]>;
+
+/// How a node was computed from its parents (`usize` fields are parent node ids).
+#[derive(Clone)]
+enum Op<F> {
+    Leaf,
+    Add(usize, usize),
+    Sub(usize, usize),
+    Mul(usize, usize),
+    Div(usize, usize),
+    Neg(usize),
+    Scale(usize, F),
+    AddScalar(usize),
+    MatMul { a: usize, b: usize, ta: bool, tb: bool },
+    Linear { x: usize, w: usize, b: usize },
+    Transpose(usize),
+    Reshape(usize),
+    BroadcastTo(usize),
+    SumTo(usize),
+    Exp(usize),
+    Log(usize),
+    Tanh(usize),
+    Relu(usize),
+    Sqrt(usize),
+    Square(usize),
+    Powf(usize, F),
+    TanhGrad { g: usize, y: usize },
+    ReluGrad { g: usize, x: usize },
+    Keep { a: usize, mask: Mask, negate: bool },
+    LogSoftmax { a: usize, mask: Option<Mask> },
+    LogSoftmaxGrad { g: usize, y: usize, mask: Option<Mask> },
+    Gather { a: usize, idx: Indices },
+    Scatter { a: usize, idx: Indices },
+    Slice { a: usize, axis: usize, start: usize },
+    Pad { a: usize, axis: usize, start: usize },
+    Concat { parts: Rc<[usize]>, axis: usize },
+    Scan { a: usize, lambda: F, resets: Mask, reverse: bool },
+}
+
+impl<F> Op<F> {
+    /// Call `f` on each parent id.
+    fn for_each_parent(&self, mut f: impl FnMut(usize)) {
+        use Op::*;
+        match self {
+            Leaf => {}
+            Add(a, b) | Sub(a, b) | Mul(a, b) | Div(a, b) => {
+                f(*a);
+                f(*b)
+            }
+            MatMul { a, b, .. } => {
+                f(*a);
+                f(*b)
+            }
+            Linear { x, w, b } => {
+                f(*x);
+                f(*w);
+                f(*b)
+            }
+            TanhGrad { g, y } | LogSoftmaxGrad { g, y, .. } => {
+                f(*g);
+                f(*y)
+            }
+            ReluGrad { g, x } => {
+                f(*g);
+                f(*x)
+            }
+            Concat { parts, .. } => parts.iter().for_each(|&p| f(p)),
+            Neg(a)
+            | Scale(a, _)
+            | AddScalar(a)
+            | Transpose(a)
+            | Reshape(a)
+            | BroadcastTo(a)
+            | SumTo(a)
+            | Exp(a)
+            | Log(a)
+            | Tanh(a)
+            | Relu(a)
+            | Sqrt(a)
+            | Square(a)
+            | Powf(a, _) => f(*a),
+            Keep { a, .. }
+            | LogSoftmax { a, .. }
+            | Gather { a, .. }
+            | Scatter { a, .. }
+            | Slice { a, .. }
+            | Pad { a, .. }
+            | Scan { a, .. } => f(*a),
+        }
+    }
+}
+
+struct Node<F> {
+    value: Rc<Array2<F>>,
+    op: Op<F>,
+}
+
+/// An append-only record of tensor computations with their values (eager evaluation).
+///
+/// Node ids grow with every op, so they are already a topological order: [`Tape::grad`] is a
+/// single reverse sweep, without recursion, over the nodes between the inputs and the output.
+/// Gradients are computed with the same ops, so they are on the tape and can be
+/// differentiated again (create-graph is always on). A tape is cheap: make one per update.
+pub struct Tape<F> {
+    nodes: RefCell<Vec<Node<F>>>,
+}
+
+impl<F: Real> Default for Tape<F> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<F> fmt::Debug for Tape<F> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Tape({} nodes)", self.nodes.borrow().len())
+    }
+}
+
+/// A tensor on a [`Tape`]: a cheap copyable handle (tape reference + node id).
+///
+/// Arithmetic operators (`+ - * /`, unary `-`) broadcast like NumPy on 2-D shapes; `var * c`
+/// with a scalar `c` scales.
+#[derive(Clone, Copy)]
+pub struct Var<'t, F> {
+    tape: &'t Tape<F>,
+    id: usize,
+}
+
+impl<F: Real> fmt::Debug for Var<'_, F> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Var#{} {:?}", self.id, self.shape())
+    }
+}
+
+impl<F: Real> Tape<F> {
+    /// An empty tape.
+    pub fn new() -> Self {
+        Tape { nodes: RefCell::new(Vec::new()) }
+    }
+
+    /// Number of nodes recorded so far.
+    pub fn len(&self) -> usize {
+        self.nodes.borrow().len()
+    }
+
+    /// Whether nothing has been recorded.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn push(&self, value: Array2<F>, op: Op<F>) -> Var<'_, F> {
+        self.push_rc(Rc::new(value), op)
+    }
+
+    fn push_rc(&self, value: Rc<Array2<F>>, op: Op<F>) -> Var<'_, F> {
+        let mut nodes = self.nodes.borrow_mut();
+        nodes.push(Node { value, op });
+        Var { tape: self, id: nodes.len() - 1 }
+    }
+
+    fn value(&self, id: usize) -> Rc<Array2<F>> {
+        self.nodes.borrow()[id].value.clone()
+    }
+
+    fn var(&self, id: usize) -> Var<'_, F> {
+        Var { tape: self, id }
+    }
+
+    /// A new input (parameter, observation, constant): a leaf that gradients can be taken
+    /// with respect to.
+    pub fn leaf(&self, value: Array2<F>) -> Var<'_, F> {
+        self.push(value, Op::Leaf)
+    }
+
+    /// A leaf sharing an existing value without copying it.
+    pub fn leaf_shared(&self, value: Rc<Array2<F>>) -> Var<'_, F> {
+        self.push_rc(value, Op::Leaf)
+    }
+
+    /// A `1 × 1` leaf.
+    pub fn scalar(&self, value: F) -> Var<'_, F> {
+        self.leaf(Array2::from_elem((1, 1), value))
+    }
+
+    /// A leaf of zeros.
+    pub fn zeros(&self, shape: (usize, usize)) -> Var<'_, F> {
+        self.leaf(Array2::zeros(shape))
+    }
+
+    /// `a` where `mask`, `b` elsewhere (all three the same shape). Differentiable in `a`, `b`.
+    pub fn select<'t>(&'t self, mask: &Mask, a: Var<'t, F>, b: Var<'t, F>) -> Var<'t, F> {
+        a.keep(mask, false) + b.keep(mask, true)
+    }
+
+    /// Concatenate along `axis` (0: stack rows, 1: side by side).
+    pub fn concat<'t>(&'t self, parts: &[Var<'t, F>], axis: usize) -> Var<'t, F> {
+        assert!(!parts.is_empty() && axis < 2, "concat: need parts and axis 0 or 1");
+        let values: Vec<_> = parts.iter().map(|p| p.value()).collect();
+        let views: Vec<_> = values.iter().map(|v| v.view()).collect();
+        let out = match ndarray::concatenate(Axis(axis), &views) {
+            Ok(out) => out,
+            Err(e) => panic!(
+                "concat: {e} (shapes {:?})",
+                parts.iter().map(|p| p.shape()).collect::<Vec<_>>()
+            ),
+        };
+        let ids: Rc<[usize]> = parts.iter().map(|p| p.id).collect();
+        self.push(out, Op::Concat { parts: ids, axis })
+    }
+
+    /// Gradients of the scalar (`1 × 1`) `y` with respect to each of `xs`, as tensors on this
+    /// tape (differentiable again). An `x` that `y` does not depend on gets zeros.
+    pub fn grad<'t>(&'t self, y: Var<'t, F>, xs: &[Var<'t, F>]) -> Vec<Var<'t, F>> {
+        assert_eq!(y.shape(), (1, 1), "grad: output must be 1 × 1 (use vjp otherwise)");
+        let seed = self.scalar(F::one());
+        self.vjp(&[y], &[seed], xs)
+    }
+
+    /// Vector-Jacobian products: `Σ_k seeds_k · ∂ys_k/∂x` for each `x` in `xs`, on the tape.
+    pub fn vjp<'t>(
+        &'t self,
+        ys: &[Var<'t, F>],
+        seeds: &[Var<'t, F>],
+        xs: &[Var<'t, F>],
+    ) -> Vec<Var<'t, F>> {
+        assert_eq!(ys.len(), seeds.len(), "vjp: one seed per output");
+        for (y, s) in ys.iter().zip(seeds) {
+            assert_eq!(y.shape(), s.shape(), "vjp: seed shape differs from output shape");
+        }
+        let Some(lo) = xs.iter().map(|x| x.id).min() else { return Vec::new() };
+        let hi = ys.iter().map(|y| y.id + 1).max().unwrap_or(lo).max(lo);
+        let n = hi - lo;
+        // Which nodes depend on some x: only their adjoints are ever computed.
+        let mut reach = vec![false; n];
+        for x in xs {
+            if x.id < hi {
+                reach[x.id - lo] = true;
+            }
+        }
+        {
+            let nodes = self.nodes.borrow();
+            for i in lo..hi {
+                if reach[i - lo] {
+                    continue;
+                }
+                let mut r = false;
+                nodes[i].op.for_each_parent(|p| r |= p >= lo && reach[p - lo]);
+                reach[i - lo] = r;
+            }
+        }
+        let mut adj: Vec<Option<Var<'t, F>>> = vec![None; n];
+        let accumulate = |adj: &mut Vec<Option<Var<'t, F>>>, id: usize, g: Var<'t, F>| {
+            let slot = &mut adj[id - lo];
+            *slot = Some(match *slot {
+                Some(prev) => prev + g,
+                None => g,
+            });
+        };
+        for (y, s) in ys.iter().zip(seeds) {
+            if y.id >= lo && reach[y.id - lo] {
+                accumulate(&mut adj, y.id, *s);
+            }
+        }
+        for i in (lo..hi).rev() {
+            let Some(g) = adj[i - lo] else { continue };
+            if !reach[i - lo] {
+                continue;
+            }
+            let op = self.nodes.borrow()[i].op.clone();
+            let need = |p: usize| p >= lo && reach[p - lo];
+            let mut contributions: Vec<(usize, Var<'t, F>)> = Vec::new();
+            self.node_vjp(&op, self.var(i), g, &need, &mut |p, v| contributions.push((p, v)));
+            for (p, v) in contributions {
+                accumulate(&mut adj, p, v);
+            }
+        }
+        xs.iter()
+            .map(|x| match x.id.checked_sub(lo).and_then(|k| adj.get(k).copied().flatten()) {
+                Some(g) => g,
+                None => self.zeros(x.shape()),
+            })
+            .collect()
+    }
+
+    /// The adjoint contributions of one node to its parents, written with tape ops.
+    fn node_vjp<'t>(
+        &'t self,
+        op: &Op<F>,
+        out: Var<'t, F>,
+        g: Var<'t, F>,
+        need: &dyn Fn(usize) -> bool,
+        emit: &mut dyn FnMut(usize, Var<'t, F>),
+    ) {
+        use Op::*;
+        let v = |id: usize| self.var(id);
+        let mut give = |p: usize, f: &dyn Fn() -> Var<'t, F>| {
+            if need(p) {
+                emit(p, f());
+            }
+        };
+        match op {
+            Leaf => {}
+            Add(a, b) => {
+                give(*a, &|| g.sum_to(v(*a).shape()));
+                give(*b, &|| g.sum_to(v(*b).shape()));
+            }
+            Sub(a, b) => {
+                give(*a, &|| g.sum_to(v(*a).shape()));
+                give(*b, &|| (-g).sum_to(v(*b).shape()));
+            }
+            Mul(a, b) => {
+                give(*a, &|| (g * v(*b)).sum_to(v(*a).shape()));
+                give(*b, &|| (g * v(*a)).sum_to(v(*b).shape()));
+            }
+            Div(a, b) => {
+                give(*a, &|| (g / v(*b)).sum_to(v(*a).shape()));
+                give(*b, &|| (-((g * out) / v(*b))).sum_to(v(*b).shape()));
+            }
+            Neg(a) => give(*a, &|| -g),
+            Scale(a, c) => give(*a, &|| g.scale(*c)),
+            AddScalar(a) => give(*a, &|| g),
+            MatMul { a, b, ta, tb } => {
+                let (av, bv) = (v(*a), v(*b));
+                give(*a, &|| match (ta, tb) {
+                    (false, false) => g.matmul_t(bv, false, true),
+                    (false, true) => g.matmul_t(bv, false, false),
+                    (true, false) => bv.matmul_t(g, false, true),
+                    (true, true) => bv.matmul_t(g, true, true),
+                });
+                give(*b, &|| match (ta, tb) {
+                    (false, false) => av.matmul_t(g, true, false),
+                    (true, false) => av.matmul_t(g, false, false),
+                    (false, true) => g.matmul_t(av, true, false),
+                    (true, true) => g.matmul_t(av, true, true),
+                });
+            }
+            Linear { x, w, b } => {
+                give(*x, &|| g.matmul_t(v(*w), false, true));
+                give(*w, &|| v(*x).matmul_t(g, true, false));
+                give(*b, &|| g.sum_to(v(*b).shape()));
+            }
+            Transpose(a) => give(*a, &|| g.t()),
+            Reshape(a) => give(*a, &|| g.reshape(v(*a).shape())),
+            BroadcastTo(a) => give(*a, &|| g.sum_to(v(*a).shape())),
+            SumTo(a) => give(*a, &|| g.broadcast_to(v(*a).shape())),
+            Exp(a) => give(*a, &|| g * out),
+            Log(a) => give(*a, &|| g / v(*a)),
+            Tanh(a) => give(*a, &|| g.tanh_grad(out)),
+            Relu(a) => give(*a, &|| g.relu_grad(v(*a))),
+            Sqrt(a) => give(*a, &|| (g / out).scale(F::of(0.5))),
+            Square(a) => give(*a, &|| (g * v(*a)).scale(F::of(2.0))),
+            Powf(a, p) => give(*a, &|| g * v(*a).powf(*p - F::one()).scale(*p)),
+            TanhGrad { g: gi, y } => {
+                give(*gi, &|| g.tanh_grad(v(*y)));
+                give(*y, &|| (g * v(*gi) * v(*y)).scale(F::of(-2.0)));
+            }
+            ReluGrad { g: gi, x } => {
+                // The relu derivative is piecewise constant: nothing flows to x.
+                give(*gi, &|| g.relu_grad(v(*x)));
+            }
+            Keep { a, mask, negate } => give(*a, &|| g.keep(mask, *negate)),
+            LogSoftmax { a, mask } => give(*a, &|| g.log_softmax_grad(out, mask.as_ref())),
+            LogSoftmaxGrad { g: gi, y, mask } => {
+                let probs = || {
+                    let p = v(*y).exp();
+                    match mask {
+                        Some(m) => p.keep(m, false),
+                        None => p,
+                    }
+                };
+                give(*gi, &|| {
+                    let p = probs();
+                    let rows = (g.shape().0, 1);
+                    let d = g - (g * p).sum_to(rows);
+                    match mask {
+                        Some(m) => d.keep(m, false),
+                        None => d,
+                    }
+                });
+                give(*y, &|| {
+                    let p = probs();
+                    let rows = (g.shape().0, 1);
+                    let gm = match mask {
+                        Some(m) => v(*gi).keep(m, false),
+                        None => v(*gi),
+                    };
+                    -(g * p * gm.sum_to(rows))
+                });
+            }
+            Gather { a, idx } => give(*a, &|| g.scatter(idx, v(*a).shape().1)),
+            Scatter { a, idx } => give(*a, &|| g.gather(idx)),
+            Slice { a, axis, start } => {
+                give(*a, &|| g.pad(*axis, *start, v(*a).shape_along(*axis)));
+            }
+            Pad { a, axis, start } => {
+                give(*a, &|| g.slice(*axis, *start, v(*a).shape_along(*axis)));
+            }
+            Concat { parts, axis } => {
+                let mut offset = 0;
+                for &p in parts.iter() {
+                    let len = v(p).shape_along(*axis);
+                    give(p, &|| g.slice(*axis, offset, len));
+                    offset += len;
+                }
+            }
+            Scan { a, lambda, resets, reverse } => {
+                give(*a, &|| g.scan(*lambda, resets, !reverse));
+            }
+        }
+    }
+}
+
+impl<'t, F: Real> Var<'t, F> {
+    /// The tape this tensor lives on.
+    pub fn tape(&self) -> &'t Tape<F> {
+        self.tape
+    }
+
+    /// The node id (its position on the tape).
+    pub fn id(&self) -> usize {
+        self.id
+    }
+
+    /// The value (shared, not copied).
+    pub fn value(&self) -> Rc<Array2<F>> {
+        self.tape.value(self.id)
+    }
+
+    /// Borrow the value without touching its reference count. Do not record ops on the tape
+    /// while holding the borrow.
+    pub fn borrow_value(&self) -> Ref<'t, Array2<F>> {
+        Ref::map(self.tape.nodes.borrow(), |n| &*n[self.id].value)
+    }
+
+    /// `(rows, cols)`.
+    pub fn shape(&self) -> (usize, usize) {
+        self.tape.nodes.borrow()[self.id].value.dim()
+    }
+
+    fn shape_along(&self, axis: usize) -> usize {
+        let (r, c) = self.shape();
+        if axis == 0 {
+            r
+        } else {
+            c
+        }
+    }
+
+    /// The single value of a `1 × 1` tensor.
+    pub fn item(&self) -> F {
+        let v = self.borrow_value();
+        assert_eq!(v.dim(), (1, 1), "item: tensor is {:?}, not 1 × 1", v.dim());
+        v[(0, 0)]
+    }
+
+    fn unary(self, f: impl Fn(F) -> F, op: Op<F>) -> Self {
+        let out = self.borrow_value().mapv(f);
+        self.tape.push(out, op)
+    }
+
+    fn binary(self, other: Self, name: &str, f: impl Fn(F, F) -> F, op: Op<F>) -> Self {
+        let out = {
+            let (a, b) = (self.borrow_value(), other.borrow_value());
+            kernels::binary(name, a.view(), b.view(), f)
+        };
+        self.tape.push(out, op)
+    }
+
+    /// The same value with no gradient flowing back (stop-gradient): a new leaf.
+    pub fn detach(self) -> Self {
+        self.tape.leaf_shared(self.value())
+    }
+
+    /// `self · c` for a constant `c`.
+    pub fn scale(self, c: F) -> Self {
+        self.unary(|x| x * c, Op::Scale(self.id, c))
+    }
+
+    /// `self + c` for a constant `c`.
+    pub fn add_scalar(self, c: F) -> Self {
+        self.unary(|x| x + c, Op::AddScalar(self.id))
+    }
+
+    /// Matrix product `self · b`.
+    pub fn matmul(self, b: Self) -> Self {
+        self.matmul_t(b, false, false)
+    }
+
+    /// Matrix product with either side transposed (`ta`: use `selfᵀ`, `tb`: use `bᵀ`), with no
+    /// transposed copy made.
+    pub fn matmul_t(self, b: Self, ta: bool, tb: bool) -> Self {
+        let out = {
+            let (av, bv) = (self.borrow_value(), b.borrow_value());
+            kernels::matmul(av.view(), bv.view(), ta, tb)
+        };
+        self.tape.push(out, Op::MatMul { a: self.id, b: b.id, ta, tb })
+    }
+
+    /// The fused dense layer `self · w + b` (`b` is `1 × out`), the same kernel as the
+    /// tape-free forward pass.
+    pub fn linear(self, w: Self, b: Self) -> Self {
+        let out = {
+            let (x, wv, bv) = (self.borrow_value(), w.borrow_value(), b.borrow_value());
+            kernels::linear(x.view(), wv.view(), bv.view())
+        };
+        self.tape.push(out, Op::Linear { x: self.id, w: w.id, b: b.id })
+    }
+
+    /// Transpose.
+    pub fn t(self) -> Self {
+        let out = self.borrow_value().t().as_standard_layout().into_owned();
+        self.tape.push(out, Op::Transpose(self.id))
+    }
+
+    /// Reshape (row-major order) to `shape`, which must hold the same number of elements.
+    pub fn reshape(self, shape: (usize, usize)) -> Self {
+        let out = {
+            let v = self.borrow_value();
+            assert_eq!(v.len(), shape.0 * shape.1, "reshape: {:?} to {shape:?}", v.dim());
+            let flat: Vec<F> = v.as_standard_layout().iter().copied().collect();
+            Array2::from_shape_vec(shape, flat).unwrap_or_else(|e| panic!("reshape: {e}"))
+        };
+        self.tape.push(out, Op::Reshape(self.id))
+    }
+
+    /// Broadcast (materialized) to `shape`.
+    pub fn broadcast_to(self, shape: (usize, usize)) -> Self {
+        if self.shape() == shape {
+            return self;
+        }
+        let out = kernels::broadcast_to(self.borrow_value().view(), shape);
+        self.tape.push(out, Op::BroadcastTo(self.id))
+    }
+
+    /// Sum down to `shape` (`1 × 1`, `1 × cols`, `rows × 1` or the same shape).
+    pub fn sum_to(self, shape: (usize, usize)) -> Self {
+        if self.shape() == shape {
+            return self;
+        }
+        let out = kernels::sum_to(self.borrow_value().view(), shape);
+        self.tape.push(out, Op::SumTo(self.id))
+    }
+
+    /// Sum of all elements (`1 × 1`).
+    pub fn sum(self) -> Self {
+        self.sum_to((1, 1))
+    }
+
+    /// Sum over `axis`, keeping it with length 1 (axis 0 → `1 × cols`, axis 1 → `rows × 1`).
+    pub fn sum_axis(self, axis: usize) -> Self {
+        let (r, c) = self.shape();
+        self.sum_to(if axis == 0 { (1, c) } else { (r, 1) })
+    }
+
+    /// Mean of all elements (`1 × 1`).
+    pub fn mean(self) -> Self {
+        let n = self.borrow_value().len();
+        self.sum().scale(F::one() / F::of(n as f64))
+    }
+
+    /// Mean over `axis`, keeping it with length 1.
+    pub fn mean_axis(self, axis: usize) -> Self {
+        let n = self.shape_along(axis);
+        self.sum_axis(axis).scale(F::one() / F::of(n as f64))
+    }
+
+    /// `e^x` elementwise.
+    pub fn exp(self) -> Self {
+        self.unary(F::exp, Op::Exp(self.id))
+    }
+
+    /// Natural logarithm elementwise.
+    pub fn ln(self) -> Self {
+        self.unary(F::ln, Op::Log(self.id))
+    }
+
+    /// `tanh` elementwise.
+    pub fn tanh(self) -> Self {
+        self.unary(F::tanh, Op::Tanh(self.id))
+    }
+
+    /// `max(x, 0)` elementwise.
+    pub fn relu(self) -> Self {
+        self.unary(|x| if x > F::zero() { x } else { F::zero() }, Op::Relu(self.id))
+    }
+
+    /// Square root elementwise.
+    pub fn sqrt(self) -> Self {
+        self.unary(F::sqrt, Op::Sqrt(self.id))
+    }
+
+    /// `x²` elementwise.
+    pub fn square(self) -> Self {
+        self.unary(|x| x * x, Op::Square(self.id))
+    }
+
+    /// `x^p` elementwise for a constant exponent `p`.
+    pub fn powf(self, p: F) -> Self {
+        self.unary(|x| x.powf(p), Op::Powf(self.id, p))
+    }
+
+    /// The logistic sigmoid `1 / (1 + e^−x)`, written with tape ops.
+    pub fn sigmoid(self) -> Self {
+        (self.scale(F::of(0.5))).tanh().scale(F::of(0.5)).add_scalar(F::of(0.5))
+    }
+
+    /// Fused `self ⊙ (1 − y²)`: the tanh VJP given the tanh output `y`.
+    pub fn tanh_grad(self, y: Self) -> Self {
+        let out = kernels::tanh_grad(self.borrow_value().view(), y.borrow_value().view());
+        self.tape.push(out, Op::TanhGrad { g: self.id, y: y.id })
+    }
+
+    /// Fused `self ⊙ [x > 0]`: the relu VJP.
+    pub fn relu_grad(self, x: Self) -> Self {
+        let out = kernels::relu_grad(self.borrow_value().view(), x.borrow_value().view());
+        self.tape.push(out, Op::ReluGrad { g: self.id, x: x.id })
+    }
+
+    /// Keep the entries where `mask` is set (with `negate`: where it is not), zero the rest.
+    pub fn keep(self, mask: &Mask, negate: bool) -> Self {
+        let out = kernels::keep(self.borrow_value().view(), mask.view(), negate);
+        self.tape.push(out, Op::Keep { a: self.id, mask: mask.clone(), negate })
+    }
+
+    /// Row-wise log-softmax over the legal entries (`mask`, same shape; `None`: all legal).
+    /// Illegal entries hold [`Real::MASKED_LOG_PROB`] and receive no gradient.
+    pub fn log_softmax(self, mask: Option<&Mask>) -> Self {
+        let mut out = Array2::zeros((0, 0));
+        kernels::log_softmax_into(self.borrow_value().view(), mask.map(|m| m.view()), &mut out);
+        self.tape.push(out, Op::LogSoftmax { a: self.id, mask: mask.cloned() })
+    }
+
+    /// Fused VJP of [`Var::log_softmax`]: `self` is the upstream gradient, `y` the output.
+    pub fn log_softmax_grad(self, y: Self, mask: Option<&Mask>) -> Self {
+        let out = kernels::log_softmax_grad(
+            self.borrow_value().view(),
+            y.borrow_value().view(),
+            mask.map(|m| m.view()),
+        );
+        self.tape.push(out, Op::LogSoftmaxGrad { g: self.id, y: y.id, mask: mask.cloned() })
+    }
+
+    /// `self[i, idx[i]]` for each row `i`, as an `n × 1` column (log-prob of the taken action).
+    pub fn gather(self, idx: &Indices) -> Self {
+        let out = kernels::gather(self.borrow_value().view(), idx);
+        self.tape.push(out, Op::Gather { a: self.id, idx: idx.clone() })
+    }
+
+    /// The adjoint of `gather`: an `n × cols` tensor, zero except `self[i]` at `(i, idx[i])`.
+    pub fn scatter(self, idx: &Indices, cols: usize) -> Self {
+        let out = kernels::scatter(self.borrow_value().view(), idx, cols);
+        self.tape.push(out, Op::Scatter { a: self.id, idx: idx.clone() })
+    }
+
+    /// Entries `start .. start + len` along `axis` (0: rows, 1: columns).
+    pub fn slice(self, axis: usize, start: usize, len: usize) -> Self {
+        let out = kernels::slice(self.borrow_value().view(), axis, start, len);
+        self.tape.push(out, Op::Slice { a: self.id, axis, start })
+    }
+
+    /// Place `self` at `start` along `axis` inside zeros of length `total` (adjoint of slice).
+    pub fn pad(self, axis: usize, start: usize, total: usize) -> Self {
+        let out = kernels::pad(self.borrow_value().view(), axis, start, total);
+        self.tape.push(out, Op::Pad { a: self.id, axis, start })
+    }
+
+    /// The discounted scan along time (axis 0; columns are independent sequences):
+    /// `W_t = s_t + λ·W_{t−1}`, restarting (`W_{t−1} = 0`) where `resets[t]` is set. With
+    /// `reverse`, the adjoint scan `G_t = g_t + λ·G_{t+1}` cut where `resets[t+1]` is set.
+    /// This is Loaded DiCE's weight `W_t = λ·W_{t−1} + s_t` with resets at episode starts.
+    pub fn scan(self, lambda: F, resets: &Mask, reverse: bool) -> Self {
+        let out = kernels::scan(self.borrow_value().view(), lambda, resets.view(), reverse);
+        self.tape.push(out, Op::Scan { a: self.id, lambda, resets: resets.clone(), reverse })
+    }
+
+    /// DiCE's magic box `□(x) = exp(x − stopgrad(x))`: value 1, derivative `□(x)·∂x`.
+    pub fn magic_box(self) -> Self {
+        (self - self.detach()).exp()
+    }
+}
+
+macro_rules! binary_operator {
+    ($trait:ident, $method:ident, $op:ident, $f:expr) => {
+        impl<'t, F: Real> std::ops::$trait for Var<'t, F> {
+            type Output = Var<'t, F>;
+            fn $method(self, rhs: Self) -> Self {
+                self.binary(rhs, stringify!($method), $f, Op::$op(self.id, rhs.id))
+            }
+        }
+    };
+}
+
+binary_operator!(Add, add, Add, |a, b| a + b);
+binary_operator!(Sub, sub, Sub, |a, b| a - b);
+binary_operator!(Mul, mul, Mul, |a, b| a * b);
+binary_operator!(Div, div, Div, |a, b| a / b);
+
+impl<'t, F: Real> std::ops::Neg for Var<'t, F> {
+    type Output = Var<'t, F>;
+    fn neg(self) -> Self {
+        self.unary(|x| -x, Op::Neg(self.id))
+    }
+}
+
+impl<'t, F: Real> std::ops::Mul<F> for Var<'t, F> {
+    type Output = Var<'t, F>;
+    fn mul(self, c: F) -> Self {
+        self.scale(c)
+    }
+}

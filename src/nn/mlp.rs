@@ -1,0 +1,306 @@
+//! Multi-layer perceptrons: the architecture, its named parameters, orthogonal init, and the
+//! taped and tape-free forward passes (bit-identical: both run the same kernels).
+
+use ndarray::{Array2, ArrayView2};
+use rand::{Rng, RngExt};
+
+use super::NnError;
+use crate::autodiff::{kernels, Real, Tape, Var};
+
+/// The hidden-layer nonlinearity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Activation {
+    /// `tanh` (the paper's STORM, Overcooked and matrix-game networks).
+    Tanh,
+    /// `max(x, 0)` (the Hanabi network).
+    Relu,
+}
+
+/// The shape of an MLP: `input → hidden… → output`, the last layer linear.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MlpSpec {
+    /// Input features.
+    pub input: usize,
+    /// Hidden layer widths (for example `[64, 64]`).
+    pub hidden: Vec<usize>,
+    /// Output width (actions for a policy, 1 for a value net).
+    pub output: usize,
+    /// Hidden nonlinearity.
+    pub activation: Activation,
+    /// Orthogonal-init gain of the output layer (hidden layers use √2).
+    pub head_gain: f64,
+}
+
+impl MlpSpec {
+    /// A policy network: logits over `actions`, head gain 0.01 as the paper's implementation.
+    pub fn policy(input: usize, hidden: &[usize], actions: usize, activation: Activation) -> Self {
+        MlpSpec { input, hidden: hidden.to_vec(), output: actions, activation, head_gain: 0.01 }
+    }
+
+    /// A value network: one output, head gain 1.
+    pub fn value(input: usize, hidden: &[usize], activation: Activation) -> Self {
+        MlpSpec { input, hidden: hidden.to_vec(), output: 1, activation, head_gain: 1.0 }
+    }
+
+    /// `(fan_in, fan_out)` of each dense layer, input to output.
+    pub fn layer_dims(&self) -> Vec<(usize, usize)> {
+        let mut widths = vec![self.input];
+        widths.extend(&self.hidden);
+        widths.push(self.output);
+        widths.windows(2).map(|w| (w[0], w[1])).collect()
+    }
+
+    /// Parameter names and shapes in order: `layers.{i}.weight` (`fan_in × fan_out`) then
+    /// `layers.{i}.bias` (`1 × fan_out`) for each layer.
+    pub fn param_shapes(&self) -> Vec<(String, (usize, usize))> {
+        self.layer_dims()
+            .into_iter()
+            .enumerate()
+            .flat_map(|(i, (fi, fo))| {
+                [(format!("layers.{i}.weight"), (fi, fo)), (format!("layers.{i}.bias"), (1, fo))]
+            })
+            .collect()
+    }
+
+    /// Fresh parameters: orthogonal weights (gain √2 on hidden layers, `head_gain` on the
+    /// last), zero biases.
+    pub fn init<F: Real, R: Rng + ?Sized>(&self, rng: &mut R) -> Params<F> {
+        let dims = self.layer_dims();
+        let last = dims.len() - 1;
+        let mut entries = Vec::with_capacity(2 * dims.len());
+        for (i, &(fi, fo)) in dims.iter().enumerate() {
+            let gain = if i == last { self.head_gain } else { std::f64::consts::SQRT_2 };
+            let w = orthogonal(fi, fo, gain, rng).mapv(F::of);
+            entries.push((format!("layers.{i}.weight"), w));
+            entries.push((format!("layers.{i}.bias"), Array2::zeros((1, fo))));
+        }
+        Params { entries }
+    }
+
+    /// Check that `params` has exactly this network's names and shapes.
+    pub fn check<F>(&self, params: &Params<F>) -> Result<(), NnError> {
+        let expected = self.param_shapes();
+        if expected.len() != params.entries.len() {
+            return Err(NnError::ParamCount {
+                expected: expected.len(),
+                found: params.entries.len(),
+            });
+        }
+        for ((name, shape), (found_name, value)) in expected.iter().zip(&params.entries) {
+            if name != found_name {
+                return Err(NnError::ParamName {
+                    expected: name.clone(),
+                    found: found_name.clone(),
+                });
+            }
+            if *shape != value.dim() {
+                return Err(NnError::ParamShape {
+                    name: name.clone(),
+                    expected: *shape,
+                    found: value.dim(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Taped forward pass: `x` (`rows × input`) to `rows × output`. `params` are the tensors
+    /// in [`MlpSpec::param_shapes`] order (from [`Params::to_tape`] or an optimizer step).
+    pub fn forward<'t, F: Real>(&self, params: &[Var<'t, F>], x: Var<'t, F>) -> Var<'t, F> {
+        let layers = self.layer_dims().len();
+        assert_eq!(
+            params.len(),
+            2 * layers,
+            "Mlp::forward: {} tensors for {layers} layers",
+            params.len()
+        );
+        let mut h = x;
+        for i in 0..layers {
+            h = h.linear(params[2 * i], params[2 * i + 1]);
+            if i + 1 < layers {
+                h = match self.activation {
+                    Activation::Tanh => h.tanh(),
+                    Activation::Relu => h.relu(),
+                };
+            }
+        }
+        h
+    }
+
+    /// Tape-free forward pass for rollouts, reusing `workspace`'s buffers (no allocation once
+    /// they have grown to the batch size). Gives exactly the taped forward's numbers.
+    pub fn forward_plain<'w, F: Real>(
+        &self,
+        params: &Params<F>,
+        x: ArrayView2<F>,
+        workspace: &'w mut Workspace<F>,
+    ) -> &'w Array2<F> {
+        let layers = self.layer_dims().len();
+        assert_eq!(params.entries.len(), 2 * layers, "Mlp::forward_plain: parameter count");
+        workspace.buffers.resize_with(layers, || Array2::zeros((0, 0)));
+        for i in 0..layers {
+            let (w, b) = (&params.entries[2 * i].1, &params.entries[2 * i + 1].1);
+            let (done, rest) = workspace.buffers.split_at_mut(i);
+            let input = if i == 0 { x } else { done[i - 1].view() };
+            let out = &mut rest[0];
+            kernels::linear_into(input, w.view(), b.view(), out);
+            if i + 1 < layers {
+                match self.activation {
+                    Activation::Tanh => out.mapv_inplace(F::tanh),
+                    Activation::Relu => {
+                        out.mapv_inplace(|v| if v > F::zero() { v } else { F::zero() })
+                    }
+                }
+            }
+        }
+        &workspace.buffers[layers - 1]
+    }
+}
+
+/// Reusable activation buffers for [`MlpSpec::forward_plain`].
+#[derive(Debug, Clone, Default)]
+pub struct Workspace<F> {
+    buffers: Vec<Array2<F>>,
+}
+
+impl<F> Workspace<F> {
+    /// Empty buffers (they grow on first use).
+    pub fn new() -> Self {
+        Workspace { buffers: Vec::new() }
+    }
+}
+
+/// A network's parameters as a flat, ordered, named list (what checkpoints save).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params<F> {
+    /// `(name, tensor)` pairs in the network's order.
+    pub entries: Vec<(String, Array2<F>)>,
+}
+
+impl<F: Real> Params<F> {
+    /// Build from named tensors (for example read from a checkpoint); check with
+    /// [`MlpSpec::check`] before use.
+    pub fn from_entries(entries: Vec<(String, Array2<F>)>) -> Self {
+        Params { entries }
+    }
+
+    /// The tensors, in order.
+    pub fn arrays(&self) -> Vec<Array2<F>> {
+        self.entries.iter().map(|(_, a)| a.clone()).collect()
+    }
+
+    /// Put every tensor on `tape` as a leaf, in order.
+    pub fn to_tape<'t>(&self, tape: &'t Tape<F>) -> Vec<Var<'t, F>> {
+        self.entries.iter().map(|(_, a)| tape.leaf(a.clone())).collect()
+    }
+
+    /// The same names with new values (for example the result of an optimizer step).
+    pub fn with_values(&self, values: Vec<Array2<F>>) -> Result<Self, NnError> {
+        if values.len() != self.entries.len() {
+            return Err(NnError::ParamCount { expected: self.entries.len(), found: values.len() });
+        }
+        let mut entries = Vec::with_capacity(values.len());
+        for ((name, old), new) in self.entries.iter().zip(values) {
+            if old.dim() != new.dim() {
+                return Err(NnError::ParamShape {
+                    name: name.clone(),
+                    expected: old.dim(),
+                    found: new.dim(),
+                });
+            }
+            entries.push((name.clone(), new));
+        }
+        Ok(Params { entries })
+    }
+
+    /// The same names with the values of taped tensors (read off the tape, detached).
+    pub fn with_vars(&self, vars: &[Var<'_, F>]) -> Result<Self, NnError> {
+        self.with_values(vars.iter().map(|v| (*v.value()).clone()).collect())
+    }
+
+    /// Total number of scalars.
+    pub fn num_scalars(&self) -> usize {
+        self.entries.iter().map(|(_, a)| a.len()).sum()
+    }
+}
+
+/// A standard normal sample (Box–Muller), so init needs no extra distribution crate.
+fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    let u1: f64 = 1.0 - rng.random::<f64>(); // in (0, 1]: ln is finite
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A `rows × cols` matrix with orthonormal columns (rows ≥ cols) or rows (rows < cols),
+/// times `gain`: Gram–Schmidt on a Gaussian matrix, as orthogonal initializers do via QR.
+fn orthogonal<R: Rng + ?Sized>(rows: usize, cols: usize, gain: f64, rng: &mut R) -> Array2<f64> {
+    let (n, m) = if rows >= cols { (rows, cols) } else { (cols, rows) };
+    // Columns of an n × m Gaussian, orthonormalized one by one (modified Gram–Schmidt).
+    let mut q = Array2::from_shape_simple_fn((n, m), || standard_normal(rng));
+    for j in 0..m {
+        for k in 0..j {
+            let dot: f64 = (0..n).map(|i| q[(i, j)] * q[(i, k)]).sum();
+            for i in 0..n {
+                q[(i, j)] -= dot * q[(i, k)];
+            }
+        }
+        let norm: f64 = (0..n).map(|i| q[(i, j)] * q[(i, j)]).sum::<f64>().sqrt();
+        let norm = if norm > 1e-12 { norm } else { 1.0 };
+        for i in 0..n {
+            q[(i, j)] /= norm;
+        }
+    }
+    let w = if rows >= cols { q } else { q.reversed_axes().as_standard_layout().into_owned() };
+    w * gain
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn orthogonal_init_has_orthonormal_columns_and_rows() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        for (r, c) in [(8, 5), (5, 8), (6, 6)] {
+            let w = orthogonal(r, c, 2.0, &mut rng);
+            let gram = if r >= c { w.t().dot(&w) } else { w.dot(&w.t()) };
+            let k = r.min(c);
+            for i in 0..k {
+                for j in 0..k {
+                    let want = if i == j { 4.0 } else { 0.0 };
+                    assert!((gram[(i, j)] - want).abs() < 1e-9, "{r}x{c} gram[{i},{j}]");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn plain_forward_matches_taped_forward_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for activation in [Activation::Tanh, Activation::Relu] {
+            let spec = MlpSpec::policy(7, &[16, 16], 5, activation);
+            let params: Params<f32> = spec.init(&mut rng);
+            spec.check(&params).unwrap();
+            let x = Array2::from_shape_fn((33, 7), |(i, j)| ((i * 7 + j) as f32 * 0.37).sin());
+            let tape = Tape::new();
+            let vars = params.to_tape(&tape);
+            let taped = spec.forward(&vars, tape.leaf(x.clone())).value();
+            let mut ws = Workspace::new();
+            let plain = spec.forward_plain(&params, x.view(), &mut ws).clone();
+            assert_eq!(*taped, plain);
+            // Reused buffers give the same numbers again.
+            assert_eq!(spec.forward_plain(&params, x.view(), &mut ws), &plain);
+        }
+    }
+
+    #[test]
+    fn check_reports_the_wrong_parameter() {
+        let spec = MlpSpec::value(3, &[4], Activation::Tanh);
+        let mut params: Params<f64> = spec.init(&mut ChaCha8Rng::seed_from_u64(2));
+        params.entries[1].1 = Array2::zeros((1, 5));
+        let err = spec.check(&params).unwrap_err();
+        assert!(err.to_string().contains("layers.0.bias"), "{err}");
+    }
+}
