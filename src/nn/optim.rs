@@ -374,3 +374,152 @@ impl Optimizer {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::check::{gradcheck, tape_fn};
+    use crate::nn::{categorical, Activation, MlpSpec};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use std::rc::Rc;
+
+    fn arrays(seed: u64) -> (Vec<Array2<f32>>, Vec<Array2<f32>>) {
+        let f = |s: u64, r: usize, c: usize| {
+            Array2::from_shape_fn((r, c), |(i, j)| {
+                (((i * 31 + j * 7) as u64 + s) as f32 * 0.173).sin()
+            })
+        };
+        let params = vec![f(seed, 3, 4), f(seed + 1, 1, 4)];
+        let grads = vec![f(seed + 2, 3, 4) * 0.3, f(seed + 3, 1, 4) * 2.0];
+        (params, grads)
+    }
+
+    /// Values of the taped and untaped runs of `opt` over three steps, compared bit for bit.
+    fn taped_equals_untaped(opt: Optimizer) {
+        let (mut plain, _) = arrays(0);
+        let mut plain_state = opt.init(&plain);
+        let tape = Tape::<f32>::new();
+        let mut taped: Vec<Var<f32>> = plain.iter().map(|a| tape.leaf(a.clone())).collect();
+        let mut taped_state = plain_state.to_tape(&tape);
+        for step in 0..3 {
+            let (_, grads) = arrays(step * 10);
+            let taped_grads: Vec<_> = grads.iter().map(|g| tape.leaf(g.clone())).collect();
+            let (p, s) = opt.step(&plain, &grads, &plain_state);
+            (plain, plain_state) = (p, s);
+            let (p, s) = opt.step(&taped, &taped_grads, &taped_state);
+            (taped, taped_state) = (p, s);
+        }
+        for (a, v) in plain.iter().zip(&taped) {
+            assert_eq!(a, &*v.value(), "{opt:?}");
+        }
+        assert_eq!(plain_state, taped_state.values(), "{opt:?}");
+    }
+
+    #[test]
+    fn taped_and_untaped_steps_agree_bit_for_bit() {
+        taped_equals_untaped(Optimizer::Sgd(Sgd { lr: 0.1 }));
+        taped_equals_untaped(Optimizer::Optimistic(OptimisticGd { lr: 0.05, beta: 1.0 }));
+        taped_equals_untaped(Optimizer::Adam(Adam::new(0.01)));
+        let (_, grads) = arrays(4);
+        let tape = Tape::<f32>::new();
+        let taped: Vec<_> = grads.iter().map(|g| tape.leaf(g.clone())).collect();
+        let clipped_plain = clip_by_global_norm(&grads, 0.5);
+        let clipped_taped = clip_by_global_norm(&taped, 0.5);
+        for (a, v) in clipped_plain.iter().zip(&clipped_taped) {
+            assert_eq!(a, &*v.value());
+        }
+    }
+
+    #[test]
+    fn clip_scales_to_the_max_norm_only_above_it() {
+        let g = vec![Array2::from_elem((1, 2), 3.0f64), Array2::from_elem((2, 1), 4.0)];
+        // Norm sqrt(9 + 9 + 16 + 16) = sqrt(50).
+        let clipped = clip_by_global_norm(&g, 1.0);
+        let norm = global_norm(&clipped).unwrap().item();
+        assert!((norm - 1.0).abs() < 1e-12);
+        assert!((clipped[0][(0, 0)] - 3.0 / 50f64.sqrt()).abs() < 1e-12);
+        assert_eq!(clip_by_global_norm(&g, 10.0), g);
+    }
+
+    #[test]
+    fn optimistic_step_uses_twice_the_gradient_minus_the_last() {
+        let o = OptimisticGd { lr: 0.5, beta: 1.0 };
+        let p = vec![Array2::from_elem((1, 1), 1.0f64)];
+        let s = o.init(&p);
+        let (p1, s1) = o.step(&p, &[Array2::from_elem((1, 1), 2.0)], &s);
+        assert_eq!(p1[0][(0, 0)], 1.0 - 0.5 * 4.0);
+        let (p2, _) = o.step(&p1, &[Array2::from_elem((1, 1), 1.0)], &s1);
+        assert_eq!(p2[0][(0, 0)], -1.0 - 0.5 * (2.0 - 2.0));
+    }
+
+    #[test]
+    fn adam_first_step_moves_each_parameter_by_lr() {
+        let adam = Adam { eps_root: 0.0, eps: 0.0, ..Adam::new(0.1) };
+        let p = vec![Array2::from_shape_vec((1, 3), vec![1.0f64, 2.0, 3.0]).unwrap()];
+        let g = vec![Array2::from_shape_vec((1, 3), vec![0.5, -4.0, 1e-3]).unwrap()];
+        let (p1, _) = adam.step(&p, &g, &adam.init(&p));
+        let expected = [0.9, 2.1, 2.9];
+        for k in 0..3 {
+            assert!((p1[0][(0, k)] - expected[k]).abs() < 1e-12, "{k}: {}", p1[0][(0, k)]);
+        }
+    }
+
+    /// The derivative of a loss after one Adam step, with respect to the parameters before it
+    /// (through the gradient, as a lookahead), against central differences. One parameter has
+    /// a zero gradient (ν = 0): eps_root keeps its second derivative finite.
+    #[test]
+    fn adam_step_gradient_matches_finite_differences() {
+        let adam = Adam::new(0.05);
+        let f = tape_fn(move |tape, x| {
+            // Inner loss Σ x0² · x1 + Σ sin-like tanh(x0); column 2 of x0 has zero gradient
+            // because x1 masks it out.
+            let mask = tape.leaf(Array2::from_shape_vec((1, 3), vec![1.0, 1.0, 0.0]).unwrap());
+            let inner = (x[0].square() * x[1] * mask).sum() + (x[0].tanh() * mask).sum();
+            let grads = tape.grad(inner, &[x[0]]);
+            let state = adam.init(&[x[0]]);
+            let (new, _) = adam.step(&[x[0]], &grads, &state);
+            (new[0].square() * x[1]).sum()
+        });
+        let inputs = [
+            Array2::from_shape_vec((1, 3), vec![0.4, -0.8, 0.3]).unwrap(),
+            Array2::from_shape_vec((1, 3), vec![1.3, 0.6, -0.7]).unwrap(),
+        ];
+        gradcheck(&f, &inputs, 1e-6, 1e-5).unwrap();
+    }
+
+    /// Three nested differentiable lookahead steps (Adam with its state carried through) of a
+    /// policy MLP θ on an inner objective weighted by a manipulator's φ, then an outer
+    /// objective at θ₃; the gradient with respect to φ and θ against central differences.
+    #[test]
+    fn three_step_nested_lookahead_matches_finite_differences() {
+        let spec = MlpSpec::policy(3, &[4], 3, Activation::Tanh);
+        let mut params = spec.init::<f64, _>(&mut ChaCha8Rng::seed_from_u64(9));
+        // A larger head gain than the policy default, so the outer objective is not flat.
+        params.entries[2].1.mapv_inplace(|v| v * 50.0);
+        let obs = Array2::from_shape_fn((4, 3), |(i, j)| ((i * 3 + j) as f64 * 0.7).cos());
+        let legal: crate::autodiff::Mask =
+            Rc::new(Array2::from_shape_fn((4, 3), |(i, j)| i == 3 || j != 2));
+        let actions: crate::autodiff::Indices = Rc::from(vec![0usize, 1, 0, 2]);
+        let adam = Adam::new(0.05);
+        let spec2 = spec.clone();
+        let f = tape_fn(move |tape, x| {
+            let (theta, phi) = (x[..4].to_vec(), x[4]);
+            let obs = tape.leaf(obs.clone());
+            let mut theta = theta;
+            let mut state = adam.init(&theta);
+            for _ in 0..3 {
+                let logp = categorical::log_probs(spec2.forward(&theta, obs), Some(&legal));
+                let inner = -(categorical::log_prob(logp, &actions) * phi).mean()
+                    - categorical::entropy(logp, Some(&legal)).mean().scale(0.1);
+                let grads = tape.grad(inner, &theta);
+                (theta, state) = adam.step(&theta, &grads, &state);
+            }
+            let logp = categorical::log_probs(spec2.forward(&theta, obs), Some(&legal));
+            (categorical::log_prob(logp, &actions) * phi.tanh()).mean()
+        });
+        let mut inputs = params.arrays();
+        inputs.push(Array2::from_shape_vec((4, 1), vec![0.9, -1.2, 0.4, 2.0]).unwrap());
+        gradcheck(&f, &inputs, 1e-6, 1e-5).unwrap();
+    }
+}
