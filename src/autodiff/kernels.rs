@@ -78,6 +78,40 @@ pub fn linear_into<F: Real>(
     general_mat_mul(F::one(), &x, &w, F::one(), out);
 }
 
+/// The nonlinearity fused into a dense layer ([`dense_into`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Activation {
+    /// `tanh` (the paper's STORM, Overcooked and matrix-game networks).
+    Tanh,
+    /// `max(x, 0)` (the Hanabi network).
+    Relu,
+}
+
+impl Activation {
+    /// Apply in place.
+    pub fn apply_inplace<F: Real>(self, a: &mut Array2<F>) {
+        match self {
+            Activation::Tanh => a.mapv_inplace(F::tanh),
+            Activation::Relu => a.mapv_inplace(|v| if v > F::zero() { v } else { F::zero() }),
+        }
+    }
+}
+
+/// `out = act(x · w + b)` (no activation for `None`), reusing `out`'s buffer: the one kernel
+/// behind the taped dense layer and the tape-free forward pass.
+pub fn dense_into<F: Real>(
+    x: ArrayView2<F>,
+    w: ArrayView2<F>,
+    b: ArrayView2<F>,
+    act: Option<Activation>,
+    out: &mut Array2<F>,
+) {
+    linear_into(x, w, b, out);
+    if let Some(act) = act {
+        act.apply_inplace(out);
+    }
+}
+
 /// `x · w + b` into a fresh array.
 pub fn linear<F: Real>(x: ArrayView2<F>, w: ArrayView2<F>, b: ArrayView2<F>) -> Array2<F> {
     let mut out = Array2::zeros((0, 0));

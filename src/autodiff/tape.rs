@@ -7,7 +7,7 @@ use std::rc::Rc;
 
 use ndarray::{Array2, Axis};
 
-use super::kernels;
+use super::kernels::{self, Activation};
 use super::Real;
 
 /// A legal-action (or any boolean) mask, shared between the ops that use it.
@@ -28,7 +28,7 @@ enum Op<F> {
     Scale(usize, F),
     AddScalar(usize),
     MatMul { a: usize, b: usize, ta: bool, tb: bool },
-    Linear { x: usize, w: usize, b: usize },
+    Dense { x: usize, w: usize, b: usize, act: Option<Activation> },
     Transpose(usize),
     Reshape(usize),
     BroadcastTo(usize),
@@ -67,7 +67,7 @@ impl<F> Op<F> {
                 f(*a);
                 f(*b)
             }
-            Linear { x, w, b } => {
+            Dense { x, w, b, .. } => {
                 f(*x);
                 f(*w);
                 f(*b)
@@ -351,10 +351,20 @@ impl<F: Real> Tape<F> {
                     (true, true) => g.matmul_t(av, true, true),
                 });
             }
-            Linear { x, w, b } => {
-                give(*x, &|| g.matmul_t(v(*w), false, true));
-                give(*w, &|| v(*x).matmul_t(g, true, false));
-                give(*b, &|| g.sum_to(v(*b).shape()));
+            Dense { x, w, b, act } => {
+                if !(need(*x) || need(*w) || need(*b)) {
+                    return;
+                }
+                // The adjoint before the activation, shared by all three parents.
+                let gz = match act {
+                    None => g,
+                    Some(Activation::Tanh) => g.tanh_grad(out),
+                    // out > 0 exactly where the pre-activation is > 0.
+                    Some(Activation::Relu) => g.relu_grad(out),
+                };
+                give(*x, &|| gz.matmul_t(v(*w), false, true));
+                give(*w, &|| v(*x).matmul_t(gz, true, false));
+                give(*b, &|| gz.sum_to(v(*b).shape()));
             }
             Transpose(a) => give(*a, &|| g.t()),
             Reshape(a) => give(*a, &|| g.reshape(v(*a).shape())),
@@ -516,11 +526,18 @@ impl<'t, F: Real> Var<'t, F> {
     /// The fused dense layer `self · w + b` (`b` is `1 × out`), the same kernel as the
     /// tape-free forward pass.
     pub fn linear(self, w: Self, b: Self) -> Self {
-        let out = {
+        self.dense(w, b, None)
+    }
+
+    /// The fused dense layer `act(self · w + b)`: one output buffer, activation applied in
+    /// place, and a fused backward pass. The same kernel as the tape-free forward pass.
+    pub fn dense(self, w: Self, b: Self, act: Option<Activation>) -> Self {
+        let mut out = Array2::zeros((0, 0));
+        {
             let (x, wv, bv) = (self.borrow_value(), w.borrow_value(), b.borrow_value());
-            kernels::linear(x.view(), wv.view(), bv.view())
-        };
-        self.tape.push(out, Op::Linear { x: self.id, w: w.id, b: b.id })
+            kernels::dense_into(x.view(), wv.view(), bv.view(), act, &mut out);
+        }
+        self.tape.push(out, Op::Dense { x: self.id, w: w.id, b: b.id, act })
     }
 
     /// Transpose.

@@ -7,6 +7,7 @@ use ndarray::Array2;
 use proptest::prelude::*;
 
 use super::check::{gradcheck, gradgradcheck, tape_fn, TapeFn};
+use super::kernels::Activation;
 use super::{Indices, Mask, Tape};
 
 const EPS: f64 = 1e-5;
@@ -117,6 +118,11 @@ proptest! {
         });
         let inputs = [fill(r, i, seed), fill(i, o, seed + 1), fill(1, o, seed + 2)];
         both(&tape_fn(|_, x| x[0].linear(x[1], x[2]).tanh()), &inputs)?;
+        both(&tape_fn(|_, x| x[0].dense(x[1], x[2], Some(Activation::Tanh)).square()), &inputs)?;
+        // relu: only away from the kink (finite differences straddle it otherwise).
+        let z = inputs[0].dot(&inputs[1]) + &inputs[2];
+        prop_assume!(z.iter().all(|v| v.abs() > 0.01));
+        both(&tape_fn(|_, x| x[0].dense(x[1], x[2], Some(Activation::Relu)).square()), &inputs)?;
     }
 
     #[test]

@@ -5,16 +5,8 @@ use ndarray::{Array2, ArrayView2};
 use rand::{Rng, RngExt};
 
 use super::NnError;
+pub use crate::autodiff::kernels::Activation;
 use crate::autodiff::{kernels, Real, Tape, Var};
-
-/// The hidden-layer nonlinearity.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Activation {
-    /// `tanh` (the paper's STORM, Overcooked and matrix-game networks).
-    Tanh,
-    /// `max(x, 0)` (the Hanabi network).
-    Relu,
-}
 
 /// The shape of an MLP: `input → hidden… → output`, the last layer linear.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -116,13 +108,8 @@ impl MlpSpec {
         );
         let mut h = x;
         for i in 0..layers {
-            h = h.linear(params[2 * i], params[2 * i + 1]);
-            if i + 1 < layers {
-                h = match self.activation {
-                    Activation::Tanh => h.tanh(),
-                    Activation::Relu => h.relu(),
-                };
-            }
+            let act = (i + 1 < layers).then_some(self.activation);
+            h = h.dense(params[2 * i], params[2 * i + 1], act);
         }
         h
     }
@@ -143,15 +130,8 @@ impl MlpSpec {
             let (done, rest) = workspace.buffers.split_at_mut(i);
             let input = if i == 0 { x } else { done[i - 1].view() };
             let out = &mut rest[0];
-            kernels::linear_into(input, w.view(), b.view(), out);
-            if i + 1 < layers {
-                match self.activation {
-                    Activation::Tanh => out.mapv_inplace(F::tanh),
-                    Activation::Relu => {
-                        out.mapv_inplace(|v| if v > F::zero() { v } else { F::zero() })
-                    }
-                }
-            }
+            let act = (i + 1 < layers).then_some(self.activation);
+            kernels::dense_into(input, w.view(), b.view(), act, out);
         }
         &workspace.buffers[layers - 1]
     }
