@@ -6,7 +6,7 @@
 
 use ndarray::{linalg::general_mat_mul, s, Array2, ArrayView2, Axis, Zip};
 
-use super::Real;
+use super::{pool, Real};
 
 /// The shape two operands broadcast to (each dimension equal, or 1 on one side).
 pub fn broadcast_shape(op: &str, a: (usize, usize), b: (usize, usize)) -> (usize, usize) {
@@ -32,14 +32,24 @@ pub fn binary<F: Real>(
     f: impl Fn(F, F) -> F,
 ) -> Array2<F> {
     let sh = broadcast_shape(op, a.dim(), b.dim());
+    let mut out = pool::uninit(sh);
     if a.dim() == sh && b.dim() == sh {
-        return Zip::from(&a).and(&b).map_collect(|&x, &y| f(x, y));
+        Zip::from(&mut out).and(&a).and(&b).for_each(|o, &x, &y| *o = f(x, y));
+        return out;
     }
     let (av, bv) = match (a.broadcast(sh), b.broadcast(sh)) {
         (Some(av), Some(bv)) => (av, bv),
         _ => panic!("{op}: shapes {:?} and {:?} do not broadcast", a.dim(), b.dim()),
     };
-    Zip::from(&av).and(&bv).map_collect(|&x, &y| f(x, y))
+    Zip::from(&mut out).and(&av).and(&bv).for_each(|o, &x, &y| *o = f(x, y));
+    out
+}
+
+/// `f(a)` elementwise.
+pub fn unary<F: Real>(a: ArrayView2<F>, f: impl Fn(F) -> F) -> Array2<F> {
+    let mut out = pool::uninit(a.dim());
+    Zip::from(&mut out).and(&a).for_each(|o, &x| *o = f(x));
+    out
 }
 
 /// `op(a) · op(b)` where `op` transposes when its flag is set (no copy: transposed views).
@@ -53,7 +63,8 @@ pub fn matmul<F: Real>(a: ArrayView2<F>, b: ArrayView2<F>, ta: bool, tb: bool) -
         a.dim(),
         b.dim()
     );
-    let mut out = Array2::zeros((a.nrows(), b.ncols()));
+    // β = 0: the product overwrites `out` without reading it.
+    let mut out = pool::uninit((a.nrows(), b.ncols()));
     general_mat_mul(F::one(), &a, &b, F::zero(), &mut out);
     out
 }
@@ -69,7 +80,7 @@ pub fn linear_into<F: Real>(
     assert_eq!(b.dim(), (1, w.ncols()), "linear: bias {:?} vs weight {:?}", b.dim(), w.dim());
     let sh = (x.nrows(), w.ncols());
     if out.dim() != sh {
-        *out = Array2::zeros(sh);
+        *out = pool::uninit(sh);
     }
     let bias = b.row(0);
     for mut row in out.rows_mut() {
@@ -91,7 +102,7 @@ impl Activation {
     /// Apply in place.
     pub fn apply_inplace<F: Real>(self, a: &mut Array2<F>) {
         match self {
-            Activation::Tanh => a.mapv_inplace(F::tanh),
+            Activation::Tanh => a.mapv_inplace(F::tanh_kernel),
             Activation::Relu => a.mapv_inplace(|v| if v > F::zero() { v } else { F::zero() }),
         }
     }
@@ -114,7 +125,7 @@ pub fn dense_into<F: Real>(
 
 /// `x · w + b` into a fresh array.
 pub fn linear<F: Real>(x: ArrayView2<F>, w: ArrayView2<F>, b: ArrayView2<F>) -> Array2<F> {
-    let mut out = Array2::zeros((0, 0));
+    let mut out = pool::uninit((x.nrows(), w.ncols()));
     linear_into(x, w, b, &mut out);
     out
 }
@@ -123,7 +134,11 @@ pub fn linear<F: Real>(x: ArrayView2<F>, w: ArrayView2<F>, b: ArrayView2<F>) -> 
 pub fn sum_to<F: Real>(a: ArrayView2<F>, target: (usize, usize)) -> Array2<F> {
     let (r, c) = a.dim();
     match target {
-        t if t == (r, c) => a.to_owned(),
+        t if t == (r, c) => {
+            let mut out = pool::uninit(t);
+            out.assign(&a);
+            out
+        }
         (1, 1) => Array2::from_elem((1, 1), a.iter().copied().sum()),
         (1, tc) if tc == c => a.sum_axis(Axis(0)).insert_axis(Axis(0)),
         (tr, 1) if tr == r => a.sum_axis(Axis(1)).insert_axis(Axis(1)),
@@ -134,7 +149,11 @@ pub fn sum_to<F: Real>(a: ArrayView2<F>, target: (usize, usize)) -> Array2<F> {
 /// Broadcast `a` up to `target`, materialized.
 pub fn broadcast_to<F: Real>(a: ArrayView2<F>, target: (usize, usize)) -> Array2<F> {
     match a.broadcast(target) {
-        Some(v) => v.to_owned(),
+        Some(v) => {
+            let mut out = pool::uninit(target);
+            out.assign(&v);
+            out
+        }
         None => panic!("broadcast_to: cannot broadcast {:?} to {target:?}", a.dim()),
     }
 }
@@ -150,7 +169,7 @@ pub fn log_softmax_into<F: Real>(
         assert_eq!(m.dim(), x.dim(), "log_softmax: mask {:?} vs logits {:?}", m.dim(), x.dim());
     }
     if out.dim() != x.dim() {
-        *out = Array2::zeros(x.dim());
+        *out = pool::uninit(x.dim());
     }
     for (i, (xr, mut yr)) in x.rows().into_iter().zip(out.rows_mut()).enumerate() {
         let legal = |j: usize| mask.as_ref().is_none_or(|m| m[(i, j)]);
@@ -185,7 +204,7 @@ pub fn log_softmax_grad<F: Real>(
     mask: Option<ArrayView2<bool>>,
 ) -> Array2<F> {
     assert_eq!(g.dim(), y.dim(), "log_softmax_grad: g {:?} vs y {:?}", g.dim(), y.dim());
-    let mut out = Array2::zeros(g.dim());
+    let mut out = pool::uninit(g.dim());
     for (i, ((gr, yr), mut or)) in
         g.rows().into_iter().zip(y.rows()).zip(out.rows_mut()).enumerate()
     {
@@ -206,19 +225,31 @@ pub fn log_softmax_grad<F: Real>(
 /// `g ⊙ (1 − y²)`: the tanh VJP given the tanh output `y`.
 pub fn tanh_grad<F: Real>(g: ArrayView2<F>, y: ArrayView2<F>) -> Array2<F> {
     assert_eq!(g.dim(), y.dim(), "tanh_grad: g {:?} vs y {:?}", g.dim(), y.dim());
-    Zip::from(&g).and(&y).map_collect(|&g, &y| g * (F::one() - y * y))
+    let mut out = pool::uninit(g.dim());
+    Zip::from(&mut out).and(&g).and(&y).for_each(|o, &g, &y| *o = g * (F::one() - y * y));
+    out
 }
 
 /// `g ⊙ [x > 0]`: the relu VJP.
 pub fn relu_grad<F: Real>(g: ArrayView2<F>, x: ArrayView2<F>) -> Array2<F> {
     assert_eq!(g.dim(), x.dim(), "relu_grad: g {:?} vs x {:?}", g.dim(), x.dim());
-    Zip::from(&g).and(&x).map_collect(|&g, &x| if x > F::zero() { g } else { F::zero() })
+    let mut out = pool::uninit(g.dim());
+    Zip::from(&mut out)
+        .and(&g)
+        .and(&x)
+        .for_each(|o, &g, &x| *o = if x > F::zero() { g } else { F::zero() });
+    out
 }
 
 /// `a` where `mask` (or, with `negate`, where not `mask`), zero elsewhere.
 pub fn keep<F: Real>(a: ArrayView2<F>, mask: ArrayView2<bool>, negate: bool) -> Array2<F> {
     assert_eq!(a.dim(), mask.dim(), "keep: tensor {:?} vs mask {:?}", a.dim(), mask.dim());
-    Zip::from(&a).and(&mask).map_collect(|&v, &m| if m != negate { v } else { F::zero() })
+    let mut out = pool::uninit(a.dim());
+    Zip::from(&mut out)
+        .and(&a)
+        .and(&mask)
+        .for_each(|o, &v, &m| *o = if m != negate { v } else { F::zero() });
+    out
 }
 
 /// `a[i, idx[i]]` as an `n × 1` column.
@@ -234,7 +265,7 @@ pub fn gather<F: Real>(a: ArrayView2<F>, idx: &[usize]) -> Array2<F> {
 /// The adjoint of [`gather`]: an `n × cols` zero array with `g[i]` at `(i, idx[i])`.
 pub fn scatter<F: Real>(g: ArrayView2<F>, idx: &[usize], cols: usize) -> Array2<F> {
     assert_eq!(g.dim(), (idx.len(), 1), "scatter: g {:?} vs {} indices", g.dim(), idx.len());
-    let mut out = Array2::zeros((idx.len(), cols));
+    let mut out = pool::zeros((idx.len(), cols));
     for (i, &j) in idx.iter().enumerate() {
         assert!(j < cols, "scatter: index {j} out of range for {cols} columns");
         out[(i, j)] = g[(i, 0)];
@@ -255,7 +286,8 @@ pub fn scan<F: Real>(
 ) -> Array2<F> {
     assert_eq!(s.dim(), resets.dim(), "scan: tensor {:?} vs resets {:?}", s.dim(), resets.dim());
     let (t_len, _) = s.dim();
-    let mut out = s.to_owned();
+    let mut out = pool::uninit(s.dim());
+    out.assign(&s);
     if reverse {
         for t in (0..t_len.saturating_sub(1)).rev() {
             let (mut head, tail) = out.view_mut().split_at(Axis(0), t + 1);
@@ -286,10 +318,13 @@ pub fn scan<F: Real>(
 pub fn slice<F: Real>(a: ArrayView2<F>, axis: usize, start: usize, len: usize) -> Array2<F> {
     let n = a.len_of(Axis(axis));
     assert!(axis < 2 && start + len <= n, "slice: {start}..{} out of 0..{n}", start + len);
-    match axis {
-        0 => a.slice(s![start..start + len, ..]).to_owned(),
-        _ => a.slice(s![.., start..start + len]).to_owned(),
-    }
+    let part = match axis {
+        0 => a.slice(s![start..start + len, ..]),
+        _ => a.slice(s![.., start..start + len]),
+    };
+    let mut out = pool::uninit(part.dim());
+    out.assign(&part);
+    out
 }
 
 /// The adjoint of [`slice`]: `a` placed at `start` along `axis` in zeros of length `total`.
@@ -297,7 +332,7 @@ pub fn pad<F: Real>(a: ArrayView2<F>, axis: usize, start: usize, total: usize) -
     let len = a.len_of(Axis(axis));
     assert!(axis < 2 && start + len <= total, "pad: {start}+{len} exceeds {total}");
     let (r, c) = a.dim();
-    let mut out = if axis == 0 { Array2::zeros((total, c)) } else { Array2::zeros((r, total)) };
+    let mut out = if axis == 0 { pool::zeros((total, c)) } else { pool::zeros((r, total)) };
     match axis {
         0 => out.slice_mut(s![start..start + len, ..]).assign(&a),
         _ => out.slice_mut(s![.., start..start + len]).assign(&a),

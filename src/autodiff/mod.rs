@@ -65,6 +65,7 @@
 
 pub mod check;
 pub mod kernels;
+pub mod pool;
 mod real;
 mod tape;
 

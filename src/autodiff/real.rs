@@ -34,6 +34,14 @@ pub trait Real:
 
     /// Convert to `f64` (exact).
     fn to_f64_lossless(self) -> f64;
+
+    /// `tanh` as every op and kernel computes it: for `f32` a branch-free rational
+    /// approximation that vectorizes (within a few ulp of the true value; libm's `tanhf`
+    /// costs more than the matrix products of a 64-wide MLP), for `f64` the standard library's.
+    fn tanh_kernel(self) -> Self;
+
+    /// Run `f` on this thread's buffer pool for this scalar type.
+    fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> R;
 }
 
 impl Real for f32 {
@@ -44,6 +52,13 @@ impl Real for f32 {
     fn to_f64_lossless(self) -> f64 {
         f64::from(self)
     }
+    #[inline(always)]
+    fn tanh_kernel(self) -> Self {
+        tanh_f32(self)
+    }
+    fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> R {
+        super::pool::with_f32(f)
+    }
 }
 
 impl Real for f64 {
@@ -53,5 +68,63 @@ impl Real for f64 {
     }
     fn to_f64_lossless(self) -> f64 {
         self
+    }
+    fn tanh_kernel(self) -> Self {
+        self.tanh()
+    }
+    fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> R {
+        super::pool::with_f64(f)
+    }
+}
+
+/// `tanh` for `f32`: the odd/even rational minimax approximation (degree 13 over 6) used by
+/// Eigen's `generic_fast_tanh_float`, clamped to ±7.9988 (beyond it `tanh` is within an ulp of ±1 in `f32`), and
+/// the identity below 4e-4 where `tanh x = x` to `f32` precision. Plain multiply-adds (not
+/// `mul_add`, which without the `fma` target feature is a slow library call).
+#[inline(always)]
+fn tanh_f32(a: f32) -> f32 {
+    const CLAMP: f32 = 7.998_811_7;
+    let x = a.clamp(-CLAMP, CLAMP);
+    let x2 = x * x;
+    let mut p = -2.760_768_5e-16_f32;
+    p = p * x2 + 2.000_188e-13;
+    p = p * x2 + -8.604_671_5e-11;
+    p = p * x2 + 5.122_297e-8;
+    p = p * x2 + 1.485_722_4e-5;
+    p = p * x2 + 6.372_619_3e-4;
+    p = p * x2 + 4.893_524_6e-3;
+    let p = x * p;
+    let mut q = 1.198_258_4e-6_f32;
+    q = q * x2 + 1.185_347e-4;
+    q = q * x2 + 2.268_434_6e-3;
+    q = q * x2 + 4.893_525e-3;
+    if a.abs() < 4e-4 {
+        a
+    } else {
+        p / q
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn f32_tanh_is_within_a_few_ulp_everywhere() {
+        let mut worst = 0.0f64;
+        let mut x = -12.0f32;
+        while x < 12.0 {
+            let exact = f64::from(x).tanh();
+            let got = f64::from(tanh_f32(x));
+            // Error in units of f32 epsilon relative to |tanh x| (absolute near 0 is tighter).
+            let err = (got - exact).abs() / (exact.abs().max(1e-30) * f64::from(f32::EPSILON));
+            worst = worst.max(err);
+            x += 1.3e-4;
+        }
+        assert!(worst < 4.0, "worst error {worst} ulp");
+        assert_eq!(tanh_f32(0.0), 0.0);
+        assert!((1.0 - tanh_f32(100.0)).abs() <= f32::EPSILON);
+        assert!((1.0 + tanh_f32(-100.0)).abs() <= f32::EPSILON);
+        assert_eq!(tanh_f32(-3.0), -tanh_f32(3.0));
     }
 }

@@ -8,6 +8,7 @@ use std::rc::Rc;
 use ndarray::{Array2, Axis};
 
 use super::kernels::{self, Activation};
+use super::pool;
 use super::Real;
 
 /// A legal-action (or any boolean) mask, shared between the ops that use it.
@@ -117,7 +118,7 @@ struct Node<F> {
 /// single reverse sweep, without recursion, over the nodes between the inputs and the output.
 /// Gradients are computed with the same ops, so they are on the tape and can be
 /// differentiated again (create-graph is always on). A tape is cheap: make one per update.
-pub struct Tape<F> {
+pub struct Tape<F: Real> {
     nodes: RefCell<Vec<Node<F>>>,
 }
 
@@ -127,7 +128,18 @@ impl<F: Real> Default for Tape<F> {
     }
 }
 
-impl<F> fmt::Debug for Tape<F> {
+impl<F: Real> Drop for Tape<F> {
+    /// Hand the buffers no one else holds back to the pool for the next tape.
+    fn drop(&mut self) {
+        for node in self.nodes.get_mut().drain(..) {
+            if let Ok(value) = Rc::try_unwrap(node.value) {
+                pool::recycle(value);
+            }
+        }
+    }
+}
+
+impl<F: Real> fmt::Debug for Tape<F> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "Tape({} nodes)", self.nodes.borrow().len())
     }
@@ -138,7 +150,7 @@ impl<F> fmt::Debug for Tape<F> {
 /// Arithmetic operators (`+ - * /`, unary `-`) broadcast like NumPy on 2-D shapes; `var * c`
 /// with a scalar `c` scales.
 #[derive(Clone, Copy)]
-pub struct Var<'t, F> {
+pub struct Var<'t, F: Real> {
     tape: &'t Tape<F>,
     id: usize,
 }
@@ -481,7 +493,7 @@ impl<'t, F: Real> Var<'t, F> {
     }
 
     fn unary(self, f: impl Fn(F) -> F, op: Op<F>) -> Self {
-        let out = self.borrow_value().mapv(f);
+        let out = kernels::unary(self.borrow_value().view(), f);
         self.tape.push(out, op)
     }
 
@@ -532,9 +544,10 @@ impl<'t, F: Real> Var<'t, F> {
     /// The fused dense layer `act(self · w + b)`: one output buffer, activation applied in
     /// place, and a fused backward pass. The same kernel as the tape-free forward pass.
     pub fn dense(self, w: Self, b: Self, act: Option<Activation>) -> Self {
-        let mut out = Array2::zeros((0, 0));
+        let mut out;
         {
             let (x, wv, bv) = (self.borrow_value(), w.borrow_value(), b.borrow_value());
+            out = pool::uninit((x.nrows(), wv.ncols()));
             kernels::dense_into(x.view(), wv.view(), bv.view(), act, &mut out);
         }
         self.tape.push(out, Op::Dense { x: self.id, w: w.id, b: b.id, act })
@@ -542,7 +555,12 @@ impl<'t, F: Real> Var<'t, F> {
 
     /// Transpose.
     pub fn t(self) -> Self {
-        let out = self.borrow_value().t().as_standard_layout().into_owned();
+        let out = {
+            let v = self.borrow_value();
+            let mut out = pool::uninit((v.ncols(), v.nrows()));
+            out.assign(&v.t());
+            out
+        };
         self.tape.push(out, Op::Transpose(self.id))
     }
 
@@ -551,8 +569,10 @@ impl<'t, F: Real> Var<'t, F> {
         let out = {
             let v = self.borrow_value();
             assert_eq!(v.len(), shape.0 * shape.1, "reshape: {:?} to {shape:?}", v.dim());
-            let flat: Vec<F> = v.as_standard_layout().iter().copied().collect();
-            Array2::from_shape_vec(shape, flat).unwrap_or_else(|e| panic!("reshape: {e}"))
+            let mut out = pool::uninit(shape);
+            // Both iterate in logical row-major order.
+            out.iter_mut().zip(v.iter()).for_each(|(o, &x)| *o = x);
+            out
         };
         self.tape.push(out, Op::Reshape(self.id))
     }
@@ -610,7 +630,7 @@ impl<'t, F: Real> Var<'t, F> {
 
     /// `tanh` elementwise.
     pub fn tanh(self) -> Self {
-        self.unary(F::tanh, Op::Tanh(self.id))
+        self.unary(F::tanh_kernel, Op::Tanh(self.id))
     }
 
     /// `max(x, 0)` elementwise.
@@ -659,7 +679,7 @@ impl<'t, F: Real> Var<'t, F> {
     /// Row-wise log-softmax over the legal entries (`mask`, same shape; `None`: all legal).
     /// Illegal entries hold [`Real::MASKED_LOG_PROB`] and receive no gradient.
     pub fn log_softmax(self, mask: Option<&Mask>) -> Self {
-        let mut out = Array2::zeros((0, 0));
+        let mut out = pool::uninit(self.shape());
         kernels::log_softmax_into(self.borrow_value().view(), mask.map(|m| m.view()), &mut out);
         self.tape.push(out, Op::LogSoftmax { a: self.id, mask: mask.cloned() })
     }

@@ -118,10 +118,9 @@ pub fn handwritten_first_order(w: &Workload) -> Vec<Array2<f32>> {
         let x = if l == 0 { w.obs.view() } else { outputs[l - 1].view() };
         let mut z = kernels::linear(x, p[2 * l].1.view(), p[2 * l + 1].1.view());
         if l + 1 < layers {
-            match w.spec.activation {
-                Activation::Tanh => z.mapv_inplace(f32::tanh),
-                Activation::Relu => z.mapv_inplace(|v| v.max(0.0)),
-            }
+            // The engine's activation kernel (its vectorized tanh), so that only the
+            // engine's bookkeeping differs between the two steps.
+            w.spec.activation.apply_inplace(&mut z);
         }
         outputs.push(z);
     }

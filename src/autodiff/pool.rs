@@ -1,0 +1,104 @@
+//! Recycled tensor buffers: a tape hands its large buffers back here when it is dropped, and
+//! the next tape's ops take them again, so a training loop that builds one tape per update
+//! stops paying for fresh pages (page faults and kernel zeroing were a quarter of a
+//! second-order step's time before this pool).
+//!
+//! One pool per thread and scalar type; buffers are matched by exact length (the shapes of
+//! one update recur in the next). Small buffers are left to the allocator, and the pool holds
+//! at most [`MAX_POOLED_BYTES`], so memory stays bounded.
+
+use std::cell::RefCell;
+
+use ndarray::Array2;
+
+use super::Real;
+
+/// Buffers shorter than this many elements are not pooled (the allocator serves them well).
+const MIN_POOLED_LEN: usize = 16 * 1024;
+
+/// Upper bound on the bytes one thread's pool keeps for one scalar type.
+pub const MAX_POOLED_BYTES: usize = 1 << 30;
+
+/// The free buffers of one thread for one scalar type.
+#[derive(Debug, Default)]
+pub struct Pool<F> {
+    free: Vec<Vec<F>>,
+    bytes: usize,
+}
+
+impl<F: Real> Pool<F> {
+    fn take(&mut self, len: usize) -> Option<Vec<F>> {
+        let k = self.free.iter().rposition(|v| v.len() == len)?;
+        let v = self.free.swap_remove(k);
+        self.bytes -= v.len() * std::mem::size_of::<F>();
+        Some(v)
+    }
+
+    fn give(&mut self, v: Vec<F>) {
+        let bytes = v.len() * std::mem::size_of::<F>();
+        if v.len() >= MIN_POOLED_LEN && self.bytes + bytes <= MAX_POOLED_BYTES {
+            self.bytes += bytes;
+            self.free.push(v);
+        }
+    }
+}
+
+thread_local! {
+    static POOL_F32: RefCell<Pool<f32>> = RefCell::new(Pool { free: Vec::new(), bytes: 0 });
+    static POOL_F64: RefCell<Pool<f64>> = RefCell::new(Pool { free: Vec::new(), bytes: 0 });
+}
+
+/// Run `f` on this thread's `f32` pool.
+pub(super) fn with_f32<R>(f: impl FnOnce(&mut Pool<f32>) -> R) -> R {
+    POOL_F32.with(|p| f(&mut p.borrow_mut()))
+}
+
+/// Run `f` on this thread's `f64` pool.
+pub(super) fn with_f64<R>(f: impl FnOnce(&mut Pool<f64>) -> R) -> R {
+    POOL_F64.with(|p| f(&mut p.borrow_mut()))
+}
+
+/// An array of `shape` whose contents are arbitrary (old values of a recycled buffer, or
+/// zeros): for kernels that overwrite every element.
+pub fn uninit<F: Real>(shape: (usize, usize)) -> Array2<F> {
+    let len = shape.0 * shape.1;
+    let v = if len >= MIN_POOLED_LEN { F::with_pool(|p| p.take(len)) } else { None };
+    let v = v.unwrap_or_else(|| vec![F::zero(); len]);
+    Array2::from_shape_vec(shape, v).unwrap_or_else(|e| panic!("pool: {e}"))
+}
+
+/// An array of zeros of `shape`, from a recycled buffer when one fits.
+pub fn zeros<F: Real>(shape: (usize, usize)) -> Array2<F> {
+    let mut a = uninit(shape);
+    a.fill(F::zero());
+    a
+}
+
+/// Hand a no-longer-needed array's buffer back for reuse.
+pub fn recycle<F: Real>(a: Array2<F>) {
+    if a.len() < MIN_POOLED_LEN {
+        return;
+    }
+    let len = a.len();
+    let (v, offset) = a.into_raw_vec_and_offset();
+    if v.len() == len && offset.unwrap_or(0) == 0 {
+        F::with_pool(|p| p.give(v));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recycled_buffer_is_reused_for_the_same_length() {
+        let a: Array2<f64> = zeros((200, 100));
+        let ptr = a.as_ptr();
+        recycle(a);
+        let b: Array2<f64> = uninit((100, 200));
+        assert_eq!(b.as_ptr(), ptr);
+        let c: Array2<f64> = zeros((100, 200));
+        assert_ne!(c.as_ptr(), ptr);
+        assert!(c.iter().all(|&v| v == 0.0));
+    }
+}
