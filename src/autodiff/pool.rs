@@ -44,8 +44,8 @@ impl<F: Real> Pool<F> {
 }
 
 thread_local! {
-    static POOL_F32: RefCell<Pool<f32>> = RefCell::new(Pool { free: Vec::new(), bytes: 0 });
-    static POOL_F64: RefCell<Pool<f64>> = RefCell::new(Pool { free: Vec::new(), bytes: 0 });
+    static POOL_F32: RefCell<Pool<f32>> = const { RefCell::new(Pool { free: Vec::new(), bytes: 0 }) };
+    static POOL_F64: RefCell<Pool<f64>> = const { RefCell::new(Pool { free: Vec::new(), bytes: 0 }) };
 }
 
 /// Run `f` on this thread's `f32` pool.
