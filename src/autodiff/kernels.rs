@@ -174,10 +174,19 @@ pub fn log_softmax_into<F: Real>(
     for (i, (xr, mut yr)) in x.rows().into_iter().zip(out.rows_mut()).enumerate() {
         let legal = |j: usize| mask.as_ref().is_none_or(|m| m[(i, j)]);
         let mut max = F::neg_infinity();
+        let mut nan = false;
         for (j, &v) in xr.iter().enumerate() {
-            if legal(j) && v > max {
-                max = v;
+            if legal(j) {
+                nan |= v.is_nan();
+                if v > max {
+                    max = v;
+                }
             }
+        }
+        if nan {
+            // A NaN logit is a bug upstream: let it show instead of masking the row.
+            yr.fill(F::nan());
+            continue;
         }
         if max == F::neg_infinity() {
             yr.fill(F::MASKED_LOG_PROB);

@@ -259,6 +259,19 @@ fn magic_box_derivatives() {
 }
 
 #[test]
+fn vjp_with_a_tensor_seed_and_nan_logits_show() {
+    let tape = Tape::<f64>::new();
+    let x = tape.leaf(ndarray::array![[1.0, 2.0], [3.0, 4.0]]);
+    let y = x.square();
+    let seed = tape.leaf(ndarray::array![[1.0, 0.0], [0.5, -1.0]]);
+    let g = tape.vjp(&[y], &[seed], &[x])[0].value();
+    assert_eq!(*g, ndarray::array![[2.0, 0.0], [3.0, -8.0]]);
+    // A NaN logit must not be hidden as a masked action.
+    let bad = tape.leaf(ndarray::array![[0.0, f64::NAN]]).log_softmax(None).value();
+    assert!(bad.iter().all(|v| v.is_nan()));
+}
+
+#[test]
 fn third_derivative_of_a_cube() {
     let tape = Tape::<f64>::new();
     let x = tape.leaf(Array2::from_elem((1, 1), 2.0));

@@ -65,22 +65,24 @@ impl Workload {
 
     /// STORM-sized: 64×64 tanh, 256 envs × 80 steps = 20480 rows of 256 features, 5 actions.
     pub fn storm() -> Self {
-        Self::new(
-            "storm 64x64 tanh",
-            MlpSpec::policy(256, &[64, 64], 5, Activation::Tanh),
-            20480,
-            0,
-        )
+        Self::storm_rows(20480)
+    }
+
+    /// The STORM network on `rows` rows.
+    pub fn storm_rows(rows: usize) -> Self {
+        let spec = MlpSpec::policy(256, &[64, 64], 5, Activation::Tanh);
+        Self::new("storm 64x64 tanh", spec, rows, 0)
     }
 
     /// Hanabi-sized: 512×512 relu, 128 × 128 = 16384 rows of 466 features, 21 actions.
     pub fn hanabi() -> Self {
-        Self::new(
-            "hanabi 512x512 relu",
-            MlpSpec::policy(466, &[512, 512], 21, Activation::Relu),
-            16384,
-            1,
-        )
+        Self::hanabi_rows(16384)
+    }
+
+    /// The Hanabi network on `rows` rows.
+    pub fn hanabi_rows(rows: usize) -> Self {
+        let spec = MlpSpec::policy(466, &[512, 512], 21, Activation::Relu);
+        Self::new("hanabi 512x512 relu", spec, rows, 1)
     }
 
     /// Floating-point operations of one first-order step's matrix products: the forward

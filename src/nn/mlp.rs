@@ -198,6 +198,11 @@ impl<F: Real> Params<F> {
         self.with_values(vars.iter().map(|v| (*v.value()).clone()).collect())
     }
 
+    /// The tensor named `name`, if any.
+    pub fn get(&self, name: &str) -> Option<&Array2<F>> {
+        self.entries.iter().find(|(n, _)| n == name).map(|(_, a)| a)
+    }
+
     /// Total number of scalars.
     pub fn num_scalars(&self) -> usize {
         self.entries.iter().map(|(_, a)| a.len()).sum()

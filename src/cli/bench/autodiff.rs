@@ -15,6 +15,9 @@ pub struct Args {
     /// Timed repetitions of each measurement (the median is reported).
     #[arg(long, default_value_t = 7)]
     iters: usize,
+    /// Divide every batch by this factor (1: the paper's sizes; larger for a quick smoke run).
+    #[arg(long, default_value_t = 1)]
+    shrink: usize,
     /// Lookahead learning rate of the second-order step.
     #[arg(long, default_value_t = 4e-4)]
     lookahead_lr: f64,
@@ -25,16 +28,18 @@ pub fn run(args: Args) -> CliResult {
     if args.iters == 0 {
         miette::bail!("--iters must be positive");
     }
+    if args.shrink == 0 || args.shrink > 1024 {
+        miette::bail!("--shrink must be between 1 and 1024");
+    }
+    let storm = Workload::storm_rows(20480 / args.shrink);
+    let hanabi = Workload::hanabi_rows(16384 / args.shrink);
     let matmul = matmul_gflops(1024, args.iters);
     println!("matmul 1024x1024 f32 (ndarray): {matmul:.1} GFLOP/s");
     let mut storm_ratio = None;
-    for w in [Workload::storm(), Workload::hanabi()] {
-        let gap = max_relative_gap(&taped_first_order(&w), &handwritten_first_order(&w));
-        let (hand, taped) = interleaved_medians(
-            args.iters,
-            || handwritten_first_order(&w),
-            || taped_first_order(&w),
-        );
+    for w in [&storm, &hanabi] {
+        let gap = max_relative_gap(&taped_first_order(w), &handwritten_first_order(w));
+        let (hand, taped) =
+            interleaved_medians(args.iters, || handwritten_first_order(w), || taped_first_order(w));
         let gflops = w.first_order_flops() / taped / 1e9;
         println!(
             "{} first-order step, {} rows: taped {:.2} ms, hand-written {:.2} ms, overhead {:.2}x, \
@@ -51,11 +56,11 @@ pub fn run(args: Args) -> CliResult {
         }
     }
     // Timed against the first-order step again, interleaved, so both see the same load.
-    let w = Workload::storm();
+    let w = &storm;
     let (first, second) = interleaved_medians(
         args.iters,
-        || taped_first_order(&w),
-        || second_order(&w, args.lookahead_lr),
+        || taped_first_order(w),
+        || second_order(w, args.lookahead_lr),
     );
     println!(
         "{} second-order step (SGD lookahead, gradient to a second network), {} rows: {:.2} ms, {:.2}x first-order",
