@@ -12,7 +12,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::{categorical, Activation, MlpSpec, Params, Sgd};
-use crate::autodiff::{kernels, Indices, Real, Tape};
+use crate::autodiff::{kernels, pool, Indices, Real, Tape};
 
 /// Entropy coefficient of the benchmark loss (the paper's STORM value).
 const ENTROPY_COEF: f32 = 0.01;
@@ -109,11 +109,12 @@ pub fn taped_first_order(w: &Workload) -> Vec<Array2<f32>> {
     tape.grad(loss, &theta).iter().map(|g| (*g.value()).clone()).collect()
 }
 
-/// The same loss and gradients as [`taped_first_order`], forward and backward by hand.
+/// The same loss and gradients as [`taped_first_order`], forward and backward by hand. Its
+/// buffers come from and go back to the same pool as the tape's, so the comparison measures
+/// the engine's bookkeeping, not the allocator.
 pub fn handwritten_first_order(w: &Workload) -> Vec<Array2<f32>> {
     let layers = w.spec.layer_dims().len();
     let p = &w.params.entries;
-    // Forward, keeping each layer's input.
     // Forward, keeping each layer's output (the next layer's input).
     let mut outputs: Vec<Array2<f32>> = Vec::with_capacity(layers);
     for l in 0..layers {
@@ -126,12 +127,12 @@ pub fn handwritten_first_order(w: &Workload) -> Vec<Array2<f32>> {
         }
         outputs.push(z);
     }
-    let mut logp = Array2::zeros((0, 0));
+    let mut logp = pool::uninit(outputs[layers - 1].dim());
     kernels::log_softmax_into(outputs[layers - 1].view(), None, &mut logp);
     // d loss / d logits, per row: with dlp_j = −Â/N·[j = a] + c/N·p_j(log p_j + 1),
     // the log-softmax adjoint is dlp − p·Σ dlp.
     let n = logp.nrows() as f32;
-    let mut dz = Array2::zeros(logp.dim());
+    let mut dz = pool::uninit(logp.dim());
     for (i, (lp, mut d)) in logp.rows().into_iter().zip(dz.rows_mut()).enumerate() {
         let mut total = 0.0;
         for (j, (&l, dv)) in lp.iter().zip(d.iter_mut()).enumerate() {
@@ -151,12 +152,12 @@ pub fn handwritten_first_order(w: &Workload) -> Vec<Array2<f32>> {
     for l in (0..layers).rev() {
         let x = if l == 0 { w.obs.view() } else { outputs[l - 1].view() };
         let wt = &p[2 * l].1;
-        let mut dw = Array2::zeros(wt.dim());
+        let mut dw = pool::uninit(wt.dim());
         general_mat_mul(1.0, &x.t(), &dz, 0.0, &mut dw);
         grads[2 * l + 1] = dz.sum_axis(Axis(0)).insert_axis(Axis(0));
         grads[2 * l] = dw;
         if l > 0 {
-            let mut dh = Array2::zeros(x.dim());
+            let mut dh = pool::uninit(x.dim());
             general_mat_mul(1.0, &dz, &wt.t(), 0.0, &mut dh);
             // x is the previous layer's activation output.
             match w.spec.activation {
@@ -167,9 +168,12 @@ pub fn handwritten_first_order(w: &Workload) -> Vec<Array2<f32>> {
                     }
                 }),
             }
-            dz = dh;
+            pool::recycle(std::mem::replace(&mut dz, dh));
         }
     }
+    pool::recycle(dz);
+    pool::recycle(logp);
+    outputs.into_iter().for_each(pool::recycle);
     grads
 }
 
@@ -199,20 +203,6 @@ pub fn second_order(w: &Workload, lookahead_lr: f64) -> Vec<Array2<f32>> {
     tape.grad(outer, &phi).iter().map(|g| (*g.value()).clone()).collect()
 }
 
-/// Median wall time in seconds of `iters` runs of `f` after one untimed warm-up run.
-pub fn median_seconds<T>(iters: usize, mut f: impl FnMut() -> T) -> f64 {
-    std::hint::black_box(f());
-    let mut times: Vec<f64> = (0..iters.max(1))
-        .map(|_| {
-            let start = Instant::now();
-            std::hint::black_box(f());
-            start.elapsed().as_secs_f64()
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
-}
-
 /// Median wall times of `a` and `b`, run alternately `iters` times each after one untimed
 /// warm-up of each, so that both see the same machine load (a busy machine drifts).
 pub fn interleaved_medians<T, U>(
@@ -238,12 +228,20 @@ pub fn interleaved_medians<T, U>(
     (median(ta), median(tb))
 }
 
-/// GFLOP/s of a plain ndarray `n × n` f32 matrix product (the machine's matmul yardstick).
+/// GFLOP/s of a plain ndarray `n × n` f32 matrix product (the machine's matmul yardstick):
+/// the best of `iters` runs, i.e. what the machine reaches when it is least disturbed.
 pub fn matmul_gflops(n: usize, iters: usize) -> f64 {
     let a = Array2::from_shape_fn((n, n), |(i, j)| ((i * 7 + j) % 13) as f32 * 0.1);
     let b = a.t().to_owned();
-    let seconds = median_seconds(iters, || a.dot(&b));
-    2.0 * (n as f64).powi(3) / seconds / 1e9
+    std::hint::black_box(a.dot(&b));
+    let best = (0..iters.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            std::hint::black_box(a.dot(&b));
+            start.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
+    2.0 * (n as f64).powi(3) / best / 1e9
 }
 
 /// A scalar's relative difference, for comparing gradients across summation orders.

@@ -34,7 +34,7 @@ pub fn run(args: Args) -> CliResult {
     let storm = Workload::storm_rows(20480 / args.shrink);
     let hanabi = Workload::hanabi_rows(16384 / args.shrink);
     let matmul = matmul_gflops(1024, args.iters);
-    println!("matmul 1024x1024 f32 (ndarray): {matmul:.1} GFLOP/s");
+    println!("matmul 1024x1024 f32 (ndarray, best of {}): {matmul:.1} GFLOP/s", args.iters);
     let mut storm_ratio = None;
     for w in [&storm, &hanabi] {
         let gap = max_relative_gap(&taped_first_order(w), &handwritten_first_order(w));
