@@ -74,6 +74,20 @@ pub fn zeros<F: Real>(shape: (usize, usize)) -> Array2<F> {
     a
 }
 
+/// Free every buffer this thread's pool holds for `F` (for example after the last update of
+/// a run, or on a worker thread that will not build tapes again).
+pub fn release<F: Real>() {
+    F::with_pool(|p| {
+        p.free.clear();
+        p.bytes = 0;
+    });
+}
+
+/// Bytes this thread's pool holds for `F`.
+pub fn pooled_bytes<F: Real>() -> usize {
+    F::with_pool(|p| p.bytes)
+}
+
 /// Hand a no-longer-needed array's buffer back for reuse.
 pub fn recycle<F: Real>(a: Array2<F>) {
     if a.len() < MIN_POOLED_LEN {
@@ -100,5 +114,9 @@ mod tests {
         let c: Array2<f64> = zeros((100, 200));
         assert_ne!(c.as_ptr(), ptr);
         assert!(c.iter().all(|&v| v == 0.0));
+        recycle(b);
+        assert_eq!(pooled_bytes::<f64>(), 20_000 * 8);
+        release::<f64>();
+        assert_eq!(pooled_bytes::<f64>(), 0);
     }
 }
