@@ -336,7 +336,7 @@ pub fn slice<F: Real>(a: ArrayView2<F>, axis: usize, start: usize, len: usize) -
     out
 }
 
-/// The adjoint of [`slice`]: `a` placed at `start` along `axis` in zeros of length `total`.
+/// The adjoint of [`slice()`]: `a` placed at `start` along `axis` in zeros of length `total`.
 pub fn pad<F: Real>(a: ArrayView2<F>, axis: usize, start: usize, total: usize) -> Array2<F> {
     let len = a.len_of(Axis(axis));
     assert!(axis < 2 && start + len <= total, "pad: {start}+{len} exceeds {total}");

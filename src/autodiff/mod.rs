@@ -19,7 +19,8 @@
 //! # Ops
 //! `+ - * /` and unary `-` (broadcasting: each dimension equal or 1), [`Var::scale`],
 //! [`Var::add_scalar`], [`Var::matmul`] / [`Var::matmul_t`] (transposed operands without
-//! copies), [`Var::linear`] (fused `x·W + b`), [`Var::t`], [`Var::reshape`],
+//! copies), [`Var::dense`] (fused `act(x·W + b)`, activation in place) and [`Var::linear`],
+//! [`Var::t`], [`Var::reshape`],
 //! [`Var::broadcast_to`], [`Var::sum`], [`Var::sum_axis`], [`Var::sum_to`], [`Var::mean`],
 //! [`Var::mean_axis`], [`Var::exp`], [`Var::ln`], [`Var::tanh`], [`Var::relu`],
 //! [`Var::sigmoid`], [`Var::sqrt`], [`Var::square`], [`Var::powf`], [`Var::keep`] and
@@ -60,8 +61,13 @@
 //! [`check::gradcheck`] and [`check::gradgradcheck`] compare any taped `f64` function with
 //! central differences; every op here is tested with them on random shapes (proptest).
 //!
+//! # Performance notes
 //! The tape-free kernels in [`kernels`] are the same code the ops run, so rollout forward
-//! passes ([`crate::nn::MlpSpec::forward_plain`]) match taped ones bit for bit.
+//! passes ([`crate::nn::MlpSpec::forward_plain`]) match taped ones bit for bit. `f32` tanh is a
+//! vectorizable rational approximation (within 4 ulp; see [`Real::tanh_kernel`]). Large
+//! buffers go back to a per-thread [`pool`] when a tape is dropped and are reused by the next
+//! tape, so build one tape per update and drop it; [`pool::release`] frees the pool. The
+//! sweep is single-threaded; matrix products use matrixmultiply's threads.
 
 pub mod check;
 pub mod kernels;
