@@ -203,29 +203,27 @@ pub fn second_order(w: &Workload, lookahead_lr: f64) -> Vec<Array2<f32>> {
     tape.grad(outer, &phi).iter().map(|g| (*g.value()).clone()).collect()
 }
 
-/// Median wall times of `a` and `b`, run alternately `iters` times each after one untimed
-/// warm-up of each, so that both see the same machine load (a busy machine drifts).
-pub fn interleaved_medians<T, U>(
+/// Best (minimum) wall times of `a` and `b`, run alternately `iters` times each after one
+/// untimed warm-up of each. Interference from other processes only ever adds time, so the
+/// minimum is the most repeatable estimate of a step's own cost on a shared machine, and
+/// alternating the two keeps slow drifts in load from favouring either side.
+pub fn interleaved_best<T, U>(
     iters: usize,
     mut a: impl FnMut() -> T,
     mut b: impl FnMut() -> U,
 ) -> (f64, f64) {
     std::hint::black_box(a());
     std::hint::black_box(b());
-    let (mut ta, mut tb) = (Vec::new(), Vec::new());
+    let (mut ta, mut tb) = (f64::INFINITY, f64::INFINITY);
     for _ in 0..iters.max(1) {
         let start = Instant::now();
         std::hint::black_box(a());
-        ta.push(start.elapsed().as_secs_f64());
+        ta = ta.min(start.elapsed().as_secs_f64());
         let start = Instant::now();
         std::hint::black_box(b());
-        tb.push(start.elapsed().as_secs_f64());
+        tb = tb.min(start.elapsed().as_secs_f64());
     }
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    (median(ta), median(tb))
+    (ta, tb)
 }
 
 /// GFLOP/s of a plain ndarray `n × n` f32 matrix product (the machine's matmul yardstick):

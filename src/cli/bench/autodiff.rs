@@ -5,15 +5,15 @@ use std::process::ExitCode;
 
 use super::super::CliResult;
 use crate::nn::bench::{
-    handwritten_first_order, interleaved_medians, matmul_gflops, max_relative_gap, second_order,
+    handwritten_first_order, interleaved_best, matmul_gflops, max_relative_gap, second_order,
     taped_first_order, Workload,
 };
 
 /// Arguments of `rpgc bench autodiff`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Timed repetitions of each measurement (the median is reported).
-    #[arg(long, default_value_t = 7)]
+    /// Timed repetitions of each measurement (the best is reported).
+    #[arg(long, default_value_t = 15)]
     iters: usize,
     /// Divide every batch by this factor (1: the paper's sizes; larger for a quick smoke run).
     #[arg(long, default_value_t = 1)]
@@ -39,13 +39,14 @@ pub fn run(args: Args) -> CliResult {
     for w in [&storm, &hanabi] {
         let gap = max_relative_gap(&taped_first_order(w), &handwritten_first_order(w));
         let (hand, taped) =
-            interleaved_medians(args.iters, || handwritten_first_order(w), || taped_first_order(w));
+            interleaved_best(args.iters, || handwritten_first_order(w), || taped_first_order(w));
         let gflops = w.first_order_flops() / taped / 1e9;
         println!(
-            "{} first-order step, {} rows: taped {:.2} ms, hand-written {:.2} ms, overhead {:.2}x, \
+            "{} first-order step, {} rows, best of {}: taped {:.2} ms, hand-written {:.2} ms, overhead {:.2}x, \
              {gflops:.1} GFLOP/s ({:.0}% of matmul), gradient gap {gap:.1e}",
             w.name,
             w.obs.nrows(),
+            args.iters,
             taped * 1e3,
             hand * 1e3,
             taped / hand,
@@ -57,7 +58,7 @@ pub fn run(args: Args) -> CliResult {
     }
     // Timed against the first-order step again, interleaved, so both see the same load.
     let w = &storm;
-    let (first, second) = interleaved_medians(
+    let (first, second) = interleaved_best(
         args.iters,
         || taped_first_order(w),
         || second_order(w, args.lookahead_lr),
