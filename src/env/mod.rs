@@ -410,6 +410,27 @@ pub fn check_action(
     Ok(joint)
 }
 
+/// Play `actions` from `game`'s current state, recording the reset and every step, and stop
+/// at the first done. Each action is checked against the legal masks of the state it is
+/// played in; `advance` applies it (with the family's pinned draws, if any).
+pub fn record_episode<G: Game>(
+    mut game: G,
+    actions: &[[i64; NUM_AGENTS]],
+    render: bool,
+    mut advance: impl FnMut(&mut G, usize, [usize; NUM_AGENTS]) -> Result<StepOutcome, EnvError>,
+) -> Result<Vec<ReplayRecord>, EnvError> {
+    let mut records = vec![ReplayRecord::of(&game, 0, None, render)];
+    for (t, &joint) in actions.iter().enumerate() {
+        let joint = check_action(t, joint, &records[t].legal)?;
+        let outcome = advance(&mut game, t, joint)?;
+        records.push(ReplayRecord::of(&game, t + 1, Some(outcome), render));
+        if outcome.done {
+            break;
+        }
+    }
+    Ok(records)
+}
+
 /// Replay a scripted episode, stopping at the first done.
 pub fn replay(script: &ReplayScript, render: bool) -> Result<Vec<ReplayRecord>, EnvError> {
     let (family, variant) = split_name(&script.env);

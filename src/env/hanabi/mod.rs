@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{
-    check_action, reset_field, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, VecEnv,
+    record_episode, reset_field, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, VecEnv,
     Vectorized, NUM_AGENTS,
 };
 
@@ -59,17 +59,7 @@ pub fn replay(
         .map_err(|reason| EnvError::Replay(format!("`reset.deck` {reason}")))?;
     // Hanabi draws nothing after the deal, so this generator is never consulted.
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut records = vec![ReplayRecord::of(&game, 0, None, render)];
-    for (t, &joint) in actions.iter().enumerate() {
-        let legal = &records[records.len() - 1].legal;
-        let joint = check_action(t, joint, legal)?;
-        let outcome = game.step(joint, &mut rng);
-        records.push(ReplayRecord::of(&game, t + 1, Some(outcome), render));
-        if outcome.done {
-            break;
-        }
-    }
-    Ok(records)
+    record_episode(game, actions, render, |game, _, joint| Ok(game.step(joint, &mut rng)))
 }
 
 #[cfg(test)]

@@ -20,7 +20,7 @@ pub use game::{
 pub use layout::{by_name, Cell, Layout, EPISODE_LEN, LAYOUTS};
 
 use super::{
-    check_action, reset_field, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, VecEnv,
+    record_episode, reset_field, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, VecEnv,
     Vectorized, NUM_AGENTS,
 };
 
@@ -139,20 +139,10 @@ pub fn replay(
         }
         facing[seat] = d as u8;
     }
-    let mut game = Overcooked::new(layout, facing);
+    let game = Overcooked::new(layout, facing);
     // Stepping never draws: the facings were the episode's only random draw.
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
-    let mut records = vec![ReplayRecord::of(&game, 0, None, render)];
-    for (t, &joint) in actions.iter().enumerate() {
-        let legal = &records[t].legal;
-        let joint = check_action(t, joint, legal)?;
-        let outcome = game.step(joint, &mut rng);
-        records.push(ReplayRecord::of(&game, t + 1, Some(outcome), render));
-        if outcome.done {
-            break;
-        }
-    }
-    Ok(records)
+    record_episode(game, actions, render, |game, _, joint| Ok(game.step(joint, &mut rng)))
 }
 
 #[cfg(test)]

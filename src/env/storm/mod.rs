@@ -14,7 +14,7 @@ use serde_json::Value;
 pub use game::{interaction_reward, Draws, Pos, Storm, NUM_ACTIONS, OBS_DIM};
 
 use super::{
-    check_action, reset_field, EnvError, EnvOptions, EnvSpec, ReplayRecord, VecEnv, Vectorized,
+    record_episode, reset_field, EnvError, EnvOptions, EnvSpec, ReplayRecord, VecEnv, Vectorized,
     NUM_AGENTS,
 };
 
@@ -292,19 +292,11 @@ pub fn replay(
         .collect::<Result<Vec<_>, _>>()?;
 
     let mut draws = Pinned::new(respawns, flips);
-    let mut game = Storm::with_agents(v, agents);
-    let mut records = vec![ReplayRecord::of(&game, 0, None, render)];
-    for (t, &joint) in actions.iter().enumerate() {
-        let legal = &records[records.len() - 1].legal;
-        let joint = check_action(t, joint, legal)?;
+    let game = Storm::with_agents(v, agents);
+    record_episode(game, actions, render, |game, t, joint| {
         draws.step = t + 1;
-        let outcome = game.advance(joint, &mut draws)?;
-        records.push(ReplayRecord::of(&game, t + 1, Some(outcome), render));
-        if outcome.done {
-            break;
-        }
-    }
-    Ok(records)
+        game.advance(joint, &mut draws)
+    })
 }
 
 #[cfg(test)]
