@@ -1,1 +1,76 @@
-//! The `train` stage (not built yet: its issue owns this folder).
+//! Training: the interpreter of compiled schedules ([`trainer`]), its configuration
+//! ([`config`]), the run directory with atomic checkpoints and resume ([`rundir`]), and a
+//! schedule builder for code that trains without a spec file ([`edges`]).
+
+pub mod config;
+pub mod edges;
+pub mod rundir;
+pub mod trainer;
+
+use std::path::Path;
+
+pub use config::{Config, ConfigFile, Optimizer};
+pub use rundir::{run, RunOptions, RunOutcome};
+pub use trainer::{Trainer, UpdateMetrics};
+
+use crate::env::EnvError;
+
+/// Why training could not start, continue or finish.
+#[derive(Debug, thiserror::Error, miette::Diagnostic)]
+pub enum TrainError {
+    /// The environment could not be made.
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Env(#[from] EnvError),
+    /// A file (config, checkpoint, manifest, spec) is unreadable or malformed.
+    #[error("{path}: {reason}")]
+    #[diagnostic(code(rpgc::train::file))]
+    File {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A config value no run can use.
+    #[error("config: {0}")]
+    #[diagnostic(code(rpgc::train::config))]
+    Config(String),
+    /// The schedule is inconsistent (a bug of whoever built it).
+    #[error("schedule: {0}")]
+    #[diagnostic(code(rpgc::train::schedule))]
+    Schedule(String),
+    /// `--load` or `--resume` does not fit the run.
+    #[error("{0}")]
+    #[diagnostic(code(rpgc::train::run_dir))]
+    RunDir(String),
+    /// A loss or gradient became NaN or infinite.
+    #[error("update {update}: non-finite value in {term}; the last good checkpoint is kept")]
+    #[diagnostic(code(rpgc::train::non_finite))]
+    NonFinite {
+        /// The update that failed.
+        update: usize,
+        /// The loss term or step.
+        term: String,
+    },
+    /// Writing the run dir failed.
+    #[error("cannot write {path}: {reason}")]
+    #[diagnostic(code(rpgc::train::io))]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        reason: String,
+    },
+}
+
+impl TrainError {
+    /// A malformed-file error naming `path`.
+    pub fn file(path: &Path, reason: impl Into<String>) -> Self {
+        TrainError::File { path: path.display().to_string(), reason: reason.into() }
+    }
+
+    /// A write error naming `path`.
+    pub fn io(path: &Path, e: std::io::Error) -> Self {
+        TrainError::Io { path: path.display().to_string(), reason: e.to_string() }
+    }
+}

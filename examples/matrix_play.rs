@@ -1,0 +1,66 @@
+//! Train one of the paper's matrix-game algorithms without a spec file and print the final
+//! policies: `cargo run --release --example matrix_play -- ALGO GAME [SEEDS] [UPDATES] [LOOKAHEAD] [LAMBDA] [EPS]`.
+
+use rpgc::train::{edges, Config, Trainer};
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let get = |i: usize, d: &str| args.get(i).cloned().unwrap_or_else(|| d.to_string());
+    let algo = get(0, "ad_rpg");
+    let game = get(1, "demo");
+    let seeds: u64 = get(2, "3").parse().unwrap_or(3);
+    let updates: usize = get(3, "781").parse().unwrap_or(781);
+    let lookahead: usize = get(4, "1").parse().unwrap_or(1);
+    let lambda: f64 = get(5, "1").parse().unwrap_or(1.0);
+    let eps: f64 = get(6, "0").parse().unwrap_or(0.0);
+    let first_order = std::env::var("FIRST_ORDER").is_ok();
+    for seed in 0..seeds {
+        let schedule = match edges::builtin(&algo, 2, lambda, eps) {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("{e}");
+                std::process::exit(1);
+            }
+        };
+        let mut config = Config::defaults("matrix", 0.0);
+        config.seed = seed;
+        config.updates = updates;
+        config.lookahead = lookahead;
+        if let Ok(v) = std::env::var("LR") {
+            let v: Vec<f32> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+            if v.len() == 3 {
+                (config.manipulator_lr, config.base_lr, config.lookahead_lr) = (v[0], v[1], v[2]);
+            }
+        }
+        let mut t = match Trainer::new(schedule, config, &format!("matrix:{game}")) {
+            Ok(t) => t,
+            Err(e) => {
+                eprintln!("{e}");
+                std::process::exit(1);
+            }
+        };
+        t.first_order_only = first_order;
+        let start = std::time::Instant::now();
+        for _ in 0..updates {
+            match t.update() {
+                Err(e) => {
+                    eprintln!("{e}");
+                    std::process::exit(1);
+                }
+                Ok(m) => {
+                    if std::env::var("VERBOSE").is_ok() && m.update % 100 == 0 {
+                        eprintln!("{:?} {:?}", m.grad_norms, m.losses);
+                    }
+                }
+            }
+        }
+        let per = start.elapsed().as_secs_f64() * 1e3 / updates as f64;
+        print!("seed {seed} ({per:.3} ms/update):");
+        for (i, a) in t.schedule.agents.iter().enumerate() {
+            let [p0, p1] = t.matrix_policy(i);
+            let f = |v: &[f32]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" ");
+            print!("  {}: [{}] [{}]", a.name, f(&p0), f(&p1));
+        }
+        println!();
+    }
+}

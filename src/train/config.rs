@@ -1,0 +1,254 @@
+//! Training configuration: the paper's per-environment defaults (appendix table "RPG
+//! hyperparameters"), overridden by a RON file (`--config`) and then by individual flags.
+//! The resolved config is what the run dir records.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::TrainError;
+
+/// Which optimizer the outer (non-differentiated) steps use. Lookahead steps are always
+/// plain SGD with `lookahead_lr`, so that they can be differentiated exactly.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Optimizer {
+    /// Plain gradient descent.
+    Sgd,
+    /// Adam (β = 0.9, 0.999; ε = 1e-8).
+    Adam,
+}
+
+/// The resolved training configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Seed of every random draw of the run.
+    pub seed: u64,
+    /// Number of updates.
+    pub updates: usize,
+    /// Parallel envs per rollout group (the paper's batch size).
+    pub num_envs: usize,
+    /// Vectorized steps per rollout (default: the env's episode length).
+    pub rollout_len: Option<usize>,
+    /// Differentiable lookahead steps N.
+    pub lookahead: usize,
+    /// Optimizer of manipulator, base and critic steps.
+    pub optimizer: Optimizer,
+    /// Manipulator learning rate.
+    pub manipulator_lr: f32,
+    /// Base learning rate (the real step).
+    pub base_lr: f32,
+    /// Base learning rate inside the lookahead.
+    pub lookahead_lr: f32,
+    /// Critic learning rate.
+    pub critic_lr: f32,
+    /// Discount γ.
+    pub gamma: f32,
+    /// GAE λ.
+    pub gae_lambda: f32,
+    /// Loaded DiCE λ.
+    pub dice_lambda: f32,
+    /// Value-loss coefficient.
+    pub vf_coef: f32,
+    /// Entropy coefficient of base agents.
+    pub ent_coef: f32,
+    /// Max gradient norm of manipulator steps.
+    pub manipulator_max_grad_norm: f32,
+    /// Partner-play weight: passed to the spec as `--set eps=...` when the spec has `eps`
+    /// and the command line does not set it.
+    pub partner_play: f64,
+    /// Reference-code option: add 1 to bases' normalized advantages.
+    pub base_advantage_shift: bool,
+    /// Reference-code option: the base step reuses the first lookahead step's rollouts
+    /// instead of rolling out again after the manipulator step.
+    pub reuse_lookahead_rollouts: bool,
+    /// Append the legal mask to the observation (the paper's Hanabi agents).
+    pub append_legal: bool,
+    /// Factor on the env's shaping reward.
+    pub shaped_reward_factor: f32,
+    /// Write a checkpoint every this many updates (and at the end).
+    pub checkpoint_every: usize,
+    /// Family-specific env options.
+    pub env_options: BTreeMap<String, f64>,
+}
+
+/// A config file: any subset of [`Config`]'s fields; unknown keys are errors.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigFile {
+    seed: Option<u64>,
+    updates: Option<usize>,
+    num_envs: Option<usize>,
+    rollout_len: Option<usize>,
+    lookahead: Option<usize>,
+    optimizer: Option<Optimizer>,
+    manipulator_lr: Option<f32>,
+    base_lr: Option<f32>,
+    lookahead_lr: Option<f32>,
+    critic_lr: Option<f32>,
+    gamma: Option<f32>,
+    gae_lambda: Option<f32>,
+    dice_lambda: Option<f32>,
+    vf_coef: Option<f32>,
+    ent_coef: Option<f32>,
+    manipulator_max_grad_norm: Option<f32>,
+    partner_play: Option<f64>,
+    base_advantage_shift: Option<bool>,
+    reuse_lookahead_rollouts: Option<bool>,
+    append_legal: Option<bool>,
+    shaped_reward_factor: Option<f32>,
+    checkpoint_every: Option<usize>,
+    env_options: Option<BTreeMap<String, f64>>,
+}
+
+/// Parse RON with implicit `Some` (so `lookahead: 4` means `Some(4)`).
+pub fn ron_options() -> ron::Options {
+    ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+}
+
+impl ConfigFile {
+    /// Read and parse a config file.
+    pub fn read(path: &Path) -> Result<Self, TrainError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| TrainError::file(path, format!("cannot read: {e}")))?;
+        ron_options().from_str(&text).map_err(|e| TrainError::file(path, e.to_string()))
+    }
+}
+
+impl Config {
+    /// The paper's defaults for env family `family` (`matrix`, `storm`, `overcooked`,
+    /// `hanabi`; anything else gets the STORM column).
+    pub fn defaults(family: &str, shaped_reward_factor: f32) -> Self {
+        let mut c = Config {
+            seed: 0,
+            updates: 781,
+            num_envs: 128,
+            rollout_len: None,
+            lookahead: 1,
+            optimizer: Optimizer::Sgd,
+            manipulator_lr: 1e-2,
+            base_lr: 1e-2,
+            lookahead_lr: 1e-1,
+            critic_lr: 1e-2,
+            gamma: 0.95,
+            gae_lambda: 0.95,
+            dice_lambda: 0.95,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            manipulator_max_grad_norm: 0.5,
+            partner_play: 0.0,
+            base_advantage_shift: false,
+            reuse_lookahead_rollouts: false,
+            append_legal: false,
+            shaped_reward_factor,
+            checkpoint_every: 100,
+            env_options: BTreeMap::new(),
+        };
+        let (m, b, la, batch, pp) = match family {
+            "matrix" => return c,
+            "overcooked" => (1e-3, 2e-4, 2e-4, 512, 0.1),
+            "hanabi" => (2.5e-3, 5e-3, 5e-3, 128, 0.1),
+            _ => (8e-3, 1e-4, 4e-4, 256, 0.15),
+        };
+        c.optimizer = Optimizer::Adam;
+        c.manipulator_lr = m;
+        c.base_lr = b;
+        c.lookahead_lr = la;
+        c.critic_lr = b;
+        c.num_envs = batch;
+        c.partner_play = pp;
+        c.gamma = 0.99;
+        c.gae_lambda = 0.99;
+        c.dice_lambda = 0.99;
+        c.ent_coef = 0.01;
+        c.append_legal = family == "hanabi";
+        c.updates = 1000;
+        c
+    }
+
+    /// Apply every field the file sets.
+    pub fn apply(&mut self, f: ConfigFile) {
+        macro_rules! set {
+            ($($field:ident),*) => { $( if let Some(v) = f.$field { self.$field = v; } )* };
+        }
+        set!(
+            seed, updates, num_envs, lookahead, optimizer, manipulator_lr, base_lr, lookahead_lr,
+            critic_lr, gamma, gae_lambda, dice_lambda, vf_coef, ent_coef,
+            manipulator_max_grad_norm, partner_play, base_advantage_shift,
+            reuse_lookahead_rollouts, append_legal, shaped_reward_factor, checkpoint_every,
+            env_options
+        );
+        if f.rollout_len.is_some() {
+            self.rollout_len = f.rollout_len;
+        }
+    }
+
+    /// Reject values no run can use, naming the field.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |field: &str, why: &str| Err(TrainError::Config(format!("`{field}` {why}")));
+        if self.num_envs == 0 {
+            return bad("num_envs", "must be positive");
+        }
+        if self.rollout_len == Some(0) {
+            return bad("rollout_len", "must be positive");
+        }
+        if self.checkpoint_every == 0 {
+            return bad("checkpoint_every", "must be positive");
+        }
+        let rates = [
+            ("manipulator_lr", self.manipulator_lr),
+            ("base_lr", self.base_lr),
+            ("lookahead_lr", self.lookahead_lr),
+            ("critic_lr", self.critic_lr),
+            ("vf_coef", self.vf_coef),
+            ("ent_coef", self.ent_coef),
+            ("manipulator_max_grad_norm", self.manipulator_max_grad_norm),
+        ];
+        for (name, v) in rates {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, "must be a finite non-negative number");
+            }
+        }
+        for (name, v) in
+            [("gamma", self.gamma), ("gae_lambda", self.gae_lambda), ("dice_lambda", self.dice_lambda)]
+        {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(name, "must lie in [0, 1]");
+            }
+        }
+        if !self.partner_play.is_finite() {
+            return bad("partner_play", "must be finite");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matrix_defaults_are_the_papers_table() {
+        let c = Config::defaults("matrix", 0.0);
+        assert_eq!((c.optimizer, c.num_envs, c.lookahead), (Optimizer::Sgd, 128, 1));
+        assert_eq!((c.manipulator_lr, c.base_lr, c.lookahead_lr), (1e-2, 1e-2, 1e-1));
+        assert_eq!((c.gamma, c.gae_lambda, c.dice_lambda, c.ent_coef), (0.95, 0.95, 0.95, 0.0));
+        assert_eq!((c.manipulator_max_grad_norm, c.partner_play), (0.5, 0.0));
+        let h = Config::defaults("hanabi", 0.0);
+        assert!(h.append_legal && h.optimizer == Optimizer::Adam && h.lookahead_lr == 5e-3);
+    }
+
+    #[test]
+    fn files_override_and_unknown_keys_are_rejected() {
+        let f: ConfigFile = ron_options().from_str("(lookahead: 8, base_lr: 0.5)").unwrap();
+        let mut c = Config::defaults("matrix", 0.0);
+        c.apply(f);
+        assert_eq!((c.lookahead, c.base_lr, c.manipulator_lr), (8, 0.5, 1e-2));
+        let err = ron_options().from_str::<ConfigFile>("(lookahed: 8)").unwrap_err().to_string();
+        assert!(err.contains("lookahed"), "{err}");
+        c.gamma = 2.0;
+        assert!(c.validate().unwrap_err().to_string().contains("gamma"));
+    }
+}
