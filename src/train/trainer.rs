@@ -13,7 +13,7 @@
 
 use std::time::Instant;
 
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -138,7 +138,7 @@ struct Grad {
 }
 
 impl Trainer {
-    /// A fresh trainer: zero policies (uniform over legal actions), zero critics.
+    /// A fresh trainer: small random policies (see `init_scale`), zero critics.
     pub fn new(schedule: Schedule, config: Config, env_name: &str) -> Result<Self, TrainError> {
         config.validate()?;
         let probe = env::make(env_name, 1, config.seed, &config.env_options)?;
@@ -178,8 +178,15 @@ impl Trainer {
         }
         let groups = schedule.groups.len();
         let p = shape.len();
+        let params = (0..n_agents)
+            .map(|a| {
+                let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+                rng.set_stream(u64::MAX - a as u64);
+                (0..p).map(|_| rng.random_range(-1.0f32..1.0) * config.init_scale).collect()
+            })
+            .collect();
         Ok(Trainer {
-            params: vec![vec![0.0; p]; n_agents],
+            params,
             critics: vec![Critic::new(shape.features); groups],
             agent_opt: vec![AdamState::new(p); n_agents],
             critic_opt: vec![AdamState::new(Critic::new(shape.features).weights.len()); groups],
@@ -307,8 +314,11 @@ impl GradCtx<'_> {
         for t in &l.terms {
             let r = &self.rollouts[t.group];
             let (steps, envs) = (r.steps, r.envs);
-            let seat = t.seat;
-            let partner = self.schedule.groups[t.group].seats[1 - seat];
+            // The learner's own seat: where it sits (its return is the term's seat only when
+            // it evaluates itself; AT's adversary sits in the other seat).
+            let seats = self.schedule.groups[t.group].seats;
+            let seat = if seats[t.seat] == l.agent { t.seat } else { 1 - t.seat };
+            let partner = seats[1 - seat];
             let partner_is_mine = track.is_some_and(|(m, _)| m == partner);
             for b in 0..envs {
                 let mut fresh = true;
