@@ -65,7 +65,9 @@ pub struct EvalArgs {
 
 fn parse_kv(s: &str, flag: &str) -> miette::Result<(String, String)> {
     match s.split_once('=') {
-        Some((k, v)) if !k.is_empty() && !v.is_empty() => Ok((k.trim().to_string(), v.trim().to_string())),
+        Some((k, v)) if !k.is_empty() && !v.is_empty() => {
+            Ok((k.trim().to_string(), v.trim().to_string()))
+        }
         _ => miette::bail!("{flag} {s}: expected KEY=VALUE"),
     }
 }
@@ -124,21 +126,27 @@ pub fn train(args: TrainArgs) -> CliResult {
         let v: f64 = v.parse().map_err(|_| miette::miette!("--set {s}: `{v}` is not a number"))?;
         sets.push((k, v));
     }
-    if !sets.iter().any(|(k, _)| k == "eps") && text.lines().any(|l| l.trim_start().starts_with("param eps")) {
+    if !sets.iter().any(|(k, _)| k == "eps")
+        && text.lines().any(|l| l.trim_start().starts_with("param eps"))
+    {
         sets.push(("eps".into(), config.partner_play));
     }
     let schedule = schedule_of(&args.spec, &text, &sets)?;
     let stem = args.spec.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let env_slug: String =
-        args.env.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '-' }).collect();
+    let env_slug: String = args
+        .env
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '-' })
+        .collect();
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!("{stem}-{env_slug}-{}", config.seed))
     });
     if args.resume {
         // The run dir's own config wins; only the update count may be extended.
         let path = out.join("config.ron");
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| TrainError::file(&path, format!("cannot read (is this a run dir?): {e}")))?;
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            TrainError::file(&path, format!("cannot read (is this a run dir?): {e}"))
+        })?;
         let mut stored: Config = crate::train::config::ron_options()
             .from_str(&text)
             .map_err(|e| TrainError::file(&path, e.to_string()))?;
@@ -151,12 +159,16 @@ pub fn train(args: TrainArgs) -> CliResult {
     for l in &args.loads {
         loads.push(parse_kv(l, "--load")?);
     }
-    let opts = RunOptions { out, spec_text: text, loads, resume: args.resume, progress: !args.quiet };
+    let opts =
+        RunOptions { out, spec_text: text, loads, resume: args.resume, progress: !args.quiet };
     let start = std::time::Instant::now();
     let outcome = crate::train::run(schedule, config, &args.env, &opts)?;
     let secs = start.elapsed().as_secs_f64();
     let updates = outcome.summary["updates"].as_u64().unwrap_or(0);
-    println!("trained {} on {} for {updates} updates in {secs:.2}s", outcome.summary["algorithm"], args.env);
+    println!(
+        "trained {} on {} for {updates} updates in {secs:.2}s",
+        outcome.summary["algorithm"], args.env
+    );
     if let Some(policies) = outcome.summary.get("policies").and_then(|p| p.as_object()) {
         for (agent, seats) in policies {
             println!("  {agent}: {seats}");

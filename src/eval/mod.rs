@@ -81,7 +81,10 @@ pub fn cross_play(runs: &[PathBuf], num_envs: usize, seed: u64) -> Result<Grid, 
             return Err(TrainError::file(&dir.join("checkpoints/manifest.json"), "no agents"));
         };
         if policy.is_some_and(|p| p != (shape, features.append_legal)) {
-            return Err(TrainError::RunDir(format!("{}: policy shape differs from the other runs", dir.display())));
+            return Err(TrainError::RunDir(format!(
+                "{}: policy shape differs from the other runs",
+                dir.display()
+            )));
         }
         policy = Some((shape, features.append_legal));
         for (name, role, _) in &ck.manifest.agents {
@@ -89,7 +92,11 @@ pub fn cross_play(runs: &[PathBuf], num_envs: usize, seed: u64) -> Result<Grid, 
                 continue;
             }
             params.push(ck.tensor(&format!("agent/{name}"), shape.len(), dir)?.to_vec());
-            agents.push(if runs.len() > 1 { format!("{}/{name}", run_label(dir)) } else { name.clone() });
+            agents.push(if runs.len() > 1 {
+                format!("{}/{name}", run_label(dir))
+            } else {
+                name.clone()
+            });
         }
     }
     let env_name = env_name.unwrap_or_default();
@@ -105,7 +112,15 @@ pub fn cross_play(runs: &[PathBuf], num_envs: usize, seed: u64) -> Result<Grid, 
         for j in 0..agents.len() {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream((i * agents.len() + j) as u64);
-            collect(env.as_mut(), [&params[i], &params[j]], shape, features, 0.0, &mut rollout, &mut rng);
+            collect(
+                env.as_mut(),
+                [&params[i], &params[j]],
+                shape,
+                features,
+                0.0,
+                &mut rollout,
+                &mut rng,
+            );
             returns[i][j] = [rollout.mean_return(0), rollout.mean_return(1)];
         }
     }
@@ -113,5 +128,7 @@ pub fn cross_play(runs: &[PathBuf], num_envs: usize, seed: u64) -> Result<Grid, 
 }
 
 fn run_label(dir: &Path) -> String {
-    dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| dir.display().to_string())
+    dir.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| dir.display().to_string())
 }

@@ -38,7 +38,13 @@ impl PolicyShape {
 
 /// Masked softmax of `θ x` into `probs` (zero on illegal actions). Returns false when no
 /// action is legal (then `probs` is all zero).
-pub fn policy_probs(theta: &[f32], shape: PolicyShape, x: &[f32], legal: &[bool], probs: &mut [f32]) -> bool {
+pub fn policy_probs(
+    theta: &[f32],
+    shape: PolicyShape,
+    x: &[f32],
+    legal: &[bool],
+    probs: &mut [f32],
+) -> bool {
     let mut max = f32::NEG_INFINITY;
     for k in 0..shape.actions {
         if legal[k] {
@@ -286,7 +292,13 @@ pub fn collect(
                         &mut rollout.x[xo..xo + f],
                     );
                     let p = &mut probs[..na];
-                    policy_probs(seats[seat], shape, &rollout.x[xo..xo + f], &rollout.legal[lo..lo + na], p);
+                    policy_probs(
+                        seats[seat],
+                        shape,
+                        &rollout.x[xo..xo + f],
+                        &rollout.legal[lo..lo + na],
+                        p,
+                    );
                     actions[i * NUM_AGENTS + seat] = sample(p, &rollout.legal[lo..lo + na], rng);
                 }
             }
@@ -312,7 +324,11 @@ pub fn collect(
             let src = (b * NUM_AGENTS + seat) * od;
             let lsrc = (b * NUM_AGENTS + seat) * na;
             let xo = (b * NUM_AGENTS + seat) * f;
-            features.write(&obs[src..src + od], &legal[lsrc..lsrc + na], &mut rollout.x_last[xo..xo + f]);
+            features.write(
+                &obs[src..src + od],
+                &legal[lsrc..lsrc + na],
+                &mut rollout.x_last[xo..xo + f],
+            );
         }
     }
     rollout.action = actions;
@@ -359,11 +375,8 @@ impl Critic {
             }
             for b in 0..envs {
                 let o = b * NUM_AGENTS * f;
-                let v = self.value(
-                    seat,
-                    &rollout.x_last[o..o + f],
-                    &rollout.x_last[o + f..o + 2 * f],
-                );
+                let v =
+                    self.value(seat, &rollout.x_last[o..o + f], &rollout.x_last[o + f..o + 2 * f]);
                 rollout.values[base + n + b] = v;
             }
             gae(

@@ -183,11 +183,29 @@ impl Config {
             ($($field:ident),*) => { $( if let Some(v) = f.$field { self.$field = v; } )* };
         }
         set!(
-            seed, updates, num_envs, lookahead, optimizer, manipulator_lr, base_lr, lookahead_lr,
-            critic_lr, gamma, gae_lambda, dice_lambda, vf_coef, ent_coef,
-            manipulator_max_grad_norm, partner_play, base_advantage_shift,
-            reuse_lookahead_rollouts, append_legal, shaped_reward_factor, checkpoint_every,
-            init_scale, env_options
+            seed,
+            updates,
+            num_envs,
+            lookahead,
+            optimizer,
+            manipulator_lr,
+            base_lr,
+            lookahead_lr,
+            critic_lr,
+            gamma,
+            gae_lambda,
+            dice_lambda,
+            vf_coef,
+            ent_coef,
+            manipulator_max_grad_norm,
+            partner_play,
+            base_advantage_shift,
+            reuse_lookahead_rollouts,
+            append_legal,
+            shaped_reward_factor,
+            checkpoint_every,
+            init_scale,
+            env_options
         );
         if f.rollout_len.is_some() {
             self.rollout_len = f.rollout_len;
@@ -221,9 +239,11 @@ impl Config {
                 return bad(name, "must be a finite non-negative number");
             }
         }
-        for (name, v) in
-            [("gamma", self.gamma), ("gae_lambda", self.gae_lambda), ("dice_lambda", self.dice_lambda)]
-        {
+        for (name, v) in [
+            ("gamma", self.gamma),
+            ("gae_lambda", self.gae_lambda),
+            ("dice_lambda", self.dice_lambda),
+        ] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(name, "must lie in [0, 1]");
             }

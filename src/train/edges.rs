@@ -5,9 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::compile::{
-    Agent, GroupKind, Learner, LossTerm, Phase, Role, RolloutGroup, Schedule,
-};
+use crate::compile::{Agent, GroupKind, Learner, LossTerm, Phase, Role, RolloutGroup, Schedule};
 
 /// One edge `learner -> (evaluated, partner) : weight`, optionally pinning `evaluated` to a seat.
 #[derive(Clone, Debug)]

@@ -87,7 +87,11 @@ pub fn save_checkpoint(trainer: &Trainer, dir: &Path) -> Result<(), TrainError> 
     let s = trainer.shape;
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (i, a) in trainer.schedule.agents.iter().enumerate() {
-        tensors.push((format!("agent/{}", a.name), vec![s.actions, s.features], f32_bytes(&trainer.params[i])));
+        tensors.push((
+            format!("agent/{}", a.name),
+            vec![s.actions, s.features],
+            f32_bytes(&trainer.params[i]),
+        ));
         let o = &trainer.agent_opt[i];
         tensors.push((format!("adam_m/{}", a.name), vec![o.m.len()], f32_bytes(&o.m)));
         tensors.push((format!("adam_v/{}", a.name), vec![o.v.len()], f32_bytes(&o.v)));
@@ -124,10 +128,8 @@ pub fn save_checkpoint(trainer: &Trainer, dir: &Path) -> Result<(), TrainError> 
         critics: trainer.critics.len(),
         adam_steps: trainer.agent_opt.iter().chain(&trainer.critic_opt).map(|o| o.t).collect(),
     };
-    let json = serde_json::to_vec_pretty(&manifest).map_err(|e| TrainError::Io {
-        path: ck.display().to_string(),
-        reason: e.to_string(),
-    })?;
+    let json = serde_json::to_vec_pretty(&manifest)
+        .map_err(|e| TrainError::Io { path: ck.display().to_string(), reason: e.to_string() })?;
     write_atomic(&ck.join("manifest.json"), &json)
 }
 
@@ -144,12 +146,14 @@ impl Checkpoint {
     /// Read the checkpoint of run dir `dir`, with errors naming the file.
     pub fn read(dir: &Path) -> Result<Self, TrainError> {
         let mpath = dir.join("checkpoints").join("manifest.json");
-        let text = std::fs::read_to_string(&mpath)
-            .map_err(|e| TrainError::file(&mpath, format!("cannot read (is this a run dir?): {e}")))?;
+        let text = std::fs::read_to_string(&mpath).map_err(|e| {
+            TrainError::file(&mpath, format!("cannot read (is this a run dir?): {e}"))
+        })?;
         let manifest: Manifest =
             serde_json::from_str(&text).map_err(|e| TrainError::file(&mpath, e.to_string()))?;
         let tpath = dir.join("checkpoints").join("latest.safetensors");
-        let bytes = std::fs::read(&tpath).map_err(|e| TrainError::file(&tpath, format!("cannot read: {e}")))?;
+        let bytes = std::fs::read(&tpath)
+            .map_err(|e| TrainError::file(&tpath, format!("cannot read: {e}")))?;
         let st = safetensors::SafeTensors::deserialize(&bytes)
             .map_err(|e| TrainError::file(&tpath, format!("corrupt checkpoint: {e}")))?;
         let mut tensors = HashMap::new();
@@ -157,8 +161,11 @@ impl Checkpoint {
             if view.dtype() != safetensors::Dtype::F32 {
                 return Err(TrainError::file(&tpath, format!("tensor `{name}` is not f32")));
             }
-            let values =
-                view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            let values = view
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
             tensors.insert(name, (view.shape().to_vec(), values));
         }
         Ok(Checkpoint { manifest, tensors })
@@ -169,7 +176,10 @@ impl Checkpoint {
         let path = dir.join("checkpoints").join("latest.safetensors");
         match self.tensors.get(name) {
             Some((_, v)) if v.len() == len => Ok(v),
-            Some((_, v)) => Err(TrainError::file(&path, format!("tensor `{name}` has {} values, expected {len}", v.len()))),
+            Some((_, v)) => Err(TrainError::file(
+                &path,
+                format!("tensor `{name}` has {} values, expected {len}", v.len()),
+            )),
             None => Err(TrainError::file(&path, format!("tensor `{name}` is missing"))),
         }
     }
@@ -177,7 +187,11 @@ impl Checkpoint {
     /// The policy shape and feature layout the checkpoint's agents use.
     pub fn policy(&self) -> Option<(PolicyShape, Features)> {
         let [actions, features] = self.manifest.agents.first()?.2;
-        let f = Features { obs_dim: self.manifest.obs_dim, append_legal: self.manifest.append_legal, actions };
+        let f = Features {
+            obs_dim: self.manifest.obs_dim,
+            append_legal: self.manifest.append_legal,
+            actions,
+        };
         Some((PolicyShape { actions, features }, f))
     }
 }
@@ -188,7 +202,10 @@ fn restore(trainer: &mut Trainer, ck: &Checkpoint, dir: &Path) -> Result<(), Tra
     let n_agents = trainer.schedule.agents.len();
     let adam = &ck.manifest.adam_steps;
     if adam.len() != n_agents + trainer.critics.len() {
-        return Err(TrainError::file(&dir.join("checkpoints/manifest.json"), "`adam_steps` has the wrong length"));
+        return Err(TrainError::file(
+            &dir.join("checkpoints/manifest.json"),
+            "`adam_steps` has the wrong length",
+        ));
     }
     for i in 0..n_agents {
         let name = trainer.schedule.agents[i].name.clone();
@@ -221,14 +238,19 @@ fn load_fixed(trainer: &mut Trainer, loads: &[(String, String)]) -> Result<(), T
                 )));
             }
             Some(id) if schedule.agents[id].role != Role::Fixed => {
-                return Err(TrainError::RunDir(format!("--load {agent}=...: `{agent}` is not a fixed agent")));
+                return Err(TrainError::RunDir(format!(
+                    "--load {agent}=...: `{agent}` is not a fixed agent"
+                )));
             }
             Some(_) => {}
         }
     }
     for (id, a) in schedule.agents.iter().enumerate() {
         if a.role == Role::Fixed && !loads.iter().any(|(n, _)| *n == a.name) {
-            return Err(TrainError::RunDir(format!("fixed agent `{}` needs --load {}=RUN_DIR", a.name, a.name)));
+            return Err(TrainError::RunDir(format!(
+                "fixed agent `{}` needs --load {}=RUN_DIR",
+                a.name, a.name
+            )));
         }
         let _ = id;
     }
@@ -247,8 +269,13 @@ fn load_fixed(trainer: &mut Trainer, loads: &[(String, String)]) -> Result<(), T
                 trainer.env_name
             )));
         }
-        let kept: Vec<&str> =
-            ck.manifest.agents.iter().filter(|a| a.1 != "manipulator").map(|a| a.0.as_str()).collect();
+        let kept: Vec<&str> = ck
+            .manifest
+            .agents
+            .iter()
+            .filter(|a| a.1 != "manipulator")
+            .map(|a| a.0.as_str())
+            .collect();
         let name = match pick {
             Some(n) => n,
             None if kept.contains(&agent.as_str()) => agent.clone(),
@@ -285,7 +312,17 @@ pub fn summary(trainer: &Trainer, last: Option<&UpdateMetrics>) -> serde_json::V
             .agents
             .iter()
             .enumerate()
-            .map(|(i, a)| (a.name.clone(), policy_table(&trainer.params[i], trainer.shape, trainer.features, &trainer.env_name)))
+            .map(|(i, a)| {
+                (
+                    a.name.clone(),
+                    policy_table(
+                        &trainer.params[i],
+                        trainer.shape,
+                        trainer.features,
+                        &trainer.env_name,
+                    ),
+                )
+            })
             .collect();
         s["policies"] = serde_json::json!(policies);
     }
@@ -293,7 +330,12 @@ pub fn summary(trainer: &Trainer, last: Option<&UpdateMetrics>) -> serde_json::V
 }
 
 /// Train `schedule` on `env` with `config` into `opts.out` (fresh, or resumed).
-pub fn run(schedule: Schedule, config: Config, env: &str, opts: &RunOptions) -> Result<RunOutcome, TrainError> {
+pub fn run(
+    schedule: Schedule,
+    config: Config,
+    env: &str,
+    opts: &RunOptions,
+) -> Result<RunOutcome, TrainError> {
     let out = &opts.out;
     let mut trainer = Trainer::new(schedule, config.clone(), env)?;
     load_fixed(&mut trainer, &opts.loads)?;
@@ -331,8 +373,12 @@ pub fn run(schedule: Schedule, config: Config, env: &str, opts: &RunOptions) -> 
             )));
         }
         std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
-        let cfg_text = ron::ser::to_string_pretty(&trainer.config, ron::ser::PrettyConfig::default())
-            .map_err(|e| TrainError::Io { path: out.join("config.ron").display().to_string(), reason: e.to_string() })?;
+        let cfg_text =
+            ron::ser::to_string_pretty(&trainer.config, ron::ser::PrettyConfig::default())
+                .map_err(|e| TrainError::Io {
+                    path: out.join("config.ron").display().to_string(),
+                    reason: e.to_string(),
+                })?;
         write_atomic(&out.join("config.ron"), cfg_text.as_bytes())?;
         write_atomic(&out.join("spec.rpg"), opts.spec_text.as_bytes())?;
         std::fs::write(&metrics_path, b"").map_err(|e| TrainError::io(&metrics_path, e))?;
@@ -346,9 +392,9 @@ pub fn run(schedule: Schedule, config: Config, env: &str, opts: &RunOptions) -> 
     let total = trainer.config.updates;
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(total as u64);
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} {per_sec} {msg}",
-        ) {
+        if let Ok(style) =
+            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {per_sec} {msg}")
+        {
             b.set_style(style);
         }
         b.set_position(trainer.update as u64);
@@ -363,7 +409,9 @@ pub fn run(schedule: Schedule, config: Config, env: &str, opts: &RunOptions) -> 
         pending.push_str(&serde_json::to_string(&m).unwrap_or_default());
         pending.push('\n');
         if trainer.update % trainer.config.checkpoint_every == 0 || trainer.update == total {
-            metrics_file.write_all(pending.as_bytes()).map_err(|e| TrainError::io(&metrics_path, e))?;
+            metrics_file
+                .write_all(pending.as_bytes())
+                .map_err(|e| TrainError::io(&metrics_path, e))?;
             pending.clear();
             save_checkpoint(&trainer, out)?;
         }

@@ -161,7 +161,10 @@ impl Trainer {
         for (id, a) in schedule.agents.iter().enumerate() {
             if let Role::Manipulator { shapes } = a.role {
                 if shapes >= n_agents {
-                    return Err(TrainError::Schedule(format!("`{}` shapes agent {shapes}", a.name)));
+                    return Err(TrainError::Schedule(format!(
+                        "`{}` shapes agent {shapes}",
+                        a.name
+                    )));
                 }
                 manipulator_of[shapes] = Some(id);
             }
@@ -172,7 +175,9 @@ impl Trainer {
             }
         }
         for l in &schedule.learners {
-            if l.agent >= n_agents || l.terms.iter().any(|t| t.group >= schedule.groups.len() || t.seat > 1) {
+            if l.agent >= n_agents
+                || l.terms.iter().any(|t| t.group >= schedule.groups.len() || t.seat > 1)
+            {
                 return Err(TrainError::Schedule("a loss term names an unknown group".into()));
             }
         }
@@ -193,7 +198,10 @@ impl Trainer {
             update: 0,
             first_order_only: false,
             envs: Vec::new(),
-            rollouts: vec![Rollout::new(rollout_len, config.num_envs, shape.features, shape.actions); groups],
+            rollouts: vec![
+                Rollout::new(rollout_len, config.num_envs, shape.features, shape.actions);
+                groups
+            ],
             lookahead_params: vec![vec![0.0; p]; n_agents],
             jacobians: vec![vec![0.0; p * p]; n_agents],
             manipulator_of,
@@ -217,7 +225,12 @@ impl Trainer {
                 .seed
                 .wrapping_mul(0x9E37_79B9_7F4A_7C15)
                 .wrapping_add(((self.update as u64) << 16) | g as u64);
-            envs.push(env::make(&self.env_name, self.config.num_envs, seed, &self.config.env_options)?);
+            envs.push(env::make(
+                &self.env_name,
+                self.config.num_envs,
+                seed,
+                &self.config.env_options,
+            )?);
         }
         self.envs = envs;
         Ok(())
@@ -280,11 +293,20 @@ struct GradCtx<'a> {
 impl GradCtx<'_> {
     fn learner_of(&self, agent: AgentId) -> Result<&Learner, TrainError> {
         self.schedule.learner(agent).ok_or_else(|| {
-            TrainError::Schedule(format!("`{}` is stepped but has no terms", self.schedule.agents[agent].name))
+            TrainError::Schedule(format!(
+                "`{}` is stepped but has no terms",
+                self.schedule.agents[agent].name
+            ))
         })
     }
 
-    fn inner_grad(&self, l: &Learner, theta: &[f32], params: &[Vec<f32>], track: Option<(AgentId, &[f32])>) -> Grad {
+    fn inner_grad(
+        &self,
+        l: &Learner,
+        theta: &[f32],
+        params: &[Vec<f32>],
+        track: Option<(AgentId, &[f32])>,
+    ) -> Grad {
         let (a_n, f) = (self.shape.actions, self.shape.features);
         let p_len = self.shape.len();
         let cfg = &self.config;
@@ -306,7 +328,8 @@ impl GradCtx<'_> {
         let mut q = [0.0f32; MAX_ACTIONS];
         // Scratch for the forward-mode terms.
         let pp = if track.is_some() { p_len } else { 0 };
-        let (mut dz, mut ds, mut dp) = (vec![0.0f32; a_n * pp], vec![0.0f32; pp], vec![0.0f32; a_n * pp]);
+        let (mut dz, mut ds, mut dp) =
+            (vec![0.0f32; a_n * pp], vec![0.0f32; pp], vec![0.0f32; a_n * pp]);
         let (mut h, mut dw) = (vec![0.0f32; p_len], vec![0.0f32; pp]);
         let (mut h_new, mut dw_new) = (vec![0.0f32; p_len], vec![0.0f32; pp]);
         let lam = cfg.dice_lambda;
@@ -325,7 +348,8 @@ impl GradCtx<'_> {
                 for step in 0..steps {
                     let i = step * envs + b;
                     let c = advs[offset + i] * inv;
-                    let (x, legal, a) = (r.x_of(i, seat), r.legal_of(i, seat), r.action_of(i, seat));
+                    let (x, legal, a) =
+                        (r.x_of(i, seat), r.legal_of(i, seat), r.action_of(i, seat));
                     let p = &mut probs[..a_n];
                     policy_probs(theta, self.shape, x, legal, p);
                     let hent = entropy(p);
@@ -371,7 +395,11 @@ impl GradCtx<'_> {
                         }
                     }
                     if partner_is_mine {
-                        let (xp, lp, ap) = (r.x_of(i, 1 - seat), r.legal_of(i, 1 - seat), r.action_of(i, 1 - seat));
+                        let (xp, lp, ap) = (
+                            r.x_of(i, 1 - seat),
+                            r.legal_of(i, 1 - seat),
+                            r.action_of(i, 1 - seat),
+                        );
                         let qa = &mut q[..a_n];
                         policy_probs(&params[partner], self.shape, xp, lp, qa);
                         for k in 0..a_n {
@@ -392,7 +420,13 @@ impl GradCtx<'_> {
                     }
                     // H_t = λ H_{t-1} + G_t and dW_t = λ dW_{t-1} + ds_t (Loaded DiCE).
                     for k in 0..a_n {
-                        let score = if !legal[k] { 0.0 } else if k == a { 1.0 - p[k] } else { -p[k] };
+                        let score = if !legal[k] {
+                            0.0
+                        } else if k == a {
+                            1.0 - p[k]
+                        } else {
+                            -p[k]
+                        };
                         for d in 0..f {
                             h_new[k * f + d] = lam * h[k * f + d] + score * x[d];
                         }
@@ -427,7 +461,6 @@ impl GradCtx<'_> {
 }
 
 impl Trainer {
-
     /// Gradient (ascent) of manipulator `m`'s outer objective w.r.t. its parameters, through
     /// the Jacobian of its shaped base's looked-ahead parameters. Returns it and the weighted
     /// objective estimate.
@@ -460,7 +493,8 @@ impl Trainer {
                     if agent != base {
                         continue;
                     }
-                    let (x, legal, a) = (r.x_of(i, seat), r.legal_of(i, seat), r.action_of(i, seat));
+                    let (x, legal, a) =
+                        (r.x_of(i, seat), r.legal_of(i, seat), r.action_of(i, seat));
                     let p = &mut probs[..a_n];
                     policy_probs(theta, self.shape, x, legal, p);
                     for k in 0..a_n {
@@ -496,7 +530,10 @@ impl Trainer {
 
     fn learner_of(&self, agent: AgentId) -> Result<&Learner, TrainError> {
         self.schedule.learner(agent).ok_or_else(|| {
-            TrainError::Schedule(format!("`{}` is stepped but has no terms", self.schedule.agents[agent].name))
+            TrainError::Schedule(format!(
+                "`{}` is stepped but has no terms",
+                self.schedule.agents[agent].name
+            ))
         })
     }
 
@@ -541,7 +578,8 @@ impl Trainer {
                             self.rollout(&inner_groups, true, k.min(4000) as u64);
                         }
                         let ctx = self.ctx();
-                        let (la, jac, manip) = (&self.lookahead_params, &self.jacobians, &self.manipulator_of);
+                        let (la, jac, manip) =
+                            (&self.lookahead_params, &self.jacobians, &self.manipulator_of);
                         let grads: Vec<Result<Grad, TrainError>> = learners
                             .par_iter()
                             .map(|&b| {
@@ -552,7 +590,8 @@ impl Trainer {
                             .collect();
                         for (&b, grad) in learners.iter().zip(grads) {
                             let grad = grad?;
-                            let name = format!("lookahead {k} of `{}`", self.schedule.agents[b].name);
+                            let name =
+                                format!("lookahead {k} of `{}`", self.schedule.agents[b].name);
                             self.check(&name, &grad.g)?;
                             self.check(&name, &grad.dg)?;
                             let lr = self.config.lookahead_lr;
@@ -622,12 +661,19 @@ impl Trainer {
                     for &g in groups {
                         let critic = &self.critics[g];
                         let mut grad = vec![0.0; critic.weights.len()];
-                        let loss = critic.loss_grad(&self.rollouts[g], self.config.vf_coef, &mut grad);
+                        let loss =
+                            critic.loss_grad(&self.rollouts[g], self.config.vf_coef, &mut grad);
                         let label = self.group_label(g);
                         self.check(&format!("critic of {label}"), &[loss])?;
                         grad.iter_mut().for_each(|v| *v = -*v);
                         let (opt, lr) = (self.config.optimizer, self.config.critic_lr);
-                        apply(opt, lr, &mut self.critics[g].weights, &grad, &mut self.critic_opt[g]);
+                        apply(
+                            opt,
+                            lr,
+                            &mut self.critics[g].weights,
+                            &grad,
+                            &mut self.critic_opt[g],
+                        );
                         metrics.losses.push((format!("critic {label}"), loss));
                     }
                 }
@@ -656,7 +702,12 @@ impl Trainer {
 
 /// Per-seat action probabilities of parameters `theta` on the reset state of `env_name`
 /// (for matrix games: the whole policy). Empty rows if the env cannot be made.
-pub fn policy_table(theta: &[f32], shape: PolicyShape, features: Features, env_name: &str) -> [Vec<f32>; NUM_AGENTS] {
+pub fn policy_table(
+    theta: &[f32],
+    shape: PolicyShape,
+    features: Features,
+    env_name: &str,
+) -> [Vec<f32>; NUM_AGENTS] {
     let Ok(mut env) = env::make(env_name, 1, 0, &Default::default()) else {
         return [Vec::new(), Vec::new()];
     };

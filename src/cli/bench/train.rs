@@ -23,7 +23,12 @@ pub struct Args {
 }
 
 /// Time `updates` updates of `algorithm` on `env` with the family defaults; seconds per update.
-pub fn measure(algorithm: &str, env: &str, updates: usize, lookahead: usize) -> miette::Result<f64> {
+pub fn measure(
+    algorithm: &str,
+    env: &str,
+    updates: usize,
+    lookahead: usize,
+) -> miette::Result<f64> {
     let schedule = edges::builtin(algorithm, 2, 1.0, 0.0).map_err(|e| miette::miette!("{e}"))?;
     let family = env.split(':').next().unwrap_or("");
     let mut config = Config::defaults(family, 0.0);

@@ -1,0 +1,124 @@
+//! `rpgc train` / `rpgc eval` end to end: the run dir, bit-for-bit resume, the cross-play
+//! CSV, and bad input that is reported clearly and touches nothing on disk.
+
+use std::path::Path;
+use std::process::Command;
+
+const AD_RPG: &str =
+    "algorithm ad_rpg \"AD-RPG\"\nparam n = 2\nparam lambda = 1\nparam eps = 0.05\n";
+const AT: &str = "algorithm at \"AT\"\nallow irrational\n";
+
+fn rpgc(dir: &Path, args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("run rpgc");
+    let text =
+        format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    (out.status.success(), text)
+}
+
+fn setup() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::write(dir.path().join("ad_rpg.rpg"), AD_RPG).expect("spec");
+    std::fs::write(dir.path().join("at.rpg"), AT).expect("spec");
+    std::fs::write(dir.path().join("cfg.ron"), "(checkpoint_every: 10, num_envs: 32)")
+        .expect("config");
+    dir
+}
+
+#[test]
+fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
+    let dir = setup();
+    let d = dir.path();
+    let base = ["train", "ad_rpg.rpg", "--env", "matrix:demo", "--config", "cfg.ron", "--quiet"];
+    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "30", "--out", "full"]].concat());
+    assert!(ok, "{text}");
+    assert!(text.contains("results: full"), "{text}");
+    for f in [
+        "config.ron",
+        "spec.rpg",
+        "metrics.jsonl",
+        "summary.json",
+        "checkpoints/latest.safetensors",
+        "checkpoints/manifest.json",
+    ] {
+        assert!(d.join("full").join(f).exists(), "missing {f}");
+    }
+    let metrics = std::fs::read_to_string(d.join("full/metrics.jsonl")).unwrap();
+    assert_eq!(metrics.lines().count(), 30);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("full/summary.json")).unwrap())
+            .unwrap();
+    let b0 = &summary["policies"]["b[0]"];
+    assert_eq!(b0[0].as_array().unwrap().len(), 3, "{summary}");
+    assert_eq!(b0[1].as_array().unwrap().len(), 2, "{summary}");
+
+    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "20", "--out", "part"]].concat());
+    assert!(ok, "{text}");
+    let (ok, text) =
+        rpgc(d, &[&base[..], &["--updates", "30", "--out", "part", "--resume"]].concat());
+    assert!(ok, "{text}");
+    let a = std::fs::read(d.join("full/checkpoints/latest.safetensors")).unwrap();
+    let b = std::fs::read(d.join("part/checkpoints/latest.safetensors")).unwrap();
+    assert!(a == b, "resumed weights differ from the uninterrupted run");
+    let resumed = std::fs::read_to_string(d.join("part/metrics.jsonl")).unwrap();
+    assert_eq!(resumed.lines().count(), 30);
+
+    let (ok, text) = rpgc(d, &["eval", "full", "part", "--envs", "64", "--csv", "grid.csv"]);
+    assert!(ok, "{text}");
+    let csv = std::fs::read_to_string(d.join("grid.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 16, "{csv}");
+    assert!(csv.contains("full/b[0],part/b[1],"), "{csv}");
+}
+
+#[test]
+fn bad_input_is_a_clear_error_and_touches_nothing() {
+    let dir = setup();
+    let d = dir.path();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["train", "ad_rpg.rpg", "--env", "matrix:nope", "--out", "x"], "unknown environment"),
+        (vec!["train", "ad_rpg.rpg", "--env", "warp", "--out", "x"], "unknown environment"),
+        (
+            vec!["train", "at.rpg", "--env", "matrix:explode", "--load", "ghost=run", "--out", "x"],
+            "no agent `ghost`",
+        ),
+        (vec!["train", "ad_rpg.rpg", "--config", "bad.ron", "--out", "x"], "lookahed"),
+        (vec!["train", "missing.rpg", "--out", "x"], "missing.rpg"),
+    ];
+    std::fs::write(d.join("bad.ron"), "(lookahed: 3)").unwrap();
+    for (args, needle) in &cases {
+        let (ok, text) = rpgc(d, args);
+        assert!(!ok, "{args:?} succeeded");
+        assert!(text.contains(needle), "{args:?}: {text}");
+        assert!(!d.join("x").exists(), "{args:?} created the run dir");
+    }
+
+    // A run dir of another spec cannot be resumed, and a corrupt checkpoint is named.
+    let (ok, text) = rpgc(
+        d,
+        &[
+            "train",
+            "at.rpg",
+            "--env",
+            "matrix:explode",
+            "--updates",
+            "3",
+            "--out",
+            "at_run",
+            "--quiet",
+        ],
+    );
+    assert!(ok, "{text}");
+    let before = std::fs::read(d.join("at_run/metrics.jsonl")).unwrap();
+    let (ok, text) =
+        rpgc(d, &["train", "ad_rpg.rpg", "--env", "matrix:explode", "--out", "at_run", "--resume"]);
+    assert!(!ok && text.contains("holds a run of `at`"), "{text}");
+    assert_eq!(std::fs::read(d.join("at_run/metrics.jsonl")).unwrap(), before);
+    let (ok, text) = rpgc(d, &["train", "at.rpg", "--env", "matrix:explode", "--out", "at_run"]);
+    assert!(!ok && text.contains("--resume"), "{text}");
+    std::fs::write(d.join("at_run/checkpoints/latest.safetensors"), b"garbage").unwrap();
+    let (ok, text) = rpgc(d, &["eval", "at_run"]);
+    assert!(!ok && text.contains("corrupt checkpoint"), "{text}");
+}
