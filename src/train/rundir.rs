@@ -197,6 +197,7 @@ impl Checkpoint {
 }
 
 /// Restore every tensor of `trainer` from `ck` (same spec and env, checked by the caller).
+#[allow(clippy::needless_range_loop)] // agents index several parallel vectors
 fn restore(trainer: &mut Trainer, ck: &Checkpoint, dir: &Path) -> Result<(), TrainError> {
     let p = trainer.shape.len();
     let n_agents = trainer.schedule.agents.len();

@@ -125,6 +125,9 @@ pub struct Trainer {
     started: Instant,
 }
 
+/// Below this many samples per phase, rayon's wake-ups cost more than the work (matrix games).
+const PARALLEL_MIN_SAMPLES: usize = 16384;
+
 /// Tag of a rollout in the random stream (the lookahead step index, or one of these).
 const TAG_OUTER: u64 = 4001;
 const TAG_BASE: u64 = 4002;
@@ -246,6 +249,8 @@ impl Trainer {
     /// parameters, in parallel across groups; then compute their advantages.
     fn rollout(&mut self, groups: &[usize], lookahead: bool, tag: u64) {
         let rngs: Vec<ChaCha8Rng> = groups.iter().map(|&g| self.rng(tag, g)).collect();
+        let samples =
+            groups.len() * self.config.num_envs * self.rollouts.first().map_or(1, |r| r.steps);
         let params = if lookahead { &self.lookahead_params } else { &self.params };
         let schedule = &self.schedule;
         let (shape, features, cfg) = (self.shape, self.features, &self.config);
@@ -259,12 +264,20 @@ impl Trainer {
             .filter(|(g, _)| groups.contains(g))
             .map(|(g, ((e, r), c))| (e, r, c, g))
             .collect();
-        jobs.par_iter_mut().zip(rngs).for_each(|((env, rollout, critic, g), mut rng)| {
+        let work = |((env, rollout, critic, g), mut rng): (
+            &mut (&mut Box<dyn VecEnv>, &mut Rollout, &Critic, usize),
+            ChaCha8Rng,
+        )| {
             let seats = schedule.groups[*g].seats;
             let theta = [params[seats[0]].as_slice(), params[seats[1]].as_slice()];
             collect(env.as_mut(), theta, shape, features, factor, rollout, &mut rng);
             critic.advantages(rollout, cfg.gamma, cfg.gae_lambda);
-        });
+        };
+        if samples < PARALLEL_MIN_SAMPLES {
+            jobs.iter_mut().zip(rngs).for_each(work);
+        } else {
+            jobs.par_iter_mut().zip(rngs).for_each(work);
+        }
     }
 
     /// Gradient (ascent direction) of learner `l`'s inner objective at parameters `theta`
@@ -560,6 +573,10 @@ impl Trainer {
             .filter(|&g| self.schedule.groups[g].kind == GroupKind::Inner)
             .collect();
         let mut stale = false;
+        let per_learner = self.schedule.groups.len()
+            * self.config.num_envs
+            * self.rollouts.first().map_or(1, |r| r.steps);
+        let small = per_learner < PARALLEL_MIN_SAMPLES;
         for phase in &phases {
             match phase {
                 Phase::InnerRollouts { groups } => {
@@ -580,14 +597,16 @@ impl Trainer {
                         let ctx = self.ctx();
                         let (la, jac, manip) =
                             (&self.lookahead_params, &self.jacobians, &self.manipulator_of);
-                        let grads: Vec<Result<Grad, TrainError>> = learners
-                            .par_iter()
-                            .map(|&b| {
-                                let l = ctx.learner_of(b)?;
-                                let track = manip[b].map(|m| (m, jac[b].as_slice()));
-                                Ok(ctx.inner_grad(l, &la[b], la, track))
-                            })
-                            .collect();
+                        let one = |&b: &AgentId| {
+                            let l = ctx.learner_of(b)?;
+                            let track = manip[b].map(|m| (m, jac[b].as_slice()));
+                            Ok(ctx.inner_grad(l, &la[b], la, track))
+                        };
+                        let grads: Vec<Result<Grad, TrainError>> = if small {
+                            learners.iter().map(one).collect()
+                        } else {
+                            learners.par_iter().map(one).collect()
+                        };
                         for (&b, grad) in learners.iter().zip(grads) {
                             let grad = grad?;
                             let name =
@@ -641,10 +660,14 @@ impl Trainer {
                     }
                     let ctx = self.ctx();
                     let params = &self.params;
-                    let grads: Vec<Result<Grad, TrainError>> = learners
-                        .par_iter()
-                        .map(|&b| Ok(ctx.inner_grad(ctx.learner_of(b)?, &params[b], params, None)))
-                        .collect();
+                    let one = |&b: &AgentId| {
+                        Ok(ctx.inner_grad(ctx.learner_of(b)?, &params[b], params, None))
+                    };
+                    let grads: Vec<Result<Grad, TrainError>> = if small {
+                        learners.iter().map(one).collect()
+                    } else {
+                        learners.par_iter().map(one).collect()
+                    };
                     for (&b, grad) in learners.iter().zip(grads) {
                         let grad = grad?;
                         let name = self.schedule.agents[b].name.clone();
