@@ -125,6 +125,9 @@ pub struct Trainer {
     started: Instant,
 }
 
+/// One group's rollout work: its envs, buffer, critic and index.
+type RolloutJob<'a> = (&'a mut Box<dyn VecEnv>, &'a mut Rollout, &'a Critic, usize);
+
 /// Below this many samples per phase, rayon's wake-ups cost more than the work (matrix games).
 const PARALLEL_MIN_SAMPLES: usize = 16384;
 
@@ -255,7 +258,7 @@ impl Trainer {
         let schedule = &self.schedule;
         let (shape, features, cfg) = (self.shape, self.features, &self.config);
         let factor = cfg.shaped_reward_factor;
-        let mut jobs: Vec<(&mut Box<dyn VecEnv>, &mut Rollout, &Critic, usize)> = self
+        let mut jobs: Vec<RolloutJob<'_>> = self
             .envs
             .iter_mut()
             .zip(self.rollouts.iter_mut())
@@ -264,10 +267,7 @@ impl Trainer {
             .filter(|(g, _)| groups.contains(g))
             .map(|(g, ((e, r), c))| (e, r, c, g))
             .collect();
-        let work = |((env, rollout, critic, g), mut rng): (
-            &mut (&mut Box<dyn VecEnv>, &mut Rollout, &Critic, usize),
-            ChaCha8Rng,
-        )| {
+        let work = |((env, rollout, critic, g), mut rng): (&mut RolloutJob<'_>, ChaCha8Rng)| {
             let seats = schedule.groups[*g].seats;
             let theta = [params[seats[0]].as_slice(), params[seats[1]].as_slice()];
             collect(env.as_mut(), theta, shape, features, factor, rollout, &mut rng);
