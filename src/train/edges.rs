@@ -162,8 +162,8 @@ pub fn builtin(name: &str, n: usize, lambda: f64, eps: f64) -> Result<Schedule, 
                 pinned("adversary_m", "victim", 0, "adversary", -1.0),
             ],
         ),
-        // Regret of the antagonist over the protagonist, with the victim... PAIRED's
-        // coplayer design: protagonist and antagonist both play seat 0 with the adversary.
+        // PAIRED as coplayer design: protagonist and antagonist play seat 0 with the
+        // adversary, who maximizes the regret U(antagonist) − U(protagonist).
         "paired" => schedule(
             name,
             &[

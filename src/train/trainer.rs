@@ -8,8 +8,11 @@
 //! box (the manipulator's actions, and from the second step on the base's own actions at
 //! parameters that depend on φ) plus the softmax curvature `−(∂p/∂θ · J) ⊗ x`. The outer
 //! loss is then `−mean(□(log π_θ'(a)) Â)`, whose φ-gradient is `J^T` times its θ'-gradient.
-//! Setting [`Trainer::first_order_only`] drops the magic-box cross terms (the "second-order
-//! term removed" ablation the tests use to show they can fail).
+//! Entropy regularization is differentiated through the lookahead too. Setting
+//! [`Trainer::first_order_only`] drops the magic-box cross terms (the "second-order term
+//! removed" ablation the tests use to show they can fail). The unit test checks the whole
+//! construction against the tape engine of [`crate::autodiff`] differentiating the same
+//! surrogate through two lookahead steps.
 
 use std::time::Instant;
 
@@ -343,6 +346,7 @@ impl GradCtx<'_> {
         let pp = if track.is_some() { p_len } else { 0 };
         let (mut dz, mut ds, mut dp) =
             (vec![0.0f32; a_n * pp], vec![0.0f32; pp], vec![0.0f32; a_n * pp]);
+        let mut dent = vec![0.0f32; a_n * pp];
         let (mut h, mut dw) = (vec![0.0f32; p_len], vec![0.0f32; pp]);
         let (mut h_new, mut dw_new) = (vec![0.0f32; p_len], vec![0.0f32; pp]);
         let lam = cfg.dice_lambda;
@@ -424,11 +428,25 @@ impl GradCtx<'_> {
                             }
                         }
                     }
-                    // Softmax curvature: dp[k] = p_k (dz[k] − Σ_j p_j dz[j]).
+                    // Softmax curvature: dp[k] = p_k (dz[k] − Σ_j p_j dz[j]); and the entropy
+                    // gradient e_k = −p_k (ln p_k + H) moves by
+                    // de_k = −(ln p_k + H + 1) dp_k − p_k Σ_j e_j dz_j.
                     for j in 0..pp {
                         let mean: f32 = (0..a_n).map(|k| p[k] * dz[k * pp + j]).sum();
+                        let mut edz = 0.0;
                         for k in 0..a_n {
-                            dp[k * pp + j] = p[k] * (dz[k * pp + j] - mean);
+                            if legal[k] {
+                                edz -= p[k] * (p[k].max(1e-30).ln() + hent) * dz[k * pp + j];
+                            }
+                        }
+                        for k in 0..a_n {
+                            let dpk = p[k] * (dz[k * pp + j] - mean);
+                            dp[k * pp + j] = dpk;
+                            dent[k * pp + j] = if legal[k] {
+                                -(p[k].max(1e-30).ln() + hent + 1.0) * dpk - p[k] * edz
+                            } else {
+                                0.0
+                            };
                         }
                     }
                     // H_t = λ H_{t-1} + G_t and dW_t = λ dW_{t-1} + ds_t (Loaded DiCE).
@@ -457,8 +475,9 @@ impl GradCtx<'_> {
                             }
                         }
                         if x[d] != 0.0 {
+                            let ent = cfg.ent_coef * inv;
                             for j in 0..pp {
-                                out[j] -= c * dp[k * pp + j] * x[d];
+                                out[j] += (ent * dent[k * pp + j] - c * dp[k * pp + j]) * x[d];
                             }
                         }
                     }
@@ -748,4 +767,167 @@ pub fn policy_table(
         p.truncate(legal.iter().rposition(|&l| l).map_or(n, |i| i + 1));
         p
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::rc::Rc;
+
+    use ndarray::Array2;
+
+    use super::*;
+    use crate::autodiff::Tape;
+    use crate::autodiff::Var;
+    use crate::train::edges;
+
+    fn wave(i: usize, k: f64) -> f64 {
+        ((i as f64 + 1.0) * k).sin()
+    }
+
+    fn log_probs<'t>(
+        tape: &'t Tape<f64>,
+        params: Var<'t, f64>,
+        r: &Rollout,
+        seat: usize,
+    ) -> (Var<'t, f64>, Var<'t, f64>, Rc<Array2<bool>>) {
+        let (n, f, a_n) = (r.steps * r.envs, r.features, r.actions);
+        let x = Array2::from_shape_fn((n, f), |(i, d)| r.x_of(i, seat)[d] as f64);
+        let mask = Rc::new(Array2::from_shape_fn((n, a_n), |(i, k)| r.legal_of(i, seat)[k]));
+        let idx: Rc<[usize]> = (0..n).map(|i| r.action_of(i, seat)).collect();
+        let all = tape.leaf(x).matmul_t(params, false, true).log_softmax(Some(&mask));
+        (all.gather(&idx), all, mask)
+    }
+
+    /// The Loaded DiCE surrogate of agent 0 against its manipulator (agent 1), plus entropy.
+    fn surrogate<'t>(
+        tape: &'t Tape<f64>,
+        th: Var<'t, f64>,
+        phi: Var<'t, f64>,
+        tr: &Trainer,
+        learner: &Learner,
+        advs: &[f32],
+    ) -> Var<'t, f64> {
+        let inv = 1.0 / advs.len() as f64;
+        let mut total = tape.scalar(0.0);
+        for (ti, t) in learner.terms.iter().enumerate() {
+            let r = &tr.rollouts[t.group];
+            let (steps, envs) = (r.steps, r.envs);
+            let n = steps * envs;
+            let seats = tr.schedule.groups[t.group].seats;
+            let own = if seats[t.seat] == 0 { t.seat } else { 1 - t.seat };
+            let (own_lp, own_all, own_mask) = log_probs(tape, th, r, own);
+            let (partner_lp, _, _) = log_probs(tape, phi, r, 1 - own);
+            let s = (own_lp + partner_lp).reshape((steps, envs));
+            let resets = Rc::new(Array2::from_shape_fn((steps, envs), |(t, b)| {
+                t == 0 || r.done[(t - 1) * envs + b]
+            }));
+            let w = s.scan(0.9, &resets, false);
+            let ratio = w.magic_box() - (w - s).magic_box();
+            let c = Array2::from_shape_fn((steps, envs), |(t, b)| {
+                advs[ti * n + t * envs + b] as f64 * inv
+            });
+            let pg = (ratio * tape.leaf(c)).sum();
+            let ent = -(own_all.exp() * own_all).keep(&own_mask, false).sum();
+            total = total + pg + ent.scale(0.1 * inv);
+        }
+        total
+    }
+
+    /// Two differentiable lookahead steps through a multi-step Loaded DiCE surrogate (with a
+    /// mid-rollout episode reset, illegal actions, entropy), computed here in closed form with
+    /// forward-mode Jacobians, against the tape engine differentiating the same surrogate.
+    #[test]
+    fn lookahead_jacobian_matches_reverse_mode_autodiff() {
+        let schedule = edges::schedule(
+            "check",
+            &[("b", None, Role::Base), ("m", Some("b"), Role::Manipulator { shapes: 0 })],
+            &[edges::edge("b", "b", "m", 1.0), edges::edge("m", "b", "b", 1.0)],
+        )
+        .unwrap();
+        let mut config = Config::defaults("matrix", 0.0);
+        config.num_envs = 2;
+        config.rollout_len = Some(3);
+        config.ent_coef = 0.1;
+        config.dice_lambda = 0.9;
+        let mut tr = Trainer::new(schedule, config, "matrix:explode").unwrap();
+        let (a_n, f) = (tr.shape.actions, tr.shape.features);
+        let (steps, envs) = (3, 2);
+        let n = steps * envs;
+        for g in 0..2 {
+            let r = &mut tr.rollouts[g];
+            for (i, x) in r.x.iter_mut().enumerate() {
+                *x = wave(i + 17 * g, 0.7) as f32;
+            }
+            for i in 0..n {
+                for seat in 0..2 {
+                    let o = (i * 2 + seat) * a_n;
+                    let a = (i + seat + g) % a_n;
+                    for k in 0..a_n {
+                        r.legal[o + k] = k == a || (k + i + seat) % 3 != 0;
+                    }
+                    r.action[i * 2 + seat] = a as u32;
+                }
+            }
+            for (i, v) in r.adv.iter_mut().enumerate() {
+                *v = wave(i + 5 * g, 1.3) as f32;
+            }
+            r.done.fill(false);
+            r.done[0] = true; // env 0's episode ends at t = 0: W restarts at t = 1.
+        }
+        tr.params[0] = (0..a_n * f).map(|i| wave(i, 0.4) as f32 * 0.5).collect();
+        tr.params[1] = (0..a_n * f).map(|i| wave(i, 0.9) as f32 * 0.5).collect();
+        let lr = 0.5f32;
+
+        // Closed form / forward mode, as the Lookahead phase runs it.
+        let p_len = a_n * f;
+        let mut la = tr.params.clone();
+        let mut jac = vec![0.0f32; p_len * p_len];
+        for _ in 0..2 {
+            let ctx = tr.ctx();
+            let l = ctx.learner_of(0).unwrap();
+            let grad = ctx.inner_grad(l, &la[0], &la, Some((1, &jac)));
+            for (t, g) in la[0].iter_mut().zip(&grad.g) {
+                *t += lr * g;
+            }
+            for (j, d) in jac.iter_mut().zip(&grad.dg) {
+                *j += lr * d;
+            }
+        }
+
+        // Reverse mode on the tape, in f64.
+        let tape = Tape::<f64>::new();
+        let to64 = |v: &[f32]| Array2::from_shape_fn((a_n, f), |(k, d)| v[k * f + d] as f64);
+        let theta = tape.leaf(to64(&tr.params[0]));
+        let phi = tape.leaf(to64(&tr.params[1]));
+        let learner = tr.schedule.learner(0).unwrap().clone();
+        let mut advs = Vec::new();
+        for t in &learner.terms {
+            let r = &tr.rollouts[t.group];
+            advs.extend(r.adv[t.seat * n..(t.seat + 1) * n].iter().map(|a| t.weight as f32 * a));
+        }
+        crate::rl::normalize(&mut advs);
+        let mut th = theta;
+        for _ in 0..2 {
+            let g = tape.grad(surrogate(&tape, th, phi, &tr, &learner, &advs), &[th])[0];
+            th = th + g.scale(lr as f64);
+        }
+        let theta2 = th.value();
+        for k in 0..a_n {
+            for d in 0..f {
+                let (ours, tape_v) = (la[0][k * f + d] as f64, theta2[(k, d)]);
+                assert!((ours - tape_v).abs() < 1e-4, "θ'[{k},{d}]: {ours} vs {tape_v}");
+            }
+        }
+        let v = Array2::from_shape_fn((a_n, f), |(k, d)| wave(k * f + d, 2.1));
+        let dphi = tape.grad((th * tape.leaf(v.clone())).sum(), &[phi])[0].value();
+        let mut max_abs = 0.0f64;
+        for j in 0..p_len {
+            let ours: f64 =
+                (0..p_len).map(|row| v[(row / f, row % f)] * jac[row * p_len + j] as f64).sum();
+            let theirs = dphi[(j / f, j % f)];
+            max_abs = max_abs.max(theirs.abs());
+            assert!((ours - theirs).abs() < 1e-4, "dθ'/dφ·v [{j}]: {ours} vs {theirs}");
+        }
+        assert!(max_abs > 1e-3, "the check is vacuous: {dphi:?}");
+    }
 }
