@@ -7,6 +7,8 @@ use std::process::Command;
 const AD_RPG: &str =
     "algorithm ad_rpg \"AD-RPG\"\nparam n = 2\nparam lambda = 1\nparam eps = 0.05\n";
 const AT: &str = "algorithm at \"AT\"\nallow irrational\n";
+const SP: &str = "algorithm sp \"Self-play\"\n";
+const AP: &str = "algorithm ap \"AP\"\nallow irrational\n";
 
 fn rpgc(dir: &Path, args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
@@ -23,6 +25,8 @@ fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
     std::fs::write(dir.path().join("ad_rpg.rpg"), AD_RPG).expect("spec");
     std::fs::write(dir.path().join("at.rpg"), AT).expect("spec");
+    std::fs::write(dir.path().join("sp.rpg"), SP).expect("spec");
+    std::fs::write(dir.path().join("ap.rpg"), AP).expect("spec");
     std::fs::write(dir.path().join("cfg.ron"), "(checkpoint_every: 10, num_envs: 32)")
         .expect("config");
     dir
@@ -121,4 +125,57 @@ fn bad_input_is_a_clear_error_and_touches_nothing() {
     std::fs::write(d.join("at_run/checkpoints/latest.safetensors"), b"garbage").unwrap();
     let (ok, text) = rpgc(d, &["eval", "at_run"]);
     assert!(!ok && text.contains("corrupt checkpoint"), "{text}");
+}
+
+#[test]
+fn fixed_agents_are_loaded_from_run_dirs() {
+    let dir = setup();
+    let d = dir.path();
+    let (ok, text) = rpgc(
+        d,
+        &[
+            "train",
+            "sp.rpg",
+            "--env",
+            "matrix:explode",
+            "--updates",
+            "200",
+            "--out",
+            "sp",
+            "--quiet",
+        ],
+    );
+    assert!(ok, "{text}");
+    let (ok, text) = rpgc(
+        d,
+        &["train", "ap.rpg", "--env", "matrix:explode", "--updates", "5", "--out", "ap", "--quiet"],
+    );
+    assert!(!ok && text.contains("needs --load victim=RUN_DIR"), "{text}");
+    assert!(!d.join("ap").exists());
+    let (ok, text) = rpgc(
+        d,
+        &["train", "ap.rpg", "--env", "matrix:coordination", "--load", "victim=sp", "--out", "ap"],
+    );
+    assert!(!ok && text.contains("trained on `matrix:explode`"), "{text}");
+    let args = [
+        "train",
+        "ap.rpg",
+        "--env",
+        "matrix:explode",
+        "--load",
+        "victim=sp",
+        "--updates",
+        "5",
+        "--out",
+        "ap",
+        "--quiet",
+    ];
+    let (ok, text) = rpgc(d, &args);
+    assert!(ok, "{text}");
+    // The fixed victim is the self-play agent, unchanged by training.
+    let sp: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("sp/summary.json")).unwrap()).unwrap();
+    let ap: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("ap/summary.json")).unwrap()).unwrap();
+    assert_eq!(sp["policies"]["agent"], ap["policies"]["victim"]);
 }

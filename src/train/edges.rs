@@ -133,13 +133,31 @@ pub fn schedule(
 }
 
 /// The paper's matrix-game algorithms by name, as their specs compile (`specs/*.rpg`):
-/// `sp`, `at`, `at_rpg`, `paired`, `paired_rpg`, `ad`, `ad_rpg` (population `n`, cross-play
+/// `sp`, `ap`, `ap_rpg`, `at`, `at_rpg`, `paired`, `paired_rpg`, `ad`, `ad_rpg` (population `n`, cross-play
 /// weight `lambda`, partner-play `eps`). The victim / protagonist sits in seat 0.
 pub fn builtin(name: &str, n: usize, lambda: f64, eps: f64) -> Result<Schedule, String> {
     let base = Role::Base;
     let manip = Role::Manipulator { shapes: 0 };
     match name {
         "sp" => schedule(name, &[("agent", None, base)], &[edge("agent", "agent", "agent", 1.0)]),
+        "ap" => schedule(
+            name,
+            &[("victim", None, Role::Fixed), ("adversary", None, base)],
+            &[pinned("adversary", "victim", 0, "adversary", -1.0)],
+        ),
+        "ap_rpg" => schedule(
+            name,
+            &[
+                ("victim", None, Role::Fixed),
+                ("adversary", None, base),
+                ("adversary_m", Some("adversary"), manip),
+            ],
+            &[
+                pinned("adversary", "adversary", 1, "adversary_m", 1.0 - eps),
+                pinned("adversary", "adversary", 1, "victim", eps),
+                pinned("adversary_m", "victim", 0, "adversary", -1.0),
+            ],
+        ),
         "at" => schedule(
             name,
             &[("victim", None, base.clone()), ("adversary", None, base)],
