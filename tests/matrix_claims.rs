@@ -1,9 +1,11 @@
 //! The paper's matrix-game claims (appendix "Additional results / Matrix Games" and the AD
-//! comparison), each trained from scratch on three seeds with the matrix defaults (781
+//! comparison), each trained from scratch from the compiled `specs/*.rpg` on three seeds with the matrix defaults (781
 //! updates, 128 envs, lookahead 1, partner-play 0). Each test names the figure it reproduces
 //! and the settings under which the claim holds.
 
-use rpgc::train::{edges, Config, Trainer};
+use std::path::Path;
+
+use rpgc::train::{Config, Trainer};
 
 const SEEDS: [u64; 3] = [0, 1, 2];
 
@@ -15,7 +17,24 @@ fn train(
     lambda: f64,
     first_order: bool,
 ) -> Vec<[Vec<f32>; 2]> {
-    let schedule = edges::builtin(algorithm, 2, lambda, 0.0).expect("built-in algorithm");
+    let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs").join(format!("{algorithm}.rpg"));
+    // The matrix column of the paper's table: partner-play 0.
+    let mut sets = Vec::new();
+    if algorithm.ends_with("_rpg") {
+        sets.push(("eps".to_string(), 0.0));
+    }
+    if algorithm.starts_with("ad") {
+        sets.push(("lambda".to_string(), lambda));
+    }
+    let schedule = rpgc::compile::compile_file(&spec, &sets).expect("spec compiles");
+    let names: Vec<&str> = schedule.agents.iter().map(|a| a.name.as_str()).collect();
+    let expected: &[&str] = match algorithm {
+        "at" => &["victim", "adversary"],
+        "at_rpg" => &["victim", "adversary", "adversary_m"],
+        "ad" => &["b[0]", "b[1]"],
+        _ => &["b[0]", "m[0]", "b[1]", "m[1]"],
+    };
+    assert_eq!(names, expected, "agent order the tests index by");
     let mut config = Config::defaults("matrix", 0.0);
     config.seed = seed;
     let updates = config.updates;

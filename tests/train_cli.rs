@@ -4,12 +4,6 @@
 use std::path::Path;
 use std::process::Command;
 
-const AD_RPG: &str =
-    "algorithm ad_rpg \"AD-RPG\"\nparam n = 2\nparam lambda = 1\nparam eps = 0.05\n";
-const AT: &str = "algorithm at \"AT\"\nallow irrational\n";
-const SP: &str = "algorithm sp \"Self-play\"\n";
-const AP: &str = "algorithm ap \"AP\"\nallow irrational\n";
-
 fn rpgc(dir: &Path, args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
         .current_dir(dir)
@@ -23,10 +17,10 @@ fn rpgc(dir: &Path, args: &[&str]) -> (bool, String) {
 
 fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
-    std::fs::write(dir.path().join("ad_rpg.rpg"), AD_RPG).expect("spec");
-    std::fs::write(dir.path().join("at.rpg"), AT).expect("spec");
-    std::fs::write(dir.path().join("sp.rpg"), SP).expect("spec");
-    std::fs::write(dir.path().join("ap.rpg"), AP).expect("spec");
+    for spec in ["ad_rpg", "at", "sp", "ap"] {
+        let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs").join(format!("{spec}.rpg"));
+        std::fs::copy(from, dir.path().join(format!("{spec}.rpg"))).expect("spec");
+    }
     std::fs::write(dir.path().join("cfg.ron"), "(checkpoint_every: 10, num_envs: 32)")
         .expect("config");
     dir
@@ -177,5 +171,5 @@ fn fixed_agents_are_loaded_from_run_dirs() {
         serde_json::from_str(&std::fs::read_to_string(d.join("sp/summary.json")).unwrap()).unwrap();
     let ap: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("ap/summary.json")).unwrap()).unwrap();
-    assert_eq!(sp["policies"]["agent"], ap["policies"]["victim"]);
+    assert_eq!(sp["policies"]["p"], ap["policies"]["victim"]);
 }

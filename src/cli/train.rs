@@ -1,13 +1,12 @@
 //! `rpgc train | eval`: resolve the config, build the schedule, run, print where results are.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use miette::IntoDiagnostic;
 
 use super::CliResult;
-use crate::compile::Schedule;
-use crate::train::{edges, Config, ConfigFile, RunOptions, TrainError};
+use crate::train::{Config, ConfigFile, RunOptions, TrainError};
 
 /// Arguments of `rpgc train`.
 #[derive(Debug, clap::Args)]
@@ -72,35 +71,6 @@ fn parse_kv(s: &str, flag: &str) -> miette::Result<(String, String)> {
     }
 }
 
-/// The schedule of a spec file. Until the language's `compile_file` is merged, the paper's
-/// algorithms are recognized by their `algorithm NAME` line and `param` defaults.
-fn schedule_of(path: &Path, text: &str, sets: &[(String, f64)]) -> Result<Schedule, TrainError> {
-    let mut name = None;
-    let mut params = std::collections::BTreeMap::new();
-    for line in text.lines() {
-        let line = line.split("//").next().unwrap_or("").trim();
-        if let Some(rest) = line.strip_prefix("algorithm ") {
-            name = rest.split_whitespace().next().map(str::to_string);
-        } else if let Some(rest) = line.strip_prefix("param ") {
-            if let Some((k, v)) = rest.split_once('=') {
-                if let Ok(v) = v.trim().parse::<f64>() {
-                    params.insert(k.trim().to_string(), v);
-                }
-            }
-        }
-    }
-    for (k, v) in sets {
-        params.insert(k.clone(), *v);
-    }
-    let name = name.ok_or_else(|| TrainError::file(path, "no `algorithm NAME` line"))?;
-    let n = params.get("n").copied().unwrap_or(2.0).max(1.0) as usize;
-    let lambda = params.get("lambda").copied().unwrap_or(0.25);
-    let eps = params.get("eps").copied().unwrap_or(0.0);
-    let mut s = edges::builtin(&name, n, lambda, eps).map_err(|e| TrainError::file(path, e))?;
-    s.params = params;
-    Ok(s)
-}
-
 pub fn train(args: TrainArgs) -> CliResult {
     let family = args.env.split(':').next().unwrap_or("");
     let probe = crate::env::make(&args.env, 1, 0, &Default::default())?;
@@ -131,7 +101,7 @@ pub fn train(args: TrainArgs) -> CliResult {
     {
         sets.push(("eps".into(), config.partner_play));
     }
-    let schedule = schedule_of(&args.spec, &text, &sets)?;
+    let schedule = crate::compile::compile_file(&args.spec, &sets)?;
     let stem = args.spec.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let env_slug: String = args
         .env
