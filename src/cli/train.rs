@@ -141,7 +141,13 @@ pub fn train(args: TrainArgs) -> CliResult {
     );
     if let Some(policies) = outcome.summary.get("policies").and_then(|p| p.as_object()) {
         for (agent, seats) in policies {
-            println!("  {agent}: {seats}");
+            let seat = |i: usize| -> String {
+                let probs = seats[i].as_array().map(Vec::as_slice).unwrap_or_default();
+                let cells: Vec<String> =
+                    probs.iter().map(|p| format!("{:.3}", p.as_f64().unwrap_or(f64::NAN))).collect();
+                cells.join(" ")
+            };
+            println!("  {agent:>12}: seat 0 [{}]  seat 1 [{}]", seat(0), seat(1));
         }
     }
     println!("results: {}", outcome.dir.display());
