@@ -8,6 +8,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::env;
+use crate::nn::Params;
 use crate::rl::{collect, Rollout};
 use crate::train::rundir::Checkpoint;
 use crate::train::TrainError;
@@ -61,7 +62,7 @@ pub fn cross_play(runs: &[PathBuf], num_envs: usize, seed: u64) -> Result<Grid, 
         return Err(TrainError::RunDir("give at least one run dir".into()));
     }
     let mut agents = Vec::new();
-    let mut params: Vec<Vec<f32>> = Vec::new();
+    let mut params: Vec<Params<f32>> = Vec::new();
     let mut env_name: Option<String> = None;
     let mut policy = None;
     for dir in runs {
@@ -80,18 +81,20 @@ pub fn cross_play(runs: &[PathBuf], num_envs: usize, seed: u64) -> Result<Grid, 
         let Some((shape, features)) = ck.policy() else {
             return Err(TrainError::file(&dir.join("checkpoints/manifest.json"), "no agents"));
         };
-        if policy.is_some_and(|p| p != (shape, features.append_legal)) {
+        let key = (shape.clone(), features.append_legal);
+        if policy.as_ref().is_some_and(|p| *p != key) {
             return Err(TrainError::RunDir(format!(
                 "{}: policy shape differs from the other runs",
                 dir.display()
             )));
         }
-        policy = Some((shape, features.append_legal));
+        let spec = shape.policy();
+        policy = Some(key);
         for (name, role, _) in &ck.manifest.agents {
             if role == "manipulator" {
                 continue;
             }
-            params.push(ck.tensor(&format!("agent/{name}"), shape.len(), dir)?.to_vec());
+            params.push(ck.params(&format!("agent/{name}"), &spec, dir)?);
             agents.push(if runs.len() > 1 {
                 format!("{}/{name}", run_label(dir))
             } else {
@@ -106,6 +109,7 @@ pub fn cross_play(runs: &[PathBuf], num_envs: usize, seed: u64) -> Result<Grid, 
     };
     let mut env = env::make(&env_name, num_envs, seed, &Default::default())?;
     let steps = env.spec().episode_len.max(1);
+    let spec = shape.policy();
     let mut rollout = Rollout::new(steps, num_envs, shape.features, shape.actions);
     let mut returns = vec![vec![[0.0; 2]; agents.len()]; agents.len()];
     for i in 0..agents.len() {
@@ -114,13 +118,13 @@ pub fn cross_play(runs: &[PathBuf], num_envs: usize, seed: u64) -> Result<Grid, 
             rng.set_stream((i * agents.len() + j) as u64);
             collect(
                 env.as_mut(),
+                &spec,
                 [&params[i], &params[j]],
-                shape,
                 features,
                 0.0,
                 &mut rollout,
                 &mut rng,
-            );
+            )?;
             returns[i][j] = [rollout.mean_return(0), rollout.mean_return(1)];
         }
     }

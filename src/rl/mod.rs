@@ -1,99 +1,50 @@
-//! RL core: linear-softmax policies with masked categorical heads, rollouts of one rollout
-//! group into reusable buffers, GAE, joint advantage normalization and the centralized critic.
+//! RL core: MLP policies with masked categorical heads, rollouts of one rollout group into
+//! reusable buffers (tape-free forward passes), GAE, joint advantage normalization, and the
+//! centralized critic (one value MLP per rollout group).
 //!
-//! A policy maps an agent's feature row `x` (its observation, optionally followed by its
-//! legal mask) to logits `z = θ x` with `θ` of shape `[num_actions, features]`; illegal
-//! actions get probability zero. On matrix games `x` is the one-hot of the seat, so the
-//! policy is exactly tabular. The derivatives the trainer needs (score, softmax Jacobian)
-//! have closed forms here, which is what lets the lookahead be differentiated exactly.
+//! A policy is an [`MlpSpec`] whose input is an agent's feature row (its observation,
+//! optionally followed by its legal mask as 0/1, as the paper's Hanabi agents do) and whose
+//! outputs are logits; illegal actions get probability zero and are never sampled. The critic
+//! of a group reads both seats' feature rows concatenated (`[x_seat0; x_seat1]`, length 2F) and
+//! outputs one value per seat (2 outputs), because the two seats' returns differ in
+//! adversarial and cross-play groups. Losses on these networks are built on the
+//! [`crate::autodiff`] tape by the trainer; this module gives the data they read.
 
-use rand::RngExt;
+use std::rc::Rc;
+
+use ndarray::{Array2, ArrayView2};
 use rand_chacha::ChaCha8Rng;
 
+use crate::autodiff::{Indices, Mask, Tape, Var};
 use crate::env::{VecEnv, NUM_AGENTS};
+use crate::nn::{categorical, Activation, MlpSpec, NnError, Params, Workspace};
 
-/// The most actions a policy head supports (stack buffers in the hot loops).
-pub const MAX_ACTIONS: usize = 64;
-
-/// Shape of every policy of a run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// The network shapes of every agent of a run.
+#[derive(Clone, Debug, PartialEq)]
 pub struct PolicyShape {
     /// Discrete actions.
     pub actions: usize,
     /// Length of the feature row.
     pub features: usize,
+    /// Hidden layer widths (policies and critics alike).
+    pub hidden: Vec<usize>,
+    /// Nonlinearity of the hidden layers.
+    pub activation: Activation,
 }
 
 impl PolicyShape {
-    /// Number of parameters `actions · features`.
-    pub fn len(&self) -> usize {
-        self.actions * self.features
+    /// The policy network.
+    pub fn policy(&self) -> MlpSpec {
+        MlpSpec::policy(self.features, &self.hidden, self.actions, self.activation)
     }
 
-    /// Whether the policy has no parameters.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
-
-/// Masked softmax of `θ x` into `probs` (zero on illegal actions). Returns false when no
-/// action is legal (then `probs` is all zero).
-pub fn policy_probs(
-    theta: &[f32],
-    shape: PolicyShape,
-    x: &[f32],
-    legal: &[bool],
-    probs: &mut [f32],
-) -> bool {
-    let mut max = f32::NEG_INFINITY;
-    for k in 0..shape.actions {
-        if legal[k] {
-            let row = &theta[k * shape.features..(k + 1) * shape.features];
-            let z: f32 = row.iter().zip(x).map(|(w, v)| w * v).sum();
-            probs[k] = z;
-            max = max.max(z);
+    /// The centralized critic: both seats' features in, one value per seat out.
+    pub fn critic(&self) -> MlpSpec {
+        MlpSpec {
+            output: NUM_AGENTS,
+            ..MlpSpec::value(NUM_AGENTS * self.features, &self.hidden, self.activation)
         }
     }
-    if max == f32::NEG_INFINITY {
-        probs.fill(0.0);
-        return false;
-    }
-    let mut total = 0.0;
-    for k in 0..shape.actions {
-        if legal[k] {
-            let e = (probs[k] - max).exp();
-            probs[k] = e;
-            total += e;
-        } else {
-            probs[k] = 0.0;
-        }
-    }
-    for p in probs.iter_mut() {
-        *p /= total;
-    }
-    true
-}
-
-/// Draw an action from `probs` (which sums to one over legal actions).
-pub fn sample(probs: &[f32], legal: &[bool], rng: &mut ChaCha8Rng) -> u32 {
-    let u: f32 = rng.random_range(0.0..1.0);
-    let mut acc = 0.0;
-    let mut last = 0;
-    for (k, &p) in probs.iter().enumerate() {
-        if legal[k] {
-            last = k;
-            acc += p;
-            if u < acc {
-                return k as u32;
-            }
-        }
-    }
-    last as u32
-}
-
-/// Entropy of a categorical distribution.
-pub fn entropy(probs: &[f32]) -> f32 {
-    -probs.iter().filter(|&&p| p > 0.0).map(|&p| p * p.ln()).sum::<f32>()
 }
 
 /// Generalized advantage estimation over `[T, B]` rows (`done[t][b]`: the episode ended with
@@ -139,7 +90,9 @@ pub fn normalize(values: &mut [f32]) {
     }
 }
 
-/// The buffers of one rollout of one group: `T` vectorized steps of `B` envs.
+
+/// The buffers of one rollout of one group: `T` vectorized steps of `B` envs, plus the
+/// scratch the tape-free policy forward passes reuse (nothing is allocated per step).
 #[derive(Clone, Debug, Default)]
 pub struct Rollout {
     /// T.
@@ -166,8 +119,20 @@ pub struct Rollout {
     pub adv: Vec<f32>,
     /// `[seat][T][B]` λ-returns, the critic's targets.
     pub returns: Vec<f32>,
-    /// `[seat][T+1][B]` critic values (scratch of [`Critic::advantages`]).
+    /// `[seat][T+1][B]` critic values at rollout time (GAE input and the clipped value
+    /// loss's reference).
     pub values: Vec<f32>,
+    scratch: Scratch,
+}
+
+/// Reused buffers of [`collect`] and [`critic_values`].
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    obs: Array2<f32>,
+    mask: Array2<bool>,
+    log_probs: Array2<f32>,
+    picked: Vec<usize>,
+    workspace: Workspace<f32>,
 }
 
 impl Rollout {
@@ -188,7 +153,24 @@ impl Rollout {
             adv: vec![0.0; NUM_AGENTS * n],
             returns: vec![0.0; NUM_AGENTS * n],
             values: vec![0.0; NUM_AGENTS * (n + envs)],
+            scratch: Scratch {
+                obs: Array2::zeros((envs, features)),
+                mask: Array2::from_elem((envs, actions), false),
+                log_probs: Array2::zeros((envs, actions)),
+                picked: vec![0; envs],
+                workspace: Workspace::new(),
+            },
         }
+    }
+
+    /// Samples `T·B`.
+    pub fn len(&self) -> usize {
+        self.steps * self.envs
+    }
+
+    /// Whether the rollout holds no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 
     /// Feature row of `seat` at sample `i = t·B + b`.
@@ -208,10 +190,53 @@ impl Rollout {
         self.action[i * NUM_AGENTS + seat] as usize
     }
 
+    /// `seat`'s feature rows of every sample (`T·B × F`, row `t·B + b`).
+    pub fn seat_features(&self, seat: usize) -> Array2<f32> {
+        Array2::from_shape_fn((self.len(), self.features), |(i, d)| self.x_of(i, seat)[d])
+    }
+
+    /// `seat`'s legal masks (`T·B × A`).
+    pub fn seat_mask(&self, seat: usize) -> Mask {
+        Rc::new(Array2::from_shape_fn((self.len(), self.actions), |(i, k)| {
+            self.legal_of(i, seat)[k]
+        }))
+    }
+
+    /// `seat`'s actions (`T·B`).
+    pub fn seat_actions(&self, seat: usize) -> Indices {
+        (0..self.len()).map(|i| self.action_of(i, seat)).collect()
+    }
+
+    /// Both seats' features side by side (`T·B × 2F`): the critic's input. The buffer's
+    /// `[i][seat][F]` layout is already this matrix.
+    pub fn joint_features(&self) -> ArrayView2<'_, f32> {
+        ArrayView2::from_shape((self.len(), NUM_AGENTS * self.features), &self.x)
+            .expect("x holds T·B·2·F values")
+    }
+
+    /// Both seats' features after the last step (`B × 2F`).
+    pub fn joint_features_last(&self) -> ArrayView2<'_, f32> {
+        ArrayView2::from_shape((self.envs, NUM_AGENTS * self.features), &self.x_last)
+            .expect("x_last holds B·2·F values")
+    }
+
+    /// `T × B`: the sample starts an episode (t = 0 or the previous step ended one); Loaded
+    /// DiCE's weights restart there.
+    pub fn episode_starts(&self) -> Mask {
+        Rc::new(Array2::from_shape_fn((self.steps, self.envs), |(t, b)| {
+            t == 0 || self.done[(t - 1) * self.envs + b]
+        }))
+    }
+
+    /// `seat`'s advantages (`T·B`).
+    pub fn adv_of(&self, seat: usize) -> &[f32] {
+        &self.adv[seat * self.len()..(seat + 1) * self.len()]
+    }
+
     /// Mean reward per episode of `seat` (sum of rewards over finished episodes, or over the
     /// rollout per env when none finished).
     pub fn mean_return(&self, seat: usize) -> f32 {
-        let n = self.steps * self.envs;
+        let n = self.len();
         let total: f32 = self.reward[seat * n..(seat + 1) * n].iter().sum();
         let episodes = self.done.iter().filter(|&&d| d).count().max(self.envs);
         total / episodes as f32
@@ -240,7 +265,8 @@ impl Features {
         self.len() == 0
     }
 
-    fn write(&self, obs: &[f32], legal: &[bool], out: &mut [f32]) {
+    /// Write the row of one agent into `out` (length [`Features::len`]).
+    pub fn write(&self, obs: &[f32], legal: &[bool], out: &mut [f32]) {
         out[..self.obs_dim].copy_from_slice(obs);
         if self.append_legal {
             for (o, &l) in out[self.obs_dim..].iter_mut().zip(legal) {
@@ -250,37 +276,38 @@ impl Features {
     }
 }
 
+
 /// Roll out `T = rollout.steps` vectorized steps of `env` from a reset, seat `s` playing
-/// with parameters `seats[s]`; actions are drawn from `rng`; the reward is the game's plus
-/// `shaped_factor` times its shaping reward. Allocates nothing.
+/// policy `seats[s]` (tape-free forward passes; only legal actions are sampled); actions are
+/// drawn from `rng`; the reward is the game's plus `shaped_factor` times its shaping reward.
+/// Allocates nothing once the buffers are warm.
 ///
-/// # Panics
-/// If the env has more than [`MAX_ACTIONS`] actions (the trainer checks this up front).
+/// # Errors
+/// When some seat has no legal action (a broken env).
 #[allow(clippy::too_many_arguments)]
 pub fn collect(
     env: &mut dyn VecEnv,
-    seats: [&[f32]; NUM_AGENTS],
-    shape: PolicyShape,
+    spec: &MlpSpec,
+    seats: [&Params<f32>; NUM_AGENTS],
     features: Features,
     shaped_factor: f32,
     rollout: &mut Rollout,
     rng: &mut ChaCha8Rng,
-) {
+) -> Result<(), NnError> {
     let envs = rollout.envs;
-    let n = rollout.steps * envs;
-    let (od, na, f) = (env.spec().obs_dim, shape.actions, shape.features);
-    assert!(na <= MAX_ACTIONS, "too many actions");
-    let mut probs = [0.0f32; MAX_ACTIONS];
+    let n = rollout.len();
+    let (od, na, f) = (env.spec().obs_dim, rollout.actions, rollout.features);
     let mut actions = std::mem::take(&mut rollout.action);
+    let mut scratch = std::mem::take(&mut rollout.scratch);
     env.reset();
     for t in 0..rollout.steps {
         {
             let batch = env.batch();
             let obs = batch.obs.as_slice().expect("standard layout");
             let legal = batch.legal.as_slice().expect("standard layout");
-            for b in 0..envs {
-                let i = t * envs + b;
-                for seat in 0..NUM_AGENTS {
+            for (seat, params) in seats.iter().enumerate() {
+                for b in 0..envs {
+                    let i = t * envs + b;
                     let src = (b * NUM_AGENTS + seat) * od;
                     let lsrc = (b * NUM_AGENTS + seat) * na;
                     let xo = (i * NUM_AGENTS + seat) * f;
@@ -291,15 +318,22 @@ pub fn collect(
                         &legal[lsrc..lsrc + na],
                         &mut rollout.x[xo..xo + f],
                     );
-                    let p = &mut probs[..na];
-                    policy_probs(
-                        seats[seat],
-                        shape,
-                        &rollout.x[xo..xo + f],
-                        &rollout.legal[lo..lo + na],
-                        p,
-                    );
-                    actions[i * NUM_AGENTS + seat] = sample(p, &rollout.legal[lo..lo + na], rng);
+                    if let Some(row) = scratch.obs.row_mut(b).as_slice_mut() {
+                        row.copy_from_slice(&rollout.x[xo..xo + f]);
+                    }
+                    if let Some(row) = scratch.mask.row_mut(b).as_slice_mut() {
+                        row.copy_from_slice(&legal[lsrc..lsrc + na]);
+                    }
+                }
+                let logits = spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace);
+                categorical::log_probs_plain(
+                    logits.view(),
+                    Some(scratch.mask.view()),
+                    &mut scratch.log_probs,
+                );
+                categorical::sample(scratch.log_probs.view(), rng, &mut scratch.picked)?;
+                for (b, &a) in scratch.picked.iter().enumerate() {
+                    actions[(t * envs + b) * NUM_AGENTS + seat] = a as u32;
                 }
             }
         }
@@ -332,92 +366,87 @@ pub fn collect(
         }
     }
     rollout.action = actions;
+    rollout.scratch = scratch;
+    Ok(())
 }
 
-/// A centralized critic of one rollout group: per seat, a linear value of both seats'
-/// features `V_s(x0, x1) = w_s · [x0; x1; 1]`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Critic {
-    /// Feature length F of one seat.
-    pub features: usize,
-    /// `[seat][2F + 1]` weights.
-    pub weights: Vec<f32>,
-}
-
-impl Critic {
-    /// A zero critic.
-    pub fn new(features: usize) -> Self {
-        Critic { features, weights: vec![0.0; NUM_AGENTS * (2 * features + 1)] }
-    }
-
-    fn row(&self) -> usize {
-        2 * self.features + 1
-    }
-
-    /// Value of `seat` given both seats' feature rows.
-    pub fn value(&self, seat: usize, x0: &[f32], x1: &[f32]) -> f32 {
-        let w = &self.weights[seat * self.row()..(seat + 1) * self.row()];
-        let f = self.features;
-        let a: f32 = w[..f].iter().zip(x0).map(|(w, x)| w * x).sum();
-        let b: f32 = w[f..2 * f].iter().zip(x1).map(|(w, x)| w * x).sum();
-        a + b + w[2 * f]
-    }
-
-    /// Fill `rollout.values`, `rollout.adv` and `rollout.returns` by GAE.
-    pub fn advantages(&self, rollout: &mut Rollout, gamma: f32, lambda: f32) {
-        let (t_max, envs, f) = (rollout.steps, rollout.envs, rollout.features);
-        let n = t_max * envs;
+/// Fill `rollout.values` with the group critic's values (tape-free) and `rollout.adv` and
+/// `rollout.returns` by GAE.
+pub fn critic_values(
+    spec: &MlpSpec,
+    critic: &Params<f32>,
+    rollout: &mut Rollout,
+    gamma: f32,
+    lambda: f32,
+) {
+    let (t_max, envs) = (rollout.steps, rollout.envs);
+    let n = t_max * envs;
+    let mut scratch = std::mem::take(&mut rollout.scratch);
+    {
+        let v = spec.forward_plain(critic, rollout.joint_features(), &mut scratch.workspace);
         for seat in 0..NUM_AGENTS {
             let base = seat * (n + envs);
             for i in 0..n {
-                let v = self.value(seat, rollout.x_of(i, 0), rollout.x_of(i, 1));
-                rollout.values[base + i] = v;
+                rollout.values[base + i] = v[(i, seat)];
             }
-            for b in 0..envs {
-                let o = b * NUM_AGENTS * f;
-                let v =
-                    self.value(seat, &rollout.x_last[o..o + f], &rollout.x_last[o + f..o + 2 * f]);
-                rollout.values[base + n + b] = v;
-            }
-            gae(
-                &rollout.reward[seat * n..(seat + 1) * n],
-                &rollout.values[base..base + n + envs],
-                &rollout.done,
-                t_max,
-                envs,
-                gamma,
-                lambda,
-                &mut rollout.adv[seat * n..(seat + 1) * n],
-                &mut rollout.returns[seat * n..(seat + 1) * n],
-            );
         }
     }
-
-    /// Gradient of `vf_coef · mean over seats and samples of ½(V − R)²` into `grad`
-    /// (same layout as `weights`, accumulated); returns the loss. With one epoch per
-    /// update, PPO's clipped value loss has this value and gradient at the old parameters.
-    pub fn loss_grad(&self, rollout: &Rollout, vf_coef: f32, grad: &mut [f32]) -> f32 {
-        let n = rollout.steps * rollout.envs;
-        let f = self.features;
-        let row = self.row();
-        let scale = vf_coef / (NUM_AGENTS * n) as f32;
-        let mut loss = 0.0;
+    {
+        let v = spec.forward_plain(critic, rollout.joint_features_last(), &mut scratch.workspace);
         for seat in 0..NUM_AGENTS {
-            let g = &mut grad[seat * row..(seat + 1) * row];
-            for i in 0..n {
-                let (x0, x1) = (rollout.x_of(i, 0), rollout.x_of(i, 1));
-                let err = self.value(seat, x0, x1) - rollout.returns[seat * n + i];
-                loss += 0.5 * err * err * scale;
-                let c = err * scale;
-                for d in 0..f {
-                    g[d] += c * x0[d];
-                    g[f + d] += c * x1[d];
-                }
-                g[2 * f] += c;
+            let base = seat * (n + envs);
+            for b in 0..envs {
+                rollout.values[base + n + b] = v[(b, seat)];
             }
         }
-        loss
     }
+    rollout.scratch = scratch;
+    for seat in 0..NUM_AGENTS {
+        let base = seat * (n + envs);
+        gae(
+            &rollout.reward[seat * n..(seat + 1) * n],
+            &rollout.values[base..base + n + envs],
+            &rollout.done,
+            t_max,
+            envs,
+            gamma,
+            lambda,
+            &mut rollout.adv[seat * n..(seat + 1) * n],
+            &mut rollout.returns[seat * n..(seat + 1) * n],
+        );
+    }
+}
+
+/// PPO's clipped value loss of a group critic on the tape:
+/// `vf_coef · mean over samples and seats of ½·max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`
+/// with `V_old` the values recorded at rollout time.
+pub fn critic_loss<'t>(
+    spec: &MlpSpec,
+    critic: &[Var<'t, f32>],
+    rollout: &Rollout,
+    vf_coef: f32,
+    clip: f32,
+) -> Var<'t, f32> {
+    let tape: &'t Tape<f32> = critic[0].tape();
+    let n = rollout.len();
+    let envs = rollout.envs;
+    let v = spec.forward(critic, tape.leaf(rollout.joint_features().to_owned()));
+    let target = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.returns[s * n + i]);
+    let old = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.values[s * (n + envs) + i]);
+    let value = v.value();
+    let inside = Rc::new(Array2::from_shape_fn((n, NUM_AGENTS), |ix| {
+        (value[ix] - old[ix]).abs() <= clip
+    }));
+    let edge = Array2::from_shape_fn((n, NUM_AGENTS), |ix| {
+        old[ix] + clip * (value[ix] - old[ix]).signum()
+    });
+    let clipped = tape.select(&inside, v, tape.leaf(edge));
+    let target = tape.leaf(target);
+    let unclipped_sq = (v - target).square();
+    let clipped_sq = (clipped - target).square();
+    let (u, c) = (unclipped_sq.value(), clipped_sq.value());
+    let larger = Rc::new(Array2::from_shape_fn((n, NUM_AGENTS), |ix| u[ix] >= c[ix]));
+    tape.select(&larger, unclipped_sq, clipped_sq).mean().scale(0.5 * vf_coef)
 }
 
 #[cfg(test)]
@@ -438,21 +467,6 @@ mod tests {
     }
 
     #[test]
-    fn masked_softmax_ignores_illegal_actions() {
-        let shape = PolicyShape { actions: 3, features: 1 };
-        let mut p = [0.0; 3];
-        policy_probs(&[0.0, 100.0, (2.0f32).ln()], shape, &[1.0], &[true, false, true], &mut p);
-        assert!((p[0] - 1.0 / 3.0).abs() < 1e-6 && p[1] == 0.0 && (p[2] - 2.0 / 3.0).abs() < 1e-6);
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mut counts = [0usize; 3];
-        for _ in 0..3000 {
-            counts[sample(&p, &[true, false, true], &mut rng) as usize] += 1;
-        }
-        assert_eq!(counts[1], 0);
-        assert!((counts[2] as f32 / 3000.0 - 2.0 / 3.0).abs() < 0.03, "{counts:?}");
-    }
-
-    #[test]
     fn normalization_gives_zero_mean_unit_std() {
         let mut v = [1.0, 2.0, 3.0, 6.0];
         normalize(&mut v);
@@ -461,29 +475,66 @@ mod tests {
         assert!(mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-4);
     }
 
-    #[test]
-    fn critic_gradient_matches_finite_differences() {
+    fn filled_rollout() -> Rollout {
         let mut r = Rollout::new(2, 3, 2, 2);
         for (i, x) in r.x.iter_mut().enumerate() {
             *x = ((i * 7) % 5) as f32 * 0.3 - 0.5;
         }
-        for (i, v) in r.returns.iter_mut().enumerate() {
+        for (i, x) in r.x_last.iter_mut().enumerate() {
+            *x = ((i * 3) % 4) as f32 * 0.2;
+        }
+        for (i, v) in r.reward.iter_mut().enumerate() {
             *v = (i as f32 * 0.37).sin();
         }
-        let mut c = Critic::new(2);
-        for (i, w) in c.weights.iter_mut().enumerate() {
-            *w = (i as f32 * 0.11).cos() * 0.2;
+        r
+    }
+
+    #[test]
+    fn clipped_value_loss_equals_half_squared_error_at_the_rollout_values() {
+        let shape =
+            PolicyShape { actions: 2, features: 2, hidden: vec![4], activation: Activation::Tanh };
+        let spec = shape.critic();
+        let critic: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(3));
+        let mut r = filled_rollout();
+        critic_values(&spec, &critic, &mut r, 0.9, 0.8);
+        let tape = Tape::new();
+        let loss = critic_loss(&spec, &critic.to_tape(&tape), &r, 0.5, 0.2).item();
+        // Independent computation: the critic's plain outputs against the λ-returns.
+        let n = r.len();
+        let v = spec.forward_plain(&critic, r.joint_features(), &mut Workspace::new()).clone();
+        let mut se = 0.0;
+        for i in 0..n {
+            for s in 0..NUM_AGENTS {
+                se += (v[(i, s)] - r.returns[s * n + i]).powi(2);
+            }
         }
-        let mut g = vec![0.0; c.weights.len()];
-        c.loss_grad(&r, 0.5, &mut g);
-        for k in 0..c.weights.len() {
-            let h = 1e-2;
-            let mut cp = c.clone();
-            cp.weights[k] += h;
-            let up = cp.loss_grad(&r, 0.5, &mut vec![0.0; g.len()]);
-            cp.weights[k] -= 2.0 * h;
-            let down = cp.loss_grad(&r, 0.5, &mut vec![0.0; g.len()]);
-            assert!(((up - down) / (2.0 * h) - g[k]).abs() < 1e-3, "weight {k}");
+        let expected = 0.5 * 0.5 * se / (n * NUM_AGENTS) as f32;
+        assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
+    }
+
+    #[test]
+    fn sampling_never_picks_an_illegal_action() {
+        use crate::env;
+        // Hanabi masks actions in most states, so sampling must respect them.
+        let mut e = env::make("hanabi:3x3", 64, 0, &Default::default()).expect("hanabi:3x3");
+        let spec0 = e.spec().clone();
+        let features =
+            Features { obs_dim: spec0.obs_dim, append_legal: false, actions: spec0.num_actions };
+        let shape = PolicyShape {
+            actions: spec0.num_actions,
+            features: features.len(),
+            hidden: vec![8],
+            activation: Activation::Tanh,
+        };
+        let spec = shape.policy();
+        let p: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(1));
+        let mut r = Rollout::new(spec0.episode_len.clamp(1, 4), 64, shape.features, shape.actions);
+        collect(e.as_mut(), &spec, [&p, &p], features, 0.0, &mut r, &mut ChaCha8Rng::seed_from_u64(2))
+            .expect("legal actions exist");
+        for i in 0..r.len() {
+            for s in 0..NUM_AGENTS {
+                assert!(r.legal_of(i, s)[r.action_of(i, s)], "sample {i} seat {s}");
+            }
         }
     }
 }

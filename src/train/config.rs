@@ -8,9 +8,10 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::TrainError;
+pub use crate::nn::Activation;
 
-/// Which optimizer the outer (non-differentiated) steps use. Lookahead steps are always
-/// plain SGD with `lookahead_lr`, so that they can be differentiated exactly.
+/// Which optimizer the base, manipulator and critic steps use; lookahead steps use the same
+/// one at `lookahead_lr`, differentiably, starting from the outer step's state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Optimizer {
@@ -70,9 +71,10 @@ pub struct Config {
     pub shaped_reward_factor: f32,
     /// Write a checkpoint every this many updates (and at the end).
     pub checkpoint_every: usize,
-    /// Policies start with logits weights drawn uniformly from `[-init_scale, init_scale]`
-    /// (seeded), so that agents of a population start apart.
-    pub init_scale: f32,
+    /// Hidden layer widths of every policy and critic MLP (paper: 64x64; Hanabi 512x512).
+    pub hidden: Vec<usize>,
+    /// Nonlinearity of the hidden layers (`Tanh` or `Relu`).
+    pub activation: Activation,
     /// Family-specific env options.
     pub env_options: BTreeMap<String, f64>,
 }
@@ -103,7 +105,8 @@ pub struct ConfigFile {
     append_legal: Option<bool>,
     shaped_reward_factor: Option<f32>,
     checkpoint_every: Option<usize>,
-    init_scale: Option<f32>,
+    hidden: Option<Vec<usize>>,
+    activation: Option<Activation>,
     env_options: Option<BTreeMap<String, f64>>,
 }
 
@@ -132,14 +135,10 @@ impl Config {
             rollout_len: None,
             lookahead: 1,
             optimizer: Optimizer::Sgd,
-            // The paper's matrix rates (1e-2, 1e-2, 1e-1) are for 64x64 MLPs. rpgc's policies
-            // are linear in the features (tabular on matrix games), whose logits move far less
-            // per step at the same rate; these rates reach the reference implementation's
-            // converged matrix policies in the same 781 updates.
-            manipulator_lr: 10.0,
-            base_lr: 0.3,
-            lookahead_lr: 10.0,
-            critic_lr: 0.3,
+            manipulator_lr: 1e-2,
+            base_lr: 1e-2,
+            lookahead_lr: 1e-1,
+            critic_lr: 1e-2,
             gamma: 0.95,
             gae_lambda: 0.95,
             dice_lambda: 0.95,
@@ -152,7 +151,8 @@ impl Config {
             append_legal: false,
             shaped_reward_factor,
             checkpoint_every: 100,
-            init_scale: 0.5,
+            hidden: vec![64, 64],
+            activation: Activation::Tanh,
             env_options: BTreeMap::new(),
         };
         let (m, b, la, batch, pp) = match family {
@@ -173,6 +173,10 @@ impl Config {
         c.dice_lambda = 0.99;
         c.ent_coef = 0.01;
         c.append_legal = family == "hanabi";
+        if family == "hanabi" {
+            c.hidden = vec![512, 512];
+            c.activation = Activation::Relu;
+        }
         c.updates = 1000;
         c
     }
@@ -204,7 +208,8 @@ impl Config {
             append_legal,
             shaped_reward_factor,
             checkpoint_every,
-            init_scale,
+            hidden,
+            activation,
             env_options
         );
         if f.rollout_len.is_some() {
@@ -232,7 +237,6 @@ impl Config {
             ("vf_coef", self.vf_coef),
             ("ent_coef", self.ent_coef),
             ("manipulator_max_grad_norm", self.manipulator_max_grad_norm),
-            ("init_scale", self.init_scale),
         ];
         for (name, v) in rates {
             if !(v.is_finite() && v >= 0.0) {
@@ -247,6 +251,9 @@ impl Config {
             if !(0.0..=1.0).contains(&v) {
                 return bad(name, "must lie in [0, 1]");
             }
+        }
+        if self.hidden.contains(&0) {
+            return bad("hidden", "widths must be positive");
         }
         if !self.partner_play.is_finite() {
             return bad("partner_play", "must be finite");
@@ -263,11 +270,13 @@ mod tests {
     fn defaults_follow_the_papers_table() {
         let c = Config::defaults("matrix", 0.0);
         assert_eq!((c.optimizer, c.num_envs, c.lookahead), (Optimizer::Sgd, 128, 1));
-        assert_eq!((c.manipulator_lr, c.base_lr, c.lookahead_lr), (10.0, 0.3, 10.0));
+        assert_eq!((c.manipulator_lr, c.base_lr, c.lookahead_lr), (1e-2, 1e-2, 1e-1));
+        assert_eq!((c.hidden.as_slice(), c.activation), (&[64, 64][..], Activation::Tanh));
         assert_eq!((c.gamma, c.gae_lambda, c.dice_lambda, c.ent_coef), (0.95, 0.95, 0.95, 0.0));
         assert_eq!((c.manipulator_max_grad_norm, c.partner_play), (0.5, 0.0));
         let h = Config::defaults("hanabi", 0.0);
         assert!(h.append_legal && h.optimizer == Optimizer::Adam && h.lookahead_lr == 5e-3);
+        assert_eq!(h.hidden, vec![512, 512]);
     }
 
     #[test]
@@ -275,7 +284,10 @@ mod tests {
         let f: ConfigFile = ron_options().from_str("(lookahead: 8, base_lr: 0.5)").unwrap();
         let mut c = Config::defaults("matrix", 0.0);
         c.apply(f);
-        assert_eq!((c.lookahead, c.base_lr, c.manipulator_lr), (8, 0.5, 10.0));
+        assert_eq!((c.lookahead, c.base_lr, c.manipulator_lr), (8, 0.5, 1e-2));
+        let f: ConfigFile = ron_options().from_str("(hidden: [16], activation: Relu)").unwrap();
+        c.apply(f);
+        assert_eq!((c.hidden.as_slice(), c.activation), (&[16][..], Activation::Relu));
         let err = ron_options().from_str::<ConfigFile>("(lookahed: 8)").unwrap_err().to_string();
         assert!(err.contains("lookahed"), "{err}");
         c.gamma = 2.0;

@@ -22,6 +22,11 @@ pub enum TrainError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Env(#[from] EnvError),
+    /// A network's parameters or a sampling step are inconsistent (a corrupt checkpoint, an
+    /// env with no legal action).
+    #[error(transparent)]
+    #[diagnostic(code(rpgc::train::nn))]
+    Nn(#[from] crate::nn::NnError),
     /// A file (config, checkpoint, manifest, spec) is unreadable or malformed.
     #[error("{path}: {reason}")]
     #[diagnostic(code(rpgc::train::file))]

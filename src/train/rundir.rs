@@ -1,6 +1,9 @@
 //! The run directory: `config.ron` (resolved), `spec.rpg` (the spec's text), `metrics.jsonl`
-//! (one record per update), `summary.json`, and `checkpoints/` (`latest.safetensors` with
-//! every tensor of the trainer, `manifest.json` naming agents, shapes, env and update).
+//! (one record per update), `summary.json`, `curves.svg`/`curves.png` (returns per group over
+//! updates), and `checkpoints/` (`latest.safetensors` with every tensor of the trainer under
+//! `agent/{name}/{param}`, `critic/{group}/{param}` and, with Adam, `adam_m/…`, `adam_v/…`,
+//! `critic_adam_m/…`, `critic_adam_v/…`, where `{param}` is the MLP's `layers.{i}.weight|bias`;
+//! `manifest.json` naming agents, network shapes, env and update).
 //! Checkpoints are written to a temp file and renamed, so a crash leaves the previous one.
 //! Every check (`--load`, `--resume`, the out dir) runs before anything is written.
 
@@ -11,9 +14,12 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::config::Config;
-use super::trainer::{policy_table, AdamState, Trainer, UpdateMetrics};
+use ndarray::Array2;
+
+use super::trainer::{policy_table, Trainer, UpdateMetrics};
 use super::TrainError;
 use crate::compile::{Role, Schedule};
+use crate::nn::{Activation, AdamState, MlpSpec, OptState, Params};
 use crate::rl::{Features, PolicyShape};
 
 /// What `checkpoints/manifest.json` says.
@@ -32,9 +38,13 @@ pub struct Manifest {
     pub append_legal: bool,
     /// Observation length of the env.
     pub obs_dim: usize,
+    /// Hidden layer widths of every policy and critic MLP.
+    pub hidden: Vec<usize>,
+    /// Their nonlinearity.
+    pub activation: Activation,
     /// Number of critics (rollout groups).
     pub critics: usize,
-    /// Adam step counts: per agent, then per critic.
+    /// Adam step counts: per agent, then per critic (0 with SGD).
     pub adam_steps: Vec<u64>,
 }
 
@@ -80,27 +90,53 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
     std::fs::rename(&tmp, path).map_err(|e| TrainError::io(path, e))
 }
 
+/// Push `params` as `prefix/{param}` tensors.
+fn push_params(tensors: &mut Vec<(String, Vec<usize>, Vec<u8>)>, prefix: &str, params: &Params<f32>) {
+    for (name, value) in &params.entries {
+        let (r, c) = value.dim();
+        let bytes = f32_bytes(&value.iter().copied().collect::<Vec<_>>());
+        tensors.push((format!("{prefix}/{name}"), vec![r, c], bytes));
+    }
+}
+
+/// Push an optimizer state's moments (`m/…`, `v/…`); SGD has none.
+fn push_state(
+    tensors: &mut Vec<(String, Vec<usize>, Vec<u8>)>,
+    prefixes: [&str; 2],
+    template: &Params<f32>,
+    state: &OptState<Array2<f32>>,
+) -> Result<(), TrainError> {
+    if let OptState::Adam(a) = state {
+        for (prefix, moments) in prefixes.iter().zip([&a.mu, &a.nu]) {
+            push_params(tensors, prefix, &template.with_values(moments.clone())?);
+        }
+    }
+    Ok(())
+}
+
+fn steps_of(state: &OptState<Array2<f32>>) -> u64 {
+    match state {
+        OptState::Adam(a) => a.count,
+        _ => 0,
+    }
+}
+
 /// Write the trainer's state into `dir/checkpoints/` atomically (tensors, then manifest).
 pub fn save_checkpoint(trainer: &Trainer, dir: &Path) -> Result<(), TrainError> {
     let ck = dir.join("checkpoints");
     std::fs::create_dir_all(&ck).map_err(|e| TrainError::io(&ck, e))?;
-    let s = trainer.shape;
+    let s = &trainer.shape;
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (i, a) in trainer.schedule.agents.iter().enumerate() {
-        tensors.push((
-            format!("agent/{}", a.name),
-            vec![s.actions, s.features],
-            f32_bytes(&trainer.params[i]),
-        ));
-        let o = &trainer.agent_opt[i];
-        tensors.push((format!("adam_m/{}", a.name), vec![o.m.len()], f32_bytes(&o.m)));
-        tensors.push((format!("adam_v/{}", a.name), vec![o.v.len()], f32_bytes(&o.v)));
+        let p = &trainer.params[i];
+        push_params(&mut tensors, &format!("agent/{}", a.name), p);
+        let prefixes = [format!("adam_m/{}", a.name), format!("adam_v/{}", a.name)];
+        push_state(&mut tensors, [&prefixes[0], &prefixes[1]], p, &trainer.agent_opt[i])?;
     }
     for (g, c) in trainer.critics.iter().enumerate() {
-        tensors.push((format!("critic/{g}"), vec![2, 2 * c.features + 1], f32_bytes(&c.weights)));
-        let o = &trainer.critic_opt[g];
-        tensors.push((format!("critic_adam_m/{g}"), vec![o.m.len()], f32_bytes(&o.m)));
-        tensors.push((format!("critic_adam_v/{g}"), vec![o.v.len()], f32_bytes(&o.v)));
+        push_params(&mut tensors, &format!("critic/{g}"), c);
+        let prefixes = [format!("critic_adam_m/{g}"), format!("critic_adam_v/{g}")];
+        push_state(&mut tensors, [&prefixes[0], &prefixes[1]], c, &trainer.critic_opt[g])?;
     }
     let views = tensors
         .iter()
@@ -125,8 +161,10 @@ pub fn save_checkpoint(trainer: &Trainer, dir: &Path) -> Result<(), TrainError> 
             .collect(),
         append_legal: trainer.features.append_legal,
         obs_dim: trainer.features.obs_dim,
+        hidden: s.hidden.clone(),
+        activation: s.activation,
         critics: trainer.critics.len(),
-        adam_steps: trainer.agent_opt.iter().chain(&trainer.critic_opt).map(|o| o.t).collect(),
+        adam_steps: trainer.agent_opt.iter().chain(&trainer.critic_opt).map(steps_of).collect(),
     };
     let json = serde_json::to_vec_pretty(&manifest)
         .map_err(|e| TrainError::Io { path: ck.display().to_string(), reason: e.to_string() })?;
@@ -184,7 +222,7 @@ impl Checkpoint {
         }
     }
 
-    /// The policy shape and feature layout the checkpoint's agents use.
+    /// The network shapes and feature layout the checkpoint's agents use.
     pub fn policy(&self) -> Option<(PolicyShape, Features)> {
         let [actions, features] = self.manifest.agents.first()?.2;
         let f = Features {
@@ -192,35 +230,93 @@ impl Checkpoint {
             append_legal: self.manifest.append_legal,
             actions,
         };
-        Some((PolicyShape { actions, features }, f))
+        let shape = PolicyShape {
+            actions,
+            features,
+            hidden: self.manifest.hidden.clone(),
+            activation: self.manifest.activation,
+        };
+        Some((shape, f))
+    }
+
+    /// The parameters of network `spec` stored under `prefix/`, checked against its layout.
+    pub fn params(&self, prefix: &str, spec: &MlpSpec, dir: &Path) -> Result<Params<f32>, TrainError> {
+        let mut entries = Vec::new();
+        for (name, (r, c)) in spec.param_shapes() {
+            let values = self.tensor(&format!("{prefix}/{name}"), r * c, dir)?.to_vec();
+            let array = Array2::from_shape_vec((r, c), values).map_err(|e| {
+                TrainError::file(&dir.join("checkpoints/latest.safetensors"), e.to_string())
+            })?;
+            entries.push((name, array));
+        }
+        let params = Params::from_entries(entries);
+        spec.check(&params)?;
+        Ok(params)
+    }
+
+    /// An optimizer state shaped like `fresh`, its Adam moments read from `prefixes`.
+    fn state(
+        &self,
+        fresh: &OptState<Array2<f32>>,
+        prefixes: [&str; 2],
+        spec: &MlpSpec,
+        count: u64,
+        dir: &Path,
+    ) -> Result<OptState<Array2<f32>>, TrainError> {
+        match fresh {
+            OptState::Adam(_) => Ok(OptState::Adam(AdamState {
+                count,
+                mu: self.params(prefixes[0], spec, dir)?.arrays(),
+                nu: self.params(prefixes[1], spec, dir)?.arrays(),
+            })),
+            other => Ok(other.clone()),
+        }
     }
 }
 
 /// Restore every tensor of `trainer` from `ck` (same spec and env, checked by the caller).
-#[allow(clippy::needless_range_loop)] // agents index several parallel vectors
 fn restore(trainer: &mut Trainer, ck: &Checkpoint, dir: &Path) -> Result<(), TrainError> {
-    let p = trainer.shape.len();
     let n_agents = trainer.schedule.agents.len();
     let adam = &ck.manifest.adam_steps;
+    let manifest = dir.join("checkpoints/manifest.json");
     if adam.len() != n_agents + trainer.critics.len() {
+        return Err(TrainError::file(&manifest, "`adam_steps` has the wrong length"));
+    }
+    if ck.manifest.hidden != trainer.shape.hidden || ck.manifest.activation != trainer.shape.activation
+    {
         return Err(TrainError::file(
-            &dir.join("checkpoints/manifest.json"),
-            "`adam_steps` has the wrong length",
+            &manifest,
+            format!(
+                "networks are {:?} {:?}, this run uses {:?} {:?}",
+                ck.manifest.hidden,
+                ck.manifest.activation,
+                trainer.shape.hidden,
+                trainer.shape.activation
+            ),
         ));
     }
     for i in 0..n_agents {
         let name = trainer.schedule.agents[i].name.clone();
-        trainer.params[i].copy_from_slice(ck.tensor(&format!("agent/{name}"), p, dir)?);
-        let m = ck.tensor(&format!("adam_m/{name}"), p, dir)?.to_vec();
-        let v = ck.tensor(&format!("adam_v/{name}"), p, dir)?.to_vec();
-        trainer.agent_opt[i] = AdamState { m, v, t: adam[i] };
+        trainer.params[i] = ck.params(&format!("agent/{name}"), &trainer.policy, dir)?;
+        let prefixes = [format!("adam_m/{name}"), format!("adam_v/{name}")];
+        trainer.agent_opt[i] = ck.state(
+            &trainer.agent_opt[i],
+            [&prefixes[0], &prefixes[1]],
+            &trainer.policy,
+            adam[i],
+            dir,
+        )?;
     }
     for g in 0..trainer.critics.len() {
-        let len = trainer.critics[g].weights.len();
-        trainer.critics[g].weights.copy_from_slice(ck.tensor(&format!("critic/{g}"), len, dir)?);
-        let m = ck.tensor(&format!("critic_adam_m/{g}"), len, dir)?.to_vec();
-        let v = ck.tensor(&format!("critic_adam_v/{g}"), len, dir)?.to_vec();
-        trainer.critic_opt[g] = AdamState { m, v, t: adam[n_agents + g] };
+        trainer.critics[g] = ck.params(&format!("critic/{g}"), &trainer.critic, dir)?;
+        let prefixes = [format!("critic_adam_m/{g}"), format!("critic_adam_v/{g}")];
+        trainer.critic_opt[g] = ck.state(
+            &trainer.critic_opt[g],
+            [&prefixes[0], &prefixes[1]],
+            &trainer.critic,
+            adam[n_agents + g],
+            dir,
+        )?;
     }
     trainer.update = ck.manifest.update;
     Ok(())
@@ -255,7 +351,6 @@ fn load_fixed(trainer: &mut Trainer, loads: &[(String, String)]) -> Result<(), T
         }
         let _ = id;
     }
-    let p = trainer.shape.len();
     for (agent, source) in loads {
         let (dir, pick) = match source.rsplit_once(':') {
             Some((d, n)) if !Path::new(source).exists() => (PathBuf::from(d), Some(n.to_string())),
@@ -290,8 +385,7 @@ fn load_fixed(trainer: &mut Trainer, loads: &[(String, String)]) -> Result<(), T
             }
         };
         let id = trainer.schedule.agent_id(agent).unwrap_or(0);
-        let values = ck.tensor(&format!("agent/{name}"), p, &dir)?;
-        trainer.params[id].copy_from_slice(values);
+        trainer.params[id] = ck.params(&format!("agent/{name}"), &trainer.policy, &dir)?;
     }
     Ok(())
 }
@@ -317,8 +411,8 @@ pub fn summary(trainer: &Trainer, last: Option<&UpdateMetrics>) -> serde_json::V
                 (
                     a.name.clone(),
                     policy_table(
+                        &trainer.policy,
                         &trainer.params[i],
-                        trainer.shape,
                         trainer.features,
                         &trainer.env_name,
                     ),
