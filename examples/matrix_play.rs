@@ -1,5 +1,5 @@
 //! Train one of the paper's matrix-game algorithms without a spec file and print the final
-//! policies: `cargo run --release --example matrix_play -- ALGO GAME [SEEDS] [UPDATES] [LOOKAHEAD] [LAMBDA] [EPS]`.
+//! policies: `[LR=m,b,la] [HIDDEN=64,64] [ENVS=128] [FIRST_ORDER=1] cargo run --release --example matrix_play -- ALGO GAME [SEEDS] [UPDATES] [LOOKAHEAD] [LAMBDA] [EPS]`.
 
 use rpgc::train::{edges, Config, Trainer};
 
@@ -31,6 +31,12 @@ fn main() {
             if v.len() == 3 {
                 (config.manipulator_lr, config.base_lr, config.lookahead_lr) = (v[0], v[1], v[2]);
             }
+        }
+        if let Ok(v) = std::env::var("HIDDEN") {
+            config.hidden = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        }
+        if let Ok(v) = std::env::var("ENVS") {
+            config.num_envs = v.parse().unwrap_or(config.num_envs);
         }
         let mut t = match Trainer::new(schedule, config, &format!("matrix:{game}")) {
             Ok(t) => t,

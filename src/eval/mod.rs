@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+pub mod plot;
+
 use crate::env;
 use crate::nn::Params;
 use crate::rl::{collect, Rollout};

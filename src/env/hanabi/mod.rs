@@ -1,28 +1,164 @@
-//! The `hanabi` family (not built yet: its issue owns this file).
+//! The `hanabi` family: two-player Hanabi exactly as JaxMARL 0.2.0 plays it (rules, action
+//! order, legal moves, rewards with bomb-0 scoring, and the observation with the V0 belief).
+//!
+//! Variants `hanabi:3x3`, `hanabi:4x4` and `hanabi:5x5` (the default; any `CxR` also works) use
+//! the HLE card counts, 5 cards per hand, 8 info tokens and 3 lives; the options `colors`,
+//! `ranks`, `hand_size`, `info_tokens`, `life_tokens` and `cards_of_rank_N` change each parameter.
+//! Replay scripts pin the deck: `{"reset": {"deck": [[colour, rank], ...]}}` (0-based, first
+//! dealt first, JaxMARL's `reset_from_deck_of_pairs` order).
 
-use super::{EnvError, EnvOptions, EnvSpec, ReplayRecord, VecEnv, NUM_AGENTS};
+mod game;
+mod rules;
+
+pub use game::Hanabi;
+pub use rules::{hle_cards_of_rank, ObsLayout, Rules};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{
+    check_action, reset_field, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, VecEnv,
+    Vectorized, NUM_AGENTS,
+};
+
+/// The registered variants: the paper's small decks and the full game.
+const REGISTERED: [&str; 3] = ["3x3", "4x4", "5x5"];
 
 /// Registered variants of this family.
 pub fn variants() -> Vec<EnvSpec> {
-    Vec::new()
+    REGISTERED
+        .iter()
+        .filter_map(|v| Rules::from_variant(v, &EnvOptions::new()).ok())
+        .map(|rules| rules.spec)
+        .collect()
 }
 
-/// Make `num_envs` instances of `variant`.
+/// Make `num_envs` instances of `variant` with `options` applied.
 pub fn make(
     variant: &str,
-    _num_envs: usize,
-    _seed: u64,
-    _options: &EnvOptions,
+    num_envs: usize,
+    seed: u64,
+    options: &EnvOptions,
 ) -> Result<Box<dyn VecEnv>, EnvError> {
-    Err(EnvError::Unknown { name: format!("hanabi:{variant}"), known: String::new() })
+    let rules = Rules::from_variant(variant, options)?;
+    Ok(Box::new(Vectorized::new(Hanabi::new(rules), num_envs, seed)))
 }
 
-/// Replay a scripted episode of `variant`.
+/// Replay a scripted episode of `variant` from the pinned deck `reset.deck`, stopping at the
+/// first done.
 pub fn replay(
     variant: &str,
-    _reset: &serde_json::Value,
-    _actions: &[[i64; NUM_AGENTS]],
-    _render: bool,
+    reset: &serde_json::Value,
+    actions: &[[i64; NUM_AGENTS]],
+    render: bool,
 ) -> Result<Vec<ReplayRecord>, EnvError> {
-    Err(EnvError::Unknown { name: format!("hanabi:{variant}"), known: String::new() })
+    let rules = Rules::from_variant(variant, &EnvOptions::new())?;
+    let deck: Vec<[i64; 2]> = reset_field(reset, "deck")?;
+    let mut game = Hanabi::new(rules);
+    game.reset_from_deck(&deck)
+        .map_err(|reason| EnvError::Replay(format!("`reset.deck` {reason}")))?;
+    // Hanabi draws nothing after the deal, so this generator is never consulted.
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut records = vec![ReplayRecord::of(&game, 0, None, render)];
+    for (t, &joint) in actions.iter().enumerate() {
+        let legal = &records[records.len() - 1].legal;
+        let joint = check_action(t, joint, legal)?;
+        let outcome = game.step(joint, &mut rng);
+        records.push(ReplayRecord::of(&game, t + 1, Some(outcome), render));
+        if outcome.done {
+            break;
+        }
+    }
+    Ok(records)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::ReplayScript;
+
+    #[test]
+    fn the_three_variants_are_registered_with_jaxmarl_sizes() {
+        let specs = variants();
+        let summary: Vec<(&str, usize, usize)> =
+            specs.iter().map(|s| (s.name.as_str(), s.obs_dim, s.num_actions)).collect();
+        assert_eq!(
+            summary,
+            [("hanabi:3x3", 278, 17), ("hanabi:4x4", 447, 19), ("hanabi:5x5", 658, 21)]
+        );
+        assert!(specs.iter().all(|s| s.episode_len > 0 && s.default_shaped_reward_factor == 0.0));
+        assert_eq!(make("", 2, 0, &EnvOptions::new()).unwrap().spec().name, "hanabi:5x5");
+    }
+
+    #[test]
+    fn unknown_options_are_rejected() {
+        let mut options = EnvOptions::new();
+        options.insert("colours".into(), 3.0);
+        assert!(matches!(make("3x3", 1, 0, &options), Err(EnvError::BadOption { .. })));
+    }
+
+    /// Random legal play through the vectorized env: only one seat acts, the other's only move
+    /// is the no-op, episodes end and reset, and a seed fixes everything.
+    #[test]
+    fn vectorized_play_is_legal_and_reproducible() {
+        let run = |seed: u64| {
+            let mut env = make("3x3", 8, seed, &EnvOptions::new()).unwrap();
+            let n = env.spec().num_actions;
+            env.reset();
+            let mut dones = 0;
+            let mut returns = 0.0;
+            let mut lengths = [0usize; 8];
+            let episode_len = env.spec().episode_len;
+            for t in 0..200 {
+                let legal = env.batch().legal.clone();
+                let mut actions = vec![0u32; 16];
+                for e in 0..8 {
+                    let counts: Vec<usize> =
+                        (0..2).map(|s| (0..n).filter(|&a| legal[[e, s, a]]).count()).collect();
+                    assert!(counts.contains(&1) && legal[[e, 0, n - 1]] != legal[[e, 1, n - 1]]);
+                    for s in 0..2 {
+                        let choices: Vec<usize> = (0..n).filter(|&a| legal[[e, s, a]]).collect();
+                        actions[2 * e + s] = choices[(t * 7 + e * 3) % choices.len()] as u32;
+                    }
+                }
+                let batch = env.step(&actions);
+                for (length, &done) in lengths.iter_mut().zip(&batch.done) {
+                    *length += 1;
+                    assert!(*length <= episode_len, "episode_len bounds every game");
+                    if done {
+                        *length = 0;
+                    }
+                }
+                dones += batch.done.iter().filter(|&&d| d).count();
+                returns += batch.reward.column(0).sum();
+            }
+            (dones, returns, env.batch().obs.clone())
+        };
+        let (dones, _, obs) = run(3);
+        assert!(dones > 8, "episodes finish and restart");
+        assert_eq!(run(3).2, obs);
+        assert_ne!(run(4).2, obs);
+    }
+
+    #[test]
+    fn replay_errors_name_the_problem() {
+        let deck: Vec<[i64; 2]> =
+            (0..18).map(|i| [i % 3, [0, 0, 0, 1, 1, 2][(i / 3) as usize]]).collect();
+        let reset = serde_json::json!({ "deck": deck });
+        let records = replay("3x3", &reset, &[[5, 16]], false).unwrap();
+        assert_eq!(records.len(), 2);
+        assert_eq!(records[1].reward, Some([1.0, 1.0]), "the first card, R1, plays");
+        let err = replay("3x3", &reset, &[[16, 16]], false).unwrap_err().to_string();
+        assert!(err.contains("illegal"), "{err}");
+        let err = replay("3x3", &reset, &[[5, 17]], false).unwrap_err().to_string();
+        assert!(err.contains("out of range"), "{err}");
+        let err = replay("3x3", &serde_json::json!({}), &[], false).unwrap_err().to_string();
+        assert!(err.contains("reset.deck"), "{err}");
+        let err = replay("3x3", &serde_json::json!({ "deck": [[0, 0]] }), &[], false)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("reset.deck") && err.contains("18"), "{err}");
+        let script = ReplayScript { env: "hanabi:9x9".into(), reset, actions: vec![] };
+        assert!(crate::env::replay(&script, false).is_err());
+    }
 }
