@@ -166,5 +166,10 @@ pub fn eval(args: EvalArgs) -> CliResult {
     let csv = args.csv.clone().unwrap_or_else(|| args.runs[0].join("crossplay.csv"));
     std::fs::write(&csv, grid.to_csv()).into_diagnostic()?;
     println!("cross-play grid: {}", csv.display());
+    for ext in ["svg", "png"] {
+        let path = csv.with_file_name(format!("crossplay.{ext}"));
+        grid.heatmap(&path)?;
+        println!("cross-play plot: {}", path.display());
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -38,6 +38,17 @@ impl Grid {
         s
     }
 
+    /// Draw the seat-0 returns as a heatmap into `path` (`.svg` or `.png`).
+    ///
+    /// # Errors
+    /// When the file cannot be rendered or written (the error names it).
+    pub fn heatmap(&self, path: &Path) -> Result<(), plot::PlotError> {
+        let n = self.agents.len();
+        let values = ndarray::Array2::from_shape_fn((n, n), |(i, j)| f64::from(self.returns[i][j][0]));
+        let title = format!("cross-play on {} (seat-0 return)", self.env);
+        plot::heatmap(path, &title, &self.agents, &self.agents, &values)
+    }
+
     /// A table of seat-0 returns (rows: seat-0 agent, columns: seat-1 agent), for people.
     pub fn render(&self) -> String {
         let w = self.agents.iter().map(|a| a.len()).max().unwrap_or(4).max(8);

@@ -424,6 +424,37 @@ pub fn summary(trainer: &Trainer, last: Option<&UpdateMetrics>) -> serde_json::V
     s
 }
 
+/// Draw `curves.svg` and `curves.png` into `dir` from its `metrics.jsonl`: each rollout
+/// group's seat-0 mean return over updates.
+pub fn write_curves(dir: &Path) -> Result<(), TrainError> {
+    let path = dir.join("metrics.jsonl");
+    let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+    let mut series: Vec<crate::eval::plot::Series> = Vec::new();
+    for (line_no, line) in text.lines().enumerate() {
+        let m: UpdateMetrics = serde_json::from_str(line)
+            .map_err(|e| TrainError::file(&path, format!("line {}: {e}", line_no + 1)))?;
+        for (label, r) in &m.returns {
+            let x = m.update as f64;
+            match series.iter_mut().find(|s| s.name == *label) {
+                Some(s) => s.points.push((x, f64::from(r[0]))),
+                None => series.push(crate::eval::plot::Series {
+                    name: label.clone(),
+                    points: vec![(x, f64::from(r[0]))],
+                }),
+            }
+        }
+    }
+    if series.is_empty() {
+        return Ok(());
+    }
+    for ext in ["svg", "png"] {
+        let out = dir.join(format!("curves.{ext}"));
+        crate::eval::plot::line_plot(&out, "returns per rollout group", "update", "return", &series)
+            .map_err(|e| TrainError::Io { path: out.display().to_string(), reason: e.to_string() })?;
+    }
+    Ok(())
+}
+
 /// Train `schedule` on `env` with `config` into `opts.out` (fresh, or resumed).
 pub fn run(
     schedule: Schedule,
@@ -520,5 +551,6 @@ pub fn run(
     let s = summary(&trainer, last.as_ref());
     let text = serde_json::to_string_pretty(&s).unwrap_or_default();
     write_atomic(&out.join("summary.json"), text.as_bytes())?;
+    write_curves(out)?;
     Ok(RunOutcome { dir: out.clone(), summary: s })
 }
