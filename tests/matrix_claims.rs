@@ -69,9 +69,7 @@ fn seeds(
     std::thread::scope(|s| {
         let handles: Vec<_> = SEEDS
             .iter()
-            .map(|&seed| {
-                s.spawn(move || train(algorithm, game, seed, lambda, rates, first_order))
-            })
+            .map(|&seed| s.spawn(move || train(algorithm, game, seed, lambda, rates, first_order)))
             .collect();
         handles.into_iter().map(|h| h.join().expect("training thread")).collect()
     })
@@ -130,7 +128,11 @@ fn ad_rpg_finds_the_rational_pairs_and_needs_the_second_order_term() {
     }
     let broken = seeds("ad_rpg", "ad", 1.0, FAST_RATES, true);
     for (seed, p) in broken.iter().enumerate() {
-        assert!(!rational_pairs(p), "first-order seed {seed} split: {:?}", columns(p, [B0, B1_RPG]));
+        assert!(
+            !rational_pairs(p),
+            "first-order seed {seed} split: {:?}",
+            columns(p, [B0, B1_RPG])
+        );
     }
 }
 

@@ -143,8 +143,10 @@ pub fn train(args: TrainArgs) -> CliResult {
         for (agent, seats) in policies {
             let seat = |i: usize| -> String {
                 let probs = seats[i].as_array().map(Vec::as_slice).unwrap_or_default();
-                let cells: Vec<String> =
-                    probs.iter().map(|p| format!("{:.3}", p.as_f64().unwrap_or(f64::NAN))).collect();
+                let cells: Vec<String> = probs
+                    .iter()
+                    .map(|p| format!("{:.3}", p.as_f64().unwrap_or(f64::NAN)))
+                    .collect();
                 cells.join(" ")
             };
             println!("  {agent:>12}: seat 0 [{}]  seat 1 [{}]", seat(0), seat(1));

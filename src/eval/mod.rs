@@ -44,7 +44,8 @@ impl Grid {
     /// When the file cannot be rendered or written (the error names it).
     pub fn heatmap(&self, path: &Path) -> Result<(), plot::PlotError> {
         let n = self.agents.len();
-        let values = ndarray::Array2::from_shape_fn((n, n), |(i, j)| f64::from(self.returns[i][j][0]));
+        let values =
+            ndarray::Array2::from_shape_fn((n, n), |(i, j)| f64::from(self.returns[i][j][0]));
         let title = format!("cross-play on {} (seat-0 return)", self.env);
         plot::heatmap(path, &title, &self.agents, &self.agents, &values)
     }

@@ -90,7 +90,6 @@ pub fn normalize(values: &mut [f32]) {
     }
 }
 
-
 /// The buffers of one rollout of one group: `T` vectorized steps of `B` envs, plus the
 /// scratch the tape-free policy forward passes reuse (nothing is allocated per step).
 #[derive(Clone, Debug, Default)]
@@ -276,7 +275,6 @@ impl Features {
     }
 }
 
-
 /// Roll out `T = rollout.steps` vectorized steps of `env` from a reset, seat `s` playing
 /// policy `seats[s]` (tape-free forward passes; only legal actions are sampled); actions are
 /// drawn from `rng`; the reward is the game's plus `shaped_factor` times its shaping reward.
@@ -434,9 +432,8 @@ pub fn critic_loss<'t>(
     let target = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.returns[s * n + i]);
     let old = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.values[s * (n + envs) + i]);
     let value = v.value();
-    let inside = Rc::new(Array2::from_shape_fn((n, NUM_AGENTS), |ix| {
-        (value[ix] - old[ix]).abs() <= clip
-    }));
+    let inside =
+        Rc::new(Array2::from_shape_fn((n, NUM_AGENTS), |ix| (value[ix] - old[ix]).abs() <= clip));
     let edge = Array2::from_shape_fn((n, NUM_AGENTS), |ix| {
         old[ix] + clip * (value[ix] - old[ix]).signum()
     });
@@ -529,8 +526,16 @@ mod tests {
         let spec = shape.policy();
         let p: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(1));
         let mut r = Rollout::new(spec0.episode_len.clamp(1, 4), 64, shape.features, shape.actions);
-        collect(e.as_mut(), &spec, [&p, &p], features, 0.0, &mut r, &mut ChaCha8Rng::seed_from_u64(2))
-            .expect("legal actions exist");
+        collect(
+            e.as_mut(),
+            &spec,
+            [&p, &p],
+            features,
+            0.0,
+            &mut r,
+            &mut ChaCha8Rng::seed_from_u64(2),
+        )
+        .expect("legal actions exist");
         for i in 0..r.len() {
             for s in 0..NUM_AGENTS {
                 assert!(r.legal_of(i, s)[r.action_of(i, s)], "sample {i} seat {s}");

@@ -75,6 +75,10 @@ pub struct Config {
     pub hidden: Vec<usize>,
     /// Nonlinearity of the hidden layers (`Tanh` or `Relu`).
     pub activation: Activation,
+    /// Refuse to start a run whose rollouts and loss tapes are estimated to need more than
+    /// this many GiB (the machine is shared; an Overcooked AD-RPG run at the paper's batch of
+    /// 512 full 400-step episodes per group needs about 20 GiB).
+    pub max_memory_gib: f32,
     /// Family-specific env options.
     pub env_options: BTreeMap<String, f64>,
 }
@@ -107,6 +111,7 @@ pub struct ConfigFile {
     checkpoint_every: Option<usize>,
     hidden: Option<Vec<usize>>,
     activation: Option<Activation>,
+    max_memory_gib: Option<f32>,
     env_options: Option<BTreeMap<String, f64>>,
 }
 
@@ -153,6 +158,7 @@ impl Config {
             checkpoint_every: 100,
             hidden: vec![64, 64],
             activation: Activation::Tanh,
+            max_memory_gib: 8.0,
             env_options: BTreeMap::new(),
         };
         let (m, b, la, batch, pp) = match family {
@@ -210,6 +216,7 @@ impl Config {
             checkpoint_every,
             hidden,
             activation,
+            max_memory_gib,
             env_options
         );
         if f.rollout_len.is_some() {
@@ -236,6 +243,7 @@ impl Config {
             ("critic_lr", self.critic_lr),
             ("vf_coef", self.vf_coef),
             ("ent_coef", self.ent_coef),
+            ("max_memory_gib", self.max_memory_gib),
             ("manipulator_max_grad_norm", self.manipulator_max_grad_norm),
         ];
         for (name, v) in rates {

@@ -91,7 +91,11 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
 }
 
 /// Push `params` as `prefix/{param}` tensors.
-fn push_params(tensors: &mut Vec<(String, Vec<usize>, Vec<u8>)>, prefix: &str, params: &Params<f32>) {
+fn push_params(
+    tensors: &mut Vec<(String, Vec<usize>, Vec<u8>)>,
+    prefix: &str,
+    params: &Params<f32>,
+) {
     for (name, value) in &params.entries {
         let (r, c) = value.dim();
         let bytes = f32_bytes(&value.iter().copied().collect::<Vec<_>>());
@@ -240,7 +244,12 @@ impl Checkpoint {
     }
 
     /// The parameters of network `spec` stored under `prefix/`, checked against its layout.
-    pub fn params(&self, prefix: &str, spec: &MlpSpec, dir: &Path) -> Result<Params<f32>, TrainError> {
+    pub fn params(
+        &self,
+        prefix: &str,
+        spec: &MlpSpec,
+        dir: &Path,
+    ) -> Result<Params<f32>, TrainError> {
         let mut entries = Vec::new();
         for (name, (r, c)) in spec.param_shapes() {
             let values = self.tensor(&format!("{prefix}/{name}"), r * c, dir)?.to_vec();
@@ -275,6 +284,7 @@ impl Checkpoint {
 }
 
 /// Restore every tensor of `trainer` from `ck` (same spec and env, checked by the caller).
+#[allow(clippy::needless_range_loop)] // agents index several parallel vectors
 fn restore(trainer: &mut Trainer, ck: &Checkpoint, dir: &Path) -> Result<(), TrainError> {
     let n_agents = trainer.schedule.agents.len();
     let adam = &ck.manifest.adam_steps;
@@ -282,7 +292,8 @@ fn restore(trainer: &mut Trainer, ck: &Checkpoint, dir: &Path) -> Result<(), Tra
     if adam.len() != n_agents + trainer.critics.len() {
         return Err(TrainError::file(&manifest, "`adam_steps` has the wrong length"));
     }
-    if ck.manifest.hidden != trainer.shape.hidden || ck.manifest.activation != trainer.shape.activation
+    if ck.manifest.hidden != trainer.shape.hidden
+        || ck.manifest.activation != trainer.shape.activation
     {
         return Err(TrainError::file(
             &manifest,
@@ -449,8 +460,14 @@ pub fn write_curves(dir: &Path) -> Result<(), TrainError> {
     }
     for ext in ["svg", "png"] {
         let out = dir.join(format!("curves.{ext}"));
-        crate::eval::plot::line_plot(&out, "returns per rollout group", "update", "return", &series)
-            .map_err(|e| TrainError::Io { path: out.display().to_string(), reason: e.to_string() })?;
+        crate::eval::plot::line_plot(
+            &out,
+            "returns per rollout group",
+            "update",
+            "return",
+            &series,
+        )
+        .map_err(|e| TrainError::Io { path: out.display().to_string(), reason: e.to_string() })?;
     }
     Ok(())
 }

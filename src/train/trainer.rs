@@ -162,6 +162,18 @@ impl Trainer {
             }
         }
         let groups = schedule.groups.len();
+        // Each group stores both seats' feature rows of T·B samples, and the loss tapes copy
+        // them once more: the dominant memory cost of a run.
+        let samples = (groups * rollout_len * config.num_envs) as f64;
+        let gib = 2.0 * samples * (NUM_AGENTS * shape.features) as f64 * 4.0 / (1u64 << 30) as f64;
+        if gib > f64::from(config.max_memory_gib) {
+            return Err(TrainError::Config(format!(
+                "`{env_name}` with {groups} rollout groups of {} envs × {rollout_len} steps needs \
+                 about {gib:.1} GiB (more than `max_memory_gib` = {}): lower `num_envs` or \
+                 `rollout_len`, or raise `max_memory_gib`",
+                config.num_envs, config.max_memory_gib
+            )));
+        }
         let policy = shape.policy();
         let critic = shape.critic();
         let params: Vec<Params<f32>> =
@@ -451,7 +463,12 @@ impl Trainer {
                             )
                         })
                         .unwrap_or(phases.len());
-                    self.lookahead_block(learners, &phases[i + 1..end], &inner_groups, &mut metrics)?;
+                    self.lookahead_block(
+                        learners,
+                        &phases[i + 1..end],
+                        &inner_groups,
+                        &mut metrics,
+                    )?;
                     stale = true;
                     i = end;
                     continue;
@@ -683,9 +700,8 @@ impl LossCtx<'_> {
             let s = s.reshape((r.steps, r.envs));
             let w = s.scan(self.config.dice_lambda, &r.episode_starts(), false);
             let ratio = (w.magic_box() - (w - s).magic_box()).reshape((r.len(), 1));
-            let a = tape.leaf(
-                Array2::from_shape_vec((r.len(), 1), adv).expect("one advantage per sample"),
-            );
+            let a = tape
+                .leaf(Array2::from_shape_vec((r.len(), 1), adv).expect("one advantage per sample"));
             let term = (ratio * a).sum();
             let h = categorical::entropy(all, Some(&mask)).sum();
             surrogate = Some(surrogate.map_or(term, |acc| acc + term));

@@ -14,9 +14,12 @@ pub struct Args {
     /// Env name.
     #[arg(long, default_value = "matrix:demo")]
     pub env: String,
-    /// Timed updates (after 20 untimed ones).
+    /// Timed updates.
     #[arg(long, default_value_t = 500)]
     pub updates: usize,
+    /// Untimed warm-up updates before them.
+    #[arg(long, default_value_t = 20)]
+    pub warmup: usize,
     /// Lookahead steps.
     #[arg(long, default_value_t = 1)]
     pub lookahead: usize,
@@ -27,6 +30,7 @@ pub fn measure(
     algorithm: &str,
     env: &str,
     updates: usize,
+    warmup: usize,
     lookahead: usize,
 ) -> miette::Result<f64> {
     let schedule = edges::builtin(algorithm, 2, 1.0, 0.0).map_err(|e| miette::miette!("{e}"))?;
@@ -35,7 +39,7 @@ pub fn measure(
     config.lookahead = lookahead;
     config.checkpoint_every = usize::MAX;
     let mut trainer = Trainer::new(schedule, config, env)?;
-    for _ in 0..20 {
+    for _ in 0..warmup {
         trainer.update()?;
     }
     let start = std::time::Instant::now();
@@ -49,7 +53,7 @@ pub fn run(args: Args) -> CliResult {
     if args.updates == 0 {
         miette::bail!("--updates must be positive");
     }
-    let per = measure(&args.algorithm, &args.env, args.updates, args.lookahead)?;
+    let per = measure(&args.algorithm, &args.env, args.updates, args.warmup, args.lookahead)?;
     println!(
         "{} on {} (lookahead {}): {:.3} ms/update, {:.0} updates/s",
         args.algorithm,
