@@ -41,6 +41,8 @@ fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
         "summary.json",
         "checkpoints/latest.safetensors",
         "checkpoints/manifest.json",
+        "curves.svg",
+        "curves.png",
     ] {
         assert!(d.join("full").join(f).exists(), "missing {f}");
     }
@@ -67,6 +69,7 @@ fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
     let (ok, text) = rpgc(d, &["eval", "full", "part", "--envs", "64", "--csv", "grid.csv"]);
     assert!(ok, "{text}");
     let csv = std::fs::read_to_string(d.join("grid.csv")).unwrap();
+    assert!(d.join("crossplay.svg").exists() && d.join("crossplay.png").exists(), "{text}");
     assert_eq!(csv.lines().count(), 1 + 16, "{csv}");
     assert!(csv.contains("full/b[0],part/b[1],"), "{csv}");
 }

@@ -788,3 +788,72 @@ pub fn policy_table(
         p
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::edges;
+
+    /// The manipulator's outer loss at `phi` after one SGD lookahead step of its base, on
+    /// fixed rollouts, and its taped gradient with respect to `phi`.
+    fn outer_through_lookahead(
+        t: &Trainer,
+        base: AgentId,
+        manip: AgentId,
+        phi_values: &Params<f32>,
+    ) -> (f32, Vec<Array2<f32>>) {
+        let tape = Tape::<f32>::new();
+        let ctx = t.ctx();
+        let phi = phi_values.to_tape(&tape);
+        let theta = t.params[base].to_tape(&tape);
+        let inner = ctx.inner_loss(ctx.learner_of(base).unwrap(), &theta, Some((manip, &phi)));
+        let grads = tape.grad(inner.loss, &theta);
+        let sgd = nn::Sgd { lr: f64::from(t.config.lookahead_lr) };
+        let theta2 = sgd.step(&theta, &grads);
+        let (outer, _) = ctx.outer_loss(ctx.learner_of(manip).unwrap(), base, &theta2).unwrap();
+        let g = tape.grad(outer, &phi).iter().map(|v| (*v.value()).clone()).collect();
+        (outer.item(), g)
+    }
+
+    /// The DiCE surrogates have value-independent magic boxes, so finite differences of the
+    /// sampled losses cannot check the estimator; the ops and second-order sweeps are checked
+    /// by the engine's gradgradcheck tests. Here: the manipulator does get a gradient through
+    /// the lookahead, and the first-order ablation removes it exactly.
+    #[test]
+    fn manipulator_gradient_flows_through_the_lookahead_and_the_ablation_removes_it() {
+        let schedule = edges::builtin("ad_rpg", 2, 1.0, 0.0).unwrap();
+        let mut config = Config::defaults("matrix", 0.0);
+        config.num_envs = 16;
+        config.hidden = vec![4];
+        config.lookahead_lr = 20.0;
+        let mut t = Trainer::new(schedule, config, "matrix:demo").unwrap();
+        t.remake_envs().unwrap();
+        let inner: Vec<usize> = (0..t.schedule.groups.len())
+            .filter(|&g| t.schedule.groups[g].kind == GroupKind::Inner)
+            .collect();
+        let outer: Vec<usize> = (0..t.schedule.groups.len())
+            .filter(|&g| t.schedule.groups[g].kind == GroupKind::Outer)
+            .collect();
+        t.rollout(&inner, false, 0).unwrap();
+        t.rollout(&outer, false, TAG_OUTER).unwrap();
+        let (base, manip) = (0, t.manipulator_of[0].unwrap());
+        let phi = t.params[manip].clone();
+        let (_, grad) = outer_through_lookahead(&t, base, manip, &phi);
+        let norm = global_norm(&grad);
+        assert!(norm > 1e-4 && norm.is_finite(), "the manipulator gradient vanished: {norm}");
+        // And the first-order ablation really removes the dependence.
+        t.first_order_only = true;
+        let tape = Tape::<f32>::new();
+        let ctx = t.ctx();
+        let phi_vars = phi.to_tape(&tape);
+        let theta = t.params[base].to_tape(&tape);
+        let inner_loss =
+            ctx.inner_loss(ctx.learner_of(base).unwrap(), &theta, Some((manip, &phi_vars)));
+        let detached: Vec<Var<'_, f32>> =
+            tape.grad(inner_loss.loss, &theta).iter().map(|g| g.detach()).collect();
+        let theta2 = nn::Sgd { lr: 20.0 }.step(&theta, &detached);
+        let (o, _) = ctx.outer_loss(ctx.learner_of(manip).unwrap(), base, &theta2).unwrap();
+        let g0 = tape.grad(o, &phi_vars);
+        assert!(g0.iter().all(|g| g.value().iter().all(|v| *v == 0.0)));
+    }
+}
