@@ -147,3 +147,13 @@ fn dominated_ad_rpg_avoids_d() {
         }
     }
 }
+
+/// Fig. "bad_ad", at the paper's rates: the AT-RPG adversary settles on E, the only
+/// rational column of the cooperative game.
+#[test]
+fn cooperative_e_at_rpg_adversary_plays_e() {
+    for (seed, p) in seeds("at_rpg", "cooperative_e", 0.0, PAPER_RATES, false).iter().enumerate() {
+        let e = p[ADVERSARY][1][2];
+        assert!(e >= 0.75, "seed {seed}: adversary P(E) = {e}");
+    }
+}
