@@ -1,1 +1,545 @@
-//! The `rl` stage (not built yet: its issue owns this folder).
+//! RL core: MLP policies with masked categorical heads, rollouts of one rollout group into
+//! reusable buffers (tape-free forward passes), GAE, joint advantage normalization, and the
+//! centralized critic (one value MLP per rollout group).
+//!
+//! A policy is an [`MlpSpec`] whose input is an agent's feature row (its observation,
+//! optionally followed by its legal mask as 0/1, as the paper's Hanabi agents do) and whose
+//! outputs are logits; illegal actions get probability zero and are never sampled. The critic
+//! of a group reads both seats' feature rows concatenated (`[x_seat0; x_seat1]`, length 2F) and
+//! outputs one value per seat (2 outputs), because the two seats' returns differ in
+//! adversarial and cross-play groups. Losses on these networks are built on the
+//! [`crate::autodiff`] tape by the trainer; this module gives the data they read.
+
+use std::rc::Rc;
+
+use ndarray::{Array2, ArrayView2};
+use rand_chacha::ChaCha8Rng;
+
+use crate::autodiff::{Indices, Mask, Tape, Var};
+use crate::env::{VecEnv, NUM_AGENTS};
+use crate::nn::{categorical, Activation, MlpSpec, NnError, Params, Workspace};
+
+/// The network shapes of every agent of a run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyShape {
+    /// Discrete actions.
+    pub actions: usize,
+    /// Length of the feature row.
+    pub features: usize,
+    /// Hidden layer widths (policies and critics alike).
+    pub hidden: Vec<usize>,
+    /// Nonlinearity of the hidden layers.
+    pub activation: Activation,
+}
+
+impl PolicyShape {
+    /// The policy network.
+    pub fn policy(&self) -> MlpSpec {
+        MlpSpec::policy(self.features, &self.hidden, self.actions, self.activation)
+    }
+
+    /// The centralized critic: both seats' features in, one value per seat out.
+    pub fn critic(&self) -> MlpSpec {
+        MlpSpec {
+            output: NUM_AGENTS,
+            ..MlpSpec::value(NUM_AGENTS * self.features, &self.hidden, self.activation)
+        }
+    }
+}
+
+/// Generalized advantage estimation over `[T, B]` rows (`done[t][b]`: the episode ended with
+/// step t). `values` has T+1 rows; the last is the bootstrap value after the rollout.
+/// Writes advantages and λ-returns (`adv + value`).
+#[allow(clippy::too_many_arguments)]
+pub fn gae(
+    rewards: &[f32],
+    values: &[f32],
+    dones: &[bool],
+    steps: usize,
+    envs: usize,
+    gamma: f32,
+    lambda: f32,
+    adv: &mut [f32],
+    returns: &mut [f32],
+) {
+    for b in 0..envs {
+        let mut last = 0.0;
+        for t in (0..steps).rev() {
+            let i = t * envs + b;
+            let nonterminal = if dones[i] { 0.0 } else { 1.0 };
+            let next_value = values[(t + 1) * envs + b];
+            let delta = rewards[i] + gamma * next_value * nonterminal - values[i];
+            last = delta + gamma * lambda * nonterminal * last;
+            adv[i] = last;
+            returns[i] = last + values[i];
+        }
+    }
+}
+
+/// Normalize in place to zero mean and unit standard deviation (one value: centred only).
+pub fn normalize(values: &mut [f32]) {
+    let n = values.len();
+    if n == 0 {
+        return;
+    }
+    let mean = values.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+    let var = values.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n as f64;
+    let scale = 1.0 / (var.sqrt() + 1e-8);
+    for v in values.iter_mut() {
+        *v = ((*v as f64 - mean) * scale) as f32;
+    }
+}
+
+/// The buffers of one rollout of one group: `T` vectorized steps of `B` envs, plus the
+/// scratch the tape-free policy forward passes reuse (nothing is allocated per step).
+#[derive(Clone, Debug, Default)]
+pub struct Rollout {
+    /// T.
+    pub steps: usize,
+    /// B.
+    pub envs: usize,
+    /// Feature length F.
+    pub features: usize,
+    /// Action count A.
+    pub actions: usize,
+    /// `[T][B][seat][F]` feature rows the actions were chosen from.
+    pub x: Vec<f32>,
+    /// `[T][B][seat][A]` legal masks.
+    pub legal: Vec<bool>,
+    /// `[T][B][seat]` actions taken.
+    pub action: Vec<u32>,
+    /// `[seat][T][B]` rewards.
+    pub reward: Vec<f32>,
+    /// `[T][B]` the episode ended with this step.
+    pub done: Vec<bool>,
+    /// `[B][seat][F]`: the features after the last step (the critic's bootstrap input).
+    pub x_last: Vec<f32>,
+    /// `[seat][T][B]` advantages (GAE).
+    pub adv: Vec<f32>,
+    /// `[seat][T][B]` λ-returns, the critic's targets.
+    pub returns: Vec<f32>,
+    /// `[seat][T+1][B]` critic values at rollout time (GAE input and the clipped value
+    /// loss's reference).
+    pub values: Vec<f32>,
+    scratch: Scratch,
+}
+
+/// Reused buffers of [`collect`] and [`critic_values`].
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    obs: Array2<f32>,
+    mask: Array2<bool>,
+    log_probs: Array2<f32>,
+    picked: Vec<usize>,
+    workspace: Workspace<f32>,
+}
+
+impl Rollout {
+    /// Buffers sized for `steps × envs`.
+    pub fn new(steps: usize, envs: usize, features: usize, actions: usize) -> Self {
+        let n = steps * envs;
+        Rollout {
+            steps,
+            envs,
+            features,
+            actions,
+            x: vec![0.0; n * NUM_AGENTS * features],
+            legal: vec![false; n * NUM_AGENTS * actions],
+            action: vec![0; n * NUM_AGENTS],
+            reward: vec![0.0; NUM_AGENTS * n],
+            done: vec![false; n],
+            x_last: vec![0.0; envs * NUM_AGENTS * features],
+            adv: vec![0.0; NUM_AGENTS * n],
+            returns: vec![0.0; NUM_AGENTS * n],
+            values: vec![0.0; NUM_AGENTS * (n + envs)],
+            scratch: Scratch {
+                obs: Array2::zeros((envs, features)),
+                mask: Array2::from_elem((envs, actions), false),
+                log_probs: Array2::zeros((envs, actions)),
+                picked: vec![0; envs],
+                workspace: Workspace::new(),
+            },
+        }
+    }
+
+    /// Samples `T·B`.
+    pub fn len(&self) -> usize {
+        self.steps * self.envs
+    }
+
+    /// Whether the rollout holds no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Feature row of `seat` at sample `i = t·B + b`.
+    pub fn x_of(&self, i: usize, seat: usize) -> &[f32] {
+        let o = (i * NUM_AGENTS + seat) * self.features;
+        &self.x[o..o + self.features]
+    }
+
+    /// Legal mask of `seat` at sample `i`.
+    pub fn legal_of(&self, i: usize, seat: usize) -> &[bool] {
+        let o = (i * NUM_AGENTS + seat) * self.actions;
+        &self.legal[o..o + self.actions]
+    }
+
+    /// Action of `seat` at sample `i`.
+    pub fn action_of(&self, i: usize, seat: usize) -> usize {
+        self.action[i * NUM_AGENTS + seat] as usize
+    }
+
+    /// `seat`'s feature rows of every sample (`T·B × F`, row `t·B + b`).
+    pub fn seat_features(&self, seat: usize) -> Array2<f32> {
+        Array2::from_shape_fn((self.len(), self.features), |(i, d)| self.x_of(i, seat)[d])
+    }
+
+    /// `seat`'s legal masks (`T·B × A`).
+    pub fn seat_mask(&self, seat: usize) -> Mask {
+        Rc::new(Array2::from_shape_fn((self.len(), self.actions), |(i, k)| {
+            self.legal_of(i, seat)[k]
+        }))
+    }
+
+    /// `seat`'s actions (`T·B`).
+    pub fn seat_actions(&self, seat: usize) -> Indices {
+        (0..self.len()).map(|i| self.action_of(i, seat)).collect()
+    }
+
+    /// Both seats' features side by side (`T·B × 2F`): the critic's input. The buffer's
+    /// `[i][seat][F]` layout is already this matrix.
+    pub fn joint_features(&self) -> ArrayView2<'_, f32> {
+        ArrayView2::from_shape((self.len(), NUM_AGENTS * self.features), &self.x)
+            .expect("x holds T·B·2·F values")
+    }
+
+    /// Both seats' features after the last step (`B × 2F`).
+    pub fn joint_features_last(&self) -> ArrayView2<'_, f32> {
+        ArrayView2::from_shape((self.envs, NUM_AGENTS * self.features), &self.x_last)
+            .expect("x_last holds B·2·F values")
+    }
+
+    /// `T × B`: the sample starts an episode (t = 0 or the previous step ended one); Loaded
+    /// DiCE's weights restart there.
+    pub fn episode_starts(&self) -> Mask {
+        Rc::new(Array2::from_shape_fn((self.steps, self.envs), |(t, b)| {
+            t == 0 || self.done[(t - 1) * self.envs + b]
+        }))
+    }
+
+    /// `seat`'s advantages (`T·B`).
+    pub fn adv_of(&self, seat: usize) -> &[f32] {
+        &self.adv[seat * self.len()..(seat + 1) * self.len()]
+    }
+
+    /// Mean reward per episode of `seat` (sum of rewards over finished episodes, or over the
+    /// rollout per env when none finished).
+    pub fn mean_return(&self, seat: usize) -> f32 {
+        let n = self.len();
+        let total: f32 = self.reward[seat * n..(seat + 1) * n].iter().sum();
+        let episodes = self.done.iter().filter(|&&d| d).count().max(self.envs);
+        total / episodes as f32
+    }
+}
+
+/// Writes an agent's feature row from its observation and legal mask.
+#[derive(Clone, Copy, Debug)]
+pub struct Features {
+    /// Observation length.
+    pub obs_dim: usize,
+    /// Append the legal mask (as 0/1) after the observation, as the paper's Hanabi agents do.
+    pub append_legal: bool,
+    /// Action count.
+    pub actions: usize,
+}
+
+impl Features {
+    /// Feature length.
+    pub fn len(&self) -> usize {
+        self.obs_dim + if self.append_legal { self.actions } else { 0 }
+    }
+
+    /// Whether rows are empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Write the row of one agent into `out` (length [`Features::len`]).
+    pub fn write(&self, obs: &[f32], legal: &[bool], out: &mut [f32]) {
+        out[..self.obs_dim].copy_from_slice(obs);
+        if self.append_legal {
+            for (o, &l) in out[self.obs_dim..].iter_mut().zip(legal) {
+                *o = if l { 1.0 } else { 0.0 };
+            }
+        }
+    }
+}
+
+/// Roll out `T = rollout.steps` vectorized steps of `env` from a reset, seat `s` playing
+/// policy `seats[s]` (tape-free forward passes; only legal actions are sampled); actions are
+/// drawn from `rng`; the reward is the game's plus `shaped_factor` times its shaping reward.
+/// Allocates nothing once the buffers are warm.
+///
+/// # Errors
+/// When some seat has no legal action (a broken env).
+#[allow(clippy::too_many_arguments)]
+pub fn collect(
+    env: &mut dyn VecEnv,
+    spec: &MlpSpec,
+    seats: [&Params<f32>; NUM_AGENTS],
+    features: Features,
+    shaped_factor: f32,
+    rollout: &mut Rollout,
+    rng: &mut ChaCha8Rng,
+) -> Result<(), NnError> {
+    let envs = rollout.envs;
+    let n = rollout.len();
+    let (od, na, f) = (env.spec().obs_dim, rollout.actions, rollout.features);
+    let mut actions = std::mem::take(&mut rollout.action);
+    let mut scratch = std::mem::take(&mut rollout.scratch);
+    env.reset();
+    for t in 0..rollout.steps {
+        {
+            let batch = env.batch();
+            let obs = batch.obs.as_slice().expect("standard layout");
+            let legal = batch.legal.as_slice().expect("standard layout");
+            for (seat, params) in seats.iter().enumerate() {
+                for b in 0..envs {
+                    let i = t * envs + b;
+                    let src = (b * NUM_AGENTS + seat) * od;
+                    let lsrc = (b * NUM_AGENTS + seat) * na;
+                    let xo = (i * NUM_AGENTS + seat) * f;
+                    let lo = (i * NUM_AGENTS + seat) * na;
+                    rollout.legal[lo..lo + na].copy_from_slice(&legal[lsrc..lsrc + na]);
+                    features.write(
+                        &obs[src..src + od],
+                        &legal[lsrc..lsrc + na],
+                        &mut rollout.x[xo..xo + f],
+                    );
+                    if let Some(row) = scratch.obs.row_mut(b).as_slice_mut() {
+                        row.copy_from_slice(&rollout.x[xo..xo + f]);
+                    }
+                    if let Some(row) = scratch.mask.row_mut(b).as_slice_mut() {
+                        row.copy_from_slice(&legal[lsrc..lsrc + na]);
+                    }
+                }
+                let logits = spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace);
+                categorical::log_probs_plain(
+                    logits.view(),
+                    Some(scratch.mask.view()),
+                    &mut scratch.log_probs,
+                );
+                categorical::sample(scratch.log_probs.view(), rng, &mut scratch.picked)?;
+                for (b, &a) in scratch.picked.iter().enumerate() {
+                    actions[(t * envs + b) * NUM_AGENTS + seat] = a as u32;
+                }
+            }
+        }
+        let off = t * envs * NUM_AGENTS;
+        let batch = env.step(&actions[off..off + envs * NUM_AGENTS]);
+        let reward = batch.reward.as_slice().expect("standard layout");
+        let shaped = batch.shaped_reward.as_slice().expect("standard layout");
+        for b in 0..envs {
+            let i = t * envs + b;
+            for seat in 0..NUM_AGENTS {
+                let j = b * NUM_AGENTS + seat;
+                rollout.reward[seat * n + i] = reward[j] + shaped_factor * shaped[j];
+            }
+            rollout.done[i] = batch.done[b];
+        }
+    }
+    let batch = env.batch();
+    let obs = batch.obs.as_slice().expect("standard layout");
+    let legal = batch.legal.as_slice().expect("standard layout");
+    for b in 0..envs {
+        for seat in 0..NUM_AGENTS {
+            let src = (b * NUM_AGENTS + seat) * od;
+            let lsrc = (b * NUM_AGENTS + seat) * na;
+            let xo = (b * NUM_AGENTS + seat) * f;
+            features.write(
+                &obs[src..src + od],
+                &legal[lsrc..lsrc + na],
+                &mut rollout.x_last[xo..xo + f],
+            );
+        }
+    }
+    rollout.action = actions;
+    rollout.scratch = scratch;
+    Ok(())
+}
+
+/// Fill `rollout.values` with the group critic's values (tape-free) and `rollout.adv` and
+/// `rollout.returns` by GAE.
+pub fn critic_values(
+    spec: &MlpSpec,
+    critic: &Params<f32>,
+    rollout: &mut Rollout,
+    gamma: f32,
+    lambda: f32,
+) {
+    let (t_max, envs) = (rollout.steps, rollout.envs);
+    let n = t_max * envs;
+    let mut scratch = std::mem::take(&mut rollout.scratch);
+    {
+        let v = spec.forward_plain(critic, rollout.joint_features(), &mut scratch.workspace);
+        for seat in 0..NUM_AGENTS {
+            let base = seat * (n + envs);
+            for i in 0..n {
+                rollout.values[base + i] = v[(i, seat)];
+            }
+        }
+    }
+    {
+        let v = spec.forward_plain(critic, rollout.joint_features_last(), &mut scratch.workspace);
+        for seat in 0..NUM_AGENTS {
+            let base = seat * (n + envs);
+            for b in 0..envs {
+                rollout.values[base + n + b] = v[(b, seat)];
+            }
+        }
+    }
+    rollout.scratch = scratch;
+    for seat in 0..NUM_AGENTS {
+        let base = seat * (n + envs);
+        gae(
+            &rollout.reward[seat * n..(seat + 1) * n],
+            &rollout.values[base..base + n + envs],
+            &rollout.done,
+            t_max,
+            envs,
+            gamma,
+            lambda,
+            &mut rollout.adv[seat * n..(seat + 1) * n],
+            &mut rollout.returns[seat * n..(seat + 1) * n],
+        );
+    }
+}
+
+/// PPO's clipped value loss of a group critic on the tape:
+/// `vf_coef · mean over samples and seats of ½·max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`
+/// with `V_old` the values recorded at rollout time.
+pub fn critic_loss<'t>(
+    spec: &MlpSpec,
+    critic: &[Var<'t, f32>],
+    rollout: &Rollout,
+    vf_coef: f32,
+    clip: f32,
+) -> Var<'t, f32> {
+    let tape: &'t Tape<f32> = critic[0].tape();
+    let n = rollout.len();
+    let envs = rollout.envs;
+    let v = spec.forward(critic, tape.leaf(rollout.joint_features().to_owned()));
+    let target = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.returns[s * n + i]);
+    let old = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.values[s * (n + envs) + i]);
+    let value = v.value();
+    let inside =
+        Rc::new(Array2::from_shape_fn((n, NUM_AGENTS), |ix| (value[ix] - old[ix]).abs() <= clip));
+    let edge = Array2::from_shape_fn((n, NUM_AGENTS), |ix| {
+        old[ix] + clip * (value[ix] - old[ix]).signum()
+    });
+    let clipped = tape.select(&inside, v, tape.leaf(edge));
+    let target = tape.leaf(target);
+    let unclipped_sq = (v - target).square();
+    let clipped_sq = (clipped - target).square();
+    let (u, c) = (unclipped_sq.value(), clipped_sq.value());
+    let larger = Rc::new(Array2::from_shape_fn((n, NUM_AGENTS), |ix| u[ix] >= c[ix]));
+    tape.select(&larger, unclipped_sq, clipped_sq).mean().scale(0.5 * vf_coef)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn gae_matches_a_hand_worked_two_step_episode() {
+        // One env, rewards 1 then 2, episode ends at t=1; values 0.5, 0.25, bootstrap 9 (ignored).
+        let (mut adv, mut ret) = ([0.0; 2], [0.0; 2]);
+        gae(&[1.0, 2.0], &[0.5, 0.25, 9.0], &[false, true], 2, 1, 0.9, 0.8, &mut adv, &mut ret);
+        let d1 = 2.0 - 0.25;
+        let d0 = 1.0 + 0.9 * 0.25 - 0.5;
+        assert!((adv[1] - d1).abs() < 1e-6);
+        assert!((adv[0] - (d0 + 0.9 * 0.8 * d1)).abs() < 1e-6);
+        assert!((ret[0] - (adv[0] + 0.5)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn normalization_gives_zero_mean_unit_std() {
+        let mut v = [1.0, 2.0, 3.0, 6.0];
+        normalize(&mut v);
+        let mean: f32 = v.iter().sum::<f32>() / 4.0;
+        let var: f32 = v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / 4.0;
+        assert!(mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-4);
+    }
+
+    fn filled_rollout() -> Rollout {
+        let mut r = Rollout::new(2, 3, 2, 2);
+        for (i, x) in r.x.iter_mut().enumerate() {
+            *x = ((i * 7) % 5) as f32 * 0.3 - 0.5;
+        }
+        for (i, x) in r.x_last.iter_mut().enumerate() {
+            *x = ((i * 3) % 4) as f32 * 0.2;
+        }
+        for (i, v) in r.reward.iter_mut().enumerate() {
+            *v = (i as f32 * 0.37).sin();
+        }
+        r
+    }
+
+    #[test]
+    fn clipped_value_loss_equals_half_squared_error_at_the_rollout_values() {
+        let shape =
+            PolicyShape { actions: 2, features: 2, hidden: vec![4], activation: Activation::Tanh };
+        let spec = shape.critic();
+        let critic: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(3));
+        let mut r = filled_rollout();
+        critic_values(&spec, &critic, &mut r, 0.9, 0.8);
+        let tape = Tape::new();
+        let loss = critic_loss(&spec, &critic.to_tape(&tape), &r, 0.5, 0.2).item();
+        // Independent computation: the critic's plain outputs against the λ-returns.
+        let n = r.len();
+        let v = spec.forward_plain(&critic, r.joint_features(), &mut Workspace::new()).clone();
+        let mut se = 0.0;
+        for i in 0..n {
+            for s in 0..NUM_AGENTS {
+                se += (v[(i, s)] - r.returns[s * n + i]).powi(2);
+            }
+        }
+        let expected = 0.5 * 0.5 * se / (n * NUM_AGENTS) as f32;
+        assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
+    }
+
+    #[test]
+    fn sampling_never_picks_an_illegal_action() {
+        use crate::env;
+        // Hanabi masks actions in most states, so sampling must respect them.
+        let mut e = env::make("hanabi:3x3", 64, 0, &Default::default()).expect("hanabi:3x3");
+        let spec0 = e.spec().clone();
+        let features =
+            Features { obs_dim: spec0.obs_dim, append_legal: false, actions: spec0.num_actions };
+        let shape = PolicyShape {
+            actions: spec0.num_actions,
+            features: features.len(),
+            hidden: vec![8],
+            activation: Activation::Tanh,
+        };
+        let spec = shape.policy();
+        let p: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(1));
+        let mut r = Rollout::new(spec0.episode_len.clamp(1, 4), 64, shape.features, shape.actions);
+        collect(
+            e.as_mut(),
+            &spec,
+            [&p, &p],
+            features,
+            0.0,
+            &mut r,
+            &mut ChaCha8Rng::seed_from_u64(2),
+        )
+        .expect("legal actions exist");
+        for i in 0..r.len() {
+            for s in 0..NUM_AGENTS {
+                assert!(r.legal_of(i, s)[r.action_of(i, s)], "sample {i} seat {s}");
+            }
+        }
+    }
+}

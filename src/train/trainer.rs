@@ -1,0 +1,859 @@
+//! The interpreter of a [`Schedule`]: one call of [`Trainer::update`] executes its phases.
+//!
+//! Every agent is an MLP policy ([`crate::nn::MlpSpec`], masked categorical head) and every
+//! rollout group has a centralized value MLP. Rollouts use the tape-free forward pass; every
+//! loss is built on the [`crate::autodiff`] tape:
+//! - the base (inner) loss is Loaded DiCE: `s_t = log π_L(a_t) + log π_P(a_t)` where the
+//!   partner's term is present (and carries gradient) only when the partner is the learner's
+//!   manipulator, `W_t = λ_D·W_{t−1} + s_t` restarted at episode starts,
+//!   `ratio_t = □(W_t) − □(W_t − s_t)`, loss `−mean(ratio·Â) − c_ent·mean(H)`, with the
+//!   learner's weighted advantages normalized jointly over all its terms;
+//! - a lookahead step is an `nn::optim` step on taped parameters,
+//!   `θ_{k+1} = step(θ_k, grad(L_inner(θ_k, φ), θ_k))`, starting from the outer optimizer's
+//!   state; steps after the first roll out again at the looked-ahead values;
+//! - the manipulator loss is `−mean(□(log π_θ'(a))·Â)` over its base's actions in the outer
+//!   rollouts, differentiated back to φ through all lookahead steps, clipped to the global
+//!   norm `manipulator_max_grad_norm`;
+//! - base, manipulator and critic steps are the same optimizers off the tape.
+//!
+//! [`Trainer::first_order_only`] detaches the inner gradients of the lookahead, so θ' no
+//! longer depends on φ: the ablation the claims tests use to show the second-order term is
+//! what makes RPG work.
+
+use std::time::Instant;
+
+use ndarray::Array2;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::config::{Config, Optimizer as OptimizerChoice};
+use super::TrainError;
+use crate::autodiff::{Tape, Var};
+use crate::compile::{AgentId, GroupKind, Learner, Phase, Role, Schedule};
+use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
+use crate::nn::{self, categorical, optim, MlpSpec, NnError, OptState, Params, Workspace};
+use crate::rl::{collect, critic_loss, critic_values, normalize, Features, PolicyShape, Rollout};
+
+/// What one update measured (one line of `metrics.jsonl`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct UpdateMetrics {
+    /// Update index (0-based).
+    pub update: usize,
+    /// Seconds since the run (or the resumed run) started.
+    pub wall_s: f64,
+    /// Mean episode return of both seats, per rollout group (`"seat0|seat1"`, inner/outer),
+    /// from the group's latest rollout.
+    pub returns: Vec<(String, [f32; 2])>,
+    /// Surrogate loss per learner (`−mean(log π · Â)` for bases, the weighted outer
+    /// objective estimate for manipulators) and value loss per critic.
+    pub losses: Vec<(String, f32)>,
+    /// Gradient norm per learner step (manipulators before clipping).
+    pub grad_norms: Vec<(String, f32)>,
+    /// Mean policy entropy of each base in its base-step samples.
+    pub entropy: Vec<(String, f32)>,
+}
+
+/// The trainer: networks, critics, optimizer states, env instances and rollout buffers.
+pub struct Trainer {
+    /// The compiled algorithm.
+    pub schedule: Schedule,
+    /// The resolved configuration.
+    pub config: Config,
+    /// Env registry name.
+    pub env_name: String,
+    /// Env description.
+    pub env_spec: EnvSpec,
+    /// Shapes of every network.
+    pub shape: PolicyShape,
+    /// How feature rows are made from observations.
+    pub features: Features,
+    /// The policy network of every agent.
+    pub policy: MlpSpec,
+    /// The critic network of every rollout group.
+    pub critic: MlpSpec,
+    /// Policy parameters per agent.
+    pub params: Vec<Params<f32>>,
+    /// Critic parameters per rollout group.
+    pub critics: Vec<Params<f32>>,
+    /// Optimizer state per agent.
+    pub agent_opt: Vec<OptState<Array2<f32>>>,
+    /// Optimizer state per critic.
+    pub critic_opt: Vec<OptState<Array2<f32>>>,
+    /// Updates done.
+    pub update: usize,
+    /// Detach the lookahead's inner gradients (no second-order term): an ablation, never a
+    /// default.
+    pub first_order_only: bool,
+    envs: Vec<Box<dyn VecEnv>>,
+    rollouts: Vec<Rollout>,
+    lookahead_params: Vec<Params<f32>>,
+    manipulator_of: Vec<Option<AgentId>>,
+    started: Instant,
+}
+
+/// One group's rollout work: its envs, buffer, critic and index.
+type RolloutJob<'a> = (&'a mut Box<dyn VecEnv>, &'a mut Rollout, &'a Params<f32>, usize);
+
+/// Below this many samples per phase, rayon's wake-ups cost more than the work (matrix games).
+const PARALLEL_MIN_SAMPLES: usize = 16384;
+
+/// PPO's value clipping range.
+const VALUE_CLIP: f32 = 0.2;
+
+/// Tag of a rollout in the random stream (the lookahead step index, or one of these).
+const TAG_OUTER: u64 = 4001;
+const TAG_BASE: u64 = 4002;
+
+/// Random stream of agent `a`'s initial parameters (critics count down below the agents).
+fn init_rng(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(u64::MAX - stream);
+    rng
+}
+
+/// `‖g‖₂` over every tensor.
+fn global_norm(grads: &[Array2<f32>]) -> f32 {
+    grads.iter().flat_map(|g| g.iter()).map(|v| v * v).sum::<f32>().sqrt()
+}
+
+impl Trainer {
+    /// A fresh trainer: orthogonally initialized policies and critics, fresh optimizer states.
+    pub fn new(schedule: Schedule, config: Config, env_name: &str) -> Result<Self, TrainError> {
+        config.validate()?;
+        let probe = env::make(env_name, 1, config.seed, &config.env_options)?;
+        let env_spec = probe.spec().clone();
+        let features = Features {
+            obs_dim: env_spec.obs_dim,
+            append_legal: config.append_legal,
+            actions: env_spec.num_actions,
+        };
+        let shape = PolicyShape {
+            actions: env_spec.num_actions,
+            features: features.len(),
+            hidden: config.hidden.clone(),
+            activation: config.activation,
+        };
+        let rollout_len = config.rollout_len.unwrap_or(env_spec.episode_len).max(1);
+        let n_agents = schedule.agents.len();
+        let mut manipulator_of = vec![None; n_agents];
+        for (id, a) in schedule.agents.iter().enumerate() {
+            if let Role::Manipulator { shapes } = a.role {
+                if shapes >= n_agents {
+                    return Err(TrainError::Schedule(format!(
+                        "`{}` shapes agent {shapes}",
+                        a.name
+                    )));
+                }
+                manipulator_of[shapes] = Some(id);
+            }
+        }
+        for g in &schedule.groups {
+            if g.seats.iter().any(|&s| s >= n_agents) {
+                return Err(TrainError::Schedule("a rollout group names an unknown agent".into()));
+            }
+        }
+        for l in &schedule.learners {
+            if l.agent >= n_agents
+                || l.terms.iter().any(|t| t.group >= schedule.groups.len() || t.seat > 1)
+            {
+                return Err(TrainError::Schedule("a loss term names an unknown group".into()));
+            }
+        }
+        let groups = schedule.groups.len();
+        // Each group stores both seats' feature rows of T·B samples, and the loss tapes copy
+        // them once more: the dominant memory cost of a run.
+        let samples = (groups * rollout_len * config.num_envs) as f64;
+        let gib = 2.0 * samples * (NUM_AGENTS * shape.features) as f64 * 4.0 / (1u64 << 30) as f64;
+        if gib > f64::from(config.max_memory_gib) {
+            return Err(TrainError::Config(format!(
+                "`{env_name}` with {groups} rollout groups of {} envs × {rollout_len} steps needs \
+                 about {gib:.1} GiB (more than `max_memory_gib` = {}): lower `num_envs` or \
+                 `rollout_len`, or raise `max_memory_gib`",
+                config.num_envs, config.max_memory_gib
+            )));
+        }
+        let policy = shape.policy();
+        let critic = shape.critic();
+        let params: Vec<Params<f32>> =
+            (0..n_agents).map(|a| policy.init(&mut init_rng(config.seed, a as u64))).collect();
+        let critics: Vec<Params<f32>> = (0..groups)
+            .map(|g| critic.init(&mut init_rng(config.seed, (n_agents + g) as u64)))
+            .collect();
+        let opt = optimizer(&config, 1.0);
+        let agent_opt = params.iter().map(|p| opt.init(&p.arrays())).collect();
+        let critic_opt = critics.iter().map(|p| opt.init(&p.arrays())).collect();
+        Ok(Trainer {
+            lookahead_params: params.clone(),
+            params,
+            critics,
+            agent_opt,
+            critic_opt,
+            update: 0,
+            first_order_only: false,
+            envs: Vec::new(),
+            rollouts: vec![
+                Rollout::new(rollout_len, config.num_envs, shape.features, shape.actions);
+                groups
+            ],
+            manipulator_of,
+            started: Instant::now(),
+            schedule,
+            config,
+            env_name: env_name.to_string(),
+            env_spec,
+            shape,
+            features,
+            policy,
+            critic,
+        })
+    }
+
+    /// Re-make every group's envs from a seed derived from the update index, so a run resumed
+    /// from a checkpoint sees exactly the env randomness of the uninterrupted run.
+    fn remake_envs(&mut self) -> Result<(), TrainError> {
+        let mut envs = Vec::with_capacity(self.schedule.groups.len());
+        for g in 0..self.schedule.groups.len() {
+            let seed = self
+                .config
+                .seed
+                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                .wrapping_add(((self.update as u64) << 16) | g as u64);
+            envs.push(env::make(
+                &self.env_name,
+                self.config.num_envs,
+                seed,
+                &self.config.env_options,
+            )?);
+        }
+        self.envs = envs;
+        Ok(())
+    }
+
+    fn rng(&self, tag: u64, group: usize) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
+        rng.set_stream(((self.update as u64) << 24) | (tag << 12) | group as u64);
+        rng
+    }
+
+    /// Roll out `groups`, seat agents playing `lookahead` (looked-ahead bases) or current
+    /// parameters, in parallel across groups; then compute their advantages.
+    fn rollout(&mut self, groups: &[usize], lookahead: bool, tag: u64) -> Result<(), TrainError> {
+        let rngs: Vec<ChaCha8Rng> = groups.iter().map(|&g| self.rng(tag, g)).collect();
+        let samples =
+            groups.len() * self.config.num_envs * self.rollouts.first().map_or(1, |r| r.steps);
+        let params = if lookahead { &self.lookahead_params } else { &self.params };
+        let schedule = &self.schedule;
+        let (policy, critic, features, cfg) =
+            (&self.policy, &self.critic, self.features, &self.config);
+        let factor = cfg.shaped_reward_factor;
+        let mut jobs: Vec<RolloutJob<'_>> = self
+            .envs
+            .iter_mut()
+            .zip(self.rollouts.iter_mut())
+            .zip(self.critics.iter())
+            .enumerate()
+            .filter(|(g, _)| groups.contains(g))
+            .map(|(g, ((e, r), c))| (e, r, c, g))
+            .collect();
+        let work = |((env, rollout, critic_params, g), mut rng): (
+            &mut RolloutJob<'_>,
+            ChaCha8Rng,
+        )|
+         -> Result<(), NnError> {
+            let seats = schedule.groups[*g].seats;
+            let theta = [&params[seats[0]], &params[seats[1]]];
+            collect(env.as_mut(), policy, theta, features, factor, rollout, &mut rng)?;
+            critic_values(critic, critic_params, rollout, cfg.gamma, cfg.gae_lambda);
+            Ok(())
+        };
+        let results: Vec<Result<(), NnError>> = if samples < PARALLEL_MIN_SAMPLES {
+            jobs.iter_mut().zip(rngs).map(work).collect()
+        } else {
+            jobs.par_iter_mut().zip(rngs).map(work).collect()
+        };
+        results.into_iter().collect::<Result<(), NnError>>().map_err(TrainError::from)
+    }
+
+    fn ctx(&self) -> LossCtx<'_> {
+        LossCtx {
+            schedule: &self.schedule,
+            config: &self.config,
+            policy: &self.policy,
+            rollouts: &self.rollouts,
+        }
+    }
+
+    fn check(&self, what: &str, values: &[Array2<f32>]) -> Result<(), TrainError> {
+        if values.iter().all(|v| v.iter().all(|x| x.is_finite())) {
+            Ok(())
+        } else {
+            Err(TrainError::NonFinite { update: self.update, term: what.to_string() })
+        }
+    }
+
+    fn group_label(&self, g: usize) -> String {
+        let grp = &self.schedule.groups[g];
+        let kind = match grp.kind {
+            GroupKind::Inner => "inner",
+            GroupKind::Outer => "outer",
+        };
+        let name = |a: usize| self.schedule.agents[a].name.as_str();
+        format!("{}|{} ({kind})", name(grp.seats[0]), name(grp.seats[1]))
+    }
+
+    /// Step `params` (an agent's or a critic's) along `grads` with the configured optimizer.
+    fn apply(
+        config: &Config,
+        lr: f32,
+        params: &mut Params<f32>,
+        grads: &[Array2<f32>],
+        state: &mut OptState<Array2<f32>>,
+    ) -> Result<(), TrainError> {
+        let (next, next_state) = optimizer(config, lr).step(&params.arrays(), grads, state);
+        *params = params.with_values(next)?;
+        *state = next_state;
+        Ok(())
+    }
+
+    /// The lookahead phase and the outer-rollout and manipulator phases that follow it, on
+    /// one tape: the manipulators' gradients flow back through every lookahead step.
+    fn lookahead_block(
+        &mut self,
+        learners: &[AgentId],
+        rest: &[Phase],
+        inner_groups: &[usize],
+        metrics: &mut UpdateMetrics,
+    ) -> Result<(), TrainError> {
+        let tape = Tape::<f32>::new();
+        let n_agents = self.schedule.agents.len();
+        let phi: Vec<Option<Vec<Var<'_, f32>>>> = (0..n_agents)
+            .map(|a| {
+                matches!(self.schedule.agents[a].role, Role::Manipulator { .. })
+                    .then(|| self.params[a].to_tape(&tape))
+            })
+            .collect();
+        let mut theta: Vec<Option<Vec<Var<'_, f32>>>> = vec![None; n_agents];
+        let mut states: Vec<Option<OptState<Var<'_, f32>>>> = vec![None; n_agents];
+        for &b in learners {
+            theta[b] = Some(self.params[b].to_tape(&tape));
+            states[b] = Some(self.agent_opt[b].to_tape(&tape));
+        }
+        let step = optimizer(&self.config, self.config.lookahead_lr);
+        self.lookahead_params.clone_from(&self.params);
+        for k in 0..self.config.lookahead {
+            if k > 0 {
+                self.rollout(inner_groups, true, k.min(4000) as u64)?;
+            }
+            let ctx = self.ctx();
+            for &b in learners {
+                let (Some(th), Some(state)) = (theta[b].as_ref(), states[b].as_ref()) else {
+                    continue;
+                };
+                let l = ctx.learner_of(b)?;
+                let manip = self.manipulator_of[b].and_then(|m| phi[m].as_deref().map(|v| (m, v)));
+                let inner = ctx.inner_loss(l, th, manip);
+                let grads = tape.grad(inner.loss, th);
+                let grads: Vec<Var<'_, f32>> = if self.first_order_only {
+                    grads.iter().map(|g| g.detach()).collect()
+                } else {
+                    grads
+                };
+                let values: Vec<Array2<f32>> = grads.iter().map(|g| (*g.value()).clone()).collect();
+                self.check(
+                    &format!("lookahead {k} of `{}`", self.schedule.agents[b].name),
+                    &values,
+                )?;
+                let (next, next_state) = step.step(th, &grads, state);
+                theta[b] = Some(next);
+                states[b] = Some(next_state);
+            }
+            for &b in learners {
+                if let Some(th) = &theta[b] {
+                    self.lookahead_params[b] = self.params[b].with_vars(th)?;
+                }
+            }
+        }
+        for phase in rest {
+            match phase {
+                Phase::OuterRollouts { groups } => self.rollout(groups, true, TAG_OUTER)?,
+                Phase::ManipulatorStep { learners: manipulators } => {
+                    let mut steps = Vec::new();
+                    let ctx = self.ctx();
+                    for &m in manipulators {
+                        let name = self.schedule.agents[m].name.clone();
+                        let Role::Manipulator { shapes } = self.schedule.agents[m].role else {
+                            return Err(TrainError::Schedule(format!(
+                                "`{name}` takes a manipulator step but is no manipulator"
+                            )));
+                        };
+                        let (Some(th), Some(phi_m)) = (theta[shapes].as_ref(), phi[m].as_ref())
+                        else {
+                            return Err(TrainError::Schedule(format!(
+                                "the base `{}` of manipulator `{name}` takes no lookahead step",
+                                self.schedule.agents[shapes].name
+                            )));
+                        };
+                        let (loss, objective) = ctx.outer_loss(ctx.learner_of(m)?, shapes, th)?;
+                        let grads: Vec<Array2<f32>> =
+                            tape.grad(loss, phi_m).iter().map(|g| (*g.value()).clone()).collect();
+                        self.check(&format!("manipulator step of `{name}`"), &grads)?;
+                        let norm = global_norm(&grads);
+                        let max = self.config.manipulator_max_grad_norm;
+                        let grads = if max > 0.0 {
+                            optim::clip_by_global_norm(&grads, max as f64)
+                        } else {
+                            grads
+                        };
+                        metrics.losses.push((name.clone(), -objective));
+                        metrics.grad_norms.push((name, norm));
+                        steps.push((m, grads));
+                    }
+                    for (m, grads) in steps {
+                        Self::apply(
+                            &self.config,
+                            self.config.manipulator_lr,
+                            &mut self.params[m],
+                            &grads,
+                            &mut self.agent_opt[m],
+                        )?;
+                    }
+                }
+                other => {
+                    return Err(TrainError::Schedule(format!(
+                        "phase {other:?} inside a lookahead block"
+                    )))
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Run one update: every phase of the schedule, in order. On a NaN or inf the update is
+    /// abandoned with an error naming it and the term; parameters may be partly stepped, so
+    /// the caller keeps the last checkpoint.
+    pub fn update(&mut self) -> Result<UpdateMetrics, TrainError> {
+        if self.envs.is_empty() || self.update % self.config.checkpoint_every == 0 {
+            self.remake_envs()?;
+        }
+        let mut metrics = UpdateMetrics { update: self.update, ..Default::default() };
+        let phases = self.schedule.phases.clone();
+        let inner_groups: Vec<usize> = (0..self.schedule.groups.len())
+            .filter(|&g| self.schedule.groups[g].kind == GroupKind::Inner)
+            .collect();
+        let mut stale = false;
+        let per_learner = self.schedule.groups.len()
+            * self.config.num_envs
+            * self.rollouts.first().map_or(1, |r| r.steps);
+        let small = per_learner < PARALLEL_MIN_SAMPLES;
+        let mut i = 0;
+        while i < phases.len() {
+            match &phases[i] {
+                Phase::InnerRollouts { groups } => {
+                    self.rollout(groups, false, 0)?;
+                    stale = false;
+                }
+                Phase::Lookahead { learners } => {
+                    let end = (i + 1..phases.len())
+                        .find(|&j| {
+                            !matches!(
+                                phases[j],
+                                Phase::OuterRollouts { .. } | Phase::ManipulatorStep { .. }
+                            )
+                        })
+                        .unwrap_or(phases.len());
+                    self.lookahead_block(
+                        learners,
+                        &phases[i + 1..end],
+                        &inner_groups,
+                        &mut metrics,
+                    )?;
+                    stale = true;
+                    i = end;
+                    continue;
+                }
+                Phase::OuterRollouts { groups } => {
+                    // Outer groups with no lookahead before them play the current parameters.
+                    self.lookahead_params.clone_from(&self.params);
+                    self.rollout(groups, true, TAG_OUTER)?;
+                }
+                Phase::ManipulatorStep { .. } => {
+                    return Err(TrainError::Schedule(
+                        "a manipulator step with no lookahead before it".into(),
+                    ))
+                }
+                Phase::BaseStep { learners } => {
+                    if stale && !self.config.reuse_lookahead_rollouts {
+                        self.rollout(&inner_groups, false, TAG_BASE)?;
+                    }
+                    let ctx = self.ctx();
+                    let params = &self.params;
+                    let one = |&b: &AgentId| -> Result<BaseGrad, TrainError> {
+                        let tape = Tape::<f32>::new();
+                        let th = params[b].to_tape(&tape);
+                        let inner = ctx.inner_loss(ctx.learner_of(b)?, &th, None);
+                        let grads = tape.grad(inner.loss, &th);
+                        Ok(BaseGrad {
+                            grads: grads.iter().map(|g| (*g.value()).clone()).collect(),
+                            surrogate: inner.surrogate,
+                            entropy: inner.entropy,
+                        })
+                    };
+                    let grads: Vec<Result<BaseGrad, TrainError>> = if small {
+                        learners.iter().map(one).collect()
+                    } else {
+                        learners.par_iter().map(one).collect()
+                    };
+                    for (&b, grad) in learners.iter().zip(grads) {
+                        let grad = grad?;
+                        let name = self.schedule.agents[b].name.clone();
+                        self.check(&format!("base step of `{name}`"), &grad.grads)?;
+                        if !grad.surrogate.is_finite() {
+                            return Err(TrainError::NonFinite {
+                                update: self.update,
+                                term: format!("base loss of `{name}`"),
+                            });
+                        }
+                        metrics.losses.push((name.clone(), grad.surrogate));
+                        metrics.grad_norms.push((name.clone(), global_norm(&grad.grads)));
+                        metrics.entropy.push((name, grad.entropy));
+                        Self::apply(
+                            &self.config,
+                            self.config.base_lr,
+                            &mut self.params[b],
+                            &grad.grads,
+                            &mut self.agent_opt[b],
+                        )?;
+                    }
+                }
+                Phase::CriticStep { groups } => {
+                    let (spec, critics, rollouts) = (&self.critic, &self.critics, &self.rollouts);
+                    let vf = self.config.vf_coef;
+                    let one = |&g: &usize| -> (Vec<Array2<f32>>, f32) {
+                        let tape = Tape::<f32>::new();
+                        let w = critics[g].to_tape(&tape);
+                        let loss = critic_loss(spec, &w, &rollouts[g], vf, VALUE_CLIP);
+                        let grads = tape.grad(loss, &w);
+                        (grads.iter().map(|v| (*v.value()).clone()).collect(), loss.item())
+                    };
+                    let results: Vec<(Vec<Array2<f32>>, f32)> = if small {
+                        groups.iter().map(one).collect()
+                    } else {
+                        groups.par_iter().map(one).collect()
+                    };
+                    for (&g, (grads, loss)) in groups.iter().zip(results) {
+                        let label = self.group_label(g);
+                        self.check(&format!("critic of {label}"), &grads)?;
+                        if !loss.is_finite() {
+                            return Err(TrainError::NonFinite {
+                                update: self.update,
+                                term: format!("critic loss of {label}"),
+                            });
+                        }
+                        Self::apply(
+                            &self.config,
+                            self.config.critic_lr,
+                            &mut self.critics[g],
+                            &grads,
+                            &mut self.critic_opt[g],
+                        )?;
+                        metrics.losses.push((format!("critic {label}"), loss));
+                    }
+                }
+            }
+            i += 1;
+        }
+        for g in 0..self.schedule.groups.len() {
+            let r = &self.rollouts[g];
+            metrics.returns.push((self.group_label(g), [r.mean_return(0), r.mean_return(1)]));
+        }
+        metrics.wall_s = self.started.elapsed().as_secs_f64();
+        self.update += 1;
+        Ok(metrics)
+    }
+
+    /// Probabilities of `agent`'s policy in each seat of a matrix game (the observation is
+    /// the seat's one-hot; the legal mask is the seat's action count).
+    pub fn matrix_policy(&self, agent: AgentId) -> [Vec<f32>; NUM_AGENTS] {
+        policy_table(&self.policy, &self.params[agent], self.features, &self.env_name)
+    }
+
+    /// Restart the wall clock (after a resume).
+    pub fn restart_clock(&mut self) {
+        self.started = Instant::now();
+    }
+}
+
+/// The configured optimizer at learning rate `lr`.
+pub fn optimizer(config: &Config, lr: f32) -> nn::Optimizer {
+    match config.optimizer {
+        OptimizerChoice::Sgd => nn::Optimizer::Sgd(nn::Sgd { lr: lr as f64 }),
+        OptimizerChoice::Adam => nn::Optimizer::Adam(nn::Adam::new(lr as f64)),
+    }
+}
+
+/// One base learner's step, computed off the shared state.
+struct BaseGrad {
+    grads: Vec<Array2<f32>>,
+    surrogate: f32,
+    entropy: f32,
+}
+
+/// An inner loss on the tape and what the metrics report about it.
+struct InnerLoss<'t> {
+    loss: Var<'t, f32>,
+    /// `−mean(log π(a)·Â)` (the DiCE ratio's value is 0, so this is the readable number).
+    surrogate: f32,
+    /// Mean entropy of the learner's policy over its samples.
+    entropy: f32,
+}
+
+/// The read-only state the losses need (shareable across threads, unlike the envs).
+struct LossCtx<'a> {
+    schedule: &'a Schedule,
+    config: &'a Config,
+    policy: &'a MlpSpec,
+    rollouts: &'a [Rollout],
+}
+
+impl LossCtx<'_> {
+    fn learner_of(&self, agent: AgentId) -> Result<&Learner, TrainError> {
+        self.schedule.learner(agent).ok_or_else(|| {
+            TrainError::Schedule(format!(
+                "`{}` is stepped but has no terms",
+                self.schedule.agents[agent].name
+            ))
+        })
+    }
+
+    /// Each term's `weight · Â` of its seat, normalized jointly over all the terms.
+    fn joint_advantages(&self, l: &Learner, shift: bool) -> Vec<Vec<f32>> {
+        let mut all = Vec::new();
+        for t in &l.terms {
+            let r = &self.rollouts[t.group];
+            all.extend(r.adv_of(t.seat).iter().map(|a| t.weight as f32 * a));
+        }
+        normalize(&mut all);
+        if shift {
+            all.iter_mut().for_each(|a| *a += 1.0);
+        }
+        let mut out = Vec::with_capacity(l.terms.len());
+        let mut offset = 0;
+        for t in &l.terms {
+            let n = self.rollouts[t.group].len();
+            out.push(all[offset..offset + n].to_vec());
+            offset += n;
+        }
+        out
+    }
+
+    /// Log-probabilities of `seat`'s actions in rollout `r` under `params` (`T·B × 1`), and
+    /// the full masked log-probability rows with their mask (for the entropy).
+    fn log_probs<'t>(
+        &self,
+        params: &[Var<'t, f32>],
+        r: &Rollout,
+        seat: usize,
+    ) -> (Var<'t, f32>, Var<'t, f32>, crate::autodiff::Mask) {
+        let tape = params[0].tape();
+        let mask = r.seat_mask(seat);
+        let logits = self.policy.forward(params, tape.leaf(r.seat_features(seat)));
+        let all = categorical::log_probs(logits, Some(&mask));
+        (categorical::log_prob(all, &r.seat_actions(seat)), all, mask)
+    }
+
+    /// Loaded DiCE loss of base learner `l` at `theta`; `manip` is its manipulator and the
+    /// manipulator's taped parameters, whose log-probabilities enter `s_t` where it partners.
+    fn inner_loss<'t>(
+        &self,
+        l: &Learner,
+        theta: &[Var<'t, f32>],
+        manip: Option<(AgentId, &[Var<'t, f32>])>,
+    ) -> InnerLoss<'t> {
+        let tape = theta[0].tape();
+        let advs = self.joint_advantages(l, self.config.base_advantage_shift);
+        let total: usize = advs.iter().map(Vec::len).sum::<usize>().max(1);
+        let mut surrogate: Option<Var<'t, f32>> = None;
+        let mut entropy: Option<Var<'t, f32>> = None;
+        let mut readable = 0.0f64;
+        for (t, adv) in l.terms.iter().zip(advs) {
+            let r = &self.rollouts[t.group];
+            let seats = self.schedule.groups[t.group].seats;
+            // The learner's own seat: its return is the term's seat only when it evaluates
+            // itself (AT's adversary sits in the other seat).
+            let seat = if seats[t.seat] == l.agent { t.seat } else { 1 - t.seat };
+            let partner = seats[1 - seat];
+            let (own, all, mask) = self.log_probs(theta, r, seat);
+            readable += own
+                .value()
+                .iter()
+                .zip(&adv)
+                .map(|(lp, a)| f64::from(*lp) * f64::from(*a))
+                .sum::<f64>();
+            let mut s = own;
+            if let Some((m, phi)) = manip {
+                if m == partner {
+                    s = s + self.log_probs(phi, r, 1 - seat).0;
+                }
+            }
+            let s = s.reshape((r.steps, r.envs));
+            let w = s.scan(self.config.dice_lambda, &r.episode_starts(), false);
+            let ratio = (w.magic_box() - (w - s).magic_box()).reshape((r.len(), 1));
+            let a = tape
+                .leaf(Array2::from_shape_vec((r.len(), 1), adv).expect("one advantage per sample"));
+            let term = (ratio * a).sum();
+            let h = categorical::entropy(all, Some(&mask)).sum();
+            surrogate = Some(surrogate.map_or(term, |acc| acc + term));
+            entropy = Some(entropy.map_or(h, |acc| acc + h));
+        }
+        let inv = 1.0 / total as f32;
+        let (surrogate_var, entropy_var) = match (surrogate, entropy) {
+            (Some(s), Some(e)) => (s, e),
+            _ => (tape.scalar(0.0), tape.scalar(0.0)),
+        };
+        let entropy_mean = entropy_var.item() * inv;
+        let loss = -surrogate_var.scale(inv) - entropy_var.scale(self.config.ent_coef * inv);
+        InnerLoss { loss, surrogate: -(readable as f32) * inv, entropy: entropy_mean }
+    }
+
+    /// Manipulator loss `−mean(□(log π_θ'(a))·Â)` over base `base`'s actions in the outer
+    /// rollouts of learner `l`'s terms, and the weighted objective estimate.
+    fn outer_loss<'t>(
+        &self,
+        l: &Learner,
+        base: AgentId,
+        theta: &[Var<'t, f32>],
+    ) -> Result<(Var<'t, f32>, f32), TrainError> {
+        let tape = theta[0].tape();
+        let advs = self.joint_advantages(l, false);
+        let mut sum: Option<Var<'t, f32>> = None;
+        let (mut count, mut objective) = (0usize, 0.0f32);
+        for (t, adv) in l.terms.iter().zip(advs) {
+            let r = &self.rollouts[t.group];
+            objective += t.weight as f32 * r.mean_return(t.seat);
+            let seats = self.schedule.groups[t.group].seats;
+            for (seat, &agent) in seats.iter().enumerate() {
+                if agent != base {
+                    continue;
+                }
+                let (own, _, _) = self.log_probs(theta, r, seat);
+                let a = tape.leaf(
+                    Array2::from_shape_vec((r.len(), 1), adv.clone())
+                        .expect("one advantage per sample"),
+                );
+                let term = (own.magic_box() * a).sum();
+                sum = Some(sum.map_or(term, |acc| acc + term));
+                count += r.len();
+            }
+        }
+        let Some(sum) = sum else {
+            return Err(TrainError::Schedule(format!(
+                "manipulator `{}`'s base `{}` plays in none of its outer groups",
+                self.schedule.agents[l.agent].name, self.schedule.agents[base].name
+            )));
+        };
+        Ok((-sum.scale(1.0 / count as f32), objective))
+    }
+}
+
+/// Per-seat action probabilities of policy `params` on the reset state of `env_name` (for
+/// matrix games: the whole policy). Empty rows if the env cannot be made.
+pub fn policy_table(
+    spec: &MlpSpec,
+    params: &Params<f32>,
+    features: Features,
+    env_name: &str,
+) -> [Vec<f32>; NUM_AGENTS] {
+    let Ok(mut env) = env::make(env_name, 1, 0, &Default::default()) else {
+        return [Vec::new(), Vec::new()];
+    };
+    let batch = env.reset();
+    let mut workspace = Workspace::new();
+    std::array::from_fn(|seat| {
+        let obs = batch.obs.slice(ndarray::s![0, seat, ..]).to_vec();
+        let legal = batch.legal.slice(ndarray::s![0, seat, ..]).to_vec();
+        let mut x = vec![0.0; features.len()];
+        features.write(&obs, &legal, &mut x);
+        let Ok(x) = Array2::from_shape_vec((1, x.len()), x) else { return Vec::new() };
+        let Ok(mask) = Array2::from_shape_vec((1, legal.len()), legal.clone()) else {
+            return Vec::new();
+        };
+        let logits = spec.forward_plain(params, x.view(), &mut workspace);
+        let mut logp = Array2::zeros((0, 0));
+        categorical::log_probs_plain(logits.view(), Some(mask.view()), &mut logp);
+        let mut p: Vec<f32> = logp.iter().map(|v| v.exp()).collect();
+        let n = legal.iter().filter(|&&l| l).count();
+        p.truncate(legal.iter().rposition(|&l| l).map_or(n, |i| i + 1));
+        p
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::edges;
+
+    /// The manipulator's outer loss at `phi` after one SGD lookahead step of its base, on
+    /// fixed rollouts, and its taped gradient with respect to `phi`.
+    fn outer_through_lookahead(
+        t: &Trainer,
+        base: AgentId,
+        manip: AgentId,
+        phi_values: &Params<f32>,
+    ) -> (f32, Vec<Array2<f32>>) {
+        let tape = Tape::<f32>::new();
+        let ctx = t.ctx();
+        let phi = phi_values.to_tape(&tape);
+        let theta = t.params[base].to_tape(&tape);
+        let inner = ctx.inner_loss(ctx.learner_of(base).unwrap(), &theta, Some((manip, &phi)));
+        let grads = tape.grad(inner.loss, &theta);
+        let sgd = nn::Sgd { lr: f64::from(t.config.lookahead_lr) };
+        let theta2 = sgd.step(&theta, &grads);
+        let (outer, _) = ctx.outer_loss(ctx.learner_of(manip).unwrap(), base, &theta2).unwrap();
+        let g = tape.grad(outer, &phi).iter().map(|v| (*v.value()).clone()).collect();
+        (outer.item(), g)
+    }
+
+    /// The DiCE surrogates have value-independent magic boxes, so finite differences of the
+    /// sampled losses cannot check the estimator; the ops and second-order sweeps are checked
+    /// by the engine's gradgradcheck tests. Here: the manipulator does get a gradient through
+    /// the lookahead, and the first-order ablation removes it exactly.
+    #[test]
+    fn manipulator_gradient_flows_through_the_lookahead_and_the_ablation_removes_it() {
+        let schedule = edges::builtin("ad_rpg", 2, 1.0, 0.0).unwrap();
+        let mut config = Config::defaults("matrix", 0.0);
+        config.num_envs = 16;
+        config.hidden = vec![4];
+        config.lookahead_lr = 20.0;
+        let mut t = Trainer::new(schedule, config, "matrix:demo").unwrap();
+        t.remake_envs().unwrap();
+        let inner: Vec<usize> = (0..t.schedule.groups.len())
+            .filter(|&g| t.schedule.groups[g].kind == GroupKind::Inner)
+            .collect();
+        let outer: Vec<usize> = (0..t.schedule.groups.len())
+            .filter(|&g| t.schedule.groups[g].kind == GroupKind::Outer)
+            .collect();
+        t.rollout(&inner, false, 0).unwrap();
+        t.rollout(&outer, false, TAG_OUTER).unwrap();
+        let (base, manip) = (0, t.manipulator_of[0].unwrap());
+        let phi = t.params[manip].clone();
+        let (_, grad) = outer_through_lookahead(&t, base, manip, &phi);
+        let norm = global_norm(&grad);
+        assert!(norm > 1e-4 && norm.is_finite(), "the manipulator gradient vanished: {norm}");
+        // And the first-order ablation really removes the dependence.
+        t.first_order_only = true;
+        let tape = Tape::<f32>::new();
+        let ctx = t.ctx();
+        let phi_vars = phi.to_tape(&tape);
+        let theta = t.params[base].to_tape(&tape);
+        let inner_loss =
+            ctx.inner_loss(ctx.learner_of(base).unwrap(), &theta, Some((manip, &phi_vars)));
+        let detached: Vec<Var<'_, f32>> =
+            tape.grad(inner_loss.loss, &theta).iter().map(|g| g.detach()).collect();
+        let theta2 = nn::Sgd { lr: 20.0 }.step(&theta, &detached);
+        let (o, _) = ctx.outer_loss(ctx.learner_of(manip).unwrap(), base, &theta2).unwrap();
+        let g0 = tape.grad(o, &phi_vars);
+        assert!(g0.iter().all(|g| g.value().iter().all(|v| *v == 0.0)));
+    }
+}
