@@ -2,11 +2,14 @@
 //! `coordination`, the README's updates/s figures.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use rpgc::train::{edges, Config, Trainer};
+use rpgc::compile::{builtin_source, compile_source};
+use rpgc::train::{Config, Trainer};
 
 fn ad_rpg_update(c: &mut Criterion) {
     for game in ["demo", "coordination"] {
-        let schedule = edges::builtin("ad_rpg", 2, 1.0, 0.0).expect("built-in algorithm");
+        let schedule =
+            compile_source("ad_rpg", builtin_source("ad_rpg").expect("shipped spec"), &[])
+                .expect("shipped spec compiles");
         let mut config = Config::defaults("matrix", 0.0);
         config.checkpoint_every = usize::MAX;
         let mut trainer =

@@ -1,7 +1,8 @@
-//! Train one of the paper's matrix-game algorithms without a spec file and print the final
+//! Train one of the shipped specs (by name) on a matrix game and print the final
 //! policies: `[LR=m,b,la] [HIDDEN=64,64] [ENVS=128] [FIRST_ORDER=1] cargo run --release --example matrix_play -- ALGO GAME [SEEDS] [UPDATES] [LOOKAHEAD] [LAMBDA] [EPS]`.
 
-use rpgc::train::{edges, Config, Trainer};
+use rpgc::compile::{builtin_names, builtin_source, compile_source};
+use rpgc::train::{Config, Trainer};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -15,7 +16,7 @@ fn main() {
     let eps: f64 = get(6, "0").parse().unwrap_or(0.0);
     let first_order = std::env::var("FIRST_ORDER").is_ok();
     for seed in 0..seeds {
-        let schedule = match edges::builtin(&algo, 2, lambda, eps) {
+        let schedule = match compile_builtin(&algo, lambda, eps) {
             Ok(s) => s,
             Err(e) => {
                 eprintln!("{e}");
@@ -69,4 +70,17 @@ fn main() {
         }
         println!();
     }
+}
+
+/// Shipped spec `name` with `lambda` and `eps` set where the spec declares them.
+fn compile_builtin(name: &str, lambda: f64, eps: f64) -> Result<rpgc::compile::Schedule, String> {
+    let src = builtin_source(name)
+        .ok_or_else(|| format!("no shipped spec `{name}` (known: {})", builtin_names()))?;
+    let declared = compile_source(name, src, &[]).map_err(|e| format!("{e:?}"))?.params;
+    let sets: Vec<(String, f64)> = [("lambda", lambda), ("eps", eps)]
+        .into_iter()
+        .filter(|(k, _)| declared.contains_key(*k))
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+    compile_source(name, src, &sets).map_err(|e| format!("{e:?}"))
 }

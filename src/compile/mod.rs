@@ -5,9 +5,11 @@
 //! [`compile_source`] and [`compile_file`] run the whole front end (parse, expand, graph,
 //! checks, compile); [`check_source`] stops at the checked graph.
 
+pub mod builtin;
 pub mod schedule;
 pub mod text;
 
+pub use builtin::{builtin_names, builtin_source};
 pub use schedule::*;
 pub use text::schedule_text;
 

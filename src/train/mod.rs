@@ -1,9 +1,7 @@
 //! Training: the interpreter of compiled schedules ([`trainer`]), its configuration
-//! ([`config`]), the run directory with atomic checkpoints and resume ([`rundir`]), and a
-//! schedule builder for code that trains without a spec file ([`edges`]).
+//! ([`config`]) and the run directory with atomic checkpoints and resume ([`rundir`]).
 
 pub mod config;
-pub mod edges;
 pub mod rundir;
 pub mod trainer;
 

@@ -792,7 +792,6 @@ pub fn policy_table(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::train::edges;
 
     /// The manipulator's outer loss at `phi` after one SGD lookahead step of its base, on
     /// fixed rollouts, and its taped gradient with respect to `phi`.
@@ -821,7 +820,9 @@ mod tests {
     /// the lookahead, and the first-order ablation removes it exactly.
     #[test]
     fn manipulator_gradient_flows_through_the_lookahead_and_the_ablation_removes_it() {
-        let schedule = edges::builtin("ad_rpg", 2, 1.0, 0.0).unwrap();
+        let sets = [("lambda".to_string(), 1.0), ("eps".to_string(), 0.0)];
+        let src = crate::compile::builtin_source("ad_rpg").unwrap();
+        let schedule = crate::compile::compile_source("ad_rpg", src, &sets).unwrap();
         let mut config = Config::defaults("matrix", 0.0);
         config.num_envs = 16;
         config.hidden = vec![4];

@@ -1,16 +1,20 @@
-//! `rpgc bench train`: updates per second of one of the paper's algorithms on an env.
+//! `rpgc bench train`: updates per second of one of the shipped specs on an env.
 
 use std::process::ExitCode;
 
 use super::super::CliResult;
-use crate::train::{edges, Config, Trainer};
+use crate::compile::{builtin_names, builtin_source, compile_source};
+use crate::train::{Config, Trainer};
 
 /// Arguments of `rpgc bench train`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Algorithm (`sp`, `at`, `at_rpg`, `paired`, `paired_rpg`, `ad`, `ad_rpg`).
+    /// A shipped spec by name (`sp`, `ap`, `at`, `paired`, `ad`, and their `_rpg` versions).
     #[arg(long, default_value = "ad_rpg")]
     pub algorithm: String,
+    /// Override a param of the spec, e.g. `--set lambda=1` (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
+    pub sets: Vec<(String, f64)>,
     /// Env name.
     #[arg(long, default_value = "matrix:demo")]
     pub env: String,
@@ -25,15 +29,26 @@ pub struct Args {
     pub lookahead: usize,
 }
 
-/// Time `updates` updates of `algorithm` on `env` with the family defaults; seconds per update.
+fn parse_set(s: &str) -> Result<(String, f64), String> {
+    let (name, value) = s.split_once('=').ok_or("expected NAME=VALUE")?;
+    let value = value.trim().parse().map_err(|_| format!("`{value}` is not a number"))?;
+    Ok((name.trim().to_string(), value))
+}
+
+/// Time `updates` updates of shipped spec `algorithm` (with `sets`) on `env` with the family
+/// defaults; seconds per update.
 pub fn measure(
     algorithm: &str,
+    sets: &[(String, f64)],
     env: &str,
     updates: usize,
     warmup: usize,
     lookahead: usize,
 ) -> miette::Result<f64> {
-    let schedule = edges::builtin(algorithm, 2, 1.0, 0.0).map_err(|e| miette::miette!("{e}"))?;
+    let src = builtin_source(algorithm).ok_or_else(|| {
+        miette::miette!("no shipped spec is called `{algorithm}` (known: {})", builtin_names())
+    })?;
+    let schedule = compile_source(algorithm, src, sets)?;
     let family = env.split(':').next().unwrap_or("");
     let mut config = Config::defaults(family, 0.0);
     config.lookahead = lookahead;
@@ -53,7 +68,8 @@ pub fn run(args: Args) -> CliResult {
     if args.updates == 0 {
         miette::bail!("--updates must be positive");
     }
-    let per = measure(&args.algorithm, &args.env, args.updates, args.warmup, args.lookahead)?;
+    let per =
+        measure(&args.algorithm, &args.sets, &args.env, args.updates, args.warmup, args.lookahead)?;
     println!(
         "{} on {} (lookahead {}): {:.3} ms/update, {:.0} updates/s",
         args.algorithm,
