@@ -1,7 +1,7 @@
 //! Multi-layer perceptrons: the architecture, its named parameters, orthogonal init, and the
 //! taped and tape-free forward passes (bit-identical: both run the same kernels).
 
-use ndarray::{Array2, ArrayView2};
+use ndarray::{s, Array2, ArrayView2};
 use rand::{Rng, RngExt};
 
 use super::NnError;
@@ -124,16 +124,46 @@ impl MlpSpec {
     ) -> &'w Array2<F> {
         let layers = self.layer_dims().len();
         assert_eq!(params.entries.len(), 2 * layers, "Mlp::forward_plain: parameter count");
+        // Every env of a matrix game sees the same observation: the network's rows are then
+        // all equal, so one row is computed and copied (each output row depends on its input
+        // row alone, so the numbers are those of the full pass).
+        let same = |a: &F, b: &F| a.integer_decode() == b.integer_decode();
+        let uniform = x.nrows() > 1
+            && x.rows().into_iter().all(|r| r.iter().zip(x.row(0)).all(|(a, b)| same(a, b)));
+        let input = if uniform { x.slice(s![0..1, ..]) } else { x };
+        let buffers = if uniform { &mut workspace.single } else { &mut workspace.buffers };
+        Self::dense_stack(self.activation, params, input, buffers, layers);
+        if !uniform {
+            return &workspace.buffers[layers - 1];
+        }
         workspace.buffers.resize_with(layers, || Array2::zeros((0, 0)));
+        let row = &workspace.single[layers - 1];
+        let sh = (x.nrows(), row.ncols());
+        let out = &mut workspace.buffers[layers - 1];
+        if out.dim() != sh {
+            *out = Array2::zeros(sh);
+        }
+        out.assign(&row.broadcast(sh).expect("one row broadcasts to every row"));
+        out
+    }
+
+    /// The dense layers of a forward pass from `x`, each layer's output in `buffers`.
+    fn dense_stack<F: Real>(
+        activation: Activation,
+        params: &Params<F>,
+        x: ArrayView2<F>,
+        buffers: &mut Vec<Array2<F>>,
+        layers: usize,
+    ) {
+        buffers.resize_with(layers, || Array2::zeros((0, 0)));
         for i in 0..layers {
             let (w, b) = (&params.entries[2 * i].1, &params.entries[2 * i + 1].1);
-            let (done, rest) = workspace.buffers.split_at_mut(i);
+            let (done, rest) = buffers.split_at_mut(i);
             let input = if i == 0 { x } else { done[i - 1].view() };
             let out = &mut rest[0];
-            let act = (i + 1 < layers).then_some(self.activation);
+            let act = (i + 1 < layers).then_some(activation);
             kernels::dense_into(input, w.view(), b.view(), act, out);
         }
-        &workspace.buffers[layers - 1]
     }
 }
 
@@ -141,12 +171,14 @@ impl MlpSpec {
 #[derive(Debug, Clone, Default)]
 pub struct Workspace<F> {
     buffers: Vec<Array2<F>>,
+    /// The one-row pass of a batch whose rows are all equal.
+    single: Vec<Array2<F>>,
 }
 
 impl<F> Workspace<F> {
     /// Empty buffers (they grow on first use).
     pub fn new() -> Self {
-        Workspace { buffers: Vec::new() }
+        Workspace { buffers: Vec::new(), single: Vec::new() }
     }
 }
 
@@ -277,6 +309,34 @@ mod tests {
             assert_eq!(*taped, plain);
             // Reused buffers give the same numbers again.
             assert_eq!(spec.forward_plain(&params, x.view(), &mut ws), &plain);
+        }
+    }
+
+    #[test]
+    fn uniform_batch_shortcut_matches_the_full_pass_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // The matrix games' shapes (2- to 4-wide inputs, 64-wide layers, 2–3 actions) and odd
+        // ones that exercise the matmul kernel's partial tiles.
+        for (inputs, hidden, outputs, rows) in
+            [(2, 64, 3, 128), (3, 64, 2, 128), (4, 64, 1, 256), (7, 13, 5, 33), (5, 9, 1, 8)]
+        {
+            let spec = MlpSpec::policy(inputs, &[hidden, hidden], outputs, Activation::Tanh);
+            let params: Params<f32> = spec.init(&mut rng);
+            let row: Vec<f32> = (0..inputs).map(|j| (j as f32 * 0.71 + 0.3).sin()).collect();
+            let x = Array2::from_shape_fn((rows, inputs), |(_, j)| row[j]);
+            let mut full = Vec::new();
+            MlpSpec::dense_stack(spec.activation, &params, x.view(), &mut full, 3);
+            let mut ws = Workspace::new();
+            let fast = spec.forward_plain(&params, x.view(), &mut ws);
+            assert_eq!(fast.dim(), (rows, outputs));
+            let bits = |a: &Array2<f32>| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(fast), bits(&full[2]), "{inputs}->{hidden}->{outputs} × {rows}");
+            // A batch that differs in one row takes the full pass.
+            let mut y = x.clone();
+            y[(rows - 1, 0)] += 1.0;
+            let mut full_y = Vec::new();
+            MlpSpec::dense_stack(spec.activation, &params, y.view(), &mut full_y, 3);
+            assert_eq!(bits(spec.forward_plain(&params, y.view(), &mut ws)), bits(&full_y[2]));
         }
     }
 
