@@ -106,10 +106,16 @@ impl MlpSpec {
             "Mlp::forward: {} tensors for {layers} layers",
             params.len()
         );
+        // Equal input rows (a matrix game) stay equal through every layer.
+        let uniform = kernels::rows_all_equal(x.value().view());
         let mut h = x;
         for i in 0..layers {
             let act = (i + 1 < layers).then_some(self.activation);
-            h = h.dense(params[2 * i], params[2 * i + 1], act);
+            h = if uniform {
+                h.dense_equal_rows(params[2 * i], params[2 * i + 1], act)
+            } else {
+                h.dense(params[2 * i], params[2 * i + 1], act)
+            };
         }
         h
     }
