@@ -9,7 +9,7 @@
 use serde::Deserialize;
 
 use super::{
-    check_action, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, StepOutcome, VecEnv,
+    record_episode, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, StepOutcome, VecEnv,
     Vectorized, NUM_AGENTS,
 };
 
@@ -250,17 +250,7 @@ pub fn replay(
     let mut g = game(variant)?;
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
     g.reset(&mut rng);
-    let mut records = vec![ReplayRecord::of(&g, 0, None, render)];
-    for (t, &joint) in actions.iter().enumerate() {
-        let legal = records[records.len() - 1].legal.clone();
-        let joint = check_action(t, joint, &legal)?;
-        let out = g.step(joint, &mut rng);
-        records.push(ReplayRecord::of(&g, t + 1, Some(out), render));
-        if out.done {
-            break;
-        }
-    }
-    Ok(records)
+    record_episode(g, actions, render, |g, _, joint| Ok(g.step(joint, &mut rng)))
 }
 
 #[cfg(test)]
