@@ -10,14 +10,16 @@ use serde::{Deserialize, Serialize};
 use super::TrainError;
 pub use crate::nn::Activation;
 
-/// Which optimizer the base, manipulator and critic steps use; lookahead steps use the same
-/// one at `lookahead_lr`, differentiably, starting from the outer step's state.
+/// An optimizer choice. Bases (and their lookahead steps, differentiably, at `lookahead_lr`
+/// from the outer step's state), manipulators and critics each pick one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Optimizer {
     /// Plain gradient descent.
     Sgd,
-    /// Adam (β = 0.9, 0.999; ε = 1e-8).
+    /// Optimistic gradient descent (`2g_t − g_{t−1}`; the reference code's matrix bases).
+    Optimistic,
+    /// Adam (β = 0.9, 0.999; ε = `adam_eps`).
     Adam,
 }
 
@@ -35,8 +37,17 @@ pub struct Config {
     pub rollout_len: Option<usize>,
     /// Differentiable lookahead steps N.
     pub lookahead: usize,
-    /// Optimizer of manipulator, base and critic steps.
-    pub optimizer: Optimizer,
+    /// Optimizer of base steps and of the lookahead (the paper's table: SGD for matrix games,
+    /// Adam elsewhere).
+    pub base_optimizer: Optimizer,
+    /// Optimizer of manipulator steps. The paper does not name it; the reference code uses
+    /// Adam for every env (its manipulators' second-order gradients are small, and Adam's
+    /// per-parameter scaling is what lets a manipulator move at `manipulator_lr`).
+    pub manipulator_optimizer: Optimizer,
+    /// Optimizer of critic steps (the reference code: Adam).
+    pub critic_optimizer: Optimizer,
+    /// Adam's ε (the reference code passes 1e-5 to every Adam).
+    pub adam_eps: f32,
     /// Manipulator learning rate.
     pub manipulator_lr: f32,
     /// Base learning rate (the real step).
@@ -92,7 +103,10 @@ pub struct ConfigFile {
     num_envs: Option<usize>,
     rollout_len: Option<usize>,
     lookahead: Option<usize>,
-    optimizer: Option<Optimizer>,
+    base_optimizer: Option<Optimizer>,
+    manipulator_optimizer: Option<Optimizer>,
+    critic_optimizer: Option<Optimizer>,
+    adam_eps: Option<f32>,
     manipulator_lr: Option<f32>,
     base_lr: Option<f32>,
     lookahead_lr: Option<f32>,
@@ -139,7 +153,10 @@ impl Config {
             num_envs: 128,
             rollout_len: None,
             lookahead: 1,
-            optimizer: Optimizer::Sgd,
+            base_optimizer: Optimizer::Sgd,
+            manipulator_optimizer: Optimizer::Adam,
+            critic_optimizer: Optimizer::Adam,
+            adam_eps: 1e-5,
             manipulator_lr: 1e-2,
             base_lr: 1e-2,
             lookahead_lr: 1e-1,
@@ -167,7 +184,7 @@ impl Config {
             "hanabi" => (2.5e-3, 5e-3, 5e-3, 128, 0.1),
             _ => (8e-3, 1e-4, 4e-4, 256, 0.15),
         };
-        c.optimizer = Optimizer::Adam;
+        c.base_optimizer = Optimizer::Adam;
         c.manipulator_lr = m;
         c.base_lr = b;
         c.lookahead_lr = la;
@@ -197,7 +214,10 @@ impl Config {
             updates,
             num_envs,
             lookahead,
-            optimizer,
+            base_optimizer,
+            manipulator_optimizer,
+            critic_optimizer,
+            adam_eps,
             manipulator_lr,
             base_lr,
             lookahead_lr,
@@ -245,6 +265,7 @@ impl Config {
             ("ent_coef", self.ent_coef),
             ("max_memory_gib", self.max_memory_gib),
             ("manipulator_max_grad_norm", self.manipulator_max_grad_norm),
+            ("adam_eps", self.adam_eps),
         ];
         for (name, v) in rates {
             if !(v.is_finite() && v >= 0.0) {
@@ -277,13 +298,14 @@ mod tests {
     #[test]
     fn defaults_follow_the_papers_table() {
         let c = Config::defaults("matrix", 0.0);
-        assert_eq!((c.optimizer, c.num_envs, c.lookahead), (Optimizer::Sgd, 128, 1));
+        assert_eq!((c.base_optimizer, c.num_envs, c.lookahead), (Optimizer::Sgd, 128, 1));
+        assert_eq!((c.manipulator_optimizer, c.critic_optimizer), (Optimizer::Adam, Optimizer::Adam));
         assert_eq!((c.manipulator_lr, c.base_lr, c.lookahead_lr), (1e-2, 1e-2, 1e-1));
         assert_eq!((c.hidden.as_slice(), c.activation), (&[64, 64][..], Activation::Tanh));
         assert_eq!((c.gamma, c.gae_lambda, c.dice_lambda, c.ent_coef), (0.95, 0.95, 0.95, 0.0));
         assert_eq!((c.manipulator_max_grad_norm, c.partner_play), (0.5, 0.0));
         let h = Config::defaults("hanabi", 0.0);
-        assert!(h.append_legal && h.optimizer == Optimizer::Adam && h.lookahead_lr == 5e-3);
+        assert!(h.append_legal && h.base_optimizer == Optimizer::Adam && h.lookahead_lr == 5e-3);
         assert_eq!(h.hidden, vec![512, 512]);
     }
 

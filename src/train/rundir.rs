@@ -2,7 +2,8 @@
 //! (one record per update), `summary.json`, `curves.svg`/`curves.png` (returns per group over
 //! updates), and `checkpoints/` (`latest.safetensors` with every tensor of the trainer under
 //! `agent/{name}/{param}`, `critic/{group}/{param}` and, with Adam, `adam_m/…`, `adam_v/…`,
-//! `critic_adam_m/…`, `critic_adam_v/…`, where `{param}` is the MLP's `layers.{i}.weight|bias`;
+//! `critic_adam_m/…`, `critic_adam_v/…` (optimistic GD keeps its previous gradient under the
+//! `…adam_m/…` names), where `{param}` is the MLP's `layers.{i}.weight|bias`;
 //! `manifest.json` naming agents, network shapes, env and update).
 //! Checkpoints are written to a temp file and renamed, so a crash leaves the previous one.
 //! Every check (`--load`, `--resume`, the out dir) runs before anything is written.
@@ -19,7 +20,7 @@ use ndarray::Array2;
 use super::trainer::{policy_table, Trainer, UpdateMetrics};
 use super::TrainError;
 use crate::compile::{Role, Schedule};
-use crate::nn::{Activation, AdamState, MlpSpec, OptState, Params};
+use crate::nn::{Activation, AdamState, MlpSpec, OptState, OptimisticState, Params};
 use crate::rl::{Features, PolicyShape};
 
 /// What `checkpoints/manifest.json` says.
@@ -103,17 +104,24 @@ fn push_params(
     }
 }
 
-/// Push an optimizer state's moments (`m/…`, `v/…`); SGD has none.
+/// Push an optimizer state's tensors: Adam's moments (`m/…`, `v/…`), optimistic GD's previous
+/// gradient (under the first prefix); SGD has none.
 fn push_state(
     tensors: &mut Vec<(String, Vec<usize>, Vec<u8>)>,
     prefixes: [&str; 2],
     template: &Params<f32>,
     state: &OptState<Array2<f32>>,
 ) -> Result<(), TrainError> {
-    if let OptState::Adam(a) = state {
-        for (prefix, moments) in prefixes.iter().zip([&a.mu, &a.nu]) {
-            push_params(tensors, prefix, &template.with_values(moments.clone())?);
+    match state {
+        OptState::Adam(a) => {
+            for (prefix, moments) in prefixes.iter().zip([&a.mu, &a.nu]) {
+                push_params(tensors, prefix, &template.with_values(moments.clone())?);
+            }
         }
+        OptState::Optimistic(o) => {
+            push_params(tensors, prefixes[0], &template.with_values(o.prev_grads.clone())?);
+        }
+        OptState::Sgd => {}
     }
     Ok(())
 }
@@ -263,7 +271,7 @@ impl Checkpoint {
         Ok(params)
     }
 
-    /// An optimizer state shaped like `fresh`, its Adam moments read from `prefixes`.
+    /// An optimizer state shaped like `fresh`, its tensors read from `prefixes`.
     fn state(
         &self,
         fresh: &OptState<Array2<f32>>,
@@ -278,7 +286,10 @@ impl Checkpoint {
                 mu: self.params(prefixes[0], spec, dir)?.arrays(),
                 nu: self.params(prefixes[1], spec, dir)?.arrays(),
             })),
-            other => Ok(other.clone()),
+            OptState::Optimistic(_) => Ok(OptState::Optimistic(OptimisticState {
+                prev_grads: self.params(prefixes[0], spec, dir)?.arrays(),
+            })),
+            OptState::Sgd => Ok(OptState::Sgd),
         }
     }
 }

@@ -181,9 +181,15 @@ impl Trainer {
         let critics: Vec<Params<f32>> = (0..groups)
             .map(|g| critic.init(&mut init_rng(config.seed, (n_agents + g) as u64)))
             .collect();
-        let opt = optimizer(&config, 1.0);
-        let agent_opt = params.iter().map(|p| opt.init(&p.arrays())).collect();
-        let critic_opt = critics.iter().map(|p| opt.init(&p.arrays())).collect();
+        let agent_opt = params
+            .iter()
+            .zip(&schedule.agents)
+            .map(|(p, a)| {
+                optimizer(&config, agent_optimizer(&config, &a.role), 1.0).init(&p.arrays())
+            })
+            .collect();
+        let critic_step = optimizer(&config, config.critic_optimizer, 1.0);
+        let critic_opt = critics.iter().map(|p| critic_step.init(&p.arrays())).collect();
         Ok(Trainer {
             lookahead_params: params.clone(),
             params,
@@ -306,12 +312,13 @@ impl Trainer {
     /// Step `params` (an agent's or a critic's) along `grads` with the configured optimizer.
     fn apply(
         config: &Config,
+        choice: OptimizerChoice,
         lr: f32,
         params: &mut Params<f32>,
         grads: &[Array2<f32>],
         state: &mut OptState<Array2<f32>>,
     ) -> Result<(), TrainError> {
-        let (next, next_state) = optimizer(config, lr).step(&params.arrays(), grads, state);
+        let (next, next_state) = optimizer(config, choice, lr).step(&params.arrays(), grads, state);
         *params = params.with_values(next)?;
         *state = next_state;
         Ok(())
@@ -340,7 +347,7 @@ impl Trainer {
             theta[b] = Some(self.params[b].to_tape(&tape));
             states[b] = Some(self.agent_opt[b].to_tape(&tape));
         }
-        let step = optimizer(&self.config, self.config.lookahead_lr);
+        let step = optimizer(&self.config, self.config.base_optimizer, self.config.lookahead_lr);
         self.lookahead_params.clone_from(&self.params);
         for k in 0..self.config.lookahead {
             if k > 0 {
@@ -413,6 +420,7 @@ impl Trainer {
                     for (m, grads) in steps {
                         Self::apply(
                             &self.config,
+                            self.config.manipulator_optimizer,
                             self.config.manipulator_lr,
                             &mut self.params[m],
                             &grads,
@@ -520,6 +528,7 @@ impl Trainer {
                         metrics.entropy.push((name, grad.entropy));
                         Self::apply(
                             &self.config,
+                            self.config.base_optimizer,
                             self.config.base_lr,
                             &mut self.params[b],
                             &grad.grads,
@@ -553,6 +562,7 @@ impl Trainer {
                         }
                         Self::apply(
                             &self.config,
+                            self.config.critic_optimizer,
                             self.config.critic_lr,
                             &mut self.critics[g],
                             &grads,
@@ -585,11 +595,25 @@ impl Trainer {
     }
 }
 
-/// The configured optimizer at learning rate `lr`.
-pub fn optimizer(config: &Config, lr: f32) -> nn::Optimizer {
-    match config.optimizer {
-        OptimizerChoice::Sgd => nn::Optimizer::Sgd(nn::Sgd { lr: lr as f64 }),
-        OptimizerChoice::Adam => nn::Optimizer::Adam(nn::Adam::new(lr as f64)),
+/// Optimizer `choice` at learning rate `lr`.
+pub fn optimizer(config: &Config, choice: OptimizerChoice, lr: f32) -> nn::Optimizer {
+    let lr = lr as f64;
+    match choice {
+        OptimizerChoice::Sgd => nn::Optimizer::Sgd(nn::Sgd { lr }),
+        OptimizerChoice::Optimistic => {
+            nn::Optimizer::Optimistic(nn::OptimisticGd { lr, beta: 1.0 })
+        }
+        OptimizerChoice::Adam => {
+            nn::Optimizer::Adam(nn::Adam { eps: config.adam_eps as f64, ..nn::Adam::new(lr) })
+        }
+    }
+}
+
+/// The optimizer that steps `agent`'s parameters: manipulators have their own.
+fn agent_optimizer(config: &Config, role: &Role) -> OptimizerChoice {
+    match role {
+        Role::Manipulator { .. } => config.manipulator_optimizer,
+        _ => config.base_optimizer,
     }
 }
 
@@ -732,20 +756,21 @@ impl LossCtx<'_> {
         for (t, adv) in l.terms.iter().zip(advs) {
             let r = &self.rollouts[t.group];
             objective += t.weight as f32 * r.mean_return(t.seat);
+            // As in base losses, a term differentiates through one copy of the base: the
+            // evaluated seat when the base is the one evaluated, else its partner's seat. A
+            // self-play term `(b, b)` in seat 0 thus credits b's seat-0 actions only, and its
+            // seat-1 twin the seat-1 actions, so `(b, b)` weighs as much as a cross-play pair.
             let seats = self.schedule.groups[t.group].seats;
-            for (seat, &agent) in seats.iter().enumerate() {
-                if agent != base {
-                    continue;
-                }
-                let (own, _, _) = self.log_probs(theta, r, seat);
-                let a = tape.leaf(
-                    Array2::from_shape_vec((r.len(), 1), adv.clone())
-                        .expect("one advantage per sample"),
-                );
-                let term = (own.magic_box() * a).sum();
-                sum = Some(sum.map_or(term, |acc| acc + term));
-                count += r.len();
+            let seat = if seats[t.seat] == base { t.seat } else { 1 - t.seat };
+            if seats[seat] != base {
+                continue;
             }
+            let (own, _, _) = self.log_probs(theta, r, seat);
+            let a = tape
+                .leaf(Array2::from_shape_vec((r.len(), 1), adv).expect("one advantage per sample"));
+            let term = (own.magic_box() * a).sum();
+            sum = Some(sum.map_or(term, |acc| acc + term));
+            count += r.len();
         }
         let Some(sum) = sum else {
             return Err(TrainError::Schedule(format!(
