@@ -123,25 +123,6 @@ pub fn dense_into<F: Real>(
     }
 }
 
-/// [`dense_into`] for an `x` whose rows are all equal ([`rows_all_equal`]): one row is
-/// computed and copied to every row. Each output row of the matmul kernel depends on its input
-/// row alone, so the numbers are exactly those of the full pass.
-pub fn dense_equal_rows_into<F: Real>(
-    x: ArrayView2<F>,
-    w: ArrayView2<F>,
-    b: ArrayView2<F>,
-    act: Option<Activation>,
-    out: &mut Array2<F>,
-) {
-    let mut row = pool::uninit((1, w.ncols()));
-    dense_into(x.slice(s![0..1, ..]), w, b, act, &mut row);
-    let sh = (x.nrows(), w.ncols());
-    if out.dim() != sh {
-        *out = pool::uninit(sh);
-    }
-    out.assign(&row.broadcast(sh).expect("one row broadcasts to every row"));
-}
-
 /// Whether `x` has more than one row and every row equals the first bit for bit (`-0.0`
 /// and `0.0` differ; a NaN equals nothing): a matrix game's batch, where every env sees the
 /// same observation.

@@ -553,18 +553,6 @@ impl<'t, F: Real> Var<'t, F> {
         self.tape.push(out, Op::Dense { x: self.id, w: w.id, b: b.id, act })
     }
 
-    /// [`Var::dense`] for an input whose rows are all equal
-    /// ([`kernels::rows_all_equal`]): the same op and numbers, one row computed.
-    pub(crate) fn dense_equal_rows(self, w: Self, b: Self, act: Option<Activation>) -> Self {
-        let mut out;
-        {
-            let (x, wv, bv) = (self.borrow_value(), w.borrow_value(), b.borrow_value());
-            out = pool::uninit((x.nrows(), wv.ncols()));
-            kernels::dense_equal_rows_into(x.view(), wv.view(), bv.view(), act, &mut out);
-        }
-        self.tape.push(out, Op::Dense { x: self.id, w: w.id, b: b.id, act })
-    }
-
     /// Transpose.
     pub fn t(self) -> Self {
         let out = {

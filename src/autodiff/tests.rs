@@ -344,38 +344,16 @@ fn closed_form_second_order_in_a_two_by_two_game() {
     }
 }
 
-/// The dense kernel's one-row path for a batch of equal rows gives, bit for bit, what the
-/// full pass gives for those rows (checked against a batch whose last row differs, which
-/// takes the full pass), at the matrix games' shapes and at ones with partial kernel tiles.
+/// `rows_all_equal` tells a matrix game's batch (every row bit-identical) from any other.
 #[test]
-fn dense_of_equal_rows_matches_the_full_pass_bit_for_bit() {
-    use super::kernels::{dense_equal_rows_into, dense_into, rows_all_equal};
-    let bits = |a: ndarray::ArrayView2<f32>| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-    for (inputs, outputs, rows) in
-        [(2, 64, 128), (3, 64, 128), (4, 64, 256), (64, 64, 128), (64, 3, 128), (7, 13, 33)]
-    {
-        let w = Array2::from_shape_fn((inputs, outputs), |(i, j)| ((i * 31 + j) as f32).sin());
-        let b = Array2::from_shape_fn((1, outputs), |(_, j)| (j as f32 * 0.37).cos());
-        let row: Vec<f32> = (0..inputs).map(|j| (j as f32 * 0.71 + 0.3).sin()).collect();
-        let x = Array2::from_shape_fn((rows, inputs), |(_, j)| row[j]);
-        let mut y = x.clone();
-        y[(rows - 1, 0)] += 1.0;
-        assert!(rows_all_equal(x.view()) && !rows_all_equal(y.view()));
-        for act in [None, Some(Activation::Tanh), Some(Activation::Relu)] {
-            let (mut fast, mut full) = (Array2::zeros((0, 0)), Array2::zeros((0, 0)));
-            dense_equal_rows_into(x.view(), w.view(), b.view(), act, &mut fast);
-            dense_into(y.view(), w.view(), b.view(), act, &mut full);
-            assert_eq!(fast.dim(), (rows, outputs));
-            let head = ndarray::s![0..rows - 1, ..];
-            let case = format!("{inputs}->{outputs} × {rows}, {act:?}");
-            assert_eq!(bits(fast.slice(head)), bits(full.slice(head)), "{case}");
-            assert_eq!(
-                bits(fast.slice(ndarray::s![rows - 1.., ..])),
-                bits(fast.slice(ndarray::s![0..1, ..])),
-                "{case}"
-            );
-        }
-    }
+fn rows_all_equal_compares_bits() {
+    use super::kernels::rows_all_equal;
+    let x = Array2::from_shape_fn((4, 3), |(_, j)| j as f32 * 0.5);
+    assert!(rows_all_equal(x.view()));
+    let mut y = x.clone();
+    y[(3, 2)] += 1e-7;
+    assert!(!rows_all_equal(y.view()));
+    assert!(!rows_all_equal(x.slice(ndarray::s![0..1, ..])), "one row is no batch");
     let mut z = Array2::<f32>::zeros((3, 2));
     z[(2, 1)] = -0.0;
     assert!(!rows_all_equal(z.view()), "-0.0 and 0.0 differ");

@@ -80,6 +80,9 @@ impl MatrixGame {
 }
 
 impl Game for MatrixGame {
+    // A step is a table lookup: batches of any realistic size step on the calling thread.
+    const MIN_ENVS_PER_TASK: usize = 1 << 20;
+
     fn spec(&self) -> &EnvSpec {
         &self.spec
     }

@@ -70,6 +70,10 @@ pub trait Game: Clone + Send + Sync {
     fn write_legal(&self, agent: usize, out: &mut [bool]);
     /// A small ASCII picture of the current state, for people.
     fn render(&self) -> String;
+    /// Envs per parallel task of [`Vectorized`]: a batch of fewer than twice this many steps
+    /// on the calling thread, since handing cheap games to rayon's pool costs more than
+    /// stepping them.
+    const MIN_ENVS_PER_TASK: usize = 32;
 }
 
 /// The buffers of a vectorized env, owned by it and overwritten by every call.
@@ -128,9 +132,6 @@ pub struct Vectorized<G: Game> {
     spec: EnvSpec,
 }
 
-/// Below this many envs per task, rayon's scheduling costs more than the steps.
-const MIN_ENVS_PER_TASK: usize = 32;
-
 impl<G: Game> Vectorized<G> {
     /// `num_envs` copies of `game`, env `i` drawing from stream `i` of `seed`.
     pub fn new(game: G, num_envs: usize, seed: u64) -> Self {
@@ -176,16 +177,26 @@ impl<G: Game> VecEnv for Vectorized<G> {
         let b = &mut self.batch;
         let obs = b.obs.as_slice_mut().expect("standard layout");
         let legal = b.legal.as_slice_mut().expect("standard layout");
-        self.games
-            .par_iter_mut()
-            .zip(self.rngs.par_iter_mut())
-            .zip(obs.par_chunks_mut(od))
-            .zip(legal.par_chunks_mut(la))
-            .with_min_len(MIN_ENVS_PER_TASK)
-            .for_each(|(((game, rng), obs), legal)| {
-                game.reset(rng);
-                write_views(game, obs, legal);
-            });
+        let reset_one = |(((game, rng), obs), legal): (((&mut G, &mut ChaCha8Rng), _), _)| {
+            game.reset(rng);
+            write_views(game, obs, legal);
+        };
+        if self.games.len() < 2 * G::MIN_ENVS_PER_TASK {
+            self.games
+                .iter_mut()
+                .zip(self.rngs.iter_mut())
+                .zip(obs.chunks_mut(od))
+                .zip(legal.chunks_mut(la))
+                .for_each(reset_one);
+        } else {
+            self.games
+                .par_iter_mut()
+                .zip(self.rngs.par_iter_mut())
+                .zip(obs.par_chunks_mut(od))
+                .zip(legal.par_chunks_mut(la))
+                .with_min_len(G::MIN_ENVS_PER_TASK)
+                .for_each(reset_one);
+        }
         b.reward.fill(0.0);
         b.shaped_reward.fill(0.0);
         b.done.fill(false);
@@ -204,17 +215,23 @@ impl<G: Game> VecEnv for Vectorized<G> {
         let reward = b.reward.as_slice_mut().expect("standard layout");
         let shaped = b.shaped_reward.as_slice_mut().expect("standard layout");
         let done = b.done.as_slice_mut().expect("standard layout");
-        self.games
-            .par_iter_mut()
-            .zip(self.rngs.par_iter_mut())
-            .zip(obs.par_chunks_mut(od))
-            .zip(legal.par_chunks_mut(la))
-            .zip(reward.par_chunks_mut(NUM_AGENTS))
-            .zip(shaped.par_chunks_mut(NUM_AGENTS))
-            .zip(done.par_iter_mut())
-            .zip(actions.par_chunks(NUM_AGENTS))
-            .with_min_len(MIN_ENVS_PER_TASK)
-            .for_each(|(((((((game, rng), obs), legal), reward), shaped), done), act)| {
+        // One env's slots in the zipped buffers: (game, rng, obs, legal, reward, shaped,
+        // done) and its joint action.
+        type Slots<'a, G> = (
+            (
+                (
+                    (
+                        (((&'a mut G, &'a mut ChaCha8Rng), &'a mut [f32]), &'a mut [bool]),
+                        &'a mut [f32],
+                    ),
+                    &'a mut [f32],
+                ),
+                &'a mut bool,
+            ),
+            &'a [u32],
+        );
+        let step_one =
+            |(((((((game, rng), obs), legal), reward), shaped), done), act): Slots<'_, G>| {
                 let joint = [act[0] as usize, act[1] as usize];
                 for (seat, &a) in joint.iter().enumerate() {
                     assert!(a < na && legal[seat * na + a], "illegal action {a} for seat {seat}");
@@ -227,7 +244,31 @@ impl<G: Game> VecEnv for Vectorized<G> {
                 shaped.copy_from_slice(&out.shaped_reward);
                 *done = out.done;
                 write_views(game, obs, legal);
-            });
+            };
+        if n < 2 * G::MIN_ENVS_PER_TASK {
+            self.games
+                .iter_mut()
+                .zip(self.rngs.iter_mut())
+                .zip(obs.chunks_mut(od))
+                .zip(legal.chunks_mut(la))
+                .zip(reward.chunks_mut(NUM_AGENTS))
+                .zip(shaped.chunks_mut(NUM_AGENTS))
+                .zip(done.iter_mut())
+                .zip(actions.chunks(NUM_AGENTS))
+                .for_each(step_one);
+        } else {
+            self.games
+                .par_iter_mut()
+                .zip(self.rngs.par_iter_mut())
+                .zip(obs.par_chunks_mut(od))
+                .zip(legal.par_chunks_mut(la))
+                .zip(reward.par_chunks_mut(NUM_AGENTS))
+                .zip(shaped.par_chunks_mut(NUM_AGENTS))
+                .zip(done.par_iter_mut())
+                .zip(actions.par_chunks(NUM_AGENTS))
+                .with_min_len(G::MIN_ENVS_PER_TASK)
+                .for_each(step_one);
+        }
         &self.batch
     }
 

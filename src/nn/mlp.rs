@@ -106,18 +106,22 @@ impl MlpSpec {
             "Mlp::forward: {} tensors for {layers} layers",
             params.len()
         );
-        // Equal input rows (a matrix game) stay equal through every layer.
-        let uniform = kernels::rows_all_equal(x.value().view());
-        let mut h = x;
+        // Equal input rows (every env of a matrix game) stay equal through every layer: run
+        // the network on one row and broadcast its output. Broadcasting's VJP sums the rows'
+        // output gradients, so the backward pass (and a second-order sweep over it) is one row
+        // too, with the same total the per-row pass would accumulate.
+        let rows = x.shape().0;
+        let uniform = rows > 1 && kernels::rows_all_equal(x.value().view());
+        let mut h = if uniform { x.slice(0, 0, 1) } else { x };
         for i in 0..layers {
             let act = (i + 1 < layers).then_some(self.activation);
-            h = if uniform {
-                h.dense_equal_rows(params[2 * i], params[2 * i + 1], act)
-            } else {
-                h.dense(params[2 * i], params[2 * i + 1], act)
-            };
+            h = h.dense(params[2 * i], params[2 * i + 1], act);
         }
-        h
+        if uniform {
+            h.broadcast_to((rows, self.output))
+        } else {
+            h
+        }
     }
 
     /// Tape-free forward pass for rollouts, reusing `workspace`'s buffers (no allocation once
@@ -344,6 +348,29 @@ mod tests {
             MlpSpec::dense_stack(spec.activation, &params, y.view(), &mut full_y, 3);
             assert_eq!(bits(spec.forward_plain(&params, y.view(), &mut ws)), bits(&full_y[2]));
         }
+    }
+
+    /// A batch of equal rows runs the network on one row and broadcasts the output; its
+    /// gradients and second derivatives (through the broadcast's summing VJP) agree with
+    /// finite differences, and its values with the per-row pass of a batch that differs.
+    #[test]
+    fn equal_rows_forward_differentiates_like_the_full_pass() {
+        use crate::autodiff::check::{gradcheck, gradgradcheck, tape_fn};
+        let spec = MlpSpec::policy(3, &[5, 4], 3, Activation::Tanh);
+        let params: Params<f64> = spec.init(&mut ChaCha8Rng::seed_from_u64(4));
+        let x = Array2::from_shape_fn((6, 3), |(_, j)| (j as f64 * 0.9 + 0.2).sin());
+        let f = tape_fn(|tape, ps| spec.forward(ps, tape.leaf(x.clone())));
+        gradcheck(&f, &params.arrays(), 1e-6, 1e-6).unwrap();
+        gradgradcheck(&f, &params.arrays(), 1e-5, 1e-5).unwrap();
+        let tape = Tape::new();
+        let vars = params.to_tape(&tape);
+        let fast = spec.forward(&vars, tape.leaf(x.clone())).value().clone();
+        let mut y = x.clone();
+        y[(5, 0)] += 1.0;
+        let full = spec.forward(&vars, tape.leaf(y)).value().clone();
+        let head = ndarray::s![0..5, ..];
+        assert_eq!(fast.slice(head), full.slice(head));
+        assert_eq!(fast.row(5), fast.row(0));
     }
 
     #[test]
