@@ -74,7 +74,21 @@ fn parse_kv(s: &str, flag: &str) -> miette::Result<(String, String)> {
 pub fn train(args: TrainArgs) -> CliResult {
     let family = args.env.split(':').next().unwrap_or("");
     let probe = crate::env::make(&args.env, 1, 0, &Default::default())?;
+    let text = std::fs::read_to_string(&args.spec)
+        .map_err(|e| TrainError::file(&args.spec, format!("cannot read: {e}")))?;
+    let mut sets = Vec::new();
+    for s in &args.sets {
+        let (k, v) = parse_kv(s, "--set")?;
+        let v: f64 = v.parse().map_err(|_| miette::miette!("--set {s}: `{v}` is not a number"))?;
+        sets.push((k, v));
+    }
+    // The defaults depend on the spec's shape (self-play has its own entropy in the paper's
+    // table), so compile it once before the config exists; its diagnostics come from here.
+    let self_play = crate::compile::compile_file(&args.spec, &sets)?.is_self_play();
     let mut config = Config::defaults(family, probe.spec().default_shaped_reward_factor);
+    if self_play {
+        config = config.for_self_play(family);
+    }
     if let Some(path) = &args.config {
         config.apply(ConfigFile::read(path)?);
     }
@@ -88,14 +102,6 @@ pub fn train(args: TrainArgs) -> CliResult {
         config.seed = v;
     }
     config.validate()?;
-    let text = std::fs::read_to_string(&args.spec)
-        .map_err(|e| TrainError::file(&args.spec, format!("cannot read: {e}")))?;
-    let mut sets = Vec::new();
-    for s in &args.sets {
-        let (k, v) = parse_kv(s, "--set")?;
-        let v: f64 = v.parse().map_err(|_| miette::miette!("--set {s}: `{v}` is not a number"))?;
-        sets.push((k, v));
-    }
     if !sets.iter().any(|(k, _)| k == "eps")
         && text.lines().any(|l| l.trim_start().starts_with("param eps"))
     {

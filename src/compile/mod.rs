@@ -361,6 +361,16 @@ adversary_m -> (victim, adversary)      : -1
         );
         assert_eq!(s.phases.len(), 3);
         assert!(!s.has_manipulators());
+        assert!(!s.is_self_play());
+    }
+
+    #[test]
+    fn self_play_is_told_from_every_other_shipped_spec() {
+        for name in crate::compile::builtin_names().split(", ") {
+            let s =
+                compile_source(name, crate::compile::builtin_source(name).unwrap(), &[]).unwrap();
+            assert_eq!(s.is_self_play(), name == "sp", "{name}");
+        }
     }
 
     #[test]

@@ -148,4 +148,14 @@ impl Schedule {
     pub fn has_manipulators(&self) -> bool {
         self.agents.iter().any(|a| matches!(a.role, Role::Manipulator { .. }))
     }
+
+    /// Whether every learner only plays with itself (self-play, whose entropy the paper's
+    /// table sets apart).
+    pub fn is_self_play(&self) -> bool {
+        !self.learners.is_empty()
+            && self
+                .learners
+                .iter()
+                .all(|l| l.terms.iter().all(|t| self.groups[t.group].seats == [l.agent, l.agent]))
+    }
 }

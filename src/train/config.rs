@@ -204,6 +204,15 @@ impl Config {
         c
     }
 
+    /// The defaults for a self-play spec: the paper's table gives self-play a larger entropy
+    /// coefficient on Overcooked and Hanabi (0.05 instead of 0.01); elsewhere nothing changes.
+    pub fn for_self_play(mut self, family: &str) -> Self {
+        if matches!(family, "overcooked" | "hanabi") {
+            self.ent_coef = 0.05;
+        }
+        self
+    }
+
     /// Apply every field the file sets.
     pub fn apply(&mut self, f: ConfigFile) {
         macro_rules! set {
@@ -310,6 +319,12 @@ mod tests {
         let h = Config::defaults("hanabi", 0.0);
         assert!(h.append_legal && h.base_optimizer == Optimizer::Adam && h.lookahead_lr == 5e-3);
         assert_eq!(h.hidden, vec![512, 512]);
+        assert_eq!(h.ent_coef, 0.01);
+        assert_eq!(h.for_self_play("hanabi").ent_coef, 0.05);
+        let o = Config::defaults("overcooked", 0.0).for_self_play("overcooked");
+        assert_eq!(o.ent_coef, 0.05);
+        let s = Config::defaults("storm", 0.0).for_self_play("storm");
+        assert_eq!(s.ent_coef, 0.01);
     }
 
     #[test]

@@ -51,6 +51,9 @@ pub fn measure(
     let schedule = compile_source(algorithm, src, sets)?;
     let family = env.split(':').next().unwrap_or("");
     let mut config = Config::defaults(family, 0.0);
+    if schedule.is_self_play() {
+        config = config.for_self_play(family);
+    }
     config.lookahead = lookahead;
     config.checkpoint_every = usize::MAX;
     let mut trainer = Trainer::new(schedule, config, env)?;
