@@ -8,13 +8,14 @@
 //!   manipulator, `W_t = λ_D·W_{t−1} + s_t` restarted at episode starts,
 //!   `ratio_t = □(W_t) − □(W_t − s_t)`, loss `−mean(ratio·Â) − c_ent·mean(H)`, with the
 //!   learner's weighted advantages normalized jointly over all its terms;
-//! - a lookahead step is an `nn::optim` step on taped parameters,
+//! - a lookahead step is a step of the base optimizer on taped parameters,
 //!   `θ_{k+1} = step(θ_k, grad(L_inner(θ_k, φ), θ_k))`, starting from the outer optimizer's
 //!   state; steps after the first roll out again at the looked-ahead values;
 //! - the manipulator loss is `−mean(□(log π_θ'(a))·Â)` over its base's actions in the outer
-//!   rollouts, differentiated back to φ through all lookahead steps, clipped to the global
-//!   norm `manipulator_max_grad_norm`;
-//! - base, manipulator and critic steps are the same optimizers off the tape.
+//!   rollouts (each term through one copy of the base, as base terms), differentiated back
+//!   to φ through all lookahead steps, clipped to the global norm `manipulator_max_grad_norm`;
+//! - base steps use `base_optimizer`, manipulator steps `manipulator_optimizer` and critic
+//!   steps `critic_optimizer`, off the tape.
 //!
 //! [`Trainer::first_order_only`] detaches the inner gradients of the lookahead, so θ' no
 //! longer depends on φ: the ablation the claims tests use to show the second-order term is
