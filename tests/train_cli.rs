@@ -74,6 +74,30 @@ fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
     assert!(csv.contains("full/b[0],part/b[1],"), "{csv}");
 }
 
+/// Optimistic gradient descent keeps its previous gradient in the checkpoint, so a resumed
+/// run with optimistic bases (and Adam manipulators) is the uninterrupted run bit for bit.
+#[test]
+fn resume_keeps_optimistic_and_adam_state() {
+    let dir = setup();
+    let d = dir.path();
+    std::fs::write(
+        d.join("ogd.ron"),
+        "(checkpoint_every: 5, num_envs: 16, base_optimizer: optimistic)",
+    )
+    .unwrap();
+    let base = ["train", "ad_rpg.rpg", "--env", "matrix:demo", "--config", "ogd.ron", "--quiet"];
+    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "12", "--out", "full"]].concat());
+    assert!(ok, "{text}");
+    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "7", "--out", "part"]].concat());
+    assert!(ok, "{text}");
+    let (ok, text) =
+        rpgc(d, &[&base[..], &["--updates", "12", "--out", "part", "--resume"]].concat());
+    assert!(ok, "{text}");
+    let a = std::fs::read(d.join("full/checkpoints/latest.safetensors")).unwrap();
+    let b = std::fs::read(d.join("part/checkpoints/latest.safetensors")).unwrap();
+    assert!(a == b, "resumed weights differ from the uninterrupted run");
+}
+
 #[test]
 fn bad_input_is_a_clear_error_and_touches_nothing() {
     let dir = setup();
