@@ -162,6 +162,52 @@ impl Rollout {
         }
     }
 
+    /// The envs `envs` (a column range of every `[T][B]` buffer) as a rollout of their own:
+    /// whole trajectories, so losses built on chunks of envs sum to the loss on all of them.
+    /// The copy carries no collection scratch.
+    pub fn env_slice(&self, envs: std::ops::Range<usize>) -> Rollout {
+        let (steps, all, width) = (self.steps, self.envs, envs.len());
+        assert!(envs.end <= all, "env_slice: envs {envs:?} of {all}");
+        // Rows `t·B + b` of a `[rows][B][k]`-laid-out buffer, for b in `envs`.
+        fn columns<T: Copy>(
+            v: &[T],
+            rows: usize,
+            all: usize,
+            envs: &std::ops::Range<usize>,
+            k: usize,
+        ) -> Vec<T> {
+            let mut out = Vec::with_capacity(rows * envs.len() * k);
+            for t in 0..rows {
+                out.extend_from_slice(&v[(t * all + envs.start) * k..(t * all + envs.end) * k]);
+            }
+            out
+        }
+        let per_seat = |v: &[f32], rows: usize| -> Vec<f32> {
+            (0..NUM_AGENTS)
+                .flat_map(|s| {
+                    columns(&v[s * rows * all..(s + 1) * rows * all], rows, all, &envs, 1)
+                })
+                .collect()
+        };
+        let (f, a) = (self.features, self.actions);
+        Rollout {
+            steps,
+            envs: width,
+            features: f,
+            actions: a,
+            x: columns(&self.x, steps, all, &envs, NUM_AGENTS * f),
+            legal: columns(&self.legal, steps, all, &envs, NUM_AGENTS * a),
+            action: columns(&self.action, steps, all, &envs, NUM_AGENTS),
+            reward: per_seat(&self.reward, steps),
+            done: columns(&self.done, steps, all, &envs, 1),
+            x_last: columns(&self.x_last, 1, all, &envs, NUM_AGENTS * f),
+            adv: per_seat(&self.adv, steps),
+            returns: per_seat(&self.returns, steps),
+            values: per_seat(&self.values, steps + 1),
+            ..Default::default()
+        }
+    }
+
     /// Samples `T·B`.
     pub fn len(&self) -> usize {
         self.steps * self.envs
@@ -450,6 +496,45 @@ pub fn critic_loss<'t>(
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    /// A slice of envs holds exactly those envs' samples, seat by seat, with their
+    /// episode starts.
+    #[test]
+    fn env_slice_keeps_the_chosen_envs_trajectories() {
+        let (steps, envs, f, a) = (3, 5, 2, 3);
+        let mut r = Rollout::new(steps, envs, f, a);
+        let n = steps * envs;
+        r.x.iter_mut().enumerate().for_each(|(i, v)| *v = i as f32);
+        r.legal.iter_mut().enumerate().for_each(|(i, v)| *v = i % 3 != 0);
+        r.action.iter_mut().enumerate().for_each(|(i, v)| *v = (i % 3) as u32);
+        r.done.iter_mut().enumerate().for_each(|(i, v)| *v = i % 4 == 1);
+        for buf in [&mut r.reward, &mut r.adv, &mut r.returns] {
+            buf.iter_mut().enumerate().for_each(|(i, v)| *v = 0.5 * i as f32);
+        }
+        r.values.iter_mut().enumerate().for_each(|(i, v)| *v = -(i as f32));
+        r.x_last.iter_mut().enumerate().for_each(|(i, v)| *v = 100.0 + i as f32);
+        let c = r.env_slice(1..4);
+        assert_eq!((c.steps, c.envs, c.len()), (steps, 3, 9));
+        let starts = (r.episode_starts(), c.episode_starts());
+        for t in 0..steps {
+            for (k, b) in (1..4).enumerate() {
+                let (i, j) = (t * envs + b, t * 3 + k);
+                for seat in 0..NUM_AGENTS {
+                    assert_eq!(c.x_of(j, seat), r.x_of(i, seat));
+                    assert_eq!(c.legal_of(j, seat), r.legal_of(i, seat));
+                    assert_eq!(c.action_of(j, seat), r.action_of(i, seat));
+                    assert_eq!(c.adv_of(seat)[j], r.adv_of(seat)[i]);
+                    assert_eq!(c.reward[seat * 9 + j], r.reward[seat * n + i]);
+                    assert_eq!(c.returns[seat * 9 + j], r.returns[seat * n + i]);
+                    assert_eq!(c.values[seat * 12 + j], r.values[seat * (n + envs) + i]);
+                }
+                assert_eq!(c.done[j], r.done[i]);
+                assert_eq!(starts.1[(t, k)], starts.0[(t, b)]);
+            }
+        }
+        assert_eq!(c.values[12 + 9 + 2], r.values[(n + envs) + n + 3], "bootstrap row");
+        assert_eq!(&c.x_last[..NUM_AGENTS * f], &r.x_last[NUM_AGENTS * f..2 * NUM_AGENTS * f]);
+    }
 
     #[test]
     fn gae_matches_a_hand_worked_two_step_episode() {

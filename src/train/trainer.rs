@@ -21,6 +21,8 @@
 //! longer depends on φ: the ablation the claims tests use to show the second-order term is
 //! what makes RPG work.
 
+mod stream;
+
 use std::time::Instant;
 
 use ndarray::Array2;
@@ -87,6 +89,9 @@ pub struct Trainer {
     /// Detach the lookahead's inner gradients (no second-order term): an ablation, never a
     /// default.
     pub first_order_only: bool,
+    /// Stream every loss in chunks of this many envs (the default streams groups of at
+    /// least `STREAM_MIN_SAMPLES` samples by itself); set to compare the two paths.
+    pub stream_chunk_envs: Option<usize>,
     envs: Vec<Box<dyn VecEnv>>,
     rollouts: Vec<Rollout>,
     lookahead_params: Vec<Params<f32>>,
@@ -163,10 +168,15 @@ impl Trainer {
             }
         }
         let groups = schedule.groups.len();
-        // Each group stores both seats' feature rows of T·B samples, and the loss tapes copy
-        // them once more: the dominant memory cost of a run.
+        // Each group stores both seats' feature rows of T·B samples, and unstreamed loss
+        // tapes copy them once more: the dominant memory cost of a run. Streamed losses
+        // (big groups, lookahead 1) hold only a few chunks' tapes on top of the rollouts.
         let samples = (groups * rollout_len * config.num_envs) as f64;
-        let gib = 2.0 * samples * (NUM_AGENTS * shape.features) as f64 * 4.0 / (1u64 << 30) as f64;
+        let streamed =
+            rollout_len * config.num_envs >= stream::STREAM_MIN_SAMPLES && config.lookahead == 1;
+        let copies = if streamed { 1.25 } else { 2.0 };
+        let gib =
+            copies * samples * (NUM_AGENTS * shape.features) as f64 * 4.0 / (1u64 << 30) as f64;
         if gib > f64::from(config.max_memory_gib) {
             return Err(TrainError::Config(format!(
                 "`{env_name}` with {groups} rollout groups of {} envs × {rollout_len} steps needs \
@@ -199,6 +209,7 @@ impl Trainer {
             critic_opt,
             update: 0,
             first_order_only: false,
+            stream_chunk_envs: None,
             envs: Vec::new(),
             rollouts: vec![
                 Rollout::new(rollout_len, config.num_envs, shape.features, shape.actions);
@@ -472,12 +483,15 @@ impl Trainer {
                             )
                         })
                         .unwrap_or(phases.len());
-                    self.lookahead_block(
-                        learners,
-                        &phases[i + 1..end],
-                        &inner_groups,
-                        &mut metrics,
-                    )?;
+                    let rest = &phases[i + 1..end];
+                    match self.stream_chunk().filter(|_| self.config.lookahead == 1) {
+                        Some(chunk) => {
+                            self.streamed_lookahead_block(learners, rest, &mut metrics, chunk)?
+                        }
+                        None => {
+                            self.lookahead_block(learners, rest, &inner_groups, &mut metrics)?
+                        }
+                    }
                     stale = true;
                     i = end;
                     continue;
@@ -496,23 +510,35 @@ impl Trainer {
                     if stale && !self.config.reuse_lookahead_rollouts {
                         self.rollout(&inner_groups, false, TAG_BASE)?;
                     }
-                    let ctx = self.ctx();
-                    let params = &self.params;
-                    let one = |&b: &AgentId| -> Result<BaseGrad, TrainError> {
-                        let tape = Tape::<f32>::new();
-                        let th = params[b].to_tape(&tape);
-                        let inner = ctx.inner_loss(ctx.learner_of(b)?, &th, None);
-                        let grads = tape.grad(inner.loss, &th);
-                        Ok(BaseGrad {
-                            grads: grads.iter().map(|g| (*g.value()).clone()).collect(),
-                            surrogate: inner.surrogate,
-                            entropy: inner.entropy,
-                        })
-                    };
-                    let grads: Vec<Result<BaseGrad, TrainError>> = if small {
-                        learners.iter().map(one).collect()
-                    } else {
-                        learners.par_iter().map(one).collect()
+                    let grads: Vec<Result<BaseGrad, TrainError>> = match self.stream_chunk() {
+                        Some(chunk) => learners
+                            .iter()
+                            .map(|&b| {
+                                let (grads, surrogate, entropy) =
+                                    self.streamed_inner_grad(b, None, chunk)?;
+                                Ok(BaseGrad { grads, surrogate, entropy })
+                            })
+                            .collect(),
+                        None => {
+                            let ctx = self.ctx();
+                            let params = &self.params;
+                            let one = |&b: &AgentId| -> Result<BaseGrad, TrainError> {
+                                let tape = Tape::<f32>::new();
+                                let th = params[b].to_tape(&tape);
+                                let inner = ctx.inner_loss(ctx.learner_of(b)?, &th, None);
+                                let grads = tape.grad(inner.loss, &th);
+                                Ok(BaseGrad {
+                                    grads: grads.iter().map(|g| (*g.value()).clone()).collect(),
+                                    surrogate: inner.surrogate,
+                                    entropy: inner.entropy,
+                                })
+                            };
+                            if small {
+                                learners.iter().map(one).collect()
+                            } else {
+                                learners.par_iter().map(one).collect()
+                            }
+                        }
                     };
                     for (&b, grad) in learners.iter().zip(grads) {
                         let grad = grad?;
@@ -547,10 +573,13 @@ impl Trainer {
                         let grads = tape.grad(loss, &w);
                         (grads.iter().map(|v| (*v.value()).clone()).collect(), loss.item())
                     };
-                    let results: Vec<(Vec<Array2<f32>>, f32)> = if small {
-                        groups.iter().map(one).collect()
-                    } else {
-                        groups.par_iter().map(one).collect()
+                    let results: Vec<(Vec<Array2<f32>>, f32)> = match self.stream_chunk() {
+                        Some(chunk) => groups
+                            .iter()
+                            .map(|&g| self.streamed_critic_grad(g, chunk, VALUE_CLIP))
+                            .collect::<Result<_, _>>()?,
+                        None if small => groups.iter().map(one).collect(),
+                        None => groups.par_iter().map(one).collect(),
                     };
                     for (&g, (grads, loss)) in groups.iter().zip(results) {
                         let label = self.group_label(g);
@@ -696,9 +725,22 @@ impl LossCtx<'_> {
         theta: &[Var<'t, f32>],
         manip: Option<(AgentId, &[Var<'t, f32>])>,
     ) -> InnerLoss<'t> {
-        let tape = theta[0].tape();
         let advs = self.joint_advantages(l, self.config.base_advantage_shift);
         let total: usize = advs.iter().map(Vec::len).sum::<usize>().max(1);
+        self.inner_loss_with(l, theta, manip, advs, 1.0 / total as f32)
+    }
+
+    /// [`LossCtx::inner_loss`] with the terms' advantages `advs` given (normalized over the
+    /// whole batch, sliced like this context's rollouts) and the mean's factor `inv`.
+    fn inner_loss_with<'t>(
+        &self,
+        l: &Learner,
+        theta: &[Var<'t, f32>],
+        manip: Option<(AgentId, &[Var<'t, f32>])>,
+        advs: Vec<Vec<f32>>,
+        inv: f32,
+    ) -> InnerLoss<'t> {
+        let tape = theta[0].tape();
         let mut surrogate: Option<Var<'t, f32>> = None;
         let mut entropy: Option<Var<'t, f32>> = None;
         let mut readable = 0.0f64;
@@ -732,7 +774,6 @@ impl LossCtx<'_> {
             surrogate = Some(surrogate.map_or(term, |acc| acc + term));
             entropy = Some(entropy.map_or(h, |acc| acc + h));
         }
-        let inv = 1.0 / total as f32;
         let (surrogate_var, entropy_var) = match (surrogate, entropy) {
             (Some(s), Some(e)) => (s, e),
             _ => (tape.scalar(0.0), tape.scalar(0.0)),
@@ -750,28 +791,57 @@ impl LossCtx<'_> {
         base: AgentId,
         theta: &[Var<'t, f32>],
     ) -> Result<(Var<'t, f32>, f32), TrainError> {
-        let tape = theta[0].tape();
         let advs = self.joint_advantages(l, false);
+        let loss = self.outer_loss_with(l, base, theta, advs, 1.0 / self.outer_count(l, base))?;
+        let objective =
+            l.terms.iter().map(|t| t.weight as f32 * self.rollouts[t.group].mean_return(t.seat));
+        Ok((loss, objective.sum()))
+    }
+
+    /// The seat through which term `t` of a manipulator differentiates its base `base`, if
+    /// the base plays in the term's group: the evaluated seat when the base is the one
+    /// evaluated, else its partner's seat (as in base losses). A self-play term `(b, b)` in
+    /// seat 0 thus credits b's seat-0 actions only, and its seat-1 twin the seat-1 actions,
+    /// so `(b, b)` weighs as much as a cross-play pair.
+    fn base_seat(&self, t: &crate::compile::LossTerm, base: AgentId) -> Option<usize> {
+        let seats = self.schedule.groups[t.group].seats;
+        let seat = if seats[t.seat] == base { t.seat } else { 1 - t.seat };
+        (seats[seat] == base).then_some(seat)
+    }
+
+    /// The number of samples a manipulator's loss averages over (at least 1).
+    fn outer_count(&self, l: &Learner, base: AgentId) -> f32 {
+        let n: usize = l
+            .terms
+            .iter()
+            .filter(|t| self.base_seat(t, base).is_some())
+            .map(|t| self.rollouts[t.group].len())
+            .sum();
+        n.max(1) as f32
+    }
+
+    /// [`LossCtx::outer_loss`]'s loss with the terms' advantages `advs` given and the mean's
+    /// factor `inv` (see [`LossCtx::inner_loss_with`]).
+    fn outer_loss_with<'t>(
+        &self,
+        l: &Learner,
+        base: AgentId,
+        theta: &[Var<'t, f32>],
+        advs: Vec<Vec<f32>>,
+        inv: f32,
+    ) -> Result<Var<'t, f32>, TrainError> {
+        let tape = theta[0].tape();
         let mut sum: Option<Var<'t, f32>> = None;
-        let (mut count, mut objective) = (0usize, 0.0f32);
         for (t, adv) in l.terms.iter().zip(advs) {
             let r = &self.rollouts[t.group];
-            objective += t.weight as f32 * r.mean_return(t.seat);
-            // As in base losses, a term differentiates through one copy of the base: the
-            // evaluated seat when the base is the one evaluated, else its partner's seat. A
-            // self-play term `(b, b)` in seat 0 thus credits b's seat-0 actions only, and its
-            // seat-1 twin the seat-1 actions, so `(b, b)` weighs as much as a cross-play pair.
-            let seats = self.schedule.groups[t.group].seats;
-            let seat = if seats[t.seat] == base { t.seat } else { 1 - t.seat };
-            if seats[seat] != base {
+            let Some(seat) = self.base_seat(t, base) else {
                 continue;
-            }
+            };
             let (own, _, _) = self.log_probs(theta, r, seat);
             let a = tape
                 .leaf(Array2::from_shape_vec((r.len(), 1), adv).expect("one advantage per sample"));
             let term = (own.magic_box() * a).sum();
             sum = Some(sum.map_or(term, |acc| acc + term));
-            count += r.len();
         }
         let Some(sum) = sum else {
             return Err(TrainError::Schedule(format!(
@@ -779,7 +849,7 @@ impl LossCtx<'_> {
                 self.schedule.agents[l.agent].name, self.schedule.agents[base].name
             )));
         };
-        Ok((-sum.scale(1.0 / count as f32), objective))
+        Ok(-sum.scale(inv))
     }
 }
 
