@@ -168,13 +168,14 @@ impl Trainer {
             }
         }
         let groups = schedule.groups.len();
-        // Each group stores both seats' feature rows of T·B samples, and unstreamed loss
-        // tapes copy them once more: the dominant memory cost of a run. Streamed losses
-        // (big groups, lookahead 1) hold only a few chunks' tapes on top of the rollouts.
+        // Each group stores both seats' feature rows of T·B samples: the dominant memory
+        // cost of a run. One-tape losses copy them into every loss's tape on top (measured
+        // on Overcooked: 4.4× the rollouts' size); streamed losses (big groups, lookahead 1)
+        // hold a few chunks' tapes (measured 2.2×).
         let samples = (groups * rollout_len * config.num_envs) as f64;
         let streamed =
             rollout_len * config.num_envs >= stream::STREAM_MIN_SAMPLES && config.lookahead == 1;
-        let copies = if streamed { 1.25 } else { 2.0 };
+        let copies = if streamed { 2.25 } else { 4.5 };
         let gib =
             copies * samples * (NUM_AGENTS * shape.features) as f64 * 4.0 / (1u64 << 30) as f64;
         if gib > f64::from(config.max_memory_gib) {
