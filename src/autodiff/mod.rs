@@ -73,6 +73,7 @@ pub mod check;
 pub mod kernels;
 pub mod pool;
 mod real;
+pub mod sparse;
 mod tape;
 
 pub use real::Real;

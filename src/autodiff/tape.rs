@@ -4,11 +4,13 @@
 use std::cell::{Ref, RefCell};
 use std::fmt;
 use std::rc::Rc;
+use std::sync::Arc;
 
 use ndarray::{Array2, Axis};
 
 use super::kernels::{self, Activation};
 use super::pool;
+use super::sparse::{self, SparseRows};
 use super::Real;
 
 /// A legal-action (or any boolean) mask, shared between the ops that use it.
@@ -28,8 +30,39 @@ enum Op<F> {
     Neg(usize),
     Scale(usize, F),
     AddScalar(usize),
-    MatMul { a: usize, b: usize, ta: bool, tb: bool },
-    Dense { x: usize, w: usize, b: usize, act: Option<Activation> },
+    MatMul {
+        a: usize,
+        b: usize,
+        ta: bool,
+        tb: bool,
+    },
+    Dense {
+        x: usize,
+        w: usize,
+        b: usize,
+        act: Option<Activation>,
+    },
+    /// `act(X·w + b)` for sparse rows `X`; `x` is the dense node holding the same values, when
+    /// there is one (a gradient with respect to it is then possible).
+    SparseDense {
+        x: Option<usize>,
+        rows: Arc<SparseRows<F>>,
+        w: usize,
+        b: usize,
+        act: Option<Activation>,
+    },
+    /// `X·a` for sparse rows `X` (held densely by node `x` when there is one).
+    SparseMatMul {
+        x: Option<usize>,
+        rows: Arc<SparseRows<F>>,
+        a: usize,
+    },
+    /// `Xᵀ·g` for sparse rows `X` (held densely by node `x` when there is one).
+    SparseTMatMul {
+        x: Option<usize>,
+        rows: Arc<SparseRows<F>>,
+        g: usize,
+    },
     Transpose(usize),
     Reshape(usize),
     BroadcastTo(usize),
@@ -41,17 +74,56 @@ enum Op<F> {
     Sqrt(usize),
     Square(usize),
     Powf(usize, F),
-    TanhGrad { g: usize, y: usize },
-    ReluGrad { g: usize, x: usize },
-    Keep { a: usize, mask: Mask, negate: bool },
-    LogSoftmax { a: usize, mask: Option<Mask> },
-    LogSoftmaxGrad { g: usize, y: usize, mask: Option<Mask> },
-    Gather { a: usize, idx: Indices },
-    Scatter { a: usize, idx: Indices },
-    Slice { a: usize, axis: usize, start: usize },
-    Pad { a: usize, axis: usize, start: usize },
-    Concat { parts: Rc<[usize]>, axis: usize },
-    Scan { a: usize, lambda: F, resets: Mask, reverse: bool },
+    TanhGrad {
+        g: usize,
+        y: usize,
+    },
+    ReluGrad {
+        g: usize,
+        x: usize,
+    },
+    Keep {
+        a: usize,
+        mask: Mask,
+        negate: bool,
+    },
+    LogSoftmax {
+        a: usize,
+        mask: Option<Mask>,
+    },
+    LogSoftmaxGrad {
+        g: usize,
+        y: usize,
+        mask: Option<Mask>,
+    },
+    Gather {
+        a: usize,
+        idx: Indices,
+    },
+    Scatter {
+        a: usize,
+        idx: Indices,
+    },
+    Slice {
+        a: usize,
+        axis: usize,
+        start: usize,
+    },
+    Pad {
+        a: usize,
+        axis: usize,
+        start: usize,
+    },
+    Concat {
+        parts: Rc<[usize]>,
+        axis: usize,
+    },
+    Scan {
+        a: usize,
+        lambda: F,
+        resets: Mask,
+        reverse: bool,
+    },
 }
 
 impl<F> Op<F> {
@@ -72,6 +144,19 @@ impl<F> Op<F> {
                 f(*x);
                 f(*w);
                 f(*b)
+            }
+            SparseDense { x, w, b, .. } => {
+                if let Some(x) = x {
+                    f(*x);
+                }
+                f(*w);
+                f(*b)
+            }
+            SparseMatMul { x, a: y, .. } | SparseTMatMul { x, g: y, .. } => {
+                if let Some(x) = x {
+                    f(*x);
+                }
+                f(*y)
             }
             TanhGrad { g, y } | LogSoftmaxGrad { g, y, .. } => {
                 f(*g);
@@ -237,6 +322,73 @@ impl<F: Real> Tape<F> {
         self.push(out, Op::Concat { parts: ids, axis })
     }
 
+    /// The dense layer `act(X·w + b)` on constant sparse rows `X` (the data a first layer
+    /// reads): the cost is proportional to `X`'s non-zeros, and no gradient flows to `X`.
+    pub fn sparse_dense<'t>(
+        &'t self,
+        rows: &Arc<SparseRows<F>>,
+        w: Var<'t, F>,
+        b: Var<'t, F>,
+        act: Option<Activation>,
+    ) -> Var<'t, F> {
+        self.sparse_dense_of(None, rows, w, b, act)
+    }
+
+    /// [`Tape::sparse_dense`] where node `x` holds `rows` densely, so that a gradient with
+    /// respect to `x` can still be taken.
+    pub(crate) fn sparse_dense_of<'t>(
+        &'t self,
+        x: Option<Var<'t, F>>,
+        rows: &Arc<SparseRows<F>>,
+        w: Var<'t, F>,
+        b: Var<'t, F>,
+        act: Option<Activation>,
+    ) -> Var<'t, F> {
+        if let Some(x) = x {
+            assert_eq!(x.shape(), rows.dim(), "sparse_dense: dense input vs its sparse rows");
+        }
+        let mut out = pool::uninit((0, 0));
+        {
+            let (wv, bv) = (w.borrow_value(), b.borrow_value());
+            sparse::dense_into(rows.view(), wv.view(), Some(bv.view()), act, &mut out);
+        }
+        let op = Op::SparseDense { x: x.map(|x| x.id), rows: rows.clone(), w: w.id, b: b.id, act };
+        self.push(out, op)
+    }
+
+    /// `X·a` for constant sparse rows `X` (differentiable in `a`).
+    pub fn sparse_matmul<'t>(&'t self, rows: &Arc<SparseRows<F>>, a: Var<'t, F>) -> Var<'t, F> {
+        self.sparse_matmul_of(None, rows, a)
+    }
+
+    /// [`Tape::sparse_matmul`] where node `x` holds `rows` densely (differentiable in both).
+    pub(crate) fn sparse_matmul_of<'t>(
+        &'t self,
+        x: Option<Var<'t, F>>,
+        rows: &Arc<SparseRows<F>>,
+        a: Var<'t, F>,
+    ) -> Var<'t, F> {
+        let out = sparse::matmul(rows.view(), a.borrow_value().view());
+        self.push(out, Op::SparseMatMul { x: x.map(|x| x.id), rows: rows.clone(), a: a.id })
+    }
+
+    /// `Xᵀ·g` for constant sparse rows `X` (differentiable in `g`): the weight gradient of
+    /// [`Tape::sparse_dense`].
+    pub fn sparse_t_matmul<'t>(&'t self, rows: &Arc<SparseRows<F>>, g: Var<'t, F>) -> Var<'t, F> {
+        self.sparse_t_matmul_of(None, rows, g)
+    }
+
+    /// [`Tape::sparse_t_matmul`] where node `x` holds `rows` densely (differentiable in both).
+    pub(crate) fn sparse_t_matmul_of<'t>(
+        &'t self,
+        x: Option<Var<'t, F>>,
+        rows: &Arc<SparseRows<F>>,
+        g: Var<'t, F>,
+    ) -> Var<'t, F> {
+        let out = sparse::t_matmul(rows.view(), g.borrow_value().view());
+        self.push(out, Op::SparseTMatMul { x: x.map(|x| x.id), rows: rows.clone(), g: g.id })
+    }
+
     /// Gradients of the scalar (`1 × 1`) `y` with respect to each of `xs`, as tensors on this
     /// tape (differentiable again). An `x` that `y` does not depend on gets zeros.
     pub fn grad<'t>(&'t self, y: Var<'t, F>, xs: &[Var<'t, F>]) -> Vec<Var<'t, F>> {
@@ -377,6 +529,37 @@ impl<F: Real> Tape<F> {
                 give(*x, &|| gz.matmul_t(v(*w), false, true));
                 give(*w, &|| v(*x).matmul_t(gz, true, false));
                 give(*b, &|| gz.sum_to(v(*b).shape()));
+            }
+            SparseDense { x, rows, w, b, act } => {
+                if !(x.is_some_and(need) || need(*w) || need(*b)) {
+                    return;
+                }
+                let gz = match act {
+                    None => g,
+                    Some(Activation::Tanh) => g.tanh_grad(out),
+                    Some(Activation::Relu) => g.relu_grad(out),
+                };
+                if let Some(x) = x {
+                    give(*x, &|| gz.matmul_t(v(*w), false, true));
+                }
+                // Xᵀ·gz still depends on x (when x is a node) for later derivatives.
+                let xv = x.map(v);
+                give(*w, &|| self.sparse_t_matmul_of(xv, rows, gz));
+                give(*b, &|| gz.sum_to(v(*b).shape()));
+            }
+            SparseMatMul { x, rows, a } => {
+                let xv = x.map(v);
+                if let Some(x) = x {
+                    give(*x, &|| g.matmul_t(v(*a), false, true));
+                }
+                give(*a, &|| self.sparse_t_matmul_of(xv, rows, g));
+            }
+            SparseTMatMul { x, rows, g: gi } => {
+                let xv = x.map(v);
+                if let Some(x) = x {
+                    give(*x, &|| v(*gi).matmul_t(g, false, true));
+                }
+                give(*gi, &|| self.sparse_matmul_of(xv, rows, g));
             }
             Transpose(a) => give(*a, &|| g.t()),
             Reshape(a) => give(*a, &|| g.reshape(v(*a).shape())),

@@ -13,6 +13,12 @@ use super::{Indices, Mask, Tape};
 const EPS: f64 = 1e-5;
 const TOL: f64 = 1e-6;
 
+/// Largest absolute difference is at most `tol` (same shapes).
+fn close<F: crate::autodiff::Real>(a: &Array2<F>, b: &Array2<F>, tol: f64) -> bool {
+    a.dim() == b.dim()
+        && a.iter().zip(b).all(|(x, y)| (x.to_f64_lossless() - y.to_f64_lossless()).abs() <= tol)
+}
+
 fn both(f: &dyn TapeFn, inputs: &[Array2<f64>]) -> Result<(), TestCaseError> {
     gradcheck(f, inputs, EPS, TOL).map_err(|m| TestCaseError::fail(format!("gradcheck {m:?}")))?;
     gradgradcheck(f, inputs, EPS, TOL)
@@ -123,6 +129,57 @@ proptest! {
         let z = inputs[0].dot(&inputs[1]) + &inputs[2];
         prop_assume!(z.iter().all(|v| v.abs() > 0.01));
         both(&tape_fn(|_, x| x[0].dense(x[1], x[2], Some(Activation::Relu)).square()), &inputs)?;
+    }
+
+    #[test]
+    fn sparse_layer(
+        (r, i, o) in (1..5usize, 1..6usize, 1..4usize),
+        seed in 0..1000u32,
+    ) {
+        use std::sync::Arc;
+        use super::sparse::SparseRows;
+        let fill = |r: usize, c: usize, s: u32| Array2::from_shape_fn((r, c), |(i, j)| {
+            ((i * 5 + j * 11 + s as usize) % 19) as f64 / 9.0 - 1.0
+        });
+        // About half the inputs zero, including whole rows sometimes.
+        let x = Array2::from_shape_fn((r, i), |(a, b)| {
+            let h = (a * 7 + b * 3 + seed as usize) % 5;
+            if h < 2 { h as f64 * 0.75 - 1.1 } else { 0.0 }
+        });
+        let rows = Arc::new(SparseRows::from_dense_if_sparse(x.view(), 1.0).expect("any density"));
+        let wb = [fill(i, o, seed + 1), fill(1, o, seed + 2)];
+        for act in [None, Some(Activation::Tanh)] {
+            let rs = rows.clone();
+            both(&tape_fn(move |t, p| t.sparse_dense(&rs, p[0], p[1], act).square()), &wb)?;
+        }
+        // With the dense node as a parent: the gradient reaches it too (the sparse rows are
+        // rebuilt from the perturbed values at each evaluation).
+        let with_x = [x.clone(), wb[0].clone(), wb[1].clone()];
+        both(&tape_fn(|t, p| {
+            let rows = SparseRows::from_dense_if_sparse(p[0].value().view(), 1.0).expect("any");
+            t.sparse_dense_of(Some(p[0]), &Arc::new(rows), p[1], p[2], Some(Activation::Tanh))
+                .square()
+        }), &with_x)?;
+        // The products on their own (constant rows, and rows held by a node), and the sparse
+        // layer against the dense one.
+        let (ra, rb) = (rows.clone(), rows.clone());
+        both(&tape_fn(move |t, p| t.sparse_matmul(&ra, p[0]).square()), &[fill(i, o, seed)])?;
+        both(&tape_fn(move |t, p| t.sparse_t_matmul(&rb, p[0]).square()), &[fill(r, o, seed)])?;
+        let rows_of = |v: &Array2<f64>| Arc::new(SparseRows::from_dense_if_sparse(v.view(), 1.0).expect("any"));
+        both(&tape_fn(|t, p| t.sparse_matmul_of(Some(p[0]), &rows_of(&p[0].value()), p[1]).square()),
+            &[x.clone(), fill(i, o, seed)])?;
+        both(&tape_fn(|t, p| t.sparse_t_matmul_of(Some(p[0]), &rows_of(&p[0].value()), p[1]).square()),
+            &[x.clone(), fill(r, o, seed)])?;
+        let tape = Tape::new();
+        let (w, b) = (tape.leaf(wb[0].clone()), tape.leaf(wb[1].clone()));
+        let sparse = tape.sparse_dense(&rows, w, b, Some(Activation::Tanh));
+        let dense = tape.leaf(x.clone()).dense(w, b, Some(Activation::Tanh));
+        prop_assert!(close(&sparse.value(), &dense.value(), 1e-12));
+        let gs = tape.grad(sparse.square().sum(), &[w, b]);
+        let gd = tape.grad(dense.square().sum(), &[w, b]);
+        for (s, d) in gs.iter().zip(&gd) {
+            prop_assert!(close(&s.value(), &d.value(), 1e-12));
+        }
     }
 
     #[test]

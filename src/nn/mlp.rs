@@ -1,11 +1,14 @@
 //! Multi-layer perceptrons: the architecture, its named parameters, orthogonal init, and the
 //! taped and tape-free forward passes (bit-identical: both run the same kernels).
 
+use std::sync::Arc;
+
 use ndarray::{s, Array2, ArrayView2};
 use rand::{Rng, RngExt};
 
 use super::NnError;
 pub use crate::autodiff::kernels::Activation;
+use crate::autodiff::sparse::{self, SparseRows, SparseView, MAX_SPARSE_DENSITY};
 use crate::autodiff::{kernels, Real, Tape, Var};
 
 /// The shape of an MLP: `input → hidden… → output`, the last layer linear.
@@ -108,14 +111,48 @@ impl MlpSpec {
         );
         // Equal input rows (a matrix game) stay equal through every layer.
         let uniform = kernels::rows_all_equal(x.value().view());
+        // Mostly-zero inputs (Overcooked's planes) take the sparse first layer, as the
+        // tape-free pass does on the same rows.
+        let rows = if uniform {
+            None
+        } else {
+            SparseRows::from_dense_if_sparse(x.borrow_value().view(), MAX_SPARSE_DENSITY)
+                .map(Arc::new)
+        };
         let mut h = x;
         for i in 0..layers {
             let act = (i + 1 < layers).then_some(self.activation);
-            h = if uniform {
-                h.dense_equal_rows(params[2 * i], params[2 * i + 1], act)
-            } else {
-                h.dense(params[2 * i], params[2 * i + 1], act)
+            let (w, b) = (params[2 * i], params[2 * i + 1]);
+            h = match &rows {
+                Some(rows) if i == 0 => x.tape().sparse_dense_of(Some(x), rows, w, b, act),
+                _ if uniform => h.dense_equal_rows(w, b, act),
+                _ => h.dense(w, b, act),
             };
+        }
+        h
+    }
+
+    /// Taped forward pass from constant sparse input rows (`rows × input`, the data a
+    /// policy or critic reads; no gradient flows to them): the first layer costs what the
+    /// rows' non-zeros cost. The same numbers as [`MlpSpec::forward`] and
+    /// [`MlpSpec::forward_plain`] on the dense rows when those take the sparse path.
+    pub fn forward_sparse<'t, F: Real>(
+        &self,
+        params: &[Var<'t, F>],
+        x: &Arc<SparseRows<F>>,
+    ) -> Var<'t, F> {
+        let layers = self.layer_dims().len();
+        assert_eq!(
+            params.len(),
+            2 * layers,
+            "Mlp::forward_sparse: {} tensors for {layers} layers",
+            params.len()
+        );
+        let tape = params[0].tape();
+        let act = |i: usize| (i + 1 < layers).then_some(self.activation);
+        let mut h = tape.sparse_dense(x, params[0], params[1], act(0));
+        for i in 1..layers {
+            h = h.dense(params[2 * i], params[2 * i + 1], act(i));
         }
         h
     }
@@ -136,12 +173,24 @@ impl MlpSpec {
         let same = |a: &F, b: &F| a.integer_decode() == b.integer_decode();
         let uniform = x.nrows() > 1
             && x.rows().into_iter().all(|r| r.iter().zip(x.row(0)).all(|(a, b)| same(a, b)));
-        let input = if uniform { x.slice(s![0..1, ..]) } else { x };
-        let buffers = if uniform { &mut workspace.single } else { &mut workspace.buffers };
-        Self::dense_stack(self.activation, params, input, buffers, layers);
         if !uniform {
+            let sparse = workspace.sparse.fill_if_sparse(x, MAX_SPARSE_DENSITY);
+            let buffers = &mut workspace.buffers;
+            if sparse {
+                Self::sparse_stack(
+                    self.activation,
+                    params,
+                    workspace.sparse.view(),
+                    buffers,
+                    layers,
+                );
+            } else {
+                Self::dense_stack(self.activation, params, x, buffers, layers);
+            }
             return &workspace.buffers[layers - 1];
         }
+        let input = x.slice(s![0..1, ..]);
+        Self::dense_stack(self.activation, params, input, &mut workspace.single, layers);
         workspace.buffers.resize_with(layers, || Array2::zeros((0, 0)));
         let row = &workspace.single[layers - 1];
         let sh = (x.nrows(), row.ncols());
@@ -151,6 +200,43 @@ impl MlpSpec {
         }
         out.assign(&row.broadcast(sh).expect("one row broadcasts to every row"));
         out
+    }
+
+    /// Tape-free forward pass from sparse input rows (a rollout step's batch), reusing
+    /// `workspace`'s buffers: the numbers of [`MlpSpec::forward_plain`] on the same rows
+    /// when it takes the sparse path.
+    pub fn forward_plain_sparse<'w, F: Real>(
+        &self,
+        params: &Params<F>,
+        x: SparseView<'_, F>,
+        workspace: &'w mut Workspace<F>,
+    ) -> &'w Array2<F> {
+        let layers = self.layer_dims().len();
+        assert_eq!(params.entries.len(), 2 * layers, "Mlp::forward_plain_sparse: parameter count");
+        Self::sparse_stack(self.activation, params, x, &mut workspace.buffers, layers);
+        &workspace.buffers[layers - 1]
+    }
+
+    /// [`MlpSpec::dense_stack`] from sparse rows: the first layer by the sparse kernel.
+    fn sparse_stack<F: Real>(
+        activation: Activation,
+        params: &Params<F>,
+        x: SparseView<'_, F>,
+        buffers: &mut Vec<Array2<F>>,
+        layers: usize,
+    ) {
+        buffers.resize_with(layers, || Array2::zeros((0, 0)));
+        for i in 0..layers {
+            let (w, b) = (&params.entries[2 * i].1, &params.entries[2 * i + 1].1);
+            let (done, rest) = buffers.split_at_mut(i);
+            let out = &mut rest[0];
+            let act = (i + 1 < layers).then_some(activation);
+            if i == 0 {
+                sparse::dense_into(x, w.view(), Some(b.view()), act, out);
+            } else {
+                kernels::dense_into(done[i - 1].view(), w.view(), b.view(), act, out);
+            }
+        }
     }
 
     /// The dense layers of a forward pass from `x`, each layer's output in `buffers`.
@@ -179,12 +265,14 @@ pub struct Workspace<F> {
     buffers: Vec<Array2<F>>,
     /// The one-row pass of a batch whose rows are all equal.
     single: Vec<Array2<F>>,
+    /// The input rows, when they are sparse enough for the sparse first layer.
+    sparse: SparseRows<F>,
 }
 
 impl<F> Workspace<F> {
     /// Empty buffers (they grow on first use).
     pub fn new() -> Self {
-        Workspace { buffers: Vec::new(), single: Vec::new() }
+        Workspace { buffers: Vec::new(), single: Vec::new(), sparse: SparseRows::empty() }
     }
 }
 
@@ -283,6 +371,14 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
+    /// Largest absolute difference is at most `tol` (same shapes).
+    fn close<F: crate::autodiff::Real>(a: &Array2<F>, b: &Array2<F>, tol: f64) -> bool {
+        a.dim() == b.dim()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| (x.to_f64_lossless() - y.to_f64_lossless()).abs() <= tol)
+    }
+
     #[test]
     fn orthogonal_init_has_orthonormal_columns_and_rows() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -343,6 +439,45 @@ mod tests {
             let mut full_y = Vec::new();
             MlpSpec::dense_stack(spec.activation, &params, y.view(), &mut full_y, 3);
             assert_eq!(bits(spec.forward_plain(&params, y.view(), &mut ws)), bits(&full_y[2]));
+        }
+    }
+
+    #[test]
+    fn sparse_inputs_take_the_sparse_layer_in_both_passes_alike() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let spec = MlpSpec::policy(40, &[16, 16], 5, Activation::Tanh);
+        let params: Params<f32> = spec.init(&mut rng);
+        // One entry in ten non-zero: binary planes and small counts, as Overcooked's.
+        let x = Array2::from_shape_fn((300, 40), |(i, j)| match (i * 13 + j * 7) % 20 {
+            0 => 1.0,
+            1 => 3.0,
+            _ => 0.0,
+        });
+        let tape = Tape::new();
+        let vars = params.to_tape(&tape);
+        let taped = spec.forward(&vars, tape.leaf(x.clone())).value();
+        let rows =
+            Arc::new(SparseRows::from_dense_if_sparse(x.view(), MAX_SPARSE_DENSITY).unwrap());
+        let from_rows = spec.forward_sparse(&vars, &rows).value();
+        let mut ws = Workspace::new();
+        let plain = spec.forward_plain(&params, x.view(), &mut ws).clone();
+        let plain_rows = spec.forward_plain_sparse(&params, rows.view(), &mut ws).clone();
+        assert_eq!(*taped, plain);
+        assert_eq!(*from_rows, plain);
+        assert_eq!(plain_rows, plain);
+        // The dense kernels give the same numbers up to rounding.
+        let mut dense = Vec::new();
+        MlpSpec::dense_stack(spec.activation, &params, x.view(), &mut dense, 3);
+        assert!(close(&plain, &dense[2], 1e-5));
+        // Gradients from the sparse layer equal the dense layer's up to rounding.
+        let g_sparse = tape.grad(spec.forward_sparse(&vars, &rows).square().sum(), &vars);
+        let mut h = tape.leaf(x.clone());
+        for i in 0..3 {
+            h = h.dense(vars[2 * i], vars[2 * i + 1], (i < 2).then_some(Activation::Tanh));
+        }
+        let g_dense = tape.grad(h.square().sum(), &vars);
+        for (a, b) in g_sparse.iter().zip(&g_dense) {
+            assert!(close(&a.value(), &b.value(), 1e-4), "{:?}", a.shape());
         }
     }
 

@@ -11,11 +11,13 @@
 //! [`crate::autodiff`] tape by the trainer; this module gives the data they read.
 
 use std::rc::Rc;
+use std::sync::Arc;
 
 use ndarray::{Array2, ArrayView2};
 use rand_chacha::ChaCha8Rng;
 
-use crate::autodiff::{Indices, Mask, Tape, Var};
+use crate::autodiff::sparse::{SparseRows, MAX_SPARSE_DENSITY};
+use crate::autodiff::{pool, Indices, Mask, Tape, Var};
 use crate::env::{VecEnv, NUM_AGENTS};
 use crate::nn::{categorical, Activation, MlpSpec, NnError, Params, Workspace};
 
@@ -122,6 +124,18 @@ pub struct Rollout {
     /// loss's reference).
     pub values: Vec<f32>,
     scratch: Scratch,
+    sparse: SparseCache,
+}
+
+/// The feature rows of the last [`collect`] as sparse rows, when they are sparse enough
+/// ([`MAX_SPARSE_DENSITY`]): recorded while collecting, so the loss passes read them without
+/// scanning `x` again. Valid while `x` is what `collect` wrote.
+#[derive(Clone, Debug, Default)]
+struct SparseCache {
+    /// Each seat's `T·B × F` rows.
+    seats: Option<[Arc<SparseRows<f32>>; NUM_AGENTS]>,
+    /// Both seats side by side (`T·B × 2F`), built from `seats` for the critic.
+    joint: Option<Arc<SparseRows<f32>>>,
 }
 
 /// Reused buffers of [`collect`] and [`critic_values`].
@@ -159,7 +173,29 @@ impl Rollout {
                 picked: vec![0; envs],
                 workspace: Workspace::new(),
             },
+            sparse: SparseCache::default(),
         }
+    }
+
+    /// The seats' sparse rows recorded by [`collect`], if they are sparse enough. Debug
+    /// builds check that `x` still holds them.
+    fn cached_seat_rows(&self) -> Option<&[Arc<SparseRows<f32>>; NUM_AGENTS]> {
+        let seats = self.sparse.seats.as_ref()?;
+        debug_assert!(
+            seats.iter().enumerate().all(|(seat, rows)| rows.nrows() == self.len()
+                && (0..self.len()).all(|i| {
+                    let (cols, vals) = rows.row(i);
+                    let x = self.x_of(i, seat);
+                    let mut dense = vec![0.0f32; self.features];
+                    cols.iter().zip(vals).for_each(|(&c, &v)| dense[c as usize] = v);
+                    dense
+                        .iter()
+                        .zip(x)
+                        .all(|(a, b)| a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0))
+                })),
+            "Rollout: `x` was changed after `collect` recorded its sparse rows"
+        );
+        Some(seats)
     }
 
     /// Samples `T·B`.
@@ -191,7 +227,41 @@ impl Rollout {
 
     /// `seat`'s feature rows of every sample (`T·B × F`, row `t·B + b`).
     pub fn seat_features(&self, seat: usize) -> Array2<f32> {
-        Array2::from_shape_fn((self.len(), self.features), |(i, d)| self.x_of(i, seat)[d])
+        // A recycled buffer, filled row by row: this copy is hundreds of megabytes.
+        let mut out = pool::uninit((self.len(), self.features));
+        for (i, mut row) in out.rows_mut().into_iter().enumerate() {
+            if let Some(r) = row.as_slice_mut() {
+                r.copy_from_slice(self.x_of(i, seat));
+            }
+        }
+        out
+    }
+
+    /// `seat`'s feature rows as sparse rows, when few enough entries are non-zero for the
+    /// sparse first layer ([`MAX_SPARSE_DENSITY`]; Overcooked's planes), else `None`.
+    pub fn seat_rows(&self, seat: usize) -> Option<Arc<SparseRows<f32>>> {
+        if let Some(seats) = self.cached_seat_rows() {
+            return Some(seats[seat].clone());
+        }
+        let f = self.features;
+        let limit = (MAX_SPARSE_DENSITY * (self.len() * f) as f64) as usize;
+        let mut rows = SparseRows::new(f);
+        for i in 0..self.len() {
+            rows.push_row(self.x_of(i, seat));
+            if rows.nnz() > limit {
+                return None;
+            }
+        }
+        Some(Arc::new(rows))
+    }
+
+    /// [`Rollout::joint_features`] as sparse rows when sparse enough, else `None`: the
+    /// critic's input without a dense copy.
+    pub fn joint_rows(&self) -> Option<Arc<SparseRows<f32>>> {
+        if let (Some(joint), Some(_)) = (&self.sparse.joint, self.cached_seat_rows()) {
+            return Some(joint.clone());
+        }
+        SparseRows::from_dense_if_sparse(self.joint_features(), MAX_SPARSE_DENSITY).map(Arc::new)
     }
 
     /// `seat`'s legal masks (`T·B × A`).
@@ -297,6 +367,23 @@ pub fn collect(
     let (od, na, f) = (env.spec().obs_dim, rollout.actions, rollout.features);
     let mut actions = std::mem::take(&mut rollout.action);
     let mut scratch = std::mem::take(&mut rollout.scratch);
+    // Each seat's rows are recorded sparsely as they are written (reusing last rollout's
+    // buffers once the loss tapes have let go of them), while they stay sparse enough.
+    let cached = std::mem::take(&mut rollout.sparse.seats);
+    rollout.sparse.joint = None;
+    let mut seat_rows: [Arc<SparseRows<f32>>; NUM_AGENTS] = match cached {
+        Some(s) => s,
+        None => std::array::from_fn(|_| Arc::new(SparseRows::new(f))),
+    };
+    for rows in seat_rows.iter_mut() {
+        match Arc::get_mut(rows) {
+            Some(r) => r.clear(f),
+            None => *rows = Arc::new(SparseRows::new(f)),
+        }
+    }
+    let total_limit = (MAX_SPARSE_DENSITY * (n * f) as f64) as usize;
+    let batch_limit = (MAX_SPARSE_DENSITY * (envs * f) as f64) as usize;
+    let mut recording = [true; NUM_AGENTS];
     env.reset();
     for t in 0..rollout.steps {
         {
@@ -304,6 +391,7 @@ pub fn collect(
             let obs = batch.obs.as_slice().expect("standard layout");
             let legal = batch.legal.as_slice().expect("standard layout");
             for (seat, params) in seats.iter().enumerate() {
+                let rows = Arc::get_mut(&mut seat_rows[seat]).expect("collect owns its rows");
                 for b in 0..envs {
                     let i = t * envs + b;
                     let src = (b * NUM_AGENTS + seat) * od;
@@ -316,14 +404,30 @@ pub fn collect(
                         &legal[lsrc..lsrc + na],
                         &mut rollout.x[xo..xo + f],
                     );
-                    if let Some(row) = scratch.obs.row_mut(b).as_slice_mut() {
-                        row.copy_from_slice(&rollout.x[xo..xo + f]);
+                    if recording[seat] {
+                        rows.push_row(&rollout.x[xo..xo + f]);
                     }
                     if let Some(row) = scratch.mask.row_mut(b).as_slice_mut() {
                         row.copy_from_slice(&legal[lsrc..lsrc + na]);
                     }
                 }
-                let logits = spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace);
+                // The batch's rows: sparse (the rule of `forward_plain`'s own test), or
+                // copied into a dense batch.
+                let step_rows = recording[seat].then(|| rows.rows_view(t * envs, (t + 1) * envs));
+                let logits = match step_rows {
+                    Some(v) if v.nnz() <= batch_limit => {
+                        spec.forward_plain_sparse(params, v, &mut scratch.workspace)
+                    }
+                    _ => {
+                        for b in 0..envs {
+                            let xo = ((t * envs + b) * NUM_AGENTS + seat) * f;
+                            if let Some(row) = scratch.obs.row_mut(b).as_slice_mut() {
+                                row.copy_from_slice(&rollout.x[xo..xo + f]);
+                            }
+                        }
+                        spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace)
+                    }
+                };
                 categorical::log_probs_plain(
                     logits.view(),
                     Some(scratch.mask.view()),
@@ -332,6 +436,11 @@ pub fn collect(
                 categorical::sample(scratch.log_probs.view(), rng, &mut scratch.picked)?;
                 for (b, &a) in scratch.picked.iter().enumerate() {
                     actions[(t * envs + b) * NUM_AGENTS + seat] = a as u32;
+                }
+                if recording[seat] && rows.nnz() > total_limit {
+                    // Too dense for the sparse kernels: stop recording this rollout.
+                    recording[seat] = false;
+                    rows.clear(f);
                 }
             }
         }
@@ -365,7 +474,25 @@ pub fn collect(
     }
     rollout.action = actions;
     rollout.scratch = scratch;
+    if recording.iter().all(|&r| r) {
+        rollout.sparse.seats = Some(seat_rows);
+    }
     Ok(())
+}
+
+/// The policy's logits on `seat`'s feature rows of `rollout` (`T·B × A`) on the tape of
+/// `params`: from sparse rows when they are sparse enough, with no dense copy of the rollout
+/// on the tape. The same numbers as `spec.forward(params, tape.leaf(r.seat_features(seat)))`.
+pub fn seat_logits<'t>(
+    spec: &MlpSpec,
+    params: &[Var<'t, f32>],
+    rollout: &Rollout,
+    seat: usize,
+) -> Var<'t, f32> {
+    match rollout.seat_rows(seat) {
+        Some(rows) => spec.forward_sparse(params, &rows),
+        None => spec.forward(params, params[0].tape().leaf(rollout.seat_features(seat))),
+    }
 }
 
 /// Fill `rollout.values` with the group critic's values (tape-free) and `rollout.adv` and
@@ -380,8 +507,25 @@ pub fn critic_values(
     let (t_max, envs) = (rollout.steps, rollout.envs);
     let n = t_max * envs;
     let mut scratch = std::mem::take(&mut rollout.scratch);
+    if rollout.sparse.joint.is_none() {
+        rollout.sparse.joint = rollout.cached_seat_rows().map(|[r0, r1]| {
+            // Row i of the critic's input is seat 0's row i then seat 1's, shifted by F.
+            let f = rollout.features;
+            let mut joint = SparseRows::new(NUM_AGENTS * f);
+            joint.reserve(n, r0.nnz() + r1.nnz());
+            for i in 0..n {
+                joint.push_sparse(r0.row(i), 0);
+                joint.push_sparse(r1.row(i), f);
+                joint.finish_row();
+            }
+            Arc::new(joint)
+        });
+    }
     {
-        let v = spec.forward_plain(critic, rollout.joint_features(), &mut scratch.workspace);
+        let v = match &rollout.sparse.joint {
+            Some(rows) => spec.forward_plain_sparse(critic, rows.view(), &mut scratch.workspace),
+            None => spec.forward_plain(critic, rollout.joint_features(), &mut scratch.workspace),
+        };
         for seat in 0..NUM_AGENTS {
             let base = seat * (n + envs);
             for i in 0..n {
@@ -428,7 +572,11 @@ pub fn critic_loss<'t>(
     let tape: &'t Tape<f32> = critic[0].tape();
     let n = rollout.len();
     let envs = rollout.envs;
-    let v = spec.forward(critic, tape.leaf(rollout.joint_features().to_owned()));
+    // Sparse rows (Overcooked) need no dense copy of the rollout on the tape.
+    let v = match rollout.joint_rows() {
+        Some(rows) => spec.forward_sparse(critic, &rows),
+        None => spec.forward(critic, tape.leaf(rollout.joint_features().to_owned())),
+    };
     let target = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.returns[s * n + i]);
     let old = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.values[s * (n + envs) + i]);
     let value = v.value();

@@ -299,7 +299,10 @@ mod tests {
     fn defaults_follow_the_papers_table() {
         let c = Config::defaults("matrix", 0.0);
         assert_eq!((c.base_optimizer, c.num_envs, c.lookahead), (Optimizer::Sgd, 128, 1));
-        assert_eq!((c.manipulator_optimizer, c.critic_optimizer), (Optimizer::Adam, Optimizer::Adam));
+        assert_eq!(
+            (c.manipulator_optimizer, c.critic_optimizer),
+            (Optimizer::Adam, Optimizer::Adam)
+        );
         assert_eq!((c.manipulator_lr, c.base_lr, c.lookahead_lr), (1e-2, 1e-2, 1e-1));
         assert_eq!((c.hidden.as_slice(), c.activation), (&[64, 64][..], Activation::Tanh));
         assert_eq!((c.gamma, c.gae_lambda, c.dice_lambda, c.ent_coef), (0.95, 0.95, 0.95, 0.0));

@@ -1,0 +1,465 @@
+//! Sparse input rows (compressed sparse rows) and the products of a dense layer on them.
+//!
+//! An Overcooked observation is 26 binary or small-integer planes over the grid: about one
+//! input in twenty is non-zero. A first dense layer on such rows costs `nnz × out`
+//! multiply-adds instead of `rows × in × out`, in the rollout forward pass, in the taped
+//! forward pass and in the weight gradient `Xᵀ·δ`. The input of the first layer is data, so
+//! these rows are constants on the tape.
+//!
+//! Every kernel here computes each output row (or each partial sum of [`t_matmul`]) in an
+//! order fixed by the data alone, not by the thread count or the batch it sits in: the tape
+//! and the tape-free rollout pass give bit-identical numbers, run after run.
+
+use ndarray::{Array2, ArrayView2, ArrayViewMut1};
+use rayon::prelude::*;
+
+use super::kernels::Activation;
+use super::{pool, Real};
+
+/// Rows at most this dense (non-zeros over entries) take the sparse kernels: the dense
+/// matrix product runs several times more multiply-adds per second than the sparse one.
+pub const MAX_SPARSE_DENSITY: f64 = 0.125;
+
+/// Rows per task of the parallel kernels (a fixed split, so sums do not depend on threads).
+const ROWS_PER_TASK: usize = 2048;
+
+/// A `rows × cols` matrix stored by rows: the non-zero entries of row `i` are
+/// `col[start[i]..start[i + 1]]` (increasing) with values `val[..]` at the same positions.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SparseRows<F> {
+    rows: usize,
+    cols: usize,
+    start: Vec<usize>,
+    col: Vec<u32>,
+    val: Vec<F>,
+}
+
+impl<F> SparseRows<F> {
+    /// A `0 × 0` matrix (no allocation).
+    pub const fn empty() -> Self {
+        SparseRows { rows: 0, cols: 0, start: Vec::new(), col: Vec::new(), val: Vec::new() }
+    }
+}
+
+impl<F: Real> SparseRows<F> {
+    /// An empty `0 × cols` matrix, to be filled by [`SparseRows::push_row`].
+    pub fn new(cols: usize) -> Self {
+        SparseRows { rows: 0, cols, start: vec![0], col: Vec::new(), val: Vec::new() }
+    }
+
+    /// Drop every row (keeping the buffers) and set the column count.
+    pub fn clear(&mut self, cols: usize) {
+        self.rows = 0;
+        self.cols = cols;
+        self.start.clear();
+        self.start.push(0);
+        self.col.clear();
+        self.val.clear();
+    }
+
+    /// Append one row given densely (its zeros are skipped).
+    pub fn push_row(&mut self, row: &[F]) {
+        assert_eq!(
+            row.len(),
+            self.cols,
+            "SparseRows::push_row: row of {} vs {}",
+            row.len(),
+            self.cols
+        );
+        self.push_entries(row, 0);
+        self.finish_row();
+    }
+
+    /// Append the non-zeros of `part` as columns `offset..offset + part.len()` of the row
+    /// being built; [`SparseRows::finish_row`] closes it. For rows made of several pieces
+    /// (a centralized critic's two seats).
+    pub fn push_entries(&mut self, part: &[F], offset: usize) {
+        assert!(offset + part.len() <= self.cols, "SparseRows::push_entries: past the last column");
+        // Most 16-entry runs of a sparse row are all zero: test a run at once (the test
+        // vectorizes) and pick out the non-zeros of the others.
+        for (c, run) in part.chunks(16).enumerate() {
+            if !run.iter().fold(false, |any, &v| any | (v != F::zero())) {
+                continue;
+            }
+            for (j, &v) in run.iter().enumerate() {
+                if v != F::zero() {
+                    self.col.push((offset + c * 16 + j) as u32);
+                    self.val.push(v);
+                }
+            }
+        }
+    }
+
+    /// Append every row of `other` (same column count) after this matrix's rows.
+    pub fn extend(&mut self, other: SparseView<'_, F>) {
+        assert_eq!(other.cols, self.cols, "SparseRows::extend: column counts differ");
+        let base = other.start[0];
+        let (a, b) = (base, other.start[other.start.len() - 1]);
+        let shift = self.col.len();
+        self.col.extend_from_slice(&other.col[a..b]);
+        self.val.extend_from_slice(&other.val[a..b]);
+        self.start.extend(other.start[1..].iter().map(|&p| p - base + shift));
+        self.rows += other.start.len() - 1;
+    }
+
+    /// The whole matrix as a view.
+    pub fn view(&self) -> SparseView<'_, F> {
+        self.rows_view(0, self.rows)
+    }
+
+    /// Rows `from..to` as a view.
+    pub fn rows_view(&self, from: usize, to: usize) -> SparseView<'_, F> {
+        assert!(
+            from <= to && to <= self.rows,
+            "SparseRows::rows_view: {from}..{to} of {}",
+            self.rows
+        );
+        SparseView {
+            cols: self.cols,
+            start: &self.start[from..=to],
+            col: &self.col,
+            val: &self.val,
+        }
+    }
+
+    /// Append already-sparse entries (columns shifted by `offset`) to the row being built.
+    pub fn push_sparse(&mut self, (cols, vals): (&[u32], &[F]), offset: usize) {
+        assert!(
+            cols.last().is_none_or(|&c| c as usize + offset < self.cols),
+            "SparseRows::push_sparse: past the last column"
+        );
+        self.col.extend(cols.iter().map(|&c| c + offset as u32));
+        self.val.extend_from_slice(vals);
+    }
+
+    /// Make room for `rows` more rows holding `nnz` more entries.
+    pub fn reserve(&mut self, rows: usize, nnz: usize) {
+        self.start.reserve(rows);
+        self.col.reserve(nnz);
+        self.val.reserve(nnz);
+    }
+
+    /// Close the row started by [`SparseRows::push_entries`].
+    pub fn finish_row(&mut self) {
+        self.start.push(self.col.len());
+        self.rows += 1;
+    }
+
+    /// The rows of `x`, or `None` when more than `max_density` of its entries are non-zero
+    /// (then the dense kernels are faster). Stops reading as soon as the limit is passed.
+    pub fn from_dense_if_sparse(x: ArrayView2<F>, max_density: f64) -> Option<Self> {
+        let mut out = SparseRows::new(x.ncols());
+        out.fill_if_sparse(x, max_density).then_some(out)
+    }
+
+    /// [`SparseRows::from_dense_if_sparse`] into this matrix's buffers; `false` (and an
+    /// unspecified content) when `x` is too dense.
+    pub fn fill_if_sparse(&mut self, x: ArrayView2<F>, max_density: f64) -> bool {
+        let limit = (max_density * x.len() as f64) as usize;
+        self.clear(x.ncols());
+        self.start.reserve(x.nrows());
+        for row in x.rows() {
+            match row.as_slice() {
+                Some(r) => self.push_entries(r, 0),
+                None => {
+                    for (j, &v) in row.iter().enumerate() {
+                        if v != F::zero() {
+                            self.col.push(j as u32);
+                            self.val.push(v);
+                        }
+                    }
+                }
+            }
+            self.finish_row();
+            if self.col.len() > limit {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Row count.
+    pub fn nrows(&self) -> usize {
+        self.rows
+    }
+
+    /// Column count.
+    pub fn ncols(&self) -> usize {
+        self.cols
+    }
+
+    /// `(rows, cols)`.
+    pub fn dim(&self) -> (usize, usize) {
+        (self.rows, self.cols)
+    }
+
+    /// Number of stored (non-zero) entries.
+    pub fn nnz(&self) -> usize {
+        self.col.len()
+    }
+
+    /// The stored entries of row `i`: columns and values.
+    pub fn row(&self, i: usize) -> (&[u32], &[F]) {
+        let (a, b) = (self.start[i], self.start[i + 1]);
+        (&self.col[a..b], &self.val[a..b])
+    }
+
+    /// The dense matrix (for tests and for gradients with respect to the input).
+    pub fn to_dense(&self) -> Array2<F> {
+        let mut out = Array2::zeros(self.dim());
+        for i in 0..self.rows {
+            let (cols, vals) = self.row(i);
+            for (&j, &v) in cols.iter().zip(vals) {
+                out[(i, j as usize)] = v;
+            }
+        }
+        out
+    }
+}
+
+/// Borrowed rows of a [`SparseRows`] (all of them or a range): what the kernels read.
+#[derive(Debug, Clone, Copy)]
+pub struct SparseView<'a, F> {
+    cols: usize,
+    /// `rows + 1` positions into `col` / `val`.
+    start: &'a [usize],
+    col: &'a [u32],
+    val: &'a [F],
+}
+
+impl<'a, F> SparseView<'a, F> {
+    /// Row count.
+    pub fn nrows(&self) -> usize {
+        self.start.len() - 1
+    }
+
+    /// Column count.
+    pub fn ncols(&self) -> usize {
+        self.cols
+    }
+
+    /// `(rows, cols)`.
+    pub fn dim(&self) -> (usize, usize) {
+        (self.nrows(), self.cols)
+    }
+
+    /// Stored entries.
+    pub fn nnz(&self) -> usize {
+        self.start[self.start.len() - 1] - self.start[0]
+    }
+
+    /// The stored entries of row `i`: columns and values.
+    pub fn row(&self, i: usize) -> (&'a [u32], &'a [F]) {
+        let (a, b) = (self.start[i], self.start[i + 1]);
+        (&self.col[a..b], &self.val[a..b])
+    }
+}
+
+/// `out_row = bias + Σ_k v_k · w[k, :]` over the stored entries of one row, in column order.
+#[inline]
+fn row_product<F: Real>(
+    cols: &[u32],
+    vals: &[F],
+    w: &[F],
+    width: usize,
+    bias: Option<&[F]>,
+    out: &mut [F],
+) {
+    match bias {
+        Some(b) => out.copy_from_slice(b),
+        None => out.fill(F::zero()),
+    }
+    for (&k, &v) in cols.iter().zip(vals) {
+        let k = k as usize;
+        let wr = &w[k * width..(k + 1) * width];
+        for (o, &wv) in out.iter_mut().zip(wr) {
+            *o += v * wv;
+        }
+    }
+}
+
+fn apply_row<F: Real>(act: Option<Activation>, mut row: ArrayViewMut1<F>) {
+    match act {
+        Some(Activation::Tanh) => row.mapv_inplace(F::tanh_kernel),
+        Some(Activation::Relu) => row.mapv_inplace(|v| if v > F::zero() { v } else { F::zero() }),
+        None => {}
+    }
+}
+
+/// `out = act(x · w + b)` (`b` a `1 × out` row or `None` for no bias), reusing `out`'s buffer
+/// when its shape fits. Rows are computed in parallel; each row's numbers depend on that row
+/// alone.
+pub fn dense_into<F: Real>(
+    x: SparseView<'_, F>,
+    w: ArrayView2<F>,
+    b: Option<ArrayView2<F>>,
+    act: Option<Activation>,
+    out: &mut Array2<F>,
+) {
+    assert_eq!(x.ncols(), w.nrows(), "sparse dense: input {:?} vs weight {:?}", x.dim(), w.dim());
+    let width = w.ncols();
+    if let Some(b) = &b {
+        assert_eq!(b.dim(), (1, width), "sparse dense: bias {:?} vs weight {:?}", b.dim(), w.dim());
+    }
+    let sh = (x.nrows(), width);
+    if out.dim() != sh || !out.is_standard_layout() {
+        *out = pool::uninit(sh);
+    }
+    if sh.0 == 0 || width == 0 {
+        return;
+    }
+    let w = w.as_standard_layout();
+    let w = w.as_slice().expect("standard layout");
+    let bias = b.map(|b| b.as_standard_layout().into_owned());
+    let bias = bias.as_ref().map(|b| b.as_slice().expect("standard layout"));
+    let data = out.as_slice_mut().expect("standard layout");
+    let task = |(t, chunk): (usize, &mut [F])| {
+        for (r, o) in chunk.chunks_mut(width).enumerate() {
+            let (cols, vals) = x.row(t * ROWS_PER_TASK + r);
+            row_product(cols, vals, w, width, bias, o);
+            if let Some(act) = act {
+                apply_row(Some(act), ArrayViewMut1::from(o));
+            }
+        }
+    };
+    if x.nnz() * width < 1 << 18 {
+        data.chunks_mut(ROWS_PER_TASK * width).enumerate().for_each(task);
+    } else {
+        data.par_chunks_mut(ROWS_PER_TASK * width).enumerate().for_each(task);
+    }
+}
+
+/// `x · a` (no bias, no activation) into a fresh array.
+pub fn matmul<F: Real>(x: SparseView<'_, F>, a: ArrayView2<F>) -> Array2<F> {
+    let mut out = pool::uninit((x.nrows(), a.ncols()));
+    dense_into(x, a, None, None, &mut out);
+    out
+}
+
+/// `xᵀ · g` (`cols × g.cols`): the weight gradient of a dense layer on sparse rows. Fixed
+/// blocks of rows are summed in parallel into partial products, which are then added in
+/// block order, so the result does not depend on the thread count.
+pub fn t_matmul<F: Real>(x: SparseView<'_, F>, g: ArrayView2<F>) -> Array2<F> {
+    assert_eq!(x.nrows(), g.nrows(), "sparse tᵀ·g: input {:?} vs g {:?}", x.dim(), g.dim());
+    let width = g.ncols();
+    let g = g.as_standard_layout();
+    let gs = g.as_slice().expect("standard layout");
+    let block = |t: usize| -> Vec<F> {
+        let mut acc = vec![F::zero(); x.ncols() * width];
+        let end = ((t + 1) * ROWS_PER_TASK).min(x.nrows());
+        for i in t * ROWS_PER_TASK..end {
+            let (cols, vals) = x.row(i);
+            let gr = &gs[i * width..(i + 1) * width];
+            for (&k, &v) in cols.iter().zip(vals) {
+                let k = k as usize;
+                for (a, &gv) in acc[k * width..(k + 1) * width].iter_mut().zip(gr) {
+                    *a += v * gv;
+                }
+            }
+        }
+        acc
+    };
+    let blocks = x.nrows().div_ceil(ROWS_PER_TASK);
+    let partials: Vec<Vec<F>> = if x.nnz() * width < 1 << 18 {
+        (0..blocks).map(block).collect()
+    } else {
+        (0..blocks).into_par_iter().map(block).collect()
+    };
+    let mut out = pool::zeros((x.ncols(), width));
+    let os = out.as_slice_mut().expect("standard layout");
+    for p in partials {
+        for (o, v) in os.iter_mut().zip(p) {
+            *o += v;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+
+    /// Largest absolute difference is at most `tol` (same shapes).
+    fn close<F: crate::autodiff::Real>(a: &Array2<F>, b: &Array2<F>, tol: f64) -> bool {
+        a.dim() == b.dim()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| (x.to_f64_lossless() - y.to_f64_lossless()).abs() <= tol)
+    }
+
+    fn sparse_matrix(rows: usize, cols: usize, seed: usize) -> Array2<f64> {
+        Array2::from_shape_fn((rows, cols), |(i, j)| {
+            let h = (i * 131 + j * 71 + seed * 17) % 23;
+            if h < 3 {
+                (h as f64 + 1.0) * 0.5 - (j % 2) as f64
+            } else {
+                0.0
+            }
+        })
+    }
+
+    #[test]
+    fn rows_round_trip_and_density_limit() {
+        let x = sparse_matrix(37, 19, 1);
+        let s = SparseRows::from_dense_if_sparse(x.view(), 0.5).expect("sparse enough");
+        assert_eq!(s.to_dense(), x);
+        assert_eq!(s.nnz(), x.iter().filter(|&&v| v != 0.0).count());
+        assert!(SparseRows::from_dense_if_sparse(Array2::<f64>::ones((4, 4)).view(), 0.5).is_none());
+        // A transposed (non-contiguous) view reads the same entries.
+        let t = SparseRows::from_dense_if_sparse(x.t(), 0.5).expect("sparse enough");
+        assert_eq!(t.to_dense(), x.t());
+    }
+
+    #[test]
+    fn products_match_the_dense_ones() {
+        // Shapes that cross the parallel block size and the sequential threshold.
+        for (rows, cols, width) in [(5, 7, 3), (4500, 40, 64), (2048, 9, 1)] {
+            let x = sparse_matrix(rows, cols, rows);
+            let s = SparseRows::from_dense_if_sparse(x.view(), 1.0).expect("any density");
+            let w =
+                Array2::from_shape_fn((cols, width), |(i, j)| ((i * 3 + j) as f64 * 0.37).sin());
+            let b = Array2::from_shape_fn((1, width), |(_, j)| j as f64 * 0.1 - 0.2);
+            let mut out = Array2::zeros((0, 0));
+            dense_into(s.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut out);
+            let want = (x.dot(&w) + &b).mapv(f64::tanh);
+            assert!(close(&out, &want, 1e-12), "dense_into {rows}x{cols}x{width}");
+            assert!(close(&matmul(s.view(), w.view()), &x.dot(&w), 1e-12));
+            let g =
+                Array2::from_shape_fn((rows, width), |(i, j)| ((i + 2 * j) as f64 * 0.13).cos());
+            let t = t_matmul(s.view(), g.view());
+            assert!(close(&t, &x.t().dot(&g), 1e-9), "t_matmul {rows}x{cols}x{width}");
+            // Relu: the same row products through max(·, 0).
+            dense_into(s.view(), w.view(), Some(b.view()), Some(Activation::Relu), &mut out);
+            assert!(close(&out, &(x.dot(&w) + &b).mapv(|v| v.max(0.0)), 1e-12));
+        }
+    }
+
+    #[test]
+    fn a_row_does_not_depend_on_its_batch() {
+        let x = sparse_matrix(3000, 30, 4).mapv(|v| v as f32);
+        let w = Array2::from_shape_fn((30, 16), |(i, j)| ((i * 5 + j) as f32 * 0.21).sin());
+        let b = Array2::from_shape_fn((1, 16), |(_, j)| j as f32 * 0.01);
+        let all = SparseRows::from_dense_if_sparse(x.view(), 1.0).unwrap();
+        let mut full = Array2::zeros((0, 0));
+        dense_into(all.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut full);
+        let part =
+            SparseRows::from_dense_if_sparse(x.slice(ndarray::s![2900..2910, ..]), 1.0).unwrap();
+        let mut some = Array2::zeros((0, 0));
+        dense_into(part.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut some);
+        assert_eq!(some, full.slice(ndarray::s![2900..2910, ..]));
+        // A range view, and rows appended from one, read the same rows.
+        dense_into(
+            all.rows_view(2900, 2910),
+            w.view(),
+            Some(b.view()),
+            Some(Activation::Tanh),
+            &mut some,
+        );
+        assert_eq!(some, full.slice(ndarray::s![2900..2910, ..]));
+        let mut joined = SparseRows::new(30);
+        joined.extend(all.rows_view(0, 1000));
+        joined.extend(all.rows_view(1000, 3000));
+        assert_eq!(joined, all);
+    }
+}
