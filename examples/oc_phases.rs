@@ -10,6 +10,14 @@ use rpgc::autodiff::Tape;
 use rpgc::nn::{categorical, Activation, Params};
 use rpgc::rl::{collect, critic_loss, critic_values, seat_logits, Features, PolicyShape, Rollout};
 
+/// Process CPU seconds (user + system, all threads) so far, from `/proc/self/stat`.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let ticks = |k: usize| fields.get(k).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn main() {
     let dense = std::env::args().any(|a| a == "dense");
     let envs = 512;
@@ -31,12 +39,20 @@ fn main() {
     let mut r = Rollout::new(steps, envs, shape.features, shape.actions);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     for round in 0..2 {
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), cpu_seconds());
         collect(env.as_mut(), &policy, [&theta, &theta], features, 0.0, &mut r, &mut rng)
             .expect("legal actions");
-        let t1 = Instant::now();
+        let (t1, c1) = (Instant::now(), cpu_seconds());
+        if round == 0 {
+            let nnz = r.seat_rows(0).map_or(0, |rows| rows.nnz());
+            println!(
+                "seat 0: {:.1} non-zeros per row of {}",
+                nnz as f64 / r.len() as f64,
+                r.features
+            );
+        }
         critic_values(&critic, &w, &mut r, 0.99, 0.95);
-        let t2 = Instant::now();
+        let (t2, c2) = (Instant::now(), cpu_seconds());
         let tape = Tape::<f32>::new();
         let th = theta.to_tape(&tape);
         let mut total = None;
@@ -64,6 +80,7 @@ fn main() {
         let gsum: f32 = g.iter().map(|v| v.value().sum()).sum();
         let t4 = Instant::now();
         drop(tape);
+        let c4 = cpu_seconds();
         let tape = Tape::<f32>::new();
         let wv = w.to_tape(&tape);
         let loss = critic_loss(&critic, &wv, &r, 0.5, 0.2);
@@ -72,10 +89,15 @@ fn main() {
         let csum: f32 = gc.iter().map(|v| v.value().sum()).sum();
         let t6 = Instant::now();
         drop(tape);
+        let c6 = cpu_seconds();
         let s = |a: Instant, b: Instant| (b - a).as_secs_f64();
         println!(
             "round {round}: collect {:.3}s critic_values {:.3}s policy fwd {:.3}s bwd {:.3}s critic fwd {:.3}s bwd {:.3}s total {:.3}s (checks {gsum:.6e} {csum:.6e})",
             s(t0, t1), s(t1, t2), s(t2, t3), s(t3, t4), s(t4, t5), s(t5, t6), s(t0, Instant::now())
+        );
+        println!(
+            "  cpu seconds: collect {:.2} critic_values {:.2} policy {:.2} critic {:.2} total {:.2}",
+            c1 - c0, c2 - c1, c4 - c2, c6 - c4, c6 - c0
         );
     }
 }

@@ -65,7 +65,7 @@
 //! The tape-free kernels in [`kernels`] are the same code the ops run, so rollout forward
 //! passes ([`crate::nn::MlpSpec::forward_plain`]) match taped ones bit for bit. `f32` tanh is a
 //! vectorizable rational approximation (within 4 ulp; see [`Real::tanh_kernel`]). Large
-//! buffers go back to a per-thread [`pool`] when a tape is dropped and are reused by the next
+//! buffers go back to a process-wide [`pool`] when a tape is dropped and are reused by the next
 //! tape, so build one tape per update and drop it; [`pool::release`] frees the pool. The
 //! sweep is single-threaded; matrix products use matrixmultiply's threads.
 

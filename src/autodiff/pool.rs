@@ -3,11 +3,13 @@
 //! stops paying for fresh pages (page faults and kernel zeroing were a quarter of a
 //! second-order step's time before this pool).
 //!
-//! One pool per thread and scalar type; buffers are matched by exact length (the shapes of
-//! one update recur in the next). Small buffers are left to the allocator, and the pool holds
-//! at most [`MAX_POOLED_BYTES`], so memory stays bounded.
+//! One pool per process and scalar type, shared by all threads: a trainer builds its tapes
+//! on whichever rayon worker picks the job up, so per-thread pools stranded buffers on the
+//! wrong thread and every update faulted in fresh pages again. Buffers are matched by exact
+//! length (the shapes of one update recur in the next). Small buffers are left to the
+//! allocator, and the pool holds at most [`MAX_POOLED_BYTES`], so memory stays bounded.
 
-use std::cell::RefCell;
+use std::sync::Mutex;
 
 use ndarray::Array2;
 
@@ -16,10 +18,11 @@ use super::Real;
 /// Buffers shorter than this many elements are not pooled (the allocator serves them well).
 const MIN_POOLED_LEN: usize = 16 * 1024;
 
-/// Upper bound on the bytes one thread's pool keeps for one scalar type.
-pub const MAX_POOLED_BYTES: usize = 1 << 30;
+/// Upper bound on the bytes the pool keeps for one scalar type (an Overcooked update's tapes
+/// hold about this much).
+pub const MAX_POOLED_BYTES: usize = 2 << 30;
 
-/// The free buffers of one thread for one scalar type.
+/// The free buffers of one scalar type.
 #[derive(Debug, Default)]
 pub struct Pool<F> {
     free: Vec<Vec<F>>,
@@ -43,19 +46,24 @@ impl<F: Real> Pool<F> {
     }
 }
 
-thread_local! {
-    static POOL_F32: RefCell<Pool<f32>> = const { RefCell::new(Pool { free: Vec::new(), bytes: 0 }) };
-    static POOL_F64: RefCell<Pool<f64>> = const { RefCell::new(Pool { free: Vec::new(), bytes: 0 }) };
+static POOL_F32: Mutex<Pool<f32>> = Mutex::new(Pool { free: Vec::new(), bytes: 0 });
+static POOL_F64: Mutex<Pool<f64>> = Mutex::new(Pool { free: Vec::new(), bytes: 0 });
+
+/// Run `f` on `pool` (a panic elsewhere while holding it leaves a consistent list: every
+/// method restores its invariants before returning).
+fn with<F, R>(pool: &Mutex<Pool<F>>, f: impl FnOnce(&mut Pool<F>) -> R) -> R {
+    let mut guard = pool.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    f(&mut guard)
 }
 
-/// Run `f` on this thread's `f32` pool.
+/// Run `f` on the `f32` pool.
 pub(super) fn with_f32<R>(f: impl FnOnce(&mut Pool<f32>) -> R) -> R {
-    POOL_F32.with(|p| f(&mut p.borrow_mut()))
+    with(&POOL_F32, f)
 }
 
-/// Run `f` on this thread's `f64` pool.
+/// Run `f` on the `f64` pool.
 pub(super) fn with_f64<R>(f: impl FnOnce(&mut Pool<f64>) -> R) -> R {
-    POOL_F64.with(|p| f(&mut p.borrow_mut()))
+    with(&POOL_F64, f)
 }
 
 /// An array of `shape` whose contents are arbitrary (old values of a recycled buffer, or
@@ -74,8 +82,7 @@ pub fn zeros<F: Real>(shape: (usize, usize)) -> Array2<F> {
     a
 }
 
-/// Free every buffer this thread's pool holds for `F` (for example after the last update of
-/// a run, or on a worker thread that will not build tapes again).
+/// Free every buffer the pool holds for `F` (for example after the last update of a run).
 pub fn release<F: Real>() {
     F::with_pool(|p| {
         p.free.clear();
@@ -83,7 +90,7 @@ pub fn release<F: Real>() {
     });
 }
 
-/// Bytes this thread's pool holds for `F`.
+/// Bytes the pool holds for `F`.
 pub fn pooled_bytes<F: Real>() -> usize {
     F::with_pool(|p| p.bytes)
 }
@@ -106,17 +113,19 @@ mod tests {
 
     #[test]
     fn a_recycled_buffer_is_reused_for_the_same_length() {
-        let a: Array2<f64> = zeros((200, 100));
+        // A length no other test uses: the pool is shared with tests running alongside.
+        let a: Array2<f64> = zeros((131, 157));
         let ptr = a.as_ptr();
         recycle(a);
-        let b: Array2<f64> = uninit((100, 200));
+        assert!(pooled_bytes::<f64>() >= 131 * 157 * 8);
+        let b: Array2<f64> = uninit((157, 131));
         assert_eq!(b.as_ptr(), ptr);
-        let c: Array2<f64> = zeros((100, 200));
+        let c: Array2<f64> = zeros((157, 131));
         assert_ne!(c.as_ptr(), ptr);
         assert!(c.iter().all(|&v| v == 0.0));
+        // Another thread takes what this one gave back.
         recycle(b);
-        assert_eq!(pooled_bytes::<f64>(), 20_000 * 8);
-        release::<f64>();
-        assert_eq!(pooled_bytes::<f64>(), 0);
+        let d = std::thread::spawn(|| uninit::<f64>((131, 157)).as_ptr() as usize).join();
+        assert_eq!(d.ok(), Some(ptr as usize));
     }
 }

@@ -255,7 +255,13 @@ impl<'a, F> SparseView<'a, F> {
     }
 }
 
+/// Output columns per register block of [`row_product`].
+const BLOCK: usize = 16;
+
 /// `out_row = bias + Σ_k v_k · w[k, :]` over the stored entries of one row, in column order.
+/// Blocks of [`BLOCK`] output columns are accumulated in a fixed-size local array (kept in
+/// registers) across all entries, so each weight row is read once per block and `out` is
+/// written once; every element sees the same sum in the same order as a plain loop.
 #[inline]
 fn row_product<F: Real>(
     cols: &[u32],
@@ -265,15 +271,33 @@ fn row_product<F: Real>(
     bias: Option<&[F]>,
     out: &mut [F],
 ) {
-    match bias {
-        Some(b) => out.copy_from_slice(b),
-        None => out.fill(F::zero()),
+    let mut j0 = 0;
+    while j0 + BLOCK <= width {
+        let mut acc = [F::zero(); BLOCK];
+        if let Some(b) = bias {
+            acc.copy_from_slice(&b[j0..j0 + BLOCK]);
+        }
+        for (&k, &v) in cols.iter().zip(vals) {
+            let start = k as usize * width + j0;
+            let wr: &[F; BLOCK] = w[start..start + BLOCK].try_into().expect("one block");
+            for (a, &wv) in acc.iter_mut().zip(wr) {
+                *a += v * wv;
+            }
+        }
+        out[j0..j0 + BLOCK].copy_from_slice(&acc);
+        j0 += BLOCK;
     }
-    for (&k, &v) in cols.iter().zip(vals) {
-        let k = k as usize;
-        let wr = &w[k * width..(k + 1) * width];
-        for (o, &wv) in out.iter_mut().zip(wr) {
-            *o += v * wv;
+    if j0 < width {
+        let tail = &mut out[j0..width];
+        match bias {
+            Some(b) => tail.copy_from_slice(&b[j0..width]),
+            None => tail.fill(F::zero()),
+        }
+        for (&k, &v) in cols.iter().zip(vals) {
+            let start = k as usize * width;
+            for (o, &wv) in tail.iter_mut().zip(&w[start + j0..start + width]) {
+                *o += v * wv;
+            }
         }
     }
 }
