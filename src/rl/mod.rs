@@ -13,7 +13,9 @@
 use std::rc::Rc;
 use std::sync::Arc;
 
-use ndarray::{Array2, ArrayView2};
+use std::borrow::Cow;
+
+use ndarray::{Array2, ArrayView2, CowArray, Ix2};
 use rand_chacha::ChaCha8Rng;
 
 use crate::autodiff::sparse::{SparseRows, MAX_SPARSE_DENSITY};
@@ -104,8 +106,10 @@ pub struct Rollout {
     pub features: usize,
     /// Action count A.
     pub actions: usize,
-    /// `[T][B][seat][F]` feature rows the actions were chosen from.
-    pub x: Vec<f32>,
+    /// `[T][B][seat][F]` feature rows the actions were chosen from, dense; empty while the
+    /// rows are held sparsely (`sparse.seats`): an Overcooked rollout's dense rows are 850 MB
+    /// of mostly zeros. Read them with [`Rollout::x_of`] and the `seat_*` / `joint_*` views.
+    x: Vec<f32>,
     /// `[T][B][seat][A]` legal masks.
     pub legal: Vec<bool>,
     /// `[T][B][seat]` actions taken.
@@ -128,8 +132,8 @@ pub struct Rollout {
 }
 
 /// The feature rows of the last [`collect`] as sparse rows, when they are sparse enough
-/// ([`MAX_SPARSE_DENSITY`]): recorded while collecting, so the loss passes read them without
-/// scanning `x` again. Valid while `x` is what `collect` wrote.
+/// ([`MAX_SPARSE_DENSITY`]): recorded while collecting instead of the dense `x`, so the
+/// passes read them without scanning or storing the dense rows.
 #[derive(Clone, Debug, Default)]
 struct SparseCache {
     /// Each seat's `T·B × F` rows.
@@ -141,6 +145,8 @@ struct SparseCache {
 /// Reused buffers of [`collect`] and [`critic_values`].
 #[derive(Clone, Debug, Default)]
 struct Scratch {
+    /// One feature row being written.
+    row: Vec<f32>,
     obs: Array2<f32>,
     mask: Array2<bool>,
     log_probs: Array2<f32>,
@@ -157,7 +163,7 @@ impl Rollout {
             envs,
             features,
             actions,
-            x: vec![0.0; n * NUM_AGENTS * features],
+            x: Vec::new(),
             legal: vec![false; n * NUM_AGENTS * actions],
             action: vec![0; n * NUM_AGENTS],
             reward: vec![0.0; NUM_AGENTS * n],
@@ -167,6 +173,7 @@ impl Rollout {
             returns: vec![0.0; NUM_AGENTS * n],
             values: vec![0.0; NUM_AGENTS * (n + envs)],
             scratch: Scratch {
+                row: vec![0.0; features],
                 obs: Array2::zeros((envs, features)),
                 mask: Array2::from_elem((envs, actions), false),
                 log_probs: Array2::zeros((envs, actions)),
@@ -177,25 +184,21 @@ impl Rollout {
         }
     }
 
-    /// The seats' sparse rows recorded by [`collect`], if they are sparse enough. Debug
-    /// builds check that `x` still holds them.
+    /// The seats' sparse rows recorded by [`collect`], if they were sparse enough (then `x`
+    /// is empty).
     fn cached_seat_rows(&self) -> Option<&[Arc<SparseRows<f32>>; NUM_AGENTS]> {
-        let seats = self.sparse.seats.as_ref()?;
-        debug_assert!(
-            seats.iter().enumerate().all(|(seat, rows)| rows.nrows() == self.len()
-                && (0..self.len()).all(|i| {
-                    let (cols, vals) = rows.row(i);
-                    let x = self.x_of(i, seat);
-                    let mut dense = vec![0.0f32; self.features];
-                    cols.iter().zip(vals).for_each(|(&c, &v)| dense[c as usize] = v);
-                    dense
-                        .iter()
-                        .zip(x)
-                        .all(|(a, b)| a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0))
-                })),
-            "Rollout: `x` was changed after `collect` recorded its sparse rows"
-        );
-        Some(seats)
+        self.sparse.seats.as_ref()
+    }
+
+    /// Replace every feature row (`[T][B][seat][F]`, `T·B·2·F` values), for example to
+    /// replay recorded data through the critic.
+    ///
+    /// # Panics
+    /// When `x` has the wrong length (a bug in the caller).
+    pub fn set_features(&mut self, x: Vec<f32>) {
+        assert_eq!(x.len(), self.len() * NUM_AGENTS * self.features, "set_features: length");
+        self.x = x;
+        self.sparse = SparseCache::default();
     }
 
     /// Samples `T·B`.
@@ -208,10 +211,20 @@ impl Rollout {
         self.len() == 0
     }
 
-    /// Feature row of `seat` at sample `i = t·B + b`.
-    pub fn x_of(&self, i: usize, seat: usize) -> &[f32] {
-        let o = (i * NUM_AGENTS + seat) * self.features;
-        &self.x[o..o + self.features]
+    /// Feature row of `seat` at sample `i = t·B + b` (built from the sparse rows when the
+    /// rollout holds them so).
+    pub fn x_of(&self, i: usize, seat: usize) -> Cow<'_, [f32]> {
+        match self.cached_seat_rows() {
+            Some(seats) => {
+                let mut row = vec![0.0; self.features];
+                scatter_row(seats[seat].row(i), &mut row);
+                Cow::Owned(row)
+            }
+            None => {
+                let o = (i * NUM_AGENTS + seat) * self.features;
+                Cow::Borrowed(&self.x[o..o + self.features])
+            }
+        }
     }
 
     /// Legal mask of `seat` at sample `i`.
@@ -228,10 +241,21 @@ impl Rollout {
     /// `seat`'s feature rows of every sample (`T·B × F`, row `t·B + b`).
     pub fn seat_features(&self, seat: usize) -> Array2<f32> {
         // A recycled buffer, filled row by row: this copy is hundreds of megabytes.
-        let mut out = pool::uninit((self.len(), self.features));
+        let sparse = self.cached_seat_rows().map(|s| &s[seat]);
+        let mut out = match sparse {
+            Some(_) => pool::zeros((self.len(), self.features)),
+            None => pool::uninit((self.len(), self.features)),
+        };
+        let f = self.features;
         for (i, mut row) in out.rows_mut().into_iter().enumerate() {
             if let Some(r) = row.as_slice_mut() {
-                r.copy_from_slice(self.x_of(i, seat));
+                match sparse {
+                    Some(rows) => scatter_row(rows.row(i), r),
+                    None => {
+                        let o = (i * NUM_AGENTS + seat) * f;
+                        r.copy_from_slice(&self.x[o..o + f]);
+                    }
+                }
             }
         }
         out
@@ -247,7 +271,8 @@ impl Rollout {
         let limit = (MAX_SPARSE_DENSITY * (self.len() * f) as f64) as usize;
         let mut rows = SparseRows::new(f);
         for i in 0..self.len() {
-            rows.push_row(self.x_of(i, seat));
+            let o = (i * NUM_AGENTS + seat) * f;
+            rows.push_row(&self.x[o..o + f]);
             if rows.nnz() > limit {
                 return None;
             }
@@ -261,7 +286,8 @@ impl Rollout {
         if let (Some(joint), Some(_)) = (&self.sparse.joint, self.cached_seat_rows()) {
             return Some(joint.clone());
         }
-        SparseRows::from_dense_if_sparse(self.joint_features(), MAX_SPARSE_DENSITY).map(Arc::new)
+        SparseRows::from_dense_if_sparse(self.joint_features().view(), MAX_SPARSE_DENSITY)
+            .map(Arc::new)
     }
 
     /// `seat`'s legal masks (`T·B × A`).
@@ -276,11 +302,27 @@ impl Rollout {
         (0..self.len()).map(|i| self.action_of(i, seat)).collect()
     }
 
-    /// Both seats' features side by side (`T·B × 2F`): the critic's input. The buffer's
-    /// `[i][seat][F]` layout is already this matrix.
-    pub fn joint_features(&self) -> ArrayView2<'_, f32> {
-        ArrayView2::from_shape((self.len(), NUM_AGENTS * self.features), &self.x)
-            .expect("x holds T·B·2·F values")
+    /// Both seats' features side by side (`T·B × 2F`): the critic's input. The dense
+    /// buffer's `[i][seat][F]` layout is already this matrix; sparse rows are expanded.
+    pub fn joint_features(&self) -> CowArray<'_, f32, Ix2> {
+        let shape = (self.len(), NUM_AGENTS * self.features);
+        match self.cached_seat_rows() {
+            Some(seats) => {
+                let f = self.features;
+                let mut out = Array2::zeros(shape);
+                for (i, mut row) in out.rows_mut().into_iter().enumerate() {
+                    if let Some(r) = row.as_slice_mut() {
+                        for (seat, rows) in seats.iter().enumerate() {
+                            scatter_row(rows.row(i), &mut r[seat * f..(seat + 1) * f]);
+                        }
+                    }
+                }
+                CowArray::from(out)
+            }
+            None => CowArray::from(
+                ArrayView2::from_shape(shape, &self.x).expect("x holds T·B·2·F values"),
+            ),
+        }
     }
 
     /// Both seats' features after the last step (`B × 2F`).
@@ -309,6 +351,13 @@ impl Rollout {
         let total: f32 = self.reward[seat * n..(seat + 1) * n].iter().sum();
         let episodes = self.done.iter().filter(|&&d| d).count().max(self.envs);
         total / episodes as f32
+    }
+}
+
+/// Write one sparse row's entries into a zeroed dense row.
+fn scatter_row((cols, vals): (&[u32], &[f32]), out: &mut [f32]) {
+    for (&c, &v) in cols.iter().zip(vals) {
+        out[c as usize] = v;
     }
 }
 
@@ -399,13 +448,19 @@ pub fn collect(
                     let xo = (i * NUM_AGENTS + seat) * f;
                     let lo = (i * NUM_AGENTS + seat) * na;
                     rollout.legal[lo..lo + na].copy_from_slice(&legal[lsrc..lsrc + na]);
-                    features.write(
-                        &obs[src..src + od],
-                        &legal[lsrc..lsrc + na],
-                        &mut rollout.x[xo..xo + f],
-                    );
                     if recording[seat] {
-                        rows.push_row(&rollout.x[xo..xo + f]);
+                        features.write(
+                            &obs[src..src + od],
+                            &legal[lsrc..lsrc + na],
+                            &mut scratch.row,
+                        );
+                        rows.push_row(&scratch.row);
+                    } else {
+                        features.write(
+                            &obs[src..src + od],
+                            &legal[lsrc..lsrc + na],
+                            &mut rollout.x[xo..xo + f],
+                        );
                     }
                     if let Some(row) = scratch.mask.row_mut(b).as_slice_mut() {
                         row.copy_from_slice(&legal[lsrc..lsrc + na]);
@@ -418,7 +473,16 @@ pub fn collect(
                     Some(v) if v.nnz() <= batch_limit => {
                         spec.forward_plain_sparse(params, v, &mut scratch.workspace)
                     }
-                    _ => {
+                    Some(v) => {
+                        scratch.obs.fill(0.0);
+                        for (b, mut row) in scratch.obs.rows_mut().into_iter().enumerate() {
+                            if let Some(row) = row.as_slice_mut() {
+                                scatter_row(v.row(b), row);
+                            }
+                        }
+                        spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace)
+                    }
+                    None => {
                         for b in 0..envs {
                             let xo = ((t * envs + b) * NUM_AGENTS + seat) * f;
                             if let Some(row) = scratch.obs.row_mut(b).as_slice_mut() {
@@ -438,8 +502,10 @@ pub fn collect(
                     actions[(t * envs + b) * NUM_AGENTS + seat] = a as u32;
                 }
                 if recording[seat] && rows.nnz() > total_limit {
-                    // Too dense for the sparse kernels: stop recording this rollout.
+                    // Too dense for the sparse kernels: this seat's rows go to `x` from now
+                    // on, and those recorded so far too.
                     recording[seat] = false;
+                    densify(&mut rollout.x, n * NUM_AGENTS * f, rows, seat, f);
                     rows.clear(f);
                 }
             }
@@ -476,8 +542,29 @@ pub fn collect(
     rollout.scratch = scratch;
     if recording.iter().all(|&r| r) {
         rollout.sparse.seats = Some(seat_rows);
+        // The dense rows are not needed: free them (850 MB for an Overcooked rollout).
+        rollout.x = Vec::new();
+    } else {
+        // `x` holds every row when any seat is dense: expand the seats still sparse.
+        for (seat, rows) in seat_rows.iter().enumerate() {
+            if recording[seat] {
+                densify(&mut rollout.x, n * NUM_AGENTS * f, rows, seat, f);
+            }
+        }
     }
     Ok(())
+}
+
+/// Write `seat`'s sparse `rows` (the first `rows.nrows()` samples) into the dense
+/// `[i][seat][F]` buffer `x`, sized to `len` values first.
+fn densify(x: &mut Vec<f32>, len: usize, rows: &SparseRows<f32>, seat: usize, f: usize) {
+    x.resize(len, 0.0);
+    for i in 0..rows.nrows() {
+        let o = (i * NUM_AGENTS + seat) * f;
+        let out = &mut x[o..o + f];
+        out.fill(0.0);
+        scatter_row(rows.row(i), out);
+    }
 }
 
 /// The policy's logits on `seat`'s feature rows of `rollout` (`T·B × A`) on the tape of
@@ -524,7 +611,10 @@ pub fn critic_values(
     {
         let v = match &rollout.sparse.joint {
             Some(rows) => spec.forward_plain_sparse(critic, rows.view(), &mut scratch.workspace),
-            None => spec.forward_plain(critic, rollout.joint_features(), &mut scratch.workspace),
+            None => {
+                let x = rollout.joint_features();
+                spec.forward_plain(critic, x.view(), &mut scratch.workspace)
+            }
         };
         for seat in 0..NUM_AGENTS {
             let base = seat * (n + envs);
@@ -622,9 +712,7 @@ mod tests {
 
     fn filled_rollout() -> Rollout {
         let mut r = Rollout::new(2, 3, 2, 2);
-        for (i, x) in r.x.iter_mut().enumerate() {
-            *x = ((i * 7) % 5) as f32 * 0.3 - 0.5;
-        }
+        r.set_features((0..2 * 3 * 2 * 2).map(|i| ((i * 7) % 5) as f32 * 0.3 - 0.5).collect());
         for (i, x) in r.x_last.iter_mut().enumerate() {
             *x = ((i * 3) % 4) as f32 * 0.2;
         }
@@ -646,7 +734,8 @@ mod tests {
         let loss = critic_loss(&spec, &critic.to_tape(&tape), &r, 0.5, 0.2).item();
         // Independent computation: the critic's plain outputs against the λ-returns.
         let n = r.len();
-        let v = spec.forward_plain(&critic, r.joint_features(), &mut Workspace::new()).clone();
+        let v =
+            spec.forward_plain(&critic, r.joint_features().view(), &mut Workspace::new()).clone();
         let mut se = 0.0;
         for i in 0..n {
             for s in 0..NUM_AGENTS {
@@ -655,6 +744,121 @@ mod tests {
         }
         let expected = 0.5 * 0.5 * se / (n * NUM_AGENTS) as f32;
         assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
+    }
+
+    /// Collected feature rows, however they are stored (sparse for Overcooked, dense for
+    /// denser games), read back through every view as the env's own observations.
+    #[test]
+    fn collected_rows_read_back_as_the_envs_observations() {
+        use crate::env;
+        let mut stored_sparse = Vec::new();
+        for name in ["overcooked:cramped_room", "storm", "hanabi:3x3"] {
+            let envs = 16;
+            let mut e = env::make(name, envs, 7, &Default::default()).expect(name);
+            let es = e.spec().clone();
+            let features =
+                Features { obs_dim: es.obs_dim, append_legal: false, actions: es.num_actions };
+            let shape = PolicyShape {
+                actions: es.num_actions,
+                features: features.len(),
+                hidden: vec![8],
+                activation: Activation::Tanh,
+            };
+            let spec = shape.policy();
+            let p: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(1));
+            let mut r = Rollout::new(3, envs, shape.features, shape.actions);
+            let mut rng = ChaCha8Rng::seed_from_u64(2);
+            collect(e.as_mut(), &spec, [&p, &p], features, 0.0, &mut r, &mut rng)
+                .expect("legal actions exist");
+            // The first step's rows are the reset observations of the same envs.
+            let mut fresh = env::make(name, envs, 7, &Default::default()).expect(name);
+            let obs = fresh.reset().obs.clone();
+            for b in 0..envs {
+                for seat in 0..NUM_AGENTS {
+                    let want: Vec<f32> = obs.slice(ndarray::s![b, seat, ..]).to_vec();
+                    assert_eq!(&*r.x_of(b, seat), &want[..], "{name} env {b} seat {seat}");
+                }
+            }
+            // Again: this collect reuses the first one's buffers.
+            collect(e.as_mut(), &spec, [&p, &p], features, 0.0, &mut r, &mut rng)
+                .expect("legal actions exist");
+            let joint = r.joint_features();
+            for seat in 0..NUM_AGENTS {
+                let dense = r.seat_features(seat);
+                for i in 0..r.len() {
+                    assert_eq!(dense.row(i).as_slice().unwrap(), &*r.x_of(i, seat), "{name} {i}");
+                    let f = r.features;
+                    assert_eq!(
+                        joint.row(i).slice(ndarray::s![seat * f..(seat + 1) * f]),
+                        dense.row(i)
+                    );
+                }
+                if let Some(rows) = r.seat_rows(seat) {
+                    assert_eq!(rows.to_dense(), dense, "{name} sparse rows");
+                }
+            }
+            if let Some(rows) = r.joint_rows() {
+                assert_eq!(rows.to_dense(), joint.to_owned(), "{name} joint rows");
+            }
+            stored_sparse.push(r.sparse.seats.is_some());
+        }
+        // Overcooked's planes and STORM's grid are sparse; Hanabi's card knowledge is not:
+        // both storage paths were read back.
+        assert_eq!(stored_sparse, [true, true, false]);
+    }
+
+    #[test]
+    fn sparse_critic_values_match_the_dense_forward_pass() {
+        use crate::env;
+        let mut e = env::make("overcooked:cramped_room", 8, 3, &Default::default()).expect("env");
+        let es = e.spec().clone();
+        let features =
+            Features { obs_dim: es.obs_dim, append_legal: false, actions: es.num_actions };
+        let shape = PolicyShape {
+            actions: es.num_actions,
+            features: features.len(),
+            hidden: vec![16],
+            activation: Activation::Tanh,
+        };
+        let (policy, critic) = (shape.policy(), shape.critic());
+        let p: Params<f32> = policy.init(&mut ChaCha8Rng::seed_from_u64(1));
+        let c: Params<f32> = critic.init(&mut ChaCha8Rng::seed_from_u64(2));
+        let mut r = Rollout::new(5, 8, shape.features, shape.actions);
+        collect(
+            e.as_mut(),
+            &policy,
+            [&p, &p],
+            features,
+            0.0,
+            &mut r,
+            &mut ChaCha8Rng::seed_from_u64(4),
+        )
+        .expect("legal actions exist");
+        critic_values(&critic, &c, &mut r, 0.9, 0.8);
+        // Independent: the dense product on the expanded rows, by ndarray's `dot`.
+        let x = r.joint_features().to_owned();
+        let (w0, b0) = (&c.entries[0].1, &c.entries[1].1);
+        let (w1, b1) = (&c.entries[2].1, &c.entries[3].1);
+        let h = (x.dot(w0) + b0).mapv(f32::tanh);
+        let v = h.dot(w1) + b1;
+        let n = r.len();
+        for i in 0..n {
+            for seat in 0..NUM_AGENTS {
+                let got = r.values[seat * (n + r.envs) + i];
+                assert!((got - v[(i, seat)]).abs() < 1e-4, "{i} {seat}: {got} vs {}", v[(i, seat)]);
+            }
+        }
+        // And the taped critic loss reads the same values (clip inactive at V = V_old).
+        let tape = Tape::new();
+        let loss = critic_loss(&critic, &c.to_tape(&tape), &r, 1.0, 0.2).item();
+        let mut se = 0.0;
+        for i in 0..n {
+            for s in 0..NUM_AGENTS {
+                se += (r.values[s * (n + r.envs) + i] - r.returns[s * n + i]).powi(2);
+            }
+        }
+        let want = 0.5 * se / (n * NUM_AGENTS) as f32;
+        assert!((loss - want).abs() < 1e-5 * want.max(1.0), "{loss} vs {want}");
     }
 
     #[test]
