@@ -40,7 +40,11 @@ pub trait Real:
     /// costs more than the matrix products of a 64-wide MLP), for `f64` the standard library's.
     fn tanh_kernel(self) -> Self;
 
-    /// Run `f` on this thread's buffer pool for this scalar type.
+    /// The bits of `|self|` (zero exactly for `±0`): an integer OR over a run of these tests
+    /// a whole run for non-zeros in a few vector instructions.
+    fn magnitude_bits(self) -> u64;
+
+    /// Run `f` on the buffer pool for this scalar type.
     fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> R;
 }
 
@@ -55,6 +59,10 @@ impl Real for f32 {
     #[inline(always)]
     fn tanh_kernel(self) -> Self {
         tanh_f32(self)
+    }
+    #[inline(always)]
+    fn magnitude_bits(self) -> u64 {
+        u64::from(self.to_bits() & 0x7fff_ffff)
     }
     fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> R {
         super::pool::with_f32(f)
@@ -71,6 +79,10 @@ impl Real for f64 {
     }
     fn tanh_kernel(self) -> Self {
         self.tanh()
+    }
+    #[inline(always)]
+    fn magnitude_bits(self) -> u64 {
+        self.to_bits() & 0x7fff_ffff_ffff_ffff
     }
     fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> R {
         super::pool::with_f64(f)

@@ -78,7 +78,7 @@ impl<F: Real> SparseRows<F> {
         // Most 16-entry runs of a sparse row are all zero: test a run at once (the test
         // vectorizes) and pick out the non-zeros of the others.
         for (c, run) in part.chunks(16).enumerate() {
-            if !run.iter().fold(false, |any, &v| any | (v != F::zero())) {
+            if run.iter().fold(0, |any, &v| any | v.magnitude_bits()) == 0 {
                 continue;
             }
             for (j, &v) in run.iter().enumerate() {
