@@ -101,11 +101,39 @@ pub enum Activation {
 impl Activation {
     /// Apply in place.
     pub fn apply_inplace<F: Real>(self, a: &mut Array2<F>) {
-        match self {
-            Activation::Tanh => a.mapv_inplace(F::tanh_kernel),
-            Activation::Relu => a.mapv_inplace(|v| if v > F::zero() { v } else { F::zero() }),
+        match (self, a.as_slice_mut()) {
+            (Activation::Tanh, Some(values)) => tanh_slice_best(values),
+            (Activation::Tanh, None) => a.mapv_inplace(F::tanh_kernel),
+            (Activation::Relu, _) => a.mapv_inplace(|v| if v > F::zero() { v } else { F::zero() }),
         }
     }
+}
+
+/// [`Real::tanh_kernel`] over a slice, in place.
+#[inline(always)]
+fn tanh_slice<F: Real>(values: &mut [F]) {
+    values.iter_mut().for_each(|v| *v = v.tanh_kernel());
+}
+
+/// [`tanh_slice`] compiled with AVX2 (8 lanes; the same operations, so the same bits).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn tanh_slice_avx2<F: Real>(values: &mut [F]) {
+    tanh_slice(values)
+}
+
+/// [`tanh_slice`] with the widest vector instructions this CPU has: the rational tanh of a
+/// 64-wide hidden layer costs as much as its matrix product at SSE2's 4 lanes.
+fn tanh_slice_best<F: Real>(values: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above, the only requirement of `tanh_slice_avx2`.
+        return unsafe { tanh_slice_avx2(values) };
+    }
+    tanh_slice(values)
 }
 
 /// `out = act(x · w + b)` (no activation for `None`), reusing `out`'s buffer: the one kernel
@@ -376,4 +404,18 @@ pub fn pad<F: Real>(a: ArrayView2<F>, axis: usize, start: usize, total: usize) -
         _ => out.slice_mut(s![.., start..start + len]).assign(&a),
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vector_width_tanh_gives_the_same_bits() {
+        let xs: Vec<f32> = (0..4099).map(|i| (i as f32 - 2049.0) * 0.0071).collect();
+        let (mut fast, mut base) = (xs.clone(), xs);
+        tanh_slice_best(&mut fast);
+        tanh_slice(&mut base);
+        assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
 }

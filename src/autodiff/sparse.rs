@@ -10,7 +10,7 @@
 //! order fixed by the data alone, not by the thread count or the batch it sits in: the tape
 //! and the tape-free rollout pass give bit-identical numbers, run after run.
 
-use ndarray::{Array2, ArrayView2, ArrayViewMut1};
+use ndarray::{Array2, ArrayView2};
 use rayon::prelude::*;
 
 use super::kernels::Activation;
@@ -262,7 +262,7 @@ const BLOCK: usize = 16;
 /// Blocks of [`BLOCK`] output columns are accumulated in a fixed-size local array (kept in
 /// registers) across all entries, so each weight row is read once per block and `out` is
 /// written once; every element sees the same sum in the same order as a plain loop.
-#[inline]
+#[inline(always)]
 fn row_product<F: Real>(
     cols: &[u32],
     vals: &[F],
@@ -302,12 +302,116 @@ fn row_product<F: Real>(
     }
 }
 
-fn apply_row<F: Real>(act: Option<Activation>, mut row: ArrayViewMut1<F>) {
+/// The activation on one output row, in place.
+#[inline(always)]
+fn activate<F: Real>(act: Option<Activation>, row: &mut [F]) {
     match act {
-        Some(Activation::Tanh) => row.mapv_inplace(F::tanh_kernel),
-        Some(Activation::Relu) => row.mapv_inplace(|v| if v > F::zero() { v } else { F::zero() }),
+        Some(Activation::Tanh) => row.iter_mut().for_each(|v| *v = v.tanh_kernel()),
+        Some(Activation::Relu) => {
+            row.iter_mut().for_each(|v| *v = if *v > F::zero() { *v } else { F::zero() })
+        }
         None => {}
     }
+}
+
+/// Rows `t·ROWS_PER_TASK ..` of [`dense_into`], into `chunk`.
+#[inline(always)]
+fn dense_rows<F: Real>(
+    x: SparseView<'_, F>,
+    w: &[F],
+    width: usize,
+    bias: Option<&[F]>,
+    act: Option<Activation>,
+    t: usize,
+    chunk: &mut [F],
+) {
+    for (r, o) in chunk.chunks_mut(width).enumerate() {
+        let (cols, vals) = x.row(t * ROWS_PER_TASK + r);
+        row_product(cols, vals, w, width, bias, o);
+        activate(act, o);
+    }
+}
+
+/// Rows `t·ROWS_PER_TASK ..` of [`t_matmul`], added into `acc` (`cols × width`).
+#[inline(always)]
+fn t_block<F: Real>(x: SparseView<'_, F>, g: &[F], width: usize, t: usize, acc: &mut [F]) {
+    let end = ((t + 1) * ROWS_PER_TASK).min(x.nrows());
+    for i in t * ROWS_PER_TASK..end {
+        let (cols, vals) = x.row(i);
+        let gr = &g[i * width..(i + 1) * width];
+        for (&k, &v) in cols.iter().zip(vals) {
+            let k = k as usize;
+            for (a, &gv) in acc[k * width..(k + 1) * width].iter_mut().zip(gr) {
+                *a += v * gv;
+            }
+        }
+    }
+}
+
+// The same loops compiled for AVX2 (8 lanes instead of SSE2's 4). Rust never contracts
+// `a += v * w` into a fused multiply-add, so both versions round every operation alike and
+// give bit-identical results: the choice only changes the speed.
+
+/// [`dense_rows`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn dense_rows_avx2<F: Real>(
+    x: SparseView<'_, F>,
+    w: &[F],
+    width: usize,
+    bias: Option<&[F]>,
+    act: Option<Activation>,
+    t: usize,
+    chunk: &mut [F],
+) {
+    dense_rows(x, w, width, bias, act, t, chunk)
+}
+
+/// [`t_block`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn t_block_avx2<F: Real>(
+    x: SparseView<'_, F>,
+    g: &[F],
+    width: usize,
+    t: usize,
+    acc: &mut [F],
+) {
+    t_block(x, g, width, t, acc)
+}
+
+/// [`dense_rows`] with the widest vector instructions this CPU has.
+fn dense_rows_best<F: Real>(
+    x: SparseView<'_, F>,
+    w: &[F],
+    width: usize,
+    bias: Option<&[F]>,
+    act: Option<Activation>,
+    t: usize,
+    chunk: &mut [F],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above, the only requirement of `dense_rows_avx2`.
+        return unsafe { dense_rows_avx2(x, w, width, bias, act, t, chunk) };
+    }
+    dense_rows(x, w, width, bias, act, t, chunk)
+}
+
+/// [`t_block`] with the widest vector instructions this CPU has.
+fn t_block_best<F: Real>(x: SparseView<'_, F>, g: &[F], width: usize, t: usize, acc: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above, the only requirement of `t_block_avx2`.
+        return unsafe { t_block_avx2(x, g, width, t, acc) };
+    }
+    t_block(x, g, width, t, acc)
 }
 
 /// `out = act(x · w + b)` (`b` a `1 × out` row or `None` for no bias), reusing `out`'s buffer
@@ -337,15 +441,7 @@ pub fn dense_into<F: Real>(
     let bias = b.map(|b| b.as_standard_layout().into_owned());
     let bias = bias.as_ref().map(|b| b.as_slice().expect("standard layout"));
     let data = out.as_slice_mut().expect("standard layout");
-    let task = |(t, chunk): (usize, &mut [F])| {
-        for (r, o) in chunk.chunks_mut(width).enumerate() {
-            let (cols, vals) = x.row(t * ROWS_PER_TASK + r);
-            row_product(cols, vals, w, width, bias, o);
-            if let Some(act) = act {
-                apply_row(Some(act), ArrayViewMut1::from(o));
-            }
-        }
-    };
+    let task = |(t, chunk): (usize, &mut [F])| dense_rows_best(x, w, width, bias, act, t, chunk);
     if x.nnz() * width < 1 << 18 {
         data.chunks_mut(ROWS_PER_TASK * width).enumerate().for_each(task);
     } else {
@@ -370,17 +466,7 @@ pub fn t_matmul<F: Real>(x: SparseView<'_, F>, g: ArrayView2<F>) -> Array2<F> {
     let gs = g.as_slice().expect("standard layout");
     let block = |t: usize| -> Vec<F> {
         let mut acc = vec![F::zero(); x.ncols() * width];
-        let end = ((t + 1) * ROWS_PER_TASK).min(x.nrows());
-        for i in t * ROWS_PER_TASK..end {
-            let (cols, vals) = x.row(i);
-            let gr = &gs[i * width..(i + 1) * width];
-            for (&k, &v) in cols.iter().zip(vals) {
-                let k = k as usize;
-                for (a, &gv) in acc[k * width..(k + 1) * width].iter_mut().zip(gr) {
-                    *a += v * gv;
-                }
-            }
-        }
+        t_block_best(x, gs, width, t, &mut acc);
         acc
     };
     let blocks = x.nrows().div_ceil(ROWS_PER_TASK);
@@ -457,6 +543,26 @@ mod tests {
             dense_into(s.view(), w.view(), Some(b.view()), Some(Activation::Relu), &mut out);
             assert!(close(&out, &(x.dot(&w) + &b).mapv(|v| v.max(0.0)), 1e-12));
         }
+    }
+
+    #[test]
+    fn the_vector_widths_give_the_same_bits() {
+        // The dispatched (AVX2 where the CPU has it) and the baseline loops.
+        let x = sparse_matrix(300, 30, 2).mapv(|v| v as f32 * 0.7);
+        let rows = SparseRows::from_dense_if_sparse(x.view(), 1.0).unwrap();
+        let w: Vec<f32> = (0..30 * 20).map(|i| (i as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..20).map(|i| i as f32 * 0.05 - 0.4).collect();
+        let (mut fast, mut base) = (vec![0.0f32; 300 * 20], vec![0.0f32; 300 * 20]);
+        for act in [None, Some(Activation::Tanh), Some(Activation::Relu)] {
+            dense_rows_best(rows.view(), &w, 20, Some(&b), act, 0, &mut fast);
+            dense_rows(rows.view(), &w, 20, Some(&b), act, 0, &mut base);
+            assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()), "{act:?}");
+        }
+        let g: Vec<f32> = (0..300 * 20).map(|i| (i as f32 * 0.11).cos()).collect();
+        let (mut fast, mut base) = (vec![0.0f32; 30 * 20], vec![0.0f32; 30 * 20]);
+        t_block_best(rows.view(), &g, 20, 0, &mut fast);
+        t_block(rows.view(), &g, 20, 0, &mut base);
+        assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]
