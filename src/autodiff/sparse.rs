@@ -10,6 +10,8 @@
 //! order fixed by the data alone, not by the thread count or the batch it sits in: the tape
 //! and the tape-free rollout pass give bit-identical numbers, run after run.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use ndarray::{Array2, ArrayView2};
 use rayon::prelude::*;
 
@@ -22,6 +24,9 @@ pub const MAX_SPARSE_DENSITY: f64 = 0.125;
 
 /// Rows per task of the parallel kernels (a fixed split, so sums do not depend on threads).
 const ROWS_PER_TASK: usize = 2048;
+
+/// Rows per task when a large dense batch is read into sparse rows.
+const SCAN_ROWS: usize = 8192;
 
 /// A `rows × cols` matrix stored by rows: the non-zero entries of row `i` are
 /// `col[start[i]..start[i + 1]]` (increasing) with values `val[..]` at the same positions.
@@ -148,8 +153,37 @@ impl<F: Real> SparseRows<F> {
     /// The rows of `x`, or `None` when more than `max_density` of its entries are non-zero
     /// (then the dense kernels are faster). Stops reading as soon as the limit is passed.
     pub fn from_dense_if_sparse(x: ArrayView2<F>, max_density: f64) -> Option<Self> {
+        let limit = (max_density * x.len() as f64) as usize;
+        let blocks = x.nrows().div_ceil(SCAN_ROWS);
+        if blocks < 2 {
+            let mut out = SparseRows::new(x.ncols());
+            return out.fill_if_sparse(x, max_density).then_some(out);
+        }
+        // A large batch (a whole rollout on the tape) is read in parallel blocks of rows,
+        // joined in order; a block that finds the limit passed stops the others.
+        let seen = AtomicUsize::new(0);
+        let parts: Vec<SparseRows<F>> = (0..blocks)
+            .into_par_iter()
+            .map(|k| {
+                let mut part = SparseRows::new(x.ncols());
+                if seen.load(Ordering::Relaxed) > limit {
+                    return part;
+                }
+                let end = ((k + 1) * SCAN_ROWS).min(x.nrows());
+                part.fill_if_sparse(x.slice(ndarray::s![k * SCAN_ROWS..end, ..]), 1.0);
+                seen.fetch_add(part.nnz(), Ordering::Relaxed);
+                part
+            })
+            .collect();
+        if seen.into_inner() > limit {
+            return None;
+        }
         let mut out = SparseRows::new(x.ncols());
-        out.fill_if_sparse(x, max_density).then_some(out)
+        out.reserve(x.nrows(), parts.iter().map(SparseRows::nnz).sum());
+        for part in &parts {
+            out.extend(part.view());
+        }
+        Some(out)
     }
 
     /// [`SparseRows::from_dense_if_sparse`] into this matrix's buffers; `false` (and an
@@ -543,6 +577,23 @@ mod tests {
             dense_into(s.view(), w.view(), Some(b.view()), Some(Activation::Relu), &mut out);
             assert!(close(&out, &(x.dot(&w) + &b).mapv(|v| v.max(0.0)), 1e-12));
         }
+    }
+
+    #[test]
+    fn large_batches_are_read_in_parallel_blocks_alike() {
+        let x = sparse_matrix(3 * SCAN_ROWS + 17, 11, 5);
+        let seq = {
+            let mut s = SparseRows::new(11);
+            assert!(s.fill_if_sparse(x.view(), 1.0));
+            s
+        };
+        let par = SparseRows::from_dense_if_sparse(x.view(), 1.0).expect("any density");
+        assert_eq!(par, seq);
+        assert_eq!(par.to_dense(), x);
+        // The same density rule as the sequential read.
+        let density = seq.nnz() as f64 / x.len() as f64;
+        assert!(SparseRows::from_dense_if_sparse(x.view(), density * 0.99).is_none());
+        assert!(SparseRows::from_dense_if_sparse(x.view(), density * 1.01).is_some());
     }
 
     #[test]

@@ -17,6 +17,7 @@ use std::borrow::Cow;
 
 use ndarray::{Array2, ArrayView2, CowArray, Ix2};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::autodiff::sparse::{SparseRows, MAX_SPARSE_DENSITY};
 use crate::autodiff::{pool, Indices, Mask, Tape, Var};
@@ -247,17 +248,24 @@ impl Rollout {
             None => pool::uninit((self.len(), self.features)),
         };
         let f = self.features;
-        for (i, mut row) in out.rows_mut().into_iter().enumerate() {
-            if let Some(r) = row.as_slice_mut() {
+        let block = 4096;
+        if f == 0 {
+            return out;
+        }
+        let data = out.as_slice_mut().expect("standard layout");
+        // Hundreds of megabytes: both cores write.
+        data.par_chunks_mut(block * f).enumerate().for_each(|(k, chunk)| {
+            for (r, row) in chunk.chunks_mut(f).enumerate() {
+                let i = k * block + r;
                 match sparse {
-                    Some(rows) => scatter_row(rows.row(i), r),
+                    Some(rows) => scatter_row(rows.row(i), row),
                     None => {
                         let o = (i * NUM_AGENTS + seat) * f;
-                        r.copy_from_slice(&self.x[o..o + f]);
+                        row.copy_from_slice(&self.x[o..o + f]);
                     }
                 }
             }
-        }
+        });
         out
     }
 
