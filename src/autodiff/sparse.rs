@@ -80,17 +80,25 @@ impl<F: Real> SparseRows<F> {
     /// (a centralized critic's two seats).
     pub fn push_entries(&mut self, part: &[F], offset: usize) {
         assert!(offset + part.len() <= self.cols, "SparseRows::push_entries: past the last column");
-        // Most 16-entry runs of a sparse row are all zero: test a run at once (the test
-        // vectorizes) and pick out the non-zeros of the others.
-        for (c, run) in part.chunks(16).enumerate() {
-            if run.iter().fold(0, |any, &v| any | v.magnitude_bits()) == 0 {
-                continue;
+        // Most 16-entry runs of a sparse row are all zero: test a run at once (an OR of
+        // magnitude bits, a few vector instructions) and pick out the non-zeros of the others.
+        const RUN: usize = 16;
+        let runs = part.chunks_exact(RUN);
+        let tail = runs.remainder();
+        for (c, run) in runs.enumerate() {
+            if run.iter().fold(0, |any, &v| any | v.magnitude_bits()) != 0 {
+                self.push_nonzeros(run, offset + c * RUN);
             }
-            for (j, &v) in run.iter().enumerate() {
-                if v != F::zero() {
-                    self.col.push((offset + c * 16 + j) as u32);
-                    self.val.push(v);
-                }
+        }
+        self.push_nonzeros(tail, offset + part.len() - tail.len());
+    }
+
+    /// Append the non-zeros of `run` as columns `offset..`.
+    fn push_nonzeros(&mut self, run: &[F], offset: usize) {
+        for (j, &v) in run.iter().enumerate() {
+            if v != F::zero() {
+                self.col.push((offset + j) as u32);
+                self.val.push(v);
             }
         }
     }

@@ -243,10 +243,7 @@ impl Rollout {
     pub fn seat_features(&self, seat: usize) -> Array2<f32> {
         // A recycled buffer, filled row by row: this copy is hundreds of megabytes.
         let sparse = self.cached_seat_rows().map(|s| &s[seat]);
-        let mut out = match sparse {
-            Some(_) => pool::zeros((self.len(), self.features)),
-            None => pool::uninit((self.len(), self.features)),
-        };
+        let mut out = pool::uninit((self.len(), self.features));
         let f = self.features;
         let block = 4096;
         if f == 0 {
@@ -258,7 +255,10 @@ impl Rollout {
             for (r, row) in chunk.chunks_mut(f).enumerate() {
                 let i = k * block + r;
                 match sparse {
-                    Some(rows) => scatter_row(rows.row(i), row),
+                    Some(rows) => {
+                        row.fill(0.0);
+                        scatter_row(rows.row(i), row);
+                    }
                     None => {
                         let o = (i * NUM_AGENTS + seat) * f;
                         row.copy_from_slice(&self.x[o..o + f]);
