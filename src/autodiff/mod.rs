@@ -26,6 +26,8 @@
 //! [`Var::sigmoid`], [`Var::sqrt`], [`Var::square`], [`Var::powf`], [`Var::keep`] and
 //! [`Tape::select`] (where/select with a boolean [`Mask`]), [`Tape::concat`], [`Var::slice`],
 //! [`Var::pad`], [`Var::gather`] (one index per row: the taken action) and [`Var::scatter`],
+//! [`Tape::sparse_dense`], [`Tape::sparse_matmul`] and [`Tape::sparse_t_matmul`] (a dense layer
+//! and its products on constant [`sparse::SparseRows`] inputs, costing their non-zeros),
 //! [`Var::log_softmax`] (stable, with a legal-action mask), [`Var::scan`] (the discounted
 //! time scan with resets, Loaded DiCE's `W_t = λ·W_{t−1} + s_t`) and [`Var::magic_box`]
 //! (DiCE's `exp(x − stopgrad(x))`). Fused VJP kernels ([`Var::tanh_grad`],

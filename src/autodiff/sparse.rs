@@ -30,7 +30,7 @@ const SCAN_ROWS: usize = 8192;
 
 /// A `rows × cols` matrix stored by rows: the non-zero entries of row `i` are
 /// `col[start[i]..start[i + 1]]` (increasing) with values `val[..]` at the same positions.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SparseRows<F> {
     rows: usize,
     cols: usize,
@@ -40,18 +40,20 @@ pub struct SparseRows<F> {
 }
 
 impl<F> SparseRows<F> {
-    /// A `0 × 0` matrix (no allocation).
-    pub const fn empty() -> Self {
-        SparseRows { rows: 0, cols: 0, start: Vec::new(), col: Vec::new(), val: Vec::new() }
-    }
-}
-
-impl<F: Real> SparseRows<F> {
     /// An empty `0 × cols` matrix, to be filled by [`SparseRows::push_row`].
     pub fn new(cols: usize) -> Self {
         SparseRows { rows: 0, cols, start: vec![0], col: Vec::new(), val: Vec::new() }
     }
+}
 
+impl<F> Default for SparseRows<F> {
+    /// A `0 × 0` matrix.
+    fn default() -> Self {
+        SparseRows::new(0)
+    }
+}
+
+impl<F: Real> SparseRows<F> {
     /// Drop every row (keeping the buffers) and set the column count.
     pub fn clear(&mut self, cols: usize) {
         self.rows = 0;

@@ -272,7 +272,7 @@ pub struct Workspace<F> {
 impl<F> Workspace<F> {
     /// Empty buffers (they grow on first use).
     pub fn new() -> Self {
-        Workspace { buffers: Vec::new(), single: Vec::new(), sparse: SparseRows::empty() }
+        Workspace { buffers: Vec::new(), single: Vec::new(), sparse: SparseRows::new(0) }
     }
 }
 

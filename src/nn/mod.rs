@@ -8,7 +8,9 @@
 //!   what checkpoints save; [`MlpSpec::check`] validates a loaded list with a typed error.
 //! - [`MlpSpec::forward`] runs on the tape from any parameter tensors (leaves from
 //!   [`Params::to_tape`] or the output of a lookahead step); [`MlpSpec::forward_plain`] is the
-//!   tape-free rollout path with reusable buffers and exactly the same numbers.
+//!   tape-free rollout path with reusable buffers and exactly the same numbers. Both take a
+//!   sparse first layer when at most 1/8 of the inputs are non-zero (Overcooked, STORM);
+//!   [`MlpSpec::forward_sparse`] and [`MlpSpec::forward_plain_sparse`] start from sparse rows.
 //! - [`categorical`]: masked log-probabilities, the log-prob of taken actions, entropy,
 //!   probabilities, and sampling.
 //! - [`optim`]: SGD, optimistic GD, Adam and clip-by-global-norm as pure functions over
