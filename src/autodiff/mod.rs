@@ -26,6 +26,8 @@
 //! [`Var::sigmoid`], [`Var::sqrt`], [`Var::square`], [`Var::powf`], [`Var::keep`] and
 //! [`Tape::select`] (where/select with a boolean [`Mask`]), [`Tape::concat`], [`Var::slice`],
 //! [`Var::pad`], [`Var::gather`] (one index per row: the taken action) and [`Var::scatter`],
+//! [`Tape::sparse_dense`], [`Tape::sparse_matmul`] and [`Tape::sparse_t_matmul`] (a dense layer
+//! and its products on constant [`sparse::SparseRows`] inputs, costing their non-zeros),
 //! [`Var::log_softmax`] (stable, with a legal-action mask), [`Var::scan`] (the discounted
 //! time scan with resets, Loaded DiCE's `W_t = λ·W_{t−1} + s_t`) and [`Var::magic_box`]
 //! (DiCE's `exp(x − stopgrad(x))`). Fused VJP kernels ([`Var::tanh_grad`],
@@ -65,7 +67,7 @@
 //! The tape-free kernels in [`kernels`] are the same code the ops run, so rollout forward
 //! passes ([`crate::nn::MlpSpec::forward_plain`]) match taped ones bit for bit. `f32` tanh is a
 //! vectorizable rational approximation (within 4 ulp; see [`Real::tanh_kernel`]). Large
-//! buffers go back to a per-thread [`pool`] when a tape is dropped and are reused by the next
+//! buffers go back to a process-wide [`pool`] when a tape is dropped and are reused by the next
 //! tape, so build one tape per update and drop it; [`pool::release`] frees the pool. The
 //! sweep is single-threaded; matrix products use matrixmultiply's threads.
 
@@ -73,6 +75,7 @@ pub mod check;
 pub mod kernels;
 pub mod pool;
 mod real;
+pub mod sparse;
 mod tape;
 
 pub use real::Real;

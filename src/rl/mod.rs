@@ -11,11 +11,16 @@
 //! [`crate::autodiff`] tape by the trainer; this module gives the data they read.
 
 use std::rc::Rc;
+use std::sync::Arc;
 
-use ndarray::{Array2, ArrayView2};
+use std::borrow::Cow;
+
+use ndarray::{Array2, ArrayView2, CowArray, Ix2};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
-use crate::autodiff::{Indices, Mask, Tape, Var};
+use crate::autodiff::sparse::{SparseRows, MAX_SPARSE_DENSITY};
+use crate::autodiff::{pool, Indices, Mask, Tape, Var};
 use crate::env::{VecEnv, NUM_AGENTS};
 use crate::nn::{categorical, Activation, MlpSpec, NnError, Params, Workspace};
 
@@ -102,8 +107,10 @@ pub struct Rollout {
     pub features: usize,
     /// Action count A.
     pub actions: usize,
-    /// `[T][B][seat][F]` feature rows the actions were chosen from.
-    pub x: Vec<f32>,
+    /// `[T][B][seat][F]` feature rows the actions were chosen from, dense; empty while the
+    /// rows are held sparsely (`sparse.seats`): an Overcooked rollout's dense rows are 850 MB
+    /// of mostly zeros. Read them with [`Rollout::x_of`] and the `seat_*` / `joint_*` views.
+    x: Vec<f32>,
     /// `[T][B][seat][A]` legal masks.
     pub legal: Vec<bool>,
     /// `[T][B][seat]` actions taken.
@@ -122,11 +129,25 @@ pub struct Rollout {
     /// loss's reference).
     pub values: Vec<f32>,
     scratch: Scratch,
+    sparse: SparseCache,
+}
+
+/// The feature rows of the last [`collect`] as sparse rows, when they are sparse enough
+/// ([`MAX_SPARSE_DENSITY`]): recorded while collecting instead of the dense `x`, so the
+/// passes read them without scanning or storing the dense rows.
+#[derive(Clone, Debug, Default)]
+struct SparseCache {
+    /// Each seat's `T·B × F` rows.
+    seats: Option<[Arc<SparseRows<f32>>; NUM_AGENTS]>,
+    /// Both seats side by side (`T·B × 2F`), built from `seats` for the critic.
+    joint: Option<Arc<SparseRows<f32>>>,
 }
 
 /// Reused buffers of [`collect`] and [`critic_values`].
 #[derive(Clone, Debug, Default)]
 struct Scratch {
+    /// One feature row being written.
+    row: Vec<f32>,
     obs: Array2<f32>,
     mask: Array2<bool>,
     log_probs: Array2<f32>,
@@ -143,7 +164,7 @@ impl Rollout {
             envs,
             features,
             actions,
-            x: vec![0.0; n * NUM_AGENTS * features],
+            x: Vec::new(),
             legal: vec![false; n * NUM_AGENTS * actions],
             action: vec![0; n * NUM_AGENTS],
             reward: vec![0.0; NUM_AGENTS * n],
@@ -153,12 +174,14 @@ impl Rollout {
             returns: vec![0.0; NUM_AGENTS * n],
             values: vec![0.0; NUM_AGENTS * (n + envs)],
             scratch: Scratch {
+                row: vec![0.0; features],
                 obs: Array2::zeros((envs, features)),
                 mask: Array2::from_elem((envs, actions), false),
                 log_probs: Array2::zeros((envs, actions)),
                 picked: vec![0; envs],
                 workspace: Workspace::new(),
             },
+            sparse: SparseCache::default(),
         }
     }
 
@@ -190,12 +213,29 @@ impl Rollout {
                 .collect()
         };
         let (f, a) = (self.features, self.actions);
+        // Sparse rows (then `x` is empty) are sliced as rows: `t·B + envs` is a run of rows.
+        let slice_rows = |rows: &SparseRows<f32>| {
+            let mut out = SparseRows::new(rows.ncols());
+            for t in 0..steps {
+                out.extend(rows.rows_view(t * all + envs.start, t * all + envs.end));
+            }
+            Arc::new(out)
+        };
+        let sparse = SparseCache {
+            seats: self.cached_seat_rows().map(|seats| seats.each_ref().map(|r| slice_rows(r))),
+            joint: self.sparse.joint.as_deref().map(slice_rows),
+        };
         Rollout {
             steps,
             envs: width,
             features: f,
             actions: a,
-            x: columns(&self.x, steps, all, &envs, NUM_AGENTS * f),
+            x: if sparse.seats.is_some() {
+                Vec::new()
+            } else {
+                columns(&self.x, steps, all, &envs, NUM_AGENTS * f)
+            },
+            sparse,
             legal: columns(&self.legal, steps, all, &envs, NUM_AGENTS * a),
             action: columns(&self.action, steps, all, &envs, NUM_AGENTS),
             reward: per_seat(&self.reward, steps),
@@ -208,6 +248,23 @@ impl Rollout {
         }
     }
 
+    /// The seats' sparse rows recorded by [`collect`], if they were sparse enough (then `x`
+    /// is empty).
+    fn cached_seat_rows(&self) -> Option<&[Arc<SparseRows<f32>>; NUM_AGENTS]> {
+        self.sparse.seats.as_ref()
+    }
+
+    /// Replace every feature row (`[T][B][seat][F]`, `T·B·2·F` values), for example to
+    /// replay recorded data through the critic.
+    ///
+    /// # Panics
+    /// When `x` has the wrong length (a bug in the caller).
+    pub fn set_features(&mut self, x: Vec<f32>) {
+        assert_eq!(x.len(), self.len() * NUM_AGENTS * self.features, "set_features: length");
+        self.x = x;
+        self.sparse = SparseCache::default();
+    }
+
     /// Samples `T·B`.
     pub fn len(&self) -> usize {
         self.steps * self.envs
@@ -218,10 +275,20 @@ impl Rollout {
         self.len() == 0
     }
 
-    /// Feature row of `seat` at sample `i = t·B + b`.
-    pub fn x_of(&self, i: usize, seat: usize) -> &[f32] {
-        let o = (i * NUM_AGENTS + seat) * self.features;
-        &self.x[o..o + self.features]
+    /// Feature row of `seat` at sample `i = t·B + b` (built from the sparse rows when the
+    /// rollout holds them so).
+    pub fn x_of(&self, i: usize, seat: usize) -> Cow<'_, [f32]> {
+        match self.cached_seat_rows() {
+            Some(seats) => {
+                let mut row = vec![0.0; self.features];
+                scatter_row(seats[seat].row(i), &mut row);
+                Cow::Owned(row)
+            }
+            None => {
+                let o = (i * NUM_AGENTS + seat) * self.features;
+                Cow::Borrowed(&self.x[o..o + self.features])
+            }
+        }
     }
 
     /// Legal mask of `seat` at sample `i`.
@@ -237,7 +304,61 @@ impl Rollout {
 
     /// `seat`'s feature rows of every sample (`T·B × F`, row `t·B + b`).
     pub fn seat_features(&self, seat: usize) -> Array2<f32> {
-        Array2::from_shape_fn((self.len(), self.features), |(i, d)| self.x_of(i, seat)[d])
+        // A recycled buffer, filled row by row: this copy is hundreds of megabytes.
+        let sparse = self.cached_seat_rows().map(|s| &s[seat]);
+        let mut out = pool::uninit((self.len(), self.features));
+        let f = self.features;
+        let block = 4096;
+        if f == 0 {
+            return out;
+        }
+        let data = out.as_slice_mut().expect("standard layout");
+        // Hundreds of megabytes: both cores write.
+        data.par_chunks_mut(block * f).enumerate().for_each(|(k, chunk)| {
+            for (r, row) in chunk.chunks_mut(f).enumerate() {
+                let i = k * block + r;
+                match sparse {
+                    Some(rows) => {
+                        row.fill(0.0);
+                        scatter_row(rows.row(i), row);
+                    }
+                    None => {
+                        let o = (i * NUM_AGENTS + seat) * f;
+                        row.copy_from_slice(&self.x[o..o + f]);
+                    }
+                }
+            }
+        });
+        out
+    }
+
+    /// `seat`'s feature rows as sparse rows, when few enough entries are non-zero for the
+    /// sparse first layer ([`MAX_SPARSE_DENSITY`]; Overcooked's planes), else `None`.
+    pub fn seat_rows(&self, seat: usize) -> Option<Arc<SparseRows<f32>>> {
+        if let Some(seats) = self.cached_seat_rows() {
+            return Some(seats[seat].clone());
+        }
+        let f = self.features;
+        let limit = (MAX_SPARSE_DENSITY * (self.len() * f) as f64) as usize;
+        let mut rows = SparseRows::new(f);
+        for i in 0..self.len() {
+            let o = (i * NUM_AGENTS + seat) * f;
+            rows.push_row(&self.x[o..o + f]);
+            if rows.nnz() > limit {
+                return None;
+            }
+        }
+        Some(Arc::new(rows))
+    }
+
+    /// [`Rollout::joint_features`] as sparse rows when sparse enough, else `None`: the
+    /// critic's input without a dense copy.
+    pub fn joint_rows(&self) -> Option<Arc<SparseRows<f32>>> {
+        if let (Some(joint), Some(_)) = (&self.sparse.joint, self.cached_seat_rows()) {
+            return Some(joint.clone());
+        }
+        SparseRows::from_dense_if_sparse(self.joint_features().view(), MAX_SPARSE_DENSITY)
+            .map(Arc::new)
     }
 
     /// `seat`'s legal masks (`T·B × A`).
@@ -252,11 +373,27 @@ impl Rollout {
         (0..self.len()).map(|i| self.action_of(i, seat)).collect()
     }
 
-    /// Both seats' features side by side (`T·B × 2F`): the critic's input. The buffer's
-    /// `[i][seat][F]` layout is already this matrix.
-    pub fn joint_features(&self) -> ArrayView2<'_, f32> {
-        ArrayView2::from_shape((self.len(), NUM_AGENTS * self.features), &self.x)
-            .expect("x holds T·B·2·F values")
+    /// Both seats' features side by side (`T·B × 2F`): the critic's input. The dense
+    /// buffer's `[i][seat][F]` layout is already this matrix; sparse rows are expanded.
+    pub fn joint_features(&self) -> CowArray<'_, f32, Ix2> {
+        let shape = (self.len(), NUM_AGENTS * self.features);
+        match self.cached_seat_rows() {
+            Some(seats) => {
+                let f = self.features;
+                let mut out = Array2::zeros(shape);
+                for (i, mut row) in out.rows_mut().into_iter().enumerate() {
+                    if let Some(r) = row.as_slice_mut() {
+                        for (seat, rows) in seats.iter().enumerate() {
+                            scatter_row(rows.row(i), &mut r[seat * f..(seat + 1) * f]);
+                        }
+                    }
+                }
+                CowArray::from(out)
+            }
+            None => CowArray::from(
+                ArrayView2::from_shape(shape, &self.x).expect("x holds T·B·2·F values"),
+            ),
+        }
     }
 
     /// Both seats' features after the last step (`B × 2F`).
@@ -285,6 +422,13 @@ impl Rollout {
         let total: f32 = self.reward[seat * n..(seat + 1) * n].iter().sum();
         let episodes = self.done.iter().filter(|&&d| d).count().max(self.envs);
         total / episodes as f32
+    }
+}
+
+/// Write one sparse row's entries into a zeroed dense row.
+fn scatter_row((cols, vals): (&[u32], &[f32]), out: &mut [f32]) {
+    for (&c, &v) in cols.iter().zip(vals) {
+        out[c as usize] = v;
     }
 }
 
@@ -343,6 +487,23 @@ pub fn collect(
     let (od, na, f) = (env.spec().obs_dim, rollout.actions, rollout.features);
     let mut actions = std::mem::take(&mut rollout.action);
     let mut scratch = std::mem::take(&mut rollout.scratch);
+    // Each seat's rows are recorded sparsely as they are written (reusing last rollout's
+    // buffers once the loss tapes have let go of them), while they stay sparse enough.
+    let cached = std::mem::take(&mut rollout.sparse.seats);
+    rollout.sparse.joint = None;
+    let mut seat_rows: [Arc<SparseRows<f32>>; NUM_AGENTS] = match cached {
+        Some(s) => s,
+        None => std::array::from_fn(|_| Arc::new(SparseRows::new(f))),
+    };
+    for rows in seat_rows.iter_mut() {
+        match Arc::get_mut(rows) {
+            Some(r) => r.clear(f),
+            None => *rows = Arc::new(SparseRows::new(f)),
+        }
+    }
+    let total_limit = (MAX_SPARSE_DENSITY * (n * f) as f64) as usize;
+    let batch_limit = (MAX_SPARSE_DENSITY * (envs * f) as f64) as usize;
+    let mut recording = [true; NUM_AGENTS];
     env.reset();
     for t in 0..rollout.steps {
         {
@@ -350,6 +511,7 @@ pub fn collect(
             let obs = batch.obs.as_slice().expect("standard layout");
             let legal = batch.legal.as_slice().expect("standard layout");
             for (seat, params) in seats.iter().enumerate() {
+                let rows = Arc::get_mut(&mut seat_rows[seat]).expect("collect owns its rows");
                 for b in 0..envs {
                     let i = t * envs + b;
                     let src = (b * NUM_AGENTS + seat) * od;
@@ -357,19 +519,50 @@ pub fn collect(
                     let xo = (i * NUM_AGENTS + seat) * f;
                     let lo = (i * NUM_AGENTS + seat) * na;
                     rollout.legal[lo..lo + na].copy_from_slice(&legal[lsrc..lsrc + na]);
-                    features.write(
-                        &obs[src..src + od],
-                        &legal[lsrc..lsrc + na],
-                        &mut rollout.x[xo..xo + f],
-                    );
-                    if let Some(row) = scratch.obs.row_mut(b).as_slice_mut() {
-                        row.copy_from_slice(&rollout.x[xo..xo + f]);
+                    if recording[seat] {
+                        features.write(
+                            &obs[src..src + od],
+                            &legal[lsrc..lsrc + na],
+                            &mut scratch.row,
+                        );
+                        rows.push_row(&scratch.row);
+                    } else {
+                        features.write(
+                            &obs[src..src + od],
+                            &legal[lsrc..lsrc + na],
+                            &mut rollout.x[xo..xo + f],
+                        );
                     }
                     if let Some(row) = scratch.mask.row_mut(b).as_slice_mut() {
                         row.copy_from_slice(&legal[lsrc..lsrc + na]);
                     }
                 }
-                let logits = spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace);
+                // The batch's rows: sparse (the rule of `forward_plain`'s own test), or
+                // copied into a dense batch.
+                let step_rows = recording[seat].then(|| rows.rows_view(t * envs, (t + 1) * envs));
+                let logits = match step_rows {
+                    Some(v) if v.nnz() <= batch_limit => {
+                        spec.forward_plain_sparse(params, v, &mut scratch.workspace)
+                    }
+                    Some(v) => {
+                        scratch.obs.fill(0.0);
+                        for (b, mut row) in scratch.obs.rows_mut().into_iter().enumerate() {
+                            if let Some(row) = row.as_slice_mut() {
+                                scatter_row(v.row(b), row);
+                            }
+                        }
+                        spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace)
+                    }
+                    None => {
+                        for b in 0..envs {
+                            let xo = ((t * envs + b) * NUM_AGENTS + seat) * f;
+                            if let Some(row) = scratch.obs.row_mut(b).as_slice_mut() {
+                                row.copy_from_slice(&rollout.x[xo..xo + f]);
+                            }
+                        }
+                        spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace)
+                    }
+                };
                 categorical::log_probs_plain(
                     logits.view(),
                     Some(scratch.mask.view()),
@@ -378,6 +571,13 @@ pub fn collect(
                 categorical::sample(scratch.log_probs.view(), rng, &mut scratch.picked)?;
                 for (b, &a) in scratch.picked.iter().enumerate() {
                     actions[(t * envs + b) * NUM_AGENTS + seat] = a as u32;
+                }
+                if recording[seat] && rows.nnz() > total_limit {
+                    // Too dense for the sparse kernels: this seat's rows go to `x` from now
+                    // on, and those recorded so far too.
+                    recording[seat] = false;
+                    densify(&mut rollout.x, n * NUM_AGENTS * f, rows, seat, f);
+                    rows.clear(f);
                 }
             }
         }
@@ -411,7 +611,46 @@ pub fn collect(
     }
     rollout.action = actions;
     rollout.scratch = scratch;
+    if recording.iter().all(|&r| r) {
+        rollout.sparse.seats = Some(seat_rows);
+        // The dense rows are not needed: free them (850 MB for an Overcooked rollout).
+        rollout.x = Vec::new();
+    } else {
+        // `x` holds every row when any seat is dense: expand the seats still sparse.
+        for (seat, rows) in seat_rows.iter().enumerate() {
+            if recording[seat] {
+                densify(&mut rollout.x, n * NUM_AGENTS * f, rows, seat, f);
+            }
+        }
+    }
     Ok(())
+}
+
+/// Write `seat`'s sparse `rows` (the first `rows.nrows()` samples) into the dense
+/// `[i][seat][F]` buffer `x`, sized to `len` values first.
+fn densify(x: &mut Vec<f32>, len: usize, rows: &SparseRows<f32>, seat: usize, f: usize) {
+    x.resize(len, 0.0);
+    for i in 0..rows.nrows() {
+        let o = (i * NUM_AGENTS + seat) * f;
+        let out = &mut x[o..o + f];
+        out.fill(0.0);
+        scatter_row(rows.row(i), out);
+    }
+}
+
+/// The policy's logits on `seat`'s feature rows of `rollout` (`T·B × A`) on the tape of
+/// `params`: from sparse rows when they are sparse enough, with no dense copy of the rollout
+/// on the tape. The same numbers as `spec.forward(params, tape.leaf(r.seat_features(seat)))`.
+pub fn seat_logits<'t>(
+    spec: &MlpSpec,
+    params: &[Var<'t, f32>],
+    rollout: &Rollout,
+    seat: usize,
+) -> Var<'t, f32> {
+    match rollout.seat_rows(seat) {
+        Some(rows) => spec.forward_sparse(params, &rows),
+        None => spec.forward(params, params[0].tape().leaf(rollout.seat_features(seat))),
+    }
 }
 
 /// Fill `rollout.values` with the group critic's values (tape-free) and `rollout.adv` and
@@ -426,8 +665,28 @@ pub fn critic_values(
     let (t_max, envs) = (rollout.steps, rollout.envs);
     let n = t_max * envs;
     let mut scratch = std::mem::take(&mut rollout.scratch);
+    if rollout.sparse.joint.is_none() {
+        rollout.sparse.joint = rollout.cached_seat_rows().map(|[r0, r1]| {
+            // Row i of the critic's input is seat 0's row i then seat 1's, shifted by F.
+            let f = rollout.features;
+            let mut joint = SparseRows::new(NUM_AGENTS * f);
+            joint.reserve(n, r0.nnz() + r1.nnz());
+            for i in 0..n {
+                joint.push_sparse(r0.row(i), 0);
+                joint.push_sparse(r1.row(i), f);
+                joint.finish_row();
+            }
+            Arc::new(joint)
+        });
+    }
     {
-        let v = spec.forward_plain(critic, rollout.joint_features(), &mut scratch.workspace);
+        let v = match &rollout.sparse.joint {
+            Some(rows) => spec.forward_plain_sparse(critic, rows.view(), &mut scratch.workspace),
+            None => {
+                let x = rollout.joint_features();
+                spec.forward_plain(critic, x.view(), &mut scratch.workspace)
+            }
+        };
         for seat in 0..NUM_AGENTS {
             let base = seat * (n + envs);
             for i in 0..n {
@@ -474,7 +733,11 @@ pub fn critic_loss<'t>(
     let tape: &'t Tape<f32> = critic[0].tape();
     let n = rollout.len();
     let envs = rollout.envs;
-    let v = spec.forward(critic, tape.leaf(rollout.joint_features().to_owned()));
+    // Sparse rows (Overcooked) need no dense copy of the rollout on the tape.
+    let v = match rollout.joint_rows() {
+        Some(rows) => spec.forward_sparse(critic, &rows),
+        None => spec.forward(critic, tape.leaf(rollout.joint_features().to_owned())),
+    };
     let target = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.returns[s * n + i]);
     let old = Array2::from_shape_fn((n, NUM_AGENTS), |(i, s)| rollout.values[s * (n + envs) + i]);
     let value = v.value();
@@ -504,7 +767,10 @@ mod tests {
         let (steps, envs, f, a) = (3, 5, 2, 3);
         let mut r = Rollout::new(steps, envs, f, a);
         let n = steps * envs;
-        r.x.iter_mut().enumerate().for_each(|(i, v)| *v = i as f32);
+        // Mostly zeros, so the rows can also be held sparsely (as `collect` keeps them).
+        r.set_features(
+            (0..n * NUM_AGENTS * f).map(|i| if i % 7 == 0 { i as f32 } else { 0.0 }).collect(),
+        );
         r.legal.iter_mut().enumerate().for_each(|(i, v)| *v = i % 3 != 0);
         r.action.iter_mut().enumerate().for_each(|(i, v)| *v = (i % 3) as u32);
         r.done.iter_mut().enumerate().for_each(|(i, v)| *v = i % 4 == 1);
@@ -513,6 +779,19 @@ mod tests {
         }
         r.values.iter_mut().enumerate().for_each(|(i, v)| *v = -(i as f32));
         r.x_last.iter_mut().enumerate().for_each(|(i, v)| *v = 100.0 + i as f32);
+        let mut sparse = r.clone();
+        let seats = [0, 1].map(|seat| {
+            let mut rows = SparseRows::new(f);
+            (0..n).for_each(|i| rows.push_row(&r.x_of(i, seat)));
+            Arc::new(rows)
+        });
+        (sparse.sparse.seats, sparse.x) = (Some(seats), Vec::new());
+        for seat in 0..NUM_AGENTS {
+            assert_eq!(
+                sparse.env_slice(1..4).seat_features(seat),
+                r.env_slice(1..4).seat_features(seat)
+            );
+        }
         let c = r.env_slice(1..4);
         assert_eq!((c.steps, c.envs, c.len()), (steps, 3, 9));
         let starts = (r.episode_starts(), c.episode_starts());
@@ -559,9 +838,7 @@ mod tests {
 
     fn filled_rollout() -> Rollout {
         let mut r = Rollout::new(2, 3, 2, 2);
-        for (i, x) in r.x.iter_mut().enumerate() {
-            *x = ((i * 7) % 5) as f32 * 0.3 - 0.5;
-        }
+        r.set_features((0..2 * 3 * 2 * 2).map(|i| ((i * 7) % 5) as f32 * 0.3 - 0.5).collect());
         for (i, x) in r.x_last.iter_mut().enumerate() {
             *x = ((i * 3) % 4) as f32 * 0.2;
         }
@@ -583,7 +860,8 @@ mod tests {
         let loss = critic_loss(&spec, &critic.to_tape(&tape), &r, 0.5, 0.2).item();
         // Independent computation: the critic's plain outputs against the λ-returns.
         let n = r.len();
-        let v = spec.forward_plain(&critic, r.joint_features(), &mut Workspace::new()).clone();
+        let v =
+            spec.forward_plain(&critic, r.joint_features().view(), &mut Workspace::new()).clone();
         let mut se = 0.0;
         for i in 0..n {
             for s in 0..NUM_AGENTS {
@@ -592,6 +870,121 @@ mod tests {
         }
         let expected = 0.5 * 0.5 * se / (n * NUM_AGENTS) as f32;
         assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
+    }
+
+    /// Collected feature rows, however they are stored (sparse for Overcooked, dense for
+    /// denser games), read back through every view as the env's own observations.
+    #[test]
+    fn collected_rows_read_back_as_the_envs_observations() {
+        use crate::env;
+        let mut stored_sparse = Vec::new();
+        for name in ["overcooked:cramped_room", "storm", "hanabi:3x3"] {
+            let envs = 16;
+            let mut e = env::make(name, envs, 7, &Default::default()).expect(name);
+            let es = e.spec().clone();
+            let features =
+                Features { obs_dim: es.obs_dim, append_legal: false, actions: es.num_actions };
+            let shape = PolicyShape {
+                actions: es.num_actions,
+                features: features.len(),
+                hidden: vec![8],
+                activation: Activation::Tanh,
+            };
+            let spec = shape.policy();
+            let p: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(1));
+            let mut r = Rollout::new(3, envs, shape.features, shape.actions);
+            let mut rng = ChaCha8Rng::seed_from_u64(2);
+            collect(e.as_mut(), &spec, [&p, &p], features, 0.0, &mut r, &mut rng)
+                .expect("legal actions exist");
+            // The first step's rows are the reset observations of the same envs.
+            let mut fresh = env::make(name, envs, 7, &Default::default()).expect(name);
+            let obs = fresh.reset().obs.clone();
+            for b in 0..envs {
+                for seat in 0..NUM_AGENTS {
+                    let want: Vec<f32> = obs.slice(ndarray::s![b, seat, ..]).to_vec();
+                    assert_eq!(&*r.x_of(b, seat), &want[..], "{name} env {b} seat {seat}");
+                }
+            }
+            // Again: this collect reuses the first one's buffers.
+            collect(e.as_mut(), &spec, [&p, &p], features, 0.0, &mut r, &mut rng)
+                .expect("legal actions exist");
+            let joint = r.joint_features();
+            for seat in 0..NUM_AGENTS {
+                let dense = r.seat_features(seat);
+                for i in 0..r.len() {
+                    assert_eq!(dense.row(i).as_slice().unwrap(), &*r.x_of(i, seat), "{name} {i}");
+                    let f = r.features;
+                    assert_eq!(
+                        joint.row(i).slice(ndarray::s![seat * f..(seat + 1) * f]),
+                        dense.row(i)
+                    );
+                }
+                if let Some(rows) = r.seat_rows(seat) {
+                    assert_eq!(rows.to_dense(), dense, "{name} sparse rows");
+                }
+            }
+            if let Some(rows) = r.joint_rows() {
+                assert_eq!(rows.to_dense(), joint.to_owned(), "{name} joint rows");
+            }
+            stored_sparse.push(r.sparse.seats.is_some());
+        }
+        // Overcooked's planes and STORM's grid are sparse; Hanabi's card knowledge is not:
+        // both storage paths were read back.
+        assert_eq!(stored_sparse, [true, true, false]);
+    }
+
+    #[test]
+    fn sparse_critic_values_match_the_dense_forward_pass() {
+        use crate::env;
+        let mut e = env::make("overcooked:cramped_room", 8, 3, &Default::default()).expect("env");
+        let es = e.spec().clone();
+        let features =
+            Features { obs_dim: es.obs_dim, append_legal: false, actions: es.num_actions };
+        let shape = PolicyShape {
+            actions: es.num_actions,
+            features: features.len(),
+            hidden: vec![16],
+            activation: Activation::Tanh,
+        };
+        let (policy, critic) = (shape.policy(), shape.critic());
+        let p: Params<f32> = policy.init(&mut ChaCha8Rng::seed_from_u64(1));
+        let c: Params<f32> = critic.init(&mut ChaCha8Rng::seed_from_u64(2));
+        let mut r = Rollout::new(5, 8, shape.features, shape.actions);
+        collect(
+            e.as_mut(),
+            &policy,
+            [&p, &p],
+            features,
+            0.0,
+            &mut r,
+            &mut ChaCha8Rng::seed_from_u64(4),
+        )
+        .expect("legal actions exist");
+        critic_values(&critic, &c, &mut r, 0.9, 0.8);
+        // Independent: the dense product on the expanded rows, by ndarray's `dot`.
+        let x = r.joint_features().to_owned();
+        let (w0, b0) = (&c.entries[0].1, &c.entries[1].1);
+        let (w1, b1) = (&c.entries[2].1, &c.entries[3].1);
+        let h = (x.dot(w0) + b0).mapv(f32::tanh);
+        let v = h.dot(w1) + b1;
+        let n = r.len();
+        for i in 0..n {
+            for seat in 0..NUM_AGENTS {
+                let got = r.values[seat * (n + r.envs) + i];
+                assert!((got - v[(i, seat)]).abs() < 1e-4, "{i} {seat}: {got} vs {}", v[(i, seat)]);
+            }
+        }
+        // And the taped critic loss reads the same values (clip inactive at V = V_old).
+        let tape = Tape::new();
+        let loss = critic_loss(&critic, &c.to_tape(&tape), &r, 1.0, 0.2).item();
+        let mut se = 0.0;
+        for i in 0..n {
+            for s in 0..NUM_AGENTS {
+                se += (r.values[s * (n + r.envs) + i] - r.returns[s * n + i]).powi(2);
+            }
+        }
+        let want = 0.5 * se / (n * NUM_AGENTS) as f32;
+        assert!((loss - want).abs() < 1e-5 * want.max(1.0), "{loss} vs {want}");
     }
 
     #[test]

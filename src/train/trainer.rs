@@ -711,9 +711,8 @@ impl LossCtx<'_> {
         r: &Rollout,
         seat: usize,
     ) -> (Var<'t, f32>, Var<'t, f32>, crate::autodiff::Mask) {
-        let tape = params[0].tape();
         let mask = r.seat_mask(seat);
-        let logits = self.policy.forward(params, tape.leaf(r.seat_features(seat)));
+        let logits = crate::rl::seat_logits(self.policy, params, r, seat);
         let all = categorical::log_probs(logits, Some(&mask));
         (categorical::log_prob(all, &r.seat_actions(seat)), all, mask)
     }
