@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{Config, Optimizer as OptimizerChoice};
 use super::TrainError;
+use crate::autodiff::sparse::MAX_SPARSE_DENSITY;
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, GroupKind, Learner, Phase, Role, Schedule};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
@@ -128,8 +129,10 @@ impl Trainer {
     /// A fresh trainer: orthogonally initialized policies and critics, fresh optimizer states.
     pub fn new(schedule: Schedule, config: Config, env_name: &str) -> Result<Self, TrainError> {
         config.validate()?;
-        let probe = env::make(env_name, 1, config.seed, &config.env_options)?;
+        let mut probe = env::make(env_name, 1, config.seed, &config.env_options)?;
         let env_spec = probe.spec().clone();
+        // Non-zeros of a first observation: rollouts keep sparse rows sparse.
+        let probe_nnz = probe.reset().obs.iter().filter(|v| **v != 0.0).count();
         let features = Features {
             obs_dim: env_spec.obs_dim,
             append_legal: config.append_legal,
@@ -168,16 +171,25 @@ impl Trainer {
             }
         }
         let groups = schedule.groups.len();
-        // Each group stores both seats' feature rows of T·B samples: the dominant memory
-        // cost of a run. One-tape losses copy them into every loss's tape on top (measured
-        // on Overcooked: 4.4× the rollouts' size); streamed losses (big groups, lookahead 1)
-        // hold a few chunks' tapes (measured 2.2×).
+        // Each group stores both seats' feature rows of T·B samples (sparse rows when the
+        // observations are mostly zeros): the dominant memory cost of a run. One-tape losses
+        // copy them into every loss's tape on top (measured on dense Overcooked rows: 4.4×
+        // the rollouts' size); streamed losses (big groups, lookahead 1) hold a few chunks'
+        // tapes (measured 2.2×).
         let samples = (groups * rollout_len * config.num_envs) as f64;
         let streamed =
             rollout_len * config.num_envs >= stream::STREAM_MIN_SAMPLES && config.lookahead == 1;
         let copies = if streamed { 2.25 } else { 4.5 };
-        let gib =
-            copies * samples * (NUM_AGENTS * shape.features) as f64 * 4.0 / (1u64 << 30) as f64;
+        let dense_row = 4.0 * shape.features as f64;
+        let nnz_row = probe_nnz as f64 / NUM_AGENTS as f64;
+        let row_bytes = if nnz_row <= MAX_SPARSE_DENSITY * shape.features as f64 {
+            // Column index and value per non-zero, with room for denser states later on
+            // (measured on Overcooked AD-RPG at 512 envs: 2.8 GB against 3.0 estimated).
+            (8.0 * 1.5 * nnz_row + 8.0).min(dense_row)
+        } else {
+            dense_row
+        };
+        let gib = copies * samples * NUM_AGENTS as f64 * row_bytes / (1u64 << 30) as f64;
         if gib > f64::from(config.max_memory_gib) {
             return Err(TrainError::Config(format!(
                 "`{env_name}` with {groups} rollout groups of {} envs × {rollout_len} steps needs \
