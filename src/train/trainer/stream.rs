@@ -51,13 +51,14 @@ fn dot<'t>(tape: &'t Tape<f32>, a: &[Var<'t, f32>], b: &[Array2<f32>]) -> Var<'t
         .unwrap_or_else(|| tape.scalar(0.0))
 }
 
+/// The values of taped tensors.
 fn values(vars: &[Var<'_, f32>]) -> Vec<Array2<f32>> {
     vars.iter().map(|v| (*v.value()).clone()).collect()
 }
 
 /// `Σ_chunks f(chunk's loss context, chunk's envs)` over chunks of `chunk` of `ctx`'s envs,
-/// of which `f` reads rollout groups `groups` only, built and run in parallel, summed in env order (so the result does not depend on
-/// threads).
+/// of which `f` reads rollout groups `groups` only; chunks are built and run in parallel and
+/// summed in env order (so the result does not depend on the thread count).
 fn sum_chunks<F>(
     ctx: &LossCtx<'_>,
     groups: &[usize],
