@@ -349,6 +349,60 @@ impl Trainer {
         Ok(())
     }
 
+    /// The base manipulator `m` shapes.
+    fn shaped_base(&self, m: AgentId) -> Result<AgentId, TrainError> {
+        match self.schedule.agents[m].role {
+            Role::Manipulator { shapes } => Ok(shapes),
+            _ => Err(TrainError::Schedule(format!(
+                "`{}` takes a manipulator step but is no manipulator",
+                self.schedule.agents[m].name
+            ))),
+        }
+    }
+
+    /// The error for manipulator `m` whose base took no lookahead step.
+    fn no_lookahead(&self, m: AgentId, base: AgentId) -> TrainError {
+        TrainError::Schedule(format!(
+            "the base `{}` of manipulator `{}` takes no lookahead step",
+            self.schedule.agents[base].name, self.schedule.agents[m].name
+        ))
+    }
+
+    /// Manipulator `m`'s gradient checked for NaN, recorded (norm, objective) and clipped to
+    /// `manipulator_max_grad_norm`.
+    fn clipped(
+        &self,
+        m: AgentId,
+        grads: Vec<Array2<f32>>,
+        objective: f32,
+        metrics: &mut UpdateMetrics,
+    ) -> Result<Vec<Array2<f32>>, TrainError> {
+        let name = self.schedule.agents[m].name.clone();
+        self.check(&format!("manipulator step of `{name}`"), &grads)?;
+        metrics.losses.push((name.clone(), -objective));
+        metrics.grad_norms.push((name, global_norm(&grads)));
+        let max = self.config.manipulator_max_grad_norm;
+        Ok(if max > 0.0 { optim::clip_by_global_norm(&grads, max as f64) } else { grads })
+    }
+
+    /// Step every manipulator along its (clipped) gradient, after all were computed.
+    fn apply_manipulator_steps(
+        &mut self,
+        steps: Vec<(AgentId, Vec<Array2<f32>>)>,
+    ) -> Result<(), TrainError> {
+        for (m, grads) in steps {
+            Self::apply(
+                &self.config,
+                self.config.manipulator_optimizer,
+                self.config.manipulator_lr,
+                &mut self.params[m],
+                &grads,
+                &mut self.agent_opt[m],
+            )?;
+        }
+        Ok(())
+    }
+
     /// The lookahead phase and the outer-rollout and manipulator phases that follow it, on
     /// one tape: the manipulators' gradients flow back through every lookahead step.
     fn lookahead_block(
@@ -414,44 +468,17 @@ impl Trainer {
                     let mut steps = Vec::new();
                     let ctx = self.ctx();
                     for &m in manipulators {
-                        let name = self.schedule.agents[m].name.clone();
-                        let Role::Manipulator { shapes } = self.schedule.agents[m].role else {
-                            return Err(TrainError::Schedule(format!(
-                                "`{name}` takes a manipulator step but is no manipulator"
-                            )));
-                        };
+                        let shapes = self.shaped_base(m)?;
                         let (Some(th), Some(phi_m)) = (theta[shapes].as_ref(), phi[m].as_ref())
                         else {
-                            return Err(TrainError::Schedule(format!(
-                                "the base `{}` of manipulator `{name}` takes no lookahead step",
-                                self.schedule.agents[shapes].name
-                            )));
+                            return Err(self.no_lookahead(m, shapes));
                         };
                         let (loss, objective) = ctx.outer_loss(ctx.learner_of(m)?, shapes, th)?;
                         let grads: Vec<Array2<f32>> =
                             tape.grad(loss, phi_m).iter().map(|g| (*g.value()).clone()).collect();
-                        self.check(&format!("manipulator step of `{name}`"), &grads)?;
-                        let norm = global_norm(&grads);
-                        let max = self.config.manipulator_max_grad_norm;
-                        let grads = if max > 0.0 {
-                            optim::clip_by_global_norm(&grads, max as f64)
-                        } else {
-                            grads
-                        };
-                        metrics.losses.push((name.clone(), -objective));
-                        metrics.grad_norms.push((name, norm));
-                        steps.push((m, grads));
+                        steps.push((m, self.clipped(m, grads, objective, metrics)?));
                     }
-                    for (m, grads) in steps {
-                        Self::apply(
-                            &self.config,
-                            self.config.manipulator_optimizer,
-                            self.config.manipulator_lr,
-                            &mut self.params[m],
-                            &grads,
-                            &mut self.agent_opt[m],
-                        )?;
-                    }
+                    self.apply_manipulator_steps(steps)?;
                 }
                 other => {
                     return Err(TrainError::Schedule(format!(

@@ -11,10 +11,9 @@ use std::ops::Range;
 use ndarray::Array2;
 use rayon::prelude::*;
 
-use super::{global_norm, optimizer, InnerLoss, LossCtx, Trainer, UpdateMetrics, TAG_OUTER};
+use super::{optimizer, InnerLoss, LossCtx, Trainer, UpdateMetrics, TAG_OUTER};
 use crate::autodiff::{Tape, Var};
-use crate::compile::{AgentId, Learner, Phase, Role};
-use crate::nn::optim;
+use crate::compile::{AgentId, Learner, Phase};
 use crate::rl::{critic_loss, Rollout};
 use crate::train::TrainError;
 
@@ -188,42 +187,15 @@ impl Trainer {
                 Phase::ManipulatorStep { learners: manipulators } => {
                     let mut steps = Vec::new();
                     for &m in manipulators {
-                        let name = self.schedule.agents[m].name.clone();
-                        let Role::Manipulator { shapes } = self.schedule.agents[m].role else {
-                            return Err(TrainError::Schedule(format!(
-                                "`{name}` takes a manipulator step but is no manipulator"
-                            )));
-                        };
+                        let shapes = self.shaped_base(m)?;
                         let Some(g) = inner[shapes].as_ref() else {
-                            return Err(TrainError::Schedule(format!(
-                                "the base `{}` of manipulator `{name}` takes no lookahead step",
-                                self.schedule.agents[shapes].name
-                            )));
+                            return Err(self.no_lookahead(m, shapes));
                         };
                         let (grads, objective) =
                             self.streamed_manipulator_grad(m, shapes, g, chunk)?;
-                        self.check(&format!("manipulator step of `{name}`"), &grads)?;
-                        let norm = global_norm(&grads);
-                        let max = self.config.manipulator_max_grad_norm;
-                        let grads = if max > 0.0 {
-                            optim::clip_by_global_norm(&grads, max as f64)
-                        } else {
-                            grads
-                        };
-                        metrics.losses.push((name.clone(), -objective));
-                        metrics.grad_norms.push((name, norm));
-                        steps.push((m, grads));
+                        steps.push((m, self.clipped(m, grads, objective, metrics)?));
                     }
-                    for (m, grads) in steps {
-                        Self::apply(
-                            &self.config,
-                            self.config.manipulator_optimizer,
-                            self.config.manipulator_lr,
-                            &mut self.params[m],
-                            &grads,
-                            &mut self.agent_opt[m],
-                        )?;
-                    }
+                    self.apply_manipulator_steps(steps)?;
                 }
                 other => {
                     return Err(TrainError::Schedule(format!(
