@@ -171,7 +171,7 @@ fn comedi_checks_compiles_and_trains_convention_after_convention() {
     let root = env!("CARGO_MANIFEST_DIR");
     let spec = format!("{root}/specs/comedi.rpg");
     assert_eq!(code(&rpgc(&["check", &spec])), 0);
-    let out = rpgc(&["compile", &spec]);
+    let out = rpgc(&["compile", &spec, "--set", "k=1"]);
     assert_eq!(code(&out), 0);
     assert!(
         stdout(&out).contains("m0   inner  (c | x[0] ~> c, c | x[0] ~> c)"),
@@ -187,10 +187,11 @@ fn comedi_checks_compiles_and_trains_convention_after_convention() {
         args.extend_from_slice(&["--out", out, "--quiet"]);
         rpgc(&args)
     };
-    let out = train(&["--set", "k=0"], &first);
+    // The bare command trains the first convention (the spec's default k = 0).
+    let out = train(&[], &first);
     assert_eq!(code(&out), 0, "{}", stderr(&out));
     let load = format!("x[0]={first}:c");
-    let out = train(&["--load", &load], &second);
+    let out = train(&["--set", "k=1", "--load", &load], &second);
     assert_eq!(code(&out), 0, "{}", stderr(&out));
     let metrics = std::fs::read_to_string(dir.path().join("conv1/metrics.jsonl")).expect("metrics");
     assert!(metrics.contains("(mixed) (after)"), "{metrics}");
@@ -205,6 +206,8 @@ fn comedi_checks_compiles_and_trains_convention_after_convention() {
         "1",
         "--load",
         &load,
+        "--set",
+        "k=1",
         "--out",
         &rpg,
     ]);

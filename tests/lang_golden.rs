@@ -199,12 +199,21 @@ const SPECS: &[&str] = &[
     "comedi_rpg",
 ];
 
+/// The params each spec's goldens are drawn at: CoMeDi's default (k = 0) trains its first
+/// convention by self-play, so its goldens show the second (k = 1), where mixed play appears.
+fn golden_sets(name: &str) -> Vec<(String, f64)> {
+    match name {
+        "comedi" => vec![("k".to_string(), 1.0)],
+        _ => vec![],
+    }
+}
+
 #[test]
 fn compile_output_of_every_spec_is_golden() {
     for name in SPECS {
         let path = root().join(format!("specs/{name}.rpg"));
         let src = std::fs::read_to_string(&path).expect("spec");
-        let s = compile_source(&rel(&path), &src, &[])
+        let s = compile_source(&rel(&path), &src, &golden_sets(name))
             .unwrap_or_else(|e| panic!("{}", e.render_plain(80)));
         let dir = root().join("tests/fixtures/compile/ok");
         golden(&dir.join(format!("{name}.txt")), &schedule_text(&s));
@@ -223,7 +232,7 @@ fn graph_drawings_are_golden() {
     for name in ["ap_rpg", "ad_rpg", "paired_rpg", "comedi", "comedi_rpg"] {
         let path = root().join(format!("specs/{name}.rpg"));
         let src = std::fs::read_to_string(&path).expect("spec");
-        let alg = check_source(&rel(&path), &src, &[]).expect("checks").algorithm;
+        let alg = check_source(&rel(&path), &src, &golden_sets(name)).expect("checks").algorithm;
         let dir = root().join("tests/fixtures/graph/ok");
         golden(&dir.join(format!("{name}.dot")), &to_dot(&alg));
         golden(
@@ -238,7 +247,7 @@ fn rationalized_baselines_are_golden() {
     for (name, eps) in [("ap", 0.1), ("at", 0.1), ("paired", 0.1), ("ad", 0.05), ("comedi", 0.1)] {
         let path = root().join(format!("specs/{name}.rpg"));
         let src = std::fs::read_to_string(&path).expect("spec");
-        let text = rationalize_source(&format!("specs/{name}.rpg"), &src, &[], eps)
+        let text = rationalize_source(&format!("specs/{name}.rpg"), &src, &golden_sets(name), eps)
             .unwrap_or_else(|e| panic!("{}", e.render_plain(80)));
         golden(&root().join(format!("tests/fixtures/rationalize/ok/{name}.rpg")), &text);
     }
@@ -248,7 +257,8 @@ fn rationalized_baselines_are_golden() {
 fn rationalized_comedi_is_the_shipped_comedi_rpg() {
     use rpgc::graph::rationalize::same_shape;
     let read = |p: &str| std::fs::read_to_string(root().join(p)).expect("file");
-    let text = rationalize_source("specs/comedi.rpg", &read("specs/comedi.rpg"), &[], 0.1)
+    let sets = golden_sets("comedi");
+    let text = rationalize_source("specs/comedi.rpg", &read("specs/comedi.rpg"), &sets, 0.1)
         .unwrap_or_else(|e| panic!("{}", e.render_plain(80)));
     let a = check_source("rationalized", &text, &[]).expect("checks clean").algorithm;
     let b = check_source("specs/comedi_rpg.rpg", &read("specs/comedi_rpg.rpg"), &[])

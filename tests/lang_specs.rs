@@ -21,16 +21,19 @@ const SPECS: &[&str] = &[
 
 #[test]
 fn every_spec_checks_clean() {
-    for name in SPECS {
+    // CoMeDi's default is its first convention (k = 0); later ones are checked too.
+    let later_convention = [("k".to_string(), 2.0)];
+    let cases = SPECS.iter().map(|n| (*n, &[][..])).chain([("comedi", &later_convention[..])]);
+    for (name, sets) in cases {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs").join(format!("{name}.rpg"));
-        match check_file(&path, &[]) {
+        match check_file(&path, sets) {
             Ok(c) => {
                 assert!(c.warnings.problems.is_empty(), "{name}: {}", c.warnings.render_plain(100))
             }
             Err(e) => panic!("{name}: {}", e.render_plain(100)),
         }
-        let s = compile_file(&path, &[]).expect("compiles");
-        assert_eq!(s.algorithm, *name);
+        let s = compile_file(&path, sets).expect("compiles");
+        assert_eq!(s.algorithm, name);
         assert!(!s.learners.is_empty());
     }
 }
