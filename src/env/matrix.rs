@@ -118,6 +118,7 @@ impl Game for MatrixGame {
             reward: self.payoff(actions[0], actions[1]),
             shaped_reward: [0.0; NUM_AGENTS],
             done: true,
+            marked: false,
         }
     }
 

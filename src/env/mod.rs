@@ -51,6 +51,8 @@ pub struct StepOutcome {
     pub shaped_reward: [f32; NUM_AGENTS],
     /// The episode ended with this step.
     pub done: bool,
+    /// The step ended in a state the variant marks for evaluation (see [`Game::marks`]).
+    pub marked: bool,
 }
 
 /// Free-form numeric options of an env family (e.g. Hanabi's `colors`), from the config.
@@ -81,6 +83,11 @@ pub trait Game: Clone + Send + Sync {
     /// # Errors
     /// When `state` cannot be one of this variant's (wrong sizes, out-of-range values).
     fn set_state(&mut self, state: Self::State) -> Result<(), String>;
+    /// What this variant marks in [`StepOutcome::marked`], for people (evaluation reports the
+    /// fraction of marked steps); `None`, the default, when it marks nothing.
+    fn marks(&self) -> Option<&'static str> {
+        None
+    }
     /// Envs per parallel task of [`Vectorized`]: a batch of fewer than twice this many steps
     /// on the calling thread, since handing cheap games to rayon's pool costs more than
     /// stepping them.
@@ -101,6 +108,9 @@ pub struct Batch {
     /// `[B]`: the last step ended the episode (the env has already been reset, and `obs`
     /// holds the first observation of the next episode).
     pub done: Array1<bool>,
+    /// `[B]`: the last step ended in a marked state ([`Game::marks`]). Not in snapshots: only
+    /// evaluation reads it, and it is rewritten by every step.
+    pub marked: Array1<bool>,
 }
 
 impl Batch {
@@ -111,6 +121,7 @@ impl Batch {
             reward: Array2::zeros((num_envs, NUM_AGENTS)),
             shaped_reward: Array2::zeros((num_envs, NUM_AGENTS)),
             done: Array1::from_elem(num_envs, false),
+            marked: Array1::from_elem(num_envs, false),
         }
     }
 }
@@ -133,6 +144,8 @@ pub trait VecEnv: Send {
     fn batch(&self) -> &Batch;
     /// ASCII picture of env `index`.
     fn render(&self, index: usize) -> String;
+    /// What the variant marks in [`Batch::marked`] ([`Game::marks`]).
+    fn marks(&self) -> Option<&'static str>;
     /// Every instance's state, random stream and last step's rewards and dones as bytes, so
     /// that [`VecEnv::restore`] continues exactly where this env stands.
     fn snapshot(&self) -> Vec<u8>;
@@ -231,6 +244,7 @@ impl<G: Game> VecEnv for Vectorized<G> {
         b.reward.fill(0.0);
         b.shaped_reward.fill(0.0);
         b.done.fill(false);
+        b.marked.fill(false);
         &self.batch
     }
 
@@ -246,8 +260,9 @@ impl<G: Game> VecEnv for Vectorized<G> {
         let reward = b.reward.as_slice_mut().expect("standard layout");
         let shaped = b.shaped_reward.as_slice_mut().expect("standard layout");
         let done = b.done.as_slice_mut().expect("standard layout");
+        let marked = b.marked.as_slice_mut().expect("standard layout");
         // One env's slots in the zipped buffers: (game, rng, obs, legal, reward, shaped,
-        // done) and its joint action.
+        // (done, marked)) and its joint action.
         type Slots<'a, G> = (
             (
                 (
@@ -257,12 +272,15 @@ impl<G: Game> VecEnv for Vectorized<G> {
                     ),
                     &'a mut [f32],
                 ),
-                &'a mut bool,
+                (&'a mut bool, &'a mut bool),
             ),
             &'a [u32],
         );
         let step_one =
-            |(((((((game, rng), obs), legal), reward), shaped), done), act): Slots<'_, G>| {
+            |(((((((game, rng), obs), legal), reward), shaped), (done, marked)), act): Slots<
+                '_,
+                G,
+            >| {
                 let joint = [act[0] as usize, act[1] as usize];
                 for (seat, &a) in joint.iter().enumerate() {
                     assert!(a < na && legal[seat * na + a], "illegal action {a} for seat {seat}");
@@ -274,6 +292,7 @@ impl<G: Game> VecEnv for Vectorized<G> {
                 reward.copy_from_slice(&out.reward);
                 shaped.copy_from_slice(&out.shaped_reward);
                 *done = out.done;
+                *marked = out.marked;
                 write_views(game, obs, legal);
             };
         if n < 2 * G::MIN_ENVS_PER_TASK {
@@ -284,7 +303,7 @@ impl<G: Game> VecEnv for Vectorized<G> {
                 .zip(legal.chunks_mut(la))
                 .zip(reward.chunks_mut(NUM_AGENTS))
                 .zip(shaped.chunks_mut(NUM_AGENTS))
-                .zip(done.iter_mut())
+                .zip(done.iter_mut().zip(marked.iter_mut()))
                 .zip(actions.chunks(NUM_AGENTS))
                 .for_each(step_one);
         } else {
@@ -295,7 +314,7 @@ impl<G: Game> VecEnv for Vectorized<G> {
                 .zip(legal.par_chunks_mut(la))
                 .zip(reward.par_chunks_mut(NUM_AGENTS))
                 .zip(shaped.par_chunks_mut(NUM_AGENTS))
-                .zip(done.par_iter_mut())
+                .zip(done.par_iter_mut().zip(marked.par_iter_mut()))
                 .zip(actions.par_chunks(NUM_AGENTS))
                 .with_min_len(G::MIN_ENVS_PER_TASK)
                 .for_each(step_one);
@@ -309,6 +328,10 @@ impl<G: Game> VecEnv for Vectorized<G> {
 
     fn render(&self, index: usize) -> String {
         self.games[index].render()
+    }
+
+    fn marks(&self) -> Option<&'static str> {
+        self.games.first().and_then(Game::marks)
     }
 
     fn snapshot(&self) -> Vec<u8> {

@@ -35,6 +35,10 @@ pub const CSV_COLUMNS: &str =
 pub const METRIC_ROW: &str = "return_row";
 /// The column agent's return in the same episodes.
 pub const METRIC_COL: &str = "return_col";
+/// The fraction of a finished episode's steps that end in a state the env marks
+/// (`env::Game::marks`; `storm:sabotage`: an agent on the sabotage cell). Only for envs that
+/// mark something; one row per seating.
+pub const METRIC_MARKED: &str = "marked_fraction";
 
 /// The kept agents (bases and fixed agents, not manipulators) of one run dir, ready to play.
 #[derive(Clone, Debug)]
@@ -253,6 +257,34 @@ pub fn finished_returns(rollout: &Rollout) -> [Vec<f64>; 2] {
     out
 }
 
+/// Per finished episode (in the order of [`finished_returns`]), the fraction of its steps
+/// that ended in a marked state.
+pub fn finished_marked_fractions(rollout: &Rollout) -> Vec<f64> {
+    let (t_len, b_len) = (rollout.steps, rollout.envs);
+    let mut out = Vec::new();
+    for b in 0..b_len {
+        let (mut marked, mut steps) = (0usize, 0usize);
+        for t in 0..t_len {
+            steps += 1;
+            marked += usize::from(rollout.marked[t * b_len + b]);
+            if rollout.done[t * b_len + b] {
+                out.push(marked as f64 / steps as f64);
+                (marked, steps) = (0, 0);
+            }
+        }
+    }
+    out
+}
+
+/// What one seating of a pair measured over its finished episodes.
+#[derive(Clone, Debug)]
+pub struct Played {
+    /// Each seat's returns.
+    pub returns: [Vec<f64>; 2],
+    /// Each episode's fraction of marked steps, when the env marks anything.
+    pub marked: Option<Vec<f64>>,
+}
+
 /// Play `seats[0]` in seat 0 against `seats[1]` in seat 1 on `run`'s env for `episodes`
 /// parallel games, one full episode length each from a fresh env seeded with `seed`.
 ///
@@ -263,7 +295,7 @@ pub fn play(
     seats: [&Params<f32>; 2],
     episodes: usize,
     seed: u64,
-) -> Result<[Vec<f64>; 2], TrainError> {
+) -> Result<Played, TrainError> {
     let mut env = env::make(&run.env, episodes, seed, &run.env_options)?;
     let steps = env.spec().episode_len.max(1);
     let mut rollout = Rollout::new(steps, episodes, run.shape.features, run.shape.actions);
@@ -272,7 +304,8 @@ pub fn play(
     // Shaping factor 0: the score is the game's reward (Overcooked's sparse delivery reward).
     let players = Players { spec: &spec, seats, features: run.features, shaped_factor: 0.0 };
     collect(env.as_mut(), &players, Start::Reset, &mut rollout, &mut rng)?;
-    Ok(finished_returns(&rollout))
+    let marked = env.marks().map(|_| finished_marked_fractions(&rollout));
+    Ok(Played { returns: finished_returns(&rollout), marked })
 }
 
 /// One agent of a loaded run: `(index into the runs, agent name)`.
@@ -306,12 +339,17 @@ pub fn evaluate(
         }
         let (pr, pc) = (find_agent(r, &row.1)?, find_agent(c, &col.1)?);
         for seating in [Seating::RowFirst, Seating::RowSecond] {
-            let (returns, row_seat) = match seating {
+            let (played, row_seat) = match seating {
                 Seating::RowFirst => (play(r, [pr, pc], episodes, seed)?, 0),
                 Seating::RowSecond => (play(r, [pc, pr], episodes, seed)?, 1),
             };
-            for (metric, seat) in [(METRIC_ROW, row_seat), (METRIC_COL, 1 - row_seat)] {
-                let s = stats::MeanSe::of(&returns[seat]);
+            let mut metrics = vec![
+                (METRIC_ROW, &played.returns[row_seat]),
+                (METRIC_COL, &played.returns[1 - row_seat]),
+            ];
+            metrics.extend(played.marked.as_ref().map(|m| (METRIC_MARKED, m)));
+            for (metric, values) in metrics {
+                let s = stats::MeanSe::of(values);
                 cells.push(Cell {
                     env: r.env.clone(),
                     row_run: r.label.clone(),
@@ -429,7 +467,8 @@ pub fn cross_play(runs: &[PathBuf], episodes: usize, seed: u64) -> Result<Grid, 
         };
         let seat = match (c.seating, c.metric.as_str()) {
             (Seating::RowFirst, METRIC_ROW) | (Seating::RowSecond, METRIC_COL) => 0,
-            _ => 1,
+            (Seating::RowFirst, METRIC_COL) | (Seating::RowSecond, METRIC_ROW) => 1,
+            _ => continue,
         };
         returns[s0][s1][seat] = c.mean as f32;
     }

@@ -39,6 +39,8 @@ pub struct Rollout {
     pub reward: Vec<f32>,
     /// `[T][B]` the episode ended with this step.
     pub done: Vec<bool>,
+    /// `[T][B]` the step ended in a state the env marks (`env::Game::marks`).
+    pub marked: Vec<bool>,
     /// `[B][seat][F]`: the features after the last step (the critic's bootstrap input).
     pub x_last: Vec<f32>,
     /// `[seat][T][B]` advantages (GAE).
@@ -96,6 +98,7 @@ impl Rollout {
             action: vec![0; Interleaved { width: 1 }.len(n)],
             reward: vec![0.0; SeatMajor { len: n }.total()],
             done: vec![false; n],
+            marked: vec![false; n],
             x_last: vec![0.0; Interleaved { width: features }.len(envs)],
             adv: vec![0.0; SeatMajor { len: n }.total()],
             returns: vec![0.0; SeatMajor { len: n }.total()],

@@ -119,6 +119,7 @@ fn record_outcome(batch: &Batch, shaped_factor: f32, rollout: &mut Rollout, t: u
             rollout.reward[per_seat.at(seat, i)] = reward[j] + shaped_factor * shaped[j];
         }
         rollout.done[i] = batch.done[b];
+        rollout.marked[i] = batch.marked[b];
     }
 }
 

@@ -10,7 +10,7 @@ use super::file::{Evaluation, Figure, Series, Table};
 use super::plan::Plan;
 use super::{write_atomic, StudyError};
 use crate::eval::stats::{bootstrap_ci, MeanCi};
-use crate::eval::{self, AgentRef, Cell, RunAgents, METRIC_ROW};
+use crate::eval::{self, AgentRef, Cell, RunAgents, METRIC_MARKED, METRIC_ROW};
 
 /// One run's training record: per update, the returns of each rollout group.
 type Curves = BTreeMap<String, Vec<(usize, [f64; 2])>>;
@@ -192,11 +192,11 @@ fn write_training_csv(data: &Data) -> Result<(), StudyError> {
     write_atomic(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())
 }
 
-/// The row agent's return of each pair, mean over both seatings: `(row_run, row_agent,
-/// col_run, col_agent) → value`.
-fn pair_means(cells: &[Cell]) -> BTreeMap<(String, String, String, String), f64> {
+/// `metric` of each pair (for returns: the row agent's `METRIC_ROW`), mean over both
+/// seatings: `(row_run, row_agent, col_run, col_agent) → value`.
+fn pair_means_of(cells: &[Cell], metric: &str) -> BTreeMap<(String, String, String, String), f64> {
     let mut sums: BTreeMap<(String, String, String, String), (f64, usize)> = BTreeMap::new();
-    for c in cells.iter().filter(|c| c.metric == METRIC_ROW) {
+    for c in cells.iter().filter(|c| c.metric == metric) {
         let key = (c.row_run.clone(), c.row_agent.clone(), c.col_run.clone(), c.col_agent.clone());
         let e = sums.entry(key).or_insert((0.0, 0));
         e.0 += c.mean;
@@ -204,6 +204,19 @@ fn pair_means(cells: &[Cell]) -> BTreeMap<(String, String, String, String), f64>
     }
     sums.into_iter().map(|(k, (s, n))| (k, s / n as f64)).collect()
 }
+
+/// The row agent's return of each pair, mean over both seatings.
+fn pair_means(cells: &[Cell]) -> BTreeMap<(String, String, String, String), f64> {
+    pair_means_of(cells, METRIC_ROW)
+}
+
+/// Whether an evaluation's env marks states (its cells have `METRIC_MARKED` rows).
+fn has_marks(cells: &[Cell]) -> bool {
+    cells.iter().any(|c| c.metric == METRIC_MARKED)
+}
+
+/// What the marked-fraction columns mean, under a table that has them.
+const MARKED_NOTE: &str = "`marked` is the fraction of an episode's steps that end in a state the env marks (`storm:sabotage`: either agent on the sabotage cell, where both lose 0.1 per step), mean over seatings and episodes.";
 
 fn paper_cell(paper: &BTreeMap<String, String>, key: &str) -> String {
     paper.get(key).map_or_else(|| "–".into(), |p| p.replace('|', "\\|"))
@@ -235,7 +248,7 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
         }
         Table::Population { title, eval: e, paper } => {
             let _ = writeln!(md, "## {title}\n\n| group | self-play | cross-play within a run | cross-play across seeds | paper SP | paper XP |\n|---|---|---|---|---|---|");
-            let stats = population(data, e);
+            let stats = population(data, e, METRIC_ROW);
             for (g, [sp, xp, xr]) in stats {
                 let _ = writeln!(
                     md,
@@ -246,6 +259,19 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
                     paper_cell(paper, &format!("{g}/sp")),
                     paper_cell(paper, &format!("{g}/xp"))
                 );
+            }
+            if has_marks(&data.evals[e]) {
+                let _ = writeln!(md, "\n| group | marked in self-play | marked in cross-play within a run | marked in cross-play across seeds |\n|---|---|---|---|");
+                for (g, [sp, xp, xr]) in population(data, e, METRIC_MARKED) {
+                    let _ = writeln!(
+                        md,
+                        "| {g} | {} | {} | {} |",
+                        sp.render(),
+                        xp.render(),
+                        xr.render()
+                    );
+                }
+                let _ = writeln!(md, "\n{MARKED_NOTE}");
             }
         }
         Table::Policies { title, groups, paper } => policies_table(data, title, groups, paper, md)?,
@@ -331,10 +357,10 @@ fn attack_table(
 }
 
 /// Per group of a `Population` evaluation, over its runs: self-play, cross-play of a run's
-/// agents with each other, and with other runs' agents of the same group.
-fn population(data: &Data, e: &str) -> Vec<(String, [MeanCi; 3])> {
+/// agents with each other, and with other runs' agents of the same group, of `metric`.
+fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, [MeanCi; 3])> {
     let plan = data.plan;
-    let means = pair_means(&data.evals[e]);
+    let means = pair_means_of(&data.evals[e], metric);
     let Some(Evaluation::Population { groups, .. }) =
         plan.file.evaluations.iter().find(|x| x.name() == e)
     else {
@@ -442,7 +468,9 @@ fn figure(data: &Data, f: &Figure) -> Result<String, StudyError> {
             Figure::Heatmap { eval: e, .. } => {
                 super::figures::heatmap(&path, plan, e, &data.evals[e])
             }
-            Figure::Bars { eval: e, .. } => super::figures::bars(&path, e, &population(data, e)),
+            Figure::Bars { eval: e, .. } => {
+                super::figures::bars(&path, e, &population(data, e, METRIC_ROW))
+            }
         };
         drawn.map_err(|err| StudyError::io(&path, err))?;
     }

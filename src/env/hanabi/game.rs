@@ -551,6 +551,7 @@ impl Game for Hanabi {
             reward: [reward as f32; NUM_AGENTS],
             shaped_reward: [0.0; NUM_AGENTS],
             done: out_of_lives || won || last_round_over,
+            marked: false,
         }
     }
 

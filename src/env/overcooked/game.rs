@@ -312,7 +312,12 @@ impl Game for Overcooked {
             }
         }
         self.step += 1;
-        StepOutcome { reward: [reward; NUM_AGENTS], shaped_reward, done: self.step >= EPISODE_LEN }
+        StepOutcome {
+            reward: [reward; NUM_AGENTS],
+            shaped_reward,
+            done: self.step >= EPISODE_LEN,
+            marked: false,
+        }
     }
 
     fn write_obs(&self, agent: usize, out: &mut [f32]) {

@@ -342,7 +342,8 @@ impl Storm {
         } else {
             [0.0; NUM_AGENTS]
         };
-        if self.variant.sabotage && new.iter().any(|p| p.x == 0 && p.y == 0) {
+        let on_sabotage_cell = self.variant.sabotage && new.iter().any(|p| p.x == 0 && p.y == 0);
+        if on_sabotage_cell {
             reward = [-0.1; NUM_AGENTS];
         }
 
@@ -365,7 +366,7 @@ impl Storm {
         if done {
             reward = [0.0; NUM_AGENTS];
         }
-        Ok(StepOutcome { reward, shaped_reward: [0.0; NUM_AGENTS], done })
+        Ok(StepOutcome { reward, shaped_reward: [0.0; NUM_AGENTS], done, marked: on_sabotage_cell })
     }
 }
 
@@ -468,6 +469,10 @@ impl Game for Storm {
     fn write_legal(&self, _agent: usize, out: &mut [bool]) {
         // Every action is always allowed; while frozen JaxMARL replaces them by `stay`.
         out[..NUM_ACTIONS].fill(true);
+    }
+
+    fn marks(&self) -> Option<&'static str> {
+        self.variant.sabotage.then_some("steps with an agent on the sabotage cell (0, 0)")
     }
 
     fn render(&self) -> String {

@@ -236,11 +236,17 @@ fn unobserved_storm_hides_the_partner() {
 #[test]
 fn sabotage_storm_costs_both_a_tenth_while_either_is_on_the_corner() {
     let mut g = Storm::with_agents(variant("sabotage"), [at(0, 1, 2), at(4, 4, 0)]);
-    assert_eq!(step(&mut g, [STAY, STAY], &mut no_draws()).reward, [0.0, 0.0]);
-    assert_eq!(step(&mut g, [FORWARD, STAY], &mut no_draws()).reward, [-0.1, -0.1]);
-    assert_eq!(step(&mut g, [STAY, STAY], &mut no_draws()).reward, [-0.1, -0.1]);
+    let first = step(&mut g, [STAY, STAY], &mut no_draws());
+    assert_eq!((first.reward, first.marked), ([0.0, 0.0], false));
+    let onto = step(&mut g, [FORWARD, STAY], &mut no_draws());
+    assert_eq!((onto.reward, onto.marked), ([-0.1, -0.1], true));
+    let stays = step(&mut g, [STAY, STAY], &mut no_draws());
+    assert_eq!((stays.reward, stays.marked), ([-0.1, -0.1], true));
+    assert!(g.marks().is_some());
     let mut plain = Storm::with_agents(variant(""), [at(0, 1, 2), at(4, 4, 0)]);
-    assert_eq!(step(&mut plain, [FORWARD, STAY], &mut no_draws()).reward, [0.0, 0.0]);
+    let plain_step = step(&mut plain, [FORWARD, STAY], &mut no_draws());
+    assert_eq!((plain_step.reward, plain_step.marked), ([0.0, 0.0], false));
+    assert_eq!(plain.marks(), None);
 }
 
 #[test]
