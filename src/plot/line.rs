@@ -9,8 +9,13 @@ pub(super) struct LinePlot<'a> {
     pub(super) y_label: &'a str,
     pub(super) series: &'a [Series],
     pub(super) finite: &'a [Vec<(f64, f64)>],
+    /// `(series index, finite (x, low, high) points)`.
+    pub(super) bands: &'a [(usize, Vec<(f64, f64, f64)>)],
     pub(super) bounds: Bounds,
 }
+
+/// Opacity of a band's fill: light enough that overlapping bands and the lines stay readable.
+const BAND_OPACITY: f64 = 0.18;
 
 /// Series with at most this many finite points also get a dot per point, so a short or
 /// single-point curve stays visible.
@@ -104,6 +109,21 @@ impl LinePlot<'_> {
             .light_line_style(RGBColor(235, 235, 235))
             .bold_line_style(RGBColor(210, 210, 210))
             .draw()?;
+        // Bands first, so every line is drawn over them.
+        for (index, points) in self.bands {
+            let colour = PALETTE[index % PALETTE.len()];
+            let outline: Vec<(f64, f64)> = points
+                .iter()
+                .map(|&(x, _, hi)| (x, hi))
+                .chain(points.iter().rev().map(|&(x, lo, _)| (x, lo)))
+                .collect();
+            if outline.len() >= 2 {
+                chart.draw_series(std::iter::once(Polygon::new(
+                    outline,
+                    colour.mix(BAND_OPACITY).filled(),
+                )))?;
+            }
+        }
         for (index, (series, points)) in self.series.iter().zip(self.finite).enumerate() {
             let colour = PALETTE[index % PALETTE.len()];
             let line = ShapeStyle::from(&colour).stroke_width(2);

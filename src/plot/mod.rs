@@ -1,4 +1,5 @@
-//! Plots as files a person can open: training curves ([`line_plot`]) and cross-play grids
+//! Plots as files a person can open: training curves ([`line_plot`], with confidence bands
+//! [`line_plot_with_bands`]), grouped bars with error bars ([`bar_chart`]) and cross-play grids
 //! ([`heatmap`]), as SVG or PNG chosen by the file extension.
 //!
 //! Text in PNGs is rasterised from a font compiled into the binary (an ASCII, Latin-1 and Greek
@@ -66,6 +67,24 @@ pub struct Series {
     pub name: String,
     /// `(x, y)` points in drawing order; points with a NaN or infinite coordinate are skipped.
     pub points: Vec<(f64, f64)>,
+}
+
+/// A shaded interval around one series of a line plot, in that series' colour.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Band {
+    /// Index of the series it belongs to.
+    pub series: usize,
+    /// `(x, low, high)` in drawing order; non-finite points are skipped.
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+/// One kind of bar of a grouped bar chart (e.g. "self-play"), with a value per group.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bars {
+    /// Shown in the legend.
+    pub name: String,
+    /// Per group: `(value, low, high)`; a NaN value draws no bar, a NaN bound no error bar.
+    pub values: Vec<(f64, f64, f64)>,
 }
 
 /// Why a plot could not be written; every variant names the file.
@@ -180,6 +199,22 @@ pub fn line_plot(
     y_label: &str,
     series: &[Series],
 ) -> Result<(), PlotError> {
+    line_plot_with_bands(path, title, x_label, y_label, series, &[])
+}
+
+/// [`line_plot`] with shaded intervals (e.g. 95% confidence over seeds) behind the lines;
+/// the axes cover the bands too.
+///
+/// # Errors
+/// As [`line_plot`].
+pub fn line_plot_with_bands(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    bands: &[Band],
+) -> Result<(), PlotError> {
     let format = format_of(path)?;
     if series.is_empty() {
         return Err(PlotError::NoSeries { path: path.to_path_buf() });
@@ -188,11 +223,70 @@ pub fn line_plot(
         .iter()
         .map(|s| s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect())
         .collect();
-    let bounds = Bounds::of(finite.iter().flatten())
+    let finite_bands: Vec<(usize, Vec<(f64, f64, f64)>)> = bands
+        .iter()
+        .filter(|b| b.series < series.len())
+        .map(|b| {
+            let ok =
+                |&(x, lo, hi): &(f64, f64, f64)| x.is_finite() && lo.is_finite() && hi.is_finite();
+            (b.series, b.points.iter().copied().filter(ok).collect())
+        })
+        .collect();
+    let band_edges: Vec<(f64, f64)> = finite_bands
+        .iter()
+        .flat_map(|(_, p)| p.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]))
+        .collect();
+    let bounds = Bounds::of(finite.iter().flatten().chain(&band_edges))
         .ok_or_else(|| PlotError::NoFinitePoints { path: path.to_path_buf() })?;
     ensure_font(path)?;
-    let plot = LinePlot { title, x_label, y_label, series, finite: &finite, bounds };
+    let plot =
+        LinePlot { title, x_label, y_label, series, finite: &finite, bands: &finite_bands, bounds };
     render(path, format, LINE_PLOT_SIZE, |root| plot.draw(root))
+}
+
+/// Draws grouped bars to `path` (`.svg` or `.png`): one cluster per group (labelled on the x
+/// axis), one bar per kind in each (named in a legend), each with its error bar.
+///
+/// # Errors
+/// An unsupported extension, no kinds, a kind whose values do not match the groups, no
+/// finite value, or a failure to render or write the file; each names `path`.
+pub fn bar_chart(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    groups: &[String],
+    kinds: &[Bars],
+) -> Result<(), PlotError> {
+    let format = format_of(path)?;
+    if kinds.is_empty() {
+        return Err(PlotError::NoSeries { path: path.to_path_buf() });
+    }
+    if let Some(k) = kinds.iter().find(|k| k.values.len() != groups.len()) {
+        return Err(PlotError::Shape {
+            path: path.to_path_buf(),
+            what: "values of a bar kind (one per group)",
+            expected: groups.len(),
+            found: k.values.len(),
+        });
+    }
+    let ys: Vec<(f64, f64)> = kinds
+        .iter()
+        .flat_map(|k| k.values.iter().flat_map(|&(v, lo, hi)| [(0.0, v), (0.0, lo), (0.0, hi)]))
+        .filter(|(_, y)| y.is_finite())
+        .chain([(0.0, 0.0)])
+        .collect();
+    if !kinds.iter().any(|k| k.values.iter().any(|v| v.0.is_finite())) {
+        return Err(PlotError::NoFinitePoints { path: path.to_path_buf() });
+    }
+    let (low, high) = Bounds::of(ys.iter()).map_or((0.0, 1.0), |b| b.y);
+    // Room for the legend on the side away from the bars: above positive bars, below
+    // negative ones.
+    let positive = ys.iter().any(|(_, v)| *v > 0.0);
+    let room = 0.3 * (high - low);
+    let y = if positive { (low, high + room) } else { (low - room, high) };
+    ensure_font(path)?;
+    let chart = BarChart { title, y_label, groups, kinds, y, legend_low: !positive };
+    render(path, format, LINE_PLOT_SIZE, |root| chart.draw(root))
 }
 
 /// Draws a cross-play grid to `path` (`.svg` or `.png`): cell `(i, j)` is `values[[i, j]]`,
@@ -315,6 +409,8 @@ trait AnyArea {
     fn text_size(&self, text: &str, style: &TextStyle) -> Result<(u32, u32), String>;
     /// Draws the line plot's chart (axes, lines, legend) inside `margin`.
     fn line_chart(&self, plot: &LinePlot, margin: u32) -> Result<(), String>;
+    /// Draws the bar chart (axes, bars, error bars, legend) inside `margin`.
+    fn bar_chart(&self, chart: &BarChart, margin: u32) -> Result<(), String>;
 }
 
 impl<DB: DrawingBackend> AnyArea for DrawingArea<DB, Shift> {
@@ -340,6 +436,10 @@ impl<DB: DrawingBackend> AnyArea for DrawingArea<DB, Shift> {
 
     fn line_chart(&self, plot: &LinePlot, margin: u32) -> Result<(), String> {
         plot.chart(self, margin).map_err(|e| e.to_string())
+    }
+
+    fn bar_chart(&self, chart: &BarChart, margin: u32) -> Result<(), String> {
+        chart.chart(self, margin).map_err(|e| e.to_string())
     }
 }
 
@@ -381,10 +481,12 @@ fn widen((low, high): (f64, f64), fraction: f64) -> (f64, f64) {
     }
 }
 
+mod bars;
 mod heatmap;
 mod line;
 #[cfg(test)]
 mod tests;
 
+use bars::*;
 use heatmap::*;
 use line::*;

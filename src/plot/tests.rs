@@ -332,8 +332,16 @@ fn the_legend_goes_where_the_curves_are_not() {
     let plot_of = |points: Vec<(f64, f64)>| {
         let finite = vec![points.clone()];
         let bounds = Bounds::of(points.iter()).unwrap();
-        LinePlot { title: "", x_label: "", y_label: "", series: &[], finite: &finite, bounds }
-            .legend_corner()
+        LinePlot {
+            title: "",
+            x_label: "",
+            y_label: "",
+            series: &[],
+            finite: &finite,
+            bands: &[],
+            bounds,
+        }
+        .legend_corner()
     };
     let rising: Vec<(f64, f64)> = (0..100).map(|i| (f64::from(i), f64::from(i))).collect();
     let falling: Vec<(f64, f64)> = (0..100).map(|i| (f64::from(i), -f64::from(i))).collect();
@@ -374,4 +382,73 @@ fn bounds_cover_the_finite_points_with_padding() {
     let single = Bounds::of([(4.0, -20.0)].iter()).unwrap();
     assert_eq!(single, Bounds { x: (3.5, 4.5), y: (-21.0, -19.0) });
     assert_eq!(Bounds::of([].iter()), None);
+}
+
+/// Pixels within `tolerance` of `colour` in every channel.
+fn pixels_near(picture: &Picture, colour: (f64, f64, f64), tolerance: f64) -> usize {
+    picture
+        .rgb
+        .chunks(3)
+        .filter(|p| {
+            (f64::from(p[0]) - colour.0).abs() <= tolerance
+                && (f64::from(p[1]) - colour.1).abs() <= tolerance
+                && (f64::from(p[2]) - colour.2).abs() <= tolerance
+        })
+        .count()
+}
+
+#[test]
+fn bands_are_shaded_in_their_series_colour_behind_the_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let series = [Series { name: "mean".into(), points: vec![(0.0, 0.0), (10.0, 1.0)] }];
+    let band = Band { series: 0, points: vec![(0.0, -1.0, 1.0), (10.0, 0.0, 2.0)] };
+    // The band's fill: the first palette colour at the band opacity over white, by hand.
+    let c = PALETTE[0];
+    let blend = |ch: u8| 255.0 * (1.0 - 0.18) + f64::from(ch) * 0.18;
+    let shade = (blend(c.0), blend(c.1), blend(c.2));
+    let with = dir.path().join("with.png");
+    line_plot_with_bands(&with, "t", "x", "y", &series, &[band.clone()]).unwrap();
+    let shaded = pixels_near(&decode_png(&fs::read(&with).unwrap()), shade, 3.0);
+    let without = dir.path().join("without.png");
+    line_plot(&without, "t", "x", "y", &series).unwrap();
+    let plain = pixels_near(&decode_png(&fs::read(&without).unwrap()), shade, 3.0);
+    // The band is a parallelogram of a third of the plot's height: many thousand pixels.
+    assert!(shaded > 20_000 && plain < 500, "shaded {shaded}, without band {plain}");
+    // The axes cover the band, not only the line: its top (2.0) is on the y axis.
+    let svg = dir.path().join("with.svg");
+    line_plot_with_bands(&svg, "t", "x", "y", &series, &[band]).unwrap();
+    let texts = svg_texts(&fs::read_to_string(&svg).unwrap());
+    assert!(texts.iter().any(|t| t == "2" || t == "2.0"), "{texts:?}");
+}
+
+#[test]
+fn bar_heights_are_proportional_to_their_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bars.png");
+    let groups = vec!["AD".to_string(), "AD-RPG".to_string()];
+    let kinds = [
+        Bars { name: "self-play".into(), values: vec![(1.0, 0.9, 1.1), (1.0, 0.8, 1.2)] },
+        Bars {
+            name: "cross-play".into(),
+            values: vec![(0.5, f64::NAN, f64::NAN), (0.5, 0.4, 0.6)],
+        },
+    ];
+    bar_chart(&path, "SP and XP", "return", &groups, &kinds).unwrap();
+    let picture = decode_png(&fs::read(&path).unwrap());
+    let count =
+        |c: RGBColor| pixels_near(&picture, (f64::from(c.0), f64::from(c.1), f64::from(c.2)), 0.0);
+    let (tall, short) = (count(PALETTE[0]), count(PALETTE[1]));
+    // Equal widths from zero, heights 1.0 and 0.5 (less the whiskers drawn over them, plus
+    // two equal legend squares): twice the pixels.
+    let ratio = tall as f64 / short as f64;
+    assert!((1.7..2.3).contains(&ratio), "{tall} vs {short} pixels: ratio {ratio}");
+    let svg = dir.path().join("bars.svg");
+    bar_chart(&svg, "SP and XP", "return", &groups, &kinds).unwrap();
+    let texts = svg_texts(&fs::read_to_string(&svg).unwrap());
+    for text in ["SP and XP", "return", "AD", "AD-RPG", "self-play", "cross-play"] {
+        assert!(texts.iter().any(|t| t == text), "SVG lacks {text:?} in {texts:?}");
+    }
+    let wrong = [Bars { name: "x".into(), values: vec![(1.0, 1.0, 1.0)] }];
+    let error = bar_chart(&svg, "t", "y", &groups, &wrong).unwrap_err();
+    assert!(matches!(error, PlotError::Shape { .. }) && error.to_string().contains("bars.svg"));
 }

@@ -1,6 +1,6 @@
 //! The report's figures, drawn through `crate::plot` (the only module that draws): training
-//! curves as mean and 95% interval lines over seeds, cross-play heatmaps labelled by
-//! algorithm block, and per-group self-play / cross-play values with their intervals.
+//! curves as the mean over seeds in a shaded 95% interval band, cross-play heatmaps labelled
+//! by algorithm block, and per-group self-play / cross-play bars with their intervals.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -13,7 +13,8 @@ use crate::plot::{self, PlotError};
 
 type Curves = BTreeMap<String, Vec<(usize, [f64; 2])>>;
 
-/// Mean and 95% interval lines per (group, series) over the group's runs, by update.
+/// The mean per (group, series) over the group's runs by update, in a band of its 95%
+/// bootstrap interval (no band for a single run).
 pub fn curves(
     path: &Path,
     plan: &Plan,
@@ -21,6 +22,7 @@ pub fn curves(
     rows: &[(String, Series)],
 ) -> Result<(), PlotError> {
     let mut series = Vec::new();
+    let mut bands = Vec::new();
     for (g, s) in rows {
         let runs = plan.runs_of(g);
         let mut by_update: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
@@ -31,28 +33,24 @@ pub fn curves(
         }
         let cis: Vec<(f64, MeanCi)> =
             by_update.iter().map(|(u, v)| (*u as f64, bootstrap_ci(v))).collect();
-        let name = format!("{g}: {} seat {}", s.group, s.seat);
-        series.push(plot::Series {
-            name: format!("{name} (mean, n={})", runs.len()),
-            points: cis.iter().map(|(x, c)| (*x, c.mean)).collect(),
-        });
         if runs.len() > 1 {
-            series.push(plot::Series {
-                name: format!("{name} 95% low"),
-                points: cis.iter().map(|(x, c)| (*x, c.low)).collect(),
-            });
-            series.push(plot::Series {
-                name: format!("{name} 95% high"),
-                points: cis.iter().map(|(x, c)| (*x, c.high)).collect(),
+            bands.push(plot::Band {
+                series: series.len(),
+                points: cis.iter().map(|(x, c)| (*x, c.low, c.high)).collect(),
             });
         }
+        series.push(plot::Series {
+            name: format!("{g}: {} seat {} (n={})", s.group, s.seat, runs.len()),
+            points: cis.iter().map(|(x, c)| (*x, c.mean)).collect(),
+        });
     }
-    plot::line_plot(
+    plot::line_plot_with_bands(
         path,
-        "training returns (mean and 95% bootstrap interval over seeds)",
+        "training returns (mean over seeds, 95% bootstrap band)",
         "update",
         "return",
         &series,
+        &bands,
     )
 }
 
@@ -112,27 +110,24 @@ pub fn heatmap(path: &Path, plan: &Plan, name: &str, cells: &[Cell]) -> Result<(
     )
 }
 
-/// Per group (x = its index): self-play, within-run and across-seed cross-play means, each
-/// with its 95% interval as separate low/high lines.
+/// Per group: self-play, within-run and across-seed cross-play bars, each with its 95%
+/// interval over seeds.
 pub fn bars(path: &Path, name: &str, stats: &[(String, [MeanCi; 3])]) -> Result<(), PlotError> {
-    let kinds = ["self-play", "cross-play within run", "cross-play across seeds"];
-    let mut series = Vec::new();
-    for (k, kind) in kinds.iter().enumerate() {
-        let pts = |f: fn(&MeanCi) -> f64| {
-            stats.iter().enumerate().map(|(x, (_, s))| (x as f64, f(&s[k]))).collect()
-        };
-        series.push(plot::Series { name: (*kind).into(), points: pts(|c| c.mean) });
-        series.push(plot::Series { name: format!("{kind} 95% low"), points: pts(|c| c.low) });
-        series.push(plot::Series { name: format!("{kind} 95% high"), points: pts(|c| c.high) });
-    }
-    let groups: Vec<String> =
-        stats.iter().enumerate().map(|(i, (g, _))| format!("{i}={g}")).collect();
-    let x_label = format!("group ({})", groups.join(", "));
-    plot::line_plot(
+    let kinds = ["self-play", "cross-play within a run", "cross-play across seeds"];
+    let bars: Vec<plot::Bars> = kinds
+        .iter()
+        .enumerate()
+        .map(|(k, kind)| plot::Bars {
+            name: (*kind).into(),
+            values: stats.iter().map(|(_, s)| (s[k].mean, s[k].low, s[k].high)).collect(),
+        })
+        .collect();
+    let groups: Vec<String> = stats.iter().map(|(g, _)| g.clone()).collect();
+    plot::bar_chart(
         path,
-        &format!("{name}: self-play and cross-play per group"),
-        &x_label,
+        &format!("{name}: self-play and cross-play per group (95% interval over seeds)"),
         "return",
-        &series,
+        &groups,
+        &bars,
     )
 }
