@@ -28,7 +28,7 @@ fn rpgc(dir: &Path, args: &[&str]) -> (bool, String) {
 
 fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
-    for spec in ["ad_rpg", "sp", "ap"] {
+    for spec in ["ad_rpg", "sp", "ap", "comedi"] {
         let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs").join(format!("{spec}.rpg"));
         std::fs::copy(from, dir.path().join(format!("{spec}.rpg"))).expect("spec");
     }
@@ -77,6 +77,46 @@ fn resume_is_exact_on_every_family_at_one_and_two_threads() {
         );
         assert_eq!(ck_hash(d, &a), ck_hash(d, &b), "{env}: 1 and 2 threads differ");
     }
+}
+
+/// CoMeDi's second convention (a mixed-play group with its own critic, Adam state and envs)
+/// trained 3 updates straight equals 1 update then a resume to 3, bit for bit, at 1 and 2
+/// threads: the mixed group's critic, optimizer state and envs are in the checkpoint (a
+/// resume restarted them, and then found no mixed envs, before).
+#[test]
+fn resume_is_exact_with_mixed_play_groups() {
+    let dir = setup();
+    let d = dir.path();
+    let base = ["train", "comedi.rpg", "--env", "storm", "--config", "tiny.ron", "--quiet"];
+    let (ok, text) =
+        rpgc(d, &[&base[..], &["--set", "k=0", "--updates", "1", "--out", "conv0"]].concat());
+    assert!(ok, "{text}");
+    for threads in [1, 2] {
+        let conv1 = [&base[..], &["--set", "k=1", "--load", "x[0]=conv0:c"]].concat();
+        let run = |extra: &[&str]| rpgc_with(d, threads, &[&conv1[..], extra].concat());
+        let (full, part) = (format!("full-{threads}"), format!("part-{threads}"));
+        let (ok, text) = run(&["--updates", "3", "--out", &full]);
+        assert!(ok, "{text}");
+        let (ok, text) = run(&["--updates", "1", "--out", &part]);
+        assert!(ok, "{text}");
+        let resume = [&base[..], &["--set", "k=1", "--updates", "3", "--out", &part, "--resume"]];
+        let (ok, text) = rpgc_with(d, threads, &resume.concat());
+        assert!(ok, "{text}");
+        let ck = Checkpoint::read(&d.join(&full)).unwrap();
+        assert_eq!(ck.manifest.mixed_critics.len(), 1, "{:?}", ck.manifest);
+        assert!(ck.tensors.keys().any(|k| k.starts_with("mixed_critic/0/adam_m/")));
+        assert_eq!(ck.mixed_envs.len(), 1);
+        assert!(ck_bytes(d, &full) == ck_bytes(d, &part), "{threads} threads: resume differs");
+        let metrics = |run: &str| std::fs::read_to_string(d.join(run).join("metrics.jsonl"));
+        let strip = |text: String| -> Vec<serde_json::Value> {
+            let lines = text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l));
+            let mut v: Vec<serde_json::Value> = lines.map(|l| l.unwrap()).collect();
+            v.iter_mut().for_each(|m| m["wall_s"] = 0.into());
+            v
+        };
+        assert_eq!(strip(metrics(&full).unwrap()), strip(metrics(&part).unwrap()));
+    }
+    assert_eq!(ck_hash(d, "full-1"), ck_hash(d, "full-2"), "1 and 2 threads differ");
 }
 
 /// `checkpoint_every` decides only when checkpoints are written, never what is trained.

@@ -55,6 +55,9 @@ pub struct Rollout {
     /// The next [`super::collect`] resets the envs whatever its [`super::Start`]: the buffer
     /// is new, or its envs were re-made.
     pub(super) restart: bool,
+    /// The `carry` of the next continued collect, when it comes from a checkpoint instead
+    /// of this buffer's last rollout ([`Rollout::resume_episodes`]).
+    pub(super) resumed: Option<Vec<f32>>,
     pub(super) scratch: Scratch,
     pub(super) sparse: SparseCache,
 }
@@ -102,6 +105,7 @@ impl Rollout {
             values: vec![0.0; SeatMajor { len: n + envs }.total()],
             carry: vec![0.0; SeatMajor { len: envs }.total()],
             restart: true,
+            resumed: None,
             scratch: Scratch {
                 row: vec![0.0; features],
                 obs: Array2::zeros((envs, features)),
@@ -406,29 +410,76 @@ impl Rollout {
     /// Set `carry` for a rollout that follows this one on the same envs (`continuing`: the
     /// rewards since each env's last episode end are carried on), or zero it (a reset).
     pub(super) fn carry_episodes(&mut self, continuing: bool) {
+        let resumed = self.resumed.take();
+        self.carry = match (continuing, resumed) {
+            (true, Some(saved)) => saved,
+            (true, None) => self.returns_in_progress(),
+            (false, _) => vec![0.0; SeatMajor { len: self.envs }.total()],
+        };
+    }
+
+    /// `[seat][B]`: each env's return so far, after this rollout's last step, of the episode
+    /// then in progress (`carry` plus the rewards since the env's last episode end).
+    fn returns_in_progress(&self) -> Vec<f32> {
         let (envs, samples) = (self.envs, self.sample_layout());
         let carried = SeatMajor { len: envs };
+        let mut out = vec![0.0; carried.total()];
         for seat in 0..NUM_AGENTS {
             for b in 0..envs {
-                let mut acc = 0.0;
-                if continuing {
-                    acc = self.carry[carried.at(seat, b)];
-                    for t in 0..self.steps {
-                        let i = t * envs + b;
-                        acc =
-                            if self.done[i] { 0.0 } else { acc + self.reward[samples.at(seat, i)] };
-                    }
+                let mut acc = self.carry[carried.at(seat, b)];
+                for t in 0..self.steps {
+                    let i = t * envs + b;
+                    acc = if self.done[i] { 0.0 } else { acc + self.reward[samples.at(seat, i)] };
                 }
-                self.carry[carried.at(seat, b)] = acc;
+                out[carried.at(seat, b)] = acc;
             }
         }
+        out
+    }
+
+    /// What a continued collect into this buffer takes over from the last one: whether it
+    /// goes on with the envs' episodes, and their returns so far. With the envs' snapshot,
+    /// all a checkpoint needs to continue `continue_episodes` rollouts exactly.
+    pub fn episodes(&self) -> EpisodeCarry {
+        let returns = self.resumed.clone().unwrap_or_else(|| self.returns_in_progress());
+        EpisodeCarry { continues: !self.restart, returns }
+    }
+
+    /// Take over `carry` ([`Rollout::episodes`] of a buffer of the same size, saved or of
+    /// another group) for the next collect.
+    ///
+    /// # Errors
+    /// When `carry` holds returns for another number of envs.
+    pub fn resume_episodes(&mut self, carry: EpisodeCarry) -> Result<(), String> {
+        let want = SeatMajor { len: self.envs }.total();
+        if carry.returns.len() != want {
+            return Err(format!(
+                "episode returns of {} seat-envs, this rollout has {want}",
+                carry.returns.len()
+            ));
+        }
+        self.restart = !carry.continues;
+        self.resumed = Some(carry.returns);
+        Ok(())
     }
 
     /// The next [`super::collect`] into this buffer resets its envs and carries no return:
     /// for envs that were just made.
     pub fn restart_episodes(&mut self) {
         self.restart = true;
+        self.resumed = None;
     }
+}
+
+/// Where the episodes of a group's envs stand between two rollouts, beside the envs' own
+/// state: what [`super::Start::Continue`] reads from the last rollout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeCarry {
+    /// The next collect continues the envs' episodes (false: it resets them, as after the
+    /// envs were made).
+    pub continues: bool,
+    /// `[seat][B]`: each env's return so far of the episode in progress.
+    pub returns: Vec<f32>,
 }
 
 /// Write one sparse row's entries into a zeroed dense row.

@@ -25,7 +25,7 @@ pub mod layout;
 pub mod policy;
 
 pub use advantage::{gae, normalize, Discount};
-pub use buffer::Rollout;
+pub use buffer::{EpisodeCarry, Rollout};
 pub use collect::{collect, cut_episodes_warning, Players, Start};
 pub use critic::{critic_loss, critic_values};
 pub use features::Features;

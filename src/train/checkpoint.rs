@@ -11,12 +11,23 @@
 //! - `critic/{group}/{param}` and `critic/{group}/{slot}/{param}`: the same for the critic
 //!   of rollout group `{group}` (0-based, the schedule's order);
 //! - `env/{group}`: that group's envs (games, random streams) as UTF-8 JSON bytes, u8;
-//! - one metadata entry, `rpgc`: JSON `{"format": "rpgc-checkpoint/2", "sha256": …,
+//! - `episodes/{group}`: `[2, B]` f32, per seat and env the return so far of the episode in
+//!   progress after the group's last rollout (what `continue_episodes` goes on counting);
+//!   whether the next rollout continues those episodes is the manifest's `continues`;
+//! - `mixed_critic/{m}/{param}`, `mixed_critic/{m}/{slot}/{param}` and `mixed_env/{m}`: the
+//!   critic, its optimizer state and the envs of mixed-play group `{m}` (`m0`, … of
+//!   `rpgc compile`);
+//! - one metadata entry, `rpgc`: JSON `{"format": "rpgc-checkpoint/3", "sha256": …,
 //!   "manifest": {…}}`, the [`Manifest`] holding the update counter, agents and roles,
 //!   network shapes, optimizer kinds and step counts and the identity hash of the run's `run.json`;
 //!   `sha256` (hex) covers the format, the manifest (as compact JSON) and every tensor's
 //!   name, dtype, shape and bytes in name order. One entry keeps the file's bytes a function
 //!   of its content (safetensors writes metadata maps in hash order).
+//!
+//! Format 2 (before episodes and mixed-play state were saved) is still read: its agents load
+//! as before, and it resumes a run with neither mixed-play groups nor `continue_episodes`
+//! (it holds all such a run needs); any other resume from it is refused
+//! ([`crate::train::Trainer::set_state`]).
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::Write;
@@ -29,13 +40,16 @@ use sha2::{Digest, Sha256};
 
 use super::state::{AgentRole, AgentState, NetShape, NetState, OptimizerState, TrainState};
 use super::TrainError;
+use crate::env::NUM_AGENTS;
 use crate::nn::{MlpSpec, Params};
-use crate::rl::{Features, PolicyShape};
+use crate::rl::{EpisodeCarry, Features, PolicyShape};
 
 /// The checkpoint's path inside a run dir.
 pub const FILE: &str = "checkpoints/latest.safetensors";
-/// The `format` metadata this version writes and reads.
-pub const FORMAT: &str = "rpgc-checkpoint/2";
+/// The `format` metadata this version writes.
+pub const FORMAT: &str = "rpgc-checkpoint/3";
+/// The formats this version reads: its own, and the one before it.
+pub const FORMATS_READ: [&str; 2] = [FORMAT, "rpgc-checkpoint/2"];
 
 /// An optimizer as the manifest names it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -80,6 +94,13 @@ pub struct Manifest {
     pub agents: Vec<AgentEntry>,
     /// The optimizer of each critic.
     pub critics: Vec<OptimizerEntry>,
+    /// Per rollout group: its next rollout continues the episodes its envs hold (else it
+    /// resets them). Empty in format 2.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub continues: Vec<bool>,
+    /// The optimizer of each mixed-play group's critic (none in format 2).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub mixed_critics: Vec<OptimizerEntry>,
     /// The identity hash of the run dir's `run.json` the checkpoint belongs to
     /// ([`super::record::RunRecord::identity`]).
     pub run: String,
@@ -134,6 +155,7 @@ fn push_net(out: &mut Vec<Raw>, prefix: &str, net: &NetState) {
 
 /// The content hash: format, manifest, then every tensor in name order, length-prefixed.
 fn content_hash<'a>(
+    format: &str,
     manifest: &str,
     tensors: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>,
 ) -> String {
@@ -144,7 +166,7 @@ fn content_hash<'a>(
         h.update((bytes.len() as u64).to_le_bytes());
         h.update(bytes);
     };
-    field(FORMAT.as_bytes());
+    field(format.as_bytes());
     field(manifest.as_bytes());
     for (name, dtype, shape, bytes) in sorted {
         field(name.as_bytes());
@@ -156,6 +178,12 @@ fn content_hash<'a>(
 
 /// The checkpoint file's bytes for `state` of the run whose `run.json` hashes to `run`.
 pub fn encode(state: &TrainState, run: &str) -> Result<Vec<u8>, String> {
+    encode_as(FORMAT, state, run)
+}
+
+/// [`encode`] with format tag `format` (tests write format 2 files this way: a state with
+/// no episodes and no mixed-play groups encodes as format 2 did).
+fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, String> {
     let manifest = Manifest {
         algorithm: state.algorithm.clone(),
         env: state.env.clone(),
@@ -171,6 +199,8 @@ pub fn encode(state: &TrainState, run: &str) -> Result<Vec<u8>, String> {
             })
             .collect(),
         critics: state.critics.iter().map(|c| entry(&c.opt)).collect(),
+        continues: state.episodes.iter().map(|e| e.continues).collect(),
+        mixed_critics: state.mixed_critics.iter().map(|c| entry(&c.opt)).collect(),
         run: run.to_string(),
     };
     let manifest_value = manifest;
@@ -185,8 +215,22 @@ pub fn encode(state: &TrainState, run: &str) -> Result<Vec<u8>, String> {
     for (g, bytes) in state.envs.iter().enumerate() {
         raw.push((format!("env/{g}"), Dtype::U8, vec![bytes.len()], bytes.clone()));
     }
-    let hash =
-        content_hash(&manifest, raw.iter().map(|(n, d, s, b)| (n.as_str(), *d, &s[..], &b[..])));
+    for (g, e) in state.episodes.iter().enumerate() {
+        let bytes = e.returns.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let shape = vec![NUM_AGENTS, e.returns.len() / NUM_AGENTS];
+        raw.push((format!("episodes/{g}"), Dtype::F32, shape, bytes));
+    }
+    for (m, c) in state.mixed_critics.iter().enumerate() {
+        push_net(&mut raw, &format!("mixed_critic/{m}"), c);
+    }
+    for (m, bytes) in state.mixed_envs.iter().enumerate() {
+        raw.push((format!("mixed_env/{m}"), Dtype::U8, vec![bytes.len()], bytes.clone()));
+    }
+    let hash = content_hash(
+        format,
+        &manifest,
+        raw.iter().map(|(n, d, s, b)| (n.as_str(), *d, &s[..], &b[..])),
+    );
     let views = raw
         .iter()
         .map(|(n, d, s, b)| {
@@ -194,7 +238,7 @@ pub fn encode(state: &TrainState, run: &str) -> Result<Vec<u8>, String> {
         })
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| e.to_string())?;
-    let header = Header { format: FORMAT.into(), sha256: hash, manifest: manifest_value };
+    let header = Header { format: format.into(), sha256: hash, manifest: manifest_value };
     let header = serde_json::to_string(&header).map_err(|e| e.to_string())?;
     let meta = HashMap::from([(META_KEY.to_string(), header)]);
     safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
@@ -252,6 +296,8 @@ pub struct Checkpoint {
     pub tensors: HashMap<String, (Vec<usize>, Vec<f32>)>,
     /// Each group's env state.
     pub envs: Vec<Vec<u8>>,
+    /// Each mixed-play group's env state.
+    pub mixed_envs: Vec<Vec<u8>>,
 }
 
 impl Checkpoint {
@@ -280,15 +326,17 @@ impl Checkpoint {
         };
         let header: Header = serde_json::from_str(text)
             .map_err(|e| bad(format!("corrupt checkpoint header: {e}")))?;
-        if header.format != FORMAT {
+        if !FORMATS_READ.contains(&header.format.as_str()) {
             return Err(bad(format!(
-                "not a `{FORMAT}` checkpoint (format `{}`): written by another rpgc version",
+                "not a `{FORMAT}` checkpoint (format `{}`): written by another rpgc version \
+                 (this one reads {FORMATS_READ:?})",
                 header.format
             )));
         }
         let manifest_text = serde_json::to_string(&header.manifest).unwrap_or_default();
         let views = st.tensors();
         let hash = content_hash(
+            &header.format,
             &manifest_text,
             views.iter().map(|(n, v)| (n.as_str(), v.dtype(), v.shape(), v.data())),
         );
@@ -299,12 +347,14 @@ impl Checkpoint {
         }
         let manifest = header.manifest;
         let mut tensors = HashMap::new();
-        let mut envs = BTreeMap::new();
+        let (mut envs, mut mixed_envs) = (BTreeMap::new(), BTreeMap::new());
         for (name, view) in views {
-            match (view.dtype(), name.strip_prefix("env/")) {
-                (Dtype::U8, Some(g)) => {
+            let env = name.strip_prefix("env/").map(|g| (g, &mut envs));
+            let env = env.or_else(|| name.strip_prefix("mixed_env/").map(|g| (g, &mut mixed_envs)));
+            match (view.dtype(), env) {
+                (Dtype::U8, Some((g, into))) => {
                     let g: usize = g.parse().map_err(|_| bad(format!("bad tensor `{name}`")))?;
-                    envs.insert(g, view.data().to_vec());
+                    into.insert(g, view.data().to_vec());
                 }
                 (Dtype::F32, None) => {
                     let values: Vec<f32> = view
@@ -320,11 +370,14 @@ impl Checkpoint {
                 _ => return Err(bad(format!("tensor `{name}` has an unexpected dtype"))),
             }
         }
-        if envs.keys().copied().ne(0..envs.len()) {
+        if envs.keys().copied().ne(0..envs.len())
+            || mixed_envs.keys().copied().ne(0..mixed_envs.len())
+        {
             return Err(bad("env groups are not numbered 0..n".into()));
         }
-        let envs = envs.into_values().collect();
-        Ok(Checkpoint { path: path.to_path_buf(), manifest, sha256: hash, tensors, envs })
+        let (envs, mixed_envs) = (envs.into_values().collect(), mixed_envs.into_values().collect());
+        let path = path.to_path_buf();
+        Ok(Checkpoint { path, manifest, sha256: hash, tensors, envs, mixed_envs })
     }
 
     /// The network shapes and feature layout of the checkpoint's policies.
@@ -417,6 +470,26 @@ impl Checkpoint {
             .enumerate()
             .map(|(g, o)| self.net(&format!("critic/{g}"), o, critic))
             .collect::<Result<Vec<_>, TrainError>>()?;
+        let s = &m.shape;
+        let mixed = crate::train::trainer::mixed_critic_spec(s.features, &s.hidden, s.activation);
+        let mixed_critics = (m.mixed_critics.iter().enumerate())
+            .map(|(g, o)| self.net(&format!("mixed_critic/{g}"), o, &mixed))
+            .collect::<Result<Vec<_>, TrainError>>()?;
+        let episodes = (m.continues.iter().enumerate())
+            .map(|(g, &continues)| {
+                let key = format!("episodes/{g}");
+                match self.tensors.get(&key) {
+                    Some((shape, returns)) if shape.first() == Some(&NUM_AGENTS) => {
+                        Ok(EpisodeCarry { continues, returns: returns.clone() })
+                    }
+                    Some((shape, _)) => Err(TrainError::file(
+                        &self.path,
+                        format!("tensor `{key}` has shape {shape:?}, not [{NUM_AGENTS}, envs]"),
+                    )),
+                    None => Err(TrainError::file(&self.path, format!("tensor `{key}` is missing"))),
+                }
+            })
+            .collect::<Result<Vec<_>, TrainError>>()?;
         Ok(TrainState {
             algorithm: m.algorithm.clone(),
             env: m.env.clone(),
@@ -425,6 +498,68 @@ impl Checkpoint {
             agents,
             critics,
             envs: self.envs.clone(),
+            episodes,
+            mixed_critics,
+            mixed_envs: self.mixed_envs.clone(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::{Config, Trainer};
+
+    /// A trainer of shipped spec `spec` (`sets`) on STORM with tiny networks.
+    fn trainer(spec: &str, sets: &[(&str, f64)], continue_episodes: bool) -> Trainer {
+        let sets: Vec<(String, f64)> = sets.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("specs/{spec}.rpg"));
+        let schedule = crate::compile::compile_file(&path, &sets).unwrap();
+        let mut config = Config::defaults("storm", 0.0);
+        config.num_envs = 3;
+        config.rollout_len = Some(4);
+        config.hidden = vec![4];
+        config.continue_episodes = continue_episodes;
+        Trainer::new(schedule, config, "storm").unwrap()
+    }
+
+    /// `trainer`'s state after one update, written as format 2 wrote it (no episodes, no
+    /// mixed-play state) and read back.
+    fn as_format_2(t: &mut Trainer) -> TrainState {
+        t.update().unwrap();
+        let mut state = t.state().unwrap();
+        (state.episodes, state.mixed_critics, state.mixed_envs) = (vec![], vec![], vec![]);
+        let bytes = encode_as("rpgc-checkpoint/2", &state, "run").unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(!text.contains("continues") && !text.contains("episodes/"), "{text}");
+        let ck = Checkpoint::decode(Path::new("old.safetensors"), &bytes).unwrap();
+        assert_eq!(ck.manifest.agents.len(), state.agents.len());
+        ck.state(&t.policy, &t.critic).unwrap()
+    }
+
+    #[test]
+    fn the_new_state_round_trips_with_episodes_and_mixed_play_groups() {
+        let mut t = trainer("comedi", &[("k", 1.0)], true);
+        t.update().unwrap();
+        let state = t.state().unwrap();
+        assert_eq!((state.mixed_critics.len(), state.mixed_envs.len()), (1, 1));
+        assert!(state.episodes.iter().all(|e| e.continues && e.returns.len() == 6));
+        let bytes = encode(&state, "run").unwrap();
+        let ck = Checkpoint::decode(Path::new("new.safetensors"), &bytes).unwrap();
+        assert_eq!(ck.state(&t.policy, &t.critic).unwrap(), state);
+    }
+
+    /// Format 2 still resumes what it holds all of, and refuses, saying why, a run with
+    /// mixed-play groups or continued episodes.
+    #[test]
+    fn format_2_resumes_plain_runs_and_refuses_what_it_lacks() {
+        let mut plain = trainer("sp", &[], false);
+        let old = as_format_2(&mut plain);
+        trainer("sp", &[], false).set_state(old.clone()).unwrap();
+        let err = trainer("sp", &[], true).set_state(old).unwrap_err().to_string();
+        assert!(err.contains("continue_episodes") && err.contains("rpgc-checkpoint/2"), "{err}");
+        let old = as_format_2(&mut trainer("comedi", &[("k", 1.0)], false));
+        let err = trainer("comedi", &[("k", 1.0)], false).set_state(old).unwrap_err().to_string();
+        assert!(err.contains("mixed-play") && err.contains("rpgc-checkpoint/2"), "{err}");
     }
 }

@@ -1,7 +1,9 @@
 //! The whole state of a training run between two updates, as one value: every agent's
-//! parameters and optimizer state, every critic's, the update counter and every rollout
-//! group's envs (games and random streams). The trainer's other randomness is derived from
-//! the seed and the update counter, so this is all a resume needs to continue bit for bit.
+//! parameters and optimizer state, every critic's (mixed-play groups' included), the update
+//! counter, every rollout group's envs (games and random streams, mixed-play groups' too)
+//! and where each group's episodes stand between rollouts (for `continue_episodes`). The
+//! trainer's other randomness is derived from the seed and the update counter, so this is
+//! all a resume needs to continue bit for bit.
 //!
 //! [`crate::train::checkpoint`] writes and reads it; [`Trainer::state`] and
 //! [`Trainer::set_state`] are the only way in and out of the trainer.
@@ -13,6 +15,7 @@ use super::trainer::Trainer;
 use super::TrainError;
 use crate::compile::Role;
 use crate::nn::{Activation, AdamState, OptState, OptimisticState, Params};
+use crate::rl::EpisodeCarry;
 
 /// What an agent is in a run: the spec's role without its links.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -162,6 +165,14 @@ pub struct TrainState {
     pub critics: Vec<NetState>,
     /// Each rollout group's envs as [`crate::env::VecEnv::snapshot`] bytes.
     pub envs: Vec<Vec<u8>>,
+    /// Each rollout group's episodes between rollouts ([`crate::rl::Rollout::episodes`]):
+    /// what a continued rollout takes over besides the envs. Empty when read from a
+    /// checkpoint written before they were saved (`rpgc-checkpoint/2`).
+    pub episodes: Vec<EpisodeCarry>,
+    /// The critic of each mixed-play group (`m0`, … as `rpgc compile` lists them).
+    pub mixed_critics: Vec<NetState>,
+    /// Each mixed-play group's envs as snapshot bytes.
+    pub mixed_envs: Vec<Vec<u8>>,
 }
 
 impl TrainState {
@@ -170,7 +181,9 @@ impl TrainState {
         let mut out = Vec::new();
         let nets = self.agents.iter().map(|a| (format!("agent `{}`", a.name), &a.net));
         let critics = self.critics.iter().enumerate().map(|(g, c)| (format!("critic {g}"), c));
-        for (who, net) in nets.chain(critics) {
+        let mixed =
+            self.mixed_critics.iter().enumerate().map(|(m, c)| (format!("mixed critic {m}"), c));
+        for (who, net) in nets.chain(critics).chain(mixed) {
             for (name, value) in &net.params.entries {
                 out.push((format!("{who} {name}"), value));
             }
@@ -185,10 +198,12 @@ impl TrainState {
 
     /// The first tensor holding a NaN or an infinity, by name.
     pub fn first_non_finite(&self) -> Option<String> {
-        self.tensors()
-            .into_iter()
-            .find(|(_, v)| v.iter().any(|x| !x.is_finite()))
-            .map(|(name, _)| name)
+        let tensor = self.tensors().into_iter().find(|(_, v)| v.iter().any(|x| !x.is_finite()));
+        let episodes = || {
+            let bad = self.episodes.iter().position(|e| e.returns.iter().any(|x| !x.is_finite()));
+            bad.map(|g| format!("episode returns of group {g}"))
+        };
+        tensor.map(|(name, _)| name).or_else(episodes)
     }
 }
 
@@ -227,6 +242,11 @@ impl Trainer {
                 .collect(),
             critics: self.critics.iter().zip(&self.critic_opt).map(|(p, o)| net(p, o)).collect(),
             envs: self.envs.iter().map(|e| e.snapshot()).collect(),
+            episodes: self.rollouts.iter().map(|r| r.episodes()).collect(),
+            mixed_critics: (self.mixed_critics.iter().zip(&self.mixed_critic_opt))
+                .map(|(p, o)| net(p, o))
+                .collect(),
+            mixed_envs: self.mixed_envs.iter().map(|e| e.snapshot()).collect(),
         })
     }
 
@@ -252,7 +272,11 @@ impl Trainer {
         let critics = self.critics.iter().enumerate().map(|(g, c)| {
             (format!("critic/{g}"), format!("the critic step of group {g}"), c, &self.critic_opt[g])
         });
-        for (prefix, step, params, opt) in agents.chain(critics) {
+        let mixed = self.mixed_critics.iter().enumerate().map(|(m, c)| {
+            let step = format!("the critic step of mixed group m{m}");
+            (format!("mixed_critic/{m}"), step, c, &self.mixed_critic_opt[m])
+        });
+        for (prefix, step, params, opt) in agents.chain(critics).chain(mixed) {
             for (name, value) in &params.entries {
                 if bad(value) {
                     return Some(format!("{step} (tensor `{prefix}/{name}`)"));
@@ -286,7 +310,50 @@ impl Trainer {
     /// Continue from `state`: a state of this run's algorithm, env and networks (checked;
     /// the optimizer kinds must be the ones this run's config chooses).
     pub fn set_state(&mut self, state: TrainState) -> Result<(), TrainError> {
-        let mismatch = |what: String| TrainError::RunDir(format!("the checkpoint {what}"));
+        self.check_state(&state)?;
+        let make_envs = |saved: &[Vec<u8>], what: &str| {
+            let mut envs = Vec::with_capacity(saved.len());
+            for (g, bytes) in saved.iter().enumerate() {
+                let (cfg, name) = (&self.config, &self.env_name);
+                let mut env = crate::env::make(name, cfg.num_envs, cfg.seed, &cfg.env_options)?;
+                env.restore(bytes).map_err(|e| mismatch(format!("{what} {g}: {e}")))?;
+                envs.push(env);
+            }
+            Ok::<_, TrainError>(envs)
+        };
+        let envs = make_envs(&state.envs, "group")?;
+        let mixed_envs = make_envs(&state.mixed_envs, "mixed group")?;
+        for (i, a) in state.agents.into_iter().enumerate() {
+            self.policy.check(&a.net.params)?;
+            self.params[i] = a.net.params;
+            self.agent_opt[i] = a.net.opt.into_opt();
+        }
+        for (g, c) in state.critics.into_iter().enumerate() {
+            self.critic.check(&c.params)?;
+            self.critics[g] = c.params;
+            self.critic_opt[g] = c.opt.into_opt();
+        }
+        for (m, c) in state.mixed_critics.into_iter().enumerate() {
+            self.mixed_critic.check(&c.params)?;
+            self.mixed_critics[m] = c.params;
+            self.mixed_critic_opt[m] = c.opt.into_opt();
+        }
+        for r in &mut self.rollouts {
+            r.restart_episodes();
+        }
+        for (g, carry) in state.episodes.into_iter().enumerate() {
+            self.rollouts[g]
+                .resume_episodes(carry)
+                .map_err(|e| mismatch(format!("group {g}: {e}")))?;
+        }
+        self.envs = envs;
+        self.mixed_envs = mixed_envs;
+        self.update = state.update;
+        Ok(())
+    }
+
+    /// Refuses a state of another run, or one that lacks what this run continues from.
+    fn check_state(&self, state: &TrainState) -> Result<(), TrainError> {
         let names: Vec<&str> = self.schedule.agents.iter().map(|a| a.name.as_str()).collect();
         let theirs: Vec<&str> = state.agents.iter().map(|a| a.name.as_str()).collect();
         if state.algorithm != self.schedule.algorithm || names != theirs {
@@ -318,22 +385,19 @@ impl Trainer {
                 self.shape.features
             )));
         }
-        if state.critics.len() != self.critics.len() || state.envs.len() != self.critics.len() {
-            return Err(mismatch(format!(
-                "has {} critics and {} env groups, this run {} rollout groups",
-                state.critics.len(),
-                state.envs.len(),
-                self.critics.len()
-            )));
-        }
+        self.check_groups(state)?;
         let kind = |o: &OptState<Array2<f32>>| match o {
             OptState::Sgd => "sgd",
             OptState::Adam(_) => "adam",
             OptState::Optimistic(_) => "optimistic",
         };
-        let ours: Vec<&str> = self.agent_opt.iter().chain(&self.critic_opt).map(kind).collect();
+        let ours: Vec<&str> =
+            (self.agent_opt.iter().chain(&self.critic_opt).chain(&self.mixed_critic_opt))
+                .map(kind)
+                .collect();
         let saved: Vec<&str> = (state.agents.iter().map(|a| &a.net))
             .chain(&state.critics)
+            .chain(&state.mixed_critics)
             .map(|n| n.opt.kind())
             .collect();
         if ours != saved {
@@ -341,29 +405,52 @@ impl Trainer {
                 "has optimizers {saved:?} (agents, then critics), this run's config chooses {ours:?}"
             )));
         }
-        let mut envs = Vec::with_capacity(state.envs.len());
-        for (g, bytes) in state.envs.iter().enumerate() {
-            let mut env = crate::env::make(
-                &self.env_name,
-                self.config.num_envs,
-                self.config.seed,
-                &self.config.env_options,
-            )?;
-            env.restore(bytes).map_err(|e| mismatch(format!("group {g}: {e}")))?;
-            envs.push(env);
-        }
-        for (i, a) in state.agents.into_iter().enumerate() {
-            self.policy.check(&a.net.params)?;
-            self.params[i] = a.net.params;
-            self.agent_opt[i] = a.net.opt.into_opt();
-        }
-        for (g, c) in state.critics.into_iter().enumerate() {
-            self.critic.check(&c.params)?;
-            self.critics[g] = c.params;
-            self.critic_opt[g] = c.opt.into_opt();
-        }
-        self.envs = envs;
-        self.update = state.update;
         Ok(())
     }
+
+    /// Refuses a state whose rollout groups, mixed-play groups or episodes do not fit this
+    /// run's: a checkpoint written before rpgc saved mixed-play critics and envs, and
+    /// episodes between rollouts, cannot continue a run that needs them exactly.
+    fn check_groups(&self, state: &TrainState) -> Result<(), TrainError> {
+        let groups = self.critics.len();
+        if state.critics.len() != groups || state.envs.len() != groups {
+            return Err(mismatch(format!(
+                "has {} critics and {} env groups, this run {groups} rollout groups",
+                state.critics.len(),
+                state.envs.len(),
+            )));
+        }
+        let mixed = self.mixed_critics.len();
+        let old = "it was written by an rpgc version that did not save them \
+                   (`rpgc-checkpoint/2`), and resuming would restart them: train this run \
+                   again into a new --out";
+        if state.mixed_critics.len() != mixed || state.mixed_envs.len() != mixed {
+            if state.mixed_critics.is_empty() && state.mixed_envs.is_empty() {
+                return Err(mismatch(format!(
+                    "holds no state of this run's {mixed} mixed-play groups (critics, envs): \
+                     {old}"
+                )));
+            }
+            return Err(mismatch(format!(
+                "has {} mixed-play critics and {} env groups, this run {mixed} mixed-play groups",
+                state.mixed_critics.len(),
+                state.mixed_envs.len()
+            )));
+        }
+        match state.episodes.len() {
+            0 if self.config.continue_episodes => Err(mismatch(format!(
+                "holds no episodes in progress, which `continue_episodes: true` goes on with: \
+                 {old}"
+            ))),
+            n if n != 0 && n != groups => {
+                Err(mismatch(format!("has the episodes of {n} rollout groups, this run {groups}")))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A checkpoint that does not fit the run, said of the checkpoint.
+fn mismatch(what: String) -> TrainError {
+    TrainError::RunDir(format!("the checkpoint {what}"))
 }

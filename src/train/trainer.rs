@@ -21,8 +21,10 @@
 //! longer depends on φ: the ablation the claims tests use to show the second-order term is
 //! what makes RPG work.
 
+mod episodes;
 mod lookahead;
 mod losses;
+mod memory;
 mod mixed;
 mod mixed_loss;
 #[cfg(test)]
@@ -41,16 +43,17 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{Config, Optimizer as OptimizerChoice};
 use super::TrainError;
-use crate::autodiff::sparse::MAX_SPARSE_DENSITY;
 use crate::compile::{AgentId, GroupKind, Phase, Role, Schedule};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
 use crate::nn::{self, categorical, MlpSpec, NnError, OptState, Params, Workspace};
 use crate::rl::{
     collect, critic_values, cut_episodes_warning, Features, Players, PolicyShape, Rollout, Start,
 };
+use episodes::UpdateStart;
 use lookahead::Losses;
 use losses::LossCtx;
-pub use mixed::{switch_step, MixedRollout};
+use memory::{check_memory, probe_env};
+pub use mixed::{mixed_critic_spec, switch_step, MixedRollout};
 
 /// What one update measured (one line of `metrics.jsonl`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
@@ -131,8 +134,10 @@ pub struct Trainer {
     /// Time spent per phase (not part of the run's results).
     pub times: PhaseTimes,
     pub(crate) envs: Vec<Box<dyn VecEnv>>,
-    rollouts: Vec<Rollout>,
-    mixed_envs: Vec<Box<dyn VecEnv>>,
+    pub(crate) rollouts: Vec<Rollout>,
+    pub(crate) mixed_envs: Vec<Box<dyn VecEnv>>,
+    /// Where this update's inner groups started, for the outer groups (continued episodes).
+    update_starts: Vec<UpdateStart>,
     mixed: Vec<MixedRollout>,
     lookahead_params: Vec<Params<f32>>,
     started: Instant,
@@ -208,55 +213,6 @@ fn global_norm(grads: &[Array2<f32>]) -> f32 {
     grads.iter().flat_map(|g| g.iter()).map(|v| v * v).sum::<f32>().sqrt()
 }
 
-/// The env's description and the non-zeros of a first observation (rollouts keep sparse
-/// rows sparse).
-fn probe_env(env_name: &str, config: &Config) -> Result<(EnvSpec, usize), TrainError> {
-    let mut probe = env::make(env_name, 1, config.seed, &config.env_options)?;
-    let spec = probe.spec().clone();
-    let nnz = probe.reset().obs.iter().filter(|v| **v != 0.0).count();
-    Ok((spec, nnz))
-}
-
-/// Refuses a run whose rollouts and loss tapes are estimated to need more than
-/// `max_memory_gib`.
-fn check_memory(
-    env_name: &str,
-    config: &Config,
-    shape: &PolicyShape,
-    groups: usize,
-    rollout_len: usize,
-    probe_nnz: usize,
-) -> Result<(), TrainError> {
-    // Each group stores both seats' feature rows of T·B samples (sparse rows when the
-    // observations are mostly zeros): the dominant memory cost of a run. One-tape losses
-    // copy them into every loss's tape on top (measured on dense Overcooked rows: 4.4×
-    // the rollouts' size); streamed losses (big groups, lookahead 1) hold a few chunks'
-    // tapes (measured 2.2×).
-    let samples = (groups * rollout_len * config.num_envs) as f64;
-    let streamed =
-        rollout_len * config.num_envs >= stream::STREAM_MIN_SAMPLES && config.lookahead == 1;
-    let copies = if streamed { 2.25 } else { 4.5 };
-    let dense_row = 4.0 * shape.features as f64;
-    let nnz_row = probe_nnz as f64 / NUM_AGENTS as f64;
-    let row_bytes = if nnz_row <= MAX_SPARSE_DENSITY * shape.features as f64 {
-        // Column index and value per non-zero, with room for denser states later on
-        // (measured on Overcooked AD-RPG at 512 envs: 2.8 GB against 3.0 estimated).
-        (8.0 * 1.5 * nnz_row + 8.0).min(dense_row)
-    } else {
-        dense_row
-    };
-    let gib = copies * samples * NUM_AGENTS as f64 * row_bytes / (1u64 << 30) as f64;
-    if gib > f64::from(config.max_memory_gib) {
-        return Err(TrainError::Config(format!(
-            "`{env_name}` with {groups} rollout groups of {} envs × {rollout_len} steps needs \
-             about {gib:.1} GiB (more than `max_memory_gib` = {}): lower `num_envs` or \
-             `rollout_len`, or raise `max_memory_gib`",
-            config.num_envs, config.max_memory_gib
-        )));
-    }
-    Ok(())
-}
-
 impl Trainer {
     /// A fresh trainer: orthogonally initialized policies and critics, fresh optimizer states.
     pub fn new(schedule: Schedule, config: Config, env_name: &str) -> Result<Self, TrainError> {
@@ -309,6 +265,7 @@ impl Trainer {
             mixed_critics: Vec::new(),
             mixed_critic_opt: Vec::new(),
             mixed_envs: Vec::new(),
+            update_starts: Vec::new(),
             mixed: Vec::new(),
             lookahead_params: params.clone(),
             params,
@@ -531,6 +488,7 @@ impl Trainer {
         for phase in &phases {
             match phase {
                 Phase::InnerRollouts { groups } => {
+                    self.record_update_starts(groups);
                     self.rollout(groups, false, 0)?;
                     self.mixed_rollouts()?;
                 }

@@ -141,6 +141,7 @@ impl Trainer {
         lookahead.steps(self, block)?;
         // Rollouts inside the steps (lookahead 2 and more) count as rollouts.
         self.times.lookahead += start.elapsed().as_secs_f64() - (self.times.rollouts - rollouts);
+        self.start_outer_groups(&block.outer_groups)?;
         self.rollout(&block.outer_groups, true, TAG_OUTER)?;
         let start = Instant::now();
         let mut grads = Vec::with_capacity(block.manipulators.len());
