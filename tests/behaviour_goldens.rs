@@ -319,6 +319,13 @@ fn runs() -> Vec<Run> {
             ..run("storm_ad_rpg_lookahead2_streamed", "ad_rpg", AD, "storm")
         },
         Run { stream: Some(2), ..run("storm_sp_streamed", "sp", &[], "storm") },
+        // Episodes continued across updates (6-step rollouts of 20-step episodes), the outer
+        // rollouts starting where their inner groups started.
+        Run {
+            tweak: |c| c.continue_episodes = true,
+            updates: 3,
+            ..run("storm_ad_rpg_continue", "ad_rpg", AD, "storm")
+        },
         // A fixed agent: AP-RPG against a victim from a short self-play run.
         Run {
             victim: Some(("victim", "storm")),
