@@ -109,7 +109,7 @@ fn resume_is_exact_with_mixed_play_groups() {
         assert!(ck_bytes(d, &full) == ck_bytes(d, &part), "{threads} threads: resume differs");
         let metrics = |run: &str| std::fs::read_to_string(d.join(run).join("metrics.jsonl"));
         let strip = |text: String| -> Vec<serde_json::Value> {
-            let lines = text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l));
+            let lines = text.lines().map(serde_json::from_str::<serde_json::Value>);
             let mut v: Vec<serde_json::Value> = lines.map(|l| l.unwrap()).collect();
             v.iter_mut().for_each(|m| m["wall_s"] = 0.into());
             v

@@ -370,6 +370,44 @@ fn continued_collects_pick_up_the_envs_where_they_stopped() {
     assert_eq!(r.carry, vec![0.0; NUM_AGENTS * 4]);
 }
 
+/// A continued collect into a fresh buffer and fresh envs that took over a saved buffer's
+/// [`Rollout::episodes`] and the envs' snapshot is the collect the saved buffer would have
+/// made next: the same rows, rewards and dones, and the same returns carried on.
+#[test]
+fn saved_episodes_and_envs_continue_a_rollout_exactly() {
+    let env = "overcooked:cramped_room";
+    let TinyNets { mut e, features, shape, policy, p, .. } = tiny_nets(env, 3, 4, 8);
+    let players = Players { spec: &policy, seats: [&p, &p], features, shaped_factor: 1.0 };
+    let mut a = Rollout::new(7, 3, shape.features, shape.actions);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..3 {
+        collect(e.as_mut(), &players, Start::Continue, &mut a, &mut rng).expect("collect");
+    }
+    // Returns that earlier rollouts paid (random cooks rarely score in 21 steps), so the
+    // check sees them carried on.
+    a.carry.iter_mut().enumerate().for_each(|(i, c)| *c += 0.25 * (i + 1) as f32);
+    let (saved, snapshot) = (a.episodes(), e.snapshot());
+    assert!(saved.continues && saved.returns.iter().all(|&r| r != 0.0), "{saved:?}");
+    let mut b = Rollout::new(7, 3, shape.features, shape.actions);
+    b.resume_episodes(saved.clone()).expect("same size");
+    assert_eq!(b.episodes(), saved);
+    let mut f = crate::env::make(env, 3, 99, &Default::default()).expect(env);
+    f.restore(&snapshot).expect("restore");
+    let mut rng_b = rng.clone();
+    collect(e.as_mut(), &players, Start::Continue, &mut a, &mut rng).expect("collect");
+    collect(f.as_mut(), &players, Start::Continue, &mut b, &mut rng_b).expect("collect");
+    assert_eq!(
+        (&a.carry, &a.reward, &a.done, &a.action),
+        (&b.carry, &b.reward, &b.done, &b.action)
+    );
+    assert_eq!(a.joint_features(), b.joint_features());
+    assert_eq!(a.mean_return(0), b.mean_return(0));
+    // A saved state of another size is refused; a restart forgets the saved returns.
+    assert!(Rollout::new(7, 4, shape.features, shape.actions).resume_episodes(saved).is_err());
+    b.restart_episodes();
+    assert!(!b.episodes().continues);
+}
+
 #[test]
 fn reset_rollouts_shorter_than_an_episode_warn() {
     assert!(cut_episodes_warning(128, 400, Start::Reset).is_some_and(|w| w.contains("128")));
