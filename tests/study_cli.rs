@@ -88,6 +88,20 @@ fn smoke(name: &str) {
                 }
             }
         }
+        if let Some(rest) = line.trim_start().strip_prefix("Episodes(name: \"") {
+            let folder = format!("figures/{}/", &rest[..rest.find('"').unwrap()]);
+            // Every GIF the report links exists and is a GIF; the folder has at least one.
+            let links: Vec<&str> = md
+                .split("(")
+                .filter_map(|l| l.split(')').next())
+                .filter(|l| l.starts_with(&folder))
+                .collect();
+            assert!(!links.is_empty(), "{name}: no episode GIF linked from {folder}");
+            for link in links {
+                let bytes = std::fs::read(out.join(link)).unwrap_or_default();
+                assert!(bytes.starts_with(b"GIF89a"), "{name}: {link} is no GIF");
+            }
+        }
     }
 }
 

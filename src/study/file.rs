@@ -251,7 +251,19 @@ pub enum Figure {
         /// The evaluation.
         eval: String,
     },
+    /// One animated GIF per pair an evaluation plays at the study's first seed (a run's
+    /// agents with each other in a population; each victim with its attacker), so a reader
+    /// sees the behaviour behind a number; at most [`MAX_EPISODE_GIFS`].
+    Episodes {
+        /// Folder under `figures/`.
+        name: String,
+        /// The evaluation.
+        eval: String,
+    },
 }
+
+/// The most GIFs one [`Figure::Episodes`] writes.
+pub const MAX_EPISODE_GIFS: usize = 24;
 
 /// Read and parse a study file.
 ///

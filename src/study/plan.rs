@@ -538,7 +538,9 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
             Figure::Curves { rows, .. } => {
                 rows.iter().try_for_each(|(g, _)| group(g, f.clone()))?
             }
-            Figure::Heatmap { eval: e, .. } | Figure::Bars { eval: e, .. } => eval(e, f)?,
+            Figure::Heatmap { eval: e, .. }
+            | Figure::Bars { eval: e, .. }
+            | Figure::Episodes { eval: e, .. } => eval(e, f)?,
         }
     }
     Ok(())
