@@ -6,7 +6,7 @@
 
 use ndarray::{linalg::general_mat_mul, s, Array2, ArrayView2, Axis, Zip};
 
-use super::{flops, pool, Real};
+use super::{flops, pool, thin, Real};
 
 /// The shape two operands broadcast to (each dimension equal, or 1 on one side).
 pub fn broadcast_shape(op: &str, a: (usize, usize), b: (usize, usize)) -> (usize, usize) {
@@ -34,7 +34,7 @@ pub fn binary<F: Real>(
     let sh = broadcast_shape(op, a.dim(), b.dim());
     let mut out = pool::uninit(sh);
     if a.dim() == sh && b.dim() == sh {
-        Zip::from(&mut out).and(&a).and(&b).for_each(|o, &x, &y| *o = f(x, y));
+        zip2(&mut out, a, b, f);
         return out;
     }
     let (av, bv) = match (a.broadcast(sh), b.broadcast(sh)) {
@@ -48,8 +48,65 @@ pub fn binary<F: Real>(
 /// `f(a)` elementwise.
 pub fn unary<F: Real>(a: ArrayView2<F>, f: impl Fn(F) -> F) -> Array2<F> {
     let mut out = pool::uninit(a.dim());
-    Zip::from(&mut out).and(&a).for_each(|o, &x| *o = f(x));
+    match (out.as_slice_mut(), a.as_slice()) {
+        (Some(o), Some(x)) => slices_best(o, x, x, |x, _| f(x)),
+        _ => Zip::from(&mut out).and(&a).for_each(|o, &x| *o = f(x)),
+    }
     out
+}
+
+/// `out = f(a, b)` elementwise for operands of `out`'s shape: contiguous ones with the
+/// widest vectors the CPU has ([`slices_best`]), others through `Zip`.
+fn zip2<F: Real>(out: &mut Array2<F>, a: ArrayView2<F>, b: ArrayView2<F>, f: impl Fn(F, F) -> F) {
+    match (out.as_slice_mut(), a.as_slice(), b.as_slice()) {
+        (Some(o), Some(x), Some(y)) => slices_best(o, x, y, f),
+        _ => Zip::from(out).and(&a).and(&b).for_each(|o, &x, &y| *o = f(x, y)),
+    }
+}
+
+/// `out[i] = f(a[i], b[i])` over equal-length slices.
+#[inline(always)]
+fn slices<F: Real>(out: &mut [F], a: &[F], b: &[F], f: impl Fn(F, F) -> F) {
+    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+        *o = f(x, y);
+    }
+}
+
+/// [`slices`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn slices_avx2<F: Real>(out: &mut [F], a: &[F], b: &[F], f: impl Fn(F, F) -> F) {
+    slices(out, a, b, f)
+}
+
+/// [`slices`] compiled with AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn slices_avx512<F: Real>(out: &mut [F], a: &[F], b: &[F], f: impl Fn(F, F) -> F) {
+    slices(out, a, b, f)
+}
+
+/// [`slices`] with the widest vector instructions this CPU has. IEEE arithmetic rounds the
+/// same at every vector width and Rust fuses no multiply-add on its own, so every width
+/// gives the same bits.
+fn slices_best<F: Real>(out: &mut [F], a: &[F], b: &[F], f: impl Fn(F, F) -> F) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { slices_avx512(out, a, b, f) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above, the only requirement of the call.
+        return unsafe { slices_avx2(out, a, b, f) };
+    }
+    slices(out, a, b, f)
 }
 
 /// `op(a) · op(b)` where `op` transposes when its flag is set (no copy: transposed views).
@@ -66,8 +123,33 @@ pub fn matmul<F: Real>(a: ArrayView2<F>, b: ArrayView2<F>, ta: bool, tb: bool) -
     // β = 0: the product overwrites `out` without reading it.
     let mut out = pool::uninit((a.nrows(), b.ncols()));
     flops::add_matmul(a.nrows(), a.ncols(), b.ncols());
-    general_mat_mul(F::one(), &a, &b, F::zero(), &mut out);
+    if !thin_f32(a, b, false, &mut out) {
+        general_mat_mul(F::one(), &a, &b, F::zero(), &mut out);
+    }
     out
+}
+
+/// [`thin::gemm`] when `F` is `f32` (`false` otherwise, or when the shapes are not thin):
+/// the same bits as `general_mat_mul`, faster for a 64-wide network's products.
+fn thin_f32<F: Real>(
+    a: ArrayView2<F>,
+    b: ArrayView2<F>,
+    accumulate: bool,
+    out: &mut Array2<F>,
+) -> bool {
+    if std::any::TypeId::of::<F>() != std::any::TypeId::of::<f32>() {
+        return false;
+    }
+    // SAFETY: `F` is `f32` (checked just above), so the casts change no layout; each view
+    // keeps the borrow of the array it came from for this call.
+    let (a, b, mut c) = unsafe {
+        (
+            a.raw_view().cast::<f32>().deref_into_view(),
+            b.raw_view().cast::<f32>().deref_into_view(),
+            out.raw_view_mut().cast::<f32>().deref_into_view_mut(),
+        )
+    };
+    thin::gemm(a, b, accumulate, &mut c)
 }
 
 /// `out = x · w + b` with `b` a `1 × out` row, reusing `out`'s buffer when its shape fits.
@@ -88,7 +170,9 @@ pub fn linear_into<F: Real>(
         row.assign(&bias);
     }
     flops::add_matmul(x.nrows(), x.ncols(), w.ncols());
-    general_mat_mul(F::one(), &x, &w, F::one(), out);
+    if !thin_f32(x, w, true, out) {
+        general_mat_mul(F::one(), &x, &w, F::one(), out);
+    }
 }
 
 /// The nonlinearity fused into a dense layer ([`dense_into`]).
@@ -127,9 +211,24 @@ unsafe fn tanh_slice_avx2<F: Real>(values: &mut [F]) {
     tanh_slice(values)
 }
 
+/// [`tanh_slice`] compiled with AVX-512 (16 lanes; the same operations, so the same bits).
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn tanh_slice_avx512<F: Real>(values: &mut [F]) {
+    tanh_slice(values)
+}
+
 /// [`tanh_slice`] with the widest vector instructions this CPU has: the rational tanh of a
 /// 64-wide hidden layer costs as much as its matrix product at SSE2's 4 lanes.
 fn tanh_slice_best<F: Real>(values: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { tanh_slice_avx512(values) };
+    }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: AVX2 was detected just above, the only requirement of `tanh_slice_avx2`.
@@ -275,7 +374,7 @@ pub fn log_softmax_grad<F: Real>(
 pub fn tanh_grad<F: Real>(g: ArrayView2<F>, y: ArrayView2<F>) -> Array2<F> {
     assert_eq!(g.dim(), y.dim(), "tanh_grad: g {:?} vs y {:?}", g.dim(), y.dim());
     let mut out = pool::uninit(g.dim());
-    Zip::from(&mut out).and(&g).and(&y).for_each(|o, &g, &y| *o = g * (F::one() - y * y));
+    zip2(&mut out, g, y, |g, y| g * (F::one() - y * y));
     out
 }
 
@@ -283,10 +382,7 @@ pub fn tanh_grad<F: Real>(g: ArrayView2<F>, y: ArrayView2<F>) -> Array2<F> {
 pub fn relu_grad<F: Real>(g: ArrayView2<F>, x: ArrayView2<F>) -> Array2<F> {
     assert_eq!(g.dim(), x.dim(), "relu_grad: g {:?} vs x {:?}", g.dim(), x.dim());
     let mut out = pool::uninit(g.dim());
-    Zip::from(&mut out)
-        .and(&g)
-        .and(&x)
-        .for_each(|o, &g, &x| *o = if x > F::zero() { g } else { F::zero() });
+    zip2(&mut out, g, x, |g, x| if x > F::zero() { g } else { F::zero() });
     out
 }
 
@@ -394,11 +490,47 @@ mod tests {
     use super::*;
 
     #[test]
+    fn vector_width_elementwise_ops_give_the_same_bits() {
+        let xs: Vec<f32> = (0..1031).map(|i| (i as f32 - 517.0) * 0.0131).collect();
+        let ys: Vec<f32> = (0..1031).map(|i| (i as f32 * 0.77).sin() + 1.5).collect();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let fs: [fn(f32, f32) -> f32; 4] =
+            [|a, b| a * (1.0 - b * b), |a, b| a / b, |a, b| a - b * 0.3, |a, b| a.max(0.0) + b];
+        for f in fs {
+            let (mut fast, mut base) = (vec![0.0; 1031], vec![0.0; 1031]);
+            slices_best(&mut fast, &xs, &ys, f);
+            slices(&mut base, &xs, &ys, f);
+            assert_eq!(bits(&fast), bits(&base));
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: AVX2 was detected just above.
+                unsafe { slices_avx2(&mut fast, &xs, &ys, f) };
+                assert_eq!(bits(&fast), bits(&base));
+            }
+        }
+        // The array paths: contiguous and transposed operands agree.
+        let a = Array2::from_shape_vec((1031, 1), xs).unwrap();
+        let b = Array2::from_shape_vec((1, 1031), ys).unwrap();
+        let fast = tanh_grad(a.view(), b.view().reversed_axes());
+        let b_col = b.view().reversed_axes().to_owned();
+        assert_eq!(fast, tanh_grad(a.view(), b_col.view()));
+    }
+
+    #[test]
     fn vector_width_tanh_gives_the_same_bits() {
         let xs: Vec<f32> = (0..4099).map(|i| (i as f32 - 2049.0) * 0.0071).collect();
-        let (mut fast, mut base) = (xs.clone(), xs);
-        tanh_slice_best(&mut fast);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let mut base = xs.clone();
         tanh_slice(&mut base);
-        assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
+        let mut fast = xs.clone();
+        tanh_slice_best(&mut fast);
+        assert_eq!(bits(&fast), bits(&base));
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            let mut avx2 = xs;
+            // SAFETY: AVX2 was detected just above.
+            unsafe { tanh_slice_avx2(&mut avx2) };
+            assert_eq!(bits(&avx2), bits(&base));
+        }
     }
 }

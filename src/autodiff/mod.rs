@@ -78,6 +78,7 @@ pub mod pool;
 mod real;
 pub mod sparse;
 mod tape;
+pub mod thin;
 
 pub use real::Real;
 pub use tape::{Indices, Mask, Tape, Var};

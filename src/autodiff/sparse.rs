@@ -299,13 +299,43 @@ impl<'a, F> SparseView<'a, F> {
     }
 }
 
-/// Output columns per register block of [`row_product`].
+/// Output columns per register block of [`row_product`]: a 64-wide layer's whole row at
+/// once (eight AVX2 or four AVX-512 registers), so each entry's column index and value are
+/// read once per row; narrower blocks for what is left.
+const WIDE: usize = 64;
+
+/// The narrow register block of [`row_product`].
 const BLOCK: usize = 16;
 
-/// `out_row = bias + Σ_k v_k · w[k, :]` over the stored entries of one row, in column order.
-/// Blocks of [`BLOCK`] output columns are accumulated in a fixed-size local array (kept in
-/// registers) across all entries, so each weight row is read once per block and `out` is
-/// written once; every element sees the same sum in the same order as a plain loop.
+/// Columns `j0 .. j0 + B` of [`row_product`]: accumulated in a fixed-size local array (kept
+/// in registers) across all entries, so each weight row is read once per block and `out`
+/// is written once; every element sees the same sum in the same order as a plain loop.
+#[inline(always)]
+fn row_block<F: Real, const B: usize>(
+    cols: &[u32],
+    vals: &[F],
+    w: &[F],
+    width: usize,
+    bias: Option<&[F]>,
+    j0: usize,
+    out: &mut [F],
+) {
+    let mut acc = [F::zero(); B];
+    if let Some(b) = bias {
+        acc.copy_from_slice(&b[j0..j0 + B]);
+    }
+    for (&k, &v) in cols.iter().zip(vals) {
+        let start = k as usize * width + j0;
+        let wr: &[F; B] = w[start..start + B].try_into().expect("one block");
+        for (a, &wv) in acc.iter_mut().zip(wr) {
+            *a += v * wv;
+        }
+    }
+    out[j0..j0 + B].copy_from_slice(&acc);
+}
+
+/// `out_row = bias + Σ_k v_k · w[k, :]` over the stored entries of one row, in column order
+/// (per output element: the same sum whatever the block width).
 #[inline(always)]
 fn row_product<F: Real>(
     cols: &[u32],
@@ -316,19 +346,12 @@ fn row_product<F: Real>(
     out: &mut [F],
 ) {
     let mut j0 = 0;
+    while j0 + WIDE <= width {
+        row_block::<F, WIDE>(cols, vals, w, width, bias, j0, out);
+        j0 += WIDE;
+    }
     while j0 + BLOCK <= width {
-        let mut acc = [F::zero(); BLOCK];
-        if let Some(b) = bias {
-            acc.copy_from_slice(&b[j0..j0 + BLOCK]);
-        }
-        for (&k, &v) in cols.iter().zip(vals) {
-            let start = k as usize * width + j0;
-            let wr: &[F; BLOCK] = w[start..start + BLOCK].try_into().expect("one block");
-            for (a, &wv) in acc.iter_mut().zip(wr) {
-                *a += v * wv;
-            }
-        }
-        out[j0..j0 + BLOCK].copy_from_slice(&acc);
+        row_block::<F, BLOCK>(cols, vals, w, width, bias, j0, out);
         j0 += BLOCK;
     }
     if j0 < width {
@@ -392,7 +415,7 @@ fn t_block<F: Real>(x: SparseView<'_, F>, g: &[F], width: usize, t: usize, acc: 
     }
 }
 
-// The same loops compiled for AVX2 (8 lanes instead of SSE2's 4). Rust never contracts
+// The same loops compiled for AVX2 (8 lanes instead of SSE2's 4) and AVX-512 (16). Rust never contracts
 // `a += v * w` into a fused multiply-add, so both versions round every operation alike and
 // give bit-identical results: the choice only changes the speed.
 
@@ -430,6 +453,40 @@ unsafe fn t_block_avx2<F: Real>(
     t_block(x, g, width, t, acc)
 }
 
+/// [`dense_rows`] compiled with AVX-512 (16 lanes; the same operations, so the same bits).
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn dense_rows_avx512<F: Real>(
+    x: SparseView<'_, F>,
+    w: &[F],
+    width: usize,
+    bias: Option<&[F]>,
+    act: Option<Activation>,
+    t: usize,
+    chunk: &mut [F],
+) {
+    dense_rows(x, w, width, bias, act, t, chunk)
+}
+
+/// [`t_block`] compiled with AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn t_block_avx512<F: Real>(
+    x: SparseView<'_, F>,
+    g: &[F],
+    width: usize,
+    t: usize,
+    acc: &mut [F],
+) {
+    t_block(x, g, width, t, acc)
+}
+
 /// [`dense_rows`] with the widest vector instructions this CPU has.
 fn dense_rows_best<F: Real>(
     x: SparseView<'_, F>,
@@ -441,6 +498,11 @@ fn dense_rows_best<F: Real>(
     chunk: &mut [F],
 ) {
     #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { dense_rows_avx512(x, w, width, bias, act, t, chunk) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: AVX2 was detected just above, the only requirement of `dense_rows_avx2`.
         return unsafe { dense_rows_avx2(x, w, width, bias, act, t, chunk) };
@@ -450,6 +512,11 @@ fn dense_rows_best<F: Real>(
 
 /// [`t_block`] with the widest vector instructions this CPU has.
 fn t_block_best<F: Real>(x: SparseView<'_, F>, g: &[F], width: usize, t: usize, acc: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { t_block_avx512(x, g, width, t, acc) };
+    }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: AVX2 was detected just above, the only requirement of `t_block_avx2`.
@@ -610,22 +677,45 @@ mod tests {
 
     #[test]
     fn the_vector_widths_give_the_same_bits() {
-        // The dispatched (AVX2 where the CPU has it) and the baseline loops.
+        // The dispatched (AVX-512 or AVX2 where the CPU has them), the AVX2 and the baseline
+        // loops, and a plain per-element sum in entry order, on widths that take the 64-wide
+        // block, the 16-wide block and the tail.
         let x = sparse_matrix(300, 30, 2).mapv(|v| v as f32 * 0.7);
         let rows = SparseRows::from_dense_if_sparse(x.view(), 1.0).unwrap();
-        let w: Vec<f32> = (0..30 * 20).map(|i| (i as f32 * 0.37).sin()).collect();
-        let b: Vec<f32> = (0..20).map(|i| i as f32 * 0.05 - 0.4).collect();
-        let (mut fast, mut base) = (vec![0.0f32; 300 * 20], vec![0.0f32; 300 * 20]);
-        for act in [None, Some(Activation::Tanh), Some(Activation::Relu)] {
-            dense_rows_best(rows.view(), &w, 20, Some(&b), act, 0, &mut fast);
-            dense_rows(rows.view(), &w, 20, Some(&b), act, 0, &mut base);
-            assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()), "{act:?}");
+        for width in [20, 64, 83, 128] {
+            let w: Vec<f32> = (0..30 * width).map(|i| (i as f32 * 0.37).sin()).collect();
+            let b: Vec<f32> = (0..width).map(|i| i as f32 * 0.05 - 0.4).collect();
+            let mut plain = vec![0.0f32; 300 * width];
+            for (i, o) in plain.chunks_mut(width).enumerate() {
+                let (cols, vals) = rows.row(i);
+                for (j, o) in o.iter_mut().enumerate() {
+                    *o = b[j];
+                    for (&k, &v) in cols.iter().zip(vals) {
+                        *o += v * w[k as usize * width + j];
+                    }
+                }
+            }
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let (mut fast, mut base) = (vec![0.0f32; 300 * width], vec![0.0f32; 300 * width]);
+            dense_rows(rows.view(), &w, width, Some(&b), None, 0, &mut base);
+            assert_eq!(bits(&base), bits(&plain), "width {width}");
+            for act in [None, Some(Activation::Tanh), Some(Activation::Relu)] {
+                dense_rows_best(rows.view(), &w, width, Some(&b), act, 0, &mut fast);
+                dense_rows(rows.view(), &w, width, Some(&b), act, 0, &mut base);
+                assert_eq!(bits(&fast), bits(&base), "{act:?} width {width}");
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: AVX2 detected.
+                    unsafe { dense_rows_avx2(rows.view(), &w, width, Some(&b), act, 0, &mut fast) };
+                    assert_eq!(bits(&fast), bits(&base), "avx2 {act:?} width {width}");
+                }
+            }
+            let g: Vec<f32> = (0..300 * width).map(|i| (i as f32 * 0.11).cos()).collect();
+            let (mut fast, mut base) = (vec![0.0f32; 30 * width], vec![0.0f32; 30 * width]);
+            t_block_best(rows.view(), &g, width, 0, &mut fast);
+            t_block(rows.view(), &g, width, 0, &mut base);
+            assert_eq!(bits(&fast), bits(&base), "t_block width {width}");
         }
-        let g: Vec<f32> = (0..300 * 20).map(|i| (i as f32 * 0.11).cos()).collect();
-        let (mut fast, mut base) = (vec![0.0f32; 30 * 20], vec![0.0f32; 30 * 20]);
-        t_block_best(rows.view(), &g, 20, 0, &mut fast);
-        t_block(rows.view(), &g, 20, 0, &mut base);
-        assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]

@@ -510,6 +510,33 @@ mod tests {
         }
     }
 
+    /// A seeded 64-wide network's loss, gradients and second-order gradients (the gradient
+    /// of the squared gradient norm) are the same bits with the thin matrix-product kernel
+    /// as with matrixmultiply's `sgemm` (tolerance: none, bit for bit).
+    #[test]
+    fn thin_products_leave_first_and_second_order_gradients_bit_exact() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let spec = MlpSpec::policy(23, &[64, 64], 5, Activation::Tanh);
+        let params: Params<f32> = spec.init(&mut rng);
+        let x = Array2::from_shape_fn((700, 23), |(i, j)| ((i * 23 + j) as f32 * 0.113).sin());
+        let run = || {
+            let tape = Tape::new();
+            let vars = params.to_tape(&tape);
+            let out = spec.forward(&vars, tape.leaf(x.clone())).log_softmax(None);
+            let loss = (out * out.exp()).sum();
+            let grads = tape.grad(loss, &vars);
+            let norm = grads.iter().map(|g| g.square().sum()).reduce(|a, b| a + b).unwrap();
+            let second = tape.grad(norm, &vars);
+            let bits = |v: &Var<'_, f32>| v.value().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let mut all = vec![bits(&loss)];
+            all.extend(grads.iter().chain(&second).map(bits));
+            all
+        };
+        let fast = run();
+        let before = crate::autodiff::thin::without(run);
+        assert_eq!(fast, before);
+    }
+
     #[test]
     fn check_reports_the_wrong_parameter() {
         let spec = MlpSpec::value(3, &[4], Activation::Tanh);
