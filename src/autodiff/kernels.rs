@@ -378,6 +378,25 @@ pub fn tanh_grad<F: Real>(g: ArrayView2<F>, y: ArrayView2<F>) -> Array2<F> {
     out
 }
 
+/// `((a ⊙ b) ⊙ c) · scale` for three arrays of one shape, each product rounded as its own
+/// op would round it.
+pub fn triple<F: Real>(
+    a: ArrayView2<F>,
+    b: ArrayView2<F>,
+    c: ArrayView2<F>,
+    scale: F,
+) -> Array2<F> {
+    let same = a.dim() == b.dim() && b.dim() == c.dim();
+    assert!(same, "triple: shapes {:?}, {:?}, {:?}", a.dim(), b.dim(), c.dim());
+    let mut out = pool::uninit(a.dim());
+    Zip::from(&mut out)
+        .and(&a)
+        .and(&b)
+        .and(&c)
+        .for_each(|o, &x, &y, &z| *o = ((x * y) * z) * scale);
+    out
+}
+
 /// `g ⊙ [x > 0]`: the relu VJP.
 pub fn relu_grad<F: Real>(g: ArrayView2<F>, x: ArrayView2<F>) -> Array2<F> {
     assert_eq!(g.dim(), x.dim(), "relu_grad: g {:?} vs x {:?}", g.dim(), x.dim());

@@ -30,7 +30,7 @@
 //! and its products on constant [`sparse::SparseRows`] inputs, costing their non-zeros),
 //! [`Var::log_softmax`] (stable, with a legal-action mask), [`Var::scan`] (the discounted
 //! time scan with resets, Loaded DiCE's `W_t = λ·W_{t−1} + s_t`) and [`Var::magic_box`]
-//! (DiCE's `exp(x − stopgrad(x))`). Fused VJP kernels ([`Var::tanh_grad`],
+//! (DiCE's `exp(x − stopgrad(x))`). Fused VJP kernels ([`Var::tanh_grad`] and its adjoint [`Var::triple`],
 //! [`Var::relu_grad`], [`Var::log_softmax_grad`]) keep backward passes cheap and are
 //! themselves differentiable.
 //!

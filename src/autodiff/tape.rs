@@ -80,6 +80,13 @@ enum Op<F> {
         g: usize,
         y: usize,
     },
+    /// `((a ⊙ b) ⊙ c) · scale`, all three the same shape (the tanh VJP's own adjoint).
+    Triple {
+        a: usize,
+        b: usize,
+        c: usize,
+        scale: F,
+    },
     ReluGrad {
         g: usize,
         x: usize,
@@ -167,6 +174,11 @@ impl<F> Op<F> {
             ReluGrad { g, x } => {
                 f(*g);
                 f(*x)
+            }
+            Triple { a, b, c, .. } => {
+                f(*a);
+                f(*b);
+                f(*c)
             }
             Concat { parts, .. } => parts.iter().for_each(|&p| f(p)),
             Neg(a)
@@ -576,7 +588,13 @@ impl<F: Real> Tape<F> {
             Powf(a, p) => give(*a, &|| g * v(*a).powf(*p - F::one()).scale(*p)),
             TanhGrad { g: gi, y } => {
                 give(*gi, &|| g.tanh_grad(v(*y)));
-                give(*y, &|| (g * v(*gi) * v(*y)).scale(F::of(-2.0)));
+                // One fused pass with the rounding of `(g ⊙ gi ⊙ y) · −2` in three ops.
+                give(*y, &|| g.triple(v(*gi), v(*y), F::of(-2.0)));
+            }
+            Triple { a, b, c, scale } => {
+                give(*a, &|| g.triple(v(*b), v(*c), *scale));
+                give(*b, &|| g.triple(v(*a), v(*c), *scale));
+                give(*c, &|| g.triple(v(*a), v(*b), *scale));
             }
             ReluGrad { g: gi, x } => {
                 // The relu derivative is piecewise constant: nothing flows to x.

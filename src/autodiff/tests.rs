@@ -92,6 +92,24 @@ proptest! {
     }
 
     #[test]
+    fn fused_tanh_vjp_and_its_adjoint(
+        (a, b, c) in (1..4usize, 1..4usize).prop_flat_map(|(r, c)| {
+            (matrix(r, c, -2.0, 2.0), matrix(r, c, -0.9, 0.9), matrix(r, c, -2.0, 2.0))
+        }),
+        k in -2.0..2.0f64,
+    ) {
+        // The tanh VJP's second derivative runs through `triple`, its third through
+        // `triple`'s own VJP.
+        both(&tape_fn(|_, x| x[0].tanh_grad(x[1]) * x[0]), &[a.clone(), b.clone()])?;
+        both(&tape_fn(move |_, x| x[0].triple(x[1], x[2], k) * x[0]), &[a.clone(), b, c.clone()])?;
+        let tape = Tape::<f64>::new();
+        let (x, y, z) = (tape.leaf(a.clone()), tape.leaf(a), tape.leaf(c));
+        let fused = x.triple(y, z, k).value();
+        let separate = (x * y * z).scale(k).value();
+        prop_assert!(fused == separate, "fused {fused:?} vs three ops {separate:?}");
+    }
+
+    #[test]
     fn relu_away_from_the_kink(a in any_matrix()) {
         let a = a.mapv(|v| if v.abs() < 0.05 { 0.5 } else { v });
         // Multiplied by itself so the second derivative is not identically zero.

@@ -76,11 +76,6 @@ fn best_isa() -> Option<Isa> {
     }
 }
 
-/// Whether this CPU runs the kernel.
-fn supported() -> bool {
-    best_isa().is_some()
-}
-
 /// One side of the product as a pointer and element strides.
 #[derive(Clone, Copy)]
 struct Mat {
@@ -450,9 +445,6 @@ mod tests {
     /// `k` block and partial tiles: the same bits as `general_mat_mul`.
     #[test]
     fn thin_products_equal_matrixmultiply_bit_for_bit() {
-        if !supported() {
-            return;
-        }
         let shapes = [
             (2048, 64, 64),
             (777, 64, 5),

@@ -23,12 +23,19 @@ pub fn peak_rss_bytes() -> Option<u64> {
 /// clock ticks of 1/100 s); `None` where the OS does not say. On a machine shared with other
 /// work, CPU time moves much less than wall time.
 pub fn cpu_seconds() -> Option<f64> {
+    cpu_split().map(|(user, system)| user + system)
+}
+
+/// [`cpu_seconds`] as `(user, system)`: on a virtual machine whose host backs fresh pages
+/// lazily, the system part (the kernel zeroing faulted-in pages) swings by seconds from run
+/// to run, while the user part is the computation's own.
+pub fn cpu_split() -> Option<(f64, f64)> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
     // Fields after the parenthesized command name; utime and stime are the 14th and 15th.
     let rest = stat.rsplit_once(')')?.1;
     let fields: Vec<&str> = rest.split_whitespace().collect();
     let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<u64>().ok());
-    Some((ticks(11)? + ticks(12)?) as f64 / 100.0)
+    Some((ticks(11)? as f64 / 100.0, ticks(12)? as f64 / 100.0))
 }
 
 /// Why a benchmark could not be set up.

@@ -31,6 +31,8 @@ pub struct TrainReport {
     pub seconds: f64,
     /// CPU seconds per update (all threads), where the OS says.
     pub cpu_seconds: Option<f64>,
+    /// The system part of `cpu_seconds` (see [`super::cpu_split`]).
+    pub system_seconds: Option<f64>,
     /// Wall seconds per update in each phase.
     pub phases: PhaseTimes,
     /// Matrix-product FLOPs per update ([`flops`]' count).
@@ -86,7 +88,7 @@ impl TrainWorkload {
             trainer.update()?;
         }
         trainer.times = PhaseTimes::default();
-        let (start, flops_before, cpu) = (Instant::now(), flops::total(), super::cpu_seconds());
+        let (start, flops_before, cpu) = (Instant::now(), flops::total(), super::cpu_split());
         for _ in 0..updates {
             trainer.update()?;
         }
@@ -94,7 +96,8 @@ impl TrainWorkload {
         let t = trainer.times;
         Ok(TrainReport {
             seconds: start.elapsed().as_secs_f64() / n,
-            cpu_seconds: cpu.zip(super::cpu_seconds()).map(|(a, b)| (b - a) / n),
+            cpu_seconds: cpu.zip(super::cpu_split()).map(|(a, b)| (b.0 + b.1 - a.0 - a.1) / n),
+            system_seconds: cpu.zip(super::cpu_split()).map(|(a, b)| (b.1 - a.1) / n),
             phases: PhaseTimes {
                 rollouts: t.rollouts / n,
                 lookahead: t.lookahead / n,

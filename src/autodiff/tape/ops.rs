@@ -218,6 +218,16 @@ impl<'t, F: Real> Var<'t, F> {
         self.tape.push(out, Op::TanhGrad { g: self.id, y: y.id })
     }
 
+    /// Fused `((self ⊙ b) ⊙ c) · scale` (all three the same shape), rounded as the three
+    /// separate ops would round it: the adjoint of [`Var::tanh_grad`] with respect to `y`.
+    pub fn triple(self, b: Self, c: Self, scale: F) -> Self {
+        let out = {
+            let (av, bv, cv) = (self.borrow_value(), b.borrow_value(), c.borrow_value());
+            kernels::triple(av.view(), bv.view(), cv.view(), scale)
+        };
+        self.tape.push(out, Op::Triple { a: self.id, b: b.id, c: c.id, scale })
+    }
+
     /// Fused `self ⊙ [x > 0]`: the relu VJP.
     pub fn relu_grad(self, x: Self) -> Self {
         let out = kernels::relu_grad(self.borrow_value().view(), x.borrow_value().view());

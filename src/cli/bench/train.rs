@@ -60,7 +60,11 @@ fn print_report(algorithm: &str, env: &str, lookahead: usize, r: &TrainReport, g
         1.0 / r.seconds
     );
     if let Some(cpu) = r.cpu_seconds {
-        println!("cpu time: {:.3} s/update (all threads)", cpu);
+        let system = r.system_seconds.unwrap_or(0.0);
+        println!(
+            "cpu time: {cpu:.4} s/update (all threads; user {:.4}, system {system:.4})",
+            cpu - system
+        );
     }
     let p = r.phases;
     let other = r.seconds - (p.rollouts + p.lookahead + p.manipulator + p.base + p.critics);
