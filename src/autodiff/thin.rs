@@ -144,7 +144,14 @@ fn gemm_with(
     c: &mut ArrayViewMut2<f32>,
 ) -> bool {
     let ((m, k), (k2, n)) = (a.dim(), b.dim());
-    assert_eq!((k, (m, n)), (k2, c.dim()), "thin gemm: shapes {:?} · {:?} → {:?}", a.dim(), b.dim(), c.dim());
+    assert_eq!(
+        (k, (m, n)),
+        (k2, c.dim()),
+        "thin gemm: shapes {:?} · {:?} → {:?}",
+        a.dim(),
+        b.dim(),
+        c.dim()
+    );
     if m == 0 || n == 0 || k == 0 || m.min(n).min(k) > 64 {
         return false;
     }

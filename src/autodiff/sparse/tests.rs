@@ -7,9 +7,7 @@ use ndarray::Array2;
 /// Largest absolute difference is at most `tol` (same shapes).
 fn close<F: crate::autodiff::Real>(a: &Array2<F>, b: &Array2<F>, tol: f64) -> bool {
     a.dim() == b.dim()
-        && a.iter()
-            .zip(b)
-            .all(|(x, y)| (x.to_f64_lossless() - y.to_f64_lossless()).abs() <= tol)
+        && a.iter().zip(b).all(|(x, y)| (x.to_f64_lossless() - y.to_f64_lossless()).abs() <= tol)
 }
 
 fn sparse_matrix(rows: usize, cols: usize, seed: usize) -> Array2<f64> {
@@ -41,16 +39,14 @@ fn products_match_the_dense_ones() {
     for (rows, cols, width) in [(5, 7, 3), (4500, 40, 64), (2048, 9, 1)] {
         let x = sparse_matrix(rows, cols, rows);
         let s = SparseRows::from_dense_if_sparse(x.view(), 1.0).expect("any density");
-        let w =
-            Array2::from_shape_fn((cols, width), |(i, j)| ((i * 3 + j) as f64 * 0.37).sin());
+        let w = Array2::from_shape_fn((cols, width), |(i, j)| ((i * 3 + j) as f64 * 0.37).sin());
         let b = Array2::from_shape_fn((1, width), |(_, j)| j as f64 * 0.1 - 0.2);
         let mut out = Array2::zeros((0, 0));
         dense_into(s.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut out);
         let want = (x.dot(&w) + &b).mapv(f64::tanh);
         assert!(close(&out, &want, 1e-12), "dense_into {rows}x{cols}x{width}");
         assert!(close(&matmul(s.view(), w.view()), &x.dot(&w), 1e-12));
-        let g =
-            Array2::from_shape_fn((rows, width), |(i, j)| ((i + 2 * j) as f64 * 0.13).cos());
+        let g = Array2::from_shape_fn((rows, width), |(i, j)| ((i + 2 * j) as f64 * 0.13).cos());
         let t = t_matmul(s.view(), g.view());
         assert!(close(&t, &x.t().dot(&g), 1e-9), "t_matmul {rows}x{cols}x{width}");
         // Relu: the same row products through max(·, 0).
@@ -127,8 +123,7 @@ fn a_row_does_not_depend_on_its_batch() {
     let all = SparseRows::from_dense_if_sparse(x.view(), 1.0).unwrap();
     let mut full = Array2::zeros((0, 0));
     dense_into(all.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut full);
-    let part =
-        SparseRows::from_dense_if_sparse(x.slice(ndarray::s![2900..2910, ..]), 1.0).unwrap();
+    let part = SparseRows::from_dense_if_sparse(x.slice(ndarray::s![2900..2910, ..]), 1.0).unwrap();
     let mut some = Array2::zeros((0, 0));
     dense_into(part.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut some);
     assert_eq!(some, full.slice(ndarray::s![2900..2910, ..]));
