@@ -73,7 +73,7 @@ pub fn switch_step(b: usize, episode: usize, len: usize) -> usize {
         return usize::MAX;
     }
     let j = b % (len - 1);
-    if episode % 2 == 0 {
+    if episode.is_multiple_of(2) {
         len - 1 - j
     } else {
         j + 1
