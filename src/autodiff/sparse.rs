@@ -299,13 +299,43 @@ impl<'a, F> SparseView<'a, F> {
     }
 }
 
-/// Output columns per register block of [`row_product`].
+/// Output columns per register block of [`row_product`]: a 64-wide layer's whole row at
+/// once (eight AVX2 or four AVX-512 registers), so each entry's column index and value are
+/// read once per row; narrower blocks for what is left.
+const WIDE: usize = 64;
+
+/// The narrow register block of [`row_product`].
 const BLOCK: usize = 16;
 
-/// `out_row = bias + Σ_k v_k · w[k, :]` over the stored entries of one row, in column order.
-/// Blocks of [`BLOCK`] output columns are accumulated in a fixed-size local array (kept in
-/// registers) across all entries, so each weight row is read once per block and `out` is
-/// written once; every element sees the same sum in the same order as a plain loop.
+/// Columns `j0 .. j0 + B` of [`row_product`]: accumulated in a fixed-size local array (kept
+/// in registers) across all entries, so each weight row is read once per block and `out`
+/// is written once; every element sees the same sum in the same order as a plain loop.
+#[inline(always)]
+fn row_block<F: Real, const B: usize>(
+    cols: &[u32],
+    vals: &[F],
+    w: &[F],
+    width: usize,
+    bias: Option<&[F]>,
+    j0: usize,
+    out: &mut [F],
+) {
+    let mut acc = [F::zero(); B];
+    if let Some(b) = bias {
+        acc.copy_from_slice(&b[j0..j0 + B]);
+    }
+    for (&k, &v) in cols.iter().zip(vals) {
+        let start = k as usize * width + j0;
+        let wr: &[F; B] = w[start..start + B].try_into().expect("one block");
+        for (a, &wv) in acc.iter_mut().zip(wr) {
+            *a += v * wv;
+        }
+    }
+    out[j0..j0 + B].copy_from_slice(&acc);
+}
+
+/// `out_row = bias + Σ_k v_k · w[k, :]` over the stored entries of one row, in column order
+/// (per output element: the same sum whatever the block width).
 #[inline(always)]
 fn row_product<F: Real>(
     cols: &[u32],
@@ -316,19 +346,12 @@ fn row_product<F: Real>(
     out: &mut [F],
 ) {
     let mut j0 = 0;
+    while j0 + WIDE <= width {
+        row_block::<F, WIDE>(cols, vals, w, width, bias, j0, out);
+        j0 += WIDE;
+    }
     while j0 + BLOCK <= width {
-        let mut acc = [F::zero(); BLOCK];
-        if let Some(b) = bias {
-            acc.copy_from_slice(&b[j0..j0 + BLOCK]);
-        }
-        for (&k, &v) in cols.iter().zip(vals) {
-            let start = k as usize * width + j0;
-            let wr: &[F; BLOCK] = w[start..start + BLOCK].try_into().expect("one block");
-            for (a, &wv) in acc.iter_mut().zip(wr) {
-                *a += v * wv;
-            }
-        }
-        out[j0..j0 + BLOCK].copy_from_slice(&acc);
+        row_block::<F, BLOCK>(cols, vals, w, width, bias, j0, out);
         j0 += BLOCK;
     }
     if j0 < width {
@@ -392,7 +415,7 @@ fn t_block<F: Real>(x: SparseView<'_, F>, g: &[F], width: usize, t: usize, acc: 
     }
 }
 
-// The same loops compiled for AVX2 (8 lanes instead of SSE2's 4). Rust never contracts
+// The same loops compiled for AVX2 (8 lanes instead of SSE2's 4) and AVX-512 (16). Rust never contracts
 // `a += v * w` into a fused multiply-add, so both versions round every operation alike and
 // give bit-identical results: the choice only changes the speed.
 
@@ -430,6 +453,40 @@ unsafe fn t_block_avx2<F: Real>(
     t_block(x, g, width, t, acc)
 }
 
+/// [`dense_rows`] compiled with AVX-512 (16 lanes; the same operations, so the same bits).
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn dense_rows_avx512<F: Real>(
+    x: SparseView<'_, F>,
+    w: &[F],
+    width: usize,
+    bias: Option<&[F]>,
+    act: Option<Activation>,
+    t: usize,
+    chunk: &mut [F],
+) {
+    dense_rows(x, w, width, bias, act, t, chunk)
+}
+
+/// [`t_block`] compiled with AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn t_block_avx512<F: Real>(
+    x: SparseView<'_, F>,
+    g: &[F],
+    width: usize,
+    t: usize,
+    acc: &mut [F],
+) {
+    t_block(x, g, width, t, acc)
+}
+
 /// [`dense_rows`] with the widest vector instructions this CPU has.
 fn dense_rows_best<F: Real>(
     x: SparseView<'_, F>,
@@ -441,6 +498,11 @@ fn dense_rows_best<F: Real>(
     chunk: &mut [F],
 ) {
     #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { dense_rows_avx512(x, w, width, bias, act, t, chunk) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: AVX2 was detected just above, the only requirement of `dense_rows_avx2`.
         return unsafe { dense_rows_avx2(x, w, width, bias, act, t, chunk) };
@@ -450,6 +512,11 @@ fn dense_rows_best<F: Real>(
 
 /// [`t_block`] with the widest vector instructions this CPU has.
 fn t_block_best<F: Real>(x: SparseView<'_, F>, g: &[F], width: usize, t: usize, acc: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { t_block_avx512(x, g, width, t, acc) };
+    }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: AVX2 was detected just above, the only requirement of `t_block_avx2`.
@@ -532,127 +599,4 @@ pub fn t_matmul<F: Real>(x: SparseView<'_, F>, g: ArrayView2<F>) -> Array2<F> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use ndarray::Array2;
-
-    /// Largest absolute difference is at most `tol` (same shapes).
-    fn close<F: crate::autodiff::Real>(a: &Array2<F>, b: &Array2<F>, tol: f64) -> bool {
-        a.dim() == b.dim()
-            && a.iter()
-                .zip(b)
-                .all(|(x, y)| (x.to_f64_lossless() - y.to_f64_lossless()).abs() <= tol)
-    }
-
-    fn sparse_matrix(rows: usize, cols: usize, seed: usize) -> Array2<f64> {
-        Array2::from_shape_fn((rows, cols), |(i, j)| {
-            let h = (i * 131 + j * 71 + seed * 17) % 23;
-            if h < 3 {
-                (h as f64 + 1.0) * 0.5 - (j % 2) as f64
-            } else {
-                0.0
-            }
-        })
-    }
-
-    #[test]
-    fn rows_round_trip_and_density_limit() {
-        let x = sparse_matrix(37, 19, 1);
-        let s = SparseRows::from_dense_if_sparse(x.view(), 0.5).expect("sparse enough");
-        assert_eq!(s.to_dense(), x);
-        assert_eq!(s.nnz(), x.iter().filter(|&&v| v != 0.0).count());
-        assert!(SparseRows::from_dense_if_sparse(Array2::<f64>::ones((4, 4)).view(), 0.5).is_none());
-        // A transposed (non-contiguous) view reads the same entries.
-        let t = SparseRows::from_dense_if_sparse(x.t(), 0.5).expect("sparse enough");
-        assert_eq!(t.to_dense(), x.t());
-    }
-
-    #[test]
-    fn products_match_the_dense_ones() {
-        // Shapes that cross the parallel block size and the sequential threshold.
-        for (rows, cols, width) in [(5, 7, 3), (4500, 40, 64), (2048, 9, 1)] {
-            let x = sparse_matrix(rows, cols, rows);
-            let s = SparseRows::from_dense_if_sparse(x.view(), 1.0).expect("any density");
-            let w =
-                Array2::from_shape_fn((cols, width), |(i, j)| ((i * 3 + j) as f64 * 0.37).sin());
-            let b = Array2::from_shape_fn((1, width), |(_, j)| j as f64 * 0.1 - 0.2);
-            let mut out = Array2::zeros((0, 0));
-            dense_into(s.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut out);
-            let want = (x.dot(&w) + &b).mapv(f64::tanh);
-            assert!(close(&out, &want, 1e-12), "dense_into {rows}x{cols}x{width}");
-            assert!(close(&matmul(s.view(), w.view()), &x.dot(&w), 1e-12));
-            let g =
-                Array2::from_shape_fn((rows, width), |(i, j)| ((i + 2 * j) as f64 * 0.13).cos());
-            let t = t_matmul(s.view(), g.view());
-            assert!(close(&t, &x.t().dot(&g), 1e-9), "t_matmul {rows}x{cols}x{width}");
-            // Relu: the same row products through max(·, 0).
-            dense_into(s.view(), w.view(), Some(b.view()), Some(Activation::Relu), &mut out);
-            assert!(close(&out, &(x.dot(&w) + &b).mapv(|v| v.max(0.0)), 1e-12));
-        }
-    }
-
-    #[test]
-    fn large_batches_are_read_in_parallel_blocks_alike() {
-        let x = sparse_matrix(3 * SCAN_ROWS + 17, 11, 5);
-        let seq = {
-            let mut s = SparseRows::new(11);
-            assert!(s.fill_if_sparse(x.view(), 1.0));
-            s
-        };
-        let par = SparseRows::from_dense_if_sparse(x.view(), 1.0).expect("any density");
-        assert_eq!(par, seq);
-        assert_eq!(par.to_dense(), x);
-        // The same density rule as the sequential read.
-        let density = seq.nnz() as f64 / x.len() as f64;
-        assert!(SparseRows::from_dense_if_sparse(x.view(), density * 0.99).is_none());
-        assert!(SparseRows::from_dense_if_sparse(x.view(), density * 1.01).is_some());
-    }
-
-    #[test]
-    fn the_vector_widths_give_the_same_bits() {
-        // The dispatched (AVX2 where the CPU has it) and the baseline loops.
-        let x = sparse_matrix(300, 30, 2).mapv(|v| v as f32 * 0.7);
-        let rows = SparseRows::from_dense_if_sparse(x.view(), 1.0).unwrap();
-        let w: Vec<f32> = (0..30 * 20).map(|i| (i as f32 * 0.37).sin()).collect();
-        let b: Vec<f32> = (0..20).map(|i| i as f32 * 0.05 - 0.4).collect();
-        let (mut fast, mut base) = (vec![0.0f32; 300 * 20], vec![0.0f32; 300 * 20]);
-        for act in [None, Some(Activation::Tanh), Some(Activation::Relu)] {
-            dense_rows_best(rows.view(), &w, 20, Some(&b), act, 0, &mut fast);
-            dense_rows(rows.view(), &w, 20, Some(&b), act, 0, &mut base);
-            assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()), "{act:?}");
-        }
-        let g: Vec<f32> = (0..300 * 20).map(|i| (i as f32 * 0.11).cos()).collect();
-        let (mut fast, mut base) = (vec![0.0f32; 30 * 20], vec![0.0f32; 30 * 20]);
-        t_block_best(rows.view(), &g, 20, 0, &mut fast);
-        t_block(rows.view(), &g, 20, 0, &mut base);
-        assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
-    }
-
-    #[test]
-    fn a_row_does_not_depend_on_its_batch() {
-        let x = sparse_matrix(3000, 30, 4).mapv(|v| v as f32);
-        let w = Array2::from_shape_fn((30, 16), |(i, j)| ((i * 5 + j) as f32 * 0.21).sin());
-        let b = Array2::from_shape_fn((1, 16), |(_, j)| j as f32 * 0.01);
-        let all = SparseRows::from_dense_if_sparse(x.view(), 1.0).unwrap();
-        let mut full = Array2::zeros((0, 0));
-        dense_into(all.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut full);
-        let part =
-            SparseRows::from_dense_if_sparse(x.slice(ndarray::s![2900..2910, ..]), 1.0).unwrap();
-        let mut some = Array2::zeros((0, 0));
-        dense_into(part.view(), w.view(), Some(b.view()), Some(Activation::Tanh), &mut some);
-        assert_eq!(some, full.slice(ndarray::s![2900..2910, ..]));
-        // A range view, and rows appended from one, read the same rows.
-        dense_into(
-            all.rows_view(2900, 2910),
-            w.view(),
-            Some(b.view()),
-            Some(Activation::Tanh),
-            &mut some,
-        );
-        assert_eq!(some, full.slice(ndarray::s![2900..2910, ..]));
-        let mut joined = SparseRows::new(30);
-        joined.extend(all.rows_view(0, 1000));
-        joined.extend(all.rows_view(1000, 3000));
-        assert_eq!(joined, all);
-    }
-}
+mod tests;
