@@ -21,7 +21,8 @@ pub enum EnvCommand {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
-    /// Replay a scripted episode and print one JSON line per step.
+    /// Replay a scripted episode and print one JSON line per step (it stops at the first
+    /// done; actions after it are reported on stderr, naming the step).
     Replay {
         /// `{"env": NAME, "reset": {...}, "actions": [[a0, a1], ...]}`.
         file: PathBuf,
@@ -44,7 +45,12 @@ pub fn run(cmd: EnvCommand) -> CliResult {
         }
         EnvCommand::Show { name, seed } => println!("{}", env::show(&name, seed)?),
         EnvCommand::Replay { file, render } => {
-            for mut record in env::replay_file(&file, render)? {
+            let script = env::read_replay(&file)?;
+            let records = env::replay(&script, render)?;
+            if let Some(warning) = env::unplayed_actions(&script, &records) {
+                eprintln!("warning: {}: {warning}", file.display());
+            }
+            for mut record in records {
                 if let Some(frame) = record.frame.take() {
                     eprintln!("t = {}\n{frame}", record.t);
                 }

@@ -4,6 +4,7 @@
 mod args;
 mod bench;
 mod env;
+mod eval;
 mod lang;
 mod play;
 mod study;
@@ -39,7 +40,7 @@ enum Command {
     /// Train a spec on an environment.
     Train(train::TrainArgs),
     /// Cross-play evaluation of trained runs.
-    Eval(train::EvalArgs),
+    Eval(eval::EvalArgs),
     /// Watch trained agents play (GIF, HTML viewer, replay files) or take a seat yourself.
     Play(play::PlayArgs),
     /// Inspect environments: list, show, replay.
@@ -71,7 +72,7 @@ pub fn main() -> ExitCode {
         Command::Compile(args) => lang::compile(args),
         Command::Rationalize(args) => lang::rationalize(args),
         Command::Train(args) => train::train(args),
-        Command::Eval(args) => train::eval(args),
+        Command::Eval(args) => eval::eval(args),
         Command::Play(args) => play::play(args),
         Command::Env(cmd) => env::run(cmd),
         Command::Study(cmd) => study::run(cmd),

@@ -1,9 +1,7 @@
-//! `rpgc train | eval`: parse, call the library's planner and runner, print.
+//! `rpgc train`: parse, call the library's planner and runner, print.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-
-use miette::IntoDiagnostic;
 
 use super::args::{parse_load, SetArgs};
 use super::CliResult;
@@ -45,26 +43,6 @@ pub struct TrainArgs {
     pub quiet: bool,
 }
 
-/// Arguments of `rpgc eval`.
-#[derive(Debug, clap::Args)]
-pub struct EvalArgs {
-    /// Run directories.
-    #[arg(required = true)]
-    pub runs: Vec<PathBuf>,
-    /// Parallel episodes per pair.
-    #[arg(long, default_value_t = 1024)]
-    pub envs: usize,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// CSV output (default `<first run>/crossplay.csv`).
-    #[arg(long)]
-    pub csv: Option<PathBuf>,
-    /// Refuse a cross-play whose rollouts would need more than this many GiB.
-    #[arg(long, default_value_t = 8.0)]
-    pub max_memory_gib: f32,
-}
-
 /// `rpgc train`: plan, run, print where the results are.
 pub fn train(args: TrainArgs) -> CliResult {
     let request = PlanRequest {
@@ -96,23 +74,5 @@ pub fn train(args: TrainArgs) -> CliResult {
     println!("  summary:     {}", dir.join("summary.json").display());
     println!("  metrics:     {}", dir.join("metrics.jsonl").display());
     println!("  checkpoints: {}", dir.join("checkpoints").display());
-    Ok(ExitCode::SUCCESS)
-}
-
-pub fn eval(args: EvalArgs) -> CliResult {
-    if args.envs == 0 {
-        miette::bail!("--envs must be positive");
-    }
-    crate::train::plan::check_eval(&args.runs[0], args.envs, args.max_memory_gib)?;
-    let grid = crate::eval::cross_play(&args.runs, args.envs, args.seed)?;
-    print!("{}", grid.render());
-    let csv = args.csv.clone().unwrap_or_else(|| args.runs[0].join("crossplay.csv"));
-    std::fs::write(&csv, grid.to_csv()).into_diagnostic()?;
-    println!("cross-play grid: {}", csv.display());
-    for ext in ["svg", "png"] {
-        let path = csv.with_file_name(format!("crossplay.{ext}"));
-        grid.heatmap(&path)?;
-        println!("cross-play plot: {}", path.display());
-    }
     Ok(ExitCode::SUCCESS)
 }

@@ -537,13 +537,36 @@ pub fn replay(script: &ReplayScript, render: bool) -> Result<Vec<ReplayRecord>, 
     family.replay(variant, script, render)
 }
 
-/// Read a replay script file (through [`crate::io`]'s capped reader) and replay it.
-pub fn replay_file(path: &std::path::Path, render: bool) -> Result<Vec<ReplayRecord>, EnvError> {
-    let file_err = |reason: String| EnvError::File { path: path.display().to_string(), reason };
+/// Parse the text of replay script `path` (errors name it).
+pub fn parse_replay(text: &str, path: &std::path::Path) -> Result<ReplayScript, EnvError> {
+    serde_json::from_str(text)
+        .map_err(|e| EnvError::File { path: path.display().to_string(), reason: e.to_string() })
+}
+
+/// Read a replay script file through [`crate::io`]'s capped reader.
+pub fn read_replay(path: &std::path::Path) -> Result<ReplayScript, EnvError> {
     let text = crate::io::read_text(path, crate::io::MAX_INPUT_BYTES)
         .map_err(|e| EnvError::Input(Box::new(e)))?;
-    let script: ReplayScript = serde_json::from_str(&text).map_err(|e| file_err(e.to_string()))?;
-    replay(&script, render)
+    parse_replay(&text, path)
+}
+
+/// Read a replay script file and replay it.
+pub fn replay_file(path: &std::path::Path, render: bool) -> Result<Vec<ReplayRecord>, EnvError> {
+    replay(&read_replay(path)?, render)
+}
+
+/// The warning for a script with actions after its episode ended: a replay stops at the
+/// first done, so they were never played (`records` is the replay of `script`).
+pub fn unplayed_actions(script: &ReplayScript, records: &[ReplayRecord]) -> Option<String> {
+    let played = records.len().saturating_sub(1);
+    let left = script.actions.len().checked_sub(played).filter(|&n| n > 0)?;
+    Some(format!(
+        "the episode ended (done) at step {played}; the {left} action{} after it, from step {}, \
+         {} not played",
+        if left == 1 { "" } else { "s" },
+        played + 1,
+        if left == 1 { "was" } else { "were" }
+    ))
 }
 
 /// The initial state of env `name` under `seed`, as an ASCII picture.
@@ -575,6 +598,25 @@ mod tests {
         assert!(matches!(resolve("chess"), Err(EnvError::Unknown { .. })));
         let names: Vec<&str> = FAMILIES.iter().map(|f| f.name()).collect();
         assert_eq!(names, ["matrix", "storm", "overcooked", "hanabi"]);
+    }
+
+    #[test]
+    fn actions_after_the_done_are_reported_naming_the_step() {
+        // A matrix episode is one step: the second and third joint actions are never played.
+        let script: ReplayScript = parse_replay(
+            r#"{"env": "matrix:demo", "actions": [[0, 0], [1, 1], [2, 0]]}"#,
+            "s.json".as_ref(),
+        )
+        .unwrap();
+        let records = replay(&script, false).unwrap();
+        assert_eq!(records.len(), 2);
+        let warning = unplayed_actions(&script, &records).unwrap();
+        assert!(warning.contains("at step 1") && warning.contains("the 2 actions"), "{warning}");
+        assert!(warning.contains("from step 2"), "{warning}");
+        let whole = ReplayScript { actions: script.actions[..1].to_vec(), ..script.clone() };
+        assert_eq!(unplayed_actions(&whole, &replay(&whole, false).unwrap()), None);
+        let err = parse_replay("{\"env\": 3}", "bad.json".as_ref()).unwrap_err().to_string();
+        assert!(err.starts_with("bad.json: "), "{err}");
     }
 
     #[test]

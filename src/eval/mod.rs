@@ -358,6 +358,21 @@ impl Grid {
         to_csv(&self.cells)
     }
 
+    /// Write [`Grid::to_csv`] to `path` through a temp file and a rename.
+    ///
+    /// # Errors
+    /// When the file cannot be written; the error names `path` (not the temp file).
+    pub fn write_csv(&self, path: &Path) -> Result<(), TrainError> {
+        crate::train::checkpoint::write_atomic(path, self.to_csv().as_bytes()).map_err(
+            |e| match e {
+                TrainError::Io { reason, .. } => {
+                    TrainError::Io { path: path.display().to_string(), reason }
+                }
+                other => other,
+            },
+        )
+    }
+
     /// Draw the seat-0 returns as a heatmap into `path` (`.svg` or `.png`).
     ///
     /// # Errors
@@ -398,8 +413,9 @@ pub fn cross_play(runs: &[PathBuf], episodes: usize, seed: u64) -> Result<Grid, 
     if runs.is_empty() {
         return Err(TrainError::RunDir("give at least one run dir".into()));
     }
+    let labels = run_labels(runs)?;
     let loaded: Vec<RunAgents> =
-        runs.iter().map(|d| load_run(d, &run_label(d))).collect::<Result<_, _>>()?;
+        runs.iter().zip(&labels).map(|(d, l)| load_run(d, l)).collect::<Result<_, _>>()?;
     let refs: Vec<AgentRef> = loaded
         .iter()
         .enumerate()
@@ -443,6 +459,41 @@ pub fn run_label(dir: &Path) -> String {
         .unwrap_or_else(|| dir.display().to_string())
 }
 
+/// One distinct label per run dir: its last path component, or the path as given when
+/// another run dir ends in the same name. The grid finds its rows by label, so two runs may
+/// not share one.
+///
+/// # Errors
+/// A run dir given twice (the same directory, however spelled).
+pub fn run_labels(runs: &[PathBuf]) -> Result<Vec<String>, TrainError> {
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    };
+    for (i, dir) in runs.iter().enumerate() {
+        if let Some(j) = runs[..i].iter().position(|earlier| same(earlier, dir)) {
+            return Err(TrainError::RunDir(format!(
+                "run dir {} is given twice (runs {} and {}); every agent already plays itself",
+                dir.display(),
+                j + 1,
+                i + 1
+            )));
+        }
+    }
+    let short: Vec<String> = runs.iter().map(|d| run_label(d)).collect();
+    Ok(runs
+        .iter()
+        .zip(&short)
+        .map(|(dir, label)| {
+            if short.iter().filter(|l| *l == label).count() > 1 {
+                dir.display().to_string()
+            } else {
+                label.clone()
+            }
+        })
+        .collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -464,6 +515,21 @@ mod tests {
         let [s0, s1] = finished_returns(&r);
         assert_eq!(s0, vec![3.0, 7.0]);
         assert_eq!(s1, vec![-3.0, -7.0]);
+    }
+
+    #[test]
+    fn run_labels_are_distinct_and_a_run_given_twice_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a/run"), dir.path().join("b/run"));
+        let c = dir.path().join("c");
+        for d in [&a, &b, &c] {
+            std::fs::create_dir_all(d).unwrap();
+        }
+        let labels = run_labels(&[a.clone(), b.clone(), c.clone()]).unwrap();
+        assert_eq!(labels, [a.display().to_string(), b.display().to_string(), "c".into()]);
+        let err = run_labels(&[c.clone(), a.clone(), dir.path().join("a/../c")]).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("given twice") && text.contains("runs 1 and 3"), "{text}");
     }
 
     #[test]

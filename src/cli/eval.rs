@@ -1,0 +1,46 @@
+//! `rpgc eval`: cross-play of trained runs' agents, printed and written as a long-format CSV
+//! and a heatmap.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use super::CliResult;
+
+/// Arguments of `rpgc eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Run directories.
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Parallel episodes per pair.
+    #[arg(long, default_value_t = 1024)]
+    pub envs: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// CSV output (default `<first run>/crossplay.csv`).
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Refuse a cross-play whose rollouts would need more than this many GiB.
+    #[arg(long, default_value_t = 8.0)]
+    pub max_memory_gib: f32,
+}
+
+/// `rpgc eval`: check the batch fits, play every pair, write the grid's CSV and plots.
+pub fn eval(args: EvalArgs) -> CliResult {
+    if args.envs == 0 {
+        miette::bail!("--envs must be positive");
+    }
+    crate::train::plan::check_eval(&args.runs[0], args.envs, args.max_memory_gib)?;
+    let grid = crate::eval::cross_play(&args.runs, args.envs, args.seed)?;
+    print!("{}", grid.render());
+    let csv = args.csv.clone().unwrap_or_else(|| args.runs[0].join("crossplay.csv"));
+    grid.write_csv(&csv)?;
+    println!("cross-play grid: {}", csv.display());
+    for ext in ["svg", "png"] {
+        let path = csv.with_file_name(format!("crossplay.{ext}"));
+        grid.heatmap(&path)?;
+        println!("cross-play plot: {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}

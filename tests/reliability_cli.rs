@@ -1,0 +1,94 @@
+//! Small reliability cases of `rpgc eval` and `rpgc env replay` (issue 16): a cross-play's
+//! runs are told apart, a CSV that cannot be written names its path, and a replay's actions
+//! after the episode's end are reported rather than dropped silently.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+fn rpgc(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rpgc"))
+        .current_dir(dir)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run rpgc")
+}
+
+fn text(out: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
+/// A temp dir with `sp.rpg` and two tiny matrix runs that share their last name: `a/run`,
+/// `b/run`.
+fn two_runs() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs/sp.rpg");
+    std::fs::copy(spec, d.join("sp.rpg")).expect("spec");
+    std::fs::write(d.join("tiny.ron"), "(num_envs: 4, hidden: [4])").expect("config");
+    for (out, seed) in [("a/run", "0"), ("b/run", "1")] {
+        let args = ["train", "sp.rpg", "--config", "tiny.ron", "--updates", "1"];
+        let out = rpgc(d, &[&args[..], &["--seed", seed, "--out", out, "--quiet"]].concat());
+        assert!(out.status.success(), "{}", text(&out));
+    }
+    dir
+}
+
+#[test]
+fn eval_tells_runs_apart_and_refuses_one_run_twice() {
+    let dir = two_runs();
+    let d = dir.path();
+    let out = rpgc(d, &["eval", "a/run", "a/run", "--envs", "4", "--csv", "twice.csv"]);
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(t.contains("a/run") && t.contains("given twice"), "{t}");
+    assert!(!d.join("twice.csv").exists());
+    let out = rpgc(d, &["eval", "a/run", "./a/run/", "--envs", "4", "--csv", "twice.csv"]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+
+    let out = rpgc(d, &["eval", "a/run", "b/run", "--envs", "4", "--csv", "grid.csv"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let csv = std::fs::read_to_string(d.join("grid.csv")).expect("csv");
+    let runs: std::collections::BTreeSet<&str> =
+        csv.lines().skip(1).map(|l| l.split(',').nth(1).expect("row_run")).collect();
+    assert_eq!(runs.into_iter().collect::<Vec<_>>(), ["a/run", "b/run"], "{csv}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("a/run/p") && stdout.contains("b/run/p"), "{stdout}");
+}
+
+#[test]
+fn an_unwritable_csv_is_an_error_naming_its_path() {
+    let dir = two_runs();
+    let d = dir.path();
+    let mut paths = vec!["no/such/dir/x.csv"];
+    if cfg!(target_os = "linux") {
+        paths.push("/proc/x.csv");
+    }
+    for csv in paths {
+        let out = rpgc(d, &["eval", "a/run", "--envs", "4", "--csv", csv]);
+        let t = text(&out);
+        assert_eq!(out.status.code(), Some(1), "{t}");
+        assert!(t.contains(&format!("cannot write {csv}:")), "{csv}: {t}");
+    }
+}
+
+#[test]
+fn replay_reports_actions_after_the_done_naming_the_step() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    // A matrix episode is one step; the next two joint actions are never played.
+    let script = r#"{"env": "matrix:demo", "actions": [[0, 0], [1, 1], [2, 0]]}"#;
+    std::fs::write(d.join("late.json"), script).expect("script");
+    let out = rpgc(d, &["env", "replay", "late.json"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("warning: late.json"), "{stderr}");
+    assert!(stderr.contains("at step 1") && stderr.contains("2 actions after it, from step 2"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(stdout.lines().count(), 2, "stdout stays the JSON lines of the played steps");
+
+    std::fs::write(d.join("whole.json"), r#"{"env": "matrix:demo", "actions": [[0, 0]]}"#)
+        .expect("script");
+    let out = rpgc(d, &["env", "replay", "whole.json"]);
+    assert!(out.status.success() && out.stderr.is_empty(), "{}", text(&out));
+}
