@@ -201,6 +201,15 @@ impl Rules {
                 }
             }
         }
+        // Checked before the card counts are built from it: a variant such as `1x100000000000`
+        // (from a replay script or a study file) would otherwise allocate them.
+        if !(1..=MAX_RANKS).contains(&ranks) {
+            return Err(EnvError::BadOption {
+                env: name.clone(),
+                key: "ranks".to_string(),
+                reason: format!("{ranks} is not in 1..={MAX_RANKS}"),
+            });
+        }
         let mut cards = hle_cards_of_rank(ranks);
         for (key, &value) in options {
             if let Some(rank) = key.strip_prefix("cards_of_rank_") {
@@ -297,6 +306,20 @@ mod tests {
         assert_eq!(hle_cards_of_rank(3), vec![3, 2, 1]);
         assert_eq!(hle_cards_of_rank(4), vec![3, 2, 2, 1]);
         assert_eq!(hle_cards_of_rank(5), vec![3, 2, 2, 2, 1]);
+    }
+
+    #[test]
+    fn a_huge_rank_count_in_the_name_is_an_error_before_allocating() {
+        // Seen while writing the `replay` fuzz target: a replay or study naming this aborted
+        // on an 800 GB allocation.
+        for variant in ["1x100000000000", "2x18446744073709551615", "3x0"] {
+            let err = Rules::from_variant(variant, &EnvOptions::new()).unwrap_err().to_string();
+            assert!(err.contains("ranks") && err.contains(variant), "{variant}: {err}");
+        }
+        let mut options = EnvOptions::new();
+        options.insert("ranks".into(), 1e6);
+        let err = Rules::from_variant("3x3", &options).unwrap_err().to_string();
+        assert!(err.contains("ranks"), "{err}");
     }
 
     #[test]
