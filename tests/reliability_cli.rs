@@ -92,3 +92,30 @@ fn replay_reports_actions_after_the_done_naming_the_step() {
     let out = rpgc(d, &["env", "replay", "whole.json"]);
     assert!(out.status.success() && out.stderr.is_empty(), "{}", text(&out));
 }
+
+#[cfg(unix)]
+#[test]
+fn a_study_file_that_is_a_device_is_refused_by_name() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rpgc"))
+        .current_dir(dir.path())
+        .args(["study", "status", "/dev/zero"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run rpgc");
+    // It used to read /dev/zero until memory ran out.
+    let start = std::time::Instant::now();
+    while child.try_wait().expect("wait").is_none() {
+        if start.elapsed() > std::time::Duration::from_secs(30) {
+            let _ = child.kill();
+            panic!("`rpgc study status /dev/zero` did not finish in 30 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().expect("output");
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(t.contains("/dev/zero") && t.contains("not a regular file"), "{t}");
+}

@@ -256,10 +256,17 @@ pub enum Figure {
 /// Read and parse a study file.
 ///
 /// # Errors
-/// Unreadable files and any parse error (unknown keys included), naming the file.
+/// Unreadable files (missing, not a regular file, over [`crate::io::MAX_INPUT_BYTES`], not
+/// UTF-8) and any parse error (unknown keys included), naming the file.
 pub fn read(path: &Path) -> Result<StudyFile, StudyError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| StudyError::at(path, "", format!("cannot read: {e}")))?;
+    // The capped reader: a device or FIFO would never end or block.
+    let text = crate::io::read_text(path, crate::io::MAX_INPUT_BYTES).map_err(|e| {
+        let reason = match &e {
+            crate::io::InputError::Open { reason, .. } => format!("cannot read: {reason}"),
+            other => crate::train::config::input_reason(other),
+        };
+        StudyError::at(path, "", reason)
+    })?;
     crate::train::config::ron_options()
         .from_str(&text)
         .map_err(|e| StudyError::at(path, "", e.to_string()))
