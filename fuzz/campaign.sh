@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The fuzz campaign: each target in turn for SECONDS (default 900) on one job, in fork mode so
-# that a crash, timeout or OOM is recorded in artifacts/<target>/ and the run goes on.
-# Logs: logs/<target>.log. Usage: ./campaign.sh [SECONDS] [TARGET...]
+# that a crash, timeout or OOM is recorded in artifacts/<target>/ and the run goes on. Runs the
+# binaries `cargo +nightly fuzz build -s none` built (so editing the library meanwhile does not
+# rebuild them). Logs: logs/<target>.log, logs/summary.txt. Usage: ./campaign.sh [SECONDS] [TARGET...]
 set -u
 cd "$(dirname "$0")"
 secs=${1:-900}
 shift || true
 if [ $# -gt 0 ]; then targets=("$@"); else targets=(parse config replay study); fi
+bin=target/x86_64-unknown-linux-gnu/release
 mkdir -p logs
 for t in "${targets[@]}"; do
     case $t in
@@ -18,7 +20,7 @@ for t in "${targets[@]}"; do
     esac
     mkdir -p "corpus/$t" "artifacts/$t"
     start=$(date +%s)
-    nice -n 5 cargo +nightly fuzz run -s none "$t" "corpus/$t" "${seeds[@]}" -- \
+    nice -n 5 "$bin/$t" "corpus/$t" "${seeds[@]}" \
         -max_total_time="$secs" -rss_limit_mb=2048 -max_len="$len" -timeout=10 \
         -fork=1 -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1 \
         -artifact_prefix="artifacts/$t/" > "logs/$t.log" 2>&1
