@@ -9,8 +9,8 @@ pub(super) struct LinePlot<'a> {
     pub(super) y_label: &'a str,
     pub(super) series: &'a [Series],
     pub(super) finite: &'a [Vec<(f64, f64)>],
-    /// `(series index, finite (x, low, high) points)`.
-    pub(super) bands: &'a [(usize, Vec<(f64, f64, f64)>)],
+    /// The bands, with their finite points only.
+    pub(super) bands: &'a [Band],
     pub(super) bounds: Bounds,
 }
 
@@ -110,7 +110,7 @@ impl LinePlot<'_> {
             .bold_line_style(RGBColor(210, 210, 210))
             .draw()?;
         // Bands first, so every line is drawn over them.
-        for (index, points) in self.bands {
+        for Band { series: index, points } in self.bands {
             let colour = PALETTE[index % PALETTE.len()];
             let outline: Vec<(f64, f64)> = points
                 .iter()

@@ -223,18 +223,18 @@ pub fn line_plot_with_bands(
         .iter()
         .map(|s| s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect())
         .collect();
-    let finite_bands: Vec<(usize, Vec<(f64, f64, f64)>)> = bands
+    let finite_bands: Vec<Band> = bands
         .iter()
         .filter(|b| b.series < series.len())
         .map(|b| {
             let ok =
                 |&(x, lo, hi): &(f64, f64, f64)| x.is_finite() && lo.is_finite() && hi.is_finite();
-            (b.series, b.points.iter().copied().filter(ok).collect())
+            Band { series: b.series, points: b.points.iter().copied().filter(ok).collect() }
         })
         .collect();
     let band_edges: Vec<(f64, f64)> = finite_bands
         .iter()
-        .flat_map(|(_, p)| p.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]))
+        .flat_map(|b| b.points.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]))
         .collect();
     let bounds = Bounds::of(finite.iter().flatten().chain(&band_edges))
         .ok_or_else(|| PlotError::NoFinitePoints { path: path.to_path_buf() })?;

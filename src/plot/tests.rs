@@ -407,7 +407,7 @@ fn bands_are_shaded_in_their_series_colour_behind_the_lines() {
     let blend = |ch: u8| 255.0 * (1.0 - 0.18) + f64::from(ch) * 0.18;
     let shade = (blend(c.0), blend(c.1), blend(c.2));
     let with = dir.path().join("with.png");
-    line_plot_with_bands(&with, "t", "x", "y", &series, &[band.clone()]).unwrap();
+    line_plot_with_bands(&with, "t", "x", "y", &series, std::slice::from_ref(&band)).unwrap();
     let shaded = pixels_near(&decode_png(&fs::read(&with).unwrap()), shade, 3.0);
     let without = dir.path().join("without.png");
     line_plot(&without, "t", "x", "y", &series).unwrap();
