@@ -152,6 +152,10 @@ impl LinePlot<'_> {
 /// trailing zeros.
 pub(super) fn tick_label(value: f64) -> String {
     let magnitude = value.abs();
+    // A tick at zero often comes out of the axis arithmetic as ±1e-17 or so: read it as 0.
+    if magnitude < 1.0e-15 {
+        return "0".to_string();
+    }
     let trimmed = |text: String| {
         if text.contains('.') {
             text.trim_end_matches('0').trim_end_matches('.').to_string()

@@ -367,6 +367,7 @@ fn tick_labels_are_short() {
         (2.5e6, "2.5M"),
         (-3.25e9, "-3.25G"),
         (0.0002, "2.0e-4"),
+        (-5.551115123125783e-17, "0"),
     ];
     for (value, expected) in cases {
         assert_eq!(tick_label(value), expected, "tick at {value}");
