@@ -140,18 +140,7 @@ fn collected_rows_read_back_as_the_envs_observations() {
     let mut stored_sparse = Vec::new();
     for name in ["overcooked:cramped_room", "storm", "hanabi:3x3"] {
         let envs = 16;
-        let mut e = env::make(name, envs, 7, &Default::default()).expect(name);
-        let es = e.spec().clone();
-        let features =
-            Features { obs_dim: es.obs_dim, append_legal: false, actions: es.num_actions };
-        let shape = PolicyShape {
-            actions: es.num_actions,
-            features: features.len(),
-            hidden: vec![8],
-            activation: Activation::Tanh,
-        };
-        let spec = shape.policy();
-        let p: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(1));
+        let TinyNets { mut e, features, shape, policy: spec, p, .. } = tiny_nets(name, envs, 7, 8);
         let mut r = Rollout::new(3, envs, shape.features, shape.actions);
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         collect(
@@ -244,21 +233,11 @@ fn sparse_critic_values_match_the_dense_forward_pass() {
 
 #[test]
 fn sampling_never_picks_an_illegal_action() {
-    use crate::env;
     // Hanabi masks actions in most states, so sampling must respect them.
-    let mut e = env::make("hanabi:3x3", 64, 0, &Default::default()).expect("hanabi:3x3");
-    let spec0 = e.spec().clone();
-    let features =
-        Features { obs_dim: spec0.obs_dim, append_legal: false, actions: spec0.num_actions };
-    let shape = PolicyShape {
-        actions: spec0.num_actions,
-        features: features.len(),
-        hidden: vec![8],
-        activation: Activation::Tanh,
-    };
-    let spec = shape.policy();
-    let p: Params<f32> = spec.init(&mut ChaCha8Rng::seed_from_u64(1));
-    let mut r = Rollout::new(spec0.episode_len.clamp(1, 4), 64, shape.features, shape.actions);
+    let TinyNets { mut e, features, shape, policy: spec, p, .. } =
+        tiny_nets("hanabi:3x3", 64, 0, 8);
+    let steps = e.spec().episode_len.clamp(1, 4);
+    let mut r = Rollout::new(steps, 64, shape.features, shape.actions);
     collect(
         e.as_mut(),
         &Players { spec: &spec, seats: [&p, &p], features, shaped_factor: 0.0 },
