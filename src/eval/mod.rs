@@ -557,6 +557,20 @@ mod tests {
     }
 
     #[test]
+    fn marked_fractions_count_each_finished_episode_s_own_steps() {
+        // T = 4, B = 2: env 0 ends at t = 1 and t = 3; env 1 never ends. Marked: env 0 at
+        // t = 0 (first episode, 1 of 2 steps) and env 1 at every step (never counted).
+        let mut r = Rollout::new(4, 2, 1, 2);
+        r.done[2] = true;
+        r.done[6] = true;
+        r.marked[0] = true;
+        for t in 0..4 {
+            r.marked[t * 2 + 1] = true;
+        }
+        assert_eq!(finished_marked_fractions(&r), vec![0.5, 0.0]);
+    }
+
+    #[test]
     fn run_labels_are_distinct_and_a_run_given_twice_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         let (a, b) = (dir.path().join("a/run"), dir.path().join("b/run"));
