@@ -37,6 +37,10 @@ pub struct StudyArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// `run`: retrain runs whose run dirs hold other runs than the study file asks for
+    /// (edited spec, config, budget, env or loaded agents), instead of refusing them.
+    #[arg(long)]
+    pub retrain_stale: bool,
 }
 
 /// Run a study subcommand.
@@ -57,13 +61,16 @@ pub fn run(cmd: StudyCommand) -> CliResult {
                 plan.waves.len(),
                 plan.out.display()
             );
-            runner::run(&plan, runner::RunnerOptions { jobs, progress: !a.quiet })?;
+            runner::run(
+                &plan,
+                runner::RunnerOptions { jobs, progress: !a.quiet, retrain_stale: a.retrain_stale },
+            )?;
             let path = report::report(&plan)?;
             println!("report: {}", path.display());
         }
         StudyCommand::Status(a) => {
             let plan = plan::plan(&a.file, &a.budget, a.out.as_deref())?;
-            print!("{}", runner::status(&plan));
+            print!("{}", runner::status(&plan)?);
         }
         StudyCommand::Report(a) => {
             let plan = plan::plan(&a.file, &a.budget, a.out.as_deref())?;

@@ -201,6 +201,11 @@ struct GameFile {
     common: Option<Vec<Vec<f32>>>,
 }
 
+/// Whether `variant` names a game file rather than a built-in game.
+pub fn is_game_file(variant: &str) -> bool {
+    variant.ends_with(".ron") && !BUILTINS.iter().any(|(n, _)| *n == variant)
+}
+
 /// Load the game `variant` names: a built-in or a `.ron` file.
 pub fn game(variant: &str) -> Result<MatrixGame, EnvError> {
     let name = format!("matrix:{variant}");

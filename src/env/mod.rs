@@ -439,6 +439,13 @@ pub fn make(
     family.make_variant(variant, num_envs, seed, options)
 }
 
+/// The file a file-backed env reads its game from (`matrix:FILE.ron`), if `name` is one:
+/// such an env is known by that file's content, not its path.
+pub fn game_file(name: &str) -> Option<&std::path::Path> {
+    let variant = name.strip_prefix("matrix:")?;
+    matrix::is_game_file(variant).then(|| std::path::Path::new(variant))
+}
+
 /// A scripted episode: `{"env": NAME, "reset": {...}, "actions": [[a0, a1], ...]}`.
 /// `reset` pins every random draw of the episode; its fields are the family's own.
 #[derive(Clone, Debug, Serialize, Deserialize)]

@@ -57,6 +57,8 @@ pub struct RunAgents {
     pub features: Features,
     /// Agent names and parameters.
     pub agents: Vec<(String, Params<f32>)>,
+    /// The content hash of the checkpoint the agents were read from.
+    pub checkpoint_sha256: String,
 }
 
 impl RunAgents {
@@ -84,6 +86,7 @@ pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, TrainError> {
         }
         Err(_) => EnvOptions::default(),
     };
+    check_game_file(dir, &ck.manifest.env)?;
     let spec = shape.policy();
     let mut agents = Vec::new();
     for name in ck.kept_agents() {
@@ -97,7 +100,28 @@ pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, TrainError> {
         shape,
         features,
         agents,
+        checkpoint_sha256: ck.sha256.clone(),
     })
+}
+
+/// A run on a game file is evaluated on the game it was trained on: the file its env names
+/// must still have the content `run.json` recorded.
+fn check_game_file(dir: &Path, env: &str) -> Result<(), TrainError> {
+    let Some(file) = crate::env::game_file(env) else { return Ok(()) };
+    let (record, _) = crate::train::record::RunRecord::read(dir)?;
+    let Some(recorded) = record.env_file_sha256 else { return Ok(()) };
+    let now = crate::train::record::env_file_sha256(env)?;
+    if now.as_deref() != Some(recorded.as_str()) {
+        return Err(TrainError::file(
+            file,
+            format!(
+                "is not the game {} was trained on (its content changed since; run.json \
+                 records SHA-256 {recorded})",
+                dir.display()
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Which agent of a pair sits in seat 0.

@@ -233,9 +233,14 @@ fn check_group(
             format!("no spec file {}", spec.display()),
         ));
     }
-    let env = group.env.clone().or_else(|| study.env.clone()).ok_or_else(|| {
-        StudyError::at(path, &field("env"), "no env: give one here or at the top of the study")
-    })?;
+    let env = group
+        .env
+        .as_deref()
+        .or(study.env.as_deref())
+        .map(|e| resolve_env(base, e))
+        .ok_or_else(|| {
+            StudyError::at(path, &field("env"), "no env: give one here or at the top of the study")
+        })?;
     crate::env::make(&env, 1, 0, &Default::default())
         .map_err(|e| StudyError::at(path, &field("env"), e.to_string()))?;
     if group.seeds.is_empty() {
@@ -363,6 +368,20 @@ fn fragment(v: &ron::Value) -> String {
         .collect()
 }
 
+/// Env `name` of a study file in folder `base`: a game file's relative path is relative to the
+/// study file, like every other path in it.
+fn resolve_env(base: &Path, name: &str) -> String {
+    match crate::env::game_file(name) {
+        Some(file) if file.is_relative() => {
+            // Absolute where the file exists, so evaluations from any folder read this game.
+            let joined = base.join(file);
+            let file = joined.canonicalize().unwrap_or(joined);
+            format!("matrix:{}", file.display())
+        }
+        _ => name.to_string(),
+    }
+}
+
 /// The runs of group `g` (its sources are already in `runs`).
 fn expand_group(
     path: &Path,
@@ -393,7 +412,12 @@ fn expand_group(
     let seeds = &group.seeds[..budget.seeds.unwrap_or(usize::MAX).min(group.seeds.len())];
     let base_updates = group.updates.get(budget_name).copied().unwrap_or(budget.updates);
     let updates = ((base_updates as f64) * group.scale).round().max(1.0) as usize;
-    let env = group.env.clone().or_else(|| study.env.clone()).unwrap_or_default();
+    let env = group
+        .env
+        .as_deref()
+        .or(study.env.as_deref())
+        .map(|e| resolve_env(base, e))
+        .unwrap_or_default();
     for &seed in seeds {
         for p in &points {
             let mut run = PlannedRun {

@@ -54,10 +54,14 @@ struct Data<'a> {
 /// Missing runs (the study has not finished), unreadable run dirs, unwritable outputs.
 pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     // Evaluations are cached; a half-trained run must never be evaluated into the cache.
-    let left: Vec<&str> = (0..plan.runs.len())
-        .filter(|&i| super::runner::state(plan, i) != super::runner::RunState::Done)
-        .map(|i| plan.runs[i].id.as_str())
-        .collect();
+    let mut left: Vec<&str> = Vec::new();
+    for (i, run) in plan.runs.iter().enumerate() {
+        let finished = super::runner::state(plan, i) == super::runner::RunState::Done
+            && super::identity::trained_updates(&run.dir)? >= run.updates;
+        if !finished {
+            left.push(run.id.as_str());
+        }
+    }
     if !left.is_empty() {
         return Err(StudyError::Io {
             path: plan.out.display().to_string(),
@@ -67,6 +71,11 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
                 left[0]
             ),
         });
+    }
+    // Only the runs the study asks for are reported.
+    let stale = super::identity::stale_runs(plan)?;
+    if !stale.is_empty() {
+        return Err(super::identity::refusal(plan, &stale));
     }
     let mut curves = Vec::new();
     for r in &plan.runs {
@@ -125,16 +134,36 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     Ok(path)
 }
 
-/// The cells of evaluation `e`, from its CSV when an earlier report wrote it.
+/// What decides an evaluation's cells: every pair with the content hash of the checkpoint
+/// each agent is read from, the env, the episodes and the evaluation seed.
+fn evaluation_key(
+    plan: &Plan,
+    loaded: &[RunAgents],
+    pairs: &[(AgentRef, AgentRef)],
+) -> serde_json::Value {
+    let agent = |(k, name): &AgentRef| {
+        serde_json::json!({
+            "run": loaded[*k].label,
+            "agent": name,
+            "checkpoint_sha256": loaded[*k].checkpoint_sha256,
+            "env": loaded[*k].env,
+        })
+    };
+    let pairs: Vec<serde_json::Value> =
+        pairs.iter().map(|(a, b)| serde_json::json!([agent(a), agent(b)])).collect();
+    serde_json::json!({
+        "semantics": crate::train::record::TRAINING_SEMANTICS,
+        "episodes": plan.budget.episodes,
+        "eval_seed": eval::DEFAULT_EVAL_SEED,
+        "pairs": pairs,
+    })
+}
+
+/// The cells of evaluation `e`: from its CSV when an earlier report evaluated exactly these
+/// inputs (its key file `eval/NAME.key.json` holds their hash), else evaluated now.
 fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
     let path = plan.out.join("eval").join(format!("{}.csv", e.name()));
-    if let Ok(text) = std::fs::read_to_string(&path) {
-        if let Ok(cells) = eval::from_csv(&text) {
-            if cells.first().is_none_or(|c| c.episodes > 0) {
-                return Ok(cells);
-            }
-        }
-    }
+    let key_path = plan.out.join("eval").join(format!("{}.key.json", e.name()));
     let load = |i: usize| eval::load_run(&plan.runs[i].dir, &plan.runs[i].id);
     let runs_of =
         |groups: &[String]| -> Vec<usize> { groups.iter().flat_map(|g| plan.runs_of(g)).collect() };
@@ -174,8 +203,25 @@ fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
             }
         }
     }
+    let inputs = evaluation_key(plan, &loaded, &pairs);
+    let key = crate::train::checkpoint::sha256(&serde_json::to_vec(&inputs).unwrap_or_default());
+    let cached = std::fs::read(&key_path)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .is_some_and(|v| v["sha256"] == key);
+    if cached {
+        if let Ok(cells) = std::fs::read_to_string(&path).map(|t| eval::from_csv(&t)) {
+            if let Ok(cells) = cells {
+                return Ok(cells);
+            }
+        }
+    }
     let cells = eval::evaluate(&loaded, &pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
+    // The key after the CSV: a kill between the two leaves a key that does not match.
+    let _ = std::fs::remove_file(&key_path);
     write_atomic(&path, eval::to_csv(&cells).as_bytes())?;
+    let record = serde_json::json!({ "sha256": key, "inputs": inputs });
+    write_atomic(&key_path, serde_json::to_string_pretty(&record).unwrap_or_default().as_bytes())?;
     Ok(cells)
 }
 

@@ -1,7 +1,9 @@
 //! Running a plan: each run is one `rpgc train` child process (this executable) with its
 //! threads capped, launched when the runs it loads from are done, at most `jobs` at once.
 //! A run is done when its marker `study-done.json` exists (written atomically after the
-//! process succeeded); a run dir with a checkpoint but no marker is resumed with `--resume`.
+//! process succeeded) and its run dir holds the run the study asks for
+//! ([`super::identity`]); a run dir with a checkpoint but no marker is resumed with
+//! `--resume`, and so is a finished run the study now asks to train for more updates.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -72,17 +74,38 @@ pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {
     args
 }
 
-/// Start run `i` as a child process writing to its log, with `threads` worker threads.
+/// Write run `i`'s config file (when it has config keys).
+pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
+    match plan.config_file(i) {
+        Some(cfg) => write_atomic(&cfg, super::plan::config_text(&plan.runs[i].config).as_bytes()),
+        None => Ok(()),
+    }
+}
+
+/// Remove run `i`'s dir, to train it from scratch.
+pub fn remove_run(plan: &Plan, i: usize) -> Result<(), StudyError> {
+    let dir = &plan.runs[i].dir;
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).map_err(|e| StudyError::io(dir, e))?;
+    }
+    Ok(())
+}
+
+/// Start run `i` as a child process writing to its log, with `threads` worker threads: a
+/// run with a checkpoint (partial, or finished and asked for more updates) resumes.
 pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError> {
     let run = &plan.runs[i];
-    let resume = state(plan, i) == RunState::Partial;
+    let resume = state(plan, i) != RunState::Fresh;
     if !resume && run.dir.exists() {
         // Killed before its first checkpoint: nothing to keep.
-        std::fs::remove_dir_all(&run.dir).map_err(|e| StudyError::io(&run.dir, e))?;
+        remove_run(plan, i)?;
     }
-    if let Some(cfg) = plan.config_file(i) {
-        write_atomic(&cfg, super::plan::config_text(&run.config).as_bytes())?;
+    if state(plan, i) == RunState::Done {
+        // Trained further: done again when the resumed process succeeds.
+        let marker = run.dir.join(DONE_MARKER);
+        std::fs::remove_file(&marker).map_err(|e| StudyError::io(&marker, e))?;
     }
+    write_config(plan, i)?;
     let log_path = log_path(plan, i);
     if let Some(d) = log_path.parent() {
         std::fs::create_dir_all(d).map_err(|e| StudyError::io(d, e))?;
@@ -109,10 +132,16 @@ pub fn log_path(plan: &Plan, i: usize) -> PathBuf {
     plan.out.join("logs").join(format!("{}.log", plan.runs[i].id))
 }
 
-/// Mark run `i` done (its marker, written atomically).
+/// Mark run `i` done (its marker, written atomically, naming the run's identity).
 pub fn mark_done(plan: &Plan, i: usize) -> Result<(), StudyError> {
     let run = &plan.runs[i];
-    let record = serde_json::json!({ "id": run.id, "args": train_args(plan, i, false) });
+    let (recorded, identity) = crate::train::record::RunRecord::read(&run.dir)?;
+    let record = serde_json::json!({
+        "id": run.id,
+        "identity": identity,
+        "semantics": recorded.semantics,
+        "args": train_args(plan, i, false),
+    });
     let text = serde_json::to_string_pretty(&record).unwrap_or_default();
     write_atomic(&run.dir.join(DONE_MARKER), text.as_bytes())
 }
@@ -124,6 +153,9 @@ pub struct RunnerOptions {
     pub jobs: usize,
     /// Draw a progress bar.
     pub progress: bool,
+    /// Retrain runs whose run dirs hold other runs than the study asks for (stale), instead
+    /// of refusing.
+    pub retrain_stale: bool,
 }
 
 /// Default runs at once: one per core, one thread each. Measured on the 2-core machine (two
@@ -145,22 +177,54 @@ pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
     let n = plan.runs.len();
     let jobs = opts.jobs.max(1);
     let threads = (cores() / jobs).max(1);
-    let mut done: Vec<bool> = (0..n).map(|i| state(plan, i) == RunState::Done).collect();
-    let mut started = done.clone();
+    let stale = super::identity::stale_runs(plan)?;
+    if !stale.is_empty() {
+        if !opts.retrain_stale {
+            return Err(super::identity::refusal(plan, &stale));
+        }
+        for s in &stale {
+            remove_run(plan, s.run)?;
+        }
+    }
+    let mut done = vec![false; n];
+    let mut started = vec![false; n];
     let mut running: Vec<(usize, Child)> = Vec::new();
     let mut failure: Option<StudyError> = None;
-    let bar = progress_bar(opts.progress, n, done.iter().filter(|&&d| d).count());
+    let bar = progress_bar(opts.progress, n, 0);
     loop {
-        if failure.is_none() {
+        // Runs found finished make their dependents ready: pass again until nothing starts.
+        let mut progressed = true;
+        while failure.is_none() && progressed && running.len() < jobs {
+            progressed = false;
             for (i, run) in plan.runs.iter().enumerate() {
                 if running.len() >= jobs {
                     break;
                 }
                 let ready = run.loads.iter().all(|l| done[l.run]);
-                if !started[i] && ready {
-                    running.push((i, launch(plan, i, threads)?));
-                    started[i] = true;
+                if started[i] || !ready {
+                    continue;
                 }
+                started[i] = true;
+                progressed = true;
+                // Checked now that its sources are final: a run started earlier must be
+                // the run the study asks for, finished runs at the study's update count.
+                if state(plan, i) != RunState::Fresh {
+                    if let Some(s) = super::identity::check(plan, i)? {
+                        if !opts.retrain_stale {
+                            failure = Some(super::identity::refusal(plan, &[s]));
+                            break;
+                        }
+                        remove_run(plan, i)?;
+                    }
+                }
+                if state(plan, i) == RunState::Done
+                    && super::identity::trained_updates(&run.dir)? >= run.updates
+                {
+                    done[i] = true;
+                    bar.inc(1);
+                    continue;
+                }
+                running.push((i, launch(plan, i, threads)?));
             }
         }
         if running.is_empty() {
@@ -217,8 +281,12 @@ fn progress_bar(show: bool, total: usize, done: usize) -> indicatif::ProgressBar
     bar
 }
 
-/// A table of where each run stands (`rpgc study status`), and the counts.
-pub fn status(plan: &Plan) -> String {
+/// A table of where each run stands (`rpgc study status`), and the counts; then the runs
+/// whose run dirs hold other runs than the study asks for.
+///
+/// # Errors
+/// A started run's record or checkpoint cannot be read.
+pub fn status(plan: &Plan) -> Result<String, StudyError> {
     let mut s = String::new();
     let mut counts = [0usize; 3];
     for (w, wave) in plan.waves.iter().enumerate() {
@@ -246,5 +314,15 @@ pub fn status(plan: &Plan) -> String {
             "not written".into()
         }
     ));
-    s
+    let stale = super::identity::stale_runs(plan)?;
+    if !stale.is_empty() {
+        s.push_str(&format!(
+            "{} stale (`study run` refuses them; `--retrain-stale` retrains them):\n",
+            stale.len()
+        ));
+        for st in &stale {
+            s.push_str(&format!("  {}: {}\n", plan.runs[st.run].id, st.differences.join("; ")));
+        }
+    }
+    Ok(s)
 }

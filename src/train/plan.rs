@@ -230,6 +230,24 @@ pub fn plan(req: &PlanRequest) -> Result<Plan, PlanError> {
 }
 
 impl Plan {
+    /// The `run.json` record this plan's run gets (the fixed agents read from their
+    /// checkpoints), so that a caller can know a run's [`super::record::RunRecord::identity`]
+    /// before training it, or check a finished run is this one.
+    ///
+    /// # Errors
+    /// A fixed agent's source cannot be read, or the env's game file cannot.
+    pub fn record(&self) -> Result<super::record::RunRecord, TrainError> {
+        let fixed = super::rundir::fixed_sources(&self.schedule, &self.env, &self.run.loads)?;
+        Ok(super::record::RunRecord::new(
+            &self.schedule,
+            &self.run.spec_text,
+            &self.env,
+            &self.config,
+            fixed,
+            super::record::env_file_sha256(&self.env)?,
+        ))
+    }
+
     /// Train as planned (with a progress bar when `progress` and stderr is a terminal).
     pub fn run(self, progress: bool) -> Result<Report, TrainError> {
         let opts = RunOptions { progress, ..self.run };

@@ -1,8 +1,16 @@
 //! `run.json`: what a run is, recorded when it starts, so that a resume can check it
-//! continues the same run. It holds the resolved spec parameters, the env and its options,
-//! the seed, the whole config, hashes of the spec text and of the compiled schedule, and for
-//! each fixed agent the run dir and checkpoint hash it was loaded from. Every checkpoint
-//! names the hash of its `run.json`, so an edited record is caught too.
+//! continues the same run and a study can check a finished run is the run its file asks for.
+//! It holds the resolved spec parameters, the env and its options (with the content hash of a
+//! game file), the seed, the whole config, hashes of the spec text and of the compiled
+//! schedule, the training-semantics version, and for each fixed agent the run dir and
+//! checkpoint hash it was loaded from.
+//!
+//! A run is known by its content: [`RunRecord::identity`] hashes everything that decides what
+//! the run computes (spec text and resolved params, the env with its game file's content, the
+//! config but for the [`RESUMABLE_KEYS`], the seed, each fixed agent's checkpoint hash and
+//! [`TRAINING_SEMANTICS`]) and nothing that does not (paths, the rpgc version, the compiled
+//! schedule's serialization). Every checkpoint names that identity, so an edited record is
+//! caught too.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -16,6 +24,12 @@ use crate::compile::Schedule;
 
 /// The record's file name inside a run dir.
 pub const RECORD_FILE: &str = "run.json";
+
+/// The training-semantics version: raised whenever a change alters what a seeded run
+/// computes (a behaviour golden re-blessed), so runs trained before it are known as other
+/// runs. Changes that keep every golden bit for bit keep it, and the runs trained before them
+/// stay valid.
+pub const TRAINING_SEMANTICS: u32 = 1;
 
 /// Config keys a resume may change: they decide how long a run goes and what it may use,
 /// never what an update computes.
@@ -61,6 +75,38 @@ pub struct RunRecord {
     pub config: Config,
     /// Fixed agents and their sources.
     pub fixed: Vec<FixedSource>,
+    /// [`TRAINING_SEMANTICS`] of the binary that started the run (0: before it was recorded).
+    #[serde(default)]
+    pub semantics: u32,
+    /// SHA-256 of the game file of a file-backed env (`matrix:FILE.ron`), absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_file_sha256: Option<String>,
+}
+
+/// What [`RunRecord::identity`] hashes: the record without what cannot change a result.
+#[derive(Serialize)]
+struct IdentityView<'a> {
+    semantics: u32,
+    spec_sha256: &'a str,
+    params: &'a BTreeMap<String, f64>,
+    /// The env's name, or for a file-backed env the content hash of its file.
+    env: &'a str,
+    env_options: &'a BTreeMap<String, f64>,
+    config: Config,
+    /// `(agent, agent of the source run, checkpoint hash)`; the path it came from is not part
+    /// of the run.
+    fixed: Vec<(&'a str, &'a str, &'a str)>,
+}
+
+/// The content hash of the game file behind env `name`, when the env reads one.
+///
+/// # Errors
+/// The file cannot be read.
+pub fn env_file_sha256(name: &str) -> Result<Option<String>, TrainError> {
+    let Some(path) = crate::env::game_file(name) else { return Ok(None) };
+    let bytes = crate::io::read_capped(path, crate::io::MAX_INPUT_BYTES)
+        .map_err(|e| TrainError::file(path, super::config::input_reason(&e)))?;
+    Ok(Some(sha256(&bytes)))
 }
 
 impl RunRecord {
@@ -71,6 +117,7 @@ impl RunRecord {
         env: &str,
         config: &Config,
         fixed: Vec<FixedSource>,
+        env_file_sha256: Option<String>,
     ) -> Self {
         let schedule_json = serde_json::to_vec(schedule).unwrap_or_default();
         RunRecord {
@@ -84,15 +131,32 @@ impl RunRecord {
             schedule_sha256: sha256(&schedule_json),
             config: config.clone(),
             fixed,
+            semantics: TRAINING_SEMANTICS,
+            env_file_sha256,
         }
     }
 
-    /// The hash a checkpoint names: of the record with the [`RESUMABLE_KEYS`] cleared, so
-    /// a run resumed with more updates is the uninterrupted run byte for byte.
+    /// The run's identity (see the module's documentation): equal for two records exactly
+    /// when they describe the same computation, whatever paths or binary version they name.
+    /// The [`RESUMABLE_KEYS`] are cleared, so a run resumed with more updates is the
+    /// uninterrupted run.
     pub fn identity(&self) -> String {
-        let mut id = self.clone();
-        (id.config.updates, id.config.checkpoint_every, id.config.max_memory_gib) = (0, 0, 0.0);
-        sha256(&serde_json::to_vec(&id).unwrap_or_default())
+        let mut config = self.config.clone();
+        (config.updates, config.checkpoint_every, config.max_memory_gib) = (0, 0, 0.0);
+        let view = IdentityView {
+            semantics: self.semantics,
+            spec_sha256: &self.spec_sha256,
+            params: &self.params,
+            env: self.env_file_sha256.as_deref().unwrap_or(&self.env),
+            env_options: &self.env_options,
+            config,
+            fixed: self
+                .fixed
+                .iter()
+                .map(|f| (f.agent.as_str(), f.from_agent.as_str(), f.checkpoint_sha256.as_str()))
+                .collect(),
+        };
+        sha256(&serde_json::to_vec(&view).unwrap_or_default())
     }
 
     /// Write `dir/run.json`; returns its [`RunRecord::identity`].
@@ -116,9 +180,8 @@ impl RunRecord {
     }
 
     /// What differs between this (the run dir's) record and `given` (the command's), one
-    /// line per difference. Not compared: [`RESUMABLE_KEYS`] of the config, the fixed
-    /// agents' sources (a resume reads fixed agents from the checkpoint) and the spec's text
-    /// (an edit that compiles to the same schedule, a comment, changes nothing).
+    /// line per part of the [`RunRecord::identity`]: empty exactly when both identities are
+    /// equal. Fixed agents are compared by the checkpoint they were read from, never by path.
     pub fn differences(&self, given: &RunRecord) -> Vec<String> {
         let mut out = Vec::new();
         let mut field = |name: &str, ours: String, theirs: String| {
@@ -136,7 +199,38 @@ impl RunRecord {
                 |m: &BTreeMap<String, f64>| m.get(key).map_or("unset".into(), |v| v.to_string());
             field(&format!("param `{key}`"), show(&self.params), show(&given.params));
         }
-        field("compiled schedule", self.schedule_sha256.clone(), given.schedule_sha256.clone());
+        field("training semantics", self.semantics.to_string(), given.semantics.to_string());
+        field("spec text (SHA-256)", self.spec_sha256.clone(), given.spec_sha256.clone());
+        let file = |r: &RunRecord| r.env_file_sha256.clone().unwrap_or_else(|| "none".into());
+        field("env game file (SHA-256)", file(self), file(given));
+        let mut options: Vec<&String> = self.env_options.keys().collect();
+        options.extend(given.env_options.keys().filter(|k| !self.env_options.contains_key(*k)));
+        for key in options {
+            let show =
+                |m: &BTreeMap<String, f64>| m.get(key).map_or("unset".into(), |v| v.to_string());
+            field(
+                &format!("env option `{key}`"),
+                show(&self.env_options),
+                show(&given.env_options),
+            );
+        }
+        let source = |r: &RunRecord, agent: &str| {
+            r.fixed.iter().find(|f| f.agent == agent).map_or("nothing".into(), |f| {
+                format!("`{}` of checkpoint {}", f.from_agent, short(&f.checkpoint_sha256))
+            })
+        };
+        let mut agents: Vec<&str> = self.fixed.iter().map(|f| f.agent.as_str()).collect();
+        agents.extend(
+            given
+                .fixed
+                .iter()
+                .map(|f| f.agent.as_str())
+                .filter(|a| !agents.contains(a))
+                .collect::<Vec<_>>(),
+        );
+        for agent in agents {
+            field(&format!("fixed agent `{agent}`"), source(self, agent), source(given, agent));
+        }
         let as_map = |c: &Config| match serde_json::to_value(c) {
             Ok(serde_json::Value::Object(m)) => m,
             _ => serde_json::Map::new(),
@@ -149,8 +243,16 @@ impl RunRecord {
             let other = theirs.get(key).cloned().unwrap_or(serde_json::Value::Null);
             field(&format!("config `{key}`"), v.to_string(), other.to_string());
         }
+        for (key, v) in theirs.iter().filter(|(k, _)| !ours.contains_key(*k)) {
+            field(&format!("config `{key}`"), "unset".into(), v.to_string());
+        }
         out
     }
+}
+
+/// The first 12 hex digits of a hash, for messages.
+fn short(hash: &str) -> &str {
+    hash.get(..12).unwrap_or(hash)
 }
 
 #[cfg(test)]
@@ -164,7 +266,7 @@ mod tests {
         config.seed = seed;
         config.base_lr = lr;
         match schedule {
-            Ok(s) => RunRecord::new(&s, "text", "matrix:demo", &config, Vec::new()),
+            Ok(s) => RunRecord::new(&s, "text", "matrix:demo", &config, Vec::new(), None),
             Err(e) => panic!("{e:?}"),
         }
     }

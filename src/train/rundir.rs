@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use super::checkpoint::{self, write_atomic, Checkpoint};
 use super::config::Config;
 use super::lock::RunLock;
-use super::record::{FixedSource, RunRecord};
+use super::record::{env_file_sha256, FixedSource, RunRecord};
 use super::trainer::{policy_table, Trainer, UpdateMetrics};
 use super::TrainError;
 use crate::compile::{Role, Schedule};
@@ -82,6 +82,65 @@ fn check_loads(schedule: &Schedule, loads: &[(String, String)]) -> Result<(), Tr
     Ok(())
 }
 
+/// Resolve `--load AGENT=SOURCE` (`RUN_DIR` or `RUN_DIR:AGENT`) for a run on `env`: the
+/// source's checkpoint (read and hash-checked) and where the agent comes from.
+pub(crate) fn resolve_load(
+    env: &str,
+    agent: &str,
+    source: &str,
+) -> Result<(Checkpoint, FixedSource), TrainError> {
+    let (dir, pick) = match source.rsplit_once(':') {
+        Some((d, n)) if !Path::new(source).exists() => (PathBuf::from(d), Some(n.to_string())),
+        _ => (PathBuf::from(source), None),
+    };
+    let ck = Checkpoint::read(&dir)?;
+    if ck.manifest.env != env {
+        return Err(TrainError::RunDir(format!(
+            "--load {agent}: {} was trained on `{}`, this run uses `{env}`",
+            dir.display(),
+            ck.manifest.env,
+        )));
+    }
+    let kept = ck.kept_agents();
+    let name = match pick {
+        Some(n) => n,
+        None if kept.contains(&agent) => agent.to_string(),
+        None if kept.len() == 1 => kept[0].to_string(),
+        None => {
+            return Err(TrainError::RunDir(format!(
+                "--load {agent}: {} has agents {}; pick one with {agent}=RUN_DIR:AGENT",
+                dir.display(),
+                kept.join(", ")
+            )))
+        }
+    };
+    if !kept.contains(&name.as_str()) {
+        return Err(TrainError::RunDir(format!(
+            "--load {agent}: {} has no kept agent `{name}` (agents: {})",
+            dir.display(),
+            kept.join(", ")
+        )));
+    }
+    let fixed = FixedSource {
+        agent: agent.to_string(),
+        load: source.to_string(),
+        from_agent: name,
+        checkpoint_sha256: ck.sha256.clone(),
+        checkpoint_update: ck.manifest.update,
+    };
+    Ok((ck, fixed))
+}
+
+/// Where each fixed agent of `loads` comes from, checked against the schedule's fixed agents.
+pub(crate) fn fixed_sources(
+    schedule: &Schedule,
+    env: &str,
+    loads: &[(String, String)],
+) -> Result<Vec<FixedSource>, TrainError> {
+    check_loads(schedule, loads)?;
+    loads.iter().map(|(agent, source)| resolve_load(env, agent, source).map(|(_, f)| f)).collect()
+}
+
 /// Load the fixed agents named in `loads` into `trainer`; returns where each came from.
 fn load_fixed(
     trainer: &mut Trainer,
@@ -90,48 +149,10 @@ fn load_fixed(
     check_loads(&trainer.schedule, loads)?;
     let mut sources = Vec::new();
     for (agent, source) in loads {
-        let (dir, pick) = match source.rsplit_once(':') {
-            Some((d, n)) if !Path::new(source).exists() => (PathBuf::from(d), Some(n.to_string())),
-            _ => (PathBuf::from(source), None),
-        };
-        let ck = Checkpoint::read(&dir)?;
-        if ck.manifest.env != trainer.env_name {
-            return Err(TrainError::RunDir(format!(
-                "--load {agent}: {} was trained on `{}`, this run uses `{}`",
-                dir.display(),
-                ck.manifest.env,
-                trainer.env_name
-            )));
-        }
-        let kept = ck.kept_agents();
-        let name = match pick {
-            Some(n) => n,
-            None if kept.contains(&agent.as_str()) => agent.clone(),
-            None if kept.len() == 1 => kept[0].to_string(),
-            None => {
-                return Err(TrainError::RunDir(format!(
-                    "--load {agent}: {} has agents {}; pick one with {agent}=RUN_DIR:AGENT",
-                    dir.display(),
-                    kept.join(", ")
-                )))
-            }
-        };
-        if !kept.contains(&name.as_str()) {
-            return Err(TrainError::RunDir(format!(
-                "--load {agent}: {} has no kept agent `{name}` (agents: {})",
-                dir.display(),
-                kept.join(", ")
-            )));
-        }
+        let (ck, fixed) = resolve_load(&trainer.env_name, agent, source)?;
         let id = trainer.schedule.agent_id(agent).unwrap_or(0);
-        trainer.params[id] = ck.agent_params(&name, &trainer.policy)?;
-        sources.push(FixedSource {
-            agent: agent.clone(),
-            load: source.clone(),
-            from_agent: name,
-            checkpoint_sha256: ck.sha256.clone(),
-            checkpoint_update: ck.manifest.update,
-        });
+        trainer.params[id] = ck.agent_params(&fixed.from_agent, &trainer.policy)?;
+        sources.push(fixed);
     }
     Ok(sources)
 }
@@ -188,7 +209,14 @@ fn init_dir(
     dir: &Path,
 ) -> Result<(RunLock, String), TrainError> {
     let lock = RunLock::acquire(dir)?;
-    let record = RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed);
+    let record = RunRecord::new(
+        &trainer.schedule,
+        &opts.spec_text,
+        env,
+        &trainer.config,
+        fixed,
+        env_file_sha256(env)?,
+    );
     let cfg_path = dir.join("config.ron");
     let cfg_text =
         ron::ser::to_string_pretty(&trainer.config, ron::ser::PrettyConfig::default()).map_err(
@@ -215,18 +243,22 @@ fn resume(
     }
     let lock = RunLock::acquire(out)?;
     let (recorded, hash) = RunRecord::read(out)?;
-    let given = RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, vec![]);
-    let mut diffs = recorded.differences(&given);
-    for (agent, load) in &opts.loads {
-        match recorded.fixed.iter().find(|f| f.agent == *agent) {
-            Some(f) if f.load == *load => {}
-            Some(f) => diffs.push(format!(
-                "--load {agent}: the run dir loaded it from `{}`, this command from `{load}`",
-                f.load
-            )),
-            None => diffs.push(format!("--load {agent}: the run dir has no fixed agent `{agent}`")),
-        }
-    }
+    // Fixed agents not given again are read from the checkpoint; given ones must be the
+    // same agents (compared by checkpoint content, so any path to the same run will do).
+    let fixed = if opts.loads.is_empty() {
+        recorded.fixed.clone()
+    } else {
+        fixed_sources(&trainer.schedule, env, &opts.loads)?
+    };
+    let given = RunRecord::new(
+        &trainer.schedule,
+        &opts.spec_text,
+        env,
+        &trainer.config,
+        fixed,
+        env_file_sha256(env)?,
+    );
+    let diffs = recorded.differences(&given);
     if !diffs.is_empty() {
         return Err(TrainError::RunDir(format!(
             "--resume: {} holds another run (start a new one with another --out):\n  - {}",
@@ -248,6 +280,18 @@ fn resume(
     })?;
     truncate_metrics(&out.join("metrics.jsonl"), trainer.update)?;
     Ok((lock, hash))
+}
+
+/// The last update's record in `path`, if it has any.
+fn last_metrics(path: &Path) -> Result<Option<UpdateMetrics>, TrainError> {
+    let text = std::fs::read_to_string(path).map_err(|e| TrainError::io(path, e))?;
+    let Some((n, line)) = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()).last()
+    else {
+        return Ok(None);
+    };
+    serde_json::from_str(line)
+        .map(Some)
+        .map_err(|e| TrainError::file(path, format!("line {}: {e}", n + 1)))
 }
 
 /// Keep the records of updates `0..update` in `path`: later ones were lost with the
@@ -419,6 +463,10 @@ pub fn run(
         last = Some(m);
     }
     bar.finish_and_clear();
+    if last.is_none() {
+        // Resumed at its last update (a finished run): the summary is of the last record.
+        last = last_metrics(&metrics_path)?;
+    }
     let s = summary(&trainer, last.as_ref());
     let text = serde_json::to_string_pretty(&s).unwrap_or_default();
     write_atomic(&out.join("summary.json"), text.as_bytes())?;

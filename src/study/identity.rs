@@ -1,0 +1,164 @@
+//! A study's runs and evaluations known by their content. Each planned run has an expected
+//! `run.json` record (what `rpgc train` would record for it, its fixed agents read from the
+//! checkpoints of the runs they come from); a run dir counts for the study only when its
+//! recorded identity is that one ([`crate::train::record::RunRecord::identity`]). A finished
+//! run whose identity differs is stale: `study run` refuses it, listing what differs, unless
+//! asked to retrain it, and `study report` never reports it.
+
+use std::path::Path;
+
+use super::plan::Plan;
+use super::runner::{state, RunState};
+use super::StudyError;
+use crate::train::record::RunRecord;
+use crate::train::{Checkpoint, PlanRequest};
+
+/// The `rpgc train` request of run `i` (the one place besides [`super::runner::train_args`]
+/// that knows how a planned run becomes a training run; both read the same fields).
+pub fn request(plan: &Plan, i: usize) -> PlanRequest {
+    let run = &plan.runs[i];
+    let loads = run
+        .loads
+        .iter()
+        .map(|l| {
+            let dir = plan.runs[l.run].dir.display().to_string();
+            let src = match &l.source_agent {
+                Some(a) => format!("{dir}:{a}"),
+                None => dir,
+            };
+            (l.agent.clone(), src)
+        })
+        .collect();
+    PlanRequest {
+        spec: run.spec.clone(),
+        sets: run.sets.clone(),
+        env: run.env.clone(),
+        config: plan.config_file(i),
+        lookahead: None,
+        updates: Some(run.updates),
+        seed: Some(run.seed),
+        out: Some(run.dir.clone()),
+        loads,
+        resume: false,
+    }
+}
+
+/// The record run `i` gets when trained now. Its fixed agents' runs must be finished.
+///
+/// # Errors
+/// The spec, env or config no longer plan, or a source checkpoint cannot be read.
+pub fn expected(plan: &Plan, i: usize) -> Result<RunRecord, StudyError> {
+    super::runner::write_config(plan, i)?;
+    let planned = crate::train::plan(&request(plan, i)).map_err(|e| StudyError::Io {
+        path: plan.runs[i].dir.display().to_string(),
+        reason: format!("cannot plan run {}: {e}", plan.runs[i].id),
+    })?;
+    Ok(planned.record()?)
+}
+
+/// Why a started run is not the run the study asks for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stale {
+    /// Index of the run in the plan.
+    pub run: usize,
+    /// What differs, one line each.
+    pub differences: Vec<String>,
+}
+
+/// Whether the run dir of run `i` (started: done or partial) holds the run the study asks
+/// for: `None` when it does, the differences when it does not. A finished run with fewer
+/// updates than the study asks for is not stale: it is resumed to the new count.
+///
+/// # Errors
+/// The run dir's record or checkpoint cannot be read, or the run no longer plans.
+pub fn check(plan: &Plan, i: usize) -> Result<Option<Stale>, StudyError> {
+    let dir = &plan.runs[i].dir;
+    let recorded = match RunRecord::read(dir) {
+        Ok((r, _)) => r,
+        Err(e) => return Ok(Some(Stale { run: i, differences: vec![e.to_string()] })),
+    };
+    let expected = expected(plan, i)?;
+    let mut differences = recorded.differences(&expected);
+    if recorded.identity() != expected.identity() && differences.is_empty() {
+        differences.push("the record's identity (run.json was edited)".into());
+    }
+    if state(plan, i) == RunState::Done {
+        let done = trained_updates(dir)?;
+        if done > plan.runs[i].updates {
+            differences.push(format!(
+                "updates: the run has {done}, the study asks for {}",
+                plan.runs[i].updates
+            ));
+        }
+    }
+    Ok((!differences.is_empty()).then_some(Stale { run: i, differences }))
+}
+
+/// The update count of the checkpoint in `dir`.
+pub fn trained_updates(dir: &Path) -> Result<usize, StudyError> {
+    Ok(Checkpoint::read(dir)?.manifest.update)
+}
+
+/// Every started run that is not the run the study asks for, in wave order. A run loading
+/// an agent of a stale run, or of a finished run the study trains further, is stale too (its
+/// source's checkpoint will change), and a run whose sources are not finished is not checked
+/// yet (the runner checks it when they are).
+///
+/// # Errors
+/// As [`check`].
+pub fn stale_runs(plan: &Plan) -> Result<Vec<Stale>, StudyError> {
+    let mut stale: Vec<Stale> = Vec::new();
+    let mut bad = vec![false; plan.runs.len()];
+    // Finished runs the study asks to train further: their checkpoints will change.
+    let mut extends = vec![false; plan.runs.len()];
+    for wave in &plan.waves {
+        for &i in wave {
+            if state(plan, i) == RunState::Fresh {
+                continue;
+            }
+            let run = &plan.runs[i];
+            if let Some(l) = run.loads.iter().find(|l| bad[l.run] || extends[l.run]) {
+                let why = if bad[l.run] { "is stale" } else { "trains further" };
+                bad[i] = true;
+                stale.push(Stale {
+                    run: i,
+                    differences: vec![format!(
+                        "fixed agent `{}`: its source run {} {why}",
+                        l.agent, plan.runs[l.run].id
+                    )],
+                });
+                continue;
+            }
+            if run.loads.iter().any(|l| state(plan, l.run) != RunState::Done) {
+                continue;
+            }
+            if let Some(s) = check(plan, i)? {
+                bad[i] = true;
+                stale.push(s);
+            } else if state(plan, i) == RunState::Done && trained_updates(&run.dir)? < run.updates {
+                extends[i] = true;
+            }
+        }
+    }
+    Ok(stale)
+}
+
+/// The error that lists stale runs and how to retrain them.
+pub fn refusal(plan: &Plan, stale: &[Stale]) -> StudyError {
+    let mut lines = Vec::new();
+    for s in stale {
+        lines.push(format!("{} ({}):", plan.runs[s.run].id, plan.runs[s.run].dir.display()));
+        lines.extend(s.differences.iter().map(|d| format!("    {d}")));
+    }
+    StudyError::Io {
+        path: plan.out.display().to_string(),
+        reason: format!(
+            "{} runs there are not the runs {} asks for at budget `{}`:\n  {}\nretrain them \
+             with `--retrain-stale`, or use another --out",
+            stale.len(),
+            plan.path.display(),
+            plan.budget_name,
+            lines.join("\n  ")
+        ),
+    }
+}
