@@ -55,6 +55,10 @@ pub struct Budget {
     /// Config keys every run gets at this budget (e.g. `num_envs`), over the groups' own.
     #[serde(default)]
     pub config: BTreeMap<String, ron::Value>,
+    /// Run only these groups at this budget (all when absent); a load sweep keeps the
+    /// sources among them. For budgets that cut groups rather than updates.
+    #[serde(default)]
+    pub groups: Option<Vec<String>>,
 }
 
 fn default_episodes() -> usize {

@@ -122,9 +122,10 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
         agents[g] = check_group(path, base, &study, g, &b, &agents)?;
     }
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| default_out(&name, budget));
+    let included = included_groups(path, &study, budget, &b)?;
     let mut runs: Vec<PlannedRun> = Vec::new();
-    for &g in &order {
-        expand_group(path, base, &study, g, (budget, &b), &out, &mut runs)?;
+    for &g in order.iter().filter(|&&g| included[g]) {
+        expand_group(path, base, &study, g, (budget, &b), (&out, &included), &mut runs)?;
     }
     let mut level = vec![0usize; runs.len()];
     for i in 0..runs.len() {
@@ -144,6 +145,40 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
     };
     check_report(&plan)?;
     Ok(plan)
+}
+
+/// Which groups run at budget `name` ([`Budget::groups`]): each named group exists, and each
+/// one that loads agents keeps a source group.
+fn included_groups(
+    path: &Path,
+    study: &StudyFile,
+    name: &str,
+    budget: &Budget,
+) -> Result<Vec<bool>, StudyError> {
+    let Some(only) = &budget.groups else { return Ok(vec![true; study.runs.len()]) };
+    let field = format!("budgets.{name}.groups");
+    for g in only {
+        if !study.runs.iter().any(|x| x.name == *g) {
+            return Err(StudyError::at(path, &field, format!("no group `{g}`")));
+        }
+    }
+    let included: Vec<bool> = study.runs.iter().map(|x| only.contains(&x.name)).collect();
+    for group in study.runs.iter().filter(|x| only.contains(&x.name)) {
+        for (agent, sources) in &group.load {
+            if !sources.iter().any(|s| only.iter().any(|o| s.split(':').next() == Some(o))) {
+                return Err(StudyError::at(
+                    path,
+                    &field,
+                    format!(
+                        "group `{}` loads `{agent}` from {}, none of which runs at this budget",
+                        group.name,
+                        sources.join(", ")
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(included)
 }
 
 /// Group indices in load order; a load of a missing group or a cycle is an error.
@@ -389,17 +424,25 @@ fn expand_group(
     study: &StudyFile,
     g: usize,
     (budget_name, budget): (&str, &Budget),
-    out: &Path,
+    (out, included): (&Path, &[bool]),
     runs: &mut Vec<PlannedRun>,
 ) -> Result<(), StudyError> {
     let group = &study.runs[g];
     // Axes of the cartesian product: (key, values as (id fragment, value)).
     let mut axes: Vec<(String, Vec<ron::Value>)> =
         group.sweep.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let runs_here = |source: &str| {
+        let name = source.split(':').next().unwrap_or("");
+        study.runs.iter().position(|x| x.name == name).is_some_and(|i| included[i])
+    };
     for (agent, sources) in &group.load {
         axes.push((
             format!("load.{agent}"),
-            sources.iter().map(|s| ron::Value::String(s.clone())).collect(),
+            sources
+                .iter()
+                .filter(|s| runs_here(s))
+                .map(|s| ron::Value::String(s.clone()))
+                .collect(),
         ));
     }
     let mut points: Vec<Vec<usize>> = vec![Vec::new()];
