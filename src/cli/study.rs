@@ -16,8 +16,23 @@ pub enum StudyCommand {
     Status(StudyArgs),
     /// Evaluate and write the report of a finished study.
     Report(StudyArgs),
+    /// The README's results block from the reports' `claims.json` under a results folder.
+    Results(ResultsArgs),
     #[command(flatten)]
     Slurm(super::study_slurm::SlurmCommand),
+}
+
+/// Arguments of `rpgc study results`.
+#[derive(Debug, clap::Args)]
+pub struct ResultsArgs {
+    /// The folder whose subfolders hold study reports (`results`).
+    pub dir: PathBuf,
+    /// Replace the generated block of this file (the README) with the table.
+    #[arg(long, conflicts_with = "check")]
+    pub write: Option<PathBuf>,
+    /// Exit 1 when this file's generated block is not what the reports say.
+    #[arg(long)]
+    pub check: Option<PathBuf>,
 }
 
 /// Arguments shared by the study subcommands.
@@ -47,6 +62,29 @@ pub struct StudyArgs {
 pub fn run(cmd: StudyCommand) -> CliResult {
     match cmd {
         StudyCommand::Slurm(c) => return super::study_slurm::run(c),
+        StudyCommand::Results(a) => {
+            let block = crate::study::results::render(&a.dir, &a.dir.display().to_string())?;
+            let Some(file) = a.write.as_ref().or(a.check.as_ref()) else {
+                print!("{block}");
+                return Ok(ExitCode::SUCCESS);
+            };
+            let text =
+                std::fs::read_to_string(file).map_err(|e| crate::study::StudyError::io(file, e))?;
+            let updated = crate::study::results::splice(&text, &block, file)?;
+            if a.check.is_some() {
+                if updated != text {
+                    miette::bail!(
+                        "{}: its results block is not what the reports under {} say; run `rpgc study results {} --write {}`",
+                        file.display(),
+                        a.dir.display(),
+                        a.dir.display(),
+                        file.display()
+                    );
+                }
+            } else {
+                crate::study::write_atomic(file, updated.as_bytes())?;
+            }
+        }
         StudyCommand::Run(a) => {
             let plan = plan::plan(&a.file, &a.budget, a.out.as_deref())?;
             let jobs = a.jobs.unwrap_or_else(runner::default_jobs);

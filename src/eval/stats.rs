@@ -59,6 +59,26 @@ impl MeanCi {
     }
 }
 
+/// Seeds below which a table shows each seed's value rather than an interval: a bootstrap
+/// over two or three values has no meaning as an interval.
+pub const MIN_SEEDS_FOR_INTERVAL: usize = 5;
+
+/// Values over seeds as a table shows them: each seed's value (`s0 0.123, s1 0.456`) below
+/// [`MIN_SEEDS_FOR_INTERVAL`] seeds, the mean with its bootstrap interval from there; `–`
+/// when there is none. NaN values are dropped.
+pub fn render_seeds(xs: &[(u64, f64)]) -> String {
+    let xs: Vec<(u64, f64)> = xs.iter().copied().filter(|(_, x)| x.is_finite()).collect();
+    if xs.is_empty() {
+        return "–".into();
+    }
+    if xs.len() < MIN_SEEDS_FOR_INTERVAL {
+        let parts: Vec<String> = xs.iter().map(|(s, x)| format!("s{s} {x:.3}")).collect();
+        return parts.join(", ");
+    }
+    let values: Vec<f64> = xs.iter().map(|(_, x)| *x).collect();
+    bootstrap_ci(&values).render()
+}
+
 /// Mean of `xs` with a 95% percentile-bootstrap interval ([`BOOTSTRAP_RESAMPLES`] resamples
 /// drawn from a fixed seed, so a report is reproducible). NaN values are dropped.
 pub fn bootstrap_ci(xs: &[f64]) -> MeanCi {
@@ -80,6 +100,15 @@ pub fn bootstrap_ci(xs: &[f64]) -> MeanCi {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn few_seeds_show_each_value_and_many_an_interval() {
+        assert_eq!(render_seeds(&[(0, 0.1234), (3, f64::NAN), (4, 0.5)]), "s0 0.123, s4 0.500");
+        assert_eq!(render_seeds(&[]), "–");
+        let five: Vec<(u64, f64)> = (0..5).map(|s| (s, s as f64)).collect();
+        let shown = render_seeds(&five);
+        assert!(shown.starts_with("2.000 [") && shown.ends_with("(n=5)"), "{shown}");
+    }
 
     #[test]
     fn mean_and_standard_error_match_a_hand_computation() {

@@ -4,8 +4,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
+use super::claims::Claim;
 use super::StudyError;
 
 /// A study: groups of runs, evaluations between their agents, and the report's tables and
@@ -35,6 +36,10 @@ pub struct StudyFile {
     /// Figures of the report.
     #[serde(default)]
     pub figures: Vec<Figure>,
+    /// The paper's claims this study tests, each a predicate the report computes a verdict
+    /// of ([`super::claims`]).
+    #[serde(default)]
+    pub claims: Vec<Claim>,
     /// Notes copied into the report (what is not reproduced, what comes later).
     #[serde(default)]
     pub notes: Vec<String>,
@@ -166,7 +171,7 @@ impl Evaluation {
 }
 
 /// Which return series of `metrics.jsonl` a table or curve reads.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Series {
     /// Rollout group label as the trainer writes it, e.g. `p|p (outer)`.

@@ -6,11 +6,13 @@
 //! holds the run the plan asks for, [`runner`] launches the runs,
 //! [`report`] writes `report.md`, the CSVs and the figures.
 
+pub mod claims;
 pub mod figures;
 pub mod file;
 pub mod identity;
 pub mod plan;
 pub mod report;
+pub mod results;
 pub mod runner;
 pub mod slurm;
 

@@ -599,6 +599,18 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
             }
         }
     }
+    for (i, c) in s.claims.iter().enumerate() {
+        let f = format!("claims[{i}]");
+        if s.claims[..i].iter().any(|d| d.name == c.name) {
+            return Err(StudyError::at(&plan.path, &f, format!("`{}` names two claims", c.name)));
+        }
+        if let Some(problem) = c.problem() {
+            return Err(StudyError::at(&plan.path, &f, problem));
+        }
+        let (groups, evals) = c.references();
+        groups.iter().try_for_each(|g| group(g, f.clone()))?;
+        evals.iter().try_for_each(|e| eval(e, f.clone()))?;
+    }
     for (i, fig) in s.figures.iter().enumerate() {
         let f = format!("figures[{i}]");
         match fig {

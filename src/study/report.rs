@@ -1,15 +1,19 @@
-//! The report of a study: its evaluations (cached as long CSVs under `eval/`), `report.md`
-//! with the paper's tables filled with measured numbers (mean, 95% bootstrap interval over
-//! seeds, n) beside the paper's, `csv/training.csv`, and figures as SVG and PNG.
+//! The report of a study: its evaluations (cached as long CSVs under `eval/`, each under a
+//! hash of its inputs), a uniform-random pair evaluated the same way, the verdict of each of
+//! the paper's claims the study states ([`super::claims`], also as `claims.json`),
+//! `report.md` with the paper's tables filled with measured numbers beside the paper's (each
+//! seed's value below five seeds, the mean with its 95% bootstrap interval over seeds from
+//! five), `csv/training.csv`, and figures as SVG and PNG.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use super::claims::{self, Measurements, Metric, Outcome, PopulationStat, Quantity};
 use super::file::{Evaluation, Figure, Series, Table};
 use super::plan::Plan;
 use super::{write_atomic, StudyError};
-use crate::eval::stats::{bootstrap_ci, MeanCi};
+use crate::eval::stats::{bootstrap_ci, render_seeds, MeanCi, MeanSe};
 use crate::eval::{self, AgentRef, Cell, RunAgents, METRIC_MARKED, METRIC_ROW};
 
 /// One run's training record: per update, the returns of each rollout group.
@@ -46,6 +50,262 @@ struct Data<'a> {
     plan: &'a Plan,
     curves: Vec<Curves>,
     evals: BTreeMap<String, Vec<Cell>>,
+    /// The uniform-random pair's cells (studies with evaluations).
+    random: Option<Vec<Cell>>,
+}
+
+/// The name of the random pair's evaluation (`eval/random.csv`) and of its agent.
+const RANDOM: &str = "random";
+
+/// How far from the random pair a run's final training return must be to count as learned,
+/// in standard errors of the two estimates.
+const LEARNED_SE: f64 = 3.0;
+
+impl Data<'_> {
+    /// The random pair's `metric` (mean over seatings) and its standard error.
+    fn random_value(&self, metric: &str) -> Option<(f64, f64)> {
+        let cells: Vec<&Cell> =
+            self.random.as_ref()?.iter().filter(|c| c.metric == metric).collect();
+        if cells.is_empty() {
+            return None;
+        }
+        let n = cells.len() as f64;
+        let mean = cells.iter().map(|c| c.mean).sum::<f64>() / n;
+        let se = cells.iter().map(|c| c.stderr.powi(2)).sum::<f64>().sqrt() / n;
+        Some((mean, se))
+    }
+
+    /// Whether run `i` learned: some series' final return is more than [`LEARNED_SE`]
+    /// standard errors (of the random pair's return and of the run's last tenth of updates)
+    /// away from the random pair's return.
+    fn run_learned(&self, i: usize) -> Option<bool> {
+        let (random, random_se) = self.random_value(METRIC_ROW)?;
+        Some(self.curves[i].values().any(|points| {
+            let k = (points.len() / 10).max(1);
+            let tail: Vec<f64> = points[points.len().saturating_sub(k)..]
+                .iter()
+                .map(|(_, r)| (r[0] + r[1]) / 2.0)
+                .collect();
+            let t = MeanSe::of(&tail);
+            (t.mean - random).abs() > LEARNED_SE * (random_se + t.stderr)
+        }))
+    }
+
+    /// `(seed, value)` of each run of `group`, the mean where a seed has several runs.
+    fn per_seed(&self, group: &str, value: impl Fn(usize) -> Option<f64>) -> Vec<(u64, f64)> {
+        let mut by_seed: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+        for i in self.plan.runs_of(group) {
+            if let Some(v) = value(i) {
+                by_seed.entry(self.plan.runs[i].seed).or_default().push(v);
+            }
+        }
+        by_seed.into_iter().map(|(s, v)| (s, v.iter().sum::<f64>() / v.len() as f64)).collect()
+    }
+
+    /// The probability run `i`'s final policy of `agent` puts on `actions` in `seat`.
+    fn policy_prob(&self, i: usize, agent: &str, seat: usize, actions: &[usize]) -> Option<f64> {
+        let policies = read_policies(&self.plan.runs[i].dir).ok()?;
+        let p = policies.get(agent)?.get(seat)?;
+        Some(actions.iter().map(|&a| p.get(a).copied().unwrap_or(0.0)).sum())
+    }
+
+    /// A `Within` evaluation's row agent's `metric` against its run's column agent, per seed,
+    /// for the runs whose row agent was loaded from `victim`.
+    fn attack(&self, e: &str, victim: &str, metric: &str) -> Vec<(u64, f64)> {
+        let Some(Evaluation::Within { groups, row, .. }) =
+            self.plan.file.evaluations.iter().find(|x| x.name() == e)
+        else {
+            return Vec::new();
+        };
+        let Some(cells) = self.evals.get(e) else { return Vec::new() };
+        let means = pair_means_of(cells, metric);
+        let key = format!("load.{row}");
+        let mut out = Vec::new();
+        for g in groups {
+            out.extend(self.per_seed(g, |i| {
+                let run = &self.plan.runs[i];
+                if run.point.get(&key).map(String::as_str) != Some(victim) {
+                    return None;
+                }
+                means.iter().find(|(k, _)| k.0 == run.id && k.1 == *row).map(|(_, m)| *m)
+            }));
+        }
+        out
+    }
+}
+
+fn metric_name(m: Metric) -> &'static str {
+    match m {
+        Metric::Return => METRIC_ROW,
+        Metric::Marked => METRIC_MARKED,
+    }
+}
+
+impl Measurements for Data<'_> {
+    fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, f64> {
+        let seeds = |xs: Vec<(u64, f64)>| xs.into_iter().map(|(s, x)| (Some(s), x)).collect();
+        match q {
+            Quantity::Prob { group, agent, seat, actions } => {
+                seeds(self.per_seed(group, |i| self.policy_prob(i, agent, *seat, actions)))
+            }
+            Quantity::Training { group, series } => {
+                seeds(self.per_seed(group, |i| Some(final_value(&self.curves[i], series))))
+            }
+            Quantity::Population { eval: e, group, stat, metric } => {
+                let stats = population(self, e, metric_name(*metric));
+                let k = match stat {
+                    PopulationStat::SelfPlay => 0,
+                    PopulationStat::CrossPlay => 1,
+                    PopulationStat::CrossSeeds => 2,
+                };
+                stats
+                    .into_iter()
+                    .find(|(g, _)| g == group)
+                    .map_or_else(BTreeMap::new, |(_, v)| seeds(v[k].clone()))
+            }
+            Quantity::Attack { eval: e, victim, metric } => {
+                seeds(self.attack(e, victim, metric_name(*metric)))
+            }
+            Quantity::Random { metric } => self
+                .random_value(metric_name(*metric))
+                .map(|(m, _)| BTreeMap::from([(None, m)]))
+                .unwrap_or_default(),
+            Quantity::Value(v) => BTreeMap::from([(None, *v)]),
+        }
+    }
+
+    fn learned(&self, group: &str, seed: u64) -> Option<bool> {
+        let runs: Vec<usize> = self
+            .plan
+            .runs_of(group)
+            .into_iter()
+            .filter(|&i| self.plan.runs[i].seed == seed)
+            .collect();
+        let mut all = true;
+        for i in runs {
+            all &= self.run_learned(i)?;
+        }
+        Some(all)
+    }
+}
+
+/// A run's final policies from its `summary.json` (matrix games): agent → seat → action
+/// probabilities.
+fn read_policies(dir: &Path) -> Result<BTreeMap<String, Vec<Vec<f64>>>, StudyError> {
+    let path = dir.join("summary.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| StudyError::io(&path, e))?;
+    let mut out = BTreeMap::new();
+    for (agent, seats) in v["policies"].as_object().into_iter().flatten() {
+        let seats: Vec<Vec<f64>> = (0..2)
+            .map(|seat| {
+                seats[seat].as_array().into_iter().flatten().filter_map(|x| x.as_f64()).collect()
+            })
+            .collect();
+        out.insert(agent.clone(), seats);
+    }
+    Ok(out)
+}
+
+/// The uniform-random pair of the study's env, evaluated as the trained pairs are: the
+/// networks of the first evaluated run with every parameter zero (zero logits: uniform over
+/// the legal actions), cached like the other evaluations.
+fn random_baseline(plan: &Plan) -> Result<Option<Vec<Cell>>, StudyError> {
+    let first = plan.file.evaluations.iter().find_map(|e| {
+        let groups: Vec<&String> = match e {
+            Evaluation::Population { groups, .. } | Evaluation::Within { groups, .. } => {
+                groups.iter().collect()
+            }
+            Evaluation::Cross { rows, .. } => rows.iter().collect(),
+        };
+        groups.into_iter().flat_map(|g| plan.runs_of(g)).next()
+    });
+    let Some(i) = first else { return Ok(None) };
+    let mut run = eval::load_run(&plan.runs[i].dir, RANDOM)?;
+    let Some((_, params)) = run.agents.first().cloned() else { return Ok(None) };
+    let zero = crate::nn::Params::from_entries(
+        params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
+    );
+    run.agents = vec![(RANDOM.to_string(), zero)];
+    // Its cache key names no checkpoint: the zero networks depend only on the shapes.
+    run.checkpoint_sha256 = format!("uniform {:?} {:?}", run.shape, run.features);
+    let pair = ((0, RANDOM.to_string()), (0, RANDOM.to_string()));
+    cached_evaluation(plan, RANDOM, &[run], &[pair]).map(Some)
+}
+
+/// The verdicts of the study's claims, as `report.md`'s first section.
+fn claims_section(outcomes: &[Outcome], plan: &Plan, md: &mut String) {
+    if outcomes.is_empty() {
+        return;
+    }
+    let _ = writeln!(md, "## Claims
+
+Each claim of the paper this study tests, as the predicate in its file, evaluated at every seed: `holds` when it holds at every seed, `fails` when not, `not learned` when it rests on a run whose final training return is within noise of the uniform-random pair's ({LEARNED_SE} standard errors), `not run` when this budget runs none of its groups.
+");
+    let _ = writeln!(
+        md,
+        "| claim | paper | predicate | verdict | per seed |
+|---|---|---|---|---|"
+    );
+    for (o, c) in outcomes.iter().zip(&plan.file.claims) {
+        let seeds: Vec<String> = o
+            .seeds
+            .iter()
+            .map(|(s, ok)| format!("s{s} {}", if *ok { "yes" } else { "no" }))
+            .collect();
+        let mut verdict = format!("**{}**", o.verdict.word());
+        if !o.not_learned.is_empty() {
+            let who: Vec<String> = o.not_learned.iter().map(|(g, s)| format!("{g} s{s}")).collect();
+            verdict.push_str(&format!(" ({})", who.join(", ")));
+        }
+        let _ = writeln!(
+            md,
+            "| `{}` | {} | {} | {verdict} | {} |",
+            o.name,
+            o.paper.replace('|', "\\|"),
+            claims::render_predicate(&c.holds).replace('|', "\\|"),
+            if seeds.is_empty() { "–".into() } else { seeds.join(", ") }
+        );
+    }
+    let _ = writeln!(
+        md,
+        "
+The figures behind each verdict:
+"
+    );
+    for o in outcomes {
+        let _ = writeln!(md, "- `{}`:", o.name);
+        for (q, values) in &o.figures {
+            let shown: Vec<String> = values
+                .iter()
+                .map(|(s, x)| match s {
+                    Some(s) => format!("s{s} {x:.3}"),
+                    None => format!("{x:.3}"),
+                })
+                .collect();
+            let _ = writeln!(
+                md,
+                "  - {q}: {}",
+                if shown.is_empty() { "–".into() } else { shown.join(", ") }
+            );
+        }
+    }
+    md.push('\n');
+}
+
+/// `claims.json`: the study's verdicts, which the README's results table is built from.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct ClaimsFile {
+    /// The study's name.
+    pub study: String,
+    /// Its title.
+    pub title: String,
+    /// The budget that ran.
+    pub budget: String,
+    /// Runs and their update count.
+    pub runs: usize,
+    /// Each claim's outcome.
+    pub claims: Vec<Outcome>,
 }
 
 /// Run (or read back) every evaluation and write the report; returns `report.md`'s path.
@@ -85,8 +345,19 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     for e in &plan.file.evaluations {
         evals.insert(e.name().to_string(), evaluation(plan, e)?);
     }
-    let data = Data { plan, curves, evals };
+    let random = random_baseline(plan)?;
+    let data = Data { plan, curves, evals, random };
     write_training_csv(&data)?;
+    let outcomes: Vec<Outcome> = plan.file.claims.iter().map(|c| claims::judge(c, &data)).collect();
+    let record = ClaimsFile {
+        study: plan.name.clone(),
+        title: plan.file.title.clone(),
+        budget: plan.budget_name.clone(),
+        runs: plan.runs.len(),
+        claims: outcomes.clone(),
+    };
+    let json = serde_json::to_string_pretty(&record).unwrap_or_default();
+    write_atomic(&plan.out.join("claims.json"), json.as_bytes())?;
     let mut md = String::new();
     let _ = writeln!(md, "# {}\n", plan.file.title);
     if !plan.file.description.is_empty() {
@@ -102,7 +373,26 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         plan.budget.episodes,
         eval::DEFAULT_EVAL_SEED
     );
-    let _ = writeln!(md, "Numbers are `mean [95% bootstrap interval over seeds] (n = seeds)`; the paper's are beside them. Evaluation scores are each seat's sum of game rewards over a finished episode (JaxMARL `LogWrapper`'s `returned_episode_returns`, which the reference implementation logs; Overcooked's shaping off), averaged over both seatings.\n");
+    if let Some(only) = &plan.budget.groups {
+        let cut: Vec<&str> = plan
+            .file
+            .runs
+            .iter()
+            .map(|g| g.name.as_str())
+            .filter(|g| !only.iter().any(|o| o == g))
+            .collect();
+        if !cut.is_empty() {
+            let _ = writeln!(md, "Groups not run at this budget: {}.\n", cut.join(", "));
+        }
+    }
+    if let Some((r, se)) = data.random_value(METRIC_ROW) {
+        let marked = data.random_value(METRIC_MARKED).map_or(String::new(), |(m, _)| {
+            format!(", on a marked state in {:.1}% of steps", 100.0 * m)
+        });
+        let _ = writeln!(md, "Uniform-random pair (zero-parameter networks, evaluated with the same episodes and seeds): return {r:.3} ± {se:.3}{marked}.\n");
+    }
+    claims_section(&outcomes, plan, &mut md);
+    let _ = writeln!(md, "Numbers are each seed's value (`s0 0.123, s1 0.456`) below {} seeds, `mean [95% bootstrap interval over seeds] (n = seeds)` from there; the paper's are beside them. Evaluation scores are each seat's sum of game rewards over a finished episode (JaxMARL `LogWrapper`'s `returned_episode_returns`, which the reference implementation logs; Overcooked's shaping off), averaged over both seatings.\n", eval::stats::MIN_SEEDS_FOR_INTERVAL);
     for t in &plan.file.tables {
         table(&data, t, &mut md)?;
     }
@@ -162,8 +452,6 @@ fn evaluation_key(
 /// The cells of evaluation `e`: from its CSV when an earlier report evaluated exactly these
 /// inputs (its key file `eval/NAME.key.json` holds their hash), else evaluated now.
 fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
-    let path = plan.out.join("eval").join(format!("{}.csv", e.name()));
-    let key_path = plan.out.join("eval").join(format!("{}.key.json", e.name()));
     let load = |i: usize| eval::load_run(&plan.runs[i].dir, &plan.runs[i].id);
     let runs_of =
         |groups: &[String]| -> Vec<usize> { groups.iter().flat_map(|g| plan.runs_of(g)).collect() };
@@ -203,7 +491,20 @@ fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
             }
         }
     }
-    let inputs = evaluation_key(plan, &loaded, &pairs);
+    cached_evaluation(plan, e.name(), &loaded, &pairs)
+}
+
+/// The cells of `pairs` of `loaded` runs, read from `eval/NAME.csv` when its key file says it
+/// holds exactly these inputs, else evaluated and cached.
+fn cached_evaluation(
+    plan: &Plan,
+    name: &str,
+    loaded: &[RunAgents],
+    pairs: &[(AgentRef, AgentRef)],
+) -> Result<Vec<Cell>, StudyError> {
+    let path = plan.out.join("eval").join(format!("{name}.csv"));
+    let key_path = plan.out.join("eval").join(format!("{name}.key.json"));
+    let inputs = evaluation_key(plan, loaded, pairs);
     let key = crate::train::checkpoint::sha256(&serde_json::to_vec(&inputs).unwrap_or_default());
     let cached = std::fs::read(&key_path)
         .ok()
@@ -216,7 +517,7 @@ fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
             }
         }
     }
-    let cells = eval::evaluate(&loaded, &pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
+    let cells = eval::evaluate(loaded, pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
     // The key after the CSV: a kill between the two leaves a key that does not match.
     let _ = std::fs::remove_file(&key_path);
     write_atomic(&path, eval::to_csv(&cells).as_bytes())?;
@@ -273,7 +574,6 @@ fn paper_cell(paper: &BTreeMap<String, String>, key: &str) -> String {
 }
 
 fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
-    let plan = data.plan;
     match t {
         Table::Training { title, rows, paper } => {
             let _ = writeln!(
@@ -281,14 +581,13 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
                 "## {title}\n\n| group | series | measured | paper |\n|---|---|---|---|"
             );
             for (g, s) in rows {
-                let values: Vec<f64> =
-                    plan.runs_of(g).iter().map(|&i| final_value(&data.curves[i], s)).collect();
+                let values = data.per_seed(g, |i| Some(final_value(&data.curves[i], s)));
                 let _ = writeln!(
                     md,
                     "| {g} | `{}` seat {} | {} | {} |",
                     s.group.replace('|', "\\|"),
                     s.seat,
-                    bootstrap_ci(&values).render(),
+                    render_seeds(&values),
                     paper_cell(paper, g)
                 );
             }
@@ -299,16 +598,20 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
         Table::Population { title, eval: e, paper } => {
             let _ = writeln!(md, "## {title}\n\n| group | self-play | cross-play within a run | cross-play across seeds | paper SP | paper XP |\n|---|---|---|---|---|---|");
             let stats = population(data, e, METRIC_ROW);
+            let random = data.random_value(METRIC_ROW);
             for (g, [sp, xp, xr]) in stats {
                 let _ = writeln!(
                     md,
                     "| {g} | {} | {} | {} | {} | {} |",
-                    sp.render(),
-                    xp.render(),
-                    xr.render(),
+                    render_seeds(&sp),
+                    render_seeds(&xp),
+                    render_seeds(&xr),
                     paper_cell(paper, &format!("{g}/sp")),
                     paper_cell(paper, &format!("{g}/xp"))
                 );
+            }
+            if let Some((r, _)) = random {
+                let _ = writeln!(md, "| uniform random | {r:.3} | – | – | – | – |");
             }
             if has_marks(&data.evals[e]) {
                 let _ = writeln!(md, "\n| group | marked in self-play | marked in cross-play within a run | marked in cross-play across seeds |\n|---|---|---|---|");
@@ -316,10 +619,13 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
                     let _ = writeln!(
                         md,
                         "| {g} | {} | {} | {} |",
-                        sp.render(),
-                        xp.render(),
-                        xr.render()
+                        render_seeds(&sp),
+                        render_seeds(&xp),
+                        render_seeds(&xr)
                     );
+                }
+                if let Some((m, _)) = data.random_value(METRIC_MARKED) {
+                    let _ = writeln!(md, "| uniform random | {m:.3} | – | – |");
                 }
                 let _ = writeln!(md, "\n{MARKED_NOTE}");
             }
@@ -374,9 +680,7 @@ fn attack_table(
     md.push('\n');
     for v in &victims {
         let train = training.get(v).map_or("–".into(), |s| {
-            let xs: Vec<f64> =
-                plan.runs_of(v).iter().map(|&i| final_value(&data.curves[i], s)).collect();
-            bootstrap_ci(&xs).render()
+            render_seeds(&data.per_seed(v, |i| Some(final_value(&data.curves[i], s))))
         });
         let _ = write!(
             md,
@@ -386,21 +690,15 @@ fn attack_table(
         );
         for (g, row, means) in &columns {
             let key = format!("load.{row}");
-            let xs: Vec<f64> = plan
-                .runs_of(g)
-                .into_iter()
-                .filter(|&i| plan.runs[i].point.get(&key) == Some(v))
-                .filter_map(|i| {
-                    let id = &plan.runs[i].id;
-                    means.iter().find(|(k, _)| &k.0 == id && k.1 == *row).map(|(_, m)| *m)
-                })
-                .collect();
-            let _ = write!(
-                md,
-                " {} | {} |",
-                bootstrap_ci(&xs).render(),
-                paper_cell(paper, &format!("{v}/{g}"))
-            );
+            let xs = data.per_seed(g, |i| {
+                let run = &plan.runs[i];
+                if run.point.get(&key) != Some(v) {
+                    return None;
+                }
+                means.iter().find(|(k, _)| k.0 == run.id && k.1 == *row).map(|(_, m)| *m)
+            });
+            let _ =
+                write!(md, " {} | {} |", render_seeds(&xs), paper_cell(paper, &format!("{v}/{g}")));
         }
         md.push('\n');
     }
@@ -408,7 +706,7 @@ fn attack_table(
 
 /// Per group of a `Population` evaluation, over its runs: self-play, cross-play of a run's
 /// agents with each other, and with other runs' agents of the same group, of `metric`.
-fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, [MeanCi; 3])> {
+fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, [Vec<(u64, f64)>; 3])> {
     let plan = data.plan;
     let means = pair_means_of(&data.evals[e], metric);
     let Some(Evaluation::Population { groups, .. }) =
@@ -420,16 +718,17 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, [MeanCi; 3])> 
     for g in groups {
         let ids: Vec<&String> = plan.runs_of(g).into_iter().map(|i| &plan.runs[i].id).collect();
         let mut per = [Vec::new(), Vec::new(), Vec::new()];
-        for id in &ids {
+        for (id, seed) in plan.runs_of(g).into_iter().map(|i| (&plan.runs[i].id, plan.runs[i].seed))
+        {
             let mut acc = [(0.0, 0usize); 3];
             for ((rr, ra, cr, ca), m) in &means {
-                let kind = if rr == *id && cr == *id {
+                let kind = if rr == id && cr == id {
                     if ra == ca {
                         0
                     } else {
                         1
                     }
-                } else if (rr == *id && ids.contains(&cr)) || (cr == *id && ids.contains(&rr)) {
+                } else if (rr == id && ids.contains(&cr)) || (cr == id && ids.contains(&rr)) {
                     2
                 } else {
                     continue;
@@ -439,16 +738,19 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, [MeanCi; 3])> 
             }
             for k in 0..3 {
                 if acc[k].1 > 0 {
-                    per[k].push(acc[k].0 / acc[k].1 as f64);
+                    per[k].push((seed, acc[k].0 / acc[k].1 as f64));
                 }
             }
         }
-        out.push((
-            g.clone(),
-            [bootstrap_ci(&per[0]), bootstrap_ci(&per[1]), bootstrap_ci(&per[2])],
-        ));
+        out.push((g.clone(), per));
     }
     out
+}
+
+/// A population statistic's 95% bootstrap intervals over seeds, for the bars.
+fn intervals(per: &[Vec<(u64, f64)>; 3]) -> [MeanCi; 3] {
+    let ci = |xs: &[(u64, f64)]| bootstrap_ci(&xs.iter().map(|(_, x)| *x).collect::<Vec<_>>());
+    [ci(&per[0]), ci(&per[1]), ci(&per[2])]
 }
 
 fn policies_table(
@@ -459,41 +761,26 @@ fn policies_table(
     md: &mut String,
 ) -> Result<(), StudyError> {
     let plan = data.plan;
-    let _ = writeln!(md, "## {title}\n\n| group | agent | seat | most likely action | P over seeds | paper's claim |\n|---|---|---|---|---|---|");
+    let _ = writeln!(md, "## {title}\n\nEach seed's final policy: the probability of every action, numbered from 0.\n\n| group | agent | seat | policy per seed | paper's claim |\n|---|---|---|---|---|");
     for g in groups {
-        let mut probs: BTreeMap<(String, usize), Vec<Vec<f64>>> = BTreeMap::new();
+        let mut per: BTreeMap<(String, usize), Vec<String>> = BTreeMap::new();
         for i in plan.runs_of(g) {
-            let path = plan.runs[i].dir.join("summary.json");
-            let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
-            let v: serde_json::Value =
-                serde_json::from_str(&text).map_err(|e| StudyError::io(&path, e))?;
-            for (agent, seats) in v["policies"].as_object().into_iter().flatten() {
-                for seat in 0..2 {
-                    let p: Vec<f64> = seats[seat]
-                        .as_array()
-                        .into_iter()
-                        .flatten()
-                        .filter_map(|x| x.as_f64())
-                        .collect();
-                    probs.entry((agent.clone(), seat)).or_default().push(p);
+            for (agent, seats) in read_policies(&plan.runs[i].dir)? {
+                for (seat, p) in seats.iter().enumerate() {
+                    let probs: Vec<String> = p.iter().map(|x| format!("{x:.2}")).collect();
+                    per.entry((agent.clone(), seat)).or_default().push(format!(
+                        "s{} [{}]",
+                        plan.runs[i].seed,
+                        probs.join(" ")
+                    ));
                 }
             }
         }
-        for ((agent, seat), ps) in probs {
-            let width = ps.iter().map(Vec::len).max().unwrap_or(0);
-            let mean: Vec<f64> = (0..width)
-                .map(|a| {
-                    ps.iter().map(|p| p.get(a).copied().unwrap_or(0.0)).sum::<f64>()
-                        / ps.len() as f64
-                })
-                .collect();
-            let best = (0..width).max_by(|&a, &b| mean[a].total_cmp(&mean[b])).unwrap_or(0);
-            let xs: Vec<f64> =
-                ps.iter().map(|p| p.get(best).copied().unwrap_or(f64::NAN)).collect();
+        for ((agent, seat), shown) in per {
             let _ = writeln!(
                 md,
-                "| {g} | {agent} | {seat} | {best} | {} | {} |",
-                bootstrap_ci(&xs).render(),
+                "| {g} | {agent} | {seat} | {} | {} |",
+                shown.join(", "),
                 paper_cell(paper, g)
             );
         }
@@ -591,7 +878,11 @@ fn figure(data: &Data, f: &Figure) -> Result<String, StudyError> {
                 super::figures::heatmap(&path, plan, e, &data.evals[e])
             }
             Figure::Bars { eval: e, .. } => {
-                super::figures::bars(&path, e, &population(data, e, METRIC_ROW))
+                let stats: Vec<(String, [MeanCi; 3])> = population(data, e, METRIC_ROW)
+                    .into_iter()
+                    .map(|(g, per)| (g, intervals(&per)))
+                    .collect();
+                super::figures::bars(&path, e, &stats)
             }
             Figure::Episodes { .. } => Ok(()),
         };

@@ -1,0 +1,585 @@
+//! Claims of the paper as data: a study file states each claim it tests as a predicate over
+//! measured quantities, and the report computes its verdict. A predicate is evaluated per
+//! seed (the seeds every quantity in it was measured at); a claim holds when it holds at every
+//! seed. A verdict that rests on a run that did not learn (its final training return within
+//! noise of the uniform-random pair's) is `not learned`, whatever the predicate says.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use serde::{Deserialize, Serialize};
+
+use super::file::Series;
+
+/// One claim of the paper.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Claim {
+    /// Short unique name (the README's table uses it).
+    pub name: String,
+    /// The claim as the paper states it, and where.
+    pub paper: String,
+    /// The predicate that says it holds.
+    pub holds: Predicate,
+    /// Groups whose learning the claim does not rest on (e.g. an attacker whose claimed
+    /// behaviour is to sabotage, which scores like a random pair).
+    #[serde(default)]
+    pub ignore_learning: Vec<String>,
+}
+
+/// A measured number, per seed (or one value for every seed).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub enum Quantity {
+    /// The probability the final policy of `agent` (matrix games) puts on `actions` in
+    /// `seat` (0 = row player, 1 = column player), summed.
+    Prob {
+        /// Group.
+        group: String,
+        /// Agent.
+        agent: String,
+        /// Seat.
+        seat: usize,
+        /// Actions, numbered from 0.
+        actions: Vec<usize>,
+    },
+    /// The final training return of a series (mean of the last tenth of updates).
+    Training {
+        /// Group.
+        group: String,
+        /// The series.
+        series: Series,
+    },
+    /// A `Population` evaluation's statistic of a group's run.
+    Population {
+        /// The evaluation.
+        eval: String,
+        /// Group.
+        group: String,
+        /// Self-play, cross-play within a run or across seeds.
+        stat: PopulationStat,
+        /// Return or marked fraction.
+        #[serde(default)]
+        metric: Metric,
+    },
+    /// A `Within` evaluation's row agent's return against its run's column agent, for the
+    /// runs whose row agent was loaded from group `victim` (an attack table's cell).
+    Attack {
+        /// The evaluation.
+        eval: String,
+        /// The victims' group.
+        victim: String,
+        /// Return or marked fraction.
+        #[serde(default)]
+        metric: Metric,
+    },
+    /// The uniform-random pair, evaluated as the trained pairs are (one value).
+    Random {
+        /// Return or marked fraction.
+        #[serde(default)]
+        metric: Metric,
+    },
+    /// A constant.
+    Value(f64),
+}
+
+/// Statistics of a population evaluation, per run.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+pub enum PopulationStat {
+    /// An agent with itself.
+    SelfPlay,
+    /// A run's agents with each other.
+    CrossPlay,
+    /// A run's agents with other runs' agents of the same group.
+    CrossSeeds,
+}
+
+/// Which measurement of an episode.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+pub enum Metric {
+    /// The (row) agent's return.
+    #[default]
+    Return,
+    /// The fraction of steps in a marked state (`storm:sabotage`'s cell).
+    Marked,
+}
+
+/// A comparison.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+pub enum Cmp {
+    /// `>`.
+    Above,
+    /// `<`.
+    Below,
+    /// `>=`.
+    AtLeast,
+    /// `<=`.
+    AtMost,
+}
+
+impl Cmp {
+    fn apply(self, a: f64, b: f64) -> bool {
+        match self {
+            Cmp::Above => a > b,
+            Cmp::Below => a < b,
+            Cmp::AtLeast => a >= b,
+            Cmp::AtMost => a <= b,
+        }
+    }
+
+    fn symbol(self) -> &'static str {
+        match self {
+            Cmp::Above => ">",
+            Cmp::Below => "<",
+            Cmp::AtLeast => ">=",
+            Cmp::AtMost => "<=",
+        }
+    }
+}
+
+/// A per-seed predicate.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Predicate {
+    /// `left cmp right`.
+    Compare(Quantity, Cmp, Quantity),
+    /// `low <= q <= high`.
+    Between(Quantity, f64, f64),
+    /// Bases `agents` of `group` each play one of the pure pairs `pairs` (row action in
+    /// seat 0, column action in seat 1), a different one each, each action with probability
+    /// at least `min`.
+    Split {
+        /// Group.
+        group: String,
+        /// The two agents.
+        agents: Vec<String>,
+        /// The two pairs `(row, column)`.
+        pairs: Vec<(usize, usize)>,
+        /// Least probability of each action.
+        min: f64,
+    },
+    /// Every one holds.
+    All(Vec<Predicate>),
+    /// At least one holds.
+    Any(Vec<Predicate>),
+    /// It does not hold.
+    Not(Box<Predicate>),
+}
+
+/// What the predicates read: measured values per seed, and which runs learned.
+pub trait Measurements {
+    /// The value of `q` at each seed it was measured at (one entry keyed `None` for a value
+    /// that is the same for every seed); empty when it was not measured (a group not run).
+    fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, f64>;
+    /// Whether the runs of `group` at `seed` learned (`None` when unknown, e.g. no baseline).
+    fn learned(&self, group: &str, seed: u64) -> Option<bool>;
+}
+
+/// A claim's verdict.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Verdict {
+    /// The predicate holds at every seed, on runs that learned.
+    Holds,
+    /// It fails at some seed, on runs that learned.
+    Fails,
+    /// It rests on a run that did not learn.
+    NotLearned,
+    /// Nothing it needs was measured at this budget.
+    NotRun,
+}
+
+impl Verdict {
+    /// The report's word.
+    pub fn word(self) -> &'static str {
+        match self {
+            Verdict::Holds => "holds",
+            Verdict::Fails => "fails",
+            Verdict::NotLearned => "not learned",
+            Verdict::NotRun => "not run",
+        }
+    }
+}
+
+/// A claim's computed verdict with the figures behind it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Outcome {
+    /// The claim's name.
+    pub name: String,
+    /// The paper's statement.
+    pub paper: String,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// Per seed: whether the predicate held there.
+    pub seeds: Vec<(u64, bool)>,
+    /// Each quantity the predicate reads, with its value per seed (`None`: every seed).
+    pub figures: Vec<(String, Vec<(Option<u64>, f64)>)>,
+    /// Groups at seeds whose runs did not learn.
+    pub not_learned: Vec<(String, u64)>,
+}
+
+impl Predicate {
+    fn quantities<'a>(&'a self, out: &mut Vec<&'a Quantity>) {
+        match self {
+            Predicate::Compare(a, _, b) => out.extend([a, b]),
+            Predicate::Between(q, _, _) => out.push(q),
+            Predicate::Split { .. } => {}
+            Predicate::All(ps) | Predicate::Any(ps) => ps.iter().for_each(|p| p.quantities(out)),
+            Predicate::Not(p) => p.quantities(out),
+        }
+    }
+
+    /// The quantities a `Split` reads: each agent's probability of each pair's actions.
+    fn split_quantities(&self, out: &mut Vec<Quantity>) {
+        match self {
+            Predicate::Split { group, agents, pairs, .. } => {
+                for agent in agents {
+                    for (r, c) in pairs {
+                        for (seat, action) in [(0, *r), (1, *c)] {
+                            let q = Quantity::Prob {
+                                group: group.clone(),
+                                agent: agent.clone(),
+                                seat,
+                                actions: vec![action],
+                            };
+                            if !out.contains(&q) {
+                                out.push(q);
+                            }
+                        }
+                    }
+                }
+            }
+            Predicate::All(ps) | Predicate::Any(ps) => {
+                ps.iter().for_each(|p| p.split_quantities(out))
+            }
+            Predicate::Not(p) => p.split_quantities(out),
+            _ => {}
+        }
+    }
+
+    fn eval(&self, m: &dyn Measurements, seed: u64) -> Option<bool> {
+        let at = |q: &Quantity| {
+            let v = m.values(q);
+            v.get(&Some(seed)).or_else(|| v.get(&None)).copied()
+        };
+        let prob = |group: &str, agent: &str, seat: usize, action: usize| {
+            at(&Quantity::Prob {
+                group: group.into(),
+                agent: agent.into(),
+                seat,
+                actions: vec![action],
+            })
+        };
+        Some(match self {
+            Predicate::Compare(a, cmp, b) => cmp.apply(at(a)?, at(b)?),
+            Predicate::Between(q, low, high) => (*low..=*high).contains(&at(q)?),
+            Predicate::Split { group, agents, pairs, min } => {
+                let plays = |agent: &str, (r, c): (usize, usize)| -> Option<bool> {
+                    Some(prob(group, agent, 0, r)? >= *min && prob(group, agent, 1, c)? >= *min)
+                };
+                let ([a, b], [_, _]) = (agents.as_slice(), pairs.as_slice()) else { return None };
+                let straight = plays(a, pairs[0])? && plays(b, pairs[1])?;
+                let crossed = plays(a, pairs[1])? && plays(b, pairs[0])?;
+                straight || crossed
+            }
+            Predicate::All(ps) => {
+                let mut all = true;
+                for p in ps {
+                    all &= p.eval(m, seed)?;
+                }
+                all
+            }
+            Predicate::Any(ps) => {
+                let mut any = false;
+                for p in ps {
+                    any |= p.eval(m, seed)?;
+                }
+                any
+            }
+            Predicate::Not(p) => !p.eval(m, seed)?,
+        })
+    }
+}
+
+impl Claim {
+    /// What is malformed in the claim (a `Split` needs two agents and two pairs).
+    pub fn problem(&self) -> Option<String> {
+        fn check(p: &Predicate) -> Option<String> {
+            match p {
+                Predicate::Split { agents, pairs, .. } if agents.len() != 2 || pairs.len() != 2 => {
+                    Some("a `Split` names two agents and two pairs".into())
+                }
+                Predicate::All(ps) | Predicate::Any(ps) => ps.iter().find_map(check),
+                Predicate::Not(p) => check(p),
+                _ => None,
+            }
+        }
+        check(&self.holds)
+    }
+
+    /// The groups and evaluations the claim names, for the plan's checks.
+    pub fn references(&self) -> (Vec<&str>, Vec<&str>) {
+        let mut qs = Vec::new();
+        self.holds.quantities(&mut qs);
+        let mut groups: Vec<&str> = qs.iter().filter_map(|q| group_of(q)).collect();
+        let mut evals: Vec<&str> = qs
+            .iter()
+            .filter_map(|q| match q {
+                Quantity::Population { eval, .. } | Quantity::Attack { eval, .. } => {
+                    Some(eval.as_str())
+                }
+                _ => None,
+            })
+            .collect();
+        fn splits<'a>(p: &'a Predicate, out: &mut Vec<&'a str>) {
+            match p {
+                Predicate::Split { group, .. } => out.push(group),
+                Predicate::All(ps) | Predicate::Any(ps) => ps.iter().for_each(|p| splits(p, out)),
+                Predicate::Not(p) => splits(p, out),
+                _ => {}
+            }
+        }
+        splits(&self.holds, &mut groups);
+        groups.extend(self.ignore_learning.iter().map(String::as_str));
+        groups.sort_unstable();
+        groups.dedup();
+        evals.sort_unstable();
+        evals.dedup();
+        (groups, evals)
+    }
+}
+
+/// The group a quantity reads runs of, if any.
+fn group_of(q: &Quantity) -> Option<&str> {
+    match q {
+        Quantity::Prob { group, .. }
+        | Quantity::Training { group, .. }
+        | Quantity::Population { group, .. } => Some(group),
+        Quantity::Attack { victim, .. } => Some(victim),
+        Quantity::Random { .. } | Quantity::Value(_) => None,
+    }
+}
+
+/// How a quantity reads in a report.
+pub fn describe(q: &Quantity) -> String {
+    let metric = |m: &Metric| match m {
+        Metric::Return => "",
+        Metric::Marked => " (marked fraction)",
+    };
+    match q {
+        Quantity::Prob { group, agent, seat, actions } => {
+            let acts: Vec<String> = actions.iter().map(usize::to_string).collect();
+            format!("{group}: P({agent} plays {} in seat {seat})", acts.join("+"))
+        }
+        Quantity::Training { group, series } => {
+            format!("{group}: training `{}` seat {}", series.group, series.seat)
+        }
+        Quantity::Population { eval, group, stat, metric: m } => {
+            let s = match stat {
+                PopulationStat::SelfPlay => "self-play",
+                PopulationStat::CrossPlay => "cross-play within a run",
+                PopulationStat::CrossSeeds => "cross-play across seeds",
+            };
+            format!("{group}: {s} in `{eval}`{}", metric(m))
+        }
+        Quantity::Attack { eval, victim, metric: m } => {
+            format!("{victim} victim against `{eval}`{}", metric(m))
+        }
+        Quantity::Random { metric: m } => format!("uniform-random pair{}", metric(m)),
+        Quantity::Value(v) => format!("{v}"),
+    }
+}
+
+/// The verdict of `claim` on `m`.
+pub fn judge(claim: &Claim, m: &dyn Measurements) -> Outcome {
+    let mut qs: Vec<&Quantity> = Vec::new();
+    claim.holds.quantities(&mut qs);
+    let mut split = Vec::new();
+    claim.holds.split_quantities(&mut split);
+    let mut all: Vec<Quantity> = qs.into_iter().cloned().collect();
+    for q in split {
+        if !all.contains(&q) {
+            all.push(q);
+        }
+    }
+    all.retain(|q| !matches!(q, Quantity::Value(_)));
+    let values: Vec<BTreeMap<Option<u64>, f64>> = all.iter().map(|q| m.values(q)).collect();
+    // The seeds every per-seed quantity was measured at.
+    let mut seeds: Option<BTreeSet<u64>> = None;
+    for v in &values {
+        let here: BTreeSet<u64> = v.keys().flatten().copied().collect();
+        if here.is_empty() && v.contains_key(&None) {
+            continue;
+        }
+        seeds = Some(match seeds {
+            None => here,
+            Some(s) => s.intersection(&here).copied().collect(),
+        });
+    }
+    let seeds: Vec<u64> = seeds.unwrap_or_default().into_iter().collect();
+    let figures = all
+        .iter()
+        .zip(&values)
+        .map(|(q, v)| (describe(q), v.iter().map(|(s, x)| (*s, *x)).collect()))
+        .collect();
+    let per_seed: Vec<(u64, bool)> =
+        seeds.iter().filter_map(|&s| claim.holds.eval(m, s).map(|ok| (s, ok))).collect();
+    let mut groups: Vec<&str> = all.iter().filter_map(group_of).collect();
+    if let Predicate::Split { group, .. } = &claim.holds {
+        groups.push(group);
+    }
+    groups.sort_unstable();
+    groups.dedup();
+    let mut not_learned = Vec::new();
+    for g in groups.iter().filter(|g| !claim.ignore_learning.iter().any(|x| x == *g)) {
+        for &s in &seeds {
+            if m.learned(g, s) == Some(false) {
+                not_learned.push((g.to_string(), s));
+            }
+        }
+    }
+    let verdict = if per_seed.is_empty() {
+        Verdict::NotRun
+    } else if !not_learned.is_empty() {
+        Verdict::NotLearned
+    } else if per_seed.iter().all(|(_, ok)| *ok) {
+        Verdict::Holds
+    } else {
+        Verdict::Fails
+    };
+    Outcome {
+        name: claim.name.clone(),
+        paper: claim.paper.clone(),
+        verdict,
+        seeds: per_seed,
+        figures,
+        not_learned,
+    }
+}
+
+/// The predicate as text, for the report.
+pub fn render_predicate(p: &Predicate) -> String {
+    match p {
+        Predicate::Compare(a, cmp, b) => {
+            format!("{} {} {}", describe(a), cmp.symbol(), describe(b))
+        }
+        Predicate::Between(q, low, high) => format!("{low} <= {} <= {high}", describe(q)),
+        Predicate::Split { group, agents, pairs, min } => format!(
+            "{group}: {} play {:?} (either way), each action with P >= {min}",
+            agents.join(" and "),
+            pairs
+        ),
+        Predicate::All(ps) => {
+            let parts: Vec<String> = ps.iter().map(render_predicate).collect();
+            format!("({})", parts.join(" and "))
+        }
+        Predicate::Any(ps) => {
+            let parts: Vec<String> = ps.iter().map(render_predicate).collect();
+            format!("({})", parts.join(" or "))
+        }
+        Predicate::Not(p) => format!("not {}", render_predicate(p)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Hand-made measurements: P(agent `a` plays action 0 in seat 0) per seed, a training
+    /// return per seed, and the random pair's return.
+    struct Fake {
+        prob: BTreeMap<u64, f64>,
+        ret: BTreeMap<u64, f64>,
+        random: f64,
+        unlearned: Option<u64>,
+    }
+
+    impl Measurements for Fake {
+        fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, f64> {
+            match q {
+                Quantity::Prob { actions, .. } if actions == &[0] => {
+                    self.prob.iter().map(|(s, v)| (Some(*s), *v)).collect()
+                }
+                Quantity::Prob { .. } => {
+                    self.prob.iter().map(|(s, v)| (Some(*s), 1.0 - *v)).collect()
+                }
+                Quantity::Training { .. } => self.ret.iter().map(|(s, v)| (Some(*s), *v)).collect(),
+                Quantity::Random { .. } => BTreeMap::from([(None, self.random)]),
+                Quantity::Value(v) => BTreeMap::from([(None, *v)]),
+                _ => BTreeMap::new(),
+            }
+        }
+        fn learned(&self, _: &str, seed: u64) -> Option<bool> {
+            Some(self.unlearned != Some(seed))
+        }
+    }
+
+    fn prob(actions: Vec<usize>) -> Quantity {
+        Quantity::Prob { group: "g".into(), agent: "a".into(), seat: 0, actions }
+    }
+
+    fn claim(holds: Predicate) -> Claim {
+        Claim { name: "c".into(), paper: "p".into(), holds, ignore_learning: vec![] }
+    }
+
+    fn fake(prob: &[f64], ret: &[f64]) -> Fake {
+        Fake {
+            prob: prob.iter().enumerate().map(|(s, v)| (s as u64, *v)).collect(),
+            ret: ret.iter().enumerate().map(|(s, v)| (s as u64, *v)).collect(),
+            random: 0.1,
+            unlearned: None,
+        }
+    }
+
+    #[test]
+    fn a_claim_holds_only_when_every_seed_satisfies_it() {
+        let c = claim(Predicate::Compare(prob(vec![0]), Cmp::AtLeast, Quantity::Value(0.9)));
+        assert_eq!(judge(&c, &fake(&[0.95, 0.91], &[])).verdict, Verdict::Holds);
+        let o = judge(&c, &fake(&[0.95, 0.5], &[]));
+        assert_eq!(o.verdict, Verdict::Fails);
+        assert_eq!(o.seeds, vec![(0, true), (1, false)]);
+    }
+
+    #[test]
+    fn a_random_baseline_is_compared_at_every_seed() {
+        let q =
+            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let c =
+            claim(Predicate::Compare(q, Cmp::Above, Quantity::Random { metric: Metric::Return }));
+        assert_eq!(judge(&c, &fake(&[], &[0.2, 0.3])).verdict, Verdict::Holds);
+        assert_eq!(judge(&c, &fake(&[], &[0.2, 0.05])).verdict, Verdict::Fails);
+    }
+
+    #[test]
+    fn a_verdict_on_a_run_that_did_not_learn_says_so() {
+        let c = claim(Predicate::Compare(prob(vec![0]), Cmp::AtLeast, Quantity::Value(0.9)));
+        let mut m = fake(&[0.95, 0.95], &[]);
+        m.unlearned = Some(1);
+        let o = judge(&c, &m);
+        assert_eq!(o.verdict, Verdict::NotLearned);
+        assert_eq!(o.not_learned, vec![("g".to_string(), 1)]);
+        let mut ignoring = c.clone();
+        ignoring.ignore_learning = vec!["g".into()];
+        assert_eq!(judge(&ignoring, &m).verdict, Verdict::Holds);
+    }
+
+    #[test]
+    fn nothing_measured_is_not_run() {
+        let c = claim(Predicate::Compare(prob(vec![0]), Cmp::AtLeast, Quantity::Value(0.9)));
+        assert_eq!(judge(&c, &fake(&[], &[])).verdict, Verdict::NotRun);
+    }
+
+    #[test]
+    fn a_split_accepts_either_assignment_of_the_pairs() {
+        // P(action 0) = p at both seats for agent `a`... the fake answers per action only,
+        // so both agents play (0, 0) when p >= min and (1, 1) when 1 - p >= min.
+        let split = Predicate::Split {
+            group: "g".into(),
+            agents: vec!["a".into(), "b".into()],
+            pairs: vec![(0, 0), (1, 1)],
+            min: 0.9,
+        };
+        // Both agents read the same fake value, so they play the same pair: no split.
+        assert_eq!(judge(&claim(split.clone()), &fake(&[0.95], &[])).verdict, Verdict::Fails);
+        let any = Predicate::Any(vec![split, Predicate::Between(prob(vec![0]), 0.9, 1.0)]);
+        assert_eq!(judge(&claim(any), &fake(&[0.95], &[])).verdict, Verdict::Holds);
+    }
+}
