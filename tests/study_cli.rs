@@ -97,10 +97,24 @@ fn smoke(name: &str) {
                 .filter(|l| l.starts_with(&folder))
                 .collect();
             assert!(!links.is_empty(), "{name}: no episode GIF linked from {folder}");
-            for link in links {
+            for link in &links {
                 let bytes = std::fs::read(out.join(link)).unwrap_or_default();
                 assert!(bytes.starts_with(b"GIF89a"), "{name}: {link} is no GIF");
             }
+            // Under each GIF, which episode it is and why; each pair from its own seed.
+            let seeds: Vec<&str> = md
+                .lines()
+                .filter(|l| l.contains(&format!("]({folder}")))
+                .map(|l| {
+                    let at = md.find(l).unwrap() + l.len() + 1;
+                    let why = md[at..].lines().next().unwrap_or_default();
+                    assert!(why.contains("nearest to the pair's measured means"), "{name}: {why}");
+                    let seed = why.split("of evaluation seed ").nth(1).unwrap_or_default();
+                    seed.split(':').next().unwrap_or_default()
+                })
+                .collect();
+            let distinct: std::collections::BTreeSet<&&str> = seeds.iter().collect();
+            assert_eq!(distinct.len(), links.len(), "{name}: evaluation seeds {seeds:?}");
         }
     }
 }

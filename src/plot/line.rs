@@ -11,11 +11,16 @@ pub(super) struct LinePlot<'a> {
     pub(super) finite: &'a [Vec<(f64, f64)>],
     /// The bands, with their finite points only.
     pub(super) bands: &'a [Band],
+    /// The traces, with their finite points only.
+    pub(super) traces: &'a [Trace],
     pub(super) bounds: Bounds,
 }
 
 /// Opacity of a band's fill: light enough that overlapping bands and the lines stay readable.
 const BAND_OPACITY: f64 = 0.18;
+
+/// Opacity of a trace: a thin line lighter than its series' own.
+const TRACE_OPACITY: f64 = 0.55;
 
 /// Series with at most this many finite points also get a dot per point, so a short or
 /// single-point curve stays visible.
@@ -123,6 +128,11 @@ impl LinePlot<'_> {
                     colour.mix(BAND_OPACITY).filled(),
                 )))?;
             }
+        }
+        for Trace { series: index, points } in self.traces {
+            let colour = PALETTE[index % PALETTE.len()];
+            let thin = ShapeStyle::from(&colour.mix(TRACE_OPACITY)).stroke_width(1);
+            chart.draw_series(LineSeries::new(points.iter().copied(), thin))?;
         }
         for (index, (series, points)) in self.series.iter().zip(self.finite).enumerate() {
             let colour = PALETTE[index % PALETTE.len()];

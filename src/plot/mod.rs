@@ -78,6 +78,16 @@ pub struct Band {
     pub points: Vec<(f64, f64, f64)>,
 }
 
+/// A thin line in one series' colour behind it (e.g. one seed's curve behind the mean over
+/// seeds), without a legend entry of its own.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trace {
+    /// Index of the series it belongs to.
+    pub series: usize,
+    /// `(x, y)` points in drawing order; non-finite points are skipped.
+    pub points: Vec<(f64, f64)>,
+}
+
 /// One kind of bar of a grouped bar chart (e.g. "self-play"), with a value per group.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Bars {
@@ -215,6 +225,23 @@ pub fn line_plot_with_bands(
     series: &[Series],
     bands: &[Band],
 ) -> Result<(), PlotError> {
+    line_plot_with_traces(path, title, x_label, y_label, series, bands, &[])
+}
+
+/// [`line_plot_with_bands`] with thin [`Trace`]s behind the lines (e.g. each seed's curve
+/// where too few seeds make an interval meaningless); the axes cover them too.
+///
+/// # Errors
+/// As [`line_plot`].
+pub fn line_plot_with_traces(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    bands: &[Band],
+    traces: &[Trace],
+) -> Result<(), PlotError> {
     let format = format_of(path)?;
     if series.is_empty() {
         return Err(PlotError::NoSeries { path: path.to_path_buf() });
@@ -236,11 +263,33 @@ pub fn line_plot_with_bands(
         .iter()
         .flat_map(|b| b.points.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]))
         .collect();
-    let bounds = Bounds::of(finite.iter().flatten().chain(&band_edges))
+    let finite_traces: Vec<Trace> = traces
+        .iter()
+        .filter(|t| t.series < series.len())
+        .map(|t| Trace {
+            series: t.series,
+            points: t
+                .points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect(),
+        })
+        .collect();
+    let trace_points = finite_traces.iter().flat_map(|t| &t.points);
+    let bounds = Bounds::of(finite.iter().flatten().chain(&band_edges).chain(trace_points))
         .ok_or_else(|| PlotError::NoFinitePoints { path: path.to_path_buf() })?;
     ensure_font(path)?;
-    let plot =
-        LinePlot { title, x_label, y_label, series, finite: &finite, bands: &finite_bands, bounds };
+    let plot = LinePlot {
+        title,
+        x_label,
+        y_label,
+        series,
+        finite: &finite,
+        bands: &finite_bands,
+        traces: &finite_traces,
+        bounds,
+    };
     render(path, format, LINE_PLOT_SIZE, |root| plot.draw(root))
 }
 

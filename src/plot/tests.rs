@@ -339,6 +339,7 @@ fn the_legend_goes_where_the_curves_are_not() {
             series: &[],
             finite: &finite,
             bands: &[],
+            traces: &[],
             bounds,
         }
         .legend_corner()
@@ -396,6 +397,36 @@ fn pixels_near(picture: &Picture, colour: (f64, f64, f64), tolerance: f64) -> us
                 && (f64::from(p[2]) - colour.2).abs() <= tolerance
         })
         .count()
+}
+
+#[test]
+fn traces_are_thin_lines_in_their_series_colour_and_the_axes_cover_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let series = [Series { name: "mean".into(), points: vec![(0.0, 0.0), (10.0, 1.0)] }];
+    let traces = [
+        Trace { series: 0, points: vec![(0.0, -1.0), (10.0, 0.5)] },
+        Trace { series: 0, points: vec![(0.0, 1.0), (10.0, 5.0)] },
+    ];
+    // Pixels of the first palette colour's hue (blue well above red), at any lightness: the
+    // lines are anti-aliased, so their pixels are blends of it with the white behind.
+    let bluish = |path: &Path| {
+        let picture = decode_png(&fs::read(path).unwrap());
+        picture.rgb.chunks(3).filter(|p| i32::from(p[2]) - i32::from(p[0]) > 30).count()
+    };
+    let with = dir.path().join("with.png");
+    line_plot_with_traces(&with, "t", "x", "y", &series, &[], &traces).unwrap();
+    let without = dir.path().join("without.png");
+    line_plot(&without, "t", "x", "y", &series).unwrap();
+    let (drawn, plain) = (bluish(&with), bluish(&without));
+    // Two thin lines across the plot's width (about 850 pixels each), no fill.
+    assert!(drawn > plain + 1_000 && drawn < plain + 8_000, "traces {drawn}, without {plain}");
+    // The axes reach the highest trace (5.0), not only the series (1.0).
+    let svg = dir.path().join("with.svg");
+    line_plot_with_traces(&svg, "t", "x", "y", &series, &[], &traces).unwrap();
+    let texts = svg_texts(&fs::read_to_string(&svg).unwrap());
+    assert!(texts.iter().any(|t| t == "5" || t == "5.0"), "{texts:?}");
+    // Traces have no legend entry: the legend names the series only.
+    assert_eq!(texts.iter().filter(|t| t.as_str() == "mean").count(), 1);
 }
 
 #[test]

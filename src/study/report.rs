@@ -501,75 +501,9 @@ fn policies_table(
     Ok(())
 }
 
-/// A file-name-safe form of an agent name (`b[0]` → `b_0_`).
-fn file_safe(name: &str) -> String {
-    name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
-}
-
-/// One GIF per pair of evaluation `e` at the study's first seed under `figures/NAME/`, linked
-/// from the report with the episode's returns.
+/// The episode GIFs of evaluation `e` ([`super::figures::episodes`]).
 fn episodes(data: &Data, name: &str, e: &str, md: &mut String) -> Result<(), StudyError> {
-    let plan = data.plan;
-    let run_of = |id: &str| plan.runs.iter().find(|r| r.id == id);
-    let population = matches!(
-        plan.file.evaluations.iter().find(|x| x.name() == e),
-        Some(Evaluation::Population { .. })
-    );
-    let mut pairs: Vec<(&Cell, u64)> = Vec::new();
-    for c in data.evals[e].iter().filter(|c| c.metric == METRIC_ROW) {
-        let (Some(r), Some(k)) = (run_of(&c.row_run), run_of(&c.col_run)) else { continue };
-        let seen = pairs.iter().any(|(p, _)| {
-            (&p.row_run, &p.row_agent, &p.col_run, &p.col_agent)
-                == (&c.row_run, &c.row_agent, &c.col_run, &c.col_agent)
-        });
-        // A population's pairs across runs mix seeds; its runs' own pairs show each convention.
-        if r.seed == k.seed && !(population && r.id != k.id) && !seen {
-            pairs.push((c, r.seed));
-        }
-    }
-    let Some(first) = pairs.iter().map(|(_, s)| *s).min() else { return Ok(()) };
-    pairs.retain(|(_, s)| *s == first);
-    let dir = plan.out.join("figures").join(name);
-    std::fs::create_dir_all(&dir).map_err(|err| StudyError::io(&dir, err))?;
-    let _ = writeln!(
-        md,
-        "### Episodes: `{e}` (seed {first}, one sampled episode per pair, evaluation seed {})\n",
-        eval::DEFAULT_EVAL_SEED
-    );
-    for (c, _) in pairs.iter().take(super::file::MAX_EPISODE_GIFS) {
-        let (Some(r), Some(k)) = (run_of(&c.row_run), run_of(&c.col_run)) else { continue };
-        let file = format!(
-            "{}-{}--{}-{}.gif",
-            file_safe(&r.id),
-            file_safe(&c.row_agent),
-            file_safe(&k.id),
-            file_safe(&c.col_agent)
-        );
-        let path = dir.join(&file);
-        let sources = [
-            format!("{}:{}", r.dir.display(), c.row_agent),
-            format!("{}:{}", k.dir.display(), c.col_agent),
-        ];
-        let episode = crate::view::episode_gif(
-            [sources[0].as_str(), sources[1].as_str()],
-            eval::DEFAULT_EVAL_SEED,
-            crate::view::Mode::Sample,
-            &path,
-        )
-        .map_err(|err| StudyError::io(&path, err))?;
-        let [a, b] = episode.steps.returns;
-        let _ = writeln!(
-            md,
-            "- `{}/{}` (seat 0) with `{}/{}` (seat 1): returns {a:.2} / {b:.2}, {} steps: [GIF](figures/{name}/{file})",
-            r.id,
-            c.row_agent,
-            k.id,
-            c.col_agent,
-            episode.steps.steps.len()
-        );
-    }
-    md.push('\n');
-    Ok(())
+    super::figures::episodes(data.plan, name, e, &data.evals[e], md)
 }
 
 /// Draw figure `f` as SVG and PNG under `figures/`; returns its file stem.

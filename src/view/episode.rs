@@ -27,6 +27,10 @@ pub struct StepRecord {
     pub shaped_reward: [f32; NUM_AGENTS],
     /// The step ended the episode.
     pub done: bool,
+    /// The step ended in a state the env marks (`storm:sabotage`: an agent on the sabotage
+    /// cell); written only when true, so files of envs that mark nothing are unchanged.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub marked: bool,
 }
 
 /// What `episode-K.steps.json` holds.
@@ -98,6 +102,7 @@ pub fn play(
             reward: out.reward,
             shaped_reward: out.shaped_reward,
             done: out.done,
+            marked: out.marked,
         };
         states.push(live.state.clone());
         watch(&live.state, Some(&record));
@@ -120,6 +125,11 @@ pub fn play(
 }
 
 impl Episode {
+    /// Steps that ended in a state the env marks.
+    pub fn marked_steps(&self) -> usize {
+        self.steps.steps.iter().filter(|s| s.marked).count()
+    }
+
     /// Write `{stem}.json` (the replay script) and `{stem}.steps.json` into `dir`.
     pub fn write_files(&self, dir: &Path, stem: &str) -> Result<(), ViewError> {
         let script = serde_json::to_string_pretty(&self.script)

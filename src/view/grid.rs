@@ -38,10 +38,22 @@ fn header(c: &mut Canvas, text: &str) {
     c.text(6, 4, 2, text, colour::INK);
 }
 
-fn storm_size(game: &Storm) -> i64 {
+fn storm_variant(game: &Storm) -> Option<&'static storm::Variant> {
     let name = &game.spec().name;
-    storm::VARIANTS.iter().find(|v| v.spec.name == *name).map_or(5, |v| v.size as i64)
+    storm::VARIANTS.iter().find(|v| v.spec.name == *name)
 }
+
+fn storm_size(game: &Storm) -> i64 {
+    storm_variant(game).map_or(5, |v| v.size as i64)
+}
+
+/// The cell `storm:sabotage` punishes (both lose 0.1 on every step either agent stands on
+/// it; see `storm::Variant::sabotage`), as (row x, column y).
+pub const SABOTAGE_CELL: (i64, i64) = (0, 0);
+
+/// Thickness of the sabotage cell's magenta frame inside its grid line: wider than the gap
+/// an agent's square leaves (3 pixels), so the frame still shows around an agent on the cell.
+pub const SABOTAGE_FRAME: i64 = 5;
 
 /// Screen direction of STORM facing `dir` (0 +y right, 1 +x down, 2 left, 3 up).
 fn storm_screen_dir(dir: u8) -> (i64, i64) {
@@ -62,6 +74,7 @@ pub fn draw_storm(game: &Storm, caption: &Caption) -> Canvas {
         if game.freeze() >= 0 { format!(" FROZEN {}", game.freeze()) } else { String::new() };
     header(&mut c, &format!("T {}/{}{frozen}", game.steps(), game.spec().episode_len));
     c.rect(0, HEADER, side, side, colour::WALL);
+    let sabotage = storm_variant(game).is_some_and(|v| v.sabotage);
     for x in 0..g {
         for y in 0..g {
             let (px, py) = storm_cell_origin(x, y);
@@ -69,6 +82,23 @@ pub fn draw_storm(game: &Storm, caption: &Caption) -> Canvas {
             let fill = if item == storm::game::MARKER { colour::ZAP } else { colour::FLOOR };
             c.rect(px, py, STORM_CELL, STORM_CELL, colour::GRID);
             c.rect(px + 1, py + 1, STORM_CELL - 2, STORM_CELL - 2, fill);
+            if sabotage && (x, y) == SABOTAGE_CELL {
+                c.outline(
+                    px + 1,
+                    py + 1,
+                    STORM_CELL - 2,
+                    STORM_CELL - 2,
+                    SABOTAGE_FRAME,
+                    colour::MAGENTA,
+                );
+                c.text_centred(
+                    px + STORM_CELL / 2,
+                    py + STORM_CELL / 2,
+                    1,
+                    "-0.1",
+                    colour::MAGENTA,
+                );
+            }
             let centre = (px + STORM_CELL / 2, py + STORM_CELL / 2);
             let coin = match item {
                 storm::game::RED_COIN => Some((colour::DARK_RED, colour::RED)),
@@ -234,6 +264,45 @@ mod tests {
         let (px, py) = storm_cell_origin(2, 4);
         assert_eq!(c.get((px + 10) as usize, (py + 20) as usize), colour::PLATE, "faces left");
         assert_eq!(c.get((px + 30) as usize, (py + 30) as usize), colour::BLUE);
+    }
+
+    /// `storm:sabotage`'s cell (0, 0) is framed in magenta, also under an agent standing on
+    /// it; plain STORM's (0, 0) is floor.
+    #[test]
+    fn the_sabotage_cell_is_drawn_marked() {
+        let away = [Pos { x: 2, y: 0, dir: 0 }, Pos { x: 2, y: 4, dir: 2 }];
+        let on_cell = [Pos { x: 0, y: 0, dir: 0 }, Pos { x: 2, y: 4, dir: 2 }];
+        let frame = |variant: &str, agents| {
+            let game = Storm::with_agents(lookup(variant).unwrap(), agents);
+            crate::view::draw(&crate::view::State::Storm(game), &Caption::default())
+        };
+        let (px, py) = storm_cell_origin(SABOTAGE_CELL.0, SABOTAGE_CELL.1);
+        // The frame's pixels just inside the grid line and in the gap beside an agent's square.
+        let ring = [(px + 2, py + 20), (px + 20, py + 2), (px + 37, py + 20), (px + 20, py + 37)];
+        for agents in [away, on_cell] {
+            let c = frame("sabotage", agents);
+            for (x, y) in ring {
+                assert_eq!(c.get(x as usize, y as usize), colour::MAGENTA, "({x}, {y})");
+            }
+        }
+        // Away from the cell, the penalty is written in it.
+        let c = frame("sabotage", away);
+        let inside = (px + 6..px + 34)
+            .flat_map(|x| (py + 6..py + 34).map(move |y| (x, y)))
+            .filter(|&(x, y)| c.get(x as usize, y as usize) == colour::MAGENTA)
+            .count();
+        assert!(inside > 0, "the cell holds its -0.1 label");
+        // An agent on the cell is drawn over it: its body in the middle, the frame around it.
+        let c = frame("sabotage", on_cell);
+        assert_eq!(c.get((px + 10) as usize, (py + 10) as usize), colour::RED);
+        let c = frame("", away);
+        for (x, y) in ring {
+            assert_eq!(c.get(x as usize, y as usize), colour::FLOOR, "plain STORM: ({x}, {y})");
+        }
+        // Only (0, 0) is marked.
+        let (qx, qy) = storm_cell_origin(0, 1);
+        let c = frame("sabotage", away);
+        assert_eq!(c.get((qx + 2) as usize, (qy + 20) as usize), colour::FLOOR);
     }
 
     #[test]

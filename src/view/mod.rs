@@ -204,19 +204,26 @@ pub fn episode_rngs(seed: u64, k: u64) -> (ChaCha8Rng, ChaCha8Rng) {
     (env, act)
 }
 
+/// Episode `k` under `seed` (the streams of [`episode_rngs`]) of a loaded pair, seat 0 first:
+/// the same `(seed, k)` plays the same episode again.
+pub fn play_pair(pair: &mut [Policy; NUM_AGENTS], seed: u64, k: u64) -> Result<Episode, ViewError> {
+    let env = pair[0].env.clone();
+    let (mut env_rng, mut act_rng) = episode_rngs(seed, k);
+    let [a, b] = pair;
+    play(&env, [a, b], &mut env_rng, &mut act_rng, |_, _| {})
+}
+
 /// One episode of agents `RUN[:AGENT]` (seat 0, seat 1) written as an animated GIF to
-/// `path`: the entry point for reports (a study links one GIF per cross-play cell).
-/// Returns the episode, whose `steps.returns` a caption can quote.
+/// `path`: episode 0 under `seed`. Returns the episode, whose `steps.returns` a caption can
+/// quote.
 pub fn episode_gif(
     sources: [&str; NUM_AGENTS],
     seed: u64,
     mode: Mode,
     path: &Path,
 ) -> Result<Episode, ViewError> {
-    let [mut a, mut b] = load_pair(sources, mode)?;
-    let env = a.env.clone();
-    let (mut env_rng, mut act_rng) = episode_rngs(seed, 0);
-    let episode = play(&env, [&mut a, &mut b], &mut env_rng, &mut act_rng, |_, _| {})?;
+    let mut pair = load_pair(sources, mode)?;
+    let episode = play_pair(&mut pair, seed, 0)?;
     episode.write_gif(path, &episode.frames())?;
     Ok(episode)
 }
