@@ -86,11 +86,17 @@ pub fn curves(
     rows: &[(String, Series)],
 ) -> Result<(), PlotError> {
     let lines = curve_lines(plan, curves, rows);
+    let title = match (lines.bands.is_empty(), lines.traces.is_empty()) {
+        (true, true) => "training returns".to_string(),
+        (false, true) => "training returns (mean over seeds, 95% bootstrap band)".into(),
+        (true, false) => "training returns (mean over seeds, thin: each seed)".into(),
+        (false, false) => format!(
+            "training returns (mean; 95% band from {MIN_SEEDS_FOR_INTERVAL} seeds, thin lines below)"
+        ),
+    };
     plot::line_plot_with_traces(
         path,
-        &format!(
-            "training returns: mean over seeds (95% bootstrap band from {MIN_SEEDS_FOR_INTERVAL} seeds, each seed's curve below)"
-        ),
+        &title,
         "update",
         "return",
         &lines.series,
@@ -218,7 +224,7 @@ pub fn bars(path: &Path, name: &str, stats: &[(String, [MeanCi; 3])]) -> Result<
     plot::bar_chart(
         path,
         &format!(
-            "{name}: self-play and cross-play per group (95% interval over seeds from {MIN_SEEDS_FOR_INTERVAL} seeds)"
+            "{name}: self-play and cross-play (95% interval from {MIN_SEEDS_FOR_INTERVAL} seeds)"
         ),
         "return",
         &groups,
