@@ -113,7 +113,31 @@ fn final_state(t: &Trainer) -> Vec<String> {
     for g in 0..s.groups.len() {
         push(format!("critic/{}", group_label(s, g)), t.critics[g].arrays(), &t.critic_opt[g]);
     }
+    for m in 0..s.mixed_groups.len() {
+        let (params, state) = (t.mixed_critics[m].arrays(), &t.mixed_critic_opt[m]);
+        push(format!("critic/{}", mixed_group_label(s, m)), params, state);
+    }
     out
+}
+
+/// The label of mixed-play group `m`: each seat `{before,..}~>after` (its name alone when
+/// it has no switch), then the kind.
+fn mixed_group_label(s: &Schedule, m: usize) -> String {
+    let grp = &s.mixed_groups[m];
+    let seat = |k: usize| {
+        let seat = &grp.seats[k];
+        let after = s.agents[seat.after].name.clone();
+        if seat.before.is_empty() {
+            return after;
+        }
+        let before: Vec<&str> = seat.before.iter().map(|&a| s.agents[a].name.as_str()).collect();
+        format!("{{{}}}~>{after}", before.join(","))
+    };
+    let kind = match grp.kind {
+        GroupKind::Inner => "inner",
+        GroupKind::Outer => "outer",
+    };
+    format!("{}|{}:mixed-{kind}", seat(0), seat(1))
 }
 
 /// Adapter: agent `to` of `t` takes the policy parameters of agent `from` of `source` (what
@@ -182,8 +206,13 @@ fn metrics_lines(m: &UpdateMetrics) -> Vec<String> {
 /// The schedule of shipped spec `spec` with `sets`.
 fn compile(spec: &str, sets: &[(&str, f64)]) -> Schedule {
     let sets: Vec<(String, f64)> = sets.iter().map(|(k, v)| (k.to_string(), *v)).collect();
-    let src = rpgc::compile::builtin_source(spec).expect("shipped spec");
-    rpgc::compile::compile_source(spec, src, &sets).expect("spec compiles")
+    match rpgc::compile::builtin_source(spec) {
+        Some(src) => rpgc::compile::compile_source(spec, src, &sets).expect("spec compiles"),
+        None => {
+            let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("specs/{spec}.rpg"));
+            rpgc::compile::compile_file(&path, &sets).expect("spec compiles")
+        }
+    }
 }
 
 /// One seeded run's description.
@@ -260,6 +289,7 @@ fn keep(_: &mut Config) {}
 
 const AD: &[(&str, f64)] = &[("lambda", 1.0), ("eps", 0.1)];
 const EPS: &[(&str, f64)] = &[("eps", 0.1)];
+const K1: &[(&str, f64)] = &[("k", 1.0)];
 
 fn runs() -> Vec<Run> {
     let run = |name, spec, sets, env| Run {
@@ -336,6 +366,13 @@ fn runs() -> Vec<Run> {
             stream: Some(3),
             ..run("storm_ap_rpg_victim_streamed", "ap_rpg", EPS, "storm")
         },
+        // Mixed play: CoMeDi's second convention against the first (a fixed agent), on a
+        // matrix game (one-step episodes: no switch step) and on STORM (20-step episodes).
+        Run {
+            victim: Some(("x[0]", "matrix:ad")),
+            ..run("matrix_comedi", "comedi", K1, "matrix:ad")
+        },
+        Run { victim: Some(("x[0]", "storm")), ..run("storm_comedi", "comedi", K1, "storm") },
         // Overcooked and Hanabi.
         Run { ..run("overcooked_ad_rpg", "ad_rpg", AD, "overcooked:cramped_room") },
         Run {
