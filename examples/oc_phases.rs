@@ -43,8 +43,13 @@ fn main() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     for round in 0..2 {
         let (t0, c0) = (Instant::now(), cpu_seconds());
-        let players =
-            Players { spec: &policy, seats: [&theta, &theta], features, shaped_factor: 0.0 };
+        let players = Players {
+            spec: &policy,
+            seats: [&theta, &theta],
+            features,
+            shaped_factor: 0.0,
+            switching: None,
+        };
         collect(env.as_mut(), &players, Start::Reset, &mut r, &mut rng).expect("legal actions");
         let (t1, c1) = (Instant::now(), cpu_seconds());
         if round == 0 {

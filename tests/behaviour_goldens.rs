@@ -69,6 +69,9 @@ fn hash(a: &Array2<f32>) -> u64 {
 /// The label of rollout group `g` by its seats' names and kind (stable across renumbering).
 fn group_label(s: &Schedule, g: usize) -> String {
     let grp = &s.groups[g];
+    if grp.has_switch() {
+        return mixed_group_label(s, g);
+    }
     let kind = match grp.kind {
         GroupKind::Inner => "inner",
         GroupKind::Outer => "outer",
@@ -111,26 +114,22 @@ fn final_state(t: &Trainer) -> Vec<String> {
         push(format!("policy/{}", a.name), t.params[i].arrays(), &t.agent_opt[i]);
     }
     for g in 0..s.groups.len() {
-        push(format!("critic/{}", group_label(s, g)), t.critics[g].arrays(), &t.critic_opt[g]);
-    }
-    for m in 0..s.mixed_groups.len() {
-        let (params, state) = (t.mixed_critics[m].arrays(), &t.mixed_critic_opt[m]);
-        push(format!("critic/{}", mixed_group_label(s, m)), params, state);
+        let critic = t.group_critic(g);
+        push(format!("critic/{}", group_label(s, g)), critic.params.arrays(), &critic.opt);
     }
     out
 }
 
-/// The label of mixed-play group `m`: each seat `{before,..}~>after` (its name alone when
+/// The label of mixed-play group `g`: each seat `{before,..}~>after` (its name alone when
 /// it has no switch), then the kind.
-fn mixed_group_label(s: &Schedule, m: usize) -> String {
-    let grp = &s.mixed_groups[m];
+fn mixed_group_label(s: &Schedule, g: usize) -> String {
+    let grp = &s.groups[g];
     let seat = |k: usize| {
-        let seat = &grp.seats[k];
-        let after = s.agents[seat.after].name.clone();
-        if seat.before.is_empty() {
+        let after = s.agents[grp.seats[k]].name.clone();
+        if grp.before[k].is_empty() {
             return after;
         }
-        let before: Vec<&str> = seat.before.iter().map(|&a| s.agents[a].name.as_str()).collect();
+        let before: Vec<&str> = grp.before[k].iter().map(|&a| s.agents[a].name.as_str()).collect();
         format!("{{{}}}~>{after}", before.join(","))
     };
     let kind = match grp.kind {

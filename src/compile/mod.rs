@@ -11,7 +11,6 @@ pub mod schedule;
 pub mod text;
 
 pub use builtin::{builtin_names, builtin_source};
-pub use mixed::{MixedGroup, MixedSeat, MixedTerm, Part};
 pub use schedule::*;
 pub use text::schedule_text;
 
@@ -183,7 +182,6 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
         .collect();
     // Terms per learner, with group keys, before groups are numbered.
     let mut raw: Vec<(usize, [usize; 2], GroupKind, usize, f64)> = Vec::new();
-    let (mixed_groups, mut mixed_by_agent) = mixed::compile(alg, agents.len());
     for (_, t) in alg.terms() {
         let kind = match g[t.learner].role {
             NodeRole::Base => GroupKind::Inner,
@@ -203,19 +201,41 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
             Seating::OwnerIn(_) => raw.push((l, [p, o], kind, 1, t.weight)),
         }
     }
+    let mixed = mixed::terms(alg);
+    // Groups without a switch step first, then those with one; inner before outer in each.
+    type Key = ([usize; 2], [Vec<AgentId>; 2], GroupKind);
+    let plain_keys = raw.iter().map(|&(_, seats, kind, ..)| (seats, Default::default(), kind));
+    let mixed_keys = mixed.iter().map(|m| (m.seats, m.before.clone(), m.kind));
+    let plain_keys: Vec<Key> = plain_keys.collect();
+    let mixed_keys: Vec<Key> = mixed_keys.collect();
     let mut groups: Vec<RolloutGroup> = Vec::new();
-    let mut index: HashMap<([usize; 2], GroupKind), GroupId> = HashMap::new();
-    for kind in [GroupKind::Inner, GroupKind::Outer] {
-        for (_, seats, k, _, _) in &raw {
-            if *k == kind && !index.contains_key(&(*seats, kind)) {
-                index.insert((*seats, kind), groups.len());
-                groups.push(RolloutGroup { seats: *seats, kind });
+    let mut index: HashMap<Key, GroupId> = HashMap::new();
+    for keys in [&plain_keys, &mixed_keys] {
+        for kind in [GroupKind::Inner, GroupKind::Outer] {
+            for key in keys.iter().filter(|k| k.2 == kind) {
+                if !index.contains_key(key) {
+                    index.insert(key.clone(), groups.len());
+                    let (seats, before, kind) = key.clone();
+                    groups.push(RolloutGroup { seats, before, kind, starts_from: None });
+                }
             }
         }
     }
+    for g in 0..groups.len() {
+        if groups[g].kind == GroupKind::Outer {
+            groups[g].starts_from = (0..groups.len()).find(|&i| {
+                let (a, b) = (&groups[i], &groups[g]);
+                a.kind == GroupKind::Inner && a.seats == b.seats && a.before == b.before
+            });
+        }
+    }
     let mut terms_by_agent: Vec<Vec<LossTerm>> = vec![Vec::new(); agents.len()];
-    for &(l, seats, kind, seat, weight) in &raw {
-        terms_by_agent[l].push(LossTerm { group: index[&(seats, kind)], seat, weight });
+    for (&(l, _, _, seat, weight), key) in raw.iter().zip(&plain_keys) {
+        terms_by_agent[l].push(LossTerm { group: index[key], seat, weight, part: None });
+    }
+    for (m, key) in mixed.iter().zip(&mixed_keys) {
+        let (seat, weight, part) = (m.seat, m.weight, Some(m.part));
+        terms_by_agent[m.learner].push(LossTerm { group: index[key], seat, weight, part });
     }
     let mut learners = Vec::new();
     let mut bases = Vec::new();
@@ -224,9 +244,7 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
         for (id, agent) in agents.iter().enumerate() {
             let is_base = agent.role == Role::Base;
             let is_manip = matches!(agent.role, Role::Manipulator { .. });
-            if (want_base && !is_base)
-                || (!want_base && !is_manip)
-                || (terms_by_agent[id].is_empty() && mixed_by_agent[id].is_empty())
+            if (want_base && !is_base) || (!want_base && !is_manip) || terms_by_agent[id].is_empty()
             {
                 continue;
             }
@@ -235,11 +253,7 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
             } else {
                 manipulators.push(id);
             }
-            learners.push(Learner {
-                agent: id,
-                terms: std::mem::take(&mut terms_by_agent[id]),
-                mixed_terms: std::mem::take(&mut mixed_by_agent[id]),
-            });
+            learners.push(Learner { agent: id, terms: std::mem::take(&mut terms_by_agent[id]) });
         }
     }
     let phases = phases(&agents, &groups, bases, manipulators);
@@ -249,7 +263,6 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
         params: alg.params.clone(),
         agents,
         groups,
-        mixed_groups,
         learners,
         phases,
     }
@@ -378,7 +391,7 @@ adversary_m -> (victim, adversary)      : -1
         );
         let mut bad = s.clone();
         bad.learners[1].terms.retain(|t| t.group != 4 && t.group != 5);
-        bad.learners[1].terms.push(LossTerm { group: 2, seat: 0, weight: 1.0 });
+        bad.learners[1].terms.push(LossTerm { group: 2, seat: 0, weight: 1.0, part: None });
         bad.groups[2].seats = [0, 0];
         assert!(bad.validate().unwrap_err().contains("plays in none of its outer groups"));
         let mut bad = s;
@@ -396,17 +409,17 @@ adversary_m -> (victim, adversary)      : -1
         assert_eq!(
             v.terms,
             [
-                LossTerm { group: 0, seat: 0, weight: 1.0 },
-                LossTerm { group: 2, seat: 1, weight: 1.0 }
+                LossTerm { group: 0, seat: 0, weight: 1.0, part: None },
+                LossTerm { group: 2, seat: 1, weight: 1.0, part: None }
             ]
         );
         let a = s.learner(0).expect("a learns");
         assert_eq!(
             a.terms,
             [
-                LossTerm { group: 0, seat: 1, weight: 2.0 },
-                LossTerm { group: 1, seat: 0, weight: 0.5 },
-                LossTerm { group: 1, seat: 1, weight: 0.5 }
+                LossTerm { group: 0, seat: 1, weight: 2.0, part: None },
+                LossTerm { group: 1, seat: 0, weight: 0.5, part: None },
+                LossTerm { group: 1, seat: 1, weight: 0.5, part: None }
             ]
         );
         assert_eq!(s.phases.len(), 3);

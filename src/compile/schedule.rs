@@ -5,8 +5,6 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::mixed::{MixedGroup, MixedTerm};
-
 /// Index of an agent in [`Schedule::agents`].
 pub type AgentId = usize;
 /// Index of a rollout group in [`Schedule::groups`].
@@ -47,18 +45,67 @@ pub enum GroupKind {
     Outer,
 }
 
-/// An ordered pair of agents rolled out together: `seats[0]` plays seat 0.
+/// An ordered pair of seats rolled out together: `seats[0]` plays seat 0. A seat may be
+/// mixed (the language's `A | B ~> C`): before the group's switch step, drawn per env and
+/// episode, its action comes each step from one of `before[seat]` drawn uniformly, and
+/// `seats[seat]` plays from the switch on. A plain seat is a mixed seat with nothing before
+/// the switch; a group whose seats are all plain has no switch step.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RolloutGroup {
-    /// Who sits where.
+    /// Who sits where (from the switch step on, in a group with one).
     pub seats: [AgentId; 2],
+    /// Who may act in each seat before the switch step (empty: `seats[seat]` plays the whole
+    /// episode).
+    #[serde(default, skip_serializing_if = "all_plain")]
+    pub before: [Vec<AgentId>; 2],
     /// Inner or outer.
     pub kind: GroupKind,
+    /// When episodes continue across updates, the group whose envs and episodes (as the
+    /// update found them) this one starts each update from: an outer group starts where the
+    /// inner group of the same seats started, so that the rollouts at θ′ see the states the
+    /// inner ones at θ started from. `None`: the group walks its own envs. Derived from the
+    /// groups by [`crate::compile::schedule`] and listed by `rpgc compile`; not part of the
+    /// JSON form, whose hash run records keep (so a deserialized schedule has `None`).
+    #[serde(default, skip_serializing)]
+    pub starts_from: Option<GroupId>,
+}
+
+fn all_plain(before: &[Vec<AgentId>; 2]) -> bool {
+    before.iter().all(Vec::is_empty)
+}
+
+impl RolloutGroup {
+    /// A group of two plain seats.
+    pub fn plain(seats: [AgentId; 2], kind: GroupKind) -> Self {
+        RolloutGroup { seats, before: Default::default(), kind, starts_from: None }
+    }
+
+    /// Whether the group has a switch step (some seat is mixed).
+    pub fn has_switch(&self) -> bool {
+        !all_plain(&self.before)
+    }
+
+    /// Whether `agent` may act in seat `seat` (before or from the switch).
+    pub fn may_act(&self, seat: usize, agent: AgentId) -> bool {
+        self.seats[seat] == agent || self.before[seat].contains(&agent)
+    }
+}
+
+/// The part of each episode of a group with a switch step whose return a term counts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Part {
+    /// Rewards of the steps before the switch.
+    Before,
+    /// Rewards from the switch step to the end of the episode.
+    After,
 }
 
 /// `weight · (return of seat `seat` in group `group`)`, one summand of a learner's objective
 /// (to be maximized). An unpinned edge `L -> (O, P) : w` yields two terms of weight `w / 2`,
-/// one per seat order; with `O == P` both terms name the same group.
+/// one per seat order; with `O == P` both terms name the same group. In a group with a
+/// switch step a term counts one part of each episode; its gradient reaches the learner
+/// only through the actions the learner took in that part.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LossTerm {
     /// The rollout group.
@@ -67,6 +114,10 @@ pub struct LossTerm {
     pub seat: usize,
     /// Weight of the term.
     pub weight: f64,
+    /// The part of each episode that counts (`None`: the whole episode, in a group with no
+    /// switch step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub part: Option<Part>,
 }
 
 /// One learning agent and its objective.
@@ -74,11 +125,9 @@ pub struct LossTerm {
 pub struct Learner {
     /// The agent.
     pub agent: AgentId,
-    /// The summands of its objective.
+    /// The summands of its objective: whole-episode terms first, then terms counting a
+    /// part of the episodes of groups with a switch step.
     pub terms: Vec<LossTerm>,
-    /// Summands over mixed-play groups (absent from schedules without them).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub mixed_terms: Vec<MixedTerm>,
 }
 
 /// One phase of an update (the paper's Algorithm 1), in the shape the trainer runs it: every
@@ -157,12 +206,9 @@ pub struct Schedule {
     pub params: BTreeMap<String, f64>,
     /// All agents, in declaration order.
     pub agents: Vec<Agent>,
-    /// Distinct rollout groups, inner before outer.
+    /// Distinct rollout groups: those without a switch step first, inner before outer in
+    /// each.
     pub groups: Vec<RolloutGroup>,
-    /// Mixed-play groups (seats with a switch step), inner before outer; absent from
-    /// schedules without them.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub mixed_groups: Vec<MixedGroup>,
     /// Every agent with at least one term (bases first, then manipulators).
     pub learners: Vec<Learner>,
     /// The phases of one update, in order.
@@ -201,8 +247,18 @@ impl Schedule {
                 agent(shapes).map_err(|e| format!("`{}` shapes a missing agent: {e}", a.name))?;
             }
         }
-        for g in &self.groups {
-            g.seats.iter().try_for_each(|&a| agent(a))?;
+        for (i, g) in self.groups.iter().enumerate() {
+            g.seats.iter().chain(g.before.iter().flatten()).try_for_each(|&a| agent(a))?;
+            if let Some(from) = g.starts_from {
+                let ok = self.groups.get(from).is_some_and(|f| {
+                    f.kind == GroupKind::Inner && f.seats == g.seats && f.before == g.before
+                });
+                if !ok {
+                    return Err(format!(
+                        "group {i} starts from group {from}, which is no inner group of its seats"
+                    ));
+                }
+            }
         }
         for l in &self.learners {
             agent(l.agent)?;
@@ -212,6 +268,16 @@ impl Schedule {
                     return Err(format!(
                         "a term of `{}` names seat {}",
                         self.agents[l.agent].name, t.seat
+                    ));
+                }
+                if t.part.is_some() != self.groups[t.group].has_switch() {
+                    return Err(format!(
+                        "a term of `{}` in group {} {} a part of the episode, but the group {} \
+                         switch step",
+                        self.agents[l.agent].name,
+                        t.group,
+                        if t.part.is_some() { "counts" } else { "does not count" },
+                        if t.part.is_some() { "has no" } else { "has a" },
                     ));
                 }
             }
@@ -263,9 +329,9 @@ impl Schedule {
             if !block.learners.iter().any(|l| l.agent == b && l.manipulator == Some(step.agent)) {
                 return Err(format!("the base of manipulator `{m}` takes no lookahead step"));
             }
-            let plays = self
-                .learner(step.agent)
-                .is_some_and(|l| l.terms.iter().any(|t| self.groups[t.group].seats.contains(&b)));
+            let plays = self.learner(step.agent).is_some_and(|l| {
+                l.terms.iter().any(|t| (0..2).any(|s| self.groups[t.group].may_act(s, b)))
+            });
             if !plays {
                 return Err(format!(
                     "manipulator `{m}`'s base `{}` plays in none of its outer groups",
@@ -274,6 +340,11 @@ impl Schedule {
             }
         }
         Ok(())
+    }
+
+    /// Whether some group has a switch step (mixed play).
+    pub fn has_switches(&self) -> bool {
+        self.groups.iter().any(RolloutGroup::has_switch)
     }
 
     /// Whether any manipulator exists (else the update is plain actor-critic).

@@ -2,67 +2,30 @@
 
 use std::fmt::Write;
 
-use super::mixed::{MixedGroup, MixedSeat, Part};
 use super::schedule::*;
 use crate::graph::render::weight_text;
 
-fn group_text(s: &Schedule, g: &RolloutGroup) -> String {
+/// A seat as the language writes it: `A | B ~> C` for a mixed seat, the agent's name else.
+fn seat_text(s: &Schedule, g: &RolloutGroup, seat: usize) -> String {
     let name = |a: AgentId| s.agents.get(a).map_or("?", |x| x.name.as_str());
-    format!("({}, {})", name(g.seats[0]), name(g.seats[1]))
-}
-
-fn mixed_seat_text(s: &Schedule, seat: &MixedSeat) -> String {
-    let name = |a: AgentId| s.agents.get(a).map_or("?", |x| x.name.as_str());
-    if seat.before.is_empty() {
-        return name(seat.after).to_string();
+    let after = g.seats.get(seat).map_or("?", |a| name(*a));
+    match g.before.get(seat) {
+        Some(before) if !before.is_empty() => {
+            let before: Vec<&str> = before.iter().map(|&a| name(a)).collect();
+            format!("{} ~> {after}", before.join(" | "))
+        }
+        _ => after.to_string(),
     }
-    let before: Vec<&str> = seat.before.iter().map(|&a| name(a)).collect();
-    format!("{} ~> {}", before.join(" | "), name(seat.after))
 }
 
-fn mixed_group_text(s: &Schedule, g: &MixedGroup) -> String {
-    format!("({}, {})", mixed_seat_text(s, &g.seats[0]), mixed_seat_text(s, &g.seats[1]))
+fn group_text(s: &Schedule, g: &RolloutGroup) -> String {
+    format!("({}, {})", seat_text(s, g, 0), seat_text(s, g, 1))
 }
 
 fn kind_text(kind: GroupKind) -> &'static str {
     match kind {
         GroupKind::Inner => "inner",
         GroupKind::Outer => "outer",
-    }
-}
-
-/// The mixed groups section and each learner's mixed terms are printed only when the
-/// schedule has them, so listings of other specs are unchanged.
-fn write_mixed_groups(out: &mut String, s: &Schedule) {
-    if s.mixed_groups.is_empty() {
-        return;
-    }
-    out.push_str(
-        "mixed rollout groups (A | B ~> C: A or B each step before the switch step, C from it):\n",
-    );
-    for (i, g) in s.mixed_groups.iter().enumerate() {
-        let _ = writeln!(out, "  m{i:<3} {}  {}", kind_text(g.kind), mixed_group_text(s, g));
-    }
-}
-
-fn write_mixed_terms(out: &mut String, s: &Schedule, l: &Learner) {
-    for t in &l.mixed_terms {
-        let Some(g) = s.mixed_groups.get(t.group) else { continue };
-        let Some(seat) = g.seats.get(t.seat) else { continue };
-        let part = match t.part {
-            Part::Before => "before",
-            Part::After => "from",
-        };
-        let w = weight_text(t.weight);
-        let sign = if t.weight < 0.0 { "" } else { "+" };
-        let _ = writeln!(
-            out,
-            "    {sign}{w} × return of seat {} ({}) {part} the switch in m{} {}",
-            t.seat,
-            mixed_seat_text(s, seat),
-            t.group,
-            mixed_group_text(s, g)
-        );
     }
 }
 
@@ -89,29 +52,36 @@ pub fn schedule_text(s: &Schedule) -> String {
     }
     out.push_str("rollout groups (seat 0, seat 1):\n");
     for (i, g) in s.groups.iter().enumerate() {
-        let kind = match g.kind {
-            GroupKind::Inner => "inner",
-            GroupKind::Outer => "outer",
-        };
-        let _ = writeln!(out, "  g{i:<3} {kind}  {}", group_text(s, g));
+        let from =
+            g.starts_from.map_or(String::new(), |f| format!("  (continued: starts as g{f})"));
+        let _ = writeln!(out, "  g{i:<3} {}  {}{from}", kind_text(g.kind), group_text(s, g));
     }
-    write_mixed_groups(&mut out, s);
+    if s.has_switches() {
+        out.push_str(
+            "  (A | B ~> C: A or B each step before the group's switch step, C from it)\n",
+        );
+    }
     out.push_str("learners (objective to maximize):\n");
     for l in &s.learners {
         let _ = writeln!(out, "  {}:", name(l.agent));
         for t in &l.terms {
-            let who =
-                s.groups.get(t.group).and_then(|g| g.seats.get(t.seat)).map_or("?", |a| name(*a));
-            let group = s.groups.get(t.group).map_or("?".to_string(), |g| group_text(s, g));
+            let Some(g) = s.groups.get(t.group) else { continue };
+            let who = seat_text(s, g, t.seat);
+            let part = match t.part {
+                None => "in",
+                Some(Part::Before) => "before the switch in",
+                Some(Part::After) => "from the switch in",
+            };
             let w = weight_text(t.weight);
             let sign = if t.weight < 0.0 { "" } else { "+" };
             let _ = writeln!(
                 out,
-                "    {sign}{w} × return of seat {} ({who}) in g{} {group}",
-                t.seat, t.group
+                "    {sign}{w} × return of seat {} ({who}) {part} g{} {}",
+                t.seat,
+                t.group,
+                group_text(s, g)
             );
         }
-        write_mixed_terms(&mut out, s, l);
     }
     out.push_str("phases of one update:\n");
     let agents = |v: &[AgentId]| v.iter().map(|&a| name(a)).collect::<Vec<_>>().join(", ");

@@ -127,7 +127,7 @@ impl Batch {
 }
 
 /// B environments stepped together: what the trainer and the benchmarks use.
-pub trait VecEnv: Send {
+pub trait VecEnv: Send + Sync {
     /// The variant.
     fn spec(&self) -> &EnvSpec;
     /// B.

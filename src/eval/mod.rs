@@ -302,7 +302,8 @@ pub fn play(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let spec = run.shape.policy();
     // Shaping factor 0: the score is the game's reward (Overcooked's sparse delivery reward).
-    let players = Players { spec: &spec, seats, features: run.features, shaped_factor: 0.0 };
+    let players =
+        Players { spec: &spec, seats, features: run.features, shaped_factor: 0.0, switching: None };
     collect(env.as_mut(), &players, Start::Reset, &mut rollout, &mut rng)?;
     let marked = env.marks().map(|_| finished_marked_fractions(&rollout));
     Ok(Played { returns: finished_returns(&rollout), marked })

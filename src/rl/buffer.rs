@@ -62,6 +62,9 @@ pub struct Rollout {
     pub(super) resumed: Option<Vec<f32>>,
     pub(super) scratch: Scratch,
     pub(super) sparse: SparseCache,
+    /// What a group with a switch step holds besides (its critic's view, who acted, the
+    /// parts); `None` for every other group.
+    pub(crate) switches: Option<Box<super::switch::Switches>>,
 }
 
 /// The feature rows of the last [`super::collect`] as sparse rows, when they are sparse
@@ -118,6 +121,7 @@ impl Rollout {
                 workspace: Workspace::new(),
             },
             sparse: SparseCache::default(),
+            switches: None,
         }
     }
 
@@ -199,6 +203,7 @@ impl Rollout {
             returns: per_seat(&self.returns, samples),
             values: per_seat(&self.values, values),
             carry: per_seat(&self.carry, SeatMajor { len: all }),
+            switches: self.switches.as_ref().map(|s| Box::new(s.env_slice(envs.clone()))),
             ..Default::default()
         }
     }
@@ -445,7 +450,8 @@ impl Rollout {
     /// all a checkpoint needs to continue `continue_episodes` rollouts exactly.
     pub fn episodes(&self) -> EpisodeCarry {
         let returns = self.resumed.clone().unwrap_or_else(|| self.returns_in_progress());
-        EpisodeCarry { continues: !self.restart, returns }
+        let clock = self.switches.as_ref().map(|s| s.clock.clone());
+        EpisodeCarry { continues: !self.restart, returns, clock }
     }
 
     /// Take over `carry` ([`Rollout::episodes`] of a buffer of the same size, saved or of
@@ -463,6 +469,14 @@ impl Rollout {
         }
         self.restart = !carry.continues;
         self.resumed = Some(carry.returns);
+        if let Some(switches) = &mut self.switches {
+            match carry.clock {
+                Some(clock) => switches.clock = clock,
+                // Without each env's place in its episode there is no switch step to go on
+                // with: the next collect starts new episodes.
+                None => self.restart = true,
+            }
+        }
         Ok(())
     }
 
@@ -483,6 +497,10 @@ pub struct EpisodeCarry {
     pub continues: bool,
     /// `[seat][B]`: each env's return so far of the episode in progress.
     pub returns: Vec<f32>,
+    /// Each env's place in its episode, for a group with a switch step (`None` for other
+    /// groups, and in a checkpoint, which does not hold it: such a group then starts new
+    /// episodes when the run resumes).
+    pub clock: Option<super::SwitchClock>,
 }
 
 /// Write one sparse row's entries into a zeroed dense row.

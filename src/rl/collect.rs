@@ -11,6 +11,7 @@ use crate::nn::{categorical, MlpSpec, NnError, Params};
 
 use super::buffer::{densify, scatter_row, Scratch};
 use super::layout::Interleaved;
+use super::switch::{collect_switching, SwitchingSeats};
 use super::{Features, Rollout};
 
 /// Who plays a rollout and how its rewards are counted.
@@ -24,6 +25,8 @@ pub struct Players<'a> {
     pub features: Features,
     /// The reward is the game's plus this times its shaping reward.
     pub shaped_factor: f32,
+    /// Who may act before the switch step, in a group with one (mixed play).
+    pub switching: Option<&'a SwitchingSeats<'a>>,
 }
 
 /// Where a rollout's episodes start.
@@ -58,7 +61,9 @@ pub fn cut_episodes_warning(
 
 /// Roll out `T = rollout.steps` vectorized steps of `env` from `start`, seat `s` playing
 /// `players.seats[s]` (tape-free forward passes; only legal actions are sampled); actions
-/// are drawn from `rng`. Allocates nothing once the buffers are warm.
+/// are drawn from `rng`. Allocates nothing once the buffers are warm. A group with a switch
+/// step (`players.switching`, into a rollout made by [`Rollout::with_switches`]) is rolled
+/// out as [`super::switch`] describes, its rows held densely.
 ///
 /// # Errors
 /// When some seat has no legal action (a broken env).
@@ -69,6 +74,9 @@ pub fn collect(
     rollout: &mut Rollout,
     rng: &mut ChaCha8Rng,
 ) -> Result<(), NnError> {
+    if let Some(seats) = players.switching {
+        return collect_switching(env, players, seats, start, rollout, rng);
+    }
     let reset = start == Start::Reset || rollout.restart;
     // The returns of the episodes this rollout takes over, before its rewards overwrite them.
     rollout.carry_episodes(!reset);

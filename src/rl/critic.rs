@@ -15,7 +15,8 @@ use super::advantage::{gae, Discount};
 use super::Rollout;
 
 /// Fill `rollout.values` with the group critic's values (tape-free) and `rollout.adv` and
-/// `rollout.returns` by GAE.
+/// `rollout.returns` by GAE. A group with a switch step fills its critic's view
+/// ([`Rollout::critic_view`]) so, and takes the advantages from it.
 pub fn critic_values(
     spec: &MlpSpec,
     critic: &Params<f32>,
@@ -23,6 +24,11 @@ pub fn critic_values(
     gamma: f32,
     lambda: f32,
 ) {
+    if let Some(switches) = &mut rollout.switches {
+        critic_values(spec, critic, &mut switches.critic, gamma, lambda);
+        rollout.adv.clone_from(&switches.critic.adv);
+        return;
+    }
     let (n, envs) = (rollout.len(), rollout.envs);
     let mut scratch = std::mem::take(&mut rollout.scratch);
     if rollout.sparse.joint.is_none() {
@@ -79,7 +85,8 @@ pub fn critic_values(
 
 /// PPO's clipped value loss of a group critic on the tape:
 /// `vf_coef · mean over samples and seats of ½·max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`
-/// with `V_old` the values recorded at rollout time.
+/// with `V_old` the values recorded at rollout time, on the rollout's
+/// [`Rollout::critic_view`].
 pub fn critic_loss<'t>(
     spec: &MlpSpec,
     critic: &[Var<'t, f32>],
@@ -87,6 +94,7 @@ pub fn critic_loss<'t>(
     vf_coef: f32,
     clip: f32,
 ) -> Var<'t, f32> {
+    let rollout = rollout.critic_view();
     let tape: &'t Tape<f32> = critic[0].tape();
     let n = rollout.len();
     // Sparse rows (Overcooked) need no dense copy of the rollout on the tape.

@@ -14,7 +14,8 @@
 //! One file per concern: [`policy`] (network shapes, logits on a rollout), [`advantage`]
 //! (GAE, normalization), [`buffer`] (the rollout buffer and its sparse cache), [`layout`]
 //! (the buffers' offsets), [`features`] (feature rows), [`collect`](mod@collect) (stepping
-//! the envs) and [`critic`] (values and the value loss).
+//! the envs), [`switch`] (groups with a switch step: mixed play) and [`critic`] (values and
+//! the value loss).
 
 pub mod advantage;
 pub mod buffer;
@@ -23,6 +24,7 @@ pub mod critic;
 pub mod features;
 pub mod layout;
 pub mod policy;
+pub mod switch;
 
 pub use advantage::{gae, normalize, Discount};
 pub use buffer::{EpisodeCarry, Rollout};
@@ -31,6 +33,7 @@ pub use critic::{critic_loss, critic_values};
 pub use features::Features;
 pub use layout::{Interleaved, SeatMajor};
 pub use policy::{seat_logits, PolicyShape};
+pub use switch::{switch_step, switching_critic_spec, SwitchClock, SwitchingSeats};
 
 #[cfg(test)]
 mod tests;

@@ -145,7 +145,13 @@ fn collected_rows_read_back_as_the_envs_observations() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         collect(
             e.as_mut(),
-            &Players { spec: &spec, seats: [&p, &p], features, shaped_factor: 0.0 },
+            &Players {
+                spec: &spec,
+                seats: [&p, &p],
+                features,
+                shaped_factor: 0.0,
+                switching: None,
+            },
             Start::Reset,
             &mut r,
             &mut rng,
@@ -163,7 +169,13 @@ fn collected_rows_read_back_as_the_envs_observations() {
         // Again: this collect reuses the first one's buffers.
         collect(
             e.as_mut(),
-            &Players { spec: &spec, seats: [&p, &p], features, shaped_factor: 0.0 },
+            &Players {
+                spec: &spec,
+                seats: [&p, &p],
+                features,
+                shaped_factor: 0.0,
+                switching: None,
+            },
             Start::Reset,
             &mut r,
             &mut rng,
@@ -198,7 +210,7 @@ fn sparse_critic_values_match_the_dense_forward_pass() {
     let mut r = Rollout::new(5, 8, shape.features, shape.actions);
     collect(
         e.as_mut(),
-        &Players { spec: &policy, seats: [&p, &p], features, shaped_factor: 0.0 },
+        &Players { spec: &policy, seats: [&p, &p], features, shaped_factor: 0.0, switching: None },
         Start::Reset,
         &mut r,
         &mut ChaCha8Rng::seed_from_u64(4),
@@ -240,7 +252,7 @@ fn sampling_never_picks_an_illegal_action() {
     let mut r = Rollout::new(steps, 64, shape.features, shape.actions);
     collect(
         e.as_mut(),
-        &Players { spec: &spec, seats: [&p, &p], features, shaped_factor: 0.0 },
+        &Players { spec: &spec, seats: [&p, &p], features, shaped_factor: 0.0, switching: None },
         Start::Reset,
         &mut r,
         &mut ChaCha8Rng::seed_from_u64(2),
@@ -325,7 +337,8 @@ fn gae_dice_and_returns_across_two_continued_rollouts() {
 #[test]
 fn continued_collects_pick_up_the_envs_where_they_stopped() {
     let TinyNets { mut e, features, shape, policy, critic, p, c } = tiny_nets("storm", 4, 5, 8);
-    let players = Players { spec: &policy, seats: [&p, &p], features, shaped_factor: 0.0 };
+    let players =
+        Players { spec: &policy, seats: [&p, &p], features, shaped_factor: 0.0, switching: None };
     let mut r = Rollout::new(3, 4, shape.features, shape.actions);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     collect(e.as_mut(), &players, Start::Continue, &mut r, &mut rng).expect("collect");
@@ -356,7 +369,8 @@ fn continued_collects_pick_up_the_envs_where_they_stopped() {
 fn saved_episodes_and_envs_continue_a_rollout_exactly() {
     let env = "overcooked:cramped_room";
     let TinyNets { mut e, features, shape, policy, p, .. } = tiny_nets(env, 3, 4, 8);
-    let players = Players { spec: &policy, seats: [&p, &p], features, shaped_factor: 1.0 };
+    let players =
+        Players { spec: &policy, seats: [&p, &p], features, shaped_factor: 1.0, switching: None };
     let mut a = Rollout::new(7, 3, shape.features, shape.actions);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for _ in 0..3 {

@@ -471,7 +471,7 @@ impl Checkpoint {
             .map(|(g, o)| self.net(&format!("critic/{g}"), o, critic))
             .collect::<Result<Vec<_>, TrainError>>()?;
         let s = &m.shape;
-        let mixed = crate::train::trainer::mixed_critic_spec(s.features, &s.hidden, s.activation);
+        let mixed = crate::rl::switching_critic_spec(s.features, &s.hidden, s.activation);
         let mixed_critics = (m.mixed_critics.iter().enumerate())
             .map(|(g, o)| self.net(&format!("mixed_critic/{g}"), o, &mixed))
             .collect::<Result<Vec<_>, TrainError>>()?;
@@ -480,7 +480,7 @@ impl Checkpoint {
                 let key = format!("episodes/{g}");
                 match self.tensors.get(&key) {
                     Some((shape, returns)) if shape.first() == Some(&NUM_AGENTS) => {
-                        Ok(EpisodeCarry { continues, returns: returns.clone() })
+                        Ok(EpisodeCarry { continues, returns: returns.clone(), clock: None })
                     }
                     Some((shape, _)) => Err(TrainError::file(
                         &self.path,

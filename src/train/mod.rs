@@ -19,7 +19,7 @@ pub use config::{Config, ConfigFile, Optimizer};
 pub use plan::{plan, Plan, PlanError, PlanRequest, Report};
 pub use rundir::{run, RunOptions, RunOutcome};
 pub use state::{AgentRole, TrainState};
-pub use trainer::{PhaseTimes, Trainer, UpdateMetrics};
+pub use trainer::{CriticState, PhaseTimes, Trainer, UpdateMetrics};
 
 use crate::env::EnvError;
 
@@ -48,13 +48,6 @@ pub enum TrainError {
     #[error("config: {0}")]
     #[diagnostic(code(rpgc::train::config))]
     Config(String),
-    /// The schedule needs a feature the trainer does not have yet.
-    #[error("{0}")]
-    #[diagnostic(
-        code(rpgc::train::unsupported),
-        help("`rpgc check` and `rpgc compile` accept this spec; the trainer rolls out mixed-play terms only for bases that no manipulator shapes")
-    )]
-    Unsupported(String),
     /// The schedule is inconsistent (a bug of whoever built it).
     #[error("schedule: {0}")]
     #[diagnostic(code(rpgc::train::schedule))]

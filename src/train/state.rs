@@ -11,9 +11,9 @@
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 
-use super::trainer::Trainer;
+use super::trainer::{GroupState, Trainer};
 use super::TrainError;
-use crate::compile::Role;
+use crate::compile::{GroupId, Role};
 use crate::nn::{Activation, AdamState, OptState, OptimisticState, Params};
 use crate::rl::EpisodeCarry;
 
@@ -210,13 +210,16 @@ impl TrainState {
 impl Trainer {
     /// The run's state now (envs made first if no update ran yet).
     pub fn state(&mut self) -> Result<TrainState, TrainError> {
-        if self.envs.is_empty() {
+        if !self.has_envs() {
             self.remake_envs()?;
         }
         let net = |params: &Params<f32>, opt: &OptState<Array2<f32>>| NetState {
             params: params.clone(),
             opt: OptimizerState::from_opt(opt),
         };
+        let critic = |g: &GroupState| net(&g.critic.params, &g.critic.opt);
+        let envs = |g: &GroupState| g.envs.as_ref().map(|e| e.snapshot()).unwrap_or_default();
+        let (plain, switching) = self.plain_and_switching();
         Ok(TrainState {
             algorithm: self.schedule.algorithm.clone(),
             env: self.env_name.clone(),
@@ -240,14 +243,22 @@ impl Trainer {
                     net: net(p, o),
                 })
                 .collect(),
-            critics: self.critics.iter().zip(&self.critic_opt).map(|(p, o)| net(p, o)).collect(),
-            envs: self.envs.iter().map(|e| e.snapshot()).collect(),
-            episodes: self.rollouts.iter().map(|r| r.episodes()).collect(),
-            mixed_critics: (self.mixed_critics.iter().zip(&self.mixed_critic_opt))
-                .map(|(p, o)| net(p, o))
+            critics: plain.iter().map(|&g| critic(&self.groups[g])).collect(),
+            envs: plain.iter().map(|&g| envs(&self.groups[g])).collect(),
+            // A checkpoint does not hold the switch clocks: such groups start new episodes
+            // on a resume.
+            episodes: (self.groups.iter())
+                .map(|g| EpisodeCarry { clock: None, ..g.rollout.episodes() })
                 .collect(),
-            mixed_envs: self.mixed_envs.iter().map(|e| e.snapshot()).collect(),
+            mixed_critics: switching.iter().map(|&g| critic(&self.groups[g])).collect(),
+            mixed_envs: switching.iter().map(|&g| envs(&self.groups[g])).collect(),
         })
+    }
+
+    /// The groups without a switch step and those with one, each in schedule order (the
+    /// checkpoint keeps the two apart).
+    fn plain_and_switching(&self) -> (Vec<GroupId>, Vec<GroupId>) {
+        (0..self.schedule.groups.len()).partition(|&g| !self.schedule.groups[g].has_switch())
     }
 
     /// The first parameter or optimizer tensor holding a NaN or an infinity, named with the
@@ -269,13 +280,14 @@ impl Trainer {
             };
             (format!("agent/{}", a.name), step, &self.params[i], &self.agent_opt[i])
         });
-        let critics = self.critics.iter().enumerate().map(|(g, c)| {
-            (format!("critic/{g}"), format!("the critic step of group {g}"), c, &self.critic_opt[g])
-        });
-        let mixed = self.mixed_critics.iter().enumerate().map(|(m, c)| {
-            let step = format!("the critic step of mixed group m{m}");
-            (format!("mixed_critic/{m}"), step, c, &self.mixed_critic_opt[m])
-        });
+        let (plain, switching) = self.plain_and_switching();
+        let critic = |g: GroupId, prefix: String| {
+            let c = &self.groups[g].critic;
+            (prefix, format!("the critic step of group {g}"), &c.params, &c.opt)
+        };
+        let critics = plain.iter().enumerate().map(|(k, &g)| critic(g, format!("critic/{k}")));
+        let mixed =
+            switching.iter().enumerate().map(|(k, &g)| critic(g, format!("mixed_critic/{k}")));
         for (prefix, step, params, opt) in agents.chain(critics).chain(mixed) {
             for (name, value) in &params.entries {
                 if bad(value) {
@@ -321,33 +333,34 @@ impl Trainer {
             }
             Ok::<_, TrainError>(envs)
         };
+        let (plain, switching) = self.plain_and_switching();
         let envs = make_envs(&state.envs, "group")?;
-        let mixed_envs = make_envs(&state.mixed_envs, "mixed group")?;
+        let mixed_envs = make_envs(&state.mixed_envs, "mixed-play group")?;
         for (i, a) in state.agents.into_iter().enumerate() {
             self.policy.check(&a.net.params)?;
             self.params[i] = a.net.params;
             self.agent_opt[i] = a.net.opt.into_opt();
         }
-        for (g, c) in state.critics.into_iter().enumerate() {
-            self.critic.check(&c.params)?;
-            self.critics[g] = c.params;
-            self.critic_opt[g] = c.opt.into_opt();
+        let critics =
+            plain.iter().zip(state.critics).chain(switching.iter().zip(state.mixed_critics));
+        for (&g, c) in critics {
+            let critic = &mut self.groups[g].critic;
+            critic.spec.check(&c.params)?;
+            critic.params = c.params;
+            critic.opt = c.opt.into_opt();
         }
-        for (m, c) in state.mixed_critics.into_iter().enumerate() {
-            self.mixed_critic.check(&c.params)?;
-            self.mixed_critics[m] = c.params;
-            self.mixed_critic_opt[m] = c.opt.into_opt();
-        }
-        for r in &mut self.rollouts {
-            r.restart_episodes();
+        for group in &mut self.groups {
+            group.rollout.restart_episodes();
         }
         for (g, carry) in state.episodes.into_iter().enumerate() {
-            self.rollouts[g]
+            self.groups[g]
+                .rollout
                 .resume_episodes(carry)
                 .map_err(|e| mismatch(format!("group {g}: {e}")))?;
         }
-        self.envs = envs;
-        self.mixed_envs = mixed_envs;
+        for (&g, envs) in plain.iter().zip(envs).chain(switching.iter().zip(mixed_envs)) {
+            self.groups[g].envs = Some(envs);
+        }
         self.update = state.update;
         Ok(())
     }
@@ -391,10 +404,9 @@ impl Trainer {
             OptState::Adam(_) => "adam",
             OptState::Optimistic(_) => "optimistic",
         };
-        let ours: Vec<&str> =
-            (self.agent_opt.iter().chain(&self.critic_opt).chain(&self.mixed_critic_opt))
-                .map(kind)
-                .collect();
+        let (plain, switching) = self.plain_and_switching();
+        let critics = plain.iter().chain(&switching).map(|&g| &self.groups[g].critic.opt);
+        let ours: Vec<&str> = self.agent_opt.iter().chain(critics).map(kind).collect();
         let saved: Vec<&str> = (state.agents.iter().map(|a| &a.net))
             .chain(&state.critics)
             .chain(&state.mixed_critics)
@@ -412,15 +424,17 @@ impl Trainer {
     /// run's: a checkpoint written before rpgc saved mixed-play critics and envs, and
     /// episodes between rollouts, cannot continue a run that needs them exactly.
     fn check_groups(&self, state: &TrainState) -> Result<(), TrainError> {
-        let groups = self.critics.len();
+        let (plain, switching) = self.plain_and_switching();
+        let groups = plain.len();
         if state.critics.len() != groups || state.envs.len() != groups {
             return Err(mismatch(format!(
-                "has {} critics and {} env groups, this run {groups} rollout groups",
+                "has {} critics and {} env groups, this run {groups} rollout groups without a \
+                 switch step",
                 state.critics.len(),
                 state.envs.len(),
             )));
         }
-        let mixed = self.mixed_critics.len();
+        let mixed = switching.len();
         let old = "it was written by an rpgc version that did not save them \
                    (`rpgc-checkpoint/2`), and resuming would restart them: train this run \
                    again into a new --out";
@@ -437,13 +451,16 @@ impl Trainer {
                 state.mixed_envs.len()
             )));
         }
+        let all = self.groups.len();
         match state.episodes.len() {
             0 if self.config.continue_episodes => Err(mismatch(format!(
                 "holds no episodes in progress, which `continue_episodes: true` goes on with: \
                  {old}"
             ))),
-            n if n != 0 && n != groups => {
-                Err(mismatch(format!("has the episodes of {n} rollout groups, this run {groups}")))
+            // The groups without a switch step (a checkpoint that held no others' episodes:
+            // those start new episodes), or every group.
+            n if n != 0 && n != groups && n != all => {
+                Err(mismatch(format!("has the episodes of {n} rollout groups, this run {all}")))
             }
             _ => Ok(()),
         }

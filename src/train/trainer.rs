@@ -25,8 +25,6 @@ mod episodes;
 mod lookahead;
 mod losses;
 mod memory;
-mod mixed;
-mod mixed_loss;
 #[cfg(test)]
 mod mixed_tests;
 mod stream;
@@ -43,17 +41,17 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{Config, Optimizer as OptimizerChoice};
 use super::TrainError;
-use crate::compile::{AgentId, GroupKind, Phase, Role, Schedule};
+use crate::compile::{AgentId, GroupId, GroupKind, Part, Phase, Role, RolloutGroup, Schedule};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
 use crate::nn::{self, categorical, MlpSpec, NnError, OptState, Params, Workspace};
 use crate::rl::{
-    collect, critic_values, cut_episodes_warning, Features, Players, PolicyShape, Rollout, Start,
+    collect, critic_values, cut_episodes_warning, switching_critic_spec, Features, Players,
+    PolicyShape, Rollout, Start, SwitchingSeats,
 };
 use episodes::UpdateStart;
-use lookahead::Losses;
-use losses::LossCtx;
+use lookahead::Batching;
+use losses::View;
 use memory::{check_memory, probe_env};
-pub use mixed::{mixed_critic_spec, switch_step, MixedRollout};
 
 /// What one update measured (one line of `metrics.jsonl`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
@@ -107,16 +105,13 @@ pub struct Trainer {
     pub features: Features,
     /// The policy network of every agent.
     pub policy: MlpSpec,
-    /// The critic network of every rollout group.
+    /// The critic network of a rollout group without a switch step (a group with one has a
+    /// phase feature per seat besides: [`CriticState::spec`]).
     pub critic: MlpSpec,
     /// Policy parameters per agent.
     pub params: Vec<Params<f32>>,
-    /// Critic parameters per rollout group.
-    pub critics: Vec<Params<f32>>,
     /// Optimizer state per agent.
     pub agent_opt: Vec<OptState<Array2<f32>>>,
-    /// Optimizer state per critic.
-    pub critic_opt: Vec<OptState<Array2<f32>>>,
     /// Updates done.
     pub update: usize,
     /// Detach the lookahead's inner gradients (no second-order term): an ablation, never a
@@ -125,61 +120,75 @@ pub struct Trainer {
     /// Stream every loss in chunks of this many envs (the default streams groups of at
     /// least `STREAM_MIN_SAMPLES` samples by itself); set to compare the two paths.
     pub stream_chunk_envs: Option<usize>,
-    /// The critic network of every mixed-play group (rows with a phase feature).
-    pub mixed_critic: MlpSpec,
-    /// Critic parameters per mixed-play group.
-    pub mixed_critics: Vec<Params<f32>>,
-    /// Optimizer state per mixed-play critic.
-    pub mixed_critic_opt: Vec<OptState<Array2<f32>>>,
     /// Time spent per phase (not part of the run's results).
     pub times: PhaseTimes,
-    pub(crate) envs: Vec<Box<dyn VecEnv>>,
-    pub(crate) rollouts: Vec<Rollout>,
-    pub(crate) mixed_envs: Vec<Box<dyn VecEnv>>,
-    /// Where this update's inner groups started, for the outer groups (continued episodes).
+    /// Every rollout group's envs, last rollout and critic, in the schedule's order.
+    pub(crate) groups: Vec<GroupState>,
+    /// Where this update's inner groups started, for the groups that start from them
+    /// (continued episodes).
     update_starts: Vec<UpdateStart>,
-    mixed: Vec<MixedRollout>,
     lookahead_params: Vec<Params<f32>>,
     started: Instant,
 }
 
-/// What the losses of an update read: a shared, read-only view of the trainer (unlike its
-/// envs, shareable across threads).
-struct View<'a> {
-    schedule: &'a Schedule,
-    config: &'a Config,
-    policy: &'a MlpSpec,
-    critic: &'a MlpSpec,
-    rollouts: &'a [Rollout],
-    mixed: &'a [MixedRollout],
-    params: &'a [Params<f32>],
-    critics: &'a [Params<f32>],
-    agent_opt: &'a [OptState<Array2<f32>>],
-    lookahead_params: &'a [Params<f32>],
-    first_order_only: bool,
+/// One rollout group's state: its envs (made on the first update, or restored), its last
+/// rollout and its critic.
+pub(crate) struct GroupState {
+    pub(crate) envs: Option<Box<dyn VecEnv>>,
+    pub(crate) rollout: Rollout,
+    pub(crate) critic: CriticState,
 }
 
-impl<'a> View<'a> {
-    /// The loss context of every rollout.
-    fn ctx(&self) -> LossCtx<'a> {
-        LossCtx {
-            schedule: self.schedule,
-            config: self.config,
-            policy: self.policy,
-            rollouts: self.rollouts,
-            mixed: self.mixed,
+/// A rollout group's centralized critic: its network, parameters and optimizer state.
+#[derive(Clone, Debug)]
+pub struct CriticState {
+    /// The network (with a phase feature per seat in a group with a switch step).
+    pub spec: MlpSpec,
+    /// Its parameters.
+    pub params: Params<f32>,
+    /// Its `critic_optimizer` state.
+    pub opt: OptState<Array2<f32>>,
+}
+
+/// Which parameters the seats of a rollout play.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum At {
+    /// Every agent's current parameters.
+    Current,
+    /// The looked-ahead parameters of the lookahead's bases (the others' current ones).
+    LookedAhead,
+}
+
+/// Which rollout of an update a group's random stream belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum RolloutStream {
+    /// The inner rollouts that open the update.
+    Inner,
+    /// The inner rollouts again before lookahead step `k` (`k ≥ 1`).
+    LookaheadStep(usize),
+    /// The outer rollouts between the looked-ahead bases.
+    Outer,
+    /// The inner rollouts again before the base step.
+    BaseAgain,
+}
+
+/// The largest lookahead step with a stream of its own (later steps share its stream).
+const LAST_STREAMED_STEP: usize = 4000;
+
+/// Tag of the inner rollouts of groups with a switch step, which are numbered among
+/// themselves under it (a fixed convention of the random streams: seeded runs depend on it).
+const TAG_SWITCHING_INNER: u64 = 4003;
+
+impl RolloutStream {
+    /// The stream's tag: bits 12 to 23 of the random stream's number.
+    fn tag(self) -> u64 {
+        match self {
+            RolloutStream::Inner => 0,
+            RolloutStream::LookaheadStep(k) => k.min(LAST_STREAMED_STEP) as u64,
+            RolloutStream::Outer => 4001,
+            RolloutStream::BaseAgain => 4002,
         }
     }
-}
-
-/// One group's rollout work: its envs, buffer, critic and index.
-type RolloutJob<'a> = (&'a mut Box<dyn VecEnv>, &'a mut Rollout, &'a Params<f32>, usize);
-
-/// Which critic a step updates: a rollout group's or a mixed-play group's.
-#[derive(Clone, Copy, Debug)]
-enum Critic {
-    Group(usize),
-    Mixed(usize),
 }
 
 /// Below this many samples per phase, rayon's wake-ups cost more than the work (matrix games).
@@ -187,10 +196,6 @@ const PARALLEL_MIN_SAMPLES: usize = 16384;
 
 /// PPO's value clipping range.
 const VALUE_CLIP: f32 = 0.2;
-
-/// Tag of a rollout in the random stream (the lookahead step index, or one of these).
-const TAG_OUTER: u64 = 4001;
-const TAG_BASE: u64 = 4002;
 
 /// Random stream of agent `a`'s initial parameters (critics count down below the agents).
 fn init_rng(seed: u64, stream: u64) -> ChaCha8Rng {
@@ -213,12 +218,20 @@ fn global_norm(grads: &[Array2<f32>]) -> f32 {
     grads.iter().flat_map(|g| g.iter()).map(|v| v * v).sum::<f32>().sqrt()
 }
 
+/// `Err` naming `what` when a value is a NaN or an infinity.
+fn ensure_finite(update: usize, what: &str, values: &[Array2<f32>]) -> Result<(), TrainError> {
+    if values.iter().all(|v| v.iter().all(|x| x.is_finite())) {
+        Ok(())
+    } else {
+        Err(TrainError::NonFinite { update, term: what.to_string() })
+    }
+}
+
 impl Trainer {
     /// A fresh trainer: orthogonally initialized policies and critics, fresh optimizer states.
     pub fn new(schedule: Schedule, config: Config, env_name: &str) -> Result<Self, TrainError> {
         config.validate()?;
         schedule.validate().map_err(TrainError::Schedule)?;
-        Self::check_mixed(&schedule)?;
         let (env_spec, probe_nnz) = probe_env(env_name, &config)?;
         let features = Features {
             obs_dim: env_spec.obs_dim,
@@ -237,18 +250,16 @@ impl Trainer {
         {
             eprintln!("warning: {w}");
         }
-        let groups = schedule.groups.len();
-        // A mixed group holds its rows densely, twice (the policies' and the critic's view).
-        let held = groups + 2 * schedule.mixed_groups.len();
+        // A group with a switch step holds its rows densely, twice (the policies' and the
+        // critic's view).
+        let switching = schedule.groups.iter().filter(|g| g.has_switch()).count();
+        let held = schedule.groups.len() + switching;
         check_memory(env_name, &config, &shape, held, rollout_len, probe_nnz)?;
         let policy = shape.policy();
         let critic = shape.critic();
         let n_agents = schedule.agents.len();
         let params: Vec<Params<f32>> =
             (0..n_agents).map(|a| policy.init(&mut init_rng(config.seed, a as u64))).collect();
-        let critics: Vec<Params<f32>> = (0..groups)
-            .map(|g| critic.init(&mut init_rng(config.seed, (n_agents + g) as u64)))
-            .collect();
         let agent_opt = params
             .iter()
             .zip(&schedule.agents)
@@ -257,30 +268,30 @@ impl Trainer {
             })
             .collect();
         let critic_step = optimizer(&config, config.critic_optimizer, 1.0);
-        let critic_opt = critics.iter().map(|p| critic_step.init(&p.arrays())).collect();
-        let mixed_critic =
-            mixed::mixed_critic_spec(shape.features, &shape.hidden, shape.activation);
-        let mut trainer = Trainer {
-            mixed_critic,
-            mixed_critics: Vec::new(),
-            mixed_critic_opt: Vec::new(),
-            mixed_envs: Vec::new(),
+        let groups = (schedule.groups.iter().enumerate())
+            .map(|(g, group)| {
+                let (f, a, b) = (shape.features, shape.actions, config.num_envs);
+                let (spec, rollout) = if group.has_switch() {
+                    let spec = switching_critic_spec(f, &shape.hidden, shape.activation);
+                    (spec, Rollout::with_switches(rollout_len, b, f, a))
+                } else {
+                    (critic.clone(), Rollout::new(rollout_len, b, f, a))
+                };
+                let params = spec.init(&mut init_rng(config.seed, (n_agents + g) as u64));
+                let opt = critic_step.init(&params.arrays());
+                GroupState { envs: None, rollout, critic: CriticState { spec, params, opt } }
+            })
+            .collect();
+        Ok(Trainer {
             update_starts: Vec::new(),
-            mixed: Vec::new(),
             lookahead_params: params.clone(),
             params,
-            critics,
             agent_opt,
-            critic_opt,
+            groups,
             update: 0,
             first_order_only: false,
             stream_chunk_envs: None,
             times: PhaseTimes::default(),
-            envs: Vec::new(),
-            rollouts: vec![
-                Rollout::new(rollout_len, config.num_envs, shape.features, shape.actions);
-                groups
-            ],
             started: Instant::now(),
             schedule,
             config,
@@ -290,89 +301,116 @@ impl Trainer {
             features,
             policy,
             critic,
-        };
-        trainer.init_mixed(rollout_len);
-        Ok(trainer)
+        })
     }
 
     /// Make every group's envs from a seed derived from the seed and the group (and the
     /// update index, 0 when a run starts); a resume restores them from the checkpoint.
     pub(crate) fn remake_envs(&mut self) -> Result<(), TrainError> {
-        let mut envs = Vec::with_capacity(self.schedule.groups.len());
-        for g in 0..self.schedule.groups.len() {
+        for g in 0..self.groups.len() {
             let seed = self
                 .config
                 .seed
                 .wrapping_mul(0x9E37_79B9_7F4A_7C15)
                 .wrapping_add(((self.update as u64) << 16) | g as u64);
-            envs.push(env::make(
-                &self.env_name,
-                self.config.num_envs,
-                seed,
-                &self.config.env_options,
-            )?);
+            let (cfg, name) = (&self.config, &self.env_name);
+            let envs = env::make(name, cfg.num_envs, seed, &cfg.env_options)?;
+            let group = &mut self.groups[g];
+            group.envs = Some(envs);
+            group.rollout.restart_episodes();
         }
-        self.envs = envs;
-        for r in &mut self.rollouts {
-            r.restart_episodes();
-        }
-        self.remake_mixed_envs()
+        Ok(())
+    }
+
+    /// Whether every group's envs are made.
+    pub(crate) fn has_envs(&self) -> bool {
+        self.groups.iter().all(|g| g.envs.is_some())
     }
 
     /// The trainer's rollouts of the last update, one per rollout group.
-    pub fn rollouts(&self) -> &[Rollout] {
-        &self.rollouts
+    pub fn rollouts(&self) -> Vec<&Rollout> {
+        self.groups.iter().map(|g| &g.rollout).collect()
     }
 
-    fn rng(&self, tag: u64, group: usize) -> ChaCha8Rng {
+    /// The critic of rollout group `g`.
+    pub fn group_critic(&self, g: GroupId) -> &CriticState {
+        &self.groups[g].critic
+    }
+
+    /// The random stream of group `g`'s rollout `stream` in this update.
+    fn rng(&self, stream: RolloutStream, g: GroupId) -> ChaCha8Rng {
+        let groups = &self.schedule.groups;
+        let (tag, index) = if stream == RolloutStream::Inner && groups[g].has_switch() {
+            (TAG_SWITCHING_INNER, groups[..g].iter().filter(|x| x.has_switch()).count())
+        } else {
+            (stream.tag(), g)
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
-        rng.set_stream(((self.update as u64) << 24) | (tag << 12) | group as u64);
+        rng.set_stream(((self.update as u64) << 24) | (tag << 12) | index as u64);
         rng
     }
 
-    /// Roll out `groups`, seat agents playing `lookahead` (looked-ahead bases) or current
-    /// parameters, in parallel across groups; then compute their advantages.
-    fn rollout(&mut self, groups: &[usize], lookahead: bool, tag: u64) -> Result<(), TrainError> {
-        let start = Instant::now();
-        let result = self.rollout_untimed(groups, lookahead, tag);
-        self.times.rollouts += start.elapsed().as_secs_f64();
-        result
+    /// Roll out `groups` with their seats playing the parameters `at`, in parallel across
+    /// groups, each from its random stream `stream`; then compute their advantages.
+    fn rollout(
+        &mut self,
+        groups: &[GroupId],
+        at: At,
+        stream: RolloutStream,
+    ) -> Result<(), TrainError> {
+        self.timed(|t| &mut t.rollouts, |s| s.rollout_untimed(groups, at, stream))
     }
 
     fn rollout_untimed(
         &mut self,
-        groups: &[usize],
-        lookahead: bool,
-        tag: u64,
+        groups: &[GroupId],
+        at: At,
+        stream: RolloutStream,
     ) -> Result<(), TrainError> {
-        let rngs: Vec<ChaCha8Rng> = groups.iter().map(|&g| self.rng(tag, g)).collect();
-        let samples =
-            groups.len() * self.config.num_envs * self.rollouts.first().map_or(1, |r| r.steps);
-        let params = if lookahead { &self.lookahead_params } else { &self.params };
+        let rngs: Vec<ChaCha8Rng> = groups.iter().map(|&g| self.rng(stream, g)).collect();
+        let steps = self.groups.first().map_or(1, |g| g.rollout.steps);
+        let samples = groups.len() * self.config.num_envs * steps;
+        let params = match at {
+            At::Current => &self.params,
+            At::LookedAhead => &self.lookahead_params,
+        };
         let schedule = &self.schedule;
-        let (policy, critic, features, cfg) =
-            (&self.policy, &self.critic, self.features, &self.config);
-        let factor = cfg.shaped_reward_factor;
-        let mut jobs: Vec<RolloutJob<'_>> = self
-            .envs
-            .iter_mut()
-            .zip(self.rollouts.iter_mut())
-            .zip(self.critics.iter())
-            .enumerate()
-            .filter(|(g, _)| groups.contains(g))
-            .map(|(g, ((e, r), c))| (e, r, c, g))
-            .collect();
-        let work = |((env, rollout, critic_params, g), mut rng): (
-            &mut RolloutJob<'_>,
-            ChaCha8Rng,
-        )|
-         -> Result<(), NnError> {
-            let seats = schedule.groups[*g].seats;
-            let theta = [&params[seats[0]], &params[seats[1]]];
-            let players = Players { spec: policy, seats: theta, features, shaped_factor: factor };
-            collect(env.as_mut(), &players, rollout_start(cfg), rollout, &mut rng)?;
-            critic_values(critic, critic_params, rollout, cfg.gamma, cfg.gae_lambda);
-            Ok(())
+        let (policy, features, cfg) = (&self.policy, self.features, &self.config);
+        let (episode_len, first_episode) = (self.env_spec.episode_len, self.update);
+        let mut jobs: Vec<(GroupId, &mut GroupState)> =
+            (self.groups.iter_mut().enumerate()).filter(|(g, _)| groups.contains(g)).collect();
+        let work = |((g, state), mut rng): (&mut (GroupId, &mut GroupState), ChaCha8Rng)| {
+            let group: &RolloutGroup = &schedule.groups[*g];
+            let seats = group.seats.map(|a| &params[a]);
+            let switching = group.has_switch().then(|| SwitchingSeats {
+                before: group
+                    .before
+                    .clone()
+                    .map(|v| v.into_iter().map(|a| (a, &params[a])).collect()),
+                after: group.seats,
+                episode_len,
+                first_episode,
+            });
+            let players = Players {
+                spec: policy,
+                seats,
+                features,
+                shaped_factor: cfg.shaped_reward_factor,
+                switching: switching.as_ref(),
+            };
+            let Some(envs) = state.envs.as_mut() else {
+                unreachable!("every update makes the envs before its first rollout")
+            };
+            collect(envs.as_mut(), &players, rollout_start(cfg), &mut state.rollout, &mut rng)?;
+            let critic = &state.critic;
+            critic_values(
+                &critic.spec,
+                &critic.params,
+                &mut state.rollout,
+                cfg.gamma,
+                cfg.gae_lambda,
+            );
+            Ok::<(), NnError>(())
         };
         let results: Vec<Result<(), NnError>> = if samples < PARALLEL_MIN_SAMPLES {
             jobs.iter_mut().zip(rngs).map(work).collect()
@@ -382,43 +420,46 @@ impl Trainer {
         results.into_iter().collect::<Result<(), NnError>>().map_err(TrainError::from)
     }
 
-    fn ctx(&self) -> LossCtx<'_> {
-        self.view().ctx()
-    }
-
     /// What the losses read, shareable across threads.
     fn view(&self) -> View<'_> {
         View {
             schedule: &self.schedule,
             config: &self.config,
             policy: &self.policy,
-            critic: &self.critic,
-            rollouts: &self.rollouts,
-            mixed: &self.mixed,
+            groups: &self.groups,
+            chunk: None,
             params: &self.params,
-            critics: &self.critics,
             agent_opt: &self.agent_opt,
             lookahead_params: &self.lookahead_params,
             first_order_only: self.first_order_only,
         }
     }
 
-    fn check(&self, what: &str, values: &[Array2<f32>]) -> Result<(), TrainError> {
-        if values.iter().all(|v| v.iter().all(|x| x.is_finite())) {
-            Ok(())
-        } else {
-            Err(TrainError::NonFinite { update: self.update, term: what.to_string() })
-        }
+    /// `Err` naming `what` when a value is a NaN or an infinity.
+    fn ensure_finite(&self, what: &str, values: &[Array2<f32>]) -> Result<(), TrainError> {
+        ensure_finite(self.update, what, values)
     }
 
-    fn group_label(&self, g: usize) -> String {
+    /// `seat0|seat1 (inner)` or `(outer)`; in a group with a switch step each mixed seat
+    /// written `{c,x}~>c` (the language's `c | x ~> c`, with `,` rather than the language's
+    /// `|`, which separates the seats of a label) and the kind `(mixed)` or `(mixed outer)`.
+    fn group_label(&self, g: GroupId) -> String {
         let grp = &self.schedule.groups[g];
-        let kind = match grp.kind {
-            GroupKind::Inner => "inner",
-            GroupKind::Outer => "outer",
+        let name = |a: AgentId| self.schedule.agents[a].name.as_str();
+        let seat = |s: usize| {
+            if grp.before[s].is_empty() {
+                return name(grp.seats[s]).to_string();
+            }
+            let before: Vec<&str> = grp.before[s].iter().map(|&a| name(a)).collect();
+            format!("{{{}}}~>{}", before.join(","), name(grp.seats[s]))
         };
-        let name = |a: usize| self.schedule.agents[a].name.as_str();
-        format!("{}|{} ({kind})", name(grp.seats[0]), name(grp.seats[1]))
+        let kind = match (grp.has_switch(), grp.kind) {
+            (false, GroupKind::Inner) => "inner",
+            (false, GroupKind::Outer) => "outer",
+            (true, GroupKind::Inner) => "mixed",
+            (true, GroupKind::Outer) => "mixed outer",
+        };
+        format!("{}|{} ({kind})", seat(0), seat(1))
     }
 
     /// Step agent `a` along `grads` with optimizer `choice` at rate `lr`.
@@ -430,32 +471,6 @@ impl Trainer {
         grads: &[Array2<f32>],
     ) -> Result<(), TrainError> {
         Self::apply(&self.config, choice, lr, &mut self.params[a], grads, &mut self.agent_opt[a])
-    }
-
-    /// Check one critic's gradient and loss, step it with `critic_optimizer` and log its loss.
-    fn step_critic(
-        &mut self,
-        critic: Critic,
-        label: &str,
-        grads: &[Array2<f32>],
-        loss: f32,
-        metrics: &mut UpdateMetrics,
-    ) -> Result<(), TrainError> {
-        self.check(&format!("critic of {label}"), grads)?;
-        if !loss.is_finite() {
-            return Err(TrainError::NonFinite {
-                update: self.update,
-                term: format!("critic loss of {label}"),
-            });
-        }
-        let (params, state) = match critic {
-            Critic::Group(g) => (&mut self.critics[g], &mut self.critic_opt[g]),
-            Critic::Mixed(g) => (&mut self.mixed_critics[g], &mut self.mixed_critic_opt[g]),
-        };
-        let (choice, lr) = (self.config.critic_optimizer, self.config.critic_lr);
-        Self::apply(&self.config, choice, lr, params, grads, state)?;
-        metrics.losses.push((format!("critic {label}"), loss));
-        Ok(())
     }
 
     /// Step `params` (an agent's or a critic's) along `grads` with the configured optimizer.
@@ -479,51 +494,59 @@ impl Trainer {
     /// naming it and the term; parameters may be partly stepped, so the caller keeps the
     /// last checkpoint.
     pub fn update(&mut self) -> Result<UpdateMetrics, TrainError> {
-        if self.envs.is_empty() {
+        if !self.has_envs() {
             self.remake_envs()?;
         }
         let mut metrics = UpdateMetrics { update: self.update, ..Default::default() };
-        let losses = self.losses();
-        let phases = self.schedule.phases.clone();
-        for phase in &phases {
+        let batching = self.batching();
+        for phase in &self.schedule.phases.clone() {
             match phase {
                 Phase::InnerRollouts { groups } => {
                     self.record_update_starts(groups);
-                    self.rollout(groups, false, 0)?;
-                    self.mixed_rollouts()?;
+                    self.rollout(groups, At::Current, RolloutStream::Inner)?;
                 }
-                Phase::Lookahead(block) => self.lookahead_block(block, losses, &mut metrics)?,
+                Phase::Lookahead(block) => self.lookahead_block(block, batching, &mut metrics)?,
                 Phase::BaseStep { learners, rollout_again } => {
                     if !rollout_again.is_empty() && !self.config.reuse_lookahead_rollouts {
-                        self.rollout(rollout_again, false, TAG_BASE)?;
+                        self.rollout(rollout_again, At::Current, RolloutStream::BaseAgain)?;
                     }
-                    let start = Instant::now();
-                    self.base_step(learners, losses, &mut metrics)?;
-                    self.times.base += start.elapsed().as_secs_f64();
+                    let metrics = &mut metrics;
+                    self.timed(|t| &mut t.base, |s| s.base_step(learners, batching, metrics))?;
                 }
                 Phase::CriticStep { groups } => {
-                    let start = Instant::now();
-                    self.critic_step(groups, losses, &mut metrics)?;
-                    self.mixed_critic_step(&mut metrics)?;
-                    self.times.critics += start.elapsed().as_secs_f64();
+                    let metrics = &mut metrics;
+                    self.timed(|t| &mut t.critics, |s| s.critic_step(groups, batching, metrics))?;
                 }
             }
         }
-        for g in 0..self.schedule.groups.len() {
-            let r = &self.rollouts[g];
-            metrics.returns.push((self.group_label(g), [r.mean_return(0), r.mean_return(1)]));
-        }
-        self.mixed_returns(&mut metrics);
+        self.record_returns(&mut metrics);
         metrics.wall_s = self.started.elapsed().as_secs_f64();
         self.update += 1;
         Ok(metrics)
     }
 
+    /// Each group's mean returns of its latest rollout (metrics' `returns`): of whole
+    /// episodes, or before and from the switch in a group with a switch step.
+    fn record_returns(&self, metrics: &mut UpdateMetrics) {
+        for (g, group) in self.groups.iter().enumerate() {
+            let (r, label) = (&group.rollout, self.group_label(g));
+            if !r.has_switches() {
+                metrics.returns.push((label, [r.mean_return(0), r.mean_return(1)]));
+                continue;
+            }
+            for (part, name) in [(Part::Before, "before"), (Part::After, "after")] {
+                let after = part == Part::After;
+                let means = [0, 1].map(|s| r.mean_part_return(s, after));
+                metrics.returns.push((format!("{label} ({name})"), means));
+            }
+        }
+    }
+
     /// Whether a step's work is too small to be worth rayon's wake-ups (matrix games),
     /// judged by the samples of every group together.
-    fn small(&self) -> bool {
-        let steps = self.rollouts.first().map_or(1, |r| r.steps);
-        self.schedule.groups.len() * self.config.num_envs * steps < PARALLEL_MIN_SAMPLES
+    fn too_small_to_parallelize(&self) -> bool {
+        let steps = self.groups.first().map_or(1, |g| g.rollout.steps);
+        self.groups.len() * self.config.num_envs * steps < PARALLEL_MIN_SAMPLES
     }
 
     /// The base step: each base's inner-loss gradient at the current parameters (computed
@@ -531,16 +554,16 @@ impl Trainer {
     fn base_step(
         &mut self,
         learners: &[AgentId],
-        losses: Losses,
+        batching: Batching,
         metrics: &mut UpdateMetrics,
     ) -> Result<(), TrainError> {
         let view = self.view();
-        let serial = self.small() || losses.is_streamed();
-        let grads = map_maybe_parallel(learners, serial, |b| losses.base_grad(&view, b));
+        let serial = self.too_small_to_parallelize() || batching.is_streamed();
+        let grads = map_maybe_parallel(learners, serial, |b| batching.base_grad(&view, b));
         for (&b, grad) in learners.iter().zip(grads) {
             let grad = grad?;
             let name = self.schedule.agents[b].name.clone();
-            self.check(&format!("base step of `{name}`"), &grad.grads)?;
+            self.ensure_finite(&format!("base step of `{name}`"), &grad.grads)?;
             if !grad.surrogate.is_finite() {
                 return Err(TrainError::NonFinite {
                     update: self.update,
@@ -559,17 +582,27 @@ impl Trainer {
     /// `critic_optimizer` and recorded.
     fn critic_step(
         &mut self,
-        groups: &[usize],
-        losses: Losses,
+        groups: &[GroupId],
+        batching: Batching,
         metrics: &mut UpdateMetrics,
     ) -> Result<(), TrainError> {
         let view = self.view();
-        let serial = self.small() || losses.is_streamed();
-        let results = map_maybe_parallel(groups, serial, |g| losses.critic_grad(&view, g));
+        let serial = self.too_small_to_parallelize() || batching.is_streamed();
+        let results = map_maybe_parallel(groups, serial, |g| batching.critic_grad(&view, g));
         for (&g, result) in groups.iter().zip(results) {
             let (grads, loss) = result?;
             let label = self.group_label(g);
-            self.step_critic(Critic::Group(g), &label, &grads, loss, metrics)?;
+            self.ensure_finite(&format!("critic of {label}"), &grads)?;
+            if !loss.is_finite() {
+                return Err(TrainError::NonFinite {
+                    update: self.update,
+                    term: format!("critic loss of {label}"),
+                });
+            }
+            let (choice, lr) = (self.config.critic_optimizer, self.config.critic_lr);
+            let critic = &mut self.groups[g].critic;
+            Self::apply(&self.config, choice, lr, &mut critic.params, &grads, &mut critic.opt)?;
+            metrics.losses.push((format!("critic {label}"), loss));
         }
         Ok(())
     }
@@ -583,6 +616,20 @@ impl Trainer {
     /// Restart the wall clock (after a resume).
     pub fn restart_clock(&mut self) {
         self.started = Instant::now();
+    }
+}
+
+impl Trainer {
+    /// `f(self)`, its wall time added to the phase time `slot` picks.
+    fn timed<R>(
+        &mut self,
+        slot: fn(&mut PhaseTimes) -> &mut f64,
+        f: impl FnOnce(&mut Self) -> R,
+    ) -> R {
+        let start = Instant::now();
+        let result = f(self);
+        *slot(&mut self.times) += start.elapsed().as_secs_f64();
+        result
     }
 }
 

@@ -1,24 +1,23 @@
-//! The loss strategy of a run and the lookahead block it runs: [`Losses`] is chosen once per
-//! update (one tape per loss, or streamed per chunk of envs for big batches), and the block
-//! is written once over the [`LookaheadSteps`] both strategies implement: N lookahead steps,
-//! the outer rollouts, the manipulators' gradients through the lookahead, their step.
-
-use std::time::Instant;
+//! How the losses of an update are batched and the lookahead block they run in: a
+//! [`Batching`] is chosen once per update (one tape per loss, or streamed per chunk of envs
+//! for big batches), and the block is written once over the [`LookaheadSteps`] both
+//! implement: N lookahead steps, the outer rollouts, the manipulators' gradients through the
+//! lookahead, their step.
 
 use ndarray::Array2;
 
 use super::losses::BaseGrad;
 use super::stream::StreamedLookahead;
-use super::{global_norm, optimizer, Trainer, UpdateMetrics, View, TAG_OUTER, VALUE_CLIP};
+use super::{global_norm, optimizer, At, RolloutStream, Trainer, UpdateMetrics, View, VALUE_CLIP};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, LookaheadBlock, ShapingStep};
 use crate::nn::{optim, OptState};
 use crate::rl::critic_loss;
 use crate::train::TrainError;
 
-/// How every loss of an update is built and differentiated.
+/// How every loss of an update is batched on tapes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Losses {
+pub(super) enum Batching {
     /// Each loss on one tape over the whole batch.
     OneTape,
     /// Each loss summed over chunks of this many envs (only the chunks' tapes are alive).
@@ -50,21 +49,20 @@ pub(super) trait LookaheadSteps {
     fn manipulator_grad(&self, t: &Trainer, step: &ShapingStep) -> Result<Shaping, TrainError>;
 }
 
-impl Losses {
+impl Batching {
     /// Whether losses are streamed.
     pub(super) fn is_streamed(self) -> bool {
-        matches!(self, Losses::Streamed { .. })
+        matches!(self, Batching::Streamed { .. })
     }
 
     /// Base `b`'s inner-loss gradient at the current parameters, with its readings.
     pub(super) fn base_grad(self, t: &View<'_>, b: AgentId) -> Result<BaseGrad, TrainError> {
         match self {
-            Losses::Streamed { chunk } => t.streamed_inner_grad(b, None, chunk),
-            Losses::OneTape => {
-                let ctx = t.ctx();
+            Batching::Streamed { chunk } => t.streamed_inner_grad(b, None, chunk),
+            Batching::OneTape => {
                 let tape = Tape::<f32>::new();
                 let th = t.params[b].to_tape(&tape);
-                let inner = ctx.inner_loss(ctx.learner_of(b), &th, None);
+                let inner = t.inner_loss(t.learner_of(b), &th, None);
                 let grads = tape.grad(inner.loss, &th);
                 Ok(BaseGrad {
                     grads: values(&grads),
@@ -82,11 +80,13 @@ impl Losses {
         g: usize,
     ) -> Result<(Vec<Array2<f32>>, f32), TrainError> {
         match self {
-            Losses::Streamed { chunk } => t.streamed_critic_grad(g, chunk, VALUE_CLIP),
-            Losses::OneTape => {
+            Batching::Streamed { chunk } => t.streamed_critic_grad(g, chunk, VALUE_CLIP),
+            Batching::OneTape => {
                 let tape = Tape::<f32>::new();
-                let w = t.critics[g].to_tape(&tape);
-                let loss = critic_loss(t.critic, &w, &t.rollouts[g], t.config.vf_coef, VALUE_CLIP);
+                let critic = &t.groups[g].critic;
+                let w = critic.params.to_tape(&tape);
+                let loss =
+                    critic_loss(&critic.spec, &w, t.rollout(g), t.config.vf_coef, VALUE_CLIP);
                 Ok((values(&tape.grad(loss, &w)), loss.item()))
             }
         }
@@ -99,15 +99,11 @@ pub(super) fn values(vars: &[Var<'_, f32>]) -> Vec<Array2<f32>> {
 }
 
 impl Trainer {
-    /// The loss strategy of this update: streamed in chunks of
+    /// The batching of this update's losses: streamed in chunks of
     /// [`Trainer::stream_chunk_envs`] envs when set, else when a group holds at least
     /// `STREAM_MIN_SAMPLES` samples; one tape otherwise.
-    pub(super) fn losses(&self) -> Losses {
-        if self.schedule.has_mixed_groups() {
-            // The mixed-play losses are written for one tape.
-            return Losses::OneTape;
-        }
-        self.stream_chunk().map_or(Losses::OneTape, |chunk| Losses::Streamed { chunk })
+    pub(super) fn batching(&self) -> Batching {
+        self.stream_chunk().map_or(Batching::OneTape, |chunk| Batching::Streamed { chunk })
     }
 
     /// The lookahead block: N lookahead steps, the outer rollouts at the looked-ahead bases,
@@ -115,11 +111,11 @@ impl Trainer {
     pub(super) fn lookahead_block(
         &mut self,
         block: &LookaheadBlock,
-        losses: Losses,
+        batching: Batching,
         metrics: &mut UpdateMetrics,
     ) -> Result<(), TrainError> {
-        match losses {
-            Losses::Streamed { chunk } if self.config.lookahead == 1 => {
+        match batching {
+            Batching::Streamed { chunk } if self.config.lookahead == 1 => {
                 self.run_lookahead(block, &mut StreamedLookahead::new(chunk), metrics)
             }
             _ => {
@@ -137,21 +133,23 @@ impl Trainer {
         metrics: &mut UpdateMetrics,
     ) -> Result<(), TrainError> {
         self.lookahead_params.clone_from(&self.params);
-        let (start, rollouts) = (Instant::now(), self.times.rollouts);
-        lookahead.steps(self, block)?;
-        // Rollouts inside the steps (lookahead 2 and more) count as rollouts.
-        self.times.lookahead += start.elapsed().as_secs_f64() - (self.times.rollouts - rollouts);
-        self.start_outer_groups(&block.outer_groups)?;
-        self.rollout(&block.outer_groups, true, TAG_OUTER)?;
-        let start = Instant::now();
-        let mut grads = Vec::with_capacity(block.manipulators.len());
-        for step in &block.manipulators {
-            let (g, objective) = lookahead.manipulator_grad(self, step)?;
-            grads.push(ManipulatorGrad { agent: step.agent, grads: g, objective });
-        }
-        let result = self.manipulator_step(grads, metrics);
-        self.times.manipulator += start.elapsed().as_secs_f64();
-        result
+        let rollouts = self.times.rollouts;
+        self.timed(|t| &mut t.lookahead, |s| lookahead.steps(s, block))?;
+        // Rollouts inside the steps (lookahead 2 and more) count as rollouts only.
+        self.times.lookahead -= self.times.rollouts - rollouts;
+        self.start_from_recorded(&block.outer_groups)?;
+        self.rollout(&block.outer_groups, At::LookedAhead, RolloutStream::Outer)?;
+        self.timed(
+            |t| &mut t.manipulator,
+            |s| {
+                let mut grads = Vec::with_capacity(block.manipulators.len());
+                for step in &block.manipulators {
+                    let (g, objective) = lookahead.manipulator_grad(s, step)?;
+                    grads.push(ManipulatorGrad { agent: step.agent, grads: g, objective });
+                }
+                s.manipulator_step(grads, metrics)
+            },
+        )
     }
 
     /// Every manipulator's gradient checked for NaN, recorded (objective, norm), clipped to
@@ -166,7 +164,7 @@ impl Trainer {
         let mut steps = Vec::with_capacity(grads.len());
         for ManipulatorGrad { agent, grads, objective } in grads {
             let name = self.schedule.agents[agent].name.clone();
-            self.check(&format!("manipulator step of `{name}`"), &grads)?;
+            self.ensure_finite(&format!("manipulator step of `{name}`"), &grads)?;
             metrics.losses.push((name.clone(), -objective));
             metrics.grad_norms.push((name, global_norm(&grads)));
             let clipped =
@@ -215,9 +213,10 @@ impl LookaheadSteps for OneTapeLookahead<'_> {
         let step = optimizer(&t.config, t.config.base_optimizer, t.config.lookahead_lr);
         for k in 0..t.config.lookahead {
             if k > 0 {
-                t.rollout(&block.inner_groups, true, k.min(4000) as u64)?;
+                let stream = RolloutStream::LookaheadStep(k);
+                t.rollout(&block.inner_groups, At::LookedAhead, stream)?;
             }
-            let ctx = t.ctx();
+            let ctx = t.view();
             for l in &block.learners {
                 let b = l.agent;
                 let Some((th, state)) = self.theta[b].as_ref() else { continue };
@@ -229,7 +228,7 @@ impl LookaheadSteps for OneTapeLookahead<'_> {
                 } else {
                     grads
                 };
-                t.check(
+                t.ensure_finite(
                     &format!("lookahead {k} of `{}`", t.schedule.agents[b].name),
                     &values(&grads),
                 )?;
@@ -245,7 +244,7 @@ impl LookaheadSteps for OneTapeLookahead<'_> {
     }
 
     fn manipulator_grad(&self, t: &Trainer, step: &ShapingStep) -> Result<Shaping, TrainError> {
-        let ctx = t.ctx();
+        let ctx = t.view();
         let (Some((th, _)), Some(phi)) = (&self.theta[step.base], &self.phi[step.agent]) else {
             unreachable!("a validated block looks ahead every shaped base with its manipulator")
         };

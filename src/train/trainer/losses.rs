@@ -1,11 +1,25 @@
-//! The losses on the tape, read off a shared, read-only view of the rollouts: Loaded DiCE
-//! inner losses of bases, manipulators' outer losses, and the joint advantage scaling both use.
+//! The losses on the tape, read off one shared, read-only [`View`] of the trainer: Loaded
+//! DiCE inner losses of bases, manipulators' outer losses, and the joint advantage scaling
+//! both use.
+//!
+//! A term of a group with a switch step (mixed play, [`crate::compile::Part`]) is Loaded
+//! DiCE over the samples of the counted part of the episode in which the learner acted in
+//! its seat: `s_t` is the learner's log-probability where it chose the action in the counted
+//! part and 0 elsewhere (a partner's or an earlier convention's action carries no gradient),
+//! and the DiCE weights restart at episode starts and at the switch (the rollout's `done`
+//! marks both). So, as in CoMeDi's code (only post-switch samples enter its mixed-play
+//! buffer, `diaginsert`/`partinsert` in `xd_player.py`), the gradient of an "after" term
+//! reaches the learner through its actions from the switch on, with the switch state's
+//! distribution held fixed. The counted samples' advantages are normalized jointly with the
+//! learner's other terms (CoMeDi normalizes over active samples); samples outside get
+//! advantage 0.
 
 use ndarray::Array2;
 
-use crate::autodiff::Var;
-use crate::compile::{AgentId, Learner, LossTerm, Schedule};
-use crate::nn::{categorical, MlpSpec};
+use super::GroupState;
+use crate::autodiff::{Tape, Var};
+use crate::compile::{AgentId, Learner, LossTerm, Part, Schedule};
+use crate::nn::{categorical, MlpSpec, OptState, Params};
 use crate::rl::{normalize, Rollout};
 use crate::train::Config;
 
@@ -25,49 +39,96 @@ pub(super) struct InnerLoss<'t> {
     pub(super) entropy: f32,
 }
 
-/// The read-only state the losses need (shareable across threads, unlike the envs).
-pub(super) struct LossCtx<'a> {
+/// What the losses of an update read: a shared, read-only view of the trainer (unlike its
+/// envs, shareable across threads), or of one chunk of its envs.
+#[derive(Clone, Copy)]
+pub(super) struct View<'a> {
     pub(super) schedule: &'a Schedule,
     pub(super) config: &'a Config,
     pub(super) policy: &'a MlpSpec,
-    pub(super) rollouts: &'a [Rollout],
-    /// The mixed-play groups' rollouts.
-    pub(super) mixed: &'a [super::MixedRollout],
+    /// Every group's state (its critic, and its rollout unless `chunk` is given).
+    pub(super) groups: &'a [GroupState],
+    /// The rollouts of one chunk of envs, by group, read instead of the groups' own.
+    pub(super) chunk: Option<&'a [Rollout]>,
+    pub(super) params: &'a [Params<f32>],
+    pub(super) agent_opt: &'a [OptState<Array2<f32>>],
+    pub(super) lookahead_params: &'a [Params<f32>],
+    pub(super) first_order_only: bool,
 }
 
-impl<'a> LossCtx<'a> {
+impl<'a> View<'a> {
+    /// Group `g`'s rollout (of this view's chunk of envs, if it is one).
+    pub(super) fn rollout(&self, g: usize) -> &'a Rollout {
+        match self.chunk {
+            Some(rollouts) => &rollouts[g],
+            None => &self.groups[g].rollout,
+        }
+    }
+
     /// The learner entry of `agent`, which a validated schedule has for every stepped agent.
     pub(super) fn learner_of(&self, agent: AgentId) -> &'a Learner {
         self.schedule.learner(agent).expect("a validated schedule has every stepped agent's terms")
     }
 
-    /// Each term's `weight · Â` of its seat, normalized jointly over all the terms.
-    pub(super) fn joint_advantages(&self, l: &Learner, shift: bool) -> Vec<Vec<f32>> {
-        let mut all = self.weighted_advantages(l);
-        normalize_jointly(&mut all, shift);
-        self.split_by_term(l, &all)
+    /// The seat in which `agent` acts for term `t`: the term's seat when it may act there
+    /// (it evaluates itself), else the other one (AT's adversary sits in the other seat).
+    fn own_seat(&self, t: &LossTerm, agent: AgentId) -> usize {
+        if self.schedule.groups[t.group].may_act(t.seat, agent) {
+            t.seat
+        } else {
+            1 - t.seat
+        }
     }
 
-    /// The plain terms' `weight · Â` of their seats, concatenated in term order.
-    pub(super) fn weighted_advantages(&self, l: &Learner) -> Vec<f32> {
+    /// Which samples of term `t` count for `agent` acting in `seat`: every sample of a
+    /// whole-episode term; for a term of a part, the samples of that part in which `agent`
+    /// chose the seat's action.
+    fn counted(&self, t: &LossTerm, agent: AgentId, seat: usize) -> Option<Vec<bool>> {
+        let part = t.part?;
+        let r = self.rollout(t.group);
+        let after = part == Part::After;
+        Some(
+            (0..r.len())
+                .map(|i| r.after_switch(i) == after && r.actor(i, seat) == Some(agent))
+                .collect(),
+        )
+    }
+
+    /// Each term's `weight · Â` of its seat over its counted samples (see
+    /// [`View::counted`]; `acting` is the agent whose actions carry the gradient), normalized
+    /// jointly over all the terms, each term's vector `T·B` long with 0 outside its counted
+    /// samples; and the number of counted samples.
+    pub(super) fn joint_advantages(
+        &self,
+        l: &Learner,
+        acting: AgentId,
+        shift: bool,
+    ) -> (Vec<Vec<f32>>, usize) {
+        let counted: Vec<Option<Vec<bool>>> =
+            l.terms.iter().map(|t| self.counted(t, acting, self.own_seat(t, acting))).collect();
         let mut all = Vec::new();
-        for t in &l.terms {
-            let r = &self.rollouts[t.group];
-            all.extend(r.adv_of(t.seat).iter().map(|a| t.weight as f32 * a));
+        for (t, c) in l.terms.iter().zip(&counted) {
+            let adv = self.rollout(t.group).adv_of(t.seat);
+            match c {
+                None => all.extend(adv.iter().map(|a| t.weight as f32 * a)),
+                Some(c) => all.extend(
+                    adv.iter().zip(c).filter(|(_, &c)| c).map(|(a, _)| t.weight as f32 * a),
+                ),
+            }
         }
-        all
-    }
-
-    /// `all`'s leading samples cut back into one vector per plain term.
-    pub(super) fn split_by_term(&self, l: &Learner, all: &[f32]) -> Vec<Vec<f32>> {
-        let mut out = Vec::with_capacity(l.terms.len());
-        let mut offset = 0;
-        for t in &l.terms {
-            let n = self.rollouts[t.group].len();
-            out.push(all[offset..offset + n].to_vec());
-            offset += n;
-        }
-        out
+        normalize_jointly(&mut all, shift);
+        let total = all.len();
+        let mut normalized = all.into_iter();
+        let per_term = (l.terms.iter().zip(&counted))
+            .map(|(t, c)| match c {
+                None => normalized.by_ref().take(self.rollout(t.group).len()).collect(),
+                Some(c) => c
+                    .iter()
+                    .map(|&c| if c { normalized.next().unwrap_or(0.0) } else { 0.0 })
+                    .collect(),
+            })
+            .collect();
+        (per_term, total)
     }
 
     /// Log-probabilities of `seat`'s actions in rollout `r` under `params` (`T·B × 1`), and
@@ -92,9 +153,6 @@ impl<'a> LossCtx<'a> {
         theta: &[Var<'t, f32>],
         manip: Option<(AgentId, &[Var<'t, f32>])>,
     ) -> InnerLoss<'t> {
-        if !l.mixed_terms.is_empty() {
-            return self.inner_loss_mixed(l, theta, manip);
-        }
         let (advs, inv) = self.inner_advantages(l);
         self.inner_loss_with(l, theta, manip, advs, inv)
     }
@@ -102,13 +160,16 @@ impl<'a> LossCtx<'a> {
     /// A base learner's jointly normalized advantages over the whole batch and its loss's
     /// mean factor.
     pub(super) fn inner_advantages(&self, l: &Learner) -> (Vec<Vec<f32>>, f32) {
-        let advs = self.joint_advantages(l, self.config.base_advantage_shift);
-        let total: usize = advs.iter().map(Vec::len).sum::<usize>().max(1);
-        (advs, 1.0 / total as f32)
+        let (advs, total) = self.joint_advantages(l, l.agent, self.config.base_advantage_shift);
+        (advs, 1.0 / total.max(1) as f32)
     }
 
-    /// [`LossCtx::inner_loss`] with the terms' advantages `advs` given (normalized over the
-    /// whole batch, sliced like this context's rollouts) and the mean's factor `inv`.
+    /// [`View::inner_loss`] with the terms' advantages `advs` given (normalized over the
+    /// whole batch, sliced like this view's rollouts) and the mean's factor `inv`.
+    ///
+    /// Whole-episode terms and terms of a part are summed apart, in term order, and the
+    /// second sum subtracted after the first's loss is formed: the order of every sum is the
+    /// recorded runs' (a learner without terms of a part has no second sum).
     pub(super) fn inner_loss_with<'t>(
         &self,
         l: &Learner,
@@ -118,28 +179,29 @@ impl<'a> LossCtx<'a> {
         inv: f32,
     ) -> InnerLoss<'t> {
         let tape = theta[0].tape();
-        let mut surrogate: Option<Var<'t, f32>> = None;
-        let mut entropy: Option<Var<'t, f32>> = None;
-        let mut readable = 0.0f64;
+        let mut whole = DiceSums::default();
+        let mut parts: Option<DiceSums<'t>> = None;
         for (t, adv) in l.terms.iter().zip(advs) {
-            let r = &self.rollouts[t.group];
-            let seats = self.schedule.groups[t.group].seats;
-            // The learner's own seat: its return is the term's seat only when it evaluates
-            // itself (AT's adversary sits in the other seat).
-            let seat = if seats[t.seat] == l.agent { t.seat } else { 1 - t.seat };
-            let partner = seats[1 - seat];
+            let r = self.rollout(t.group);
+            let group = &self.schedule.groups[t.group];
+            let seat = self.own_seat(t, l.agent);
+            let counted = self.counted(t, l.agent, seat);
+            let keep = counted.as_ref().map(|c| tape.leaf(indicator(c)));
             let (own, all, mask) = self.log_probs(theta, r, seat);
-            readable += own
+            let readable = own
                 .value()
                 .iter()
                 .zip(&adv)
                 .map(|(lp, a)| f64::from(*lp) * f64::from(*a))
                 .sum::<f64>();
-            let mut s = own;
-            if let Some((m, phi)) = manip {
-                if m == partner {
-                    s = s + self.log_probs(phi, r, 1 - seat).0;
-                }
+            let mut s = keep.map_or(own, |keep| own * keep);
+            if let Some((m, phi)) = manip.filter(|(m, _)| group.may_act(1 - seat, *m)) {
+                let theirs = self.log_probs(phi, r, 1 - seat).0;
+                s = match self.counted(t, m, 1 - seat) {
+                    None => s + theirs,
+                    // The manipulator's actions in the counted part, where it chose them.
+                    Some(c) => s + theirs * tape.leaf(indicator(&c)),
+                };
             }
             let s = s.reshape((r.steps, r.envs));
             let w = s.scan(self.config.dice_lambda, &r.episode_starts(), false);
@@ -147,17 +209,29 @@ impl<'a> LossCtx<'a> {
             let a = tape
                 .leaf(Array2::from_shape_vec((r.len(), 1), adv).expect("one advantage per sample"));
             let term = (ratio * a).sum();
-            let h = categorical::entropy(all, Some(&mask)).sum();
-            surrogate = Some(surrogate.map_or(term, |acc| acc + term));
-            entropy = Some(entropy.map_or(h, |acc| acc + h));
+            let entropy = categorical::entropy(all, Some(&mask));
+            let (h, sums) = match keep {
+                None => (entropy.sum(), &mut whole),
+                Some(keep) => {
+                    ((entropy * keep).sum(), parts.get_or_insert_with(|| DiceSums::zero(tape)))
+                }
+            };
+            sums.add(term, h, readable);
         }
-        let (surrogate_var, entropy_var) = match (surrogate, entropy) {
-            (Some(s), Some(e)) => (s, e),
-            _ => (tape.scalar(0.0), tape.scalar(0.0)),
+        let (surrogate, entropy) = whole.vars(tape);
+        let c = self.config.ent_coef;
+        let mut out = InnerLoss {
+            loss: -surrogate.scale(inv) - entropy.scale(c * inv),
+            surrogate: -(whole.readable as f32) * inv,
+            entropy: entropy.item() * inv,
         };
-        let entropy_mean = entropy_var.item() * inv;
-        let loss = -surrogate_var.scale(inv) - entropy_var.scale(self.config.ent_coef * inv);
-        InnerLoss { loss, surrogate: -(readable as f32) * inv, entropy: entropy_mean }
+        if let Some(parts) = parts {
+            let (surrogate, entropy) = parts.vars(tape);
+            out.loss = out.loss - surrogate.scale(inv) - entropy.scale(c * inv);
+            out.surrogate -= parts.readable as f32 * inv;
+            out.entropy += entropy.item() * inv;
+        }
+        out
     }
 
     /// Manipulator loss `−mean(□(log π_θ'(a))·Â)` over base `base`'s actions in the outer
@@ -168,14 +242,22 @@ impl<'a> LossCtx<'a> {
         base: AgentId,
         theta: &[Var<'t, f32>],
     ) -> (Var<'t, f32>, f32) {
-        let advs = self.joint_advantages(l, false);
+        let (advs, _) = self.joint_advantages(l, base, false);
         let loss = self.outer_loss_with(l, base, theta, advs, 1.0 / self.outer_count(l, base));
         (loss, self.outer_objective(l))
     }
 
-    /// A manipulator's weighted objective estimate from its terms' mean returns.
+    /// A manipulator's weighted objective estimate from its terms' mean returns (of whole
+    /// episodes, or of the counted part).
     pub(super) fn outer_objective(&self, l: &Learner) -> f32 {
-        l.terms.iter().map(|t| t.weight as f32 * self.rollouts[t.group].mean_return(t.seat)).sum()
+        let mean = |t: &LossTerm| {
+            let r = self.rollout(t.group);
+            match t.part {
+                None => r.mean_return(t.seat),
+                Some(part) => r.mean_part_return(t.seat, part == Part::After),
+            }
+        };
+        l.terms.iter().map(|t| t.weight as f32 * mean(t)).sum()
     }
 
     /// The seat through which term `t` of a manipulator differentiates its base `base`, if
@@ -184,24 +266,28 @@ impl<'a> LossCtx<'a> {
     /// seat 0 thus credits b's seat-0 actions only, and its seat-1 twin the seat-1 actions,
     /// so `(b, b)` weighs as much as a cross-play pair.
     pub(super) fn base_seat(&self, t: &LossTerm, base: AgentId) -> Option<usize> {
-        let seats = self.schedule.groups[t.group].seats;
-        let seat = if seats[t.seat] == base { t.seat } else { 1 - t.seat };
-        (seats[seat] == base).then_some(seat)
+        let seat = self.own_seat(t, base);
+        self.schedule.groups[t.group].may_act(seat, base).then_some(seat)
     }
 
-    /// The number of samples a manipulator's loss averages over (at least 1).
+    /// The number of samples a manipulator's loss averages over (at least 1): the counted
+    /// samples of the terms its base plays in.
     pub(super) fn outer_count(&self, l: &Learner, base: AgentId) -> f32 {
         let n: usize = l
             .terms
             .iter()
-            .filter(|t| self.base_seat(t, base).is_some())
-            .map(|t| self.rollouts[t.group].len())
+            .filter_map(|t| Some((t, self.base_seat(t, base)?)))
+            .map(|(t, seat)| match self.counted(t, base, seat) {
+                None => self.rollout(t.group).len(),
+                Some(c) => c.iter().filter(|&&c| c).count(),
+            })
             .sum();
         n.max(1) as f32
     }
 
-    /// [`LossCtx::outer_loss`]'s loss with the terms' advantages `advs` given and the mean's
-    /// factor `inv` (see [`LossCtx::inner_loss_with`]).
+    /// [`View::outer_loss`]'s loss with the terms' advantages `advs` given and the mean's
+    /// factor `inv` (see [`View::inner_loss_with`]). A term of a part has advantage 0
+    /// outside its counted samples, so only the base's actions there carry gradient.
     pub(super) fn outer_loss_with<'t>(
         &self,
         l: &Learner,
@@ -213,7 +299,7 @@ impl<'a> LossCtx<'a> {
         let tape = theta[0].tape();
         let mut sum: Option<Var<'t, f32>> = None;
         for (t, adv) in l.terms.iter().zip(advs) {
-            let r = &self.rollouts[t.group];
+            let r = self.rollout(t.group);
             let Some(seat) = self.base_seat(t, base) else {
                 continue;
             };
@@ -226,6 +312,46 @@ impl<'a> LossCtx<'a> {
         // A validated schedule's base plays in one of its manipulator's groups.
         -sum.unwrap_or_else(|| tape.scalar(0.0)).scale(inv)
     }
+}
+
+/// The sums of a run of DiCE terms: surrogate and entropy on the tape, and the readable
+/// surrogate `Σ log π(a)·Â`.
+#[derive(Default)]
+struct DiceSums<'t> {
+    surrogate: Option<Var<'t, f32>>,
+    entropy: Option<Var<'t, f32>>,
+    readable: f64,
+}
+
+impl<'t> DiceSums<'t> {
+    /// Sums that start from taped zeros.
+    fn zero(tape: &'t Tape<f32>) -> Self {
+        DiceSums {
+            surrogate: Some(tape.scalar(0.0)),
+            entropy: Some(tape.scalar(0.0)),
+            readable: 0.0,
+        }
+    }
+
+    fn add(&mut self, surrogate: Var<'t, f32>, entropy: Var<'t, f32>, readable: f64) {
+        self.surrogate = Some(self.surrogate.map_or(surrogate, |acc| acc + surrogate));
+        self.entropy = Some(self.entropy.map_or(entropy, |acc| acc + entropy));
+        self.readable += readable;
+    }
+
+    /// The surrogate and entropy sums (taped zeros when no term was added).
+    fn vars(&self, tape: &'t Tape<f32>) -> (Var<'t, f32>, Var<'t, f32>) {
+        match (self.surrogate, self.entropy) {
+            (Some(s), Some(e)) => (s, e),
+            _ => (tape.scalar(0.0), tape.scalar(0.0)),
+        }
+    }
+}
+
+/// `T·B × 1`: 1 where `counted`, else 0.
+fn indicator(counted: &[bool]) -> Array2<f32> {
+    let values = counted.iter().map(|&c| if c { 1.0 } else { 0.0 }).collect();
+    Array2::from_shape_vec((counted.len(), 1), values).expect("one per sample")
 }
 
 /// Normalize a learner's advantages jointly over all its terms, then add the reference code's

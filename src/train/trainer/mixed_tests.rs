@@ -18,6 +18,7 @@ use ndarray::Array2;
 use super::*;
 use crate::autodiff::Tape;
 use crate::compile::Part;
+use crate::rl::switch_step;
 
 const N_ENVS: usize = 32;
 
@@ -67,36 +68,39 @@ fn trainer(part: &str) -> Trainer {
     let (c, x) = (0, 1);
     let (f, na) = (t.shape.features, t.shape.actions);
     assert_eq!(f, 2, "matrix rows: the seat one-hot");
-    let mut m = MixedRollout {
-        policy: Rollout::new(2, N_ENVS, f, na),
-        critic: Rollout::new(2, N_ENVS, f + 1, na),
-        ..Default::default()
-    };
+    assert!(t.schedule.groups[0].has_switch(), "the one group is the mixed one");
+    let mut r = Rollout::with_switches(2, N_ENVS, f, na);
     let n = 2 * N_ENVS;
     let mut xs = vec![0.0; n * 2 * f];
-    m.actor = vec![0; n * 2];
-    m.after = vec![false; n];
-    m.episodes = N_ENVS;
+    let mut actor = vec![0; n * 2];
+    let mut after = vec![false; n];
     for tt in 0..2 {
         for b in 0..N_ENVS {
             let (s, c0, c1, a0, a1) = combo_at(tt, b);
             let i = tt * N_ENVS + b;
-            m.after[i] = tt == 1;
-            m.policy.done[i] = true; // the switch, then the episode's end
+            after[i] = tt == 1;
+            r.done[i] = true; // the switch, then the episode's end
             for (seat, (is_c, a)) in [(c0, a0), (c1, a1)].into_iter().enumerate() {
                 let k = i * 2 + seat;
                 xs[k * f..(k + 1) * f].copy_from_slice(&row(tt, s, seat));
-                m.actor[k] = if is_c { c } else { x };
-                m.policy.action[k] = a as u32;
-                m.policy.legal[k * na..k * na + 2].fill(true);
+                actor[k] = if is_c { c } else { x };
+                r.action[k] = a as u32;
+                r.legal[k * na..k * na + 2].fill(true);
                 // The return of the part the sample is in: this step's reward.
-                m.policy.adv[seat * n + i] = reward(tt, s, a0, a1);
+                r.adv[seat * n + i] = reward(tt, s, a0, a1);
             }
         }
     }
-    m.policy.set_features(xs);
-    t.mixed = vec![m];
+    r.set_features(xs);
+    let switches = r.switches.as_mut().expect("a rollout with switches");
+    (switches.actor, switches.after, switches.episodes) = (actor, after, N_ENVS);
+    t.groups[0].rollout = r;
     t
+}
+
+/// Whether sample `i` of `r` lies in `part`.
+fn in_part(r: &Rollout, i: usize, part: Part) -> bool {
+    r.after_switch(i) == (part == Part::After)
 }
 
 /// `π_θ(a | row)` of agent c.
@@ -114,19 +118,19 @@ fn prob(t: &Trainer, theta: &Params<f32>, x: [f32; 2], a: usize) -> f64 {
 
 /// The closed-form objective `J(θ)` of the counted part (see the module doc).
 fn objective(t: &Trainer, theta: &Params<f32>, part: Part) -> f64 {
-    let m = &t.mixed[0];
-    let n = m.policy.len();
+    let r = &t.groups[0].rollout;
+    let n = r.len();
     let mut j = 0.0;
-    for term in &t.schedule.learners[0].mixed_terms {
+    for term in &t.schedule.learners[0].terms {
         let seat = term.seat;
         for i in 0..n {
             let (tt, b) = (i / N_ENVS, i % N_ENVS);
-            if m.in_part(i, part) && m.actor[i * 2 + seat] == 0 {
+            if in_part(r, i, part) && r.actor(i, seat) == Some(0) {
                 let (s, ..) = combo(b);
-                let a = m.policy.action[i * 2 + seat] as usize;
+                let a = r.action[i * 2 + seat] as usize;
                 let x = row(tt, s, seat);
                 let ratio = prob(t, theta, x, a) / prob(t, &t.params[0], x, a);
-                j += term.weight * f64::from(m.policy.adv[seat * n + i]) * ratio / N_ENVS as f64;
+                j += term.weight * f64::from(r.adv[seat * n + i]) * ratio / N_ENVS as f64;
             }
         }
     }
@@ -135,7 +139,7 @@ fn objective(t: &Trainer, theta: &Params<f32>, part: Part) -> f64 {
 
 fn check(part_name: &str, part: Part) {
     let t = trainer(part_name);
-    let ctx = t.ctx();
+    let ctx = t.view();
     let learner = ctx.learner_of(0);
     let tape = Tape::<f32>::new();
     let theta = t.params[0].to_tape(&tape);
@@ -143,13 +147,13 @@ fn check(part_name: &str, part: Part) {
     let taped: Vec<Array2<f32>> =
         tape.grad(loss, &theta).iter().map(|v| (*v.value()).clone()).collect();
     // The normalization's scale, over the counted samples' weighted advantages.
-    let m = &t.mixed[0];
-    let n = m.policy.len();
+    let r = &t.groups[0].rollout;
+    let n = r.len();
     let mut counted = Vec::new();
-    for term in &learner.mixed_terms {
+    for term in &learner.terms {
         for i in 0..n {
-            if m.in_part(i, part) && m.actor[i * 2 + term.seat] == 0 {
-                counted.push(term.weight * f64::from(m.policy.adv[term.seat * n + i]));
+            if in_part(r, i, part) && r.actor(i, term.seat) == Some(0) {
+                counted.push(term.weight * f64::from(r.adv[term.seat * n + i]));
             }
         }
     }

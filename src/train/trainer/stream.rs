@@ -12,8 +12,8 @@ use ndarray::Array2;
 use rayon::prelude::*;
 
 use super::lookahead::{values, LookaheadSteps, Shaping};
-use super::losses::{BaseGrad, InnerLoss, LossCtx};
-use super::{optimizer, Trainer, View};
+use super::losses::{BaseGrad, InnerLoss, View};
+use super::{optimizer, Trainer};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, Learner, LookaheadBlock, ShapingStep};
 use crate::rl::{critic_loss, Rollout};
@@ -52,33 +52,33 @@ fn dot<'t>(tape: &'t Tape<f32>, a: &[Var<'t, f32>], b: &[Array2<f32>]) -> Var<'t
         .unwrap_or_else(|| tape.scalar(0.0))
 }
 
-/// `Σ_chunks f(chunk's loss context, chunk's envs)` over chunks of `chunk` of `ctx`'s envs,
-/// of which `f` reads rollout groups `groups` only; chunks are built and run in parallel and
+/// `Σ_chunks f(chunk's view, chunk's envs)` over chunks of `chunk` of `ctx`'s envs, of
+/// which `f` reads rollout groups `groups` only; chunks are built and run in parallel and
 /// summed in env order (so the result does not depend on the thread count).
 fn sum_chunks<F>(
-    ctx: &LossCtx<'_>,
+    ctx: &View<'_>,
     groups: &[usize],
     chunk: usize,
     f: F,
 ) -> Result<ChunkSum, TrainError>
 where
-    F: Fn(&LossCtx<'_>, &Range<usize>) -> Result<ChunkSum, TrainError> + Sync,
+    F: Fn(&View<'_>, &Range<usize>) -> Result<ChunkSum, TrainError> + Sync,
 {
     let envs = ctx.config.num_envs;
     let ranges: Vec<Range<usize>> =
         (0..envs).step_by(chunk).map(|e| e..(e + chunk).min(envs)).collect();
     let one = |range: &Range<usize>| {
         // Only the groups the loss reads are sliced; the others stay empty.
-        let rollouts: Vec<Rollout> = (0..ctx.rollouts.len())
+        let rollouts: Vec<Rollout> = (0..ctx.groups.len())
             .map(|g| {
                 if groups.contains(&g) {
-                    ctx.rollouts[g].env_slice(range.clone())
+                    ctx.rollout(g).env_slice(range.clone())
                 } else {
                     Rollout::default()
                 }
             })
             .collect();
-        let chunk_ctx = LossCtx { rollouts: &rollouts, ..*ctx };
+        let chunk_ctx = View { chunk: Some(&rollouts), ..*ctx };
         f(&chunk_ctx, range)
     };
     let parts: Vec<Result<ChunkSum, TrainError>> = ranges.par_iter().map(one).collect();
@@ -102,7 +102,7 @@ impl Trainer {
     /// [`STREAM_MIN_SAMPLES`] samples.
     pub(super) fn stream_chunk(&self) -> Option<usize> {
         let envs = self.config.num_envs;
-        let steps = self.rollouts.first().map_or(1, |r| r.steps).max(1);
+        let steps = self.groups.first().map_or(1, |g| g.rollout.steps).max(1);
         match self.stream_chunk_envs {
             Some(chunk) => Some(chunk.clamp(1, envs)),
             None => {
@@ -121,10 +121,10 @@ impl View<'_> {
         manip: Option<AgentId>,
         chunk: usize,
     ) -> Result<BaseGrad, TrainError> {
-        let ctx = self.ctx();
+        let ctx = *self;
         let l = ctx.learner_of(b);
         let (advs, inv) = ctx.inner_advantages(l);
-        let (steps, envs) = (self.rollouts[0].steps, self.config.num_envs);
+        let (steps, envs) = (self.rollout(0).steps, self.config.num_envs);
         let params = &self.params;
         let groups = term_groups(l);
         let (grads, [surrogate, entropy]) = sum_chunks(&ctx, &groups, chunk, |c, range| {
@@ -147,14 +147,15 @@ impl View<'_> {
         chunk: usize,
         clip: f32,
     ) -> Result<(Vec<Array2<f32>>, f32), TrainError> {
-        let ctx = self.ctx();
+        let ctx = *self;
         let envs = self.config.num_envs as f32;
-        let (critic, weights, vf) = (&self.critic, &self.critics[g], self.config.vf_coef);
+        let critic = &self.groups[g].critic;
+        let (spec, weights, vf) = (&critic.spec, &critic.params, self.config.vf_coef);
         let (grads, [loss, _]) = sum_chunks(&ctx, &[g], chunk, |c, range| {
             let share = range.len() as f32 / envs;
             let tape = Tape::<f32>::new();
             let w = weights.to_tape(&tape);
-            let loss = critic_loss(critic, &w, &c.rollouts[g], vf, clip).scale(share);
+            let loss = critic_loss(spec, &w, c.rollout(g), vf, clip).scale(share);
             Ok((values(&tape.grad(loss, &w)), [loss.item(), 0.0]))
         })?;
         Ok((grads, loss))
@@ -169,9 +170,9 @@ impl View<'_> {
         g: &[Array2<f32>],
         chunk: usize,
     ) -> Result<(Vec<Array2<f32>>, f32), TrainError> {
-        let ctx = self.ctx();
+        let ctx = *self;
         let (lm, lb) = (ctx.learner_of(m), ctx.learner_of(b));
-        let (steps, envs) = (self.rollouts[0].steps, self.config.num_envs);
+        let (steps, envs) = (self.rollout(0).steps, self.config.num_envs);
         let objective = ctx.outer_objective(lm);
         if self.first_order_only {
             // θ' does not depend on φ: the manipulator gets no gradient.
@@ -179,7 +180,7 @@ impl View<'_> {
             return Ok((zeros, objective));
         }
         // u = ∇_θ' L_outer(θ').
-        let advs = ctx.joint_advantages(lm, false);
+        let (advs, _) = ctx.joint_advantages(lm, b, false);
         let inv = 1.0 / ctx.outer_count(lm, b);
         let looked_ahead = &self.lookahead_params[b];
         let (u, _) = sum_chunks(&ctx, &term_groups(lm), chunk, |c, range| {
@@ -243,7 +244,7 @@ impl LookaheadSteps for StreamedLookahead {
         for l in &block.learners {
             let b = l.agent;
             let g = t.view().streamed_inner_grad(b, l.manipulator, self.chunk)?.grads;
-            t.check(&format!("lookahead 0 of `{}`", t.schedule.agents[b].name), &g)?;
+            t.ensure_finite(&format!("lookahead 0 of `{}`", t.schedule.agents[b].name), &g)?;
             let (next, _) = step.step(&t.params[b].arrays(), &g, &t.agent_opt[b]);
             t.lookahead_params[b] = t.params[b].with_values(next)?;
             self.inner[b] = Some(g);
@@ -291,7 +292,7 @@ mod tests {
 
     /// Every parameter (policies, then critics).
     fn flat(t: &Trainer) -> Vec<f32> {
-        let all = t.params.iter().chain(&t.critics);
+        let all = t.params.iter().chain(t.groups.iter().map(|g| &g.critic.params));
         all.flat_map(|p| p.arrays().into_iter().flat_map(|a| a.into_iter())).collect()
     }
 

@@ -17,7 +17,7 @@ fn outer_through_lookahead(
     phi_values: &Params<f32>,
 ) -> (f32, Vec<Array2<f32>>) {
     let tape = Tape::<f32>::new();
-    let ctx = t.ctx();
+    let ctx = t.view();
     let phi = phi_values.to_tape(&tape);
     let theta = t.params[base].to_tape(&tape);
     let inner = ctx.inner_loss(ctx.learner_of(base), &theta, Some((manip, &phi)));
@@ -50,8 +50,8 @@ fn manipulator_gradient_flows_through_the_lookahead_and_the_ablation_removes_it(
     let outer: Vec<usize> = (0..t.schedule.groups.len())
         .filter(|&g| t.schedule.groups[g].kind == GroupKind::Outer)
         .collect();
-    t.rollout(&inner, false, 0).unwrap();
-    t.rollout(&outer, false, TAG_OUTER).unwrap();
+    t.rollout(&inner, At::Current, RolloutStream::Inner).unwrap();
+    t.rollout(&outer, At::Current, RolloutStream::Outer).unwrap();
     let manip = t.schedule.agents.iter().position(|a| a.role == Role::Manipulator { shapes: 0 });
     let (base, manip) = (0, manip.unwrap());
     let phi = t.params[manip].clone();
@@ -61,7 +61,7 @@ fn manipulator_gradient_flows_through_the_lookahead_and_the_ablation_removes_it(
     // And the first-order ablation really removes the dependence.
     t.first_order_only = true;
     let tape = Tape::<f32>::new();
-    let ctx = t.ctx();
+    let ctx = t.view();
     let phi_vars = phi.to_tape(&tape);
     let theta = t.params[base].to_tape(&tape);
     let inner_loss = ctx.inner_loss(ctx.learner_of(base), &theta, Some((manip, &phi_vars)));
@@ -194,7 +194,7 @@ mod exact_gradient {
         let mut t = Trainer::new(schedule, config, &env).unwrap();
         t.remake_envs().unwrap();
         let all: Vec<usize> = (0..t.schedule.groups.len()).collect();
-        t.rollout(&all, false, 0).unwrap();
+        t.rollout(&all, At::Current, RolloutStream::Inner).unwrap();
         let (victim, adversary, manip) = (0, 1, 2);
         let (_, sampled) = outer_through_lookahead(&t, adversary, manip, &t.params[manip]);
         let sampled = flat(&sampled);
