@@ -1,8 +1,7 @@
 //! AD-RPG and self-play train for real on the grid envs (STORM, Overcooked, Hanabi) with
 //! the paper's per-family defaults, shrunk to a tiny batch, rollout and network so the test
 //! runs in seconds: every update's losses are finite and every learner's parameters move.
-//! An env family that is not registered in this build (its branch not merged yet) is
-//! reported and skipped; every registered one must train.
+//! Every env named here must be registered: an unknown one fails the test.
 
 use std::path::Path;
 
@@ -12,14 +11,8 @@ fn train_tiny(algorithm: &str, env: &str) {
     let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs").join(format!("{algorithm}.rpg"));
     let schedule = rpgc::compile::compile_file(&spec, &[]).expect("spec compiles");
     let family = env.split(':').next().unwrap_or("");
-    let probe = match rpgc::env::make(env, 1, 0, &Default::default()) {
-        Ok(p) => p,
-        Err(rpgc::env::EnvError::Unknown { .. }) => {
-            eprintln!("skipping {env}: not registered in this build");
-            return;
-        }
-        Err(e) => panic!("{env}: {e}"),
-    };
+    let probe = rpgc::env::make(env, 1, 0, &Default::default())
+        .unwrap_or_else(|e| panic!("{env} must be registered: {e}"));
     let mut config = Config::defaults(family, probe.spec().default_shaped_reward_factor);
     config.num_envs = 3;
     config.rollout_len = Some(6);

@@ -216,17 +216,9 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
                 if !index.contains_key(key) {
                     index.insert(key.clone(), groups.len());
                     let (seats, before, kind) = key.clone();
-                    groups.push(RolloutGroup { seats, before, kind, starts_from: None });
+                    groups.push(RolloutGroup { seats, before, kind });
                 }
             }
-        }
-    }
-    for g in 0..groups.len() {
-        if groups[g].kind == GroupKind::Outer {
-            groups[g].starts_from = (0..groups.len()).find(|&i| {
-                let (a, b) = (&groups[i], &groups[g]);
-                a.kind == GroupKind::Inner && a.seats == b.seats && a.before == b.before
-            });
         }
     }
     let mut terms_by_agent: Vec<Vec<LossTerm>> = vec![Vec::new(); agents.len()];

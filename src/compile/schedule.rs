@@ -60,14 +60,6 @@ pub struct RolloutGroup {
     pub before: [Vec<AgentId>; 2],
     /// Inner or outer.
     pub kind: GroupKind,
-    /// When episodes continue across updates, the group whose envs and episodes (as the
-    /// update found them) this one starts each update from: an outer group starts where the
-    /// inner group of the same seats started, so that the rollouts at θ′ see the states the
-    /// inner ones at θ started from. `None`: the group walks its own envs. Derived from the
-    /// groups by [`crate::compile::schedule`] and listed by `rpgc compile`; not part of the
-    /// JSON form, whose hash run records keep (so a deserialized schedule has `None`).
-    #[serde(default, skip_serializing)]
-    pub starts_from: Option<GroupId>,
 }
 
 fn all_plain(before: &[Vec<AgentId>; 2]) -> bool {
@@ -77,7 +69,7 @@ fn all_plain(before: &[Vec<AgentId>; 2]) -> bool {
 impl RolloutGroup {
     /// A group of two plain seats.
     pub fn plain(seats: [AgentId; 2], kind: GroupKind) -> Self {
-        RolloutGroup { seats, before: Default::default(), kind, starts_from: None }
+        RolloutGroup { seats, before: Default::default(), kind }
     }
 
     /// Whether the group has a switch step (some seat is mixed).
@@ -247,18 +239,8 @@ impl Schedule {
                 agent(shapes).map_err(|e| format!("`{}` shapes a missing agent: {e}", a.name))?;
             }
         }
-        for (i, g) in self.groups.iter().enumerate() {
+        for g in &self.groups {
             g.seats.iter().chain(g.before.iter().flatten()).try_for_each(|&a| agent(a))?;
-            if let Some(from) = g.starts_from {
-                let ok = self.groups.get(from).is_some_and(|f| {
-                    f.kind == GroupKind::Inner && f.seats == g.seats && f.before == g.before
-                });
-                if !ok {
-                    return Err(format!(
-                        "group {i} starts from group {from}, which is no inner group of its seats"
-                    ));
-                }
-            }
         }
         for l in &self.learners {
             agent(l.agent)?;
@@ -340,6 +322,18 @@ impl Schedule {
             }
         }
         Ok(())
+    }
+
+    /// When episodes continue across updates, the group whose envs and episodes (as the
+    /// update found them) group `g` starts each update from: an outer group starts where
+    /// the first inner group of the same seats started, so that the rollouts at θ′ see the
+    /// states the inner ones at θ started from. `None`: the group walks its own envs.
+    /// `rpgc compile` lists it.
+    pub fn starts_from(&self, g: GroupId) -> Option<GroupId> {
+        let group = self.groups.get(g).filter(|x| x.kind == GroupKind::Outer)?;
+        self.groups.iter().position(|i| {
+            i.kind == GroupKind::Inner && i.seats == group.seats && i.before == group.before
+        })
     }
 
     /// Whether some group has a switch step (mixed play).

@@ -53,7 +53,7 @@ pub fn schedule_text(s: &Schedule) -> String {
     out.push_str("rollout groups (seat 0, seat 1):\n");
     for (i, g) in s.groups.iter().enumerate() {
         let from =
-            g.starts_from.map_or(String::new(), |f| format!("  (continued: starts as g{f})"));
+            s.starts_from(i).map_or(String::new(), |f| format!("  (continued: starts as g{f})"));
         let _ = writeln!(out, "  g{i:<3} {}  {}{from}", kind_text(g.kind), group_text(s, g));
     }
     if s.has_switches() {

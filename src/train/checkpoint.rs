@@ -9,14 +9,17 @@
 //! - `agent/{name}/{slot}/{param}`: its optimizer state, `{slot}` `adam_m` and `adam_v`
 //!   (Adam's moments) or `prev_grad` (optimistic GD's previous gradient); none with SGD;
 //! - `critic/{group}/{param}` and `critic/{group}/{slot}/{param}`: the same for the critic
-//!   of rollout group `{group}` (0-based, the schedule's order);
+//!   of rollout group `{group}` (0-based, the schedule's order, which numbers the groups
+//!   without a switch step first);
 //! - `env/{group}`: that group's envs (games, random streams) as UTF-8 JSON bytes, u8;
 //! - `episodes/{group}`: `[2, B]` f32, per seat and env the return so far of the episode in
-//!   progress after the group's last rollout (what `continue_episodes` goes on counting);
-//!   whether the next rollout continues those episodes is the manifest's `continues`;
+//!   progress after the group's last rollout (what `continue_episodes` goes on counting),
+//!   for every group (groups with a switch step included; a checkpoint that holds only the
+//!   others' resumes those as new episodes); whether the next rollout continues those
+//!   episodes is the manifest's `continues`;
 //! - `mixed_critic/{m}/{param}`, `mixed_critic/{m}/{slot}/{param}` and `mixed_env/{m}`: the
-//!   critic, its optimizer state and the envs of mixed-play group `{m}` (`m0`, … of
-//!   `rpgc compile`);
+//!   critic, its optimizer state and the envs of the `{m}`-th group with a switch step
+//!   (mixed play; schedule group `m` after the last group without one);
 //! - one metadata entry, `rpgc`: JSON `{"format": "rpgc-checkpoint/3", "sha256": …,
 //!   "manifest": {…}}`, the [`Manifest`] holding the update counter, agents and roles,
 //!   network shapes, optimizer kinds and step counts and the identity hash of the run's `run.json`;

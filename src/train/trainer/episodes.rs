@@ -1,8 +1,8 @@
 //! Where each rollout of an update starts when episodes continue across updates
 //! (`continue_episodes`): every group walks its own envs from where its last rollout left
 //! them, except that a group the schedule starts from another
-//! ([`crate::compile::RolloutGroup::starts_from`]: an outer group, from the inner group of
-//! its seats) starts each update from the envs' states (and the episodes' returns so far,
+//! ([`crate::compile::Schedule::starts_from`]: an outer group, from the inner group of its
+//! seats) starts each update from the envs' states (and the episodes' returns so far,
 //! and for a group with a switch step each env's place in its episode) that the other group
 //! started the update from, so that the rollouts at θ′ see the states the inner ones at θ
 //! started from.
@@ -30,8 +30,10 @@ impl Trainer {
         if !self.config.continue_episodes {
             return;
         }
-        for g in &self.schedule.groups {
-            let Some(from) = g.starts_from.filter(|f| inner.contains(f)) else { continue };
+        for g in 0..self.schedule.groups.len() {
+            let Some(from) = self.schedule.starts_from(g).filter(|f| inner.contains(f)) else {
+                continue;
+            };
             if self.update_starts.iter().any(|s| s.group == from) {
                 continue;
             }
@@ -46,7 +48,7 @@ impl Trainer {
     /// group started the update.
     pub(super) fn start_from_recorded(&mut self, groups: &[GroupId]) -> Result<(), TrainError> {
         for &g in groups {
-            let Some(from) = self.schedule.groups[g].starts_from else { continue };
+            let Some(from) = self.schedule.starts_from(g) else { continue };
             let Some(start) = self.update_starts.iter().find(|s| s.group == from) else {
                 continue;
             };
