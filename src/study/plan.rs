@@ -122,9 +122,10 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
         agents[g] = check_group(path, base, &study, g, &b, &agents)?;
     }
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| default_out(&name, budget));
+    let included = included_groups(path, &study, budget, &b)?;
     let mut runs: Vec<PlannedRun> = Vec::new();
-    for &g in &order {
-        expand_group(path, base, &study, g, (budget, &b), &out, &mut runs)?;
+    for &g in order.iter().filter(|&&g| included[g]) {
+        expand_group(path, base, &study, g, (budget, &b), (&out, &included), &mut runs)?;
     }
     let mut level = vec![0usize; runs.len()];
     for i in 0..runs.len() {
@@ -144,6 +145,40 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
     };
     check_report(&plan)?;
     Ok(plan)
+}
+
+/// Which groups run at budget `name` ([`Budget::groups`]): each named group exists, and each
+/// one that loads agents keeps a source group.
+fn included_groups(
+    path: &Path,
+    study: &StudyFile,
+    name: &str,
+    budget: &Budget,
+) -> Result<Vec<bool>, StudyError> {
+    let Some(only) = &budget.groups else { return Ok(vec![true; study.runs.len()]) };
+    let field = format!("budgets.{name}.groups");
+    for g in only {
+        if !study.runs.iter().any(|x| x.name == *g) {
+            return Err(StudyError::at(path, &field, format!("no group `{g}`")));
+        }
+    }
+    let included: Vec<bool> = study.runs.iter().map(|x| only.contains(&x.name)).collect();
+    for group in study.runs.iter().filter(|x| only.contains(&x.name)) {
+        for (agent, sources) in &group.load {
+            if !sources.iter().any(|s| only.iter().any(|o| s.split(':').next() == Some(o))) {
+                return Err(StudyError::at(
+                    path,
+                    &field,
+                    format!(
+                        "group `{}` loads `{agent}` from {}, none of which runs at this budget",
+                        group.name,
+                        sources.join(", ")
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(included)
 }
 
 /// Group indices in load order; a load of a missing group or a cycle is an error.
@@ -233,9 +268,14 @@ fn check_group(
             format!("no spec file {}", spec.display()),
         ));
     }
-    let env = group.env.clone().or_else(|| study.env.clone()).ok_or_else(|| {
-        StudyError::at(path, &field("env"), "no env: give one here or at the top of the study")
-    })?;
+    let env = group
+        .env
+        .as_deref()
+        .or(study.env.as_deref())
+        .map(|e| resolve_env(base, e))
+        .ok_or_else(|| {
+            StudyError::at(path, &field("env"), "no env: give one here or at the top of the study")
+        })?;
     crate::env::make(&env, 1, 0, &Default::default())
         .map_err(|e| StudyError::at(path, &field("env"), e.to_string()))?;
     if group.seeds.is_empty() {
@@ -363,6 +403,20 @@ fn fragment(v: &ron::Value) -> String {
         .collect()
 }
 
+/// Env `name` of a study file in folder `base`: a game file's relative path is relative to the
+/// study file, like every other path in it.
+fn resolve_env(base: &Path, name: &str) -> String {
+    match crate::env::game_file(name) {
+        Some(file) if file.is_relative() => {
+            // Absolute where the file exists, so evaluations from any folder read this game.
+            let joined = base.join(file);
+            let file = joined.canonicalize().unwrap_or(joined);
+            format!("matrix:{}", file.display())
+        }
+        _ => name.to_string(),
+    }
+}
+
 /// The runs of group `g` (its sources are already in `runs`).
 fn expand_group(
     path: &Path,
@@ -370,17 +424,25 @@ fn expand_group(
     study: &StudyFile,
     g: usize,
     (budget_name, budget): (&str, &Budget),
-    out: &Path,
+    (out, included): (&Path, &[bool]),
     runs: &mut Vec<PlannedRun>,
 ) -> Result<(), StudyError> {
     let group = &study.runs[g];
     // Axes of the cartesian product: (key, values as (id fragment, value)).
     let mut axes: Vec<(String, Vec<ron::Value>)> =
         group.sweep.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let runs_here = |source: &str| {
+        let name = source.split(':').next().unwrap_or("");
+        study.runs.iter().position(|x| x.name == name).is_some_and(|i| included[i])
+    };
     for (agent, sources) in &group.load {
         axes.push((
             format!("load.{agent}"),
-            sources.iter().map(|s| ron::Value::String(s.clone())).collect(),
+            sources
+                .iter()
+                .filter(|s| runs_here(s))
+                .map(|s| ron::Value::String(s.clone()))
+                .collect(),
         ));
     }
     let mut points: Vec<Vec<usize>> = vec![Vec::new()];
@@ -393,7 +455,12 @@ fn expand_group(
     let seeds = &group.seeds[..budget.seeds.unwrap_or(usize::MAX).min(group.seeds.len())];
     let base_updates = group.updates.get(budget_name).copied().unwrap_or(budget.updates);
     let updates = ((base_updates as f64) * group.scale).round().max(1.0) as usize;
-    let env = group.env.clone().or_else(|| study.env.clone()).unwrap_or_default();
+    let env = group
+        .env
+        .as_deref()
+        .or(study.env.as_deref())
+        .map(|e| resolve_env(base, e))
+        .unwrap_or_default();
     for &seed in seeds {
         for p in &points {
             let mut run = PlannedRun {
