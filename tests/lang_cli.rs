@@ -1,7 +1,7 @@
 //! End-to-end tests of `rpgc check | graph | compile | rationalize`: exit codes, output
 //! formats, `--set`, and bad input of every kind (missing, empty, binary, huge files).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn rpgc(args: &[&str]) -> Output {
@@ -174,7 +174,7 @@ fn comedi_checks_compiles_and_trains_convention_after_convention() {
     let out = rpgc(&["compile", &spec, "--set", "k=1"]);
     assert_eq!(code(&out), 0);
     assert!(
-        stdout(&out).contains("m0   inner  (c | x[0] ~> c, c | x[0] ~> c)"),
+        stdout(&out).contains("g3   inner  (c | x[0] ~> c, c | x[0] ~> c)"),
         "{}",
         stdout(&out)
     );
@@ -195,7 +195,8 @@ fn comedi_checks_compiles_and_trains_convention_after_convention() {
     assert_eq!(code(&out), 0, "{}", stderr(&out));
     let metrics = std::fs::read_to_string(dir.path().join("conv1/metrics.jsonl")).expect("metrics");
     assert!(metrics.contains("(mixed) (after)"), "{metrics}");
-    // The RPG version's mixed terms belong to a manipulator: refused, typed, nothing written.
+    // The RPG version trains too: its manipulator's mixed terms are rolled out between
+    // looked-ahead conventions (an outer mixed group).
     let rpg_spec = format!("{root}/specs/comedi_rpg.rpg");
     let out = rpgc(&[
         "train",
@@ -210,12 +211,11 @@ fn comedi_checks_compiles_and_trains_convention_after_convention() {
         "k=1",
         "--out",
         &rpg,
+        "--quiet",
     ]);
-    assert_eq!(code(&out), 1, "{}", stderr(&out));
-    let err = stderr(&out);
-    assert!(err.contains("rpgc::train::unsupported") && err.contains("mixed-play"), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(!Path::new(&rpg).exists(), "nothing is written for a run that cannot start");
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+    let metrics = std::fs::read_to_string(dir.path().join("rpg/metrics.jsonl")).expect("metrics");
+    assert!(metrics.contains("(mixed outer) (after)"), "{metrics}");
 }
 
 #[test]

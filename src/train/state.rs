@@ -169,7 +169,7 @@ pub struct TrainState {
     /// what a continued rollout takes over besides the envs. Empty when read from a
     /// checkpoint written before they were saved (`rpgc-checkpoint/2`).
     pub episodes: Vec<EpisodeCarry>,
-    /// The critic of each mixed-play group (`m0`, … as `rpgc compile` lists them).
+    /// The critic of each group with a switch step (mixed play), in schedule order.
     pub mixed_critics: Vec<NetState>,
     /// Each mixed-play group's envs as snapshot bytes.
     pub mixed_envs: Vec<Vec<u8>>,
