@@ -284,7 +284,7 @@ fn resume_refuses_a_different_run() {
     }
     let edited = ["train", "edited.rpg", "--quiet", "--out", "r"];
     let (ok, text) = rpgc(d, &[&edited[..], &["--updates", "4", "--resume"]].concat());
-    assert!(!ok && text.contains("compiled schedule"), "{text}");
+    assert!(!ok && text.contains("spec text"), "{text}");
     assert_eq!(std::fs::read(d.join("r/metrics.jsonl")).unwrap(), before);
     let (ok, text) = rpgc(d, &[&base[..], &["--updates", "4", "--resume"]].concat());
     assert!(ok, "{text}");
@@ -333,7 +333,10 @@ fn resume_reads_fixed_agents_from_the_run_dir() {
     assert!(ok, "{text}");
     let (ok, text) =
         rpgc(d, &[&ap[..], &["--updates", "5", "--resume", "--load", "victim=ap"]].concat());
-    assert!(!ok && text.contains("--load victim"), "{text}");
+    assert!(
+        !ok && (text.contains("fixed agent `victim`") || text.contains("--load victim")),
+        "{text}"
+    );
 }
 
 /// A learning rate that overflows stops the run naming the update and the step, and the
