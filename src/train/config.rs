@@ -98,6 +98,26 @@ pub struct Config {
     /// rollout (the default, `false`).
     #[serde(default)]
     pub continue_episodes: bool,
+    /// Adam's `eps_root` (added under the square root) of base steps and lookahead steps;
+    /// unset: 1e-12. The reference code's bases use 1e-5, which shrinks steps of parameters
+    /// whose gradients are small (early in training) by up to a few hundred times.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_adam_eps_root: Option<f32>,
+    /// Adam's `eps_root` of manipulator and critic steps; unset: 1e-12 (the reference
+    /// code: 0, optax's default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adam_eps_root: Option<f32>,
+    /// Max gradient norm of each base's real step (never of lookahead steps); unset or 0:
+    /// no clipping. The reference code clips at 0.5, over all bases' gradients together.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_max_grad_norm: Option<f32>,
+    /// Max gradient norm of each critic's step; unset or 0: no clipping. The reference code
+    /// clips at 0.5, over all critics' gradients together.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub critic_max_grad_norm: Option<f32>,
+    /// PPO's value clipping range ε of the critic loss; unset: 0.2 (the reference code: 0.5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_clip: Option<f32>,
 }
 
 /// A config file: any subset of [`Config`]'s fields; unknown keys are errors.
@@ -134,6 +154,11 @@ pub struct ConfigFile {
     max_memory_gib: Option<f32>,
     env_options: Option<BTreeMap<String, f64>>,
     continue_episodes: Option<bool>,
+    base_adam_eps_root: Option<f32>,
+    adam_eps_root: Option<f32>,
+    base_max_grad_norm: Option<f32>,
+    critic_max_grad_norm: Option<f32>,
+    value_clip: Option<f32>,
 }
 
 /// Parse RON with implicit `Some` (so `lookahead: 4` means `Some(4)`).
@@ -202,6 +227,11 @@ impl Config {
             max_memory_gib: 8.0,
             env_options: BTreeMap::new(),
             continue_episodes: false,
+            base_adam_eps_root: None,
+            adam_eps_root: None,
+            base_max_grad_norm: None,
+            critic_max_grad_norm: None,
+            value_clip: None,
         }
     }
 
@@ -250,9 +280,17 @@ impl Config {
             env_options,
             continue_episodes
         );
-        if f.rollout_len.is_some() {
-            self.rollout_len = f.rollout_len;
+        macro_rules! set_optional {
+            ($($field:ident),*) => { $( if f.$field.is_some() { self.$field = f.$field; } )* };
         }
+        set_optional!(
+            rollout_len,
+            base_adam_eps_root,
+            adam_eps_root,
+            base_max_grad_norm,
+            critic_max_grad_norm,
+            value_clip
+        );
     }
 
     /// Reject values no run can use, naming the field.
@@ -278,7 +316,15 @@ impl Config {
             ("manipulator_max_grad_norm", self.manipulator_max_grad_norm),
             ("adam_eps", self.adam_eps),
         ];
-        for (name, v) in rates {
+        let optional = [
+            ("base_adam_eps_root", self.base_adam_eps_root),
+            ("adam_eps_root", self.adam_eps_root),
+            ("base_max_grad_norm", self.base_max_grad_norm),
+            ("critic_max_grad_norm", self.critic_max_grad_norm),
+            ("value_clip", self.value_clip),
+        ];
+        let set = optional.into_iter().filter_map(|(name, v)| v.map(|v| (name, v)));
+        for (name, v) in rates.into_iter().chain(set) {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, "must be a finite non-negative number");
             }

@@ -185,8 +185,13 @@ enum Critic {
 /// Below this many samples per phase, rayon's wake-ups cost more than the work (matrix games).
 const PARALLEL_MIN_SAMPLES: usize = 16384;
 
-/// PPO's value clipping range.
+/// PPO's value clipping range unless `value_clip` sets one.
 const VALUE_CLIP: f32 = 0.2;
+
+/// The value clipping range of the critic loss.
+pub(super) fn value_clip(config: &Config) -> f32 {
+    config.value_clip.unwrap_or(VALUE_CLIP)
+}
 
 /// Tag of a rollout in the random stream (the lookahead step index, or one of these).
 const TAG_OUTER: u64 = 4001;
@@ -429,7 +434,8 @@ impl Trainer {
         lr: f32,
         grads: &[Array2<f32>],
     ) -> Result<(), TrainError> {
-        Self::apply(&self.config, choice, lr, &mut self.params[a], grads, &mut self.agent_opt[a])
+        let step = optimizer(&self.config, choice, lr);
+        Self::apply(step, &mut self.params[a], grads, &mut self.agent_opt[a])
     }
 
     /// Check one critic's gradient and loss, step it with `critic_optimizer` and log its loss.
@@ -452,22 +458,21 @@ impl Trainer {
             Critic::Group(g) => (&mut self.critics[g], &mut self.critic_opt[g]),
             Critic::Mixed(g) => (&mut self.mixed_critics[g], &mut self.mixed_critic_opt[g]),
         };
-        let (choice, lr) = (self.config.critic_optimizer, self.config.critic_lr);
-        Self::apply(&self.config, choice, lr, params, grads, state)?;
+        let step = optimizer(&self.config, self.config.critic_optimizer, self.config.critic_lr);
+        let grads = clipped(grads, self.config.critic_max_grad_norm);
+        Self::apply(step, params, &grads, state)?;
         metrics.losses.push((format!("critic {label}"), loss));
         Ok(())
     }
 
-    /// Step `params` (an agent's or a critic's) along `grads` with the configured optimizer.
+    /// Step `params` (an agent's or a critic's) along `grads` with optimizer `step`.
     fn apply(
-        config: &Config,
-        choice: OptimizerChoice,
-        lr: f32,
+        step: nn::Optimizer,
         params: &mut Params<f32>,
         grads: &[Array2<f32>],
         state: &mut OptState<Array2<f32>>,
     ) -> Result<(), TrainError> {
-        let (next, next_state) = optimizer(config, choice, lr).step(&params.arrays(), grads, state);
+        let (next, next_state) = step.step(&params.arrays(), grads, state);
         *params = params.with_values(next)?;
         *state = next_state;
         Ok(())
@@ -550,7 +555,9 @@ impl Trainer {
             metrics.losses.push((name.clone(), grad.surrogate));
             metrics.grad_norms.push((name.clone(), global_norm(&grad.grads)));
             metrics.entropy.push((name, grad.entropy));
-            self.step_agent(b, self.config.base_optimizer, self.config.base_lr, &grad.grads)?;
+            let step = base_optimizer(&self.config, self.config.base_lr);
+            let grads = clipped(&grad.grads, self.config.base_max_grad_norm);
+            Self::apply(step, &mut self.params[b], &grads, &mut self.agent_opt[b])?;
         }
         Ok(())
     }
@@ -608,8 +615,31 @@ pub fn optimizer(config: &Config, choice: OptimizerChoice, lr: f32) -> nn::Optim
             nn::Optimizer::Optimistic(nn::OptimisticGd { lr, beta: 1.0 })
         }
         OptimizerChoice::Adam => {
-            nn::Optimizer::Adam(nn::Adam { eps: config.adam_eps as f64, ..nn::Adam::new(lr) })
+            let adam = nn::Adam::new(lr);
+            let eps_root = config.adam_eps_root.map_or(adam.eps_root, f64::from);
+            nn::Optimizer::Adam(nn::Adam { eps: config.adam_eps as f64, eps_root, ..adam })
         }
+    }
+}
+
+/// The optimizer of base steps and lookahead steps (`base_optimizer`) at learning rate `lr`:
+/// as [`optimizer`], with Adam's `eps_root` from `base_adam_eps_root`.
+pub fn base_optimizer(config: &Config, lr: f32) -> nn::Optimizer {
+    match optimizer(config, config.base_optimizer, lr) {
+        nn::Optimizer::Adam(adam) => nn::Optimizer::Adam(nn::Adam {
+            eps_root: config.base_adam_eps_root.map_or(nn::Adam::new(adam.lr).eps_root, f64::from),
+            ..adam
+        }),
+        other => other,
+    }
+}
+
+/// `grads` scaled to global norm `max_norm` when above it; unclipped when `max_norm` is
+/// unset or 0.
+fn clipped(grads: &[Array2<f32>], max_norm: Option<f32>) -> Vec<Array2<f32>> {
+    match max_norm {
+        Some(max) if max > 0.0 => nn::optim::clip_by_global_norm(grads, f64::from(max)),
+        _ => grads.to_vec(),
     }
 }
 

@@ -9,7 +9,7 @@ use ndarray::Array2;
 
 use super::losses::BaseGrad;
 use super::stream::StreamedLookahead;
-use super::{global_norm, optimizer, Trainer, UpdateMetrics, View, TAG_OUTER, VALUE_CLIP};
+use super::{base_optimizer, global_norm, value_clip, Trainer, UpdateMetrics, View, TAG_OUTER};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, LookaheadBlock, ShapingStep};
 use crate::nn::{optim, OptState};
@@ -82,11 +82,12 @@ impl Losses {
         g: usize,
     ) -> Result<(Vec<Array2<f32>>, f32), TrainError> {
         match self {
-            Losses::Streamed { chunk } => t.streamed_critic_grad(g, chunk, VALUE_CLIP),
+            Losses::Streamed { chunk } => t.streamed_critic_grad(g, chunk, value_clip(t.config)),
             Losses::OneTape => {
                 let tape = Tape::<f32>::new();
                 let w = t.critics[g].to_tape(&tape);
-                let loss = critic_loss(t.critic, &w, &t.rollouts[g], t.config.vf_coef, VALUE_CLIP);
+                let clip = value_clip(t.config);
+                let loss = critic_loss(t.critic, &w, &t.rollouts[g], t.config.vf_coef, clip);
                 Ok((values(&tape.grad(loss, &w)), loss.item()))
             }
         }
@@ -212,7 +213,7 @@ impl<'t> OneTapeLookahead<'t> {
 
 impl LookaheadSteps for OneTapeLookahead<'_> {
     fn steps(&mut self, t: &mut Trainer, block: &LookaheadBlock) -> Result<(), TrainError> {
-        let step = optimizer(&t.config, t.config.base_optimizer, t.config.lookahead_lr);
+        let step = base_optimizer(&t.config, t.config.lookahead_lr);
         for k in 0..t.config.lookahead {
             if k > 0 {
                 t.rollout(&block.inner_groups, true, k.min(4000) as u64)?;

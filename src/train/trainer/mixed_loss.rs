@@ -15,7 +15,7 @@
 use ndarray::Array2;
 
 use super::losses::{normalize_jointly, InnerLoss, LossCtx};
-use super::{Critic, Trainer, UpdateMetrics, VALUE_CLIP};
+use super::{value_clip, Critic, Trainer, UpdateMetrics};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, Learner, MixedTerm, Part};
 use crate::env::NUM_AGENTS;
@@ -108,8 +108,8 @@ impl Trainer {
             let tape = Tape::<f32>::new();
             let w = self.mixed_critics[g].to_tape(&tape);
             let m = &self.mixed[g];
-            let loss =
-                critic_loss(&self.mixed_critic, &w, &m.critic, self.config.vf_coef, VALUE_CLIP);
+            let clip = value_clip(&self.config);
+            let loss = critic_loss(&self.mixed_critic, &w, &m.critic, self.config.vf_coef, clip);
             let grads: Vec<Array2<f32>> =
                 tape.grad(loss, &w).iter().map(|v| (*v.value()).clone()).collect();
             let label = self.mixed_label(g);

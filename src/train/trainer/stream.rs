@@ -13,7 +13,7 @@ use rayon::prelude::*;
 
 use super::lookahead::{values, LookaheadSteps, Shaping};
 use super::losses::{BaseGrad, InnerLoss, LossCtx};
-use super::{optimizer, Trainer, View};
+use super::{base_optimizer, Trainer, View};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, Learner, LookaheadBlock, ShapingStep};
 use crate::rl::{critic_loss, Rollout};
@@ -194,7 +194,7 @@ impl View<'_> {
             let th = self.params[b].to_tape(&tape);
             let gv: Vec<Var<'_, f32>> = g.iter().map(|a| tape.leaf(a.clone())).collect();
             let state = self.agent_opt[b].to_tape(&tape);
-            let step = optimizer(self.config, self.config.base_optimizer, self.config.lookahead_lr);
+            let step = base_optimizer(self.config, self.config.lookahead_lr);
             let (next, _) = step.step(&th, &gv, &state);
             values(&tape.grad(dot(&tape, &next, &u), &gv))
         };
@@ -239,7 +239,7 @@ impl StreamedLookahead {
 impl LookaheadSteps for StreamedLookahead {
     fn steps(&mut self, t: &mut Trainer, block: &LookaheadBlock) -> Result<(), TrainError> {
         self.inner = vec![None; t.schedule.agents.len()];
-        let step = optimizer(&t.config, t.config.base_optimizer, t.config.lookahead_lr);
+        let step = base_optimizer(&t.config, t.config.lookahead_lr);
         for l in &block.learners {
             let b = l.agent;
             let g = t.view().streamed_inner_grad(b, l.manipulator, self.chunk)?.grads;
