@@ -4,7 +4,9 @@
 //!
 //! The score is the game's own reward (Overcooked's shaping is off): each seat's sum of rewards
 //! over one finished episode, which is what JaxMARL's `LogWrapper` logs as
-//! `returned_episode_returns` and what the reference implementation reports for STORM.
+//! `returned_episode_returns` and what the reference implementation reports for STORM (its
+//! curves average that value over a rollout's steps and envs, which at a steady policy
+//! estimates the same mean episode return; `docs/reference-settings.md` cites the code).
 //! Episodes cut by the end of the rollout are dropped, never averaged in.
 
 use std::path::{Path, PathBuf};
