@@ -50,7 +50,7 @@ fn adam_eps_root_goes_under_the_square_root_of_base_and_lookahead_steps_only() {
     c.base_optimizer = Optimizer::Adam;
     c.base_adam_eps_root = Some(1e-5);
     let grads = [1e-5, 1e-3, 0.5, -2.0];
-    let (lr, eps) = (0.1, f64::from(c.adam_eps));
+    let (lr, eps) = (f64::from(0.1f32), f64::from(c.adam_eps));
     let eps_root = f64::from(1e-5f32);
     for (k, moved) in one_step(base_optimizer(&c, 0.1), &grads).into_iter().enumerate() {
         let expected = first_adam_step(lr, eps, eps_root, grads[k]);
