@@ -66,7 +66,12 @@ fn smoke(name: &str) {
     assert!(training.lines().count() > 1);
     let evals = out.join("eval");
     for entry in std::fs::read_dir(&evals).into_iter().flatten() {
-        let csv = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        let path = entry.unwrap().path();
+        // Beside each CSV, its cache key (`NAME.key.json`).
+        if path.extension().is_none_or(|e| e != "csv") {
+            continue;
+        }
+        let csv = std::fs::read_to_string(path).unwrap();
         let mut lines = csv.lines();
         assert_eq!(lines.next(), Some(rpgc::eval::CSV_COLUMNS));
         let rows: Vec<&str> = lines.collect();
@@ -97,10 +102,24 @@ fn smoke(name: &str) {
                 .filter(|l| l.starts_with(&folder))
                 .collect();
             assert!(!links.is_empty(), "{name}: no episode GIF linked from {folder}");
-            for link in links {
+            for link in &links {
                 let bytes = std::fs::read(out.join(link)).unwrap_or_default();
                 assert!(bytes.starts_with(b"GIF89a"), "{name}: {link} is no GIF");
             }
+            // Under each GIF, which episode it is and why; each pair from its own seed.
+            let seeds: Vec<&str> = md
+                .lines()
+                .filter(|l| l.contains(&format!("]({folder}")))
+                .map(|l| {
+                    let at = md.find(l).unwrap() + l.len() + 1;
+                    let why = md[at..].lines().next().unwrap_or_default();
+                    assert!(why.contains("nearest to the pair's measured means"), "{name}: {why}");
+                    let seed = why.split("of evaluation seed ").nth(1).unwrap_or_default();
+                    seed.split(':').next().unwrap_or_default()
+                })
+                .collect();
+            let distinct: std::collections::BTreeSet<&&str> = seeds.iter().collect();
+            assert_eq!(distinct.len(), links.len(), "{name}: evaluation seeds {seeds:?}");
         }
     }
 }
