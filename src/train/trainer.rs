@@ -197,6 +197,11 @@ const PARALLEL_MIN_SAMPLES: usize = 16384;
 /// PPO's value clipping range.
 const VALUE_CLIP: f32 = 0.2;
 
+/// The value clipping range of the critic loss (`value_clip`, else PPO's).
+pub(super) fn value_clip(config: &Config) -> f32 {
+    config.value_clip.unwrap_or(VALUE_CLIP)
+}
+
 /// Random stream of agent `a`'s initial parameters (critics count down below the agents).
 fn init_rng(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -470,19 +475,18 @@ impl Trainer {
         lr: f32,
         grads: &[Array2<f32>],
     ) -> Result<(), TrainError> {
-        Self::apply(&self.config, choice, lr, &mut self.params[a], grads, &mut self.agent_opt[a])
+        let step = optimizer(&self.config, choice, lr);
+        Self::apply(step, &mut self.params[a], grads, &mut self.agent_opt[a])
     }
 
-    /// Step `params` (an agent's or a critic's) along `grads` with the configured optimizer.
+    /// Step `params` (an agent's or a critic's) along `grads` with optimizer `step`.
     fn apply(
-        config: &Config,
-        choice: OptimizerChoice,
-        lr: f32,
+        step: nn::Optimizer,
         params: &mut Params<f32>,
         grads: &[Array2<f32>],
         state: &mut OptState<Array2<f32>>,
     ) -> Result<(), TrainError> {
-        let (next, next_state) = optimizer(config, choice, lr).step(&params.arrays(), grads, state);
+        let (next, next_state) = step.step(&params.arrays(), grads, state);
         *params = params.with_values(next)?;
         *state = next_state;
         Ok(())
@@ -573,7 +577,9 @@ impl Trainer {
             metrics.losses.push((name.clone(), grad.surrogate));
             metrics.grad_norms.push((name.clone(), global_norm(&grad.grads)));
             metrics.entropy.push((name, grad.entropy));
-            self.step_agent(b, self.config.base_optimizer, self.config.base_lr, &grad.grads)?;
+            let step = base_optimizer(&self.config, self.config.base_lr);
+            let grads = clipped(&grad.grads, self.config.base_max_grad_norm);
+            Self::apply(step, &mut self.params[b], &grads, &mut self.agent_opt[b])?;
         }
         Ok(())
     }
@@ -599,9 +605,10 @@ impl Trainer {
                     term: format!("critic loss of {label}"),
                 });
             }
-            let (choice, lr) = (self.config.critic_optimizer, self.config.critic_lr);
+            let step = optimizer(&self.config, self.config.critic_optimizer, self.config.critic_lr);
+            let grads = clipped(&grads, self.config.critic_max_grad_norm);
             let critic = &mut self.groups[g].critic;
-            Self::apply(&self.config, choice, lr, &mut critic.params, &grads, &mut critic.opt)?;
+            Self::apply(step, &mut critic.params, &grads, &mut critic.opt)?;
             metrics.losses.push((format!("critic {label}"), loss));
         }
         Ok(())
@@ -655,8 +662,31 @@ pub fn optimizer(config: &Config, choice: OptimizerChoice, lr: f32) -> nn::Optim
             nn::Optimizer::Optimistic(nn::OptimisticGd { lr, beta: 1.0 })
         }
         OptimizerChoice::Adam => {
-            nn::Optimizer::Adam(nn::Adam { eps: config.adam_eps as f64, ..nn::Adam::new(lr) })
+            let adam = nn::Adam::new(lr);
+            let eps_root = config.adam_eps_root.map_or(adam.eps_root, f64::from);
+            nn::Optimizer::Adam(nn::Adam { eps: config.adam_eps as f64, eps_root, ..adam })
         }
+    }
+}
+
+/// The optimizer of base steps and lookahead steps (`base_optimizer`) at learning rate `lr`:
+/// as [`optimizer`], with Adam's `eps_root` from `base_adam_eps_root`.
+pub fn base_optimizer(config: &Config, lr: f32) -> nn::Optimizer {
+    match optimizer(config, config.base_optimizer, lr) {
+        nn::Optimizer::Adam(adam) => nn::Optimizer::Adam(nn::Adam {
+            eps_root: config.base_adam_eps_root.map_or(nn::Adam::new(adam.lr).eps_root, f64::from),
+            ..adam
+        }),
+        other => other,
+    }
+}
+
+/// `grads` scaled to global norm `max_norm` when above it; unclipped when `max_norm` is
+/// unset or 0.
+fn clipped(grads: &[Array2<f32>], max_norm: Option<f32>) -> Vec<Array2<f32>> {
+    match max_norm {
+        Some(max) if max > 0.0 => nn::optim::clip_by_global_norm(grads, f64::from(max)),
+        _ => grads.to_vec(),
     }
 }
 

@@ -8,7 +8,7 @@ use ndarray::Array2;
 
 use super::losses::BaseGrad;
 use super::stream::StreamedLookahead;
-use super::{global_norm, optimizer, At, RolloutStream, Trainer, UpdateMetrics, View, VALUE_CLIP};
+use super::{base_optimizer, global_norm, value_clip, At, RolloutStream, Trainer, UpdateMetrics, View};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, LookaheadBlock, ShapingStep};
 use crate::nn::{optim, OptState};
@@ -80,13 +80,13 @@ impl Batching {
         g: usize,
     ) -> Result<(Vec<Array2<f32>>, f32), TrainError> {
         match self {
-            Batching::Streamed { chunk } => t.streamed_critic_grad(g, chunk, VALUE_CLIP),
+            Batching::Streamed { chunk } => t.streamed_critic_grad(g, chunk, value_clip(t.config)),
             Batching::OneTape => {
                 let tape = Tape::<f32>::new();
                 let critic = &t.groups[g].critic;
                 let w = critic.params.to_tape(&tape);
                 let loss =
-                    critic_loss(&critic.spec, &w, t.rollout(g), t.config.vf_coef, VALUE_CLIP);
+                    critic_loss(&critic.spec, &w, t.rollout(g), t.config.vf_coef, value_clip(t.config));
                 Ok((values(&tape.grad(loss, &w)), loss.item()))
             }
         }
@@ -210,7 +210,7 @@ impl<'t> OneTapeLookahead<'t> {
 
 impl LookaheadSteps for OneTapeLookahead<'_> {
     fn steps(&mut self, t: &mut Trainer, block: &LookaheadBlock) -> Result<(), TrainError> {
-        let step = optimizer(&t.config, t.config.base_optimizer, t.config.lookahead_lr);
+        let step = base_optimizer(&t.config, t.config.lookahead_lr);
         for k in 0..t.config.lookahead {
             if k > 0 {
                 let stream = RolloutStream::LookaheadStep(k);
