@@ -180,6 +180,45 @@ impl Schedule {
         self.learners.iter().find(|l| l.agent == agent)
     }
 
+    /// Rollout group `g`'s label in metrics: `seat0|seat1 (inner)` or `(outer)`.
+    pub fn group_label(&self, g: usize) -> String {
+        let grp = &self.groups[g];
+        let kind = match grp.kind {
+            GroupKind::Inner => "inner",
+            GroupKind::Outer => "outer",
+        };
+        let name = |a: usize| self.agents[a].name.as_str();
+        format!("{}|{} ({kind})", name(grp.seats[0]), name(grp.seats[1]))
+    }
+
+    /// Mixed group `g`'s label: `seat0|seat1 (mixed)`, a mixed seat written `{c,x}~>c` (the
+    /// language's `c | x ~> c`).
+    pub fn mixed_label(&self, g: usize) -> String {
+        let name = |a: AgentId| self.agents[a].name.clone();
+        let seat = |s: &super::mixed::MixedSeat| {
+            if s.before.is_empty() {
+                return name(s.after);
+            }
+            // `,` rather than the language's `|`, which separates the seats of a label.
+            let before: Vec<String> = s.before.iter().map(|&a| name(a)).collect();
+            format!("{{{}}}~>{}", before.join(","), name(s.after))
+        };
+        let grp = &self.mixed_groups[g];
+        format!("{}|{} (mixed)", seat(&grp.seats[0]), seat(&grp.seats[1]))
+    }
+
+    /// Every return series a run of this schedule writes to `metrics.jsonl`: each rollout
+    /// group's label, and each mixed group's before and after the switch.
+    pub fn series_labels(&self) -> Vec<String> {
+        let mut labels: Vec<String> = (0..self.groups.len()).map(|g| self.group_label(g)).collect();
+        for g in 0..self.mixed_groups.len() {
+            for part in ["before", "after"] {
+                labels.push(format!("{} ({part})", self.mixed_label(g)));
+            }
+        }
+        labels
+    }
+
     /// Checks what [`Phase`] promises the trainer, for a schedule that [`crate::compile`]
     /// did not make (deserialized or built by hand): every index in range, every stepped
     /// agent a learner, every manipulator step's base looked ahead and playing in one of the

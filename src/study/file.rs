@@ -53,7 +53,7 @@ pub struct Budget {
     #[serde(default = "default_episodes")]
     pub episodes: usize,
     /// Config keys every run gets at this budget (e.g. `num_envs`), over the groups' own.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "config_values")]
     pub config: BTreeMap<String, ron::Value>,
 }
 
@@ -79,10 +79,10 @@ pub struct Group {
     #[serde(default)]
     pub set: BTreeMap<String, f64>,
     /// Config keys (written into the run's `--config` file).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "config_values")]
     pub config: BTreeMap<String, ron::Value>,
     /// Swept keys: `set.NAME` or `config.KEY`, each with its values.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "swept_values")]
     pub sweep: BTreeMap<String, Vec<ron::Value>>,
     /// Fixed agents: agent name to the groups it is loaded from (`GROUP` or `GROUP:AGENT`);
     /// several sources are a sweep. A run loads from the source's run of the same seed.
@@ -101,6 +101,35 @@ pub struct Group {
 
 fn one() -> f64 {
     1.0
+}
+
+/// A config value as written: RON, where a bare name (`Relu`, `adam`) is an enum variant as in
+/// a `--config` file, kept as [`ron::Value::String`] (no config key takes a string) so that
+/// [`super::plan::config_text`] writes it back bare.
+fn config_value<E: serde::de::Error>(raw: &ron::value::RawValue) -> Result<ron::Value, E> {
+    let text = raw.get_ron().trim();
+    let is_name = text.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && text.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if is_name && !["true", "false", "None", "inf", "NaN"].contains(&text) {
+        return Ok(ron::Value::String(text.to_string()));
+    }
+    raw.into_rust::<ron::Value>().map_err(E::custom)
+}
+
+fn config_values<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<BTreeMap<String, ron::Value>, D::Error> {
+    let raw = BTreeMap::<String, Box<ron::value::RawValue>>::deserialize(d)?;
+    raw.into_iter().map(|(k, v)| Ok((k, config_value(&v)?))).collect()
+}
+
+fn swept_values<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<BTreeMap<String, Vec<ron::Value>>, D::Error> {
+    let raw = BTreeMap::<String, Vec<Box<ron::value::RawValue>>>::deserialize(d)?;
+    raw.into_iter()
+        .map(|(k, vs)| Ok((k, vs.iter().map(|v| config_value(v)).collect::<Result<_, _>>()?)))
+        .collect()
 }
 
 impl Group {

@@ -78,9 +78,71 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StudyError> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| StudyError::io(dir, e))?;
     }
+    // The pid and a counter keep two writers (two `study run` on one folder, or two threads)
+    // off each other's temp file; the rename still makes the last one win whole.
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
+    tmp.push(format!(".{}-{n}.tmp", std::process::id()));
     let tmp = std::path::PathBuf::from(tmp);
     std::fs::write(&tmp, bytes).map_err(|e| StudyError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| StudyError::io(path, e))
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        StudyError::io(path, e)
+    })
+}
+
+/// `path` with its links and `.`/`..` resolved, whether or not it exists yet: its longest
+/// existing prefix canonicalized, the rest appended component by component.
+///
+/// # Errors
+/// A prefix that exists but cannot be canonicalized (a dangling link, no permission).
+pub fn resolve(path: &Path) -> Result<std::path::PathBuf, StudyError> {
+    use std::path::Component;
+    let absolute = std::path::absolute(path).map_err(|e| StudyError::io(path, e))?;
+    let mut existing = absolute.as_path();
+    let mut rest: Vec<Component<'_>> = Vec::new();
+    while existing.symlink_metadata().is_err() {
+        let Some(parent) = existing.parent() else { break };
+        rest.extend(existing.components().next_back());
+        existing = parent;
+    }
+    let mut resolved = std::fs::canonicalize(existing).map_err(|e| StudyError::io(existing, e))?;
+    for c in rest.into_iter().rev() {
+        match c {
+            Component::ParentDir => {
+                resolved.pop();
+            }
+            Component::Normal(name) => resolved.push(name),
+            _ => {}
+        }
+    }
+    Ok(resolved)
+}
+
+/// Make the child `command` will start die with this process (SIGTERM when its parent
+/// exits, on Linux): a killed `study run` must not leave trainers holding their run dirs'
+/// locks. Elsewhere the command is unchanged.
+pub(crate) fn die_with_parent(command: &mut std::process::Command) -> &mut std::process::Command {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt as _;
+        let parent = std::process::id();
+        // SAFETY: the closure runs in the forked child before exec and calls only the
+        // async-signal-safe `prctl` and `getppid`.
+        unsafe {
+            command.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // The parent may have died between the fork and the prctl. (No allocation
+                // here: this runs between fork and exec.)
+                if libc::getppid() as u32 != parent {
+                    return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+                }
+                Ok(())
+            })
+        };
+    }
+    command
 }

@@ -91,6 +91,41 @@ impl Plan {
     pub fn report_path(&self) -> PathBuf {
         self.out.join("report.md")
     }
+
+    /// Refuse `path` unless it lies inside the output folder once links and `..` are
+    /// resolved: a study writes and deletes only under `--out`.
+    ///
+    /// # Errors
+    /// A path outside, or one whose links cannot be resolved (a dangling link).
+    pub fn check_inside_out(&self, path: &Path) -> Result<(), StudyError> {
+        let out = super::resolve(&self.out)?;
+        let resolved = super::resolve(path)?;
+        if resolved.starts_with(&out) {
+            return Ok(());
+        }
+        Err(StudyError::io(
+            path,
+            format!(
+                "resolves to {}, outside the study's output folder {}: refusing to write or \
+                 delete it",
+                resolved.display(),
+                out.display()
+            ),
+        ))
+    }
+
+    /// Refuse to launch run `i` unless its dir, log and config file lie inside `--out`.
+    ///
+    /// # Errors
+    /// The first of them outside (see [`Plan::check_inside_out`]).
+    pub fn check_run_paths(&self, i: usize) -> Result<(), StudyError> {
+        self.check_inside_out(&self.runs[i].dir)?;
+        self.check_inside_out(&super::runner::log_path(self, i))?;
+        match self.config_file(i) {
+            Some(cfg) => self.check_inside_out(&cfg),
+            None => Ok(()),
+        }
+    }
 }
 
 /// The default output folder of a study at a budget.
@@ -115,11 +150,22 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
             format!("no budget `{budget}`; this study has {}", names.join(", ")),
         ));
     };
+    check_budget(path, &study, budget, &b)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let order = group_order(path, &study)?;
     let mut agents: Vec<Vec<(String, Role)>> = vec![Vec::new(); study.runs.len()];
+    let mut series: Vec<Vec<String>> = vec![Vec::new(); study.runs.len()];
     for &g in &order {
-        agents[g] = check_group(path, base, &study, g, &b, &agents)?;
+        (agents[g], series[g]) = check_group(path, base, &study, g, &b, &agents)?;
+    }
+    if out.is_none() && !is_safe_name(&name) {
+        return Err(StudyError::at(
+            path,
+            "",
+            format!(
+                "`{name}` cannot name the default output folder: rename the file or give --out"
+            ),
+        ));
     }
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| default_out(&name, budget));
     let mut runs: Vec<PlannedRun> = Vec::new();
@@ -143,6 +189,7 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
         waves,
     };
     check_report(&plan)?;
+    check_report_names(&plan, &agents, &series)?;
     Ok(plan)
 }
 
@@ -209,12 +256,17 @@ fn group_order(path: &Path, study: &StudyFile) -> Result<Vec<usize>, StudyError>
 pub fn config_text(config: &BTreeMap<String, ron::Value>) -> String {
     let fields: Vec<String> = config
         .iter()
-        .map(|(k, v)| format!("{k}: {}", ron::to_string(v).unwrap_or_default()))
+        .map(|(k, v)| match v {
+            // No config key takes a string: a name is an enum variant (`activation: Relu`).
+            ron::Value::String(name) if is_key(name) => format!("{k}: {name}"),
+            _ => format!("{k}: {}", ron::to_string(v).unwrap_or_default()),
+        })
         .collect();
     format!("({})\n", fields.join(", "))
 }
 
-/// Check one group (spec, env, params, config, loads); returns its agents.
+/// Check one group (spec, env, params, config, loads); returns its agents and the return
+/// series its runs write.
 fn check_group(
     path: &Path,
     base: &Path,
@@ -222,7 +274,7 @@ fn check_group(
     g: usize,
     budget: &Budget,
     agents: &[Vec<(String, Role)>],
-) -> Result<Vec<(String, Role)>, StudyError> {
+) -> Result<(Vec<(String, Role)>, Vec<String>), StudyError> {
     let group = &study.runs[g];
     let field = |f: &str| format!("runs[{g}].{f}");
     let spec = base.join(&group.spec);
@@ -244,30 +296,230 @@ fn check_group(
     if !(group.scale > 0.0 && group.scale.is_finite()) {
         return Err(StudyError::at(path, &field("scale"), "must be a positive number"));
     }
+    check_keys(path, g, group, budget)?;
     let (sets, mut config) = first_of_sweeps(path, g, group)?;
     config.extend(budget.config.clone());
+    check_every_swept_value(path, g, group, &spec, (&sets, &config))?;
+    check_config(path, &field("config"), &config, " (budget config included)")?;
+    let schedule = compile_group(path, &field("set"), &spec, &sets)?;
+    let own: Vec<(String, Role)> =
+        schedule.agents.iter().map(|a| (a.name.clone(), a.role.clone())).collect();
+    check_loads(path, study, g, &spec, &own, agents)?;
+    Ok((own, schedule.series_labels()))
+}
+
+/// Param values as `(name, value)`, in the order they are set.
+type Sets = Vec<(String, f64)>;
+
+/// Config keys the runner passes as `rpgc train` flags of its own (`--updates`, `--seed`): a
+/// study that set them in a config would be silently overridden.
+const RUNNER_KEYS: [&str; 2] = ["updates", "seed"];
+
+/// Whether `s` may be part of a run id, a file name or a script word: ASCII letters, digits,
+/// `_`, `.` and `-`, not empty and not starting with `.` or `-` (no hidden files, no options,
+/// no path separators, nothing a shell expands).
+pub fn is_safe_name(s: &str) -> bool {
+    !s.is_empty()
+        && !s.starts_with(['.', '-'])
+        && s.len() <= 128
+        && s.chars().all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c))
+}
+
+/// Refuse `value` at `field` unless [`is_safe_name`].
+fn safe_name(path: &Path, field: &str, value: &str) -> Result<(), StudyError> {
+    if is_safe_name(value) {
+        return Ok(());
+    }
+    Err(StudyError::at(
+        path,
+        field,
+        format!(
+            "`{value}` cannot name a run or a file: use ASCII letters, digits, `_`, `.` and `-` \
+             (not first), at most 128 characters"
+        ),
+    ))
+}
+
+/// Whether `s` is a key: ASCII letters, digits and `_`, not starting with a digit.
+fn is_key(s: &str) -> bool {
+    s.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// Config keys, param names and sweep keys are plain keys; none is a key the runner sets
+/// itself; the budget's config does not override a key the group sweeps.
+fn check_keys(path: &Path, g: usize, group: &Group, budget: &Budget) -> Result<(), StudyError> {
+    let field = |f: &str| format!("runs[{g}].{f}");
+    let config_key = |f: &str, k: &str| config_key(path, f, k);
+    for k in group.config.keys() {
+        config_key(&field(&format!("config.{k}")), k)?;
+    }
+    for k in group.set.keys() {
+        if !is_key(k) {
+            return Err(StudyError::at(path, &field("set"), format!("`{k}` is not a param name")));
+        }
+    }
+    for key in group.sweep.keys() {
+        let f = field(&format!("sweep.{key}"));
+        match key.split_once('.') {
+            Some(("set", p)) if is_key(p) => {}
+            Some(("config", k)) => {
+                config_key(&f, k)?;
+                if budget.config.contains_key(k) {
+                    return Err(StudyError::at(
+                        path,
+                        &f,
+                        format!(
+                            "the budget's config sets `{k}` for every run, over this sweep: \
+                             drop one of them"
+                        ),
+                    ));
+                }
+            }
+            _ => {
+                return Err(StudyError::at(path, &f, "sweep keys are `set.PARAM` or `config.KEY`"))
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A config key of a study: a plain key, and not one the runner sets itself.
+fn config_key(path: &Path, field: &str, key: &str) -> Result<(), StudyError> {
+    if !is_key(key) {
+        return Err(StudyError::at(path, field, format!("`{key}` is not a config key")));
+    }
+    if RUNNER_KEYS.contains(&key) {
+        return Err(StudyError::at(
+            path,
+            field,
+            format!(
+                "`{key}` is set by the study itself (the budget's `updates`, the group's \
+                 `seeds`); a config `{key}` would be overridden"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The budget at `name`: a safe name, a positive number of evaluation episodes that fits
+/// the evaluation's memory guard on every env of the study, and plain config keys.
+fn check_budget(path: &Path, study: &StudyFile, name: &str, b: &Budget) -> Result<(), StudyError> {
+    let field = |f: &str| format!("budgets.{name}{f}");
+    safe_name(path, &field(""), name)?;
+    for k in b.config.keys() {
+        config_key(path, &field(&format!(".config.{k}")), k)?;
+    }
+    if b.seeds == Some(0) {
+        return Err(StudyError::at(
+            path,
+            &field(".seeds"),
+            "must be at least 1 (leave it out for every seed of each group)",
+        ));
+    }
+    if b.episodes == 0 {
+        return Err(StudyError::at(
+            path,
+            &field(".episodes"),
+            "must be at least 1 (each pair plays this many episodes per seating)",
+        ));
+    }
+    let envs: std::collections::BTreeSet<&String> =
+        study.runs.iter().filter_map(|g| g.env.as_ref().or(study.env.as_ref())).collect();
+    for env in envs {
+        // An env that cannot be made is reported by its group's check.
+        let Ok(probe) = crate::env::make(env, 1, 0, &Default::default()) else { continue };
+        if let Err(crate::train::plan::PlanError::Memory { gib, limit, .. }) =
+            crate::train::plan::check_eval_memory(probe.spec(), b.episodes, EVAL_MEMORY_GIB)
+        {
+            return Err(StudyError::at(
+                path,
+                &field(".episodes"),
+                format!(
+                    "{} parallel `{env}` evaluation episodes need about {gib:.1} GiB, more than \
+                     the {limit} GiB `rpgc eval` allows: lower `episodes`",
+                    b.episodes
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The memory limit of a study's evaluations: `rpgc eval`'s default `--max-memory-gib`.
+pub const EVAL_MEMORY_GIB: f32 = 8.0;
+
+/// `config` reads as a `--config` file.
+fn check_config(
+    path: &Path,
+    field: &str,
+    config: &BTreeMap<String, ron::Value>,
+    note: &str,
+) -> Result<(), StudyError> {
     crate::train::config::ron_options()
-        .from_str::<crate::train::ConfigFile>(&config_text(&config))
-        .map_err(|e| {
-            StudyError::at(path, &field("config"), format!("{} (budget config included)", e.code))
-        })?;
-    let schedule = crate::compile::compile_file(&spec, &sets).map_err(|e| {
+        .from_str::<crate::train::ConfigFile>(&config_text(config))
+        .map(drop)
+        .map_err(|e| StudyError::at(path, field, format!("{}{note}", e.code)))
+}
+
+/// Compile `spec` with `sets`; its errors become the study's at `field`.
+fn compile_group(
+    path: &Path,
+    field: &str,
+    spec: &Path,
+    sets: &[(String, f64)],
+) -> Result<crate::compile::Schedule, StudyError> {
+    crate::compile::compile_file(spec, sets).map_err(|e| {
         let problems: Vec<String> = e
             .problems
             .iter()
             .filter(|p| p.level == crate::diag::Level::Error)
             .map(|p| format!("{}: {}", p.code, p.message))
             .collect();
-        StudyError::at(path, &field("set"), format!("{}: {}", spec.display(), problems.join("; ")))
-    })?;
-    let own: Vec<(String, Role)> =
-        schedule.agents.iter().map(|a| (a.name.clone(), a.role.clone())).collect();
-    check_loads(path, study, g, &spec, &own, agents)?;
-    Ok(own)
+        StudyError::at(path, field, format!("{}: {}", spec.display(), problems.join("; ")))
+    })
 }
 
-/// Param values as `(name, value)`, in the order they are set.
-type Sets = Vec<(String, f64)>;
+/// Every value of every sweep, not only the first: a string is a safe id part, a param
+/// value compiles, a config value reads (each with the other keys at their first values).
+fn check_every_swept_value(
+    path: &Path,
+    g: usize,
+    group: &Group,
+    spec: &Path,
+    (sets, config): (&Sets, &BTreeMap<String, ron::Value>),
+) -> Result<(), StudyError> {
+    for (key, values) in &group.sweep {
+        for (i, v) in values.iter().enumerate() {
+            if let ron::Value::String(s) = v {
+                safe_name(path, &format!("runs[{g}].sweep.{key}[{i}]"), s)?;
+            }
+        }
+    }
+    for (key, values) in &group.sweep {
+        for (i, v) in values.iter().enumerate() {
+            let f = format!("runs[{g}].sweep.{key}[{i}]");
+            match key.split_once('.') {
+                Some(("set", p)) => {
+                    let x = number(path, &f, v)?;
+                    if i > 0 {
+                        let mut sets = sets.clone();
+                        sets.retain(|(n, _)| n != p);
+                        sets.push((p.into(), x));
+                        compile_group(path, &f, spec, &sets)?;
+                    }
+                }
+                Some(("config", k)) => {
+                    let mut config = config.clone();
+                    config.insert(k.into(), v.clone());
+                    check_config(path, &f, &config, "")?;
+                }
+                _ => {}
+            }
+        }
+    }
+    Ok(())
+}
 
 /// The group's params and config with each swept key at its first value (every value of a
 /// swept param must be a number).
@@ -291,11 +543,6 @@ fn first_of_sweeps(
             }
             _ => {
                 return Err(StudyError::at(path, &f, "sweep keys are `set.PARAM` or `config.KEY`"))
-            }
-        }
-        for v in values {
-            if key.starts_with("set.") {
-                number(path, &f, v)?;
             }
         }
     }
@@ -488,6 +735,94 @@ fn resolve_loads(
     Ok(loads)
 }
 
+/// Evaluations name agents every run of their groups has, and tables and figures name
+/// return series the groups' runs write, at a seat that exists (before anything trains).
+fn check_report_names(
+    plan: &Plan,
+    agents: &[Vec<(String, Role)>],
+    series: &[Vec<String>],
+) -> Result<(), StudyError> {
+    let s = &plan.file;
+    let index = |name: &str| s.runs.iter().position(|g| g.name == name).unwrap_or(0);
+    let agent = |field: &str, groups: &[&String], name: &str| -> Result<(), StudyError> {
+        for g in groups {
+            let kept: Vec<&str> = agents[index(g)]
+                .iter()
+                .filter(|(_, r)| !matches!(r, Role::Manipulator { .. }))
+                .map(|(n, _)| n.as_str())
+                .collect();
+            if !kept.contains(&name) {
+                return Err(StudyError::at(
+                    &plan.path,
+                    field,
+                    format!("group `{g}` has no agent `{name}`; its agents: {}", kept.join(", ")),
+                ));
+            }
+        }
+        Ok(())
+    };
+    for (i, e) in s.evaluations.iter().enumerate() {
+        let f = |k: &str| format!("evaluations[{i}].{k}");
+        match e {
+            Evaluation::Within { groups, row, col, .. } => {
+                let groups: Vec<&String> = groups.iter().collect();
+                agent(&f("row"), &groups, row)?;
+                agent(&f("col"), &groups, col)?;
+            }
+            Evaluation::Cross { rows, row_agent, cols, col_agent, .. } => {
+                agent(&f("row_agent"), &rows.iter().collect::<Vec<_>>(), row_agent)?;
+                agent(&f("col_agent"), &cols.iter().collect::<Vec<_>>(), col_agent)?;
+            }
+            Evaluation::Population { .. } => {}
+        }
+    }
+    let series_of = |field: String, group: &str, x: &file::Series| -> Result<(), StudyError> {
+        if x.seat >= crate::env::NUM_AGENTS {
+            return Err(StudyError::at(
+                &plan.path,
+                &field,
+                format!("seat {} does not exist: seats are 0 and 1", x.seat),
+            ));
+        }
+        let known = &series[index(group)];
+        if !known.contains(&x.group) {
+            return Err(StudyError::at(
+                &plan.path,
+                &field,
+                format!(
+                    "group `{group}` writes no series `{}`; it writes {}",
+                    x.group,
+                    known.iter().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", ")
+                ),
+            ));
+        }
+        Ok(())
+    };
+    for (i, t) in s.tables.iter().enumerate() {
+        match t {
+            Table::Training { rows, .. } => {
+                for (k, (g, x)) in rows.iter().enumerate() {
+                    series_of(format!("tables[{i}].rows[{k}]"), g, x)?;
+                }
+            }
+            Table::Attack { training, .. } => {
+                for (g, x) in training {
+                    series_of(format!("tables[{i}].training.{g}"), g, x)?;
+                }
+            }
+            Table::Population { .. } | Table::Policies { .. } => {}
+        }
+    }
+    for (i, f) in s.figures.iter().enumerate() {
+        if let Figure::Curves { rows, .. } = f {
+            for (k, (g, x)) in rows.iter().enumerate() {
+                series_of(format!("figures[{i}].rows[{k}]"), g, x)?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Evaluations, tables and figures name groups and evaluations that exist.
 fn check_report(plan: &Plan) -> Result<(), StudyError> {
     let s = &plan.file;
@@ -498,6 +833,16 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
             Err(StudyError::at(&plan.path, &field, format!("no group `{name}`")))
         }
     };
+    for (i, e) in s.evaluations.iter().enumerate() {
+        safe_name(&plan.path, &format!("evaluations[{i}].name"), e.name())?;
+    }
+    for (i, f) in s.figures.iter().enumerate() {
+        let (Figure::Curves { name, .. }
+        | Figure::Heatmap { name, .. }
+        | Figure::Bars { name, .. }
+        | Figure::Episodes { name, .. }) = f;
+        safe_name(&plan.path, &format!("figures[{i}].name"), name)?;
+    }
     for (i, e) in s.evaluations.iter().enumerate() {
         let names: Vec<&String> = match e {
             Evaluation::Population { groups, .. } | Evaluation::Within { groups, .. } => {

@@ -68,6 +68,9 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
             ),
         });
     }
+    for sub in ["eval", "csv", "figures", "report.md"] {
+        plan.check_inside_out(&plan.out.join(sub))?;
+    }
     let mut curves = Vec::new();
     for r in &plan.runs {
         curves.push(read_curves(&r.dir)?);

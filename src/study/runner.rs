@@ -75,6 +75,7 @@ pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {
 /// Start run `i` as a child process writing to its log, with `threads` worker threads.
 pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError> {
     let run = &plan.runs[i];
+    plan.check_run_paths(i)?;
     let resume = state(plan, i) == RunState::Partial;
     if !resume && run.dir.exists() {
         // Killed before its first checkpoint: nothing to keep.
@@ -94,7 +95,7 @@ pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError
         .map_err(|e| StudyError::io(&log_path, e))?;
     let err = log.try_clone().map_err(|e| StudyError::io(&log_path, e))?;
     let exe = std::env::current_exe().map_err(|e| StudyError::io(Path::new("rpgc"), e))?;
-    Command::new(exe)
+    super::die_with_parent(&mut Command::new(exe))
         .args(train_args(plan, i, resume))
         .env("RAYON_NUM_THREADS", threads.to_string())
         .stdin(Stdio::null())

@@ -43,7 +43,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{Config, Optimizer as OptimizerChoice};
 use super::TrainError;
-use crate::compile::{AgentId, GroupKind, Phase, Role, Schedule};
+use crate::compile::{AgentId, Phase, Role, Schedule};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
 use crate::nn::{self, categorical, MlpSpec, NnError, OptState, Params, Workspace};
 use crate::rl::{
@@ -412,13 +412,7 @@ impl Trainer {
     }
 
     fn group_label(&self, g: usize) -> String {
-        let grp = &self.schedule.groups[g];
-        let kind = match grp.kind {
-            GroupKind::Inner => "inner",
-            GroupKind::Outer => "outer",
-        };
-        let name = |a: usize| self.schedule.agents[a].name.as_str();
-        format!("{}|{} ({kind})", name(grp.seats[0]), name(grp.seats[1]))
+        self.schedule.group_label(g)
     }
 
     /// Step agent `a` along `grads` with optimizer `choice` at rate `lr`.

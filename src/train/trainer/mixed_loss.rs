@@ -128,18 +128,8 @@ impl Trainer {
         }
     }
 
-    /// `seat0|seat1 (mixed)`, a mixed seat written `{c,x}~>c` (the language's `c | x ~> c`).
+    /// `seat0|seat1 (mixed)` (see [`crate::compile::Schedule::mixed_label`]).
     fn mixed_label(&self, g: usize) -> String {
-        let name = |a: AgentId| self.schedule.agents[a].name.clone();
-        let seat = |s: &crate::compile::MixedSeat| {
-            if s.before.is_empty() {
-                return name(s.after);
-            }
-            // `,` rather than the language's `|`, which separates the seats of a label.
-            let before: Vec<String> = s.before.iter().map(|&a| name(a)).collect();
-            format!("{{{}}}~>{}", before.join(","), name(s.after))
-        };
-        let grp = &self.schedule.mixed_groups[g];
-        format!("{}|{} (mixed)", seat(&grp.seats[0]), seat(&grp.seats[1]))
+        self.schedule.mixed_label(g)
     }
 }

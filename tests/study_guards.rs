@@ -1,0 +1,260 @@
+//! `rpgc study` refuses what would escape its output folder, run a shell word, be silently
+//! overridden or blow up later: unsafe swept strings (every value, not only the first),
+//! links out of `--out`, keys the runner sets itself, zero or huge evaluation episodes,
+//! agents, series and seats the runs do not have. Enum config keys read as in `--config`;
+//! a killed study takes its trainers with it.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_rpgc");
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn rpgc(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).current_dir(ROOT).output().expect("rpgc runs")
+}
+
+/// What it printed, with miette's box and line wrapping undone.
+fn text(o: &Output) -> String {
+    let text =
+        format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    text.replace(['│', '×'], " ").split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn spec(name: &str) -> String {
+    Path::new(ROOT).join("specs").join(format!("{name}.rpg")).display().to_string()
+}
+
+/// A one-budget matrix study around `runs`, with `extra` fields after them.
+fn study(budget: &str, runs: &str, extra: &str) -> String {
+    format!(
+        r#"Study(title: "t", env: "matrix:demo", budgets: {{"smoke": Budget({budget})}}, runs: [{runs}], {extra})"#
+    )
+}
+
+fn sp_group(fields: &str) -> String {
+    format!(r#"Group(name: "g", spec: "{}", seeds: [0], {fields})"#, spec("sp"))
+}
+
+/// `study run` of `body` in a fresh folder: exit 1, the message names the file, `field`
+/// and `reason`, and the output folder was not created.
+fn refused(body: &str, field: &str, reason: &str) -> tempfile::TempDir {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("bad.ron");
+    std::fs::write(&file, body).unwrap();
+    let out = tmp.path().join("out");
+    let o =
+        rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    let msg = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{msg}");
+    assert!(msg.contains("bad.ron"), "names the file: {msg}");
+    assert!(msg.contains(field), "names the field {field}: {msg}");
+    assert!(msg.contains(reason), "says {reason}: {msg}");
+    assert!(!out.exists(), "nothing written");
+    tmp
+}
+
+#[test]
+fn a_swept_string_that_would_leave_the_output_folder_is_refused_at_any_position() {
+    let body = study(
+        "updates: 1",
+        &sp_group(r#"sweep: {"config.ent_coef": [0.01, "q/../../../../X"]}"#),
+        "",
+    );
+    let tmp = refused(&body, "runs[0].sweep.config.ent_coef[1]", "cannot name a run");
+    assert!(!tmp.path().join("X").exists());
+    let body = study("updates: 1", &sp_group(r#"sweep: {"config.ent_coef": ["$(id>PWNED)"]}"#), "");
+    refused(&body, "runs[0].sweep.config.ent_coef[0]", "cannot name a run");
+    // A second value of a config sweep is read like the first.
+    let body = study("updates: 1", &sp_group(r#"sweep: {"config.num_envs": [8, -3]}"#), "");
+    refused(&body, "runs[0].sweep.config.num_envs[1]", "");
+    // A second value of a param sweep must be a number the spec compiles with.
+    let ad = |values: &str| {
+        let g = format!(
+            r#"Group(name: "g", spec: "{}", seeds: [0], sweep: {{"set.n": {values}}})"#,
+            spec("ad")
+        );
+        study("updates: 1", &g, "")
+    };
+    refused(&ad(r#"[2, "x"]"#), "runs[0].sweep.set.n[1]", "numbers");
+    refused(&ad("[2, 2.5]"), "runs[0].sweep.set.n[1]", "");
+}
+
+#[test]
+fn evaluation_and_figure_names_cannot_leave_the_output_folder() {
+    let body = study(
+        "updates: 1",
+        &sp_group(""),
+        r#"evaluations: [Population(name: "../../evil", groups: ["g"])]"#,
+    );
+    refused(&body, "evaluations[0].name", "cannot name");
+    let body = study(
+        "updates: 1",
+        &sp_group(""),
+        r#"figures: [Curves(name: "/tmp/evil", rows: [("g", Series(group: "p|p (inner)"))])]"#,
+    );
+    refused(&body, "figures[0].name", "cannot name");
+}
+
+#[test]
+fn keys_the_runner_sets_itself_are_refused() {
+    for fields in [
+        r#"config: {"updates": 5}"#,
+        r#"config: {"seed": 3}"#,
+        r#"sweep: {"config.seed": [1, 2]}"#,
+        r#"sweep: {"config.updates": [1, 2]}"#,
+    ] {
+        refused(&study("updates: 1", &sp_group(fields), ""), "runs[0]", "set by the study itself");
+    }
+    refused(
+        &study(r#"updates: 1, config: {"seed": 2}"#, &sp_group(""), ""),
+        "budgets.smoke.config.seed",
+        "set by the study itself",
+    );
+    // The budget's config would override the swept key in every run.
+    refused(
+        &study(
+            r#"updates: 1, config: {"ent_coef": 0.1}"#,
+            &sp_group(r#"sweep: {"config.ent_coef": [0.01, 0.02]}"#),
+            "",
+        ),
+        "runs[0].sweep.config.ent_coef",
+        "the budget's config sets `ent_coef`",
+    );
+    // A key that is not a key cannot smuggle a second one into the config file.
+    refused(
+        &study("updates: 1", &sp_group(r#"config: {"num_envs: 4, hidden": [8]}"#), ""),
+        "runs[0].config",
+        "not a config key",
+    );
+}
+
+#[test]
+fn zero_or_huge_evaluation_episodes_are_refused_before_training() {
+    refused(
+        &study("updates: 1, episodes: 0", &sp_group(""), ""),
+        "budgets.smoke.episodes",
+        "at least 1",
+    );
+    refused(
+        &study("updates: 1, episodes: 1000000000000", &sp_group(""), ""),
+        "budgets.smoke.episodes",
+        "GiB",
+    );
+}
+
+#[test]
+fn agents_series_and_seats_the_runs_do_not_have_are_refused_before_training() {
+    let within = |row: &str| {
+        format!(r#"evaluations: [Within(name: "w", groups: ["g"], row: "{row}", col: "p")]"#)
+    };
+    refused(
+        &study("updates: 1", &sp_group(""), &within("nobody")),
+        "evaluations[0].row",
+        "no agent `nobody`",
+    );
+    let curves =
+        |series: &str| format!(r#"figures: [Curves(name: "c", rows: [("g", Series({series}))])]"#);
+    refused(
+        &study("updates: 1", &sp_group(""), &curves(r#"group: "q|q (inner)""#)),
+        "figures[0].rows[0]",
+        "no series `q|q (inner)`",
+    );
+    refused(
+        &study("updates: 1", &sp_group(""), &curves(r#"group: "p|p (inner)", seat: 7"#)),
+        "figures[0].rows[0]",
+        "seat 7",
+    );
+    let training = r#"tables: [Training(title: "t", rows: [("g", Series(group: "p|q (inner)"))])]"#;
+    refused(&study("updates: 1", &sp_group(""), training), "tables[0].rows[0]", "no series");
+}
+
+/// A study of one tiny self-play run, written into `dir`; returns (file, out).
+fn tiny_study(dir: &Path, fields: &str, updates: usize) -> (PathBuf, PathBuf) {
+    let file = dir.join("tiny.ron");
+    let budget = format!(
+        r#"updates: {updates}, episodes: 4, config: {{"num_envs": 4, "hidden": [4], "checkpoint_every": 1}}"#
+    );
+    std::fs::write(&file, study(&budget, &sp_group(fields), "")).unwrap();
+    (file, dir.join("out"))
+}
+
+#[test]
+fn enum_config_keys_are_written_as_in_a_config_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(
+        tmp.path(),
+        r#"config: {"activation": Relu, "base_optimizer": adam}, sweep: {"config.critic_optimizer": [sgd, adam]}"#,
+        1,
+    );
+    let o =
+        rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let run = out.join("runs/g-critic_optimizersgd-s0");
+    let config = std::fs::read_to_string(run.join("config.ron")).unwrap();
+    assert!(config.contains("activation: Relu"), "{config}");
+    assert!(config.contains("base_optimizer: adam"), "{config}");
+    assert!(config.contains("critic_optimizer: sgd"), "{config}");
+    assert!(out.join("runs/g-critic_optimizeradam-s0").is_dir());
+}
+
+#[test]
+fn a_run_dir_linked_out_of_the_output_folder_is_neither_written_nor_deleted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(tmp.path(), "", 1);
+    let outside = tmp.path().join("outside");
+    std::fs::create_dir_all(&outside).unwrap();
+    std::fs::write(outside.join("precious.txt"), "keep").unwrap();
+    std::fs::create_dir_all(out.join("runs")).unwrap();
+    std::os::unix::fs::symlink(&outside, out.join("runs/g-s0")).unwrap();
+    let o =
+        rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    let msg = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{msg}");
+    assert!(msg.contains("outside the study's output folder"), "{msg}");
+    assert_eq!(std::fs::read_to_string(outside.join("precious.txt")).unwrap(), "keep");
+    assert_eq!(std::fs::read_dir(&outside).unwrap().count(), 1, "nothing written outside");
+    assert!(out.join("runs/g-s0").symlink_metadata().unwrap().file_type().is_symlink());
+}
+
+fn alive(pid: u32) -> bool {
+    // A zombie has exited; only its parent's wait is missing.
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .is_ok_and(|s| !s.rsplit(')').next().unwrap_or("").trim_start().starts_with('Z'))
+}
+
+#[test]
+fn a_killed_study_takes_its_trainers_with_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(tmp.path(), "", 1_000_000);
+    let mut parent = Command::new(BIN)
+        .args(["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .current_dir(ROOT)
+        .spawn()
+        .unwrap();
+    let lock = out.join("runs/g-s0/run.lock");
+    let mut trainer = None;
+    for _ in 0..1200 {
+        trainer = std::fs::read_to_string(&lock).ok().and_then(|t| t.trim().parse::<u32>().ok());
+        if trainer.is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let trainer = trainer.expect("the trainer took its run dir's lock");
+    assert!(alive(trainer));
+    parent.kill().unwrap();
+    parent.wait().unwrap();
+    let mut gone = false;
+    for _ in 0..200 {
+        if !alive(trainer) {
+            gone = true;
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    if !gone {
+        let _ = Command::new("kill").args(["-KILL", &trainer.to_string()]).status();
+    }
+    assert!(gone, "the trainer {trainer} outlived its study");
+}
