@@ -50,6 +50,10 @@ pub struct SlurmArgs {
     /// At most this many tasks of a wave at once.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub max_running: Option<u32>,
+    /// The cluster's MaxArraySize: a wave of more runs is split into several arrays (default:
+    /// read from `scontrol show config`, else SLURM's default 1001).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_array: Option<u32>,
     /// Another `#SBATCH` option for every job, e.g. `--sbatch=--qos=long` (repeatable).
     #[arg(long, allow_hyphen_values = true)]
     pub sbatch: Vec<String>,
@@ -105,6 +109,10 @@ fn write(a: SlurmArgs) -> miette::Result<()> {
         time: a.time,
         mem: a.mem,
         max_running: a.max_running.map(|m| m as usize),
+        max_array_size: match a.max_array {
+            Some(m) => m as usize,
+            None => slurm::cluster_max_array_size().unwrap_or(slurm::DEFAULT_MAX_ARRAY_SIZE),
+        },
         sbatch: a.sbatch,
         rpgc: std::path::absolute(rpgc).into_diagnostic()?,
         workdir,

@@ -86,12 +86,51 @@ pub struct SlurmOptions {
     pub mem: Option<String>,
     /// At most this many tasks of a wave at once (the array's `%N`).
     pub max_running: Option<usize>,
+    /// The cluster's `MaxArraySize`: array indices stay below it, so a wave of more runs is
+    /// split into several arrays ([`DEFAULT_MAX_ARRAY_SIZE`], or [`cluster_max_array_size`]).
+    pub max_array_size: usize,
     /// More `#SBATCH` options as written after `#SBATCH ` (e.g. `--qos=long`).
     pub sbatch: Vec<String>,
     /// The rpgc executable the nodes run (an absolute path on the cluster's shared disk).
     pub rpgc: PathBuf,
     /// The folder jobs start in; the plan's relative paths are taken from it.
     pub workdir: PathBuf,
+}
+
+/// SLURM's default `MaxArraySize`.
+pub const DEFAULT_MAX_ARRAY_SIZE: usize = 1001;
+
+/// The cluster's `MaxArraySize`, from `scontrol show config`; `None` when `scontrol` is not
+/// there or does not say.
+pub fn cluster_max_array_size() -> Option<usize> {
+    let out = Command::new("scontrol")
+        .args(["show", "config"])
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .output()
+        .ok()?;
+    parse_max_array_size(&String::from_utf8_lossy(&out.stdout))
+}
+
+/// `MaxArraySize = N` of `scontrol show config`'s output (N ≥ 1).
+pub fn parse_max_array_size(config: &str) -> Option<usize> {
+    config
+        .lines()
+        .find_map(|line| {
+            let (key, value) = line.split_once('=')?;
+            (key.trim() == "MaxArraySize").then(|| value.trim().parse().ok()).flatten()
+        })
+        .filter(|&n| n >= 1)
+}
+
+/// A word for bash, single-quoted (a `'` inside written `'\''`): nothing in it expands.
+pub fn shell_quote(word: &str) -> String {
+    format!("'{}'", word.replace('\'', "'\\''"))
+}
+
+/// Words for bash, each quoted, joined by spaces.
+fn shell_words<S: AsRef<str>>(words: &[S]) -> String {
+    words.iter().map(|w| shell_quote(w.as_ref())).collect::<Vec<_>>().join(" ")
 }
 
 /// The files [`write`] wrote.
@@ -136,6 +175,7 @@ impl<'a> Scripts<'a> {
             plain(what, &p.display().to_string())?;
         }
         plain("budget", &plan.budget_name)?;
+        plain("study name", &plan.name)?;
         for (what, v) in
             [("--partition", &opts.partition), ("--time", &opts.time), ("--mem", &opts.mem)]
         {
@@ -215,10 +255,11 @@ impl<'a> Scripts<'a> {
         s.push_str("set -euo pipefail\ncase \"${RPGC_WAVE:?set by submit.sh}\" in\n");
         for (w, wave) in self.plan.waves.iter().enumerate() {
             let ids: Vec<&str> = wave.iter().map(|&i| self.plan.runs[i].id.as_str()).collect();
-            s.push_str(&format!("    {w}) runs=({}) ;;\n", ids.join(" ")));
+            s.push_str(&format!("    {w}) runs=({}) ;;\n", shell_words(&ids)));
         }
         s.push_str("    *) echo \"no wave $RPGC_WAVE in this study\" >&2; exit 2 ;;\nesac\n");
-        s.push_str("run=${runs[$SLURM_ARRAY_TASK_ID]}\n");
+        s.push_str("# A wave longer than the cluster's MaxArraySize is several arrays, each from its offset.\n");
+        s.push_str("run=${runs[$((SLURM_ARRAY_TASK_ID + ${RPGC_OFFSET:-0}))]}\n");
         s.push_str("# The run's thread pool uses exactly the CPUs SLURM gave the task.\n");
         s.push_str(&format!(
             "export RAYON_NUM_THREADS=${{SLURM_CPUS_PER_TASK:-{}}}\n",
@@ -226,7 +267,7 @@ impl<'a> Scripts<'a> {
         ));
         let mut cmd = self.run_one_command("RUN");
         cmd.pop();
-        s.push_str(&format!("exec {} \"$run\"\n", cmd.join(" ")));
+        s.push_str(&format!("exec {} \"$run\"\n", shell_words(&cmd)));
         s
     }
 
@@ -239,7 +280,7 @@ impl<'a> Scripts<'a> {
             "export RAYON_NUM_THREADS=${{SLURM_CPUS_PER_TASK:-{}}}\n",
             self.opts.cpus_per_task
         ));
-        s.push_str(&format!("exec {}\n", self.report_command().join(" ")));
+        s.push_str(&format!("exec {}\n", shell_words(&self.report_command())));
         s
     }
 
@@ -252,8 +293,14 @@ impl<'a> Scripts<'a> {
              # succeeded (afterok); a failed run cancels what depends on it (kill-on-invalid-dep).\n\
              # Runs already done finish at once, so submitting again resumes the study.\n",
         );
-        s.push_str(&format!("set -euo pipefail\ncd {}\n", self.dir.display()));
-        s.push_str(&format!("mkdir -p {}\n", self.dir.join("logs").display()));
+        s.push_str(&format!(
+            "set -euo pipefail\ncd {}\n",
+            shell_quote(&self.dir.display().to_string())
+        ));
+        s.push_str(&format!(
+            "mkdir -p {}\n",
+            shell_quote(&self.dir.join("logs").display().to_string())
+        ));
         s.push_str("# --parsable prints JOBID or JOBID;CLUSTER.\njob() { local id; id=$(sbatch --parsable \"$@\"); echo \"${id%%;*}\"; }\n");
         let name = format!("rpgc-{}-{}", self.plan.name, self.plan.budget_name);
         let mut after: Option<String> = None;
@@ -261,20 +308,38 @@ impl<'a> Scripts<'a> {
         for (w, wave) in self.plan.waves.iter().enumerate() {
             let throttle = self.opts.max_running.map(|m| format!("%{m}")).unwrap_or_default();
             let dep = dependency(after.as_deref());
+            let chunks = self.chunks(wave.len());
+            let mut jobs = Vec::new();
+            for (c, &(offset, len)) in chunks.iter().enumerate() {
+                let var = if chunks.len() == 1 { format!("w{w}") } else { format!("w{w}_{c}") };
+                let job_name = shell_quote(&format!("{name}-w{w}"));
+                s.push_str(&format!(
+                    "{var}=$(job --job-name={job_name} --array=0-{}{throttle}{dep} --export=ALL,RPGC_WAVE={w},RPGC_OFFSET={offset} {TASK_SCRIPT})\n",
+                    len - 1
+                ));
+                jobs.push(format!("${var}"));
+            }
             s.push_str(&format!(
-                "w{w}=$(job --job-name={name}-w{w} --array=0-{}{throttle}{dep} --export=ALL,RPGC_WAVE={w} {TASK_SCRIPT})\n",
-                wave.len() - 1
+                "echo \"wave {w}: job {}, {} runs\"\n",
+                jobs.join(" "),
+                wave.len()
             ));
-            s.push_str(&format!("echo \"wave {w}: job $w{w}, {} runs\"\n", wave.len()));
-            after = Some(format!("$w{w}"));
-            vars.push(format!("$w{w}"));
+            after = Some(jobs.join(":"));
+            vars.extend(jobs);
         }
         let dep = dependency(after.as_deref());
-        s.push_str(&format!("report=$(job --job-name={name}-report{dep} {REPORT_SCRIPT})\n"));
+        let job_name = shell_quote(&format!("{name}-report"));
+        s.push_str(&format!("report=$(job --job-name={job_name}{dep} {REPORT_SCRIPT})\n"));
         s.push_str("echo \"report: job $report\"\n");
         vars.push("$report".into());
         s.push_str(&format!("echo \"jobs: {}\"\n", vars.join(" ")));
         s
+    }
+
+    /// A wave of `n` runs as arrays of at most `max_array_size` tasks: `(offset, length)`.
+    fn chunks(&self, n: usize) -> Vec<(usize, usize)> {
+        let size = self.opts.max_array_size.max(1);
+        (0..n).step_by(size).map(|o| (o, size.min(n - o))).collect()
     }
 
     /// The manifest: per wave, array index → run id, its dir and its command; the report.
@@ -296,7 +361,10 @@ impl<'a> Scripts<'a> {
                         })
                     })
                     .collect();
-                serde_json::json!({ "wave": w, "array": format!("0-{}", wave.len() - 1), "tasks": tasks })
+                let arrays: Vec<serde_json::Value> = (self.chunks(wave.len()).into_iter())
+                    .map(|(offset, len)| serde_json::json!({ "offset": offset, "array": format!("0-{}", len - 1) }))
+                    .collect();
+                serde_json::json!({ "wave": w, "array": format!("0-{}", wave.len() - 1), "arrays": arrays, "tasks": tasks })
             })
             .collect();
         serde_json::json!({
@@ -352,12 +420,13 @@ fn absolute(base: &Path, p: &Path) -> PathBuf {
     }
 }
 
-/// A value the scripts write unquoted: no whitespace, quotes, `$`, backquote, backslash or
-/// control characters (they would split or expand a `#SBATCH` line or a command).
+/// A value the `#SBATCH` lines carry (sbatch reads them itself, unquoted) and the commands
+/// carry quoted: no whitespace, quotes, `$`, backquote, backslash, control characters, glob
+/// or brace characters (`*?[]{}`), `~` or SLURM's `%` patterns.
 fn plain(what: &str, value: &str) -> Result<(), SlurmError> {
     let bad = value
         .chars()
-        .find(|c| c.is_whitespace() || c.is_control() || "'\"$`\\;&|<>()*?!#".contains(*c));
+        .find(|c| c.is_whitespace() || c.is_control() || "'\"$`\\;&|<>()*?!#[]{}~%".contains(*c));
     match bad {
         None if !value.is_empty() => Ok(()),
         None => Err(value_error(what, value, "is empty")),

@@ -23,6 +23,7 @@ fn options() -> SlurmOptions {
         time: None,
         mem: None,
         max_running: None,
+        max_array_size: DEFAULT_MAX_ARRAY_SIZE,
         sbatch: Vec::new(),
         rpgc: PathBuf::from("/opt/rpgc/bin/rpgc"),
         workdir: PathBuf::from("/home/lab/rpgc"),
@@ -139,4 +140,105 @@ fn run_one_refuses_unknown_runs_and_runs_whose_sources_are_not_done() {
         e => panic!("{e}"),
     }
     assert!(!tmp.path().join("runs").exists(), "nothing ran");
+}
+
+#[test]
+fn out_folders_that_bash_or_slurm_would_expand_are_refused() {
+    let file = Path::new("tests/fixtures/slurm/two_waves.ron");
+    for out in ["/scratch/{a,b}", "/scratch/run[1]", "/scratch/~x", "/scratch/100%"] {
+        let plan = plan::plan(file, "smoke", Some(Path::new(out))).expect("plans");
+        let e = Scripts::new(&plan, &options(), Path::new("/scratch/slurm")).err();
+        assert!(
+            matches!(&e, Some(SlurmError::Value { what, .. }) if what == "output folder"),
+            "{out}: {e:?}"
+        );
+    }
+}
+
+#[test]
+fn shell_quoting_keeps_every_word_whole() {
+    for word in ["plain", "two words", "it's", "$(id)", "`id`", "*", "{a,b}", "a\\b", ""] {
+        let o = std::process::Command::new("bash")
+            .args(["-c", &format!("printf '%s' {}", shell_quote(word))])
+            .output()
+            .expect("bash runs");
+        assert_eq!(String::from_utf8_lossy(&o.stdout), word);
+    }
+}
+
+#[test]
+fn max_array_size_is_read_from_scontrol_show_config() {
+    let config = "Configuration data as of 2026-01-01T00:00:00\nAccountingStorageType   = (null)\n\
+                  MaxArraySize            = 1001\nMaxJobCount             = 10000\n";
+    assert_eq!(parse_max_array_size(config), Some(1001));
+    assert_eq!(parse_max_array_size("MaxJobCount = 3\n"), None);
+    assert_eq!(parse_max_array_size("MaxArraySize = 0\n"), None);
+}
+
+/// A wave longer than `MaxArraySize` becomes several arrays, the next wave waits for all of
+/// them, and each array task runs the run at its offset: submit.sh against a fake `sbatch`,
+/// task.sbatch against a fake rpgc.
+#[test]
+fn a_wave_longer_than_the_array_limit_is_split_and_each_task_runs_its_run() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = tmp.path().join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let script = |name: &str, body: &str| {
+        let p = bin.join(name);
+        std::fs::write(&p, body).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+        p
+    };
+    // The fake sbatch logs its arguments, one call a line, and answers job ids 101, 102, ...
+    let log = tmp.path().join("sbatch.log");
+    script(
+        "sbatch",
+        &format!(
+            "#!/bin/bash\necho \"$*\" >> {0}\necho $((100 + $(wc -l < {0})))\n",
+            shell_quote(&log.display().to_string())
+        ),
+    );
+    let fake_rpgc = script("rpgc", "#!/bin/bash\nprintf '%s\\n' \"$@\"\n");
+    let file = Path::new("tests/fixtures/slurm/two_waves.ron");
+    let plan = plan::plan(file, "smoke", Some(&tmp.path().join("out"))).unwrap();
+    let opts = SlurmOptions {
+        max_array_size: 1,
+        rpgc: fake_rpgc,
+        workdir: std::env::current_dir().unwrap(),
+        ..options()
+    };
+    let files = Scripts::new(&plan, &opts, &tmp.path().join("slurm")).unwrap().write().unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let o =
+        std::process::Command::new("bash").arg(&files.submit).env("PATH", &path).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let calls = std::fs::read_to_string(&log).unwrap();
+    let calls: Vec<&str> = calls.lines().collect();
+    assert_eq!(calls.len(), 5, "2 + 2 arrays of one task, then the report: {calls:?}");
+    for (k, call) in calls[..4].iter().enumerate() {
+        assert!(call.contains("--array=0-0 "), "{call}");
+        assert!(call.contains(&format!("RPGC_WAVE={},RPGC_OFFSET={}", k / 2, k % 2)), "{call}");
+    }
+    assert!(!calls[0].contains("--dependency") && !calls[1].contains("--dependency"));
+    for call in &calls[2..4] {
+        assert!(call.contains("--dependency=afterok:101:102 "), "{call}");
+    }
+    assert!(calls[4].contains("--dependency=afterok:103:104 "), "{}", calls[4]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.ends_with("jobs: 101 102 103 104 105\n"), "{stdout}");
+    for (w, wave) in plan.waves.iter().enumerate() {
+        for (offset, &i) in wave.iter().enumerate() {
+            let o = std::process::Command::new("bash")
+                .arg(files.dir.join(TASK_SCRIPT))
+                .env("RPGC_WAVE", w.to_string())
+                .env("RPGC_OFFSET", offset.to_string())
+                .env("SLURM_ARRAY_TASK_ID", "0")
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            let args = String::from_utf8_lossy(&o.stdout);
+            assert_eq!(args.lines().last(), Some(plan.runs[i].id.as_str()), "{args}");
+        }
+    }
 }
