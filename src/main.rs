@@ -23,6 +23,13 @@ fn main() -> std::process::ExitCode {
     // resident size stays at the run's peak, which an update reaches anyway.
     // SAFETY: a plain setter of an integer option, called before any other thread exists.
     unsafe { mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+    // A closed pipe ends rpgc quietly, as it ends other Unix tools (`rpgc env list | head -1`):
+    // Rust ignores SIGPIPE, so every print to a closed stdout would panic instead.
+    // SAFETY: setting a signal's disposition, before any other thread exists.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL)
+    };
     rpgc::cli::main()
 }
 

@@ -133,3 +133,59 @@ fn degenerate_configs_are_refused() {
     let (code, text) = rpgc(d, &["bench", "train", "--set", "n=nan"]);
     assert_eq!(code, 2, "{text}");
 }
+
+/// Runs rpgc in `dir` with stdout a pipe whose reading end is already closed (`| head -0`):
+/// its first print meets a broken pipe. Returns how it ended and its stderr.
+fn rpgc_into_closed_pipe(dir: &Path, args: &[&str]) -> (std::process::ExitStatus, String) {
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
+        .current_dir(dir)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(writer)
+        .stderr(Stdio::piped())
+        .output()
+        .expect("run rpgc");
+    (out.status, String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// A closed stdout ends rpgc as it ends other Unix tools (killed by SIGPIPE, or exit 0), with
+/// no panic and no "failed printing to stdout".
+#[test]
+fn a_closed_pipe_ends_every_printing_command_quietly() {
+    use std::os::unix::process::ExitStatusExt as _;
+    let dir = setup();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.ron"), "(num_envs: 4, hidden: [4])").unwrap();
+    let train = ["train", "sp.rpg", "--config", "tiny.ron", "--updates", "1", "--quiet"];
+    for run in ["a", "b"] {
+        let (code, text) = rpgc(d, &[&train[..], &["--out", run]].concat());
+        assert_eq!(code, 0, "{text}");
+    }
+    let sp = d.join("sp.rpg");
+    std::fs::write(
+        d.join("s.ron"),
+        format!(
+            r#"Study(title: "t", env: "matrix:demo", budgets: {{"smoke": Budget(updates: 1, episodes: 4, config: {{"num_envs": 4, "hidden": [4]}})}}, runs: [Group(name: "g", spec: "{}", seeds: [0])])"#,
+            sp.display()
+        ),
+    )
+    .unwrap();
+    let commands: [&[&str]; 5] = [
+        &["env", "list"],
+        &["env", "show", "storm"],
+        &["eval", "a", "b", "--envs", "4", "--csv", "x.csv"],
+        &[&train[..], &["--out", "c"]].concat(),
+        &["study", "run", "s.ron", "--out", "st", "--quiet"],
+    ];
+    for args in commands {
+        let (status, stderr) = rpgc_into_closed_pipe(d, args);
+        let quiet = status.success() || status.signal() == Some(13);
+        assert!(quiet, "{args:?}: {status:?}: {stderr}");
+        assert!(
+            !stderr.contains("panicked") && !stderr.contains("failed printing"),
+            "{args:?}: {stderr}"
+        );
+    }
+}
