@@ -1,6 +1,8 @@
 //! Inputs that used to exhaust the machine or block forever get a clean error (exit 1)
 //! before anything is allocated or written: huge networks, lookaheads and eval batches (the
-//! `max_memory_gib` guard), devices and FIFOs as input files, degenerate configs.
+//! `max_memory_gib` guard), devices and FIFOs as input files, degenerate configs, `play`
+//! episodes past a disk estimate (and zero of them). A closed stdout ends every printing
+//! command quietly; a resume already past `--updates` says so.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -188,4 +190,51 @@ fn a_closed_pipe_ends_every_printing_command_quietly() {
             "{args:?}: {stderr}"
         );
     }
+}
+
+#[test]
+fn play_episodes_are_bounded_by_a_disk_estimate_and_zero_is_refused() {
+    let dir = setup();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.ron"), "(num_envs: 2, rollout_len: 4, hidden: [4])").unwrap();
+    let (code, text) = rpgc(
+        d,
+        &[
+            "train",
+            "sp.rpg",
+            "--env",
+            "storm",
+            "--config",
+            "tiny.ron",
+            "--updates",
+            "1",
+            "--out",
+            "r",
+            "--quiet",
+        ],
+    );
+    assert_eq!(code, 0, "{text}");
+    let (code, text) = rpgc(d, &["play", "r", "--episodes", "0", "--out", "e"]);
+    assert_eq!(code, 2, "a bad command line: {text}");
+    assert!(!d.join("e").exists());
+    let args = ["play", "r", "--episodes", "100000000", "--gif", "--out", "e"];
+    let (code, text) = rpgc(d, &args);
+    assert_clean_failure(code, &text, &["--max-disk-gib", "GiB"], &args);
+    assert!(!d.join("e").exists(), "the first episode's files are removed with the folder");
+    let (code, text) = rpgc(d, &["play", "r", "--episodes", "2", "--out", "e"]);
+    assert_eq!(code, 0, "{text}");
+    assert!(d.join("e/episode-1.steps.json").is_file());
+}
+
+#[test]
+fn a_resume_past_the_asked_updates_says_nothing_was_trained() {
+    let dir = setup();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.ron"), "(num_envs: 4, hidden: [4])").unwrap();
+    let base = ["train", "sp.rpg", "--config", "tiny.ron", "--out", "r", "--quiet"];
+    let (code, text) = rpgc(d, &[&base[..], &["--updates", "4"]].concat());
+    assert_eq!(code, 0, "{text}");
+    let (code, text) = rpgc(d, &[&base[..], &["--updates", "2", "--resume"]].concat());
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("already at update 4, past --updates 2"), "{text}");
 }

@@ -18,7 +18,8 @@ pub struct EvalArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// CSV output (default `<first run>/crossplay.csv`).
+    /// CSV output (default `<first run>/crossplay.csv`); the heatmaps `crossplay.svg` and
+    /// `crossplay.png` go into the same folder.
     #[arg(long)]
     pub csv: Option<PathBuf>,
     /// Refuse a cross-play whose rollouts would need more than this many GiB.

@@ -39,7 +39,7 @@ enum Command {
     Rationalize(lang::RationalizeArgs),
     /// Train a spec on an environment.
     Train(train::TrainArgs),
-    /// Cross-play evaluation of trained runs.
+    /// Cross-play evaluation of trained runs: a CSV (default in the first run's dir) and heatmaps.
     Eval(eval::EvalArgs),
     /// Watch trained agents play (GIF, HTML viewer, replay files) or take a seat yourself.
     Play(play::PlayArgs),

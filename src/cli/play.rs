@@ -24,8 +24,8 @@ pub struct PlayArgs {
     #[arg(long)]
     pub sample: bool,
     /// Number of episodes.
-    #[arg(long, default_value_t = 1)]
-    pub episodes: usize,
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
     /// Seed of the resets and the sampled actions.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -41,6 +41,10 @@ pub struct PlayArgs {
     /// Output directory.
     #[arg(long, default_value = "episodes")]
     pub out: PathBuf,
+    /// Refuse to play more episodes than fit in this many GiB (estimated from the first
+    /// episode's files).
+    #[arg(long, default_value_t = 4.0)]
+    pub max_disk_gib: f64,
     /// Take seat SEAT (0 or 1) yourself, in the terminal; the agent plays the other seat.
     #[arg(long, value_name = "SEAT", value_parser = clap::value_parser!(u8).range(0..2))]
     pub human: Option<u8>,
@@ -56,6 +60,37 @@ fn parse_seats(s: &str) -> Result<[usize; 2], String> {
         }
         _ => Err(format!("`{s}`: expected two agent indices, e.g. 0,1")),
     }
+}
+
+/// Bytes of `path`: a file's length, or a folder's files' lengths summed.
+fn disk_bytes(path: &std::path::Path) -> u64 {
+    match std::fs::read_dir(path) {
+        Ok(entries) => entries.flatten().map(|e| disk_bytes(&e.path())).sum(),
+        Err(_) => path.metadata().map_or(0, |m| m.len()),
+    }
+}
+
+/// After the first episode: refuse (removing what it wrote) when `--episodes` like it would
+/// not fit in `--max-disk-gib`.
+fn check_disk(args: &PlayArgs, written: &[String], created: bool) -> miette::Result<()> {
+    let first: u64 = written.iter().map(|f| disk_bytes(&args.out.join(f))).sum();
+    let gib = first as f64 * args.episodes as f64 / f64::from(1u32 << 30);
+    if gib <= args.max_disk_gib {
+        return Ok(());
+    }
+    for f in written {
+        let path = args.out.join(f);
+        let _ = std::fs::remove_dir_all(&path).or_else(|_| std::fs::remove_file(&path));
+    }
+    if created {
+        let _ = std::fs::remove_dir(&args.out);
+    }
+    miette::bail!(
+        "--episodes {}: about {gib:.1} GiB of files ({first} bytes per episode), more than \
+         --max-disk-gib {}: play fewer episodes or raise --max-disk-gib",
+        args.episodes,
+        args.max_disk_gib
+    )
 }
 
 /// Which given agent sits in each seat.
@@ -74,9 +109,10 @@ pub fn play(args: PlayArgs) -> CliResult {
     let sources = seats.map(|i| args.agents[i].as_str());
     let [a, b] = view::load_pair(sources, mode)?;
     let env = a.env.clone();
+    let created = !args.out.exists();
     std::fs::create_dir_all(&args.out).map_err(|e| ViewError::io(&args.out, e))?;
     for k in 0..args.episodes {
-        let (mut env_rng, mut act_rng) = view::episode_rngs(args.seed, k as u64);
+        let (mut env_rng, mut act_rng) = view::episode_rngs(args.seed, k);
         let (mut a, mut b) = (a.clone(), b.clone());
         let episode = match args.human {
             None => view::play(&env, [&mut a, &mut b], &mut env_rng, &mut act_rng, |_, _| {})?,
@@ -115,6 +151,9 @@ pub fn play(args: PlayArgs) -> CliResult {
                 episode.write_pngs(&args.out.join(format!("{stem}-frames")), &frames)?;
                 written.push(format!("{stem}-frames/"));
             }
+        }
+        if k == 0 && args.episodes > 1 {
+            check_disk(&args, &written, created)?;
         }
         let r = episode.steps.returns;
         println!(

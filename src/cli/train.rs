@@ -59,6 +59,13 @@ pub fn train(args: TrainArgs) -> CliResult {
     };
     let plan = crate::train::plan(&request)?;
     let report = plan.run(!args.quiet)?;
+    if let Some(asked) = request.updates.filter(|&u| request.resume && report.updates > u) {
+        eprintln!(
+            "note: {} was already at update {}, past --updates {asked}: nothing was trained",
+            report.dir.display(),
+            report.updates
+        );
+    }
     println!(
         "trained {:?} on {} for {} updates in {:.2}s",
         report.algorithm, request.env, report.updates, report.seconds

@@ -110,8 +110,9 @@ pub fn page(
         "action_names": steps.action_names,
         "delay_ms": delay_ms,
     });
-    // A JSON string never holds a raw `<`-`/` pair after this, so no `</script>` ends the block.
-    let json = data.to_string().replace("</", "<\\/");
+    // `<` appears in JSON only inside strings, where `\u003c` means the same: with no raw `<`
+    // left, neither `</script>` nor `<!--` (which would hide the closing tag) can occur.
+    let json = data.to_string().replace('<', "\\u003c");
     let last = frames.len().saturating_sub(1);
     let title = escape_html(title);
     Ok(format!(
@@ -125,4 +126,33 @@ pub fn page(
         r0 = steps.returns[0],
         r1 = steps.returns[1],
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Any name a run dir may have (the agents are named by it) stays data: the page's only
+    /// `<script` and `</script>` are its own, and the JSON reads back to the same names.
+    #[test]
+    fn names_with_markup_cannot_end_or_hide_the_script_block() {
+        let hostile = "<!--<script>x</script>";
+        let steps = StepsFile {
+            env: "matrix:demo".into(),
+            agents: [hostile.into(), "</script><b>".into()],
+            action_names: vec!["<a>".into()],
+            returns: [0.0, 0.0],
+            steps: Vec::new(),
+        };
+        let frames = vec![Canvas::new(2, 2, 0)];
+        let html = page("t", &steps, &frames, 100).unwrap();
+        assert_eq!(html.matches("<script").count(), 1, "{html}");
+        assert_eq!(html.matches("</script>").count(), 1, "{html}");
+        assert!(!html.contains("<!--"), "{html}");
+        let start = html.find("const DATA = ").unwrap() + "const DATA = ".len();
+        let end = start + html[start..].find(";\n").unwrap();
+        let data: serde_json::Value = serde_json::from_str(&html[start..end]).unwrap();
+        assert_eq!(data["agents"][0], hostile);
+        assert_eq!(data["action_names"][0], "<a>");
+    }
 }

@@ -4,7 +4,7 @@
 //! through the hints it received, as the rules say.
 
 use std::fmt::Write as _;
-use std::io::{BufRead, Write};
+use std::io::{BufRead, Read as _, Write};
 
 use rand_chacha::ChaCha8Rng;
 
@@ -118,6 +118,9 @@ pub fn board(state: &State, seat: usize) -> String {
     }
 }
 
+/// The longest input line a [`Human`] reads (a key or an action's name is a few bytes).
+pub const MAX_INPUT_LINE: usize = 1024;
+
 /// A person at a terminal: reads lines from `input`, draws on `output`.
 pub struct Human<R, W> {
     input: R,
@@ -175,8 +178,15 @@ impl<R: BufRead, W: Write> Player for Human<R, W> {
         loop {
             self.prompt(state, seat, legal, &note).map_err(io)?;
             let mut line = String::new();
-            if self.input.read_line(&mut line).map_err(io)? == 0 {
+            let limit = MAX_INPUT_LINE as u64 + 1;
+            if (&mut self.input).take(limit).read_line(&mut line).map_err(io)? == 0 {
                 return Err(ViewError::Input("the input closed before the episode ended".into()));
+            }
+            if line.len() > MAX_INPUT_LINE && !line.ends_with('\n') {
+                // Drop the rest of the line unread into memory.
+                self.input.skip_until(b'\n').map_err(io)?;
+                note = format!("that line was longer than {MAX_INPUT_LINE} bytes");
+                continue;
             }
             let typed = line.trim();
             if typed == "q" {
@@ -229,5 +239,50 @@ mod tests {
         let text = String::from_utf8(out).unwrap();
         assert!(text.contains("`xyz` is not a key"), "{text}");
         assert!(text.contains("`d1` (discard 1) is not legal now"), "{text}");
+    }
+
+    /// Reads what it is given and counts the bytes, so a test sees how much was taken.
+    struct Counted<'a> {
+        inner: &'a [u8],
+        read: usize,
+    }
+
+    impl std::io::Read for Counted<'_> {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.fill_buf()?.len().min(buf.len());
+            buf[..n].copy_from_slice(&self.inner[..n]);
+            self.consume(n);
+            Ok(n)
+        }
+    }
+
+    impl BufRead for Counted<'_> {
+        fn fill_buf(&mut self) -> std::io::Result<&[u8]> {
+            Ok(&self.inner[..self.inner.len().min(4096)])
+        }
+        fn consume(&mut self, n: usize) {
+            self.inner = &self.inner[n..];
+            self.read += n;
+        }
+    }
+
+    #[test]
+    fn an_overlong_input_line_is_skipped_without_being_kept() {
+        let game = Hanabi::new(Rules::from_variant("3x3", &Default::default()).unwrap());
+        let state = State::Hanabi(Box::new(game));
+        let legal = state.legal(0);
+        let names = crate::view::action_names(&state);
+        let mut typed = vec![b'p'; 1_000_000];
+        typed.extend_from_slice(b"\np1\n");
+        let input = Counted { inner: &typed, read: 0 };
+        let mut out = Vec::new();
+        let mut human = Human::new(input, &mut out, names);
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        assert_eq!(human.act(&state, 0, &legal, &mut rng).unwrap().action, 5);
+        assert_eq!(human.input.read, typed.len(), "the long line was read through, then p1");
+        let text = String::from_utf8(out).unwrap();
+        assert!(text.contains(&format!("longer than {MAX_INPUT_LINE} bytes")), "{text}");
+        // The prompt shows only what was kept: no line of a million bytes reached it.
+        assert!(text.len() < 100_000, "{} bytes of output", text.len());
     }
 }
