@@ -144,15 +144,15 @@ fn checkpoint_every_does_not_change_results() {
     assert_eq!(a.envs, b.envs);
 }
 
-/// Kill a training process at 24 points, resume each time, and reach exactly the checkpoint
-/// and metrics of an uninterrupted run.
-#[test]
-fn kill_and_resume_reaches_the_uninterrupted_run() {
+/// Kill a training process at `kills` points (after 5 + `jitter_ms` ms at most), resume each
+/// time, and reach exactly the checkpoint and metrics of an uninterrupted run of `updates`.
+fn kill_and_resume(env: &str, spec: &str, config: &str, updates: u64, kills: u32, jitter_ms: u64) {
     let dir = setup();
     let d = dir.path();
-    std::fs::write(d.join("kill.ron"), "(num_envs: 8, hidden: [8], checkpoint_every: 1)").unwrap();
+    std::fs::write(d.join("kill.ron"), config).unwrap();
+    let updates_text = updates.to_string();
     let args = |out: &str| -> Vec<String> {
-        ["train", "ad_rpg.rpg", "--env", "matrix:demo", "--config", "kill.ron", "--updates", "60"]
+        ["train", spec, "--env", env, "--config", "kill.ron", "--updates", &updates_text]
             .iter()
             .map(|s| s.to_string())
             .chain(["--quiet".into(), "--out".into(), out.into()])
@@ -161,7 +161,7 @@ fn kill_and_resume_reaches_the_uninterrupted_run() {
     let (ok, text) = rpgc(d, &args("full").iter().map(String::as_str).collect::<Vec<_>>());
     assert!(ok, "{text}");
     let mut state = 0x2545_F491_4F6C_DD1Du64;
-    let mut kills = 0;
+    let mut killed = 0;
     let mut finished = false;
     while !finished {
         let mut a = args("part");
@@ -176,27 +176,54 @@ fn kill_and_resume_reaches_the_uninterrupted_run() {
             .stderr(Stdio::piped())
             .spawn()
             .expect("spawn");
-        if kills < 24 {
+        if killed < kills {
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
-            std::thread::sleep(std::time::Duration::from_millis(5 + state % 60));
+            std::thread::sleep(std::time::Duration::from_millis(5 + state % jitter_ms));
             let _ = child.kill();
-            kills += 1;
+            killed += 1;
         }
         let out = child.wait_with_output().expect("wait");
-        finished = out.status.success() && kills >= 24;
+        finished = out.status.success() && killed >= kills;
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(out.status.success() || err.is_empty(), "a resume failed: {err}");
     }
-    assert!(ck_bytes(d, "full") == ck_bytes(d, "part"), "resumed across kills differs");
+    assert!(ck_bytes(d, "full") == ck_bytes(d, "part"), "{env}: resumed across kills differs");
     let metrics = std::fs::read_to_string(d.join("part/metrics.jsonl")).unwrap();
-    let updates: Vec<u64> = metrics
+    let done: Vec<u64> = metrics
         .lines()
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["update"].as_u64().unwrap())
         .collect();
-    assert_eq!(updates, (0..60).collect::<Vec<u64>>(), "metrics lost or duplicated updates");
+    assert_eq!(
+        done,
+        (0..updates).collect::<Vec<u64>>(),
+        "{env}: metrics lost or duplicated updates"
+    );
     assert!(!d.join("part/run.lock").exists());
+}
+
+#[test]
+fn kill_and_resume_reaches_the_uninterrupted_run() {
+    kill_and_resume(
+        "matrix:demo",
+        "ad_rpg.rpg",
+        "(num_envs: 8, hidden: [8], checkpoint_every: 1)",
+        60,
+        24,
+        60,
+    );
+}
+
+/// STORM's and Overcooked's envs carry state across updates (episodes continue over
+/// rollouts), so a kill between checkpoints must resume them exactly too.
+#[test]
+fn kill_and_resume_reaches_the_uninterrupted_run_on_storm_and_overcooked() {
+    let tiny =
+        "(num_envs: 2, rollout_len: 4, hidden: [8], checkpoint_every: 1, continue_episodes: true)";
+    for env in ["storm", "overcooked:cramped_room"] {
+        kill_and_resume(env, "ad_rpg.rpg", tiny, 12, 8, 400);
+    }
 }
 
 /// A second process on a run dir is refused, naming the holder; a dead holder's lock is
