@@ -7,7 +7,7 @@ set -u
 cd "$(dirname "$0")"
 secs=${1:-900}
 shift || true
-if [ $# -gt 0 ]; then targets=("$@"); else targets=(parse config replay study); fi
+if [ $# -gt 0 ]; then targets=("$@"); else targets=(parse config replay study matrix); fi
 bin=target/x86_64-unknown-linux-gnu/release
 mkdir -p logs
 for t in "${targets[@]}"; do
@@ -16,6 +16,7 @@ for t in "${targets[@]}"; do
         config) len=4096; seeds=(seeds/config) ;;
         replay) len=16384; seeds=(seeds/replay) ;;
         study) len=8192; seeds=(seeds/study ../studies) ;;
+        matrix) len=4096; seeds=(seeds/matrix) ;;
         *) echo "unknown target $t"; exit 2 ;;
     esac
     mkdir -p "corpus/$t" "artifacts/$t"
