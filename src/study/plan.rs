@@ -150,8 +150,8 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
             format!("no budget `{budget}`; this study has {}", names.join(", ")),
         ));
     };
-    check_budget(path, &study, budget, &b)?;
     let base = path.parent().unwrap_or(Path::new("."));
+    check_budget(path, base, &study, budget, &b)?;
     let order = group_order(path, &study)?;
     let mut agents: Vec<Vec<(String, Role)>> = vec![Vec::new(); study.runs.len()];
     let mut series: Vec<Vec<String>> = vec![Vec::new(); study.runs.len()];
@@ -168,9 +168,10 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
         ));
     }
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| default_out(&name, budget));
+    let included = included_groups(path, &study, budget, &b)?;
     let mut runs: Vec<PlannedRun> = Vec::new();
-    for &g in &order {
-        expand_group(path, base, &study, g, (budget, &b), &out, &mut runs)?;
+    for &g in order.iter().filter(|&&g| included[g]) {
+        expand_group(path, base, &study, g, (budget, &b), (&out, &included), &mut runs)?;
     }
     let mut level = vec![0usize; runs.len()];
     for i in 0..runs.len() {
@@ -191,6 +192,40 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
     check_report(&plan)?;
     check_report_names(&plan, &agents, &series)?;
     Ok(plan)
+}
+
+/// Which groups run at budget `name` ([`Budget::groups`]): each named group exists, and each
+/// one that loads agents keeps a source group.
+fn included_groups(
+    path: &Path,
+    study: &StudyFile,
+    name: &str,
+    budget: &Budget,
+) -> Result<Vec<bool>, StudyError> {
+    let Some(only) = &budget.groups else { return Ok(vec![true; study.runs.len()]) };
+    let field = format!("budgets.{name}.groups");
+    for g in only {
+        if !study.runs.iter().any(|x| x.name == *g) {
+            return Err(StudyError::at(path, &field, format!("no group `{g}`")));
+        }
+    }
+    let included: Vec<bool> = study.runs.iter().map(|x| only.contains(&x.name)).collect();
+    for group in study.runs.iter().filter(|x| only.contains(&x.name)) {
+        for (agent, sources) in &group.load {
+            if !sources.iter().any(|s| only.iter().any(|o| s.split(':').next() == Some(o))) {
+                return Err(StudyError::at(
+                    path,
+                    &field,
+                    format!(
+                        "group `{}` loads `{agent}` from {}, none of which runs at this budget",
+                        group.name,
+                        sources.join(", ")
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(included)
 }
 
 /// Group indices in load order; a load of a missing group or a cycle is an error.
@@ -285,9 +320,14 @@ fn check_group(
             format!("no spec file {}", spec.display()),
         ));
     }
-    let env = group.env.clone().or_else(|| study.env.clone()).ok_or_else(|| {
-        StudyError::at(path, &field("env"), "no env: give one here or at the top of the study")
-    })?;
+    let env = group
+        .env
+        .as_deref()
+        .or(study.env.as_deref())
+        .map(|e| resolve_env(base, e))
+        .ok_or_else(|| {
+            StudyError::at(path, &field("env"), "no env: give one here or at the top of the study")
+        })?;
     crate::env::make(&env, 1, 0, &Default::default())
         .map_err(|e| StudyError::at(path, &field("env"), e.to_string()))?;
     if group.seeds.is_empty() {
@@ -404,7 +444,13 @@ fn config_key(path: &Path, field: &str, key: &str) -> Result<(), StudyError> {
 
 /// The budget at `name`: a safe name, a positive number of evaluation episodes that fits
 /// the evaluation's memory guard on every env of the study, and plain config keys.
-fn check_budget(path: &Path, study: &StudyFile, name: &str, b: &Budget) -> Result<(), StudyError> {
+fn check_budget(
+    path: &Path,
+    base: &Path,
+    study: &StudyFile,
+    name: &str,
+    b: &Budget,
+) -> Result<(), StudyError> {
     let field = |f: &str| format!("budgets.{name}{f}");
     safe_name(path, &field(""), name)?;
     for k in b.config.keys() {
@@ -424,11 +470,13 @@ fn check_budget(path: &Path, study: &StudyFile, name: &str, b: &Budget) -> Resul
             "must be at least 1 (each pair plays this many episodes per seating)",
         ));
     }
-    let envs: std::collections::BTreeSet<&String> =
-        study.runs.iter().filter_map(|g| g.env.as_ref().or(study.env.as_ref())).collect();
+    let envs: std::collections::BTreeSet<String> = (study.runs.iter())
+        .filter_map(|g| g.env.as_deref().or(study.env.as_deref()))
+        .map(|e| resolve_env(base, e))
+        .collect();
     for env in envs {
         // An env that cannot be made is reported by its group's check.
-        let Ok(probe) = crate::env::make(env, 1, 0, &Default::default()) else { continue };
+        let Ok(probe) = crate::env::make(&env, 1, 0, &Default::default()) else { continue };
         if let Err(crate::train::plan::PlanError::Memory { gib, limit, .. }) =
             crate::train::plan::check_eval_memory(probe.spec(), b.episodes, EVAL_MEMORY_GIB)
         {
@@ -610,6 +658,20 @@ fn fragment(v: &ron::Value) -> String {
         .collect()
 }
 
+/// Env `name` of a study file in folder `base`: a game file's relative path is relative to the
+/// study file, like every other path in it.
+fn resolve_env(base: &Path, name: &str) -> String {
+    match crate::env::game_file(name) {
+        Some(file) if file.is_relative() => {
+            // Absolute where the file exists, so evaluations from any folder read this game.
+            let joined = base.join(file);
+            let file = joined.canonicalize().unwrap_or(joined);
+            format!("matrix:{}", file.display())
+        }
+        _ => name.to_string(),
+    }
+}
+
 /// The runs of group `g` (its sources are already in `runs`).
 fn expand_group(
     path: &Path,
@@ -617,17 +679,25 @@ fn expand_group(
     study: &StudyFile,
     g: usize,
     (budget_name, budget): (&str, &Budget),
-    out: &Path,
+    (out, included): (&Path, &[bool]),
     runs: &mut Vec<PlannedRun>,
 ) -> Result<(), StudyError> {
     let group = &study.runs[g];
     // Axes of the cartesian product: (key, values as (id fragment, value)).
     let mut axes: Vec<(String, Vec<ron::Value>)> =
         group.sweep.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let runs_here = |source: &str| {
+        let name = source.split(':').next().unwrap_or("");
+        study.runs.iter().position(|x| x.name == name).is_some_and(|i| included[i])
+    };
     for (agent, sources) in &group.load {
         axes.push((
             format!("load.{agent}"),
-            sources.iter().map(|s| ron::Value::String(s.clone())).collect(),
+            sources
+                .iter()
+                .filter(|s| runs_here(s))
+                .map(|s| ron::Value::String(s.clone()))
+                .collect(),
         ));
     }
     let mut points: Vec<Vec<usize>> = vec![Vec::new()];
@@ -640,7 +710,12 @@ fn expand_group(
     let seeds = &group.seeds[..budget.seeds.unwrap_or(usize::MAX).min(group.seeds.len())];
     let base_updates = group.updates.get(budget_name).copied().unwrap_or(budget.updates);
     let updates = ((base_updates as f64) * group.scale).round().max(1.0) as usize;
-    let env = group.env.clone().or_else(|| study.env.clone()).unwrap_or_default();
+    let env = group
+        .env
+        .as_deref()
+        .or(study.env.as_deref())
+        .map(|e| resolve_env(base, e))
+        .unwrap_or_default();
     for &seed in seeds {
         for p in &points {
             let mut run = PlannedRun {
