@@ -66,7 +66,11 @@ fn smoke(name: &str) {
     assert!(training.lines().count() > 1);
     let evals = out.join("eval");
     for entry in std::fs::read_dir(&evals).into_iter().flatten() {
-        let csv = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "csv") {
+            continue; // the cache's key files (`NAME.key.json`)
+        }
+        let csv = std::fs::read_to_string(path).unwrap();
         let mut lines = csv.lines();
         assert_eq!(lines.next(), Some(rpgc::eval::CSV_COLUMNS));
         let rows: Vec<&str> = lines.collect();

@@ -148,3 +148,46 @@ pub(crate) fn die_with_parent(command: &mut std::process::Command) -> &mut std::
     }
     command
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two writers of one file (two `study run` on one `--out`) never share a temp file: every
+    /// write succeeds and the file is always one writer's bytes, whole.
+    #[test]
+    fn concurrent_atomic_writes_of_one_file_each_succeed_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("report.md");
+        let contents = [vec![b'a'; 64 * 1024], vec![b'b'; 32 * 1024]];
+        std::thread::scope(|s| {
+            for bytes in &contents {
+                let path = &path;
+                s.spawn(move || {
+                    for _ in 0..200 {
+                        write_atomic(path, bytes).expect("each write succeeds");
+                    }
+                });
+            }
+        });
+        let last = std::fs::read(&path).unwrap();
+        assert!(contents.contains(&last), "the file is one writer's bytes, whole");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(left.len(), 1, "no temp file left behind");
+    }
+
+    #[test]
+    fn resolve_follows_links_and_dot_dots_of_paths_that_do_not_exist_yet() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().canonicalize().unwrap();
+        std::fs::create_dir(root.join("out")).unwrap();
+        std::fs::create_dir(root.join("elsewhere")).unwrap();
+        std::os::unix::fs::symlink(root.join("elsewhere"), root.join("out/link")).unwrap();
+        assert_eq!(resolve(&root.join("out/runs/a")).unwrap(), root.join("out/runs/a"));
+        assert_eq!(resolve(&root.join("out/runs/../../x")).unwrap(), root.join("x"));
+        assert_eq!(
+            resolve(&root.join("out/link/new/file")).unwrap(),
+            root.join("elsewhere/new/file")
+        );
+    }
+}
