@@ -300,6 +300,9 @@ pub fn config_text(config: &BTreeMap<String, ron::Value>) -> String {
     format!("({})\n", fields.join(", "))
 }
 
+/// A group's agents and their roles, in declaration order.
+type GroupAgents = Vec<(String, Role)>;
+
 /// Check one group (spec, env, params, config, loads); returns its agents and the return
 /// series its runs write.
 fn check_group(
@@ -309,7 +312,7 @@ fn check_group(
     g: usize,
     budget: &Budget,
     agents: &[Vec<(String, Role)>],
-) -> Result<(Vec<(String, Role)>, Vec<String>), StudyError> {
+) -> Result<(GroupAgents, Vec<String>), StudyError> {
     let group = &study.runs[g];
     let field = |f: &str| format!("runs[{g}].{f}");
     let spec = base.join(&group.spec);
