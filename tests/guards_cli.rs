@@ -1,6 +1,8 @@
 //! Inputs that used to exhaust the machine or block forever get a clean error (exit 1)
 //! before anything is allocated or written: huge networks, lookaheads and eval batches (the
-//! `max_memory_gib` guard), devices and FIFOs as input files, degenerate configs.
+//! `max_memory_gib` guard), devices and FIFOs as input files, degenerate configs, `play`
+//! episodes past a disk estimate (and zero of them). A closed stdout ends every printing
+//! command quietly; a resume already past `--updates` says so.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -132,4 +134,107 @@ fn degenerate_configs_are_refused() {
     }
     let (code, text) = rpgc(d, &["bench", "train", "--set", "n=nan"]);
     assert_eq!(code, 2, "{text}");
+}
+
+/// Runs rpgc in `dir` with stdout a pipe whose reading end is already closed (`| head -0`):
+/// its first print meets a broken pipe. Returns how it ended and its stderr.
+fn rpgc_into_closed_pipe(dir: &Path, args: &[&str]) -> (std::process::ExitStatus, String) {
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
+        .current_dir(dir)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(writer)
+        .stderr(Stdio::piped())
+        .output()
+        .expect("run rpgc");
+    (out.status, String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// A closed stdout ends rpgc as it ends other Unix tools (killed by SIGPIPE, or exit 0), with
+/// no panic and no "failed printing to stdout".
+#[test]
+fn a_closed_pipe_ends_every_printing_command_quietly() {
+    use std::os::unix::process::ExitStatusExt as _;
+    let dir = setup();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.ron"), "(num_envs: 4, hidden: [4])").unwrap();
+    let train = ["train", "sp.rpg", "--config", "tiny.ron", "--updates", "1", "--quiet"];
+    for run in ["a", "b"] {
+        let (code, text) = rpgc(d, &[&train[..], &["--out", run]].concat());
+        assert_eq!(code, 0, "{text}");
+    }
+    let sp = d.join("sp.rpg");
+    std::fs::write(
+        d.join("s.ron"),
+        format!(
+            r#"Study(title: "t", env: "matrix:demo", budgets: {{"smoke": Budget(updates: 1, episodes: 4, config: {{"num_envs": 4, "hidden": [4]}})}}, runs: [Group(name: "g", spec: "{}", seeds: [0])])"#,
+            sp.display()
+        ),
+    )
+    .unwrap();
+    let commands: [&[&str]; 5] = [
+        &["env", "list"],
+        &["env", "show", "storm"],
+        &["eval", "a", "b", "--envs", "4", "--csv", "x.csv"],
+        &[&train[..], &["--out", "c"]].concat(),
+        &["study", "run", "s.ron", "--out", "st", "--quiet"],
+    ];
+    for args in commands {
+        let (status, stderr) = rpgc_into_closed_pipe(d, args);
+        let quiet = status.success() || status.signal() == Some(13);
+        assert!(quiet, "{args:?}: {status:?}: {stderr}");
+        assert!(
+            !stderr.contains("panicked") && !stderr.contains("failed printing"),
+            "{args:?}: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn play_episodes_are_bounded_by_a_disk_estimate_and_zero_is_refused() {
+    let dir = setup();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.ron"), "(num_envs: 2, rollout_len: 4, hidden: [4])").unwrap();
+    let (code, text) = rpgc(
+        d,
+        &[
+            "train",
+            "sp.rpg",
+            "--env",
+            "storm",
+            "--config",
+            "tiny.ron",
+            "--updates",
+            "1",
+            "--out",
+            "r",
+            "--quiet",
+        ],
+    );
+    assert_eq!(code, 0, "{text}");
+    let (code, text) = rpgc(d, &["play", "r", "--episodes", "0", "--out", "e"]);
+    assert_eq!(code, 2, "a bad command line: {text}");
+    assert!(!d.join("e").exists());
+    let args = ["play", "r", "--episodes", "100000000", "--gif", "--out", "e"];
+    let (code, text) = rpgc(d, &args);
+    assert_clean_failure(code, &text, &["--max-disk-gib", "GiB"], &args);
+    assert!(!d.join("e").exists(), "the first episode's files are removed with the folder");
+    let (code, text) = rpgc(d, &["play", "r", "--episodes", "2", "--out", "e"]);
+    assert_eq!(code, 0, "{text}");
+    assert!(d.join("e/episode-1.steps.json").is_file());
+}
+
+#[test]
+fn a_resume_past_the_asked_updates_says_nothing_was_trained() {
+    let dir = setup();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.ron"), "(num_envs: 4, hidden: [4])").unwrap();
+    let base = ["train", "sp.rpg", "--config", "tiny.ron", "--out", "r", "--quiet"];
+    let (code, text) = rpgc(d, &[&base[..], &["--updates", "4"]].concat());
+    assert_eq!(code, 0, "{text}");
+    let (code, text) = rpgc(d, &[&base[..], &["--updates", "2", "--resume"]].concat());
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("already at update 4, past --updates 2"), "{text}");
 }

@@ -218,6 +218,44 @@ impl Schedule {
         self.learners.iter().find(|l| l.agent == agent)
     }
 
+    /// Rollout group `g`'s label in metrics: `seat0|seat1 (inner)` or `(outer)`; in a group
+    /// with a switch step each mixed seat written `{c,x}~>c` (the language's `c | x ~> c`,
+    /// with `,` rather than the language's `|`, which separates the seats of a label) and
+    /// the kind `(mixed)` or `(mixed outer)`.
+    pub fn group_label(&self, g: usize) -> String {
+        let grp = &self.groups[g];
+        let name = |a: AgentId| self.agents[a].name.as_str();
+        let seat = |s: usize| {
+            if grp.before[s].is_empty() {
+                return name(grp.seats[s]).to_string();
+            }
+            let before: Vec<&str> = grp.before[s].iter().map(|&a| name(a)).collect();
+            format!("{{{}}}~>{}", before.join(","), name(grp.seats[s]))
+        };
+        let kind = match (grp.has_switch(), grp.kind) {
+            (false, GroupKind::Inner) => "inner",
+            (false, GroupKind::Outer) => "outer",
+            (true, GroupKind::Inner) => "mixed",
+            (true, GroupKind::Outer) => "mixed outer",
+        };
+        format!("{}|{} ({kind})", seat(0), seat(1))
+    }
+
+    /// Every return series a run of this schedule can write to `metrics.jsonl`: each rollout
+    /// group's label, and for a group with a switch step also its parts before and after
+    /// the switch (a rollout whose episodes never reach a switch records the whole label).
+    pub fn series_labels(&self) -> Vec<String> {
+        let mut labels = Vec::new();
+        for (g, grp) in self.groups.iter().enumerate() {
+            let label = self.group_label(g);
+            if grp.has_switch() {
+                labels.extend(["before", "after"].map(|part| format!("{label} ({part})")));
+            }
+            labels.push(label);
+        }
+        labels
+    }
+
     /// Checks what [`Phase`] promises the trainer, for a schedule that [`crate::compile`]
     /// did not make (deserialized or built by hand): every index in range, every stepped
     /// agent a learner, every manipulator step's base looked ahead and playing in one of the

@@ -332,6 +332,9 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
             ),
         });
     }
+    for sub in ["eval", "csv", "figures", "report.md"] {
+        plan.check_inside_out(&plan.out.join(sub))?;
+    }
     // Only the runs the study asks for are reported.
     let stale = super::identity::stale_runs(plan)?;
     if !stale.is_empty() {

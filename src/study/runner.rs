@@ -77,7 +77,10 @@ pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {
 /// Write run `i`'s config file (when it has config keys).
 pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
     match plan.config_file(i) {
-        Some(cfg) => write_atomic(&cfg, super::plan::config_text(&plan.runs[i].config).as_bytes()),
+        Some(cfg) => {
+            plan.check_inside_out(&cfg)?;
+            write_atomic(&cfg, super::plan::config_text(&plan.runs[i].config).as_bytes())
+        }
         None => Ok(()),
     }
 }
@@ -85,6 +88,7 @@ pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
 /// Remove run `i`'s dir, to train it from scratch.
 pub fn remove_run(plan: &Plan, i: usize) -> Result<(), StudyError> {
     let dir = &plan.runs[i].dir;
+    plan.check_inside_out(dir)?;
     if dir.exists() {
         std::fs::remove_dir_all(dir).map_err(|e| StudyError::io(dir, e))?;
     }
@@ -95,6 +99,7 @@ pub fn remove_run(plan: &Plan, i: usize) -> Result<(), StudyError> {
 /// run with a checkpoint (partial, or finished and asked for more updates) resumes.
 pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError> {
     let run = &plan.runs[i];
+    plan.check_run_paths(i)?;
     let resume = state(plan, i) != RunState::Fresh;
     if !resume && run.dir.exists() {
         // Killed before its first checkpoint: nothing to keep.
@@ -117,7 +122,7 @@ pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError
         .map_err(|e| StudyError::io(&log_path, e))?;
     let err = log.try_clone().map_err(|e| StudyError::io(&log_path, e))?;
     let exe = std::env::current_exe().map_err(|e| StudyError::io(Path::new("rpgc"), e))?;
-    Command::new(exe)
+    super::die_with_parent(&mut Command::new(exe))
         .args(train_args(plan, i, resume))
         .env("RAYON_NUM_THREADS", threads.to_string())
         .stdin(Stdio::null())

@@ -445,26 +445,9 @@ impl Trainer {
         ensure_finite(self.update, what, values)
     }
 
-    /// `seat0|seat1 (inner)` or `(outer)`; in a group with a switch step each mixed seat
-    /// written `{c,x}~>c` (the language's `c | x ~> c`, with `,` rather than the language's
-    /// `|`, which separates the seats of a label) and the kind `(mixed)` or `(mixed outer)`.
+    /// Group `g`'s label in metrics ([`Schedule::group_label`]).
     fn group_label(&self, g: GroupId) -> String {
-        let grp = &self.schedule.groups[g];
-        let name = |a: AgentId| self.schedule.agents[a].name.as_str();
-        let seat = |s: usize| {
-            if grp.before[s].is_empty() {
-                return name(grp.seats[s]).to_string();
-            }
-            let before: Vec<&str> = grp.before[s].iter().map(|&a| name(a)).collect();
-            format!("{{{}}}~>{}", before.join(","), name(grp.seats[s]))
-        };
-        let kind = match (grp.has_switch(), grp.kind) {
-            (false, GroupKind::Inner) => "inner",
-            (false, GroupKind::Outer) => "outer",
-            (true, GroupKind::Inner) => "mixed",
-            (true, GroupKind::Outer) => "mixed outer",
-        };
-        format!("{}|{} ({kind})", seat(0), seat(1))
+        self.schedule.group_label(g)
     }
 
     /// Step agent `a` along `grads` with optimizer `choice` at rate `lr`.
