@@ -41,7 +41,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{Config, Optimizer as OptimizerChoice};
 use super::TrainError;
-use crate::compile::{AgentId, GroupId, GroupKind, Part, Phase, Role, RolloutGroup, Schedule};
+use crate::compile::{AgentId, GroupId, Part, Phase, Role, RolloutGroup, Schedule};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
 use crate::nn::{self, categorical, MlpSpec, NnError, OptState, Params, Workspace};
 use crate::rl::{
