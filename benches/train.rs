@@ -1,5 +1,5 @@
 //! Criterion: one AD-RPG update (n = 2, lookahead 1, 128 envs) on the matrix games `demo` and
-//! `coordination`, the README's updates/s figures (the workload of `rpgc bench train`).
+//! `coordination`, the figures of docs/performance.md (the workload of `rpgc bench train`).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use rpgc::bench::train::TrainWorkload;

@@ -1,5 +1,17 @@
-//! Train one of the shipped specs (by name) on a matrix game and print the final
-//! policies: `[LR=m,b,la] [HIDDEN=64,64] [ENVS=128] [FIRST_ORDER=1] cargo run --release --example matrix_play -- ALGO GAME [SEEDS] [UPDATES] [LOOKAHEAD] [LAMBDA] [EPS]`.
+//! Train a shipped spec on a matrix game through the library (`compile_source`, `Trainer`),
+//! with no run dir, and print every agent's final policy per seat.
+//!
+//! ```text
+//! cargo run --release --example matrix_play -- [ALGO] [GAME] [SEEDS] [UPDATES] [LOOKAHEAD] [LAMBDA] [EPS]
+//! ```
+//!
+//! The arguments are positional, each with a default: `ALGO` a spec of `specs/` by name
+//! (`ad_rpg`), `GAME` a built-in `matrix:GAME` (`demo`), `SEEDS` trains seeds `0..SEEDS` (3),
+//! `UPDATES` (781), `LOOKAHEAD` steps (1), and `LAMBDA` (1) and `EPS` (0), set only where the
+//! spec declares them. Environment variables change the config: `LR=m,b,la` (manipulator, base
+//! and lookahead learning rates), `HIDDEN=16,16`, `ENVS=128`, `FIRST_ORDER=1` (the first-order
+//! ablation: the manipulators get no gradient) and `VERBOSE=1` (gradient norms and losses every
+//! 100 updates).
 
 use rpgc::compile::{builtin_names, builtin_source, compile_source};
 use rpgc::train::{Config, Trainer};

@@ -1,5 +1,6 @@
 //! Phase timings of one Overcooked self-play update (rollout, critic values, the base
-//! policy's taped loss and gradient, the critic's), for profiling the hot paths.
+//! policy's taped loss and gradient, the critic's), for profiling the hot paths:
+//! `cargo bench --bench oc_phases`.
 
 use std::time::Instant;
 
