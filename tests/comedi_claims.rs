@@ -1,4 +1,4 @@
-//! The AD-comparison appendix claim for CoMeDi (issue 13): on `matrix:ad`, the paper says
+//! The AD-comparison appendix claim for CoMeDi: on `matrix:ad`, the paper says
 //! CoMeDi with a population of two finds the sabotaging pairs {(A,D),(B,E)}, like AD, while
 //! AD-RPG finds the rational {(A,C),(B,F)}; what it finds here is below. CoMeDi is trained as its code trains it, convention after
 //! convention: the first by `specs/comedi.rpg --set k=0` (self-play), the second by
@@ -62,7 +62,7 @@ fn pair(p: &Policy, min: f32) -> Option<(usize, usize)> {
 /// mis-coordination with the first ((B,E) against (A,C): 0.9 in self-play and −1 in
 /// cross-play at (A,E); (A,D) against (B,F)). So the population holds one sabotaging
 /// convention, where AD-RPG (tests/matrix_claims.rs) finds {(A,C),(B,F)}. This test pins
-/// what CoMeDi does (README, section CoMeDi).
+/// what CoMeDi does (docs/algorithms.md, section CoMeDi).
 #[test]
 fn comedi_second_convention_sabotages_the_first() {
     let runs: Vec<[Policy; 2]> = std::thread::scope(|s| {

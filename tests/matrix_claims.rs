@@ -2,7 +2,7 @@
 //! scratch from the shipped `specs/*.rpg` on three seeds at the paper's matrix settings
 //! (SGD bases at 1e-2, lookahead rate 1e-1, Adam manipulators at 1e-2 with gradient norm 0.5,
 //! 128 envs, 781 updates, partner-play 0), with the reference code's 16x16 tanh networks to
-//! keep the test profile fast (the README records the same claims at the table's 64x64).
+//! keep the test profile fast (`studies/matrix.ron` runs the same claims at the table's 64x64 at budget `paper`).
 //! Each test names the figure it reproduces and any setting it changes; the RPG claims that
 //! rest on the manipulators' second-order term are also shown to fail with that term removed.
 

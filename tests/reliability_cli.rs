@@ -1,4 +1,4 @@
-//! Small reliability cases of `rpgc eval` and `rpgc env replay` (issue 16): a cross-play's
+//! Small reliability cases of `rpgc eval` and `rpgc env replay`: a cross-play's
 //! runs are told apart, a CSV that cannot be written names its path, and a replay's actions
 //! after the episode's end are reported rather than dropped silently.
 

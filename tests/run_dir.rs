@@ -1,4 +1,4 @@
-//! The run dir cannot lie (issue 16 items 1, 2, 3, 5): one hashed checkpoint file, a lock,
+//! The run dir cannot lie: one hashed checkpoint file, a lock,
 //! exact resume on every env family at 1 and 2 threads and across kills, refusal of a
 //! resume that would change the run, and the NaN guard over everything a checkpoint holds.
 
@@ -342,7 +342,7 @@ fn resume_reads_fixed_agents_from_the_run_dir() {
 fn non_finite_steps_stop_the_run_and_never_reach_the_checkpoint() {
     let dir = setup();
     let d = dir.path();
-    // The issue's settings on the default matrix config.
+    // Rates that overflow a step, on the default matrix config.
     std::fs::write(d.join("critic.ron"), "(critic_lr: 1e10)").unwrap();
     std::fs::write(d.join("manip.ron"), "(manipulator_lr: 3e38)").unwrap();
     for (cfg, spec, needle) in [

@@ -1,8 +1,8 @@
 //! AD-RPG and self-play train for real on the grid envs (STORM, Overcooked, Hanabi) with
 //! the paper's per-family defaults, shrunk to a tiny batch, rollout and network so the test
 //! runs in seconds: every update's losses are finite and every learner's parameters move.
-//! An env family that is not registered in this build (its branch not merged yet) is
-//! reported and skipped; every registered one must train.
+//! An env family that is not registered in this build is reported and skipped; every
+//! registered one must train.
 
 use std::path::Path;
 

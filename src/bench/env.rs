@@ -1,5 +1,5 @@
 //! Env workloads: throughput of any registered env under uniformly random legal actions (the
-//! measurement `rpgc bench env` prints; the README's throughput table compares it with the same
+//! measurement `rpgc bench env` prints; docs/performance.md's throughput table compares it with the same
 //! measurement made on JaxMARL with jit + vmap + scan), and [`CheapPlay`], B envs stepped with a
 //! cheap deterministic legal pick, so that `cargo bench` times the env, not a sampler.
 

@@ -42,7 +42,7 @@ pub struct TrainReport {
 }
 
 impl TrainWorkload {
-    /// AD-RPG (n = 2, lookahead 1) on `env`: the README's updates/s figures.
+    /// AD-RPG (n = 2, lookahead 1) on `env`: the figures of docs/performance.md.
     pub fn ad_rpg(env: &str) -> Self {
         TrainWorkload {
             algorithm: "ad_rpg".into(),

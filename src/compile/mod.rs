@@ -164,7 +164,7 @@ pub fn compile_file(path: &Path, sets: &[(String, f64)]) -> Result<Schedule, Lan
     check_file(path, sets).map(|c| schedule(&c.algorithm))
 }
 
-/// The schedule of a checked graph (the semantics in the README's language section).
+/// The schedule of a checked graph (the semantics in docs/language.md).
 pub fn schedule(alg: &Algorithm) -> Schedule {
     let g = &alg.graph;
     let agents: Vec<Agent> = g

@@ -1,6 +1,6 @@
 //! The table of diagnostic codes: one [`Code`] per kind of problem any stage reports. The
 //! string form (`rpgc::unknown_agent`, …) is stable: it is printed, written to `check
-//! --format json` and named in the README's table, so a variant's string never changes.
+//! --format json` and named in docs/language.md's table, so a variant's string never changes.
 
 use std::fmt;
 

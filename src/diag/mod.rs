@@ -66,7 +66,7 @@ pub struct Label {
     pub text: String,
 }
 
-/// One diagnostic: a code from the table in the README, a message, labels (the first is the
+/// One diagnostic: a code from the table in docs/language.md, a message, labels (the first is the
 /// primary one) and an optional help line.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Problem {

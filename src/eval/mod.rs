@@ -610,7 +610,7 @@ mod tests {
     }
 
     #[test]
-    fn csv_round_trips_with_the_issue_columns() {
+    fn csv_round_trips_with_the_documented_columns() {
         let c = Cell {
             env: "storm".into(),
             row_run: "sp-s0".into(),

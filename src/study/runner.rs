@@ -160,7 +160,7 @@ pub struct RunnerOptions {
 
 /// Default runs at once: one per core, one thread each. Measured on the 2-core machine (two
 /// STORM SP runs of 150 updates): 2 runs × 1 thread 14.3 s and 12.6 s, 1 run × 2 threads 20.9 s
-/// and 17.8 s (README "Studies"): a run's parallel sections are too short to keep two cores busy.
+/// and 17.8 s (docs/performance.md, "Many runs at once"): a run's parallel sections are too short to keep two cores busy.
 pub fn default_jobs() -> usize {
     cores()
 }

@@ -312,7 +312,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn spawn_table_of_the_paper_variant_is_the_issues_list() {
+    fn spawn_table_of_the_paper_variant_is_the_listed_one() {
         let base = [
             (0, 0),
             (0, 1),
