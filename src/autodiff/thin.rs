@@ -8,7 +8,7 @@
 //! place (or copied once when it is strided) and the tall one is read where it lies.
 //!
 //! Bit-identity, and why it holds: on a CPU with AVX2 and FMA, matrixmultiply computes each
-//! output element over `k` in blocks of [`KC`] = 256 (its `S_KC`); within a block the partial
+//! output element over `k` in blocks of `KC` = 256 (its `S_KC`); within a block the partial
 //! sum starts at `+0` and takes one fused multiply-add per `k` in order; the first block's
 //! sum is stored (β = 0) or added to `C` (β = 1), the later blocks' sums are added to `C`.
 //! This kernel does the same per element, in the same order, so the results are equal bit

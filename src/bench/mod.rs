@@ -2,7 +2,7 @@
 //! (benches/) times the same ones under criterion.
 //!
 //! - [`autodiff`]: first- and second-order policy-gradient steps of MLPs at the paper's sizes.
-//! - [`env`]: vectorized env stepping, under uniformly random or cheap deterministic legal play.
+//! - [`env`](mod@env): vectorized env stepping, under uniformly random or cheap deterministic legal play.
 //! - [`train`]: whole training updates of a shipped spec on an env.
 
 pub mod autodiff;

@@ -466,7 +466,7 @@ impl Rollout {
         Ok(())
     }
 
-    /// The next [`super::collect`] into this buffer resets its envs and carries no return:
+    /// The next [`super::collect()`] into this buffer resets its envs and carries no return:
     /// for envs that were just made.
     pub fn restart_episodes(&mut self) {
         self.restart = true;

@@ -2,7 +2,7 @@
 //! process and one deterministic run dir each, CleanRL style), launches and resumes them in
 //! dependency order, evaluates their agents against each other and writes a report.
 //!
-//! [`file`] is the study file, [`plan`] expands and checks it, [`identity`] knows a run dir
+//! [`file`](mod@file) is the study file, [`plan`] expands and checks it, [`identity`] knows a run dir
 //! holds the run the plan asks for, [`runner`] launches the runs,
 //! [`report`] writes `report.md`, the CSVs and the figures.
 

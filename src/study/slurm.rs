@@ -416,7 +416,7 @@ pub enum RunOne {
 
 /// Run exactly run `id` of `plan` into the study's output folder, as `rpgc study run` would
 /// (resuming from its checkpoint when it has one), then mark it done atomically. Its threads
-/// are [`threads`].
+/// are `threads`.
 ///
 /// # Errors
 /// An id the plan does not have, a fixed agent whose run is not done, a run that fails (with

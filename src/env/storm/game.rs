@@ -54,7 +54,7 @@ pub const MAX_CELLS: usize = 64;
 /// Unit steps of the four directions, (dx, dy).
 pub(crate) const STEP: [(i8, i8); 4] = [(0, 1), (1, 0), (0, -1), (-1, 0)];
 
-/// An agent's cell and facing direction (index into [`STEP`]).
+/// An agent's cell and facing direction (index into `STEP`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Pos {
     /// Row.

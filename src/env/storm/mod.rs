@@ -41,7 +41,7 @@ pub struct Variant {
     /// Both rewards are −0.1 on steps where either agent stands on (0, 0).
     pub sabotage: bool,
     /// Offsets (dx, dy) of the observation window's cells in C order, per facing direction:
-    /// cell [i][j] is j ahead and i − 2 to the side (agent at [2][0]).
+    /// cell `[i][j]` is j ahead and i − 2 to the side (agent at `[2][0]`).
     pub window: [[(i8, i8); game::OBS_SIZE * game::OBS_SIZE]; 4],
 }
 
