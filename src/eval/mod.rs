@@ -4,7 +4,9 @@
 //!
 //! The score is the game's own reward (Overcooked's shaping is off): each seat's sum of rewards
 //! over one finished episode, which is what JaxMARL's `LogWrapper` logs as
-//! `returned_episode_returns` and what the reference implementation reports for STORM.
+//! `returned_episode_returns` and what the reference implementation reports for STORM (its
+//! curves average that value over a rollout's steps and envs, which at a steady policy
+//! estimates the same mean episode return; `docs/reference-settings.md` cites the code).
 //! Episodes cut by the end of the rollout are dropped, never averaged in.
 
 use std::path::{Path, PathBuf};
@@ -326,7 +328,8 @@ pub fn play(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let spec = run.shape.policy();
     // Shaping factor 0: the score is the game's reward (Overcooked's sparse delivery reward).
-    let players = Players { spec: &spec, seats, features: run.features, shaped_factor: 0.0 };
+    let players =
+        Players { spec: &spec, seats, features: run.features, shaped_factor: 0.0, switching: None };
     collect(env.as_mut(), &players, Start::Reset, &mut rollout, &mut rng)?;
     let marked = env.marks().map(|_| finished_marked_fractions(&rollout));
     Ok(Played { returns: finished_returns(&rollout), marked })
