@@ -8,7 +8,9 @@ use ndarray::Array2;
 
 use super::losses::BaseGrad;
 use super::stream::StreamedLookahead;
-use super::{base_optimizer, global_norm, value_clip, At, RolloutStream, Trainer, UpdateMetrics, View};
+use super::{
+    base_optimizer, global_norm, value_clip, At, RolloutStream, Trainer, UpdateMetrics, View,
+};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, LookaheadBlock, ShapingStep};
 use crate::nn::{optim, OptState};
@@ -85,8 +87,13 @@ impl Batching {
                 let tape = Tape::<f32>::new();
                 let critic = &t.groups[g].critic;
                 let w = critic.params.to_tape(&tape);
-                let loss =
-                    critic_loss(&critic.spec, &w, t.rollout(g), t.config.vf_coef, value_clip(t.config));
+                let loss = critic_loss(
+                    &critic.spec,
+                    &w,
+                    t.rollout(g),
+                    t.config.vf_coef,
+                    value_clip(t.config),
+                );
                 Ok((values(&tape.grad(loss, &w)), loss.item()))
             }
         }
