@@ -1,12 +1,13 @@
 //! The README's results table, generated from the committed reports: every
-//! `RESULTS/*/claims.json` a study report wrote, one section per study, one row per claim with
-//! its computed verdict. `rpgc study results RESULTS --write README.md` replaces the block
+//! `RESULTS/*/claims.json` a study report wrote, one row per study with its computed verdicts
+//! counted and the claims that fail or rest on runs that did not learn named. `rpgc study results RESULTS --write README.md` replaces the block
 //! between [`BEGIN`] and [`END`]; `--check` fails when that block is not what the reports say,
 //! so no sentence about a result is written by hand.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
+use super::claims::Verdict;
 use super::report::ClaimsFile;
 use super::StudyError;
 
@@ -29,40 +30,35 @@ pub fn render(dir: &Path, link_base: &str) -> Result<String, StudyError> {
         .filter(|p| p.join("claims.json").is_file())
         .collect();
     entries.sort();
-    let mut md = String::new();
+    let mut md = String::from(
+        "| study | budget | runs | holds | fails | not learned | not run | claims that fail or did not learn |\n|---|---|---|---|---|---|---|---|\n",
+    );
     for folder in entries {
         let path = folder.join("claims.json");
         let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
         let file: ClaimsFile = serde_json::from_str(&text).map_err(|e| StudyError::io(&path, e))?;
         let name = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let count = |v: Verdict| file.claims.iter().filter(|c| c.verdict == v).count();
+        let open: Vec<String> = file
+            .claims
+            .iter()
+            .filter(|c| matches!(c.verdict, Verdict::Fails | Verdict::NotLearned))
+            .map(|c| format!("`{}` ({})", c.name, c.verdict.word()))
+            .collect();
         let _ = writeln!(
             md,
-            "**{}** (`studies/{}.ron` at `{}`, {} runs; [report]({link_base}/{name}/report.md))\n",
-            file.title, file.study, file.budget, file.runs
+            "| [{}]({link_base}/{name}/report.md) | `{}` | {} | {} | {} | {} | {} | {} |",
+            file.title.replace('|', "\\|"),
+            file.budget,
+            file.runs,
+            count(Verdict::Holds),
+            count(Verdict::Fails),
+            count(Verdict::NotLearned),
+            count(Verdict::NotRun),
+            if open.is_empty() { "–".into() } else { open.join(", ") }
         );
-        if file.claims.is_empty() {
-            let _ = writeln!(md, "No claims stated.\n");
-            continue;
-        }
-        let _ = writeln!(md, "| claim | the paper says | verdict |\n|---|---|---|");
-        for c in &file.claims {
-            let seeds: Vec<String> = c
-                .seeds
-                .iter()
-                .map(|(s, ok)| format!("s{s} {}", if *ok { "yes" } else { "no" }))
-                .collect();
-            let detail =
-                if seeds.is_empty() { String::new() } else { format!(" ({})", seeds.join(", ")) };
-            let _ = writeln!(
-                md,
-                "| `{}` | {} | **{}**{detail} |",
-                c.name,
-                c.paper.replace('|', "\\|"),
-                c.verdict.word()
-            );
-        }
-        md.push('\n');
     }
+    md.push('\n');
     Ok(md)
 }
 
