@@ -79,9 +79,9 @@ type Snapshot = (Vec<Array2<f32>>, Vec<Array2<f32>>);
 /// update.
 fn one_update(config: Config, env: &str) -> [Snapshot; 2] {
     let mut t = Trainer::new(compile("sp"), config, env).expect("trainer");
-    let before = (t.params[0].arrays(), t.critics[0].arrays());
+    let before = (t.params[0].arrays(), t.critic_params(0).arrays());
     t.update().expect("update");
-    [before, (t.params[0].arrays(), t.critics[0].arrays())]
+    [before, (t.params[0].arrays(), t.critic_params(0).arrays())]
 }
 
 fn delta(before: &[Array2<f32>], after: &[Array2<f32>]) -> Vec<f64> {
@@ -151,7 +151,7 @@ fn value_clip_is_inactive_when_the_critic_steps_once_per_rollout() {
         for _ in 0..2 {
             t.update().expect("update");
         }
-        reference.push(t.critics[0].arrays());
+        reference.push(t.critic_params(0).arrays());
     }
     assert_eq!(reference[0], reference[1]);
     assert_eq!(reference[0], reference[2]);

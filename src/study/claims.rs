@@ -199,6 +199,9 @@ impl Verdict {
     }
 }
 
+/// A quantity's value per seed (`None`: the same for every seed).
+pub type SeedValues = Vec<(Option<u64>, f64)>;
+
 /// A claim's computed verdict with the figures behind it.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Outcome {
@@ -211,7 +214,7 @@ pub struct Outcome {
     /// Per seed: whether the predicate held there.
     pub seeds: Vec<(u64, bool)>,
     /// Each quantity the predicate reads, with its value per seed (`None`: every seed).
-    pub figures: Vec<(String, Vec<(Option<u64>, f64)>)>,
+    pub figures: Vec<(String, SeedValues)>,
     /// Groups at seeds whose runs did not learn.
     pub not_learned: Vec<(String, u64)>,
 }

@@ -707,7 +707,7 @@ fn attack_table(
 
 /// Per group of a `Population` evaluation, over its runs: self-play, cross-play of a run's
 /// agents with each other, and with other runs' agents of the same group, of `metric`.
-fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, [Vec<(u64, f64)>; 3])> {
+fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValues)> {
     let plan = data.plan;
     let means = pair_means_of(&data.evals[e], metric);
     let Some(Evaluation::Population { groups, .. }) =
@@ -747,6 +747,9 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, [Vec<(u64, f64
     }
     out
 }
+
+/// A group's self-play, cross-play within a run and across seeds: `(seed, value)` per run.
+type PopulationValues = [Vec<(u64, f64)>; 3];
 
 /// A population statistic's 95% bootstrap intervals over seeds, for the bars.
 fn intervals(per: &[Vec<(u64, f64)>; 3]) -> [MeanCi; 3] {

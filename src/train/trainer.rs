@@ -597,6 +597,11 @@ impl Trainer {
         Ok(())
     }
 
+    /// The parameters of rollout group `g`'s critic.
+    pub fn critic_params(&self, g: GroupId) -> &Params<f32> {
+        &self.groups[g].critic.params
+    }
+
     /// Probabilities of `agent`'s policy in each seat of a matrix game (the observation is
     /// the seat's one-hot; the legal mask is the seat's action count).
     pub fn matrix_policy(&self, agent: AgentId) -> [Vec<f32>; NUM_AGENTS] {
