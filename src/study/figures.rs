@@ -649,14 +649,15 @@ mod tests {
     #[test]
     fn curves_below_five_seeds_are_each_seeds_line_and_from_five_a_band() {
         let row = || vec![("ad".to_string(), Series { group: "x".into(), seat: 0 })];
-        // storm_diversity at small: 2 seeds per group.
-        let (plan, _tmp) = shipped("storm_diversity", "small");
+        // storm_diversity at paper, cut to 3 seeds.
+        let (mut plan, _tmp) = shipped("storm_diversity", "paper");
+        plan.runs.retain(|r| r.seed < 3);
         let runs = plan.runs_of("ad");
-        assert_eq!(runs.len(), 2);
+        assert_eq!(runs.len(), 3);
         let curves = synthetic_curves(&plan);
         let lines = curve_lines(&plan, &curves, &row());
-        assert!(lines.bands.is_empty(), "no interval over 2 seeds");
-        assert_eq!(lines.traces.len(), 2);
+        assert!(lines.bands.is_empty(), "no interval over 3 seeds");
+        assert_eq!(lines.traces.len(), 3);
         for (trace, &i) in lines.traces.iter().zip(&runs) {
             assert_eq!(trace.series, 0);
             let own: Vec<(f64, f64)> =
@@ -666,7 +667,7 @@ mod tests {
         let mean: Vec<(f64, f64)> = (0..4)
             .map(|u| {
                 let u = f64::from(u);
-                (u, runs.iter().map(|&i| i as f64 + u / 10.0).sum::<f64>() / 2.0)
+                (u, runs.iter().map(|&i| i as f64 + u / 10.0).sum::<f64>() / 3.0)
             })
             .collect();
         for ((x, y), (ex, ey)) in lines.series[0].points.iter().zip(&mean) {
