@@ -58,8 +58,12 @@ fn smoke(name: &str) {
                 .find(&format!("## {title}"))
                 .unwrap_or_else(|| panic!("{name}: no table {title}"));
             let body = &md[at..];
-            assert!(body.contains("(n=1)"), "{name}: table {title} has no measured cell:\n{body}");
+            // Below five seeds a cell is each seed's value: `s0 0.123`.
+            assert!(body.contains("s0 "), "{name}: table {title} has no measured cell:\n{body}");
         }
+    }
+    if study.contains("claims: [") {
+        assert!(md.contains("## Claims") && md.contains("**"), "{name}: no computed verdicts");
     }
     let training = std::fs::read_to_string(out.join("csv/training.csv")).expect("training.csv");
     assert!(training.starts_with("group,run,seed,update,series,seat,return\n"));
