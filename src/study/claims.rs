@@ -258,9 +258,14 @@ impl Predicate {
         }
     }
 
-    fn eval(&self, m: &dyn Measurements, seed: u64) -> Option<bool> {
+    /// Whether the predicate holds at `seed`, each quantity's values read from `measured`
+    /// (measured once per claim); `None` when a value it needs was not measured there.
+    fn eval(&self, measured: &Measured, seed: u64) -> Option<bool> {
         let at = |q: &Quantity| {
-            let v = m.values(q);
+            if let Quantity::Value(v) = q {
+                return Some(*v);
+            }
+            let v = &measured.iter().find(|(x, _)| x == q)?.1;
             v.get(&Some(seed)).or_else(|| v.get(&None)).copied()
         };
         let prob = |group: &str, agent: &str, seat: usize, action: usize| {
@@ -286,18 +291,18 @@ impl Predicate {
             Predicate::All(ps) => {
                 let mut all = true;
                 for p in ps {
-                    all &= p.eval(m, seed)?;
+                    all &= p.eval(measured, seed)?;
                 }
                 all
             }
             Predicate::Any(ps) => {
                 let mut any = false;
                 for p in ps {
-                    any |= p.eval(m, seed)?;
+                    any |= p.eval(measured, seed)?;
                 }
                 any
             }
-            Predicate::Not(p) => !p.eval(m, seed)?,
+            Predicate::Not(p) => !p.eval(measured, seed)?,
         })
     }
 }
@@ -349,6 +354,9 @@ impl Claim {
         (groups, evals)
     }
 }
+
+/// Each quantity a claim reads with its values per seed.
+type Measured = Vec<(Quantity, BTreeMap<Option<u64>, f64>)>;
 
 /// The group a quantity reads runs of, if any.
 fn group_of(q: &Quantity) -> Option<&str> {
@@ -404,10 +412,10 @@ pub fn judge(claim: &Claim, m: &dyn Measurements) -> Outcome {
         }
     }
     all.retain(|q| !matches!(q, Quantity::Value(_)));
-    let values: Vec<BTreeMap<Option<u64>, f64>> = all.iter().map(|q| m.values(q)).collect();
+    let measured: Measured = all.into_iter().map(|q| (q.clone(), m.values(&q))).collect();
     // The seeds every per-seed quantity was measured at.
     let mut seeds: Option<BTreeSet<u64>> = None;
-    for v in &values {
+    for (_, v) in &measured {
         let here: BTreeSet<u64> = v.keys().flatten().copied().collect();
         if here.is_empty() && v.contains_key(&None) {
             continue;
@@ -418,17 +426,14 @@ pub fn judge(claim: &Claim, m: &dyn Measurements) -> Outcome {
         });
     }
     let seeds: Vec<u64> = seeds.unwrap_or_default().into_iter().collect();
-    let figures = all
+    let figures = measured
         .iter()
-        .zip(&values)
         .map(|(q, v)| (describe(q), v.iter().map(|(s, x)| (*s, *x)).collect()))
         .collect();
     let per_seed: Vec<(u64, bool)> =
-        seeds.iter().filter_map(|&s| claim.holds.eval(m, s).map(|ok| (s, ok))).collect();
-    let mut groups: Vec<&str> = all.iter().filter_map(group_of).collect();
-    if let Predicate::Split { group, .. } = &claim.holds {
-        groups.push(group);
-    }
+        seeds.iter().filter_map(|&s| claim.holds.eval(&measured, s).map(|ok| (s, ok))).collect();
+    // A split's groups are those of the probabilities it reads.
+    let mut groups: Vec<&str> = measured.iter().filter_map(|(q, _)| group_of(q)).collect();
     groups.sort_unstable();
     groups.dedup();
     let mut not_learned = Vec::new();

@@ -107,7 +107,25 @@ pub fn trained_updates(dir: &Path) -> Result<usize, StudyError> {
 /// # Errors
 /// As [`check`].
 pub fn stale_runs(plan: &Plan) -> Result<Vec<Stale>, StudyError> {
+    Ok(survey(plan)?.stale)
+}
+
+/// What [`stale_runs`] found, and which started runs it checked and found current (their
+/// sources final), so a caller need not check those again.
+pub struct Survey {
+    /// The stale runs, in wave order.
+    pub stale: Vec<Stale>,
+    /// Per run: checked and found to be the run the study asks for.
+    pub current: Vec<bool>,
+}
+
+/// [`stale_runs`] with the runs it found current.
+///
+/// # Errors
+/// As [`check`].
+pub fn survey(plan: &Plan) -> Result<Survey, StudyError> {
     let mut stale: Vec<Stale> = Vec::new();
+    let mut current = vec![false; plan.runs.len()];
     let mut bad = vec![false; plan.runs.len()];
     // Finished runs the study asks to train further: their checkpoints will change.
     let mut extends = vec![false; plan.runs.len()];
@@ -137,10 +155,12 @@ pub fn stale_runs(plan: &Plan) -> Result<Vec<Stale>, StudyError> {
                 stale.push(s);
             } else if state(plan, i) == RunState::Done && trained_updates(&run.dir)? < run.updates {
                 extends[i] = true;
+            } else {
+                current[i] = true;
             }
         }
     }
-    Ok(stale)
+    Ok(Survey { stale, current })
 }
 
 /// The error that lists stale runs and how to retrain them.

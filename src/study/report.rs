@@ -52,7 +52,12 @@ struct Data<'a> {
     evals: BTreeMap<String, Vec<Cell>>,
     /// The uniform-random pair's cells (studies with evaluations).
     random: Option<Vec<Cell>>,
+    /// Each run's final policies (matrix games; empty elsewhere), read once.
+    policies: Vec<Policies>,
 }
+
+/// A run's final policies: agent → seat → action probabilities.
+type Policies = BTreeMap<String, Vec<Vec<f64>>>;
 
 /// The name of the random pair's evaluation (`eval/random.csv`) and of its agent.
 const RANDOM: &str = "random";
@@ -104,8 +109,7 @@ impl Data<'_> {
 
     /// The probability run `i`'s final policy of `agent` puts on `actions` in `seat`.
     fn policy_prob(&self, i: usize, agent: &str, seat: usize, actions: &[usize]) -> Option<f64> {
-        let policies = read_policies(&self.plan.runs[i].dir).ok()?;
-        let p = policies.get(agent)?.get(seat)?;
+        let p = self.policies[i].get(agent)?.get(seat)?;
         Some(actions.iter().map(|&a| p.get(a).copied().unwrap_or(0.0)).sum())
     }
 
@@ -189,9 +193,8 @@ impl Measurements for Data<'_> {
     }
 }
 
-/// A run's final policies from its `summary.json` (matrix games): agent → seat → action
-/// probabilities.
-fn read_policies(dir: &Path) -> Result<BTreeMap<String, Vec<Vec<f64>>>, StudyError> {
+/// A run's final policies from its `summary.json` (matrix games; empty elsewhere).
+fn read_policies(dir: &Path) -> Result<Policies, StudyError> {
     let path = dir.join("summary.json");
     let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| StudyError::io(&path, e))?;
@@ -349,7 +352,8 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         evals.insert(e.name().to_string(), evaluation(plan, e)?);
     }
     let random = random_baseline(plan)?;
-    let data = Data { plan, curves, evals, random };
+    let policies = plan.runs.iter().map(|r| read_policies(&r.dir)).collect::<Result<_, _>>()?;
+    let data = Data { plan, curves, evals, random, policies };
     write_training_csv(&data)?;
     let outcomes: Vec<Outcome> = plan.file.claims.iter().map(|c| claims::judge(c, &data)).collect();
     let record = ClaimsFile {
@@ -769,7 +773,7 @@ fn policies_table(
     for g in groups {
         let mut per: BTreeMap<(String, usize), Vec<String>> = BTreeMap::new();
         for i in plan.runs_of(g) {
-            for (agent, seats) in read_policies(&plan.runs[i].dir)? {
+            for (agent, seats) in &data.policies[i] {
                 for (seat, p) in seats.iter().enumerate() {
                     let probs: Vec<String> = p.iter().map(|x| format!("{x:.2}")).collect();
                     per.entry((agent.clone(), seat)).or_default().push(format!(

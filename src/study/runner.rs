@@ -182,12 +182,12 @@ pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
     let n = plan.runs.len();
     let jobs = opts.jobs.max(1);
     let threads = (cores() / jobs).max(1);
-    let stale = super::identity::stale_runs(plan)?;
-    if !stale.is_empty() {
+    let survey = super::identity::survey(plan)?;
+    if !survey.stale.is_empty() {
         if !opts.retrain_stale {
-            return Err(super::identity::refusal(plan, &stale));
+            return Err(super::identity::refusal(plan, &survey.stale));
         }
-        for s in &stale {
+        for s in &survey.stale {
             remove_run(plan, s.run)?;
         }
     }
@@ -211,9 +211,9 @@ pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
                 }
                 started[i] = true;
                 progressed = true;
-                // Checked now that its sources are final: a run started earlier must be
-                // the run the study asks for, finished runs at the study's update count.
-                if state(plan, i) != RunState::Fresh {
+                // Checked now that its sources are final (unless the survey already found it
+                // current): a run started earlier must be the run the study asks for.
+                if state(plan, i) != RunState::Fresh && !survey.current[i] {
                     if let Some(s) = super::identity::check(plan, i)? {
                         if !opts.retrain_stale {
                             failure = Some(super::identity::refusal(plan, &[s]));

@@ -238,14 +238,13 @@ impl Plan {
     /// A fixed agent's source cannot be read, or the env's game file cannot.
     pub fn record(&self) -> Result<super::record::RunRecord, TrainError> {
         let fixed = super::rundir::fixed_sources(&self.schedule, &self.env, &self.run.loads)?;
-        Ok(super::record::RunRecord::new(
+        super::record::RunRecord::new(
             &self.schedule,
             &self.run.spec_text,
             &self.env,
             &self.config,
             fixed,
-            super::record::env_file_sha256(&self.env)?,
-        ))
+        )
     }
 
     /// Train as planned (with a progress bar when `progress` and stderr is a terminal).

@@ -110,17 +110,21 @@ pub fn env_file_sha256(name: &str) -> Result<Option<String>, TrainError> {
 }
 
 impl RunRecord {
-    /// The record of a run of `schedule` (compiled from `spec_text`) on `env` with `config`.
+    /// The record of a run of `schedule` (compiled from `spec_text`) on `env` with `config`;
+    /// a file-backed env's game file is read for its content hash.
+    ///
+    /// # Errors
+    /// The env's game file cannot be read.
     pub fn new(
         schedule: &Schedule,
         spec_text: &str,
         env: &str,
         config: &Config,
         fixed: Vec<FixedSource>,
-        env_file_sha256: Option<String>,
-    ) -> Self {
+    ) -> Result<Self, TrainError> {
+        let env_file_sha256 = env_file_sha256(env)?;
         let schedule_json = serde_json::to_vec(schedule).unwrap_or_default();
-        RunRecord {
+        Ok(RunRecord {
             rpgc_version: env!("CARGO_PKG_VERSION").to_string(),
             algorithm: schedule.algorithm.clone(),
             env: env.to_string(),
@@ -133,7 +137,7 @@ impl RunRecord {
             fixed,
             semantics: TRAINING_SEMANTICS,
             env_file_sha256,
-        }
+        })
     }
 
     /// The run's identity (see the module's documentation): equal for two records exactly
@@ -266,7 +270,7 @@ mod tests {
         config.seed = seed;
         config.base_lr = lr;
         match schedule {
-            Ok(s) => RunRecord::new(&s, "text", "matrix:demo", &config, Vec::new(), None),
+            Ok(s) => RunRecord::new(&s, "text", "matrix:demo", &config, Vec::new()).unwrap(),
             Err(e) => panic!("{e:?}"),
         }
     }

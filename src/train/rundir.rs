@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use super::checkpoint::{self, write_atomic, Checkpoint};
 use super::config::Config;
 use super::lock::RunLock;
-use super::record::{env_file_sha256, FixedSource, RunRecord};
+use super::record::{FixedSource, RunRecord};
 use super::trainer::{policy_table, Trainer, UpdateMetrics};
 use super::TrainError;
 use crate::compile::{Role, Schedule};
@@ -209,14 +209,7 @@ fn init_dir(
     dir: &Path,
 ) -> Result<(RunLock, String), TrainError> {
     let lock = RunLock::acquire(dir)?;
-    let record = RunRecord::new(
-        &trainer.schedule,
-        &opts.spec_text,
-        env,
-        &trainer.config,
-        fixed,
-        env_file_sha256(env)?,
-    );
+    let record = RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
     let cfg_path = dir.join("config.ron");
     let cfg_text =
         ron::ser::to_string_pretty(&trainer.config, ron::ser::PrettyConfig::default()).map_err(
@@ -250,14 +243,7 @@ fn resume(
     } else {
         fixed_sources(&trainer.schedule, env, &opts.loads)?
     };
-    let given = RunRecord::new(
-        &trainer.schedule,
-        &opts.spec_text,
-        env,
-        &trainer.config,
-        fixed,
-        env_file_sha256(env)?,
-    );
+    let given = RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
     let diffs = recorded.differences(&given);
     if !diffs.is_empty() {
         return Err(TrainError::RunDir(format!(
