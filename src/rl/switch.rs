@@ -17,7 +17,7 @@
 //!
 //! The group's critic sees both seats' features and, per seat, a phase feature (1 from the
 //! switch on): its view is a second [`Rollout`] of `F + 1` features per seat
-//! ([`Switches::critic_view`]). Its targets are the return of the part the sample is in: GAE
+//! ([`Rollout::critic_view`]). Its targets are the return of the part the sample is in: GAE
 //! treats the switch as an episode boundary, so a sample before the switch values only the
 //! rewards before it and a sample after only the rewards after; Loaded DiCE's weights restart
 //! there too (the policy view's `done` marks the same boundary).
