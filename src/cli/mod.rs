@@ -59,7 +59,17 @@ type CliResult = miette::Result<ExitCode>;
 
 /// Parse the command line, run it, map the outcome to an exit code.
 pub fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    main_with_args(std::env::args_os())
+}
+
+/// [`main`] on the command line `args` (the program name first), for a host that is not
+/// this binary: the Python package's `rpgc` command and the study runs it launches.
+pub fn main_with_args<I, T>(args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
         Err(e) => {
             let _ = e.print();

@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::plan::Plan;
@@ -72,8 +73,36 @@ pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {
     args
 }
 
+/// The command a study starts for each run, given `rpgc train`'s arguments after `prefix`:
+/// this executable, or a host that runs rpgc's command line (`python -m rpgc`).
+#[derive(Clone, Debug)]
+pub struct TrainProgram {
+    /// The executable.
+    pub program: PathBuf,
+    /// Arguments before `train …`.
+    pub prefix: Vec<String>,
+}
+
+impl TrainProgram {
+    /// The running executable (the `rpgc` binary).
+    pub fn this_executable() -> Result<Self, StudyError> {
+        let program = std::env::current_exe().map_err(|e| StudyError::io(Path::new("rpgc"), e))?;
+        Ok(TrainProgram { program, prefix: Vec::new() })
+    }
+}
+
 /// Start run `i` as a child process writing to its log, with `threads` worker threads.
 pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError> {
+    launch_with(plan, i, threads, &TrainProgram::this_executable()?)
+}
+
+/// [`launch`] with `program` in place of this executable.
+pub fn launch_with(
+    plan: &Plan,
+    i: usize,
+    threads: usize,
+    program: &TrainProgram,
+) -> Result<Child, StudyError> {
     let run = &plan.runs[i];
     let resume = state(plan, i) == RunState::Partial;
     if !resume && run.dir.exists() {
@@ -93,8 +122,8 @@ pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError
         .open(&log_path)
         .map_err(|e| StudyError::io(&log_path, e))?;
     let err = log.try_clone().map_err(|e| StudyError::io(&log_path, e))?;
-    let exe = std::env::current_exe().map_err(|e| StudyError::io(Path::new("rpgc"), e))?;
-    Command::new(exe)
+    Command::new(&program.program)
+        .args(&program.prefix)
         .args(train_args(plan, i, resume))
         .env("RAYON_NUM_THREADS", threads.to_string())
         .stdin(Stdio::null())
@@ -142,6 +171,22 @@ fn cores() -> usize {
 /// # Errors
 /// The first run that fails (after the running ones have finished), with its log's path.
 pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
+    let never = AtomicBool::new(false);
+    run_with(plan, opts, &TrainProgram::this_executable()?, &never).map(|_| ())
+}
+
+/// [`run`] launching `program`, checking `stop` between polls: once it is set, the runs in
+/// progress are killed (a later run resumes each from its last checkpoint) and it returns
+/// `Ok(false)`; `Ok(true)` when every run is done.
+///
+/// # Errors
+/// As [`run`].
+pub fn run_with(
+    plan: &Plan,
+    opts: RunnerOptions,
+    program: &TrainProgram,
+    stop: &AtomicBool,
+) -> Result<bool, StudyError> {
     let n = plan.runs.len();
     let jobs = opts.jobs.max(1);
     let threads = (cores() / jobs).max(1);
@@ -158,13 +203,22 @@ pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
                 }
                 let ready = run.loads.iter().all(|l| done[l.run]);
                 if !started[i] && ready {
-                    running.push((i, launch(plan, i, threads)?));
+                    running.push((i, launch_with(plan, i, threads, program)?));
                     started[i] = true;
                 }
             }
         }
         if running.is_empty() {
             break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            for (_, child) in &mut running {
+                // Killed like a terminal's Ctrl-C kills them; their checkpoints are kept.
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+            bar.finish_and_clear();
+            return Ok(false);
         }
         let mut k = 0;
         while k < running.len() {
@@ -197,7 +251,7 @@ pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
     bar.finish_and_clear();
     match failure {
         Some(e) => Err(e),
-        None => Ok(()),
+        None => Ok(true),
     }
 }
 

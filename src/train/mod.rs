@@ -16,8 +16,8 @@ use std::path::Path;
 
 pub use checkpoint::Checkpoint;
 pub use config::{Config, ConfigFile, Optimizer};
-pub use plan::{plan, Plan, PlanError, PlanRequest, Report};
-pub use rundir::{run, RunOptions, RunOutcome};
+pub use plan::{plan, plan_with_config, Plan, PlanError, PlanRequest, Report};
+pub use rundir::{run, run_observed, Flow, Progress, RunOptions, RunOutcome};
 pub use state::{AgentRole, TrainState};
 pub use trainer::{PhaseTimes, Trainer, UpdateMetrics};
 

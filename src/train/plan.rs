@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::config::{input_reason, ron_options};
+use super::rundir::{Flow, Progress};
 use super::{Config, ConfigFile, RunOptions, TrainError};
 use crate::compile::{compile_source, read_source, LangError, Schedule};
 use crate::env::{self, EnvError, EnvSpec, NUM_AGENTS};
@@ -70,6 +71,9 @@ pub struct Report {
     /// Wall-clock seconds of the run.
     #[serde(skip)]
     pub seconds: f64,
+    /// The run was stopped by its observer before its last update ([`Plan::run_observed`]).
+    #[serde(skip)]
+    pub stopped: bool,
 }
 
 /// Why a run cannot be planned.
@@ -185,11 +189,25 @@ fn default_out(spec: &Path, env: &str, seed: u64) -> PathBuf {
 
 /// Plan the run `req` asks for.
 pub fn plan(req: &PlanRequest) -> Result<Plan, PlanError> {
+    plan_reading(req, || req.config.as_deref().map(ConfigFile::read).transpose())
+}
+
+/// [`plan`] with the config overrides given as a [`ConfigFile`] already parsed (from a RON
+/// file, or from JSON by a caller that has no file); `req.config` is not read.
+pub fn plan_with_config(req: &PlanRequest, file: Option<ConfigFile>) -> Result<Plan, PlanError> {
+    plan_reading(req, || Ok(file))
+}
+
+/// [`plan`], getting the config overrides from `config` (after the env and the spec are read).
+fn plan_reading(
+    req: &PlanRequest,
+    config: impl FnOnce() -> Result<Option<ConfigFile>, TrainError>,
+) -> Result<Plan, PlanError> {
     let (family, _) = env::resolve(&req.env)?;
     let probe = env::make(&req.env, 1, 0, &Default::default())?;
     let env_spec = probe.spec().clone();
     let spec_text = read_source(&req.spec)?;
-    let file = req.config.as_deref().map(ConfigFile::read).transpose()?;
+    let file = config()?;
     let shaped = env_spec.default_shaped_reward_factor;
     let mut sets = req.sets.clone();
     if !sets.iter().any(|(k, _)| k == "eps") && declares_param(&spec_text, "eps") {
@@ -232,14 +250,35 @@ pub fn plan(req: &PlanRequest) -> Result<Plan, PlanError> {
 impl Plan {
     /// Train as planned (with a progress bar when `progress` and stderr is a terminal).
     pub fn run(self, progress: bool) -> Result<Report, TrainError> {
-        let opts = RunOptions { progress, ..self.run };
+        let opts = RunOptions { progress, ..self.run.clone() };
+        self.run_with(&opts, &mut |_| Flow::Continue)
+    }
+
+    /// Train as planned without a progress bar, telling `observer` after every update; it
+    /// may stop the run at an update boundary ([`super::rundir::run_observed`]: the
+    /// checkpoint of the last update done is kept, and the report says `stopped`).
+    pub fn run_observed(
+        self,
+        observer: &mut dyn FnMut(Progress<'_>) -> Flow,
+    ) -> Result<Report, TrainError> {
+        let opts = self.run.clone();
+        self.run_with(&opts, observer)
+    }
+
+    fn run_with(
+        self,
+        opts: &RunOptions,
+        observer: &mut dyn FnMut(Progress<'_>) -> Flow,
+    ) -> Result<Report, TrainError> {
         let start = std::time::Instant::now();
-        let outcome = super::run(self.schedule, self.config, &self.env, &opts)?;
+        let (outcome, flow) =
+            super::rundir::run_observed(self.schedule, self.config, &self.env, opts, observer)?;
         let mut report: Report = serde_json::from_value(outcome.summary).map_err(|e| {
             TrainError::file(&outcome.dir.join("summary.json"), format!("unexpected summary: {e}"))
         })?;
         report.dir = outcome.dir;
         report.seconds = start.elapsed().as_secs_f64();
+        report.stopped = flow == Flow::Stop;
         Ok(report)
     }
 }

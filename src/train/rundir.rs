@@ -356,6 +356,26 @@ pub fn write_curves(dir: &Path) -> Result<(), TrainError> {
     Ok(())
 }
 
+/// What the observer of a run decides after each update ([`run_observed`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flow {
+    /// Go on training.
+    Continue,
+    /// Stop here: the checkpoint and the metrics of every update done are written first.
+    Stop,
+}
+
+/// One finished update, as the observer of [`run_observed`] sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress<'a> {
+    /// Updates done so far (the run's, counting those before a resume).
+    pub done: usize,
+    /// Updates the run will have when finished.
+    pub total: usize,
+    /// What the update just done measured.
+    pub metrics: &'a UpdateMetrics,
+}
+
 /// Train `schedule` on `env` with `config` into `opts.out` (fresh, or resumed).
 pub fn run(
     schedule: Schedule,
@@ -363,6 +383,21 @@ pub fn run(
     env: &str,
     opts: &RunOptions,
 ) -> Result<RunOutcome, TrainError> {
+    run_observed(schedule, config, env, opts, &mut |_| Flow::Continue).map(|(outcome, _)| outcome)
+}
+
+/// [`run`], telling `observer` after every update and stopping when it says
+/// [`Flow::Stop`]: the run dir then holds the checkpoint of the last update done and its
+/// metrics (a `--resume` continues it as if it had never stopped), and no `summary.json` is
+/// written. Returns the outcome and whether the observer stopped the run; a stopped run's
+/// summary is that of its last update done.
+pub fn run_observed(
+    schedule: Schedule,
+    config: Config,
+    env: &str,
+    opts: &RunOptions,
+    observer: &mut dyn FnMut(Progress<'_>) -> Flow,
+) -> Result<(RunOutcome, Flow), TrainError> {
     let out = &opts.out;
     let mut trainer = Trainer::new(schedule, config, env)?;
     let (_lock, run_hash) = if opts.resume {
@@ -405,7 +440,10 @@ pub fn run(
         }
         pending.push_str(&serde_json::to_string(&m).unwrap_or_default());
         pending.push('\n');
-        if trainer.update % trainer.config.checkpoint_every == 0 || trainer.update == total {
+        let flow = observer(Progress { done: trainer.update, total, metrics: &m });
+        let checkpoint_due =
+            trainer.update % trainer.config.checkpoint_every == 0 || trainer.update == total;
+        if checkpoint_due || flow == Flow::Stop {
             metrics_file
                 .write_all(pending.as_bytes())
                 .map_err(|e| TrainError::io(&metrics_path, e))?;
@@ -417,11 +455,16 @@ pub fn run(
         }
         bar.inc(1);
         last = Some(m);
+        if flow == Flow::Stop && trainer.update < total {
+            bar.finish_and_clear();
+            let s = summary(&trainer, last.as_ref());
+            return Ok((RunOutcome { dir: out.clone(), summary: s }, Flow::Stop));
+        }
     }
     bar.finish_and_clear();
     let s = summary(&trainer, last.as_ref());
     let text = serde_json::to_string_pretty(&s).unwrap_or_default();
     write_atomic(&out.join("summary.json"), text.as_bytes())?;
     write_curves(out)?;
-    Ok(RunOutcome { dir: out.clone(), summary: s })
+    Ok((RunOutcome { dir: out.clone(), summary: s }, Flow::Continue))
 }

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use ndarray::Array2;
+use ndarray::{Array2, ArrayView2};
 use rand_chacha::ChaCha8Rng;
 
 use super::live::State;
@@ -126,16 +126,78 @@ impl Policy {
                 legal.len()
             )));
         }
-        let mut row = vec![0.0; self.features.len()];
-        self.features.write(&obs, legal, &mut row);
-        let x = Array2::from_shape_vec((1, row.len()), row).expect("one row");
+        let obs = ArrayView2::from_shape((1, obs.len()), &obs).expect("one row");
+        let legal = ArrayView2::from_shape((1, legal.len()), legal).expect("one row");
+        Ok(self.probs_rows(obs, legal)?.row(0).to_vec())
+    }
+
+    /// Observation length the policy was trained on.
+    pub fn obs_dim(&self) -> usize {
+        self.features.obs_dim
+    }
+
+    /// Action count the policy was trained on.
+    pub fn num_actions(&self) -> usize {
+        self.features.actions
+    }
+
+    /// The action probabilities of `n` rows (0 on illegal actions): `obs` is `[n, obs_dim]`,
+    /// `legal` `[n, actions]` (a row with no legal action gets NaN).
+    ///
+    /// # Errors
+    /// When the shapes are not the policy's.
+    pub fn probs_rows(
+        &self,
+        obs: ArrayView2<'_, f32>,
+        legal: ArrayView2<'_, bool>,
+    ) -> Result<Array2<f32>, ViewError> {
+        let (n, f) = (obs.nrows(), &self.features);
+        if obs.ncols() != f.obs_dim || legal.dim() != (n, f.actions) {
+            return Err(ViewError::Agent(format!(
+                "{} takes observations of {} values and legal masks of {} actions; got {:?} \
+                 and {:?}",
+                self.label,
+                f.obs_dim,
+                f.actions,
+                obs.dim(),
+                legal.dim()
+            )));
+        }
+        let mut x = Array2::zeros((n, f.len()));
+        for ((o, l), mut out) in obs.rows().into_iter().zip(legal.rows()).zip(x.rows_mut()) {
+            let (o, l) = (o.to_vec(), l.to_vec());
+            f.write(&o, &l, out.as_slice_mut().expect("standard layout"));
+        }
         let mut workspace = Workspace::new();
         let logits = self.spec.forward_plain(&self.params, x.view(), &mut workspace);
-        let mask = Array2::from_shape_vec((1, legal.len()), legal.to_vec()).expect("one row");
+        let mask = legal.to_owned();
         let mut log_probs = Array2::zeros((0, 0));
         categorical::log_probs_plain(logits.view(), Some(mask.view()), &mut log_probs);
-        Ok(log_probs.row(0).iter().map(|lp| lp.exp()).collect())
+        Ok(log_probs.mapv(f32::exp))
     }
+}
+
+/// The action `mode` picks from `probs` (a policy's, 0 on illegal actions) among the legal
+/// ones: the most probable (lowest index on ties), or a draw from `rng`; `None` when greedy
+/// finds no legal action.
+///
+/// # Errors
+/// When the probabilities cannot be sampled (none legal, or a policy gone non-finite).
+pub fn choose(
+    probs: &[f32],
+    legal: &[bool],
+    mode: Mode,
+    rng: &mut ChaCha8Rng,
+) -> Result<Option<usize>, crate::nn::NnError> {
+    Ok(match mode {
+        Mode::Greedy => greedy(probs, legal),
+        Mode::Sample => {
+            let lp = Array2::from_shape_fn((1, probs.len()), |(_, a)| probs[a].ln());
+            let mut picked = [0usize];
+            categorical::sample(lp.view(), rng, &mut picked)?;
+            Some(picked[0])
+        }
+    })
 }
 
 impl Player for Policy {
@@ -151,15 +213,7 @@ impl Player for Policy {
         rng: &mut ChaCha8Rng,
     ) -> Result<Choice, ViewError> {
         let probs = self.probs(state, seat, legal)?;
-        let action = match self.mode {
-            Mode::Greedy => greedy(&probs, legal),
-            Mode::Sample => {
-                let lp = Array2::from_shape_fn((1, probs.len()), |(_, a)| probs[a].ln());
-                let mut picked = [0usize];
-                categorical::sample(lp.view(), rng, &mut picked)?;
-                Some(picked[0])
-            }
-        };
+        let action = choose(&probs, legal, self.mode, rng)?;
         let action = action.ok_or_else(|| {
             ViewError::Agent(format!("seat {seat} has no legal action (a broken env)"))
         })?;
