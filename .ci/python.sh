@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# CI for the Python package (python/): a fresh venv, the package installed with the README's
+# one command, its lints, its tests against the `rpgc` binary `cargo test` built, and the demo
+# notebook executed at tiny budgets (examples/notebooks/demo.ipynb). Run from .ci/run.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+venv=$(mktemp -d)/venv
+python3 -m venv "$venv"
+# shellcheck disable=SC1091
+. "$venv/bin/activate"
+pip install --quiet --disable-pip-version-check maturin pytest nbclient ipykernel matplotlib numpy
+pip install --quiet --disable-pip-version-check ./python
+(cd python && cargo fmt -- --check && cargo clippy --locked --all-targets -- -D warnings)
+cargo build --locked --bin rpgc
+# Outside the source tree, so the tests import the installed package, not python/rpgc.
+(cd "$(mktemp -d)" && RPGC_BIN="$OLDPWD/target/debug/rpgc" python -m pytest -q -p no:cacheprovider "$OLDPWD/python/tests")
+RPGC_DEMO_BUDGET=tiny python .ci/run_notebook.py examples/notebooks/demo.ipynb

@@ -1,0 +1,61 @@
+"""Studies from Python (``rpgc study run | status | report``): a study file (``studies/NAME.ron``)
+plans many training runs at a budget, runs them, and evaluates them into a report.
+
+Each run is a ``python -m rpgc train …`` process of this interpreter, the same command line as
+``rpgc train``, so its run dir is the one the ``rpgc`` binary makes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from typing import Any, Dict, Optional, Union
+
+from . import _native
+
+__all__ = ["run", "status", "report"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+def _out(out: Optional[PathLike]) -> Optional[str]:
+    return None if out is None else os.fspath(out)
+
+
+def run(
+    path: PathLike,
+    budget: str = "smoke",
+    jobs: Optional[int] = None,
+    out: Optional[PathLike] = None,
+) -> str:
+    """Run every run of the study not yet done (resuming interrupted ones), then write its
+    report; returns the report's path.
+
+    Args:
+        path: the study file.
+        budget: ``"smoke"``, ``"small"``, ``"paper"`` or any budget the file names.
+        jobs: runs at once (default one per core).
+        out: output folder (default ``runs/studies/NAME/BUDGET``).
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C killed the runs in progress; running the study again
+            resumes each from its last checkpoint.
+        RpgcError: a bad study file, or a run that failed (``code`` ``rpgc::study::run``,
+            the message names its log).
+    """
+    return _native.study_run(os.fspath(path), budget, _out(out), jobs, sys.executable)
+
+
+def status(path: PathLike, budget: str = "smoke", out: Optional[PathLike] = None) -> Dict[str, Any]:
+    """Where the study stands: ``{"runs": [{"id", "wave", "state", "dir"}], "report",
+    "text"}``, ``state`` being ``"done"``, ``"partial"`` (will resume) or ``"not_started"``,
+    ``report`` the report's path once written (else ``None``) and ``text`` the table
+    ``rpgc study status`` prints."""
+    return json.loads(_native.study_status(os.fspath(path), budget, _out(out)))
+
+
+def report(path: PathLike, budget: str = "smoke", out: Optional[PathLike] = None) -> str:
+    """Evaluate a finished study and write its report (``report.md``, CSVs, figures);
+    returns the report's path."""
+    return _native.study_report(os.fspath(path), budget, _out(out))

@@ -1,0 +1,61 @@
+//! Library errors as Python exceptions: every error is an instance of a class of
+//! `rpgc.errors` carrying the message, the diagnostic code (`rpgc::train::config`, `E0101`,
+//! …), the help and, for specs, every diagnostic as the JSON of `rpgc check --format json`.
+
+use pyo3::prelude::*;
+use rpgc::compile::LangError;
+use rpgc::train::PlanError;
+
+/// An instance of `rpgc.errors.<class>(message, code, help, diagnostics_json)` as a `PyErr`.
+fn raise(
+    class: &str,
+    message: String,
+    code: Option<String>,
+    help: Option<String>,
+    diagnostics: Option<String>,
+) -> PyErr {
+    Python::attach(|py| {
+        let made = py
+            .import("rpgc.errors")
+            .and_then(|m| m.getattr(class))
+            .and_then(|c| c.call1((message.clone(), code, help, diagnostics)));
+        match made {
+            Ok(instance) => PyErr::from_value(instance),
+            Err(e) => e,
+        }
+    })
+}
+
+/// Any library error: its message, code and help.
+pub fn diagnostic(e: &dyn miette::Diagnostic) -> PyErr {
+    let code = e.code().map(|c| c.to_string());
+    let help = e.help().map(|h| h.to_string());
+    raise("RpgcError", e.to_string(), code, help, None)
+}
+
+/// A spec with errors: `rpgc.errors.SpecError` with every diagnostic.
+pub fn spec(e: &LangError) -> PyErr {
+    let first = e.problems.iter().find(|p| p.is_error()).or(e.problems.first());
+    let code = first.map(|p| p.code.to_string());
+    let help = first.and_then(|p| p.help.clone());
+    let json = serde_json::to_string(&e.to_json()).unwrap_or_default();
+    let message = match first {
+        Some(p) => format!("{}: {}", e.summary(), p.message),
+        None => e.summary(),
+    };
+    raise("SpecError", message, code, help, Some(json))
+}
+
+/// A planning error: a bad spec as [`spec`], anything else as [`diagnostic`].
+pub fn plan(e: &PlanError) -> PyErr {
+    match e {
+        PlanError::Lang(lang) => spec(lang),
+        other => diagnostic(other),
+    }
+}
+
+/// A bad argument of a binding's own (shapes, ranges): `rpgc.errors.ArgumentError`, also a
+/// `ValueError`.
+pub fn argument(code: &str, message: impl Into<String>) -> PyErr {
+    raise("ArgumentError", message.into(), Some(code.to_string()), None, None)
+}

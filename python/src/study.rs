@@ -1,0 +1,117 @@
+//! `rpgc study run | status | report` as functions (`src/cli/study.rs`'s library calls). The
+//! runs are `python -m rpgc train …` processes (the interpreter given), since this process
+//! is a Python interpreter, not the `rpgc` binary.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use pyo3::prelude::*;
+use rpgc::study::{plan, report, runner};
+
+use crate::errors;
+
+fn planned(path: &Path, budget: &str, out: Option<&Path>) -> PyResult<plan::Plan> {
+    plan::plan(path, budget, out).map_err(|e| errors::diagnostic(&e))
+}
+
+/// Run every run not yet done, then write the report; returns its path. Ctrl-C kills the
+/// runs in progress (each resumes from its checkpoint next time) and raises
+/// `KeyboardInterrupt`.
+#[pyfunction]
+#[pyo3(signature = (path, budget, out, jobs, python))]
+pub fn study_run(
+    py: Python<'_>,
+    path: PathBuf,
+    budget: &str,
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    python: PathBuf,
+) -> PyResult<String> {
+    let plan = planned(&path, budget, out.as_deref())?;
+    let jobs = jobs.unwrap_or_else(runner::default_jobs);
+    if jobs == 0 {
+        return Err(errors::argument("rpgc::python::argument", "jobs must be positive"));
+    }
+    let program =
+        runner::TrainProgram { program: python, prefix: vec!["-m".into(), "rpgc".into()] };
+    let stop = AtomicBool::new(false);
+    let mut raised: Option<PyErr> = None;
+    let finished = py.detach(|| {
+        std::thread::scope(|scope| {
+            let worker = scope.spawn(|| {
+                let opts = runner::RunnerOptions { jobs, progress: false };
+                runner::run_with(&plan, opts, &program, &stop)
+            });
+            while !worker.is_finished() {
+                std::thread::sleep(Duration::from_millis(100));
+                Python::attach(|py| {
+                    if let Err(e) = py.check_signals() {
+                        raised.get_or_insert(e);
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                });
+            }
+            worker.join()
+        })
+    });
+    let finished = match finished {
+        Ok(r) => r.map_err(|e| errors::diagnostic(&e))?,
+        Err(_) => {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err("the study thread panicked"))
+        }
+    };
+    if let Some(e) = raised {
+        return Err(e);
+    }
+    if !finished {
+        return Err(pyo3::exceptions::PyKeyboardInterrupt::new_err("the study was stopped"));
+    }
+    let path = py.detach(|| report::report(&plan)).map_err(|e| errors::diagnostic(&e))?;
+    Ok(path.display().to_string())
+}
+
+/// Where a study stands as JSON: `{"runs": [{"id", "wave", "state", "dir"}], "report",
+/// "text"}` (`text` is what `rpgc study status` prints).
+#[pyfunction]
+#[pyo3(signature = (path, budget, out))]
+pub fn study_status(path: PathBuf, budget: &str, out: Option<PathBuf>) -> PyResult<String> {
+    let plan = planned(&path, budget, out.as_deref())?;
+    let mut runs = Vec::new();
+    for (w, wave) in plan.waves.iter().enumerate() {
+        for &i in wave {
+            let state = match runner::state(&plan, i) {
+                runner::RunState::Done => "done",
+                runner::RunState::Partial => "partial",
+                runner::RunState::Fresh => "not_started",
+            };
+            runs.push(serde_json::json!({
+                "id": plan.runs[i].id,
+                "wave": w,
+                "state": state,
+                "dir": plan.runs[i].dir.display().to_string(),
+            }));
+        }
+    }
+    let report = plan.report_path();
+    let json = serde_json::json!({
+        "runs": runs,
+        "report": report.is_file().then(|| report.display().to_string()),
+        "text": runner::status(&plan),
+    });
+    Ok(json.to_string())
+}
+
+/// Evaluate a finished study and write its report; returns the report's path.
+#[pyfunction]
+#[pyo3(signature = (path, budget, out))]
+pub fn study_report(
+    py: Python<'_>,
+    path: PathBuf,
+    budget: &str,
+    out: Option<PathBuf>,
+) -> PyResult<String> {
+    let plan = planned(&path, budget, out.as_deref())?;
+    let path = py.detach(|| report::report(&plan)).map_err(|e| errors::diagnostic(&e))?;
+    Ok(path.display().to_string())
+}

@@ -1,0 +1,152 @@
+//! `rpgc train` as a function: the same [`rpgc::train::plan`] and run as `src/cli/train.rs`,
+//! on a thread of its own while the calling thread waits without the GIL, hands each
+//! finished update to a Python callback (the progress bar) and watches for Ctrl-C, which
+//! stops the run at the next update boundary with its checkpoint written.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::time::Duration;
+
+use pyo3::exceptions::PyKeyboardInterrupt;
+use pyo3::prelude::*;
+use rpgc::train::{Checkpoint, ConfigFile, Flow, PlanRequest, Progress, TrainError};
+
+use crate::errors;
+
+/// What the training thread tells the waiting one after each update.
+struct Update {
+    done: usize,
+    total: usize,
+    returns: Vec<(String, [f32; 2])>,
+}
+
+/// Train a spec; returns the report as JSON (`algorithm`, `updates`, `policies`, `dir`,
+/// `seconds`, `stopped`). `config_json` holds config keys as JSON (a `ConfigFile`), or
+/// `config_path` names a RON config file.
+#[pyfunction]
+#[pyo3(signature = (
+    spec, env, config_json, config_path, updates, seed, out, lookahead, sets, loads, resume,
+    on_update
+))]
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    py: Python<'_>,
+    spec: PathBuf,
+    env: String,
+    config_json: Option<String>,
+    config_path: Option<PathBuf>,
+    updates: Option<usize>,
+    seed: Option<u64>,
+    out: Option<PathBuf>,
+    lookahead: Option<usize>,
+    sets: Vec<(String, f64)>,
+    loads: Vec<(String, String)>,
+    resume: bool,
+    on_update: Option<Py<PyAny>>,
+) -> PyResult<String> {
+    let request = PlanRequest {
+        spec,
+        sets,
+        env,
+        config: config_path,
+        lookahead,
+        updates,
+        seed,
+        out,
+        loads,
+        resume,
+    };
+    let planned = py.detach(|| match config_json {
+        Some(text) => serde_json::from_str::<ConfigFile>(&text)
+            .map_err(|e| rpgc::train::PlanError::Train(TrainError::Config(e.to_string())))
+            .and_then(|file| rpgc::train::plan_with_config(&request, Some(file))),
+        None => rpgc::train::plan(&request),
+    });
+    let plan = planned.map_err(|e| errors::plan(&e))?;
+    let stop = AtomicBool::new(false);
+    let mut raised: Option<PyErr> = None;
+    let (tx, rx) = mpsc::channel::<Update>();
+    let result = py.detach(|| {
+        let rx = rx; // moved in: a receiver is not shared between threads
+        std::thread::scope(|scope| {
+            let stop = &stop;
+            let worker = scope.spawn(move || {
+                let mut observer = |p: Progress<'_>| {
+                    let returns = p.metrics.returns.clone();
+                    let _ = tx.send(Update { done: p.done, total: p.total, returns });
+                    if stop.load(Ordering::Relaxed) {
+                        Flow::Stop
+                    } else {
+                        Flow::Continue
+                    }
+                };
+                plan.run_observed(&mut observer)
+            });
+            loop {
+                let message = rx.recv_timeout(Duration::from_millis(100));
+                if let Err(RecvTimeoutError::Disconnected) = message {
+                    break;
+                }
+                Python::attach(|py| {
+                    if let (Ok(u), Some(callback)) = (&message, &on_update) {
+                        if raised.is_none() {
+                            if let Err(e) = callback.call1(py, (u.done, u.total, u.returns.clone()))
+                            {
+                                raised = Some(e);
+                                stop.store(true, Ordering::Relaxed);
+                            }
+                        }
+                    }
+                    if let Err(e) = py.check_signals() {
+                        raised.get_or_insert(e);
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                });
+            }
+            worker.join()
+        })
+    });
+    let report = match result {
+        Ok(r) => r.map_err(|e| errors::diagnostic(&e))?,
+        Err(_) => {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err("the training thread panicked"))
+        }
+    };
+    if report.stopped {
+        let dir = report.dir.display();
+        let why = format!(
+            "training stopped after update {} of the run in {dir}; its checkpoint is kept \
+             (continue it with rpgc.train(..., out={dir:?}, resume=True))",
+            report.updates
+        );
+        return Err(match raised {
+            Some(e) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
+                PyKeyboardInterrupt::new_err(why)
+            }
+            Some(e) => e,
+            None => PyKeyboardInterrupt::new_err(why),
+        });
+    }
+    if let Some(e) = raised {
+        // The callback failed on the last update: the run finished all the same.
+        return Err(e);
+    }
+    let json = serde_json::json!({
+        "algorithm": report.algorithm,
+        "updates": report.updates,
+        "policies": report.policies,
+        "dir": report.dir.display().to_string(),
+        "seconds": report.seconds,
+        "stopped": report.stopped,
+    });
+    Ok(json.to_string())
+}
+
+/// The verified checkpoint of run dir `dir`: `{"sha256": …, "manifest": {…}}` as JSON.
+#[pyfunction]
+pub fn checkpoint_manifest(py: Python<'_>, dir: PathBuf) -> PyResult<String> {
+    let ck = py.detach(|| Checkpoint::read(&dir)).map_err(|e| errors::diagnostic(&e))?;
+    let json = serde_json::json!({ "sha256": ck.sha256, "manifest": ck.manifest });
+    Ok(json.to_string())
+}
