@@ -199,6 +199,61 @@ fn kill_and_resume_reaches_the_uninterrupted_run() {
     assert!(!d.join("part/run.lock").exists());
 }
 
+/// The metrics records of run dir `run` without their wall-clock seconds.
+fn metrics_without_times(dir: &Path, run: &str) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join(run).join("metrics.jsonl")).expect("metrics");
+    let mut records: Vec<serde_json::Value> =
+        text.lines().map(|l| serde_json::from_str(l).expect("record")).collect();
+    for r in &mut records {
+        r.as_object_mut().expect("object").remove("wall_s");
+    }
+    records
+}
+
+/// A run its observer stops after update 3 (between checkpoints: `checkpoint_every` is 100)
+/// holds the checkpoint and metrics of updates 0..3 and no summary, and resumed it is the
+/// uninterrupted run bit for bit.
+#[test]
+fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
+    use rpgc::train::{Flow, PlanRequest};
+    let dir = setup();
+    let d = dir.path();
+    let plan = |out: &str, resume: bool| {
+        let request = PlanRequest {
+            spec: d.join("ad_rpg.rpg"),
+            env: "matrix:demo".into(),
+            config: Some(d.join("tiny.ron")),
+            updates: Some(8),
+            out: Some(d.join(out)),
+            resume,
+            ..Default::default()
+        };
+        rpgc::train::plan(&request).expect("plan")
+    };
+    let full = plan("full", false).run(false).expect("full run");
+    assert!(!full.stopped && full.updates == 8);
+    let mut seen = Vec::new();
+    let stopped = plan("part", false)
+        .run_observed(&mut |p| {
+            seen.push((p.done, p.total, p.metrics.update));
+            if p.done == 3 {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .expect("stopped run");
+    assert!(stopped.stopped && stopped.updates == 3, "{stopped:?}");
+    assert_eq!(seen, [(1, 8, 0), (2, 8, 1), (3, 8, 2)]);
+    assert_eq!(Checkpoint::read(&d.join("part")).expect("checkpoint").manifest.update, 3);
+    assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full")[..3]);
+    assert!(!d.join("part/summary.json").exists() && !d.join("part/run.lock").exists());
+    let resumed = plan("part", true).run(false).expect("resumed run");
+    assert!(!resumed.stopped && resumed.updates == 8);
+    assert!(ck_bytes(d, "full") == ck_bytes(d, "part"), "the resumed run differs");
+    assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full"));
+}
+
 /// A second process on a run dir is refused, naming the holder; a dead holder's lock is
 /// taken over.
 #[test]

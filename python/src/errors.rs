@@ -18,7 +18,7 @@ fn raise(
         let made = py
             .import("rpgc.errors")
             .and_then(|m| m.getattr(class))
-            .and_then(|c| c.call1((message.clone(), code, help, diagnostics)));
+            .and_then(|c| c.call1((message, code, help, diagnostics)));
         match made {
             Ok(instance) => PyErr::from_value(instance),
             Err(e) => e,
