@@ -86,7 +86,9 @@ class Policy:
     ) -> npt.NDArray[np.int64]:
         """One action per row."""
 
-def study_run(path: str, budget: str, out: Optional[str], jobs: Optional[int], python: str) -> str:
+def study_run(
+    path: str, budget: str, out: Optional[str], jobs: Optional[int], retrain_stale: bool, python: str
+) -> str:
     """Run a study's runs and write its report; the report's path."""
 
 def study_status(path: str, budget: str, out: Optional[str]) -> str:

@@ -28,6 +28,7 @@ def run(
     budget: str = "smoke",
     jobs: Optional[int] = None,
     out: Optional[PathLike] = None,
+    retrain_stale: bool = False,
 ) -> str:
     """Run every run of the study not yet done (resuming interrupted ones), then write its
     report; returns the report's path.
@@ -37,6 +38,8 @@ def run(
         budget: ``"smoke"``, ``"small"``, ``"paper"`` or any budget the file names.
         jobs: runs at once (default one per core).
         out: output folder (default ``runs/studies/NAME/BUDGET``).
+        retrain_stale: retrain runs whose run dirs hold other runs than the study file asks
+            for (``--retrain-stale``), instead of refusing them.
 
     Raises:
         KeyboardInterrupt: Ctrl-C killed the runs in progress; running the study again
@@ -44,7 +47,7 @@ def run(
         RpgcError: a bad study file, or a run that failed (``code`` ``rpgc::study::run``,
             the message names its log).
     """
-    return _native.study_run(os.fspath(path), budget, _out(out), jobs, sys.executable)
+    return _native.study_run(os.fspath(path), budget, _out(out), jobs, bool(retrain_stale), sys.executable)
 
 
 def status(path: PathLike, budget: str = "smoke", out: Optional[PathLike] = None) -> Dict[str, Any]:

@@ -19,13 +19,14 @@ fn planned(path: &Path, budget: &str, out: Option<&Path>) -> PyResult<plan::Plan
 /// runs in progress (each resumes from its checkpoint next time) and raises
 /// `KeyboardInterrupt`.
 #[pyfunction]
-#[pyo3(signature = (path, budget, out, jobs, python))]
+#[pyo3(signature = (path, budget, out, jobs, retrain_stale, python))]
 pub fn study_run(
     py: Python<'_>,
     path: PathBuf,
     budget: &str,
     out: Option<PathBuf>,
     jobs: Option<usize>,
+    retrain_stale: bool,
     python: PathBuf,
 ) -> PyResult<String> {
     let plan = planned(&path, budget, out.as_deref())?;
@@ -40,7 +41,7 @@ pub fn study_run(
     let finished = py.detach(|| {
         std::thread::scope(|scope| {
             let worker = scope.spawn(|| {
-                let opts = runner::RunnerOptions { jobs, progress: false };
+                let opts = runner::RunnerOptions { jobs, progress: false, retrain_stale };
                 runner::run_with(&plan, opts, &program, &stop)
             });
             while !worker.is_finished() {
@@ -97,7 +98,7 @@ pub fn study_status(path: PathBuf, budget: &str, out: Option<PathBuf>) -> PyResu
     let json = serde_json::json!({
         "runs": runs,
         "report": report.is_file().then(|| report.display().to_string()),
-        "text": runner::status(&plan),
+        "text": runner::status(&plan).map_err(|e| errors::diagnostic(&e))?,
     });
     Ok(json.to_string())
 }
