@@ -210,10 +210,8 @@ fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
         .is_some_and(|v| v["sha256"] == key);
     if cached {
-        if let Ok(cells) = std::fs::read_to_string(&path).map(|t| eval::from_csv(&t)) {
-            if let Ok(cells) = cells {
-                return Ok(cells);
-            }
+        if let Ok(Ok(cells)) = std::fs::read_to_string(&path).map(|t| eval::from_csv(&t)) {
+            return Ok(cells);
         }
     }
     let cells = eval::evaluate(&loaded, &pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
