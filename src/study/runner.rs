@@ -7,6 +7,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::plan::Plan;
@@ -74,6 +75,24 @@ pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {
     args
 }
 
+/// The command a study starts for each run, given `rpgc train`'s arguments after `prefix`:
+/// this executable, or a host that runs rpgc's command line (`python -m rpgc`).
+#[derive(Clone, Debug)]
+pub struct TrainProgram {
+    /// The executable.
+    pub program: PathBuf,
+    /// Arguments before `train …`.
+    pub prefix: Vec<String>,
+}
+
+impl TrainProgram {
+    /// The running executable (the `rpgc` binary).
+    pub fn this_executable() -> Result<Self, StudyError> {
+        let program = std::env::current_exe().map_err(|e| StudyError::io(Path::new("rpgc"), e))?;
+        Ok(TrainProgram { program, prefix: Vec::new() })
+    }
+}
+
 /// Write run `i`'s config file (when it has config keys).
 pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
     match plan.config_file(i) {
@@ -98,6 +117,16 @@ pub fn remove_run(plan: &Plan, i: usize) -> Result<(), StudyError> {
 /// Start run `i` as a child process writing to its log, with `threads` worker threads: a
 /// run with a checkpoint (partial, or finished and asked for more updates) resumes.
 pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError> {
+    launch_with(plan, i, threads, &TrainProgram::this_executable()?)
+}
+
+/// [`launch`] with `program` in place of this executable.
+pub fn launch_with(
+    plan: &Plan,
+    i: usize,
+    threads: usize,
+    program: &TrainProgram,
+) -> Result<Child, StudyError> {
     let run = &plan.runs[i];
     plan.check_run_paths(i)?;
     let resume = state(plan, i) != RunState::Fresh;
@@ -121,8 +150,9 @@ pub fn launch(plan: &Plan, i: usize, threads: usize) -> Result<Child, StudyError
         .open(&log_path)
         .map_err(|e| StudyError::io(&log_path, e))?;
     let err = log.try_clone().map_err(|e| StudyError::io(&log_path, e))?;
-    let exe = std::env::current_exe().map_err(|e| StudyError::io(Path::new("rpgc"), e))?;
-    super::die_with_parent(&mut Command::new(exe))
+    let mut command = Command::new(&program.program);
+    super::die_with_parent(&mut command)
+        .args(&program.prefix)
         .args(train_args(plan, i, resume))
         .env("RAYON_NUM_THREADS", threads.to_string())
         .stdin(Stdio::null())
@@ -179,6 +209,22 @@ fn cores() -> usize {
 /// # Errors
 /// The first run that fails (after the running ones have finished), with its log's path.
 pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
+    let never = AtomicBool::new(false);
+    run_with(plan, opts, &TrainProgram::this_executable()?, &never).map(|_| ())
+}
+
+/// [`run`] launching `program`, checking `stop` between polls: once it is set, the runs in
+/// progress are killed (a later run resumes each from its last checkpoint) and it returns
+/// `Ok(false)`; `Ok(true)` when every run is done.
+///
+/// # Errors
+/// As [`run`].
+pub fn run_with(
+    plan: &Plan,
+    opts: RunnerOptions,
+    program: &TrainProgram,
+    stop: &AtomicBool,
+) -> Result<bool, StudyError> {
     let n = plan.runs.len();
     let jobs = opts.jobs.max(1);
     let threads = (cores() / jobs).max(1);
@@ -229,11 +275,20 @@ pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
                     bar.inc(1);
                     continue;
                 }
-                running.push((i, launch(plan, i, threads)?));
+                running.push((i, launch_with(plan, i, threads, program)?));
             }
         }
         if running.is_empty() {
             break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            for (_, child) in &mut running {
+                // Killed like a terminal's Ctrl-C kills them; their checkpoints are kept.
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+            bar.finish_and_clear();
+            return Ok(false);
         }
         let mut k = 0;
         while k < running.len() {
@@ -266,7 +321,7 @@ pub fn run(plan: &Plan, opts: RunnerOptions) -> Result<(), StudyError> {
     bar.finish_and_clear();
     match failure {
         Some(e) => Err(e),
-        None => Ok(()),
+        None => Ok(true),
     }
 }
 
