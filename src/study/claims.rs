@@ -3,12 +3,49 @@
 //! seed (the seeds every quantity in it was measured at); a claim holds when it holds at every
 //! seed. A verdict that rests on a run that did not learn (its final training return within
 //! noise of the uniform-random pair's) is `not learned`, whatever the predicate says.
+//!
+//! Every measured value carries its standard error, and comparisons read it: `Above` and
+//! `Below` hold only when the difference exceeds [`NOISE_SE`] standard errors of the
+//! difference (a significant difference), `AtLeast` and `AtMost` when the difference in the
+//! wrong direction does not (no significant difference against the claim), and `Between`
+//! allows the same noise at its bounds. Values computed exactly (a matrix game's policy
+//! probabilities, constants) have a standard error of zero and compare exactly.
 
 use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 
 use super::file::Series;
+
+/// How many standard errors of a difference make it significant, for comparisons and for
+/// whether a run learned.
+pub const NOISE_SE: f64 = 3.0;
+
+/// A measured value and its standard error (0 for a value computed exactly).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// The value.
+    pub mean: f64,
+    /// Its standard error.
+    pub stderr: f64,
+}
+
+impl Estimate {
+    /// A value with no noise.
+    pub fn exact(mean: f64) -> Self {
+        Estimate { mean, stderr: 0.0 }
+    }
+
+    /// The mean of independent estimates (the plain mean of their values) and its standard
+    /// error; NaN when `xs` is empty.
+    pub fn mean_of(xs: &[Estimate]) -> Self {
+        let n = xs.len() as f64;
+        Estimate {
+            mean: xs.iter().map(|x| x.mean).sum::<f64>() / n,
+            stderr: xs.iter().map(|x| x.stderr.powi(2)).sum::<f64>().sqrt() / n,
+        }
+    }
+}
 
 /// One claim of the paper.
 #[derive(Clone, Debug, Deserialize)]
@@ -117,12 +154,16 @@ pub enum Cmp {
 }
 
 impl Cmp {
-    fn apply(self, a: f64, b: f64) -> bool {
+    /// Whether `a cmp b` holds beyond noise: the difference against [`NOISE_SE`] standard
+    /// errors of the difference.
+    fn apply(self, a: Estimate, b: Estimate) -> bool {
+        let d = a.mean - b.mean;
+        let noise = NOISE_SE * (a.stderr.powi(2) + b.stderr.powi(2)).sqrt();
         match self {
-            Cmp::Above => a > b,
-            Cmp::Below => a < b,
-            Cmp::AtLeast => a >= b,
-            Cmp::AtMost => a <= b,
+            Cmp::Above => d > noise,
+            Cmp::Below => -d > noise,
+            Cmp::AtLeast => -d <= noise,
+            Cmp::AtMost => d <= noise,
         }
     }
 
@@ -169,7 +210,7 @@ pub enum Predicate {
 pub trait Measurements {
     /// The value of `q` at each seed it was measured at (one entry keyed `None` for a value
     /// that is the same for every seed); empty when it was not measured (a group not run).
-    fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, f64>;
+    fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, Estimate>;
     /// Whether the runs of `group` at `seed` learned (`None` when unknown, e.g. no baseline).
     fn learned(&self, group: &str, seed: u64) -> Option<bool>;
 }
@@ -200,7 +241,7 @@ impl Verdict {
 }
 
 /// A quantity's value per seed (`None`: the same for every seed).
-pub type SeedValues = Vec<(Option<u64>, f64)>;
+pub type SeedValues = Vec<(Option<u64>, Estimate)>;
 
 /// A claim's computed verdict with the figures behind it.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -263,7 +304,7 @@ impl Predicate {
     fn eval(&self, measured: &Measured, seed: u64) -> Option<bool> {
         let at = |q: &Quantity| {
             if let Quantity::Value(v) = q {
-                return Some(*v);
+                return Some(Estimate::exact(*v));
             }
             let v = &measured.iter().find(|(x, _)| x == q)?.1;
             v.get(&Some(seed)).or_else(|| v.get(&None)).copied()
@@ -278,10 +319,17 @@ impl Predicate {
         };
         Some(match self {
             Predicate::Compare(a, cmp, b) => cmp.apply(at(a)?, at(b)?),
-            Predicate::Between(q, low, high) => (*low..=*high).contains(&at(q)?),
+            Predicate::Between(q, low, high) => {
+                let x = at(q)?;
+                let noise = NOISE_SE * x.stderr;
+                (*low - noise..=*high + noise).contains(&x.mean)
+            }
             Predicate::Split { group, agents, pairs, min } => {
                 let plays = |agent: &str, (r, c): (usize, usize)| -> Option<bool> {
-                    Some(prob(group, agent, 0, r)? >= *min && prob(group, agent, 1, c)? >= *min)
+                    Some(
+                        prob(group, agent, 0, r)?.mean >= *min
+                            && prob(group, agent, 1, c)?.mean >= *min,
+                    )
                 };
                 let ([a, b], [_, _]) = (agents.as_slice(), pairs.as_slice()) else { return None };
                 let straight = plays(a, pairs[0])? && plays(b, pairs[1])?;
@@ -356,7 +404,7 @@ impl Claim {
 }
 
 /// Each quantity a claim reads with its values per seed.
-type Measured = Vec<(Quantity, BTreeMap<Option<u64>, f64>)>;
+type Measured = Vec<(Quantity, BTreeMap<Option<u64>, Estimate>)>;
 
 /// The group a quantity reads runs of, if any.
 fn group_of(q: &Quantity) -> Option<&str> {
@@ -497,21 +545,31 @@ mod tests {
         prob: BTreeMap<u64, f64>,
         ret: BTreeMap<u64, f64>,
         random: f64,
+        /// Standard errors of the training returns and of the random pair's return.
+        ret_se: f64,
+        random_se: f64,
         unlearned: Option<u64>,
     }
 
     impl Measurements for Fake {
-        fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, f64> {
+        fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, Estimate> {
+            let exact = |(s, v): (&u64, f64)| (Some(*s), Estimate::exact(v));
             match q {
                 Quantity::Prob { actions, .. } if actions == &[0] => {
-                    self.prob.iter().map(|(s, v)| (Some(*s), *v)).collect()
+                    self.prob.iter().map(|(s, v)| exact((s, *v))).collect()
                 }
                 Quantity::Prob { .. } => {
-                    self.prob.iter().map(|(s, v)| (Some(*s), 1.0 - *v)).collect()
+                    self.prob.iter().map(|(s, v)| exact((s, 1.0 - *v))).collect()
                 }
-                Quantity::Training { .. } => self.ret.iter().map(|(s, v)| (Some(*s), *v)).collect(),
-                Quantity::Random { .. } => BTreeMap::from([(None, self.random)]),
-                Quantity::Value(v) => BTreeMap::from([(None, *v)]),
+                Quantity::Training { .. } => self
+                    .ret
+                    .iter()
+                    .map(|(s, v)| (Some(*s), Estimate { mean: *v, stderr: self.ret_se }))
+                    .collect(),
+                Quantity::Random { .. } => {
+                    BTreeMap::from([(None, Estimate { mean: self.random, stderr: self.random_se })])
+                }
+                Quantity::Value(v) => BTreeMap::from([(None, Estimate::exact(*v))]),
                 _ => BTreeMap::new(),
             }
         }
@@ -533,6 +591,8 @@ mod tests {
             prob: prob.iter().enumerate().map(|(s, v)| (s as u64, *v)).collect(),
             ret: ret.iter().enumerate().map(|(s, v)| (s as u64, *v)).collect(),
             random: 0.1,
+            ret_se: 0.0,
+            random_se: 0.0,
             unlearned: None,
         }
     }
@@ -554,6 +614,27 @@ mod tests {
             claim(Predicate::Compare(q, Cmp::Above, Quantity::Random { metric: Metric::Return }));
         assert_eq!(judge(&c, &fake(&[], &[0.2, 0.3])).verdict, Verdict::Holds);
         assert_eq!(judge(&c, &fake(&[], &[0.2, 0.05])).verdict, Verdict::Fails);
+    }
+
+    /// A training return of 0.2 against the random pair's 0.1: with a standard error of 0.05
+    /// the difference (0.1) is within 3 standard errors (0.15), so it is neither above nor
+    /// shown to be at most; with 0.01 (noise 0.03) it is above.
+    #[test]
+    fn a_difference_within_noise_is_no_difference() {
+        let q =
+            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let random = || Quantity::Random { metric: Metric::Return };
+        let above = claim(Predicate::Compare(q.clone(), Cmp::Above, random()));
+        let at_most = claim(Predicate::Compare(q, Cmp::AtMost, random()));
+        let noisy = Fake { ret_se: 0.05, ..fake(&[], &[0.2]) };
+        assert_eq!(judge(&above, &noisy).verdict, Verdict::Fails);
+        assert_eq!(judge(&at_most, &noisy).verdict, Verdict::Holds);
+        let sharp = Fake { ret_se: 0.01, ..fake(&[], &[0.2]) };
+        assert_eq!(judge(&above, &sharp).verdict, Verdict::Holds);
+        assert_eq!(judge(&at_most, &sharp).verdict, Verdict::Fails);
+        // The noise of both sides adds: sqrt(0.03² + 0.04²) = 0.05, times 3 is 0.15 > 0.1.
+        let both = Fake { ret_se: 0.03, random_se: 0.04, ..fake(&[], &[0.2]) };
+        assert_eq!(judge(&above, &both).verdict, Verdict::Fails);
     }
 
     #[test]

@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::claims::{self, Measurements, Metric, Outcome, PopulationStat, Quantity};
+use super::claims::{self, Estimate, Measurements, Metric, Outcome, PopulationStat, Quantity};
 use super::file::{Evaluation, Figure, Series, Table};
 use super::plan::Plan;
 use super::{write_atomic, StudyError};
@@ -45,6 +45,16 @@ fn final_value(curves: &Curves, s: &Series) -> f64 {
     tail.iter().map(|(_, r)| r[s.seat.min(1)]).sum::<f64>() / tail.len().max(1) as f64
 }
 
+/// [`final_value`] with the standard error of the mean over those updates.
+fn final_estimate(curves: &Curves, s: &Series) -> Estimate {
+    let mean = final_value(curves, s);
+    let Some(points) = curves.get(&s.group) else { return Estimate { mean, stderr: f64::NAN } };
+    let k = (points.len() / 10).max(1);
+    let tail: Vec<f64> =
+        points[points.len().saturating_sub(k)..].iter().map(|(_, r)| r[s.seat.min(1)]).collect();
+    Estimate { mean, stderr: MeanSe::of(&tail).stderr }
+}
+
 /// Everything the report is built from.
 struct Data<'a> {
     plan: &'a Plan,
@@ -64,7 +74,7 @@ const RANDOM: &str = "random";
 
 /// How far from the random pair a run's final training return must be to count as learned,
 /// in standard errors of the two estimates.
-const LEARNED_SE: f64 = 3.0;
+const LEARNED_SE: f64 = claims::NOISE_SE;
 
 impl Data<'_> {
     /// The random pair's `metric` (mean over seatings) and its standard error.
@@ -98,13 +108,23 @@ impl Data<'_> {
 
     /// `(seed, value)` of each run of `group`, the mean where a seed has several runs.
     fn per_seed(&self, group: &str, value: impl Fn(usize) -> Option<f64>) -> Vec<(u64, f64)> {
-        let mut by_seed: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+        let estimates = self.per_seed_estimates(group, |i| value(i).map(Estimate::exact));
+        estimates.into_iter().map(|(s, x)| (s, x.mean)).collect()
+    }
+
+    /// [`Self::per_seed`] of values with standard errors.
+    fn per_seed_estimates(
+        &self,
+        group: &str,
+        value: impl Fn(usize) -> Option<Estimate>,
+    ) -> Vec<(u64, Estimate)> {
+        let mut by_seed: BTreeMap<u64, Vec<Estimate>> = BTreeMap::new();
         for i in self.plan.runs_of(group) {
             if let Some(v) = value(i) {
                 by_seed.entry(self.plan.runs[i].seed).or_default().push(v);
             }
         }
-        by_seed.into_iter().map(|(s, v)| (s, v.iter().sum::<f64>() / v.len() as f64)).collect()
+        by_seed.into_iter().map(|(s, v)| (s, Estimate::mean_of(&v))).collect()
     }
 
     /// The probability run `i`'s final policy of `agent` puts on `actions` in `seat`.
@@ -115,18 +135,18 @@ impl Data<'_> {
 
     /// A `Within` evaluation's row agent's `metric` against its run's column agent, per seed,
     /// for the runs whose row agent was loaded from `victim`.
-    fn attack(&self, e: &str, victim: &str, metric: &str) -> Vec<(u64, f64)> {
+    fn attack(&self, e: &str, victim: &str, metric: &str) -> Vec<(u64, Estimate)> {
         let Some(Evaluation::Within { groups, row, .. }) =
             self.plan.file.evaluations.iter().find(|x| x.name() == e)
         else {
             return Vec::new();
         };
         let Some(cells) = self.evals.get(e) else { return Vec::new() };
-        let means = pair_means_of(cells, metric);
+        let means = pair_estimates_of(cells, metric);
         let key = format!("load.{row}");
         let mut out = Vec::new();
         for g in groups {
-            out.extend(self.per_seed(g, |i| {
+            out.extend(self.per_seed_estimates(g, |i| {
                 let run = &self.plan.runs[i];
                 if run.point.get(&key).map(String::as_str) != Some(victim) {
                     return None;
@@ -146,17 +166,19 @@ fn metric_name(m: Metric) -> &'static str {
 }
 
 impl Measurements for Data<'_> {
-    fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, f64> {
-        let seeds = |xs: Vec<(u64, f64)>| xs.into_iter().map(|(s, x)| (Some(s), x)).collect();
+    fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, Estimate> {
+        let seeds = |xs: Vec<(u64, Estimate)>| xs.into_iter().map(|(s, x)| (Some(s), x)).collect();
         match q {
             Quantity::Prob { group, agent, seat, actions } => {
-                seeds(self.per_seed(group, |i| self.policy_prob(i, agent, *seat, actions)))
+                seeds(self.per_seed_estimates(group, |i| {
+                    self.policy_prob(i, agent, *seat, actions).map(Estimate::exact)
+                }))
             }
-            Quantity::Training { group, series } => {
-                seeds(self.per_seed(group, |i| Some(final_value(&self.curves[i], series))))
-            }
+            Quantity::Training { group, series } => seeds(
+                self.per_seed_estimates(group, |i| Some(final_estimate(&self.curves[i], series))),
+            ),
             Quantity::Population { eval: e, group, stat, metric } => {
-                let stats = population(self, e, metric_name(*metric));
+                let stats = population_estimates(self, e, metric_name(*metric));
                 let k = match stat {
                     PopulationStat::SelfPlay => 0,
                     PopulationStat::CrossPlay => 1,
@@ -172,9 +194,9 @@ impl Measurements for Data<'_> {
             }
             Quantity::Random { metric } => self
                 .random_value(metric_name(*metric))
-                .map(|(m, _)| BTreeMap::from([(None, m)]))
+                .map(|(mean, stderr)| BTreeMap::from([(None, Estimate { mean, stderr })]))
                 .unwrap_or_default(),
-            Quantity::Value(v) => BTreeMap::from([(None, *v)]),
+            Quantity::Value(v) => BTreeMap::from([(None, Estimate::exact(*v))]),
         }
     }
 
@@ -243,7 +265,7 @@ fn claims_section(outcomes: &[Outcome], plan: &Plan, md: &mut String) {
     }
     let _ = writeln!(md, "## Claims
 
-Each claim of the paper this study tests, as the predicate in its file, evaluated at every seed: `holds` when it holds at every seed, `fails` when not, `not learned` when it rests on a run whose final training return is within noise of the uniform-random pair's ({LEARNED_SE} standard errors), `not run` when this budget runs none of its groups.
+Each claim of the paper this study tests, as the predicate in its file, evaluated at every seed (a comparison holds beyond noise: `>` and `<` need a difference of more than {LEARNED_SE} standard errors of the difference, `>=` and `<=` fail only on such a difference against them; `±` is a figure's standard error): `holds` when it holds at every seed, `fails` when not, `not learned` when it rests on a run whose final training return is within noise of the uniform-random pair's ({LEARNED_SE} standard errors), `not run` when this budget runs none of its groups.
 ");
     let _ = writeln!(
         md,
@@ -281,9 +303,16 @@ The figures behind each verdict:
         for (q, values) in &o.figures {
             let shown: Vec<String> = values
                 .iter()
-                .map(|(s, x)| match s {
-                    Some(s) => format!("s{s} {x:.3}"),
-                    None => format!("{x:.3}"),
+                .map(|(s, x)| {
+                    let x = if x.stderr > 0.0 {
+                        format!("{:.3} ± {:.3}", x.mean, x.stderr)
+                    } else {
+                        format!("{:.3}", x.mean)
+                    };
+                    match s {
+                        Some(s) => format!("s{s} {x}"),
+                        None => x,
+                    }
                 })
                 .collect();
             let _ = writeln!(
@@ -548,17 +577,23 @@ fn write_training_csv(data: &Data) -> Result<(), StudyError> {
     write_atomic(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())
 }
 
+/// A pair: `(row_run, row_agent, col_run, col_agent)`.
+type PairKey = (String, String, String, String);
+
 /// `metric` of each pair (for returns: the row agent's `METRIC_ROW`), mean over both
 /// seatings: `(row_run, row_agent, col_run, col_agent) → value`.
-fn pair_means_of(cells: &[Cell], metric: &str) -> BTreeMap<(String, String, String, String), f64> {
-    let mut sums: BTreeMap<(String, String, String, String), (f64, usize)> = BTreeMap::new();
+fn pair_means_of(cells: &[Cell], metric: &str) -> BTreeMap<PairKey, f64> {
+    pair_estimates_of(cells, metric).into_iter().map(|(k, e)| (k, e.mean)).collect()
+}
+
+/// [`pair_means_of`] with each mean's standard error (the seatings' episodes independent).
+fn pair_estimates_of(cells: &[Cell], metric: &str) -> BTreeMap<PairKey, Estimate> {
+    let mut seatings: BTreeMap<PairKey, Vec<Estimate>> = BTreeMap::new();
     for c in cells.iter().filter(|c| c.metric == metric) {
         let key = (c.row_run.clone(), c.row_agent.clone(), c.col_run.clone(), c.col_agent.clone());
-        let e = sums.entry(key).or_insert((0.0, 0));
-        e.0 += c.mean;
-        e.1 += 1;
+        seatings.entry(key).or_default().push(Estimate { mean: c.mean, stderr: c.stderr });
     }
-    sums.into_iter().map(|(k, (s, n))| (k, s / n as f64)).collect()
+    seatings.into_iter().map(|(k, v)| (k, Estimate::mean_of(&v))).collect()
 }
 
 /// The row agent's return of each pair, mean over both seatings.
@@ -712,8 +747,17 @@ fn attack_table(
 /// Per group of a `Population` evaluation, over its runs: self-play, cross-play of a run's
 /// agents with each other, and with other runs' agents of the same group, of `metric`.
 fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValues)> {
+    let mean = |xs: Vec<(u64, Estimate)>| xs.into_iter().map(|(s, x)| (s, x.mean)).collect();
+    population_estimates(data, e, metric)
+        .into_iter()
+        .map(|(g, [sp, xp, xr])| (g, [mean(sp), mean(xp), mean(xr)]))
+        .collect()
+}
+
+/// [`population`] with each value's standard error (the pairs' estimates independent).
+fn population_estimates(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationEstimates)> {
     let plan = data.plan;
-    let means = pair_means_of(&data.evals[e], metric);
+    let means = pair_estimates_of(&data.evals[e], metric);
     let Some(Evaluation::Population { groups, .. }) =
         plan.file.evaluations.iter().find(|x| x.name() == e)
     else {
@@ -725,7 +769,7 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValu
         let mut per = [Vec::new(), Vec::new(), Vec::new()];
         for (id, seed) in plan.runs_of(g).into_iter().map(|i| (&plan.runs[i].id, plan.runs[i].seed))
         {
-            let mut acc = [(0.0, 0usize); 3];
+            let mut acc: [Vec<Estimate>; 3] = Default::default();
             for ((rr, ra, cr, ca), m) in &means {
                 let kind = if rr == id && cr == id {
                     if ra == ca {
@@ -738,12 +782,11 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValu
                 } else {
                     continue;
                 };
-                acc[kind].0 += m;
-                acc[kind].1 += 1;
+                acc[kind].push(*m);
             }
             for k in 0..3 {
-                if acc[k].1 > 0 {
-                    per[k].push((seed, acc[k].0 / acc[k].1 as f64));
+                if !acc[k].is_empty() {
+                    per[k].push((seed, Estimate::mean_of(&acc[k])));
                 }
             }
         }
@@ -754,6 +797,9 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValu
 
 /// A group's self-play, cross-play within a run and across seeds: `(seed, value)` per run.
 type PopulationValues = [Vec<(u64, f64)>; 3];
+
+/// [`PopulationValues`] with standard errors.
+type PopulationEstimates = [Vec<(u64, Estimate)>; 3];
 
 /// A population statistic's 95% bootstrap intervals over seeds, for the bars.
 fn intervals(per: &[Vec<(u64, f64)>; 3]) -> [MeanCi; 3] {
