@@ -82,14 +82,21 @@ impl<F: Real> SparseRows<F> {
     /// (a centralized critic's two seats).
     pub fn push_entries(&mut self, part: &[F], offset: usize) {
         assert!(offset + part.len() <= self.cols, "SparseRows::push_entries: past the last column");
-        // Most 16-entry runs of a sparse row are all zero: test a run at once (an OR of
-        // magnitude bits, a few vector instructions) and pick out the non-zeros of the others.
+        // Most 16-entry runs of a sparse row are all zero, and where the non-zeros of the
+        // others fall is unpredictable: a run becomes a mask with one bit per non-zero entry
+        // (a compare per lane, no branch), and only its set bits are visited, so the row
+        // costs a branch per non-zero instead of a mispredicted one per entry.
         const RUN: usize = 16;
         let runs = part.chunks_exact(RUN);
         let tail = runs.remainder();
         for (c, run) in runs.enumerate() {
-            if run.iter().fold(0, |any, &v| any | v.magnitude_bits()) != 0 {
-                self.push_nonzeros(run, offset + c * RUN);
+            let run: &[F; RUN] = run.try_into().expect("a whole run");
+            let mut bits = nonzero_mask(run);
+            while bits != 0 {
+                let j = bits.trailing_zeros() as usize;
+                self.col.push((offset + c * RUN + j) as u32);
+                self.val.push(run[j]);
+                bits &= bits - 1;
             }
         }
         self.push_nonzeros(tail, offset + part.len() - tail.len());
@@ -259,6 +266,16 @@ impl<F: Real> SparseRows<F> {
         }
         out
     }
+}
+
+/// Bit `j` set where `run[j]` is non-zero (`±0` clear, a NaN set: the test `v != 0`).
+#[inline(always)]
+fn nonzero_mask<F: Real, const N: usize>(run: &[F; N]) -> u32 {
+    let mut bits = 0u32;
+    for (j, &v) in run.iter().enumerate() {
+        bits |= u32::from(v.magnitude_bits() != 0) << j;
+    }
+    bits
 }
 
 /// Borrowed rows of a [`SparseRows`] (all of them or a range): what the kernels read.

@@ -188,7 +188,10 @@ impl Recorder {
             let i = t * rollout.envs + b;
             let (src, lsrc) = (env_obs.at(b, seat), env_legal.at(b, seat));
             rollout.legal[masks.at(i, seat)].copy_from_slice(&legal[lsrc.clone()]);
-            if self.recording[seat] {
+            if self.recording[seat] && !features.append_legal {
+                // The feature row is the observation itself: read it where the env wrote it.
+                rows.push_row(&obs[src]);
+            } else if self.recording[seat] {
                 features.write(&obs[src], &legal[lsrc.clone()], &mut self.scratch.row);
                 rows.push_row(&self.scratch.row);
             } else {
