@@ -370,6 +370,28 @@ impl<F: Real> Tape<F> {
         self.push(out, op)
     }
 
+    /// [`Tape::sparse_dense`] whose value is already known: `value` is what the same kernel
+    /// gave on the same rows at bit-equal values of `w` and `b` (a tape-free pass over them).
+    /// The node, and so every derivative through it, is the one `sparse_dense` records;
+    /// only the product is not computed again.
+    pub(crate) fn sparse_dense_known<'t>(
+        &'t self,
+        rows: &Arc<SparseRows<F>>,
+        w: Var<'t, F>,
+        b: Var<'t, F>,
+        act: Option<Activation>,
+        value: ndarray::ArrayView2<'_, F>,
+    ) -> Var<'t, F> {
+        assert_eq!(
+            value.dim(),
+            (rows.nrows(), w.shape().1),
+            "sparse_dense_known: value vs rows and weight"
+        );
+        let mut out = pool::uninit(value.dim());
+        out.assign(&value);
+        self.push(out, Op::SparseDense { x: None, rows: rows.clone(), w: w.id, b: b.id, act })
+    }
+
     /// `X·a` for constant sparse rows `X` (differentiable in `a`).
     pub fn sparse_matmul<'t>(&'t self, rows: &Arc<SparseRows<F>>, a: Var<'t, F>) -> Var<'t, F> {
         self.sparse_matmul_of(None, rows, a)

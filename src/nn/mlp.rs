@@ -163,6 +163,30 @@ impl MlpSpec {
         h
     }
 
+    /// [`MlpSpec::forward_sparse`], taking each layer's value from `known` when it is a
+    /// complete pass over these rows at parameters bit-equal to the values of `params`
+    /// (the rollout's own forward pass, read again by a loss at the same parameters): the
+    /// same nodes, so the same numbers and derivatives, without the products.
+    pub fn forward_sparse_known<'t, F: Real>(
+        &self,
+        params: &[Var<'t, F>],
+        x: &Arc<SparseRows<F>>,
+        known: Option<&KnownForward<F>>,
+    ) -> Var<'t, F> {
+        let layers = self.layer_dims().len();
+        let Some(known) = known.filter(|k| k.matches(params, x.nrows(), layers)) else {
+            return self.forward_sparse(params, x);
+        };
+        let tape = params[0].tape();
+        let act = |i: usize| (i + 1 < layers).then_some(self.activation);
+        let value = |i: usize| known.layers[i].view();
+        let mut h = tape.sparse_dense_known(x, params[0], params[1], act(0), value(0));
+        for i in 1..layers {
+            h = h.dense_known(params[2 * i], params[2 * i + 1], act(i), value(i));
+        }
+        h
+    }
+
     /// Tape-free forward pass for rollouts, reusing `workspace`'s buffers (no allocation once
     /// they have grown to the batch size). Gives exactly the taped forward's numbers.
     pub fn forward_plain<'w, F: Real>(
@@ -279,6 +303,100 @@ impl<F> Workspace<F> {
     /// Empty buffers (they grow on first use).
     pub fn new() -> Self {
         Workspace { buffers: Vec::new(), single: Vec::new(), sparse: SparseRows::new(0) }
+    }
+}
+
+/// A tape-free forward pass over many rows (every sample of a rollout), kept with the
+/// parameter values that produced it: each layer's output, input side first (`rows × width`).
+/// A taped pass over the same sparse rows at bit-equal parameters
+/// ([`MlpSpec::forward_sparse_known`]) takes its values from here. Filled batch by batch
+/// ([`KnownForward::start`], then [`KnownForward::record`] after each
+/// [`MlpSpec::forward_plain_sparse`]) or at once ([`KnownForward::take`]); usable once every
+/// row is in. The buffers are kept across passes of the same shape.
+#[derive(Debug, Clone, Default)]
+pub struct KnownForward<F> {
+    params: Vec<Array2<F>>,
+    layers: Vec<Array2<F>>,
+    /// Rows recorded so far, in order.
+    filled: usize,
+    /// Rows of the whole pass.
+    rows: usize,
+    /// Every batch so far was recorded (a batch that was not makes the pass unusable).
+    whole: bool,
+}
+
+impl<F: Real> KnownForward<F> {
+    /// Begin a pass of `spec` at `params` over `rows` rows, to be recorded batch by batch.
+    pub fn start(&mut self, spec: &MlpSpec, params: &Params<F>, rows: usize) {
+        self.keep_params(params);
+        let dims = spec.layer_dims();
+        self.layers.resize_with(dims.len(), || Array2::zeros((0, 0)));
+        for (layer, &(_, width)) in self.layers.iter_mut().zip(&dims) {
+            if layer.dim() != (rows, width) {
+                *layer = Array2::zeros((rows, width));
+            }
+        }
+        (self.filled, self.rows, self.whole) = (0, rows, true);
+    }
+
+    /// Copy in the pass `workspace` holds from [`MlpSpec::forward_plain_sparse`] of the
+    /// pass's parameters, as rows `from..` (the batches come in order).
+    pub fn record(&mut self, from: usize, workspace: &Workspace<F>) {
+        let fits = |(layer, batch): (&Array2<F>, &Array2<F>)| {
+            batch.ncols() == layer.ncols() && from + batch.nrows() <= self.rows
+        };
+        if !self.whole
+            || from != self.filled
+            || workspace.buffers.len() != self.layers.len()
+            || !self.layers.iter().zip(&workspace.buffers).all(fits)
+        {
+            self.whole = false;
+            return;
+        }
+        for (layer, batch) in self.layers.iter_mut().zip(&workspace.buffers) {
+            layer.slice_mut(s![from..from + batch.nrows(), ..]).assign(batch);
+        }
+        self.filled += workspace.buffers.first().map_or(0, Array2::nrows);
+    }
+
+    /// Keep the pass over every row that `workspace` holds from
+    /// [`MlpSpec::forward_plain_sparse`] at `params`, trading buffers with it (no copy).
+    pub fn take(&mut self, params: &Params<F>, workspace: &mut Workspace<F>) {
+        self.keep_params(params);
+        std::mem::swap(&mut self.layers, &mut workspace.buffers);
+        self.rows = self.layers.first().map_or(0, Array2::nrows);
+        (self.filled, self.whole) = (self.rows, true);
+    }
+
+    /// Forget the pass (its rows or parameters changed).
+    pub fn clear(&mut self) {
+        (self.filled, self.rows, self.whole) = (0, 0, false);
+    }
+
+    fn keep_params(&mut self, params: &Params<F>) {
+        self.params.resize_with(params.entries.len(), || Array2::zeros((0, 0)));
+        for (kept, (_, p)) in self.params.iter_mut().zip(&params.entries) {
+            if kept.dim() == p.dim() {
+                kept.assign(p);
+            } else {
+                *kept = p.clone();
+            }
+        }
+    }
+
+    /// Whether this is a whole pass of `layers` layers over `rows` rows at the values of
+    /// `params`, bit for bit (`-0.0` is not `0.0`; a NaN matches nothing).
+    fn matches(&self, params: &[Var<'_, F>], rows: usize, layers: usize) -> bool {
+        let same = |a: &F, b: &F| a == b && a.is_sign_negative() == b.is_sign_negative();
+        self.whole
+            && self.rows == rows
+            && self.filled == rows
+            && self.layers.len() == layers
+            && self.params.len() == params.len()
+            && self.params.iter().zip(params).all(|(kept, p)| {
+                let v = p.borrow_value();
+                v.dim() == kept.dim() && v.iter().zip(kept.iter()).all(|(a, b)| same(a, b))
+            })
     }
 }
 
@@ -535,6 +653,52 @@ mod tests {
         let fast = run();
         let before = crate::autodiff::thin::without(run);
         assert_eq!(fast, before);
+    }
+
+    /// A pass recorded batch by batch from the tape-free forward stands in for the taped one
+    /// at the same parameters: the same loss, gradients and second-order gradients, bit for
+    /// bit; at other parameter values, or before every batch is in, it is not used.
+    #[test]
+    fn a_known_pass_gives_the_bits_of_the_taped_pass() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let spec = MlpSpec::policy(40, &[64, 64], 5, Activation::Tanh);
+        let params: Params<f32> = spec.init(&mut rng);
+        let x = Array2::from_shape_fn((600, 40), |(i, j)| match (i * 13 + j * 7) % 20 {
+            0 => 1.0,
+            1 => -2.0,
+            _ => 0.0,
+        });
+        let rows =
+            Arc::new(SparseRows::from_dense_if_sparse(x.view(), MAX_SPARSE_DENSITY).unwrap());
+        let mut known = KnownForward::default();
+        known.start(&spec, &params, rows.nrows());
+        let mut ws = Workspace::new();
+        for from in (0..600).step_by(200) {
+            spec.forward_plain_sparse(&params, rows.rows_view(from, from + 200), &mut ws);
+            known.record(from, &ws);
+        }
+        let run = |at: &Params<f32>, known: Option<&KnownForward<f32>>| {
+            let tape = Tape::new();
+            let vars = at.to_tape(&tape);
+            let out = spec.forward_sparse_known(&vars, &rows, known).log_softmax(None);
+            let loss = (out * out.exp()).sum();
+            let grads = tape.grad(loss, &vars);
+            let norm = grads.iter().map(|g| g.square().sum()).reduce(|a, b| a + b).unwrap();
+            let second = tape.grad(norm, &vars);
+            let bits = |v: &Var<'_, f32>| v.value().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let mut all = vec![bits(&loss)];
+            all.extend(grads.iter().chain(&second).map(bits));
+            (all, tape.len())
+        };
+        let (computed, nodes) = run(&params, None);
+        assert_eq!(run(&params, Some(&known)), (computed, nodes));
+        let mut other = params.clone();
+        other.entries[2].1[(3, 4)] += 0.5;
+        assert_eq!(run(&other, Some(&known)), run(&other, None));
+        assert!(known.matches(&params.to_tape(&Tape::new()), 600, 3));
+        known.start(&spec, &params, rows.nrows());
+        known.record(0, &ws);
+        assert!(!known.matches(&params.to_tape(&Tape::new()), 600, 3), "out of order");
     }
 
     #[test]

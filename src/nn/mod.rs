@@ -54,7 +54,7 @@ pub mod categorical;
 pub mod mlp;
 pub mod optim;
 
-pub use mlp::{Activation, MlpSpec, Params, Workspace};
+pub use mlp::{Activation, KnownForward, MlpSpec, Params, Workspace};
 pub use optim::{
     Adam, AdamState, OptState, OptTensor, OptimisticGd, OptimisticState, Optimizer, Sgd,
 };

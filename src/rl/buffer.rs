@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use crate::autodiff::sparse::{SparseRows, MAX_SPARSE_DENSITY};
 use crate::autodiff::{pool, Indices, Mask};
 use crate::env::NUM_AGENTS;
-use crate::nn::Workspace;
+use crate::nn::{KnownForward, Workspace};
 
 use super::layout::{Interleaved, SeatMajor};
 
@@ -62,6 +62,7 @@ pub struct Rollout {
     pub(super) resumed: Option<Vec<f32>>,
     pub(super) scratch: Scratch,
     pub(super) sparse: SparseCache,
+    pub(super) known: KnownPasses,
     /// What a group with a switch step holds besides (its critic's view, who acted, the
     /// parts); `None` for every other group.
     pub(crate) switches: Option<Box<super::switch::Switches>>,
@@ -76,6 +77,25 @@ pub(super) struct SparseCache {
     pub(super) seats: Option<[Arc<SparseRows<f32>>; NUM_AGENTS]>,
     /// Both seats side by side (`T·B × 2F`), built from `seats` for the critic.
     pub(super) joint: Option<Arc<SparseRows<f32>>>,
+}
+
+/// The tape-free passes of the last [`super::collect`] and [`super::critic_values`] over the
+/// whole rollout, kept (when [`Rollout::keep_forward_passes`] asks) for the taped passes of
+/// the losses that read the same sparse rows at the same parameter values: each seat's
+/// policy, batch by batch, and the critic.
+#[derive(Clone, Debug, Default)]
+pub(super) struct KnownPasses {
+    pub(super) keep: bool,
+    pub(super) seats: [KnownForward<f32>; NUM_AGENTS],
+    pub(super) critic: KnownForward<f32>,
+}
+
+impl KnownPasses {
+    /// Forget every pass (the rows changed).
+    pub(super) fn clear(&mut self) {
+        self.seats.iter_mut().for_each(KnownForward::clear);
+        self.critic.clear();
+    }
 }
 
 /// Reused buffers of [`super::collect`] and [`super::critic_values`].
@@ -121,8 +141,31 @@ impl Rollout {
                 workspace: Workspace::new(),
             },
             sparse: SparseCache::default(),
+            known: KnownPasses::default(),
             switches: None,
         }
+    }
+
+    /// Keep the policies' and the critic's tape-free passes over the whole rollout (each
+    /// layer's output: about `T·B·(2·Σ hidden + A)` values per seat and critic), so that a
+    /// loss reading the same rows at the same parameter values takes them instead of
+    /// computing the forward pass again. Off by default; a trainer whose losses read the
+    /// whole rollout on one tape turns it on.
+    pub fn keep_forward_passes(&mut self, keep: bool) {
+        self.known.keep = keep;
+        if !keep {
+            self.known = KnownPasses::default();
+        }
+    }
+
+    /// `seat`'s policy pass of the last collect, when kept ([`Rollout::keep_forward_passes`]).
+    pub(crate) fn known_policy(&self, seat: usize) -> Option<&KnownForward<f32>> {
+        self.known.keep.then(|| &self.known.seats[seat])
+    }
+
+    /// The critic's pass of the last [`super::critic_values`], when kept.
+    pub(crate) fn known_critic(&self) -> Option<&KnownForward<f32>> {
+        self.known.keep.then_some(&self.known.critic)
     }
 
     /// Layout of the feature rows `x` and `x_last`.
@@ -223,6 +266,7 @@ impl Rollout {
         assert_eq!(x.len(), self.row_layout().len(self.len()), "set_features: length");
         self.x = x;
         self.sparse = SparseCache::default();
+        self.known.clear();
     }
 
     /// Samples `T·B`.

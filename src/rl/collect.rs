@@ -74,6 +74,8 @@ pub fn collect(
     rollout: &mut Rollout,
     rng: &mut ChaCha8Rng,
 ) -> Result<(), NnError> {
+    // New rows: no pass of the last rollout applies to them.
+    rollout.known.clear();
     if let Some(seats) = players.switching {
         return collect_switching(env, players, seats, start, rollout, rng);
     }
@@ -82,6 +84,12 @@ pub fn collect(
     rollout.carry_episodes(!reset);
     rollout.restart = false;
     let mut rec = Recorder::take(rollout);
+    if rollout.known.keep {
+        let n = rollout.len();
+        for (known, params) in rollout.known.seats.iter_mut().zip(players.seats) {
+            known.start(players.spec, params, n);
+        }
+    }
     if reset {
         env.reset();
     }
@@ -218,8 +226,12 @@ impl Recorder {
         // The batch's rows: sparse (the rule of `forward_plain`'s own test), or copied into a
         // dense batch.
         let step_rows = self.recording[seat].then(|| rows.rows_view(t * envs, (t + 1) * envs));
+        // Only a pass of the sparse kernels is what the losses' taped pass on the sparse
+        // rows computes (the dense kernels round otherwise).
+        let mut sparse_pass = false;
         let logits = match step_rows {
             Some(v) if v.nnz() <= self.batch_limit => {
+                sparse_pass = true;
                 spec.forward_plain_sparse(params, v, &mut scratch.workspace)
             }
             Some(v) => {
@@ -247,6 +259,12 @@ impl Recorder {
             &mut scratch.log_probs,
         );
         categorical::sample(scratch.log_probs.view(), rng, &mut scratch.picked)?;
+        let known = &mut rollout.known.seats[seat];
+        if sparse_pass {
+            known.record(t * envs, &scratch.workspace);
+        } else {
+            known.clear();
+        }
         let actions = Interleaved { width: 1 };
         for (b, &a) in scratch.picked.iter().enumerate() {
             self.actions[actions.at(t * envs + b, seat).start] = a as u32;
@@ -271,6 +289,8 @@ impl Recorder {
             // The dense rows are not needed: free them (850 MB for an Overcooked rollout).
             rollout.x = Vec::new();
         } else {
+            // The losses read dense rows, not the sparse rows the kept passes are of.
+            rollout.known.clear();
             // `x` holds every row when any seat is dense: expand the seats still sparse.
             for (seat, rows) in self.seat_rows.iter().enumerate() {
                 if self.recording[seat] {

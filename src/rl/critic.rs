@@ -46,6 +46,7 @@ pub fn critic_values(
         });
     }
     let values = rollout.value_layout();
+    let sparse_pass = rollout.sparse.joint.is_some();
     {
         let v = match &rollout.sparse.joint {
             Some(rows) => spec.forward_plain_sparse(critic, rows.view(), &mut scratch.workspace),
@@ -59,6 +60,13 @@ pub fn critic_values(
                 rollout.values[values.at(seat, i)] = v[(i, seat)];
             }
         }
+    }
+    // The pass over every sample is what the value loss's taped pass recomputes, at the
+    // same parameters until the critic step: keep it for that pass.
+    if sparse_pass && rollout.known.keep {
+        rollout.known.critic.take(critic, &mut scratch.workspace);
+    } else {
+        rollout.known.critic.clear();
     }
     {
         let v = spec.forward_plain(critic, rollout.joint_features_last(), &mut scratch.workspace);
@@ -99,7 +107,7 @@ pub fn critic_loss<'t>(
     let n = rollout.len();
     // Sparse rows (Overcooked) need no dense copy of the rollout on the tape.
     let v = match rollout.joint_rows() {
-        Some(rows) => spec.forward_sparse(critic, &rows),
+        Some(rows) => spec.forward_sparse_known(critic, &rows, rollout.known_critic()),
         None => spec.forward(critic, tape.leaf(rollout.joint_features().to_owned())),
     };
     let samples = rollout.sample_layout();

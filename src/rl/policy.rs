@@ -37,7 +37,8 @@ impl PolicyShape {
 
 /// The policy's logits on `seat`'s feature rows of `rollout` (`T·B × A`) on the tape of
 /// `params`: from sparse rows when they are sparse enough, with no dense copy of the rollout
-/// on the tape. The same numbers as `spec.forward(params, tape.leaf(r.seat_features(seat)))`.
+/// on the tape, and from the rollout's own pass when it was kept at these parameter values.
+/// The same numbers as `spec.forward(params, tape.leaf(r.seat_features(seat)))`.
 pub fn seat_logits<'t>(
     spec: &MlpSpec,
     params: &[Var<'t, f32>],
@@ -45,7 +46,7 @@ pub fn seat_logits<'t>(
     seat: usize,
 ) -> Var<'t, f32> {
     match rollout.seat_rows(seat) {
-        Some(rows) => spec.forward_sparse(params, &rows),
+        Some(rows) => spec.forward_sparse_known(params, &rows, rollout.known_policy(seat)),
         None => spec.forward(params, params[0].tape().leaf(rollout.seat_features(seat))),
     }
 }

@@ -382,6 +382,10 @@ impl Trainer {
         let schedule = &self.schedule;
         let (policy, features, cfg) = (&self.policy, self.features, &self.config);
         let (episode_len, first_episode) = (self.env_spec.episode_len, self.update);
+        // One-tape losses read a whole rollout at the parameters it was collected at, and so
+        // take the rollout's forward passes; streamed ones read chunks of it, and would only
+        // hold them.
+        let keep_passes = self.stream_chunk().is_none();
         let mut jobs: Vec<(GroupId, &mut GroupState)> =
             (self.groups.iter_mut().enumerate()).filter(|(g, _)| groups.contains(g)).collect();
         let work = |((g, state), mut rng): (&mut (GroupId, &mut GroupState), ChaCha8Rng)| {
@@ -406,6 +410,7 @@ impl Trainer {
             let Some(envs) = state.envs.as_mut() else {
                 unreachable!("every update makes the envs before its first rollout")
             };
+            state.rollout.keep_forward_passes(keep_passes);
             collect(envs.as_mut(), &players, rollout_start(cfg), &mut state.rollout, &mut rng)?;
             let critic = &state.critic;
             critic_values(

@@ -107,6 +107,22 @@ impl<'t, F: Real> Var<'t, F> {
         self.tape.push(out, Op::Dense { x: self.id, w: w.id, b: b.id, act })
     }
 
+    /// [`Var::dense`] whose value is already known: `value` is what the same kernel gave on
+    /// bit-equal inputs (a tape-free pass). The node and its derivatives are the ones `dense`
+    /// records; only the product is not computed again.
+    pub(crate) fn dense_known(
+        self,
+        w: Self,
+        b: Self,
+        act: Option<Activation>,
+        value: ndarray::ArrayView2<'_, F>,
+    ) -> Self {
+        assert_eq!(value.dim(), (self.shape().0, w.shape().1), "dense_known: value vs x and w");
+        let mut out = pool::uninit(value.dim());
+        out.assign(&value);
+        self.tape.push(out, Op::Dense { x: self.id, w: w.id, b: b.id, act })
+    }
+
     /// Transpose.
     pub fn t(self) -> Self {
         let out = {
