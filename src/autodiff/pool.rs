@@ -11,7 +11,7 @@
 
 use std::sync::Mutex;
 
-use ndarray::Array2;
+use ndarray::{Array2, ArrayView2, ArrayViewMut2};
 
 use super::Real;
 
@@ -73,6 +73,21 @@ pub fn uninit<F: Real>(shape: (usize, usize)) -> Array2<F> {
     let v = if len >= MIN_POOLED_LEN { F::with_pool(|p| p.take(len)) } else { None };
     let v = v.unwrap_or_else(|| vec![F::zero(); len]);
     Array2::from_shape_vec(shape, v).unwrap_or_else(|e| panic!("pool: {e}"))
+}
+
+/// A copy of `a` in a recycled buffer: one copy of memory when `a` is contiguous.
+pub fn copy_of<F: Real>(a: ArrayView2<'_, F>) -> Array2<F> {
+    let mut out = uninit(a.dim());
+    copy_into(a, out.view_mut());
+    out
+}
+
+/// `out = a` (same shapes): one copy of memory when both are contiguous.
+pub fn copy_into<F: Real>(a: ArrayView2<'_, F>, mut out: ArrayViewMut2<'_, F>) {
+    match (a.as_slice(), out.as_slice_mut()) {
+        (Some(from), Some(to)) => to.copy_from_slice(from),
+        _ => out.assign(&a),
+    }
 }
 
 /// An array of zeros of `shape`, from a recycled buffer when one fits.

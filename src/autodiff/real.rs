@@ -44,6 +44,17 @@ pub trait Real:
     /// a whole run for non-zeros in a few vector instructions.
     fn magnitude_bits(self) -> u64;
 
+    /// Bit `j` set where `run[j]` is non-zero (`±0` clear, a NaN set: the test `v != 0`),
+    /// for picking the non-zeros of a sparse row without a branch per entry.
+    #[inline(always)]
+    fn nonzero_mask(run: &[Self; 16]) -> u32 {
+        let mut bits = 0u32;
+        for (j, &v) in run.iter().enumerate() {
+            bits |= u32::from(v.magnitude_bits() != 0) << j;
+        }
+        bits
+    }
+
     /// Run `f` on the buffer pool for this scalar type.
     fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> R;
 }
@@ -63,6 +74,21 @@ impl Real for f32 {
     #[inline(always)]
     fn magnitude_bits(self) -> u64 {
         u64::from(self.to_bits() & 0x7fff_ffff)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn nonzero_mask(run: &[Self; 16]) -> u32 {
+        use std::arch::x86_64::{_mm_cmpneq_ps, _mm_loadu_ps, _mm_movemask_ps, _mm_setzero_ps};
+        let mut bits = 0u32;
+        for (q, four) in run.chunks_exact(4).enumerate() {
+            // SAFETY: SSE is part of x86_64; the load reads the four values of `four`.
+            // `cmpneq` is the unordered compare: true for a NaN, false for ±0, as `v != 0`.
+            let m = unsafe {
+                _mm_movemask_ps(_mm_cmpneq_ps(_mm_loadu_ps(four.as_ptr()), _mm_setzero_ps()))
+            };
+            bits |= (m as u32) << (4 * q);
+        }
+        bits
     }
     fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> R {
         super::pool::with_f32(f)

@@ -91,7 +91,7 @@ impl<F: Real> SparseRows<F> {
         let tail = runs.remainder();
         for (c, run) in runs.enumerate() {
             let run: &[F; RUN] = run.try_into().expect("a whole run");
-            let mut bits = nonzero_mask(run);
+            let mut bits = F::nonzero_mask(run);
             while bits != 0 {
                 let j = bits.trailing_zeros() as usize;
                 self.col.push((offset + c * RUN + j) as u32);
@@ -266,16 +266,6 @@ impl<F: Real> SparseRows<F> {
         }
         out
     }
-}
-
-/// Bit `j` set where `run[j]` is non-zero (`±0` clear, a NaN set: the test `v != 0`).
-#[inline(always)]
-fn nonzero_mask<F: Real, const N: usize>(run: &[F; N]) -> u32 {
-    let mut bits = 0u32;
-    for (j, &v) in run.iter().enumerate() {
-        bits |= u32::from(v.magnitude_bits() != 0) << j;
-    }
-    bits
 }
 
 /// Borrowed rows of a [`SparseRows`] (all of them or a range): what the kernels read.

@@ -387,9 +387,10 @@ impl<F: Real> Tape<F> {
             (rows.nrows(), w.shape().1),
             "sparse_dense_known: value vs rows and weight"
         );
-        let mut out = pool::uninit(value.dim());
-        out.assign(&value);
-        self.push(out, Op::SparseDense { x: None, rows: rows.clone(), w: w.id, b: b.id, act })
+        self.push(
+            pool::copy_of(value),
+            Op::SparseDense { x: None, rows: rows.clone(), w: w.id, b: b.id, act },
+        )
     }
 
     /// `X·a` for constant sparse rows `X` (differentiable in `a`).

@@ -9,7 +9,7 @@ use rand::{Rng, RngExt};
 use super::NnError;
 pub use crate::autodiff::kernels::Activation;
 use crate::autodiff::sparse::{self, SparseRows, SparseView, MAX_SPARSE_DENSITY};
-use crate::autodiff::{kernels, Real, Tape, Var};
+use crate::autodiff::{kernels, pool, Real, Tape, Var};
 
 /// The shape of an MLP: `input → hidden… → output`, the last layer linear.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -354,7 +354,7 @@ impl<F: Real> KnownForward<F> {
             return;
         }
         for (layer, batch) in self.layers.iter_mut().zip(&workspace.buffers) {
-            layer.slice_mut(s![from..from + batch.nrows(), ..]).assign(batch);
+            pool::copy_into(batch.view(), layer.slice_mut(s![from..from + batch.nrows(), ..]));
         }
         self.filled += workspace.buffers.first().map_or(0, Array2::nrows);
     }

@@ -141,3 +141,23 @@ fn a_row_does_not_depend_on_its_batch() {
     joined.extend(all.rows_view(1000, 3000));
     assert_eq!(joined, all);
 }
+
+/// A row keeps exactly its entries `v != 0`, in column order: a NaN and the smallest
+/// subnormal are kept, both zeros dropped, in every lane of a run and in the tail.
+#[test]
+fn pushed_rows_keep_exactly_the_nonzero_entries() {
+    let special = [f32::NAN, -0.0, f32::from_bits(1), 0.0, -3.5, f32::INFINITY, 1.0];
+    let row: Vec<f32> = (0..53).map(|j| special[(j * 5 + j / 7) % special.len()]).collect();
+    let mut rows = SparseRows::new(row.len());
+    rows.push_row(&row);
+    let (cols, vals) = rows.row(0);
+    let want: Vec<usize> = (0..row.len()).filter(|&j| row[j] != 0.0).collect();
+    assert_eq!(cols.iter().map(|&c| c as usize).collect::<Vec<_>>(), want);
+    for (&c, v) in cols.iter().zip(vals) {
+        assert_eq!(v.to_bits(), row[c as usize].to_bits());
+    }
+    let wide: Vec<f64> = row.iter().map(|&v| f64::from(v)).collect();
+    let mut rows64 = SparseRows::new(wide.len());
+    rows64.push_row(&wide);
+    assert_eq!(rows64.row(0).0, cols);
+}

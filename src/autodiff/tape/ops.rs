@@ -118,9 +118,7 @@ impl<'t, F: Real> Var<'t, F> {
         value: ndarray::ArrayView2<'_, F>,
     ) -> Self {
         assert_eq!(value.dim(), (self.shape().0, w.shape().1), "dense_known: value vs x and w");
-        let mut out = pool::uninit(value.dim());
-        out.assign(&value);
-        self.tape.push(out, Op::Dense { x: self.id, w: w.id, b: b.id, act })
+        self.tape.push(pool::copy_of(value), Op::Dense { x: self.id, w: w.id, b: b.id, act })
     }
 
     /// Transpose.
