@@ -75,13 +75,6 @@ pub fn uninit<F: Real>(shape: (usize, usize)) -> Array2<F> {
     Array2::from_shape_vec(shape, v).unwrap_or_else(|e| panic!("pool: {e}"))
 }
 
-/// A copy of `a` in a recycled buffer: one copy of memory when `a` is contiguous.
-pub fn copy_of<F: Real>(a: ArrayView2<'_, F>) -> Array2<F> {
-    let mut out = uninit(a.dim());
-    copy_into(a, out.view_mut());
-    out
-}
-
 /// `out = a` (same shapes): one copy of memory when both are contiguous.
 pub fn copy_into<F: Real>(a: ArrayView2<'_, F>, mut out: ArrayViewMut2<'_, F>) {
     match (a.as_slice(), out.as_slice_mut()) {

@@ -207,7 +207,9 @@ impl<F> Op<F> {
 }
 
 struct Node<F> {
-    value: Rc<Array2<F>>,
+    /// Shared (`Arc`) so that a value kept outside the tape (a rollout's forward pass) can be
+    /// a node's value without a copy.
+    value: Arc<Array2<F>>,
     op: Op<F>,
 }
 
@@ -231,7 +233,7 @@ impl<F: Real> Drop for Tape<F> {
     /// Hand the buffers no one else holds back to the pool for the next tape.
     fn drop(&mut self) {
         for node in self.nodes.get_mut().drain(..) {
-            if let Ok(value) = Rc::try_unwrap(node.value) {
+            if let Ok(value) = Arc::try_unwrap(node.value) {
                 pool::recycle(value);
             }
         }
@@ -277,16 +279,16 @@ impl<F: Real> Tape<F> {
     }
 
     fn push(&self, value: Array2<F>, op: Op<F>) -> Var<'_, F> {
-        self.push_rc(Rc::new(value), op)
+        self.push_rc(Arc::new(value), op)
     }
 
-    fn push_rc(&self, value: Rc<Array2<F>>, op: Op<F>) -> Var<'_, F> {
+    fn push_rc(&self, value: Arc<Array2<F>>, op: Op<F>) -> Var<'_, F> {
         let mut nodes = self.nodes.borrow_mut();
         nodes.push(Node { value, op });
         Var { tape: self, id: nodes.len() - 1 }
     }
 
-    fn value(&self, id: usize) -> Rc<Array2<F>> {
+    fn value(&self, id: usize) -> Arc<Array2<F>> {
         self.nodes.borrow()[id].value.clone()
     }
 
@@ -301,7 +303,7 @@ impl<F: Real> Tape<F> {
     }
 
     /// A leaf sharing an existing value without copying it.
-    pub fn leaf_shared(&self, value: Rc<Array2<F>>) -> Var<'_, F> {
+    pub fn leaf_shared(&self, value: Arc<Array2<F>>) -> Var<'_, F> {
         self.push_rc(value, Op::Leaf)
     }
 
@@ -371,24 +373,24 @@ impl<F: Real> Tape<F> {
     }
 
     /// [`Tape::sparse_dense`] whose value is already known: `value` is what the same kernel
-    /// gave on the same rows at bit-equal values of `w` and `b` (a tape-free pass over them).
-    /// The node, and so every derivative through it, is the one `sparse_dense` records;
-    /// only the product is not computed again.
+    /// gave on the same rows at bit-equal values of `w` and `b` (a tape-free pass over them),
+    /// shared, not copied. The node, and so every derivative through it, is the one
+    /// `sparse_dense` records; only the product is not computed again.
     pub(crate) fn sparse_dense_known<'t>(
         &'t self,
         rows: &Arc<SparseRows<F>>,
         w: Var<'t, F>,
         b: Var<'t, F>,
         act: Option<Activation>,
-        value: ndarray::ArrayView2<'_, F>,
+        value: &Arc<Array2<F>>,
     ) -> Var<'t, F> {
         assert_eq!(
             value.dim(),
             (rows.nrows(), w.shape().1),
             "sparse_dense_known: value vs rows and weight"
         );
-        self.push(
-            pool::copy_of(value),
+        self.push_rc(
+            value.clone(),
             Op::SparseDense { x: None, rows: rows.clone(), w: w.id, b: b.id, act },
         )
     }

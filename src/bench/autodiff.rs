@@ -4,7 +4,7 @@
 //! The hand-written step is plain ndarray code with its backward pass derived by hand; it is
 //! the yardstick for the engine's overhead, and its gradients are tested equal to the tape's.
 
-use std::rc::Rc;
+use std::sync::Arc;
 use std::time::Instant;
 
 use ndarray::{linalg::general_mat_mul, Array2, Axis, Zip};
@@ -29,7 +29,7 @@ pub struct Workload {
     /// A second network of the same shape (the manipulator of the second-order step).
     pub other: Params<f32>,
     /// Observations, `rows × input` (shared, as a trainer shares its rollout buffer).
-    pub obs: Rc<Array2<f32>>,
+    pub obs: Arc<Array2<f32>>,
     /// The action each row took (base agent).
     pub actions: Indices,
     /// The action each row took (manipulator).
@@ -44,7 +44,7 @@ impl Workload {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let params = spec.init(&mut rng);
         let other = spec.init(&mut rng);
-        let obs = Rc::new(Array2::from_shape_simple_fn((rows, spec.input), || {
+        let obs = Arc::new(Array2::from_shape_simple_fn((rows, spec.input), || {
             rng.random_range(-1.0f32..1.0)
         }));
         let mut pick =

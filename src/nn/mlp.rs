@@ -179,7 +179,7 @@ impl MlpSpec {
         };
         let tape = params[0].tape();
         let act = |i: usize| (i + 1 < layers).then_some(self.activation);
-        let value = |i: usize| known.layers[i].view();
+        let value = |i: usize| &known.layers[i];
         let mut h = tape.sparse_dense_known(x, params[0], params[1], act(0), value(0));
         for i in 1..layers {
             h = h.dense_known(params[2 * i], params[2 * i + 1], act(i), value(i));
@@ -316,7 +316,8 @@ impl<F> Workspace<F> {
 #[derive(Debug, Clone, Default)]
 pub struct KnownForward<F> {
     params: Vec<Array2<F>>,
-    layers: Vec<Array2<F>>,
+    /// Shared with the tapes that read them (their nodes' values), so never copied there.
+    layers: Vec<Arc<Array2<F>>>,
     /// Rows recorded so far, in order.
     filled: usize,
     /// Rows of the whole pass.
@@ -330,10 +331,11 @@ impl<F: Real> KnownForward<F> {
     pub fn start(&mut self, spec: &MlpSpec, params: &Params<F>, rows: usize) {
         self.keep_params(params);
         let dims = spec.layer_dims();
-        self.layers.resize_with(dims.len(), || Array2::zeros((0, 0)));
+        self.layers.resize_with(dims.len(), || Arc::new(Array2::zeros((0, 0))));
         for (layer, &(_, width)) in self.layers.iter_mut().zip(&dims) {
-            if layer.dim() != (rows, width) {
-                *layer = Array2::zeros((rows, width));
+            // A buffer a live tape still reads is left to it.
+            if layer.dim() != (rows, width) || Arc::get_mut(layer).is_none() {
+                *layer = Arc::new(pool::uninit((rows, width)));
             }
         }
         (self.filled, self.rows, self.whole) = (0, rows, true);
@@ -342,7 +344,7 @@ impl<F: Real> KnownForward<F> {
     /// Copy in the pass `workspace` holds from [`MlpSpec::forward_plain_sparse`] of the
     /// pass's parameters, as rows `from..` (the batches come in order).
     pub fn record(&mut self, from: usize, workspace: &Workspace<F>) {
-        let fits = |(layer, batch): (&Array2<F>, &Array2<F>)| {
+        let fits = |(layer, batch): (&Arc<Array2<F>>, &Array2<F>)| {
             batch.ncols() == layer.ncols() && from + batch.nrows() <= self.rows
         };
         if !self.whole
@@ -354,17 +356,28 @@ impl<F: Real> KnownForward<F> {
             return;
         }
         for (layer, batch) in self.layers.iter_mut().zip(&workspace.buffers) {
+            let Some(layer) = Arc::get_mut(layer) else {
+                // `start` made every buffer this pass's own; nothing else holds it yet.
+                self.whole = false;
+                return;
+            };
             pool::copy_into(batch.view(), layer.slice_mut(s![from..from + batch.nrows(), ..]));
         }
         self.filled += workspace.buffers.first().map_or(0, Array2::nrows);
     }
 
     /// Keep the pass over every row that `workspace` holds from
-    /// [`MlpSpec::forward_plain_sparse`] at `params`, trading buffers with it (no copy).
+    /// [`MlpSpec::forward_plain_sparse`] at `params`, taking its buffers (no copy).
     pub fn take(&mut self, params: &Params<F>, workspace: &mut Workspace<F>) {
         self.keep_params(params);
-        std::mem::swap(&mut self.layers, &mut workspace.buffers);
-        self.rows = self.layers.first().map_or(0, Array2::nrows);
+        let pass = std::mem::take(&mut workspace.buffers);
+        // The old buffers go back to the workspace where no tape holds them.
+        workspace.buffers = std::mem::take(&mut self.layers)
+            .into_iter()
+            .map(|l| Arc::try_unwrap(l).unwrap_or_else(|_| Array2::zeros((0, 0))))
+            .collect();
+        self.layers = pass.into_iter().map(Arc::new).collect();
+        self.rows = self.layers.first().map_or(0, |l| l.nrows());
         (self.filled, self.whole) = (self.rows, true);
     }
 

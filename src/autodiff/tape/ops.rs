@@ -15,7 +15,7 @@ impl<'t, F: Real> Var<'t, F> {
     }
 
     /// The value (shared, not copied).
-    pub fn value(&self) -> Rc<Array2<F>> {
+    pub fn value(&self) -> Arc<Array2<F>> {
         self.tape.value(self.id)
     }
 
@@ -108,17 +108,17 @@ impl<'t, F: Real> Var<'t, F> {
     }
 
     /// [`Var::dense`] whose value is already known: `value` is what the same kernel gave on
-    /// bit-equal inputs (a tape-free pass). The node and its derivatives are the ones `dense`
-    /// records; only the product is not computed again.
+    /// bit-equal inputs (a tape-free pass), shared, not copied. The node and its derivatives
+    /// are the ones `dense` records; only the product is not computed again.
     pub(crate) fn dense_known(
         self,
         w: Self,
         b: Self,
         act: Option<Activation>,
-        value: ndarray::ArrayView2<'_, F>,
+        value: &Arc<Array2<F>>,
     ) -> Self {
         assert_eq!(value.dim(), (self.shape().0, w.shape().1), "dense_known: value vs x and w");
-        self.tape.push(pool::copy_of(value), Op::Dense { x: self.id, w: w.id, b: b.id, act })
+        self.tape.push_rc(value.clone(), Op::Dense { x: self.id, w: w.id, b: b.id, act })
     }
 
     /// Transpose.
