@@ -310,7 +310,23 @@ pub fn log_softmax_into<F: Real>(
     if out.dim() != x.dim() {
         *out = pool::uninit(x.dim());
     }
-    for (i, (xr, mut yr)) in x.rows().into_iter().zip(out.rows_mut()).enumerate() {
+    let same = |a: F, b: F| a == b && a.is_sign_negative() == b.is_sign_negative();
+    let cols = x.ncols();
+    for i in 0..x.nrows() {
+        // A row equal bit for bit to the last one, under the same mask (every env of a
+        // matrix game), has the last one's output: copy it instead of taking its exps again.
+        let repeats = i > 0
+            && (0..cols).all(|j| {
+                same(x[(i, j)], x[(i - 1, j)])
+                    && mask.as_ref().is_none_or(|m| m[(i, j)] == m[(i - 1, j)])
+            });
+        if repeats {
+            for j in 0..cols {
+                out[(i, j)] = out[(i - 1, j)];
+            }
+            continue;
+        }
+        let (xr, mut yr) = (x.row(i), out.row_mut(i));
         let legal = |j: usize| mask.as_ref().is_none_or(|m| m[(i, j)]);
         let mut max = F::neg_infinity();
         let mut nan = false;
@@ -507,6 +523,37 @@ pub fn pad<F: Real>(a: ArrayView2<F>, axis: usize, start: usize, total: usize) -
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Runs of repeated rows (a matrix game's batch), rows that differ only in their mask,
+    /// in the sign of a zero or by a NaN: every output row is that row's log-softmax alone.
+    #[test]
+    fn repeated_rows_take_the_log_softmax_of_their_own_row() {
+        let base = [0.5f32, -1.25, 3.0, 0.0];
+        let rows: Vec<[f32; 4]> = vec![
+            base,
+            base,
+            base,
+            [0.5, -1.25, 3.0, -0.0],
+            [0.5, -1.25, 3.0, -0.0],
+            [f32::NAN, 1.0, 2.0, 0.0],
+            [f32::NAN, 1.0, 2.0, 0.0],
+            base,
+            base,
+        ];
+        let x = Array2::from_shape_fn((rows.len(), 4), |(i, j)| rows[i][j]);
+        let mask = Array2::from_shape_fn(x.dim(), |(i, j)| !(i == 2 && j == 1) && j != 3 || i > 6);
+        let mut out = Array2::zeros((0, 0));
+        log_softmax_into(x.view(), Some(mask.view()), &mut out);
+        for i in 0..x.nrows() {
+            let row = x.slice(ndarray::s![i..i + 1, ..]);
+            let m = mask.slice(ndarray::s![i..i + 1, ..]);
+            let mut alone = Array2::zeros((0, 0));
+            log_softmax_into(row, Some(m), &mut alone);
+            let bits =
+                |v: ndarray::ArrayView1<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(out.row(i)), bits(alone.row(0)), "row {i}");
+        }
+    }
 
     #[test]
     fn vector_width_elementwise_ops_give_the_same_bits() {
