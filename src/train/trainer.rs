@@ -191,6 +191,11 @@ impl RolloutStream {
     }
 }
 
+/// Most memory the rollouts' kept forward passes may take together
+/// ([`Rollout::keep_forward_passes`]); past it (wide networks on many samples) the losses
+/// compute their forward passes again instead of holding every group's.
+const MAX_KEPT_PASS_BYTES: usize = 1 << 30;
+
 /// Below this many samples per phase, rayon's wake-ups cost more than the work (matrix games).
 const PARALLEL_MIN_SAMPLES: usize = 16384;
 
@@ -382,10 +387,7 @@ impl Trainer {
         let schedule = &self.schedule;
         let (policy, features, cfg) = (&self.policy, self.features, &self.config);
         let (episode_len, first_episode) = (self.env_spec.episode_len, self.update);
-        // One-tape losses read a whole rollout at the parameters it was collected at, and so
-        // take the rollout's forward passes; streamed ones read chunks of it, and would only
-        // hold them.
-        let keep_passes = self.stream_chunk().is_none();
+        let keep_passes = self.keeps_forward_passes();
         let mut jobs: Vec<(GroupId, &mut GroupState)> =
             (self.groups.iter_mut().enumerate()).filter(|(g, _)| groups.contains(g)).collect();
         let work = |((g, state), mut rng): (&mut (GroupId, &mut GroupState), ChaCha8Rng)| {
@@ -428,6 +430,20 @@ impl Trainer {
             jobs.par_iter_mut().zip(rngs).map(work).collect()
         };
         results.into_iter().collect::<Result<(), NnError>>().map_err(TrainError::from)
+    }
+
+    /// Whether the rollouts keep their forward passes for the losses: one-tape losses read a
+    /// whole rollout at the parameters it was collected at, and so take them, while streamed
+    /// ones read chunks of it and would only hold them; and only while every group's passes
+    /// fit in [`MAX_KEPT_PASS_BYTES`].
+    fn keeps_forward_passes(&self) -> bool {
+        let outputs = |spec: &MlpSpec| spec.layer_dims().iter().map(|&(_, out)| out).sum::<usize>();
+        let per_sample: usize = (self.groups.iter())
+            .map(|g| NUM_AGENTS * outputs(&self.policy) + outputs(&g.critic.spec))
+            .sum();
+        let samples = self.groups.first().map_or(0, |g| g.rollout.len());
+        self.stream_chunk().is_none()
+            && per_sample * samples * std::mem::size_of::<f32>() <= MAX_KEPT_PASS_BYTES
     }
 
     /// What the losses read, shareable across threads.
