@@ -1,10 +1,11 @@
-//! Reading the files users name (specs, configs, replay scripts, matrix game files): one
-//! helper that refuses anything but a regular file before opening it (a FIFO would block,
-//! `/dev/zero` never ends) and caps the bytes it actually reads, whatever size the file
-//! system reports (devices report 0).
+//! Files in and out. Reading the files users name (specs, configs, replay scripts, matrix
+//! game files): one function that refuses anything but a regular file before opening it (a
+//! FIFO would block, `/dev/zero` never ends) and caps the bytes it actually reads, whatever
+//! size the file system reports (devices report 0). Writing: [`write_atomic`], the one way
+//! rpgc writes a whole file, so a kill or a crash leaves the old file or the new one.
 
-use std::io::Read;
-use std::path::Path;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
 
 /// The cap on every text input (specs, configs, replays, game files): 1 MiB.
 pub const MAX_INPUT_BYTES: u64 = 1 << 20;
@@ -109,9 +110,101 @@ pub fn read_text(path: &Path, limit: u64) -> Result<String, InputError> {
     })
 }
 
+/// Why [`write_atomic`] could not write a file.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error, miette::Diagnostic)]
+#[error("cannot write `{path}`: {reason}")]
+#[diagnostic(code(rpgc::output))]
+pub struct WriteError {
+    /// The file to write (or its directory, when that cannot be made).
+    pub path: String,
+    /// The OS error.
+    pub reason: String,
+}
+
+impl WriteError {
+    fn at(path: &Path, e: std::io::Error) -> Self {
+        WriteError { path: path.display().to_string(), reason: e.to_string() }
+    }
+}
+
+/// Write `bytes` to `path`, creating its directory if need be: through a temp file in the
+/// same directory (so the rename stays on one file system) that is synced before it is renamed
+/// onto `path`, and the directory synced after, so that even a crash right after leaves either
+/// the old file or the whole new one.
+///
+/// # Errors
+/// The directory cannot be made, the temp file cannot be written or the rename fails; the
+/// temp file is removed then.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+    if let Some(dir) = dir {
+        std::fs::create_dir_all(dir).map_err(|e| WriteError::at(dir, e))?;
+    }
+    // The pid and a counter keep two writers (two processes on one folder, or two threads)
+    // off each other's temp file; the rename still makes the last one win whole.
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(format!(".{}-{n}.tmp", std::process::id()));
+    let tmp = PathBuf::from(tmp);
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()
+    })()
+    .map_err(|e| WriteError::at(path, e))
+    .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| WriteError::at(path, e)));
+    if written.is_err() {
+        // Best effort: the temp file may never have been made.
+        let _ = std::fs::remove_file(&tmp);
+        return written;
+    }
+    // Persist the rename itself; not every platform can open a directory.
+    if let Ok(d) = std::fs::File::open(dir.unwrap_or(Path::new("."))) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two writers of one file (two `study run` on one `--out`, two threads) never share a temp file: every
+    /// write succeeds and the file is always one writer's bytes, whole.
+    #[test]
+    fn concurrent_atomic_writes_of_one_file_each_succeed_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("report.md");
+        let contents = [vec![b'a'; 64 * 1024], vec![b'b'; 32 * 1024]];
+        std::thread::scope(|s| {
+            for bytes in &contents {
+                let path = &path;
+                s.spawn(move || {
+                    for _ in 0..200 {
+                        write_atomic(path, bytes).expect("each write succeeds");
+                    }
+                });
+            }
+        });
+        let last = std::fs::read(&path).unwrap();
+        assert!(contents.contains(&last), "the file is one writer's bytes, whole");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(left.len(), 1, "no temp file left behind");
+    }
+
+    #[test]
+    fn atomic_writes_replace_the_whole_file_and_leave_no_temp() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sub").join("a.json");
+        write_atomic(&path, b"first").unwrap();
+        write_atomic(&path, b"second").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"second");
+        let names: Vec<_> = std::fs::read_dir(path.parent().unwrap()).unwrap().collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+        let err = write_atomic(dir.path(), b"x").unwrap_err();
+        assert!(err.to_string().contains(&dir.path().display().to_string()), "{err}");
+    }
 
     #[test]
     fn regular_files_are_read_up_to_the_cap() {

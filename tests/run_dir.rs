@@ -6,6 +6,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 
 use rpgc::train::checkpoint::{self, Checkpoint};
+use rpgc::train::RunDir;
 
 fn rpgc_with(dir: &Path, threads: usize, args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
@@ -45,7 +46,7 @@ fn ck_hash(dir: &Path, run: &str) -> String {
 }
 
 fn ck_bytes(dir: &Path, run: &str) -> Vec<u8> {
-    std::fs::read(dir.join(run).join(checkpoint::FILE)).expect("checkpoint")
+    std::fs::read(RunDir::new(dir.join(run)).checkpoint_path()).expect("checkpoint")
 }
 
 /// `--updates 2` equals `--updates 1` then `--updates 2 --resume`, bit for bit, for every env
@@ -312,7 +313,7 @@ fn flipped_bytes_and_edited_counters_are_caught() {
     let (ok, text) = rpgc(d, &[&base[..], &["--updates", "2", "--out", "r"]].concat());
     assert!(ok, "{text}");
     assert!(!d.join("r/checkpoints/manifest.json").exists());
-    let path = d.join("r").join(checkpoint::FILE);
+    let path = RunDir::new(d.join("r")).checkpoint_path();
     let good = std::fs::read(&path).unwrap();
     assert_eq!(Checkpoint::read(&d.join("r")).unwrap().manifest.update, 2);
     let mut flipped = good.clone();
@@ -465,7 +466,7 @@ fn non_finite_steps_stop_the_run_and_never_reach_the_checkpoint() {
     let mut state = ck.state(&shape.policy(), &shape.critic()).unwrap();
     state.agents[0].net.params.entries[0].1[[0, 0]] = f32::NAN;
     let bytes = checkpoint::encode(&state, &ck.manifest.run).unwrap();
-    std::fs::write(d.join("nan").join(checkpoint::FILE), bytes).unwrap();
+    std::fs::write(RunDir::new(d.join("nan")).checkpoint_path(), bytes).unwrap();
     let (ok, text) = rpgc(d, &["eval", "nan", "--envs", "8"]);
     assert!(!ok && text.contains("latest.safetensors") && text.contains("NaN"), "{text}");
 }

@@ -146,8 +146,10 @@ fn resume_is_exact_when_episodes_continue() {
                 );
             }
             let file = |run: &str, name: &str| std::fs::read(d.join(run).join(name)).unwrap();
-            let ck = rpgc::train::checkpoint::FILE;
-            assert!(file(&full, ck) == file(&part, ck), "{spec} on {env}, {threads} threads");
+            let ck = |run: &str| {
+                std::fs::read(rpgc::train::RunDir::new(d.join(run)).checkpoint_path()).unwrap()
+            };
+            assert!(ck(&full) == ck(&part), "{spec} on {env}, {threads} threads");
             let metrics = |run: &str| -> Vec<serde_json::Value> {
                 let text = String::from_utf8(file(run, "metrics.jsonl")).unwrap();
                 let mut v: Vec<serde_json::Value> =

@@ -82,7 +82,8 @@ pub fn run(cmd: StudyCommand) -> CliResult {
                     );
                 }
             } else {
-                crate::study::write_atomic(file, updated.as_bytes())?;
+                crate::io::write_atomic(file, updated.as_bytes())
+                    .map_err(crate::study::StudyError::from)?;
             }
         }
         StudyCommand::Run(a) => {

@@ -78,8 +78,9 @@ pub fn train(args: TrainArgs) -> CliResult {
     }
     let dir = &report.dir;
     println!("results: {}", dir.display());
-    println!("  summary:     {}", dir.join("summary.json").display());
-    println!("  metrics:     {}", dir.join("metrics.jsonl").display());
-    println!("  checkpoints: {}", dir.join("checkpoints").display());
+    let run = crate::train::RunDir::new(dir);
+    println!("  summary:     {}", run.summary_path().display());
+    println!("  metrics:     {}", run.metrics_path().display());
+    println!("  checkpoints: {}", run.checkpoints_dir().display());
     Ok(ExitCode::SUCCESS)
 }

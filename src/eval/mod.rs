@@ -20,8 +20,7 @@ pub mod stats;
 use crate::env::{self, EnvOptions};
 use crate::nn::Params;
 use crate::rl::{collect, Features, Players, PolicyShape, Rollout, Start};
-use crate::train::Checkpoint;
-use crate::train::TrainError;
+use crate::train::{RunDir, TrainError};
 
 /// Episodes per pair and seating unless asked otherwise (the paper's grids use ≥ 1000).
 pub const DEFAULT_EPISODES: usize = 1024;
@@ -70,25 +69,20 @@ impl RunAgents {
     }
 }
 
-/// Read the kept agents of run dir `dir`. The one place that reads checkpoints for
-/// evaluation (the run-dir format belongs to `train`).
+/// Read the kept agents of run dir `dir`. The one place evaluation reads a run dir (through
+/// [`RunDir`]: its layout belongs to `train`).
 ///
 /// # Errors
 /// A missing or malformed checkpoint or config, each naming the file.
 pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, TrainError> {
-    let ck = Checkpoint::read(dir)?;
+    let run = RunDir::new(dir);
+    let ck = run.checkpoint()?;
     let (shape, features) = ck.policy();
-    let cfg_path = dir.join("config.ron");
-    let env_options = match crate::io::read_text(&cfg_path, crate::io::MAX_INPUT_BYTES) {
-        Ok(text) => {
-            crate::train::config::ron_options()
-                .from_str::<crate::train::Config>(&text)
-                .map_err(|e| TrainError::file(&cfg_path, e.to_string()))?
-                .env_options
-        }
-        Err(_) => EnvOptions::default(),
-    };
-    check_game_file(dir, &ck.manifest.env)?;
+    // A run dir made by `rpgc train` has its config; one written by other means may hold
+    // only the checkpoint, and then plays with the env's default options.
+    let env_options =
+        if run.config_path().exists() { run.config()?.env_options } else { EnvOptions::default() };
+    check_game_file(&run, &ck.manifest.env)?;
     let spec = shape.policy();
     let mut agents = Vec::new();
     for name in ck.kept_agents() {
@@ -108,9 +102,9 @@ pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, TrainError> {
 
 /// A run on a game file is evaluated on the game it was trained on: the file its env names
 /// must still have the content `run.json` recorded.
-fn check_game_file(dir: &Path, env: &str) -> Result<(), TrainError> {
+fn check_game_file(run: &RunDir, env: &str) -> Result<(), TrainError> {
     let Some(file) = crate::env::game_file(env) else { return Ok(()) };
-    let (record, _) = crate::train::record::RunRecord::read(dir)?;
+    let (record, _) = run.record()?;
     let Some(recorded) = record.env_file_sha256 else { return Ok(()) };
     let now = crate::train::record::env_file_sha256(env)?;
     if now.as_deref() != Some(recorded.as_str()) {
@@ -119,7 +113,7 @@ fn check_game_file(dir: &Path, env: &str) -> Result<(), TrainError> {
             format!(
                 "is not the game {} was trained on (its content changed since; run.json \
                  records SHA-256 {recorded})",
-                dir.display()
+                run.root().display()
             ),
         ));
     }
@@ -423,19 +417,12 @@ impl Grid {
         to_csv(&self.cells)
     }
 
-    /// Write [`Grid::to_csv`] to `path` through a temp file and a rename.
+    /// Write [`Grid::to_csv`] to `path` ([`crate::io::write_atomic`]).
     ///
     /// # Errors
     /// When the file cannot be written; the error names `path` (not the temp file).
     pub fn write_csv(&self, path: &Path) -> Result<(), TrainError> {
-        crate::train::checkpoint::write_atomic(path, self.to_csv().as_bytes()).map_err(
-            |e| match e {
-                TrainError::Io { reason, .. } => {
-                    TrainError::Io { path: path.display().to_string(), reason }
-                }
-                other => other,
-            },
-        )
+        Ok(crate::io::write_atomic(path, self.to_csv().as_bytes())?)
     }
 
     /// Draw the seat-0 returns as a heatmap into `path` (`.svg` or `.png`).

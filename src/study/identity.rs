@@ -11,7 +11,7 @@ use super::plan::Plan;
 use super::runner::{state, RunState};
 use super::StudyError;
 use crate::train::record::RunRecord;
-use crate::train::{Checkpoint, PlanRequest};
+use crate::train::{PlanRequest, RunDir};
 
 /// The `rpgc train` request of run `i` (the one place besides [`super::runner::train_args`]
 /// that knows how a planned run becomes a training run; both read the same fields).
@@ -73,7 +73,7 @@ pub struct Stale {
 /// The run dir's record or checkpoint cannot be read, or the run no longer plans.
 pub fn check(plan: &Plan, i: usize) -> Result<Option<Stale>, StudyError> {
     let dir = &plan.runs[i].dir;
-    let recorded = match RunRecord::read(dir) {
+    let recorded = match RunDir::new(dir).record() {
         Ok((r, _)) => r,
         Err(e) => return Ok(Some(Stale { run: i, differences: vec![e.to_string()] })),
     };
@@ -96,7 +96,7 @@ pub fn check(plan: &Plan, i: usize) -> Result<Option<Stale>, StudyError> {
 
 /// The update count of the checkpoint in `dir`.
 pub fn trained_updates(dir: &Path) -> Result<usize, StudyError> {
-    Ok(Checkpoint::read(dir)?.manifest.update)
+    Ok(RunDir::new(dir).checkpoint()?.manifest.update)
 }
 
 /// Every started run that is not the run the study asks for, in wave order. A run loading

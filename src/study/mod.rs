@@ -60,6 +60,12 @@ pub enum StudyError {
     Train(#[from] crate::train::TrainError),
 }
 
+impl From<crate::io::WriteError> for StudyError {
+    fn from(e: crate::io::WriteError) -> Self {
+        StudyError::Io { path: e.path, reason: e.reason }
+    }
+}
+
 impl StudyError {
     /// An error of `field` of study file `file`.
     pub fn at(file: &Path, field: &str, reason: impl Into<String>) -> Self {
@@ -74,26 +80,6 @@ impl StudyError {
     pub fn io(path: &Path, e: impl std::fmt::Display) -> Self {
         StudyError::Io { path: path.display().to_string(), reason: e.to_string() }
     }
-}
-
-/// Write `bytes` to `path` through a temp file and a rename, so a kill leaves the old file or
-/// the new one, never half of one.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StudyError> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| StudyError::io(dir, e))?;
-    }
-    // The pid and a counter keep two writers (two `study run` on one folder, or two threads)
-    // off each other's temp file; the rename still makes the last one win whole.
-    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".{}-{n}.tmp", std::process::id()));
-    let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(|e| StudyError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        StudyError::io(path, e)
-    })
 }
 
 /// `path` with its links and `.`/`..` resolved, whether or not it exists yet: its longest
@@ -154,29 +140,6 @@ pub(crate) fn die_with_parent(command: &mut std::process::Command) -> &mut std::
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Two writers of one file (two `study run` on one `--out`) never share a temp file: every
-    /// write succeeds and the file is always one writer's bytes, whole.
-    #[test]
-    fn concurrent_atomic_writes_of_one_file_each_succeed_whole() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("report.md");
-        let contents = [vec![b'a'; 64 * 1024], vec![b'b'; 32 * 1024]];
-        std::thread::scope(|s| {
-            for bytes in &contents {
-                let path = &path;
-                s.spawn(move || {
-                    for _ in 0..200 {
-                        write_atomic(path, bytes).expect("each write succeeds");
-                    }
-                });
-            }
-        });
-        let last = std::fs::read(&path).unwrap();
-        assert!(contents.contains(&last), "the file is one writer's bytes, whole");
-        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
-        assert_eq!(left.len(), 1, "no temp file left behind");
-    }
 
     #[test]
     fn resolve_follows_links_and_dot_dots_of_paths_that_do_not_exist_yet() {

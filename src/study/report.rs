@@ -12,30 +12,14 @@ use std::path::{Path, PathBuf};
 use super::claims::{self, Measurements, Metric, Outcome, PopulationStat, Quantity};
 use super::file::{Evaluation, Figure, Series, Table};
 use super::plan::Plan;
-use super::{write_atomic, StudyError};
+use super::StudyError;
 use crate::eval::stats::{bootstrap_ci, render_seeds, MeanCi, MeanSe};
 use crate::eval::{self, AgentRef, Cell, RunAgents, METRIC_MARKED, METRIC_ROW};
+use crate::io::write_atomic;
+use crate::train::rundir::{ReturnCurves, RunDir};
 
 /// One run's training record: per update, the returns of each rollout group.
-type Curves = BTreeMap<String, Vec<(usize, [f64; 2])>>;
-
-/// Read run `dir`'s `metrics.jsonl` into curves per rollout-group label.
-fn read_curves(dir: &Path) -> Result<Curves, StudyError> {
-    let path = dir.join("metrics.jsonl");
-    let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
-    let mut curves = Curves::new();
-    for (n, line) in text.lines().enumerate() {
-        let v: serde_json::Value = serde_json::from_str(line)
-            .map_err(|e| StudyError::io(&path, format!("line {}: {e}", n + 1)))?;
-        let update = v["update"].as_u64().unwrap_or(n as u64) as usize;
-        for r in v["returns"].as_array().map(Vec::as_slice).unwrap_or_default() {
-            let label = r[0].as_str().unwrap_or_default().to_string();
-            let ret = [r[1][0].as_f64().unwrap_or(f64::NAN), r[1][1].as_f64().unwrap_or(f64::NAN)];
-            curves.entry(label).or_default().push((update, ret));
-        }
-    }
-    Ok(curves)
-}
+type Curves = ReturnCurves;
 
 /// The final value of a series: the mean over the last tenth of the updates (at least one).
 fn final_value(curves: &Curves, s: &Series) -> f64 {
@@ -57,7 +41,7 @@ struct Data<'a> {
 }
 
 /// A run's final policies: agent → seat → action probabilities.
-type Policies = BTreeMap<String, Vec<Vec<f64>>>;
+type Policies = BTreeMap<String, [Vec<f64>; 2]>;
 
 /// The name of the random pair's evaluation (`eval/random.csv`) and of its agent.
 const RANDOM: &str = "random";
@@ -193,21 +177,9 @@ impl Measurements for Data<'_> {
     }
 }
 
-/// A run's final policies from its `summary.json` (matrix games; empty elsewhere).
+/// A run's final policies from its summary (matrix games; empty elsewhere).
 fn read_policies(dir: &Path) -> Result<Policies, StudyError> {
-    let path = dir.join("summary.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| StudyError::io(&path, e))?;
-    let mut out = BTreeMap::new();
-    for (agent, seats) in v["policies"].as_object().into_iter().flatten() {
-        let seats: Vec<Vec<f64>> = (0..2)
-            .map(|seat| {
-                seats[seat].as_array().into_iter().flatten().filter_map(|x| x.as_f64()).collect()
-            })
-            .collect();
-        out.insert(agent.clone(), seats);
-    }
-    Ok(out)
+    Ok(RunDir::new(dir).summary()?.policies)
 }
 
 /// The uniform-random pair of the study's env, evaluated as the trained pairs are: the
@@ -345,7 +317,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     }
     let mut curves = Vec::new();
     for r in &plan.runs {
-        curves.push(read_curves(&r.dir)?);
+        curves.push(RunDir::new(&r.dir).return_curves()?);
     }
     let mut evals = BTreeMap::new();
     for e in &plan.file.evaluations {
@@ -545,7 +517,7 @@ fn write_training_csv(data: &Data) -> Result<(), StudyError> {
             }
         }
     }
-    write_atomic(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())
+    Ok(write_atomic(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())?)
 }
 
 /// `metric` of each pair (for returns: the row agent's `METRIC_ROW`), mean over both

@@ -11,7 +11,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::plan::Plan;
-use super::{write_atomic, StudyError};
+use super::StudyError;
+use crate::io::write_atomic;
+use crate::train::RunDir;
 
 /// The marker of a finished run.
 pub const DONE_MARKER: &str = "study-done.json";
@@ -32,7 +34,7 @@ pub fn state(plan: &Plan, i: usize) -> RunState {
     let dir = &plan.runs[i].dir;
     if dir.join(DONE_MARKER).is_file() {
         RunState::Done
-    } else if dir.join(crate::train::checkpoint::FILE).is_file() {
+    } else if RunDir::new(dir).checkpoint_path().is_file() {
         RunState::Partial
     } else {
         RunState::Fresh
@@ -98,7 +100,7 @@ pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
     match plan.config_file(i) {
         Some(cfg) => {
             plan.check_inside_out(&cfg)?;
-            write_atomic(&cfg, super::plan::config_text(&plan.runs[i].config).as_bytes())
+            Ok(write_atomic(&cfg, super::plan::config_text(&plan.runs[i].config).as_bytes())?)
         }
         None => Ok(()),
     }
@@ -170,7 +172,7 @@ pub fn log_path(plan: &Plan, i: usize) -> PathBuf {
 /// Mark run `i` done (its marker, written atomically, naming the run's identity).
 pub fn mark_done(plan: &Plan, i: usize) -> Result<(), StudyError> {
     let run = &plan.runs[i];
-    let (recorded, identity) = crate::train::record::RunRecord::read(&run.dir)?;
+    let (recorded, identity) = RunDir::new(&run.dir).record()?;
     let record = serde_json::json!({
         "id": run.id,
         "identity": identity,
@@ -178,7 +180,7 @@ pub fn mark_done(plan: &Plan, i: usize) -> Result<(), StudyError> {
         "args": train_args(plan, i, false),
     });
     let text = serde_json::to_string_pretty(&record).unwrap_or_default();
-    write_atomic(&run.dir.join(DONE_MARKER), text.as_bytes())
+    Ok(write_atomic(&run.dir.join(DONE_MARKER), text.as_bytes())?)
 }
 
 /// Options of [`run`].

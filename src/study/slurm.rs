@@ -9,7 +9,8 @@ use std::process::{Command, Stdio};
 
 use super::plan::Plan;
 use super::runner::{self, RunState};
-use super::{write_atomic, StudyError};
+use super::StudyError;
+use crate::io::write_atomic;
 
 /// The job-array script, submitted once per wave.
 pub const TASK_SCRIPT: &str = "task.sbatch";
@@ -392,7 +393,7 @@ impl<'a> Scripts<'a> {
         ];
         for (name, text) in &files {
             let path = self.dir.join(name);
-            write_atomic(&path, text.as_bytes())?;
+            write_atomic(&path, text.as_bytes()).map_err(StudyError::from)?;
             if name.ends_with(".sh") || name.ends_with(".sbatch") {
                 set_executable(&path)?;
             }

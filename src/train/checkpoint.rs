@@ -33,7 +33,6 @@
 //! ([`crate::train::Trainer::set_state`]).
 
 use std::collections::{BTreeMap, HashMap};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use ndarray::Array2;
@@ -41,14 +40,13 @@ use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use super::rundir::CHECKPOINT_FILE;
 use super::state::{AgentRole, AgentState, NetShape, NetState, OptimizerState, TrainState};
 use super::TrainError;
 use crate::env::NUM_AGENTS;
 use crate::nn::{MlpSpec, Params};
 use crate::rl::{EpisodeCarry, Features, PolicyShape};
 
-/// The checkpoint's path inside a run dir.
-pub const FILE: &str = "checkpoints/latest.safetensors";
 /// The `format` metadata this version writes.
 pub const FORMAT: &str = "rpgc-checkpoint/3";
 /// The formats this version reads: its own, and the one before it.
@@ -247,27 +245,6 @@ fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, Str
     safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
 }
 
-/// Write `bytes` to `path` through a synced temp file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()
-    };
-    write().map_err(|e| TrainError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| TrainError::io(path, e))?;
-    if let Some(dir) = path.parent() {
-        // Persist the rename itself; not every platform can open a directory.
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
-}
-
 /// Write `state` as run dir `dir`'s checkpoint, refusing any non-finite tensor (the previous
 /// checkpoint is then kept).
 pub fn write(dir: &Path, state: &TrainState, run: &str) -> Result<(), TrainError> {
@@ -277,13 +254,10 @@ pub fn write(dir: &Path, state: &TrainState, run: &str) -> Result<(), TrainError
             term: format!("{tensor} (not written to the checkpoint)"),
         });
     }
-    let path = dir.join(FILE);
-    if let Some(ck) = path.parent() {
-        std::fs::create_dir_all(ck).map_err(|e| TrainError::io(ck, e))?;
-    }
+    let path = dir.join(CHECKPOINT_FILE);
     let bytes = encode(state, run)
         .map_err(|reason| TrainError::Io { path: path.display().to_string(), reason })?;
-    write_atomic(&path, &bytes)
+    Ok(crate::io::write_atomic(&path, &bytes)?)
 }
 
 /// A checkpoint read back and verified.
@@ -306,7 +280,7 @@ pub struct Checkpoint {
 impl Checkpoint {
     /// Read and verify the checkpoint of run dir `dir`: errors name the file.
     pub fn read(dir: &Path) -> Result<Self, TrainError> {
-        let path = dir.join(FILE);
+        let path = dir.join(CHECKPOINT_FILE);
         let bytes = std::fs::read(&path).map_err(|e| {
             TrainError::file(&path, format!("cannot read (is this a run dir?): {e}"))
         })?;

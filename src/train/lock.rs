@@ -7,8 +7,7 @@ use std::path::{Path, PathBuf};
 
 use super::TrainError;
 
-/// The lock's file name inside a run dir.
-pub const LOCK_FILE: &str = "run.lock";
+use super::rundir::LOCK_FILE;
 
 /// A held run dir lock; dropping it removes the file.
 #[derive(Debug)]

@@ -17,7 +17,7 @@ use std::path::Path;
 pub use checkpoint::Checkpoint;
 pub use config::{Config, ConfigFile, Optimizer};
 pub use plan::{plan, plan_with_config, Plan, PlanError, PlanRequest, Report};
-pub use rundir::{run, run_observed, Flow, Progress, RunOptions, RunOutcome};
+pub use rundir::{run, run_observed, Flow, Progress, RunDir, RunOptions, RunOutcome};
 pub use state::{AgentRole, TrainState};
 pub use trainer::{CriticState, PhaseTimes, Trainer, UpdateMetrics};
 
@@ -75,6 +75,12 @@ pub enum TrainError {
         /// The OS error.
         reason: String,
     },
+}
+
+impl From<crate::io::WriteError> for TrainError {
+    fn from(e: crate::io::WriteError) -> Self {
+        TrainError::Io { path: e.path, reason: e.reason }
+    }
 }
 
 impl TrainError {

@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::config::{input_reason, ron_options};
 use super::rundir::{Flow, Progress};
 use super::{Config, ConfigFile, RunOptions, TrainError};
 use crate::compile::{compile_source, read_source, LangError, Schedule};
@@ -158,12 +157,7 @@ fn resumed_config(
     req: &PlanRequest,
     file: Option<&ConfigFile>,
 ) -> Result<Config, TrainError> {
-    let path = out.join("config.ron");
-    let text = crate::io::read_text(&path, crate::io::MAX_INPUT_BYTES).map_err(|e| {
-        TrainError::file(&path, format!("{} (is this a run dir?)", input_reason(&e)))
-    })?;
-    let mut stored: Config =
-        ron_options().from_str(&text).map_err(|e| TrainError::file(&path, e.to_string()))?;
+    let mut stored = super::rundir::RunDir::new(out).config()?;
     if let Some(file) = file {
         stored.apply(file.clone());
     }
@@ -291,7 +285,8 @@ impl Plan {
         let (outcome, flow) =
             super::rundir::run_observed(self.schedule, self.config, &self.env, opts, observer)?;
         let mut report: Report = serde_json::from_value(outcome.summary).map_err(|e| {
-            TrainError::file(&outcome.dir.join("summary.json"), format!("unexpected summary: {e}"))
+            let path = super::rundir::RunDir::new(&outcome.dir).summary_path();
+            TrainError::file(&path, format!("unexpected summary: {e}"))
         })?;
         report.dir = outcome.dir;
         report.seconds = start.elapsed().as_secs_f64();

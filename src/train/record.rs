@@ -17,13 +17,12 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::checkpoint::{sha256, write_atomic};
+use super::checkpoint::sha256;
 use super::config::Config;
+use super::rundir::RECORD_FILE;
 use super::TrainError;
 use crate::compile::Schedule;
-
-/// The record's file name inside a run dir.
-pub const RECORD_FILE: &str = "run.json";
+use crate::io::write_atomic;
 
 /// The training-semantics version: raised whenever a change alters what a seeded run
 /// computes (a behaviour golden re-blessed), so runs trained before it are known as other

@@ -8,20 +8,204 @@
 //! - `summary.json`, `curves.svg`/`curves.png`: returns per group over updates;
 //! - `run.lock` while a process trains in it ([`super::lock`]).
 //!
+//! This module owns that layout: the file names are spelled here only, and every other
+//! module (eval, study, play) reads a run dir through [`RunDir`].
+//!
 //! Every check (`--load`, `--resume`, the out dir) runs before anything is written. A resume
 //! refuses, listing what differs, unless the command describes the same run as `run.json`.
 
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use super::checkpoint::{self, write_atomic, Checkpoint};
-use super::config::Config;
+use super::checkpoint::{self, Checkpoint};
+use super::config::{input_reason, ron_options, Config};
 use super::lock::RunLock;
 use super::record::{FixedSource, RunRecord};
 use super::trainer::{policy_table, Trainer, UpdateMetrics};
 use super::TrainError;
 use crate::compile::{Role, Schedule};
-use std::collections::BTreeMap;
+use crate::io::write_atomic;
+use serde::Deserialize;
+
+/// The run's record, [`RunRecord`].
+pub(crate) const RECORD_FILE: &str = "run.json";
+/// The resolved config, for people and for `--resume`.
+const CONFIG_FILE: &str = "config.ron";
+/// The spec's text.
+const SPEC_FILE: &str = "spec.rpg";
+/// One [`UpdateMetrics`] per line.
+const METRICS_FILE: &str = "metrics.jsonl";
+/// The finished run's [`summary`].
+const SUMMARY_FILE: &str = "summary.json";
+/// The one checkpoint ([`super::checkpoint`]).
+pub(crate) const CHECKPOINT_FILE: &str = "checkpoints/latest.safetensors";
+/// The lock of the process training in the dir ([`super::lock`]).
+pub(crate) const LOCK_FILE: &str = "run.lock";
+/// The returns plot, `curves.svg` and `curves.png`.
+const CURVES_STEM: &str = "curves";
+
+/// A run dir on disk: where each of its files lies, and their contents as typed values.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+/// Each rollout group's returns over updates: label → `(update, [seat 0, seat 1])`.
+pub type ReturnCurves = BTreeMap<String, Vec<(usize, [f64; 2])>>;
+
+/// What `summary.json` says, its numbers as the file's decimal text reads in f64.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+pub struct Summary {
+    /// `algorithm NAME` of the spec.
+    pub algorithm: String,
+    /// Env registry name.
+    pub env: String,
+    /// Updates done.
+    pub updates: usize,
+    /// Both seats' mean return per rollout group at the last update (`None`: not finite,
+    /// which JSON writes as `null`).
+    #[serde(default)]
+    pub returns: BTreeMap<String, [Option<f64>; 2]>,
+    /// Matrix games: every agent's action probabilities in both seats; empty elsewhere.
+    #[serde(default)]
+    pub policies: BTreeMap<String, [Vec<f64>; 2]>,
+}
+
+/// The part of a `metrics.jsonl` line that [`RunDir::return_curves`] reads.
+#[derive(Deserialize)]
+struct ReturnsLine {
+    update: usize,
+    returns: Vec<(String, [Option<f64>; 2])>,
+}
+
+impl RunDir {
+    /// The run dir at `root` (nothing is read yet).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        RunDir { root: root.into() }
+    }
+
+    /// The dir itself.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// `run.json`.
+    pub fn record_path(&self) -> PathBuf {
+        self.root.join(RECORD_FILE)
+    }
+
+    /// `config.ron`.
+    pub fn config_path(&self) -> PathBuf {
+        self.root.join(CONFIG_FILE)
+    }
+
+    /// `spec.rpg`.
+    pub fn spec_path(&self) -> PathBuf {
+        self.root.join(SPEC_FILE)
+    }
+
+    /// `metrics.jsonl`.
+    pub fn metrics_path(&self) -> PathBuf {
+        self.root.join(METRICS_FILE)
+    }
+
+    /// `summary.json`.
+    pub fn summary_path(&self) -> PathBuf {
+        self.root.join(SUMMARY_FILE)
+    }
+
+    /// The checkpoint file.
+    pub fn checkpoint_path(&self) -> PathBuf {
+        self.root.join(CHECKPOINT_FILE)
+    }
+
+    /// The folder the checkpoint lies in.
+    pub fn checkpoints_dir(&self) -> PathBuf {
+        let path = self.checkpoint_path();
+        path.parent().map_or_else(|| self.root.clone(), Path::to_path_buf)
+    }
+
+    /// The returns plot in format `ext` (`svg` or `png`).
+    pub fn curves_path(&self, ext: &str) -> PathBuf {
+        self.root.join(format!("{CURVES_STEM}.{ext}"))
+    }
+
+    /// The record and its [`RunRecord::identity`].
+    ///
+    /// # Errors
+    /// A missing or malformed `run.json`, naming it.
+    pub fn record(&self) -> Result<(RunRecord, String), TrainError> {
+        RunRecord::read(&self.root)
+    }
+
+    /// The resolved config.
+    ///
+    /// # Errors
+    /// A missing or malformed `config.ron`, naming it.
+    pub fn config(&self) -> Result<Config, TrainError> {
+        let path = self.config_path();
+        let text = crate::io::read_text(&path, crate::io::MAX_INPUT_BYTES).map_err(|e| {
+            TrainError::file(&path, format!("{} (is this a run dir?)", input_reason(&e)))
+        })?;
+        ron_options().from_str(&text).map_err(|e| TrainError::file(&path, e.to_string()))
+    }
+
+    /// Every update's record, in order.
+    ///
+    /// # Errors
+    /// A missing `metrics.jsonl` or a malformed line, naming the file and the line.
+    pub fn metrics(&self) -> Result<Vec<UpdateMetrics>, TrainError> {
+        self.metrics_lines()
+    }
+
+    /// Each rollout group's returns over updates. The numbers are read from the decimal text
+    /// as f64, not widened from [`UpdateMetrics`]' f32s: the two differ in the last bits, and
+    /// study reports built from them are compared byte for byte.
+    ///
+    /// # Errors
+    /// As [`RunDir::metrics`].
+    pub fn return_curves(&self) -> Result<ReturnCurves, TrainError> {
+        let mut curves = ReturnCurves::new();
+        for line in self.metrics_lines::<ReturnsLine>()? {
+            for (label, r) in line.returns {
+                let r = r.map(|x| x.unwrap_or(f64::NAN));
+                curves.entry(label).or_default().push((line.update, r));
+            }
+        }
+        Ok(curves)
+    }
+
+    /// The non-empty lines of `metrics.jsonl`, each read as a `T`.
+    fn metrics_lines<T: serde::de::DeserializeOwned>(&self) -> Result<Vec<T>, TrainError> {
+        let path = self.metrics_path();
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+        (text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()))
+            .map(|(n, line)| {
+                serde_json::from_str(line)
+                    .map_err(|e| TrainError::file(&path, format!("line {}: {e}", n + 1)))
+            })
+            .collect()
+    }
+
+    /// The finished run's summary.
+    ///
+    /// # Errors
+    /// A missing or malformed `summary.json`, naming it.
+    pub fn summary(&self) -> Result<Summary, TrainError> {
+        let path = self.summary_path();
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+        serde_json::from_str(&text).map_err(|e| TrainError::file(&path, e.to_string()))
+    }
+
+    /// The checkpoint, read and hash-checked.
+    ///
+    /// # Errors
+    /// A missing, corrupt or foreign checkpoint, naming it.
+    pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
+        Checkpoint::read(&self.root)
+    }
+}
 
 /// Options of one training run besides schedule and config.
 #[derive(Clone, Debug, Default)]
@@ -210,14 +394,15 @@ fn init_dir(
 ) -> Result<(RunLock, String), TrainError> {
     let lock = RunLock::acquire(dir)?;
     let record = RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
-    let cfg_path = dir.join("config.ron");
+    let run = RunDir::new(dir);
+    let cfg_path = run.config_path();
     let cfg_text =
         ron::ser::to_string_pretty(&trainer.config, ron::ser::PrettyConfig::default()).map_err(
             |e| TrainError::Io { path: cfg_path.display().to_string(), reason: e.to_string() },
         )?;
     write_atomic(&cfg_path, cfg_text.as_bytes())?;
-    write_atomic(&dir.join("spec.rpg"), opts.spec_text.as_bytes())?;
-    write_atomic(&dir.join("metrics.jsonl"), b"")?;
+    write_atomic(&run.spec_path(), opts.spec_text.as_bytes())?;
+    write_atomic(&run.metrics_path(), b"")?;
     let hash = record.write(dir)?;
     checkpoint::write(dir, &trainer.state()?, &hash)?;
     Ok((lock, hash))
@@ -252,10 +437,11 @@ fn resume(
             diffs.join("\n  - ")
         )));
     }
-    let ck = Checkpoint::read(out)?;
+    let run = RunDir::new(out);
+    let ck = run.checkpoint()?;
     if ck.manifest.run != hash {
         return Err(TrainError::file(
-            &out.join(super::record::RECORD_FILE),
+            &run.record_path(),
             "does not belong to the checkpoint (it was edited or replaced)",
         ));
     }
@@ -264,20 +450,8 @@ fn resume(
         TrainError::RunDir(reason) => TrainError::file(&ck.path, reason),
         other => other,
     })?;
-    truncate_metrics(&out.join("metrics.jsonl"), trainer.update)?;
+    truncate_metrics(&run.metrics_path(), trainer.update)?;
     Ok((lock, hash))
-}
-
-/// The last update's record in `path`, if it has any.
-fn last_metrics(path: &Path) -> Result<Option<UpdateMetrics>, TrainError> {
-    let text = std::fs::read_to_string(path).map_err(|e| TrainError::io(path, e))?;
-    let Some((n, line)) = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()).last()
-    else {
-        return Ok(None);
-    };
-    serde_json::from_str(line)
-        .map(Some)
-        .map_err(|e| TrainError::file(path, format!("line {}: {e}", n + 1)))
 }
 
 /// Keep the records of updates `0..update` in `path`: later ones were lost with the
@@ -300,7 +474,7 @@ fn truncate_metrics(path: &Path, update: usize) -> Result<(), TrainError> {
             format!("holds fewer than the checkpoint's {update} updates"),
         ));
     }
-    write_atomic(path, kept.as_bytes())
+    Ok(write_atomic(path, kept.as_bytes())?)
 }
 
 /// The error for a failed update: a sampling step that found no action names the update
@@ -355,12 +529,9 @@ pub fn summary(trainer: &Trainer, last: Option<&UpdateMetrics>) -> serde_json::V
 /// Draw `curves.svg` and `curves.png` into `dir` from its `metrics.jsonl`: each rollout
 /// group's seat-0 mean return over updates.
 pub fn write_curves(dir: &Path) -> Result<(), TrainError> {
-    let path = dir.join("metrics.jsonl");
-    let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+    let run = RunDir::new(dir);
     let mut series: Vec<crate::plot::Series> = Vec::new();
-    for (line_no, line) in text.lines().enumerate() {
-        let m: UpdateMetrics = serde_json::from_str(line)
-            .map_err(|e| TrainError::file(&path, format!("line {}: {e}", line_no + 1)))?;
+    for m in run.metrics()? {
         for (label, r) in &m.returns {
             let x = m.update as f64;
             match series.iter_mut().find(|s| s.name == *label) {
@@ -376,7 +547,7 @@ pub fn write_curves(dir: &Path) -> Result<(), TrainError> {
         return Ok(());
     }
     for ext in ["svg", "png"] {
-        let out = dir.join(format!("curves.{ext}"));
+        let out = run.curves_path(ext);
         crate::plot::line_plot(&out, "returns per rollout group", "update", "return", &series)
             .map_err(|e| TrainError::Io {
                 path: out.display().to_string(),
@@ -435,7 +606,8 @@ pub fn run_observed(
     } else {
         start_fresh(&mut trainer, env, opts)?
     };
-    let metrics_path = out.join("metrics.jsonl");
+    let run = RunDir::new(out);
+    let metrics_path = run.metrics_path();
     trainer.restart_clock();
     let mut metrics_file = std::fs::OpenOptions::new()
         .append(true)
@@ -494,11 +666,11 @@ pub fn run_observed(
     bar.finish_and_clear();
     if last.is_none() {
         // Resumed at its last update (a finished run): the summary is of the last record.
-        last = last_metrics(&metrics_path)?;
+        last = run.metrics()?.pop();
     }
     let s = summary(&trainer, last.as_ref());
     let text = serde_json::to_string_pretty(&s).unwrap_or_default();
-    write_atomic(&out.join("summary.json"), text.as_bytes())?;
+    write_atomic(&run.summary_path(), text.as_bytes())?;
     write_curves(out)?;
     Ok((RunOutcome { dir: out.clone(), summary: s }, Flow::Continue))
 }

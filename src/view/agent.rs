@@ -11,7 +11,7 @@ use super::live::State;
 use super::ViewError;
 use crate::nn::{categorical, MlpSpec, Params, Workspace};
 use crate::rl::Features;
-use crate::train::Checkpoint;
+use crate::train::RunDir;
 
 /// How a policy picks its action.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -70,9 +70,9 @@ pub fn parse_source(source: &str) -> (PathBuf, Option<String>) {
 }
 
 /// Read agent `name` (or the run's only non-manipulator agent) from run dir `dir`.
-/// The one place that knows the checkpoint API.
+/// The one place play reads a run dir.
 pub fn load_policy(dir: &Path, name: Option<&str>, mode: Mode) -> Result<Policy, ViewError> {
-    let ck = Checkpoint::read(dir)?;
+    let ck = RunDir::new(dir).checkpoint()?;
     let agents = &ck.manifest.agents;
     let name = match name {
         Some(n) if agents.iter().any(|a| a.name == n) => n.to_string(),

@@ -9,8 +9,9 @@ use serde::{Deserialize, Serialize};
 
 use super::agent::Player;
 use super::live::{Live, State};
-use super::{write_atomic, ViewError};
+use super::ViewError;
 use crate::env::{ReplayScript, NUM_AGENTS};
+use crate::io::write_atomic;
 
 /// One step of a played episode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -137,7 +138,7 @@ impl Episode {
         write_atomic(&dir.join(format!("{stem}.json")), script.as_bytes())?;
         let steps =
             serde_json::to_string(&self.steps).map_err(|e| ViewError::io(dir, e.to_string()))?;
-        write_atomic(&dir.join(format!("{stem}.steps.json")), steps.as_bytes())
+        Ok(write_atomic(&dir.join(format!("{stem}.steps.json")), steps.as_bytes())?)
     }
 }
 

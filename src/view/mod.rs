@@ -16,7 +16,7 @@ pub mod html;
 pub mod human;
 pub mod live;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -66,20 +66,17 @@ pub enum ViewError {
     },
 }
 
+impl From<crate::io::WriteError> for ViewError {
+    fn from(e: crate::io::WriteError) -> Self {
+        ViewError::Io { path: e.path, reason: e.reason }
+    }
+}
+
 impl ViewError {
     /// An I/O error naming `path`.
     pub fn io(path: &Path, reason: impl ToString) -> Self {
         ViewError::Io { path: path.display().to_string(), reason: reason.to_string() }
     }
-}
-
-/// Write `bytes` to `path` through a temp file and a rename, so no half file is left.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ViewError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(|e| ViewError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| ViewError::io(path, e))
 }
 
 /// What a picture shows besides the state: each seat's return so far.
@@ -153,7 +150,7 @@ impl Episode {
     pub fn write_gif(&self, path: &Path, frames: &[Canvas]) -> Result<(), ViewError> {
         let delay = self.states.first().map_or(10, frame_delay_cs);
         let bytes = encode::gif(frames, delay).map_err(|e| ViewError::io(path, e))?;
-        write_atomic(path, &bytes)
+        Ok(crate::io::write_atomic(path, &bytes)?)
     }
 
     /// Write the HTML viewer of the episode to `path`.
@@ -161,7 +158,7 @@ impl Episode {
         let delay_ms = 10 * u32::from(self.states.first().map_or(10, frame_delay_cs));
         let page =
             html::page(title, &self.steps, frames, delay_ms).map_err(|e| ViewError::io(path, e))?;
-        write_atomic(path, page.as_bytes())
+        Ok(crate::io::write_atomic(path, page.as_bytes())?)
     }
 
     /// Write every frame as `dir/step-NNNN.png`.
@@ -170,7 +167,7 @@ impl Episode {
         for (t, frame) in frames.iter().enumerate() {
             let path = dir.join(format!("step-{t:04}.png"));
             let bytes = encode::png(frame).map_err(|e| ViewError::io(&path, e))?;
-            write_atomic(&path, &bytes)?;
+            crate::io::write_atomic(&path, &bytes)?;
         }
         Ok(())
     }
