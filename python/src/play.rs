@@ -260,7 +260,7 @@ pub fn eval<'py>(
         row.set_item("col_run", &c.col_run)?;
         row.set_item("col_agent", &c.col_agent)?;
         row.set_item("seating", c.seating.as_str())?;
-        row.set_item("metric", &c.metric)?;
+        row.set_item("metric", c.metric.as_str())?;
         row.set_item("mean", c.mean)?;
         row.set_item("stderr", c.stderr)?;
         row.set_item("ci_low", c.ci_low)?;

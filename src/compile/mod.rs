@@ -378,17 +378,17 @@ adversary_m -> (victim, adversary)      : -1
         let Phase::Lookahead(block) = &mut bad.phases[1] else { panic!("a lookahead block") };
         block.learners.clear();
         assert_eq!(
-            bad.validate().unwrap_err(),
+            bad.validate().unwrap_err().to_string(),
             "the base of manipulator `adversary_m` takes no lookahead step"
         );
         let mut bad = s.clone();
         bad.learners[1].terms.retain(|t| t.group != 4 && t.group != 5);
         bad.learners[1].terms.push(LossTerm { group: 2, seat: 0, weight: 1.0, part: None });
         bad.groups[2].seats = [0, 0];
-        assert!(bad.validate().unwrap_err().contains("plays in none of its outer groups"));
+        assert!(matches!(bad.validate(), Err(ScheduleError::BaseDoesNotPlay { .. })));
         let mut bad = s;
         bad.phases[2] = Phase::BaseStep { learners: vec![0], rollout_again: vec![] };
-        assert_eq!(bad.validate().unwrap_err(), "`victim` is stepped but has no terms");
+        assert_eq!(bad.validate().unwrap_err().to_string(), "`victim` is stepped but has no terms");
     }
 
     #[test]

@@ -260,21 +260,24 @@ impl Schedule {
     /// did not make (deserialized or built by hand): every index in range, every stepped
     /// agent a learner, every manipulator step's base looked ahead and playing in one of the
     /// manipulator's groups. Says what is wrong.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ScheduleError> {
         let n = self.agents.len();
-        let agent = |a: AgentId| (a < n).then_some(()).ok_or(format!("no agent {a}"));
+        let agent = |a: AgentId| (a < n).then_some(()).ok_or(ScheduleError::NoAgent(a));
         let group =
-            |g: GroupId| (g < self.groups.len()).then_some(()).ok_or(format!("no group {g}"));
+            |g: GroupId| (g < self.groups.len()).then_some(()).ok_or(ScheduleError::NoGroup(g));
         let groups = |v: &[GroupId]| v.iter().try_for_each(|&g| group(g));
         let learns = |a: AgentId| {
             agent(a)?;
             self.learner(a)
                 .map(|_| ())
-                .ok_or(format!("`{}` is stepped but has no terms", self.agents[a].name))
+                .ok_or_else(|| ScheduleError::NoTerms(self.agents[a].name.clone()))
         };
         for a in &self.agents {
             if let Role::Manipulator { shapes } = a.role {
-                agent(shapes).map_err(|e| format!("`{}` shapes a missing agent: {e}", a.name))?;
+                agent(shapes).map_err(|_| ScheduleError::ShapesMissing {
+                    manipulator: a.name.clone(),
+                    agent: shapes,
+                })?;
             }
         }
         for g in &self.groups {
@@ -285,20 +288,17 @@ impl Schedule {
             for t in &l.terms {
                 group(t.group)?;
                 if t.seat > 1 {
-                    return Err(format!(
-                        "a term of `{}` names seat {}",
-                        self.agents[l.agent].name, t.seat
-                    ));
+                    return Err(ScheduleError::NoSeat {
+                        agent: self.agents[l.agent].name.clone(),
+                        seat: t.seat,
+                    });
                 }
                 if t.part.is_some() != self.groups[t.group].has_switch() {
-                    return Err(format!(
-                        "a term of `{}` in group {} {} a part of the episode, but the group {} \
-                         switch step",
-                        self.agents[l.agent].name,
-                        t.group,
-                        if t.part.is_some() { "counts" } else { "does not count" },
-                        if t.part.is_some() { "has no" } else { "has a" },
-                    ));
+                    return Err(ScheduleError::PartWithoutSwitch {
+                        agent: self.agents[l.agent].name.clone(),
+                        group: t.group,
+                        counts_part: t.part.is_some(),
+                    });
                 }
             }
         }
@@ -318,11 +318,11 @@ impl Schedule {
     fn validate_lookahead(
         &self,
         block: &LookaheadBlock,
-        learns: &dyn Fn(AgentId) -> Result<(), String>,
-    ) -> Result<(), String> {
+        learns: &dyn Fn(AgentId) -> Result<(), ScheduleError>,
+    ) -> Result<(), ScheduleError> {
         for g in block.inner_groups.iter().chain(&block.outer_groups) {
             if *g >= self.groups.len() {
-                return Err(format!("no group {g}"));
+                return Err(ScheduleError::NoGroup(*g));
             }
         }
         for l in &block.learners {
@@ -331,10 +331,10 @@ impl Schedule {
                 if self.agents.get(m).map(|a| &a.role)
                     != Some(&Role::Manipulator { shapes: l.agent })
                 {
-                    return Err(format!(
-                        "agent {m} is not the manipulator of `{}`",
-                        self.agents[l.agent].name
-                    ));
+                    return Err(ScheduleError::NotItsManipulator {
+                        agent: m,
+                        base: self.agents[l.agent].name.clone(),
+                    });
                 }
             }
         }
@@ -342,21 +342,19 @@ impl Schedule {
             learns(step.agent)?;
             let (m, b) = (&self.agents[step.agent].name, step.base);
             if self.agents[step.agent].role != (Role::Manipulator { shapes: b }) {
-                return Err(format!(
-                    "`{m}` steps as a manipulator of agent {b}, which it does not shape"
-                ));
+                return Err(ScheduleError::StepsOther { manipulator: m.clone(), base: b });
             }
             if !block.learners.iter().any(|l| l.agent == b && l.manipulator == Some(step.agent)) {
-                return Err(format!("the base of manipulator `{m}` takes no lookahead step"));
+                return Err(ScheduleError::BaseNotLookedAhead(m.clone()));
             }
             let plays = self.learner(step.agent).is_some_and(|l| {
                 l.terms.iter().any(|t| (0..2).any(|s| self.groups[t.group].may_act(s, b)))
             });
             if !plays {
-                return Err(format!(
-                    "manipulator `{m}`'s base `{}` plays in none of its outer groups",
-                    self.agents[b].name
-                ));
+                return Err(ScheduleError::BaseDoesNotPlay {
+                    manipulator: m.clone(),
+                    base: self.agents[b].name.clone(),
+                });
             }
         }
         Ok(())
@@ -393,4 +391,76 @@ impl Schedule {
                 .iter()
                 .all(|l| l.terms.iter().all(|t| self.groups[t.group].seats == [l.agent, l.agent]))
     }
+}
+
+/// What [`Schedule::validate`] finds wrong with a schedule, in the words of its message.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ScheduleError {
+    /// An agent index out of range.
+    #[error("no agent {0}")]
+    NoAgent(AgentId),
+    /// A group index out of range.
+    #[error("no group {0}")]
+    NoGroup(GroupId),
+    /// A manipulator shapes an agent index out of range.
+    #[error("`{manipulator}` shapes a missing agent: no agent {agent}")]
+    ShapesMissing {
+        /// The manipulator.
+        manipulator: String,
+        /// The index it shapes.
+        agent: AgentId,
+    },
+    /// A stepped agent without loss terms.
+    #[error("`{0}` is stepped but has no terms")]
+    NoTerms(String),
+    /// A loss term's seat is not 0 or 1.
+    #[error("a term of `{agent}` names seat {seat}")]
+    NoSeat {
+        /// The learner.
+        agent: String,
+        /// The seat named.
+        seat: usize,
+    },
+    /// A term counts a part of the episode in a group without a switch step, or no part in
+    /// one with it.
+    #[error(
+        "a term of `{agent}` in group {group} {} a part of the episode, but the group {} switch step",
+        if *counts_part { "counts" } else { "does not count" },
+        if *counts_part { "has no" } else { "has a" }
+    )]
+    PartWithoutSwitch {
+        /// The learner.
+        agent: String,
+        /// The group.
+        group: GroupId,
+        /// Whether the term counts a part.
+        counts_part: bool,
+    },
+    /// A lookahead learner names as its manipulator an agent that does not shape it.
+    #[error("agent {agent} is not the manipulator of `{base}`")]
+    NotItsManipulator {
+        /// The agent named.
+        agent: AgentId,
+        /// The base.
+        base: String,
+    },
+    /// A manipulator step for a base the manipulator does not shape.
+    #[error("`{manipulator}` steps as a manipulator of agent {base}, which it does not shape")]
+    StepsOther {
+        /// The manipulator.
+        manipulator: String,
+        /// The base index.
+        base: AgentId,
+    },
+    /// A manipulator whose base takes no lookahead step.
+    #[error("the base of manipulator `{0}` takes no lookahead step")]
+    BaseNotLookedAhead(String),
+    /// A manipulator whose base plays in none of its outer groups.
+    #[error("manipulator `{manipulator}`'s base `{base}` plays in none of its outer groups")]
+    BaseDoesNotPlay {
+        /// The manipulator.
+        manipulator: String,
+        /// Its base.
+        base: String,
+    },
 }

@@ -153,7 +153,31 @@ pub trait VecEnv: Send + Sync {
     ///
     /// # Errors
     /// When the bytes are no snapshot of such an env.
-    fn restore(&mut self, bytes: &[u8]) -> Result<(), String>;
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), RestoreError>;
+}
+
+/// Why [`VecEnv::restore`] refused a snapshot.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum RestoreError {
+    /// The bytes do not read as a snapshot, or hold a state no game can be in.
+    #[error("env state: {0}")]
+    Malformed(String),
+    /// A snapshot of another variant.
+    #[error("env state is of `{found}`, not `{expected}`")]
+    Variant {
+        /// The snapshot's variant.
+        found: String,
+        /// This env's.
+        expected: String,
+    },
+    /// A snapshot of another number of envs.
+    #[error("env state holds {found} envs, this env has {expected}")]
+    Size {
+        /// Envs in the snapshot.
+        found: usize,
+        /// Envs here.
+        expected: usize,
+    },
 }
 
 /// What [`Vectorized::snapshot`] writes (as JSON: integers and floats round-trip exactly).
@@ -348,21 +372,24 @@ impl<G: Game> VecEnv for Vectorized<G> {
         serde_json::to_vec(&snap).unwrap_or_default()
     }
 
-    fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), RestoreError> {
         let snap: Snapshot<G::State> =
-            serde_json::from_slice(bytes).map_err(|e| format!("env state: {e}"))?;
+            serde_json::from_slice(bytes).map_err(|e| RestoreError::Malformed(e.to_string()))?;
         let n = self.games.len();
         if snap.variant != self.spec.name {
-            return Err(format!("env state is of `{}`, not `{}`", snap.variant, self.spec.name));
+            return Err(RestoreError::Variant {
+                found: snap.variant,
+                expected: self.spec.name.clone(),
+            });
         }
         let sizes = [snap.games.len(), snap.rngs.len(), snap.done.len()];
         let pairs = [snap.reward.len(), snap.shaped_reward.len()];
         if sizes.iter().any(|&s| s != n) || pairs.iter().any(|&s| s != NUM_AGENTS * n) {
-            return Err(format!("env state holds {} envs, this env has {n}", snap.games.len()));
+            return Err(RestoreError::Size { found: snap.games.len(), expected: n });
         }
         let mut games = self.games.clone();
         for (game, state) in games.iter_mut().zip(snap.games) {
-            game.set_state(state).map_err(|e| format!("env state: {e}"))?;
+            game.set_state(state).map_err(|e| RestoreError::Malformed(e.to_string()))?;
         }
         let od = NUM_AGENTS * self.spec.obs_dim;
         let la = NUM_AGENTS * self.spec.num_actions;

@@ -32,14 +32,36 @@ pub const DEFAULT_EVAL_SEED: u64 = 0;
 pub const CSV_COLUMNS: &str =
     "env,row_run,row_agent,col_run,col_agent,seating,metric,mean,stderr,ci_low,ci_high,episodes,eval_seed";
 
-/// The name of the metric rows: each seat's sum of game rewards over a finished episode.
-pub const METRIC_ROW: &str = "return_row";
-/// The column agent's return in the same episodes.
-pub const METRIC_COL: &str = "return_col";
-/// The fraction of a finished episode's steps that end in a state the env marks
-/// (`env::Game::marks`; `storm:sabotage`: an agent on the sabotage cell). Only for envs that
-/// mark something; one row per seating.
-pub const METRIC_MARKED: &str = "marked_fraction";
+/// What a row of the long-format table measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Metric {
+    /// The row agent's sum of game rewards over a finished episode (`return_row`).
+    ReturnRow,
+    /// The column agent's return in the same episodes (`return_col`).
+    ReturnCol,
+    /// The fraction of a finished episode's steps that end in a state the env marks
+    /// (`env::Game::marks`; `storm:sabotage`: an agent on the sabotage cell), `marked_fraction`.
+    /// Only for envs that mark something; one row per seating.
+    MarkedFraction,
+}
+
+impl Metric {
+    /// The CSV spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Metric::ReturnRow => "return_row",
+            Metric::ReturnCol => "return_col",
+            Metric::MarkedFraction => "marked_fraction",
+        }
+    }
+
+    /// Parse the CSV spelling.
+    pub fn parse(s: &str) -> Option<Self> {
+        [Metric::ReturnRow, Metric::ReturnCol, Metric::MarkedFraction]
+            .into_iter()
+            .find(|m| m.as_str() == s)
+    }
+}
 
 /// The kept agents (bases and fixed agents, not manipulators) of one run dir, ready to play.
 #[derive(Clone, Debug)]
@@ -163,8 +185,8 @@ pub struct Cell {
     pub col_agent: String,
     /// Who sat in seat 0.
     pub seating: Seating,
-    /// [`METRIC_ROW`] or [`METRIC_COL`].
-    pub metric: String,
+    /// What the row measures.
+    pub metric: Metric,
     /// Mean over finished episodes.
     pub mean: f64,
     /// Standard error of the mean.
@@ -190,7 +212,7 @@ impl Cell {
             quote(&self.col_run),
             quote(&self.col_agent),
             self.seating.as_str(),
-            self.metric,
+            self.metric.as_str(),
             self.mean,
             self.stderr,
             self.ci_low,
@@ -243,7 +265,7 @@ pub fn from_csv(text: &str) -> Result<Vec<Cell>, String> {
             col_run: f[3].into(),
             col_agent: f[4].into(),
             seating: Seating::parse(f[5]).ok_or_else(bad)?,
-            metric: f[6].into(),
+            metric: Metric::parse(f[6]).ok_or_else(bad)?,
             mean: num(7)?,
             stderr: num(8)?,
             ci_low: num(9)?,
@@ -365,10 +387,10 @@ pub fn evaluate(
                 Seating::RowSecond => (play(r, [pc, pr], episodes, seed)?, 1),
             };
             let mut metrics = vec![
-                (METRIC_ROW, &played.returns[row_seat]),
-                (METRIC_COL, &played.returns[1 - row_seat]),
+                (Metric::ReturnRow, &played.returns[row_seat]),
+                (Metric::ReturnCol, &played.returns[1 - row_seat]),
             ];
-            metrics.extend(played.marked.as_ref().map(|m| (METRIC_MARKED, m)));
+            metrics.extend(played.marked.as_ref().map(|m| (Metric::MarkedFraction, m)));
             for (metric, values) in metrics {
                 let s = stats::MeanSe::of(values);
                 cells.push(Cell {
@@ -378,7 +400,7 @@ pub fn evaluate(
                     col_run: c.label.clone(),
                     col_agent: col.1.clone(),
                     seating,
-                    metric: metric.into(),
+                    metric,
                     mean: s.mean,
                     stderr: s.stderr,
                     ci_low: s.mean - 1.96 * s.stderr,
@@ -495,10 +517,10 @@ pub fn cross_play(runs: &[PathBuf], episodes: usize, seed: u64) -> Result<Grid, 
             Seating::RowFirst => (r, k),
             Seating::RowSecond => (k, r),
         };
-        let seat = match (c.seating, c.metric.as_str()) {
-            (Seating::RowFirst, METRIC_ROW) | (Seating::RowSecond, METRIC_COL) => 0,
-            (Seating::RowFirst, METRIC_COL) | (Seating::RowSecond, METRIC_ROW) => 1,
-            _ => continue,
+        let seat = match (c.seating, c.metric) {
+            (Seating::RowFirst, Metric::ReturnRow) | (Seating::RowSecond, Metric::ReturnCol) => 0,
+            (Seating::RowFirst, Metric::ReturnCol) | (Seating::RowSecond, Metric::ReturnRow) => 1,
+            (_, Metric::MarkedFraction) => continue,
         };
         returns[s0][s1][seat] = c.mean as f32;
     }
@@ -608,7 +630,7 @@ mod tests {
             col_run: "ad-s1".into(),
             col_agent: "b[0]".into(),
             seating: Seating::RowSecond,
-            metric: METRIC_ROW.into(),
+            metric: Metric::ReturnRow,
             mean: 0.5,
             stderr: 0.1,
             ci_low: 0.304,

@@ -93,6 +93,21 @@ pub enum PopulationStat {
     CrossSeeds,
 }
 
+impl PopulationStat {
+    /// Every statistic, in the order of [`PopulationStat::index`].
+    pub const ALL: [PopulationStat; 3] =
+        [PopulationStat::SelfPlay, PopulationStat::CrossPlay, PopulationStat::CrossSeeds];
+
+    /// Its place in the report's per-statistic arrays (tables and bars list them so).
+    pub fn index(self) -> usize {
+        match self {
+            PopulationStat::SelfPlay => 0,
+            PopulationStat::CrossPlay => 1,
+            PopulationStat::CrossSeeds => 2,
+        }
+    }
+}
+
 /// Which measurement of an episode.
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
 pub enum Metric {

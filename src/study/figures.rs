@@ -15,7 +15,7 @@ use super::file::{Evaluation, Series};
 use super::plan::Plan;
 use super::StudyError;
 use crate::eval::stats::{bootstrap_ci, MeanCi};
-use crate::eval::{self, Cell, Seating, METRIC_COL, METRIC_MARKED, METRIC_ROW};
+use crate::eval::{self, Cell, Metric, Seating};
 use crate::plot::{self, PlotError};
 
 type Curves = BTreeMap<String, Vec<(usize, [f64; 2])>>;
@@ -127,7 +127,7 @@ pub struct HeatmapGrid {
 /// The heatmap of evaluation `name`'s `cells`: one row per run and agent. A population
 /// evaluation plays each unordered pair once, so its grid is square over all its agents and
 /// the mirror cell `(col, row)` is the column agent's own return in those games
-/// ([`METRIC_COL`]); other evaluations have their row agents as rows, column agents as
+/// ([`Metric::ReturnCol`]); other evaluations have their row agents as rows, column agents as
 /// columns.
 pub fn heatmap_grid(plan: &Plan, name: &str, cells: &[Cell]) -> HeatmapGrid {
     let population = matches!(
@@ -146,7 +146,7 @@ pub fn heatmap_grid(plan: &Plan, name: &str, cells: &[Cell]) -> HeatmapGrid {
     for c in cells {
         let r: AgentKey = (c.row_run.clone(), c.row_agent.clone());
         let k: AgentKey = (c.col_run.clone(), c.col_agent.clone());
-        if c.metric == METRIC_ROW {
+        if c.metric == Metric::ReturnRow {
             let push = |list: &mut Vec<AgentKey>, x: &AgentKey| {
                 if !list.contains(x) {
                     list.push(x.clone());
@@ -155,7 +155,7 @@ pub fn heatmap_grid(plan: &Plan, name: &str, cells: &[Cell]) -> HeatmapGrid {
             push(&mut rows, &r);
             push(if population { &mut rows } else { &mut cols }, &k);
             add(&mut played, (r, k), c.mean);
-        } else if c.metric == METRIC_COL && population && r != k {
+        } else if c.metric == Metric::ReturnCol && population && r != k {
             add(&mut mirrored, (k, r), c.mean);
         }
     }
@@ -184,8 +184,7 @@ pub fn agent_labels(plan: &Plan, agents: &[AgentKey]) -> Vec<String> {
         Some(i) => {
             let mut label = plan.group_of(i).label().to_string();
             for (key, value) in &plan.runs[i].point {
-                let short = key.split_once('.').map_or(key.as_str(), |(_, s)| s);
-                let _ = write!(label, " {short}={value}");
+                let _ = write!(label, " {}={value}", key.name());
             }
             let _ = write!(label, " s{}/{agent}", plan.runs[i].seed);
             label
@@ -331,7 +330,7 @@ pub fn choose_episode(measured: &PairMeasure, played: &[EpisodeOutcome]) -> Opti
 /// What `cells` measured of the pair of `c` with its row agent in seat 0 (seating
 /// `row_first`): the row and column agents' mean returns and the marked fraction.
 fn pair_measure(cells: &[Cell], c: &Cell) -> PairMeasure {
-    let of = |metric: &str| {
+    let of = |metric: Metric| {
         cells.iter().find(|x| {
             x.seating == Seating::RowFirst
                 && x.metric == metric
@@ -339,11 +338,14 @@ fn pair_measure(cells: &[Cell], c: &Cell) -> PairMeasure {
                     == (&c.row_run, &c.row_agent, &c.col_run, &c.col_agent)
         })
     };
-    let row = of(METRIC_ROW);
+    let row = of(Metric::ReturnRow);
     PairMeasure {
-        returns: [row.map_or(f64::NAN, |x| x.mean), of(METRIC_COL).map_or(f64::NAN, |x| x.mean)],
+        returns: [
+            row.map_or(f64::NAN, |x| x.mean),
+            of(Metric::ReturnCol).map_or(f64::NAN, |x| x.mean),
+        ],
         episodes: row.map_or(0, |x| x.episodes),
-        marked: of(METRIC_MARKED).map(|x| x.mean),
+        marked: of(Metric::MarkedFraction).map(|x| x.mean),
     }
 }
 
@@ -378,7 +380,7 @@ pub fn episodes(
         Some(Evaluation::Population { .. })
     );
     let mut pairs: Vec<(&Cell, u64)> = Vec::new();
-    for c in cells.iter().filter(|c| c.metric == METRIC_ROW) {
+    for c in cells.iter().filter(|c| c.metric == Metric::ReturnRow) {
         let (Some(r), Some(k)) = (run_of(&c.row_run), run_of(&c.col_run)) else { continue };
         let seen = pairs.iter().any(|(p, _)| {
             (&p.row_run, &p.row_agent, &p.col_run, &p.col_agent)
@@ -394,7 +396,7 @@ pub fn episodes(
     let dir = plan.out.join("figures").join(name);
     std::fs::create_dir_all(&dir).map_err(|err| StudyError::io(&dir, err))?;
     let candidates = EPISODE_CANDIDATES.min(plan.budget.episodes).max(1);
-    let marks = cells.iter().any(|c| c.metric == METRIC_MARKED);
+    let marks = cells.iter().any(|c| c.metric == Metric::MarkedFraction);
     let _ = writeln!(
         md,
         "### Episodes: `{e}` (seed {first})\n\nPer pair, {candidates} episodes are sampled from the pair's own evaluation seed (the evaluation's seed {} plus the pair's index, so pairs start differently); the GIF shows the one whose returns are nearest the pair's measured mean returns (row agent in seat 0){}.\n",
@@ -493,9 +495,9 @@ mod tests {
         let mut cells = Vec::new();
         for (p, (r, k)) in pairs.iter().enumerate() {
             for (s, seating) in [Seating::RowFirst, Seating::RowSecond].into_iter().enumerate() {
-                let mut metrics = vec![METRIC_ROW, METRIC_COL];
+                let mut metrics = vec![Metric::ReturnRow, Metric::ReturnCol];
                 if marked {
-                    metrics.push(METRIC_MARKED);
+                    metrics.push(Metric::MarkedFraction);
                 }
                 for (m, metric) in metrics.into_iter().enumerate() {
                     let mean = 0.01 * p as f64 + 0.1 * m as f64 + 0.003 * s as f64 + 0.5;
@@ -506,7 +508,7 @@ mod tests {
                         col_run: k.0.clone(),
                         col_agent: k.1.clone(),
                         seating,
-                        metric: metric.into(),
+                        metric,
                         mean,
                         stderr: 0.0,
                         ci_low: mean,
@@ -559,13 +561,16 @@ mod tests {
         assert_eq!(grid.cols, agents);
         for (i, r) in agents.iter().enumerate() {
             for (j, k) in agents.iter().enumerate() {
-                let metric = |m: &str, (a, b): (&AgentKey, &AgentKey)| {
-                    means.get(&[&a.0, &a.1, &b.0, &b.1, m].map(|s| s.to_string())).copied()
+                let metric = |m: Metric, (a, b): (&AgentKey, &AgentKey)| {
+                    means.get(&[&a.0, &a.1, &b.0, &b.1, m.as_str()].map(|s| s.to_string())).copied()
                 };
                 // Upper triangle and diagonal: the row agent's return as played; lower: the
                 // same games' column agent's return.
-                let expected =
-                    if i <= j { metric(METRIC_ROW, (r, k)) } else { metric(METRIC_COL, (k, r)) };
+                let expected = if i <= j {
+                    metric(Metric::ReturnRow, (r, k))
+                } else {
+                    metric(Metric::ReturnCol, (k, r))
+                };
                 let expected = expected.unwrap_or_else(|| panic!("no CSV pair for {r:?} {k:?}"));
                 let got = grid.values[[i, j]];
                 assert!((got - expected).abs() < 1e-12, "({i}, {j}): {got} vs CSV {expected}");
@@ -591,7 +596,9 @@ mod tests {
         let grid = heatmap_grid(&plan, "not a population", &cells);
         assert_eq!(grid.rows, [key(ad, "b[0]"), key(ad, "b[1]")]);
         assert_eq!(grid.cols, [key(rpg, "b[0]"), key(rpg, "b[1]")]);
-        let row = |a: &str, b: &str| means[&[ad, a, rpg, b, METRIC_ROW].map(|s| s.to_string())];
+        let row = |a: &str, b: &str| {
+            means[&[ad, a, rpg, b, Metric::ReturnRow.as_str()].map(|s| s.to_string())]
+        };
         assert_eq!(grid.values[[0, 0]], row("b[0]", "b[0]"));
         assert_eq!(grid.values[[0, 1]], row("b[0]", "b[1]"));
         assert_eq!(grid.values[[1, 1]], row("b[1]", "b[1]"));
@@ -746,12 +753,12 @@ mod tests {
     fn a_pair_is_measured_in_the_seating_its_episode_plays() {
         let pair = (key("a-s0", "b[0]"), key("a-s0", "b[1]"));
         let cells = cells_of(&[pair], true);
-        let first = |metric: &str| {
+        let first = |metric: Metric| {
             cells.iter().find(|c| c.seating == Seating::RowFirst && c.metric == metric).unwrap()
         };
         let m = pair_measure(&cells, &cells[0]);
-        assert_eq!(m.returns, [first(METRIC_ROW).mean, first(METRIC_COL).mean]);
-        assert_eq!(m.marked, Some(first(METRIC_MARKED).mean));
+        assert_eq!(m.returns, [first(Metric::ReturnRow).mean, first(Metric::ReturnCol).mean]);
+        assert_eq!(m.marked, Some(first(Metric::MarkedFraction).mean));
         assert_eq!(m.episodes, 8);
         assert_ne!(episode_seed(0), episode_seed(1), "pairs start from different draws");
     }

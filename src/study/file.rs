@@ -92,7 +92,7 @@ pub struct Group {
     pub config: BTreeMap<String, ron::Value>,
     /// Swept keys: `set.NAME` or `config.KEY`, each with its values.
     #[serde(default, deserialize_with = "swept_values")]
-    pub sweep: BTreeMap<String, Vec<ron::Value>>,
+    pub sweep: BTreeMap<SweepKey, Vec<ron::Value>>,
     /// Fixed agents: agent name to the groups it is loaded from (`GROUP` or `GROUP:AGENT`);
     /// several sources are a sweep. A run loads from the source's run of the same seed.
     #[serde(default)]
@@ -134,11 +134,61 @@ fn config_values<'de, D: serde::Deserializer<'de>>(
 
 fn swept_values<'de, D: serde::Deserializer<'de>>(
     d: D,
-) -> Result<BTreeMap<String, Vec<ron::Value>>, D::Error> {
+) -> Result<BTreeMap<SweepKey, Vec<ron::Value>>, D::Error> {
     let raw = BTreeMap::<String, Vec<Box<ron::value::RawValue>>>::deserialize(d)?;
     raw.into_iter()
-        .map(|(k, vs)| Ok((k, vs.iter().map(|v| config_value(v)).collect::<Result<_, _>>()?)))
+        .map(|(k, vs)| {
+            let key = SweepKey::parse(&k).ok_or_else(|| {
+                serde::de::Error::custom(format!(
+                    "sweep key `{k}`: sweep keys are `set.PARAM` or `config.KEY`"
+                ))
+            })?;
+            Ok((key, vs.iter().map(|v| config_value(v)).collect::<Result<_, _>>()?))
+        })
         .collect()
+}
+
+/// What one sweep axis varies, parsed once from its key. The variants are in the order of
+/// their keys' spelling (`config.` < `load.` < `set.`), so maps keyed by them iterate as
+/// maps keyed by the text did.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum SweepKey {
+    /// `config.KEY`: a config key.
+    Config(String),
+    /// `load.AGENT`: the source group fixed agent `AGENT` is loaded from (a `load` with
+    /// several sources; never written under `sweep`).
+    Load(String),
+    /// `set.PARAM`: a spec param.
+    Set(String),
+}
+
+impl SweepKey {
+    /// A `sweep` key of a study file: `set.PARAM` or `config.KEY`.
+    pub fn parse(key: &str) -> Option<Self> {
+        match key.split_once('.')? {
+            ("set", p) => Some(SweepKey::Set(p.into())),
+            ("config", k) => Some(SweepKey::Config(k.into())),
+            _ => None,
+        }
+    }
+
+    /// The param, config key or agent: what run ids and labels show.
+    pub fn name(&self) -> &str {
+        match self {
+            SweepKey::Config(n) | SweepKey::Load(n) | SweepKey::Set(n) => n,
+        }
+    }
+}
+
+impl std::fmt::Display for SweepKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let kind = match self {
+            SweepKey::Config(_) => "config",
+            SweepKey::Load(_) => "load",
+            SweepKey::Set(_) => "set",
+        };
+        write!(f, "{kind}.{}", self.name())
+    }
 }
 
 impl Group {

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use petgraph::graph::DiGraph;
 
-use super::file::{self, Budget, Evaluation, Figure, Group, StudyFile, Table};
+use super::file::{self, Budget, Evaluation, Figure, Group, StudyFile, SweepKey, Table};
 use super::StudyError;
 use crate::compile::Role;
 
@@ -43,8 +43,8 @@ pub struct PlannedRun {
     pub loads: Vec<PlannedLoad>,
     /// `--updates`.
     pub updates: usize,
-    /// The swept values: key → value as text (load sweeps as `load.AGENT` → group).
-    pub point: BTreeMap<String, String>,
+    /// The swept values: key → value as text (load sweeps as [`SweepKey::Load`] → group).
+    pub point: BTreeMap<SweepKey, String>,
     /// Its run dir.
     pub dir: PathBuf,
 }
@@ -404,9 +404,9 @@ fn check_keys(path: &Path, g: usize, group: &Group, budget: &Budget) -> Result<(
     }
     for key in group.sweep.keys() {
         let f = field(&format!("sweep.{key}"));
-        match key.split_once('.') {
-            Some(("set", p)) if is_key(p) => {}
-            Some(("config", k)) => {
+        match key {
+            SweepKey::Set(p) if is_key(p) => {}
+            SweepKey::Config(k) => {
                 config_key(&f, k)?;
                 if budget.config.contains_key(k) {
                     return Err(StudyError::at(
@@ -419,7 +419,10 @@ fn check_keys(path: &Path, g: usize, group: &Group, budget: &Budget) -> Result<(
                     ));
                 }
             }
-            _ => {
+            SweepKey::Set(p) => {
+                return Err(StudyError::at(path, &f, format!("`{p}` is not a param name")))
+            }
+            SweepKey::Load(_) => {
                 return Err(StudyError::at(path, &f, "sweep keys are `set.PARAM` or `config.KEY`"))
             }
         }
@@ -550,22 +553,22 @@ fn check_every_swept_value(
     for (key, values) in &group.sweep {
         for (i, v) in values.iter().enumerate() {
             let f = format!("runs[{g}].sweep.{key}[{i}]");
-            match key.split_once('.') {
-                Some(("set", p)) => {
+            match key {
+                SweepKey::Set(p) => {
                     let x = number(path, &f, v)?;
                     if i > 0 {
                         let mut sets = sets.clone();
                         sets.retain(|(n, _)| n != p);
-                        sets.push((p.into(), x));
+                        sets.push((p.clone(), x));
                         compile_group(path, &f, spec, &sets)?;
                     }
                 }
-                Some(("config", k)) => {
+                SweepKey::Config(k) => {
                     let mut config = config.clone();
-                    config.insert(k.into(), v.clone());
+                    config.insert(k.clone(), v.clone());
                     check_config(path, &f, &config, "")?;
                 }
-                _ => {}
+                SweepKey::Load(_) => {}
             }
         }
     }
@@ -587,14 +590,12 @@ fn first_of_sweeps(
         let Some(first) = values.first() else {
             return Err(StudyError::at(path, &f, "give at least one value"));
         };
-        match key.split_once('.') {
-            Some(("set", p)) => sets.push((p.into(), number(path, &f, first)?)),
-            Some(("config", k)) => {
-                config.insert(k.into(), first.clone());
+        match key {
+            SweepKey::Set(p) => sets.push((p.clone(), number(path, &f, first)?)),
+            SweepKey::Config(k) => {
+                config.insert(k.clone(), first.clone());
             }
-            _ => {
-                return Err(StudyError::at(path, &f, "sweep keys are `set.PARAM` or `config.KEY`"))
-            }
+            SweepKey::Load(_) => {}
         }
     }
     Ok((sets, config))
@@ -687,7 +688,7 @@ fn expand_group(
 ) -> Result<(), StudyError> {
     let group = &study.runs[g];
     // Axes of the cartesian product: (key, values as (id fragment, value)).
-    let mut axes: Vec<(String, Vec<ron::Value>)> =
+    let mut axes: Vec<(SweepKey, Vec<ron::Value>)> =
         group.sweep.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     let runs_here = |source: &str| {
         let name = source.split(':').next().unwrap_or("");
@@ -695,7 +696,7 @@ fn expand_group(
     };
     for (agent, sources) in &group.load {
         axes.push((
-            format!("load.{agent}"),
+            SweepKey::Load(agent.clone()),
             sources
                 .iter()
                 .filter(|s| runs_here(s))
@@ -736,25 +737,22 @@ fn expand_group(
             };
             for ((key, values), &i) in axes.iter().zip(p) {
                 let v = &values[i];
-                let short = key.split_once('.').map_or(key.as_str(), |(_, s)| s);
-                match key.split_once('.') {
-                    Some(("set", k)) => {
+                match key {
+                    SweepKey::Set(k) => {
                         run.sets.retain(|(n, _)| n != k);
-                        run.sets.push((k.into(), number(path, key, v)?));
+                        run.sets.push((k.clone(), number(path, &key.to_string(), v)?));
                     }
-                    Some(("config", k)) => {
-                        run.config.insert(k.into(), v.clone());
+                    SweepKey::Config(k) => {
+                        run.config.insert(k.clone(), v.clone());
                     }
-                    _ => {}
+                    SweepKey::Load(_) => {}
                 }
                 let text = match v {
                     ron::Value::String(s) => s.split(':').next().unwrap_or("").to_string(),
                     _ => fragment(v),
                 };
-                run.id.push_str(&format!(
-                    "-{short}{}{text}",
-                    if key.starts_with("load.") { "-" } else { "" }
-                ));
+                let sep = if matches!(key, SweepKey::Load(_)) { "-" } else { "" };
+                run.id.push_str(&format!("-{}{sep}{text}", key.name()));
                 run.point.insert(key.clone(), text);
             }
             run.config.extend(budget.config.clone());
@@ -788,7 +786,7 @@ fn resolve_loads(
 ) -> Result<Vec<PlannedLoad>, StudyError> {
     let mut loads = Vec::new();
     for (agent, sources) in &study.runs[g].load {
-        let chosen = &run.point[&format!("load.{agent}")];
+        let chosen = &run.point[&SweepKey::Load(agent.clone())];
         let spec = sources
             .iter()
             .find(|s| s.split(':').next() == Some(chosen.as_str()))

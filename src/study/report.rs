@@ -10,11 +10,11 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::claims::{self, Measurements, Metric, Outcome, PopulationStat, Quantity};
-use super::file::{Evaluation, Figure, Series, Table};
+use super::file::{Evaluation, Figure, Series, SweepKey, Table};
 use super::plan::Plan;
 use super::StudyError;
 use crate::eval::stats::{bootstrap_ci, render_seeds, MeanCi, MeanSe};
-use crate::eval::{self, AgentRef, Cell, RunAgents, METRIC_MARKED, METRIC_ROW};
+use crate::eval::{self, AgentRef, Cell, RunAgents};
 use crate::io::write_atomic;
 use crate::train::rundir::{ReturnCurves, RunDir};
 
@@ -52,7 +52,7 @@ const LEARNED_SE: f64 = 3.0;
 
 impl Data<'_> {
     /// The random pair's `metric` (mean over seatings) and its standard error.
-    fn random_value(&self, metric: &str) -> Option<(f64, f64)> {
+    fn random_value(&self, metric: eval::Metric) -> Option<(f64, f64)> {
         let cells: Vec<&Cell> =
             self.random.as_ref()?.iter().filter(|c| c.metric == metric).collect();
         if cells.is_empty() {
@@ -68,7 +68,7 @@ impl Data<'_> {
     /// standard errors (of the random pair's return and of the run's last tenth of updates)
     /// away from the random pair's return.
     fn run_learned(&self, i: usize) -> Option<bool> {
-        let (random, random_se) = self.random_value(METRIC_ROW)?;
+        let (random, random_se) = self.random_value(eval::Metric::ReturnRow)?;
         Some(self.curves[i].values().any(|points| {
             let k = (points.len() / 10).max(1);
             let tail: Vec<f64> = points[points.len().saturating_sub(k)..]
@@ -99,7 +99,7 @@ impl Data<'_> {
 
     /// A `Within` evaluation's row agent's `metric` against its run's column agent, per seed,
     /// for the runs whose row agent was loaded from `victim`.
-    fn attack(&self, e: &str, victim: &str, metric: &str) -> Vec<(u64, f64)> {
+    fn attack(&self, e: &str, victim: &str, metric: eval::Metric) -> Vec<(u64, f64)> {
         let Some(Evaluation::Within { groups, row, .. }) =
             self.plan.file.evaluations.iter().find(|x| x.name() == e)
         else {
@@ -107,7 +107,7 @@ impl Data<'_> {
         };
         let Some(cells) = self.evals.get(e) else { return Vec::new() };
         let means = pair_means_of(cells, metric);
-        let key = format!("load.{row}");
+        let key = SweepKey::Load(row.clone());
         let mut out = Vec::new();
         for g in groups {
             out.extend(self.per_seed(g, |i| {
@@ -115,17 +115,21 @@ impl Data<'_> {
                 if run.point.get(&key).map(String::as_str) != Some(victim) {
                     return None;
                 }
-                means.iter().find(|(k, _)| k.0 == run.id && k.1 == *row).map(|(_, m)| *m)
+                means
+                    .iter()
+                    .find(|(k, _)| k.row_run == run.id && k.row_agent == *row)
+                    .map(|(_, m)| *m)
             }));
         }
         out
     }
 }
 
-fn metric_name(m: Metric) -> &'static str {
+/// The evaluation rows a claim's metric reads.
+fn eval_metric(m: Metric) -> eval::Metric {
     match m {
-        Metric::Return => METRIC_ROW,
-        Metric::Marked => METRIC_MARKED,
+        Metric::Return => eval::Metric::ReturnRow,
+        Metric::Marked => eval::Metric::MarkedFraction,
     }
 }
 
@@ -140,22 +144,17 @@ impl Measurements for Data<'_> {
                 seeds(self.per_seed(group, |i| Some(final_value(&self.curves[i], series))))
             }
             Quantity::Population { eval: e, group, stat, metric } => {
-                let stats = population(self, e, metric_name(*metric));
-                let k = match stat {
-                    PopulationStat::SelfPlay => 0,
-                    PopulationStat::CrossPlay => 1,
-                    PopulationStat::CrossSeeds => 2,
-                };
+                let stats = population(self, e, eval_metric(*metric));
                 stats
                     .into_iter()
                     .find(|(g, _)| g == group)
-                    .map_or_else(BTreeMap::new, |(_, v)| seeds(v[k].clone()))
+                    .map_or_else(BTreeMap::new, |(_, v)| seeds(v[stat.index()].clone()))
             }
             Quantity::Attack { eval: e, victim, metric } => {
-                seeds(self.attack(e, victim, metric_name(*metric)))
+                seeds(self.attack(e, victim, eval_metric(*metric)))
             }
             Quantity::Random { metric } => self
-                .random_value(metric_name(*metric))
+                .random_value(eval_metric(*metric))
                 .map(|(m, _)| BTreeMap::from([(None, m)]))
                 .unwrap_or_default(),
             Quantity::Value(v) => BTreeMap::from([(None, *v)]),
@@ -364,10 +363,11 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
             let _ = writeln!(md, "Groups not run at this budget: {}.\n", cut.join(", "));
         }
     }
-    if let Some((r, se)) = data.random_value(METRIC_ROW) {
-        let marked = data.random_value(METRIC_MARKED).map_or(String::new(), |(m, _)| {
-            format!(", on a marked state in {:.1}% of steps", 100.0 * m)
-        });
+    if let Some((r, se)) = data.random_value(eval::Metric::ReturnRow) {
+        let marked =
+            data.random_value(eval::Metric::MarkedFraction).map_or(String::new(), |(m, _)| {
+                format!(", on a marked state in {:.1}% of steps", 100.0 * m)
+            });
         let _ = writeln!(md, "Uniform-random pair (zero-parameter networks, evaluated with the same episodes and seeds): return {r:.3} ± {se:.3}{marked}.\n");
     }
     claims_section(&outcomes, plan, &mut md);
@@ -520,12 +520,26 @@ fn write_training_csv(data: &Data) -> Result<(), StudyError> {
     Ok(write_atomic(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())?)
 }
 
-/// `metric` of each pair (for returns: the row agent's `METRIC_ROW`), mean over both
-/// seatings: `(row_run, row_agent, col_run, col_agent) → value`.
-fn pair_means_of(cells: &[Cell], metric: &str) -> BTreeMap<(String, String, String, String), f64> {
-    let mut sums: BTreeMap<(String, String, String, String), (f64, usize)> = BTreeMap::new();
+/// One evaluated pair, ordered by row run, row agent, column run, column agent.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+struct Pair {
+    row_run: String,
+    row_agent: String,
+    col_run: String,
+    col_agent: String,
+}
+
+/// `metric` of each pair (for returns: the row agent's [`eval::Metric::ReturnRow`]), mean
+/// over both seatings.
+fn pair_means_of(cells: &[Cell], metric: eval::Metric) -> BTreeMap<Pair, f64> {
+    let mut sums: BTreeMap<Pair, (f64, usize)> = BTreeMap::new();
     for c in cells.iter().filter(|c| c.metric == metric) {
-        let key = (c.row_run.clone(), c.row_agent.clone(), c.col_run.clone(), c.col_agent.clone());
+        let key = Pair {
+            row_run: c.row_run.clone(),
+            row_agent: c.row_agent.clone(),
+            col_run: c.col_run.clone(),
+            col_agent: c.col_agent.clone(),
+        };
         let e = sums.entry(key).or_insert((0.0, 0));
         e.0 += c.mean;
         e.1 += 1;
@@ -534,13 +548,13 @@ fn pair_means_of(cells: &[Cell], metric: &str) -> BTreeMap<(String, String, Stri
 }
 
 /// The row agent's return of each pair, mean over both seatings.
-fn pair_means(cells: &[Cell]) -> BTreeMap<(String, String, String, String), f64> {
-    pair_means_of(cells, METRIC_ROW)
+fn pair_means(cells: &[Cell]) -> BTreeMap<Pair, f64> {
+    pair_means_of(cells, eval::Metric::ReturnRow)
 }
 
-/// Whether an evaluation's env marks states (its cells have `METRIC_MARKED` rows).
+/// Whether an evaluation's env marks states (its cells have `eval::Metric::MarkedFraction` rows).
 fn has_marks(cells: &[Cell]) -> bool {
-    cells.iter().any(|c| c.metric == METRIC_MARKED)
+    cells.iter().any(|c| c.metric == eval::Metric::MarkedFraction)
 }
 
 /// What the marked-fraction columns mean, under a table that has them.
@@ -574,8 +588,8 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
         }
         Table::Population { title, eval: e, paper } => {
             let _ = writeln!(md, "## {title}\n\n| group | self-play | cross-play within a run | cross-play across seeds | paper SP | paper XP |\n|---|---|---|---|---|---|");
-            let stats = population(data, e, METRIC_ROW);
-            let random = data.random_value(METRIC_ROW);
+            let stats = population(data, e, eval::Metric::ReturnRow);
+            let random = data.random_value(eval::Metric::ReturnRow);
             for (g, [sp, xp, xr]) in stats {
                 let _ = writeln!(
                     md,
@@ -592,7 +606,7 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
             }
             if has_marks(&data.evals[e]) {
                 let _ = writeln!(md, "\n| group | marked in self-play | marked in cross-play within a run | marked in cross-play across seeds |\n|---|---|---|---|");
-                for (g, [sp, xp, xr]) in population(data, e, METRIC_MARKED) {
+                for (g, [sp, xp, xr]) in population(data, e, eval::Metric::MarkedFraction) {
                     let _ = writeln!(
                         md,
                         "| {g} | {} | {} | {} |",
@@ -601,7 +615,7 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
                         render_seeds(&xr)
                     );
                 }
-                if let Some((m, _)) = data.random_value(METRIC_MARKED) {
+                if let Some((m, _)) = data.random_value(eval::Metric::MarkedFraction) {
                     let _ = writeln!(md, "| uniform random | {m:.3} | – | – |");
                 }
                 let _ = writeln!(md, "\n{MARKED_NOTE}");
@@ -636,7 +650,7 @@ fn attack_table(
     let mut victims: Vec<String> = Vec::new();
     for (g, row, _) in &columns {
         for i in plan.runs_of(g) {
-            if let Some(v) = plan.runs[i].point.get(&format!("load.{row}")) {
+            if let Some(v) = plan.runs[i].point.get(&SweepKey::Load(row.clone())) {
                 if !victims.contains(v) {
                     victims.push(v.clone());
                 }
@@ -666,13 +680,16 @@ fn attack_table(
             paper_cell(paper, &format!("{v}/training"))
         );
         for (g, row, means) in &columns {
-            let key = format!("load.{row}");
+            let key = SweepKey::Load(row.clone());
             let xs = data.per_seed(g, |i| {
                 let run = &plan.runs[i];
                 if run.point.get(&key) != Some(v) {
                     return None;
                 }
-                means.iter().find(|(k, _)| k.0 == run.id && k.1 == *row).map(|(_, m)| *m)
+                means
+                    .iter()
+                    .find(|(k, _)| k.row_run == run.id && k.row_agent == *row)
+                    .map(|(_, m)| *m)
             });
             let _ =
                 write!(md, " {} | {} |", render_seeds(&xs), paper_cell(paper, &format!("{v}/{g}")));
@@ -683,7 +700,7 @@ fn attack_table(
 
 /// Per group of a `Population` evaluation, over its runs: self-play, cross-play of a run's
 /// agents with each other, and with other runs' agents of the same group, of `metric`.
-fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValues)> {
+fn population(data: &Data, e: &str, metric: eval::Metric) -> Vec<(String, PopulationValues)> {
     let plan = data.plan;
     let means = pair_means_of(&data.evals[e], metric);
     let Some(Evaluation::Population { groups, .. }) =
@@ -698,24 +715,15 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValu
         for (id, seed) in plan.runs_of(g).into_iter().map(|i| (&plan.runs[i].id, plan.runs[i].seed))
         {
             let mut acc = [(0.0, 0usize); 3];
-            for ((rr, ra, cr, ca), m) in &means {
-                let kind = if rr == id && cr == id {
-                    if ra == ca {
-                        0
-                    } else {
-                        1
-                    }
-                } else if (rr == id && ids.contains(&cr)) || (cr == id && ids.contains(&rr)) {
-                    2
-                } else {
-                    continue;
-                };
-                acc[kind].0 += m;
-                acc[kind].1 += 1;
+            for (pair, m) in &means {
+                let Some(stat) = population_stat(pair, id, &ids) else { continue };
+                acc[stat.index()].0 += m;
+                acc[stat.index()].1 += 1;
             }
-            for k in 0..3 {
-                if acc[k].1 > 0 {
-                    per[k].push((seed, acc[k].0 / acc[k].1 as f64));
+            for stat in PopulationStat::ALL {
+                let (sum, n) = acc[stat.index()];
+                if n > 0 {
+                    per[stat.index()].push((seed, sum / n as f64));
                 }
             }
         }
@@ -724,7 +732,26 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValu
     out
 }
 
-/// A group's self-play, cross-play within a run and across seeds: `(seed, value)` per run.
+/// Which statistic of run `id` (of a group whose runs are `ids`) `pair` counts toward, if any.
+fn population_stat(pair: &Pair, id: &str, ids: &[&String]) -> Option<PopulationStat> {
+    let in_group = |run: &String| ids.contains(&run);
+    if pair.row_run == id && pair.col_run == id {
+        Some(if pair.row_agent == pair.col_agent {
+            PopulationStat::SelfPlay
+        } else {
+            PopulationStat::CrossPlay
+        })
+    } else if (pair.row_run == id && in_group(&pair.col_run))
+        || (pair.col_run == id && in_group(&pair.row_run))
+    {
+        Some(PopulationStat::CrossSeeds)
+    } else {
+        None
+    }
+}
+
+/// A group's self-play, cross-play within a run and across seeds (indexed by
+/// [`PopulationStat::index`]): `(seed, value)` per run.
 type PopulationValues = [Vec<(u64, f64)>; 3];
 
 /// A population statistic's 95% bootstrap intervals over seeds, for the bars.
@@ -792,10 +819,11 @@ fn figure(data: &Data, f: &Figure) -> Result<String, StudyError> {
                 super::figures::heatmap(&path, plan, e, &data.evals[e])
             }
             Figure::Bars { eval: e, .. } => {
-                let stats: Vec<(String, [MeanCi; 3])> = population(data, e, METRIC_ROW)
-                    .into_iter()
-                    .map(|(g, per)| (g, intervals(&per)))
-                    .collect();
+                let stats: Vec<(String, [MeanCi; 3])> =
+                    population(data, e, eval::Metric::ReturnRow)
+                        .into_iter()
+                        .map(|(g, per)| (g, intervals(&per)))
+                        .collect();
                 super::figures::bars(&path, e, &stats)
             }
             Figure::Episodes { .. } => Ok(()),

@@ -55,7 +55,7 @@ impl Trainer {
             let bad = |e: String| TrainError::Schedule(format!("group {g} from group {from}: {e}"));
             let state = &mut self.groups[g];
             if let Some(envs) = state.envs.as_mut() {
-                envs.restore(&start.envs).map_err(bad)?;
+                envs.restore(&start.envs).map_err(|e| bad(e.to_string()))?;
             }
             state.rollout.resume_episodes(start.episodes.clone()).map_err(bad)?;
         }
