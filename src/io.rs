@@ -115,7 +115,7 @@ pub fn read_text(path: &Path, limit: u64) -> Result<String, InputError> {
 #[error("cannot write `{path}`: {reason}")]
 #[diagnostic(code(rpgc::output))]
 pub struct WriteError {
-    /// The file to write (or its directory, when that cannot be made).
+    /// The file to write.
     pub path: String,
     /// The OS error.
     pub reason: String,
@@ -127,19 +127,15 @@ impl WriteError {
     }
 }
 
-/// Write `bytes` to `path`, creating its directory if need be: through a temp file in the
-/// same directory (so the rename stays on one file system) that is synced before it is renamed
-/// onto `path`, and the directory synced after, so that even a crash right after leaves either
-/// the old file or the whole new one.
+/// Write `bytes` to `path` through a temp file in the same directory (so the rename stays on
+/// one file system) that is synced before it is renamed onto `path`, and the directory synced
+/// after, so that even a crash right after leaves either the old file or the whole new one.
+/// The directory must exist: a missing one is more often a mistyped path than a wish.
 ///
 /// # Errors
-/// The directory cannot be made, the temp file cannot be written or the rename fails; the
-/// temp file is removed then.
+/// The temp file cannot be written or the rename fails; the temp file is removed then.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
-    if let Some(dir) = dir {
-        std::fs::create_dir_all(dir).map_err(|e| WriteError::at(dir, e))?;
-    }
     // The pid and a counter keep two writers (two processes on one folder, or two threads)
     // off each other's temp file; the rename still makes the last one win whole.
     static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
@@ -196,7 +192,9 @@ mod tests {
     #[test]
     fn atomic_writes_replace_the_whole_file_and_leave_no_temp() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("sub").join("a.json");
+        let path = dir.path().join("a.json");
+        let missing = dir.path().join("no").join("a.json");
+        assert!(write_atomic(&missing, b"x").is_err(), "a missing folder is not made");
         write_atomic(&path, b"first").unwrap();
         write_atomic(&path, b"second").unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"second");

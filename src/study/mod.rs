@@ -82,6 +82,17 @@ impl StudyError {
     }
 }
 
+/// [`crate::io::write_atomic`] into the study's output folders, made when missing.
+///
+/// # Errors
+/// A folder cannot be made or the file cannot be written, naming it.
+pub fn write_output(path: &Path, bytes: &[u8]) -> Result<(), StudyError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| StudyError::io(dir, e))?;
+    }
+    Ok(crate::io::write_atomic(path, bytes)?)
+}
+
 /// `path` with its links and `.`/`..` resolved, whether or not it exists yet: its longest
 /// existing prefix canonicalized, the rest appended component by component.
 ///

@@ -12,10 +12,9 @@ use std::path::{Path, PathBuf};
 use super::claims::{self, Measurements, Metric, Outcome, PopulationStat, Quantity};
 use super::file::{Evaluation, Figure, Series, SweepKey, Table};
 use super::plan::Plan;
-use super::StudyError;
+use super::{write_output, StudyError};
 use crate::eval::stats::{bootstrap_ci, render_seeds, MeanCi, MeanSe};
 use crate::eval::{self, AgentRef, Cell, RunAgents};
-use crate::io::write_atomic;
 use crate::train::rundir::{ReturnCurves, RunDir};
 
 /// One run's training record: per update, the returns of each rollout group.
@@ -335,7 +334,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         claims: outcomes.clone(),
     };
     let json = serde_json::to_string_pretty(&record).unwrap_or_default();
-    write_atomic(&plan.out.join("claims.json"), json.as_bytes())?;
+    write_output(&plan.out.join("claims.json"), json.as_bytes())?;
     let mut md = String::new();
     let _ = writeln!(md, "# {}\n", plan.file.title);
     if !plan.file.description.is_empty() {
@@ -399,7 +398,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         }
     }
     let path = plan.report_path();
-    write_atomic(&path, md.as_bytes())?;
+    write_output(&path, md.as_bytes())?;
     Ok(path)
 }
 
@@ -497,9 +496,9 @@ fn cached_evaluation(
     let cells = eval::evaluate(loaded, pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
     // The key after the CSV: a kill between the two leaves a key that does not match.
     let _ = std::fs::remove_file(&key_path);
-    write_atomic(&path, eval::to_csv(&cells).as_bytes())?;
+    write_output(&path, eval::to_csv(&cells).as_bytes())?;
     let record = serde_json::json!({ "sha256": key, "inputs": inputs });
-    write_atomic(&key_path, serde_json::to_string_pretty(&record).unwrap_or_default().as_bytes())?;
+    write_output(&key_path, serde_json::to_string_pretty(&record).unwrap_or_default().as_bytes())?;
     Ok(cells)
 }
 
@@ -517,7 +516,7 @@ fn write_training_csv(data: &Data) -> Result<(), StudyError> {
             }
         }
     }
-    Ok(write_atomic(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())?)
+    write_output(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())
 }
 
 /// One evaluated pair, ordered by row run, row agent, column run, column agent.

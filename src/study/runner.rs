@@ -11,8 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::plan::Plan;
-use super::StudyError;
-use crate::io::write_atomic;
+use super::{write_output, StudyError};
 use crate::train::RunDir;
 
 /// The marker of a finished run.
@@ -100,7 +99,7 @@ pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
     match plan.config_file(i) {
         Some(cfg) => {
             plan.check_inside_out(&cfg)?;
-            Ok(write_atomic(&cfg, super::plan::config_text(&plan.runs[i].config).as_bytes())?)
+            write_output(&cfg, super::plan::config_text(&plan.runs[i].config).as_bytes())
         }
         None => Ok(()),
     }
@@ -180,7 +179,7 @@ pub fn mark_done(plan: &Plan, i: usize) -> Result<(), StudyError> {
         "args": train_args(plan, i, false),
     });
     let text = serde_json::to_string_pretty(&record).unwrap_or_default();
-    Ok(write_atomic(&run.dir.join(DONE_MARKER), text.as_bytes())?)
+    write_output(&run.dir.join(DONE_MARKER), text.as_bytes())
 }
 
 /// Options of [`run`].

@@ -9,8 +9,7 @@ use std::process::{Command, Stdio};
 
 use super::plan::Plan;
 use super::runner::{self, RunState};
-use super::StudyError;
-use crate::io::write_atomic;
+use super::{write_output, StudyError};
 
 /// The job-array script, submitted once per wave.
 pub const TASK_SCRIPT: &str = "task.sbatch";
@@ -393,7 +392,7 @@ impl<'a> Scripts<'a> {
         ];
         for (name, text) in &files {
             let path = self.dir.join(name);
-            write_atomic(&path, text.as_bytes()).map_err(StudyError::from)?;
+            write_output(&path, text.as_bytes())?;
             if name.ends_with(".sh") || name.ends_with(".sbatch") {
                 set_executable(&path)?;
             }

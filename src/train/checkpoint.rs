@@ -255,6 +255,9 @@ pub fn write(dir: &Path, state: &TrainState, run: &str) -> Result<(), TrainError
         });
     }
     let path = dir.join(CHECKPOINT_FILE);
+    if let Some(ck) = path.parent() {
+        std::fs::create_dir_all(ck).map_err(|e| TrainError::io(ck, e))?;
+    }
     let bytes = encode(state, run)
         .map_err(|reason| TrainError::Io { path: path.display().to_string(), reason })?;
     Ok(crate::io::write_atomic(&path, &bytes)?)
