@@ -9,6 +9,8 @@
 //! marked "adapter") reads the trainer's API, so it is what follows API changes.
 //! `RPGC_BLESS=1 cargo test --test behaviour_goldens` rewrites the files.
 
+mod common;
+
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -23,30 +25,7 @@ fn fixtures() -> PathBuf {
 
 /// Compares `actual` with golden file `name`, or writes it when blessing.
 fn golden(name: &str, actual: &str) {
-    let path = fixtures().join(name);
-    if std::env::var_os("RPGC_BLESS").is_some() {
-        std::fs::create_dir_all(fixtures()).expect("fixture dir");
-        std::fs::write(&path, actual).expect("write golden file");
-        return;
-    }
-    let expected = std::fs::read_to_string(&path).unwrap_or_else(|_| {
-        panic!("missing golden file {} (run with RPGC_BLESS=1)", path.display())
-    });
-    if expected != actual {
-        let first = expected
-            .lines()
-            .zip(actual.lines())
-            .position(|(a, b)| a != b)
-            .unwrap_or(expected.lines().count().min(actual.lines().count()));
-        let line = |s: &str| s.lines().nth(first).unwrap_or("<end>").to_string();
-        panic!(
-            "{} differs first at line {}:\n  expected: {}\n  actual:   {}",
-            path.display(),
-            first + 1,
-            line(&expected),
-            line(actual)
-        );
-    }
+    common::golden(&fixtures().join(name), actual);
 }
 
 /// FNV-1a over the shape and the f32 bit patterns: any changed bit changes it.

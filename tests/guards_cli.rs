@@ -4,33 +4,15 @@
 //! episodes past a disk estimate (and zero of them). A closed stdout ends every printing
 //! command quietly; a resume already past `--updates` says so.
 
+mod common;
+use common::{rpgc_within, status};
+
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-/// Runs rpgc in `dir`, killing it (and failing) if it runs for more than 60 s.
-fn rpgc(dir: &Path, args: &[&str]) -> (i32, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rpgc"))
-        .current_dir(dir)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("run rpgc");
-    let start = Instant::now();
-    while child.try_wait().expect("wait").is_none() {
-        if start.elapsed() > Duration::from_secs(60) {
-            let _ = child.kill();
-            panic!("{args:?} did not finish in 60 s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let out = child.wait_with_output().expect("output");
-    let text =
-        format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    (out.status.code().unwrap_or(-1), text)
-}
+/// How long a refusal may take: these commands must fail fast, never hang.
+const LIMIT: Duration = Duration::from_secs(60);
 
 fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -69,7 +51,7 @@ fn sizes_that_scale_with_user_input_are_refused_before_allocating() {
         ),
     ];
     for (args, needles) in cases {
-        let (code, text) = rpgc(d, args);
+        let (code, text) = status(&rpgc_within(d, LIMIT, args));
         assert_clean_failure(code, &text, needles, args);
         assert!(!d.join("x").exists(), "{args:?} created the run dir");
     }
@@ -79,11 +61,14 @@ fn sizes_that_scale_with_user_input_are_refused_before_allocating() {
 fn eval_refuses_a_batch_that_does_not_fit() {
     let dir = setup();
     let d = dir.path();
-    let (code, text) =
-        rpgc(d, &["train", "sp.rpg", "--env", "storm", "--updates", "1", "--out", "r", "--quiet"]);
+    let (code, text) = status(&rpgc_within(
+        d,
+        LIMIT,
+        &["train", "sp.rpg", "--env", "storm", "--updates", "1", "--out", "r", "--quiet"],
+    ));
     assert_eq!(code, 0, "{text}");
     let args = ["eval", "r", "--envs", "1000000000"];
-    let (code, text) = rpgc(d, &args);
+    let (code, text) = status(&rpgc_within(d, LIMIT, &args));
     assert_clean_failure(code, &text, &["max_memory_gib", "--envs"], &args);
     assert!(!d.join("r/crossplay.csv").exists());
 }
@@ -109,7 +94,7 @@ fn devices_and_fifos_are_refused_by_name_without_blocking() {
         cases.push((vec!["env", "replay", "pipe"], "pipe"));
     }
     for (args, path) in &cases {
-        let (code, text) = rpgc(d, args);
+        let (code, text) = status(&rpgc_within(d, LIMIT, args));
         assert_clean_failure(code, &text, &[path, "not a regular file"], args);
         assert!(!d.join("x").exists(), "{args:?} created the run dir");
     }
@@ -120,19 +105,19 @@ fn degenerate_configs_are_refused() {
     let dir = setup();
     let d = dir.path();
     let args = ["train", "ad_rpg.rpg", "--lookahead", "0", "--out", "x"];
-    let (code, text) = rpgc(d, &args);
+    let (code, text) = status(&rpgc_within(d, LIMIT, &args));
     assert_clean_failure(code, &text, &["lookahead 0", "manipulators"], &args);
     let args = ["train", "sp.rpg", "--load", "p=a", "--load", "p=b", "--out", "x"];
-    let (code, text) = rpgc(d, &args);
+    let (code, text) = status(&rpgc_within(d, LIMIT, &args));
     assert_clean_failure(code, &text, &["--load p", "twice"], &args);
     assert!(!d.join("x").exists());
     // One `--set` parser everywhere: a non-finite value is a bad command line.
     for cmd in ["train", "check", "compile"] {
-        let (code, text) = rpgc(d, &[cmd, "ad_rpg.rpg", "--set", "eps=inf"]);
+        let (code, text) = status(&rpgc_within(d, LIMIT, &[cmd, "ad_rpg.rpg", "--set", "eps=inf"]));
         assert_eq!(code, 2, "{cmd}: {text}");
         assert!(text.contains("finite"), "{cmd}: {text}");
     }
-    let (code, text) = rpgc(d, &["bench", "train", "--set", "n=nan"]);
+    let (code, text) = status(&rpgc_within(d, LIMIT, &["bench", "train", "--set", "n=nan"]));
     assert_eq!(code, 2, "{text}");
 }
 
@@ -162,7 +147,7 @@ fn a_closed_pipe_ends_every_printing_command_quietly() {
     std::fs::write(d.join("tiny.ron"), "(num_envs: 4, hidden: [4])").unwrap();
     let train = ["train", "sp.rpg", "--config", "tiny.ron", "--updates", "1", "--quiet"];
     for run in ["a", "b"] {
-        let (code, text) = rpgc(d, &[&train[..], &["--out", run]].concat());
+        let (code, text) = status(&rpgc_within(d, LIMIT, &[&train[..], &["--out", run]].concat()));
         assert_eq!(code, 0, "{text}");
     }
     let sp = d.join("sp.rpg");
@@ -197,8 +182,9 @@ fn play_episodes_are_bounded_by_a_disk_estimate_and_zero_is_refused() {
     let dir = setup();
     let d = dir.path();
     std::fs::write(d.join("tiny.ron"), "(num_envs: 2, rollout_len: 4, hidden: [4])").unwrap();
-    let (code, text) = rpgc(
+    let (code, text) = status(&rpgc_within(
         d,
+        LIMIT,
         &[
             "train",
             "sp.rpg",
@@ -212,16 +198,18 @@ fn play_episodes_are_bounded_by_a_disk_estimate_and_zero_is_refused() {
             "r",
             "--quiet",
         ],
-    );
+    ));
     assert_eq!(code, 0, "{text}");
-    let (code, text) = rpgc(d, &["play", "r", "--episodes", "0", "--out", "e"]);
+    let (code, text) =
+        status(&rpgc_within(d, LIMIT, &["play", "r", "--episodes", "0", "--out", "e"]));
     assert_eq!(code, 2, "a bad command line: {text}");
     assert!(!d.join("e").exists());
     let args = ["play", "r", "--episodes", "100000000", "--gif", "--out", "e"];
-    let (code, text) = rpgc(d, &args);
+    let (code, text) = status(&rpgc_within(d, LIMIT, &args));
     assert_clean_failure(code, &text, &["--max-disk-gib", "GiB"], &args);
     assert!(!d.join("e").exists(), "the first episode's files are removed with the folder");
-    let (code, text) = rpgc(d, &["play", "r", "--episodes", "2", "--out", "e"]);
+    let (code, text) =
+        status(&rpgc_within(d, LIMIT, &["play", "r", "--episodes", "2", "--out", "e"]));
     assert_eq!(code, 0, "{text}");
     assert!(d.join("e/episode-1.steps.json").is_file());
 }
@@ -232,9 +220,10 @@ fn a_resume_past_the_asked_updates_says_nothing_was_trained() {
     let d = dir.path();
     std::fs::write(d.join("tiny.ron"), "(num_envs: 4, hidden: [4])").unwrap();
     let base = ["train", "sp.rpg", "--config", "tiny.ron", "--out", "r", "--quiet"];
-    let (code, text) = rpgc(d, &[&base[..], &["--updates", "4"]].concat());
+    let (code, text) = status(&rpgc_within(d, LIMIT, &[&base[..], &["--updates", "4"]].concat()));
     assert_eq!(code, 0, "{text}");
-    let (code, text) = rpgc(d, &[&base[..], &["--updates", "2", "--resume"]].concat());
+    let (code, text) =
+        status(&rpgc_within(d, LIMIT, &[&base[..], &["--updates", "2", "--resume"]].concat()));
     assert_eq!(code, 0, "{text}");
     assert!(text.contains("already at update 4, past --updates 2"), "{text}");
 }

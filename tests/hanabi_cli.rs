@@ -1,15 +1,7 @@
 //! `rpgc env list | show | replay` on Hanabi, end to end through the binary.
 
-use std::process::Command;
-
-fn rpgc(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rpgc")).args(args).output().expect("runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+mod common;
+use common::{rpgc, streams};
 
 /// The 3×3 deck with every colour's cards in rank order, colours interleaved: R1 Y1 G1 R1 ...
 fn deck_3x3() -> Vec<[i64; 2]> {
@@ -18,7 +10,7 @@ fn deck_3x3() -> Vec<[i64; 2]> {
 
 #[test]
 fn list_names_every_variant_with_its_sizes() {
-    let (ok, stdout, _) = rpgc(&["env", "list"]);
+    let (ok, stdout, _) = streams(&rpgc(&["env", "list"]));
     assert!(ok);
     for (name, obs, actions) in
         [("hanabi:3x3", 278, 17), ("hanabi:4x4", 447, 19), ("hanabi:5x5", 658, 21)]
@@ -34,7 +26,7 @@ fn list_names_every_variant_with_its_sizes() {
 
 #[test]
 fn show_prints_the_dealt_hands() {
-    let (ok, stdout, _) = rpgc(&["env", "show", "hanabi:4x4", "--seed", "5"]);
+    let (ok, stdout, _) = streams(&rpgc(&["env", "show", "hanabi:4x4", "--seed", "5"]));
     assert!(ok);
     assert!(stdout.contains("info 8/8  lives 3/3  deck 22"), "{stdout}");
     assert!(stdout.contains("player 0:") && stdout.contains("player 1:"), "{stdout}");
@@ -50,7 +42,8 @@ fn replay_prints_one_json_line_per_step_and_stops_at_done() {
     let script =
         serde_json::json!({"env": "hanabi:3x3", "reset": {"deck": deck_3x3()}, "actions": actions});
     std::fs::write(&path, script.to_string()).unwrap();
-    let (ok, stdout, stderr) = rpgc(&["env", "replay", path.to_str().unwrap(), "--render"]);
+    let (ok, stdout, stderr) =
+        streams(&rpgc(&["env", "replay", path.to_str().unwrap(), "--render"]));
     assert!(ok, "{stderr}");
     let lines: Vec<serde_json::Value> =
         stdout.lines().map(|l| serde_json::from_str(l).expect("JSON line")).collect();
@@ -72,7 +65,7 @@ fn an_illegal_action_in_a_replay_file_is_a_clear_error() {
     // Discarding at 8 info tokens is illegal.
     let script = serde_json::json!({"env": "hanabi:3x3", "reset": {"deck": deck_3x3()}, "actions": [[0, 16]]});
     std::fs::write(&path, script.to_string()).unwrap();
-    let (ok, _, stderr) = rpgc(&["env", "replay", path.to_str().unwrap()]);
+    let (ok, _, stderr) = streams(&rpgc(&["env", "replay", path.to_str().unwrap()]));
     assert!(!ok);
     assert!(stderr.contains("step 1: action 0 of seat 0 is illegal"), "{stderr}");
 }

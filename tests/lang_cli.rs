@@ -1,23 +1,14 @@
 //! End-to-end tests of `rpgc check | graph | compile | rationalize`: exit codes, output
 //! formats, `--set`, and bad input of every kind (missing, empty, binary, huge files).
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
+use common::{rpgc, stdout};
 
-fn rpgc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rpgc"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("rpgc runs")
-}
+use std::path::PathBuf;
+use std::process::Output;
 
 fn code(o: &Output) -> i32 {
     o.status.code().expect("exited normally, not by a signal")
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 fn stderr(o: &Output) -> String {

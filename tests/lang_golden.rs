@@ -1,8 +1,13 @@
 //! Golden files for every stage: rendered diagnostics of the error fixtures (miette, no
-//! colour, 80 columns), the compile output of every spec in specs/, graph drawings and
-//! rationalized specs. `RPGC_BLESS=1 cargo test --test lang_golden` rewrites them.
+//! colour, 80 columns), the expansion and the compile output of every spec in specs/, graph
+//! drawings and rationalized specs. `RPGC_BLESS=1 cargo test --test lang_golden` rewrites
+//! them.
+
+mod common;
+use common::golden;
 
 use std::collections::BTreeSet;
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use rpgc::compile::{check_source, compile_source, rationalize_source, schedule_text, LangError};
@@ -22,22 +27,6 @@ fn fixtures(dir: &str) -> Vec<PathBuf> {
     v.sort();
     assert!(!v.is_empty(), "no fixtures in {dir}");
     v
-}
-
-/// Compares `actual` with the golden file, or writes it when blessing.
-fn golden(path: &Path, actual: &str) {
-    if std::env::var_os("RPGC_BLESS").is_some() {
-        std::fs::write(path, actual).expect("write golden file");
-        return;
-    }
-    let expected = std::fs::read_to_string(path).unwrap_or_else(|_| {
-        panic!("missing golden file {} (run with RPGC_BLESS=1)", path.display())
-    });
-    assert!(
-        expected == actual,
-        "{} differs:\n--- expected\n{expected}\n--- actual\n{actual}",
-        path.display()
-    );
 }
 
 fn rel(p: &Path) -> String {
@@ -205,6 +194,93 @@ fn golden_sets(name: &str) -> Vec<(String, f64)> {
     match name {
         "comedi" => vec![("k".to_string(), 1.0)],
         _ => vec![],
+    }
+}
+
+/// Where byte `at` of `src` is, as `line:column` (both from 1).
+fn line_col(src: &str, at: usize) -> String {
+    let before = &src[..at.min(src.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    format!("{line}:{col}")
+}
+
+/// The expansion of `src` as text: params, agents and terms in order, each with where it was
+/// written, then the problems expansion found.
+fn expansion_text(src: &str, sets: &[(String, f64)]) -> String {
+    use rpgc::spec::expand::{DeclKind, SeatRef};
+    let spec = rpgc::spec::parse(src).unwrap_or_else(|e| panic!("parses: {e:?}"));
+    let (ex, problems) = rpgc::spec::expand(&spec, sets);
+    let at = |span: rpgc::diag::Span| line_col(src, span.start);
+    let mut out = format!("algorithm {} @{}\n", ex.algorithm, at(ex.name_span));
+    if !ex.title.is_empty() {
+        let _ = writeln!(out, "title {:?}", ex.title);
+    }
+    if let Some(span) = ex.allow_irrational {
+        let _ = writeln!(out, "allow irrational @{}", at(span));
+    }
+    for (name, span) in &ex.param_order {
+        let _ = writeln!(out, "param {name} @{} = {}", at(*span), ex.params[name]);
+    }
+    for a in &ex.agents {
+        let kind = match &a.kind {
+            DeclKind::Base => "base".to_string(),
+            DeclKind::Fixed => "fixed".to_string(),
+            DeclKind::Manipulator { shapes, shapes_span } => {
+                format!("manipulator shaping {shapes} @{}", at(*shapes_span))
+            }
+        };
+        let _ = writeln!(out, "agent {} @{} {kind}", a.name, at(a.span));
+    }
+    let seat = |s: &SeatRef| {
+        let mut text = s.name.clone();
+        if let Some(pin) = s.pin {
+            let _ = write!(text, "@seat{pin}");
+        }
+        if !s.before.is_empty() {
+            let before: Vec<&str> = s.before.iter().map(|(n, _)| n.as_str()).collect();
+            text = format!("{} ~> {text}", before.join(" | "));
+        }
+        text
+    };
+    for t in &ex.terms {
+        let count = t.count.as_ref().map_or(String::new(), |(c, _)| format!(" {}", c.keyword()));
+        let _ = writeln!(
+            out,
+            "term {} -> ({}, {}){count} : {} @{}",
+            t.learner,
+            seat(&t.owner),
+            seat(&t.partner),
+            t.weight,
+            at(t.span)
+        );
+    }
+    for l in &ex.empty_loops {
+        let _ = writeln!(out, "empty loop {}..{} @{}", l.from, l.to, at(l.span));
+    }
+    if !ex.dropped_learners.is_empty() {
+        let _ = writeln!(out, "dropped learners {}", ex.dropped_learners.join(", "));
+    }
+    if ex.incomplete {
+        out.push_str("incomplete\n");
+    }
+    for p in &problems {
+        let _ = writeln!(out, "problem {}: {}", p.code, p.message);
+    }
+    out
+}
+
+#[test]
+fn expansions_are_golden() {
+    let dir = root().join("tests/fixtures/expand/ok");
+    for name in SPECS {
+        let src = std::fs::read_to_string(root().join(format!("specs/{name}.rpg"))).expect("spec");
+        golden(&dir.join(format!("{name}.txt")), &expansion_text(&src, &golden_sets(name)));
+    }
+    for path in fixtures("tests/fixtures/spec/ok") {
+        let src = std::fs::read_to_string(&path).expect("fixture");
+        let name = path.file_stem().expect("a file name").to_string_lossy();
+        golden(&dir.join(format!("fixture_{name}.txt")), &expansion_text(&src, &sets_of(&src)));
     }
 }
 

@@ -1,22 +1,14 @@
 //! `rpgc env list | show | replay` and `rpgc bench env` on Overcooked, end to end through
 //! the binary: the JSON lines of `replay` must carry JaxMARL's recorded episode exactly.
 
-use std::process::Command;
+mod common;
+use common::{ok, rpgc};
 
 use rpgc::env::ReplayRecord;
 
-fn rpgc(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_rpgc")).args(args).output().expect("run rpgc")
-}
-
-fn stdout(out: &std::process::Output) -> String {
-    assert!(out.status.success(), "rpgc failed: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
 #[test]
 fn list_names_every_layout_with_its_sizes() {
-    let text = stdout(&rpgc(&["env", "list"]));
+    let text = ok(&rpgc(&["env", "list"]));
     for (name, obs) in [
         ("overcooked:cramped_room", 520),
         ("overcooked:asymm_advantages", 1170),
@@ -33,7 +25,7 @@ fn list_names_every_layout_with_its_sizes() {
 
 #[test]
 fn show_draws_the_kitchen() {
-    let text = stdout(&rpgc(&["env", "show", "overcooked", "--seed", "3"]));
+    let text = ok(&rpgc(&["env", "show", "overcooked", "--seed", "3"]));
     assert!(text.starts_with("WWPWW\nO0 1O\nW   W\nWBWXW\nstep 0/400\nagent 0: faces "), "{text}");
     assert!(text.contains("pot (2,0): 0 onion(s)"), "{text}");
 }
@@ -53,7 +45,7 @@ fn replay_prints_jaxmarls_episode_as_json_lines() {
     let file = dir.path().join("episode.json");
     std::fs::write(&file, script.to_string()).unwrap();
     let out = rpgc(&["env", "replay", file.to_str().unwrap(), "--render"]);
-    let text = stdout(&out);
+    let text = ok(&out);
     let records: Vec<ReplayRecord> =
         text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(records.len(), 61);
@@ -104,7 +96,7 @@ fn a_bad_replay_file_is_a_clear_error() {
 
 #[test]
 fn bench_reports_steps_per_second() {
-    let text = stdout(&rpgc(&[
+    let text = ok(&rpgc(&[
         "bench",
         "env",
         "--env",

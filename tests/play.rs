@@ -5,22 +5,15 @@
 //! human seat under tmux. Chromium and tmux come from `.ci/install-browser.sh`; the tests that
 //! need them say so and skip when they are absent.
 
+mod common;
+use common::{ok, rpgc};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use rpgc::view::canvas::{colour, PALETTE};
 use rpgc::view::StepsFile;
-
-fn rpgc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rpgc")).args(args).output().expect("rpgc runs")
-}
-
-fn ok(out: Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    stdout
-}
 
 /// A one-update SP run on `env` in `dir/run`: a real checkpoint, small networks.
 fn train(dir: &Path, env: &str) -> PathBuf {
@@ -29,7 +22,7 @@ fn train(dir: &Path, env: &str) -> PathBuf {
     let run = dir.join("run");
     let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/specs/sp.rpg");
     let args = ["train", spec, "--env", env, "--config", config.to_str().unwrap()];
-    ok(rpgc(&[&args[..], &["--out", run.to_str().unwrap(), "--quiet"]].concat()));
+    ok(&rpgc(&[&args[..], &["--out", run.to_str().unwrap(), "--quiet"]].concat()));
     run
 }
 
@@ -44,7 +37,7 @@ fn played_episodes_replay_to_the_same_rewards_with_probabilities_of_both_agents(
         let run = train(tmp.path(), env);
         let out = tmp.path().join("episodes");
         let run_s = run.to_str().unwrap();
-        let printed = ok(rpgc(&[
+        let printed = ok(&rpgc(&[
             "play",
             run_s,
             &format!("{run_s}:p"),
@@ -60,7 +53,7 @@ fn played_episodes_replay_to_the_same_rewards_with_probabilities_of_both_agents(
             let steps = steps_file(&out.join(format!("episode-{k}.steps.json")));
             assert_eq!(steps.env, env);
             let replay = out.join(format!("episode-{k}.json"));
-            let lines = ok(rpgc(&["env", "replay", replay.to_str().unwrap()]));
+            let lines = ok(&rpgc(&["env", "replay", replay.to_str().unwrap()]));
             let records: Vec<serde_json::Value> =
                 lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
             assert_eq!(records.len(), steps.steps.len() + 1, "{env}");
@@ -87,7 +80,7 @@ fn played_episodes_replay_to_the_same_rewards_with_probabilities_of_both_agents(
         }
         // The same seed plays the same episodes.
         let again = tmp.path().join("again");
-        ok(rpgc(&[
+        ok(&rpgc(&[
             "play",
             run_s,
             "--episodes",
@@ -138,7 +131,7 @@ fn storm_episode(tmp: &Path, extra: &[&str]) -> (PathBuf, StepsFile, serde_json:
     let run = train(tmp, "storm");
     let out = tmp.join("episodes");
     let args = ["play", run.to_str().unwrap(), "--seed", "2", "--out", out.to_str().unwrap()];
-    ok(rpgc(&[&args[..], extra].concat()));
+    ok(&rpgc(&[&args[..], extra].concat()));
     let steps = steps_file(&out.join("episode-0.steps.json"));
     let script: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("episode-0.json")).unwrap())

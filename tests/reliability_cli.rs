@@ -2,21 +2,11 @@
 //! runs are told apart, a CSV that cannot be written names its path, and a replay's actions
 //! after the episode's end are reported rather than dropped silently.
 
+mod common;
+use common::{rpgc_in, text};
+
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
-
-fn rpgc(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rpgc"))
-        .current_dir(dir)
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run rpgc")
-}
-
-fn text(out: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
-}
+use std::process::{Command, Stdio};
 
 /// A temp dir with `sp.rpg` and two tiny matrix runs that share their last name: `a/run`,
 /// `b/run`.
@@ -28,7 +18,7 @@ fn two_runs() -> tempfile::TempDir {
     std::fs::write(d.join("tiny.ron"), "(num_envs: 4, hidden: [4])").expect("config");
     for (out, seed) in [("a/run", "0"), ("b/run", "1")] {
         let args = ["train", "sp.rpg", "--config", "tiny.ron", "--updates", "1"];
-        let out = rpgc(d, &[&args[..], &["--seed", seed, "--out", out, "--quiet"]].concat());
+        let out = rpgc_in(d, &[&args[..], &["--seed", seed, "--out", out, "--quiet"]].concat());
         assert!(out.status.success(), "{}", text(&out));
     }
     dir
@@ -38,15 +28,15 @@ fn two_runs() -> tempfile::TempDir {
 fn eval_tells_runs_apart_and_refuses_one_run_twice() {
     let dir = two_runs();
     let d = dir.path();
-    let out = rpgc(d, &["eval", "a/run", "a/run", "--envs", "4", "--csv", "twice.csv"]);
+    let out = rpgc_in(d, &["eval", "a/run", "a/run", "--envs", "4", "--csv", "twice.csv"]);
     let t = text(&out);
     assert_eq!(out.status.code(), Some(1), "{t}");
     assert!(t.contains("a/run") && t.contains("given twice"), "{t}");
     assert!(!d.join("twice.csv").exists());
-    let out = rpgc(d, &["eval", "a/run", "./a/run/", "--envs", "4", "--csv", "twice.csv"]);
+    let out = rpgc_in(d, &["eval", "a/run", "./a/run/", "--envs", "4", "--csv", "twice.csv"]);
     assert_eq!(out.status.code(), Some(1), "{}", text(&out));
 
-    let out = rpgc(d, &["eval", "a/run", "b/run", "--envs", "4", "--csv", "grid.csv"]);
+    let out = rpgc_in(d, &["eval", "a/run", "b/run", "--envs", "4", "--csv", "grid.csv"]);
     assert!(out.status.success(), "{}", text(&out));
     let csv = std::fs::read_to_string(d.join("grid.csv")).expect("csv");
     let runs: std::collections::BTreeSet<&str> =
@@ -65,7 +55,7 @@ fn an_unwritable_csv_is_an_error_naming_its_path() {
         paths.push("/proc/x.csv");
     }
     for csv in paths {
-        let out = rpgc(d, &["eval", "a/run", "--envs", "4", "--csv", csv]);
+        let out = rpgc_in(d, &["eval", "a/run", "--envs", "4", "--csv", csv]);
         let t = text(&out);
         assert_eq!(out.status.code(), Some(1), "{t}");
         assert!(t.contains(&format!("cannot write {csv}:")), "{csv}: {t}");
@@ -79,7 +69,7 @@ fn replay_reports_actions_after_the_done_naming_the_step() {
     // A matrix episode is one step; the next two joint actions are never played.
     let script = r#"{"env": "matrix:demo", "actions": [[0, 0], [1, 1], [2, 0]]}"#;
     std::fs::write(d.join("late.json"), script).expect("script");
-    let out = rpgc(d, &["env", "replay", "late.json"]);
+    let out = rpgc_in(d, &["env", "replay", "late.json"]);
     assert!(out.status.success(), "{}", text(&out));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("warning: late.json"), "{stderr}");
@@ -89,7 +79,7 @@ fn replay_reports_actions_after_the_done_naming_the_step() {
 
     std::fs::write(d.join("whole.json"), r#"{"env": "matrix:demo", "actions": [[0, 0]]}"#)
         .expect("script");
-    let out = rpgc(d, &["env", "replay", "whole.json"]);
+    let out = rpgc_in(d, &["env", "replay", "whole.json"]);
     assert!(out.status.success() && out.stderr.is_empty(), "{}", text(&out));
 }
 

@@ -2,30 +2,14 @@
 //! exact resume on every env family at 1 and 2 threads and across kills, refusal of a
 //! resume that would change the run, and the NaN guard over everything a checkpoint holds.
 
+mod common;
+use common::{outcome, outcome_flat, rpgc_threads};
+
 use std::path::Path;
 use std::process::{Command, Stdio};
 
 use rpgc::train::checkpoint::{self, Checkpoint};
 use rpgc::train::RunDir;
-
-fn rpgc_with(dir: &Path, threads: usize, args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
-        .current_dir(dir)
-        .env("RAYON_NUM_THREADS", threads.to_string())
-        .args(args)
-        .output()
-        .expect("run rpgc");
-    let text =
-        format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    (out.status.success(), text)
-}
-
-/// Run rpgc on one thread; the output with miette's wrapping undone.
-fn rpgc(dir: &Path, args: &[&str]) -> (bool, String) {
-    let (ok, text) = rpgc_with(dir, 1, args);
-    let text = text.replace(['│', '×'], " ");
-    (ok, text.split_whitespace().collect::<Vec<_>>().join(" "))
-}
 
 fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -60,8 +44,9 @@ fn resume_is_exact_on_every_family_at_one_and_two_threads() {
         for threads in [1, 2] {
             let tag = format!("{}-{threads}", env.replace(':', "_"));
             let base = ["train", "sp.rpg", "--env", env, "--config", "tiny.ron", "--seed", "1"];
-            let run =
-                |extra: &[&str]| rpgc_with(d, threads, &[&base[..], extra, &["--quiet"]].concat());
+            let run = |extra: &[&str]| {
+                outcome(&rpgc_threads(d, threads, &[&base[..], extra, &["--quiet"]].concat()))
+            };
             let (full, part) = (format!("full-{tag}"), format!("part-{tag}"));
             let (ok, text) = run(&["--updates", "2", "--out", &full]);
             assert!(ok, "{env}: {text}");
@@ -89,19 +74,23 @@ fn resume_is_exact_with_mixed_play_groups() {
     let dir = setup();
     let d = dir.path();
     let base = ["train", "comedi.rpg", "--env", "storm", "--config", "tiny.ron", "--quiet"];
-    let (ok, text) =
-        rpgc(d, &[&base[..], &["--set", "k=0", "--updates", "1", "--out", "conv0"]].concat());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&base[..], &["--set", "k=0", "--updates", "1", "--out", "conv0"]].concat(),
+    ));
     assert!(ok, "{text}");
     for threads in [1, 2] {
         let conv1 = [&base[..], &["--set", "k=1", "--load", "x[0]=conv0:c"]].concat();
-        let run = |extra: &[&str]| rpgc_with(d, threads, &[&conv1[..], extra].concat());
+        let run =
+            |extra: &[&str]| outcome(&rpgc_threads(d, threads, &[&conv1[..], extra].concat()));
         let (full, part) = (format!("full-{threads}"), format!("part-{threads}"));
         let (ok, text) = run(&["--updates", "3", "--out", &full]);
         assert!(ok, "{text}");
         let (ok, text) = run(&["--updates", "1", "--out", &part]);
         assert!(ok, "{text}");
         let resume = [&base[..], &["--set", "k=1", "--updates", "3", "--out", &part, "--resume"]];
-        let (ok, text) = rpgc_with(d, threads, &resume.concat());
+        let (ok, text) = outcome(&rpgc_threads(d, threads, &resume.concat()));
         assert!(ok, "{text}");
         let ck = Checkpoint::read(&d.join(&full)).unwrap();
         assert_eq!(ck.manifest.mixed_critics.len(), 1, "{:?}", ck.manifest);
@@ -131,9 +120,17 @@ fn checkpoint_every_does_not_change_results() {
     )
     .unwrap();
     let base = ["train", "sp.rpg", "--env", "storm", "--updates", "3", "--quiet"];
-    let (ok, text) = rpgc(d, &[&base[..], &["--config", "tiny.ron", "--out", "a"]].concat());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&base[..], &["--config", "tiny.ron", "--out", "a"]].concat(),
+    ));
     assert!(ok, "{text}");
-    let (ok, text) = rpgc(d, &[&base[..], &["--config", "every1.ron", "--out", "b"]].concat());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&base[..], &["--config", "every1.ron", "--out", "b"]].concat(),
+    ));
     assert!(ok, "{text}");
     let state = |run: &str| {
         let ck = Checkpoint::read(&d.join(run)).unwrap();
@@ -159,7 +156,11 @@ fn kill_and_resume(env: &str, spec: &str, config: &str, updates: u64, kills: u32
             .chain(["--quiet".into(), "--out".into(), out.into()])
             .collect()
     };
-    let (ok, text) = rpgc(d, &args("full").iter().map(String::as_str).collect::<Vec<_>>());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &args("full").iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
     assert!(ok, "{text}");
     let mut state = 0x2545_F491_4F6C_DD1Du64;
     let mut killed = 0;
@@ -289,16 +290,25 @@ fn a_run_dir_is_locked_while_training() {
     let dir = setup();
     let d = dir.path();
     let base = ["train", "sp.rpg", "--env", "matrix:demo", "--config", "tiny.ron", "--quiet"];
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "2", "--out", "r"]].concat());
+    let (ok, text) =
+        outcome_flat(&rpgc_threads(d, 1, &[&base[..], &["--updates", "2", "--out", "r"]].concat()));
     assert!(ok, "{text}");
     // This test process is alive: it holds the lock as far as rpgc can tell.
     std::fs::write(d.join("r/run.lock"), format!("{}\n", std::process::id())).unwrap();
     let before = std::fs::read(d.join("r/metrics.jsonl")).unwrap();
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "4", "--out", "r", "--resume"]].concat());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&base[..], &["--updates", "4", "--out", "r", "--resume"]].concat(),
+    ));
     assert!(!ok && text.contains(&format!("process {}", std::process::id())), "{text}");
     assert_eq!(std::fs::read(d.join("r/metrics.jsonl")).unwrap(), before);
     std::fs::write(d.join("r/run.lock"), "4294967294\n").unwrap();
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "4", "--out", "r", "--resume"]].concat());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&base[..], &["--updates", "4", "--out", "r", "--resume"]].concat(),
+    ));
     assert!(ok, "{text}");
     assert!(!d.join("r/run.lock").exists());
 }
@@ -310,7 +320,8 @@ fn flipped_bytes_and_edited_counters_are_caught() {
     let dir = setup();
     let d = dir.path();
     let base = ["train", "sp.rpg", "--env", "matrix:demo", "--config", "tiny.ron", "--quiet"];
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "2", "--out", "r"]].concat());
+    let (ok, text) =
+        outcome_flat(&rpgc_threads(d, 1, &[&base[..], &["--updates", "2", "--out", "r"]].concat()));
     assert!(ok, "{text}");
     assert!(!d.join("r/checkpoints/manifest.json").exists());
     let path = RunDir::new(d.join("r")).checkpoint_path();
@@ -320,7 +331,7 @@ fn flipped_bytes_and_edited_counters_are_caught() {
     let last = flipped.len() - 3;
     flipped[last] ^= 0x10;
     std::fs::write(&path, &flipped).unwrap();
-    let (ok, text) = rpgc(d, &["eval", "r", "--envs", "8"]);
+    let (ok, text) = outcome_flat(&rpgc_threads(d, 1, &["eval", "r", "--envs", "8"]));
     assert!(!ok && text.contains("content hash mismatch"), "{text}");
     assert!(text.contains("latest.safetensors"), "{text}");
     // The counter sits JSON-escaped in the header: `\"update\":2`.
@@ -329,7 +340,11 @@ fn flipped_bytes_and_edited_counters_are_caught() {
     let mut edited = good.clone();
     edited[at..at + to.len()].copy_from_slice(to);
     std::fs::write(&path, &edited).unwrap();
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "4", "--out", "r", "--resume"]].concat());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&base[..], &["--updates", "4", "--out", "r", "--resume"]].concat(),
+    ));
     assert!(!ok && text.contains("content hash mismatch"), "{text}");
 }
 
@@ -340,7 +355,11 @@ fn resume_refuses_a_different_run() {
     let dir = setup();
     let d = dir.path();
     let base = ["train", "ad_rpg.rpg", "--quiet", "--out", "r"];
-    let (ok, text) = rpgc(d, &[&base[..], &["--config", "tiny.ron", "--updates", "2"]].concat());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&base[..], &["--config", "tiny.ron", "--updates", "2"]].concat(),
+    ));
     assert!(ok, "{text}");
     let record: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("r/run.json")).unwrap()).unwrap();
@@ -358,18 +377,23 @@ fn resume_refuses_a_different_run() {
     ];
     let before = std::fs::read(d.join("r/metrics.jsonl")).unwrap();
     for (extra, needle) in &cases {
-        let (ok, text) =
-            rpgc(d, &[&base[..], &["--updates", "4", "--resume"], &extra[..]].concat());
+        let (ok, text) = outcome_flat(&rpgc_threads(
+            d,
+            1,
+            &[&base[..], &["--updates", "4", "--resume"], &extra[..]].concat(),
+        ));
         assert!(
             !ok && text.contains("holds another run") && text.contains(needle),
             "{extra:?}: {text}"
         );
     }
     let edited = ["train", "edited.rpg", "--quiet", "--out", "r"];
-    let (ok, text) = rpgc(d, &[&edited[..], &["--updates", "4", "--resume"]].concat());
+    let (ok, text) =
+        outcome_flat(&rpgc_threads(d, 1, &[&edited[..], &["--updates", "4", "--resume"]].concat()));
     assert!(!ok && text.contains("spec text"), "{text}");
     assert_eq!(std::fs::read(d.join("r/metrics.jsonl")).unwrap(), before);
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "4", "--resume"]].concat());
+    let (ok, text) =
+        outcome_flat(&rpgc_threads(d, 1, &[&base[..], &["--updates", "4", "--resume"]].concat()));
     assert!(ok, "{text}");
 }
 
@@ -378,8 +402,9 @@ fn resume_refuses_a_different_run() {
 fn resume_reads_fixed_agents_from_the_run_dir() {
     let dir = setup();
     let d = dir.path();
-    let (ok, text) = rpgc(
+    let (ok, text) = outcome_flat(&rpgc_threads(
         d,
+        1,
         &[
             "train",
             "sp.rpg",
@@ -393,7 +418,7 @@ fn resume_reads_fixed_agents_from_the_run_dir() {
             "sp",
             "--quiet",
         ],
-    );
+    ));
     assert!(ok, "{text}");
     let ap = [
         "train",
@@ -406,16 +431,24 @@ fn resume_reads_fixed_agents_from_the_run_dir() {
         "--out",
         "ap",
     ];
-    let (ok, text) = rpgc(d, &[&ap[..], &["--load", "victim=sp", "--updates", "2"]].concat());
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&ap[..], &["--load", "victim=sp", "--updates", "2"]].concat(),
+    ));
     assert!(ok, "{text}");
     let record: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("ap/run.json")).unwrap()).unwrap();
     assert_eq!(record["fixed"][0]["checkpoint_sha256"], ck_hash(d, "sp").as_str(), "{record}");
     assert_eq!(record["fixed"][0]["load"], "sp");
-    let (ok, text) = rpgc(d, &[&ap[..], &["--updates", "4", "--resume"]].concat());
-    assert!(ok, "{text}");
     let (ok, text) =
-        rpgc(d, &[&ap[..], &["--updates", "5", "--resume", "--load", "victim=ap"]].concat());
+        outcome_flat(&rpgc_threads(d, 1, &[&ap[..], &["--updates", "4", "--resume"]].concat()));
+    assert!(ok, "{text}");
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&ap[..], &["--updates", "5", "--resume", "--load", "victim=ap"]].concat(),
+    ));
     assert!(
         !ok && (text.contains("fixed agent `victim`") || text.contains("--load victim")),
         "{text}"
@@ -437,15 +470,16 @@ fn non_finite_steps_stop_the_run_and_never_reach_the_checkpoint() {
     ] {
         let out = cfg.trim_end_matches(".ron");
         let args = ["train", spec, "--config", cfg, "--updates", "30", "--out", out, "--quiet"];
-        let (ok, text) = rpgc(d, &args);
+        let (ok, text) = outcome_flat(&rpgc_threads(d, 1, &args));
         assert!(!ok, "{cfg}: {text}");
         assert!(text.contains("update ") && text.contains(needle), "{cfg}: {text}");
         let ck = Checkpoint::read(&d.join(out)).expect("the last good checkpoint is readable");
         assert_eq!(ck.manifest.update, 0, "{cfg}");
     }
     // A non-finite weight in a checkpoint with a valid hash is named with its file.
-    let (ok, text) = rpgc(
+    let (ok, text) = outcome_flat(&rpgc_threads(
         d,
+        1,
         &[
             "train",
             "sp.rpg",
@@ -459,7 +493,7 @@ fn non_finite_steps_stop_the_run_and_never_reach_the_checkpoint() {
             "nan",
             "--quiet",
         ],
-    );
+    ));
     assert!(ok, "{text}");
     let ck = Checkpoint::read(&d.join("nan")).unwrap();
     let (shape, _) = ck.policy();
@@ -467,6 +501,6 @@ fn non_finite_steps_stop_the_run_and_never_reach_the_checkpoint() {
     state.agents[0].net.params.entries[0].1[[0, 0]] = f32::NAN;
     let bytes = checkpoint::encode(&state, &ck.manifest.run).unwrap();
     std::fs::write(RunDir::new(d.join("nan")).checkpoint_path(), bytes).unwrap();
-    let (ok, text) = rpgc(d, &["eval", "nan", "--envs", "8"]);
+    let (ok, text) = outcome_flat(&rpgc_threads(d, 1, &["eval", "nan", "--envs", "8"]));
     assert!(!ok && text.contains("latest.safetensors") && text.contains("NaN"), "{text}");
 }

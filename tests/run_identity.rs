@@ -4,27 +4,11 @@
 //! same fixed agent and refuses an edited game file, and a finished run resumed keeps its
 //! summary.
 
+mod common;
+use common::{rpgc, rpgc_in, spec, text};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-const BIN: &str = env!("CARGO_BIN_EXE_rpgc");
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-fn rpgc_in(dir: &Path, args: &[&str]) -> Output {
-    Command::new(BIN).args(args).current_dir(dir).output().expect("rpgc runs")
-}
-
-fn rpgc(args: &[&str]) -> Output {
-    rpgc_in(Path::new(ROOT), args)
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
-
-fn spec(name: &str) -> String {
-    Path::new(ROOT).join("specs").join(format!("{name}.rpg")).display().to_string()
-}
+use std::process::Output;
 
 /// A two-wave study (a self-play victim, an AP-RPG attack loading it) with `updates` per
 /// run, `episodes` per evaluation and `extra` fields on the attack group.

@@ -1,15 +1,13 @@
 //! STORM end to end: `rpgc env list | show | replay` and the vectorized env behind `make`.
 
+mod common;
+use common::rpgc;
+
 use std::io::Write;
-use std::process::{Command, Output};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rpgc::env::{make, replay, EnvOptions, ReplayRecord, ReplayScript};
-
-fn rpgc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rpgc")).args(args).output().expect("rpgc runs")
-}
 
 fn script_file(json: &str) -> tempfile::NamedTempFile {
     let mut file = tempfile::NamedTempFile::new().expect("temp file");

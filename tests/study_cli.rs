@@ -2,19 +2,11 @@
 //! columns, figures); an interrupted study resumes without redoing finished runs and resumes a
 //! partial one from its checkpoint; broken study files are refused before anything runs.
 
+mod common;
+use common::{rpgc, spec, text, BIN, ROOT};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-const BIN: &str = env!("CARGO_BIN_EXE_rpgc");
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-fn rpgc(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).current_dir(ROOT).output().expect("rpgc runs")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
+use std::process::Command;
 
 /// Run `studies/NAME.ron` at smoke into a temp dir and check what the report holds.
 fn smoke(name: &str) {
@@ -141,10 +133,6 @@ smoke_tests!(
     overcooked_attack,
     crossplay_grids
 );
-
-fn spec(name: &str) -> String {
-    Path::new(ROOT).join("specs").join(format!("{name}.rpg")).display().to_string()
-}
 
 /// A two-wave study: a self-play victim, and an AP-RPG attack loading it.
 fn two_wave_study(dir: &Path, victim_updates: usize) -> PathBuf {

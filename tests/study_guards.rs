@@ -4,26 +4,11 @@
 //! agents, series and seats the runs do not have. Enum config keys read as in `--config`;
 //! a killed study takes its trainers with it.
 
+mod common;
+use common::{flat, rpgc, spec, BIN, ROOT};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-const BIN: &str = env!("CARGO_BIN_EXE_rpgc");
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-fn rpgc(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).current_dir(ROOT).output().expect("rpgc runs")
-}
-
-/// What it printed, with miette's box and line wrapping undone.
-fn text(o: &Output) -> String {
-    let text =
-        format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    text.replace(['│', '×'], " ").split_whitespace().collect::<Vec<_>>().join(" ")
-}
-
-fn spec(name: &str) -> String {
-    Path::new(ROOT).join("specs").join(format!("{name}.rpg")).display().to_string()
-}
+use std::process::Command;
 
 /// A one-budget matrix study around `runs`, with `extra` fields after them.
 fn study(budget: &str, runs: &str, extra: &str) -> String {
@@ -45,7 +30,7 @@ fn refused(body: &str, field: &str, reason: &str) -> tempfile::TempDir {
     let out = tmp.path().join("out");
     let o =
         rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    let msg = text(&o);
+    let msg = flat(&o);
     assert_eq!(o.status.code(), Some(1), "{msg}");
     assert!(msg.contains("bad.ron"), "names the file: {msg}");
     assert!(msg.contains(field), "names the field {field}: {msg}");
@@ -189,7 +174,7 @@ fn enum_config_keys_are_written_as_in_a_config_file() {
     );
     let o =
         rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    assert!(o.status.success(), "{}", text(&o));
+    assert!(o.status.success(), "{}", flat(&o));
     let run = out.join("runs/g-critic_optimizersgd-s0");
     let config = std::fs::read_to_string(run.join("config.ron")).unwrap();
     assert!(config.contains("activation: Relu"), "{config}");
@@ -209,7 +194,7 @@ fn a_run_dir_linked_out_of_the_output_folder_is_neither_written_nor_deleted() {
     std::os::unix::fs::symlink(&outside, out.join("runs/g-s0")).unwrap();
     let o =
         rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    let msg = text(&o);
+    let msg = flat(&o);
     assert_eq!(o.status.code(), Some(1), "{msg}");
     assert!(msg.contains("outside the study's output folder"), "{msg}");
     assert_eq!(std::fs::read_to_string(outside.join("precious.txt")).unwrap(), "keep");

@@ -1,19 +1,10 @@
 //! `rpgc train` / `rpgc eval` end to end: the run dir, bit-for-bit resume, the cross-play
 //! CSV, and bad input that is reported clearly and touches nothing on disk.
 
-use std::path::Path;
-use std::process::Command;
+mod common;
+use common::{outcome, rpgc_in};
 
-fn rpgc(dir: &Path, args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("run rpgc");
-    let text =
-        format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    (out.status.success(), text)
-}
+use std::path::Path;
 
 fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -31,7 +22,8 @@ fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
     let dir = setup();
     let d = dir.path();
     let base = ["train", "ad_rpg.rpg", "--env", "matrix:demo", "--config", "cfg.ron", "--quiet"];
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "30", "--out", "full"]].concat());
+    let (ok, text) =
+        outcome(&rpgc_in(d, &[&base[..], &["--updates", "30", "--out", "full"]].concat()));
     assert!(ok, "{text}");
     assert!(text.contains("results: full"), "{text}");
     for f in [
@@ -55,10 +47,13 @@ fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
     assert_eq!(b0[0].as_array().unwrap().len(), 3, "{summary}");
     assert_eq!(b0[1].as_array().unwrap().len(), 2, "{summary}");
 
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "20", "--out", "part"]].concat());
-    assert!(ok, "{text}");
     let (ok, text) =
-        rpgc(d, &[&base[..], &["--updates", "30", "--out", "part", "--resume"]].concat());
+        outcome(&rpgc_in(d, &[&base[..], &["--updates", "20", "--out", "part"]].concat()));
+    assert!(ok, "{text}");
+    let (ok, text) = outcome(&rpgc_in(
+        d,
+        &[&base[..], &["--updates", "30", "--out", "part", "--resume"]].concat(),
+    ));
     assert!(ok, "{text}");
     let a = std::fs::read(d.join("full/checkpoints/latest.safetensors")).unwrap();
     let b = std::fs::read(d.join("part/checkpoints/latest.safetensors")).unwrap();
@@ -66,7 +61,8 @@ fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
     let resumed = std::fs::read_to_string(d.join("part/metrics.jsonl")).unwrap();
     assert_eq!(resumed.lines().count(), 30);
 
-    let (ok, text) = rpgc(d, &["eval", "full", "part", "--envs", "64", "--csv", "grid.csv"]);
+    let (ok, text) =
+        outcome(&rpgc_in(d, &["eval", "full", "part", "--envs", "64", "--csv", "grid.csv"]));
     assert!(ok, "{text}");
     let csv = std::fs::read_to_string(d.join("grid.csv")).unwrap();
     assert!(d.join("crossplay.svg").exists() && d.join("crossplay.png").exists(), "{text}");
@@ -88,12 +84,16 @@ fn resume_keeps_optimistic_and_adam_state() {
     )
     .unwrap();
     let base = ["train", "ad_rpg.rpg", "--env", "matrix:demo", "--config", "ogd.ron", "--quiet"];
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "12", "--out", "full"]].concat());
-    assert!(ok, "{text}");
-    let (ok, text) = rpgc(d, &[&base[..], &["--updates", "7", "--out", "part"]].concat());
+    let (ok, text) =
+        outcome(&rpgc_in(d, &[&base[..], &["--updates", "12", "--out", "full"]].concat()));
     assert!(ok, "{text}");
     let (ok, text) =
-        rpgc(d, &[&base[..], &["--updates", "12", "--out", "part", "--resume"]].concat());
+        outcome(&rpgc_in(d, &[&base[..], &["--updates", "7", "--out", "part"]].concat()));
+    assert!(ok, "{text}");
+    let (ok, text) = outcome(&rpgc_in(
+        d,
+        &[&base[..], &["--updates", "12", "--out", "part", "--resume"]].concat(),
+    ));
     assert!(ok, "{text}");
     let a = std::fs::read(d.join("full/checkpoints/latest.safetensors")).unwrap();
     let b = std::fs::read(d.join("part/checkpoints/latest.safetensors")).unwrap();
@@ -116,14 +116,14 @@ fn bad_input_is_a_clear_error_and_touches_nothing() {
     ];
     std::fs::write(d.join("bad.ron"), "(lookahed: 3)").unwrap();
     for (args, needle) in &cases {
-        let (ok, text) = rpgc(d, args);
+        let (ok, text) = outcome(&rpgc_in(d, args));
         assert!(!ok, "{args:?} succeeded");
         assert!(text.contains(needle), "{args:?}: {text}");
         assert!(!d.join("x").exists(), "{args:?} created the run dir");
     }
 
     // A run dir of another spec cannot be resumed, and a corrupt checkpoint is named.
-    let (ok, text) = rpgc(
+    let (ok, text) = outcome(&rpgc_in(
         d,
         &[
             "train",
@@ -136,17 +136,20 @@ fn bad_input_is_a_clear_error_and_touches_nothing() {
             "at_run",
             "--quiet",
         ],
-    );
+    ));
     assert!(ok, "{text}");
     let before = std::fs::read(d.join("at_run/metrics.jsonl")).unwrap();
-    let (ok, text) =
-        rpgc(d, &["train", "ad_rpg.rpg", "--env", "matrix:explode", "--out", "at_run", "--resume"]);
+    let (ok, text) = outcome(&rpgc_in(
+        d,
+        &["train", "ad_rpg.rpg", "--env", "matrix:explode", "--out", "at_run", "--resume"],
+    ));
     assert!(!ok && text.contains("algorithm: the run dir has at, this command ad_rpg"), "{text}");
     assert_eq!(std::fs::read(d.join("at_run/metrics.jsonl")).unwrap(), before);
-    let (ok, text) = rpgc(d, &["train", "at.rpg", "--env", "matrix:explode", "--out", "at_run"]);
+    let (ok, text) =
+        outcome(&rpgc_in(d, &["train", "at.rpg", "--env", "matrix:explode", "--out", "at_run"]));
     assert!(!ok && text.contains("--resume"), "{text}");
     std::fs::write(d.join("at_run/checkpoints/latest.safetensors"), b"garbage").unwrap();
-    let (ok, text) = rpgc(d, &["eval", "at_run"]);
+    let (ok, text) = outcome(&rpgc_in(d, &["eval", "at_run"]));
     assert!(!ok && text.contains("corrupt checkpoint"), "{text}");
 }
 
@@ -154,7 +157,7 @@ fn bad_input_is_a_clear_error_and_touches_nothing() {
 fn fixed_agents_are_loaded_from_run_dirs() {
     let dir = setup();
     let d = dir.path();
-    let (ok, text) = rpgc(
+    let (ok, text) = outcome(&rpgc_in(
         d,
         &[
             "train",
@@ -167,18 +170,18 @@ fn fixed_agents_are_loaded_from_run_dirs() {
             "sp",
             "--quiet",
         ],
-    );
+    ));
     assert!(ok, "{text}");
-    let (ok, text) = rpgc(
+    let (ok, text) = outcome(&rpgc_in(
         d,
         &["train", "ap.rpg", "--env", "matrix:explode", "--updates", "5", "--out", "ap", "--quiet"],
-    );
+    ));
     assert!(!ok && text.contains("needs --load victim=RUN_DIR"), "{text}");
     assert!(!d.join("ap").exists());
-    let (ok, text) = rpgc(
+    let (ok, text) = outcome(&rpgc_in(
         d,
         &["train", "ap.rpg", "--env", "matrix:coordination", "--load", "victim=sp", "--out", "ap"],
-    );
+    ));
     assert!(!ok && text.contains("trained on `matrix:explode`"), "{text}");
     let args = [
         "train",
@@ -193,7 +196,7 @@ fn fixed_agents_are_loaded_from_run_dirs() {
         "ap",
         "--quiet",
     ];
-    let (ok, text) = rpgc(d, &args);
+    let (ok, text) = outcome(&rpgc_in(d, &args));
     assert!(ok, "{text}");
     // The fixed victim is the self-play agent, unchanged by training.
     let sp: serde_json::Value =

@@ -5,6 +5,9 @@
 //! Outer rollouts start where the inner ones of their update started, and `--resume`
 //! continues the episodes in progress exactly.
 
+mod common;
+use common::{ok, rpgc_threads};
+
 use std::path::Path;
 
 use rpgc::compile::GroupKind;
@@ -105,19 +108,6 @@ fn outer_rollouts_start_where_the_inner_ones_of_the_update_started() {
     }
 }
 
-/// `rpgc` on one run dir in `dir`, on `threads` threads.
-fn rpgc(dir: &Path, threads: usize, args: &[&str]) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rpgc"))
-        .current_dir(dir)
-        .env("RAYON_NUM_THREADS", threads.to_string())
-        .args(args)
-        .output()
-        .expect("run rpgc");
-    let text =
-        format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "rpgc {args:?}: {text}");
-}
-
 /// With `continue_episodes`, 4 updates straight equal 1 update, a resume to 2 and a resume
 /// to 4, bit for bit (checkpoint and metrics), with episodes running on across every
 /// interruption: on STORM (AD-RPG: inner, outer and base-step rollouts) and Overcooked
@@ -136,14 +126,22 @@ fn resume_is_exact_when_episodes_continue() {
             let file = format!("{spec}.rpg");
             let base = ["train", &file, "--env", env, "--config", "cont.ron", "--quiet"];
             let (full, part) = (format!("full-{spec}-{threads}"), format!("part-{spec}-{threads}"));
-            rpgc(d, threads, &[&base[..], &["--updates", "4", "--out", &full]].concat());
-            rpgc(d, threads, &[&base[..], &["--updates", "1", "--out", &part]].concat());
+            ok(&rpgc_threads(
+                d,
+                threads,
+                &[&base[..], &["--updates", "4", "--out", &full]].concat(),
+            ));
+            ok(&rpgc_threads(
+                d,
+                threads,
+                &[&base[..], &["--updates", "1", "--out", &part]].concat(),
+            ));
             for to in ["2", "4"] {
-                rpgc(
+                ok(&rpgc_threads(
                     d,
                     threads,
                     &[&base[..], &["--updates", to, "--out", &part, "--resume"]].concat(),
-                );
+                ));
             }
             let file = |run: &str, name: &str| std::fs::read(d.join(run).join(name)).unwrap();
             let ck = |run: &str| {

@@ -11,6 +11,11 @@ fn train_tiny(algorithm: &str, env: &str) {
     let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs").join(format!("{algorithm}.rpg"));
     let schedule = rpgc::compile::compile_file(&spec, &[]).expect("spec compiles");
     let family = env.split(':').next().unwrap_or("");
+    // `Config::defaults` falls back to STORM's column for a family it does not know.
+    assert!(
+        rpgc::env::FAMILIES.iter().any(|f| f.name() == family),
+        "{env}: family `{family}` is not registered"
+    );
     let probe = rpgc::env::make(env, 1, 0, &Default::default())
         .unwrap_or_else(|e| panic!("{env} must be registered: {e}"));
     let mut config = Config::defaults(family, probe.spec().default_shaped_reward_factor);
