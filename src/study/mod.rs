@@ -2,19 +2,19 @@
 //! process and one deterministic run dir each, CleanRL style), launches and resumes them in
 //! dependency order, evaluates their agents against each other and writes a report.
 //!
-//! [`file`](mod@file) is the study file, [`plan`] expands and checks it, [`identity`] knows a run dir
+//! [`file`](mod@file) is the study file, [`plan`] expands and checks it, `identity` knows a run dir
 //! holds the run the plan asks for, [`runner`] launches the runs,
 //! [`report`] writes `report.md`, the CSVs and the figures.
 
 pub mod claims;
-pub mod figures;
+pub(crate) mod figures;
 pub mod file;
-pub mod identity;
+pub(crate) mod identity;
 pub mod plan;
 pub mod report;
-pub mod results;
+pub(crate) mod results;
 pub mod runner;
-pub mod slurm;
+pub(crate) mod slurm;
 
 use std::path::Path;
 

@@ -2,7 +2,7 @@
 //! threads capped, launched when the runs it loads from are done, at most `jobs` at once.
 //! A run is done when its marker `study-done.json` exists (written atomically after the
 //! process succeeded) and its run dir holds the run the study asks for
-//! ([`super::identity`]); a run dir with a checkpoint but no marker is resumed with
+//! (`identity`); a run dir with a checkpoint but no marker is resumed with
 //! `--resume`, and so is a finished run the study now asks to train for more updates.
 
 use std::path::{Path, PathBuf};

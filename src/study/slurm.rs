@@ -140,8 +140,6 @@ pub struct SlurmFiles {
     pub dir: PathBuf,
     /// `submit.sh`: run it (with bash) to submit the study.
     pub submit: PathBuf,
-    /// `manifest.json`.
-    pub manifest: PathBuf,
 }
 
 /// The default folder of the SLURM files: `slurm/` in the study's output folder.
@@ -397,11 +395,7 @@ impl<'a> Scripts<'a> {
                 set_executable(&path)?;
             }
         }
-        Ok(SlurmFiles {
-            dir: self.dir.clone(),
-            submit: self.dir.join(SUBMIT_SCRIPT),
-            manifest: self.dir.join(MANIFEST),
-        })
+        Ok(SlurmFiles { dir: self.dir.clone(), submit: self.dir.join(SUBMIT_SCRIPT) })
     }
 }
 

@@ -8,13 +8,13 @@
 
 pub mod agent;
 pub mod canvas;
-pub mod cards;
-pub mod encode;
+pub(crate) mod cards;
+pub(crate) mod encode;
 pub mod episode;
-pub mod grid;
-pub mod html;
-pub mod human;
-pub mod live;
+pub(crate) mod grid;
+pub(crate) mod html;
+pub(crate) mod human;
+pub(crate) mod live;
 
 use std::path::Path;
 
