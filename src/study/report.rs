@@ -10,32 +10,15 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::claims::{self, Estimate, Measurements, Metric, Outcome, PopulationStat, Quantity};
-use super::file::{Evaluation, Figure, Series, Table};
+use super::file::{Evaluation, Figure, Series, SweepKey, Table};
 use super::plan::Plan;
-use super::{write_atomic, StudyError};
+use super::{write_output, StudyError};
 use crate::eval::stats::{bootstrap_ci, render_seeds, MeanCi, MeanSe};
-use crate::eval::{self, AgentRef, Cell, RunAgents, METRIC_MARKED, METRIC_ROW};
+use crate::eval::{self, AgentRef, Cell, RunAgents};
+use crate::train::rundir::{ReturnCurves, RunDir};
 
 /// One run's training record: per update, the returns of each rollout group.
-type Curves = BTreeMap<String, Vec<(usize, [f64; 2])>>;
-
-/// Read run `dir`'s `metrics.jsonl` into curves per rollout-group label.
-fn read_curves(dir: &Path) -> Result<Curves, StudyError> {
-    let path = dir.join("metrics.jsonl");
-    let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
-    let mut curves = Curves::new();
-    for (n, line) in text.lines().enumerate() {
-        let v: serde_json::Value = serde_json::from_str(line)
-            .map_err(|e| StudyError::io(&path, format!("line {}: {e}", n + 1)))?;
-        let update = v["update"].as_u64().unwrap_or(n as u64) as usize;
-        for r in v["returns"].as_array().map(Vec::as_slice).unwrap_or_default() {
-            let label = r[0].as_str().unwrap_or_default().to_string();
-            let ret = [r[1][0].as_f64().unwrap_or(f64::NAN), r[1][1].as_f64().unwrap_or(f64::NAN)];
-            curves.entry(label).or_default().push((update, ret));
-        }
-    }
-    Ok(curves)
-}
+type Curves = ReturnCurves;
 
 /// The final value of a series: the mean over the last tenth of the updates (at least one).
 fn final_value(curves: &Curves, s: &Series) -> f64 {
@@ -67,7 +50,7 @@ struct Data<'a> {
 }
 
 /// A run's final policies: agent → seat → action probabilities.
-type Policies = BTreeMap<String, Vec<Vec<f64>>>;
+type Policies = BTreeMap<String, [Vec<f64>; 2]>;
 
 /// The name of the random pair's evaluation (`eval/random.csv`) and of its agent.
 const RANDOM: &str = "random";
@@ -78,7 +61,7 @@ const LEARNED_SE: f64 = claims::NOISE_SE;
 
 impl Data<'_> {
     /// The random pair's `metric` (mean over seatings) and its standard error.
-    fn random_value(&self, metric: &str) -> Option<(f64, f64)> {
+    fn random_value(&self, metric: eval::Metric) -> Option<(f64, f64)> {
         let cells: Vec<&Cell> =
             self.random.as_ref()?.iter().filter(|c| c.metric == metric).collect();
         if cells.is_empty() {
@@ -94,7 +77,7 @@ impl Data<'_> {
     /// standard errors (of the random pair's return and of the run's last tenth of updates)
     /// away from the random pair's return.
     fn run_learned(&self, i: usize) -> Option<bool> {
-        let (random, random_se) = self.random_value(METRIC_ROW)?;
+        let (random, random_se) = self.random_value(eval::Metric::ReturnRow)?;
         Some(self.curves[i].values().any(|points| {
             let k = (points.len() / 10).max(1);
             let tail: Vec<f64> = points[points.len().saturating_sub(k)..]
@@ -135,7 +118,7 @@ impl Data<'_> {
 
     /// A `Within` evaluation's row agent's `metric` against its run's column agent, per seed,
     /// for the runs whose row agent was loaded from `victim`.
-    fn attack(&self, e: &str, victim: &str, metric: &str) -> Vec<(u64, Estimate)> {
+    fn attack(&self, e: &str, victim: &str, metric: eval::Metric) -> Vec<(u64, Estimate)> {
         let Some(Evaluation::Within { groups, row, .. }) =
             self.plan.file.evaluations.iter().find(|x| x.name() == e)
         else {
@@ -143,7 +126,7 @@ impl Data<'_> {
         };
         let Some(cells) = self.evals.get(e) else { return Vec::new() };
         let means = pair_estimates_of(cells, metric);
-        let key = format!("load.{row}");
+        let key = SweepKey::Load(row.clone());
         let mut out = Vec::new();
         for g in groups {
             out.extend(self.per_seed_estimates(g, |i| {
@@ -151,17 +134,21 @@ impl Data<'_> {
                 if run.point.get(&key).map(String::as_str) != Some(victim) {
                     return None;
                 }
-                means.iter().find(|(k, _)| k.0 == run.id && k.1 == *row).map(|(_, m)| *m)
+                means
+                    .iter()
+                    .find(|(k, _)| k.row_run == run.id && k.row_agent == *row)
+                    .map(|(_, m)| *m)
             }));
         }
         out
     }
 }
 
-fn metric_name(m: Metric) -> &'static str {
+/// The evaluation rows a claim's metric reads.
+fn eval_metric(m: Metric) -> eval::Metric {
     match m {
-        Metric::Return => METRIC_ROW,
-        Metric::Marked => METRIC_MARKED,
+        Metric::Return => eval::Metric::ReturnRow,
+        Metric::Marked => eval::Metric::MarkedFraction,
     }
 }
 
@@ -178,22 +165,17 @@ impl Measurements for Data<'_> {
                 self.per_seed_estimates(group, |i| Some(final_estimate(&self.curves[i], series))),
             ),
             Quantity::Population { eval: e, group, stat, metric } => {
-                let stats = population_estimates(self, e, metric_name(*metric));
-                let k = match stat {
-                    PopulationStat::SelfPlay => 0,
-                    PopulationStat::CrossPlay => 1,
-                    PopulationStat::CrossSeeds => 2,
-                };
+                let stats = population_estimates(self, e, eval_metric(*metric));
                 stats
                     .into_iter()
                     .find(|(g, _)| g == group)
-                    .map_or_else(BTreeMap::new, |(_, v)| seeds(v[k].clone()))
+                    .map_or_else(BTreeMap::new, |(_, v)| seeds(v[stat.index()].clone()))
             }
             Quantity::Attack { eval: e, victim, metric } => {
-                seeds(self.attack(e, victim, metric_name(*metric)))
+                seeds(self.attack(e, victim, eval_metric(*metric)))
             }
             Quantity::Random { metric } => self
-                .random_value(metric_name(*metric))
+                .random_value(eval_metric(*metric))
                 .map(|(mean, stderr)| BTreeMap::from([(None, Estimate { mean, stderr })]))
                 .unwrap_or_default(),
             Quantity::Value(v) => BTreeMap::from([(None, Estimate::exact(*v))]),
@@ -215,21 +197,9 @@ impl Measurements for Data<'_> {
     }
 }
 
-/// A run's final policies from its `summary.json` (matrix games; empty elsewhere).
+/// A run's final policies from its summary (matrix games; empty elsewhere).
 fn read_policies(dir: &Path) -> Result<Policies, StudyError> {
-    let path = dir.join("summary.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| StudyError::io(&path, e))?;
-    let mut out = BTreeMap::new();
-    for (agent, seats) in v["policies"].as_object().into_iter().flatten() {
-        let seats: Vec<Vec<f64>> = (0..2)
-            .map(|seat| {
-                seats[seat].as_array().into_iter().flatten().filter_map(|x| x.as_f64()).collect()
-            })
-            .collect();
-        out.insert(agent.clone(), seats);
-    }
-    Ok(out)
+    Ok(RunDir::new(dir).summary()?.policies)
 }
 
 /// The uniform-random pair of the study's env, evaluated as the trained pairs are: the
@@ -374,7 +344,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     }
     let mut curves = Vec::new();
     for r in &plan.runs {
-        curves.push(read_curves(&r.dir)?);
+        curves.push(RunDir::new(&r.dir).return_curves()?);
     }
     let mut evals = BTreeMap::new();
     for e in &plan.file.evaluations {
@@ -393,7 +363,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         claims: outcomes.clone(),
     };
     let json = serde_json::to_string_pretty(&record).unwrap_or_default();
-    write_atomic(&plan.out.join("claims.json"), json.as_bytes())?;
+    write_output(&plan.out.join("claims.json"), json.as_bytes())?;
     let mut md = String::new();
     let _ = writeln!(md, "# {}\n", plan.file.title);
     if !plan.file.description.is_empty() {
@@ -421,10 +391,11 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
             let _ = writeln!(md, "Groups not run at this budget: {}.\n", cut.join(", "));
         }
     }
-    if let Some((r, se)) = data.random_value(METRIC_ROW) {
-        let marked = data.random_value(METRIC_MARKED).map_or(String::new(), |(m, _)| {
-            format!(", on a marked state in {:.1}% of steps", 100.0 * m)
-        });
+    if let Some((r, se)) = data.random_value(eval::Metric::ReturnRow) {
+        let marked =
+            data.random_value(eval::Metric::MarkedFraction).map_or(String::new(), |(m, _)| {
+                format!(", on a marked state in {:.1}% of steps", 100.0 * m)
+            });
         let _ = writeln!(md, "Uniform-random pair (zero-parameter networks, evaluated with the same episodes and seeds): return {r:.3} ± {se:.3}{marked}.\n");
     }
     claims_section(&outcomes, plan, &mut md);
@@ -456,7 +427,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         }
     }
     let path = plan.report_path();
-    write_atomic(&path, md.as_bytes())?;
+    write_output(&path, md.as_bytes())?;
     Ok(path)
 }
 
@@ -554,9 +525,9 @@ fn cached_evaluation(
     let cells = eval::evaluate(loaded, pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
     // The key after the CSV: a kill between the two leaves a key that does not match.
     let _ = std::fs::remove_file(&key_path);
-    write_atomic(&path, eval::to_csv(&cells).as_bytes())?;
+    write_output(&path, eval::to_csv(&cells).as_bytes())?;
     let record = serde_json::json!({ "sha256": key, "inputs": inputs });
-    write_atomic(&key_path, serde_json::to_string_pretty(&record).unwrap_or_default().as_bytes())?;
+    write_output(&key_path, serde_json::to_string_pretty(&record).unwrap_or_default().as_bytes())?;
     Ok(cells)
 }
 
@@ -574,36 +545,47 @@ fn write_training_csv(data: &Data) -> Result<(), StudyError> {
             }
         }
     }
-    write_atomic(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())
+    write_output(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())
 }
 
-/// A pair: `(row_run, row_agent, col_run, col_agent)`.
-type PairKey = (String, String, String, String);
+/// One evaluated pair, ordered by row run, row agent, column run, column agent.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+struct Pair {
+    row_run: String,
+    row_agent: String,
+    col_run: String,
+    col_agent: String,
+}
 
-/// `metric` of each pair (for returns: the row agent's `METRIC_ROW`), mean over both
-/// seatings: `(row_run, row_agent, col_run, col_agent) → value`.
-fn pair_means_of(cells: &[Cell], metric: &str) -> BTreeMap<PairKey, f64> {
+/// `metric` of each pair (for returns: the row agent's [`eval::Metric::ReturnRow`]), mean
+/// over both seatings.
+fn pair_means_of(cells: &[Cell], metric: eval::Metric) -> BTreeMap<Pair, f64> {
     pair_estimates_of(cells, metric).into_iter().map(|(k, e)| (k, e.mean)).collect()
 }
 
 /// [`pair_means_of`] with each mean's standard error (the seatings' episodes independent).
-fn pair_estimates_of(cells: &[Cell], metric: &str) -> BTreeMap<PairKey, Estimate> {
-    let mut seatings: BTreeMap<PairKey, Vec<Estimate>> = BTreeMap::new();
+fn pair_estimates_of(cells: &[Cell], metric: eval::Metric) -> BTreeMap<Pair, Estimate> {
+    let mut seatings: BTreeMap<Pair, Vec<Estimate>> = BTreeMap::new();
     for c in cells.iter().filter(|c| c.metric == metric) {
-        let key = (c.row_run.clone(), c.row_agent.clone(), c.col_run.clone(), c.col_agent.clone());
+        let key = Pair {
+            row_run: c.row_run.clone(),
+            row_agent: c.row_agent.clone(),
+            col_run: c.col_run.clone(),
+            col_agent: c.col_agent.clone(),
+        };
         seatings.entry(key).or_default().push(Estimate { mean: c.mean, stderr: c.stderr });
     }
     seatings.into_iter().map(|(k, v)| (k, Estimate::mean_of(&v))).collect()
 }
 
 /// The row agent's return of each pair, mean over both seatings.
-fn pair_means(cells: &[Cell]) -> BTreeMap<(String, String, String, String), f64> {
-    pair_means_of(cells, METRIC_ROW)
+fn pair_means(cells: &[Cell]) -> BTreeMap<Pair, f64> {
+    pair_means_of(cells, eval::Metric::ReturnRow)
 }
 
-/// Whether an evaluation's env marks states (its cells have `METRIC_MARKED` rows).
+/// Whether an evaluation's env marks states (its cells have `eval::Metric::MarkedFraction` rows).
 fn has_marks(cells: &[Cell]) -> bool {
-    cells.iter().any(|c| c.metric == METRIC_MARKED)
+    cells.iter().any(|c| c.metric == eval::Metric::MarkedFraction)
 }
 
 /// What the marked-fraction columns mean, under a table that has them.
@@ -637,8 +619,8 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
         }
         Table::Population { title, eval: e, paper } => {
             let _ = writeln!(md, "## {title}\n\n| group | self-play | cross-play within a run | cross-play across seeds | paper SP | paper XP |\n|---|---|---|---|---|---|");
-            let stats = population(data, e, METRIC_ROW);
-            let random = data.random_value(METRIC_ROW);
+            let stats = population(data, e, eval::Metric::ReturnRow);
+            let random = data.random_value(eval::Metric::ReturnRow);
             for (g, [sp, xp, xr]) in stats {
                 let _ = writeln!(
                     md,
@@ -655,7 +637,7 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
             }
             if has_marks(&data.evals[e]) {
                 let _ = writeln!(md, "\n| group | marked in self-play | marked in cross-play within a run | marked in cross-play across seeds |\n|---|---|---|---|");
-                for (g, [sp, xp, xr]) in population(data, e, METRIC_MARKED) {
+                for (g, [sp, xp, xr]) in population(data, e, eval::Metric::MarkedFraction) {
                     let _ = writeln!(
                         md,
                         "| {g} | {} | {} | {} |",
@@ -664,7 +646,7 @@ fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
                         render_seeds(&xr)
                     );
                 }
-                if let Some((m, _)) = data.random_value(METRIC_MARKED) {
+                if let Some((m, _)) = data.random_value(eval::Metric::MarkedFraction) {
                     let _ = writeln!(md, "| uniform random | {m:.3} | – | – |");
                 }
                 let _ = writeln!(md, "\n{MARKED_NOTE}");
@@ -699,7 +681,7 @@ fn attack_table(
     let mut victims: Vec<String> = Vec::new();
     for (g, row, _) in &columns {
         for i in plan.runs_of(g) {
-            if let Some(v) = plan.runs[i].point.get(&format!("load.{row}")) {
+            if let Some(v) = plan.runs[i].point.get(&SweepKey::Load(row.clone())) {
                 if !victims.contains(v) {
                     victims.push(v.clone());
                 }
@@ -729,13 +711,16 @@ fn attack_table(
             paper_cell(paper, &format!("{v}/training"))
         );
         for (g, row, means) in &columns {
-            let key = format!("load.{row}");
+            let key = SweepKey::Load(row.clone());
             let xs = data.per_seed(g, |i| {
                 let run = &plan.runs[i];
                 if run.point.get(&key) != Some(v) {
                     return None;
                 }
-                means.iter().find(|(k, _)| k.0 == run.id && k.1 == *row).map(|(_, m)| *m)
+                means
+                    .iter()
+                    .find(|(k, _)| k.row_run == run.id && k.row_agent == *row)
+                    .map(|(_, m)| *m)
             });
             let _ =
                 write!(md, " {} | {} |", render_seeds(&xs), paper_cell(paper, &format!("{v}/{g}")));
@@ -746,7 +731,7 @@ fn attack_table(
 
 /// Per group of a `Population` evaluation, over its runs: self-play, cross-play of a run's
 /// agents with each other, and with other runs' agents of the same group, of `metric`.
-fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValues)> {
+fn population(data: &Data, e: &str, metric: eval::Metric) -> Vec<(String, PopulationValues)> {
     let mean = |xs: Vec<(u64, Estimate)>| xs.into_iter().map(|(s, x)| (s, x.mean)).collect();
     population_estimates(data, e, metric)
         .into_iter()
@@ -755,7 +740,11 @@ fn population(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationValu
 }
 
 /// [`population`] with each value's standard error (the pairs' estimates independent).
-fn population_estimates(data: &Data, e: &str, metric: &str) -> Vec<(String, PopulationEstimates)> {
+fn population_estimates(
+    data: &Data,
+    e: &str,
+    metric: eval::Metric,
+) -> Vec<(String, PopulationEstimates)> {
     let plan = data.plan;
     let means = pair_estimates_of(&data.evals[e], metric);
     let Some(Evaluation::Population { groups, .. }) =
@@ -770,23 +759,14 @@ fn population_estimates(data: &Data, e: &str, metric: &str) -> Vec<(String, Popu
         for (id, seed) in plan.runs_of(g).into_iter().map(|i| (&plan.runs[i].id, plan.runs[i].seed))
         {
             let mut acc: [Vec<Estimate>; 3] = Default::default();
-            for ((rr, ra, cr, ca), m) in &means {
-                let kind = if rr == id && cr == id {
-                    if ra == ca {
-                        0
-                    } else {
-                        1
-                    }
-                } else if (rr == id && ids.contains(&cr)) || (cr == id && ids.contains(&rr)) {
-                    2
-                } else {
-                    continue;
-                };
-                acc[kind].push(*m);
+            for (pair, m) in &means {
+                let Some(stat) = population_stat(pair, id, &ids) else { continue };
+                acc[stat.index()].push(*m);
             }
-            for k in 0..3 {
-                if !acc[k].is_empty() {
-                    per[k].push((seed, Estimate::mean_of(&acc[k])));
+            for stat in PopulationStat::ALL {
+                let here = &acc[stat.index()];
+                if !here.is_empty() {
+                    per[stat.index()].push((seed, Estimate::mean_of(here)));
                 }
             }
         }
@@ -795,7 +775,26 @@ fn population_estimates(data: &Data, e: &str, metric: &str) -> Vec<(String, Popu
     out
 }
 
-/// A group's self-play, cross-play within a run and across seeds: `(seed, value)` per run.
+/// Which statistic of run `id` (of a group whose runs are `ids`) `pair` counts toward, if any.
+fn population_stat(pair: &Pair, id: &str, ids: &[&String]) -> Option<PopulationStat> {
+    let in_group = |run: &String| ids.contains(&run);
+    if pair.row_run == id && pair.col_run == id {
+        Some(if pair.row_agent == pair.col_agent {
+            PopulationStat::SelfPlay
+        } else {
+            PopulationStat::CrossPlay
+        })
+    } else if (pair.row_run == id && in_group(&pair.col_run))
+        || (pair.col_run == id && in_group(&pair.row_run))
+    {
+        Some(PopulationStat::CrossSeeds)
+    } else {
+        None
+    }
+}
+
+/// A group's self-play, cross-play within a run and across seeds (indexed by
+/// [`PopulationStat::index`]): `(seed, value)` per run.
 type PopulationValues = [Vec<(u64, f64)>; 3];
 
 /// [`PopulationValues`] with standard errors.
@@ -866,10 +865,11 @@ fn figure(data: &Data, f: &Figure) -> Result<String, StudyError> {
                 super::figures::heatmap(&path, plan, e, &data.evals[e])
             }
             Figure::Bars { eval: e, .. } => {
-                let stats: Vec<(String, [MeanCi; 3])> = population(data, e, METRIC_ROW)
-                    .into_iter()
-                    .map(|(g, per)| (g, intervals(&per)))
-                    .collect();
+                let stats: Vec<(String, [MeanCi; 3])> =
+                    population(data, e, eval::Metric::ReturnRow)
+                        .into_iter()
+                        .map(|(g, per)| (g, intervals(&per)))
+                        .collect();
                 super::figures::bars(&path, e, &stats)
             }
             Figure::Episodes { .. } => Ok(()),

@@ -9,7 +9,7 @@ use std::process::{Command, Stdio};
 
 use super::plan::Plan;
 use super::runner::{self, RunState};
-use super::{write_atomic, StudyError};
+use super::{write_output, StudyError};
 
 /// The job-array script, submitted once per wave.
 pub const TASK_SCRIPT: &str = "task.sbatch";
@@ -140,8 +140,6 @@ pub struct SlurmFiles {
     pub dir: PathBuf,
     /// `submit.sh`: run it (with bash) to submit the study.
     pub submit: PathBuf,
-    /// `manifest.json`.
-    pub manifest: PathBuf,
 }
 
 /// The default folder of the SLURM files: `slurm/` in the study's output folder.
@@ -392,16 +390,12 @@ impl<'a> Scripts<'a> {
         ];
         for (name, text) in &files {
             let path = self.dir.join(name);
-            write_atomic(&path, text.as_bytes())?;
+            write_output(&path, text.as_bytes())?;
             if name.ends_with(".sh") || name.ends_with(".sbatch") {
                 set_executable(&path)?;
             }
         }
-        Ok(SlurmFiles {
-            dir: self.dir.clone(),
-            submit: self.dir.join(SUBMIT_SCRIPT),
-            manifest: self.dir.join(MANIFEST),
-        })
+        Ok(SlurmFiles { dir: self.dir.clone(), submit: self.dir.join(SUBMIT_SCRIPT) })
     }
 }
 
