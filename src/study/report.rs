@@ -23,8 +23,7 @@ type Curves = ReturnCurves;
 /// The final value of a series: the mean over the last tenth of the updates (at least one).
 fn final_value(curves: &Curves, s: &Series) -> f64 {
     let Some(points) = curves.get(&s.group) else { return f64::NAN };
-    let k = (points.len() / 10).max(1);
-    let tail = &points[points.len().saturating_sub(k)..];
+    let tail = last_tenth(points);
     tail.iter().map(|(_, r)| r[s.seat.min(1)]).sum::<f64>() / tail.len().max(1) as f64
 }
 
@@ -32,10 +31,14 @@ fn final_value(curves: &Curves, s: &Series) -> f64 {
 fn final_estimate(curves: &Curves, s: &Series) -> Estimate {
     let mean = final_value(curves, s);
     let Some(points) = curves.get(&s.group) else { return Estimate { mean, stderr: f64::NAN } };
-    let k = (points.len() / 10).max(1);
-    let tail: Vec<f64> =
-        points[points.len().saturating_sub(k)..].iter().map(|(_, r)| r[s.seat.min(1)]).collect();
+    let tail: Vec<f64> = last_tenth(points).iter().map(|(_, r)| r[s.seat.min(1)]).collect();
     Estimate { mean, stderr: MeanSe::of(&tail).stderr }
+}
+
+/// The last tenth of a series' points (at least one): what its final value is the mean of.
+fn last_tenth<T>(points: &[T]) -> &[T] {
+    let k = (points.len() / 10).max(1);
+    &points[points.len().saturating_sub(k)..]
 }
 
 /// Everything the report is built from.
@@ -79,11 +82,8 @@ impl Data<'_> {
     fn run_learned(&self, i: usize) -> Option<bool> {
         let (random, random_se) = self.random_value(eval::Metric::ReturnRow)?;
         Some(self.curves[i].values().any(|points| {
-            let k = (points.len() / 10).max(1);
-            let tail: Vec<f64> = points[points.len().saturating_sub(k)..]
-                .iter()
-                .map(|(_, r)| (r[0] + r[1]) / 2.0)
-                .collect();
+            let tail: Vec<f64> =
+                last_tenth(points).iter().map(|(_, r)| (r[0] + r[1]) / 2.0).collect();
             let t = MeanSe::of(&tail);
             (t.mean - random).abs() > LEARNED_SE * (random_se + t.stderr)
         }))
