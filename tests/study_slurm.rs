@@ -110,7 +110,11 @@ fn smoke_study_through_slurm() {
     let report = out.join("report.md");
     assert!(report.is_file(), "no report after the jobs left the queue:\n{logs}");
     let md = std::fs::read_to_string(&report).expect("report.md");
-    assert!(md.contains("## attack") && md.contains("(n=2)"), "{md}");
+    // Below five seeds the report prints each seed's value: both seeds of the attack are there.
+    assert!(
+        md.contains("## attack") && md.contains("| sp | – | – | s0 ") && md.contains(", s1 "),
+        "{md}"
+    );
     let training =
         std::fs::read_to_string(out.join("csv").join("training.csv")).expect("training.csv");
     assert!(training.lines().count() > 1, "{training}");
