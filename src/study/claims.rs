@@ -45,6 +45,12 @@ impl Estimate {
             stderr: xs.iter().map(|x| x.stderr.powi(2)).sum::<f64>().sqrt() / n,
         }
     }
+
+    /// How far a difference `self - other` must be from 0 to be more than noise:
+    /// [`NOISE_SE`] standard errors of the difference of the two (independent) estimates.
+    pub fn noise_against(self, other: Estimate) -> f64 {
+        NOISE_SE * (self.stderr.powi(2) + other.stderr.powi(2)).sqrt()
+    }
 }
 
 /// One claim of the paper.
@@ -173,7 +179,7 @@ impl Cmp {
     /// errors of the difference.
     fn apply(self, a: Estimate, b: Estimate) -> bool {
         let d = a.mean - b.mean;
-        let noise = NOISE_SE * (a.stderr.powi(2) + b.stderr.powi(2)).sqrt();
+        let noise = a.noise_against(b);
         match self {
             Cmp::Above => d > noise,
             Cmp::Below => -d > noise,
@@ -650,6 +656,8 @@ mod tests {
         // The noise of both sides adds: sqrt(0.03² + 0.04²) = 0.05, times 3 is 0.15 > 0.1.
         let both = Fake { ret_se: 0.03, random_se: 0.04, ..fake(&[], &[0.2]) };
         assert_eq!(judge(&above, &both).verdict, Verdict::Fails);
+        let (a, b) = (Estimate { mean: 0.2, stderr: 0.03 }, Estimate { mean: 0.1, stderr: 0.04 });
+        assert!((a.noise_against(b) - 0.15).abs() < 1e-12);
     }
 
     #[test]

@@ -9,7 +9,9 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::claims::{self, Estimate, Measurements, Metric, Outcome, PopulationStat, Quantity};
+use super::claims::{
+    self, Estimate, Measurements, Metric, Outcome, PopulationStat, Quantity, NOISE_SE,
+};
 use super::file::{Evaluation, Figure, Series, SweepKey, Table};
 use super::plan::Plan;
 use super::{write_output, StudyError};
@@ -58,10 +60,6 @@ type Policies = BTreeMap<String, [Vec<f64>; 2]>;
 /// The name of the random pair's evaluation (`eval/random.csv`) and of its agent.
 const RANDOM: &str = "random";
 
-/// How far from the random pair a run's final training return must be to count as learned,
-/// in standard errors of the two estimates.
-const LEARNED_SE: f64 = claims::NOISE_SE;
-
 impl Data<'_> {
     /// The random pair's `metric` (mean over seatings) and its standard error.
     fn random_value(&self, metric: eval::Metric) -> Option<(f64, f64)> {
@@ -76,16 +74,19 @@ impl Data<'_> {
         Some((mean, se))
     }
 
-    /// Whether run `i` learned: some series' final return is more than [`LEARNED_SE`]
-    /// standard errors (of the random pair's return and of the run's last tenth of updates)
-    /// away from the random pair's return.
+    /// Whether run `i` learned: some series' final return differs from the random pair's
+    /// return by more than noise, [`NOISE_SE`] standard errors of the difference (the
+    /// random pair's over its episodes, the run's over its last tenth of updates), the rule
+    /// the claims' comparisons use.
     fn run_learned(&self, i: usize) -> Option<bool> {
-        let (random, random_se) = self.random_value(eval::Metric::ReturnRow)?;
+        let (mean, stderr) = self.random_value(eval::Metric::ReturnRow)?;
+        let random = Estimate { mean, stderr };
         Some(self.curves[i].values().any(|points| {
             let tail: Vec<f64> =
                 last_tenth(points).iter().map(|(_, r)| (r[0] + r[1]) / 2.0).collect();
             let t = MeanSe::of(&tail);
-            (t.mean - random).abs() > LEARNED_SE * (random_se + t.stderr)
+            let run = Estimate { mean: t.mean, stderr: t.stderr };
+            (run.mean - random.mean).abs() > run.noise_against(random)
         }))
     }
 
@@ -235,7 +236,7 @@ fn claims_section(outcomes: &[Outcome], plan: &Plan, md: &mut String) {
     }
     let _ = writeln!(md, "## Claims
 
-Each claim of the paper this study tests, as the predicate in its file, evaluated at every seed (a comparison holds beyond noise: `>` and `<` need a difference of more than {LEARNED_SE} standard errors of the difference, `>=` and `<=` fail only on such a difference against them; `±` is a figure's standard error): `holds` when it holds at every seed, `fails` when not, `not learned` when it rests on a run whose final training return is within noise of the uniform-random pair's ({LEARNED_SE} standard errors), `not run` when this budget runs none of its groups.
+Each claim of the paper this study tests, as the predicate in its file, evaluated at every seed (a comparison holds beyond noise: `>` and `<` need a difference of more than {NOISE_SE} standard errors of the difference, `>=` and `<=` fail only on such a difference against them; `±` is a figure's standard error): `holds` when it holds at every seed, `fails` when not, `not learned` when it rests on a run whose final training return is within noise of the uniform-random pair's ({NOISE_SE} standard errors of the difference), `not run` when this budget runs none of its groups.
 ");
     let _ = writeln!(
         md,
