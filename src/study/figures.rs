@@ -13,6 +13,7 @@ use ndarray::Array2;
 
 use super::file::{Evaluation, Series};
 use super::plan::Plan;
+use super::report::doc::{EpisodesDoc, GifDoc};
 use super::StudyError;
 use crate::eval::stats::{bootstrap_ci, MeanCi};
 use crate::eval::{self, Cell, Metric, Seating};
@@ -364,6 +365,7 @@ fn file_safe(name: &str) -> String {
 /// `figures/NAME/`: of [`EPISODE_CANDIDATES`] episodes sampled from the pair's own evaluation
 /// seed ([`episode_seed`]), the one [`choose_episode`] finds representative of the pair's
 /// measured returns and marks; the report links each with which episode it is and why.
+/// `None` when the evaluation has no pair of one seed to show.
 ///
 /// # Errors
 /// A run's agents cannot be loaded or played, or a GIF cannot be written; each names the file.
@@ -372,8 +374,7 @@ pub fn episodes(
     name: &str,
     e: &str,
     cells: &[Cell],
-    md: &mut String,
-) -> Result<(), StudyError> {
+) -> Result<Option<EpisodesDoc>, StudyError> {
     let run_of = |id: &str| plan.runs.iter().find(|r| r.id == id);
     let population = matches!(
         plan.file.evaluations.iter().find(|x| x.name() == e),
@@ -391,22 +392,21 @@ pub fn episodes(
             pairs.push((c, r.seed));
         }
     }
-    let Some(first) = pairs.iter().map(|(_, s)| *s).min() else { return Ok(()) };
+    let Some(first) = pairs.iter().map(|(_, s)| *s).min() else { return Ok(None) };
     pairs.retain(|(_, s)| *s == first);
     let dir = plan.out.join("figures").join(name);
     std::fs::create_dir_all(&dir).map_err(|err| StudyError::io(&dir, err))?;
     let candidates = EPISODE_CANDIDATES.min(plan.budget.episodes).max(1);
     let marks = cells.iter().any(|c| c.metric == Metric::MarkedFraction);
-    let _ = writeln!(
-        md,
-        "### Episodes: `{e}` (seed {first})\n\nPer pair, {candidates} episodes are sampled from the pair's own evaluation seed (the evaluation's seed {} plus the pair's index, so pairs start differently); the GIF shows the one whose returns are nearest the pair's measured mean returns (row agent in seat 0){}.\n",
-        eval::DEFAULT_EVAL_SEED,
-        if marks {
-            ", among those with marked steps when the pair has any and among those without when it has none"
-        } else {
-            ""
-        }
-    );
+    let mut doc = EpisodesDoc {
+        name: name.to_string(),
+        eval: e.to_string(),
+        seed: first,
+        candidates,
+        eval_seed: eval::DEFAULT_EVAL_SEED,
+        marks,
+        gifs: Vec::new(),
+    };
     for (p, (c, _)) in pairs.iter().take(super::file::MAX_EPISODE_GIFS).enumerate() {
         let (Some(r), Some(k)) = (run_of(&c.row_run), run_of(&c.col_run)) else { continue };
         let file = format!(
@@ -443,37 +443,24 @@ pub fn episodes(
         let Some((chosen, pick)) = choose_episode(&measured, &outcomes) else { continue };
         let episode = &played[chosen];
         episode.write_gif(&path, &episode.frames()).map_err(failed)?;
-        let [a, b] = episode.steps.returns;
-        let marked =
-            if marks { format!(", {} marked", episode.marked_steps()) } else { String::new() };
-        let [m0, m1] = measured.returns;
-        let fraction = measured.marked.unwrap_or(0.0) * 100.0;
-        let why = match pick {
-            Pick::Nearest => String::new(),
-            Pick::NearestMarked { among } => {
-                format!(" among the {among} with marked steps (the pair: {fraction:.1}% of its steps)")
-            }
-            Pick::NearestUnmarked { among } => {
-                format!(" among the {among} without marked steps (the pair has none)")
-            }
-            Pick::NoneMarked => format!(
-                "; none of them has a marked step, though the pair has {fraction:.1}% of its steps marked"
-            ),
-            Pick::AllMarked => "; all of them have marked steps, though the pair has none".into(),
-        };
-        let _ = writeln!(
-            md,
-            "- `{}/{}` (seat 0) with `{}/{}` (seat 1): [GIF](figures/{name}/{file})\n  - episode {chosen} of evaluation seed {seed}: returns {a:.2} / {b:.2}, {} steps{marked}; of the {candidates} played, the nearest to the pair's measured means {m0:.2} / {m1:.2} ({} episodes){why}",
-            r.id,
-            c.row_agent,
-            k.id,
-            c.col_agent,
-            episode.steps.steps.len(),
-            measured.episodes,
-        );
+        doc.gifs.push(GifDoc {
+            row_run: r.id.clone(),
+            row_agent: c.row_agent.clone(),
+            col_run: k.id.clone(),
+            col_agent: c.col_agent.clone(),
+            file,
+            chosen,
+            seed,
+            returns: episode.steps.returns,
+            steps: episode.steps.steps.len(),
+            marked_steps: episode.marked_steps(),
+            measured: measured.returns,
+            measured_episodes: measured.episodes,
+            marked_fraction: measured.marked.unwrap_or(0.0),
+            pick,
+        });
     }
-    md.push('\n');
-    Ok(())
+    Ok(Some(doc))
 }
 
 #[cfg(test)]

@@ -3,19 +3,25 @@
 //! the paper's claims the study states ([`super::claims`], also as `claims.json`),
 //! `report.md` with the paper's tables filled with measured numbers beside the paper's (each
 //! seed's value below five seeds, the mean with its 95% bootstrap interval over seeds from
-//! five), `csv/training.csv`, and figures as SVG and PNG.
+//! five), `csv/training.csv`, and figures as SVG and PNG. The report is computed here as
+//! data ([`doc::Doc`]) and formatted apart ([`render`]).
+
+pub(crate) mod doc;
+mod render;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::claims::{
-    self, Estimate, Measurements, Metric, Outcome, PopulationStat, Quantity, NOISE_SE,
+use self::doc::{
+    AttackRow, ClaimRow, Doc, FigureDoc, Header, MarkedTable, PolicyRow, PopulationRow,
+    PopulationValues, RandomPair, SeedPolicies, TableDoc, TrainingRow,
 };
+use super::claims::{self, Estimate, Measurements, Metric, Outcome, PopulationStat, Quantity};
 use super::file::{Evaluation, Figure, Series, SweepKey, Table};
 use super::plan::Plan;
 use super::{write_output, StudyError};
-use crate::eval::stats::{bootstrap_ci, render_seeds, MeanCi, MeanSe};
+use crate::eval::stats::{bootstrap_ci, MeanCi, MeanSe};
 use crate::eval::{self, AgentRef, Cell, RunAgents};
 use crate::train::rundir::{ReturnCurves, RunDir};
 
@@ -229,73 +235,6 @@ fn random_baseline(plan: &Plan) -> Result<Option<Vec<Cell>>, StudyError> {
     cached_evaluation(plan, RANDOM, &[run], &[pair]).map(Some)
 }
 
-/// The verdicts of the study's claims, as `report.md`'s first section.
-fn claims_section(outcomes: &[Outcome], plan: &Plan, md: &mut String) {
-    if outcomes.is_empty() {
-        return;
-    }
-    let _ = writeln!(md, "## Claims
-
-Each claim of the paper this study tests, as the predicate in its file, evaluated at every seed (a comparison holds beyond noise: `>` and `<` need a difference of more than {NOISE_SE} standard errors of the difference, `>=` and `<=` fail only on such a difference against them; `±` is a figure's standard error): `holds` when it holds at every seed, `fails` when not, `not learned` when it rests on a run whose final training return is within noise of the uniform-random pair's ({NOISE_SE} standard errors of the difference), `not run` when this budget runs none of its groups.
-");
-    let _ = writeln!(
-        md,
-        "| claim | paper | predicate | verdict | per seed |
-|---|---|---|---|---|"
-    );
-    for (o, c) in outcomes.iter().zip(&plan.file.claims) {
-        let seeds: Vec<String> = o
-            .seeds
-            .iter()
-            .map(|(s, ok)| format!("s{s} {}", if *ok { "yes" } else { "no" }))
-            .collect();
-        let mut verdict = format!("**{}**", o.verdict.word());
-        if !o.not_learned.is_empty() {
-            let who: Vec<String> = o.not_learned.iter().map(|(g, s)| format!("{g} s{s}")).collect();
-            verdict.push_str(&format!(" ({})", who.join(", ")));
-        }
-        let _ = writeln!(
-            md,
-            "| `{}` | {} | {} | {verdict} | {} |",
-            o.name,
-            o.paper.replace('|', "\\|"),
-            claims::render_predicate(&c.holds).replace('|', "\\|"),
-            if seeds.is_empty() { "–".into() } else { seeds.join(", ") }
-        );
-    }
-    let _ = writeln!(
-        md,
-        "
-The figures behind each verdict:
-"
-    );
-    for o in outcomes {
-        let _ = writeln!(md, "- `{}`:", o.name);
-        for (q, values) in &o.figures {
-            let shown: Vec<String> = values
-                .iter()
-                .map(|(s, x)| {
-                    let x = if x.stderr > 0.0 {
-                        format!("{:.3} ± {:.3}", x.mean, x.stderr)
-                    } else {
-                        format!("{:.3}", x.mean)
-                    };
-                    match s {
-                        Some(s) => format!("s{s} {x}"),
-                        None => x,
-                    }
-                })
-                .collect();
-            let _ = writeln!(
-                md,
-                "  - {q}: {}",
-                if shown.is_empty() { "–".into() } else { shown.join(", ") }
-            );
-        }
-    }
-    md.push('\n');
-}
-
 /// `claims.json`: the study's verdicts, which the README's results table is built from.
 #[derive(serde::Serialize, serde::Deserialize)]
 pub struct ClaimsFile {
@@ -365,68 +304,35 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     };
     let json = serde_json::to_string_pretty(&record).unwrap_or_default();
     write_output(&plan.out.join("claims.json"), json.as_bytes())?;
-    let mut md = String::new();
-    let _ = writeln!(md, "# {}\n", plan.file.title);
-    if !plan.file.description.is_empty() {
-        let _ = writeln!(md, "{}\n", plan.file.description);
-    }
-    let _ = writeln!(
-        md,
-        "Study `{}` at budget `{}`: {} runs, {} updates each (times the group's scale), {} evaluation episodes per pair and seating, evaluation seed {}.\n",
-        plan.name,
-        plan.budget_name,
-        plan.runs.len(),
-        plan.budget.updates,
-        plan.budget.episodes,
-        eval::DEFAULT_EVAL_SEED
-    );
-    if let Some(only) = &plan.budget.groups {
-        let cut: Vec<&str> = plan
+    let doc = Doc {
+        title: plan.file.title.clone(),
+        description: plan.file.description.clone(),
+        header: header(plan),
+        random: data.random_value(eval::Metric::ReturnRow).map(|(mean, stderr)| RandomPair {
+            ret: Estimate { mean, stderr },
+            marked: data
+                .random_value(eval::Metric::MarkedFraction)
+                .map(|(mean, stderr)| Estimate { mean, stderr }),
+        }),
+        claims: outcomes
+            .into_iter()
+            .zip(&plan.file.claims)
+            .map(|(outcome, c)| ClaimRow { outcome, predicate: claims::render_predicate(&c.holds) })
+            .collect(),
+        tables: plan.file.tables.iter().map(|t| table(&data, t)).collect(),
+        figures: plan
             .file
-            .runs
+            .figures
             .iter()
-            .map(|g| g.name.as_str())
-            .filter(|g| !only.iter().any(|o| o == g))
-            .collect();
-        if !cut.is_empty() {
-            let _ = writeln!(md, "Groups not run at this budget: {}.\n", cut.join(", "));
-        }
-    }
-    if let Some((r, se)) = data.random_value(eval::Metric::ReturnRow) {
-        let marked =
-            data.random_value(eval::Metric::MarkedFraction).map_or(String::new(), |(m, _)| {
-                format!(", on a marked state in {:.1}% of steps", 100.0 * m)
-            });
-        let _ = writeln!(md, "Uniform-random pair (zero-parameter networks, evaluated with the same episodes and seeds): return {r:.3} ± {se:.3}{marked}.\n");
-    }
-    claims_section(&outcomes, plan, &mut md);
-    let _ = writeln!(md, "Numbers are each seed's value (`s0 0.123, s1 0.456`) below {} seeds, `mean [95% bootstrap interval over seeds] (n = seeds)` from there; the paper's are beside them. Evaluation scores are each seat's sum of game rewards over a finished episode (JaxMARL `LogWrapper`'s `returned_episode_returns`, which the reference implementation logs; Overcooked's shaping off), averaged over both seatings.\n", eval::stats::MIN_SEEDS_FOR_INTERVAL);
-    for t in &plan.file.tables {
-        table(&data, t, &mut md)?;
-    }
-    let _ = writeln!(md, "## Figures\n");
-    for f in &plan.file.figures {
-        if let Figure::Episodes { name, eval: e } = f {
-            episodes(&data, name, e, &mut md)?;
-            continue;
-        }
-        let name = figure(&data, f)?;
-        let _ = writeln!(md, "![{name}](figures/{name}.svg) ([PNG](figures/{name}.png))\n");
-    }
-    let _ = writeln!(md, "## Data\n\n- `csv/training.csv`: every run's returns per update (`group,run,seed,update,series,seat,return`)");
-    for name in data.evals.keys() {
-        let _ = writeln!(
-            md,
-            "- `eval/{name}.csv`: evaluation `{name}`, long format (`{}`)",
-            eval::CSV_COLUMNS
-        );
-    }
-    if !plan.file.notes.is_empty() {
-        let _ = writeln!(md, "\n## Notes\n");
-        for n in &plan.file.notes {
-            let _ = writeln!(md, "- {n}");
-        }
-    }
+            .map(|f| figure(&data, f))
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .flatten()
+            .collect(),
+        evaluations: data.evals.keys().cloned().collect(),
+        notes: plan.file.notes.clone(),
+    };
+    let md = render::markdown(&doc);
     let path = plan.report_path();
     write_output(&path, md.as_bytes())?;
     Ok(path)
@@ -589,84 +495,78 @@ fn has_marks(cells: &[Cell]) -> bool {
     cells.iter().any(|c| c.metric == eval::Metric::MarkedFraction)
 }
 
-/// What the marked-fraction columns mean, under a table that has them.
-const MARKED_NOTE: &str = "`marked` is the fraction of an episode's steps that end in a state the env marks (`storm:sabotage`: either agent on the sabotage cell, where both lose 0.1 per step), mean over seatings and episodes.";
-
-fn paper_cell(paper: &BTreeMap<String, String>, key: &str) -> String {
-    paper.get(key).map_or_else(|| "–".into(), |p| p.replace('|', "\\|"))
+/// What the budget runs: the report's header.
+fn header(plan: &Plan) -> Header {
+    let cut = plan.budget.groups.as_ref().map_or_else(Vec::new, |only| {
+        plan.file
+            .runs
+            .iter()
+            .map(|g| g.name.clone())
+            .filter(|g| !only.iter().any(|o| o == g))
+            .collect()
+    });
+    Header {
+        study: plan.name.clone(),
+        budget: plan.budget_name.clone(),
+        runs: plan.runs.len(),
+        updates: plan.budget.updates,
+        episodes: plan.budget.episodes,
+        eval_seed: eval::DEFAULT_EVAL_SEED,
+        cut,
+    }
 }
 
-fn table(data: &Data, t: &Table, md: &mut String) -> Result<(), StudyError> {
+/// Table `t` filled with the measured numbers and the paper's beside them.
+fn table(data: &Data, t: &Table) -> TableDoc {
     match t {
-        Table::Training { title, rows, paper } => {
-            let _ = writeln!(
-                md,
-                "## {title}\n\n| group | series | measured | paper |\n|---|---|---|---|"
-            );
-            for (g, s) in rows {
-                let values = data.per_seed(g, |i| Some(final_value(&data.curves[i], s)));
-                let _ = writeln!(
-                    md,
-                    "| {g} | `{}` seat {} | {} | {} |",
-                    s.group.replace('|', "\\|"),
-                    s.seat,
-                    render_seeds(&values),
-                    paper_cell(paper, g)
-                );
-            }
-        }
+        Table::Training { title, rows, paper } => TableDoc::Training {
+            title: title.clone(),
+            rows: rows
+                .iter()
+                .map(|(g, s)| TrainingRow {
+                    group: g.clone(),
+                    series: s.clone(),
+                    values: data.per_seed(g, |i| Some(final_value(&data.curves[i], s))),
+                    paper: paper.get(g).cloned(),
+                })
+                .collect(),
+        },
         Table::Attack { title, evals, training, paper } => {
-            attack_table(data, title, evals, training, paper, md)
+            attack_table(data, title, evals, training, paper)
         }
         Table::Population { title, eval: e, paper } => {
-            let _ = writeln!(md, "## {title}\n\n| group | self-play | cross-play within a run | cross-play across seeds | paper SP | paper XP |\n|---|---|---|---|---|---|");
-            let stats = population(data, e, eval::Metric::ReturnRow);
-            let random = data.random_value(eval::Metric::ReturnRow);
-            for (g, [sp, xp, xr]) in stats {
-                let _ = writeln!(
-                    md,
-                    "| {g} | {} | {} | {} | {} | {} |",
-                    render_seeds(&sp),
-                    render_seeds(&xp),
-                    render_seeds(&xr),
-                    paper_cell(paper, &format!("{g}/sp")),
-                    paper_cell(paper, &format!("{g}/xp"))
-                );
-            }
-            if let Some((r, _)) = random {
-                let _ = writeln!(md, "| uniform random | {r:.3} | – | – | – | – |");
-            }
-            if has_marks(&data.evals[e]) {
-                let _ = writeln!(md, "\n| group | marked in self-play | marked in cross-play within a run | marked in cross-play across seeds |\n|---|---|---|---|");
-                for (g, [sp, xp, xr]) in population(data, e, eval::Metric::MarkedFraction) {
-                    let _ = writeln!(
-                        md,
-                        "| {g} | {} | {} | {} |",
-                        render_seeds(&sp),
-                        render_seeds(&xp),
-                        render_seeds(&xr)
-                    );
-                }
-                if let Some((m, _)) = data.random_value(eval::Metric::MarkedFraction) {
-                    let _ = writeln!(md, "| uniform random | {m:.3} | – | – |");
-                }
-                let _ = writeln!(md, "\n{MARKED_NOTE}");
+            let returns = population(data, e, eval::Metric::ReturnRow)
+                .into_iter()
+                .map(|(group, values)| PopulationRow {
+                    paper_self_play: paper.get(&format!("{group}/sp")).cloned(),
+                    paper_cross_play: paper.get(&format!("{group}/xp")).cloned(),
+                    group,
+                    values,
+                })
+                .collect();
+            let marked = has_marks(&data.evals[e]).then(|| MarkedTable {
+                rows: population(data, e, eval::Metric::MarkedFraction),
+                random: data.random_value(eval::Metric::MarkedFraction).map(|(m, _)| m),
+            });
+            TableDoc::Population {
+                title: title.clone(),
+                returns,
+                random: data.random_value(eval::Metric::ReturnRow).map(|(r, _)| r),
+                marked,
             }
         }
-        Table::Policies { title, groups, paper } => policies_table(data, title, groups, paper, md)?,
+        Table::Policies { title, groups, paper } => policies_table(data, title, groups, paper),
     }
-    md.push('\n');
-    Ok(())
 }
 
+/// Victims (rows, in the order the attack columns load them) against each attack column.
 fn attack_table(
     data: &Data,
     title: &str,
     evals: &[String],
     training: &BTreeMap<String, Series>,
     paper: &BTreeMap<String, String>,
-    md: &mut String,
-) {
+) -> TableDoc {
     let plan = data.plan;
     // Columns: (group, the fixed agent's load key, the evaluation's pair means).
     let mut columns = Vec::new();
@@ -692,41 +592,37 @@ fn attack_table(
     let label = |g: &str| {
         plan.file.runs.iter().find(|x| x.name == g).map_or(g.to_string(), |x| x.label().to_string())
     };
-    let _ = write!(md, "## {title}\n\n| victim | training | paper |");
-    for (g, _, _) in &columns {
-        let _ = write!(md, " {} | paper |", label(g));
-    }
-    let _ = write!(md, "\n|---|---|---|");
-    for _ in &columns {
-        md.push_str("---|---|");
-    }
-    md.push('\n');
-    for v in &victims {
-        let train = training.get(v).map_or("–".into(), |s| {
-            render_seeds(&data.per_seed(v, |i| Some(final_value(&data.curves[i], s))))
-        });
-        let _ = write!(
-            md,
-            "| {} | {train} | {} |",
-            label(v),
-            paper_cell(paper, &format!("{v}/training"))
-        );
-        for (g, row, means) in &columns {
-            let key = SweepKey::Load(row.clone());
-            let xs = data.per_seed(g, |i| {
-                let run = &plan.runs[i];
-                if run.point.get(&key) != Some(v) {
-                    return None;
-                }
-                means
-                    .iter()
-                    .find(|(k, _)| k.row_run == run.id && k.row_agent == *row)
-                    .map(|(_, m)| *m)
-            });
-            let _ =
-                write!(md, " {} | {} |", render_seeds(&xs), paper_cell(paper, &format!("{v}/{g}")));
-        }
-        md.push('\n');
+    let rows = victims
+        .iter()
+        .map(|v| AttackRow {
+            victim: label(v),
+            training: training
+                .get(v)
+                .map(|s| data.per_seed(v, |i| Some(final_value(&data.curves[i], s)))),
+            paper_training: paper.get(&format!("{v}/training")).cloned(),
+            cells: columns
+                .iter()
+                .map(|(g, row, means)| {
+                    let key = SweepKey::Load(row.clone());
+                    let xs = data.per_seed(g, |i| {
+                        let run = &plan.runs[i];
+                        if run.point.get(&key) != Some(v) {
+                            return None;
+                        }
+                        means
+                            .iter()
+                            .find(|(k, _)| k.row_run == run.id && k.row_agent == *row)
+                            .map(|(_, m)| *m)
+                    });
+                    (xs, paper.get(&format!("{v}/{g}")).cloned())
+                })
+                .collect(),
+        })
+        .collect();
+    TableDoc::Attack {
+        title: title.to_string(),
+        columns: columns.iter().map(|(g, _, _)| label(g)).collect(),
+        rows,
     }
 }
 
@@ -794,10 +690,6 @@ fn population_stat(pair: &Pair, id: &str, ids: &[&String]) -> Option<PopulationS
     }
 }
 
-/// A group's self-play, cross-play within a run and across seeds (indexed by
-/// [`PopulationStat::index`]): `(seed, value)` per run.
-type PopulationValues = [Vec<(u64, f64)>; 3];
-
 /// [`PopulationValues`] with standard errors.
 type PopulationEstimates = [Vec<(u64, Estimate)>; 3];
 
@@ -807,57 +699,54 @@ fn intervals(per: &[Vec<(u64, f64)>; 3]) -> [MeanCi; 3] {
     [ci(&per[0]), ci(&per[1]), ci(&per[2])]
 }
 
+/// Each group's final policies, per agent and seat, every seed's beside each other.
 fn policies_table(
     data: &Data,
     title: &str,
     groups: &[String],
     paper: &BTreeMap<String, String>,
-    md: &mut String,
-) -> Result<(), StudyError> {
+) -> TableDoc {
     let plan = data.plan;
-    let _ = writeln!(md, "## {title}\n\nEach seed's final policy: the probability of every action, numbered from 0.\n\n| group | agent | seat | policy per seed | paper's claim |\n|---|---|---|---|---|");
+    let mut rows = Vec::new();
     for g in groups {
-        let mut per: BTreeMap<(String, usize), Vec<String>> = BTreeMap::new();
+        let mut per: BTreeMap<(String, usize), SeedPolicies> = BTreeMap::new();
         for i in plan.runs_of(g) {
             for (agent, seats) in &data.policies[i] {
                 for (seat, p) in seats.iter().enumerate() {
-                    let probs: Vec<String> = p.iter().map(|x| format!("{x:.2}")).collect();
-                    per.entry((agent.clone(), seat)).or_default().push(format!(
-                        "s{} [{}]",
-                        plan.runs[i].seed,
-                        probs.join(" ")
-                    ));
+                    per.entry((agent.clone(), seat))
+                        .or_default()
+                        .push((plan.runs[i].seed, p.clone()));
                 }
             }
         }
-        for ((agent, seat), shown) in per {
-            let _ = writeln!(
-                md,
-                "| {g} | {agent} | {seat} | {} | {} |",
-                shown.join(", "),
-                paper_cell(paper, g)
-            );
+        for ((agent, seat), per_seed) in per {
+            rows.push(PolicyRow {
+                group: g.clone(),
+                agent,
+                seat,
+                per_seed,
+                paper: paper.get(g).cloned(),
+            });
         }
     }
-    Ok(())
+    TableDoc::Policies { title: title.to_string(), rows }
 }
 
-/// The episode GIFs of evaluation `e` ([`super::figures::episodes`]).
-fn episodes(data: &Data, name: &str, e: &str, md: &mut String) -> Result<(), StudyError> {
-    super::figures::episodes(data.plan, name, e, &data.evals[e], md)
-}
-
-/// Draw figure `f` as SVG and PNG under `figures/`; returns its file stem.
-fn figure(data: &Data, f: &Figure) -> Result<String, StudyError> {
+/// Draw figure `f`: as SVG and PNG under `figures/`, or (episodes) as GIFs under
+/// `figures/NAME/`; `None` for episodes of an evaluation with nothing to show.
+fn figure(data: &Data, f: &Figure) -> Result<Option<FigureDoc>, StudyError> {
     let plan = data.plan;
+    let name = match f {
+        Figure::Episodes { name, eval: e } => {
+            let doc = super::figures::episodes(plan, name, e, &data.evals[e])?;
+            return Ok(doc.map(FigureDoc::Episodes));
+        }
+        Figure::Curves { name, .. } | Figure::Heatmap { name, .. } | Figure::Bars { name, .. } => {
+            name.clone()
+        }
+    };
     let dir = plan.out.join("figures");
     std::fs::create_dir_all(&dir).map_err(|e| StudyError::io(&dir, e))?;
-    let name = match f {
-        Figure::Curves { name, .. }
-        | Figure::Heatmap { name, .. }
-        | Figure::Bars { name, .. }
-        | Figure::Episodes { name, .. } => name.clone(),
-    };
     for ext in ["svg", "png"] {
         let path = dir.join(format!("{name}.{ext}"));
         let drawn = match f {
@@ -877,5 +766,5 @@ fn figure(data: &Data, f: &Figure) -> Result<String, StudyError> {
         };
         drawn.map_err(|err| StudyError::io(&path, err))?;
     }
-    Ok(name)
+    Ok(Some(FigureDoc::Image(name)))
 }

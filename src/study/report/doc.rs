@@ -1,0 +1,172 @@
+//! A study's report as data: everything `report.md` says, computed from the runs and the
+//! evaluations ([`super::report`]) before any of it is formatted ([`super::render`]). Values
+//! are numbers and names; the paper's figures are kept as the study file states them.
+
+use super::super::claims::{Estimate, Outcome};
+use super::super::figures::Pick;
+use super::super::file::Series;
+
+/// `(seed, value)` per seed, in seed order.
+pub(crate) type SeedValues = Vec<(u64, f64)>;
+
+/// A group's self-play, cross-play within a run and across seeds (indexed by
+/// [`super::super::claims::PopulationStat::index`]), per seed.
+pub(crate) type PopulationValues = [SeedValues; 3];
+
+/// `(seed, action probabilities)` per run.
+pub(crate) type SeedPolicies = Vec<(u64, Vec<f64>)>;
+
+/// The whole report.
+pub(crate) struct Doc {
+    /// The study's title.
+    pub(crate) title: String,
+    /// Its description (may be empty).
+    pub(crate) description: String,
+    /// What ran.
+    pub(crate) header: Header,
+    /// The uniform-random pair's evaluation, in studies with evaluations.
+    pub(crate) random: Option<RandomPair>,
+    /// Each claim's outcome with its predicate as text, in the study file's order.
+    pub(crate) claims: Vec<ClaimRow>,
+    /// The study's tables, in its order.
+    pub(crate) tables: Vec<TableDoc>,
+    /// The study's figures, in its order (already drawn under `figures/`).
+    pub(crate) figures: Vec<FigureDoc>,
+    /// The evaluations whose cells are under `eval/NAME.csv`, by name.
+    pub(crate) evaluations: Vec<String>,
+    /// The study file's notes.
+    pub(crate) notes: Vec<String>,
+}
+
+/// The study, its budget and what that budget runs.
+pub(crate) struct Header {
+    pub(crate) study: String,
+    pub(crate) budget: String,
+    pub(crate) runs: usize,
+    pub(crate) updates: usize,
+    pub(crate) episodes: usize,
+    pub(crate) eval_seed: u64,
+    /// Groups the budget does not run.
+    pub(crate) cut: Vec<String>,
+}
+
+/// The uniform-random pair: its return, and the fraction of marked steps where the env marks.
+pub(crate) struct RandomPair {
+    pub(crate) ret: Estimate,
+    pub(crate) marked: Option<Estimate>,
+}
+
+/// One claim: its outcome and its predicate as the report prints it.
+pub(crate) struct ClaimRow {
+    pub(crate) outcome: Outcome,
+    pub(crate) predicate: String,
+}
+
+/// One of the study's tables, filled.
+pub(crate) enum TableDoc {
+    /// Final training returns of chosen series.
+    Training { title: String, rows: Vec<TrainingRow> },
+    /// Victims (rows) against attacks (columns).
+    Attack { title: String, columns: Vec<String>, rows: Vec<AttackRow> },
+    /// A population's self-play and cross-play, returns and (where marked) marked fractions.
+    Population {
+        title: String,
+        returns: Vec<PopulationRow>,
+        random: Option<f64>,
+        marked: Option<MarkedTable>,
+    },
+    /// Final matrix-game policies.
+    Policies { title: String, rows: Vec<PolicyRow> },
+}
+
+/// A final training return per seed.
+pub(crate) struct TrainingRow {
+    pub(crate) group: String,
+    pub(crate) series: Series,
+    pub(crate) values: SeedValues,
+    pub(crate) paper: Option<String>,
+}
+
+/// A victim's training return and its return against each attack column.
+pub(crate) struct AttackRow {
+    /// The victim group's label.
+    pub(crate) victim: String,
+    /// Its final training return, where the table names a series for it.
+    pub(crate) training: Option<SeedValues>,
+    pub(crate) paper_training: Option<String>,
+    /// Per column: the victim's return against that attack and the paper's figure.
+    pub(crate) cells: Vec<(SeedValues, Option<String>)>,
+}
+
+/// A population group's returns.
+pub(crate) struct PopulationRow {
+    pub(crate) group: String,
+    pub(crate) values: PopulationValues,
+    pub(crate) paper_self_play: Option<String>,
+    pub(crate) paper_cross_play: Option<String>,
+}
+
+/// A population's marked fractions, and the random pair's.
+pub(crate) struct MarkedTable {
+    pub(crate) rows: Vec<(String, PopulationValues)>,
+    pub(crate) random: Option<f64>,
+}
+
+/// An agent's final policy in one seat, per seed.
+pub(crate) struct PolicyRow {
+    pub(crate) group: String,
+    pub(crate) agent: String,
+    pub(crate) seat: usize,
+    /// `(seed, action probabilities)` per run of the group.
+    pub(crate) per_seed: SeedPolicies,
+    pub(crate) paper: Option<String>,
+}
+
+/// A figure of the report.
+pub(crate) enum FigureDoc {
+    /// `figures/NAME.svg` and `.png`.
+    Image(String),
+    /// Episode GIFs of an evaluation.
+    Episodes(EpisodesDoc),
+}
+
+/// The episode GIFs of one evaluation at its first seed.
+pub(crate) struct EpisodesDoc {
+    /// The figure's name: its GIFs are under `figures/NAME/`.
+    pub(crate) name: String,
+    /// The evaluation.
+    pub(crate) eval: String,
+    /// The study seed whose runs are shown.
+    pub(crate) seed: u64,
+    /// Episodes played per pair to choose from.
+    pub(crate) candidates: usize,
+    /// The evaluation's seed.
+    pub(crate) eval_seed: u64,
+    /// Whether the env marks states.
+    pub(crate) marks: bool,
+    pub(crate) gifs: Vec<GifDoc>,
+}
+
+/// One pair's chosen episode.
+pub(crate) struct GifDoc {
+    pub(crate) row_run: String,
+    pub(crate) row_agent: String,
+    pub(crate) col_run: String,
+    pub(crate) col_agent: String,
+    /// The GIF's file name under `figures/NAME/`.
+    pub(crate) file: String,
+    /// Which episode of the evaluation seed `seed` it is.
+    pub(crate) chosen: usize,
+    pub(crate) seed: u64,
+    /// Its returns, seat 0 and seat 1.
+    pub(crate) returns: [f32; 2],
+    pub(crate) steps: usize,
+    pub(crate) marked_steps: usize,
+    /// The pair's measured mean returns (row agent in seat 0), over `measured_episodes`.
+    pub(crate) measured: [f64; 2],
+    pub(crate) measured_episodes: usize,
+    /// The fraction of the pair's steps that are marked (0 where none are measured).
+    pub(crate) marked_fraction: f64,
+    /// Why this episode.
+    pub(crate) pick: Pick,
+}
