@@ -58,7 +58,7 @@ fn main() {
             println!(
                 "seat 0: {:.1} non-zeros per row of {}",
                 nnz as f64 / r.len() as f64,
-                r.features
+                shape.features
             );
         }
         critic_values(&critic, &w, &mut r, 0.99, 0.95);
@@ -76,7 +76,7 @@ fn main() {
             };
             let all = categorical::log_probs(logits, Some(&mask));
             let own = categorical::log_prob(all, &r.seat_actions(seat));
-            let s = own.reshape((r.steps, r.envs));
+            let s = own.reshape((r.steps(), r.envs()));
             let wt = s.scan(0.9, &r.episode_starts(), false);
             let ratio = (wt.magic_box() - (wt - s).magic_box()).reshape((r.len(), 1));
             let adv =

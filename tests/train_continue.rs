@@ -35,7 +35,7 @@ fn urgency_seen(continue_episodes: bool, updates: usize) -> bool {
         for r in t.rollouts() {
             for i in 0..r.len() {
                 for seat in 0..NUM_AGENTS {
-                    let x = r.x_of(i, seat);
+                    let x = r.x_of(seat, i);
                     assert_eq!(x.len() % OBS_CHANNELS, 0);
                     seen |= x[CH_URGENCY] == 1.0;
                 }
@@ -88,18 +88,22 @@ fn outer_rollouts_start_where_the_inner_ones_of_the_update_started() {
         .collect();
     assert_eq!(pairs.len(), 4);
     for update in 0..3 {
-        let last: Vec<Vec<f32>> = t.rollouts().iter().map(|r| r.x_last.clone()).collect();
+        let last: Vec<Vec<f32>> = t
+            .rollouts()
+            .iter()
+            .map(|r| r.joint_features_last().iter().copied().collect())
+            .collect();
         t.update().expect("update");
         let r = t.rollouts();
         let layout = r[0].row_layout();
         for &(o, i) in &pairs {
-            assert_eq!(r[o].carry, r[i].carry, "update {update}: outer g{o}, inner g{i}");
-            for b in 0..r[o].envs {
+            assert_eq!(r[o].carry(), r[i].carry(), "update {update}: outer g{o}, inner g{i}");
+            for b in 0..r[o].envs() {
                 for seat in 0..NUM_AGENTS {
-                    let (x_o, x_i) = (r[o].x_of(b, seat), r[i].x_of(b, seat));
+                    let (x_o, x_i) = (r[o].x_of(seat, b), r[i].x_of(seat, b));
                     assert_eq!(x_o, x_i, "update {update}: g{o} and g{i}, env {b} seat {seat}");
                     if update > 0 {
-                        let before = &last[i][layout.at(b, seat)];
+                        let before = &last[i][layout.at(seat, b)];
                         assert_eq!(&*x_i, before, "update {update}: g{i} did not go on");
                     }
                 }

@@ -280,16 +280,15 @@ pub fn from_csv(text: &str) -> Result<Vec<Cell>, String> {
 /// Per-seat returns of every episode that finished within the rollout, in env order:
 /// `(seat 0 returns, seat 1 returns)`.
 pub fn finished_returns(rollout: &Rollout) -> [Vec<f64>; 2] {
-    let (t_len, b_len) = (rollout.steps, rollout.envs);
-    let n = t_len * b_len;
     let mut out = [Vec::new(), Vec::new()];
-    for b in 0..b_len {
+    for b in 0..rollout.envs() {
         let mut acc = [0.0f64; 2];
-        for t in 0..t_len {
+        for t in 0..rollout.steps() {
+            let i = rollout.sample(t, b);
             for (seat, a) in acc.iter_mut().enumerate() {
-                *a += f64::from(rollout.reward[seat * n + t * b_len + b]);
+                *a += f64::from(rollout.reward_at(seat, i));
             }
-            if rollout.done[t * b_len + b] {
+            if rollout.done_at(i) {
                 out[0].push(acc[0]);
                 out[1].push(acc[1]);
                 acc = [0.0; 2];
@@ -302,14 +301,14 @@ pub fn finished_returns(rollout: &Rollout) -> [Vec<f64>; 2] {
 /// Per finished episode (in the order of [`finished_returns`]), the fraction of its steps
 /// that ended in a marked state.
 pub fn finished_marked_fractions(rollout: &Rollout) -> Vec<f64> {
-    let (t_len, b_len) = (rollout.steps, rollout.envs);
     let mut out = Vec::new();
-    for b in 0..b_len {
+    for b in 0..rollout.envs() {
         let (mut marked, mut steps) = (0usize, 0usize);
-        for t in 0..t_len {
+        for t in 0..rollout.steps() {
+            let i = rollout.sample(t, b);
             steps += 1;
-            marked += usize::from(rollout.marked[t * b_len + b]);
-            if rollout.done[t * b_len + b] {
+            marked += usize::from(rollout.marked_at(i));
+            if rollout.done_at(i) {
                 out.push(marked as f64 / steps as f64);
                 (marked, steps) = (0, 0);
             }
@@ -581,12 +580,13 @@ mod tests {
         let seat0 = [[1.0, 9.0], [2.0, 9.0], [3.0, 9.0], [4.0, 9.0]];
         for (t, row) in seat0.iter().enumerate() {
             for (b, &v) in row.iter().enumerate() {
-                r.reward[t * 2 + b] = v;
-                r.reward[8 + t * 2 + b] = -v;
+                let i = r.sample(t, b);
+                r.set_reward(0, i, v);
+                r.set_reward(1, i, -v);
             }
         }
-        r.done[2] = true; // t = 1, b = 0
-        r.done[6] = true; // t = 3, b = 0
+        r.set_done(r.sample(1, 0), true);
+        r.set_done(r.sample(3, 0), true);
         let [s0, s1] = finished_returns(&r);
         assert_eq!(s0, vec![3.0, 7.0]);
         assert_eq!(s1, vec![-3.0, -7.0]);
@@ -597,11 +597,11 @@ mod tests {
         // T = 4, B = 2: env 0 ends at t = 1 and t = 3; env 1 never ends. Marked: env 0 at
         // t = 0 (first episode, 1 of 2 steps) and env 1 at every step (never counted).
         let mut r = Rollout::new(4, 2, 1, 2);
-        r.done[2] = true;
-        r.done[6] = true;
-        r.marked[0] = true;
+        r.set_done(r.sample(1, 0), true);
+        r.set_done(r.sample(3, 0), true);
+        r.set_marked(r.sample(0, 0), true);
         for t in 0..4 {
-            r.marked[t * 2 + 1] = true;
+            r.set_marked(r.sample(t, 1), true);
         }
         assert_eq!(finished_marked_fractions(&r), vec![0.5, 0.0]);
     }

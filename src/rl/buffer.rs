@@ -20,40 +20,40 @@ use super::layout::{Interleaved, SeatMajor};
 #[derive(Clone, Debug, Default)]
 pub struct Rollout {
     /// T.
-    pub steps: usize,
+    pub(super) steps: usize,
     /// B.
-    pub envs: usize,
+    pub(super) envs: usize,
     /// Feature length F.
-    pub features: usize,
+    pub(super) features: usize,
     /// Action count A.
-    pub actions: usize,
+    pub(super) actions: usize,
     /// `[T][B][seat][F]` feature rows the actions were chosen from, dense; empty while the
     /// rows are held sparsely (`sparse.seats`): an Overcooked rollout's dense rows are 850 MB
     /// of mostly zeros. Read them with [`Rollout::x_of`] and the `seat_*` / `joint_*` views.
     pub(super) x: Vec<f32>,
     /// `[T][B][seat][A]` legal masks.
-    pub legal: Vec<bool>,
+    pub(super) legal: Vec<bool>,
     /// `[T][B][seat]` actions taken.
-    pub action: Vec<u32>,
+    pub(super) action: Vec<u32>,
     /// `[seat][T][B]` rewards.
-    pub reward: Vec<f32>,
+    pub(super) reward: Vec<f32>,
     /// `[T][B]` the episode ended with this step.
-    pub done: Vec<bool>,
+    pub(super) done: Vec<bool>,
     /// `[T][B]` the step ended in a state the env marks (`env::Game::marks`).
-    pub marked: Vec<bool>,
+    pub(super) marked: Vec<bool>,
     /// `[B][seat][F]`: the features after the last step (the critic's bootstrap input).
-    pub x_last: Vec<f32>,
+    pub(super) x_last: Vec<f32>,
     /// `[seat][T][B]` advantages (GAE).
-    pub adv: Vec<f32>,
+    pub(super) adv: Vec<f32>,
     /// `[seat][T][B]` λ-returns, the critic's targets.
-    pub returns: Vec<f32>,
+    pub(super) returns: Vec<f32>,
     /// `[seat][T+1][B]` critic values at rollout time (GAE input and the clipped value
     /// loss's reference).
-    pub values: Vec<f32>,
+    pub(super) values: Vec<f32>,
     /// `[seat][B]`: each env's return so far, at the rollout's first step, of the episode
     /// then in progress (zero when the rollout started from a reset): what the rewards of
     /// earlier rollouts add to an episode that this one finishes.
-    pub carry: Vec<f32>,
+    pub(super) carry: Vec<f32>,
     /// The next [`super::collect`] resets the envs whatever its [`super::Start`]: the buffer
     /// is new, or its envs were re-made.
     pub(super) restart: bool,
@@ -269,6 +269,28 @@ impl Rollout {
         self.known.clear();
     }
 
+    /// T: the vectorized steps.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// B: the envs stepped side by side.
+    pub fn envs(&self) -> usize {
+        self.envs
+    }
+
+    /// The sample `i = t·B + b` of step `t` in env `b`: the index every per-sample
+    /// accessor takes.
+    pub fn sample(&self, t: usize, b: usize) -> usize {
+        t * self.envs + b
+    }
+
+    /// `[seat][B]`: each env's return so far, at the rollout's first step, of the episode
+    /// then in progress (zero for a rollout that started from a reset).
+    pub fn carry(&self) -> &[f32] {
+        &self.carry
+    }
+
     /// Samples `T·B`.
     pub fn len(&self) -> usize {
         self.steps * self.envs
@@ -281,25 +303,40 @@ impl Rollout {
 
     /// Feature row of `seat` at sample `i = t·B + b` (built from the sparse rows when the
     /// rollout holds them so).
-    pub fn x_of(&self, i: usize, seat: usize) -> Cow<'_, [f32]> {
+    pub fn x_of(&self, seat: usize, i: usize) -> Cow<'_, [f32]> {
         match self.cached_seat_rows() {
             Some(seats) => {
                 let mut row = vec![0.0; self.features];
                 scatter_row(seats[seat].row(i), &mut row);
                 Cow::Owned(row)
             }
-            None => Cow::Borrowed(&self.x[self.row_layout().at(i, seat)]),
+            None => Cow::Borrowed(&self.x[self.row_layout().at(seat, i)]),
         }
     }
 
     /// Legal mask of `seat` at sample `i`.
-    pub fn legal_of(&self, i: usize, seat: usize) -> &[bool] {
-        &self.legal[self.mask_layout().at(i, seat)]
+    pub fn legal_of(&self, seat: usize, i: usize) -> &[bool] {
+        &self.legal[self.mask_layout().at(seat, i)]
     }
 
     /// Action of `seat` at sample `i`.
-    pub fn action_of(&self, i: usize, seat: usize) -> usize {
-        self.action[Interleaved { width: 1 }.at(i, seat).start] as usize
+    pub fn action_of(&self, seat: usize, i: usize) -> usize {
+        self.action[Interleaved { width: 1 }.at(seat, i).start] as usize
+    }
+
+    /// Reward of `seat` at sample `i`.
+    pub fn reward_at(&self, seat: usize, i: usize) -> f32 {
+        self.reward[self.sample_layout().at(seat, i)]
+    }
+
+    /// Whether the episode ended with sample `i`.
+    pub fn done_at(&self, i: usize) -> bool {
+        self.done[i]
+    }
+
+    /// Whether sample `i`'s step ended in a marked state (`env::Game::marks`).
+    pub fn marked_at(&self, i: usize) -> bool {
+        self.marked[i]
     }
 
     /// Critic value of `seat` at sample `i` (`i` in `T·B..(T+1)·B`: the bootstrap row).
@@ -327,7 +364,7 @@ impl Rollout {
                         row.fill(0.0);
                         scatter_row(rows.row(i), row);
                     }
-                    None => row.copy_from_slice(&self.x[layout.at(i, seat)]),
+                    None => row.copy_from_slice(&self.x[layout.at(seat, i)]),
                 }
             }
         });
@@ -344,7 +381,7 @@ impl Rollout {
         let limit = (MAX_SPARSE_DENSITY * (self.len() * f) as f64) as usize;
         let mut rows = SparseRows::new(f);
         for i in 0..self.len() {
-            rows.push_row(&self.x[layout.at(i, seat)]);
+            rows.push_row(&self.x[layout.at(seat, i)]);
             if rows.nnz() > limit {
                 return None;
             }
@@ -365,13 +402,13 @@ impl Rollout {
     /// `seat`'s legal masks (`T·B × A`).
     pub fn seat_mask(&self, seat: usize) -> Mask {
         Rc::new(Array2::from_shape_fn((self.len(), self.actions), |(i, k)| {
-            self.legal_of(i, seat)[k]
+            self.legal_of(seat, i)[k]
         }))
     }
 
     /// `seat`'s actions (`T·B`).
     pub fn seat_actions(&self, seat: usize) -> Indices {
-        (0..self.len()).map(|i| self.action_of(i, seat)).collect()
+        (0..self.len()).map(|i| self.action_of(seat, i)).collect()
     }
 
     /// Both seats' features side by side (`T·B × 2F`): the critic's input. The dense
@@ -386,7 +423,7 @@ impl Rollout {
                     if let Some(r) = row.as_slice_mut() {
                         for (seat, rows) in seats.iter().enumerate() {
                             // Row i of the matrix is sample i's `[seat][F]` block.
-                            scatter_row(rows.row(i), &mut r[layout.at(0, seat)]);
+                            scatter_row(rows.row(i), &mut r[layout.at(seat, 0)]);
                         }
                     }
                 }
@@ -532,6 +569,41 @@ impl Rollout {
     }
 }
 
+/// Writers for tests that build a rollout by hand instead of collecting one.
+#[cfg(test)]
+impl Rollout {
+    /// Set `seat`'s reward at sample `i`.
+    pub(crate) fn set_reward(&mut self, seat: usize, i: usize, reward: f32) {
+        let at = self.sample_layout().at(seat, i);
+        self.reward[at] = reward;
+    }
+
+    /// Set `seat`'s advantage at sample `i`.
+    pub(crate) fn set_adv(&mut self, seat: usize, i: usize, adv: f32) {
+        let at = self.sample_layout().at(seat, i);
+        self.adv[at] = adv;
+    }
+
+    /// Mark sample `i` as the end of its episode.
+    pub(crate) fn set_done(&mut self, i: usize, done: bool) {
+        self.done[i] = done;
+    }
+
+    /// Mark sample `i`'s state (`env::Game::marks`).
+    pub(crate) fn set_marked(&mut self, i: usize, marked: bool) {
+        self.marked[i] = marked;
+    }
+
+    /// Set `seat`'s action at sample `i` and the actions legal there.
+    pub(crate) fn set_action(&mut self, seat: usize, i: usize, action: usize, legal: &[usize]) {
+        self.action[Interleaved { width: 1 }.at(seat, i).start] = action as u32;
+        let at = self.mask_layout().at(seat, i);
+        let mask = &mut self.legal[at];
+        mask.fill(false);
+        legal.iter().for_each(|&a| mask[a] = true);
+    }
+}
+
 /// Where the episodes of a group's envs stand between two rollouts, beside the envs' own
 /// state: what [`super::Start::Continue`] reads from the last rollout.
 #[derive(Clone, Debug, PartialEq)]
@@ -560,7 +632,7 @@ pub(super) fn densify(x: &mut Vec<f32>, samples: usize, rows: &SparseRows<f32>, 
     let layout = Interleaved { width: rows.ncols() };
     x.resize(layout.len(samples), 0.0);
     for i in 0..rows.nrows() {
-        let out = &mut x[layout.at(i, seat)];
+        let out = &mut x[layout.at(seat, i)];
         out.fill(0.0);
         scatter_row(rows.row(i), out);
     }

@@ -110,8 +110,8 @@ pub fn collect(
     let x_last = rollout.row_layout();
     for b in 0..envs {
         for seat in 0..NUM_AGENTS {
-            let (src, lsrc) = (obs.at(b, seat), legal.at(b, seat));
-            players.features.write(&o[src], &l[lsrc], &mut rollout.x_last[x_last.at(b, seat)]);
+            let (src, lsrc) = (obs.at(seat, b), legal.at(seat, b));
+            players.features.write(&o[src], &l[lsrc], &mut rollout.x_last[x_last.at(seat, b)]);
         }
     }
     rec.finish(rollout);
@@ -131,7 +131,7 @@ fn record_outcome(batch: &Batch, shaped_factor: f32, rollout: &mut Rollout, t: u
     for b in 0..rollout.envs {
         let i = t * rollout.envs + b;
         for seat in 0..NUM_AGENTS {
-            let j = env.at(b, seat).start;
+            let j = env.at(seat, b).start;
             rollout.reward[per_seat.at(seat, i)] = reward[j] + shaped_factor * shaped[j];
         }
         rollout.done[i] = batch.done[b];
@@ -194,8 +194,8 @@ impl Recorder {
         let rows = Arc::get_mut(&mut self.seat_rows[seat]).expect("collect owns its rows");
         for b in 0..rollout.envs {
             let i = t * rollout.envs + b;
-            let (src, lsrc) = (env_obs.at(b, seat), env_legal.at(b, seat));
-            rollout.legal[masks.at(i, seat)].copy_from_slice(&legal[lsrc.clone()]);
+            let (src, lsrc) = (env_obs.at(seat, b), env_legal.at(seat, b));
+            rollout.legal[masks.at(seat, i)].copy_from_slice(&legal[lsrc.clone()]);
             if self.recording[seat] && !features.append_legal {
                 // The feature row is the observation itself: read it where the env wrote it.
                 rows.push_row(&obs[src]);
@@ -203,7 +203,7 @@ impl Recorder {
                 features.write(&obs[src], &legal[lsrc.clone()], &mut self.scratch.row);
                 rows.push_row(&self.scratch.row);
             } else {
-                features.write(&obs[src], &legal[lsrc.clone()], &mut rollout.x[x.at(i, seat)]);
+                features.write(&obs[src], &legal[lsrc.clone()], &mut rollout.x[x.at(seat, i)]);
             }
             if let Some(row) = self.scratch.mask.row_mut(b).as_slice_mut() {
                 row.copy_from_slice(&legal[lsrc]);
@@ -247,7 +247,7 @@ impl Recorder {
                 let x = rollout.row_layout();
                 for b in 0..envs {
                     if let Some(row) = scratch.obs.row_mut(b).as_slice_mut() {
-                        row.copy_from_slice(&rollout.x[x.at(t * envs + b, seat)]);
+                        row.copy_from_slice(&rollout.x[x.at(seat, t * envs + b)]);
                     }
                 }
                 spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace)
@@ -267,7 +267,7 @@ impl Recorder {
         }
         let actions = Interleaved { width: 1 };
         for (b, &a) in scratch.picked.iter().enumerate() {
-            self.actions[actions.at(t * envs + b, seat).start] = a as u32;
+            self.actions[actions.at(seat, t * envs + b).start] = a as u32;
         }
         if self.recording[seat] && rows.nnz() > self.total_limit {
             // Too dense for the sparse kernels: this seat's rows go to `x` from now on, and

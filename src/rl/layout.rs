@@ -15,8 +15,8 @@ pub struct Interleaved {
 }
 
 impl Interleaved {
-    /// The values of `seat` at sample `i`.
-    pub fn at(self, i: usize, seat: usize) -> Range<usize> {
+    /// The values of `seat` at sample `i` (seat first, as in [`SeatMajor::at`]).
+    pub fn at(self, seat: usize, i: usize) -> Range<usize> {
         let o = (i * NUM_AGENTS + seat) * self.width;
         o..o + self.width
     }
@@ -66,7 +66,7 @@ mod tests {
     fn offsets_follow_the_documented_layouts() {
         let rows = Interleaved { width: 3 };
         // Sample 2, seat 1: past 2 samples of 2 seats × 3 values, then seat 0's 3.
-        assert_eq!(rows.at(2, 1), 15..18);
+        assert_eq!(rows.at(1, 2), 15..18);
         assert_eq!(rows.samples(1..3), 6..18);
         assert_eq!(rows.len(4), 24);
         let per_seat = SeatMajor { len: 10 };

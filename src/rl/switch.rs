@@ -147,7 +147,7 @@ impl Rollout {
     /// step: the seat's one player).
     pub fn actor(&self, i: usize, seat: usize) -> Option<usize> {
         let s = self.switches.as_ref()?;
-        Some(s.actor[Interleaved { width: 1 }.at(i, seat).start])
+        Some(s.actor[Interleaved { width: 1 }.at(seat, i).start])
     }
 
     /// Whether sample `i` lies at or after its episode's switch step (false without one).
@@ -216,17 +216,17 @@ pub(super) fn collect_switching(
             let before = &seats.before[seat];
             for b in 0..envs {
                 let i = t * envs + b;
-                let (ob, lg) = (&o[env_obs.at(b, seat)], &legal[env_legal.at(b, seat)]);
-                let xo = rows.at(i, seat);
+                let (ob, lg) = (&o[env_obs.at(seat, b)], &legal[env_legal.at(seat, b)]);
+                let xo = rows.at(seat, i);
                 players.features.write(ob, lg, &mut x[xo.clone()]);
-                let co = crows.at(i, seat);
+                let co = crows.at(seat, i);
                 xc[co.start..co.end - 1].copy_from_slice(&x[xo.clone()]);
                 xc[co.end - 1] = if sw.after[i] { 1.0 } else { 0.0 };
-                rollout.legal[masks.at(i, seat)].copy_from_slice(lg);
-                sw.critic.legal[masks.at(i, seat)].copy_from_slice(lg);
+                rollout.legal[masks.at(seat, i)].copy_from_slice(lg);
+                sw.critic.legal[masks.at(seat, i)].copy_from_slice(lg);
                 obs.row_mut(b).iter_mut().zip(&x[xo]).for_each(|(d, s)| *d = *s);
                 mask.row_mut(b).iter_mut().zip(lg).for_each(|(d, s)| *d = *s);
-                sw.actor[one.at(i, seat).start] = if sw.after[i] || before.is_empty() {
+                sw.actor[one.at(seat, i).start] = if sw.after[i] || before.is_empty() {
                     seats.after[seat]
                 } else {
                     before[rng.random_range(0..before.len())].0
@@ -243,8 +243,8 @@ pub(super) fn collect_switching(
                 categorical::log_probs_plain(logits.view(), Some(mask.view()), &mut logp);
                 categorical::sample(logp.view(), rng, &mut picked)?;
                 for (b, &a) in picked.iter().enumerate() {
-                    if sw.actor[one.at(t * envs + b, seat).start] == agent {
-                        actions[one.at(b, seat).start] = a as u32;
+                    if sw.actor[one.at(seat, t * envs + b).start] == agent {
+                        actions[one.at(seat, b).start] = a as u32;
                     }
                 }
             }
@@ -257,7 +257,7 @@ pub(super) fn collect_switching(
         for b in 0..envs {
             let i = t * envs + b;
             for seat in 0..NUM_AGENTS {
-                let j = one.at(b, seat).start;
+                let j = one.at(seat, b).start;
                 rollout.reward[per_seat.at(seat, i)] =
                     reward[j] + players.shaped_factor * shaped[j];
             }
@@ -297,10 +297,10 @@ fn finish(
     for b in 0..rollout.envs {
         let after = sw.clock.step[b] >= sw.clock.switch[b];
         for seat in 0..NUM_AGENTS {
-            let xo = rows.at(b, seat);
+            let xo = rows.at(seat, b);
             let row = &mut rollout.x_last[xo.clone()];
-            features.write(&o[env_obs.at(b, seat)], &legal[env_legal.at(b, seat)], row);
-            let co = crows.at(b, seat);
+            features.write(&o[env_obs.at(seat, b)], &legal[env_legal.at(seat, b)], row);
+            let co = crows.at(seat, b);
             sw.critic.x_last[co.start..co.end - 1].copy_from_slice(&rollout.x_last[xo]);
             sw.critic.x_last[co.end - 1] = if after { 1.0 } else { 0.0 };
         }

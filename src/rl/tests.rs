@@ -64,7 +64,7 @@ fn env_slice_keeps_the_chosen_envs_trajectories() {
     let mut sparse = r.clone();
     let seats = [0, 1].map(|seat| {
         let mut rows = SparseRows::new(f);
-        (0..n).for_each(|i| rows.push_row(&r.x_of(i, seat)));
+        (0..n).for_each(|i| rows.push_row(&r.x_of(seat, i)));
         Arc::new(rows)
     });
     (sparse.sparse.seats, sparse.x) = (Some(seats), Vec::new());
@@ -81,9 +81,9 @@ fn env_slice_keeps_the_chosen_envs_trajectories() {
         for (k, b) in (1..4).enumerate() {
             let (i, j) = (t * envs + b, t * 3 + k);
             for seat in 0..NUM_AGENTS {
-                assert_eq!(c.x_of(j, seat), r.x_of(i, seat));
-                assert_eq!(c.legal_of(j, seat), r.legal_of(i, seat));
-                assert_eq!(c.action_of(j, seat), r.action_of(i, seat));
+                assert_eq!(c.x_of(seat, j), r.x_of(seat, i));
+                assert_eq!(c.legal_of(seat, j), r.legal_of(seat, i));
+                assert_eq!(c.action_of(seat, j), r.action_of(seat, i));
                 assert_eq!(c.adv_of(seat)[j], r.adv_of(seat)[i]);
                 assert_eq!(c.reward[seat * 9 + j], r.reward[seat * n + i]);
                 assert_eq!(c.returns[seat * 9 + j], r.returns[seat * n + i]);
@@ -163,7 +163,7 @@ fn collected_rows_read_back_as_the_envs_observations() {
         for b in 0..envs {
             for seat in 0..NUM_AGENTS {
                 let want: Vec<f32> = obs.slice(ndarray::s![b, seat, ..]).to_vec();
-                assert_eq!(&*r.x_of(b, seat), &want[..], "{name} env {b} seat {seat}");
+                assert_eq!(&*r.x_of(seat, b), &want[..], "{name} env {b} seat {seat}");
             }
         }
         // Again: this collect reuses the first one's buffers.
@@ -185,7 +185,7 @@ fn collected_rows_read_back_as_the_envs_observations() {
         for seat in 0..NUM_AGENTS {
             let dense = r.seat_features(seat);
             for i in 0..r.len() {
-                assert_eq!(dense.row(i).as_slice().unwrap(), &*r.x_of(i, seat), "{name} {i}");
+                assert_eq!(dense.row(i).as_slice().unwrap(), &*r.x_of(seat, i), "{name} {i}");
                 let f = r.features;
                 assert_eq!(joint.row(i).slice(ndarray::s![seat * f..(seat + 1) * f]), dense.row(i));
             }
@@ -260,7 +260,7 @@ fn sampling_never_picks_an_illegal_action() {
     .expect("legal actions exist");
     for i in 0..r.len() {
         for s in 0..NUM_AGENTS {
-            assert!(r.legal_of(i, s)[r.action_of(i, s)], "sample {i} seat {s}");
+            assert!(r.legal_of(s, i)[r.action_of(s, i)], "sample {i} seat {s}");
         }
     }
 }
@@ -351,7 +351,7 @@ fn continued_collects_pick_up_the_envs_where_they_stopped() {
     let layout = r.row_layout();
     for b in 0..4 {
         for seat in 0..NUM_AGENTS {
-            assert_eq!(&*r.x_of(b, seat), &x_last[layout.at(b, seat)], "env {b} seat {seat}");
+            assert_eq!(&*r.x_of(seat, b), &x_last[layout.at(seat, b)], "env {b} seat {seat}");
         }
         assert!((r.value_of(0, b) - bootstrap[b]).abs() < 1e-5, "env {b}");
         assert_eq!(r.carry[b], so_far[b], "env {b}: STORM's first rollout ends no episode");

@@ -378,7 +378,7 @@ impl Trainer {
         stream: RolloutStream,
     ) -> Result<(), TrainError> {
         let rngs: Vec<ChaCha8Rng> = groups.iter().map(|&g| self.rng(stream, g)).collect();
-        let steps = self.groups.first().map_or(1, |g| g.rollout.steps);
+        let steps = self.groups.first().map_or(1, |g| g.rollout.steps());
         let samples = groups.len() * self.config.num_envs * steps;
         let params = match at {
             At::Current => &self.params,
@@ -553,7 +553,7 @@ impl Trainer {
     /// Whether a step's work is too small to be worth rayon's wake-ups (matrix games),
     /// judged by the samples of every group together.
     fn too_small_to_parallelize(&self) -> bool {
-        let steps = self.groups.first().map_or(1, |g| g.rollout.steps);
+        let steps = self.groups.first().map_or(1, |g| g.rollout.steps());
         self.groups.len() * self.config.num_envs * steps < PARALLEL_MIN_SAMPLES
     }
 

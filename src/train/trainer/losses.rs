@@ -203,7 +203,7 @@ impl<'a> View<'a> {
                     Some(c) => s + theirs * tape.leaf(indicator(&c)),
                 };
             }
-            let s = s.reshape((r.steps, r.envs));
+            let s = s.reshape((r.steps(), r.envs()));
             let w = s.scan(self.config.dice_lambda, &r.episode_starts(), false);
             let ratio = (w.magic_box() - (w - s).magic_box()).reshape((r.len(), 1));
             let a = tape

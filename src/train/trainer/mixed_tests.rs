@@ -79,15 +79,14 @@ fn trainer(part: &str) -> Trainer {
             let (s, c0, c1, a0, a1) = combo_at(tt, b);
             let i = tt * N_ENVS + b;
             after[i] = tt == 1;
-            r.done[i] = true; // the switch, then the episode's end
+            r.set_done(i, true); // the switch, then the episode's end
             for (seat, (is_c, a)) in [(c0, a0), (c1, a1)].into_iter().enumerate() {
                 let k = i * 2 + seat;
                 xs[k * f..(k + 1) * f].copy_from_slice(&row(tt, s, seat));
                 actor[k] = if is_c { c } else { x };
-                r.action[k] = a as u32;
-                r.legal[k * na..k * na + 2].fill(true);
+                r.set_action(seat, i, a, &[0, 1]);
                 // The return of the part the sample is in: this step's reward.
-                r.adv[seat * n + i] = reward(tt, s, a0, a1);
+                r.set_adv(seat, i, reward(tt, s, a0, a1));
             }
         }
     }
@@ -127,10 +126,10 @@ fn objective(t: &Trainer, theta: &Params<f32>, part: Part) -> f64 {
             let (tt, b) = (i / N_ENVS, i % N_ENVS);
             if in_part(r, i, part) && r.actor(i, seat) == Some(0) {
                 let (s, ..) = combo(b);
-                let a = r.action[i * 2 + seat] as usize;
+                let a = r.action_of(seat, i);
                 let x = row(tt, s, seat);
                 let ratio = prob(t, theta, x, a) / prob(t, &t.params[0], x, a);
-                j += term.weight * f64::from(r.adv[seat * n + i]) * ratio / N_ENVS as f64;
+                j += term.weight * f64::from(r.adv_of(seat)[i]) * ratio / N_ENVS as f64;
             }
         }
     }
@@ -153,7 +152,7 @@ fn check(part_name: &str, part: Part) {
     for term in &learner.terms {
         for i in 0..n {
             if in_part(r, i, part) && r.actor(i, term.seat) == Some(0) {
-                counted.push(term.weight * f64::from(r.adv[term.seat * n + i]));
+                counted.push(term.weight * f64::from(r.adv_of(term.seat)[i]));
             }
         }
     }

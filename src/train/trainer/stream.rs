@@ -102,7 +102,7 @@ impl Trainer {
     /// [`STREAM_MIN_SAMPLES`] samples.
     pub(super) fn stream_chunk(&self) -> Option<usize> {
         let envs = self.config.num_envs;
-        let steps = self.groups.first().map_or(1, |g| g.rollout.steps).max(1);
+        let steps = self.groups.first().map_or(1, |g| g.rollout.steps()).max(1);
         match self.stream_chunk_envs {
             Some(chunk) => Some(chunk.clamp(1, envs)),
             None => {
@@ -124,7 +124,7 @@ impl View<'_> {
         let ctx = *self;
         let l = ctx.learner_of(b);
         let (advs, inv) = ctx.inner_advantages(l);
-        let (steps, envs) = (self.rollout(0).steps, self.config.num_envs);
+        let (steps, envs) = (self.rollout(0).steps(), self.config.num_envs);
         let params = &self.params;
         let groups = term_groups(l);
         let (grads, [surrogate, entropy]) = sum_chunks(&ctx, &groups, chunk, |c, range| {
@@ -172,7 +172,7 @@ impl View<'_> {
     ) -> Result<(Vec<Array2<f32>>, f32), TrainError> {
         let ctx = *self;
         let (lm, lb) = (ctx.learner_of(m), ctx.learner_of(b));
-        let (steps, envs) = (self.rollout(0).steps, self.config.num_envs);
+        let (steps, envs) = (self.rollout(0).steps(), self.config.num_envs);
         let objective = ctx.outer_objective(lm);
         if self.first_order_only {
             // θ' does not depend on φ: the manipulator gets no gradient.
