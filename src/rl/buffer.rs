@@ -540,13 +540,10 @@ impl Rollout {
     ///
     /// # Errors
     /// When `carry` holds returns for another number of envs.
-    pub fn resume_episodes(&mut self, carry: EpisodeCarry) -> Result<(), String> {
-        let want = SeatMajor { len: self.envs }.total();
-        if carry.returns.len() != want {
-            return Err(format!(
-                "episode returns of {} seat-envs, this rollout has {want}",
-                carry.returns.len()
-            ));
+    pub fn resume_episodes(&mut self, carry: EpisodeCarry) -> Result<(), ResumeError> {
+        let expected = SeatMajor { len: self.envs }.total();
+        if carry.returns.len() != expected {
+            return Err(ResumeError { found: carry.returns.len(), expected });
         }
         self.restart = !carry.continues;
         self.resumed = Some(carry.returns);
@@ -602,6 +599,17 @@ impl Rollout {
         mask.fill(false);
         legal.iter().for_each(|&a| mask[a] = true);
     }
+}
+
+/// Why [`Rollout::resume_episodes`] refused an [`EpisodeCarry`]: it holds returns for
+/// another number of envs (a checkpoint or a start of a group of another size).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("episode returns of {found} seat-envs, this rollout has {expected}")]
+pub struct ResumeError {
+    /// Seat-envs (`2·B`) the carry holds returns for.
+    pub found: usize,
+    /// Seat-envs of this rollout.
+    pub expected: usize,
 }
 
 /// Where the episodes of a group's envs stand between two rollouts, beside the envs' own

@@ -27,7 +27,7 @@ pub mod policy;
 pub mod switch;
 
 pub use advantage::{gae, normalize, Discount};
-pub use buffer::{EpisodeCarry, Rollout};
+pub use buffer::{EpisodeCarry, ResumeError, Rollout};
 pub use collect::{collect, cut_episodes_warning, Players, Start};
 pub use critic::{critic_loss, critic_values};
 pub use features::Features;

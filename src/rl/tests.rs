@@ -396,7 +396,8 @@ fn saved_episodes_and_envs_continue_a_rollout_exactly() {
     assert_eq!(a.joint_features(), b.joint_features());
     assert_eq!(a.mean_return(0), b.mean_return(0));
     // A saved state of another size is refused; a restart forgets the saved returns.
-    assert!(Rollout::new(7, 4, shape.features, shape.actions).resume_episodes(saved).is_err());
+    let refused = Rollout::new(7, 4, shape.features, shape.actions).resume_episodes(saved);
+    assert_eq!(refused, Err(ResumeError { found: 6, expected: 8 }));
     b.restart_episodes();
     assert!(!b.episodes().continues);
 }

@@ -52,12 +52,14 @@ impl Trainer {
             let Some(start) = self.update_starts.iter().find(|s| s.group == from) else {
                 continue;
             };
-            let bad = |e: String| TrainError::Schedule(format!("group {g} from group {from}: {e}"));
+            let bad = |e: &dyn std::fmt::Display| {
+                TrainError::Schedule(format!("group {g} from group {from}: {e}"))
+            };
             let state = &mut self.groups[g];
             if let Some(envs) = state.envs.as_mut() {
-                envs.restore(&start.envs).map_err(|e| bad(e.to_string()))?;
+                envs.restore(&start.envs).map_err(|e| bad(&e))?;
             }
-            state.rollout.resume_episodes(start.episodes.clone()).map_err(bad)?;
+            state.rollout.resume_episodes(start.episodes.clone()).map_err(|e| bad(&e))?;
         }
         Ok(())
     }
