@@ -3,19 +3,8 @@
 //! without a switch step, so that a schedule without mixed partners is exactly what it was.
 
 use super::schedule::{AgentId, GroupKind, Part};
+use super::RawTerm;
 use crate::graph::{Algorithm, Count, NodeRole, Seating, Term};
-
-/// One mixed term before groups are numbered: its learner, its group's seats (who plays
-/// from the switch on, who may act before it) and kind, and the term's seat, part, weight.
-pub(super) struct RawMixedTerm {
-    pub(super) learner: AgentId,
-    pub(super) seats: [AgentId; 2],
-    pub(super) before: [Vec<AgentId>; 2],
-    pub(super) kind: GroupKind,
-    pub(super) seat: usize,
-    pub(super) part: Part,
-    pub(super) weight: f64,
-}
 
 /// The owner's and the partner's seat of a mixed term: who plays from the switch on, and
 /// who may act before it.
@@ -26,7 +15,7 @@ fn seats_of(t: &Term) -> ([AgentId; 2], [Vec<AgentId>; 2]) {
 
 /// Every mixed term of a checked graph, in the graph's order of terms. An unpinned term is
 /// played in both seat orders with half the weight each, as whole-episode terms are.
-pub(super) fn terms(alg: &Algorithm) -> Vec<RawMixedTerm> {
+pub(super) fn terms(alg: &Algorithm) -> Vec<RawTerm> {
     let mut raw = Vec::new();
     for (_, t) in alg.terms() {
         let kind = match alg.graph[t.learner].role {
@@ -41,13 +30,13 @@ pub(super) fn terms(alg: &Algorithm) -> Vec<RawMixedTerm> {
         };
         let ([o, p], [bo, bp]) = seats_of(t);
         let learner = t.learner.index();
-        let term = |seats, before, seat, weight| RawMixedTerm {
+        let term = |seats, before, seat, weight| RawTerm {
             learner,
             seats,
             before,
             kind,
             seat,
-            part,
+            part: Some(part),
             weight,
         };
         match t.seating {

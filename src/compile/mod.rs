@@ -163,6 +163,29 @@ pub fn compile_file(path: &Path, sets: &[(String, f64)]) -> Result<Schedule, Lan
     check_file(path, sets).map(|c| schedule(&c.algorithm))
 }
 
+/// One loss term before groups are numbered: its learner, its group's seats (who plays from
+/// the switch step on, or the whole episode), who may act before the switch (nobody for a
+/// term without one) and kind, and the term's seat, part and weight.
+struct RawTerm {
+    learner: AgentId,
+    seats: [AgentId; 2],
+    before: [Vec<AgentId>; 2],
+    kind: GroupKind,
+    seat: usize,
+    part: Option<Part>,
+    weight: f64,
+}
+
+/// What makes two terms share a rollout group: the group's seats, who acts before its
+/// switch step, and its kind.
+type GroupKey = ([AgentId; 2], [Vec<AgentId>; 2], GroupKind);
+
+impl RawTerm {
+    fn key(&self) -> GroupKey {
+        (self.seats, self.before.clone(), self.kind)
+    }
+}
+
 /// The schedule of a checked graph (the semantics in docs/language.md).
 pub fn schedule(alg: &Algorithm) -> Schedule {
     let g = &alg.graph;
@@ -181,7 +204,7 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
         })
         .collect();
     // Terms per learner, with group keys, before groups are numbered.
-    let mut raw: Vec<(usize, [usize; 2], GroupKind, usize, f64)> = Vec::new();
+    let mut raw: Vec<RawTerm> = Vec::new();
     for (_, t) in alg.terms() {
         let kind = match g[t.learner].role {
             NodeRole::Base => GroupKind::Inner,
@@ -191,43 +214,44 @@ pub fn schedule(alg: &Algorithm) -> Schedule {
         if t.is_mixed() {
             continue;
         }
-        let (l, o, p) = (t.learner.index(), t.owner.index(), t.partner.index());
+        let (learner, o, p) = (t.learner.index(), t.owner.index(), t.partner.index());
+        let term = |seats, seat, weight| RawTerm {
+            learner,
+            seats,
+            before: Default::default(),
+            kind,
+            seat,
+            part: None,
+            weight,
+        };
         match t.seating {
             Seating::Both => {
-                raw.push((l, [o, p], kind, 0, t.weight / 2.0));
-                raw.push((l, [p, o], kind, 1, t.weight / 2.0));
+                raw.push(term([o, p], 0, t.weight / 2.0));
+                raw.push(term([p, o], 1, t.weight / 2.0));
             }
-            Seating::OwnerIn(0) => raw.push((l, [o, p], kind, 0, t.weight)),
-            Seating::OwnerIn(_) => raw.push((l, [p, o], kind, 1, t.weight)),
+            Seating::OwnerIn(0) => raw.push(term([o, p], 0, t.weight)),
+            Seating::OwnerIn(_) => raw.push(term([p, o], 1, t.weight)),
         }
     }
     let mixed = mixed::terms(alg);
     // Groups without a switch step first, then those with one; inner before outer in each.
-    type Key = ([usize; 2], [Vec<AgentId>; 2], GroupKind);
-    let plain_keys = raw.iter().map(|&(_, seats, kind, ..)| (seats, Default::default(), kind));
-    let mixed_keys = mixed.iter().map(|m| (m.seats, m.before.clone(), m.kind));
-    let plain_keys: Vec<Key> = plain_keys.collect();
-    let mixed_keys: Vec<Key> = mixed_keys.collect();
     let mut groups: Vec<RolloutGroup> = Vec::new();
-    let mut index: HashMap<Key, GroupId> = HashMap::new();
-    for keys in [&plain_keys, &mixed_keys] {
+    let mut index: HashMap<GroupKey, GroupId> = HashMap::new();
+    for terms in [&raw, &mixed] {
         for kind in [GroupKind::Inner, GroupKind::Outer] {
-            for key in keys.iter().filter(|k| k.2 == kind) {
-                if !index.contains_key(key) {
+            for key in terms.iter().filter(|t| t.kind == kind).map(RawTerm::key) {
+                if !index.contains_key(&key) {
                     index.insert(key.clone(), groups.len());
-                    let (seats, before, kind) = key.clone();
+                    let (seats, before, kind) = key;
                     groups.push(RolloutGroup { seats, before, kind });
                 }
             }
         }
     }
     let mut terms_by_agent: Vec<Vec<LossTerm>> = vec![Vec::new(); agents.len()];
-    for (&(l, _, _, seat, weight), key) in raw.iter().zip(&plain_keys) {
-        terms_by_agent[l].push(LossTerm { group: index[key], seat, weight, part: None });
-    }
-    for (m, key) in mixed.iter().zip(&mixed_keys) {
-        let (seat, weight, part) = (m.seat, m.weight, Some(m.part));
-        terms_by_agent[m.learner].push(LossTerm { group: index[key], seat, weight, part });
+    for t in raw.iter().chain(&mixed) {
+        let (seat, weight, part) = (t.seat, t.weight, t.part);
+        terms_by_agent[t.learner].push(LossTerm { group: index[&t.key()], seat, weight, part });
     }
     let mut learners = Vec::new();
     let mut bases = Vec::new();
