@@ -93,9 +93,11 @@ fn resume_is_exact_with_mixed_play_groups() {
         let (ok, text) = outcome(&rpgc_threads(d, threads, &resume.concat()));
         assert!(ok, "{text}");
         let ck = Checkpoint::read(&d.join(&full)).unwrap();
-        assert_eq!(ck.manifest.mixed_critics.len(), 1, "{:?}", ck.manifest);
-        assert!(ck.tensors.keys().any(|k| k.starts_with("mixed_critic/0/adam_m/")));
-        assert_eq!(ck.mixed_envs.len(), 1);
+        let m = &ck.manifest;
+        assert_eq!(m.switching.len(), 1, "{m:?}");
+        let g = m.switching[0];
+        assert!(ck.tensors.keys().any(|k| k.starts_with(&format!("critic/{g}/adam_m/"))));
+        assert_eq!((ck.envs.len(), m.critics.len()), (g + 1, g + 1), "{m:?}");
         assert!(ck_bytes(d, &full) == ck_bytes(d, &part), "{threads} threads: resume differs");
         let metrics = |run: &str| std::fs::read_to_string(d.join(run).join("metrics.jsonl"));
         let strip = |text: String| -> Vec<serde_json::Value> {

@@ -9,27 +9,29 @@
 //! - `agent/{name}/{slot}/{param}`: its optimizer state, `{slot}` `adam_m` and `adam_v`
 //!   (Adam's moments) or `prev_grad` (optimistic GD's previous gradient); none with SGD;
 //! - `critic/{group}/{param}` and `critic/{group}/{slot}/{param}`: the same for the critic
-//!   of rollout group `{group}` (0-based, the schedule's order, which numbers the groups
-//!   without a switch step first);
+//!   of rollout group `{group}` (0-based, the schedule's order; the critics of the groups
+//!   with a switch step, which the manifest's `switching` lists, also read the switch flag);
 //! - `env/{group}`: that group's envs (games, random streams) as UTF-8 JSON bytes, u8;
 //! - `episodes/{group}`: `[2, B]` f32, per seat and env the return so far of the episode in
 //!   progress after the group's last rollout (what `continue_episodes` goes on counting),
 //!   for every group (groups with a switch step included; a checkpoint that holds only the
 //!   others' resumes those as new episodes); whether the next rollout continues those
 //!   episodes is the manifest's `continues`;
-//! - `mixed_critic/{m}/{param}`, `mixed_critic/{m}/{slot}/{param}` and `mixed_env/{m}`: the
-//!   critic, its optimizer state and the envs of the `{m}`-th group with a switch step
-//!   (mixed play; schedule group `m` after the last group without one);
-//! - one metadata entry, `rpgc`: JSON `{"format": "rpgc-checkpoint/3", "sha256": …,
+//! - one metadata entry, `rpgc`: JSON `{"format": "rpgc-checkpoint/4", "sha256": …,
 //!   "manifest": {…}}`, the [`Manifest`] holding the update counter, agents and roles,
 //!   network shapes, optimizer kinds and step counts and the identity hash of the run's `run.json`;
 //!   `sha256` (hex) covers the format, the manifest (as compact JSON) and every tensor's
 //!   name, dtype, shape and bytes in name order. One entry keeps the file's bytes a function
 //!   of its content (safetensors writes metadata maps in hash order).
 //!
-//! Format 2 (before episodes and mixed-play state were saved) is still read: its agents load
-//! as before, and it resumes a run with neither mixed-play groups nor `continue_episodes`
-//! (it holds all such a run needs); any other resume from it is refused
+//! Older formats are still read, and read as format 4 ([`Checkpoint::decode`] migrates
+//! them). Format 3 held the groups with a switch step apart: `mixed_critic/{m}/…` and
+//! `mixed_env/{m}` for the `{m}`-th of them, schedule group `m` after the last group without
+//! one (the manifest's `mixed_critics`), `critic/{g}` and `env/{g}` for the others, which the
+//! schedule numbers first; so its groups read in schedule order as the plain ones, then the
+//! mixed ones. Format 2 (before episodes and mixed-play state were saved): its agents load as
+//! before, and it resumes a run with neither mixed-play groups nor `continue_episodes` (it
+//! holds all such a run needs); any other resume from it is refused
 //! ([`crate::train::Trainer::set_state`]).
 
 use std::collections::{BTreeMap, HashMap};
@@ -43,14 +45,17 @@ use sha2::{Digest, Sha256};
 use super::rundir::CHECKPOINT_FILE;
 use super::state::{AgentRole, AgentState, NetShape, NetState, OptimizerState, TrainState};
 use super::TrainError;
+use crate::compile::GroupId;
 use crate::env::NUM_AGENTS;
 use crate::nn::{MlpSpec, Params};
 use crate::rl::{EpisodeCarry, Features, PolicyShape};
 
 /// The `format` metadata this version writes.
-pub const FORMAT: &str = "rpgc-checkpoint/3";
-/// The formats this version reads: its own, and the one before it.
-pub const FORMATS_READ: [&str; 2] = [FORMAT, "rpgc-checkpoint/2"];
+pub const FORMAT: &str = "rpgc-checkpoint/4";
+/// Format 3: every group's critic and envs, those of the groups with a switch step apart.
+const FORMAT_3: &str = "rpgc-checkpoint/3";
+/// The formats this version reads: its own, and the two before it.
+pub const FORMATS_READ: [&str; 3] = [FORMAT, FORMAT_3, "rpgc-checkpoint/2"];
 
 /// An optimizer as the manifest names it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -93,15 +98,22 @@ pub struct Manifest {
     pub shape: NetShape,
     /// Agents in schedule order.
     pub agents: Vec<AgentEntry>,
-    /// The optimizer of each critic.
+    /// The optimizer of each rollout group's critic, in schedule order (as written by
+    /// formats 2 and 3: of the groups without a switch step).
     pub critics: Vec<OptimizerEntry>,
     /// Per rollout group: its next rollout continues the episodes its envs hold (else it
     /// resets them). Empty in format 2.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub continues: Vec<bool>,
-    /// The optimizer of each mixed-play group's critic (none in format 2).
+    /// Format 3 only: the optimizer of each group with a switch step, which that format held
+    /// apart from `critics`. Empty once read ([`Checkpoint::decode`] moves them to
+    /// `critics`), and never written.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub mixed_critics: Vec<OptimizerEntry>,
+    /// The rollout groups with a switch step (mixed play), whose critics also read the
+    /// switch flag.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub switching: Vec<GroupId>,
     /// The identity hash of the run dir's `run.json` the checkpoint belongs to
     /// ([`super::record::RunRecord::identity`]).
     pub run: String,
@@ -201,7 +213,8 @@ fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, Str
             .collect(),
         critics: state.critics.iter().map(|c| entry(&c.opt)).collect(),
         continues: state.episodes.iter().map(|e| e.continues).collect(),
-        mixed_critics: state.mixed_critics.iter().map(|c| entry(&c.opt)).collect(),
+        mixed_critics: Vec::new(),
+        switching: state.switching.clone(),
         run: run.to_string(),
     };
     let manifest_value = manifest;
@@ -220,12 +233,6 @@ fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, Str
         let bytes = e.returns.iter().flat_map(|x| x.to_le_bytes()).collect();
         let shape = vec![NUM_AGENTS, e.returns.len() / NUM_AGENTS];
         raw.push((format!("episodes/{g}"), Dtype::F32, shape, bytes));
-    }
-    for (m, c) in state.mixed_critics.iter().enumerate() {
-        push_net(&mut raw, &format!("mixed_critic/{m}"), c);
-    }
-    for (m, bytes) in state.mixed_envs.iter().enumerate() {
-        raw.push((format!("mixed_env/{m}"), Dtype::U8, vec![bytes.len()], bytes.clone()));
     }
     let hash = content_hash(
         format,
@@ -274,10 +281,8 @@ pub struct Checkpoint {
     pub sha256: String,
     /// Every f32 tensor by name: shape and values (all finite).
     pub tensors: HashMap<String, (Vec<usize>, Vec<f32>)>,
-    /// Each group's env state.
+    /// Each rollout group's env state, in schedule order.
     pub envs: Vec<Vec<u8>>,
-    /// Each mixed-play group's env state.
-    pub mixed_envs: Vec<Vec<u8>>,
 }
 
 impl Checkpoint {
@@ -325,7 +330,7 @@ impl Checkpoint {
                 "content hash mismatch: the checkpoint is corrupt or was edited".into()
             ));
         }
-        let manifest = header.manifest;
+        let mut manifest = header.manifest;
         let mut tensors = HashMap::new();
         let (mut envs, mut mixed_envs) = (BTreeMap::new(), BTreeMap::new());
         for (name, view) in views {
@@ -355,9 +360,11 @@ impl Checkpoint {
         {
             return Err(bad("env groups are not numbered 0..n".into()));
         }
-        let (envs, mixed_envs) = (envs.into_values().collect(), mixed_envs.into_values().collect());
+        let mut envs: Vec<Vec<u8>> = envs.into_values().collect();
+        // A no-op on formats 4 and 2, which hold no groups apart.
+        format_3_groups(&mut manifest, &mut tensors, &mut envs, mixed_envs.into_values());
         let path = path.to_path_buf();
-        Ok(Checkpoint { path, manifest, sha256: hash, tensors, envs, mixed_envs })
+        Ok(Checkpoint { path, manifest, sha256: hash, tensors, envs })
     }
 
     /// The network shapes and feature layout of the checkpoint's policies.
@@ -444,16 +451,16 @@ impl Checkpoint {
                 Ok(AgentState { name: a.name.clone(), role: a.role, net })
             })
             .collect::<Result<Vec<_>, TrainError>>()?;
+        let s = &m.shape;
+        let switching = crate::rl::switching_critic_spec(s.features, &s.hidden, s.activation);
         let critics = m
             .critics
             .iter()
             .enumerate()
-            .map(|(g, o)| self.net(&format!("critic/{g}"), o, critic))
-            .collect::<Result<Vec<_>, TrainError>>()?;
-        let s = &m.shape;
-        let mixed = crate::rl::switching_critic_spec(s.features, &s.hidden, s.activation);
-        let mixed_critics = (m.mixed_critics.iter().enumerate())
-            .map(|(g, o)| self.net(&format!("mixed_critic/{g}"), o, &mixed))
+            .map(|(g, o)| {
+                let spec = if m.switching.contains(&g) { &switching } else { critic };
+                self.net(&format!("critic/{g}"), o, spec)
+            })
             .collect::<Result<Vec<_>, TrainError>>()?;
         let episodes = (m.continues.iter().enumerate())
             .map(|(g, &continues)| {
@@ -477,11 +484,41 @@ impl Checkpoint {
             shape: m.shape.clone(),
             agents,
             critics,
+            switching: m.switching.clone(),
             envs: self.envs.clone(),
             episodes,
-            mixed_critics,
-            mixed_envs: self.mixed_envs.clone(),
         })
+    }
+}
+
+/// Read format 3's groups as format 4 holds them: its groups with a switch step (critics
+/// `mixed_critic/{m}`, envs `mixed_env/{m}`) are schedule groups `P + m`, after its `P`
+/// others, because the schedule numbers the groups without a switch step first.
+fn format_3_groups(
+    manifest: &mut Manifest,
+    tensors: &mut HashMap<String, (Vec<usize>, Vec<f32>)>,
+    envs: &mut Vec<Vec<u8>>,
+    mixed_envs: impl Iterator<Item = Vec<u8>>,
+) {
+    envs.extend(mixed_envs);
+    if manifest.mixed_critics.is_empty() {
+        return;
+    }
+    let plain = manifest.critics.len();
+    let mixed = std::mem::take(&mut manifest.mixed_critics);
+    manifest.switching = (plain..plain + mixed.len()).collect();
+    manifest.critics.extend(mixed);
+    let renamed: Vec<String> =
+        tensors.keys().filter(|k| k.starts_with("mixed_critic/")).cloned().collect();
+    for name in renamed {
+        let Some(rest) = name.strip_prefix("mixed_critic/") else { continue };
+        let (m, param) = rest.split_once('/').unwrap_or((rest, ""));
+        // A name that is no group number stays as it is; the read then finds the tensor
+        // it needs missing and says so.
+        let Ok(m) = m.parse::<usize>() else { continue };
+        if let Some(value) = tensors.remove(&name) {
+            tensors.insert(format!("critic/{}/{param}", plain + m), value);
+        }
     }
 }
 
@@ -508,7 +545,11 @@ mod tests {
     fn as_format_2(t: &mut Trainer) -> TrainState {
         t.update().unwrap();
         let mut state = t.state().unwrap();
-        (state.episodes, state.mixed_critics, state.mixed_envs) = (vec![], vec![], vec![]);
+        // The groups with a switch step come last (the schedule numbers them so).
+        let plain = state.critics.len() - state.switching.len();
+        state.critics.truncate(plain);
+        state.envs.truncate(plain);
+        (state.episodes, state.switching) = (vec![], vec![]);
         let bytes = encode_as("rpgc-checkpoint/2", &state, "run").unwrap();
         let text = String::from_utf8_lossy(&bytes);
         assert!(!text.contains("continues") && !text.contains("episodes/"), "{text}");
@@ -522,11 +563,40 @@ mod tests {
         let mut t = trainer("comedi", &[("k", 1.0)], true);
         t.update().unwrap();
         let state = t.state().unwrap();
-        assert_eq!((state.mixed_critics.len(), state.mixed_envs.len()), (1, 1));
+        assert_eq!((state.critics.len(), state.envs.len(), &state.switching[..]), (4, 4, &[3][..]));
         assert!(state.episodes.iter().all(|e| e.continues && e.returns.len() == 6));
         let bytes = encode(&state, "run").unwrap();
         let ck = Checkpoint::decode(Path::new("new.safetensors"), &bytes).unwrap();
         assert_eq!(ck.state(&t.policy, &t.critic).unwrap(), state);
+    }
+
+    /// A format 3 checkpoint (the fixture: CoMeDi's second convention on STORM after one
+    /// update, written by the version that wrote format 3) reads as the state this version
+    /// reaches by the same update, its mixed-play group's critic and envs in their schedule
+    /// place, and restores a trainer to that state.
+    #[test]
+    fn format_3_reads_as_the_same_state_in_schedule_order() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/checkpoint/comedi_storm.format3.safetensors");
+        let ck = Checkpoint::decode(&path, &std::fs::read(&path).unwrap()).unwrap();
+        assert!(ck.manifest.mixed_critics.is_empty(), "{:?}", ck.manifest);
+        assert!(!ck.tensors.keys().any(|k| k.starts_with("mixed_")));
+        let mut t = trainer("comedi", &[("k", 1.0)], true);
+        let old = ck.state(&t.policy, &t.critic).unwrap();
+        t.update().unwrap();
+        let now = t.state().unwrap();
+        assert_eq!(old.switching, vec![3]);
+        assert_eq!(old, now);
+        let mut resumed = trainer("comedi", &[("k", 1.0)], true);
+        resumed.set_state(old).unwrap();
+        let again = resumed.state().unwrap();
+        assert_eq!(
+            (&again.agents, &again.critics, &again.envs, &again.switching),
+            (&now.agents, &now.critics, &now.envs, &now.switching)
+        );
+        // The mixed-play group's episodes restart: no checkpoint holds its switch clocks.
+        assert_eq!(again.episodes[..3], now.episodes[..3]);
+        assert!(!again.episodes[3].continues);
     }
 
     /// Format 2 still resumes what it holds all of, and refuses, saying why, a run with

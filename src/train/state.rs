@@ -1,7 +1,7 @@
 //! The whole state of a training run between two updates, as one value: every agent's
-//! parameters and optimizer state, every critic's (mixed-play groups' included), the update
-//! counter, every rollout group's envs (games and random streams, mixed-play groups' too)
-//! and where each group's episodes stand between rollouts (for `continue_episodes`). The
+//! parameters and optimizer state, every rollout group's critic (mixed-play groups'
+//! included), the update counter, every group's envs (games and random streams) and where
+//! each group's episodes stand between rollouts (for `continue_episodes`). The
 //! trainer's other randomness is derived from the seed and the update counter, so this is
 //! all a resume needs to continue bit for bit.
 //!
@@ -161,18 +161,18 @@ pub struct TrainState {
     pub shape: NetShape,
     /// Agents in schedule order.
     pub agents: Vec<AgentState>,
-    /// Critics, one per rollout group.
+    /// Critics, one per rollout group, in schedule order.
     pub critics: Vec<NetState>,
-    /// Each rollout group's envs as [`crate::env::VecEnv::snapshot`] bytes.
+    /// The rollout groups with a switch step (mixed play), whose critics also read the
+    /// switch flag ([`crate::rl::switching_critic_spec`]).
+    pub switching: Vec<GroupId>,
+    /// Each rollout group's envs as [`crate::env::VecEnv::snapshot`] bytes, in schedule
+    /// order.
     pub envs: Vec<Vec<u8>>,
     /// Each rollout group's episodes between rollouts ([`crate::rl::Rollout::episodes`]):
     /// what a continued rollout takes over besides the envs. Empty when read from a
     /// checkpoint written before they were saved (`rpgc-checkpoint/2`).
     pub episodes: Vec<EpisodeCarry>,
-    /// The critic of each group with a switch step (mixed play), in schedule order.
-    pub mixed_critics: Vec<NetState>,
-    /// Each mixed-play group's envs as snapshot bytes.
-    pub mixed_envs: Vec<Vec<u8>>,
 }
 
 impl TrainState {
@@ -181,9 +181,7 @@ impl TrainState {
         let mut out = Vec::new();
         let nets = self.agents.iter().map(|a| (format!("agent `{}`", a.name), &a.net));
         let critics = self.critics.iter().enumerate().map(|(g, c)| (format!("critic {g}"), c));
-        let mixed =
-            self.mixed_critics.iter().enumerate().map(|(m, c)| (format!("mixed critic {m}"), c));
-        for (who, net) in nets.chain(critics).chain(mixed) {
+        for (who, net) in nets.chain(critics) {
             for (name, value) in &net.params.entries {
                 out.push((format!("{who} {name}"), value));
             }
@@ -219,7 +217,6 @@ impl Trainer {
         };
         let critic = |g: &GroupState| net(&g.critic.params, &g.critic.opt);
         let envs = |g: &GroupState| g.envs.as_ref().map(|e| e.snapshot()).unwrap_or_default();
-        let (plain, switching) = self.plain_and_switching();
         Ok(TrainState {
             algorithm: self.schedule.algorithm.clone(),
             env: self.env_name.clone(),
@@ -243,22 +240,20 @@ impl Trainer {
                     net: net(p, o),
                 })
                 .collect(),
-            critics: plain.iter().map(|&g| critic(&self.groups[g])).collect(),
-            envs: plain.iter().map(|&g| envs(&self.groups[g])).collect(),
+            critics: self.groups.iter().map(critic).collect(),
+            switching: self.switching(),
+            envs: self.groups.iter().map(envs).collect(),
             // A checkpoint does not hold the switch clocks: such groups start new episodes
             // on a resume.
             episodes: (self.groups.iter())
                 .map(|g| EpisodeCarry { clock: None, ..g.rollout.episodes() })
                 .collect(),
-            mixed_critics: switching.iter().map(|&g| critic(&self.groups[g])).collect(),
-            mixed_envs: switching.iter().map(|&g| envs(&self.groups[g])).collect(),
         })
     }
 
-    /// The groups without a switch step and those with one, each in schedule order (the
-    /// checkpoint keeps the two apart).
-    fn plain_and_switching(&self) -> (Vec<GroupId>, Vec<GroupId>) {
-        (0..self.schedule.groups.len()).partition(|&g| !self.schedule.groups[g].has_switch())
+    /// The groups with a switch step, in schedule order.
+    fn switching(&self) -> Vec<GroupId> {
+        (0..self.schedule.groups.len()).filter(|&g| self.schedule.groups[g].has_switch()).collect()
     }
 
     /// The first parameter or optimizer tensor holding a NaN or an infinity, named with the
@@ -280,15 +275,11 @@ impl Trainer {
             };
             (format!("agent/{}", a.name), step, &self.params[i], &self.agent_opt[i])
         });
-        let (plain, switching) = self.plain_and_switching();
-        let critic = |g: GroupId, prefix: String| {
-            let c = &self.groups[g].critic;
-            (prefix, format!("the critic step of group {g}"), &c.params, &c.opt)
-        };
-        let critics = plain.iter().enumerate().map(|(k, &g)| critic(g, format!("critic/{k}")));
-        let mixed =
-            switching.iter().enumerate().map(|(k, &g)| critic(g, format!("mixed_critic/{k}")));
-        for (prefix, step, params, opt) in agents.chain(critics).chain(mixed) {
+        let critics = self.groups.iter().enumerate().map(|(g, group)| {
+            let c = &group.critic;
+            (format!("critic/{g}"), format!("the critic step of group {g}"), &c.params, &c.opt)
+        });
+        for (prefix, step, params, opt) in agents.chain(critics) {
             for (name, value) in &params.entries {
                 if bad(value) {
                     return Some(format!("{step} (tensor `{prefix}/{name}`)"));
@@ -333,18 +324,14 @@ impl Trainer {
             }
             Ok::<_, TrainError>(envs)
         };
-        let (plain, switching) = self.plain_and_switching();
         let envs = make_envs(&state.envs, "group")?;
-        let mixed_envs = make_envs(&state.mixed_envs, "mixed-play group")?;
         for (i, a) in state.agents.into_iter().enumerate() {
             self.policy.check(&a.net.params)?;
             self.params[i] = a.net.params;
             self.agent_opt[i] = a.net.opt.into_opt();
         }
-        let critics =
-            plain.iter().zip(state.critics).chain(switching.iter().zip(state.mixed_critics));
-        for (&g, c) in critics {
-            let critic = &mut self.groups[g].critic;
+        for (group, c) in self.groups.iter_mut().zip(state.critics) {
+            let critic = &mut group.critic;
             critic.spec.check(&c.params)?;
             critic.params = c.params;
             critic.opt = c.opt.into_opt();
@@ -358,8 +345,8 @@ impl Trainer {
                 .resume_episodes(carry)
                 .map_err(|e| mismatch(format!("group {g}: {e}")))?;
         }
-        for (&g, envs) in plain.iter().zip(envs).chain(switching.iter().zip(mixed_envs)) {
-            self.groups[g].envs = Some(envs);
+        for (group, envs) in self.groups.iter_mut().zip(envs) {
+            group.envs = Some(envs);
         }
         self.update = state.update;
         Ok(())
@@ -404,12 +391,10 @@ impl Trainer {
             OptState::Adam(_) => "adam",
             OptState::Optimistic(_) => "optimistic",
         };
-        let (plain, switching) = self.plain_and_switching();
-        let critics = plain.iter().chain(&switching).map(|&g| &self.groups[g].critic.opt);
+        let critics = self.groups.iter().map(|g| &g.critic.opt);
         let ours: Vec<&str> = self.agent_opt.iter().chain(critics).map(kind).collect();
         let saved: Vec<&str> = (state.agents.iter().map(|a| &a.net))
             .chain(&state.critics)
-            .chain(&state.mixed_critics)
             .map(|n| n.opt.kind())
             .collect();
         if ours != saved {
@@ -424,34 +409,29 @@ impl Trainer {
     /// run's: a checkpoint written before rpgc saved mixed-play critics and envs, and
     /// episodes between rollouts, cannot continue a run that needs them exactly.
     fn check_groups(&self, state: &TrainState) -> Result<(), TrainError> {
-        let (plain, switching) = self.plain_and_switching();
-        let groups = plain.len();
-        if state.critics.len() != groups || state.envs.len() != groups {
-            return Err(mismatch(format!(
-                "has {} critics and {} env groups, this run {groups} rollout groups without a \
-                 switch step",
-                state.critics.len(),
-                state.envs.len(),
-            )));
-        }
-        let mixed = switching.len();
+        let (all, switching) = (self.groups.len(), self.switching());
+        let groups = all - switching.len();
         let old = "it was written by an rpgc version that did not save them \
                    (`rpgc-checkpoint/2`), and resuming would restart them: train this run \
                    again into a new --out";
-        if state.mixed_critics.len() != mixed || state.mixed_envs.len() != mixed {
-            if state.mixed_critics.is_empty() && state.mixed_envs.is_empty() {
+        if state.critics.len() != all || state.envs.len() != all || state.switching != switching {
+            // Format 2 holds the groups without a switch step (the schedule numbers them
+            // first) and none of the others.
+            let plain_only = state.critics.len() == groups && state.envs.len() == groups;
+            if plain_only && state.switching.is_empty() && !switching.is_empty() {
                 return Err(mismatch(format!(
-                    "holds no state of this run's {mixed} mixed-play groups (critics, envs): \
-                     {old}"
+                    "holds no state of this run's {} mixed-play groups (critics, envs): {old}",
+                    switching.len()
                 )));
             }
             return Err(mismatch(format!(
-                "has {} mixed-play critics and {} env groups, this run {mixed} mixed-play groups",
-                state.mixed_critics.len(),
-                state.mixed_envs.len()
+                "has {} critics and {} env groups (with a switch step: {:?}), this run {all} \
+                 rollout groups (with a switch step: {switching:?})",
+                state.critics.len(),
+                state.envs.len(),
+                state.switching,
             )));
         }
-        let all = self.groups.len();
         match state.episodes.len() {
             0 if self.config.continue_episodes => Err(mismatch(format!(
                 "holds no episodes in progress, which `continue_episodes: true` goes on with: \
