@@ -3,7 +3,7 @@
 //! partial one from its checkpoint; broken study files are refused before anything runs.
 
 mod common;
-use common::{rpgc, spec, text, BIN, ROOT};
+use common::{rpgc, spec, study_refused, text, BIN, ROOT};
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -254,23 +254,6 @@ fn a_killed_study_finishes_on_rerun() {
     assert!(out.join("report.md").is_file());
 }
 
-/// `study run` on a broken file: exit 1, the message names the file and the field, and
-/// nothing is written.
-fn refused(body: &str, field: &str, reason: &str) {
-    let tmp = tempfile::tempdir().unwrap();
-    let file = tmp.path().join("bad.ron");
-    std::fs::write(&file, body).unwrap();
-    let out = tmp.path().join("out");
-    let o =
-        rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    let msg = text(&o);
-    assert!(msg.contains("bad.ron"), "names the file: {msg}");
-    assert!(msg.contains(field), "names the field {field}: {msg}");
-    assert!(msg.contains(reason), "says {reason}: {msg}");
-    assert!(!out.exists(), "nothing written");
-}
-
 fn study_with(runs: &str) -> String {
     format!(
         r#"Study(title: "t", env: "matrix:demo", budgets: {{"smoke": Budget(updates: 1)}}, runs: [{runs}])"#
@@ -279,7 +262,7 @@ fn study_with(runs: &str) -> String {
 
 #[test]
 fn an_unknown_spec_is_refused() {
-    refused(
+    study_refused(
         &study_with(r#"Group(name: "a", spec: "nope.rpg", seeds: [0])"#),
         "runs[0].spec",
         "no spec file",
@@ -289,12 +272,12 @@ fn an_unknown_spec_is_refused() {
 #[test]
 fn an_unknown_key_is_refused() {
     let g = format!(r#"Group(name: "a", spec: "{}", seeds: [0], colour: 3)"#, spec("sp"));
-    refused(&study_with(&g), "colour", "");
+    study_refused(&study_with(&g), "colour", "");
     let g = format!(
         r#"Group(name: "a", spec: "{}", seeds: [0], config: {{"learning_rate": 0.1}})"#,
         spec("sp")
     );
-    refused(&study_with(&g), "runs[0].config", "learning_rate");
+    study_refused(&study_with(&g), "runs[0].config", "learning_rate");
 }
 
 #[test]
@@ -303,13 +286,13 @@ fn a_load_of_a_missing_run_is_refused() {
         r#"Group(name: "a", spec: "{}", seeds: [0], load: {{"victim": ["victims"]}})"#,
         spec("ap")
     );
-    refused(&study_with(&g), "runs[0].load.victim", "no group `victims`");
+    study_refused(&study_with(&g), "runs[0].load.victim", "no group `victims`");
     let g = format!(
         r#"Group(name: "v", spec: "{}", seeds: [0]), Group(name: "a", spec: "{}", seeds: [1], load: {{"victim": ["v"]}})"#,
         spec("sp"),
         spec("ap")
     );
-    refused(&study_with(&g), "runs[1].load.victim", "has no run with");
+    study_refused(&study_with(&g), "runs[1].load.victim", "has no run with");
 }
 
 #[test]
@@ -318,5 +301,5 @@ fn a_cycle_of_loads_is_refused() {
         r#"Group(name: "a", spec: "{0}", seeds: [0], load: {{"victim": ["b:adversary"]}}), Group(name: "b", spec: "{0}", seeds: [0], load: {{"victim": ["a:adversary"]}})"#,
         spec("ap")
     );
-    refused(&study_with(&g), "load", "cycle through a, b");
+    study_refused(&study_with(&g), "load", "cycle through a, b");
 }

@@ -5,7 +5,7 @@
 //! a killed study takes its trainers with it.
 
 mod common;
-use common::{flat, rpgc, spec, BIN, ROOT};
+use common::{flat, rpgc, spec, study_refused, BIN, ROOT};
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -21,24 +21,6 @@ fn sp_group(fields: &str) -> String {
     format!(r#"Group(name: "g", spec: "{}", seeds: [0], {fields})"#, spec("sp"))
 }
 
-/// `study run` of `body` in a fresh folder: exit 1, the message names the file, `field`
-/// and `reason`, and the output folder was not created.
-fn refused(body: &str, field: &str, reason: &str) -> tempfile::TempDir {
-    let tmp = tempfile::tempdir().unwrap();
-    let file = tmp.path().join("bad.ron");
-    std::fs::write(&file, body).unwrap();
-    let out = tmp.path().join("out");
-    let o =
-        rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    let msg = flat(&o);
-    assert_eq!(o.status.code(), Some(1), "{msg}");
-    assert!(msg.contains("bad.ron"), "names the file: {msg}");
-    assert!(msg.contains(field), "names the field {field}: {msg}");
-    assert!(msg.contains(reason), "says {reason}: {msg}");
-    assert!(!out.exists(), "nothing written");
-    tmp
-}
-
 #[test]
 fn a_swept_string_that_would_leave_the_output_folder_is_refused_at_any_position() {
     let body = study(
@@ -46,13 +28,13 @@ fn a_swept_string_that_would_leave_the_output_folder_is_refused_at_any_position(
         &sp_group(r#"sweep: {"config.ent_coef": [0.01, "q/../../../../X"]}"#),
         "",
     );
-    let tmp = refused(&body, "runs[0].sweep.config.ent_coef[1]", "cannot name a run");
+    let tmp = study_refused(&body, "runs[0].sweep.config.ent_coef[1]", "cannot name a run");
     assert!(!tmp.path().join("X").exists());
     let body = study("updates: 1", &sp_group(r#"sweep: {"config.ent_coef": ["$(id>PWNED)"]}"#), "");
-    refused(&body, "runs[0].sweep.config.ent_coef[0]", "cannot name a run");
+    study_refused(&body, "runs[0].sweep.config.ent_coef[0]", "cannot name a run");
     // A second value of a config sweep is read like the first.
     let body = study("updates: 1", &sp_group(r#"sweep: {"config.num_envs": [8, -3]}"#), "");
-    refused(&body, "runs[0].sweep.config.num_envs[1]", "");
+    study_refused(&body, "runs[0].sweep.config.num_envs[1]", "");
     // A second value of a param sweep must be a number the spec compiles with.
     let ad = |values: &str| {
         let g = format!(
@@ -61,8 +43,8 @@ fn a_swept_string_that_would_leave_the_output_folder_is_refused_at_any_position(
         );
         study("updates: 1", &g, "")
     };
-    refused(&ad(r#"[2, "x"]"#), "runs[0].sweep.set.n[1]", "numbers");
-    refused(&ad("[2, 2.5]"), "runs[0].sweep.set.n[1]", "");
+    study_refused(&ad(r#"[2, "x"]"#), "runs[0].sweep.set.n[1]", "numbers");
+    study_refused(&ad("[2, 2.5]"), "runs[0].sweep.set.n[1]", "");
 }
 
 #[test]
@@ -72,13 +54,13 @@ fn evaluation_and_figure_names_cannot_leave_the_output_folder() {
         &sp_group(""),
         r#"evaluations: [Population(name: "../../evil", groups: ["g"])]"#,
     );
-    refused(&body, "evaluations[0].name", "cannot name");
+    study_refused(&body, "evaluations[0].name", "cannot name");
     let body = study(
         "updates: 1",
         &sp_group(""),
         r#"figures: [Curves(name: "/tmp/evil", rows: [("g", Series(group: "p|p (inner)"))])]"#,
     );
-    refused(&body, "figures[0].name", "cannot name");
+    study_refused(&body, "figures[0].name", "cannot name");
 }
 
 #[test]
@@ -89,15 +71,19 @@ fn keys_the_runner_sets_itself_are_refused() {
         r#"sweep: {"config.seed": [1, 2]}"#,
         r#"sweep: {"config.updates": [1, 2]}"#,
     ] {
-        refused(&study("updates: 1", &sp_group(fields), ""), "runs[0]", "set by the study itself");
+        study_refused(
+            &study("updates: 1", &sp_group(fields), ""),
+            "runs[0]",
+            "set by the study itself",
+        );
     }
-    refused(
+    study_refused(
         &study(r#"updates: 1, config: {"seed": 2}"#, &sp_group(""), ""),
         "budgets.smoke.config.seed",
         "set by the study itself",
     );
     // The budget's config would override the swept key in every run.
-    refused(
+    study_refused(
         &study(
             r#"updates: 1, config: {"ent_coef": 0.1}"#,
             &sp_group(r#"sweep: {"config.ent_coef": [0.01, 0.02]}"#),
@@ -107,7 +93,7 @@ fn keys_the_runner_sets_itself_are_refused() {
         "the budget's config sets `ent_coef`",
     );
     // A key that is not a key cannot smuggle a second one into the config file.
-    refused(
+    study_refused(
         &study("updates: 1", &sp_group(r#"config: {"num_envs: 4, hidden": [8]}"#), ""),
         "runs[0].config",
         "not a config key",
@@ -116,12 +102,12 @@ fn keys_the_runner_sets_itself_are_refused() {
 
 #[test]
 fn zero_or_huge_evaluation_episodes_are_refused_before_training() {
-    refused(
+    study_refused(
         &study("updates: 1, episodes: 0", &sp_group(""), ""),
         "budgets.smoke.episodes",
         "at least 1",
     );
-    refused(
+    study_refused(
         &study("updates: 1, episodes: 1000000000000", &sp_group(""), ""),
         "budgets.smoke.episodes",
         "GiB",
@@ -133,25 +119,25 @@ fn agents_series_and_seats_the_runs_do_not_have_are_refused_before_training() {
     let within = |row: &str| {
         format!(r#"evaluations: [Within(name: "w", groups: ["g"], row: "{row}", col: "p")]"#)
     };
-    refused(
+    study_refused(
         &study("updates: 1", &sp_group(""), &within("nobody")),
         "evaluations[0].row",
         "no agent `nobody`",
     );
     let curves =
         |series: &str| format!(r#"figures: [Curves(name: "c", rows: [("g", Series({series}))])]"#);
-    refused(
+    study_refused(
         &study("updates: 1", &sp_group(""), &curves(r#"group: "q|q (inner)""#)),
         "figures[0].rows[0]",
         "no series `q|q (inner)`",
     );
-    refused(
+    study_refused(
         &study("updates: 1", &sp_group(""), &curves(r#"group: "p|p (inner)", seat: 7"#)),
         "figures[0].rows[0]",
         "seat 7",
     );
     let training = r#"tables: [Training(title: "t", rows: [("g", Series(group: "p|q (inner)"))])]"#;
-    refused(&study("updates: 1", &sp_group(""), training), "tables[0].rows[0]", "no series");
+    study_refused(&study("updates: 1", &sp_group(""), training), "tables[0].rows[0]", "no series");
 }
 
 /// A study of one tiny self-play run, written into `dir`; returns (file, out).

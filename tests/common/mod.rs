@@ -150,3 +150,22 @@ pub fn outcome_flat(o: &Output) -> (bool, String) {
 pub fn streams(o: &Output) -> (bool, String, String) {
     (o.status.success(), stdout(o), stderr(o))
 }
+
+/// `study run` of study file `body` in a fresh folder, which must be refused: exit 1, the
+/// message names the file, `field` and `reason`, and the output folder was not created.
+/// The folder is returned for a test that looks further.
+pub fn study_refused(body: &str, field: &str, reason: &str) -> tempfile::TempDir {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("bad.ron");
+    std::fs::write(&file, body).unwrap();
+    let out = tmp.path().join("out");
+    let o =
+        rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    let msg = flat(&o);
+    assert_eq!(o.status.code(), Some(1), "{msg}");
+    assert!(msg.contains("bad.ron"), "names the file: {msg}");
+    assert!(msg.contains(field), "names the field {field}: {msg}");
+    assert!(msg.contains(reason), "says {reason}: {msg}");
+    assert!(!out.exists(), "nothing written");
+    tmp
+}
