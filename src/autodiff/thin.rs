@@ -466,6 +466,9 @@ mod tests {
             (13, 600, 7),
             (40000, 64, 64),
             (64, 40000, 64),
+            (64, 700, 32),
+            (29, 700, 48),
+            (30, 600, 40),
         ];
         for (s, &(m, k, n)) in shapes.iter().enumerate() {
             for (ta, tb, acc) in (0..8).map(|f| (f & 1 == 1, f & 2 == 2, f & 4 == 4)) {
@@ -489,6 +492,31 @@ mod tests {
                     let case = format!("{isa:?} {m}×{k}·{k}×{n} ta {ta} tb {tb} acc {acc}");
                     assert_eq!(bits(&got), bits(&want), "{case}");
                 }
+            }
+        }
+    }
+
+    /// Each element is the sum this module's docs state, written out as a plain loop: per
+    /// `k` block a fused multiply-add chain from `+0`, stored or added to `c` in block order
+    /// (several blocks, the last one partial, partial row and column tiles).
+    #[test]
+    fn products_give_the_documented_sums() {
+        let cases = [(64, 1000, 64, false), (64, 1000, 5, true), (29, 700, 48, true)];
+        for (m, k, n, acc) in cases {
+            let (x, g) = (fill(k, m, 5), fill(k, n, 6));
+            let start = fill(m, n, 7);
+            let mut want = start.clone();
+            for ((i, j), c) in want.indexed_iter_mut() {
+                for k0 in (0..k).step_by(KC) {
+                    let part =
+                        (k0..k.min(k0 + KC)).fold(0.0f32, |s, p| x[(p, i)].mul_add(g[(p, j)], s));
+                    *c = if k0 == 0 && !acc { part } else { *c + part };
+                }
+            }
+            for isa in isas() {
+                let mut got = start.clone();
+                assert!(gemm_with(isa, x.t(), g.view(), acc, &mut got.view_mut()));
+                assert_eq!(bits(&got), bits(&want), "{isa:?} {m}×{k}·{k}×{n} acc {acc}");
             }
         }
     }
