@@ -35,20 +35,38 @@ pub struct ResultsArgs {
     pub check: Option<PathBuf>,
 }
 
-/// Arguments shared by the study subcommands.
+/// Which study, at which budget, in which folder: what every study subcommand names.
 #[derive(Debug, clap::Args)]
-pub struct StudyArgs {
+pub struct StudyTarget {
     /// Study file (`studies/NAME.ron`).
     pub file: PathBuf,
     /// Budget: `smoke`, `small`, `paper` (or any the file names).
     #[arg(long, default_value = "smoke")]
     pub budget: String,
+    /// The study's output folder (default `runs/studies/NAME/BUDGET`); under SLURM, on a disk
+    /// every node sees.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+impl StudyTarget {
+    /// The study planned at its budget into its folder.
+    ///
+    /// # Errors
+    /// The study file cannot be read or is invalid, or the budget is not one it names.
+    pub fn plan(&self) -> Result<plan::Plan, crate::study::StudyError> {
+        plan::plan(&self.file, &self.budget, self.out.as_deref())
+    }
+}
+
+/// Arguments of `rpgc study run | status | report`.
+#[derive(Debug, clap::Args)]
+pub struct StudyArgs {
+    #[command(flatten)]
+    pub target: StudyTarget,
     /// Runs at once (default: one per core; each gets cores / jobs threads).
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// Output folder (default `runs/studies/NAME/BUDGET`).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -87,7 +105,7 @@ pub fn run(cmd: StudyCommand) -> CliResult {
             }
         }
         StudyCommand::Run(a) => {
-            let plan = plan::plan(&a.file, &a.budget, a.out.as_deref())?;
+            let plan = a.target.plan()?;
             let jobs = a.jobs.unwrap_or_else(runner::default_jobs);
             if jobs == 0 {
                 miette::bail!("--jobs must be positive");
@@ -108,11 +126,11 @@ pub fn run(cmd: StudyCommand) -> CliResult {
             println!("report: {}", path.display());
         }
         StudyCommand::Status(a) => {
-            let plan = plan::plan(&a.file, &a.budget, a.out.as_deref())?;
+            let plan = a.target.plan()?;
             print!("{}", runner::status(&plan)?);
         }
         StudyCommand::Report(a) => {
-            let plan = plan::plan(&a.file, &a.budget, a.out.as_deref())?;
+            let plan = a.target.plan()?;
             let path = report::report(&plan)?;
             println!("report: {}", path.display());
         }

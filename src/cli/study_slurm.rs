@@ -6,8 +6,8 @@ use std::process::ExitCode;
 
 use miette::IntoDiagnostic as _;
 
+use super::study::StudyTarget;
 use super::CliResult;
-use crate::study::plan;
 use crate::study::slurm::{self, RunOne, Scripts, SlurmOptions};
 
 /// The SLURM subcommands of `rpgc study`.
@@ -24,14 +24,8 @@ pub enum SlurmCommand {
 /// `rpgc study slurm`.
 #[derive(Debug, clap::Args)]
 pub struct SlurmArgs {
-    /// Study file (`studies/NAME.ron`).
-    pub file: PathBuf,
-    /// Budget: `smoke`, `small`, `paper` (or any the file names).
-    #[arg(long, default_value = "smoke")]
-    pub budget: String,
-    /// The study's output folder (default `runs/studies/NAME/BUDGET`), on a disk every node sees.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub target: StudyTarget,
     /// Where the scripts and manifest go (default `OUT/slurm`).
     #[arg(long)]
     pub dir: Option<PathBuf>,
@@ -68,14 +62,8 @@ pub struct SlurmArgs {
 /// `rpgc study run-one`.
 #[derive(Debug, clap::Args)]
 pub struct RunOneArgs {
-    /// Study file.
-    pub file: PathBuf,
-    /// Budget.
-    #[arg(long, default_value = "smoke")]
-    pub budget: String,
-    /// The study's output folder (default `runs/studies/NAME/BUDGET`).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub target: StudyTarget,
     /// The run's id (`rpgc study status` lists them).
     #[arg(long)]
     pub run: String,
@@ -86,7 +74,7 @@ pub fn run(cmd: SlurmCommand) -> CliResult {
     match cmd {
         SlurmCommand::Slurm(a) => write(a)?,
         SlurmCommand::RunOne(a) => {
-            let plan = plan::plan(&a.file, &a.budget, a.out.as_deref())?;
+            let plan = a.target.plan()?;
             match slurm::run_one(&plan, &a.run)? {
                 RunOne::AlreadyDone => println!("run {} was done already", a.run),
                 RunOne::Finished => println!("run {} done", a.run),
@@ -97,7 +85,7 @@ pub fn run(cmd: SlurmCommand) -> CliResult {
 }
 
 fn write(a: SlurmArgs) -> miette::Result<()> {
-    let plan = plan::plan(&a.file, &a.budget, a.out.as_deref())?;
+    let plan = a.target.plan()?;
     let workdir = std::env::current_dir().into_diagnostic()?;
     let rpgc = match a.rpgc {
         Some(p) => p,
