@@ -10,7 +10,8 @@
 //! fails the test, as does a shell command outside an `sh` or `console` block.
 //!
 //! The README's own shape is checked too: at most 200 lines, a link to every docs/ page, and
-//! the generated results block's two markers in its `## Results` section.
+//! the generated results block's two markers in its `## Results` section; and the run counts
+//! docs/studies.md gives per study and budget are what planning the study files makes.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -270,4 +271,32 @@ fn blocks_comments_and_budgets_are_read_as_documented() {
     assert!(matches(&["a", "...", "d"], &["a", "b", "c", "d"]));
     assert!(matches(&["a", "..."], &["a"]));
     assert!(!matches(&["a", "b"], &["a", "c"]));
+}
+
+/// docs/studies.md's table of shipped studies gives each one's run count at `smoke`, `small`
+/// and `paper`: each is what planning the study file at that budget makes.
+#[test]
+fn the_studies_table_counts_the_runs_each_budget_plans() {
+    let doc = std::fs::read_to_string(root().join("docs/studies.md")).expect("docs/studies.md");
+    let mut rows = 0;
+    for line in doc.lines() {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let (Some(name), Some(counts)) = (cells.get(1), cells.get(3)) else { continue };
+        let Some(name) = name.strip_prefix('`').and_then(|n| n.strip_suffix('`')) else {
+            continue;
+        };
+        let file = root().join("studies").join(format!("{name}.ron"));
+        if !file.is_file() {
+            continue;
+        }
+        let documented: Vec<&str> = counts.split(" / ").collect();
+        for (budget, n) in ["smoke", "small", "paper"].into_iter().zip(&documented) {
+            let tmp = tempfile::tempdir().expect("tempdir");
+            let plan = rpgc::study::plan::plan(&file, budget, Some(tmp.path()))
+                .unwrap_or_else(|e| panic!("{name} at {budget}: {e}"));
+            assert_eq!(n.to_string(), plan.runs.len().to_string(), "{name} at {budget}");
+        }
+        rows += 1;
+    }
+    assert!(rows >= 7, "the table lists the shipped studies ({rows} rows read)");
 }
