@@ -90,7 +90,7 @@ fn final_state(t: &Trainer) -> Vec<String> {
         }
     };
     for (i, a) in s.agents.iter().enumerate() {
-        push(format!("policy/{}", a.name), t.params[i].arrays(), &t.agent_opt[i]);
+        push(format!("policy/{}", a.name), t.params(i).arrays(), t.agent_opt(i));
     }
     for g in 0..s.groups.len() {
         let critic = t.group_critic(g);
@@ -123,7 +123,7 @@ fn mixed_group_label(s: &Schedule, g: usize) -> String {
 fn load_agent(t: &mut Trainer, to: &str, source: &Trainer, from: &str) {
     let to = t.schedule.agent_id(to).expect("agent to load");
     let from = source.schedule.agent_id(from).expect("agent loaded from");
-    t.params[to] = source.params[from].clone();
+    t.set_params(to, source.params(from).clone()).expect("the same network");
 }
 
 /// Adapter: forces streamed losses in chunks of `envs` envs.

@@ -39,7 +39,7 @@ fn comedi(seed: u64) -> [Policy; 2] {
     let mut second = trainer(1, seed.wrapping_add(100));
     let names: Vec<&str> = second.schedule.agents.iter().map(|a| a.name.as_str()).collect();
     assert_eq!(names, ["c", "x[0]"], "agent order the test indexes by");
-    second.params[1] = first.params[c].clone();
+    second.set_params(1, first.params(c).clone()).expect("the same network");
     for _ in 0..UPDATES {
         second.update().expect("update");
     }

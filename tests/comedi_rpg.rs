@@ -29,7 +29,7 @@ fn trainer(env: &str, continue_episodes: bool) -> Trainer {
 /// Every parameter: policies, then critics.
 fn flat(t: &Trainer) -> Vec<f32> {
     let critics = (0..t.schedule.groups.len()).map(|g| &t.group_critic(g).params);
-    let all = t.params.iter().chain(critics);
+    let all = (0..t.schedule.agents.len()).map(|a| t.params(a)).chain(critics);
     all.flat_map(|p| p.arrays().into_iter().flat_map(|a| a.into_iter())).collect()
 }
 
@@ -46,7 +46,7 @@ fn comedi_rpg_trains_on_a_matrix_game_and_on_storm() {
         assert!(outer_mixed, "{env}: the manipulator's mixed terms have an outer mixed group");
         let id = |name: &str| s.agent_id(name).expect("agent");
         let (c, c_m, x) = (id("c"), id("c_m"), id("x[0]"));
-        let before = t.params.clone();
+        let before: Vec<_> = (0..s.agents.len()).map(|a| t.params(a).clone()).collect();
         for _ in 0..4 {
             let m = t.update().unwrap_or_else(|e| panic!("{env}: {e}"));
             let norm = |who: &str| m.grad_norms.iter().find(|(n, _)| n == who).map(|(_, v)| *v);
@@ -57,9 +57,9 @@ fn comedi_rpg_trains_on_a_matrix_game_and_on_storm() {
             let mixed = m.returns.iter().filter(|(label, _)| label.contains("mixed outer"));
             assert_eq!(mixed.count(), 2, "{env}: the outer mixed group's parts are logged");
         }
-        assert_ne!(before[c], t.params[c], "{env}: c did not move");
-        assert_ne!(before[c_m], t.params[c_m], "{env}: c_m did not move");
-        assert_eq!(before[x], t.params[x], "{env}: the fixed convention moved");
+        assert_ne!(before[c], *t.params(c), "{env}: c did not move");
+        assert_ne!(before[c_m], *t.params(c_m), "{env}: c_m did not move");
+        assert_eq!(before[x], *t.params(x), "{env}: the fixed convention moved");
     }
 }
 

@@ -79,9 +79,9 @@ type Snapshot = (Vec<Array2<f32>>, Vec<Array2<f32>>);
 /// update.
 fn one_update(config: Config, env: &str) -> [Snapshot; 2] {
     let mut t = Trainer::new(compile("sp"), config, env).expect("trainer");
-    let before = (t.params[0].arrays(), t.critic_params(0).arrays());
+    let before = (t.params(0).arrays(), t.critic_params(0).arrays());
     t.update().expect("update");
-    [before, (t.params[0].arrays(), t.critic_params(0).arrays())]
+    [before, (t.params(0).arrays(), t.critic_params(0).arrays())]
 }
 
 fn delta(before: &[Array2<f32>], after: &[Array2<f32>]) -> Vec<f64> {

@@ -23,14 +23,14 @@ fn train_tiny(algorithm: &str, env: &str) {
     config.rollout_len = Some(6);
     config.hidden = vec![8, 8];
     let mut t = Trainer::new(schedule, config, env).expect("trainer");
-    let before = t.params.clone();
+    let before: Vec<_> = (0..t.schedule.agents.len()).map(|a| t.params(a).clone()).collect();
     for _ in 0..2 {
         let m = t.update().expect("update");
         assert!(m.losses.iter().all(|(_, l)| l.is_finite()), "{env}: {:?}", m.losses);
         assert!(m.grad_norms.iter().all(|(_, g)| g.is_finite()), "{env}: {:?}", m.grad_norms);
     }
     for l in &t.schedule.learners {
-        assert_ne!(before[l.agent], t.params[l.agent], "{env}: agent {} did not move", l.agent);
+        assert_ne!(before[l.agent], *t.params(l.agent), "{env}: agent {} did not move", l.agent);
     }
 }
 

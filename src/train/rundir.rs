@@ -335,7 +335,7 @@ fn load_fixed(
     for (agent, source) in loads {
         let (ck, fixed) = resolve_load(&trainer.env_name, agent, source)?;
         let id = trainer.schedule.agent_id(agent).unwrap_or(0);
-        trainer.params[id] = ck.agent_params(&fixed.from_agent, &trainer.policy)?;
+        trainer.agents[id].params = ck.agent_params(&fixed.from_agent, &trainer.policy)?;
         sources.push(fixed);
     }
     Ok(sources)
@@ -514,7 +514,7 @@ pub fn summary(trainer: &Trainer, last: Option<&UpdateMetrics>) -> serde_json::V
                     a.name.clone(),
                     policy_table(
                         &trainer.policy,
-                        &trainer.params[i],
+                        &trainer.agents[i].params,
                         trainer.features,
                         &trainer.env_name,
                     ),

@@ -233,11 +233,11 @@ impl Trainer {
                 .schedule
                 .agents
                 .iter()
-                .zip(self.params.iter().zip(&self.agent_opt))
-                .map(|(a, (p, o))| AgentState {
+                .zip(&self.agents)
+                .map(|(a, p)| AgentState {
                     name: a.name.clone(),
                     role: AgentRole::of(&a.role),
-                    net: net(p, o),
+                    net: net(&p.params, &p.opt),
                 })
                 .collect(),
             critics: self.groups.iter().map(critic).collect(),
@@ -267,13 +267,13 @@ impl Trainer {
                 OptState::Optimistic(p) => vec![("prev_grad", p.prev_grads.as_slice())],
             }
         }
-        let agents = self.schedule.agents.iter().enumerate().map(|(i, a)| {
+        let agents = self.schedule.agents.iter().zip(&self.agents).map(|(a, state)| {
             let step = match a.role {
                 Role::Base => format!("the base step of `{}`", a.name),
                 Role::Manipulator { .. } => format!("the manipulator step of `{}`", a.name),
                 Role::Fixed => format!("the loaded agent `{}`", a.name),
             };
-            (format!("agent/{}", a.name), step, &self.params[i], &self.agent_opt[i])
+            (format!("agent/{}", a.name), step, &state.params, &state.opt)
         });
         let critics = self.groups.iter().enumerate().map(|(g, group)| {
             let c = &group.critic;
@@ -299,8 +299,12 @@ impl Trainer {
         let max_abs = |p: &Params<f32>| {
             p.entries.iter().flat_map(|(_, v)| v.iter()).fold(0.0f32, |m, x| m.max(x.abs()))
         };
-        let (i, m) =
-            self.params.iter().map(max_abs).enumerate().max_by(|a, b| a.1.total_cmp(&b.1))?;
+        let (i, m) = self
+            .agents
+            .iter()
+            .map(|a| max_abs(&a.params))
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(&b.1))?;
         let a = &self.schedule.agents[i];
         let step = match a.role {
             Role::Base => "base",
@@ -325,10 +329,10 @@ impl Trainer {
             Ok::<_, TrainError>(envs)
         };
         let envs = make_envs(&state.envs, "group")?;
-        for (i, a) in state.agents.into_iter().enumerate() {
+        for (agent, a) in self.agents.iter_mut().zip(state.agents) {
             self.policy.check(&a.net.params)?;
-            self.params[i] = a.net.params;
-            self.agent_opt[i] = a.net.opt.into_opt();
+            agent.params = a.net.params;
+            agent.opt = a.net.opt.into_opt();
         }
         for (group, c) in self.groups.iter_mut().zip(state.critics) {
             let critic = &mut group.critic;
@@ -392,7 +396,8 @@ impl Trainer {
             OptState::Optimistic(_) => "optimistic",
         };
         let critics = self.groups.iter().map(|g| &g.critic.opt);
-        let ours: Vec<&str> = self.agent_opt.iter().chain(critics).map(kind).collect();
+        let policies = self.agents.iter().map(|a| &a.opt);
+        let ours: Vec<&str> = policies.chain(critics).map(kind).collect();
         let saved: Vec<&str> = (state.agents.iter().map(|a| &a.net))
             .chain(&state.critics)
             .map(|n| n.opt.kind())

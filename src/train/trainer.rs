@@ -108,10 +108,6 @@ pub struct Trainer {
     /// The critic network of a rollout group without a switch step (a group with one has a
     /// phase feature per seat besides: [`CriticState::spec`]).
     pub critic: MlpSpec,
-    /// Policy parameters per agent.
-    pub params: Vec<Params<f32>>,
-    /// Optimizer state per agent.
-    pub agent_opt: Vec<OptState<Array2<f32>>>,
     /// Updates done.
     pub update: usize,
     /// Detach the lookahead's inner gradients (no second-order term): an ablation, never a
@@ -122,13 +118,37 @@ pub struct Trainer {
     pub stream_chunk_envs: Option<usize>,
     /// Time spent per phase (not part of the run's results).
     pub times: PhaseTimes,
+    /// Every agent's policy state, in the schedule's order of agents.
+    pub(crate) agents: Vec<PolicyState>,
     /// Every rollout group's envs, last rollout and critic, in the schedule's order.
     pub(crate) groups: Vec<GroupState>,
     /// Where this update's inner groups started, for the groups that start from them
     /// (continued episodes).
     update_starts: Vec<UpdateStart>,
-    lookahead_params: Vec<Params<f32>>,
     started: Instant,
+}
+
+/// One agent's policy state: its parameters, its optimizer state, and the parameters the
+/// lookahead stepped it to.
+#[derive(Clone, Debug)]
+pub(crate) struct PolicyState {
+    /// Its current parameters.
+    pub(crate) params: Params<f32>,
+    /// The state of the optimizer of its role's step.
+    pub(crate) opt: OptState<Array2<f32>>,
+    /// θ' of this update's lookahead for a base the lookahead steps; its current
+    /// parameters (copied when the lookahead block starts) for every other agent.
+    pub(crate) looked_ahead: Params<f32>,
+}
+
+impl PolicyState {
+    /// The parameters this agent plays in a rollout `at`.
+    fn at(&self, at: At) -> &Params<f32> {
+        match at {
+            At::Current => &self.params,
+            At::LookedAhead => &self.looked_ahead,
+        }
+    }
 }
 
 /// One rollout group's state: its envs (made on the first update, or restored), its last
@@ -268,13 +288,12 @@ impl Trainer {
         let policy = shape.policy();
         let critic = shape.critic();
         let n_agents = schedule.agents.len();
-        let params: Vec<Params<f32>> =
-            (0..n_agents).map(|a| policy.init(&mut init_rng(config.seed, a as u64))).collect();
-        let agent_opt = params
-            .iter()
-            .zip(&schedule.agents)
-            .map(|(p, a)| {
-                optimizer(&config, agent_optimizer(&config, &a.role), 1.0).init(&p.arrays())
+        let agents = (schedule.agents.iter().enumerate())
+            .map(|(i, a)| {
+                let params = policy.init(&mut init_rng(config.seed, i as u64));
+                let step = optimizer(&config, agent_optimizer(&config, &a.role), 1.0);
+                let opt = step.init(&params.arrays());
+                PolicyState { looked_ahead: params.clone(), params, opt }
             })
             .collect();
         let critic_step = optimizer(&config, config.critic_optimizer, 1.0);
@@ -294,9 +313,7 @@ impl Trainer {
             .collect();
         Ok(Trainer {
             update_starts: Vec::new(),
-            lookahead_params: params.clone(),
-            params,
-            agent_opt,
+            agents,
             groups,
             update: 0,
             first_order_only: false,
@@ -380,10 +397,8 @@ impl Trainer {
         let rngs: Vec<ChaCha8Rng> = groups.iter().map(|&g| self.rng(stream, g)).collect();
         let steps = self.groups.first().map_or(1, |g| g.rollout.steps());
         let samples = groups.len() * self.config.num_envs * steps;
-        let params = match at {
-            At::Current => &self.params,
-            At::LookedAhead => &self.lookahead_params,
-        };
+        let agents = &self.agents;
+        let params = |a: AgentId| agents[a].at(at);
         let schedule = &self.schedule;
         let (policy, features, cfg) = (&self.policy, self.features, &self.config);
         let (episode_len, first_episode) = (self.env_spec.episode_len, self.update);
@@ -392,12 +407,12 @@ impl Trainer {
             (self.groups.iter_mut().enumerate()).filter(|(g, _)| groups.contains(g)).collect();
         let work = |((g, state), mut rng): (&mut (GroupId, &mut GroupState), ChaCha8Rng)| {
             let group: &RolloutGroup = &schedule.groups[*g];
-            let seats = group.seats.map(|a| &params[a]);
+            let seats = group.seats.map(params);
             let switching = group.has_switch().then(|| SwitchingSeats {
                 before: group
                     .before
                     .clone()
-                    .map(|v| v.into_iter().map(|a| (a, &params[a])).collect()),
+                    .map(|v| v.into_iter().map(|a| (a, params(a))).collect()),
                 after: group.seats,
                 episode_len,
                 first_episode,
@@ -454,9 +469,7 @@ impl Trainer {
             policy: &self.policy,
             groups: &self.groups,
             chunk: None,
-            params: &self.params,
-            agent_opt: &self.agent_opt,
-            lookahead_params: &self.lookahead_params,
+            agents: &self.agents,
             first_order_only: self.first_order_only,
         }
     }
@@ -480,7 +493,8 @@ impl Trainer {
         grads: &[Array2<f32>],
     ) -> Result<(), TrainError> {
         let step = optimizer(&self.config, choice, lr);
-        Self::apply(step, &mut self.params[a], grads, &mut self.agent_opt[a])
+        let agent = &mut self.agents[a];
+        Self::apply(step, &mut agent.params, grads, &mut agent.opt)
     }
 
     /// Step `params` (an agent's or a critic's) along `grads` with optimizer `step`.
@@ -583,7 +597,8 @@ impl Trainer {
             metrics.entropy.push((name, grad.entropy));
             let step = base_optimizer(&self.config, self.config.base_lr);
             let grads = clipped(&grad.grads, self.config.base_max_grad_norm);
-            Self::apply(step, &mut self.params[b], &grads, &mut self.agent_opt[b])?;
+            let base = &mut self.agents[b];
+            Self::apply(step, &mut base.params, &grads, &mut base.opt)?;
         }
         Ok(())
     }
@@ -618,6 +633,25 @@ impl Trainer {
         Ok(())
     }
 
+    /// The current policy parameters of `agent`.
+    pub fn params(&self, agent: AgentId) -> &Params<f32> {
+        &self.agents[agent].params
+    }
+
+    /// The optimizer state of `agent`'s policy.
+    pub fn agent_opt(&self, agent: AgentId) -> &OptState<Array2<f32>> {
+        &self.agents[agent].opt
+    }
+
+    /// Put `params` in place of `agent`'s policy parameters (its optimizer state stays):
+    /// how a run starts an agent from another's policy. Refuses parameters of another
+    /// network.
+    pub fn set_params(&mut self, agent: AgentId, params: Params<f32>) -> Result<(), TrainError> {
+        self.policy.check(&params)?;
+        self.agents[agent].params = params;
+        Ok(())
+    }
+
     /// The parameters of rollout group `g`'s critic.
     pub fn critic_params(&self, g: GroupId) -> &Params<f32> {
         &self.groups[g].critic.params
@@ -626,7 +660,7 @@ impl Trainer {
     /// Probabilities of `agent`'s policy in each seat of a matrix game (the observation is
     /// the seat's one-hot; the legal mask is the seat's action count).
     pub fn matrix_policy(&self, agent: AgentId) -> [Vec<f32>; NUM_AGENTS] {
-        policy_table(&self.policy, &self.params[agent], self.features, &self.env_name)
+        policy_table(&self.policy, &self.agents[agent].params, self.features, &self.env_name)
     }
 
     /// Restart the wall clock (after a resume).

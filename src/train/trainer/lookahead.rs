@@ -44,7 +44,7 @@ pub(super) type Shaping = (Vec<Array2<f32>>, f32);
 /// The two halves of a lookahead block that depend on how losses are built.
 pub(super) trait LookaheadSteps {
     /// The `lookahead` differentiable steps of the block's bases; leaves the looked-ahead
-    /// parameters in [`Trainer::lookahead_params`].
+    /// parameters in each base's [`PolicyState::looked_ahead`](super::PolicyState::looked_ahead).
     fn steps(&mut self, t: &mut Trainer, block: &LookaheadBlock) -> Result<(), TrainError>;
     /// Manipulator `step.agent`'s outer-loss gradient on the outer rollouts, differentiated
     /// through its base's steps, and its objective estimate.
@@ -63,7 +63,7 @@ impl Batching {
             Batching::Streamed { chunk } => t.streamed_inner_grad(b, None, chunk),
             Batching::OneTape => {
                 let tape = Tape::<f32>::new();
-                let th = t.params[b].to_tape(&tape);
+                let th = t.agents[b].params.to_tape(&tape);
                 let inner = t.inner_loss(t.learner_of(b), &th, None);
                 let grads = tape.grad(inner.loss, &th);
                 Ok(BaseGrad {
@@ -139,7 +139,9 @@ impl Trainer {
         lookahead: &mut dyn LookaheadSteps,
         metrics: &mut UpdateMetrics,
     ) -> Result<(), TrainError> {
-        self.lookahead_params.clone_from(&self.params);
+        for agent in &mut self.agents {
+            agent.looked_ahead.clone_from(&agent.params);
+        }
         let rollouts = self.times.rollouts;
         self.timed(|t| &mut t.lookahead, |s| lookahead.steps(s, block))?;
         // Rollouts inside the steps (lookahead 2 and more) count as rollouts only.
@@ -204,12 +206,12 @@ impl<'t> OneTapeLookahead<'t> {
         // Manipulators first, in agent order, then each base: the tape's order of leaves.
         let shaping = |a: AgentId| block.learners.iter().any(|l| l.manipulator == Some(a));
         let phi = (0..t.schedule.agents.len())
-            .map(|a| shaping(a).then(|| t.params[a].to_tape(tape)))
+            .map(|a| shaping(a).then(|| t.agents[a].params.to_tape(tape)))
             .collect();
         let mut theta = vec![None; t.schedule.agents.len()];
         for l in &block.learners {
             theta[l.agent] =
-                Some((t.params[l.agent].to_tape(tape), t.agent_opt[l.agent].to_tape(tape)));
+                Some((t.agents[l.agent].params.to_tape(tape), t.agents[l.agent].opt.to_tape(tape)));
         }
         OneTapeLookahead { tape, phi, theta }
     }
@@ -243,7 +245,7 @@ impl LookaheadSteps for OneTapeLookahead<'_> {
             }
             for l in &block.learners {
                 if let Some((th, _)) = &self.theta[l.agent] {
-                    t.lookahead_params[l.agent] = t.params[l.agent].with_vars(th)?;
+                    t.agents[l.agent].looked_ahead = t.agents[l.agent].params.with_vars(th)?;
                 }
             }
         }

@@ -16,10 +16,10 @@
 
 use ndarray::Array2;
 
-use super::GroupState;
+use super::{GroupState, PolicyState};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, Learner, LossTerm, Part, Schedule};
-use crate::nn::{categorical, MlpSpec, OptState, Params};
+use crate::nn::{categorical, MlpSpec};
 use crate::rl::{normalize, Rollout};
 use crate::train::Config;
 
@@ -50,9 +50,8 @@ pub(super) struct View<'a> {
     pub(super) groups: &'a [GroupState],
     /// The rollouts of one chunk of envs, by group, read instead of the groups' own.
     pub(super) chunk: Option<&'a [Rollout]>,
-    pub(super) params: &'a [Params<f32>],
-    pub(super) agent_opt: &'a [OptState<Array2<f32>>],
-    pub(super) lookahead_params: &'a [Params<f32>],
+    /// Every agent's policy state.
+    pub(super) agents: &'a [PolicyState],
     pub(super) first_order_only: bool,
 }
 

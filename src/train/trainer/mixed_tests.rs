@@ -59,11 +59,11 @@ fn trainer(part: &str) -> Trainer {
     config.ent_coef = 0.0;
     let mut t = Trainer::new(schedule, config, "matrix:ad").unwrap();
     for a in 0..2 {
-        let mut values = t.params[a].arrays();
+        let mut values = t.agents[a].params.arrays();
         let last = values.len();
         values[last - 2].fill(0.0);
         values[last - 1].fill(0.0);
-        t.params[a] = t.params[a].with_values(values).unwrap();
+        t.agents[a].params = t.agents[a].params.with_values(values).unwrap();
     }
     let (c, x) = (0, 1);
     let (f, na) = (t.shape.features, t.shape.actions);
@@ -128,7 +128,7 @@ fn objective(t: &Trainer, theta: &Params<f32>, part: Part) -> f64 {
                 let (s, ..) = combo(b);
                 let a = r.action_of(seat, i);
                 let x = row(tt, s, seat);
-                let ratio = prob(t, theta, x, a) / prob(t, &t.params[0], x, a);
+                let ratio = prob(t, theta, x, a) / prob(t, &t.agents[0].params, x, a);
                 j += term.weight * f64::from(r.adv_of(seat)[i]) * ratio / N_ENVS as f64;
             }
         }
@@ -141,7 +141,7 @@ fn check(part_name: &str, part: Part) {
     let ctx = t.view();
     let learner = ctx.learner_of(0);
     let tape = Tape::<f32>::new();
-    let theta = t.params[0].to_tape(&tape);
+    let theta = t.agents[0].params.to_tape(&tape);
     let loss = ctx.inner_loss(learner, &theta, None).loss;
     let taped: Vec<Array2<f32>> =
         tape.grad(loss, &theta).iter().map(|v| (*v.value()).clone()).collect();
@@ -161,7 +161,7 @@ fn check(part_name: &str, part: Part) {
         .sqrt()
         + 1e-8;
     let scale = -(N_ENVS as f64) / (counted.len() as f64 * sigma);
-    let values = t.params[0].arrays();
+    let values = t.agents[0].params.arrays();
     let h = 1e-2f32;
     let mut checked = 0;
     for (k, g) in taped.iter().enumerate() {
@@ -169,7 +169,7 @@ fn check(part_name: &str, part: Part) {
             let at = |d: f32| {
                 let mut v = values.clone();
                 v[k][ix] += d;
-                objective(&t, &t.params[0].with_values(v).unwrap(), part)
+                objective(&t, &t.agents[0].params.with_values(v).unwrap(), part)
             };
             let fd = (at(h) - at(-h)) / (2.0 * f64::from(h));
             let want = scale * fd;

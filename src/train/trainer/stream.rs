@@ -125,12 +125,12 @@ impl View<'_> {
         let l = ctx.learner_of(b);
         let (advs, inv) = ctx.inner_advantages(l);
         let (steps, envs) = (self.rollout(0).steps(), self.config.num_envs);
-        let params = &self.params;
+        let agents = self.agents;
         let groups = term_groups(l);
         let (grads, [surrogate, entropy]) = sum_chunks(&ctx, &groups, chunk, |c, range| {
             let tape = Tape::<f32>::new();
-            let th = params[b].to_tape(&tape);
-            let ph = manip.map(|m| params[m].to_tape(&tape));
+            let th = agents[b].params.to_tape(&tape);
+            let ph = manip.map(|m| agents[m].params.to_tape(&tape));
             let partner = manip.zip(ph.as_deref());
             let InnerLoss { loss, surrogate, entropy } =
                 c.inner_loss_with(l, &th, partner, slice_terms(&advs, steps, envs, range), inv);
@@ -176,13 +176,13 @@ impl View<'_> {
         let objective = ctx.outer_objective(lm);
         if self.first_order_only {
             // θ' does not depend on φ: the manipulator gets no gradient.
-            let zeros = self.params[m].arrays().iter().map(|a| a.mapv(|_| 0.0)).collect();
+            let zeros = self.agents[m].params.arrays().iter().map(|a| a.mapv(|_| 0.0)).collect();
             return Ok((zeros, objective));
         }
         // u = ∇_θ' L_outer(θ').
         let (advs, _) = ctx.joint_advantages(lm, b, false);
         let inv = 1.0 / ctx.outer_count(lm, b);
-        let looked_ahead = &self.lookahead_params[b];
+        let looked_ahead = &self.agents[b].looked_ahead;
         let (u, _) = sum_chunks(&ctx, &term_groups(lm), chunk, |c, range| {
             let tape = Tape::<f32>::new();
             let th = looked_ahead.to_tape(&tape);
@@ -192,16 +192,16 @@ impl View<'_> {
         // v = (∂θ'/∂g)ᵀ u through the optimizer's step.
         let v = {
             let tape = Tape::<f32>::new();
-            let th = self.params[b].to_tape(&tape);
+            let th = self.agents[b].params.to_tape(&tape);
             let gv: Vec<Var<'_, f32>> = g.iter().map(|a| tape.leaf(a.clone())).collect();
-            let state = self.agent_opt[b].to_tape(&tape);
+            let state = self.agents[b].opt.to_tape(&tape);
             let step = base_optimizer(self.config, self.config.lookahead_lr);
             let (next, _) = step.step(&th, &gv, &state);
             values(&tape.grad(dot(&tape, &next, &u), &gv))
         };
         // ∇_φ ⟨∇_θ L_inner(θ, φ), v⟩.
         let (advs, inv) = ctx.inner_advantages(lb);
-        let (theta, phi) = (&self.params[b], &self.params[m]);
+        let (theta, phi) = (&self.agents[b].params, &self.agents[m].params);
         let (grads, _) = sum_chunks(&ctx, &term_groups(lb), chunk, |c, range| {
             let tape = Tape::<f32>::new();
             let th = theta.to_tape(&tape);
@@ -245,8 +245,8 @@ impl LookaheadSteps for StreamedLookahead {
             let b = l.agent;
             let g = t.view().streamed_inner_grad(b, l.manipulator, self.chunk)?.grads;
             t.ensure_finite(&format!("lookahead 0 of `{}`", t.schedule.agents[b].name), &g)?;
-            let (next, _) = step.step(&t.params[b].arrays(), &g, &t.agent_opt[b]);
-            t.lookahead_params[b] = t.params[b].with_values(next)?;
+            let (next, _) = step.step(&t.agents[b].params.arrays(), &g, &t.agents[b].opt);
+            t.agents[b].looked_ahead = t.agents[b].params.with_values(next)?;
             self.inner[b] = Some(g);
         }
         Ok(())
@@ -292,7 +292,8 @@ mod tests {
 
     /// Every parameter (policies, then critics).
     fn flat(t: &Trainer) -> Vec<f32> {
-        let all = t.params.iter().chain(t.groups.iter().map(|g| &g.critic.params));
+        let policies = t.agents.iter().map(|a| &a.params);
+        let all = policies.chain(t.groups.iter().map(|g| &g.critic.params));
         all.flat_map(|p| p.arrays().into_iter().flat_map(|a| a.into_iter())).collect()
     }
 

@@ -19,7 +19,7 @@ fn outer_through_lookahead(
     let tape = Tape::<f32>::new();
     let ctx = t.view();
     let phi = phi_values.to_tape(&tape);
-    let theta = t.params[base].to_tape(&tape);
+    let theta = t.agents[base].params.to_tape(&tape);
     let inner = ctx.inner_loss(ctx.learner_of(base), &theta, Some((manip, &phi)));
     let grads = tape.grad(inner.loss, &theta);
     let sgd = nn::Sgd { lr: f64::from(t.config.lookahead_lr) };
@@ -54,7 +54,7 @@ fn manipulator_gradient_flows_through_the_lookahead_and_the_ablation_removes_it(
     t.rollout(&outer, At::Current, RolloutStream::Outer).unwrap();
     let manip = t.schedule.agents.iter().position(|a| a.role == Role::Manipulator { shapes: 0 });
     let (base, manip) = (0, manip.unwrap());
-    let phi = t.params[manip].clone();
+    let phi = t.agents[manip].params.clone();
     let (_, grad) = outer_through_lookahead(&t, base, manip, &phi);
     let norm = global_norm(&grad);
     assert!(norm > 1e-4 && norm.is_finite(), "the manipulator gradient vanished: {norm}");
@@ -63,7 +63,7 @@ fn manipulator_gradient_flows_through_the_lookahead_and_the_ablation_removes_it(
     let tape = Tape::<f32>::new();
     let ctx = t.view();
     let phi_vars = phi.to_tape(&tape);
-    let theta = t.params[base].to_tape(&tape);
+    let theta = t.agents[base].params.to_tape(&tape);
     let inner_loss = ctx.inner_loss(ctx.learner_of(base), &theta, Some((manip, &phi_vars)));
     let detached: Vec<Var<'_, f32>> =
         tape.grad(inner_loss.loss, &theta).iter().map(|g| g.detach()).collect();
@@ -196,13 +196,13 @@ mod exact_gradient {
         let all: Vec<usize> = (0..t.schedule.groups.len()).collect();
         t.rollout(&all, At::Current, RolloutStream::Inner).unwrap();
         let (victim, adversary, manip) = (0, 1, 2);
-        let (_, sampled) = outer_through_lookahead(&t, adversary, manip, &t.params[manip]);
+        let (_, sampled) = outer_through_lookahead(&t, adversary, manip, &t.agents[manip].params);
         let sampled = flat(&sampled);
 
         let dims = t.policy.layer_dims();
-        let v = flat(&t.params[victim].arrays());
-        let theta = flat(&t.params[adversary].arrays());
-        let phi = flat(&t.params[manip].arrays());
+        let v = flat(&t.agents[victim].params.arrays());
+        let theta = flat(&t.agents[adversary].params.arrays());
+        let phi = flat(&t.agents[manip].params.arrays());
         let inner = |theta: &[f64], phi: &[f64]| {
             let col = probs(&dims, theta, 1);
             (1.0 - eps) * value(&probs(&dims, phi, 0), &col, 1)
