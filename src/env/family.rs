@@ -1,6 +1,6 @@
 //! The env family interface: each family (matrix, storm, overcooked, hanabi) declares its
-//! name, its registered variants, how to make and replay a variant, and its column of the
-//! paper's hyperparameter table. [`FAMILIES`] is the registry every env name resolves through.
+//! name, its registered variants and how to make and replay a variant. [`FAMILIES`] is the
+//! registry every env name resolves through.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -9,7 +9,6 @@ use super::{
     record_episode, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, ReplayScript, VecEnv,
     NUM_AGENTS,
 };
-use crate::nn::Activation;
 
 /// What [`Family::make`] is asked for.
 #[derive(Clone, Copy, Debug)]
@@ -22,58 +21,6 @@ pub struct MakeRequest<'a> {
     pub seed: u64,
     /// The config's `env_options`.
     pub options: &'a EnvOptions,
-}
-
-/// A family's column of the paper's hyperparameter table (appendix "RPG hyperparameters"):
-/// what the trainer's config starts from before files and flags override it.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrainingDefaults {
-    /// Number of updates.
-    pub updates: usize,
-    /// Parallel envs per rollout group.
-    pub num_envs: usize,
-    /// Bases and the lookahead step with Adam (otherwise plain SGD, the matrix games').
-    pub adam_bases: bool,
-    /// Manipulator learning rate.
-    pub manipulator_lr: f32,
-    /// Base learning rate (also the critics').
-    pub base_lr: f32,
-    /// Base learning rate inside the lookahead.
-    pub lookahead_lr: f32,
-    /// γ, GAE λ and loaded-DiCE λ: the table gives them one value per family.
-    pub discount: f32,
-    /// Entropy coefficient of base agents.
-    pub ent_coef: f32,
-    /// Entropy coefficient when every learner only plays with itself.
-    pub self_play_ent_coef: f32,
-    /// Partner-play weight `eps`.
-    pub partner_play: f64,
-    /// Append the legal mask to observations.
-    pub append_legal: bool,
-    /// Hidden layer widths.
-    pub hidden: &'static [usize],
-    /// Hidden nonlinearity.
-    pub activation: Activation,
-}
-
-impl TrainingDefaults {
-    /// The values the paper's table shares between its deep-RL columns (STORM, Overcooked,
-    /// Hanabi): Adam bases, γ = λ = 0.99, entropy 0.01, 1000 updates of 64×64 tanh agents.
-    pub const DEEP_RL: TrainingDefaults = TrainingDefaults {
-        updates: 1000,
-        num_envs: 256,
-        adam_bases: true,
-        manipulator_lr: 8e-3,
-        base_lr: 1e-4,
-        lookahead_lr: 4e-4,
-        discount: 0.99,
-        ent_coef: 0.01,
-        self_play_ent_coef: 0.01,
-        partner_play: 0.15,
-        append_legal: false,
-        hidden: &[64, 64],
-        activation: Activation::Tanh,
-    };
 }
 
 /// One env family.
@@ -91,8 +38,6 @@ pub trait Family: Sync {
     }
     /// Replay `script` on `variant`, stopping at the first done.
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult;
-    /// Its column of the paper's table.
-    fn training_defaults(&self) -> TrainingDefaults;
 
     /// [`Family::make`] with the request spelled out, refusing options the family does not
     /// take.

@@ -10,10 +10,9 @@ use serde::Deserialize;
 
 use super::family::{replay_undrawn, ReplayResult};
 use super::{
-    EnvError, EnvSpec, Family, Game, MakeRequest, ReplayScript, StepOutcome, TrainingDefaults,
-    VecEnv, Vectorized, NUM_AGENTS,
+    EnvError, EnvSpec, Family, Game, MakeRequest, ReplayScript, StepOutcome, VecEnv, Vectorized,
+    NUM_AGENTS,
 };
-use crate::nn::Activation;
 
 /// A general-sum matrix game: `payoffs[row][col] = (reward of seat 0, reward of seat 1)`.
 #[derive(Clone, Debug, PartialEq)]
@@ -264,25 +263,6 @@ impl Family for Matrix {
     /// One joint action; no reset pins.
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult {
         replay_undrawn(game(variant)?, &script.actions, render)
-    }
-
-    /// The paper's matrix-game column: SGD bases, no entropy bonus, no partner play.
-    fn training_defaults(&self) -> TrainingDefaults {
-        TrainingDefaults {
-            updates: 781,
-            num_envs: 128,
-            adam_bases: false,
-            manipulator_lr: 1e-2,
-            base_lr: 1e-2,
-            lookahead_lr: 1e-1,
-            discount: 0.95,
-            ent_coef: 0.0,
-            self_play_ent_coef: 0.0,
-            partner_play: 0.0,
-            append_legal: false,
-            hidden: &[64, 64],
-            activation: Activation::Tanh,
-        }
     }
 }
 

@@ -22,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-pub use family::{resolve, Family, MakeRequest, TrainingDefaults, FAMILIES};
+pub use family::{resolve, Family, MakeRequest, FAMILIES};
 
 /// Every game here has two seats.
 pub const NUM_AGENTS: usize = 2;

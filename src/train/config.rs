@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::TrainError;
-use crate::env::TrainingDefaults;
+use super::TrainingDefaults;
 pub use crate::nn::Activation;
 
 /// An optimizer choice. Bases (and their lookahead steps, differentiably, at `lookahead_lr`
@@ -183,14 +183,10 @@ pub fn input_reason(e: &crate::io::InputError) -> String {
 }
 
 impl Config {
-    /// The defaults of env family `family`'s column of the paper's table (an unknown family
-    /// gets the STORM column).
+    /// The defaults of env family `family`'s column of the paper's table (a family without
+    /// a column gets the STORM column).
     pub fn defaults(family: &str, shaped_reward_factor: f32) -> Self {
-        let column = crate::env::FAMILIES
-            .iter()
-            .find(|f| f.name() == family)
-            .unwrap_or(&crate::env::FAMILIES[1])
-            .training_defaults();
+        let column = TrainingDefaults::of(family).unwrap_or(TrainingDefaults::DEEP_RL);
         Self::from_column(&column, shaped_reward_factor)
     }
 
@@ -238,8 +234,8 @@ impl Config {
     /// The defaults for a self-play spec: the paper's table gives self-play a larger entropy
     /// coefficient on Overcooked and Hanabi (0.05 instead of 0.01); elsewhere nothing changes.
     pub fn for_self_play(mut self, family: &str) -> Self {
-        if let Some(f) = crate::env::FAMILIES.iter().find(|f| f.name() == family) {
-            self.ent_coef = f.training_defaults().self_play_ent_coef;
+        if let Some(column) = TrainingDefaults::of(family) {
+            self.ent_coef = column.self_play_ent_coef;
         }
         self
     }

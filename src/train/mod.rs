@@ -1,10 +1,11 @@
 //! Training: the interpreter of compiled schedules ([`trainer`]), its configuration
-//! ([`config`]), the run's state between updates ([`state`]), its one checkpoint file
-//! ([`checkpoint`]) and the run directory with its record, lock and resume ([`rundir`],
-//! [`record`], [`lock`]).
+//! ([`config`]) starting from the paper's per-family defaults ([`TrainingDefaults`]), the
+//! run's state between updates ([`state`]), its one checkpoint file ([`checkpoint`]) and the
+//! run directory with its record, lock and resume ([`rundir`], [`record`], [`lock`]).
 
 pub mod checkpoint;
 pub mod config;
+mod defaults;
 pub mod lock;
 pub mod plan;
 pub mod record;
@@ -16,6 +17,7 @@ use std::path::Path;
 
 pub use checkpoint::Checkpoint;
 pub use config::{Config, ConfigFile, Optimizer};
+pub use defaults::TrainingDefaults;
 pub use plan::{plan, plan_with_config, Plan, PlanError, PlanRequest, Report};
 pub use rundir::{run, run_observed, Flow, Progress, RunDir, RunOptions, RunOutcome};
 pub use state::{AgentRole, TrainState};

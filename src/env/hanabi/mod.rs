@@ -15,10 +15,9 @@ pub use rules::{hle_cards_of_rank, ObsLayout, Rules};
 
 use super::family::{replay_undrawn, ReplayResult};
 use super::{
-    reset_field, EnvError, EnvOptions, EnvSpec, Family, MakeRequest, ReplayScript,
-    TrainingDefaults, VecEnv, Vectorized,
+    reset_field, EnvError, EnvOptions, EnvSpec, Family, MakeRequest, ReplayScript, VecEnv,
+    Vectorized,
 };
-use crate::nn::Activation;
 
 /// The registered variants: the paper's small decks and the full game.
 const REGISTERED: [&str; 3] = ["3x3", "4x4", "5x5"];
@@ -63,22 +62,6 @@ impl Family for HanabiFamily {
             .map_err(|reason| EnvError::Replay(format!("`reset.deck` {reason}")))?;
         // Hanabi draws nothing after the deal.
         replay_undrawn(game, &script.actions, render)
-    }
-
-    /// The paper's Hanabi column: ReLU 512×512 agents that see their legal moves.
-    fn training_defaults(&self) -> TrainingDefaults {
-        TrainingDefaults {
-            num_envs: 128,
-            manipulator_lr: 2.5e-3,
-            base_lr: 5e-3,
-            lookahead_lr: 5e-3,
-            self_play_ent_coef: 0.05,
-            partner_play: 0.1,
-            append_legal: true,
-            hidden: &[512, 512],
-            activation: Activation::Relu,
-            ..TrainingDefaults::DEEP_RL
-        }
     }
 }
 

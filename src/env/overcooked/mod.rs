@@ -21,8 +21,8 @@ pub use layout::{by_name, Cell, Layout, EPISODE_LEN, LAYOUTS};
 
 use super::family::{replay_undrawn, unknown_variant, ReplayResult};
 use super::{
-    reset_field, EnvError, EnvSpec, Family, MakeRequest, ReplayScript, TrainingDefaults, VecEnv,
-    Vectorized, NUM_AGENTS,
+    reset_field, EnvError, EnvSpec, Family, MakeRequest, ReplayScript, VecEnv, Vectorized,
+    NUM_AGENTS,
 };
 
 /// Actions: 0 up, 1 down, 2 right, 3 left, 4 stay, 5 interact.
@@ -132,19 +132,6 @@ impl Family for OvercookedFamily {
         }
         // The facings were the episode's only random draw.
         replay_undrawn(Overcooked::new(layout, facing), &script.actions, render)
-    }
-
-    /// The paper's Overcooked column.
-    fn training_defaults(&self) -> TrainingDefaults {
-        TrainingDefaults {
-            num_envs: 512,
-            manipulator_lr: 1e-3,
-            base_lr: 2e-4,
-            lookahead_lr: 2e-4,
-            self_play_ent_coef: 0.05,
-            partner_play: 0.1,
-            ..TrainingDefaults::DEEP_RL
-        }
     }
 }
 

@@ -16,7 +16,7 @@ pub use game::{interaction_reward, Draws, Pos, Storm, NUM_ACTIONS, OBS_DIM};
 use super::family::{unknown_variant, ReplayResult};
 use super::{
     record_episode, reset_field, EnvError, EnvSpec, Family, MakeRequest, ReplayRecord,
-    ReplayScript, TrainingDefaults, VecEnv, Vectorized, NUM_AGENTS,
+    ReplayScript, VecEnv, Vectorized, NUM_AGENTS,
 };
 
 /// The constants of one registered variant.
@@ -172,12 +172,6 @@ impl Family for StormFamily {
 
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult {
         replay(variant, &script.reset, &script.actions, render)
-    }
-
-    /// The paper's STORM column.
-    fn training_defaults(&self) -> TrainingDefaults {
-        // The shared deep-RL values are STORM's column.
-        TrainingDefaults::DEEP_RL
     }
 }
 
