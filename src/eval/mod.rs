@@ -15,7 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::plot;
-pub mod stats;
+pub(crate) mod stats;
 
 use crate::env::{self, EnvOptions};
 use crate::nn::Params;
@@ -279,7 +279,7 @@ pub fn from_csv(text: &str) -> Result<Vec<Cell>, String> {
 
 /// Per-seat returns of every episode that finished within the rollout, in env order:
 /// `(seat 0 returns, seat 1 returns)`.
-pub fn finished_returns(rollout: &Rollout) -> [Vec<f64>; 2] {
+pub(crate) fn finished_returns(rollout: &Rollout) -> [Vec<f64>; 2] {
     let mut out = [Vec::new(), Vec::new()];
     for b in 0..rollout.envs() {
         let mut acc = [0.0f64; 2];
@@ -300,7 +300,7 @@ pub fn finished_returns(rollout: &Rollout) -> [Vec<f64>; 2] {
 
 /// Per finished episode (in the order of [`finished_returns`]), the fraction of its steps
 /// that ended in a marked state.
-pub fn finished_marked_fractions(rollout: &Rollout) -> Vec<f64> {
+pub(crate) fn finished_marked_fractions(rollout: &Rollout) -> Vec<f64> {
     let mut out = Vec::new();
     for b in 0..rollout.envs() {
         let (mut marked, mut steps) = (0usize, 0usize);
@@ -319,7 +319,7 @@ pub fn finished_marked_fractions(rollout: &Rollout) -> Vec<f64> {
 
 /// What one seating of a pair measured over its finished episodes.
 #[derive(Clone, Debug)]
-pub struct Played {
+pub(crate) struct Played {
     /// Each seat's returns.
     pub returns: [Vec<f64>; 2],
     /// Each episode's fraction of marked steps, when the env marks anything.
@@ -331,7 +331,7 @@ pub struct Played {
 ///
 /// # Errors
 /// The env cannot be made, or an agent has no legal action.
-pub fn play(
+pub(crate) fn play(
     run: &RunAgents,
     seats: [&Params<f32>; 2],
     episodes: usize,
@@ -527,7 +527,7 @@ pub fn cross_play(runs: &[PathBuf], episodes: usize, seed: u64) -> Result<Grid, 
 }
 
 /// A run dir's label: its last path component.
-pub fn run_label(dir: &Path) -> String {
+pub(crate) fn run_label(dir: &Path) -> String {
     dir.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| dir.display().to_string())
@@ -539,7 +539,7 @@ pub fn run_label(dir: &Path) -> String {
 ///
 /// # Errors
 /// A run dir given twice (the same directory, however spelled).
-pub fn run_labels(runs: &[PathBuf]) -> Result<Vec<String>, TrainError> {
+pub(crate) fn run_labels(runs: &[PathBuf]) -> Result<Vec<String>, TrainError> {
     let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
         _ => a == b,

@@ -5,11 +5,11 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Resamples of the bootstrap.
-pub const BOOTSTRAP_RESAMPLES: usize = 2000;
+pub(crate) const BOOTSTRAP_RESAMPLES: usize = 2000;
 
 /// Mean and standard error of a sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MeanSe {
+pub(crate) struct MeanSe {
     /// The mean (NaN when empty).
     pub mean: f64,
     /// Standard error of the mean (sample sd / √n; 0 for one value, NaN when empty).
@@ -20,7 +20,7 @@ pub struct MeanSe {
 
 impl MeanSe {
     /// Of `xs`.
-    pub fn of(xs: &[f64]) -> Self {
+    pub(crate) fn of(xs: &[f64]) -> Self {
         let n = xs.len();
         if n == 0 {
             return MeanSe { mean: f64::NAN, stderr: f64::NAN, n };
@@ -38,7 +38,7 @@ impl MeanSe {
 
 /// A mean with its 95% bootstrap interval.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MeanCi {
+pub(crate) struct MeanCi {
     /// The mean.
     pub mean: f64,
     /// 2.5% quantile of the resampled means.
@@ -51,7 +51,7 @@ pub struct MeanCi {
 
 impl MeanCi {
     /// `mean [low, high] (n)`, or `–` when there is nothing.
-    pub fn render(&self) -> String {
+    pub(crate) fn render(&self) -> String {
         if self.n == 0 || !self.mean.is_finite() {
             return "–".into();
         }
@@ -61,12 +61,12 @@ impl MeanCi {
 
 /// Seeds below which a table shows each seed's value rather than an interval: a bootstrap
 /// over two or three values has no meaning as an interval.
-pub const MIN_SEEDS_FOR_INTERVAL: usize = 5;
+pub(crate) const MIN_SEEDS_FOR_INTERVAL: usize = 5;
 
 /// Values over seeds as a table shows them: each seed's value (`s0 0.123, s1 0.456`) below
 /// [`MIN_SEEDS_FOR_INTERVAL`] seeds, the mean with its bootstrap interval from there; `–`
 /// when there is none. NaN values are dropped.
-pub fn render_seeds(xs: &[(u64, f64)]) -> String {
+pub(crate) fn render_seeds(xs: &[(u64, f64)]) -> String {
     let xs: Vec<(u64, f64)> = xs.iter().copied().filter(|(_, x)| x.is_finite()).collect();
     if xs.is_empty() {
         return "–".into();
@@ -81,7 +81,7 @@ pub fn render_seeds(xs: &[(u64, f64)]) -> String {
 
 /// Mean of `xs` with a 95% percentile-bootstrap interval ([`BOOTSTRAP_RESAMPLES`] resamples
 /// drawn from a fixed seed, so a report is reproducible). NaN values are dropped.
-pub fn bootstrap_ci(xs: &[f64]) -> MeanCi {
+pub(crate) fn bootstrap_ci(xs: &[f64]) -> MeanCi {
     let xs: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
     let n = xs.len();
     if n == 0 {

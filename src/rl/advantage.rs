@@ -3,7 +3,7 @@
 
 /// The discounts of GAE.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Discount {
+pub(crate) struct Discount {
     /// γ.
     pub gamma: f32,
     /// λ of GAE.
@@ -14,7 +14,7 @@ pub struct Discount {
 /// episode ended with step t; `T = dones.len() / envs`). `values` has T+1 rows; the last is
 /// the critic at the state after the rollout, the bootstrap of every episode the rollout cut
 /// (a done cuts the bootstrap instead). Writes advantages and λ-returns (`adv + value`).
-pub fn gae(
+pub(crate) fn gae(
     rewards: &[f32],
     values: &[f32],
     dones: &[bool],
@@ -40,7 +40,7 @@ pub fn gae(
 }
 
 /// Normalize in place to zero mean and unit standard deviation (one value: centred only).
-pub fn normalize(values: &mut [f32]) {
+pub(crate) fn normalize(values: &mut [f32]) {
     let n = values.len();
     if n == 0 {
         return;

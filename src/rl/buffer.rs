@@ -151,7 +151,7 @@ impl Rollout {
     /// loss reading the same rows at the same parameter values takes them instead of
     /// computing the forward pass again. Off by default; a trainer whose losses read the
     /// whole rollout on one tape turns it on.
-    pub fn keep_forward_passes(&mut self, keep: bool) {
+    pub(crate) fn keep_forward_passes(&mut self, keep: bool) {
         self.known.keep = keep;
         if !keep {
             self.known = KnownPasses::default();
@@ -174,24 +174,24 @@ impl Rollout {
     }
 
     /// Layout of the legal masks.
-    pub fn mask_layout(&self) -> Interleaved {
+    pub(crate) fn mask_layout(&self) -> Interleaved {
         Interleaved { width: self.actions }
     }
 
     /// Layout of `reward`, `adv` and `returns` (`[seat][T·B]`).
-    pub fn sample_layout(&self) -> SeatMajor {
+    pub(crate) fn sample_layout(&self) -> SeatMajor {
         SeatMajor { len: self.len() }
     }
 
     /// Layout of `values` (`[seat][(T+1)·B]`: the last `B` of each seat bootstrap).
-    pub fn value_layout(&self) -> SeatMajor {
+    pub(crate) fn value_layout(&self) -> SeatMajor {
         SeatMajor { len: self.len() + self.envs }
     }
 
     /// The envs `envs` (a column range of every `[T][B]` buffer) as a rollout of their own:
     /// whole trajectories, so losses built on chunks of envs sum to the loss on all of them.
     /// The copy carries no collection scratch.
-    pub fn env_slice(&self, envs: std::ops::Range<usize>) -> Rollout {
+    pub(crate) fn env_slice(&self, envs: std::ops::Range<usize>) -> Rollout {
         let (steps, all, width) = (self.steps, self.envs, envs.len());
         assert!(envs.end <= all, "env_slice: envs {envs:?} of {all}");
         // Rows `t·B + b` of a `[rows][B][k]`-laid-out buffer, for b in `envs`.
@@ -262,7 +262,7 @@ impl Rollout {
     ///
     /// # Panics
     /// When `x` has the wrong length (a bug in the caller).
-    pub fn set_features(&mut self, x: Vec<f32>) {
+    pub(crate) fn set_features(&mut self, x: Vec<f32>) {
         assert_eq!(x.len(), self.row_layout().len(self.len()), "set_features: length");
         self.x = x;
         self.sparse = SparseCache::default();
@@ -281,7 +281,7 @@ impl Rollout {
 
     /// The sample `i = t·B + b` of step `t` in env `b`: the index every per-sample
     /// accessor takes.
-    pub fn sample(&self, t: usize, b: usize) -> usize {
+    pub(crate) fn sample(&self, t: usize, b: usize) -> usize {
         t * self.envs + b
     }
 
@@ -315,32 +315,32 @@ impl Rollout {
     }
 
     /// Legal mask of `seat` at sample `i`.
-    pub fn legal_of(&self, seat: usize, i: usize) -> &[bool] {
+    pub(crate) fn legal_of(&self, seat: usize, i: usize) -> &[bool] {
         &self.legal[self.mask_layout().at(seat, i)]
     }
 
     /// Action of `seat` at sample `i`.
-    pub fn action_of(&self, seat: usize, i: usize) -> usize {
+    pub(crate) fn action_of(&self, seat: usize, i: usize) -> usize {
         self.action[Interleaved { width: 1 }.at(seat, i).start] as usize
     }
 
     /// Reward of `seat` at sample `i`.
-    pub fn reward_at(&self, seat: usize, i: usize) -> f32 {
+    pub(crate) fn reward_at(&self, seat: usize, i: usize) -> f32 {
         self.reward[self.sample_layout().at(seat, i)]
     }
 
     /// Whether the episode ended with sample `i`.
-    pub fn done_at(&self, i: usize) -> bool {
+    pub(crate) fn done_at(&self, i: usize) -> bool {
         self.done[i]
     }
 
     /// Whether sample `i`'s step ended in a marked state (`env::Game::marks`).
-    pub fn marked_at(&self, i: usize) -> bool {
+    pub(crate) fn marked_at(&self, i: usize) -> bool {
         self.marked[i]
     }
 
     /// Critic value of `seat` at sample `i` (`i` in `T·B..(T+1)·B`: the bootstrap row).
-    pub fn value_of(&self, seat: usize, i: usize) -> f32 {
+    pub(crate) fn value_of(&self, seat: usize, i: usize) -> f32 {
         self.values[self.value_layout().at(seat, i)]
     }
 
@@ -391,7 +391,7 @@ impl Rollout {
 
     /// [`Rollout::joint_features`] as sparse rows when sparse enough, else `None`: the
     /// critic's input without a dense copy.
-    pub fn joint_rows(&self) -> Option<Arc<SparseRows<f32>>> {
+    pub(crate) fn joint_rows(&self) -> Option<Arc<SparseRows<f32>>> {
         if let (Some(joint), Some(_)) = (&self.sparse.joint, self.cached_seat_rows()) {
             return Some(joint.clone());
         }
@@ -413,7 +413,7 @@ impl Rollout {
 
     /// Both seats' features side by side (`T·B × 2F`): the critic's input. The dense
     /// buffer's `[i][seat][F]` layout is already this matrix; sparse rows are expanded.
-    pub fn joint_features(&self) -> CowArray<'_, f32, Ix2> {
+    pub(crate) fn joint_features(&self) -> CowArray<'_, f32, Ix2> {
         let shape = (self.len(), NUM_AGENTS * self.features);
         match self.cached_seat_rows() {
             Some(seats) => {
@@ -456,13 +456,8 @@ impl Rollout {
     }
 
     /// `seat`'s rewards (`T·B`).
-    pub fn reward_of(&self, seat: usize) -> &[f32] {
+    pub(crate) fn reward_of(&self, seat: usize) -> &[f32] {
         &self.reward[self.sample_layout().seat(seat)]
-    }
-
-    /// `seat`'s λ-returns (`T·B`).
-    pub fn returns_of(&self, seat: usize) -> &[f32] {
-        &self.returns[self.sample_layout().seat(seat)]
     }
 
     /// Mean return of `seat` over the episodes that finished within this rollout: each one's
@@ -471,7 +466,7 @@ impl Rollout {
     /// finish. When none finished, the mean over envs of the return so far of the episodes
     /// in progress at the rollout's end (for a rollout that started from a reset, its rewards
     /// per env), so that a run whose episodes outlast a rollout still logs something.
-    pub fn mean_return(&self, seat: usize) -> f32 {
+    pub(crate) fn mean_return(&self, seat: usize) -> f32 {
         let envs = self.envs;
         let rewards = self.reward_of(seat);
         let carry = &self.carry[SeatMajor { len: envs }.seat(seat)];
@@ -529,7 +524,7 @@ impl Rollout {
     /// What a continued collect into this buffer takes over from the last one: whether it
     /// goes on with the envs' episodes, and their returns so far. With the envs' snapshot,
     /// all a checkpoint needs to continue `continue_episodes` rollouts exactly.
-    pub fn episodes(&self) -> EpisodeCarry {
+    pub(crate) fn episodes(&self) -> EpisodeCarry {
         let returns = self.resumed.clone().unwrap_or_else(|| self.returns_in_progress());
         let clock = self.switches.as_ref().map(|s| s.clock.clone());
         EpisodeCarry { continues: !self.restart, returns, clock }
@@ -540,7 +535,7 @@ impl Rollout {
     ///
     /// # Errors
     /// When `carry` holds returns for another number of envs.
-    pub fn resume_episodes(&mut self, carry: EpisodeCarry) -> Result<(), ResumeError> {
+    pub(crate) fn resume_episodes(&mut self, carry: EpisodeCarry) -> Result<(), ResumeError> {
         let expected = SeatMajor { len: self.envs }.total();
         if carry.returns.len() != expected {
             return Err(ResumeError { found: carry.returns.len(), expected });
@@ -560,7 +555,7 @@ impl Rollout {
 
     /// The next [`super::collect()`] into this buffer resets its envs and carries no return:
     /// for envs that were just made.
-    pub fn restart_episodes(&mut self) {
+    pub(crate) fn restart_episodes(&mut self) {
         self.restart = true;
         self.resumed = None;
     }
@@ -605,7 +600,7 @@ impl Rollout {
 /// another number of envs (a checkpoint or a start of a group of another size).
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("episode returns of {found} seat-envs, this rollout has {expected}")]
-pub struct ResumeError {
+pub(crate) struct ResumeError {
     /// Seat-envs (`2·B`) the carry holds returns for.
     pub found: usize,
     /// Seat-envs of this rollout.

@@ -35,7 +35,7 @@ pub enum Start {
     /// Reset every env first: each rollout starts new episodes.
     Reset,
     /// Go on from the states where the last collect into the same buffer left the envs (a
-    /// buffer's first collect, or its first after [`Rollout::restart_episodes`], resets
+    /// buffer's first collect, or its first after `Rollout::restart_episodes`, resets
     /// them): episodes run on across rollouts. The rollout's first step restarts Loaded
     /// DiCE's weights ([`Rollout::episode_starts`]); GAE bootstraps a cut episode from the
     /// critic at the state after the rollout, as it does with [`Start::Reset`].
@@ -45,7 +45,7 @@ pub enum Start {
 /// The warning for rollouts of `rollout_len` steps that reset every time while episodes last
 /// up to `episode_len` steps: every episode is cut, and the states past `rollout_len` never
 /// seen. `None` when episodes fit or rollouts continue them.
-pub fn cut_episodes_warning(
+pub(crate) fn cut_episodes_warning(
     rollout_len: usize,
     episode_len: usize,
     start: Start,
@@ -62,8 +62,8 @@ pub fn cut_episodes_warning(
 /// Roll out `T = rollout.steps` vectorized steps of `env` from `start`, seat `s` playing
 /// `players.seats[s]` (tape-free forward passes; only legal actions are sampled); actions
 /// are drawn from `rng`. Allocates nothing once the buffers are warm. A group with a switch
-/// step (`players.switching`, into a rollout made by [`Rollout::with_switches`]) is rolled
-/// out as [`super::switch`] describes, its rows held densely.
+/// step (`players.switching`, into a rollout made by `Rollout::with_switches`) is rolled
+/// out as the `switch` module describes, its rows held densely.
 ///
 /// # Errors
 /// When some seat has no legal action (a broken env).

@@ -16,7 +16,7 @@ use super::Rollout;
 
 /// Fill `rollout.values` with the group critic's values (tape-free) and `rollout.adv` and
 /// `rollout.returns` by GAE. A group with a switch step fills its critic's view
-/// ([`Rollout::critic_view`]) so, and takes the advantages from it.
+/// (`Rollout::critic_view`) so, and takes the advantages from it.
 pub fn critic_values(
     spec: &MlpSpec,
     critic: &Params<f32>,
@@ -94,7 +94,7 @@ pub fn critic_values(
 /// PPO's clipped value loss of a group critic on the tape:
 /// `vf_coef · mean over samples and seats of ½·max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`
 /// with `V_old` the values recorded at rollout time, on the rollout's
-/// [`Rollout::critic_view`].
+/// `Rollout::critic_view`.
 pub fn critic_loss<'t>(
     spec: &MlpSpec,
     critic: &[Var<'t, f32>],

@@ -24,7 +24,7 @@ impl Features {
     }
 
     /// Write the row of one agent into `out` (length [`Features::len`]).
-    pub fn write(&self, obs: &[f32], legal: &[bool], out: &mut [f32]) {
+    pub(crate) fn write(&self, obs: &[f32], legal: &[bool], out: &mut [f32]) {
         out[..self.obs_dim].copy_from_slice(obs);
         if self.append_legal {
             for (o, &l) in out[self.obs_dim..].iter_mut().zip(legal) {

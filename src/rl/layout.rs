@@ -15,20 +15,20 @@ pub struct Interleaved {
 }
 
 impl Interleaved {
-    /// The values of `seat` at sample `i` (seat first, as in [`SeatMajor::at`]).
+    /// The values of `seat` at sample `i` (seat first, as in `SeatMajor::at`).
     pub fn at(self, seat: usize, i: usize) -> Range<usize> {
         let o = (i * NUM_AGENTS + seat) * self.width;
         o..o + self.width
     }
 
     /// Both seats' values of samples `rows` (a run of whole samples).
-    pub fn samples(self, rows: Range<usize>) -> Range<usize> {
+    pub(crate) fn samples(self, rows: Range<usize>) -> Range<usize> {
         let per = NUM_AGENTS * self.width;
         rows.start * per..rows.end * per
     }
 
     /// Values held by `samples` samples.
-    pub fn len(self, samples: usize) -> usize {
+    pub(crate) fn len(self, samples: usize) -> usize {
         samples * NUM_AGENTS * self.width
     }
 }
@@ -36,24 +36,24 @@ impl Interleaved {
 /// `[seat][len]`: one block of `len` scalars per seat (`len = T·B` for rewards, advantages
 /// and returns, `(T+1)·B` for values, whose last `B` are the bootstrap row).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct SeatMajor {
+pub(crate) struct SeatMajor {
     /// Scalars per seat.
     pub len: usize,
 }
 
 impl SeatMajor {
     /// `seat`'s block.
-    pub fn seat(self, seat: usize) -> Range<usize> {
+    pub(crate) fn seat(self, seat: usize) -> Range<usize> {
         seat * self.len..(seat + 1) * self.len
     }
 
     /// Offset of `seat`'s scalar `i`.
-    pub fn at(self, seat: usize, i: usize) -> usize {
+    pub(crate) fn at(self, seat: usize, i: usize) -> usize {
         seat * self.len + i
     }
 
     /// Scalars held by both seats.
-    pub fn total(self) -> usize {
+    pub(crate) fn total(self) -> usize {
         NUM_AGENTS * self.len
     }
 }

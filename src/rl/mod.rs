@@ -11,29 +11,30 @@
 //! are built on the [`crate::autodiff`] tape by the trainer; this module gives the data they
 //! read.
 //!
-//! One file per concern: [`policy`] (network shapes, logits on a rollout), [`advantage`]
-//! (GAE, normalization), [`buffer`] (the rollout buffer and its sparse cache), [`layout`]
-//! (the buffers' offsets), [`features`] (feature rows), [`collect`](mod@collect) (stepping
-//! the envs), [`switch`] (groups with a switch step: mixed play) and [`critic`] (values and
-//! the value loss).
+//! One file per concern: `policy` (network shapes, logits on a rollout), `advantage` (GAE,
+//! normalization), `buffer` (the rollout buffer and its sparse cache), `layout` (the
+//! buffers' offsets), `features` (feature rows), `collect` (stepping the envs), `switch`
+//! (groups with a switch step: mixed play) and `critic` (values and the value loss).
 
-pub mod advantage;
-pub mod buffer;
-pub mod collect;
-pub mod critic;
-pub mod features;
-pub mod layout;
-pub mod policy;
-pub mod switch;
+pub(crate) mod advantage;
+pub(crate) mod buffer;
+pub(crate) mod collect;
+pub(crate) mod critic;
+pub(crate) mod features;
+pub(crate) mod layout;
+pub(crate) mod policy;
+pub(crate) mod switch;
 
-pub use advantage::{gae, normalize, Discount};
-pub use buffer::{EpisodeCarry, ResumeError, Rollout};
-pub use collect::{collect, cut_episodes_warning, Players, Start};
+pub(crate) use advantage::normalize;
+pub use buffer::{EpisodeCarry, Rollout};
+pub(crate) use collect::cut_episodes_warning;
+pub use collect::{collect, Players, Start};
 pub use critic::{critic_loss, critic_values};
 pub use features::Features;
-pub use layout::{Interleaved, SeatMajor};
+pub use layout::Interleaved;
 pub use policy::{seat_logits, PolicyShape};
-pub use switch::{switch_step, switching_critic_spec, SwitchClock, SwitchingSeats};
+pub(crate) use switch::switching_critic_spec;
+pub use switch::{SwitchClock, SwitchingSeats};
 
 #[cfg(test)]
 mod tests;

@@ -60,7 +60,7 @@ pub struct SwitchClock {
 
 /// What a rollout of a group with a switch step holds besides the policies' view.
 #[derive(Clone, Debug, Default)]
-pub struct Switches {
+pub(crate) struct Switches {
     /// The critic's view: rows with the phase feature appended, the same rewards and
     /// boundaries; its values, returns and advantages.
     pub(crate) critic: Rollout,
@@ -102,7 +102,7 @@ impl Switches {
 
 /// The switch step of env `b` in its episode `episode`, for episodes of `len` steps
 /// (`usize::MAX` when an episode is too short to have one).
-pub fn switch_step(b: usize, episode: usize, len: usize) -> usize {
+pub(crate) fn switch_step(b: usize, episode: usize, len: usize) -> usize {
     if len < 2 {
         return usize::MAX;
     }
@@ -116,7 +116,7 @@ pub fn switch_step(b: usize, episode: usize, len: usize) -> usize {
 
 /// The critic of a group with a switch step: both seats' rows with their phase feature in,
 /// one value per seat out.
-pub fn switching_critic_spec(
+pub(crate) fn switching_critic_spec(
     features: usize,
     hidden: &[usize],
     act: crate::nn::Activation,
@@ -126,38 +126,43 @@ pub fn switching_critic_spec(
 
 impl Rollout {
     /// Buffers for a group with a switch step.
-    pub fn with_switches(steps: usize, envs: usize, features: usize, actions: usize) -> Self {
+    pub(crate) fn with_switches(
+        steps: usize,
+        envs: usize,
+        features: usize,
+        actions: usize,
+    ) -> Self {
         let mut r = Rollout::new(steps, envs, features, actions);
         r.switches = Some(Box::new(Switches::new(steps, envs, features, actions)));
         r
     }
 
     /// Whether the rollout is of a group with a switch step.
-    pub fn has_switches(&self) -> bool {
+    pub(crate) fn has_switches(&self) -> bool {
         self.switches.is_some()
     }
 
     /// The rollout the group's critic reads: the critic's view of a group with a switch
     /// step, the rollout itself else.
-    pub fn critic_view(&self) -> &Rollout {
+    pub(crate) fn critic_view(&self) -> &Rollout {
         self.switches.as_ref().map_or(self, |s| &s.critic)
     }
 
     /// The agent that chose seat `seat`'s action at sample `i` (`None` without a switch
     /// step: the seat's one player).
-    pub fn actor(&self, i: usize, seat: usize) -> Option<usize> {
+    pub(crate) fn actor(&self, i: usize, seat: usize) -> Option<usize> {
         let s = self.switches.as_ref()?;
         Some(s.actor[Interleaved { width: 1 }.at(seat, i).start])
     }
 
     /// Whether sample `i` lies at or after its episode's switch step (false without one).
-    pub fn after_switch(&self, i: usize) -> bool {
+    pub(crate) fn after_switch(&self, i: usize) -> bool {
         self.switches.as_ref().is_some_and(|s| s.after[i])
     }
 
     /// Mean return per episode of `seat` over the part of the episodes before the switch
     /// (`after` false) or from it.
-    pub fn mean_part_return(&self, seat: usize, after: bool) -> f32 {
+    pub(crate) fn mean_part_return(&self, seat: usize, after: bool) -> f32 {
         let episodes = self.switches.as_ref().map_or(0, |s| s.episodes);
         let rewards = self.reward_of(seat);
         let total: f32 =

@@ -12,6 +12,8 @@ use crate::autodiff::Tape;
 use crate::env::NUM_AGENTS;
 use crate::nn::{Activation, Params, Workspace};
 
+use super::advantage::{gae, Discount};
+use super::buffer::ResumeError;
 use super::*;
 use rand::SeedableRng;
 

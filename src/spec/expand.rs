@@ -8,7 +8,7 @@ use super::ast::*;
 use crate::diag::{did_you_mean, Code, Problem, Span};
 
 /// Most declarations, edges and loop iterations one file may expand to.
-pub const MAX_EXPANDED: usize = 10_000;
+pub(crate) const MAX_EXPANDED: usize = 10_000;
 
 /// What a declaration declares.
 #[derive(Clone, Debug, PartialEq)]

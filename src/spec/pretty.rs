@@ -90,7 +90,7 @@ fn write_block(out: &mut String, body: &[Item], depth: usize) {
 }
 
 /// The text of an agent name, `b[i]`.
-pub fn name(n: &Name) -> String {
+pub(crate) fn name(n: &Name) -> String {
     let mut s = n.ident.text.clone();
     for i in &n.indices {
         let _ = write!(s, "[{}]", expr(i));
@@ -112,7 +112,7 @@ fn seat(s: &Seat) -> String {
 }
 
 /// The text of an expression with the fewest parentheses that keep its tree.
-pub fn expr(e: &Expr) -> String {
+pub(crate) fn expr(e: &Expr) -> String {
     match &e.kind {
         ExprKind::Number(v) => format_number(*v),
         ExprKind::Var(v) => v.clone(),
@@ -137,7 +137,7 @@ pub fn expr(e: &Expr) -> String {
 
 /// A number as the grammar writes it: Rust's shortest round-trip form, which never uses
 /// an exponent and so always matches the `number` rule for finite non-negative values.
-pub fn format_number(v: f64) -> String {
+pub(crate) fn format_number(v: f64) -> String {
     format!("{v}")
 }
 

@@ -164,12 +164,12 @@ pub struct TrainState {
     /// Critics, one per rollout group, in schedule order.
     pub critics: Vec<NetState>,
     /// The rollout groups with a switch step (mixed play), whose critics also read the
-    /// switch flag ([`crate::rl::switching_critic_spec`]).
+    /// switch flag (`rl::switching_critic_spec`).
     pub switching: Vec<GroupId>,
     /// Each rollout group's envs as [`crate::env::VecEnv::snapshot`] bytes, in schedule
     /// order.
     pub envs: Vec<Vec<u8>>,
-    /// Each rollout group's episodes between rollouts ([`crate::rl::Rollout::episodes`]):
+    /// Each rollout group's episodes between rollouts (`Rollout::episodes`):
     /// what a continued rollout takes over besides the envs. Empty when read from a
     /// checkpoint written before they were saved (`rpgc-checkpoint/2`).
     pub episodes: Vec<EpisodeCarry>,

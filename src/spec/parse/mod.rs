@@ -15,9 +15,9 @@ use crate::diag::{Code, Problem, Span};
 struct RpgParser;
 
 /// Deepest bracket nesting (`(`, `[`, `{` together) accepted in a file.
-pub const MAX_NESTING: usize = 64;
+pub(crate) const MAX_NESTING: usize = 64;
 /// Most operators (`+ - * / !`, unary minus) accepted in one expression or condition.
-pub const MAX_OPERATORS: usize = 256;
+pub(crate) const MAX_OPERATORS: usize = 256;
 /// Largest source accepted, in bytes; specs are a few hundred bytes.
 pub const MAX_SOURCE_BYTES: usize = 1 << 20;
 

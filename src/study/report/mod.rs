@@ -4,7 +4,7 @@
 //! `report.md` with the paper's tables filled with measured numbers beside the paper's (each
 //! seed's value below five seeds, the mean with its 95% bootstrap interval over seeds from
 //! five), `csv/training.csv`, and figures as SVG and PNG. The report is computed here as
-//! data ([`doc::Doc`]) and formatted apart ([`render`]).
+//! data (`doc::Doc`) and formatted apart (`render`).
 
 pub(crate) mod doc;
 mod render;

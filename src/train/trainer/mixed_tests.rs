@@ -18,7 +18,7 @@ use ndarray::Array2;
 use super::*;
 use crate::autodiff::Tape;
 use crate::compile::Part;
-use crate::rl::switch_step;
+use crate::rl::switch::switch_step;
 
 const N_ENVS: usize = 32;
 
