@@ -307,56 +307,69 @@ pub fn log_softmax_into<F: Real>(
     if let Some(m) = &mask {
         assert_eq!(m.dim(), x.dim(), "log_softmax: mask {:?} vs logits {:?}", m.dim(), x.dim());
     }
-    if out.dim() != x.dim() {
+    if out.dim() != x.dim() || !out.is_standard_layout() {
         *out = pool::uninit(x.dim());
     }
-    let same = |a: F, b: F| a == b && a.is_sign_negative() == b.is_sign_negative();
     let cols = x.ncols();
-    for i in 0..x.nrows() {
+    if cols == 0 {
+        return;
+    }
+    // Rows as slices (a copy only for a strided input): the rows are a handful of entries,
+    // and two-index reads with their bounds checks cost more than the arithmetic.
+    let x = x.as_standard_layout();
+    let xs = x.as_slice().expect("standard layout");
+    let mask = mask.as_ref().map(|m| m.as_standard_layout());
+    let ms = mask.as_ref().map(|m| m.as_slice().expect("standard layout"));
+    let ys = out.as_slice_mut().expect("standard layout");
+    let same = |a: F, b: F| a == b && a.is_sign_negative() == b.is_sign_negative();
+    for i in 0..xs.len() / cols {
+        let (row, prev) = (i * cols..(i + 1) * cols, i.saturating_sub(1) * cols..i * cols);
         // A row equal bit for bit to the last one, under the same mask (every env of a
         // matrix game), has the last one's output: copy it instead of taking its exps again.
         let repeats = i > 0
-            && (0..cols).all(|j| {
-                same(x[(i, j)], x[(i - 1, j)])
-                    && mask.as_ref().is_none_or(|m| m[(i, j)] == m[(i - 1, j)])
-            });
+            && xs[row.clone()].iter().zip(&xs[prev.clone()]).all(|(&a, &b)| same(a, b))
+            && ms.is_none_or(|m| m[row.clone()] == m[prev.clone()]);
         if repeats {
-            for j in 0..cols {
-                out[(i, j)] = out[(i - 1, j)];
-            }
+            ys.copy_within(prev, row.start);
             continue;
         }
-        let (xr, mut yr) = (x.row(i), out.row_mut(i));
-        let legal = |j: usize| mask.as_ref().is_none_or(|m| m[(i, j)]);
-        let mut max = F::neg_infinity();
-        let mut nan = false;
-        for (j, &v) in xr.iter().enumerate() {
-            if legal(j) {
-                nan |= v.is_nan();
-                if v > max {
-                    max = v;
-                }
+        let legal = ms.map(|m| &m[row.clone()]);
+        log_softmax_row(&xs[row.clone()], legal, &mut ys[row]);
+    }
+}
+
+/// One row of [`log_softmax_into`]: `yr = xr − logsumexp(legal xr)` on legal entries.
+#[inline(always)]
+fn log_softmax_row<F: Real>(xr: &[F], legal: Option<&[bool]>, yr: &mut [F]) {
+    let legal = |j: usize| legal.is_none_or(|m| m[j]);
+    let mut max = F::neg_infinity();
+    let mut nan = false;
+    for (j, &v) in xr.iter().enumerate() {
+        if legal(j) {
+            nan |= v.is_nan();
+            if v > max {
+                max = v;
             }
         }
-        if nan {
-            // A NaN logit is a bug upstream: let it show instead of masking the row.
-            yr.fill(F::nan());
-            continue;
+    }
+    if nan {
+        // A NaN logit is a bug upstream: let it show instead of masking the row.
+        yr.fill(F::nan());
+        return;
+    }
+    if max == F::neg_infinity() {
+        yr.fill(F::MASKED_LOG_PROB);
+        return;
+    }
+    let mut total = F::zero();
+    for (j, &v) in xr.iter().enumerate() {
+        if legal(j) {
+            total += (v - max).exp();
         }
-        if max == F::neg_infinity() {
-            yr.fill(F::MASKED_LOG_PROB);
-            continue;
-        }
-        let mut total = F::zero();
-        for (j, &v) in xr.iter().enumerate() {
-            if legal(j) {
-                total += (v - max).exp();
-            }
-        }
-        let lse = max + total.ln();
-        for (j, (y, &v)) in yr.iter_mut().zip(xr.iter()).enumerate() {
-            *y = if legal(j) { v - lse } else { F::MASKED_LOG_PROB };
-        }
+    }
+    let lse = max + total.ln();
+    for (j, (y, &v)) in yr.iter_mut().zip(xr).enumerate() {
+        *y = if legal(j) { v - lse } else { F::MASKED_LOG_PROB };
     }
 }
 
@@ -368,18 +381,32 @@ pub fn log_softmax_grad<F: Real>(
     mask: Option<ArrayView2<bool>>,
 ) -> Array2<F> {
     assert_eq!(g.dim(), y.dim(), "log_softmax_grad: g {:?} vs y {:?}", g.dim(), y.dim());
+    if let Some(m) = &mask {
+        assert_eq!(m.dim(), g.dim(), "log_softmax_grad: mask {:?} vs g {:?}", m.dim(), g.dim());
+    }
     let mut out = pool::uninit(g.dim());
-    for (i, ((gr, yr), mut or)) in
-        g.rows().into_iter().zip(y.rows()).zip(out.rows_mut()).enumerate()
+    let cols = g.ncols();
+    if cols == 0 {
+        return out;
+    }
+    // Rows as slices, as in `log_softmax_into`.
+    let (g, y) = (g.as_standard_layout(), y.as_standard_layout());
+    let (gs, ys) = (g.as_slice().expect("standard layout"), y.as_slice().expect("standard"));
+    let mask = mask.as_ref().map(|m| m.as_standard_layout());
+    let ms = mask.as_ref().map(|m| m.as_slice().expect("standard layout"));
+    let os = out.as_slice_mut().expect("standard layout");
+    for (i, ((gr, yr), or)) in
+        gs.chunks_exact(cols).zip(ys.chunks_exact(cols)).zip(os.chunks_exact_mut(cols)).enumerate()
     {
-        let legal = |j: usize| mask.as_ref().is_none_or(|m| m[(i, j)]);
+        let row = ms.map(|m| &m[i * cols..(i + 1) * cols]);
+        let legal = |j: usize| row.is_none_or(|m| m[j]);
         let mut s = F::zero();
         for (j, &v) in gr.iter().enumerate() {
             if legal(j) {
                 s += v;
             }
         }
-        for (j, (o, (&gv, &yv))) in or.iter_mut().zip(gr.iter().zip(yr.iter())).enumerate() {
+        for (j, (o, (&gv, &yv))) in or.iter_mut().zip(gr.iter().zip(yr)).enumerate() {
             *o = if legal(j) { gv - yv.exp() * s } else { F::zero() };
         }
     }
@@ -552,6 +579,56 @@ mod tests {
             let bits =
                 |v: ndarray::ArrayView1<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(out.row(i)), bits(alone.row(0)), "row {i}");
+        }
+    }
+
+    /// Both log-softmax kernels against plain loops written from their formulas, with a
+    /// mask, a fully masked row, a NaN row and a transposed (strided) input: the same bits.
+    #[test]
+    fn log_softmax_and_its_vjp_match_plain_loops() {
+        let mut x = Array2::from_shape_fn((7, 5), |(i, j)| ((i * 5 + j) as f32 * 0.37).sin() * 4.0);
+        x[(3, 2)] = f32::NAN;
+        let xt = x.t().to_owned();
+        let mask = Array2::from_shape_fn((7, 5), |(i, j)| i != 4 && (i + j) % 3 != 0);
+        let g = Array2::from_shape_fn((7, 5), |(i, j)| ((i * 7 + j) as f32 * 0.91).cos());
+        for m in [None, Some(mask.view())] {
+            let legal = |i: usize, j: usize| m.is_none_or(|m| m[(i, j)]);
+            let mut want = Array2::<f32>::zeros((7, 5));
+            for i in 0..7 {
+                let vals: Vec<f32> = (0..5).filter(|&j| legal(i, j)).map(|j| x[(i, j)]).collect();
+                let max = vals.iter().fold(f32::NEG_INFINITY, |a, &v| if v > a { v } else { a });
+                let mut total = 0.0f32;
+                for &v in &vals {
+                    total += (v - max).exp();
+                }
+                for j in 0..5 {
+                    want[(i, j)] = if vals.iter().any(|v| v.is_nan()) {
+                        f32::NAN
+                    } else if vals.is_empty() || !legal(i, j) {
+                        f32::MASKED_LOG_PROB
+                    } else {
+                        x[(i, j)] - (max + total.ln())
+                    };
+                }
+            }
+            let bits = |v: &Array2<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let mut got = Array2::zeros((0, 0));
+            log_softmax_into(x.view(), m, &mut got);
+            assert_eq!(bits(&got), bits(&want));
+            // A strided view of the same numbers, into a reused buffer.
+            log_softmax_into(xt.t(), m, &mut got);
+            assert_eq!(bits(&got), bits(&want));
+            let mut want_g = Array2::<f32>::zeros((7, 5));
+            for i in 0..7 {
+                let s = (0..5).filter(|&j| legal(i, j)).fold(0.0f32, |a, j| a + g[(i, j)]);
+                for j in 0..5 {
+                    if legal(i, j) {
+                        want_g[(i, j)] = g[(i, j)] - want[(i, j)].exp() * s;
+                    }
+                }
+            }
+            let got_g = log_softmax_grad(g.t().to_owned().t(), want.view(), m);
+            assert_eq!(bits(&got_g), bits(&want_g));
         }
     }
 
