@@ -112,6 +112,18 @@ fn the_vector_widths_give_the_same_bits() {
         t_block_best(rows.view(), &g, width, 0, &mut fast);
         t_block(rows.view(), &g, width, 0, &mut base);
         assert_eq!(bits(&fast), bits(&base), "t_block width {width}");
+        // A plain loop over the rows (300 of them: more than one pass of the column sort),
+        // adding each entry's `v · g` into its column's row in row order.
+        let mut plain = vec![0.0f32; 30 * width];
+        for i in 0..300 {
+            let (cols, vals) = rows.row(i);
+            for (&k, &v) in cols.iter().zip(vals) {
+                for j in 0..width {
+                    plain[k as usize * width + j] += v * g[i * width + j];
+                }
+            }
+        }
+        assert_eq!(bits(&base), bits(&plain), "t_block against a plain loop, width {width}");
     }
 }
 
@@ -156,8 +168,15 @@ fn pushed_rows_keep_exactly_the_nonzero_entries() {
     for (&c, v) in cols.iter().zip(vals) {
         assert_eq!(v.to_bits(), row[c as usize].to_bits());
     }
+    // A row made of two pieces, after the first row: the same entries as the whole row.
+    rows.push_entries(&row[..21], 0);
+    rows.push_entries(&row[21..], 21);
+    rows.finish_row();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(rows.row(1).0, rows.row(0).0);
+    assert_eq!(bits(rows.row(1).1), bits(rows.row(0).1));
     let wide: Vec<f64> = row.iter().map(|&v| f64::from(v)).collect();
     let mut rows64 = SparseRows::new(wide.len());
     rows64.push_row(&wide);
-    assert_eq!(rows64.row(0).0, cols);
+    assert_eq!(rows64.row(0).0, rows.row(0).0);
 }
