@@ -86,17 +86,7 @@ impl<F: Real> SparseRows<F> {
         // others fall is unpredictable: a run becomes a mask with one bit per non-zero entry
         // (a compare per lane, no branch), and only its set bits are visited, so the row
         // costs a branch per non-zero instead of a mispredicted one per entry.
-        //
-        // The entries are written into the vectors' spare room (at most `part.len()` of
-        // them), so the loop keeps its count in a register instead of storing each vector's
-        // length back after every entry as `push` does.
         const RUN: usize = 16;
-        self.col.reserve(part.len());
-        self.val.reserve(part.len());
-        let len = self.col.len();
-        debug_assert_eq!(len, self.val.len());
-        let (cols, vals) = (self.col.spare_capacity_mut(), self.val.spare_capacity_mut());
-        let mut n = 0;
         let runs = part.chunks_exact(RUN);
         let tail = runs.remainder();
         for (c, run) in runs.enumerate() {
@@ -104,25 +94,21 @@ impl<F: Real> SparseRows<F> {
             let mut bits = F::nonzero_mask(run);
             while bits != 0 {
                 let j = bits.trailing_zeros() as usize;
-                cols[n].write((offset + c * RUN + j) as u32);
-                vals[n].write(run[j]);
-                n += 1;
+                self.col.push((offset + c * RUN + j) as u32);
+                self.val.push(run[j]);
                 bits &= bits - 1;
             }
         }
-        let tail_offset = offset + part.len() - tail.len();
-        for (j, &v) in tail.iter().enumerate() {
+        self.push_nonzeros(tail, offset + part.len() - tail.len());
+    }
+
+    /// Append the non-zeros of `run` as columns `offset..`.
+    fn push_nonzeros(&mut self, run: &[F], offset: usize) {
+        for (j, &v) in run.iter().enumerate() {
             if v != F::zero() {
-                cols[n].write((tail_offset + j) as u32);
-                vals[n].write(v);
-                n += 1;
+                self.col.push((offset + j) as u32);
+                self.val.push(v);
             }
-        }
-        // SAFETY: the first `n` spare entries of both vectors were written just above, and
-        // `n ≤ part.len()` fits in the room reserved for them.
-        unsafe {
-            self.col.set_len(len + n);
-            self.val.set_len(len + n);
         }
     }
 
@@ -420,105 +406,20 @@ fn dense_rows<F: Real>(
     }
 }
 
-/// Rows per pass of [`t_block`]: their gradient rows (`T_ROWS × width` values, 64 KiB at
-/// width 64 in `f32`) stay in the first cache levels while the pass reads them by column.
-const T_ROWS: usize = 256;
-
 /// Rows `t·ROWS_PER_TASK ..` of [`t_matmul`], added into `acc` (`cols × width`).
-///
-/// Each pass over [`T_ROWS`] rows sorts their entries by column (rows in increasing order
-/// within a column) and adds one column's entries into that column's row of `acc` held in
-/// registers, instead of loading and storing the `acc` row once per entry. Every element of
-/// `acc` still receives `v · g` for its entries in increasing row order, as in a plain loop
-/// over the rows, so the sums are bit for bit the same.
 #[inline(always)]
 fn t_block<F: Real>(x: SparseView<'_, F>, g: &[F], width: usize, t: usize, acc: &mut [F]) {
-    let cols = x.ncols();
     let end = ((t + 1) * ROWS_PER_TASK).min(x.nrows());
-    // Counting sort by column: `start[k]..start[k + 1]` index column `k`'s entries.
-    let mut start = vec![0usize; cols + 1];
-    let mut next = vec![0usize; cols];
-    let (mut rows, mut vals) = (Vec::<u32>::new(), Vec::<F>::new());
-    let mut r0 = t * ROWS_PER_TASK;
-    while r0 < end {
-        let r1 = (r0 + T_ROWS).min(end);
-        start.fill(0);
-        for i in r0..r1 {
-            for &k in x.row(i).0 {
-                start[k as usize + 1] += 1;
-            }
-        }
-        for k in 0..cols {
-            start[k + 1] += start[k];
-        }
-        next.copy_from_slice(&start[..cols]);
-        rows.resize(start[cols], 0);
-        vals.resize(start[cols], F::zero());
-        for i in r0..r1 {
-            let (ks, vs) = x.row(i);
-            for (&k, &v) in ks.iter().zip(vs) {
-                let p = &mut next[k as usize];
-                rows[*p] = (i - r0) as u32;
-                vals[*p] = v;
-                *p += 1;
-            }
-        }
-        if width > 0 {
-            // Row indices relative to the pass, into the pass's rows of `g`.
-            let gp = &g[r0 * width..r1 * width];
-            for (k, a) in acc.chunks_exact_mut(width).enumerate().take(cols) {
-                let (p, q) = (start[k], start[k + 1]);
-                if p < q {
-                    column_product(&rows[p..q], &vals[p..q], gp, width, a);
-                }
-            }
-        }
-        r0 = r1;
-    }
-}
-
-/// `a += Σ v_i · g[i, :]` over one column's entries, in the order given (increasing rows):
-/// register blocks as in [`row_product`], the same sum per element as a plain loop.
-#[inline(always)]
-fn column_product<F: Real>(rows: &[u32], vals: &[F], g: &[F], width: usize, a: &mut [F]) {
-    let mut j0 = 0;
-    while j0 + WIDE <= width {
-        column_block::<F, WIDE>(rows, vals, g, width, j0, a);
-        j0 += WIDE;
-    }
-    while j0 + BLOCK <= width {
-        column_block::<F, BLOCK>(rows, vals, g, width, j0, a);
-        j0 += BLOCK;
-    }
-    if j0 < width {
-        for (&i, &v) in rows.iter().zip(vals) {
-            let start = i as usize * width;
-            for (o, &gv) in a[j0..].iter_mut().zip(&g[start + j0..start + width]) {
-                *o += v * gv;
+    for i in t * ROWS_PER_TASK..end {
+        let (cols, vals) = x.row(i);
+        let gr = &g[i * width..(i + 1) * width];
+        for (&k, &v) in cols.iter().zip(vals) {
+            let k = k as usize;
+            for (a, &gv) in acc[k * width..(k + 1) * width].iter_mut().zip(gr) {
+                *a += v * gv;
             }
         }
     }
-}
-
-/// Columns `j0 .. j0 + B` of [`column_product`], accumulated in a local array.
-#[inline(always)]
-fn column_block<F: Real, const B: usize>(
-    rows: &[u32],
-    vals: &[F],
-    g: &[F],
-    width: usize,
-    j0: usize,
-    a: &mut [F],
-) {
-    let mut acc: [F; B] = a[j0..j0 + B].try_into().expect("one block");
-    for (&i, &v) in rows.iter().zip(vals) {
-        let start = i as usize * width + j0;
-        let gr: &[F; B] = g[start..start + B].try_into().expect("one block");
-        for (s, &gv) in acc.iter_mut().zip(gr) {
-            *s += v * gv;
-        }
-    }
-    a[j0..j0 + B].copy_from_slice(&acc);
 }
 
 // The same loops compiled for AVX2 (8 lanes instead of SSE2's 4) and AVX-512 (16). Rust never contracts
