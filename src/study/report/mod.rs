@@ -67,17 +67,16 @@ type Policies = BTreeMap<String, [Vec<f64>; 2]>;
 const RANDOM: &str = "random";
 
 impl Data<'_> {
-    /// The random pair's `metric` (mean over seatings) and its standard error.
-    fn random_value(&self, metric: eval::Metric) -> Option<(f64, f64)> {
-        let cells: Vec<&Cell> =
-            self.random.as_ref()?.iter().filter(|c| c.metric == metric).collect();
-        if cells.is_empty() {
-            return None;
-        }
-        let n = cells.len() as f64;
-        let mean = cells.iter().map(|c| c.mean).sum::<f64>() / n;
-        let se = cells.iter().map(|c| c.stderr.powi(2)).sum::<f64>().sqrt() / n;
-        Some((mean, se))
+    /// The random pair's `metric`: the mean over seatings, with its standard error.
+    fn random_value(&self, metric: eval::Metric) -> Option<Estimate> {
+        let seatings: Vec<Estimate> = self
+            .random
+            .as_ref()?
+            .iter()
+            .filter(|c| c.metric == metric)
+            .map(|c| Estimate { mean: c.mean, stderr: c.stderr })
+            .collect();
+        (!seatings.is_empty()).then(|| Estimate::mean_of(&seatings))
     }
 
     /// Whether run `i` learned: some series' final return differs from the random pair's
@@ -85,8 +84,7 @@ impl Data<'_> {
     /// random pair's over its episodes, the run's over its last tenth of updates), the rule
     /// the claims' comparisons use.
     fn run_learned(&self, i: usize) -> Option<bool> {
-        let (mean, stderr) = self.random_value(eval::Metric::ReturnRow)?;
-        let random = Estimate { mean, stderr };
+        let random = self.random_value(eval::Metric::ReturnRow)?;
         Some(self.curves[i].values().any(|points| {
             let tail: Vec<f64> =
                 last_tenth(points).iter().map(|(_, r)| (r[0] + r[1]) / 2.0).collect();
@@ -183,7 +181,7 @@ impl Measurements for Data<'_> {
             }
             Quantity::Random { metric } => self
                 .random_value(eval_metric(*metric))
-                .map(|(mean, stderr)| BTreeMap::from([(None, Estimate { mean, stderr })]))
+                .map(|x| BTreeMap::from([(None, x)]))
                 .unwrap_or_default(),
             Quantity::Value(v) => BTreeMap::from([(None, Estimate::exact(*v))]),
         }
@@ -308,12 +306,9 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         title: plan.file.title.clone(),
         description: plan.file.description.clone(),
         header: header(plan),
-        random: data.random_value(eval::Metric::ReturnRow).map(|(mean, stderr)| RandomPair {
-            ret: Estimate { mean, stderr },
-            marked: data
-                .random_value(eval::Metric::MarkedFraction)
-                .map(|(mean, stderr)| Estimate { mean, stderr }),
-        }),
+        random: data
+            .random_value(eval::Metric::ReturnRow)
+            .map(|ret| RandomPair { ret, marked: data.random_value(eval::Metric::MarkedFraction) }),
         claims: outcomes
             .into_iter()
             .zip(&plan.file.claims)
@@ -546,12 +541,12 @@ fn table(data: &Data, t: &Table) -> TableDoc {
                 .collect();
             let marked = has_marks(&data.evals[e]).then(|| MarkedTable {
                 rows: population(data, e, eval::Metric::MarkedFraction),
-                random: data.random_value(eval::Metric::MarkedFraction).map(|(m, _)| m),
+                random: data.random_value(eval::Metric::MarkedFraction).map(|m| m.mean),
             });
             TableDoc::Population {
                 title: title.clone(),
                 returns,
-                random: data.random_value(eval::Metric::ReturnRow).map(|(r, _)| r),
+                random: data.random_value(eval::Metric::ReturnRow).map(|r| r.mean),
                 marked,
             }
         }
