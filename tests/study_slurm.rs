@@ -111,10 +111,9 @@ fn smoke_study_through_slurm() {
     assert!(report.is_file(), "no report after the jobs left the queue:\n{logs}");
     let md = std::fs::read_to_string(&report).expect("report.md");
     // Below five seeds the report prints each seed's value: both seeds of the attack are there.
-    assert!(
-        md.contains("## attack") && md.contains("| sp | – | – | s0 ") && md.contains(", s1 "),
-        "{md}"
-    );
+    // (The row itself is checked: the report's prose shows the form `s0 0.123, s1 0.456` too.)
+    let row = md.lines().find(|l| l.starts_with("| sp | – | – | ")).unwrap_or_default();
+    assert!(md.contains("## attack") && row.contains(" s0 ") && row.contains(", s1 "), "{md}");
     let training =
         std::fs::read_to_string(out.join("csv").join("training.csv")).expect("training.csv");
     assert!(training.lines().count() > 1, "{training}");
