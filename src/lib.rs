@@ -3,7 +3,8 @@
 //! An adversarial multi-agent algorithm is written as a graph in a small language
 //! (`.rpg` files). The graph is parsed, checked for the self-sabotage risk the paper calls
 //! irrationality, compiled into a training schedule, and run by a built-in autodiff trainer
-//! against vectorized environments (matrix games, STORM, Overcooked, Hanabi).
+//! against vectorized environments (matrix games, repeated matrix games, STORM, Overcooked,
+//! Hanabi).
 //!
 //! The modules follow the data flow, each talking only to the stages before it:
 //!

@@ -1,4 +1,4 @@
-//! The env family interface: each family (matrix, storm, overcooked, hanabi) declares its
+//! The env family interface: each family (matrix, repeated, storm, overcooked, hanabi) declares its
 //! name, its registered variants and how to make and replay a variant. [`FAMILIES`] is the
 //! registry every env name resolves through.
 
@@ -78,8 +78,9 @@ pub trait Family: Sync {
 pub type ReplayResult = Result<Vec<ReplayRecord>, EnvError>;
 
 /// Every family, in `rpgc env list` order.
-pub static FAMILIES: [&dyn Family; 4] = [
+pub static FAMILIES: [&dyn Family; 5] = [
     &super::matrix::Matrix,
+    &super::repeated::RepeatedFamily,
     &super::storm::StormFamily,
     &super::overcooked::OvercookedFamily,
     &super::hanabi::HanabiFamily,

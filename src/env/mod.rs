@@ -6,12 +6,14 @@
 //! stepping allocates nothing. The trainer only sees the object-safe [`VecEnv`].
 //!
 //! Names (`--env`) are `family` or `family:variant`: `matrix:NAME|FILE.ron`, `storm`,
-//! `storm:unobserved`, `overcooked:LAYOUT`, `hanabi:3x3`, ...; [`make`] resolves them.
+//! `repeated:NAME|FILE.ron`, `storm:unobserved`, `overcooked:LAYOUT`, `hanabi:3x3`, ...;
+//! [`make`] resolves them.
 
 pub mod family;
 pub mod hanabi;
 pub mod matrix;
 pub mod overcooked;
+pub mod repeated;
 pub mod storm;
 
 use std::collections::BTreeMap;
@@ -466,10 +468,10 @@ pub fn make(
     family.make_variant(variant, num_envs, seed, options)
 }
 
-/// The file a file-backed env reads its game from (`matrix:FILE.ron`), if `name` is one:
-/// such an env is known by that file's content, not its path.
+/// The file a file-backed env reads its game from (`matrix:FILE.ron`, `repeated:FILE.ron`),
+/// if `name` is one: such an env is known by that file's content, not its path.
 pub fn game_file(name: &str) -> Option<&std::path::Path> {
-    let variant = name.strip_prefix("matrix:")?;
+    let variant = name.strip_prefix("matrix:").or_else(|| name.strip_prefix("repeated:"))?;
     matrix::is_game_file(variant).then(|| std::path::Path::new(variant))
 }
 
@@ -654,7 +656,7 @@ mod tests {
         assert_eq!(family::split_name("storm"), ("storm", ""));
         assert!(matches!(resolve("chess"), Err(EnvError::Unknown { .. })));
         let names: Vec<&str> = FAMILIES.iter().map(|f| f.name()).collect();
-        assert_eq!(names, ["matrix", "storm", "overcooked", "hanabi"]);
+        assert_eq!(names, ["matrix", "repeated", "storm", "overcooked", "hanabi"]);
     }
 
     #[test]

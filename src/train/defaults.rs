@@ -106,8 +106,10 @@ const HANABI: TrainingDefaults = TrainingDefaults {
 };
 
 /// Every column, by family name.
-const COLUMNS: [(&str, TrainingDefaults); 4] = [
+const COLUMNS: [(&str, TrainingDefaults); 5] = [
     ("matrix", MATRIX),
+    // Repeated matrix games are the matrix games' multi-step versions.
+    ("repeated", MATRIX),
     ("storm", TrainingDefaults::DEEP_RL),
     ("overcooked", OVERCOOKED),
     ("hanabi", HANABI),
