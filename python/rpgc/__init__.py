@@ -278,7 +278,15 @@ def _flat_metrics(m: Dict[str, Any]) -> Dict[str, Any]:
     for label, (r0, r1) in m.get("returns", []):
         row[f"returns.{label}.seat0"] = r0
         row[f"returns.{label}.seat1"] = r1
-    for key in ("losses", "grad_norms", "entropy"):
+    for key in (
+        "losses",
+        "grad_norms",
+        "entropy",
+        "clipped_grad_norms",
+        "step_norms",
+        "relative_steps",
+        "predicted_gains",
+    ):
         for name, value in m.get(key, []):
             row[f"{key}.{name}"] = value
     return row
@@ -314,7 +322,9 @@ class Run:
     def metrics(self, frame: Optional[bool] = None) -> Any:
         """One record per update from ``metrics.jsonl``: ``update``, ``wall_s`` and one
         column per value, ``returns.<group>.seat0``/``seat1``, ``losses.<learner>``,
-        ``grad_norms.<learner>``, ``entropy.<base>``.
+        ``grad_norms.<learner>``, ``entropy.<base>``, and for each manipulator
+        ``clipped_grad_norms``, ``step_norms``, ``relative_steps`` and
+        ``predicted_gains`` (``docs/training.md``, "Manipulator influence").
 
         Args:
             frame: a pandas DataFrame (``True``), a list of dicts (``False``), or a

@@ -77,10 +77,36 @@ pub fn train(args: TrainArgs) -> CliResult {
         println!("  {agent:>12}: seat 0 [{}]  seat 1 [{}]", seat(&seats[0]), seat(&seats[1]));
     }
     let dir = &report.dir;
-    println!("results: {}", dir.display());
     let run = crate::train::RunDir::new(dir);
+    if let Some(last) = run.metrics()?.last() {
+        print_influence(last);
+    }
+    println!("results: {}", dir.display());
     println!("  summary:     {}", run.summary_path().display());
     println!("  metrics:     {}", run.metrics_path().display());
     println!("  checkpoints: {}", run.checkpoints_dir().display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Each manipulator's gradient and step at the last update (`docs/training.md`, "Manipulator
+/// influence"), so a run shows whether its manipulators do anything.
+fn print_influence(last: &crate::train::UpdateMetrics) {
+    if last.relative_steps.is_empty() {
+        return;
+    }
+    let find = |list: &[(String, f32)], name: &str| {
+        list.iter().find(|(n, _)| n == name).map_or(f32::NAN, |(_, v)| *v)
+    };
+    println!(
+        "manipulators at update {} (gradient before / after clipping, relative step, predicted gain):",
+        last.update
+    );
+    for (name, relative) in &last.relative_steps {
+        println!(
+            "  {name:>12}: {:.3e} / {:.3e}, {relative:.3}, {:.3e}",
+            find(&last.grad_norms, name),
+            find(&last.clipped_grad_norms, name),
+            find(&last.predicted_gains, name),
+        );
+    }
 }

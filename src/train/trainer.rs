@@ -27,6 +27,8 @@ mod losses;
 mod memory;
 #[cfg(test)]
 mod mixed_tests;
+#[cfg(test)]
+mod multistep_tests;
 mod stream;
 #[cfg(test)]
 mod tests;
@@ -70,6 +72,23 @@ pub struct UpdateMetrics {
     pub grad_norms: Vec<(String, f32)>,
     /// Mean policy entropy of each base in its base-step samples.
     pub entropy: Vec<(String, f32)>,
+    /// Per manipulator: its gradient's norm after clipping (what the optimizer received).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub clipped_grad_norms: Vec<(String, f32)>,
+    /// Per manipulator: the norm of its step, `‖φ_new − φ_old‖`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub step_norms: Vec<(String, f32)>,
+    /// Per manipulator: its step's norm over `manipulator_lr·√(parameters)`, the norm of a
+    /// step that moves every parameter by the learning rate (a full Adam step): about 1 when
+    /// the manipulator moves at its learning rate, far below when Adam's ε dominates its
+    /// gradient's scale.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub relative_steps: Vec<(String, f32)>,
+    /// Per manipulator: the first-order change of its objective its step predicts,
+    /// `−∇φL·(φ_new − φ_old)` (its loss's gradient through the lookahead, before clipping):
+    /// positive when the step serves its objective, 0 for a manipulator that does nothing.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub predicted_gains: Vec<(String, f32)>,
 }
 
 /// Seconds spent in each phase, summed over updates since the trainer was made (or

@@ -31,11 +31,15 @@ pub(super) enum Batching {
     },
 }
 
-/// A manipulator's gradient through the lookahead and its objective estimate.
-struct ManipulatorGrad {
-    agent: AgentId,
-    grads: Vec<Array2<f32>>,
-    objective: f32,
+/// A manipulator's gradient through the lookahead (before clipping) and its objective
+/// estimate.
+pub(super) struct ManipulatorGrad {
+    /// The manipulator.
+    pub(super) agent: AgentId,
+    /// Its outer loss's gradient, in its parameters' order.
+    pub(super) grads: Vec<Array2<f32>>,
+    /// Its weighted objective estimate on the outer rollouts.
+    pub(super) objective: f32,
 }
 
 /// A manipulator's gradient and its objective estimate.
@@ -121,24 +125,39 @@ impl Trainer {
         batching: Batching,
         metrics: &mut UpdateMetrics,
     ) -> Result<(), TrainError> {
+        self.with_lookahead(block, batching, |t, lookahead| {
+            let grads = t.lookahead_gradients(block, lookahead)?;
+            t.timed(|t| &mut t.manipulator, |s| s.manipulator_step(grads, metrics))
+        })
+    }
+
+    /// `f` with the [`LookaheadSteps`] of `batching`: one tape for the whole block, or the
+    /// streamed Hessian-vector product of a one-step lookahead.
+    pub(super) fn with_lookahead<R>(
+        &mut self,
+        block: &LookaheadBlock,
+        batching: Batching,
+        f: impl FnOnce(&mut Self, &mut dyn LookaheadSteps) -> Result<R, TrainError>,
+    ) -> Result<R, TrainError> {
         match batching {
             Batching::Streamed { chunk } if self.config.lookahead == 1 => {
-                self.run_lookahead(block, &mut StreamedLookahead::new(chunk), metrics)
+                f(self, &mut StreamedLookahead::new(chunk))
             }
             _ => {
                 let tape = Tape::<f32>::new();
                 let mut steps = OneTapeLookahead::new(&tape, self, block);
-                self.run_lookahead(block, &mut steps, metrics)
+                f(self, &mut steps)
             }
         }
     }
 
-    fn run_lookahead(
+    /// The block up to the manipulator step: the lookahead steps, the outer rollouts at the
+    /// looked-ahead bases, and every manipulator's gradient through the lookahead.
+    pub(super) fn lookahead_gradients(
         &mut self,
         block: &LookaheadBlock,
         lookahead: &mut dyn LookaheadSteps,
-        metrics: &mut UpdateMetrics,
-    ) -> Result<(), TrainError> {
+    ) -> Result<Vec<ManipulatorGrad>, TrainError> {
         for agent in &mut self.agents {
             agent.looked_ahead.clone_from(&agent.params);
         }
@@ -156,7 +175,7 @@ impl Trainer {
                     let (g, objective) = lookahead.manipulator_grad(s, step)?;
                     grads.push(ManipulatorGrad { agent: step.agent, grads: g, objective });
                 }
-                s.manipulator_step(grads, metrics)
+                Ok(grads)
             },
         )
     }
@@ -176,13 +195,24 @@ impl Trainer {
             self.ensure_finite(&format!("manipulator step of `{name}`"), &grads)?;
             metrics.losses.push((name.clone(), -objective));
             metrics.grad_norms.push((name, global_norm(&grads)));
-            let clipped =
-                if max > 0.0 { optim::clip_by_global_norm(&grads, max as f64) } else { grads };
-            steps.push((agent, clipped));
+            let clipped = if max > 0.0 {
+                optim::clip_by_global_norm(&grads, max as f64)
+            } else {
+                grads.clone()
+            };
+            steps.push((agent, grads, clipped));
         }
         let (choice, lr) = (self.config.manipulator_optimizer, self.config.manipulator_lr);
-        for (m, grads) in steps {
-            self.step_agent(m, choice, lr, &grads)?;
+        for (m, grads, clipped) in steps {
+            let before = self.agents[m].params.arrays();
+            self.step_agent(m, choice, lr, &clipped)?;
+            let name = self.schedule.agents[m].name.clone();
+            let influence = StepInfluence::of(&before, &self.agents[m].params.arrays(), &grads);
+            metrics.clipped_grad_norms.push((name.clone(), global_norm(&clipped)));
+            metrics.step_norms.push((name.clone(), influence.step_norm));
+            let full = lr * (influence.parameters as f32).sqrt();
+            metrics.relative_steps.push((name.clone(), influence.step_norm / full));
+            metrics.predicted_gains.push((name, influence.predicted_gain));
         }
         Ok(())
     }
@@ -259,5 +289,31 @@ impl LookaheadSteps for OneTapeLookahead<'_> {
         };
         let (loss, objective) = ctx.outer_loss(ctx.learner_of(step.agent), step.base, th);
         Ok((values(&self.tape.grad(loss, phi)), objective))
+    }
+}
+
+/// What a manipulator's step did, read off its parameters before and after it.
+struct StepInfluence {
+    /// `‖after − before‖`.
+    step_norm: f32,
+    /// The number of parameters.
+    parameters: usize,
+    /// `−grads·(after − before)`: the change of the objective (the loss's negative) the
+    /// gradient predicts for the step.
+    predicted_gain: f32,
+}
+
+impl StepInfluence {
+    fn of(before: &[Array2<f32>], after: &[Array2<f32>], grads: &[Array2<f32>]) -> Self {
+        let (mut squares, mut gain, mut parameters) = (0.0f64, 0.0f64, 0);
+        for ((b, a), g) in before.iter().zip(after).zip(grads) {
+            for ((b, a), g) in b.iter().zip(a).zip(g) {
+                let d = f64::from(*a) - f64::from(*b);
+                squares += d * d;
+                gain -= d * f64::from(*g);
+                parameters += 1;
+            }
+        }
+        StepInfluence { step_norm: squares.sqrt() as f32, parameters, predicted_gain: gain as f32 }
     }
 }
