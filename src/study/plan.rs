@@ -340,8 +340,9 @@ fn check_group(
         return Err(StudyError::at(path, &field("scale"), "must be a positive number"));
     }
     check_keys(path, g, group, budget)?;
-    let (sets, mut config) = first_of_sweeps(path, g, group)?;
+    let (mut sets, mut config) = first_of_sweeps(path, g, group)?;
     config.extend(budget.config.clone());
+    with_budget_sets(&mut sets, budget);
     check_every_swept_value(path, g, group, &spec, (&sets, &config))?;
     check_config(path, &field("config"), &config, " (budget config included)")?;
     let schedule = compile_group(path, &field("set"), &spec, &sets)?;
@@ -353,6 +354,14 @@ fn check_group(
 
 /// Param values as `(name, value)`, in the order they are set.
 type Sets = Vec<(String, f64)>;
+
+/// `sets` with the budget's params over them (each replaced where already set).
+fn with_budget_sets(sets: &mut Sets, budget: &Budget) {
+    for (k, v) in &budget.set {
+        sets.retain(|(n, _)| n != k);
+        sets.push((k.clone(), *v));
+    }
+}
 
 /// Config keys the runner passes as `rpgc train` flags of its own (`--updates`, `--seed`): a
 /// study that set them in a config would be silently overridden.
@@ -405,7 +414,18 @@ fn check_keys(path: &Path, g: usize, group: &Group, budget: &Budget) -> Result<(
     for key in group.sweep.keys() {
         let f = field(&format!("sweep.{key}"));
         match key {
-            SweepKey::Set(p) if is_key(p) => {}
+            SweepKey::Set(p) if is_key(p) => {
+                if budget.set.contains_key(p) {
+                    return Err(StudyError::at(
+                        path,
+                        &f,
+                        format!(
+                            "the budget's set gives `{p}` to every run, over this sweep: drop \
+                             one of them"
+                        ),
+                    ));
+                }
+            }
             SweepKey::Config(k) => {
                 config_key(&f, k)?;
                 if budget.config.contains_key(k) {
@@ -461,6 +481,12 @@ fn check_budget(
     safe_name(path, &field(""), name)?;
     for k in b.config.keys() {
         config_key(path, &field(&format!(".config.{k}")), k)?;
+    }
+    for k in b.set.keys() {
+        if !is_key(k) {
+            let f = field(&format!(".set.{k}"));
+            return Err(StudyError::at(path, &f, format!("`{k}` is not a param name")));
+        }
     }
     if b.seeds == Some(0) {
         return Err(StudyError::at(
@@ -756,6 +782,7 @@ fn expand_group(
                 run.point.insert(key.clone(), text);
             }
             run.config.extend(budget.config.clone());
+            with_budget_sets(&mut run.sets, budget);
             run.id.push_str(&format!("-s{seed}"));
             run.loads = resolve_loads(path, study, g, &run, runs)?;
             run.dir = out.join("runs").join(&run.id);
