@@ -60,6 +60,10 @@ pub struct Budget {
     /// Config keys every run gets at this budget (e.g. `num_envs`), over the groups' own.
     #[serde(default, deserialize_with = "config_values")]
     pub config: BTreeMap<String, ron::Value>,
+    /// Spec params every run gets at this budget (`--set k=v`), over the groups' own: for a
+    /// budget at another paper's or code's setting (the reference code's cross-play weight).
+    #[serde(default)]
+    pub set: BTreeMap<String, f64>,
     /// Run only these groups at this budget (all when absent); a load sweep keeps the
     /// sources among them. For budgets that cut groups rather than updates.
     #[serde(default)]
@@ -370,4 +374,48 @@ pub fn read(path: &Path) -> Result<StudyFile, StudyError> {
     crate::train::config::ron_options()
         .from_str(&text)
         .map_err(|e| StudyError::at(path, "", e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::compile::Role;
+
+    /// An attack's cell is its victim against its attacker: in every shipped study, a
+    /// `Within` evaluation of a group whose spec has a manipulator pairs the spec's fixed
+    /// victim (row) with the base that manipulator shapes (column), never with another base
+    /// of the spec (PAIRED-A-RPG's antagonist is a learner, not the attack).
+    #[test]
+    fn attack_evaluations_pair_the_victim_with_the_attacker() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
+        let mut checked = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let study = read(&path).unwrap();
+            for e in &study.evaluations {
+                let Evaluation::Within { name, groups, row, col } = e else { continue };
+                for g in groups {
+                    let group = study.runs.iter().find(|r| &r.name == g).unwrap();
+                    let spec = dir.join(&group.spec);
+                    let schedule = crate::compile::compile_file(&spec, &[]).unwrap();
+                    let role = |n: &str| {
+                        schedule.agents.iter().find(|a| a.name == n).map(|a| a.role.clone())
+                    };
+                    let shaped: Vec<&str> = (schedule.agents.iter())
+                        .filter_map(|a| match a.role {
+                            Role::Manipulator { shapes } => Some(&*schedule.agents[shapes].name),
+                            _ => None,
+                        })
+                        .collect();
+                    let at = format!("{}: evaluation `{name}`", path.display());
+                    assert_eq!(role(row), Some(Role::Fixed), "{at}: row `{row}` is no victim");
+                    if !shaped.is_empty() {
+                        assert!(shaped.contains(&col.as_str()), "{at}: `{col}` is no attacker");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked >= 3, "the shipped studies' RPG attacks: {checked}");
+    }
 }
