@@ -34,7 +34,28 @@ impl MeanSe {
         };
         MeanSe { mean, stderr, n }
     }
+
+    /// Of consecutive, autocorrelated values (a training curve's updates): the mean, with
+    /// the standard error of batch means, the spread of the means of [`BATCHES`] consecutive
+    /// blocks (the first `n mod BATCHES` values join no block), which counts the
+    /// correlation within a block that [`MeanSe::of`] would treat as independent samples.
+    /// Below two values per block, [`MeanSe::of`] itself.
+    pub(crate) fn of_series(xs: &[f64]) -> Self {
+        let n = xs.len();
+        let per = n / BATCHES;
+        if per < 2 {
+            return MeanSe::of(xs);
+        }
+        let skip = n - per * BATCHES;
+        let means: Vec<f64> =
+            xs[skip..].chunks(per).map(|c| c.iter().sum::<f64>() / per as f64).collect();
+        let batches = MeanSe::of(&means);
+        MeanSe { mean: MeanSe::of(xs).mean, stderr: batches.stderr, n }
+    }
 }
+
+/// Blocks of [`MeanSe::of_series`].
+pub(crate) const BATCHES: usize = 10;
 
 /// A mean with its 95% bootstrap interval.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -108,6 +129,23 @@ mod tests {
         let five: Vec<(u64, f64)> = (0..5).map(|s| (s, s as f64)).collect();
         let shown = render_seeds(&five);
         assert!(shown.starts_with("2.000 [") && shown.ends_with("(n=5)"), "{shown}");
+    }
+
+    #[test]
+    fn batch_means_count_the_correlation_of_consecutive_values() {
+        // A step from ten 0s to ten 1s: blocks of two have means 0,0,0,0,0,1,1,1,1,1, whose
+        // sample variance is 2.5/9, so the error is sqrt(2.5/90); as independent values the
+        // twenty give sqrt(5/19/20), too small.
+        let step: Vec<f64> = (0..20).map(|i| if i < 10 { 0.0 } else { 1.0 }).collect();
+        let s = MeanSe::of_series(&step);
+        assert_eq!((s.mean, s.n), (0.5, 20));
+        assert!((s.stderr - (2.5f64 / 90.0).sqrt()).abs() < 1e-12, "{}", s.stderr);
+        assert!((MeanSe::of(&step).stderr - (5.0f64 / 19.0 / 20.0).sqrt()).abs() < 1e-12);
+        // The first 23 mod 10 = 3 values join no block; below 20 values, plain.
+        let mut late = vec![9.0; 3];
+        late.extend(&step);
+        assert!((MeanSe::of_series(&late).stderr - s.stderr).abs() < 1e-12);
+        assert_eq!(MeanSe::of_series(&step[..19]).stderr, MeanSe::of(&step[..19]).stderr);
     }
 
     #[test]

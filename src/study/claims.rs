@@ -46,6 +46,18 @@ impl Estimate {
         }
     }
 
+    /// The mean of estimates read off the same episodes (the two seatings of a pair that
+    /// plays itself: the random pair, a self-pair): the plain mean of their values, with the
+    /// mean of their standard errors, the error of perfectly correlated estimates (no
+    /// averaging away of noise that is shared); NaN when `xs` is empty.
+    pub fn mean_of_same_episodes(xs: &[Estimate]) -> Self {
+        let n = xs.len() as f64;
+        Estimate {
+            mean: xs.iter().map(|x| x.mean).sum::<f64>() / n,
+            stderr: xs.iter().map(|x| x.stderr).sum::<f64>() / n,
+        }
+    }
+
     /// How far a difference `self - other` must be from 0 to be more than noise:
     /// [`NOISE_SE`] standard errors of the difference of the two (independent) estimates.
     pub fn noise_against(self, other: Estimate) -> f64 {

@@ -35,12 +35,13 @@ fn final_value(curves: &Curves, s: &Series) -> f64 {
     tail.iter().map(|(_, r)| r[s.seat.min(1)]).sum::<f64>() / tail.len().max(1) as f64
 }
 
-/// [`final_value`] with the standard error of the mean over those updates.
+/// [`final_value`] with the standard error of the mean over those updates, by batch means
+/// (consecutive updates are correlated).
 fn final_estimate(curves: &Curves, s: &Series) -> Estimate {
     let mean = final_value(curves, s);
     let Some(points) = curves.get(&s.group) else { return Estimate { mean, stderr: f64::NAN } };
     let tail: Vec<f64> = last_tenth(points).iter().map(|(_, r)| r[s.seat.min(1)]).collect();
-    Estimate { mean, stderr: MeanSe::of(&tail).stderr }
+    Estimate { mean, stderr: MeanSe::of_series(&tail).stderr }
 }
 
 /// The last tenth of a series' points (at least one): what its final value is the mean of.
@@ -67,30 +68,22 @@ type Policies = BTreeMap<String, [Vec<f64>; 2]>;
 const RANDOM: &str = "random";
 
 impl Data<'_> {
-    /// The random pair's `metric`: the mean over seatings, with its standard error.
+    /// The random pair's `metric`: the mean over seatings, with its standard error (the
+    /// seatings of a pair that plays itself are the same episodes: one sample, not two).
     fn random_value(&self, metric: eval::Metric) -> Option<Estimate> {
-        let seatings: Vec<Estimate> = self
-            .random
-            .as_ref()?
-            .iter()
-            .filter(|c| c.metric == metric)
-            .map(|c| Estimate { mean: c.mean, stderr: c.stderr })
-            .collect();
-        (!seatings.is_empty()).then(|| Estimate::mean_of(&seatings))
+        random_estimate(self.random.as_ref()?, metric)
     }
 
-    /// Whether run `i` learned: some series' final return differs from the random pair's
-    /// return by more than noise, [`NOISE_SE`] standard errors of the difference (the
-    /// random pair's over its episodes, the run's over its last tenth of updates), the rule
-    /// the claims' comparisons use.
+    /// Whether run `i` learned: some series' final return is above the random pair's return
+    /// by more than noise, [`NOISE_SE`] standard errors of the difference (the random pair's
+    /// over its episodes, the run's over its last tenth of updates), the rule the claims'
+    /// comparisons use. One-sided: a run that collapsed below random did not learn.
     fn run_learned(&self, i: usize) -> Option<bool> {
         let random = self.random_value(eval::Metric::ReturnRow)?;
         Some(self.curves[i].values().any(|points| {
             let tail: Vec<f64> =
                 last_tenth(points).iter().map(|(_, r)| (r[0] + r[1]) / 2.0).collect();
-            let t = MeanSe::of(&tail);
-            let run = Estimate { mean: t.mean, stderr: t.stderr };
-            (run.mean - random.mean).abs() > run.noise_against(random)
+            learned_above(&tail, random)
         }))
     }
 
@@ -459,13 +452,34 @@ struct Pair {
     col_agent: String,
 }
 
+/// The random pair's `metric` from its cells: the mean over seatings, which are the same
+/// episodes (the pair plays itself), so its error is one seating's, not the error of two
+/// independent samples.
+fn random_estimate(cells: &[Cell], metric: eval::Metric) -> Option<Estimate> {
+    let seatings: Vec<Estimate> = (cells.iter())
+        .filter(|c| c.metric == metric)
+        .map(|c| Estimate { mean: c.mean, stderr: c.stderr })
+        .collect();
+    (!seatings.is_empty()).then(|| Estimate::mean_of_same_episodes(&seatings))
+}
+
+/// Whether a training series whose last tenth is `tail` learned: its mean above `random` by
+/// more than noise (one-sided: a collapse below random is no learning), the mean's error by
+/// batch means over the correlated updates.
+fn learned_above(tail: &[f64], random: Estimate) -> bool {
+    let t = MeanSe::of_series(tail);
+    let run = Estimate { mean: t.mean, stderr: t.stderr };
+    run.mean - random.mean > run.noise_against(random)
+}
+
 /// `metric` of each pair (for returns: the row agent's [`eval::Metric::ReturnRow`]), mean
 /// over both seatings.
 fn pair_means_of(cells: &[Cell], metric: eval::Metric) -> BTreeMap<Pair, f64> {
     pair_estimates_of(cells, metric).into_iter().map(|(k, e)| (k, e.mean)).collect()
 }
 
-/// [`pair_means_of`] with each mean's standard error (the seatings' episodes independent).
+/// [`pair_means_of`] with each mean's standard error: the seatings' episodes independent,
+/// except for a pair of an agent with itself, whose seatings are the same episodes.
 fn pair_estimates_of(cells: &[Cell], metric: eval::Metric) -> BTreeMap<Pair, Estimate> {
     let mut seatings: BTreeMap<Pair, Vec<Estimate>> = BTreeMap::new();
     for c in cells.iter().filter(|c| c.metric == metric) {
@@ -477,7 +491,15 @@ fn pair_estimates_of(cells: &[Cell], metric: eval::Metric) -> BTreeMap<Pair, Est
         };
         seatings.entry(key).or_default().push(Estimate { mean: c.mean, stderr: c.stderr });
     }
-    seatings.into_iter().map(|(k, v)| (k, Estimate::mean_of(&v))).collect()
+    seatings
+        .into_iter()
+        .map(|(k, v)| {
+            let itself = k.row_run == k.col_run && k.row_agent == k.col_agent;
+            let e =
+                if itself { Estimate::mean_of_same_episodes(&v) } else { Estimate::mean_of(&v) };
+            (k, e)
+        })
+        .collect()
 }
 
 /// The row agent's return of each pair, mean over both seatings.
@@ -762,4 +784,59 @@ fn figure(data: &Data, f: &Figure) -> Result<Option<FigureDoc>, StudyError> {
         drawn.map_err(|err| StudyError::io(&path, err))?;
     }
     Ok(Some(FigureDoc::Image(name)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::Seating;
+
+    fn cell(row: &str, col: &str, seating: Seating, mean: f64, stderr: f64) -> Cell {
+        Cell {
+            env: "storm".into(),
+            row_run: row.into(),
+            row_agent: "p".into(),
+            col_run: col.into(),
+            col_agent: "p".into(),
+            seating,
+            metric: eval::Metric::ReturnRow,
+            mean,
+            stderr,
+            ci_low: mean - 1.96 * stderr,
+            ci_high: mean + 1.96 * stderr,
+            episodes: 100,
+            eval_seed: 0,
+        }
+    }
+
+    /// The random pair and a self-pair play the same episodes in both seatings: their error is
+    /// one seating's (0.1), not 0.1/√2; two different runs' seatings are independent.
+    #[test]
+    fn seatings_of_a_pair_with_itself_are_one_sample() {
+        let same = [
+            cell("random", "random", Seating::RowFirst, 0.5, 0.1),
+            cell("random", "random", Seating::RowSecond, 0.5, 0.1),
+        ];
+        let r = random_estimate(&same, eval::Metric::ReturnRow).unwrap();
+        assert_eq!((r.mean, r.stderr), (0.5, 0.1));
+        let own = pair_estimates_of(&same, eval::Metric::ReturnRow);
+        assert_eq!(own.values().next().unwrap().stderr, 0.1);
+        let cross = [
+            cell("a", "b", Seating::RowFirst, 0.4, 0.1),
+            cell("a", "b", Seating::RowSecond, 0.6, 0.1),
+        ];
+        let e = pair_estimates_of(&cross, eval::Metric::ReturnRow);
+        let e = e.values().next().unwrap();
+        assert!((e.mean - 0.5).abs() < 1e-12);
+        assert!((e.stderr - 0.1 / 2f64.sqrt()).abs() < 1e-12);
+    }
+
+    /// Learning is one-sided: a run that collapsed far below random did not learn.
+    #[test]
+    fn a_run_below_random_did_not_learn() {
+        let random = Estimate { mean: 0.1, stderr: 0.01 };
+        assert!(learned_above(&[0.9; 30], random));
+        assert!(!learned_above(&[0.0; 30], random));
+        assert!(!learned_above(&[0.1; 30], random));
+    }
 }
