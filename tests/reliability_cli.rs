@@ -109,3 +109,39 @@ fn a_study_file_that_is_a_device_is_refused_by_name() {
     assert_eq!(out.status.code(), Some(1), "{t}");
     assert!(t.contains("/dev/zero") && t.contains("not a regular file"), "{t}");
 }
+
+/// A stdout that cannot be written (a full disk) is an error naming the cause, exit 1, for a
+/// command's output and for `--help` alike: never a panic, never a silent success.
+#[test]
+fn an_unwritable_stdout_is_an_error_not_a_panic() {
+    let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") else {
+        eprintln!("skipped: no /dev/full here");
+        return;
+    };
+    for args in [&["env", "list"][..], &["--help"], &["check", "--help"]] {
+        let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
+            .args(args)
+            .stdout(Stdio::from(full.try_clone().expect("dup /dev/full")))
+            .output()
+            .expect("rpgc runs");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains("cannot write to standard output"), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// A memory limit that is no finite positive number is a bad command line (exit 2): NaN or
+/// infinity would switch the guard off and let `--envs` allocate without bound.
+#[test]
+fn eval_refuses_a_memory_limit_that_would_disable_its_guard() {
+    let dir = two_runs();
+    for limit in ["NaN", "inf", "-1", "0"] {
+        let limit_flag = format!("--max-memory-gib={limit}");
+        let args = ["eval", "a/run", "--envs", "4000000000", &limit_flag];
+        let out = rpgc_in(dir.path(), &args);
+        let t = text(&out);
+        assert_eq!(out.status.code(), Some(2), "{limit}: {t}");
+        assert!(t.contains("finite positive"), "{limit}: {t}");
+    }
+}

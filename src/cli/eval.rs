@@ -22,8 +22,9 @@ pub struct EvalArgs {
     /// `crossplay.png` go into the same folder.
     #[arg(long)]
     pub csv: Option<PathBuf>,
-    /// Refuse a cross-play whose rollouts would need more than this many GiB.
-    #[arg(long, default_value_t = 8.0)]
+    /// Refuse a cross-play whose rollouts would need more than this many GiB (a finite
+    /// positive number).
+    #[arg(long, default_value_t = 8.0, value_parser = finite_positive)]
     pub max_memory_gib: f32,
 }
 
@@ -44,4 +45,13 @@ pub fn eval(args: EvalArgs) -> CliResult {
         println!("cross-play plot: {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// A finite positive number: NaN or infinity would turn the memory guard off.
+fn finite_positive(text: &str) -> Result<f32, String> {
+    match text.parse::<f32>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(_) => Err("must be a finite positive number of GiB".into()),
+        Err(e) => Err(e.to_string()),
+    }
 }

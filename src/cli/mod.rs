@@ -11,6 +11,7 @@ mod study;
 mod study_slurm;
 mod train;
 
+use std::io::Write as _;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -72,10 +73,54 @@ where
     let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
         Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
+            let printed = e.print().and_then(|()| std::io::stdout().flush());
+            return match printed {
+                Err(err) if !e.use_stderr() => stdout_failed(&err.to_string()),
+                _ if e.use_stderr() => ExitCode::from(2),
+                _ => ExitCode::SUCCESS,
+            };
         }
     };
+    // `println!` panics when stdout cannot be written (a full disk, a closed file; a closed
+    // pipe ends the process by SIGPIPE before): that is an error naming the cause, exit 1,
+    // never a panic. Any other panic goes on as one.
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if stdout_failure(info.payload()).is_none() {
+                previous(info);
+            }
+        }));
+    });
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli)));
+    match outcome {
+        Ok(code) => match std::io::stdout().flush() {
+            Ok(()) => code,
+            Err(err) => stdout_failed(&err.to_string()),
+        },
+        Err(payload) => match stdout_failure(&*payload) {
+            Some(cause) => stdout_failed(&cause),
+            None => std::panic::resume_unwind(payload),
+        },
+    }
+}
+
+/// The cause of a panic that was `println!` failing to write stdout, if it was one.
+fn stdout_failure(payload: &(dyn std::any::Any + Send)) -> Option<String> {
+    let text = (payload.downcast_ref::<String>().map(String::as_str))
+        .or_else(|| payload.downcast_ref::<&str>().copied())?;
+    text.strip_prefix("failed printing to stdout: ").map(str::to_string)
+}
+
+/// Report that stdout could not be written, and exit 1.
+fn stdout_failed(cause: &str) -> ExitCode {
+    eprintln!("error: cannot write to standard output: {cause}");
+    ExitCode::from(1)
+}
+
+/// Run a parsed command line.
+fn run(cli: Cli) -> ExitCode {
     let outcome = match cli.command {
         Command::Check(args) => lang::check(args),
         Command::Graph(args) => lang::graph(args),
