@@ -205,3 +205,24 @@ fn fixed_agents_are_loaded_from_run_dirs() {
         serde_json::from_str(&std::fs::read_to_string(d.join("ap/summary.json")).unwrap()).unwrap();
     assert_eq!(sp["policies"]["p"], ap["policies"]["victim"]);
 }
+
+/// A shipped spec trains by its name from a directory without spec files (as after `cargo
+/// install`); a file of that name, where one exists, is what trains.
+#[test]
+fn a_shipped_spec_trains_by_name() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    std::fs::write(d.join("cfg.ron"), "(num_envs: 8, hidden: [4])").expect("config");
+    let args = ["train", "sp", "--config", "cfg.ron", "--updates", "2", "--out", "r", "--quiet"];
+    let (ok, text) = outcome(&rpgc_in(d, &args));
+    assert!(ok, "{text}");
+    let spec = std::fs::read_to_string(d.join("r/spec.rpg")).expect("spec copied");
+    assert!(spec.contains("algorithm sp"), "{spec}");
+    std::fs::write(d.join("sp"), "algorithm mine\nbase p\np -> (p, p) : 1\n").expect("file");
+    let args = ["train", "sp", "--config", "cfg.ron", "--updates", "2", "--out", "s", "--quiet"];
+    let (ok, text) = outcome(&rpgc_in(d, &args));
+    assert!(ok, "{text}");
+    assert!(text.contains("\"mine\""), "{text}");
+    let (ok, text) = outcome(&rpgc_in(d, &["train", "nosuchspec", "--quiet"]));
+    assert!(!ok && text.contains("nosuchspec"), "{text}");
+}

@@ -10,7 +10,8 @@ use crate::train::PlanRequest;
 /// Arguments of `rpgc train`.
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
-    /// Spec file.
+    /// Spec file, or the name of a shipped spec (`ad_rpg`, `sp`, `at_rpg`, …) where no file
+    /// of that name exists.
     pub spec: PathBuf,
     /// Environment, e.g. `matrix:demo`, `matrix:game.ron`, `storm`.
     #[arg(long, default_value = "matrix:demo")]

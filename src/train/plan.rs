@@ -181,6 +181,18 @@ fn default_out(spec: &Path, env: &str, seed: u64) -> PathBuf {
     PathBuf::from("runs").join(format!("{stem}-{slug}-{seed}"))
 }
 
+/// The text of spec `path`: the file, or where no such file exists and the path is a bare
+/// name, the shipped spec of that name (`ad_rpg`), so an installed rpgc trains the paper's
+/// algorithms from any directory.
+fn spec_source(path: &Path) -> Result<String, LangError> {
+    let bare = path.components().count() == 1 && path.extension().is_none();
+    let shipped = path.to_str().and_then(crate::compile::builtin_source);
+    match shipped {
+        Some(text) if bare && !path.exists() => Ok(text.to_string()),
+        _ => read_source(path),
+    }
+}
+
 /// Plan the run `req` asks for.
 pub fn plan(req: &PlanRequest) -> Result<Plan, PlanError> {
     plan_reading(req, || req.config.as_deref().map(ConfigFile::read).transpose())
@@ -200,7 +212,7 @@ fn plan_reading(
     let (family, _) = env::resolve(&req.env)?;
     let probe = env::make(&req.env, 1, 0, &Default::default())?;
     let env_spec = probe.spec().clone();
-    let spec_text = read_source(&req.spec)?;
+    let spec_text = spec_source(&req.spec)?;
     let file = config()?;
     let shaped = env_spec.default_shaped_reward_factor;
     let mut sets = req.sets.clone();
