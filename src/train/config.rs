@@ -107,6 +107,12 @@ pub struct Config {
     /// code: 0, optax's default).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adam_eps_root: Option<f32>,
+    /// Adam's ε of manipulator steps; unset: `adam_eps`. A manipulator's gradient through
+    /// the lookahead is often far smaller per parameter than `adam_eps` (STORM: ~1e-7
+    /// against 1e-5), so its Adam step is a small fraction of its learning rate (the
+    /// `relative_steps` metric); a smaller ε gives it full steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub manipulator_adam_eps: Option<f32>,
     /// Max gradient norm of each base's real step (never of lookahead steps); unset or 0:
     /// no clipping. The reference code clips at 0.5, over all bases' gradients together.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -156,6 +162,7 @@ pub struct ConfigFile {
     continue_episodes: Option<bool>,
     base_adam_eps_root: Option<f32>,
     adam_eps_root: Option<f32>,
+    manipulator_adam_eps: Option<f32>,
     base_max_grad_norm: Option<f32>,
     critic_max_grad_norm: Option<f32>,
     value_clip: Option<f32>,
@@ -225,6 +232,7 @@ impl Config {
             continue_episodes: false,
             base_adam_eps_root: None,
             adam_eps_root: None,
+            manipulator_adam_eps: None,
             base_max_grad_norm: None,
             critic_max_grad_norm: None,
             value_clip: None,
@@ -283,6 +291,7 @@ impl Config {
             rollout_len,
             base_adam_eps_root,
             adam_eps_root,
+            manipulator_adam_eps,
             base_max_grad_norm,
             critic_max_grad_norm,
             value_clip
@@ -315,6 +324,7 @@ impl Config {
         let optional = [
             ("base_adam_eps_root", self.base_adam_eps_root),
             ("adam_eps_root", self.adam_eps_root),
+            ("manipulator_adam_eps", self.manipulator_adam_eps),
             ("base_max_grad_norm", self.base_max_grad_norm),
             ("critic_max_grad_norm", self.critic_max_grad_norm),
             ("value_clip", self.value_clip),

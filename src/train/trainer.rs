@@ -503,19 +503,6 @@ impl Trainer {
         self.schedule.group_label(g)
     }
 
-    /// Step agent `a` along `grads` with optimizer `choice` at rate `lr`.
-    fn step_agent(
-        &mut self,
-        a: AgentId,
-        choice: OptimizerChoice,
-        lr: f32,
-        grads: &[Array2<f32>],
-    ) -> Result<(), TrainError> {
-        let step = optimizer(&self.config, choice, lr);
-        let agent = &mut self.agents[a];
-        Self::apply(step, &mut agent.params, grads, &mut agent.opt)
-    }
-
     /// Step `params` (an agent's or a critic's) along `grads` with optimizer `step`.
     fn apply(
         step: nn::Optimizer,
@@ -737,6 +724,18 @@ pub fn base_optimizer(config: &Config, lr: f32) -> nn::Optimizer {
     match optimizer(config, config.base_optimizer, lr) {
         nn::Optimizer::Adam(adam) => nn::Optimizer::Adam(nn::Adam {
             eps_root: config.base_adam_eps_root.map_or(nn::Adam::new(adam.lr).eps_root, f64::from),
+            ..adam
+        }),
+        other => other,
+    }
+}
+
+/// The optimizer of manipulator steps (`manipulator_optimizer`) at learning rate `lr`: as
+/// [`optimizer`], with Adam's ε from `manipulator_adam_eps` when set.
+pub fn manipulator_optimizer(config: &Config, lr: f32) -> nn::Optimizer {
+    match optimizer(config, config.manipulator_optimizer, lr) {
+        nn::Optimizer::Adam(adam) => nn::Optimizer::Adam(nn::Adam {
+            eps: config.manipulator_adam_eps.map_or(adam.eps, f64::from),
             ..adam
         }),
         other => other,

@@ -9,7 +9,8 @@ use ndarray::Array2;
 use super::losses::BaseGrad;
 use super::stream::StreamedLookahead;
 use super::{
-    base_optimizer, global_norm, value_clip, At, RolloutStream, Trainer, UpdateMetrics, View,
+    base_optimizer, global_norm, manipulator_optimizer, value_clip, At, RolloutStream, Trainer,
+    UpdateMetrics, View,
 };
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, LookaheadBlock, ShapingStep};
@@ -202,10 +203,12 @@ impl Trainer {
             };
             steps.push((agent, grads, clipped));
         }
-        let (choice, lr) = (self.config.manipulator_optimizer, self.config.manipulator_lr);
+        let lr = self.config.manipulator_lr;
+        let step = manipulator_optimizer(&self.config, lr);
         for (m, grads, clipped) in steps {
             let before = self.agents[m].params.arrays();
-            self.step_agent(m, choice, lr, &clipped)?;
+            let agent = &mut self.agents[m];
+            Trainer::apply(step, &mut agent.params, &clipped, &mut agent.opt)?;
             let name = self.schedule.agents[m].name.clone();
             let influence = StepInfluence::of(&before, &self.agents[m].params.arrays(), &grads);
             metrics.clipped_grad_norms.push((name.clone(), global_norm(&clipped)));
