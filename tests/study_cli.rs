@@ -79,6 +79,9 @@ fn smoke(name: &str) {
             assert!(f[11].parse::<usize>().unwrap() > 0, "finished episodes: {r}");
         }
     }
+    if name == "storm_diversity" {
+        cached_evaluations_are_checked_against_their_content(&file, &out, &md);
+    }
     for line in study.lines() {
         for kind in ["Curves(name: \"", "Heatmap(name: \"", "Bars(name: \""] {
             if let Some(rest) = line.trim_start().strip_prefix(kind) {
@@ -118,6 +121,25 @@ fn smoke(name: &str) {
             assert_eq!(distinct.len(), links.len(), "{name}: evaluation seeds {seeds:?}");
         }
     }
+}
+
+/// An evaluation CSV cut to its header (or edited) beside a matching cache key is evaluated
+/// again, not read as the study's result: the report comes out as before.
+fn cached_evaluations_are_checked_against_their_content(file: &str, out: &Path, md: &str) {
+    let evals = out.join("eval");
+    let mut cut = 0;
+    for entry in std::fs::read_dir(&evals).expect("eval dir") {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "csv") {
+            std::fs::write(&path, format!("{}\n", rpgc::eval::CSV_COLUMNS)).unwrap();
+            cut += 1;
+        }
+    }
+    assert!(cut >= 2, "the evaluation and the random pair: {cut}");
+    let o = rpgc(&["study", "report", file, "--budget", "smoke", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let again = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    assert_eq!(again, md, "the report after re-evaluating the cut CSVs");
 }
 
 macro_rules! smoke_tests {

@@ -106,6 +106,33 @@ pub fn curves(
     )
 }
 
+/// Each manipulator's step per update of the runs `steps` holds (`(run id, manipulator,
+/// points of (update, step over a full Adam step))`), on a log scale: 0 is a step of the
+/// learning rate per parameter, −3 a manipulator that creeps at a thousandth of it.
+pub fn influence(
+    path: &Path,
+    group: &str,
+    steps: &[(String, String, Vec<(f64, f64)>)],
+) -> Result<(), PlotError> {
+    let series: Vec<plot::Series> = steps
+        .iter()
+        .map(|(run, m, points)| plot::Series {
+            name: format!("{run}: {m}"),
+            points: points.iter().map(|&(u, r)| (u, r.log10())).collect(),
+        })
+        .collect();
+    let title = format!("{group}: each manipulator's step against a full Adam step");
+    plot::line_plot_with_traces(
+        path,
+        &title,
+        "update",
+        "log10(step / (lr·√parameters))",
+        &series,
+        &[],
+        &[],
+    )
+}
+
 /// One agent of an evaluation: `(run id, agent name)`.
 pub type AgentKey = (String, String);
 

@@ -55,8 +55,11 @@ struct Data<'a> {
     plan: &'a Plan,
     curves: Vec<Curves>,
     evals: BTreeMap<String, Vec<Cell>>,
-    /// The uniform-random pair's cells (studies with evaluations).
-    random: Option<Vec<Cell>>,
+    /// The uniform-random pair's cells of each env the study's runs play.
+    random: BTreeMap<String, Vec<Cell>>,
+    /// The env a claim's `Random` quantity and the report's random-pair line read: the first
+    /// run's.
+    primary_env: String,
     /// Each run's final policies (matrix games; empty elsewhere), read once.
     policies: Vec<Policies>,
 }
@@ -71,7 +74,7 @@ impl Data<'_> {
     /// The random pair's `metric`: the mean over seatings, with its standard error (the
     /// seatings of a pair that plays itself are the same episodes: one sample, not two).
     fn random_value(&self, metric: eval::Metric) -> Option<Estimate> {
-        random_estimate(self.random.as_ref()?, metric)
+        random_estimate(self.random.get(&self.primary_env)?, metric)
     }
 
     /// Whether run `i` learned: some series' final return is above the random pair's return
@@ -79,7 +82,8 @@ impl Data<'_> {
     /// over its episodes, the run's over its last tenth of updates), the rule the claims'
     /// comparisons use. One-sided: a run that collapsed below random did not learn.
     fn run_learned(&self, i: usize) -> Option<bool> {
-        let random = self.random_value(eval::Metric::ReturnRow)?;
+        let random =
+            random_estimate(self.random.get(&self.plan.runs[i].env)?, eval::Metric::ReturnRow)?;
         Some(self.curves[i].values().any(|points| {
             let tail: Vec<f64> =
                 last_tenth(points).iter().map(|(_, r)| (r[0] + r[1]) / 2.0).collect();
@@ -200,30 +204,37 @@ fn read_policies(dir: &Path) -> Result<Policies, StudyError> {
     Ok(RunDir::new(dir).summary()?.policies)
 }
 
-/// The uniform-random pair of the study's env, evaluated as the trained pairs are: the
-/// networks of the first evaluated run with every parameter zero (zero logits: uniform over
-/// the legal actions), cached like the other evaluations.
-fn random_baseline(plan: &Plan) -> Result<Option<Vec<Cell>>, StudyError> {
-    let first = plan.file.evaluations.iter().find_map(|e| {
-        let groups: Vec<&String> = match e {
-            Evaluation::Population { groups, .. } | Evaluation::Within { groups, .. } => {
-                groups.iter().collect()
-            }
-            Evaluation::Cross { rows, .. } => rows.iter().collect(),
+/// The uniform-random pair of every env the study's runs play, evaluated as the trained
+/// pairs are: the networks of the env's first run with every parameter zero (zero logits:
+/// uniform over the legal actions), cached like the other evaluations, as `eval/random.csv`
+/// for the first run's env and `eval/random-ENV.csv` (the env's name made a file name) for
+/// every other, so a study over several envs (or without evaluations, as the matrix games)
+/// judges each run against a random pair of its own env.
+fn random_baselines(plan: &Plan) -> Result<BTreeMap<String, Vec<Cell>>, StudyError> {
+    let mut out = BTreeMap::new();
+    for (i, r) in plan.runs.iter().enumerate() {
+        if out.contains_key(&r.env) {
+            continue;
+        }
+        let mut run = eval::load_run(&plan.runs[i].dir, RANDOM)?;
+        let Some((_, params)) = run.agents.first().cloned() else { continue };
+        let zero = crate::nn::Params::from_entries(
+            params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
+        );
+        run.agents = vec![(RANDOM.to_string(), zero)];
+        // Its cache key names no checkpoint: the zero networks depend only on the shapes.
+        run.checkpoint_sha256 = format!("uniform {:?} {:?}", run.shape, run.features);
+        let pair = ((0, RANDOM.to_string()), (0, RANDOM.to_string()));
+        let name = if out.is_empty() {
+            RANDOM.to_string()
+        } else {
+            let slug: String =
+                r.env.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+            format!("{RANDOM}-{slug}")
         };
-        groups.into_iter().flat_map(|g| plan.runs_of(g)).next()
-    });
-    let Some(i) = first else { return Ok(None) };
-    let mut run = eval::load_run(&plan.runs[i].dir, RANDOM)?;
-    let Some((_, params)) = run.agents.first().cloned() else { return Ok(None) };
-    let zero = crate::nn::Params::from_entries(
-        params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
-    );
-    run.agents = vec![(RANDOM.to_string(), zero)];
-    // Its cache key names no checkpoint: the zero networks depend only on the shapes.
-    run.checkpoint_sha256 = format!("uniform {:?} {:?}", run.shape, run.features);
-    let pair = ((0, RANDOM.to_string()), (0, RANDOM.to_string()));
-    cached_evaluation(plan, RANDOM, &[run], &[pair]).map(Some)
+        out.insert(r.env.clone(), cached_evaluation(plan, &name, &[run], &[pair])?);
+    }
+    Ok(out)
 }
 
 /// `claims.json`: the study's verdicts, which the README's results table is built from.
@@ -281,9 +292,10 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     for e in &plan.file.evaluations {
         evals.insert(e.name().to_string(), evaluation(plan, e)?);
     }
-    let random = random_baseline(plan)?;
+    let random = random_baselines(plan)?;
+    let primary_env = plan.runs.first().map(|r| r.env.clone()).unwrap_or_default();
     let policies = plan.runs.iter().map(|r| read_policies(&r.dir)).collect::<Result<_, _>>()?;
-    let data = Data { plan, curves, evals, random, policies };
+    let data = Data { plan, curves, evals, random, primary_env, policies };
     write_training_csv(&data)?;
     let outcomes: Vec<Outcome> = plan.file.claims.iter().map(|c| claims::judge(c, &data)).collect();
     let record = ClaimsFile {
@@ -316,6 +328,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
             .collect::<Result<Vec<_>, _>>()?
             .into_iter()
             .flatten()
+            .chain(influence_figures(plan)?)
             .collect(),
         evaluations: data.evals.keys().cloned().collect(),
         notes: plan.file.notes.clone(),
@@ -408,20 +421,28 @@ fn cached_evaluation(
     let key_path = plan.out.join("eval").join(format!("{name}.key.json"));
     let inputs = evaluation_key(plan, loaded, pairs);
     let key = crate::train::checkpoint::sha256(&serde_json::to_vec(&inputs).unwrap_or_default());
-    let cached = std::fs::read(&key_path)
+    let record = std::fs::read(&key_path)
         .ok()
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .is_some_and(|v| v["sha256"] == key);
-    if cached {
-        if let Ok(Ok(cells)) = std::fs::read_to_string(&path).map(|t| eval::from_csv(&t)) {
-            return Ok(cells);
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
+    // The cache holds when its key names these inputs and the CSV is the one written under
+    // it (its content hash): a truncated, edited or swapped CSV is evaluated again.
+    if let Some(record) = record.filter(|v| v["sha256"] == key) {
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            let content = crate::train::checkpoint::sha256(text.as_bytes());
+            if record["csv_sha256"] == content.as_str() {
+                if let Ok(cells) = eval::from_csv(&text) {
+                    return Ok(cells);
+                }
+            }
         }
     }
     let cells = eval::evaluate(loaded, pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
     // The key after the CSV: a kill between the two leaves a key that does not match.
     let _ = std::fs::remove_file(&key_path);
-    write_output(&path, eval::to_csv(&cells).as_bytes())?;
-    let record = serde_json::json!({ "sha256": key, "inputs": inputs });
+    let csv = eval::to_csv(&cells);
+    write_output(&path, csv.as_bytes())?;
+    let content = crate::train::checkpoint::sha256(csv.as_bytes());
+    let record = serde_json::json!({ "sha256": key, "csv_sha256": content, "inputs": inputs });
     write_output(&key_path, serde_json::to_string_pretty(&record).unwrap_or_default().as_bytes())?;
     Ok(cells)
 }
@@ -747,6 +768,41 @@ fn policies_table(
         }
     }
     TableDoc::Policies { title: title.to_string(), rows }
+}
+
+/// For every group whose runs have manipulators, `figures/influence_GROUP` (SVG and PNG):
+/// each manipulator's step relative to a full Adam step over the updates
+/// (`relative_steps`, docs/training.md "Manipulator influence"), so a reader sees whether
+/// the manipulators do anything. Runs recorded without the metric draw nothing.
+fn influence_figures(plan: &Plan) -> Result<Vec<FigureDoc>, StudyError> {
+    let mut out = Vec::new();
+    for group in &plan.file.runs {
+        let mut steps = Vec::new();
+        for i in plan.runs_of(&group.name) {
+            let run = &plan.runs[i];
+            let mut by_manipulator: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
+            for m in RunDir::new(&run.dir).metrics()? {
+                for (name, r) in &m.relative_steps {
+                    let points = by_manipulator.entry(name.clone()).or_default();
+                    points.push((m.update as f64, f64::from(*r)));
+                }
+            }
+            steps.extend(by_manipulator.into_iter().map(|(m, p)| (run.id.clone(), m, p)));
+        }
+        if steps.is_empty() {
+            continue;
+        }
+        let name = format!("influence_{}", group.name);
+        let dir = plan.out.join("figures");
+        std::fs::create_dir_all(&dir).map_err(|e| StudyError::io(&dir, e))?;
+        for ext in ["svg", "png"] {
+            let path = dir.join(format!("{name}.{ext}"));
+            super::figures::influence(&path, &group.name, &steps)
+                .map_err(|err| StudyError::io(&path, err))?;
+        }
+        out.push(FigureDoc::Image(name));
+    }
+    Ok(out)
 }
 
 /// Draw figure `f`: as SVG and PNG under `figures/`, or (episodes) as GIFs under
