@@ -244,8 +244,10 @@ pub trait Measurements {
     /// The value of `q` at each seed it was measured at (one entry keyed `None` for a value
     /// that is the same for every seed); empty when it was not measured (a group not run).
     fn values(&self, q: &Quantity) -> BTreeMap<Option<u64>, Estimate>;
-    /// Whether the runs of `group` at `seed` learned (`None` when unknown, e.g. no baseline).
-    fn learned(&self, group: &str, seed: u64) -> Option<bool>;
+    /// Whether the runs of `group` at `seed` learned (`None` when unknown, e.g. no baseline):
+    /// moved beyond noise from a random pair's return, above it when `upward` (a claim that
+    /// needs returns above random), either way otherwise (learning to sabotage is learning).
+    fn learned(&self, group: &str, seed: u64, upward: bool) -> Option<bool>;
 }
 
 /// A claim's verdict.
@@ -294,6 +296,20 @@ pub struct Outcome {
 }
 
 impl Predicate {
+    /// Whether the predicate asks for something above (or at least) a random pair's value:
+    /// its runs must then have learned upward, and a run that collapsed below random has not.
+    pub fn needs_above_random(&self) -> bool {
+        let random = |q: &Quantity| matches!(q, Quantity::Random { .. });
+        match self {
+            Predicate::Compare(a, cmp, b) => match cmp {
+                Cmp::Above | Cmp::AtLeast => random(b),
+                Cmp::Below | Cmp::AtMost => random(a),
+            },
+            Predicate::All(ps) | Predicate::Any(ps) => ps.iter().any(Predicate::needs_above_random),
+            Predicate::Between(..) | Predicate::Split { .. } | Predicate::Not(_) => false,
+        }
+    }
+
     fn quantities<'a>(&'a self, out: &mut Vec<&'a Quantity>) {
         match self {
             Predicate::Compare(a, _, b) => out.extend([a, b]),
@@ -520,7 +536,7 @@ pub fn judge(claim: &Claim, m: &dyn Measurements) -> Outcome {
     let mut not_learned = Vec::new();
     for g in groups.iter().filter(|g| !claim.ignore_learning.iter().any(|x| x == *g)) {
         for &s in &seeds {
-            if m.learned(g, s) == Some(false) {
+            if m.learned(g, s, claim.holds.needs_above_random()) == Some(false) {
                 not_learned.push((g.to_string(), s));
             }
         }
@@ -606,7 +622,7 @@ mod tests {
                 _ => BTreeMap::new(),
             }
         }
-        fn learned(&self, _: &str, seed: u64) -> Option<bool> {
+        fn learned(&self, _: &str, seed: u64, _: bool) -> Option<bool> {
             Some(self.unlearned != Some(seed))
         }
     }
@@ -628,6 +644,20 @@ mod tests {
             random_se: 0.0,
             unlearned: None,
         }
+    }
+
+    /// Which claims need their runs to have learned upward: those that ask for a value above a
+    /// random pair's, not those of sabotage (at most random) or of policies.
+    #[test]
+    fn claims_above_random_need_upward_learning() {
+        let ret = || Quantity::Random { metric: Metric::Return };
+        let above = Predicate::Compare(prob(vec![0]), Cmp::Above, ret());
+        let at_most = Predicate::Compare(prob(vec![0]), Cmp::AtMost, ret());
+        let random_below = Predicate::Compare(ret(), Cmp::Below, prob(vec![0]));
+        assert!(above.needs_above_random() && random_below.needs_above_random());
+        assert!(!at_most.needs_above_random());
+        assert!(Predicate::All(vec![at_most.clone(), above]).needs_above_random());
+        assert!(!Predicate::Not(Box::new(at_most)).needs_above_random());
     }
 
     #[test]

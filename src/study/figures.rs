@@ -126,7 +126,7 @@ pub fn influence(
         path,
         &title,
         "update",
-        "log10(step / (lr·√parameters))",
+        "log10(step / (lr * sqrt(parameters)))",
         &series,
         &[],
         &[],

@@ -52,6 +52,10 @@ pub(crate) struct Header {
 
 /// The uniform-random pair: its return, and the fraction of marked steps where the env marks.
 pub(crate) struct RandomPair {
+    /// The env it played (the first run's).
+    pub(crate) env: String,
+    /// How many envs the study's runs play (each run is judged against its own env's pair).
+    pub(crate) envs: usize,
     pub(crate) ret: Estimate,
     pub(crate) marked: Option<Estimate>,
 }

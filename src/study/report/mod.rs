@@ -81,13 +81,13 @@ impl Data<'_> {
     /// by more than noise, [`NOISE_SE`] standard errors of the difference (the random pair's
     /// over its episodes, the run's over its last tenth of updates), the rule the claims'
     /// comparisons use. One-sided: a run that collapsed below random did not learn.
-    fn run_learned(&self, i: usize) -> Option<bool> {
+    fn run_learned(&self, i: usize, upward: bool) -> Option<bool> {
         let random =
             random_estimate(self.random.get(&self.plan.runs[i].env)?, eval::Metric::ReturnRow)?;
         Some(self.curves[i].values().any(|points| {
             let tail: Vec<f64> =
                 last_tenth(points).iter().map(|(_, r)| (r[0] + r[1]) / 2.0).collect();
-            learned_above(&tail, random)
+            learned_from(&tail, random, upward)
         }))
     }
 
@@ -184,7 +184,7 @@ impl Measurements for Data<'_> {
         }
     }
 
-    fn learned(&self, group: &str, seed: u64) -> Option<bool> {
+    fn learned(&self, group: &str, seed: u64, upward: bool) -> Option<bool> {
         let runs: Vec<usize> = self
             .plan
             .runs_of(group)
@@ -193,7 +193,7 @@ impl Measurements for Data<'_> {
             .collect();
         let mut all = true;
         for i in runs {
-            all &= self.run_learned(i)?;
+            all &= self.run_learned(i, upward)?;
         }
         Some(all)
     }
@@ -311,9 +311,12 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         title: plan.file.title.clone(),
         description: plan.file.description.clone(),
         header: header(plan),
-        random: data
-            .random_value(eval::Metric::ReturnRow)
-            .map(|ret| RandomPair { ret, marked: data.random_value(eval::Metric::MarkedFraction) }),
+        random: data.random_value(eval::Metric::ReturnRow).map(|ret| RandomPair {
+            env: data.primary_env.clone(),
+            envs: data.random.len(),
+            ret,
+            marked: data.random_value(eval::Metric::MarkedFraction),
+        }),
         claims: outcomes
             .into_iter()
             .zip(&plan.file.claims)
@@ -484,13 +487,15 @@ fn random_estimate(cells: &[Cell], metric: eval::Metric) -> Option<Estimate> {
     (!seatings.is_empty()).then(|| Estimate::mean_of_same_episodes(&seatings))
 }
 
-/// Whether a training series whose last tenth is `tail` learned: its mean above `random` by
-/// more than noise (one-sided: a collapse below random is no learning), the mean's error by
-/// batch means over the correlated updates.
-fn learned_above(tail: &[f64], random: Estimate) -> bool {
+/// Whether a training series whose last tenth is `tail` learned: its mean beyond noise from
+/// `random`, above it when `upward` (a collapse below random is then no learning), either way
+/// otherwise; the mean's error by batch means over the correlated updates.
+fn learned_from(tail: &[f64], random: Estimate, upward: bool) -> bool {
     let t = MeanSe::of_series(tail);
     let run = Estimate { mean: t.mean, stderr: t.stderr };
-    run.mean - random.mean > run.noise_against(random)
+    let d = run.mean - random.mean;
+    let moved = if upward { d } else { d.abs() };
+    moved > run.noise_against(random)
 }
 
 /// `metric` of each pair (for returns: the row agent's [`eval::Metric::ReturnRow`]), mean
@@ -887,12 +892,14 @@ mod tests {
         assert!((e.stderr - 0.1 / 2f64.sqrt()).abs() < 1e-12);
     }
 
-    /// Learning is one-sided: a run that collapsed far below random did not learn.
+    /// Where a claim needs returns above random, a run that collapsed below it did not learn;
+    /// where it does not (a claim of sabotage), moving either way is learning.
     #[test]
-    fn a_run_below_random_did_not_learn() {
+    fn a_run_below_random_learned_only_what_a_sabotage_claim_needs() {
         let random = Estimate { mean: 0.1, stderr: 0.01 };
-        assert!(learned_above(&[0.9; 30], random));
-        assert!(!learned_above(&[0.0; 30], random));
-        assert!(!learned_above(&[0.1; 30], random));
+        assert!(learned_from(&[0.9; 30], random, true));
+        assert!(!learned_from(&[0.0; 30], random, true));
+        assert!(learned_from(&[0.0; 30], random, false));
+        assert!(!learned_from(&[0.1; 30], random, false));
     }
 }

@@ -27,7 +27,12 @@ pub(crate) fn markdown(doc: &Doc) -> String {
             format!(", on a marked state in {:.1}% of steps", 100.0 * m.mean)
         });
         let (r, se) = (random.ret.mean, random.ret.stderr);
-        let _ = writeln!(md, "Uniform-random pair (zero-parameter networks, evaluated with the same episodes and seeds): return {r:.3} ± {se:.3}{marked}.\n");
+        let others = match random.envs {
+            0 | 1 => String::new(),
+            n => format!(" (each of the study's {n} envs has its own, in `eval/random*.csv`; a run's learning is judged against its env's)"),
+        };
+        let env = &random.env;
+        let _ = writeln!(md, "Uniform-random pair on `{env}` (zero-parameter networks, evaluated with the same episodes and seeds): return {r:.3} ± {se:.3}{marked}{others}.\n");
     }
     claims(&doc.claims, &mut md);
     let _ = writeln!(md, "Numbers are each seed's value (`s0 0.123, s1 0.456`) below {MIN_SEEDS_FOR_INTERVAL} seeds, `mean [95% bootstrap interval over seeds] (n = seeds)` from there; the paper's are beside them. Evaluation scores are each seat's sum of game rewards over a finished episode (JaxMARL `LogWrapper`'s `returned_episode_returns`, which the reference implementation logs; Overcooked's shaping off), averaged over both seatings.\n");
@@ -88,7 +93,7 @@ fn claims(rows: &[ClaimRow], md: &mut String) {
     }
     let _ = writeln!(md, "## Claims
 
-Each claim of the paper this study tests, as the predicate in its file, evaluated at every seed (a comparison holds beyond noise: `>` and `<` need a difference of more than {NOISE_SE} standard errors of the difference, `>=` and `<=` fail only on such a difference against them; `±` is a figure's standard error): `holds` when it holds at every seed, `fails` when not, `not learned` when it rests on a run whose final training return is within noise of the uniform-random pair's ({NOISE_SE} standard errors of the difference), `not run` when this budget runs none of its groups.
+Each claim of the paper this study tests, as the predicate in its file, evaluated at every seed (a comparison holds beyond noise: `>` and `<` need a difference of more than {NOISE_SE} standard errors of the difference, `>=` and `<=` fail only on such a difference against them; `±` is a figure's standard error): `holds` when it holds at every seed, `fails` when not, `not learned` when it rests on a run whose final training return is within noise of its env's uniform-random pair's ({NOISE_SE} standard errors of the difference, the run's error by batch means over its last tenth of updates), or below it for a claim that needs a value above random's, `not run` when this budget runs none of its groups.
 ");
     let _ = writeln!(
         md,
