@@ -16,7 +16,8 @@ pub struct TrainArgs {
     /// Environment, e.g. `matrix:demo`, `matrix:game.ron`, `storm`.
     #[arg(long, default_value = "matrix:demo")]
     pub env: String,
-    /// RON config overriding the env family's defaults (unknown keys are errors).
+    /// RON config overriding the env family's defaults (unknown keys are errors): a file, or
+    /// the keys inline, `--config '(num_envs: 16, base_lr: 0.001)'`.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Lookahead steps N.

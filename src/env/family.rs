@@ -101,14 +101,15 @@ pub fn resolve(name: &str) -> Result<(&'static dyn Family, &str), EnvError> {
         Some(f) => Ok((*f, variant)),
         None => {
             let known: Vec<String> = super::list().into_iter().map(|s| s.name).collect();
-            Err(EnvError::Unknown { name: name.to_string(), known: known.join(", ") })
+            Err(EnvError::unknown(name, &known))
         }
     }
 }
 
 /// The error for a variant name the family does not have, listing the ones it has.
 pub fn unknown_variant<'a>(name: String, known: impl IntoIterator<Item = &'a str>) -> EnvError {
-    EnvError::Unknown { name, known: known.into_iter().collect::<Vec<_>>().join(", ") }
+    let known: Vec<String> = known.into_iter().map(str::to_string).collect();
+    EnvError::unknown(&name, &known)
 }
 
 /// Replay `actions` from `game`'s current state for a game whose steps draw nothing (every
@@ -121,4 +122,29 @@ pub fn replay_undrawn<G: Game>(
     // Never consulted by such a game; any seed would do.
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     record_episode(game, actions, render, |game, _, joint| Ok(game.step(joint, &mut rng)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use miette::Diagnostic;
+
+    /// A near miss of an env's name (a typo, another case, a wrong variant) is told the name
+    /// it was near, beside the list.
+    #[test]
+    fn unknown_envs_suggest_the_near_name() {
+        for (asked, meant) in [
+            ("stomr", "storm"),
+            ("Storm", "storm"),
+            ("overcooked:cramped", "overcooked:cramped_room"),
+            ("matrix:dmeo", "matrix:demo"),
+        ] {
+            let err = crate::env::make(asked, 1, 0, &Default::default()).err().unwrap();
+            let help = err.help().map(|h| h.to_string()).unwrap_or_default();
+            assert!(help.starts_with(&format!("did you mean `{meant}`?")), "{asked}: {help}");
+        }
+        let err = crate::env::make("chess", 1, 0, &Default::default()).err().unwrap();
+        let help = err.help().map(|h| h.to_string()).unwrap_or_default();
+        assert!(help.starts_with("known environments: "), "{help}");
+    }
 }

@@ -213,11 +213,9 @@ pub fn game(variant: &str) -> Result<MatrixGame, EnvError> {
             .map_err(|reason| EnvError::File { path: name.clone(), reason });
     }
     if !variant.ends_with(".ron") {
-        let known: Vec<String> = BUILTINS.iter().map(|(n, _)| format!("matrix:{n}")).collect();
-        return Err(EnvError::Unknown {
-            name,
-            known: format!("{}, matrix:FILE.ron", known.join(", ")),
-        });
+        let mut known: Vec<String> = BUILTINS.iter().map(|(n, _)| format!("matrix:{n}")).collect();
+        known.push("matrix:FILE.ron".to_string());
+        return Err(EnvError::unknown(&name, &known));
     }
     let file_err = |reason: String| EnvError::File { path: variant.to_string(), reason };
     let text = crate::io::read_text(std::path::Path::new(variant), crate::io::MAX_INPUT_BYTES)

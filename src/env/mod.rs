@@ -415,12 +415,14 @@ impl<G: Game> VecEnv for Vectorized<G> {
 pub enum EnvError {
     /// The name matches no registered family or variant.
     #[error("unknown environment `{name}`")]
-    #[diagnostic(code(rpgc::env::unknown), help("known environments: {known}"))]
+    #[diagnostic(code(rpgc::env::unknown), help("{hint}known environments: {known}"))]
     Unknown {
         /// What the user asked for.
         name: String,
         /// Comma-separated registered names.
         known: String,
+        /// `did you mean `NAME`? ` for a near miss (a typo, another case), else empty.
+        hint: String,
     },
     /// An option key or value the family does not accept.
     #[error("environment `{env}`: bad option `{key}`: {reason}")]
@@ -450,6 +452,23 @@ pub enum EnvError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Input(Box<crate::io::InputError>),
+}
+
+impl EnvError {
+    /// The error for env `name`, which is none of `known`, suggesting the nearest where it is
+    /// a plausible typo or differs only in case (`stomr`, `Storm` for `storm`).
+    pub fn unknown(name: &str, known: &[String]) -> Self {
+        let lower: Vec<String> = known.iter().map(|k| k.to_lowercase()).collect();
+        let near =
+            crate::diag::did_you_mean(&name.to_lowercase(), lower.iter().map(String::as_str))
+                .and_then(|n| lower.iter().position(|k| k == n))
+                .map(|i| &known[i]);
+        EnvError::Unknown {
+            name: name.to_string(),
+            known: known.join(", "),
+            hint: near.map_or(String::new(), |n| format!("did you mean `{n}`? ")),
+        }
+    }
 }
 
 /// Every registered variant, in a stable order.

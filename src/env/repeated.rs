@@ -178,10 +178,13 @@ fn horizon(env: &str, options: &EnvOptions) -> Result<usize, EnvError> {
 pub fn game(variant: &str, options: &EnvOptions) -> Result<RepeatedGame, EnvError> {
     let name = format!("repeated:{variant}");
     let stage = matrix::game(variant).map_err(|e| match e {
-        EnvError::Unknown { .. } => EnvError::Unknown {
-            name: name.clone(),
-            known: "repeated:NAME for every matrix:NAME, repeated:FILE.ron".to_string(),
-        },
+        EnvError::Unknown { .. } => {
+            let known: Vec<String> = (matrix::Matrix.variants().into_iter())
+                .map(|s| s.name.replacen("matrix:", "repeated:", 1))
+                .chain(["repeated:FILE.ron".to_string()])
+                .collect();
+            EnvError::unknown(&name, &known)
+        }
         other => other,
     })?;
     Ok(RepeatedGame::new(&name, stage, horizon(&name, options)?))

@@ -174,8 +174,17 @@ pub fn ron_options() -> ron::Options {
 }
 
 impl ConfigFile {
-    /// Read and parse a config file (a regular file of at most [`crate::io::MAX_INPUT_BYTES`]).
+    /// Read and parse a config file (a regular file of at most [`crate::io::MAX_INPUT_BYTES`]),
+    /// or, where no such file exists and the text is a RON struct (`(num_envs: 16)`), the
+    /// config written inline.
     pub fn read(path: &Path) -> Result<Self, TrainError> {
+        let inline = path.to_str().filter(|t| t.trim_start().starts_with('(') && !path.exists());
+        if let Some(text) = inline {
+            let field = Path::new("--config (inline)");
+            return ron_options()
+                .from_str(text)
+                .map_err(|e| TrainError::file(field, e.to_string()));
+        }
         let text = crate::io::read_text(path, crate::io::MAX_INPUT_BYTES)
             .map_err(|e| TrainError::file(path, input_reason(&e)))?;
         ron_options().from_str(&text).map_err(|e| TrainError::file(path, e.to_string()))
@@ -390,6 +399,10 @@ mod tests {
         let f: ConfigFile = ron_options().from_str("(hidden: [16], activation: Relu)").unwrap();
         c.apply(f);
         assert_eq!((c.hidden.as_slice(), c.activation), (&[16][..], Activation::Relu));
+        let inline = ConfigFile::read(Path::new("(num_envs: 16, lookahead: 2)")).unwrap();
+        assert_eq!((inline.num_envs, inline.lookahead), (Some(16), Some(2)));
+        let bad = ConfigFile::read(Path::new("(num_env: 16)")).unwrap_err().to_string();
+        assert!(bad.contains("--config") && bad.contains("num_env"), "{bad}");
         let err = ron_options().from_str::<ConfigFile>("(lookahed: 8)").unwrap_err().to_string();
         assert!(err.contains("lookahed"), "{err}");
         c.gamma = 2.0;

@@ -160,9 +160,9 @@ impl Rules {
     pub fn from_variant(variant: &str, options: &EnvOptions) -> Result<Rules, EnvError> {
         let variant = if variant.is_empty() { "5x5" } else { variant };
         let name = format!("hanabi:{variant}");
-        let unknown = || EnvError::Unknown {
-            name: name.clone(),
-            known: super::variants().into_iter().map(|s| s.name).collect::<Vec<_>>().join(", "),
+        let unknown = || {
+            let known: Vec<String> = super::variants().into_iter().map(|s| s.name).collect();
+            EnvError::unknown(&name, &known)
         };
         let (c, r) = variant.split_once('x').ok_or_else(unknown)?;
         let mut colors: usize = c.parse().map_err(|_| unknown())?;
