@@ -20,6 +20,10 @@ pub struct TrainWorkload {
     pub env: String,
     /// Lookahead steps.
     pub lookahead: usize,
+    /// The reference implementation's settings of the env's family over the family
+    /// defaults, before `config` (the reference's work per update: its rollout length,
+    /// continuing episodes, and the base step on the lookahead's rollouts).
+    pub reference: bool,
     /// A `train` config file applied over the family defaults (sizes, optimizers, ...).
     pub config: Option<PathBuf>,
 }
@@ -49,6 +53,7 @@ impl TrainWorkload {
             sets: Vec::new(),
             env: env.into(),
             lookahead: 1,
+            reference: false,
             config: None,
         }
     }
@@ -67,6 +72,15 @@ impl TrainWorkload {
             config = config.for_self_play(family);
         }
         config.lookahead = self.lookahead;
+        if self.reference {
+            let preset = ConfigFile::reference_preset(family).ok_or_else(|| {
+                crate::train::TrainError::Config(format!(
+                    "`{family}` has no reference preset (matrix, storm, overcooked and hanabi do)"
+                ))
+            })??;
+            config.apply(preset);
+            config.lookahead = self.lookahead;
+        }
         if let Some(path) = &self.config {
             config.apply(ConfigFile::read(path)?);
         }

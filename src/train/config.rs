@@ -168,6 +168,32 @@ pub struct ConfigFile {
     value_clip: Option<f32>,
 }
 
+/// The reference implementation's settings per env family (`configs/reference/FAMILY.ron`,
+/// compiled in): its rollout length, continuing episodes, optimizers and rates, so that a
+/// run or a benchmark does exactly the reference's work per update.
+const REFERENCE_PRESETS: [(&str, &str); 4] = [
+    ("matrix", include_str!("../../configs/reference/matrix.ron")),
+    ("storm", include_str!("../../configs/reference/storm.ron")),
+    ("overcooked", include_str!("../../configs/reference/overcooked.ron")),
+    ("hanabi", include_str!("../../configs/reference/hanabi.ron")),
+];
+
+impl ConfigFile {
+    /// The reference implementation's settings for env family `family`, if it has them.
+    ///
+    /// # Errors
+    /// Never for the shipped presets (a test parses each); named as the preset's file.
+    pub fn reference_preset(family: &str) -> Option<Result<Self, TrainError>> {
+        let (name, text) = REFERENCE_PRESETS.iter().find(|(f, _)| *f == family)?;
+        let path = format!("configs/reference/{name}.ron");
+        Some(
+            ron_options()
+                .from_str(text)
+                .map_err(|e| TrainError::file(Path::new(&path), e.to_string())),
+        )
+    }
+}
+
 /// Parse RON with implicit `Some` (so `lookahead: 4` means `Some(4)`).
 pub fn ron_options() -> ron::Options {
     ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
@@ -388,6 +414,20 @@ mod tests {
         assert_eq!(o.ent_coef, 0.05);
         let s = Config::defaults("storm", 0.0).for_self_play("storm");
         assert_eq!(s.ent_coef, 0.01);
+    }
+
+    #[test]
+    fn every_reference_preset_parses_and_validates() {
+        for (family, _) in REFERENCE_PRESETS {
+            let preset = ConfigFile::reference_preset(family).unwrap().unwrap();
+            let mut c = Config::defaults(family, 0.0);
+            c.apply(preset);
+            c.validate().unwrap();
+        }
+        let storm = ConfigFile::reference_preset("storm").unwrap().unwrap();
+        assert_eq!((storm.num_envs, storm.rollout_len), (Some(256), Some(80)));
+        assert_eq!(storm.reuse_lookahead_rollouts, Some(true));
+        assert!(ConfigFile::reference_preset("repeated").is_none());
     }
 
     #[test]

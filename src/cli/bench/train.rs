@@ -20,6 +20,11 @@ pub struct Args {
     /// Env name.
     #[arg(long, default_value = "matrix:demo")]
     pub env: String,
+    /// `reference`: the reference implementation's settings of the env's family
+    /// (`configs/reference/FAMILY.ron`: 256 × 80 with continuing episodes on STORM), so the
+    /// benchmark does exactly the reference's work per update; `--config` goes over it.
+    #[arg(long, value_enum)]
+    pub preset: Option<Preset>,
     /// A `train` config file over the family defaults, e.g. `(num_envs: 256, rollout_len:
     /// Some(80))`.
     #[arg(long)]
@@ -35,6 +40,13 @@ pub struct Args {
     pub lookahead: usize,
 }
 
+/// A named set of config values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// The reference implementation's settings of the env's family.
+    Reference,
+}
+
 pub fn run(args: Args) -> CliResult {
     if args.updates == 0 {
         miette::bail!("--updates must be positive");
@@ -44,6 +56,7 @@ pub fn run(args: Args) -> CliResult {
         sets: args.set.sets,
         env: args.env.clone(),
         lookahead: args.lookahead,
+        reference: args.preset == Some(Preset::Reference),
         config: args.config,
     };
     let report = workload.measure(args.updates, args.warmup)?;
