@@ -60,6 +60,12 @@ fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
     assert!(a == b, "resumed weights differ from the uninterrupted run");
     let resumed = std::fs::read_to_string(d.join("part/metrics.jsonl")).unwrap();
     assert_eq!(resumed.lines().count(), 30);
+    // The dumped config and the record follow the resume to its 30 updates.
+    for f in ["config.ron", "run.json"] {
+        let (a, b) = (d.join("full").join(f), d.join("part").join(f));
+        let (a, b) = (std::fs::read_to_string(a).unwrap(), std::fs::read_to_string(b).unwrap());
+        assert_eq!(a, b, "{f} after the resume");
+    }
 
     let (ok, text) =
         outcome(&rpgc_in(d, &["eval", "full", "part", "--envs", "64", "--csv", "grid.csv"]));

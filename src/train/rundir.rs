@@ -395,17 +395,20 @@ fn init_dir(
     let lock = RunLock::acquire(dir)?;
     let record = RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
     let run = RunDir::new(dir);
-    let cfg_path = run.config_path();
-    let cfg_text =
-        ron::ser::to_string_pretty(&trainer.config, ron::ser::PrettyConfig::default()).map_err(
-            |e| TrainError::Io { path: cfg_path.display().to_string(), reason: e.to_string() },
-        )?;
-    write_atomic(&cfg_path, cfg_text.as_bytes())?;
+    write_config(&run, &trainer.config)?;
     write_atomic(&run.spec_path(), opts.spec_text.as_bytes())?;
     write_atomic(&run.metrics_path(), b"")?;
     let hash = record.write(dir)?;
     checkpoint::write(dir, &trainer.state()?, &hash)?;
     Ok((lock, hash))
+}
+
+/// Write `config.ron`, the resolved config for people.
+fn write_config(run: &RunDir, config: &Config) -> Result<(), TrainError> {
+    let path = run.config_path();
+    let text = ron::ser::to_string_pretty(config, ron::ser::PrettyConfig::default())
+        .map_err(|e| TrainError::Io { path: path.display().to_string(), reason: e.to_string() })?;
+    Ok(write_atomic(&path, text.as_bytes())?)
 }
 
 /// Continue the run in `opts.out`: the command must describe the run `run.json` records;
@@ -451,6 +454,13 @@ fn resume(
         other => other,
     })?;
     truncate_metrics(&run.metrics_path(), trainer.update)?;
+    // The record and the dumped config follow the resume (a new update count, a checkpoint
+    // interval): they differ from the recorded ones only in keys outside the identity.
+    let rewritten = given.write(out)?;
+    if rewritten != hash {
+        return Err(TrainError::file(&run.record_path(), "changed its identity on resume"));
+    }
+    write_config(&run, &trainer.config)?;
     Ok((lock, hash))
 }
 
