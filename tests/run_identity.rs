@@ -62,7 +62,12 @@ fn an_edited_group_is_refused_with_its_differences_and_retrained_on_request() {
     }
     let status =
         rpgc(&["study", "status", edited.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    assert!(text(&status).contains("1 stale"), "{}", text(&status));
+    let st = text(&status);
+    assert!(st.contains("1 stale"), "{st}");
+    // The stale run is listed as stale, never as done, and not counted among the done.
+    let line = st.lines().find(|l| l.contains("ap_rpg-victim-sp-s0")).unwrap_or_default();
+    assert!(line.contains("stale") && !line.contains("done"), "{st}");
+    assert!(st.contains("1 done, 0 partial, 0 not started, 1 stale"), "{st}");
     let victim_marker = out.join("runs/sp-s0/study-done.json");
     let before = modified(&victim_marker);
     let o = run(&edited, &out, &["--retrain-stale"]);

@@ -349,22 +349,30 @@ fn progress_bar(show: bool, total: usize, done: usize) -> indicatif::ProgressBar
 /// A started run's record or checkpoint cannot be read.
 pub fn status(plan: &Plan) -> Result<String, StudyError> {
     let mut s = String::new();
-    let mut counts = [0usize; 3];
+    let stale = super::identity::stale_runs(plan)?;
+    // done, partial, not started, stale (a run dir of another run, whatever its state)
+    let mut counts = [0usize; 4];
     for (w, wave) in plan.waves.iter().enumerate() {
         s.push_str(&format!("wave {w}:\n"));
         for &i in wave {
-            let st = state(plan, i);
-            counts[st as usize] += 1;
-            let word = match st {
-                RunState::Done => "done",
-                RunState::Partial => "partial (will resume)",
-                RunState::Fresh => "not started",
+            let (slot, word) = if stale.iter().any(|st| st.run == i) {
+                (3, "stale (another run than the study asks for)")
+            } else {
+                let st = state(plan, i);
+                let word = match st {
+                    RunState::Done => "done",
+                    RunState::Partial => "partial (will resume)",
+                    RunState::Fresh => "not started",
+                };
+                (st as usize, word)
             };
+            counts[slot] += 1;
             s.push_str(&format!("  {:<40} {word}\n", plan.runs[i].id));
         }
     }
+    let stale_count = if counts[3] > 0 { format!(", {} stale", counts[3]) } else { String::new() };
     s.push_str(&format!(
-        "{} runs: {} done, {} partial, {} not started; report: {}\n",
+        "{} runs: {} done, {} partial, {} not started{stale_count}; report: {}\n",
         plan.runs.len(),
         counts[0],
         counts[1],
@@ -375,7 +383,6 @@ pub fn status(plan: &Plan) -> Result<String, StudyError> {
             "not written".into()
         }
     ));
-    let stale = super::identity::stale_runs(plan)?;
     if !stale.is_empty() {
         s.push_str(&format!(
             "{} stale (`study run` refuses them; `--retrain-stale` retrains them):\n",
