@@ -151,6 +151,7 @@ smoke_tests!(
     storm_diversity,
     storm_sabotage,
     storm_attacks,
+    storm_levers,
     overcooked_cramped,
     overcooked_attack,
     crossplay_grids
