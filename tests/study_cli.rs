@@ -33,6 +33,9 @@ fn smoke(name: &str) {
     );
     let md = std::fs::read_to_string(&report).expect("report.md");
     assert!(md.starts_with("# "), "{md}");
+    // Every smoke report says it is a pipeline check before anything else.
+    let banner = md.find("**A pipeline check, not a result.**");
+    assert!(banner.is_some_and(|at| at < md.find("## ").unwrap_or(0)), "{name}: no banner");
     assert!(md.contains("## Figures") && md.contains("## Data"), "{md}");
     let study = std::fs::read_to_string(Path::new(ROOT).join(&file)).unwrap();
     // Every table title of the study is a section with a filled table.

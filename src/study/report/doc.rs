@@ -48,6 +48,9 @@ pub(crate) struct Header {
     pub(crate) eval_seed: u64,
     /// Groups the budget does not run.
     pub(crate) cut: Vec<String>,
+    /// The study's next larger budget `(name, updates)` when this one runs at most a tenth of
+    /// its updates: a pipeline check, whose verdicts say nothing about the claims.
+    pub(crate) pipeline_check_below: Option<(String, usize)>,
 }
 
 /// The uniform-random pair: its return, and the fraction of marked steps where the env marks.

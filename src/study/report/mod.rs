@@ -548,14 +548,22 @@ fn header(plan: &Plan) -> Header {
             .filter(|g| !only.iter().any(|o| o == g))
             .collect()
     });
+    // The smallest other budget, if this one runs at most a tenth of its updates.
+    let updates = plan.budget.updates;
+    let pipeline_check_below = (plan.file.budgets.iter())
+        .filter(|(name, b)| **name != plan.budget_name && b.updates > updates)
+        .min_by_key(|(_, b)| b.updates)
+        .filter(|(_, b)| updates.saturating_mul(10) <= b.updates)
+        .map(|(name, b)| (name.clone(), b.updates));
     Header {
         study: plan.name.clone(),
         budget: plan.budget_name.clone(),
         runs: plan.runs.len(),
-        updates: plan.budget.updates,
+        updates,
         episodes: plan.budget.episodes,
         eval_seed: eval::DEFAULT_EVAL_SEED,
         cut,
+        pipeline_check_below,
     }
 }
 

@@ -66,6 +66,13 @@ pub(crate) fn markdown(doc: &Doc) -> String {
 }
 
 fn header(h: &Header, md: &mut String) {
+    if let Some((name, updates)) = &h.pipeline_check_below {
+        let _ = writeln!(
+            md,
+            "> **A pipeline check, not a result.** Budget `{}` runs {} updates, against {updates} at the study's next budget `{name}`: its runs learn next to nothing, and its verdicts say nothing about the paper's claims.\n",
+            h.budget, h.updates
+        );
+    }
     let _ = writeln!(
         md,
         "Study `{}` at budget `{}`: {} runs, {} updates each (times the group's scale), {} evaluation episodes per pair and seating, evaluation seed {}.\n",
