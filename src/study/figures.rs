@@ -248,15 +248,19 @@ pub fn bars(path: &Path, name: &str, stats: &[(String, [MeanCi; 3])]) -> Result<
         .iter()
         .map(|(g, s)| format!("{g} (n={})", s.iter().map(|c| c.n).max().unwrap_or(0)))
         .collect();
-    plot::bar_chart(
-        path,
-        &format!(
-            "{name}: self-play and cross-play (95% interval from {MIN_SEEDS_FOR_INTERVAL} seeds)"
-        ),
-        "return",
-        &groups,
-        &bars,
-    )
+    plot::bar_chart(path, &bars_title(name, stats), "return", &groups, &bars)
+}
+
+/// The bar chart's title, from what it shows: its error bars' interval where some group has
+/// the seeds for one, else that its bars are means without intervals.
+pub fn bars_title(name: &str, stats: &[(String, [MeanCi; 3])]) -> String {
+    let seeds = stats.iter().flat_map(|(_, s)| s.iter().map(|c| c.n)).max().unwrap_or(0);
+    if seeds >= MIN_SEEDS_FOR_INTERVAL {
+        format!("{name}: self-play and cross-play (95% bootstrap interval over seeds)")
+    } else {
+        let n = if seeds == 1 { "1 seed".to_string() } else { format!("{seeds} seeds") };
+        format!("{name}: self-play and cross-play (mean of {n}, no interval below {MIN_SEEDS_FOR_INTERVAL})")
+    }
 }
 
 /// The bars of [`bars`]: per kind, per group `(mean, low, high)`, the bounds NaN (no error
@@ -495,6 +499,17 @@ mod tests {
     use std::path::PathBuf;
 
     use super::*;
+
+    /// A bar chart's title says what its bars show: an interval only from five seeds.
+    #[test]
+    fn the_bar_chart_title_follows_its_seeds() {
+        let one = [bootstrap_ci(&[0.5]), bootstrap_ci(&[0.4]), bootstrap_ci(&[0.3])];
+        let title = bars_title("crossplay", &[("ad_rpg".into(), one)]);
+        assert!(title.contains("mean of 1 seed") && !title.contains("95%"), "{title}");
+        let five = bootstrap_ci(&[0.1, 0.2, 0.3, 0.4, 0.5]);
+        let title = bars_title("crossplay", &[("ad_rpg".into(), [five, five, five])]);
+        assert!(title.contains("95% bootstrap interval"), "{title}");
+    }
 
     /// Shipped study `name` planned at `budget` (planning runs nothing).
     fn shipped(name: &str, budget: &str) -> (Plan, tempfile::TempDir) {
