@@ -93,6 +93,12 @@ fn smoke(name: &str) {
                     let f = out.join("figures").join(format!("{stem}.{ext}"));
                     assert!(f.metadata().map(|m| m.len() > 0).unwrap_or(false), "{}", f.display());
                 }
+                if kind.starts_with("Heatmap") {
+                    // Its cells average both seatings, and its axes say so.
+                    let svg = out.join("figures").join(format!("{stem}.svg"));
+                    let svg = std::fs::read_to_string(svg).unwrap_or_default();
+                    assert!(svg.contains("row agent (both seats)"), "{name}: {stem}'s axes");
+                }
             }
         }
         if let Some(rest) = line.trim_start().strip_prefix("Episodes(name: \"") {

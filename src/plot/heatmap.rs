@@ -125,6 +125,8 @@ impl HeatmapLayout {
 /// Everything a heatmap draws.
 pub(super) struct Heatmap<'a> {
     pub(super) title: &'a str,
+    /// The axes' titles: rows, columns.
+    pub(super) axes: [&'a str; 2],
     pub(super) row_labels: &'a [String],
     pub(super) col_labels: &'a [String],
     pub(super) values: &'a Array2<f64>,
@@ -199,8 +201,8 @@ impl Heatmap<'_> {
         let axis = font(17.0);
         let x_title_at =
             (grid_left + grid_width / 2, grid_bottom + layout.column_label_height + 14);
-        root.text("seat-1 agent", x_title_at, &axis.pos(Pos::new(HPos::Center, VPos::Center)))?;
-        let y_title = "seat-0 agent";
+        root.text(self.axes[1], x_title_at, &axis.pos(Pos::new(HPos::Center, VPos::Center)))?;
+        let y_title = self.axes[0];
         let (title_width, _) = root.text_size(y_title, &axis)?;
         let y_title_at = (20 + 8, grid_top + cell * rows as i32 / 2 + title_width as i32 / 2);
         let rotated = axis.transform(FontTransform::Rotate270).pos(Pos::new(HPos::Left, VPos::Top));

@@ -353,6 +353,22 @@ pub fn heatmap(
     col_labels: &[String],
     values: &Array2<f64>,
 ) -> Result<(), PlotError> {
+    heatmap_with_axes(path, title, ["seat-0 agent", "seat-1 agent"], row_labels, col_labels, values)
+}
+
+/// [`heatmap`] with its axes titled `axes` (rows, columns): for a grid whose cells are not
+/// one seating, as a study's mean over both seatings.
+///
+/// # Errors
+/// As [`heatmap`].
+pub fn heatmap_with_axes(
+    path: &Path,
+    title: &str,
+    axes: [&str; 2],
+    row_labels: &[String],
+    col_labels: &[String],
+    values: &Array2<f64>,
+) -> Result<(), PlotError> {
     let format = format_of(path)?;
     let (rows, cols) = values.dim();
     let shape_error = |what, expected, found| PlotError::Shape {
@@ -373,7 +389,8 @@ pub fn heatmap(
     ensure_font(path)?;
     let layout = HeatmapLayout::new(title, row_labels, col_labels, rows, cols)
         .map_err(|message| PlotError::Draw { path: path.to_path_buf(), message })?;
-    let grid = Heatmap { title, row_labels, col_labels, values, scale: ColourScale::of(values) };
+    let scale = ColourScale::of(values);
+    let grid = Heatmap { title, axes, row_labels, col_labels, values, scale };
     render(path, format, layout.size, |root| grid.draw(root, &layout))
 }
 

@@ -231,9 +231,10 @@ pub fn agent_labels(plan: &Plan, agents: &[AgentKey]) -> Vec<String> {
 /// per run and agent ([`heatmap_grid`]).
 pub fn heatmap(path: &Path, plan: &Plan, name: &str, cells: &[Cell]) -> Result<(), PlotError> {
     let grid = heatmap_grid(plan, name, cells);
-    plot::heatmap(
+    plot::heatmap_with_axes(
         path,
         &format!("{name}: row agent's return (seatings averaged)"),
+        ["row agent (both seats)", "column agent (both seats)"],
         &grid.row_labels,
         &grid.col_labels,
         &grid.values,
