@@ -126,7 +126,6 @@ pub fn replay_undrawn<G: Game>(
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use miette::Diagnostic;
 
     /// A near miss of an env's name (a typo, another case, a wrong variant) is told the name

@@ -106,14 +106,13 @@ pub fn curves(
     )
 }
 
-/// Each manipulator's step per update of the runs `steps` holds (`(run id, manipulator,
-/// points of (update, step over a full Adam step))`), on a log scale: 0 is a step of the
-/// learning rate per parameter, −3 a manipulator that creeps at a thousandth of it.
-pub fn influence(
-    path: &Path,
-    group: &str,
-    steps: &[(String, String, Vec<(f64, f64)>)],
-) -> Result<(), PlotError> {
+/// One manipulator's steps in one run: `(run id, manipulator, (update, step over a full Adam
+/// step) per update)`.
+pub type ManipulatorSteps = (String, String, Vec<(f64, f64)>);
+
+/// Each manipulator's step per update of the runs `steps` holds, on a log scale: 0 is a step
+/// of the learning rate per parameter, −3 a manipulator that creeps at a thousandth of it.
+pub fn influence(path: &Path, group: &str, steps: &[ManipulatorSteps]) -> Result<(), PlotError> {
     let series: Vec<plot::Series> = steps
         .iter()
         .map(|(run, m, points)| plot::Series {
