@@ -127,6 +127,24 @@ impl WriteError {
     }
 }
 
+/// Whether `path` could be written now: its folder exists and takes a new file (a probe
+/// file is made there and removed), so a command can refuse before long work whose output
+/// would then fail to land.
+///
+/// # Errors
+/// The folder is missing or refuses a new file, naming `path`.
+pub fn check_writable(path: &Path) -> Result<(), WriteError> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let probe = dir.join(format!(".rpgc-probe-{}", std::process::id()));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .map_err(|e| WriteError::at(path, e))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
 /// Write `bytes` to `path` through a temp file in the same directory (so the rename stays on
 /// one file system) that is synced before it is renamed onto `path`, and the directory synced
 /// after, so that even a crash right after leaves either the old file or the whole new one.

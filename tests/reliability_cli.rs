@@ -58,7 +58,9 @@ fn an_unwritable_csv_is_an_error_naming_its_path() {
         let out = rpgc_in(d, &["eval", "a/run", "--envs", "4", "--csv", csv]);
         let t = text(&out);
         assert_eq!(out.status.code(), Some(1), "{t}");
-        assert!(t.contains(&format!("cannot write {csv}:")), "{csv}: {t}");
+        assert!(t.contains(&format!("cannot write `{csv}`:")), "{csv}: {t}");
+        // Refused before the evaluation: no grid was printed.
+        assert!(!String::from_utf8_lossy(&out.stdout).contains("a/run"), "{csv}: {t}");
     }
 }
 

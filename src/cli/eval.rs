@@ -34,9 +34,11 @@ pub fn eval(args: EvalArgs) -> CliResult {
         miette::bail!("--envs must be positive");
     }
     crate::train::plan::check_eval(&args.runs[0], args.envs, args.max_memory_gib)?;
+    let csv = args.csv.clone().unwrap_or_else(|| args.runs[0].join("crossplay.csv"));
+    // Before the evaluation, which can take long: its outputs must be able to land.
+    crate::io::check_writable(&csv)?;
     let grid = crate::eval::cross_play(&args.runs, args.envs, args.seed)?;
     print!("{}", grid.render());
-    let csv = args.csv.clone().unwrap_or_else(|| args.runs[0].join("crossplay.csv"));
     grid.write_csv(&csv)?;
     println!("cross-play grid: {}", csv.display());
     for ext in ["svg", "png"] {
