@@ -229,3 +229,14 @@ fn a_killed_study_takes_its_trainers_with_it() {
     }
     assert!(gone, "the trainer {trainer} outlived its study");
 }
+
+/// A budget whose `groups` names none would run nothing and report 0 runs without a word:
+/// refused, naming the field.
+#[test]
+fn a_budget_of_no_groups_is_refused() {
+    study_refused(
+        &study("updates: 1, groups: []", &sp_group(""), ""),
+        "budgets.smoke.groups",
+        "names no group",
+    );
+}

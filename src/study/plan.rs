@@ -495,6 +495,14 @@ fn check_budget(
             "must be at least 1 (leave it out for every seed of each group)",
         ));
     }
+    if b.groups.as_ref().is_some_and(Vec::is_empty) {
+        return Err(StudyError::at(
+            path,
+            &field(".groups"),
+            "names no group, so the budget would run nothing: name at least one (leave it out \
+             for every group)",
+        ));
+    }
     if b.episodes == 0 {
         return Err(StudyError::at(
             path,
