@@ -56,6 +56,10 @@ def test_run_reads_metrics_summary_and_agents(matrix_runs):
             assert (record[f"returns.{label}.seat0"], record[f"returns.{label}.seat1"]) == (r0, r1)
         for name, value in line["losses"]:
             assert record[f"losses.{name}"] == value
+        # Every manipulator's influence: its step against a full Adam step, per update.
+        for name in ("m[0]", "m[1]"):
+            assert record[f"relative_steps.{name}"] > 0
+            assert f"predicted_gains.{name}" in record and f"clipped_grad_norms.{name}" in record
     summary = run.summary()
     assert summary["updates"] == 5 and set(summary["policies"]) == set(run.agents)
     assert summary == json.loads((run.path / "summary.json").read_text())
