@@ -213,8 +213,11 @@ impl Trainer {
             let influence = StepInfluence::of(&before, &self.agents[m].params.arrays(), &grads);
             metrics.clipped_grad_norms.push((name.clone(), global_norm(&clipped)));
             metrics.step_norms.push((name.clone(), influence.step_norm));
+            // A learning rate of 0 takes no step: relative to nothing, 0 (never a NaN, which
+            // the metrics file could not hold).
             let full = lr * (influence.parameters as f32).sqrt();
-            metrics.relative_steps.push((name.clone(), influence.step_norm / full));
+            let relative = if full > 0.0 { influence.step_norm / full } else { 0.0 };
+            metrics.relative_steps.push((name.clone(), relative));
             metrics.predicted_gains.push((name, influence.predicted_gain));
         }
         Ok(())

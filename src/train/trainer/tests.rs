@@ -227,3 +227,35 @@ mod exact_gradient {
         assert!(wrong < 0.9, "the check cannot tell: cosine with the first-order term {wrong}");
     }
 }
+
+/// Every manipulator step's influence is in the update's metrics and finite: a full Adam
+/// step is about 1 at the start (its moments are the first gradient's), and a learning rate
+/// of 0 takes no step (0, never a NaN the metrics file could not hold).
+#[test]
+fn manipulator_influence_is_recorded_and_finite() {
+    let src = crate::compile::builtin_source("ad_rpg").unwrap();
+    let schedule = crate::compile::compile_source("ad_rpg", src, &[]).unwrap();
+    for lr in [1e-2, 0.0] {
+        let mut config = Config::defaults("matrix", 0.0);
+        config.num_envs = 16;
+        config.hidden = vec![4];
+        config.manipulator_lr = lr;
+        let mut t = Trainer::new(schedule.clone(), config, "matrix:demo").unwrap();
+        let m = t.update().unwrap();
+        let names: Vec<&str> = m.relative_steps.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["m[0]", "m[1]"]);
+        for (_, r) in &m.relative_steps {
+            assert!(r.is_finite(), "{m:?}");
+            if lr > 0.0 {
+                assert!(
+                    (0.5..=1.01).contains(r),
+                    "a first Adam step moves each parameter by lr: {r}"
+                );
+            } else {
+                assert_eq!(*r, 0.0);
+            }
+        }
+        assert_eq!(m.step_norms.len(), 2);
+        assert!(m.predicted_gains.iter().all(|(_, g)| g.is_finite() && (lr == 0.0 || *g > 0.0)));
+    }
+}
