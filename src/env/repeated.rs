@@ -137,10 +137,7 @@ impl Game for RepeatedGame {
     }
 
     fn write_legal(&self, agent: usize, out: &mut [bool]) {
-        let n = self.stage.actions_of(agent);
-        for (a, slot) in out.iter_mut().enumerate() {
-            *slot = a < n;
-        }
+        self.stage.write_legal(agent, out);
     }
 
     fn render(&self) -> String {

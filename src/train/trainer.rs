@@ -529,10 +529,7 @@ impl Trainer {
         let batching = self.batching();
         for phase in &self.schedule.phases.clone() {
             match phase {
-                Phase::InnerRollouts { groups } => {
-                    self.record_update_starts(groups);
-                    self.rollout(groups, At::Current, RolloutStream::Inner)?;
-                }
+                Phase::InnerRollouts { groups } => self.inner_rollouts(groups)?,
                 Phase::Lookahead(block) => self.lookahead_block(block, batching, &mut metrics)?,
                 Phase::BaseStep { learners, rollout_again } => {
                     if !rollout_again.is_empty() && !self.config.reuse_lookahead_rollouts {
@@ -551,6 +548,13 @@ impl Trainer {
         metrics.wall_s = self.started.elapsed().as_secs_f64();
         self.update += 1;
         Ok(metrics)
+    }
+
+    /// The update's opening rollouts of `groups` at the current parameters, after noting where
+    /// they start for the groups that start from them (continued episodes).
+    fn inner_rollouts(&mut self, groups: &[GroupId]) -> Result<(), TrainError> {
+        self.record_update_starts(groups);
+        self.rollout(groups, At::Current, RolloutStream::Inner)
     }
 
     /// Each group's mean returns of its latest rollout (metrics' `returns`): of whole

@@ -57,9 +57,7 @@ struct Data<'a> {
     evals: BTreeMap<String, Vec<Cell>>,
     /// The uniform-random pair's cells of each env the study's runs play.
     random: BTreeMap<String, Vec<Cell>>,
-    /// The env a claim's `Random` quantity and the report's random-pair line read: the first
-    /// run's.
-    primary_env: String,
+
     /// Each run's final policies (matrix games; empty elsewhere), read once.
     policies: Vec<Policies>,
 }
@@ -74,7 +72,13 @@ impl Data<'_> {
     /// The random pair's `metric`: the mean over seatings, with its standard error (the
     /// seatings of a pair that plays itself are the same episodes: one sample, not two).
     fn random_value(&self, metric: eval::Metric) -> Option<Estimate> {
-        random_estimate(self.random.get(&self.primary_env)?, metric)
+        random_estimate(self.random.get(self.primary_env()?)?, metric)
+    }
+
+    /// The env a claim's `Random` quantity and the report's random-pair line read: the first
+    /// run's.
+    fn primary_env(&self) -> Option<&str> {
+        self.plan.runs.first().map(|r| r.env.as_str())
     }
 
     /// Whether run `i` learned: some series' final return is above the random pair's return
@@ -293,9 +297,8 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         evals.insert(e.name().to_string(), evaluation(plan, e)?);
     }
     let random = random_baselines(plan)?;
-    let primary_env = plan.runs.first().map(|r| r.env.clone()).unwrap_or_default();
     let policies = plan.runs.iter().map(|r| read_policies(&r.dir)).collect::<Result<_, _>>()?;
-    let data = Data { plan, curves, evals, random, primary_env, policies };
+    let data = Data { plan, curves, evals, random, policies };
     write_training_csv(&data)?;
     let outcomes: Vec<Outcome> = plan.file.claims.iter().map(|c| claims::judge(c, &data)).collect();
     let record = ClaimsFile {
@@ -312,7 +315,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         description: plan.file.description.clone(),
         header: header(plan),
         random: data.random_value(eval::Metric::ReturnRow).map(|ret| RandomPair {
-            env: data.primary_env.clone(),
+            env: data.primary_env().unwrap_or_default().to_string(),
             envs: data.random.len(),
             ret,
             marked: data.random_value(eval::Metric::MarkedFraction),

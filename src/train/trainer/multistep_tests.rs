@@ -27,9 +27,8 @@
 //! standard errors along the worst direction. A wrong seat or a missing second-order term
 //! gives tens.
 
-use ndarray::Array2;
-
 use super::lookahead::ManipulatorGrad;
+use super::tests::{fd, flat};
 use super::*;
 use crate::compile::{Learner, LossTerm};
 
@@ -52,10 +51,7 @@ impl Trainer {
         let batching = self.batching();
         for phase in &self.schedule.phases.clone() {
             match phase {
-                Phase::InnerRollouts { groups } => {
-                    self.record_update_starts(groups);
-                    self.rollout(groups, At::Current, RolloutStream::Inner)?;
-                }
+                Phase::InnerRollouts { groups } => self.inner_rollouts(groups)?,
                 Phase::Lookahead(block) => {
                     return self.with_lookahead(block, batching, |t, steps| {
                         t.lookahead_gradients(block, steps)
@@ -168,22 +164,6 @@ fn objective(
         sum += t.weight * exact.returns(seats)[t.seat];
     }
     sum
-}
-
-/// Central finite-difference gradient of `f` at `x`.
-fn fd(x: &[f64], h: f64, f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
-    (0..x.len())
-        .map(|i| {
-            let (mut up, mut down) = (x.to_vec(), x.to_vec());
-            up[i] += h;
-            down[i] -= h;
-            (f(&up) - f(&down)) / (2.0 * h)
-        })
-        .collect()
-}
-
-fn flat(arrays: &[Array2<f32>]) -> Vec<f64> {
-    arrays.iter().flat_map(|a| a.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()).collect()
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -361,19 +341,9 @@ fn agreement(residuals: &[Vec<f64>], exact: &[Vec<f64>]) -> Agreement {
     }
 }
 
-/// Replicates of `spec` under `config`, and each gradient's [`Agreement`] with the exact one.
+/// `replicates` replicates of `spec` under `config`, and each gradient's [`Agreement`] with
+/// the exact one.
 fn agreements(
-    spec: &str,
-    sets: &[(&str, f64)],
-    config: &Config,
-    critic: Critic,
-    warmup: usize,
-) -> [(&'static str, Agreement); 2] {
-    agreements_over(REPLICATES, spec, sets, config, critic, warmup)
-}
-
-/// [`agreements`] over `replicates` replicates.
-fn agreements_over(
     replicates: u64,
     spec: &str,
     sets: &[(&str, f64)],
@@ -418,7 +388,7 @@ fn check_unbiased(
     critic: Critic,
     warmup: usize,
 ) {
-    check_agreements(agreements(spec, sets, config, critic, warmup), spec);
+    check_agreements(agreements(REPLICATES, spec, sets, config, critic, warmup), spec);
 }
 
 fn check_agreements(agreements: [(&'static str, Agreement); 2], spec: &str) {
@@ -460,7 +430,7 @@ fn ad_rpg_manipulator_gradient_matches_the_exact_one_over_three_steps() {
 fn paired_a_rpg_manipulator_gradient_matches_the_exact_one_over_three_steps() {
     let config = Config { num_envs: 16384, lookahead_lr: 0.25, ..config() };
     let spec = "paired_a_rpg";
-    check_agreements(agreements_over(16, spec, &[("eps", 0.1)], &config, Critic::Off, 0), spec);
+    check_agreements(agreements(16, spec, &[("eps", 0.1)], &config, Critic::Off, 0), spec);
 }
 
 /// Rollouts of two whole episodes each, the envs continuing from the last update's rollouts
@@ -494,7 +464,7 @@ fn a_critic_as_baseline_keeps_the_gradients_exact() {
 fn the_papers_discounts_bias_the_gradients_within_stated_bounds() {
     let config = Config { gamma: 0.95, gae_lambda: 0.95, dice_lambda: 0.95, ..config() };
     let [(_, manipulator), (_, base)] =
-        agreements("ad_rpg", &[("lambda", 0.5), ("eps", 0.05)], &config, Critic::On, 0);
+        agreements(REPLICATES, "ad_rpg", &[("lambda", 0.5), ("eps", 0.05)], &config, Critic::On, 0);
     eprintln!("discounted: manipulator {manipulator:?}, base {base:?}");
     assert!(manipulator.relative_error < 0.2, "{manipulator:?}");
     assert!(base.relative_error < 0.1, "{base:?}");

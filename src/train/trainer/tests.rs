@@ -8,6 +8,24 @@ use crate::autodiff::{Tape, Var};
 use crate::compile::{GroupKind, Role};
 use crate::nn;
 
+/// Central finite-difference gradient of `f` at `x` (the exact-gradient checks here and in
+/// `multistep_tests`).
+pub(super) fn fd(x: &[f64], h: f64, f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+    (0..x.len())
+        .map(|i| {
+            let (mut up, mut down) = (x.to_vec(), x.to_vec());
+            up[i] += h;
+            down[i] -= h;
+            (f(&up) - f(&down)) / (2.0 * h)
+        })
+        .collect()
+}
+
+/// Every value of `arrays`, in order, as f64.
+pub(super) fn flat(arrays: &[Array2<f32>]) -> Vec<f64> {
+    arrays.iter().flat_map(|a| a.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()).collect()
+}
+
 /// The manipulator's outer loss at `phi` after one SGD lookahead step of its base, on
 /// fixed rollouts, and its taped gradient with respect to `phi`.
 fn outer_through_lookahead(
@@ -144,22 +162,6 @@ mod exact_gradient {
             }
         }
         v
-    }
-
-    fn flat(arrays: &[Array2<f32>]) -> Vec<f64> {
-        arrays.iter().flat_map(|a| a.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()).collect()
-    }
-
-    /// Central finite-difference gradient of `f` at `x`.
-    fn fd(x: &[f64], h: f64, f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
-        (0..x.len())
-            .map(|i| {
-                let (mut up, mut down) = (x.to_vec(), x.to_vec());
-                up[i] += h;
-                down[i] -= h;
-                (f(&up) - f(&down)) / (2.0 * h)
-            })
-            .collect()
     }
 
     fn cosine(a: &[f64], b: &[f64]) -> f64 {
