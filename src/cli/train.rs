@@ -60,6 +60,9 @@ pub fn train(args: TrainArgs) -> CliResult {
         resume: args.resume,
     };
     let plan = crate::train::plan(&request)?;
+    if let Some(note) = plan.eps.and_then(|eps| eps.note(&plan.env)) {
+        eprintln!("note: {note}");
+    }
     let report = plan.run(!args.quiet)?;
     if let Some(asked) = request.updates.filter(|&u| request.resume && report.updates > u) {
         eprintln!(

@@ -1013,3 +1013,43 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    /// A spec's `param eps` trains as the spec writes it unless something sets it, while the
+    /// paper's partner-play weight is a per-env hyperparameter: so every run of a shipped
+    /// study whose spec declares `eps` states it (`set: {"eps": …}` or config
+    /// `partner_play`), and none trains the spec's default by omission.
+    #[test]
+    fn shipped_studies_state_partner_play_wherever_a_spec_declares_eps() {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let mut unstated = Vec::new();
+        let mut checked = 0;
+        for entry in std::fs::read_dir(root.join("studies")).unwrap() {
+            let path = entry.unwrap().path();
+            let file = super::super::file::read(&path).unwrap();
+            for budget in file.budgets.keys() {
+                let tmp = tempfile::tempdir().unwrap();
+                let plan = super::plan(&path, budget, Some(tmp.path())).unwrap();
+                for run in &plan.runs {
+                    let text = std::fs::read_to_string(&run.spec).unwrap();
+                    let declares = crate::spec::parse(&text).unwrap().items.iter().any(|item| {
+                        matches!(item, crate::spec::ast::TopItem::Param { name, .. } if name.text == "eps")
+                    });
+                    if !declares {
+                        continue;
+                    }
+                    checked += 1;
+                    let set = run.sets.iter().any(|(k, _)| k == "eps");
+                    if !set && !run.config.contains_key("partner_play") {
+                        unstated.push(format!("{} {budget} {}", path.display(), run.id));
+                    }
+                }
+            }
+        }
+        assert!(checked > 50, "runs checked: {checked}");
+        assert!(unstated.is_empty(), "{} runs:\n{}", unstated.len(), unstated.join("\n"));
+    }
+}

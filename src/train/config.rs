@@ -69,8 +69,9 @@ pub struct Config {
     pub ent_coef: f32,
     /// Max gradient norm of manipulator steps.
     pub manipulator_max_grad_norm: f32,
-    /// Partner-play weight: passed to the spec as `--set eps=...` when the spec has `eps`
-    /// and the command line does not set it.
+    /// Partner-play weight. Where the spec declares `param eps`, this is the `eps` the run
+    /// trains with: the spec's own default unless `--set eps=…` or a config file's
+    /// `partner_play` gives another ([`crate::train::EpsSource`]).
     pub partner_play: f64,
     /// Reference-code option: add 1 to bases' normalized advantages.
     pub base_advantage_shift: bool,
@@ -200,6 +201,11 @@ pub fn ron_options() -> ron::Options {
 }
 
 impl ConfigFile {
+    /// The partner-play weight this file sets, if it sets one.
+    pub fn partner_play(&self) -> Option<f64> {
+        self.partner_play
+    }
+
     /// Read and parse a config file (a regular file of at most [`crate::io::MAX_INPUT_BYTES`]),
     /// or, where no such file exists and the text is a RON struct (`(num_envs: 16)`), the
     /// config written inline.

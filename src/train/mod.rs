@@ -18,7 +18,9 @@ use std::path::Path;
 pub use checkpoint::Checkpoint;
 pub use config::{Config, ConfigFile, Optimizer};
 pub use defaults::TrainingDefaults;
-pub use plan::{plan, plan_with_config, Plan, PlanError, PlanRequest, Report};
+pub use plan::{
+    plan, plan_with_config, EpsChoice, EpsSource, Plan, PlanError, PlanRequest, Report,
+};
 pub use rundir::{run, run_observed, Flow, Progress, RunDir, RunOptions, RunOutcome};
 pub use state::{AgentRole, TrainState};
 pub use trainer::{CriticState, PhaseTimes, Trainer, UpdateMetrics};

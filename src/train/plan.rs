@@ -41,8 +41,7 @@ pub struct PlanRequest {
 /// A run ready to start.
 #[derive(Clone, Debug)]
 pub struct Plan {
-    /// The compiled spec (with `eps` set from `partner_play` when the spec declares it and
-    /// the command line does not set it).
+    /// The compiled spec (its `eps` as [`Plan::eps`] says).
     pub schedule: Schedule,
     /// The resolved config (the run dir's own on `--resume`).
     pub config: Config,
@@ -52,6 +51,8 @@ pub struct Plan {
     pub env_spec: EnvSpec,
     /// Run dir, spec text, fixed agents and resume flag for [`super::run`].
     pub run: RunOptions,
+    /// The partner-play weight `eps` and where it came from, for a spec that declares it.
+    pub eps: Option<EpsChoice>,
 }
 
 /// What a finished run reports, read from its summary.
@@ -193,6 +194,58 @@ fn spec_source(path: &Path) -> Result<String, LangError> {
     }
 }
 
+/// Where the partner-play weight `eps` of a spec that declares `param eps` came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EpsSource {
+    /// The spec's own `param eps` default.
+    Spec,
+    /// `--set eps=…` (a study group's or budget's `set` included).
+    Set,
+    /// A config's `partner_play` (a config file, `--config (…)`, or a study's `config`).
+    Config,
+    /// The recorded config of the run being resumed.
+    Resumed,
+}
+
+/// The `eps` a run trains with, where it came from, and the defaults it may differ from, so
+/// that `rpgc train` can say so whenever the value is not the spec's own.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpsChoice {
+    /// The value trained with.
+    pub value: f64,
+    /// Where it came from.
+    pub source: EpsSource,
+    /// The spec's own default.
+    pub spec_default: f64,
+    /// The env family's partner-play setting (the paper's table).
+    pub family_default: f64,
+}
+
+impl EpsChoice {
+    /// One line for the user where the value is not simply the spec's default that the
+    /// paper's setting for this env agrees with; `None` otherwise.
+    pub fn note(&self, family: &str) -> Option<String> {
+        let (v, spec) = (self.value, self.spec_default);
+        if v == spec && self.source != EpsSource::Spec {
+            return None;
+        }
+        let from = match self.source {
+            EpsSource::Set => "from --set (or the study's `set`)",
+            EpsSource::Config => "from the config's `partner_play`",
+            EpsSource::Resumed => "from the resumed run's config",
+            EpsSource::Spec if spec == self.family_default => return None,
+            EpsSource::Spec => {
+                return Some(format!(
+                    "eps = {v} (the spec's default; the paper's partner-play for {family} is {}: \
+                     set `partner_play` in a config, or --set eps=…, to use it)",
+                    self.family_default
+                ))
+            }
+        };
+        Some(format!("eps = {v} ({from}; the spec says {spec})"))
+    }
+}
+
 /// Plan the run `req` asks for.
 pub fn plan(req: &PlanRequest) -> Result<Plan, PlanError> {
     plan_reading(req, || req.config.as_deref().map(ConfigFile::read).transpose())
@@ -204,7 +257,20 @@ pub fn plan_with_config(req: &PlanRequest, file: Option<ConfigFile>) -> Result<P
     plan_reading(req, || Ok(file))
 }
 
+/// The value of `param NAME` in spec text as compiled with no `--set` (its default), when
+/// the spec declares it and compiles.
+fn param_default(name: &str, src: &str) -> Option<f64> {
+    if !declares_param(src, name) {
+        return None;
+    }
+    compile_source("spec", src, &[]).ok().and_then(|s| s.params.get(name).copied())
+}
+
 /// [`plan`], getting the config overrides from `config` (after the env and the spec are read).
+///
+/// A spec's `param eps` trains as the spec writes it unless `--set eps=…` or a config's
+/// `partner_play` sets it (on `--resume`, as the run dir's config recorded it); the env
+/// family's partner-play setting applies only through a config.
 fn plan_reading(
     req: &PlanRequest,
     config: impl FnOnce() -> Result<Option<ConfigFile>, TrainError>,
@@ -215,20 +281,38 @@ fn plan_reading(
     let spec_text = spec_source(&req.spec)?;
     let file = config()?;
     let shaped = env_spec.default_shaped_reward_factor;
+    let fresh = resolve_config(req, family.name(), shaped, file.as_ref(), false);
+    let out = req.out.clone().unwrap_or_else(|| default_out(&req.spec, &req.env, fresh.seed));
+    let resumed = if req.resume { Some(resumed_config(&out, req, file.as_ref())?) } else { None };
     let mut sets = req.sets.clone();
-    if !sets.iter().any(|(k, _)| k == "eps") && declares_param(&spec_text, "eps") {
-        // Self-play changes only the entropy coefficient, never `partner_play`.
-        let partner_play =
-            resolve_config(req, family.name(), shaped, file.as_ref(), false).partner_play;
-        sets.push(("eps".into(), partner_play));
-    }
+    let eps = match param_default("eps", &spec_text) {
+        None => None,
+        Some(spec_default) => {
+            let set = sets.iter().rev().find(|(k, _)| k == "eps").map(|(_, v)| *v);
+            let (value, source) =
+                match (set, &resumed, file.as_ref().and_then(|f| f.partner_play())) {
+                    (Some(v), _, _) => (v, EpsSource::Set),
+                    (None, Some(stored), _) => (stored.partner_play, EpsSource::Resumed),
+                    (None, None, Some(v)) => (v, EpsSource::Config),
+                    (None, None, None) => (spec_default, EpsSource::Spec),
+                };
+            if set.is_none() && source != EpsSource::Spec {
+                sets.push(("eps".into(), value));
+            }
+            let family_default = Config::defaults(family.name(), shaped).partner_play;
+            Some(EpsChoice { value, source, spec_default, family_default })
+        }
+    };
     let schedule = compile_source(&req.spec.display().to_string(), &spec_text, &sets)?;
     let mut config =
         resolve_config(req, family.name(), shaped, file.as_ref(), schedule.is_self_play());
+    if let Some(eps) = eps {
+        // The recorded partner-play weight is the one the run trains with.
+        config.partner_play = eps.value;
+    }
     config.validate()?;
-    let out = req.out.clone().unwrap_or_else(|| default_out(&req.spec, &req.env, config.seed));
-    if req.resume {
-        config = resumed_config(&out, req, file.as_ref())?;
+    if let Some(stored) = resumed {
+        config = stored;
     }
     for (i, (name, _)) in req.loads.iter().enumerate() {
         if req.loads[..i].iter().any(|(n, _)| n == name) {
@@ -250,7 +334,7 @@ fn plan_reading(
         resume: req.resume,
         progress: false,
     };
-    Ok(Plan { schedule, config, env: req.env.clone(), env_spec, run })
+    Ok(Plan { schedule, config, env: req.env.clone(), env_spec, run, eps })
 }
 
 impl Plan {
@@ -409,6 +493,52 @@ mod tests {
 
     fn demo() -> EnvSpec {
         env::make("matrix:demo", 1, 0, &Default::default()).unwrap().spec().clone()
+    }
+
+    /// `(eps trained, recorded partner_play, source)` of `ad_rpg` (spec default 0.05) on
+    /// `env` with `sets` and config text `config`.
+    fn eps_of(env: &str, sets: &[(&str, f64)], config: Option<&str>) -> (f64, f64, EpsSource) {
+        let req = PlanRequest {
+            spec: "ad_rpg".into(),
+            sets: sets.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+            env: env.into(),
+            out: Some("unused".into()),
+            ..Default::default()
+        };
+        let file = config.map(|t| ron_options_file(t));
+        let plan = plan_with_config(&req, file).unwrap();
+        let eps = plan.eps.unwrap();
+        assert_eq!(plan.schedule.params["eps"], eps.value);
+        (eps.value, plan.config.partner_play, eps.source)
+    }
+
+    fn ron_options_file(text: &str) -> ConfigFile {
+        super::super::config::ron_options().from_str(text).unwrap()
+    }
+
+    #[test]
+    fn a_specs_eps_trains_as_written_unless_a_set_or_a_config_says_otherwise() {
+        // The env families' partner-play settings (matrix 0, STORM 0.15) never replace it.
+        for env in ["matrix:demo", "storm"] {
+            assert_eq!(eps_of(env, &[], None), (0.05, 0.05, EpsSource::Spec), "{env}");
+            let file = Some("(partner_play: 0.2)");
+            assert_eq!(eps_of(env, &[], file), (0.2, 0.2, EpsSource::Config), "{env}");
+            let set = eps_of(env, &[("eps", 0.3)], file);
+            assert_eq!(set, (0.3, 0.3, EpsSource::Set), "{env}");
+        }
+    }
+
+    #[test]
+    fn a_note_names_every_eps_not_the_specs_own() {
+        let choice =
+            |value, source| EpsChoice { value, source, spec_default: 0.05, family_default: 0.15 };
+        let spec = choice(0.05, EpsSource::Spec).note("storm").unwrap();
+        assert!(spec.contains("the spec's default") && spec.contains("0.15"), "{spec}");
+        let config = choice(0.15, EpsSource::Config).note("storm").unwrap();
+        assert_eq!(config, "eps = 0.15 (from the config's `partner_play`; the spec says 0.05)");
+        assert_eq!(choice(0.05, EpsSource::Set).note("storm"), None);
+        let agreeing = EpsChoice { family_default: 0.05, ..choice(0.05, EpsSource::Spec) };
+        assert_eq!(agreeing.note("storm"), None);
     }
 
     #[test]
