@@ -505,7 +505,7 @@ mod tests {
             out: Some("unused".into()),
             ..Default::default()
         };
-        let file = config.map(|t| ron_options_file(t));
+        let file = config.map(ron_options_file);
         let plan = plan_with_config(&req, file).unwrap();
         let eps = plan.eps.unwrap();
         assert_eq!(plan.schedule.params["eps"], eps.value);
