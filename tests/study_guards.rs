@@ -1,11 +1,11 @@
 //! `rpgc study` refuses what would escape its output folder, run a shell word, be silently
 //! overridden or blow up later: unsafe swept strings (every value, not only the first),
 //! links out of `--out`, keys the runner sets itself, zero or huge evaluation episodes,
-//! agents, series and seats the runs do not have. Enum config keys read as in `--config`;
-//! a killed study takes its trainers with it.
+//! agents, series and seats the runs do not have, sweep points pooled as if they were seeds.
+//! Enum config keys read as in `--config`; a killed study takes its trainers with it.
 
 mod common;
-use common::{flat, rpgc, spec, study_refused, BIN, ROOT};
+use common::{flat, rpgc, spec, study_refused, text, BIN, ROOT};
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -239,4 +239,69 @@ fn a_budget_of_no_groups_is_refused() {
         "budgets.smoke.groups",
         "names no group",
     );
+}
+
+/// A study over two λ × two base rates, two seeds each: four sweep points.
+fn swept_study(claim: &str) -> String {
+    let group = format!(
+        r#"Group(name: "g", spec: "{}", seeds: [0, 1], set: {{"eps": 0.0}}, sweep: {{"set.lambda": [0.5, 1.0], "config.base_lr": [0.01, 0.1]}})"#,
+        spec("ad_rpg")
+    );
+    let extra = format!(
+        r#"evaluations: [Population(name: "pop", groups: ["g"])],
+        tables: [Training(title: "Training", rows: [("g", Series(group: "b[0]|b[0] (outer)"))]),
+                 Population(title: "Population", eval: "pop")],
+        figures: [Curves(name: "curves", rows: [("g", Series(group: "b[0]|b[0] (outer)"))]), Bars(name: "bars", eval: "pop")],
+        claims: [{claim}]"#
+    );
+    study(r#"updates: 2, episodes: 4, config: {"num_envs": 4, "hidden": [4]}"#, &group, &extra)
+}
+
+#[test]
+fn a_sweep_keeps_its_points_apart_in_every_table_and_a_claim_names_its_point() {
+    let claim = |group: &str| {
+        format!(
+            r#"Claim(name: "c", paper: "p", holds: Compare(Population(eval: "pop", group: "{group}", stat: SelfPlay), Above, Value(-10.0)))"#
+        )
+    };
+    // A claim on the swept group as a whole would pool four points as if they were seeds.
+    let body = swept_study(&claim("g"));
+    study_refused(&body, "claims[0]", "`g[base_lr=0.01, lambda=0.5]`");
+    // A point that does not exist is named as such, with the points that do.
+    study_refused(
+        &swept_study(&claim("g[base_lr=0.3, lambda=0.5]")),
+        "claims[0]",
+        "selects no run",
+    );
+
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("swept.ron");
+    std::fs::write(&file, swept_study(&claim("g[base_lr=0.1, lambda=1.0]"))).unwrap();
+    let out = tmp.path().join("out");
+    let o =
+        rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let section = |title: &str| {
+        let at = md.find(&format!("## {title}")).unwrap_or_else(|| panic!("no {title}:\n{md}"));
+        let rest = &md[at + 3..];
+        rest[..rest.find("\n## ").unwrap_or(rest.len())].to_string()
+    };
+    for title in ["Training", "Population"] {
+        let body = section(title);
+        for point in [
+            "base_lr=0.01, lambda=0.5",
+            "base_lr=0.01, lambda=1.0",
+            "base_lr=0.1, lambda=0.5",
+            "base_lr=0.1, lambda=1.0",
+        ] {
+            let row = body
+                .lines()
+                .find(|l| l.contains(&format!("g[{point}]")))
+                .unwrap_or_else(|| panic!("{title}: no row for {point}:\n{body}"));
+            // Each point's row holds its own two seeds, never the other points' runs.
+            assert!(row.contains("s0 ") && row.contains("s1 ") && !row.contains("s2"), "{row}");
+        }
+    }
+    assert!(md.contains("g[base_lr=0.1, lambda=1.0]"), "the claim names its point:\n{md}");
 }

@@ -40,8 +40,8 @@ pub struct CurveLines {
 /// The lines of a curves figure with `rows` (group, series) over the runs' `curves`.
 pub fn curve_lines(plan: &Plan, curves: &[Curves], rows: &[(String, Series)]) -> CurveLines {
     let mut out = CurveLines { series: Vec::new(), bands: Vec::new(), traces: Vec::new() };
-    for (g, s) in rows {
-        let runs = plan.runs_of(g);
+    for (g, s) in rows.iter().flat_map(|(g, s)| plan.cohorts(g).into_iter().map(move |c| (c, s))) {
+        let runs = plan.runs_of(&g);
         let own = |i: usize| -> Vec<(f64, f64)> {
             let points = curves[i].get(&s.group).map(Vec::as_slice).unwrap_or_default();
             points.iter().map(|(u, r)| (*u as f64, r[s.seat.min(1)])).collect()

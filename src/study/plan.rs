@@ -71,9 +71,51 @@ pub struct Plan {
 }
 
 impl Plan {
-    /// Runs of group `name`.
+    /// Runs of group `name`, or of one sweep point of it: a cohort name
+    /// `NAME[KEY=VALUE, …]` ([`Plan::cohorts`]) selects the runs whose swept values are those.
     pub fn runs_of(&self, name: &str) -> Vec<usize> {
-        (0..self.runs.len()).filter(|&i| self.file.runs[self.runs[i].group].name == name).collect()
+        let (group, selector) = split_cohort(name);
+        (0..self.runs.len())
+            .filter(|&i| self.file.runs[self.runs[i].group].name == group)
+            .filter(|&i| {
+                let point = &self.runs[i].point;
+                selector
+                    .iter()
+                    .all(|(k, v)| point.iter().any(|(pk, pv)| pk.name() == *k && pv == v))
+            })
+            .collect()
+    }
+
+    /// What the report shows of `name` as one row, curve, bar or population: `name` itself
+    /// when its runs are one sweep point (or it already names one), else one cohort per
+    /// point, `NAME[KEY=VALUE, …]` in the plan's order, so that runs of different points
+    /// are never pooled as if they were seeds.
+    pub fn cohorts(&self, name: &str) -> Vec<String> {
+        let (group, selector) = split_cohort(name);
+        if !selector.is_empty() {
+            return vec![name.to_string()];
+        }
+        let mut points: Vec<String> = Vec::new();
+        for i in self.runs_of(group) {
+            let p = point_text(&self.runs[i].point);
+            if !points.contains(&p) {
+                points.push(p);
+            }
+        }
+        match points.len() {
+            0 | 1 => vec![name.to_string()],
+            _ => points.into_iter().map(|p| format!("{group}[{p}]")).collect(),
+        }
+    }
+
+    /// The report's label of a group or cohort: the group's label, and the point's values.
+    pub fn cohort_label(&self, name: &str) -> String {
+        let (group, selector) = split_cohort(name);
+        let label = self.file.runs.iter().find(|g| g.name == group).map_or(group, |g| g.label());
+        match name.find('[') {
+            Some(at) if !selector.is_empty() => format!("{label} {}", &name[at..]),
+            _ => label.to_string(),
+        }
     }
 
     /// The group of run `i`.
@@ -854,7 +896,8 @@ fn check_report_names(
     series: &[Vec<String>],
 ) -> Result<(), StudyError> {
     let s = &plan.file;
-    let index = |name: &str| s.runs.iter().position(|g| g.name == name).unwrap_or(0);
+    let index =
+        |name: &str| s.runs.iter().position(|g| g.name == split_cohort(name).0).unwrap_or(0);
     let agent = |field: &str, groups: &[&String], name: &str| -> Result<(), StudyError> {
         for g in groups {
             let kept: Vec<&str> = agents[index(g)]
@@ -938,11 +981,21 @@ fn check_report_names(
 fn check_report(plan: &Plan) -> Result<(), StudyError> {
     let s = &plan.file;
     let group = |name: &str, field: String| {
-        if s.runs.iter().any(|g| g.name == name) {
-            Ok(())
-        } else {
-            Err(StudyError::at(&plan.path, &field, format!("no group `{name}`")))
+        let (bare, selector) = split_cohort(name);
+        if !s.runs.iter().any(|g| g.name == bare) {
+            return Err(StudyError::at(&plan.path, &field, format!("no group `{bare}`")));
         }
+        if !selector.is_empty() && plan.runs_of(name).is_empty() {
+            return Err(StudyError::at(
+                &plan.path,
+                &field,
+                format!(
+                    "`{name}` selects no run of group `{bare}`; its points: {}",
+                    plan.cohorts(bare).join("; ")
+                ),
+            ));
+        }
+        Ok(())
     };
     for (i, e) in s.evaluations.iter().enumerate() {
         safe_name(&plan.path, &format!("evaluations[{i}].name"), e.name())?;
@@ -998,6 +1051,22 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
         }
         let (groups, evals) = c.references();
         groups.iter().try_for_each(|g| group(g, f.clone()))?;
+        for g in &groups {
+            let points = plan.cohorts(g);
+            if points.len() > 1 {
+                return Err(StudyError::at(
+                    &plan.path,
+                    &f,
+                    format!(
+                        "claim `{}` reads group `{g}`, whose runs are {} sweep points: name the \
+                         one it reads ({})",
+                        c.name,
+                        points.len(),
+                        points.iter().map(|p| format!("`{p}`")).collect::<Vec<_>>().join(", ")
+                    ),
+                ));
+            }
+        }
         evals.iter().try_for_each(|e| eval(e, f.clone()))?;
     }
     for (i, fig) in s.figures.iter().enumerate() {
@@ -1012,6 +1081,24 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
         }
     }
     Ok(())
+}
+
+/// A group or cohort name split into the group and the point it selects:
+/// `g[lambda=0.5, base_lr=0.1]` → (`g`, [(`lambda`, `0.5`), (`base_lr`, `0.1`)]).
+pub fn split_cohort(name: &str) -> (&str, Vec<(&str, &str)>) {
+    let Some((group, rest)) = name.split_once('[') else { return (name, Vec::new()) };
+    let inner = rest.strip_suffix(']').unwrap_or(rest);
+    let pairs = inner
+        .split(", ")
+        .filter_map(|kv| kv.split_once('='))
+        .map(|(k, v)| (k.trim(), v.trim()))
+        .collect();
+    (group, pairs)
+}
+
+/// A run's swept values as a cohort's selector text: `lambda=0.5, base_lr=0.1`.
+fn point_text(point: &BTreeMap<SweepKey, String>) -> String {
+    point.iter().map(|(k, v)| format!("{}={v}", k.name())).collect::<Vec<_>>().join(", ")
 }
 
 #[cfg(test)]

@@ -577,11 +577,12 @@ fn table(data: &Data, t: &Table) -> TableDoc {
             title: title.clone(),
             rows: rows
                 .iter()
-                .map(|(g, s)| TrainingRow {
-                    group: g.clone(),
+                .flat_map(|(g, s)| data.plan.cohorts(g).into_iter().map(move |c| (g, c, s)))
+                .map(|(g, c, s)| TrainingRow {
+                    values: data.per_seed(&c, |i| Some(final_value(&data.curves[i], s))),
+                    paper: paper.get(&c).or(paper.get(g)).cloned(),
+                    group: c,
                     series: s.clone(),
-                    values: data.per_seed(g, |i| Some(final_value(&data.curves[i], s))),
-                    paper: paper.get(g).cloned(),
                 })
                 .collect(),
         },
@@ -704,7 +705,8 @@ fn population_estimates(
         return Vec::new();
     };
     let mut out = Vec::new();
-    for g in groups {
+    for g in groups.iter().flat_map(|g| plan.cohorts(g)) {
+        let g = &g;
         let ids: Vec<&String> = plan.runs_of(g).into_iter().map(|i| &plan.runs[i].id).collect();
         let mut per = [Vec::new(), Vec::new(), Vec::new()];
         for (id, seed) in plan.runs_of(g).into_iter().map(|i| (&plan.runs[i].id, plan.runs[i].seed))
@@ -762,7 +764,8 @@ fn policies_table(
 ) -> TableDoc {
     let plan = data.plan;
     let mut rows = Vec::new();
-    for g in groups {
+    for (bare, g) in groups.iter().flat_map(|g| plan.cohorts(g).into_iter().map(move |c| (g, c))) {
+        let g = &g;
         let mut per: BTreeMap<(String, usize), SeedPolicies> = BTreeMap::new();
         for i in plan.runs_of(g) {
             for (agent, seats) in &data.policies[i] {
@@ -779,7 +782,7 @@ fn policies_table(
                 agent,
                 seat,
                 per_seed,
-                paper: paper.get(g).cloned(),
+                paper: paper.get(g).or(paper.get(bare)).cloned(),
             });
         }
     }
