@@ -79,6 +79,11 @@ pub struct Claim {
     /// behaviour is to sabotage, which scores like a random pair).
     #[serde(default)]
     pub ignore_learning: Vec<String>,
+    /// What makes a hold say something: where the claim holds but this predicate does not
+    /// (an attack that is "no sabotage" while the attacker never lowered its victim at all),
+    /// the verdict is qualified, `holds, but the contrast did not emerge: …`.
+    #[serde(default)]
+    pub contrast: Option<Predicate>,
 }
 
 /// A measured number, per seed (or one value for every seed).
@@ -293,6 +298,9 @@ pub struct Outcome {
     pub figures: Vec<(String, SeedValues)>,
     /// Groups at seeds whose runs did not learn.
     pub not_learned: Vec<(String, u64)>,
+    /// Where the claim holds but its [`Claim::contrast`] does not: that contrast, as text.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vacuous: Option<String>,
 }
 
 impl Predicate {
@@ -417,13 +425,16 @@ impl Claim {
                 _ => None,
             }
         }
-        check(&self.holds)
+        check(&self.holds).or_else(|| self.contrast.as_ref().and_then(check))
     }
 
     /// The groups and evaluations the claim names, for the plan's checks.
     pub fn references(&self) -> (Vec<&str>, Vec<&str>) {
         let mut qs = Vec::new();
         self.holds.quantities(&mut qs);
+        if let Some(c) = &self.contrast {
+            c.quantities(&mut qs);
+        }
         let mut groups: Vec<&str> = qs.iter().filter_map(|q| group_of(q)).collect();
         let mut evals: Vec<&str> = qs
             .iter()
@@ -443,6 +454,9 @@ impl Claim {
             }
         }
         splits(&self.holds, &mut groups);
+        if let Some(c) = &self.contrast {
+            splits(c, &mut groups);
+        }
         groups.extend(self.ignore_learning.iter().map(String::as_str));
         groups.sort_unstable();
         groups.dedup();
@@ -550,6 +564,13 @@ pub fn judge(claim: &Claim, m: &dyn Measurements) -> Outcome {
     } else {
         Verdict::Fails
     };
+    let vacuous = match (&claim.contrast, verdict) {
+        (Some(contrast), Verdict::Holds) => {
+            let inner = Claim { holds: contrast.clone(), contrast: None, ..claim.clone() };
+            (judge(&inner, m).verdict != Verdict::Holds).then(|| render_predicate(contrast))
+        }
+        _ => None,
+    };
     Outcome {
         name: claim.name.clone(),
         paper: claim.paper.clone(),
@@ -557,6 +578,7 @@ pub fn judge(claim: &Claim, m: &dyn Measurements) -> Outcome {
         seeds: per_seed,
         figures,
         not_learned,
+        vacuous,
     }
 }
 
@@ -632,7 +654,13 @@ mod tests {
     }
 
     fn claim(holds: Predicate) -> Claim {
-        Claim { name: "c".into(), paper: "p".into(), holds, ignore_learning: vec![] }
+        Claim {
+            name: "c".into(),
+            paper: "p".into(),
+            holds,
+            ignore_learning: vec![],
+            contrast: None,
+        }
     }
 
     fn fake(prob: &[f64], ret: &[f64]) -> Fake {
@@ -667,6 +695,25 @@ mod tests {
         let o = judge(&c, &fake(&[0.95, 0.5], &[]));
         assert_eq!(o.verdict, Verdict::Fails);
         assert_eq!(o.seeds, vec![(0, true), (1, false)]);
+    }
+
+    /// A claim that holds while its contrast does not is qualified: the return is above
+    /// random (0.2, 0.3 against 0.1), but the contrast (above 0.5) never emerged.
+    #[test]
+    fn a_hold_without_its_contrast_says_so() {
+        let q =
+            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let random = Quantity::Random { metric: Metric::Return };
+        let contrast = Predicate::Compare(q.clone(), Cmp::Above, Quantity::Value(0.5));
+        let c =
+            Claim { contrast: Some(contrast), ..claim(Predicate::Compare(q, Cmp::Above, random)) };
+        let o = judge(&c, &fake(&[], &[0.2, 0.3]));
+        assert_eq!(o.verdict, Verdict::Holds);
+        assert_eq!(o.vacuous.as_deref(), Some("g: training `x` seat 0 > 0.5"), "{o:?}");
+        let o = judge(&c, &fake(&[], &[0.6, 0.7]));
+        assert_eq!((o.verdict, o.vacuous), (Verdict::Holds, None));
+        // A claim that fails is not qualified.
+        assert_eq!(judge(&c, &fake(&[], &[0.05, 0.3])).vacuous, None);
     }
 
     #[test]

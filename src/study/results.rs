@@ -31,7 +31,7 @@ pub fn render(dir: &Path, link_base: &str) -> Result<String, StudyError> {
         .collect();
     entries.sort();
     let mut md = String::from(
-        "| study | budget | runs | holds | fails | not learned | not run | claims that fail or did not learn |\n|---|---|---|---|---|---|---|---|\n",
+        "| study | budget | runs | holds | fails | not learned | not run | claims that fail, did not learn or hold without their contrast |\n|---|---|---|---|---|---|---|---|\n",
     );
     for folder in entries {
         let path = folder.join("claims.json");
@@ -42,8 +42,13 @@ pub fn render(dir: &Path, link_base: &str) -> Result<String, StudyError> {
         let open: Vec<String> = file
             .claims
             .iter()
-            .filter(|c| matches!(c.verdict, Verdict::Fails | Verdict::NotLearned))
-            .map(|c| format!("`{}` ({})", c.name, c.verdict.word()))
+            .filter(|c| {
+                matches!(c.verdict, Verdict::Fails | Verdict::NotLearned) || c.vacuous.is_some()
+            })
+            .map(|c| match c.vacuous {
+                Some(_) => format!("`{}` (holds without its contrast)", c.name),
+                None => format!("`{}` ({})", c.name, c.verdict.word()),
+            })
             .collect();
         let _ = writeln!(
             md,

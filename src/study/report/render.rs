@@ -118,6 +118,9 @@ Each claim of the paper this study tests, as the predicate in its file, evaluate
             let who: Vec<String> = o.not_learned.iter().map(|(g, s)| format!("{g} s{s}")).collect();
             verdict.push_str(&format!(" ({})", who.join(", ")));
         }
+        if let Some(contrast) = &o.vacuous {
+            verdict.push_str(&format!(", but the contrast did not emerge: {}", escape(contrast)));
+        }
         let _ = writeln!(
             md,
             "| `{}` | {} | {} | {verdict} | {} |",
