@@ -33,6 +33,10 @@ pub struct ResultsArgs {
     /// Exit 1 when this file's generated block is not what the reports say.
     #[arg(long)]
     pub check: Option<PathBuf>,
+    /// The index of the reports (study file, budget, groups, seeds, updates, runs), for
+    /// `results/README.md`, instead of the verdicts' table.
+    #[arg(long)]
+    pub index: bool,
 }
 
 /// Which study, at which budget, in which folder: what every study subcommand names.
@@ -81,21 +85,27 @@ pub fn run(cmd: StudyCommand) -> CliResult {
     match cmd {
         StudyCommand::Slurm(c) => return super::study_slurm::run(c),
         StudyCommand::Results(a) => {
-            let block = crate::study::results::render(&a.dir, &a.dir.display().to_string())?;
+            let (block, begin) = if a.index {
+                (crate::study::results::render_index(&a.dir)?, crate::study::results::INDEX_BEGIN)
+            } else {
+                let table = crate::study::results::render(&a.dir, &a.dir.display().to_string())?;
+                (table, crate::study::results::BEGIN)
+            };
             let Some(file) = a.write.as_ref().or(a.check.as_ref()) else {
                 print!("{block}");
                 return Ok(ExitCode::SUCCESS);
             };
             let text =
                 std::fs::read_to_string(file).map_err(|e| crate::study::StudyError::io(file, e))?;
-            let updated = crate::study::results::splice(&text, &block, file)?;
+            let updated = crate::study::results::splice_at(&text, begin, &block, file)?;
             if a.check.is_some() {
                 if updated != text {
                     miette::bail!(
-                        "{}: its results block is not what the reports under {} say; run `rpgc study results {} --write {}`",
+                        "{}: its generated block is not what the reports under {} say; run `rpgc study results {}{} --write {}`",
                         file.display(),
                         a.dir.display(),
                         a.dir.display(),
+                        if a.index { " --index" } else { "" },
                         file.display()
                     );
                 }

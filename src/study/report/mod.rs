@@ -9,7 +9,7 @@
 pub(crate) mod doc;
 mod render;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -252,6 +252,18 @@ pub struct ClaimsFile {
     pub budget: String,
     /// Runs and their update count.
     pub runs: usize,
+    /// The groups that ran (reports written before this field have none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub groups: Vec<String>,
+    /// Distinct seeds over the runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seeds: Option<usize>,
+    /// The budget's updates per run (before each group's `scale`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub updates: Option<usize>,
+    /// Episodes per evaluated pair and seating.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episodes: Option<usize>,
     /// Each claim's outcome.
     pub claims: Vec<Outcome>,
 }
@@ -306,6 +318,19 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         title: plan.file.title.clone(),
         budget: plan.budget_name.clone(),
         runs: plan.runs.len(),
+        groups: {
+            let mut groups: Vec<String> = Vec::new();
+            for i in 0..plan.runs.len() {
+                let name = &plan.group_of(i).name;
+                if !groups.contains(name) {
+                    groups.push(name.clone());
+                }
+            }
+            groups
+        },
+        seeds: Some(plan.runs.iter().map(|r| r.seed).collect::<BTreeSet<_>>().len()),
+        updates: Some(plan.budget.updates),
+        episodes: Some(plan.budget.episodes),
         claims: outcomes.clone(),
     };
     let json = serde_json::to_string_pretty(&record).unwrap_or_default();
