@@ -240,3 +240,41 @@ fn a_budget_of_no_groups_is_refused() {
         "names no group",
     );
 }
+
+/// An evaluation's CSV or a figure's files shared with another's (or with the random
+/// baseline's `eval/random*.csv`, or on a case-insensitive disk) would be overwritten or
+/// fail only after training: refused when the study is read, naming the field.
+#[test]
+fn colliding_evaluation_and_figure_names_are_refused_before_training() {
+    let pop = |name: &str| format!(r#"Population(name: "{name}", groups: ["g"])"#);
+    let evals = |names: &[&str]| {
+        let list: Vec<String> = names.iter().map(|n| pop(n)).collect();
+        study("updates: 1", &sp_group(""), &format!("evaluations: [{}]", list.join(", ")))
+    };
+    study_refused(&evals(&["random"]), "evaluations[0].name", "random baseline");
+    study_refused(&evals(&["pop", "random-matrix-demo"]), "evaluations[1].name", "random baseline");
+    study_refused(&evals(&["pop", "pop"]), "evaluations[1].name", "evaluations[0]");
+    study_refused(&evals(&["pop", "Pop"]), "evaluations[1].name", "case");
+    let figures = |figs: &str| {
+        study(
+            "updates: 1",
+            &sp_group(""),
+            &format!(r#"evaluations: [{}], figures: [{figs}]"#, pop("pop")),
+        )
+    };
+    study_refused(
+        &figures(r#"Heatmap(name: "hm", eval: "pop"), Bars(name: "hm", eval: "pop")"#),
+        "figures[1].name",
+        "figures[0]",
+    );
+    study_refused(
+        &figures(r#"Heatmap(name: "hm", eval: "pop"), Episodes(name: "hm.svg", eval: "pop")"#),
+        "figures[1].name",
+        "figures/hm.svg",
+    );
+    study_refused(
+        &figures(r#"Heatmap(name: "HM", eval: "pop"), Bars(name: "hm", eval: "pop")"#),
+        "figures[1].name",
+        "case",
+    );
+}

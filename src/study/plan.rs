@@ -935,6 +935,83 @@ fn check_report_names(
 }
 
 /// Evaluations, tables and figures name groups and evaluations that exist.
+/// The files a figure writes under `figures/`: `NAME.svg` and `NAME.png`, or (episodes) the
+/// folder `NAME`.
+fn figure_files(f: &Figure) -> (&str, Vec<String>) {
+    match f {
+        Figure::Episodes { name, .. } => (name, vec![name.clone()]),
+        Figure::Curves { name, .. } | Figure::Heatmap { name, .. } | Figure::Bars { name, .. } => {
+            (name, vec![format!("{name}.svg"), format!("{name}.png")])
+        }
+    }
+}
+
+/// No two evaluations and no two figures share a file, on a case-sensitive disk or not, and
+/// none takes a file the report writes itself: `eval/random*.csv` (the random baselines) and
+/// `figures/influence_GROUP.*` (a group's manipulator influence). Files compared by their
+/// lower-case names, so a name differing only in case is refused too: it would overwrite the
+/// other on a case-insensitive disk.
+fn check_output_names(plan: &Plan) -> Result<(), StudyError> {
+    let s = &plan.file;
+    let mut evals: Vec<(usize, String)> = Vec::new();
+    for (i, e) in s.evaluations.iter().enumerate() {
+        let field = format!("evaluations[{i}].name");
+        let name = e.name();
+        let lower = name.to_ascii_lowercase();
+        if lower == "random" || lower.starts_with("random-") {
+            return Err(StudyError::at(
+                &plan.path,
+                &field,
+                format!(
+                    "`{name}` would write eval/{name}.csv, a file of the random baseline \
+                     (eval/random.csv, eval/random-ENV.csv): choose another name"
+                ),
+            ));
+        }
+        if let Some((j, other)) = evals.iter().find(|(_, o)| o.to_ascii_lowercase() == lower) {
+            let why = if other == name { "names" } else { "differs only in case from" };
+            return Err(StudyError::at(
+                &plan.path,
+                &field,
+                format!(
+                    "`{name}` {why} evaluations[{j}] (`{other}`): both would write eval/{name}.csv"
+                ),
+            ));
+        }
+        evals.push((i, name.to_string()));
+    }
+    let reserved: Vec<String> =
+        s.runs.iter().map(|g| format!("influence_{}", g.name).to_ascii_lowercase()).collect();
+    let mut written: Vec<(usize, String)> = Vec::new();
+    for (i, f) in s.figures.iter().enumerate() {
+        let field = format!("figures[{i}].name");
+        let (name, files) = figure_files(f);
+        if reserved.contains(&name.to_ascii_lowercase()) {
+            return Err(StudyError::at(
+                &plan.path,
+                &field,
+                format!(
+                    "`{name}` is the report's own influence figure of a group: choose another name"
+                ),
+            ));
+        }
+        for file in &files {
+            let lower = file.to_ascii_lowercase();
+            if let Some((j, other)) = written.iter().find(|(_, o)| o.to_ascii_lowercase() == lower)
+            {
+                let why = if *other == *file { "" } else { ", a name differing only in case" };
+                return Err(StudyError::at(
+                    &plan.path,
+                    &field,
+                    format!("`{name}` writes figures/{file}, which figures[{j}] writes too{why}"),
+                ));
+            }
+        }
+        written.extend(files.into_iter().map(|file| (i, file)));
+    }
+    Ok(())
+}
+
 fn check_report(plan: &Plan) -> Result<(), StudyError> {
     let s = &plan.file;
     let group = |name: &str, field: String| {
@@ -954,6 +1031,7 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
         | Figure::Episodes { name, .. }) = f;
         safe_name(&plan.path, &format!("figures[{i}].name"), name)?;
     }
+    check_output_names(plan)?;
     for (i, e) in s.evaluations.iter().enumerate() {
         let names: Vec<&String> = match e {
             Evaluation::Population { groups, .. } | Evaluation::Within { groups, .. } => {
