@@ -206,7 +206,9 @@ fn a_killed_study_takes_its_trainers_with_it() {
     let lock = out.join("runs/g-s0/run.lock");
     let mut trainer = None;
     for _ in 0..1200 {
-        trainer = std::fs::read_to_string(&lock).ok().and_then(|t| t.trim().parse::<u32>().ok());
+        trainer = std::fs::read_to_string(&lock).ok().and_then(|t| {
+            t.lines().find_map(|l| l.strip_prefix("pid ")).and_then(|p| p.parse::<u32>().ok())
+        });
         if trainer.is_some() {
             break;
         }
