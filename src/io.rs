@@ -145,6 +145,32 @@ pub fn check_writable(path: &Path) -> Result<(), WriteError> {
     Ok(())
 }
 
+/// Refuse `root.join(rel)` when it or any folder between `root` and it is a symbolic link
+/// (`root` itself is the caller's to check): rpgc writes nothing through a link inside a
+/// folder it owns, so a link there can never send a write out of it. Missing paths pass.
+///
+/// # Errors
+/// The first link, naming it.
+pub fn refuse_links_below(root: &Path, rel: &Path) -> Result<(), WriteError> {
+    let mut path = root.to_path_buf();
+    for c in rel.components() {
+        path.push(c);
+        match std::fs::symlink_metadata(&path) {
+            Ok(m) if m.file_type().is_symlink() => {
+                return Err(WriteError {
+                    path: path.display().to_string(),
+                    reason: "it is a symbolic link, and rpgc writes nothing through a link \
+                             inside a folder it owns: put the file or folder itself there"
+                        .into(),
+                })
+            }
+            Ok(_) => {}
+            Err(_) => return Ok(()),
+        }
+    }
+    Ok(())
+}
+
 /// Write `bytes` to `path` through a temp file in the same directory (so the rename stays on
 /// one file system) that is synced before it is renamed onto `path`, and the directory synced
 /// after, so that even a crash right after leaves either the old file or the whole new one.

@@ -315,6 +315,38 @@ fn a_run_dir_is_locked_while_training() {
     assert!(!d.join("r/run.lock").exists());
 }
 
+/// `train --resume` refuses a run dir whose files or folders (the checkpoints, the metrics,
+/// the record) are links, naming the link, and writes nothing through it.
+#[test]
+fn resume_refuses_links_inside_the_run_dir() {
+    let dir = setup();
+    let d = dir.path();
+    let base = ["train", "sp.rpg", "--env", "matrix:demo", "--config", "tiny.ron", "--quiet"];
+    let (ok, text) =
+        outcome_flat(&rpgc_threads(d, 1, &[&base[..], &["--updates", "2", "--out", "r"]].concat()));
+    assert!(ok, "{text}");
+    for name in ["checkpoints", "metrics.jsonl", "run.json", "summary.json"] {
+        let outside = d.join(format!("outside-{name}"));
+        std::fs::rename(d.join("r").join(name), &outside).unwrap();
+        std::os::unix::fs::symlink(&outside, d.join("r").join(name)).unwrap();
+        let (ok, text) = outcome_flat(&rpgc_threads(
+            d,
+            1,
+            &[&base[..], &["--updates", "4", "--out", "r", "--resume"]].concat(),
+        ));
+        assert!(!ok, "{text}");
+        assert!(text.contains(&format!("r/{name}")) && text.contains("symbolic link"), "{text}");
+        std::fs::remove_file(d.join("r").join(name)).unwrap();
+        std::fs::rename(&outside, d.join("r").join(name)).unwrap();
+    }
+    let (ok, text) = outcome_flat(&rpgc_threads(
+        d,
+        1,
+        &[&base[..], &["--updates", "4", "--out", "r", "--resume"]].concat(),
+    ));
+    assert!(ok, "the run dir itself resumes once its links are gone: {text}");
+}
+
 /// The checkpoint is one file: its update counter is inside, and a flipped byte or an
 /// edited counter is caught by its hash, naming the file.
 #[test]

@@ -280,3 +280,47 @@ fn colliding_evaluation_and_figure_names_are_refused_before_training() {
         "case",
     );
 }
+
+/// A folder or file inside a run dir replaced by a link out of `--out` (here the
+/// checkpoints, then the metrics) is never written through: `study run` refuses, naming it.
+#[test]
+fn a_link_inside_a_run_dir_is_never_written_through() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(tmp.path(), "", 1);
+    let args = ["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let o = rpgc(&args);
+    assert!(o.status.success(), "{}", flat(&o));
+    let run = out.join("runs/g-s0");
+    for name in ["checkpoints", "metrics.jsonl"] {
+        let outside = tmp.path().join(format!("outside-{name}"));
+        std::fs::rename(run.join(name), &outside).unwrap();
+        std::os::unix::fs::symlink(&outside, run.join(name)).unwrap();
+        let snapshot = |p: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+            if p.is_file() {
+                return vec![(p.to_path_buf(), std::fs::read(p).unwrap())];
+            }
+            let mut all: Vec<_> = std::fs::read_dir(p)
+                .unwrap()
+                .map(|e| {
+                    let e = e.unwrap().path();
+                    let bytes = std::fs::read(&e).unwrap();
+                    (e, bytes)
+                })
+                .collect();
+            all.sort();
+            all
+        };
+        let before = snapshot(&outside);
+        // More updates: the run would be resumed and write its checkpoint and metrics.
+        tiny_study(tmp.path(), "", 2);
+        let o = rpgc(&args);
+        let msg = flat(&o);
+        assert_eq!(o.status.code(), Some(1), "{msg}");
+        assert!(msg.contains(&run.join(name).display().to_string()), "names the link: {msg}");
+        assert!(msg.contains("symbolic link"), "{msg}");
+        assert_eq!(snapshot(&outside), before, "nothing written outside");
+        std::fs::remove_file(run.join(name)).unwrap();
+        std::fs::rename(&outside, run.join(name)).unwrap();
+        tiny_study(tmp.path(), "", 1);
+    }
+}

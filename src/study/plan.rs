@@ -114,12 +114,14 @@ impl Plan {
         ))
     }
 
-    /// Refuse to launch run `i` unless its dir, log and config file lie inside `--out`.
+    /// Refuse to launch run `i` unless its dir, log and config file lie inside `--out`, and
+    /// no file or folder rpgc writes inside its run dir is a link.
     ///
     /// # Errors
-    /// The first of them outside (see [`Plan::check_inside_out`]).
+    /// The first of them outside (see [`Plan::check_inside_out`]), or the first link.
     pub fn check_run_paths(&self, i: usize) -> Result<(), StudyError> {
         self.check_inside_out(&self.runs[i].dir)?;
+        crate::train::RunDir::new(&self.runs[i].dir).refuse_links(&[super::runner::DONE_MARKER])?;
         self.check_inside_out(&super::runner::log_path(self, i))?;
         match self.config_file(i) {
             Some(cfg) => self.check_inside_out(&cfg),

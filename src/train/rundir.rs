@@ -45,6 +45,19 @@ pub(crate) const LOCK_FILE: &str = "run.lock";
 /// The returns plot, `curves.svg` and `curves.png`.
 const CURVES_STEM: &str = "curves";
 
+/// Every path rpgc writes inside a run dir, relative to it (temp files beside them aside).
+pub(crate) const WRITTEN_FILES: &[&str] = &[
+    RECORD_FILE,
+    CONFIG_FILE,
+    SPEC_FILE,
+    METRICS_FILE,
+    SUMMARY_FILE,
+    CHECKPOINT_FILE,
+    LOCK_FILE,
+    "curves.svg",
+    "curves.png",
+];
+
 /// A run dir on disk: where each of its files lies, and their contents as typed values.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RunDir {
@@ -129,6 +142,19 @@ impl RunDir {
     /// The returns plot in format `ext` (`svg` or `png`).
     pub fn curves_path(&self, ext: &str) -> PathBuf {
         self.root.join(format!("{CURVES_STEM}.{ext}"))
+    }
+
+    /// Refuse the run dir when a file rpgc writes in it (or `more` of them, written by a
+    /// caller such as a study), or a folder on the way to one, is a symbolic link: a resumed
+    /// run would write through it, out of the run dir.
+    ///
+    /// # Errors
+    /// The first link, naming it.
+    pub fn refuse_links(&self, more: &[&str]) -> Result<(), TrainError> {
+        for rel in WRITTEN_FILES.iter().chain(more) {
+            crate::io::refuse_links_below(&self.root, Path::new(rel))?;
+        }
+        Ok(())
     }
 
     /// The record and its [`RunRecord::identity`].
@@ -422,6 +448,7 @@ fn resume(
     if !out.is_dir() {
         return Err(TrainError::RunDir(format!("--resume: {} is no run dir", out.display())));
     }
+    RunDir::new(out).refuse_links(&[])?;
     let lock = RunLock::acquire(out)?;
     let (recorded, hash) = RunRecord::read(out)?;
     // Fixed agents not given again are read from the checkpoint; given ones must be the
