@@ -324,3 +324,32 @@ fn a_link_inside_a_run_dir_is_never_written_through() {
         tiny_study(tmp.path(), "", 1);
     }
 }
+
+/// A folder at a run's place that holds files rpgc did not write (and no checkpoint) is not
+/// deleted: `study run` refuses, naming it; a folder of rpgc's own files only (a run killed
+/// before its first checkpoint) is still replaced.
+#[test]
+fn a_run_folder_holding_files_rpgc_did_not_write_is_not_deleted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(tmp.path(), "", 1);
+    let args = ["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let run = out.join("runs/g-s0");
+    std::fs::create_dir_all(run.join("sub")).unwrap();
+    std::fs::write(run.join("important.csv"), "keep").unwrap();
+    std::fs::write(run.join("sub/data.bin"), "keep").unwrap();
+    let o = rpgc(&args);
+    let msg = flat(&o);
+    assert_eq!(o.status.code(), Some(1), "{msg}");
+    assert!(msg.contains(&run.display().to_string()), "names the folder: {msg}");
+    assert!(msg.contains("important.csv"), "names a file: {msg}");
+    assert_eq!(std::fs::read_to_string(run.join("important.csv")).unwrap(), "keep");
+    assert_eq!(std::fs::read_to_string(run.join("sub/data.bin")).unwrap(), "keep");
+    // Only rpgc's files, no checkpoint: a run killed early; replaced by a fresh one.
+    std::fs::remove_dir_all(&run).unwrap();
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("metrics.jsonl"), "").unwrap();
+    std::fs::write(run.join("run.json"), "{}").unwrap();
+    let o = rpgc(&args);
+    assert!(o.status.success(), "{}", flat(&o));
+    assert!(run.join("checkpoints/latest.safetensors").is_file());
+}

@@ -105,14 +105,37 @@ pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
     }
 }
 
-/// Remove run `i`'s dir, to train it from scratch.
+/// Remove run `i`'s dir, to train it from scratch: only when it holds nothing but what
+/// rpgc wrote there ([`RunDir::foreign_entries`]), so no file of the user's is ever deleted.
+///
+/// # Errors
+/// The dir lies outside `--out`, is not a folder, or holds files rpgc did not write, naming
+/// it and them.
 pub fn remove_run(plan: &Plan, i: usize) -> Result<(), StudyError> {
     let dir = &plan.runs[i].dir;
     plan.check_inside_out(dir)?;
-    if dir.exists() {
-        std::fs::remove_dir_all(dir).map_err(|e| StudyError::io(dir, e))?;
+    if dir.symlink_metadata().is_err() {
+        return Ok(());
     }
-    Ok(())
+    let foreign = RunDir::new(dir).foreign_entries(&[DONE_MARKER])?;
+    if !foreign.is_empty() {
+        let names: Vec<String> = foreign
+            .iter()
+            .take(3)
+            .map(|p| p.strip_prefix(dir).unwrap_or(p).display().to_string())
+            .collect();
+        let more = if foreign.len() > 3 { ", …" } else { "" };
+        return Err(StudyError::io(
+            dir,
+            format!(
+                "holds files rpgc did not write ({}{more}): refusing to delete it; move them \
+                 away, or remove the folder yourself to train run {} from scratch",
+                names.join(", "),
+                plan.runs[i].id
+            ),
+        ));
+    }
+    std::fs::remove_dir_all(dir).map_err(|e| StudyError::io(dir, e))
 }
 
 /// Start run `i` as a child process writing to its log, with `threads` worker threads: a

@@ -157,6 +157,28 @@ impl RunDir {
         Ok(())
     }
 
+    /// The entries of the run dir that rpgc did not write: anything but the files of
+    /// [`WRITTEN_FILES`] (and `more`, written by a caller such as a study), the checkpoints
+    /// folder and the temp files rpgc makes beside them. Links count as foreign, whatever
+    /// their name. A folder holding none may be removed as a whole; one holding some is the
+    /// user's too.
+    ///
+    /// # Errors
+    /// The dir (or its checkpoints folder) cannot be listed, naming it.
+    pub fn foreign_entries(&self, more: &[&str]) -> Result<Vec<PathBuf>, TrainError> {
+        let top: Vec<&str> = WRITTEN_FILES.iter().chain(more).copied().collect();
+        let ck_dir = self.checkpoints_dir();
+        let ck_name = ck_dir.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+        let ck_file = self.checkpoint_path();
+        let ck_file = ck_file.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        let mut foreign = foreign_in(&self.root, &top, Some(&ck_name))?;
+        if ck_dir.symlink_metadata().is_ok_and(|m| m.is_dir()) {
+            foreign.extend(foreign_in(&ck_dir, &[ck_file], None)?);
+        }
+        foreign.sort();
+        Ok(foreign)
+    }
+
     /// The record and its [`RunRecord::identity`].
     ///
     /// # Errors
@@ -231,6 +253,45 @@ impl RunDir {
     pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
         Checkpoint::read(&self.root)
     }
+}
+
+/// The entries of `dir` that are none of `known` (files), their temp files, or the folder
+/// `subdir` (checked by the caller).
+fn foreign_in(
+    dir: &Path,
+    known: &[&str],
+    subdir: Option<&std::ffi::OsStr>,
+) -> Result<Vec<PathBuf>, TrainError> {
+    let mut foreign = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| TrainError::io(dir, e))? {
+        let entry = entry.map_err(|e| TrainError::io(dir, e))?;
+        let kind = entry.file_type().map_err(|e| TrainError::io(&entry.path(), e))?;
+        let name = entry.file_name();
+        let ours = if kind.is_dir() {
+            subdir == Some(name.as_os_str())
+        } else {
+            kind.is_file() && name.to_str().is_some_and(|n| is_written_name(n, known))
+        };
+        if !ours {
+            foreign.push(entry.path());
+        }
+    }
+    foreign.sort();
+    Ok(foreign)
+}
+
+/// Whether file `name` is one of `known` or a temp file rpgc writes beside one: `NAME.*.tmp`
+/// ([`crate::io::write_atomic`]), `.STEM.*.tmp.EXT` (plots), `.run.lock.*` (the lock's).
+fn is_written_name(name: &str, known: &[&str]) -> bool {
+    if known.contains(&name) {
+        return true;
+    }
+    let bare = name.strip_prefix('.').unwrap_or(name);
+    let temp = name.ends_with(".tmp") || name.contains(".tmp.") || bare.starts_with("run.lock.");
+    temp && known.iter().any(|k| {
+        let stem = k.split('.').next().unwrap_or(k);
+        bare.starts_with(&format!("{k}.")) || bare.starts_with(&format!("{stem}."))
+    })
 }
 
 /// Options of one training run besides schedule and config.
@@ -710,4 +771,46 @@ pub fn run_observed(
     write_atomic(&run.summary_path(), text.as_bytes())?;
     write_curves(out)?;
     Ok((RunOutcome { dir: out.clone(), summary: s }, Flow::Continue))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rpgc_files_and_their_temp_files_are_not_foreign() {
+        for name in [
+            "run.json",
+            "metrics.jsonl.123-4.tmp",
+            ".curves.123.0.tmp.svg",
+            ".run.lock.123.tmp",
+            ".run.lock.stale-123",
+            "study-done.json",
+        ] {
+            assert!(
+                is_written_name(name, &[WRITTEN_FILES, &["study-done.json"]].concat()),
+                "{name}"
+            );
+        }
+        for name in ["important.csv", "run.json.bak", "notes.tmp", ".curves.svg.swp"] {
+            assert!(!is_written_name(name, WRITTEN_FILES), "{name}");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let run = RunDir::new(dir.path());
+        std::fs::create_dir_all(run.checkpoints_dir()).unwrap();
+        std::fs::write(run.checkpoint_path(), "").unwrap();
+        std::fs::write(run.metrics_path(), "").unwrap();
+        assert_eq!(run.foreign_entries(&[]).unwrap(), Vec::<PathBuf>::new());
+        std::fs::write(run.checkpoints_dir().join("old.safetensors"), "").unwrap();
+        std::fs::create_dir(dir.path().join("sub")).unwrap();
+        std::os::unix::fs::symlink("/", dir.path().join("summary.json")).unwrap();
+        assert_eq!(
+            run.foreign_entries(&[]).unwrap(),
+            vec![
+                run.checkpoints_dir().join("old.safetensors"),
+                dir.path().join("sub"),
+                dir.path().join("summary.json")
+            ]
+        );
+    }
 }
