@@ -353,3 +353,24 @@ fn a_run_folder_holding_files_rpgc_did_not_write_is_not_deleted() {
     assert!(o.status.success(), "{}", flat(&o));
     assert!(run.join("checkpoints/latest.safetensors").is_file());
 }
+
+/// `study status` only reads: it neither makes nor rewrites the runs' config files.
+#[test]
+fn study_status_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(tmp.path(), "", 1);
+    let run = ["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let o = rpgc(&run);
+    assert!(o.status.success(), "{}", flat(&o));
+    let config = out.join("configs/g-s0.ron");
+    std::fs::write(&config, "// edited by hand\n").unwrap();
+    let status = ["study", "status", file.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let o = rpgc(&status);
+    assert!(o.status.success(), "{}", flat(&o));
+    assert!(flat(&o).contains("1 done"), "{}", flat(&o));
+    assert_eq!(std::fs::read_to_string(&config).unwrap(), "// edited by hand\n");
+    std::fs::remove_dir_all(out.join("configs")).unwrap();
+    let o = rpgc(&status);
+    assert!(o.status.success(), "{}", flat(&o));
+    assert!(!out.join("configs").exists(), "no config file made");
+}

@@ -10,8 +10,9 @@ use std::path::Path;
 use super::plan::Plan;
 use super::runner::{state, RunState};
 use super::StudyError;
+use crate::train::config::ConfigFile;
 use crate::train::record::RunRecord;
-use crate::train::{PlanRequest, RunDir};
+use crate::train::{plan_with_config, PlanRequest, RunDir};
 
 /// The `rpgc train` request of run `i` (the one place besides [`super::runner::train_args`]
 /// that knows how a planned run becomes a training run; both read the same fields).
@@ -44,12 +45,23 @@ pub fn request(plan: &Plan, i: usize) -> PlanRequest {
 }
 
 /// The record run `i` gets when trained now. Its fixed agents' runs must be finished.
+/// Nothing is written: the config file the run will be given is planned from its text, so
+/// `study status` only reads.
 ///
 /// # Errors
 /// The spec, env or config no longer plan, or a source checkpoint cannot be read.
 pub fn expected(plan: &Plan, i: usize) -> Result<RunRecord, StudyError> {
-    super::runner::write_config(plan, i)?;
-    let planned = crate::train::plan(&request(plan, i)).map_err(|e| StudyError::Io {
+    let config = match plan.config_file(i) {
+        Some(path) => {
+            let text = super::plan::config_text(&plan.runs[i].config);
+            let file: ConfigFile = crate::train::config::ron_options()
+                .from_str(&text)
+                .map_err(|e| StudyError::io(&path, e))?;
+            Some(file)
+        }
+        None => None,
+    };
+    let planned = plan_with_config(&request(plan, i), config).map_err(|e| StudyError::Io {
         path: plan.runs[i].dir.display().to_string(),
         reason: format!("cannot plan run {}: {e}", plan.runs[i].id),
     })?;
