@@ -936,7 +936,6 @@ fn check_report_names(
     Ok(())
 }
 
-/// Evaluations, tables and figures name groups and evaluations that exist.
 /// The files a figure writes under `figures/`: `NAME.svg` and `NAME.png`, or (episodes) the
 /// folder `NAME`.
 fn figure_files(f: &Figure) -> (&str, Vec<String>) {
@@ -1014,6 +1013,8 @@ fn check_output_names(plan: &Plan) -> Result<(), StudyError> {
     Ok(())
 }
 
+/// Evaluations, tables and figures name groups and evaluations that exist, and no two of
+/// them write one file.
 fn check_report(plan: &Plan) -> Result<(), StudyError> {
     let s = &plan.file;
     let group = |name: &str, field: String| {

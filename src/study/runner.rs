@@ -4,6 +4,8 @@
 //! process succeeded) and its run dir holds the run the study asks for
 //! (`identity`); a run dir with a checkpoint but no marker is resumed with
 //! `--resume`, and so is a finished run the study now asks to train for more updates.
+//! A run dir is deleted (a stale run retrained, a run killed before its first checkpoint)
+//! only when it holds nothing but rpgc's own files, and never written through a link.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
