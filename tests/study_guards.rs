@@ -206,7 +206,9 @@ fn a_killed_study_takes_its_trainers_with_it() {
     let lock = out.join("runs/g-s0/run.lock");
     let mut trainer = None;
     for _ in 0..1200 {
-        trainer = std::fs::read_to_string(&lock).ok().and_then(|t| t.trim().parse::<u32>().ok());
+        trainer = std::fs::read_to_string(&lock).ok().and_then(|t| {
+            t.lines().find_map(|l| l.strip_prefix("pid ")).and_then(|p| p.parse::<u32>().ok())
+        });
         if trainer.is_some() {
             break;
         }
@@ -304,4 +306,136 @@ fn a_sweep_keeps_its_points_apart_in_every_table_and_a_claim_names_its_point() {
         }
     }
     assert!(md.contains("g[base_lr=0.1, lambda=1.0]"), "the claim names its point:\n{md}");
+}
+
+/// An evaluation's CSV or a figure's files shared with another's (or with the random
+/// baseline's `eval/random*.csv`, or on a case-insensitive disk) would be overwritten or
+/// fail only after training: refused when the study is read, naming the field.
+#[test]
+fn colliding_evaluation_and_figure_names_are_refused_before_training() {
+    let pop = |name: &str| format!(r#"Population(name: "{name}", groups: ["g"])"#);
+    let evals = |names: &[&str]| {
+        let list: Vec<String> = names.iter().map(|n| pop(n)).collect();
+        study("updates: 1", &sp_group(""), &format!("evaluations: [{}]", list.join(", ")))
+    };
+    study_refused(&evals(&["random"]), "evaluations[0].name", "random baseline");
+    study_refused(&evals(&["pop", "random-matrix-demo"]), "evaluations[1].name", "random baseline");
+    study_refused(&evals(&["pop", "pop"]), "evaluations[1].name", "evaluations[0]");
+    study_refused(&evals(&["pop", "Pop"]), "evaluations[1].name", "case");
+    let figures = |figs: &str| {
+        study(
+            "updates: 1",
+            &sp_group(""),
+            &format!(r#"evaluations: [{}], figures: [{figs}]"#, pop("pop")),
+        )
+    };
+    study_refused(
+        &figures(r#"Heatmap(name: "hm", eval: "pop"), Bars(name: "hm", eval: "pop")"#),
+        "figures[1].name",
+        "figures[0]",
+    );
+    study_refused(
+        &figures(r#"Heatmap(name: "hm", eval: "pop"), Episodes(name: "hm.svg", eval: "pop")"#),
+        "figures[1].name",
+        "figures/hm.svg",
+    );
+    study_refused(
+        &figures(r#"Heatmap(name: "HM", eval: "pop"), Bars(name: "hm", eval: "pop")"#),
+        "figures[1].name",
+        "case",
+    );
+}
+
+/// A folder or file inside a run dir replaced by a link out of `--out` (here the
+/// checkpoints, then the metrics) is never written through: `study run` refuses, naming it.
+#[test]
+fn a_link_inside_a_run_dir_is_never_written_through() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(tmp.path(), "", 1);
+    let args = ["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let o = rpgc(&args);
+    assert!(o.status.success(), "{}", flat(&o));
+    let run = out.join("runs/g-s0");
+    for name in ["checkpoints", "metrics.jsonl"] {
+        let outside = tmp.path().join(format!("outside-{name}"));
+        std::fs::rename(run.join(name), &outside).unwrap();
+        std::os::unix::fs::symlink(&outside, run.join(name)).unwrap();
+        let snapshot = |p: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+            if p.is_file() {
+                return vec![(p.to_path_buf(), std::fs::read(p).unwrap())];
+            }
+            let mut all: Vec<_> = std::fs::read_dir(p)
+                .unwrap()
+                .map(|e| {
+                    let e = e.unwrap().path();
+                    let bytes = std::fs::read(&e).unwrap();
+                    (e, bytes)
+                })
+                .collect();
+            all.sort();
+            all
+        };
+        let before = snapshot(&outside);
+        // More updates: the run would be resumed and write its checkpoint and metrics.
+        tiny_study(tmp.path(), "", 2);
+        let o = rpgc(&args);
+        let msg = flat(&o);
+        assert_eq!(o.status.code(), Some(1), "{msg}");
+        assert!(msg.contains(&run.join(name).display().to_string()), "names the link: {msg}");
+        assert!(msg.contains("symbolic link"), "{msg}");
+        assert_eq!(snapshot(&outside), before, "nothing written outside");
+        std::fs::remove_file(run.join(name)).unwrap();
+        std::fs::rename(&outside, run.join(name)).unwrap();
+        tiny_study(tmp.path(), "", 1);
+    }
+}
+
+/// A folder at a run's place that holds files rpgc did not write (and no checkpoint) is not
+/// deleted: `study run` refuses, naming it; a folder of rpgc's own files only (a run killed
+/// before its first checkpoint) is still replaced.
+#[test]
+fn a_run_folder_holding_files_rpgc_did_not_write_is_not_deleted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(tmp.path(), "", 1);
+    let args = ["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let run = out.join("runs/g-s0");
+    std::fs::create_dir_all(run.join("sub")).unwrap();
+    std::fs::write(run.join("important.csv"), "keep").unwrap();
+    std::fs::write(run.join("sub/data.bin"), "keep").unwrap();
+    let o = rpgc(&args);
+    let msg = flat(&o);
+    assert_eq!(o.status.code(), Some(1), "{msg}");
+    assert!(msg.contains(&run.display().to_string()), "names the folder: {msg}");
+    assert!(msg.contains("important.csv"), "names a file: {msg}");
+    assert_eq!(std::fs::read_to_string(run.join("important.csv")).unwrap(), "keep");
+    assert_eq!(std::fs::read_to_string(run.join("sub/data.bin")).unwrap(), "keep");
+    // Only rpgc's files, no checkpoint: a run killed early; replaced by a fresh one.
+    std::fs::remove_dir_all(&run).unwrap();
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("metrics.jsonl"), "").unwrap();
+    std::fs::write(run.join("run.json"), "{}").unwrap();
+    let o = rpgc(&args);
+    assert!(o.status.success(), "{}", flat(&o));
+    assert!(run.join("checkpoints/latest.safetensors").is_file());
+}
+
+/// `study status` only reads: it neither makes nor rewrites the runs' config files.
+#[test]
+fn study_status_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = tiny_study(tmp.path(), "", 1);
+    let run = ["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let o = rpgc(&run);
+    assert!(o.status.success(), "{}", flat(&o));
+    let config = out.join("configs/g-s0.ron");
+    std::fs::write(&config, "// edited by hand\n").unwrap();
+    let status = ["study", "status", file.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let o = rpgc(&status);
+    assert!(o.status.success(), "{}", flat(&o));
+    assert!(flat(&o).contains("1 done"), "{}", flat(&o));
+    assert_eq!(std::fs::read_to_string(&config).unwrap(), "// edited by hand\n");
+    std::fs::remove_dir_all(out.join("configs")).unwrap();
+    let o = rpgc(&status);
+    assert!(o.status.success(), "{}", flat(&o));
+    assert!(!out.join("configs").exists(), "no config file made");
 }

@@ -4,6 +4,8 @@
 //! process succeeded) and its run dir holds the run the study asks for
 //! (`identity`); a run dir with a checkpoint but no marker is resumed with
 //! `--resume`, and so is a finished run the study now asks to train for more updates.
+//! A run dir is deleted (a stale run retrained, a run killed before its first checkpoint)
+//! only when it holds nothing but rpgc's own files, and never written through a link.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -105,14 +107,37 @@ pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
     }
 }
 
-/// Remove run `i`'s dir, to train it from scratch.
+/// Remove run `i`'s dir, to train it from scratch: only when it holds nothing but what
+/// rpgc wrote there ([`RunDir::foreign_entries`]), so no file of the user's is ever deleted.
+///
+/// # Errors
+/// The dir lies outside `--out`, is not a folder, or holds files rpgc did not write, naming
+/// it and them.
 pub fn remove_run(plan: &Plan, i: usize) -> Result<(), StudyError> {
     let dir = &plan.runs[i].dir;
     plan.check_inside_out(dir)?;
-    if dir.exists() {
-        std::fs::remove_dir_all(dir).map_err(|e| StudyError::io(dir, e))?;
+    if dir.symlink_metadata().is_err() {
+        return Ok(());
     }
-    Ok(())
+    let foreign = RunDir::new(dir).foreign_entries(&[DONE_MARKER])?;
+    if !foreign.is_empty() {
+        let names: Vec<String> = foreign
+            .iter()
+            .take(3)
+            .map(|p| p.strip_prefix(dir).unwrap_or(p).display().to_string())
+            .collect();
+        let more = if foreign.len() > 3 { ", …" } else { "" };
+        return Err(StudyError::io(
+            dir,
+            format!(
+                "holds files rpgc did not write ({}{more}): refusing to delete it; move them \
+                 away, or remove the folder yourself to train run {} from scratch",
+                names.join(", "),
+                plan.runs[i].id
+            ),
+        ));
+    }
+    std::fs::remove_dir_all(dir).map_err(|e| StudyError::io(dir, e))
 }
 
 /// Start run `i` as a child process writing to its log, with `threads` worker threads: a
