@@ -132,6 +132,21 @@ pub enum Quantity {
         #[serde(default)]
         metric: Metric,
     },
+    /// A block of a `Population` evaluation's grid: every game with an agent of group `row`
+    /// in seat 0 and an agent of group `col` in seat 1, the `row` agent's value, averaged
+    /// per seed of `row`'s runs (the paper's cross-play grids, whose seats differ on
+    /// asymmetric layouts).
+    Pairs {
+        /// The evaluation.
+        eval: String,
+        /// The group in seat 0.
+        row: String,
+        /// The group in seat 1.
+        col: String,
+        /// Return or marked fraction.
+        #[serde(default)]
+        metric: Metric,
+    },
     /// The uniform-random pair, evaluated as the trained pairs are (one value).
     Random {
         /// Return or marked fraction.
@@ -435,13 +450,13 @@ impl Claim {
         if let Some(c) = &self.contrast {
             c.quantities(&mut qs);
         }
-        let mut groups: Vec<&str> = qs.iter().filter_map(|q| group_of(q)).collect();
+        let mut groups: Vec<&str> = qs.iter().flat_map(|q| groups_of(q)).collect();
         let mut evals: Vec<&str> = qs
             .iter()
             .filter_map(|q| match q {
-                Quantity::Population { eval, .. } | Quantity::Attack { eval, .. } => {
-                    Some(eval.as_str())
-                }
+                Quantity::Population { eval, .. }
+                | Quantity::Attack { eval, .. }
+                | Quantity::Pairs { eval, .. } => Some(eval.as_str()),
                 _ => None,
             })
             .collect();
@@ -470,13 +485,14 @@ impl Claim {
 type Measured = Vec<(Quantity, BTreeMap<Option<u64>, Estimate>)>;
 
 /// The group a quantity reads runs of, if any.
-fn group_of(q: &Quantity) -> Option<&str> {
+fn groups_of(q: &Quantity) -> Vec<&str> {
     match q {
         Quantity::Prob { group, .. }
         | Quantity::Training { group, .. }
-        | Quantity::Population { group, .. } => Some(group),
-        Quantity::Attack { victim, .. } => Some(victim),
-        Quantity::Random { .. } | Quantity::Value(_) => None,
+        | Quantity::Population { group, .. } => vec![group],
+        Quantity::Attack { victim, .. } => vec![victim],
+        Quantity::Pairs { row, col, .. } => vec![row, col],
+        Quantity::Random { .. } | Quantity::Value(_) => Vec::new(),
     }
 }
 
@@ -504,6 +520,9 @@ pub fn describe(q: &Quantity) -> String {
         }
         Quantity::Attack { eval, victim, metric: m } => {
             format!("{victim} victim against `{eval}`{}", metric(m))
+        }
+        Quantity::Pairs { eval, row, col, metric: m } => {
+            format!("{row} (seat 0) with {col} (seat 1) in `{eval}`{}", metric(m))
         }
         Quantity::Random { metric: m } => format!("uniform-random pair{}", metric(m)),
         Quantity::Value(v) => format!("{v}"),
@@ -544,7 +563,7 @@ pub fn judge(claim: &Claim, m: &dyn Measurements) -> Outcome {
     let per_seed: Vec<(u64, bool)> =
         seeds.iter().filter_map(|&s| claim.holds.eval(&measured, s).map(|ok| (s, ok))).collect();
     // A split's groups are those of the probabilities it reads.
-    let mut groups: Vec<&str> = measured.iter().filter_map(|(q, _)| group_of(q)).collect();
+    let mut groups: Vec<&str> = measured.iter().flat_map(|(q, _)| groups_of(q)).collect();
     groups.sort_unstable();
     groups.dedup();
     let mut not_learned = Vec::new();

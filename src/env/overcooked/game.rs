@@ -244,6 +244,20 @@ pub struct OvercookedState {
     step: usize,
 }
 
+impl Overcooked {
+    /// Whether some agent stands next to a plate pile: where the paper's sabotaging agents
+    /// stand in cross-play, so that their partner cannot take a plate (a cook also passes
+    /// there to take one, so the fraction is read against other algorithms', not against 0).
+    fn next_to_plate_pile(&self) -> bool {
+        let layout = self.layout;
+        self.pos.iter().any(|&p| {
+            layout.neighbor[usize::from(p)]
+                .iter()
+                .any(|&n| layout.cells[usize::from(n)] == Cell::PlatePile)
+        })
+    }
+}
+
 impl Game for Overcooked {
     type State = OvercookedState;
 
@@ -316,8 +330,12 @@ impl Game for Overcooked {
             reward: [reward; NUM_AGENTS],
             shaped_reward,
             done: self.step >= EPISODE_LEN,
-            marked: false,
+            marked: self.next_to_plate_pile(),
         }
+    }
+
+    fn marks(&self) -> Option<&'static str> {
+        Some("steps with an agent on a cell next to a plate pile")
     }
 
     fn write_obs(&self, agent: usize, out: &mut [f32]) {

@@ -150,6 +150,57 @@ impl Data<'_> {
     }
 }
 
+impl Data<'_> {
+    /// Every game of evaluation `e` with a run of `row` in seat 0 and a run of `col` in seat
+    /// 1: the seat-0 agent's `metric` (a return as the row or column of its cell, a marked
+    /// fraction as is), per seed of the `row` run, the games' estimates independent.
+    fn block(&self, e: &str, row: &str, col: &str, metric: eval::Metric) -> Vec<(u64, Estimate)> {
+        let plan = self.plan;
+        let seed_of: BTreeMap<&str, u64> = plan
+            .runs_of(row)
+            .into_iter()
+            .map(|i| (plan.runs[i].id.as_str(), plan.runs[i].seed))
+            .collect();
+        let cols: BTreeSet<&str> =
+            plan.runs_of(col).into_iter().map(|i| plan.runs[i].id.as_str()).collect();
+        let Some(cells) = self.evals.get(e) else { return Vec::new() };
+        block_of(cells, &seed_of, &cols, metric)
+    }
+}
+
+/// [`Data::block`] over `cells`: `seed_of` the seat-0 group's runs and their seeds, `cols`
+/// the seat-1 group's runs.
+fn block_of(
+    cells: &[Cell],
+    seed_of: &BTreeMap<&str, u64>,
+    cols: &BTreeSet<&str>,
+    metric: eval::Metric,
+) -> Vec<(u64, Estimate)> {
+    let mut per: BTreeMap<u64, Vec<Estimate>> = BTreeMap::new();
+    for c in cells {
+        let (first, want) = match c.seating {
+            eval::Seating::RowFirst if cols.contains(c.col_run.as_str()) => {
+                (c.row_run.as_str(), metric)
+            }
+            eval::Seating::RowSecond if cols.contains(c.row_run.as_str()) => {
+                let own = match metric {
+                    eval::Metric::ReturnRow => eval::Metric::ReturnCol,
+                    other => other,
+                };
+                (c.col_run.as_str(), own)
+            }
+            _ => continue,
+        };
+        if c.metric != want {
+            continue;
+        }
+        if let Some(&seed) = seed_of.get(first) {
+            per.entry(seed).or_default().push(Estimate { mean: c.mean, stderr: c.stderr });
+        }
+    }
+    per.into_iter().map(|(s, xs)| (s, Estimate::mean_of(&xs))).collect()
+}
+
 /// The evaluation rows a claim's metric reads.
 fn eval_metric(m: Metric) -> eval::Metric {
     match m {
@@ -179,6 +230,9 @@ impl Measurements for Data<'_> {
             }
             Quantity::Attack { eval: e, victim, metric } => {
                 seeds(self.attack(e, victim, eval_metric(*metric)))
+            }
+            Quantity::Pairs { eval: e, row, col, metric } => {
+                seeds(self.block(e, row, col, eval_metric(*metric)))
             }
             Quantity::Random { metric } => self
                 .random_value(eval_metric(*metric))
@@ -933,6 +987,31 @@ mod tests {
 
     /// Where a claim needs returns above random, a run that collapsed below it did not learn;
     /// where it does not (a claim of sabotage), moving either way is learning.
+    /// A grid block reads the games with the row group in seat 0 only, each as its seat-0
+    /// agent's return: `a0` in seat 0 as the row (0.9) and as the column (0.7), never `b0`
+    /// in seat 0 (0.1).
+    #[test]
+    fn a_grid_block_reads_its_seat_0_group_in_seat_0() {
+        let with = |mut c: Cell, metric| {
+            c.metric = metric;
+            c
+        };
+        let cells = [
+            cell("a0", "b0", Seating::RowFirst, 0.9, 0.1),
+            cell("a0", "b0", Seating::RowSecond, 0.1, 0.1),
+            with(cell("a0", "b0", Seating::RowSecond, 0.2, 0.1), eval::Metric::ReturnCol),
+            with(cell("b0", "a0", Seating::RowSecond, 0.7, 0.1), eval::Metric::ReturnCol),
+            cell("b0", "a0", Seating::RowSecond, 0.3, 0.1),
+        ];
+        let seed_of = BTreeMap::from([("a0", 0)]);
+        let cols = BTreeSet::from(["b0"]);
+        let got = block_of(&cells, &seed_of, &cols, eval::Metric::ReturnRow);
+        assert_eq!(got.len(), 1);
+        let (seed, e) = got[0];
+        assert_eq!(seed, 0);
+        assert!((e.mean - 0.8).abs() < 1e-12 && (e.stderr - 0.1 / 2f64.sqrt()).abs() < 1e-12);
+    }
+
     #[test]
     fn a_run_below_random_learned_only_what_a_sabotage_claim_needs() {
         let random = Estimate { mean: 0.1, stderr: 0.01 };

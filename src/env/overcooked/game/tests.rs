@@ -317,3 +317,17 @@ fn reset_draws_facings_and_clears_the_kitchen() {
     }
     assert_eq!(seen, [[true; 4]; 2]);
 }
+
+#[test]
+fn a_step_is_marked_when_a_cook_stands_next_to_the_plates() {
+    // cramped_room's plates are at (1,3): the floor cell (1,2) is next to them, the start
+    // cells (1,1) and (3,1) are not, and (3,2) is next to the goal only.
+    let mut game = kitchen("cramped_room", [0, 0]);
+    assert!(game.marks().is_some());
+    let marked: Vec<bool> =
+        play(&mut game, &[[STAY, STAY], [STAY, DOWN], [DOWN, STAY], [UP, STAY]])
+            .iter()
+            .map(|o| o.marked)
+            .collect();
+    assert_eq!(marked, [false, false, true, false]);
+}
