@@ -98,7 +98,7 @@ fn compile_prints_the_schedule() {
     assert_eq!(code(&o), 0);
     let text = stdout(&o);
     assert!(text.contains("manipulator step (through the lookahead): adversary_m"), "{text}");
-    let o = rpgc(&["compile", "specs/at_rpg.rpg", "--json"]);
+    let o = rpgc(&["compile", "specs/at_rpg.rpg", "--format", "json"]);
     let s: rpgc::compile::Schedule = serde_json::from_str(&stdout(&o)).expect("schedule json");
     assert!(s.has_manipulators());
     let o = rpgc(&["compile", "tests/fixtures/graph/err/weight.rpg"]);

@@ -107,7 +107,7 @@ def check(source_or_path: Any, sets: Sets = None) -> List[Diagnostic]:
 
 
 def compile(source_or_path: Any, sets: Sets = None) -> Dict[str, Any]:
-    """The training schedule a spec compiles to: the JSON of ``rpgc compile --json``.
+    """The training schedule a spec compiles to: the JSON of ``rpgc compile --format json``.
 
     Raises:
         SpecError: the spec has errors (each in ``diagnostics``).

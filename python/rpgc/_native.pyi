@@ -17,7 +17,7 @@ def check(path: Optional[str], source: Optional[str], name: str, sets: Sets) -> 
     """``rpgc check --format json``'s entry of one spec, as JSON."""
 
 def compile(path: Optional[str], source: Optional[str], name: str, sets: Sets) -> str:
-    """``rpgc compile --json``, as JSON."""
+    """``rpgc compile --format json``, as JSON."""
 
 def graph(path: Optional[str], source: Optional[str], name: str, sets: Sets, dot: bool) -> str:
     """``rpgc graph --format json|dot``."""

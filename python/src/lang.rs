@@ -53,7 +53,7 @@ fn checked(
     check_source(&file, &src, sets).map_err(|e| errors::spec(&e))
 }
 
-/// `rpgc compile --json`: the schedule as JSON.
+/// `rpgc compile --format json`: the schedule as JSON.
 #[pyfunction]
 #[pyo3(signature = (path, source, name, sets))]
 pub fn compile(

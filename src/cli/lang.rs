@@ -16,12 +16,12 @@ use crate::compile::{
 };
 use crate::graph::render::{to_dot, to_json};
 
-/// Output format of `rpgc check`.
+/// Output format of `rpgc check` and `rpgc compile`.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum CheckFormat {
-    /// Rendered diagnostics with source excerpts.
+    /// For people: rendered diagnostics with source excerpts, the readable schedule.
     Human,
-    /// One JSON document listing every diagnostic of every file.
+    /// For programs: one JSON document (every diagnostic of every file, or the schedule).
     Json,
 }
 
@@ -73,8 +73,11 @@ pub struct GraphArgs {
 pub struct CompileArgs {
     /// Spec file.
     pub file: PathBuf,
-    /// Print the schedule as JSON (the trainer's input) instead of the readable listing.
-    #[arg(long)]
+    /// Output format: the readable listing, or the schedule as JSON (the trainer's input).
+    #[arg(long, value_enum, default_value = "human")]
+    pub format: CheckFormat,
+    /// The same as `--format json` (kept for scripts that use it).
+    #[arg(long, hide = true)]
     pub json: bool,
     #[command(flatten)]
     pub set: SetArgs,
@@ -170,11 +173,11 @@ pub fn graph(args: GraphArgs) -> CliResult {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `rpgc compile FILE [--json]`.
+/// `rpgc compile FILE [--format human|json]`.
 pub fn compile(args: CompileArgs) -> CliResult {
     let Some(c) = load(&args.file, &args.set.sets) else { return Ok(ExitCode::from(1)) };
     let s = schedule(&c.algorithm);
-    if args.json {
+    if args.json || matches!(args.format, CheckFormat::Json) {
         println!(
             "{}",
             serde_json::to_string_pretty(&s)

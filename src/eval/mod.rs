@@ -461,7 +461,11 @@ impl Grid {
     /// A table of seat-0 returns (rows: seat-0 agent, columns: seat-1 agent), for people.
     pub fn render(&self) -> String {
         let w = self.agents.iter().map(|a| a.len()).max().unwrap_or(4).max(8);
-        let mut s = format!("{:w$}", "seat0 \\ seat1");
+        let mut s = String::from(
+            "mean return of seat 0 / of seat 1, the row's agent in seat 0 and the column's in \
+             seat 1:\n",
+        );
+        s.push_str(&format!("{:w$}", "seat0 \\ seat1"));
         for a in &self.agents {
             s.push_str(&format!(" {a:>w$}"));
         }
