@@ -2,7 +2,10 @@
 //! game files): one function that refuses anything but a regular file before opening it (a
 //! FIFO would block, `/dev/zero` never ends) and caps the bytes it actually reads, whatever
 //! size the file system reports (devices report 0). Writing: [`write_atomic`], the one way
-//! rpgc writes a whole file, so a kill or a crash leaves the old file or the new one.
+//! rpgc writes a whole file, so a kill or a crash leaves the old file or the new one. Naming
+//! new output: [`fresh_dir`] and [`unused_path`], so a command run twice never writes over
+//! what the first one made, and [`utc_rfc3339`] / [`utc_stamp`] for the times records and
+//! names carry.
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -180,9 +183,96 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     Ok(())
 }
 
+/// Days since 1970-01-01 as a proleptic Gregorian `(year, month, day)` (Howard Hinnant's
+/// `civil_from_days`), so times are written without a calendar dependency.
+fn civil_from_days(days: i64) -> (i64, u32, u32) {
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(month <= 2), month, day)
+}
+
+/// `time` in UTC to the second: `(year, month, day, hour, minute, second)`. Times before
+/// 1970 (a clock gone wrong) read as 1970-01-01.
+fn utc_parts(time: std::time::SystemTime) -> (i64, u32, u32, u64, u64, u64) {
+    let secs = time.duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let (y, m, d) = civil_from_days((secs / 86_400) as i64);
+    let t = secs % 86_400;
+    (y, m, d, t / 3600, t / 60 % 60, t % 60)
+}
+
+/// `time` as RFC 3339 UTC to the second, `2026-12-24T01:09:59Z`.
+pub fn utc_rfc3339(time: std::time::SystemTime) -> String {
+    let (y, mo, d, h, mi, s) = utc_parts(time);
+    format!("{y:04}-{mo:02}-{d:02}T{h:02}:{mi:02}:{s:02}Z")
+}
+
+/// `time` in UTC for a file name, `20261224-010959`: sorts as time does.
+pub fn utc_stamp(time: std::time::SystemTime) -> String {
+    let (y, mo, d, h, mi, s) = utc_parts(time);
+    format!("{y:04}{mo:02}{d:02}-{h:02}{mi:02}{s:02}")
+}
+
+/// `path` when nothing lies there, else the first of `path-2`, `path-3`, … where nothing
+/// does (a dangling symlink counts as something).
+pub fn unused_path(path: &Path) -> PathBuf {
+    let taken = |p: &Path| p.symlink_metadata().is_ok();
+    if !taken(path) {
+        return path.to_path_buf();
+    }
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    (2u64..)
+        .map(|k| path.with_file_name(format!("{name}-{k}")))
+        .find(|p| !taken(p))
+        .unwrap_or_else(|| path.to_path_buf())
+}
+
+/// A folder for a command's new output named after `base`: `base` itself when it does not
+/// exist or is an empty folder, else `base-STAMP` ([`utc_stamp`] of now, then `-2`, `-3`, …
+/// where that is taken too), so running a command again never writes into what it wrote.
+pub fn fresh_dir(base: &Path) -> PathBuf {
+    let empty = std::fs::read_dir(base).is_ok_and(|mut d| d.next().is_none());
+    if !base.exists() || empty {
+        return base.to_path_buf();
+    }
+    let name = base.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let stamp = utc_stamp(std::time::SystemTime::now());
+    unused_path(&base.with_file_name(format!("{name}-{stamp}")))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn utc_times_are_written_as_the_calendar_reads_them() {
+        let at = |secs: u64| std::time::UNIX_EPOCH + std::time::Duration::from_secs(secs);
+        assert_eq!(utc_rfc3339(at(0)), "1970-01-01T00:00:00Z");
+        // 2000-02-29 (a leap day of a century year) and 2026-12-24 01:09:59.
+        assert_eq!(utc_rfc3339(at(951_782_400)), "2000-02-29T00:00:00Z");
+        assert_eq!(utc_rfc3339(at(1_798_074_599)), "2026-12-24T01:09:59Z");
+        assert_eq!(utc_stamp(at(1_798_074_599)), "20261224-010959");
+    }
+
+    #[test]
+    fn fresh_dirs_never_name_a_folder_that_holds_something() {
+        let tmp = tempfile::tempdir().unwrap();
+        let base = tmp.path().join("runs/x");
+        assert_eq!(fresh_dir(&base), base);
+        std::fs::create_dir_all(&base).unwrap();
+        assert_eq!(fresh_dir(&base), base, "an empty folder is used as it is");
+        std::fs::write(base.join("f"), "").unwrap();
+        let fresh = fresh_dir(&base);
+        let name = fresh.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(name.starts_with("x-") && name.len() == "x-20261224-010959".len(), "{name}");
+        std::fs::create_dir(&fresh).unwrap();
+        assert_eq!(unused_path(&fresh), fresh.with_file_name(format!("{name}-2")));
+    }
 
     /// Two writers of one file (two `study run` on one `--out`, two threads) never share a temp file: every
     /// write succeeds and the file is always one writer's bytes, whole.
