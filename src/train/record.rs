@@ -11,6 +11,11 @@
 //! [`TRAINING_SEMANTICS`]) and nothing that does not (paths, the rpgc version, the compiled
 //! schedule's serialization). Every checkpoint names that identity, so an edited record is
 //! caught too.
+//!
+//! It also says where and when the run was made, for people: the command line, the git
+//! commit rpgc was built from (where the build knew it), when the run started and ended, and
+//! each resume. None of that is part of the identity, and each is optional on read, so the
+//! records of older runs read and keep their identity.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -50,6 +55,19 @@ pub struct FixedSource {
     pub checkpoint_update: usize,
 }
 
+/// One resume of a run: what continued it, when, from which update.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Resume {
+    /// The command line that resumed the run (empty when a library caller gave none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub command: Vec<String>,
+    /// When the resume started ([`crate::io::utc_rfc3339`]).
+    pub started: String,
+    /// The checkpoint's update it continued from.
+    pub from_update: usize,
+}
+
 /// What `run.json` says.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -80,6 +98,22 @@ pub struct RunRecord {
     /// SHA-256 of the game file of a file-backed env (`matrix:FILE.ron`), absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub env_file_sha256: Option<String>,
+    /// The git commit the binary that started the run was built from, where the build knew
+    /// it (`RPGC_GIT_COMMIT` set at build time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub git_commit: Option<String>,
+    /// The command line that started the run (absent when a library caller gave none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<Vec<String>>,
+    /// When the run started ([`crate::io::utc_rfc3339`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub started: Option<String>,
+    /// When training last reached the run's final update; absent while it trains.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ended: Option<String>,
+    /// Every resume, in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub resumes: Vec<Resume>,
 }
 
 /// What [`RunRecord::identity`] hashes: the record without what cannot change a result.
@@ -136,6 +170,11 @@ impl RunRecord {
             fixed,
             semantics: TRAINING_SEMANTICS,
             env_file_sha256,
+            git_commit: option_env!("RPGC_GIT_COMMIT").map(str::to_string),
+            command: None,
+            started: None,
+            ended: None,
+            resumes: Vec::new(),
         })
     }
 
@@ -286,5 +325,25 @@ mod tests {
         assert!(d[0].starts_with("seed: the run dir has 1, this command 2"), "{d:?}");
         assert!(d.iter().any(|l| l.starts_with("config `base_lr`")), "{d:?}");
         assert!(d.iter().any(|l| l.starts_with("config `seed`")), "{d:?}");
+    }
+
+    #[test]
+    fn where_and_when_a_run_was_made_is_outside_its_identity() {
+        let a = record(1, 0.1);
+        let mut b = a.clone();
+        b.rpgc_version = "0.0.0".into();
+        b.git_commit = Some("abc".into());
+        b.command = Some(vec!["rpgc".into(), "train".into()]);
+        (b.started, b.ended) = (Some("2026-01-01T00:00:00Z".into()), Some("later".into()));
+        b.resumes.push(Resume { command: vec![], started: "now".into(), from_update: 3 });
+        assert_eq!(a.identity(), b.identity());
+        assert!(a.differences(&b).is_empty());
+        // A record written without them reads with them absent.
+        let mut json = serde_json::to_value(&a).unwrap();
+        for key in ["git_commit", "command", "started", "ended", "resumes"] {
+            json.as_object_mut().unwrap().remove(key);
+        }
+        let read: RunRecord = serde_json::from_value(json).unwrap();
+        assert_eq!(read.identity(), a.identity());
     }
 }
