@@ -285,6 +285,55 @@ fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
     assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full"));
 }
 
+/// `metrics.jsonl` grows by one record per update as the run trains, checkpoint or not, and
+/// the returns plot is drawn at a checkpoint before the run ends. A run
+/// that dies between checkpoints (its observer panics after update 6; the last checkpoint is
+/// update 4's) leaves its later records behind, and the resume cuts them back to the
+/// checkpoint's update and reaches the uninterrupted run's records and checkpoint.
+#[test]
+fn metrics_grow_every_update_and_a_resume_cuts_back_what_a_crash_left() {
+    use rpgc::train::{Flow, PlanRequest};
+    let dir = setup();
+    let d = dir.path();
+    std::fs::write(
+        d.join("every4.ron"),
+        "(num_envs: 4, rollout_len: 6, hidden: [8], checkpoint_every: 4)",
+    )
+    .unwrap();
+    let plan = |out: &str, resume: bool| {
+        let request = PlanRequest {
+            spec: d.join("ad_rpg.rpg"),
+            env: "matrix:demo".into(),
+            config: Some(d.join("every4.ron")),
+            updates: Some(8),
+            out: Some(d.join(out)),
+            resume,
+            ..Default::default()
+        };
+        rpgc::train::plan(&request).expect("plan")
+    };
+    plan("full", false).run(false).expect("full run");
+    let lines = |run: &str| {
+        std::fs::read_to_string(d.join(run).join("metrics.jsonl")).expect("metrics").lines().count()
+    };
+    let mut seen = Vec::new();
+    let crashed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        plan("part", false).run_observed(&mut |p| {
+            let curves = d.join("part/curves.png").exists();
+            seen.push((p.done, lines("part"), curves));
+            assert!(p.done < 6, "a crash after update 6");
+            Flow::Continue
+        })
+    }));
+    assert!(crashed.is_err());
+    // The plot is drawn at the first checkpoint (update 4), before the run ends.
+    assert_eq!(seen, (1..=6).map(|k| (k, k, k > 4)).collect::<Vec<_>>());
+    assert_eq!(Checkpoint::read(&d.join("part")).expect("checkpoint").manifest.update, 4);
+    plan("part", true).run(false).expect("resumed run");
+    assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full"));
+    assert!(ck_bytes(d, "full") == ck_bytes(d, "part"), "the resumed run differs");
+}
+
 /// A second process on a run dir is refused, naming the holder; a dead holder's lock is
 /// taken over.
 #[test]

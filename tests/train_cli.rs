@@ -60,12 +60,19 @@ fn train_writes_the_run_dir_and_resume_is_bit_for_bit() {
     assert!(a == b, "resumed weights differ from the uninterrupted run");
     let resumed = std::fs::read_to_string(d.join("part/metrics.jsonl")).unwrap();
     assert_eq!(resumed.lines().count(), 30);
-    // The dumped config and the record follow the resume to its 30 updates.
-    for f in ["config.ron", "run.json"] {
-        let (a, b) = (d.join("full").join(f), d.join("part").join(f));
-        let (a, b) = (std::fs::read_to_string(a).unwrap(), std::fs::read_to_string(b).unwrap());
-        assert_eq!(a, b, "{f} after the resume");
-    }
+    // The dumped config and the record follow the resume to its 30 updates; the record
+    // differs only in where and when each run was made.
+    let config = |run: &str| std::fs::read_to_string(d.join(run).join("config.ron")).unwrap();
+    assert_eq!(config("full"), config("part"), "config.ron after the resume");
+    let record = |run: &str| {
+        let text = std::fs::read_to_string(d.join(run).join("run.json")).unwrap();
+        let mut record: serde_json::Value = serde_json::from_str(&text).unwrap();
+        for key in ["command", "started", "ended", "resumes"] {
+            record.as_object_mut().unwrap().remove(key);
+        }
+        record
+    };
+    assert_eq!(record("full"), record("part"), "run.json after the resume");
 
     let (ok, text) =
         outcome(&rpgc_in(d, &["eval", "full", "part", "--envs", "64", "--csv", "grid.csv"]));
@@ -231,4 +238,113 @@ fn a_shipped_spec_trains_by_name() {
     assert!(text.contains("\"mine\""), "{text}");
     let (ok, text) = outcome(&rpgc_in(d, &["train", "nosuchspec", "--quiet"]));
     assert!(!ok && text.contains("nosuchspec"), "{text}");
+}
+
+/// The last line `train` prints says how many updates this command ran and how many the run
+/// has, each series' final return and where the plots are, counting a resume honestly.
+#[test]
+fn train_ends_with_one_line_of_updates_returns_and_plots() {
+    let dir = setup();
+    let d = dir.path();
+    let base = ["train", "sp.rpg", "--config", "cfg.ron", "--out", "r"];
+    let last = |args: &[&str]| {
+        let o = rpgc_in(d, args);
+        let (ok, text) = outcome(&o);
+        assert!(ok, "{text}");
+        String::from_utf8_lossy(&o.stdout).lines().last().unwrap_or_default().to_string()
+    };
+    let line = last(&[&base[..], &["--updates", "3", "--quiet"]].concat());
+    assert!(line.contains("3 updates this run, 3 in total"), "{line}");
+    let returns: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("r/summary.json")).unwrap()).unwrap();
+    for label in returns["returns"].as_object().expect("returns").keys() {
+        assert!(line.contains(&format!("{label} ")), "{label}: {line}");
+    }
+    assert!(line.contains("r/curves.png"), "{line}");
+    let line = last(&[&base[..], &["--updates", "5", "--resume", "--quiet"]].concat());
+    assert!(line.contains("2 updates this run, 5 in total"), "{line}");
+    let line = last(&[&base[..], &["--updates", "5", "--resume", "--quiet"]].concat());
+    assert!(line.contains("0 updates this run, 5 in total"), "{line}");
+}
+
+/// `run.json` records the command line, the version and when the run started and ended,
+/// outside its identity: a record written without them (as older runs were) still reads,
+/// keeps its identity and resumes.
+#[test]
+fn the_record_names_its_command_version_and_times_outside_the_identity() {
+    let dir = setup();
+    let d = dir.path();
+    let base = ["train", "sp.rpg", "--config", "cfg.ron", "--out", "r", "--quiet"];
+    let first = [&base[..], &["--updates", "2"]].concat();
+    let (ok, text) = outcome(&rpgc_in(d, &first));
+    assert!(ok, "{text}");
+    let path = d.join("r/run.json");
+    let mut record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let command: Vec<&str> =
+        record["command"].as_array().expect("command").iter().filter_map(|w| w.as_str()).collect();
+    assert_eq!(command[1..], first[..], "{record}");
+    assert_eq!(record["rpgc_version"], env!("CARGO_PKG_VERSION"), "{record}");
+    for key in ["started", "ended"] {
+        let t = record[key].as_str().unwrap_or_else(|| panic!("{key}: {record}"));
+        assert!(t.len() == 20 && t.ends_with('Z') && t.as_bytes()[10] == b'T', "{key}: {t}");
+    }
+    let (_, identity) = rpgc::train::RunDir::new(d.join("r")).record().expect("record");
+    let fields = record.as_object_mut().expect("object");
+    for key in ["command", "git_commit", "started", "ended", "resumes"] {
+        fields.remove(key);
+    }
+    std::fs::write(&path, serde_json::to_vec_pretty(&record).unwrap()).unwrap();
+    let (_, old) = rpgc::train::RunDir::new(d.join("r")).record().expect("an older record");
+    assert_eq!(old, identity);
+    let (ok, text) = outcome(&rpgc_in(d, &[&base[..], &["--updates", "4", "--resume"]].concat()));
+    assert!(ok, "{text}");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    assert!(record["ended"].is_string(), "{record}");
+    assert_eq!(record["resumes"][0]["from_update"], 2, "{record}");
+}
+
+/// An `--out` that holds a run is refused unless the command resumes it or passes `--force`,
+/// which moves it aside whole; without `--out` the same command run twice makes two run dirs.
+#[test]
+fn taken_run_dirs_are_refused_moved_aside_or_given_a_fresh_name() {
+    let dir = setup();
+    let d = dir.path();
+    let base = ["train", "sp.rpg", "--config", "cfg.ron", "--updates", "2", "--quiet"];
+    let (ok, text) = outcome(&rpgc_in(d, &[&base[..], &["--out", "r"]].concat()));
+    assert!(ok, "{text}");
+    let first = std::fs::read(d.join("r/run.json")).unwrap();
+    let o = rpgc_in(d, &[&base[..], &["--out", "r"]].concat());
+    let text = common::flat(&o);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(text.contains("--resume") && text.contains("--force"), "{text}");
+    let (ok, text) = outcome(&rpgc_in(d, &[&base[..], &["--out", "r", "--force"]].concat()));
+    assert!(ok, "{text}");
+    let aside: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.starts_with("r.old-"))
+        .collect();
+    assert_eq!(aside.len(), 1, "{aside:?}");
+    assert_eq!(std::fs::read(d.join(&aside[0]).join("run.json")).unwrap(), first);
+    assert!(d.join("r/checkpoints/latest.safetensors").exists());
+    let o = rpgc_in(d, &[&base[..], &["--out", "r", "--force", "--resume"]].concat());
+    assert_eq!(o.status.code(), Some(2), "{}", common::text(&o));
+
+    for _ in 0..2 {
+        let (ok, text) = outcome(&rpgc_in(d, &base));
+        assert!(ok, "{text}");
+    }
+    let runs: Vec<_> = std::fs::read_dir(d.join("runs"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .collect();
+    assert_eq!(runs.len(), 2, "{runs:?}");
+    assert!(runs.iter().any(|n| n == "sp-matrix-demo-0"), "{runs:?}");
+    let (ok, text) = outcome(&rpgc_in(
+        d,
+        &["train", "sp.rpg", "--config", "cfg.ron", "--updates", "3", "--resume", "--quiet"],
+    ));
+    assert!(ok && text.contains("runs/sp-matrix-demo-0"), "{text}");
 }

@@ -56,6 +56,7 @@ pub fn train(
         out,
         loads,
         resume,
+        force: false,
     };
     let planned = py.detach(|| match config_json {
         Some(text) => serde_json::from_str::<ConfigFile>(&text)

@@ -29,7 +29,9 @@ pub struct TrainArgs {
     /// Seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Run dir (default `runs/<spec>-<env>-<seed>`).
+    /// Run dir (default `runs/<spec>-<env>-<seed>`, or where that holds a run already, a
+    /// fresh `runs/<spec>-<env>-<seed>-<UTC stamp>`). A dir that holds something is refused
+    /// unless `--resume` or `--force`.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Load a fixed agent: `NAME=RUN_DIR` (or `NAME=RUN_DIR:AGENT`).
@@ -40,6 +42,10 @@ pub struct TrainArgs {
     /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Start afresh in an `--out` that holds something, moving it aside to `OUT.old-STAMP`
+    /// first (nothing is deleted).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -58,9 +64,14 @@ pub fn train(args: TrainArgs) -> CliResult {
         out: args.out,
         loads: args.loads,
         resume: args.resume,
+        force: args.force,
     };
-    let plan = crate::train::plan(&request)?;
+    let mut plan = crate::train::plan(&request)?;
+    plan.run.command = std::env::args().collect();
     let report = plan.run(!args.quiet)?;
+    if let Some(aside) = &report.moved_aside {
+        eprintln!("note: moved what {} held aside to {}", report.dir.display(), aside.display());
+    }
     if let Some(asked) = request.updates.filter(|&u| request.resume && report.updates > u) {
         eprintln!(
             "note: {} was already at update {}, past --updates {asked}: nothing was trained",
@@ -68,10 +79,6 @@ pub fn train(args: TrainArgs) -> CliResult {
             report.updates
         );
     }
-    println!(
-        "trained {:?} on {} for {} updates in {:.2}s",
-        report.algorithm, request.env, report.updates, report.seconds
-    );
     for (agent, seats) in &report.policies {
         let seat = |probs: &[f32]| -> String {
             probs.iter().map(|p| format!("{p:.3}")).collect::<Vec<_>>().join(" ")
@@ -87,7 +94,28 @@ pub fn train(args: TrainArgs) -> CliResult {
     println!("  summary:     {}", run.summary_path().display());
     println!("  metrics:     {}", run.metrics_path().display());
     println!("  checkpoints: {}", run.checkpoints_dir().display());
+    let plots = [run.curves_path("png"), run.curves_path("svg")];
+    let plots: Vec<String> =
+        plots.iter().filter(|p| p.exists()).map(|p| p.display().to_string()).collect();
+    println!("{}", summary_line(&report, &request.env, &plots));
     Ok(ExitCode::SUCCESS)
+}
+
+/// The last line `train` prints: what this command trained (none, for a resume of a finished
+/// run) against what the run has, each rollout group's final returns and where the plots are.
+fn summary_line(report: &crate::train::Report, env: &str, plots: &[String]) -> String {
+    let ran = report.updates.saturating_sub(report.updates_before);
+    let seat = |r: Option<f64>| r.map_or("nan".to_string(), |r| format!("{r:.3}"));
+    let returns: Vec<String> = (report.returns.iter())
+        .map(|(label, r)| format!("{label} {}/{}", seat(r[0]), seat(r[1])))
+        .collect();
+    let returns = if returns.is_empty() { "none".to_string() } else { returns.join(", ") };
+    let plots = if plots.is_empty() { "none".to_string() } else { plots.join(", ") };
+    format!(
+        "trained {:?} on {env}: {ran} updates this run, {} in total, in {:.2}s; final returns \
+         (seat 0/seat 1): {returns}; plots: {plots}",
+        report.algorithm, report.updates, report.seconds
+    )
 }
 
 /// Each manipulator's gradient and step at the last update (`docs/training.md`, "Manipulator

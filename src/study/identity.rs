@@ -40,6 +40,7 @@ pub fn request(plan: &Plan, i: usize) -> PlanRequest {
         out: Some(run.dir.clone()),
         loads,
         resume: false,
+        force: false,
     }
 }
 

@@ -30,12 +30,15 @@ pub struct PlanRequest {
     pub updates: Option<usize>,
     /// `--seed`.
     pub seed: Option<u64>,
-    /// Run dir (default `runs/<spec>-<env>-<seed>`).
+    /// Run dir (default `runs/<spec>-<env>-<seed>`; for a fresh run, when that holds
+    /// something, a fresh `runs/<spec>-<env>-<seed>-<UTC stamp>`).
     pub out: Option<PathBuf>,
     /// Fixed agents: `(agent, run dir)`.
     pub loads: Vec<(String, String)>,
     /// Continue the run in `out`.
     pub resume: bool,
+    /// A fresh run into an `out` that holds something moves that aside instead of refusing.
+    pub force: bool,
 }
 
 /// A run ready to start.
@@ -50,7 +53,8 @@ pub struct Plan {
     pub env: String,
     /// The env's registry entry.
     pub env_spec: EnvSpec,
-    /// Run dir, spec text, fixed agents and resume flag for [`super::run`].
+    /// Run dir, spec text, fixed agents, resume and force flags for [`super::run`]; a
+    /// caller may add the command line to record.
     pub run: RunOptions,
 }
 
@@ -61,6 +65,9 @@ pub struct Report {
     pub algorithm: String,
     /// Updates done.
     pub updates: usize,
+    /// Both seats' mean return per rollout group at the last update (`None`: not finite).
+    #[serde(default)]
+    pub returns: BTreeMap<String, [Option<f64>; NUM_AGENTS]>,
     /// Matrix games: every agent's policy in both seats.
     #[serde(default)]
     pub policies: BTreeMap<String, [Vec<f32>; NUM_AGENTS]>,
@@ -73,6 +80,12 @@ pub struct Report {
     /// The run was stopped by its observer before its last update ([`Plan::run_observed`]).
     #[serde(skip)]
     pub stopped: bool,
+    /// The updates the run had before this call (0 for a fresh run).
+    #[serde(skip)]
+    pub updates_before: usize,
+    /// Where `force` moved what the run dir held before.
+    #[serde(skip)]
+    pub moved_aside: Option<PathBuf>,
 }
 
 /// Why a run cannot be planned.
@@ -226,7 +239,13 @@ fn plan_reading(
     let mut config =
         resolve_config(req, family.name(), shaped, file.as_ref(), schedule.is_self_play());
     config.validate()?;
-    let out = req.out.clone().unwrap_or_else(|| default_out(&req.spec, &req.env, config.seed));
+    let out = match &req.out {
+        Some(out) => out.clone(),
+        // The same command run again without `--out` trains a new run beside the first;
+        // a resume continues the run under the plain name.
+        None if req.resume => default_out(&req.spec, &req.env, config.seed),
+        None => crate::io::fresh_dir(&default_out(&req.spec, &req.env, config.seed)),
+    };
     if req.resume {
         config = resumed_config(&out, req, file.as_ref())?;
     }
@@ -248,7 +267,9 @@ fn plan_reading(
         spec_text,
         loads: req.loads.clone(),
         resume: req.resume,
+        force: req.force,
         progress: false,
+        command: Vec::new(),
     };
     Ok(Plan { schedule, config, env: req.env.clone(), env_spec, run })
 }
@@ -301,6 +322,7 @@ impl Plan {
             TrainError::file(&path, format!("unexpected summary: {e}"))
         })?;
         report.dir = outcome.dir;
+        (report.updates_before, report.moved_aside) = (outcome.updates_before, outcome.moved_aside);
         report.seconds = start.elapsed().as_secs_f64();
         report.stopped = flow == Flow::Stop;
         Ok(report)

@@ -1,18 +1,23 @@
 //! The run directory:
 //! - `run.json`: what the run is ([`RunRecord`]: resolved params, env and options, seed,
-//!   config, spec and schedule hashes, where each fixed agent came from), written at the start;
+//!   config, spec and schedule hashes, where each fixed agent came from), written at the
+//!   start with the command line and start time, again at each resume and at the end;
 //! - `config.ron` (the resolved config) and `spec.rpg` (the spec's text), for people;
-//! - `metrics.jsonl`: one record per update, cut back to the checkpoint's update on resume;
+//! - `metrics.jsonl`: one record per update, appended and flushed as each update finishes
+//!   (a watcher sees it grow), cut back to the checkpoint's update on resume;
 //! - `checkpoints/latest.safetensors`: the whole [`super::state::TrainState`], one atomic,
 //!   hashed file ([`super::checkpoint`] documents its tensor names);
-//! - `summary.json`, `curves.svg`/`curves.png`: returns per group over updates;
+//! - `summary.json`: the final returns; `curves.svg`/`curves.png`: returns per group over
+//!   updates, redrawn at checkpoints (at most every [`CURVES_PERIOD`]) and at the end;
 //! - `run.lock` while a process trains in it ([`super::lock`]).
 //!
 //! This module owns that layout: the file names are spelled here only, and every other
 //! module (eval, study, play) reads a run dir through [`RunDir`].
 //!
 //! Every check (`--load`, `--resume`, the out dir) runs before anything is written. A resume
-//! refuses, listing what differs, unless the command describes the same run as `run.json`.
+//! refuses, listing what differs, unless the command describes the same run as `run.json`. A
+//! fresh run into a dir that holds something is refused, unless `force` moves that aside
+//! (never deleting it).
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -21,7 +26,7 @@ use std::path::{Path, PathBuf};
 use super::checkpoint::{self, Checkpoint};
 use super::config::{input_reason, ron_options, Config};
 use super::lock::RunLock;
-use super::record::{FixedSource, RunRecord};
+use super::record::{FixedSource, Resume, RunRecord};
 use super::trainer::{policy_table, Trainer, UpdateMetrics};
 use super::TrainError;
 use crate::compile::{Role, Schedule};
@@ -44,6 +49,9 @@ pub(crate) const CHECKPOINT_FILE: &str = "checkpoints/latest.safetensors";
 pub(crate) const LOCK_FILE: &str = "run.lock";
 /// The returns plot, `curves.svg` and `curves.png`.
 const CURVES_STEM: &str = "curves";
+/// The plot is redrawn at a checkpoint only when its last drawing is this old, so drawing
+/// stays a small part of a run whose checkpoints come every few seconds.
+pub const CURVES_PERIOD: std::time::Duration = std::time::Duration::from_secs(30);
 
 /// A run dir on disk: where each of its files lies, and their contents as typed values.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -219,8 +227,13 @@ pub struct RunOptions {
     pub loads: Vec<(String, String)>,
     /// Continue the run in `out` from its last checkpoint.
     pub resume: bool,
+    /// A fresh run into an `out` that holds something moves that aside first (to
+    /// `OUT.old-STAMP`) instead of refusing.
+    pub force: bool,
     /// Show a progress bar (only drawn on a terminal anyway).
     pub progress: bool,
+    /// The command line, recorded in `run.json` (empty: none recorded).
+    pub command: Vec<String>,
 }
 
 /// What a finished run reports.
@@ -230,6 +243,10 @@ pub struct RunOutcome {
     pub dir: PathBuf,
     /// The summary written to `summary.json`.
     pub summary: serde_json::Value,
+    /// The updates the run had before this call (0 for a fresh run).
+    pub updates_before: usize,
+    /// Where `force` moved what `dir` held before.
+    pub moved_aside: Option<PathBuf>,
 }
 
 /// Check `loads` against the schedule's fixed agents: each names a fixed agent, once, and
@@ -341,25 +358,45 @@ fn load_fixed(
     Ok(sources)
 }
 
+/// Move what `out` holds aside to `OUT.old-STAMP` (`-2`, … where that is taken), never
+/// deleting it; a run dir a live process trains in is refused (its lock is taken for the
+/// move). Returns where it went.
+fn move_aside(out: &Path) -> Result<PathBuf, TrainError> {
+    let lock = if out.is_dir() { Some(RunLock::acquire(out)?) } else { None };
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let stamp = crate::io::utc_stamp(std::time::SystemTime::now());
+    let aside = crate::io::unused_path(&out.with_file_name(format!("{name}.old-{stamp}")));
+    std::fs::rename(out, &aside).map_err(|e| TrainError::io(out, e))?;
+    drop(lock.map(|l| l.moved_to(&aside)));
+    Ok(aside)
+}
+
 /// Start a fresh run in `opts.out`: checks, then the run dir's files and the update-0
 /// checkpoint, made in a sibling temp dir that is renamed into place (a kill leaves no run
-/// dir, or a whole one). Returns the lock and the hash of `run.json`.
+/// dir, or a whole one). Returns the lock, the hash of `run.json` and where `opts.force`
+/// moved what `out` held.
 fn start_fresh(
     trainer: &mut Trainer,
     env: &str,
     opts: &RunOptions,
-) -> Result<(RunLock, String), TrainError> {
+) -> Result<(RunLock, String, Option<PathBuf>), TrainError> {
     let out = &opts.out;
     let taken = |out: &Path| {
         TrainError::RunDir(format!(
-            "{} exists and is not empty: pass --resume to continue it or --out for a new run",
+            "{} exists and is not empty: pass --resume to continue it, --force to move it \
+             aside, or another --out for a new run",
             out.display()
         ))
     };
-    if out.exists() && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true) {
+    let occupied = |out: &Path| {
+        out.exists() && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true)
+    };
+    if occupied(out) && !opts.force {
         return Err(taken(out));
     }
     let fixed = load_fixed(trainer, &opts.loads)?;
+    // Only now, every check passed: nothing is moved for a run that cannot start.
+    let moved_aside = if occupied(out) { Some(move_aside(out)?) } else { None };
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = out.with_file_name(format!(".{name}.init-{}", std::process::id()));
     if tmp.exists() {
@@ -381,7 +418,12 @@ fn start_fresh(
             return Err(e);
         }
     };
-    Ok((lock.moved_to(out), hash))
+    Ok((lock.moved_to(out), hash, moved_aside))
+}
+
+/// Now, as `run.json` records times.
+fn now() -> String {
+    crate::io::utc_rfc3339(std::time::SystemTime::now())
 }
 
 /// Write a fresh run's files and its update-0 checkpoint into `dir`, locked.
@@ -393,7 +435,10 @@ fn init_dir(
     dir: &Path,
 ) -> Result<(RunLock, String), TrainError> {
     let lock = RunLock::acquire(dir)?;
-    let record = RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
+    let mut record =
+        RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
+    record.command = (!opts.command.is_empty()).then(|| opts.command.clone());
+    record.started = Some(now());
     let run = RunDir::new(dir);
     write_config(&run, &trainer.config)?;
     write_atomic(&run.spec_path(), opts.spec_text.as_bytes())?;
@@ -431,7 +476,8 @@ fn resume(
     } else {
         fixed_sources(&trainer.schedule, env, &opts.loads)?
     };
-    let given = RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
+    let mut given =
+        RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
     let diffs = recorded.differences(&given);
     if !diffs.is_empty() {
         return Err(TrainError::RunDir(format!(
@@ -455,7 +501,15 @@ fn resume(
     })?;
     truncate_metrics(&run.metrics_path(), trainer.update)?;
     // The record and the dumped config follow the resume (a new update count, a checkpoint
-    // interval): they differ from the recorded ones only in keys outside the identity.
+    // interval): they differ from the recorded ones only in keys outside the identity. Where
+    // and when the run started stays; this resume is added, and the run has not ended.
+    (given.command, given.started) = (recorded.command, recorded.started);
+    given.resumes = recorded.resumes;
+    given.resumes.push(Resume {
+        command: opts.command.clone(),
+        started: now(),
+        from_update: trainer.update,
+    });
     let rewritten = given.write(out)?;
     if rewritten != hash {
         return Err(TrainError::file(&run.record_path(), "changed its identity on resume"));
@@ -464,10 +518,13 @@ fn resume(
     Ok((lock, hash))
 }
 
-/// Keep the records of updates `0..update` in `path`: later ones were lost with the
-/// process that wrote them, and the resumed run writes them again.
+/// Keep the records of updates `0..update` in `path`: later ones were written after the
+/// checkpoint the run resumes from (the last one possibly cut short by a kill), and the
+/// resumed run writes them again.
 fn truncate_metrics(path: &Path, update: usize) -> Result<(), TrainError> {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
+    // Lossy: a kill mid-record may have cut a character in two, past the kept lines.
+    let bytes = std::fs::read(path).unwrap_or_default();
+    let text = String::from_utf8_lossy(&bytes);
     let mut kept = String::new();
     for (i, line) in text.lines().enumerate().take(update) {
         let m: UpdateMetrics = serde_json::from_str(line)
@@ -611,10 +668,18 @@ pub fn run_observed(
 ) -> Result<(RunOutcome, Flow), TrainError> {
     let out = &opts.out;
     let mut trainer = Trainer::new(schedule, config, env)?;
-    let (_lock, run_hash) = if opts.resume {
-        resume(&mut trainer, env, opts)?
+    let (_lock, run_hash, moved_aside) = if opts.resume {
+        let (lock, hash) = resume(&mut trainer, env, opts)?;
+        (lock, hash, None)
     } else {
         start_fresh(&mut trainer, env, opts)?
+    };
+    let updates_before = trainer.update;
+    let outcome = |summary| RunOutcome {
+        dir: out.clone(),
+        summary,
+        updates_before,
+        moved_aside: moved_aside.clone(),
     };
     let run = RunDir::new(out);
     let metrics_path = run.metrics_path();
@@ -637,7 +702,7 @@ pub fn run_observed(
         indicatif::ProgressBar::hidden()
     };
     let mut last = None;
-    let mut pending = String::new();
+    let mut drawn: Option<std::time::Instant> = None;
     while trainer.update < total {
         let update = trainer.update;
         let m = match trainer.update() {
@@ -650,17 +715,29 @@ pub fn run_observed(
         if let Some(term) = trainer.first_non_finite() {
             return Err(TrainError::NonFinite { update, term });
         }
-        pending.push_str(&serde_json::to_string(&m).unwrap_or_default());
-        pending.push('\n');
+        // One write per record, flushed before anything else happens, so a watcher
+        // (`tail -f`) sees every update as it finishes and a crash loses at most the record
+        // being written; a resume cuts the file back to its checkpoint's update anyway.
+        let mut line = serde_json::to_string(&m).unwrap_or_default();
+        line.push('\n');
+        metrics_file
+            .write_all(line.as_bytes())
+            .and_then(|()| metrics_file.flush())
+            .map_err(|e| TrainError::io(&metrics_path, e))?;
         let flow = observer(Progress { done: trainer.update, total, metrics: &m });
         let checkpoint_due =
             trainer.update % trainer.config.checkpoint_every == 0 || trainer.update == total;
         if checkpoint_due || flow == Flow::Stop {
-            metrics_file
-                .write_all(pending.as_bytes())
-                .map_err(|e| TrainError::io(&metrics_path, e))?;
-            pending.clear();
             checkpoint::write(out, &trainer.state()?, &run_hash)?;
+            if trainer.update < total && drawn.is_none_or(|t| t.elapsed() >= CURVES_PERIOD) {
+                // A plot that cannot be drawn mid-run (all returns non-finite so far) is no
+                // reason to stop training: it is said once per drawing, and the end draws
+                // it again.
+                if let Err(e) = write_curves(out) {
+                    bar.suspend(|| eprintln!("warning: {e}"));
+                }
+                drawn = Some(std::time::Instant::now());
+            }
         }
         if let Some((label, r)) = m.returns.first() {
             bar.set_message(format!("{label}: {:.3} {:.3}", r[0], r[1]));
@@ -670,7 +747,7 @@ pub fn run_observed(
         if flow == Flow::Stop && trainer.update < total {
             bar.finish_and_clear();
             let s = summary(&trainer, last.as_ref());
-            return Ok((RunOutcome { dir: out.clone(), summary: s }, Flow::Stop));
+            return Ok((outcome(s), Flow::Stop));
         }
     }
     bar.finish_and_clear();
@@ -682,5 +759,16 @@ pub fn run_observed(
     let text = serde_json::to_string_pretty(&s).unwrap_or_default();
     write_atomic(&run.summary_path(), text.as_bytes())?;
     write_curves(out)?;
-    Ok((RunOutcome { dir: out.clone(), summary: s }, Flow::Continue))
+    record_end(out, &run_hash)?;
+    Ok((outcome(s), Flow::Continue))
+}
+
+/// Write the end time into `run.json` of the run whose identity is `run_hash`.
+fn record_end(out: &Path, run_hash: &str) -> Result<(), TrainError> {
+    let (mut record, _) = RunRecord::read(out)?;
+    record.ended = Some(now());
+    if record.write(out)? != run_hash {
+        return Err(TrainError::file(&RunDir::new(out).record_path(), "changed its identity"));
+    }
+    Ok(())
 }
