@@ -109,6 +109,31 @@ fn bad_play_arguments_are_clear_errors() {
     assert_eq!(out.status.code(), Some(2));
 }
 
+/// Without `--out` the episodes go under `runs/`, a second `play` into a fresh folder; an
+/// `--out` holding an episode file of the same name is refused and left as it was.
+#[test]
+fn played_episodes_go_under_runs_and_never_overwrite_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = train(tmp.path(), "storm");
+    let run_s = run.to_str().unwrap();
+    let play = |extra: &[&str]| {
+        common::rpgc_in(tmp.path(), &[&["play", run_s, "--seed"][..], extra].concat())
+    };
+    ok(&play(&["1"]));
+    let first = tmp.path().join("runs/episodes/episode-0.json");
+    let before = std::fs::read(&first).expect("runs/episodes/episode-0.json");
+    ok(&play(&["2"]));
+    assert_eq!(std::fs::read(&first).unwrap(), before);
+    let folders = std::fs::read_dir(tmp.path().join("runs")).unwrap().count();
+    assert_eq!(folders, 2, "a second folder under runs/");
+    let out = tmp.path().join("runs/episodes");
+    let refused = play(&["3", "--out", out.to_str().unwrap()]);
+    assert_eq!(refused.status.code(), Some(1), "{}", common::text(&refused));
+    assert!(common::text(&refused).contains("episode-0.json"), "{}", common::text(&refused));
+    assert_eq!(std::fs::read(&first).unwrap(), before);
+    assert!(!tmp.path().join("episodes").exists());
+}
+
 /// Frames of a GIF composed onto one canvas of palette indices, as a viewer shows them.
 fn gif_frames(path: &Path) -> (usize, usize, Vec<Vec<u8>>) {
     let mut options = gif::DecodeOptions::new();

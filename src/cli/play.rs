@@ -1,7 +1,7 @@
 //! `rpgc play`: watch trained agents (or take a seat yourself) and keep the episodes as
 //! replay scripts, step records, GIFs, PNG frames and HTML viewers.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use super::CliResult;
@@ -38,9 +38,11 @@ pub struct PlayArgs {
     /// Also write every frame as a PNG (`episode-K-frames/step-NNNN.png`).
     #[arg(long)]
     pub png: bool,
-    /// Output directory.
-    #[arg(long, default_value = "episodes")]
-    pub out: PathBuf,
+    /// Output directory (default `runs/episodes`, or where that holds files already, a fresh
+    /// `runs/episodes-<UTC stamp>`). An episode file already there is never overwritten: the
+    /// command is refused instead.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// Refuse to play more episodes than fit in this many GiB (estimated from the first
     /// episode's files).
     #[arg(long, default_value_t = 4.0)]
@@ -72,18 +74,23 @@ fn disk_bytes(path: &std::path::Path) -> u64 {
 
 /// After the first episode: refuse (removing what it wrote) when `--episodes` like it would
 /// not fit in `--max-disk-gib`.
-fn check_disk(args: &PlayArgs, written: &[String], created: bool) -> miette::Result<()> {
-    let first: u64 = written.iter().map(|f| disk_bytes(&args.out.join(f))).sum();
+fn check_disk(
+    args: &PlayArgs,
+    out: &Path,
+    written: &[String],
+    created: bool,
+) -> miette::Result<()> {
+    let first: u64 = written.iter().map(|f| disk_bytes(&out.join(f))).sum();
     let gib = first as f64 * args.episodes as f64 / f64::from(1u32 << 30);
     if gib <= args.max_disk_gib {
         return Ok(());
     }
     for f in written {
-        let path = args.out.join(f);
+        let path = out.join(f);
         let _ = std::fs::remove_dir_all(&path).or_else(|_| std::fs::remove_file(&path));
     }
     if created {
-        let _ = std::fs::remove_dir(&args.out);
+        let _ = std::fs::remove_dir(out);
     }
     miette::bail!(
         "--episodes {}: about {gib:.1} GiB of files ({first} bytes per episode), more than \
@@ -103,14 +110,55 @@ fn seating(args: &PlayArgs) -> Result<[usize; 2], ViewError> {
     Ok(seats)
 }
 
+/// The files episode `k` of `args` writes into its output folder.
+fn episode_files(args: &PlayArgs, k: u64) -> Vec<String> {
+    let stem = format!("episode-{k}");
+    let mut files = vec![format!("{stem}.json"), format!("{stem}.steps.json")];
+    for (wanted, file) in [
+        (args.gif, format!("{stem}.gif")),
+        (args.html, format!("{stem}.html")),
+        (args.png, format!("{stem}-frames")),
+    ] {
+        if wanted {
+            files.push(file);
+        }
+    }
+    files
+}
+
+/// Refuse, before anything is played, an `out` that already holds a file this command
+/// would write: episodes are never overwritten.
+fn check_unwritten(args: &PlayArgs, out: &Path) -> Result<(), ViewError> {
+    for k in 0..args.episodes {
+        for file in episode_files(args, k) {
+            let path = out.join(&file);
+            if path.symlink_metadata().is_ok() {
+                return Err(ViewError::Io {
+                    path: path.display().to_string(),
+                    reason: "exists; play never overwrites an episode: pass another --out, or \
+                             leave --out out for a fresh folder under runs/"
+                        .into(),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `rpgc play`: roll the agents out, writing each episode's files into a folder of its own.
 pub fn play(args: PlayArgs) -> CliResult {
     let mode = if args.greedy { Mode::Greedy } else { Mode::Sample };
     let seats = seating(&args)?;
     let sources = seats.map(|i| args.agents[i].as_str());
     let [a, b] = view::load_pair(sources, mode)?;
     let env = a.env.clone();
-    let created = !args.out.exists();
-    std::fs::create_dir_all(&args.out).map_err(|e| ViewError::io(&args.out, e))?;
+    let out = match &args.out {
+        Some(out) => out.clone(),
+        None => crate::io::fresh_dir(Path::new("runs/episodes")),
+    };
+    check_unwritten(&args, &out)?;
+    let created = !out.exists();
+    std::fs::create_dir_all(&out).map_err(|e| ViewError::io(&out, e))?;
     for k in 0..args.episodes {
         let (mut env_rng, mut act_rng) = view::episode_rngs(args.seed, k);
         let (mut a, mut b) = (a.clone(), b.clone());
@@ -131,12 +179,12 @@ pub fn play(args: PlayArgs) -> CliResult {
             }
         };
         let stem = format!("episode-{k}");
-        episode.write_files(&args.out, &stem)?;
+        episode.write_files(&out, &stem)?;
         let mut written = vec![format!("{stem}.json"), format!("{stem}.steps.json")];
         if args.gif || args.html || args.png {
             let frames = episode.frames();
             if args.gif {
-                episode.write_gif(&args.out.join(format!("{stem}.gif")), &frames)?;
+                episode.write_gif(&out.join(format!("{stem}.gif")), &frames)?;
                 written.push(format!("{stem}.gif"));
             }
             if args.html {
@@ -144,16 +192,16 @@ pub fn play(args: PlayArgs) -> CliResult {
                     "{} vs {} on {} (episode {k})",
                     episode.steps.agents[0], episode.steps.agents[1], env
                 );
-                episode.write_html(&args.out.join(format!("{stem}.html")), &title, &frames)?;
+                episode.write_html(&out.join(format!("{stem}.html")), &title, &frames)?;
                 written.push(format!("{stem}.html"));
             }
             if args.png {
-                episode.write_pngs(&args.out.join(format!("{stem}-frames")), &frames)?;
+                episode.write_pngs(&out.join(format!("{stem}-frames")), &frames)?;
                 written.push(format!("{stem}-frames/"));
             }
         }
         if k == 0 && args.episodes > 1 {
-            check_disk(&args, &written, created)?;
+            check_disk(&args, &out, &written, created)?;
         }
         let r = episode.steps.returns;
         println!(
@@ -161,7 +209,7 @@ pub fn play(args: PlayArgs) -> CliResult {
             episode.steps.steps.len(),
             r[0],
             r[1],
-            args.out.display(),
+            out.display(),
             written.join(", ")
         );
     }
