@@ -18,13 +18,22 @@ from conftest import (
 )
 
 
+def record_of_the_run(run):
+    """`run.json` without the command line, build commit and times, which differ between two makings of one run."""
+    record = json.loads((run / "run.json").read_text())
+    for key in ("command", "git_commit", "started", "ended", "resumes"):
+        record.pop(key, None)
+    return record
+
+
 def test_a_short_train_equals_the_cli_bit_for_bit(tmp_path, cli):
     spec = SPECS / "ad_rpg.rpg"
     run = rpgc.train(spec, "matrix:demo", updates=4, seed=7, out=tmp_path / "py", progress=False)
     cli("train", spec, "--env", "matrix:demo", "--updates", 4, "--seed", 7, "--out", tmp_path / "cli", "--quiet")
     assert checkpoint_sha256(tmp_path / "py") == checkpoint_sha256(tmp_path / "cli")
     assert metrics_without_times(tmp_path / "py") == metrics_without_times(tmp_path / "cli")
-    assert (tmp_path / "py" / "run.json").read_bytes() == (tmp_path / "cli" / "run.json").read_bytes()
+    # The records agree but for where and when each run was made (the CLI's command line, the times).
+    assert record_of_the_run(tmp_path / "py") == record_of_the_run(tmp_path / "cli")
     assert run.checkpoint_sha256 == rpgc.Run(tmp_path / "cli").checkpoint_sha256
     assert run.updates == 4 and run.algorithm == "ad_rpg" and run.env == "matrix:demo"
 
