@@ -110,36 +110,39 @@ fn seating(args: &PlayArgs) -> Result<[usize; 2], ViewError> {
     Ok(seats)
 }
 
-/// The files episode `k` of `args` writes into its output folder.
-fn episode_files(args: &PlayArgs, k: u64) -> Vec<String> {
-    let stem = format!("episode-{k}");
-    let mut files = vec![format!("{stem}.json"), format!("{stem}.steps.json")];
-    for (wanted, file) in [
-        (args.gif, format!("{stem}.gif")),
-        (args.html, format!("{stem}.html")),
-        (args.png, format!("{stem}-frames")),
-    ] {
+/// The name endings after `episode-K` of the files each episode of `args` writes.
+fn episode_suffixes(args: &PlayArgs) -> Vec<&'static str> {
+    let mut suffixes = vec![".json", ".steps.json"];
+    for (wanted, suffix) in [(args.gif, ".gif"), (args.html, ".html"), (args.png, "-frames")] {
         if wanted {
-            files.push(file);
+            suffixes.push(suffix);
         }
     }
-    files
+    suffixes
 }
 
 /// Refuse, before anything is played, an `out` that already holds a file this command
-/// would write: episodes are never overwritten.
+/// would write: episodes are never overwritten. The folder is listed once, so the check
+/// costs nothing however many episodes are asked for.
 fn check_unwritten(args: &PlayArgs, out: &Path) -> Result<(), ViewError> {
-    for k in 0..args.episodes {
-        for file in episode_files(args, k) {
-            let path = out.join(&file);
-            if path.symlink_metadata().is_ok() {
-                return Err(ViewError::Io {
-                    path: path.display().to_string(),
-                    reason: "exists; play never overwrites an episode: pass another --out, or \
-                             leave --out out for a fresh folder under runs/"
-                        .into(),
-                });
-            }
+    let Ok(entries) = std::fs::read_dir(out) else { return Ok(()) };
+    let suffixes = episode_suffixes(args);
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix("episode-") else { continue };
+        let digits = rest.find(|c: char| !c.is_ascii_digit()).unwrap_or(rest.len());
+        let (k, suffix) = rest.split_at(digits);
+        // `episode-K` as play names it: K in range, written without leading zeros.
+        let ours = (k == "0" || !k.starts_with('0'))
+            && k.parse::<u64>().is_ok_and(|k| k < args.episodes)
+            && suffixes.contains(&suffix);
+        if ours {
+            return Err(ViewError::Io {
+                path: out.join(&name).display().to_string(),
+                reason: "exists; play never overwrites an episode: pass another --out, or \
+                         leave --out out for a fresh folder under runs/"
+                    .into(),
+            });
         }
     }
     Ok(())
