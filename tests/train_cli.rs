@@ -348,3 +348,31 @@ fn taken_run_dirs_are_refused_moved_aside_or_given_a_fresh_name() {
     ));
     assert!(ok && text.contains("runs/sp-matrix-demo-0"), "{text}");
 }
+
+/// `--cfg KEY=VALUE` sets one config key over the config file's (typed as the file types
+/// it); a wrong key gets the closest one; `--dry-run` prints the resolved run and writes
+/// nothing.
+#[test]
+fn cfg_sets_a_config_key_over_the_file_and_dry_run_trains_nothing() {
+    let dir = setup();
+    let d = dir.path();
+    let base = ["train", "sp.rpg", "--env", "matrix:demo", "--config", "cfg.ron", "--quiet"];
+    let args = ["--cfg", "num_envs=16", "--cfg", "hidden=[8, 8]", "--updates", "2"];
+    let (ok, text) = outcome(&rpgc_in(d, &[&base[..], &args, &["--out", "r"]].concat()));
+    assert!(ok, "{text}");
+    let config = std::fs::read_to_string(d.join("r/config.ron")).unwrap();
+    // The file says 32 envs and every-10 checkpoints: the flag wins where it speaks only.
+    assert!(
+        config.contains("num_envs: 16,") && config.contains("checkpoint_every: 10,"),
+        "{config}"
+    );
+    assert!(config.contains("hidden: [\n        8,\n        8,\n    ]"), "{config}");
+
+    let (ok, text) = outcome(&rpgc_in(d, &[&base[..], &["--cfg", "num_env=16"]].concat()));
+    assert!(!ok && text.contains("did you mean `num_envs`?"), "{text}");
+
+    let dry = [&base[..], &args, &["--out", "dry", "--dry-run"]].concat();
+    let (ok, text) = outcome(&rpgc_in(d, &dry));
+    assert!(ok && text.contains("num_envs: 16,") && text.contains("run dir: dry"), "{text}");
+    assert!(!d.join("dry").exists(), "a dry run writes nothing");
+}

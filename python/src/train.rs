@@ -57,6 +57,7 @@ pub fn train(
         loads,
         resume,
         force: false,
+        cfgs: Vec::new(),
     };
     let planned = py.detach(|| match config_json {
         Some(text) => serde_json::from_str::<ConfigFile>(&text)

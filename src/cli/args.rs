@@ -25,6 +25,16 @@ pub fn parse_load(s: &str) -> Result<(String, String), String> {
     }
 }
 
+/// `--cfg KEY=VALUE`: a config key and its value as RON text (typed when the config reads it).
+pub fn parse_cfg(text: &str) -> Result<(String, String), String> {
+    let (key, value) = text.split_once('=').ok_or("expected KEY=VALUE, e.g. num_envs=16")?;
+    let key = key.trim();
+    if key.is_empty() || !key.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        return Err(format!("`{key}` is not a config key"));
+    }
+    Ok((key.to_string(), value.trim().to_string()))
+}
+
 /// `--set` as every subcommand takes it.
 #[derive(Debug, clap::Args)]
 pub struct SetArgs {

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use super::args::{parse_load, SetArgs};
+use super::args::{parse_cfg, parse_load, SetArgs};
 use super::CliResult;
 use crate::train::PlanRequest;
 
@@ -20,6 +20,13 @@ pub struct TrainArgs {
     /// the keys inline, `--config '(num_envs: 16, base_lr: 0.001)'`.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Set one config key, typed as the config file's (repeatable; over `--config`, under
+    /// `--lookahead`, `--updates` and `--seed`): `--cfg num_envs=16 --cfg hidden=[32,32]`.
+    #[arg(long = "cfg", value_name = "KEY=VALUE", value_parser = parse_cfg)]
+    pub cfgs: Vec<(String, String)>,
+    /// Print the resolved run (spec params, config, run dir) and exit without training.
+    #[arg(long)]
+    pub dry_run: bool,
     /// Lookahead steps N.
     #[arg(long)]
     pub lookahead: Option<usize>,
@@ -65,11 +72,16 @@ pub fn train(args: TrainArgs) -> CliResult {
         loads: args.loads,
         resume: args.resume,
         force: args.force,
+        cfgs: args.cfgs,
     };
     let mut plan = crate::train::plan(&request)?;
     plan.run.command = std::env::args().collect();
     if let Some(note) = plan.eps.and_then(|eps| eps.note(&plan.env)) {
         eprintln!("note: {note}");
+    }
+    if args.dry_run {
+        print!("{}", plan.describe());
+        return Ok(ExitCode::SUCCESS);
     }
     let report = plan.run(!args.quiet)?;
     if let Some(aside) = &report.moved_aside {

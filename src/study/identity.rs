@@ -42,6 +42,7 @@ pub fn request(plan: &Plan, i: usize) -> PlanRequest {
         loads,
         resume: false,
         force: false,
+        cfgs: Vec::new(),
     }
 }
 

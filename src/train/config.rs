@@ -201,6 +201,73 @@ pub fn ron_options() -> ron::Options {
 }
 
 impl ConfigFile {
+    /// This file with every key `top` sets replaced by `top`'s value (`--cfg` over
+    /// `--config`).
+    pub fn overlay(self, top: ConfigFile) -> ConfigFile {
+        ConfigFile {
+            seed: top.seed.or(self.seed),
+            updates: top.updates.or(self.updates),
+            num_envs: top.num_envs.or(self.num_envs),
+            rollout_len: top.rollout_len.or(self.rollout_len),
+            lookahead: top.lookahead.or(self.lookahead),
+            base_optimizer: top.base_optimizer.or(self.base_optimizer),
+            manipulator_optimizer: top.manipulator_optimizer.or(self.manipulator_optimizer),
+            critic_optimizer: top.critic_optimizer.or(self.critic_optimizer),
+            adam_eps: top.adam_eps.or(self.adam_eps),
+            manipulator_lr: top.manipulator_lr.or(self.manipulator_lr),
+            base_lr: top.base_lr.or(self.base_lr),
+            lookahead_lr: top.lookahead_lr.or(self.lookahead_lr),
+            critic_lr: top.critic_lr.or(self.critic_lr),
+            gamma: top.gamma.or(self.gamma),
+            gae_lambda: top.gae_lambda.or(self.gae_lambda),
+            dice_lambda: top.dice_lambda.or(self.dice_lambda),
+            vf_coef: top.vf_coef.or(self.vf_coef),
+            ent_coef: top.ent_coef.or(self.ent_coef),
+            manipulator_max_grad_norm: top
+                .manipulator_max_grad_norm
+                .or(self.manipulator_max_grad_norm),
+            partner_play: top.partner_play.or(self.partner_play),
+            base_advantage_shift: top.base_advantage_shift.or(self.base_advantage_shift),
+            reuse_lookahead_rollouts: top
+                .reuse_lookahead_rollouts
+                .or(self.reuse_lookahead_rollouts),
+            append_legal: top.append_legal.or(self.append_legal),
+            shaped_reward_factor: top.shaped_reward_factor.or(self.shaped_reward_factor),
+            checkpoint_every: top.checkpoint_every.or(self.checkpoint_every),
+            hidden: top.hidden.or(self.hidden),
+            activation: top.activation.or(self.activation),
+            max_memory_gib: top.max_memory_gib.or(self.max_memory_gib),
+            env_options: top.env_options.or(self.env_options),
+            continue_episodes: top.continue_episodes.or(self.continue_episodes),
+            base_adam_eps_root: top.base_adam_eps_root.or(self.base_adam_eps_root),
+            adam_eps_root: top.adam_eps_root.or(self.adam_eps_root),
+            manipulator_adam_eps: top.manipulator_adam_eps.or(self.manipulator_adam_eps),
+            base_max_grad_norm: top.base_max_grad_norm.or(self.base_max_grad_norm),
+            critic_max_grad_norm: top.critic_max_grad_norm.or(self.critic_max_grad_norm),
+            value_clip: top.value_clip.or(self.value_clip),
+        }
+    }
+
+    /// One `--cfg KEY=VALUE`: `VALUE` read as that key's RON value (`0.1`, `[64, 64]`,
+    /// `adam`), an unknown key named with the closest known one.
+    ///
+    /// # Errors
+    /// The key is not a config key, or the value is not of its type.
+    pub fn from_key_value(key: &str, value: &str) -> Result<Self, TrainError> {
+        let field = format!("--cfg {key}");
+        ron_options().from_str(&format!("({key}: {value})")).map_err(|e| {
+            let reason = match &e.code {
+                ron::Error::NoSuchStructField { expected, found, .. } => {
+                    let hint = crate::diag::did_you_mean(found, expected.iter().copied())
+                        .map_or(String::new(), |k| format!("; did you mean `{k}`?"));
+                    format!("`{found}` is no config key{hint} (docs/training.md lists them)")
+                }
+                other => format!("`{value}` is not a value of `{key}`: {other}"),
+            };
+            TrainError::file(Path::new(&field), reason)
+        })
+    }
+
     /// The partner-play weight this file sets, if it sets one.
     pub fn partner_play(&self) -> Option<f64> {
         self.partner_play

@@ -37,6 +37,8 @@ pub struct PlanRequest {
     pub loads: Vec<(String, String)>,
     /// Continue the run in `out`.
     pub resume: bool,
+    /// `--cfg KEY=VALUE` config keys (the value in RON), over the config file's.
+    pub cfgs: Vec<(String, String)>,
     /// A fresh run into an `out` that holds something moves that aside instead of refusing.
     pub force: bool,
 }
@@ -292,7 +294,11 @@ fn plan_reading(
     let probe = env::make(&req.env, 1, 0, &Default::default())?;
     let env_spec = probe.spec().clone();
     let spec_text = spec_source(&req.spec)?;
-    let file = config()?;
+    let mut file = config()?;
+    for (key, value) in &req.cfgs {
+        let top = ConfigFile::from_key_value(key, value)?;
+        file = Some(file.unwrap_or_default().overlay(top));
+    }
     let shaped = env_spec.default_shaped_reward_factor;
     let fresh = resolve_config(req, family.name(), shaped, file.as_ref(), false);
     let out = match &req.out {
@@ -359,6 +365,23 @@ fn plan_reading(
 }
 
 impl Plan {
+    /// The resolved run for people (`rpgc train --dry-run`): the algorithm and its params,
+    /// the env, the run dir and every config value, as the run would record them.
+    pub fn describe(&self) -> String {
+        let params: Vec<String> =
+            self.schedule.params.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+        let config = ron::ser::to_string_pretty(&self.config, ron::ser::PrettyConfig::default())
+            .unwrap_or_default();
+        format!(
+            "algorithm: {}\nparams: {}\nenv: {}\nrun dir: {}{}\nconfig: {config}\n",
+            self.schedule.algorithm,
+            if params.is_empty() { "none".into() } else { params.join(", ") },
+            self.env,
+            self.run.out.display(),
+            if self.run.resume { " (resumed)" } else { "" },
+        )
+    }
+
     /// The `run.json` record this plan's run gets (the fixed agents read from their
     /// checkpoints), so that a caller can know a run's [`super::record::RunRecord::identity`]
     /// before training it, or check a finished run is this one.
