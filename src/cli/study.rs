@@ -13,9 +13,9 @@ pub enum StudyCommand {
     /// Run every run of a study not yet done (resuming interrupted ones), then its report.
     Run(StudyArgs),
     /// Where a study stands: each run done, partial or not started.
-    Status(StudyArgs),
+    Status(StudyTarget),
     /// Evaluate and write the report of a finished study.
-    Report(StudyArgs),
+    Report(StudyTarget),
     /// The README's results block from the reports' `claims.json` under a results folder.
     Results(ResultsArgs),
     #[command(flatten)]
@@ -63,7 +63,7 @@ impl StudyTarget {
     }
 }
 
-/// Arguments of `rpgc study run | status | report`.
+/// Arguments of `rpgc study run` (status and report take the [`StudyTarget`] alone).
 #[derive(Debug, clap::Args)]
 pub struct StudyArgs {
     #[command(flatten)]
@@ -74,7 +74,7 @@ pub struct StudyArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// `run`: retrain runs whose run dirs hold other runs than the study file asks for
+    /// Retrain runs whose run dirs hold other runs than the study file asks for
     /// (edited spec, config, budget, env or loaded agents), instead of refusing them.
     #[arg(long)]
     pub retrain_stale: bool,
@@ -135,12 +135,12 @@ pub fn run(cmd: StudyCommand) -> CliResult {
             let path = report::report(&plan)?;
             println!("report: {}", path.display());
         }
-        StudyCommand::Status(a) => {
-            let plan = a.target.plan()?;
+        StudyCommand::Status(target) => {
+            let plan = target.plan()?;
             print!("{}", runner::status(&plan)?);
         }
-        StudyCommand::Report(a) => {
-            let plan = a.target.plan()?;
+        StudyCommand::Report(target) => {
+            let plan = target.plan()?;
             let path = report::report(&plan)?;
             println!("report: {}", path.display());
         }
