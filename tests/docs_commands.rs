@@ -300,3 +300,64 @@ fn the_studies_table_counts_the_runs_each_budget_plans() {
     }
     assert!(rows >= 7, "the table lists the shipped studies ({rows} rows read)");
 }
+
+/// The subcommands whose `--help` ends with examples, in an order where each example's
+/// inputs exist (training writes the runs that evaluation reads).
+const HELP_PAGES: [&[&str]; 12] = [
+    &["check"],
+    &["graph"],
+    &["compile"],
+    &["rationalize"],
+    &["train"],
+    &["eval"],
+    &["env", "list"],
+    &["env", "show"],
+    &["study", "run"],
+    &["study", "status"],
+    &["study", "report"],
+    &["study"],
+];
+
+/// The `  rpgc …` lines under a help page's `Examples:` heading.
+fn help_examples(help: &str) -> Vec<String> {
+    let Some(at) = help.find("Examples:\n") else { return Vec::new() };
+    help[at..]
+        .lines()
+        .skip(1)
+        .map_while(|l| l.strip_prefix("  rpgc ").map(|rest| format!("rpgc {}", rest.trim())))
+        .collect()
+}
+
+/// Every example a `--help` page shows runs, as the documents' commands do (training at a
+/// tiny budget), in one folder in the order of [`HELP_PAGES`].
+#[test]
+fn every_help_example_runs() {
+    let dir = workspace();
+    let mut failures = Vec::new();
+    let mut examples = 0;
+    for page in HELP_PAGES {
+        let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
+            .args(page.iter().copied().chain(["--help"]))
+            .output()
+            .expect("rpgc --help");
+        let help = String::from_utf8_lossy(&out.stdout).into_owned();
+        let here = help_examples(&help);
+        if page.len() == 2 || page[0] != "study" {
+            assert!(!here.is_empty(), "`rpgc {} --help` shows no examples", page.join(" "));
+        }
+        for example in here {
+            examples += 1;
+            match runnable(&example) {
+                Err(why) => failures.push(format!("{}: {why}", page.join(" "))),
+                Ok(cmd) => {
+                    let (ok, output) = run(dir.path(), &cmd);
+                    if !ok {
+                        failures.push(format!("`{cmd}` failed:\n{output}"));
+                    }
+                }
+            }
+        }
+    }
+    assert!(examples >= 20, "examples run: {examples}");
+    assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}

@@ -12,8 +12,12 @@ use crate::env;
 #[derive(Debug, clap::Subcommand)]
 pub enum EnvCommand {
     /// Every registered env with its observation size, action count and episode length.
+    #[command(after_help = "Examples:\n  rpgc env list")]
     List,
     /// Print the initial state of an env as an ASCII picture.
+    #[command(after_help = "Examples:
+  rpgc env show storm
+  rpgc env show overcooked:forced_coord --seed 3")]
     Show {
         /// Env name, e.g. `storm` or `overcooked:cramped_room`.
         name: String,

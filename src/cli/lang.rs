@@ -30,7 +30,11 @@ pub enum CheckFormat {
 #[command(
     after_help = "Check spec files and report every problem found: syntax, unknown or duplicate \
 names, the rationality (RPO) constraint, manipulator rules, weights. Warnings do not fail the check. \
-Exit status: 0 when no file has errors, 1 when any has, 2 for a bad command line."
+Exit status: 0 when no file has errors, 1 when any has, 2 for a bad command line.
+
+Examples:
+  rpgc check specs/ad_rpg.rpg specs/ap_rpg.rpg
+  rpgc check specs/at_rpg.rpg --format json"
 )]
 pub struct CheckArgs {
     /// Spec files.
@@ -55,7 +59,11 @@ pub enum GraphFormat {
 /// Arguments of `rpgc graph`.
 #[derive(Debug, clap::Args)]
 #[command(after_help = "Print the algorithm graph of a spec: agents as nodes styled by role, \
-each objective term as an arrow out of its learner labelled with its weight and whose return it takes.")]
+each objective term as an arrow out of its learner labelled with its weight and whose return it takes.
+
+Examples:
+  rpgc graph specs/ad_rpg.rpg --format json
+  rpgc graph specs/ap_rpg.rpg --set eps=0.2")]
 pub struct GraphArgs {
     /// Spec file.
     pub file: PathBuf,
@@ -69,7 +77,11 @@ pub struct GraphArgs {
 /// Arguments of `rpgc compile`.
 #[derive(Debug, clap::Args)]
 #[command(after_help = "Print the training schedule a spec compiles to: agents, rollout groups \
-(ordered seat pairs), each learner's weighted terms and the phases of one update.")]
+(ordered seat pairs), each learner's weighted terms and the phases of one update.
+
+Examples:
+  rpgc compile specs/ap_rpg.rpg
+  rpgc compile specs/ad_rpg.rpg --set n=3 --format json")]
 pub struct CompileArgs {
     /// Spec file.
     pub file: PathBuf,
@@ -87,7 +99,11 @@ pub struct CompileArgs {
 #[derive(Debug, clap::Args)]
 #[command(after_help = "Apply the RPG transform and print the resulting spec: every base with an \
 irrational term gets a manipulator that takes over its objective; the base best-responds to it \
-(weight 1 - k·eps) and keeps partner-play terms of weight eps with each agent it was evaluated with.")]
+(weight 1 - k·eps) and keeps partner-play terms of weight eps with each agent it was evaluated with.
+
+Examples:
+  rpgc rationalize specs/at.rpg
+  rpgc rationalize specs/ad.rpg --eps 0.05")]
 pub struct RationalizeArgs {
     /// Spec file.
     pub file: PathBuf,

@@ -39,8 +39,16 @@ enum Command {
     /// Apply the RPG transform to a spec and print the result.
     Rationalize(lang::RationalizeArgs),
     /// Train a spec on an environment.
+    #[command(after_help = "Examples:
+  rpgc train ad_rpg --env matrix:demo --set lambda=1 --out runs/demo
+  rpgc train ad_rpg --env matrix:demo --set lambda=1 --out runs/demo --updates 1000 --resume
+  rpgc train specs/sp.rpg --env storm --cfg num_envs=16 --updates 50 --out runs/storm-sp
+  rpgc train ap_rpg --env matrix:demo --load 'victim=runs/demo:b[0]' --dry-run")]
     Train(train::TrainArgs),
     /// Cross-play evaluation of trained runs: a CSV (default in the first run's dir) and heatmaps.
+    #[command(after_help = "Examples:
+  rpgc eval runs/demo
+  rpgc eval runs/storm-sp --envs 64 --csv runs/storm-sp/grid.csv")]
     Eval(eval::EvalArgs),
     /// Watch trained agents play (GIF, HTML viewer, replay files) or take a seat yourself.
     Play(play::PlayArgs),

@@ -11,10 +11,18 @@ use crate::study::{plan, report, runner};
 #[derive(Debug, clap::Subcommand)]
 pub enum StudyCommand {
     /// Run every run of a study not yet done (resuming interrupted ones), then its report.
+    #[command(after_help = "Examples:
+  rpgc study run studies/matrix.ron --budget smoke --jobs 2
+  rpgc study run studies/storm_diversity.ron --budget smoke --out runs/diversity")]
     Run(StudyArgs),
     /// Where a study stands: each run done, partial or not started.
+    #[command(after_help = "Examples:
+  rpgc study status studies/matrix.ron --budget smoke
+  rpgc study status studies/storm_diversity.ron --budget smoke --out runs/diversity")]
     Status(StudyTarget),
     /// Evaluate and write the report of a finished study.
+    #[command(after_help = "Examples:
+  rpgc study report studies/matrix.ron --budget smoke")]
     Report(StudyTarget),
     /// The README's results block from the reports' `claims.json` under a results folder.
     Results(ResultsArgs),
