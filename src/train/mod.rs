@@ -1,7 +1,8 @@
 //! Training: the interpreter of compiled schedules ([`trainer`]), its configuration
 //! ([`config`]) starting from the paper's per-family defaults ([`TrainingDefaults`]), the
 //! run's state between updates ([`state`]), its one checkpoint file ([`checkpoint`]) and the
-//! run directory with its record, lock and resume ([`rundir`], [`record`], [`lock`]).
+//! run directory with its record, lock and resume ([`rundir`], [`record`], [`lock`]), and a
+//! run's trained policies read back for playing ([`trained`]).
 
 pub mod checkpoint;
 pub mod config;
@@ -11,6 +12,7 @@ pub mod plan;
 pub mod record;
 pub mod rundir;
 pub mod state;
+pub mod trained;
 pub mod trainer;
 
 use std::path::Path;
@@ -23,6 +25,7 @@ pub use plan::{
 };
 pub use rundir::{run, run_observed, Flow, Progress, RunDir, RunOptions, RunOutcome};
 pub use state::{AgentRole, TrainState};
+pub use trained::{AgentError, AgentSource, RunPolicies};
 pub use trainer::{CriticState, PhaseTimes, Trainer, UpdateMetrics};
 
 use crate::env::EnvError;
@@ -60,6 +63,15 @@ pub enum TrainError {
     #[error("{0}")]
     #[diagnostic(code(rpgc::train::run_dir))]
     RunDir(String),
+    /// `--load AGENT=RUN[:AGENT]` names no agent the source run keeps.
+    #[error("--load {agent}: {source}")]
+    #[diagnostic(code(rpgc::train::run_dir))]
+    Load {
+        /// The agent being loaded.
+        agent: String,
+        /// What is wrong with its source.
+        source: AgentError,
+    },
     /// A loss, gradient, parameter or optimizer state became NaN or infinite, or sampling
     /// found no action (a policy gone non-finite).
     #[error("update {update}: non-finite value in {term}; the last good checkpoint is kept")]

@@ -27,6 +27,7 @@ use super::checkpoint::{self, Checkpoint};
 use super::config::{input_reason, ron_options, Config};
 use super::lock::RunLock;
 use super::record::{FixedSource, Resume, RunRecord};
+use super::trained::{pick_agent, AgentSource};
 use super::trainer::{policy_table, Trainer, UpdateMetrics};
 use super::TrainError;
 use crate::compile::{Role, Schedule};
@@ -377,10 +378,8 @@ pub(crate) fn resolve_load(
     agent: &str,
     source: &str,
 ) -> Result<(Checkpoint, FixedSource), TrainError> {
-    let (dir, pick) = match source.rsplit_once(':') {
-        Some((d, n)) if !Path::new(source).exists() => (PathBuf::from(d), Some(n.to_string())),
-        _ => (PathBuf::from(source), None),
-    };
+    let load_error = |source| TrainError::Load { agent: agent.to_string(), source };
+    let AgentSource { run: dir, agent: pick } = source.parse().map_err(load_error)?;
     let ck = Checkpoint::read(&dir)?;
     if ck.manifest.env != env {
         return Err(TrainError::RunDir(format!(
@@ -390,25 +389,9 @@ pub(crate) fn resolve_load(
         )));
     }
     let kept = ck.kept_agents();
-    let name = match pick {
-        Some(n) => n,
-        None if kept.contains(&agent) => agent.to_string(),
-        None if kept.len() == 1 => kept[0].to_string(),
-        None => {
-            return Err(TrainError::RunDir(format!(
-                "--load {agent}: {} has agents {}; pick one with {agent}=RUN_DIR:AGENT",
-                dir.display(),
-                kept.join(", ")
-            )))
-        }
-    };
-    if !kept.contains(&name.as_str()) {
-        return Err(TrainError::RunDir(format!(
-            "--load {agent}: {} has no kept agent `{name}` (agents: {})",
-            dir.display(),
-            kept.join(", ")
-        )));
-    }
+    // Unnamed, the source's agent of the same name is taken before its only kept one.
+    let wanted = pick.as_deref().or(kept.contains(&agent).then_some(agent));
+    let name = pick_agent(&dir, wanted, &kept, &kept).map_err(load_error)?;
     let fixed = FixedSource {
         agent: agent.to_string(),
         load: source.to_string(),

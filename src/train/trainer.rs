@@ -42,10 +42,11 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::config::{Config, Optimizer as OptimizerChoice};
+use super::trained::action_probs;
 use super::TrainError;
 use crate::compile::{AgentId, GroupId, Part, Phase, Role, RolloutGroup, Schedule};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
-use crate::nn::{self, categorical, MlpSpec, NnError, OptState, Params, Workspace};
+use crate::nn::{self, MlpSpec, NnError, OptState, Params, Workspace};
 use crate::rl::{
     collect, critic_values, cut_episodes_warning, switching_critic_spec, Features, Players,
     PolicyShape, Rollout, Start, SwitchingSeats,
@@ -777,18 +778,12 @@ pub fn policy_table(
     let batch = env.reset();
     let mut workspace = Workspace::new();
     std::array::from_fn(|seat| {
-        let obs = batch.obs.slice(ndarray::s![0, seat, ..]).to_vec();
-        let legal = batch.legal.slice(ndarray::s![0, seat, ..]).to_vec();
-        let mut x = vec![0.0; features.len()];
-        features.write(&obs, &legal, &mut x);
-        let Ok(x) = Array2::from_shape_vec((1, x.len()), x) else { return Vec::new() };
-        let Ok(mask) = Array2::from_shape_vec((1, legal.len()), legal.clone()) else {
-            return Vec::new();
-        };
-        let logits = spec.forward_plain(params, x.view(), &mut workspace);
-        let mut logp = Array2::zeros((0, 0));
-        categorical::log_probs_plain(logits.view(), Some(mask.view()), &mut logp);
-        let mut p: Vec<f32> = logp.iter().map(|v| v.exp()).collect();
+        // One row per seat, each through the network on its own.
+        let obs = batch.obs.slice(ndarray::s![0..1, seat, ..]);
+        let legal = batch.legal.slice(ndarray::s![0..1, seat, ..]);
+        let probs = action_probs(spec, params, features, obs, legal, &mut workspace);
+        let mut p: Vec<f32> = probs.iter().copied().collect();
+        let legal = legal.row(0);
         let n = legal.iter().filter(|&&l| l).count();
         p.truncate(legal.iter().rposition(|&l| l).map_or(n, |i| i + 1));
         p

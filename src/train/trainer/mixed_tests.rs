@@ -17,6 +17,7 @@ use ndarray::Array2;
 
 use super::*;
 use crate::autodiff::Tape;
+use crate::nn::categorical;
 use crate::compile::Part;
 use crate::rl::switch::switch_step;
 
