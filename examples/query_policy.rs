@@ -15,9 +15,9 @@ use ndarray::{s, Array2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rpgc::env::{self, EnvOptions, NUM_AGENTS};
-use rpgc::train::{plan, PlanRequest};
+use rpgc::train::{plan, AgentSource, PlanRequest};
 use rpgc::view::agent::choose;
-use rpgc::view::{load_policy, Mode};
+use rpgc::view::{Mode, Policy};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -38,7 +38,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("{} trained for {} updates into {}", report.algorithm, report.updates, out.display());
 
     // The self-play agent is `p`; `rpgc play` reads policies the same way (`RUN:AGENT`).
-    let policy = load_policy(&out, Some("p"), Mode::Greedy)?;
+    let policy =
+        Policy::load(&AgentSource { run: out.clone(), agent: Some("p".into()) }, Mode::Greedy)?;
     let mut games = env::make("storm", 4, 7, &EnvOptions::new())?;
     let first = games.reset().clone();
     for seat in 0..NUM_AGENTS {

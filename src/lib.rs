@@ -15,6 +15,10 @@
 //! train ─▶ eval ─▶ study (launches `rpgc train` processes); view (watch and play);
 //! cli drives them all
 //! ```
+//!
+//! `eval`, `view` and `train --load` read a run's trained policies one way, through
+//! [`train::trained`] (`RUN[:AGENT]` arguments, the agents a checkpoint holds, their action
+//! probabilities).
 
 pub mod autodiff;
 pub mod bench;

@@ -1,5 +1,5 @@
 //! Environments, trained policies and cross-play from Python: [`Env`] wraps
-//! [`rpgc::env::make`]'s vectorized env, [`Policy`] wraps [`rpgc::view::load_policy`] (the
+//! [`rpgc::env::make`]'s vectorized env, [`Policy`] wraps [`rpgc::view::Policy::load`] (the
 //! policy `rpgc play` runs), and [`eval`] is `rpgc eval`'s [`rpgc::eval::cross_play`].
 
 use std::path::PathBuf;
@@ -12,6 +12,7 @@ use pyo3::types::PyDict;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rpgc::env::{self, EnvOptions, VecEnv, NUM_AGENTS};
+use rpgc::train::AgentSource;
 use rpgc::view::{self, Mode};
 
 use crate::errors;
@@ -147,7 +148,7 @@ impl Policy {
     #[new]
     fn new(py: Python<'_>, dir: PathBuf, name: String) -> PyResult<Self> {
         let inner = py
-            .detach(|| view::load_policy(&dir, Some(&name), Mode::Sample))
+            .detach(|| view::Policy::load(&AgentSource { run: dir, agent: Some(name) }, Mode::Sample))
             .map_err(|e| errors::diagnostic(&e))?;
         Ok(Policy { inner })
     }

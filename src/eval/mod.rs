@@ -20,7 +20,7 @@ pub(crate) mod stats;
 use crate::env::{self, EnvOptions};
 use crate::nn::Params;
 use crate::rl::{collect, Features, Players, PolicyShape, Rollout, Start};
-use crate::train::{RunDir, TrainError};
+use crate::train::{RunDir, RunPolicies, TrainError};
 
 /// Episodes per pair and seating unless asked otherwise (the paper's grids use ≥ 1000).
 pub const DEFAULT_EPISODES: usize = 1024;
@@ -91,34 +91,29 @@ impl RunAgents {
     }
 }
 
-/// Read the kept agents of run dir `dir`. The one place evaluation reads a run dir (through
-/// [`RunDir`]: its layout belongs to `train`).
+/// Read the kept agents of run dir `dir` (through [`RunPolicies`]) with the env options they
+/// were trained with. The one place evaluation reads a run dir.
 ///
 /// # Errors
 /// A missing or malformed checkpoint or config, each naming the file.
 pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, TrainError> {
+    let policies = RunPolicies::load(dir)?;
     let run = RunDir::new(dir);
-    let ck = run.checkpoint()?;
-    let (shape, features) = ck.policy();
     // A run dir made by `rpgc train` has its config; one written by other means may hold
     // only the checkpoint, and then plays with the env's default options.
     let env_options =
         if run.config_path().exists() { run.config()?.env_options } else { EnvOptions::default() };
-    check_game_file(&run, &ck.manifest.env)?;
-    let spec = shape.policy();
-    let mut agents = Vec::new();
-    for name in ck.kept_agents() {
-        agents.push((name.to_string(), ck.agent_params(name, &spec)?));
-    }
+    check_game_file(&run, &policies.env)?;
+    let RunPolicies { env, shape, features, agents, checkpoint_sha256, .. } = policies;
     Ok(RunAgents {
         dir: dir.to_path_buf(),
         label: label.to_string(),
-        env: ck.manifest.env.clone(),
+        env,
         env_options,
         shape,
         features,
-        agents,
-        checkpoint_sha256: ck.sha256.clone(),
+        agents: agents.into_iter().filter(|a| a.kept).map(|a| (a.name, a.params)).collect(),
+        checkpoint_sha256,
     })
 }
 

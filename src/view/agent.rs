@@ -2,8 +2,6 @@
 //! or by sampling, or a person (`super::human`). Every player says what it would do with
 //! which probability, so an episode file shows both agents' action distributions.
 
-use std::path::{Path, PathBuf};
-
 use ndarray::{Array2, ArrayView2};
 use rand_chacha::ChaCha8Rng;
 
@@ -11,7 +9,8 @@ use super::live::State;
 use super::ViewError;
 use crate::nn::{categorical, MlpSpec, Params, Workspace};
 use crate::rl::Features;
-use crate::train::RunDir;
+use crate::train::trained::action_probs;
+use crate::train::{AgentSource, RunPolicies};
 
 /// How a policy picks its action.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -59,55 +58,24 @@ pub struct Policy {
     mode: Mode,
 }
 
-/// Split `RUN[:AGENT]`: the whole string is the run dir when such a directory exists.
-pub fn parse_source(source: &str) -> (PathBuf, Option<String>) {
-    match source.rsplit_once(':') {
-        Some((dir, name)) if !Path::new(source).exists() && !name.is_empty() => {
-            (PathBuf::from(dir), Some(name.to_string()))
-        }
-        _ => (PathBuf::from(source), None),
-    }
-}
-
-/// Read agent `name` (or the run's only non-manipulator agent) from run dir `dir`.
-/// The one place play reads a run dir.
-pub fn load_policy(dir: &Path, name: Option<&str>, mode: Mode) -> Result<Policy, ViewError> {
-    let ck = RunDir::new(dir).checkpoint()?;
-    let agents = &ck.manifest.agents;
-    let name = match name {
-        Some(n) if agents.iter().any(|a| a.name == n) => n.to_string(),
-        Some(n) => {
-            let all: Vec<&str> = agents.iter().map(|a| a.name.as_str()).collect();
-            return Err(ViewError::Agent(format!(
-                "{} has no agent `{n}` (agents: {})",
-                dir.display(),
-                all.join(", ")
-            )));
-        }
-        None => {
-            let kept = ck.kept_agents();
-            match kept.as_slice() {
-                [one] => one.to_string(),
-                _ => {
-                    return Err(ViewError::Agent(format!(
-                        "{} has agents {}: pick one with {}:AGENT",
-                        dir.display(),
-                        kept.join(", "),
-                        dir.display()
-                    )))
-                }
-            }
-        }
-    };
-    let (shape, features) = ck.policy();
-    let spec = shape.policy();
-    let params = ck.agent_params(&name, &spec)?;
-    let run = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let label = if run.is_empty() { name } else { format!("{run}/{name}") };
-    Ok(Policy { label, env: ck.manifest.env.clone(), spec, params, features, mode })
-}
-
 impl Policy {
+    /// Read agent `source` (named, or the run's only kept agent) from its run dir, to act
+    /// by `mode`. The one place play reads a run dir.
+    ///
+    /// # Errors
+    /// An unreadable checkpoint, or no such agent (the error lists the agents there are).
+    pub fn load(source: &AgentSource, mode: Mode) -> Result<Policy, ViewError> {
+        let run = RunPolicies::load(&source.run)?;
+        let agent = run.pick(source.agent.as_deref())?;
+        let dir = &source.run;
+        let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let label =
+            if name.is_empty() { agent.name.clone() } else { format!("{name}/{}", agent.name) };
+        let params = agent.params.clone();
+        let RunPolicies { env, spec, features, .. } = run;
+        Ok(Policy { label, env, spec, params, features, mode })
+    }
+
     /// The action probabilities in `state` for `seat` (0 on illegal actions).
     ///
     /// # Errors
@@ -163,17 +131,8 @@ impl Policy {
                 legal.dim()
             )));
         }
-        let mut x = Array2::zeros((n, f.len()));
-        for ((o, l), mut out) in obs.rows().into_iter().zip(legal.rows()).zip(x.rows_mut()) {
-            let (o, l) = (o.to_vec(), l.to_vec());
-            f.write(&o, &l, out.as_slice_mut().expect("standard layout"));
-        }
         let mut workspace = Workspace::new();
-        let logits = self.spec.forward_plain(&self.params, x.view(), &mut workspace);
-        let mask = legal.to_owned();
-        let mut log_probs = Array2::zeros((0, 0));
-        categorical::log_probs_plain(logits.view(), Some(mask.view()), &mut log_probs);
-        Ok(log_probs.mapv(f32::exp))
+        Ok(action_probs(&self.spec, &self.params, *f, obs, legal, &mut workspace))
     }
 }
 
@@ -242,11 +201,5 @@ mod tests {
         assert_eq!(greedy(&[0.2, 0.5, 0.3], &[true, false, true]), Some(2));
         assert_eq!(greedy(&[0.5, 0.5], &[true, true]), Some(0));
         assert_eq!(greedy(&[0.5, 0.5], &[false, false]), None);
-    }
-
-    #[test]
-    fn sources_split_at_the_last_colon_unless_the_path_exists() {
-        assert_eq!(parse_source("runs/x:adv"), (PathBuf::from("runs/x"), Some("adv".into())));
-        assert_eq!(parse_source("runs/x"), (PathBuf::from("runs/x"), None));
     }
 }

@@ -21,7 +21,7 @@ use std::path::Path;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-pub use agent::{load_policy, parse_source, Mode, Player, Policy};
+pub use agent::{Mode, Player, Policy};
 pub use canvas::Canvas;
 pub use episode::{play, Episode, StepRecord, StepsFile};
 pub use live::State;
@@ -43,10 +43,14 @@ pub enum ViewError {
     #[error("policy: {0}")]
     #[diagnostic(code(rpgc::play::policy))]
     Nn(#[from] crate::nn::NnError),
-    /// The agents named cannot play together (or do not exist).
+    /// The agents named cannot play together.
     #[error("{0}")]
     #[diagnostic(code(rpgc::play::agent))]
     Agent(String),
+    /// An agent argument is not `RUN[:AGENT]` or names no agent of its run.
+    #[error(transparent)]
+    #[diagnostic(code(rpgc::play::agent))]
+    Source(#[from] crate::train::AgentError),
     /// The env has no pictures or no live play here.
     #[error("{0}")]
     #[diagnostic(code(rpgc::play::unsupported))]
@@ -178,10 +182,7 @@ pub fn load_pair(
     sources: [&str; NUM_AGENTS],
     mode: Mode,
 ) -> Result<[Policy; NUM_AGENTS], ViewError> {
-    let load = |s: &str| {
-        let (dir, name) = parse_source(s);
-        load_policy(&dir, name.as_deref(), mode)
-    };
+    let load = |s: &str| Policy::load(&s.parse()?, mode);
     let pair = [load(sources[0])?, load(sources[1])?];
     if pair[0].env != pair[1].env {
         return Err(ViewError::Agent(format!(

@@ -17,8 +17,8 @@ use ndarray::Array2;
 
 use super::*;
 use crate::autodiff::Tape;
-use crate::nn::categorical;
 use crate::compile::Part;
+use crate::nn::categorical;
 use crate::rl::switch::switch_step;
 
 const N_ENVS: usize = 32;
