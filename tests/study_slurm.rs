@@ -25,6 +25,12 @@ fn on_path(tool: &str) -> bool {
         .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(tool).is_file()))
 }
 
+/// A SLURM controller answers: `sinfo` succeeds (it fails when slurmctld is down or
+/// unreachable, as on a machine with SLURM's tools installed but no cluster running).
+fn controller_answers() -> bool {
+    Command::new("sinfo").arg("-h").output().is_ok_and(|o| o.status.success())
+}
+
 fn spec(name: &str) -> String {
     Path::new(ROOT).join("specs").join(format!("{name}.rpg")).display().to_string()
 }
@@ -81,6 +87,14 @@ fn smoke_study_through_slurm() {
         eprintln!(
             "skipped: sbatch is not on PATH (run .ci/slurm/install.sh as root for a local cluster)"
         );
+        return;
+    }
+    if !controller_answers() {
+        assert!(
+            std::env::var("RPGC_REQUIRE_SLURM").as_deref() != Ok("1"),
+            "RPGC_REQUIRE_SLURM=1 but no SLURM controller answers `sinfo`"
+        );
+        eprintln!("skipped: sbatch is on PATH but no SLURM controller answers `sinfo`");
         return;
     }
     let tmp = tempfile::tempdir().expect("tempdir");
@@ -181,4 +195,44 @@ fn manifest_commands_run_the_study_without_slurm() {
     let o = command(&manifest["report"]["command"]).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert!(Path::new(manifest["report"]["path"].as_str().unwrap()).is_file());
+}
+
+/// `study slurm --submit` when `sbatch` fails (a controller that cannot be reached): exit 1
+/// and one line naming the failing sbatch call and what it said, never job ids left empty.
+#[test]
+fn submit_fails_with_one_line_when_sbatch_fails() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let file = write_study(tmp.path());
+    let bin = tmp.path().join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let sbatch = bin.join("sbatch");
+    std::fs::write(
+        &sbatch,
+        "#!/bin/bash\necho 'sbatch: error: Batch job submission failed: Unable to contact slurm controller (connect failure)' >&2\nexit 1\n",
+    )
+    .unwrap();
+    std::fs::set_permissions(&sbatch, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let o = Command::new(BIN)
+        .args(["study", "slurm", "--submit", "--max-array", "8"])
+        .arg(&file)
+        .args(["--rpgc", BIN, "--out"])
+        .arg(tmp.path().join("out"))
+        .current_dir(tmp.path())
+        .env("PATH", &path)
+        .env("NO_COLOR", "1")
+        .output()
+        .expect("rpgc runs");
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(!stdout.contains("jobs:"), "no job ids printed: {stdout}");
+    // The message is one line; the terminal renderer only wraps it: join its pieces again.
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let message: Vec<&str> =
+        stderr.lines().map(|l| l.trim_start_matches([' ', '│', '×']).trim_end()).collect();
+    let message = message.join(" ");
+    assert!(message.contains("submit.sh failed (exit status: 1)"), "{stderr}");
+    assert!(message.contains("sbatch --parsable --job-name=rpgc-slurm_smoke-smoke-w0"), "{stderr}");
+    assert!(message.contains("Unable to contact slurm controller"), "{stderr}");
 }

@@ -41,7 +41,8 @@ pub struct SlurmArgs {
     /// Memory of each task (`--mem`, e.g. `8G`).
     #[arg(long)]
     pub mem: Option<String>,
-    /// At most this many tasks of a wave at once.
+    /// At most this many tasks of a wave at once (each array is `%N`; the arrays of a wave
+    /// split by --max-array run one after another).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub max_running: Option<u32>,
     /// The cluster's MaxArraySize: a wave of more runs is split into several arrays (default:

@@ -1,5 +1,6 @@
 //! SLURM: a study at one budget as sbatch job arrays (one array task per run, one array per
-//! wave, each wave after the previous one with `afterok`, then the report), and [`run_one`],
+//! wave, or several one after another where a wave is longer than the cluster's
+//! `MaxArraySize`, each wave after the previous one with `afterok`, then the report), and [`run_one`],
 //! what each array task runs. The runs themselves are the same `rpgc train` processes and run
 //! dirs as `rpgc study run`'s, so a study started on a cluster can be finished on a laptop.
 
@@ -60,16 +61,18 @@ pub enum SlurmError {
         /// The run it loads from.
         source_run: String,
     },
-    /// `submit.sh` failed.
-    #[error("{script} failed ({status}): {stderr}")]
+    /// `submit.sh` failed (an `sbatch` call failed, or bash could not run it).
+    #[error("{script} failed ({status}): {stderr}{submitted}")]
     #[diagnostic(code(rpgc::study::slurm::submit))]
     Submit {
         /// The script.
         script: String,
         /// Its exit status.
         status: String,
-        /// What it printed on stderr.
+        /// What it printed on stderr, on one line: the failing `sbatch` call and its error.
         stderr: String,
+        /// `; submitted before it: …` naming the jobs already queued, or nothing.
+        submitted: String,
     },
 }
 
@@ -289,7 +292,10 @@ impl<'a> Scripts<'a> {
         s.push_str(
             "# Wave w is one job array (a task per run) that starts when every task of wave w-1\n\
              # succeeded (afterok); a failed run cancels what depends on it (kill-on-invalid-dep).\n\
-             # Runs already done finish at once, so submitting again resumes the study.\n",
+             # A wave longer than MaxArraySize is several arrays; with --max-running N each is %N\n\
+             # and each starts after the one before it ended (afterany), so at most N tasks of a\n\
+             # wave run at once. Runs already done finish at once, so submitting again resumes\n\
+             # the study.\n",
         );
         s.push_str(&format!(
             "set -euo pipefail\ncd {}\n",
@@ -299,18 +305,22 @@ impl<'a> Scripts<'a> {
             "mkdir -p {}\n",
             shell_quote(&self.dir.join("logs").display().to_string())
         ));
-        s.push_str("# --parsable prints JOBID or JOBID;CLUSTER.\njob() { local id; id=$(sbatch --parsable \"$@\"); echo \"${id%%;*}\"; }\n");
+        s.push_str(JOB_FUNCTION);
         let name = format!("rpgc-{}-{}", self.plan.name, self.plan.budget_name);
         let mut after: Option<String> = None;
         let mut vars = Vec::new();
         for (w, wave) in self.plan.waves.iter().enumerate() {
             let throttle = self.opts.max_running.map(|m| format!("%{m}")).unwrap_or_default();
-            let dep = dependency(after.as_deref());
             let chunks = self.chunks(wave.len());
-            let mut jobs = Vec::new();
+            let mut jobs: Vec<String> = Vec::new();
             for (c, &(offset, len)) in chunks.iter().enumerate() {
                 let var = if chunks.len() == 1 { format!("w{w}") } else { format!("w{w}_{c}") };
                 let job_name = shell_quote(&format!("{name}-w{w}"));
+                // `%N` throttles one array only: under --max-running the arrays of a wave run
+                // one after another (afterany: a failed run does not hold back the rest), so
+                // at most N tasks of the wave run at once.
+                let previous = jobs.last().filter(|_| self.opts.max_running.is_some());
+                let dep = dependency(after.as_deref(), previous.map(String::as_str));
                 s.push_str(&format!(
                     "{var}=$(job --job-name={job_name} --array=0-{}{throttle}{dep} --export=ALL,RPGC_WAVE={w},RPGC_OFFSET={offset} {TASK_SCRIPT})\n",
                     len - 1
@@ -325,7 +335,7 @@ impl<'a> Scripts<'a> {
             after = Some(jobs.join(":"));
             vars.extend(jobs);
         }
-        let dep = dependency(after.as_deref());
+        let dep = dependency(after.as_deref(), None);
         let job_name = shell_quote(&format!("{name}-report"));
         s.push_str(&format!("report=$(job --job-name={job_name}{dep} {REPORT_SCRIPT})\n"));
         s.push_str("echo \"report: job $report\"\n");
@@ -399,12 +409,42 @@ impl<'a> Scripts<'a> {
     }
 }
 
-/// ` --dependency=afterok:JOB --kill-on-invalid-dep=yes`, or nothing for the first job.
-fn dependency(after: Option<&str>) -> String {
-    after
-        .map(|j| format!(" --dependency=afterok:{j} --kill-on-invalid-dep=yes"))
-        .unwrap_or_default()
+/// ` --dependency=afterok:JOBS,afterany:PREVIOUS --kill-on-invalid-dep=yes` (both must hold):
+/// `after`, the jobs that must have succeeded (the wave before), and `previous`, the array
+/// that must have ended (the one before in this wave); nothing for a job with neither.
+fn dependency(after: Option<&str>, previous: Option<&str>) -> String {
+    let conditions: Vec<String> =
+        [after.map(|j| format!("afterok:{j}")), previous.map(|j| format!("afterany:{j}"))]
+            .into_iter()
+            .flatten()
+            .collect();
+    if conditions.is_empty() {
+        String::new()
+    } else {
+        format!(" --dependency={} --kill-on-invalid-dep=yes", conditions.join(","))
+    }
 }
+
+/// submit.sh's `job`: submits one job and prints its id. `--parsable` prints `JOBID` or
+/// `JOBID;CLUSTER` last (sbatch's warnings on stderr come first; they are passed on). A failed
+/// `sbatch` (say the controller cannot be reached) stops the submission: one line naming the
+/// call and what sbatch said, exit 1 (bash does not stop a `$(…)` on its own).
+const JOB_FUNCTION: &str = r#"# A failed sbatch stops here: one line naming the call and what it said, exit 1.
+job() {
+    local out id
+    if ! out=$(sbatch --parsable "$@" 2>&1); then
+        echo "sbatch --parsable $* failed: ${out//$'\n'/ }" >&2
+        exit 1
+    fi
+    id=${out##*$'\n'}
+    if [[ $out == *$'\n'* ]]; then echo "${out%$'\n'*}" >&2; fi
+    if [[ -z ${id%%;*} ]]; then
+        echo "sbatch --parsable $* printed no job id" >&2
+        exit 1
+    fi
+    echo "${id%%;*}"
+}
+"#;
 
 fn absolute(base: &Path, p: &Path) -> PathBuf {
     if p.is_absolute() {
@@ -459,13 +499,28 @@ pub fn submit(files: &SlurmFiles) -> Result<String, SlurmError> {
         .output()
         .map_err(|e| StudyError::io(&files.submit, e))?;
     if !out.status.success() {
+        // Jobs submitted before the failing call stay queued: name them, so they can be
+        // cancelled or left to run.
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let queued: Vec<&str> = stdout.lines().filter(|l| !l.trim().is_empty()).collect();
         return Err(SlurmError::Submit {
             script: files.submit.display().to_string(),
             status: out.status.to_string(),
-            stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
+            stderr: one_line(&String::from_utf8_lossy(&out.stderr)),
+            submitted: if queued.is_empty() {
+                String::new()
+            } else {
+                format!("; submitted before it: {}", queued.join("; "))
+            },
         });
     }
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// `text`'s non-empty lines, trimmed and joined by `; `: an error message on one line.
+fn one_line(text: &str) -> String {
+    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    lines.join("; ")
 }
 
 /// What [`run_one`] did.

@@ -242,3 +242,134 @@ fn a_wave_longer_than_the_array_limit_is_split_and_each_task_runs_its_run() {
         }
     }
 }
+
+/// Writes an executable script `name` into `bin`.
+fn fake_tool(bin: &Path, name: &str, body: &str) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt as _;
+    std::fs::create_dir_all(bin).unwrap();
+    let p = bin.join(name);
+    std::fs::write(&p, body).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+    p
+}
+
+/// The job ids a `--dependency=` value names, each with its kind (`afterok`, `afterany`).
+fn dependencies(call: &str) -> Vec<(String, String)> {
+    let Some(spec) = call.split(' ').find_map(|w| w.strip_prefix("--dependency=")) else {
+        return Vec::new();
+    };
+    let mut deps = Vec::new();
+    for part in spec.split(',') {
+        let mut words = part.split(':');
+        let kind = words.next().unwrap().to_string();
+        deps.extend(words.map(|id| (kind.clone(), id.to_string())));
+    }
+    deps
+}
+
+/// `--max-running N` bounds a whole wave, not each of its arrays: with one task per array and
+/// at most one at once, every array of a wave starts only after the one before it ended
+/// (afterany, so one failed run does not hold back the rest of its wave), and each is `%1`.
+/// Checked on the dependencies submit.sh hands a fake `sbatch`: any two arrays of one wave
+/// are ordered, so no two run at once.
+#[test]
+fn max_running_bounds_every_task_of_a_wave_across_its_arrays() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = tmp.path().join("bin");
+    let log = tmp.path().join("sbatch.log");
+    fake_tool(
+        &bin,
+        "sbatch",
+        &format!(
+            "#!/bin/bash\necho \"$*\" >> {0}\necho $((100 + $(wc -l < {0})))\n",
+            shell_quote(&log.display().to_string())
+        ),
+    );
+    let file = Path::new("tests/fixtures/slurm/two_waves.ron");
+    let plan = plan::plan(file, "smoke", Some(&tmp.path().join("out"))).unwrap();
+    let opts = SlurmOptions {
+        max_array_size: 1,
+        max_running: Some(1),
+        workdir: std::env::current_dir().unwrap(),
+        ..options()
+    };
+    let files = Scripts::new(&plan, &opts, &tmp.path().join("slurm")).unwrap().write().unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let o =
+        std::process::Command::new("bash").arg(&files.submit).env("PATH", &path).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let calls = std::fs::read_to_string(&log).unwrap();
+    let calls: Vec<&str> = calls.lines().collect();
+    assert_eq!(calls.len(), 5, "2 + 2 arrays of one task, then the report: {calls:?}");
+    // Job k (0-based) is id 101 + k; job j precedes job k when k depends on j, transitively.
+    let deps: Vec<Vec<usize>> = calls
+        .iter()
+        .map(|c| dependencies(c).iter().map(|(_, id)| id.parse::<usize>().unwrap() - 101).collect())
+        .collect();
+    let precedes = |j: usize, k: usize| {
+        let mut todo = vec![k];
+        let mut seen = vec![false; calls.len()];
+        while let Some(x) = todo.pop() {
+            for &d in &deps[x] {
+                if d == j {
+                    return true;
+                }
+                if !seen[d] {
+                    seen[d] = true;
+                    todo.push(d);
+                }
+            }
+        }
+        false
+    };
+    for wave in [[0, 1], [2, 3]] {
+        for &k in &wave {
+            assert!(calls[k].contains("--array=0-0%1 "), "{}", calls[k]);
+        }
+        assert!(precedes(wave[0], wave[1]), "arrays of one wave may overlap: {calls:?}");
+        let chained = dependencies(calls[wave[1]]);
+        assert!(
+            chained.contains(&("afterany".to_string(), (101 + wave[0]).to_string())),
+            "{}",
+            calls[wave[1]]
+        );
+    }
+    for call in &calls[2..4] {
+        let deps = dependencies(call);
+        for id in ["101", "102"] {
+            assert!(deps.contains(&("afterok".to_string(), id.to_string())), "{call}");
+        }
+    }
+    assert!(calls[4].contains("afterok:103:104"), "{}", calls[4]);
+}
+
+/// A failing `sbatch` stops submit.sh at once with exit 1 and one line naming the call and
+/// what sbatch said; no later job is submitted.
+#[test]
+fn a_failing_sbatch_stops_the_submission_naming_the_call() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = tmp.path().join("bin");
+    let log = tmp.path().join("sbatch.log");
+    fake_tool(
+        &bin,
+        "sbatch",
+        &format!(
+            "#!/bin/bash\necho \"$*\" >> {}\n\
+             echo 'sbatch: error: Batch job submission failed: Unable to contact slurm controller (connect failure)' >&2\n\
+             exit 1\n",
+            shell_quote(&log.display().to_string())
+        ),
+    );
+    let plan = two_waves();
+    let opts = SlurmOptions { workdir: std::env::current_dir().unwrap(), ..options() };
+    let files = Scripts::new(&plan, &opts, &tmp.path().join("slurm")).unwrap().write().unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let o =
+        std::process::Command::new("bash").arg(&files.submit).env("PATH", &path).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stdout));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("sbatch --parsable --job-name=rpgc-two_waves-smoke-w0"), "{stderr}");
+    assert!(stderr.contains("Unable to contact slurm controller"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(&log).unwrap().lines().count(), 1, "one call, then stop");
+}
