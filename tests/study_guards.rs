@@ -439,3 +439,54 @@ fn study_status_writes_nothing() {
     assert!(o.status.success(), "{}", flat(&o));
     assert!(!out.join("configs").exists(), "no config file made");
 }
+
+/// A victim and an attack loading it, `updates` each, written into `dir`; returns (file, out).
+fn victim_and_attack(dir: &Path, updates: usize) -> (PathBuf, PathBuf) {
+    let file = dir.join("pair.ron");
+    let budget = format!(
+        r#"updates: {updates}, episodes: 4, config: {{"num_envs": 4, "hidden": [4], "checkpoint_every": 1}}"#
+    );
+    let runs = format!(
+        r#"Group(name: "sp", spec: "{}", seeds: [0]), Group(name: "ap", spec: "{}", seeds: [0], load: {{"victim": ["sp:p"]}})"#,
+        spec("sp"),
+        spec("ap_rpg")
+    );
+    std::fs::write(&file, study(&budget, &runs, "")).unwrap();
+    (file, dir.join("out"))
+}
+
+/// The status line of run `id` in `study status`'s wave list.
+fn status_line<'a>(status: &'a str, id: &str) -> &'a str {
+    let line = status.lines().find(|l| l.trim_start().starts_with(&format!("{id} ")));
+    line.unwrap_or_else(|| panic!("no line for {id}: {status}"))
+}
+
+/// `study status` and `study report` read one survey of the runs: once the budget's updates
+/// are raised, no run is listed as done (the victim resumes; the attack, whose victim's
+/// checkpoint will change, is stale), and the report's count of runs not finished is what
+/// status does not call done or stale.
+#[test]
+fn status_and_report_agree_once_the_updates_are_raised() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = victim_and_attack(tmp.path(), 1);
+    let (f, o) = (file.to_str().unwrap(), out.to_str().unwrap());
+    let done = rpgc(&["study", "run", f, "--out", o, "--quiet"]);
+    assert!(done.status.success(), "{}", flat(&done));
+    let st = flat(&rpgc(&["study", "status", f, "--out", o]));
+    assert!(st.contains("2 runs: 2 done, 0 partial, 0 not started;"), "{st}");
+    victim_and_attack(tmp.path(), 2);
+    let st = rpgc(&["study", "status", f, "--out", o]);
+    assert!(st.status.success(), "{}", flat(&st));
+    let st = text(&st);
+    let victim = status_line(&st, "sp-s0");
+    assert!(victim.contains("trained 1 of 2 updates"), "{victim}");
+    assert!(!victim.contains(" done"), "{victim}");
+    let attack = status_line(&st, "ap-victim-sp-s0");
+    assert!(attack.contains("stale"), "{attack}");
+    assert!(flat(&rpgc(&["study", "status", f, "--out", o]))
+        .contains("2 runs: 0 done, 1 partial, 0 not started, 1 stale;"));
+    let report = rpgc(&["study", "report", f, "--out", o]);
+    let msg = flat(&report);
+    assert_eq!(report.status.code(), Some(1), "{msg}");
+    assert!(msg.contains("1 runs are not finished (sp-s0"), "{msg}");
+}

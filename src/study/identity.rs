@@ -111,45 +111,93 @@ pub fn trained_updates(dir: &Path) -> Result<usize, StudyError> {
     Ok(RunDir::new(dir).checkpoint()?.manifest.update)
 }
 
-/// Every started run that is not the run the study asks for, in wave order. A run loading
-/// an agent of a stale run, or of a finished run the study trains further, is stale too (its
-/// source's checkpoint will change), and a run whose sources are not finished is not checked
-/// yet (the runner checks it when they are).
-///
-/// # Errors
-/// As [`check`].
-pub fn stale_runs(plan: &Plan) -> Result<Vec<Stale>, StudyError> {
-    Ok(survey(plan)?.stale)
+/// Where a run stands for the study, as [`survey`] finds it: what `study status` lists and
+/// what `study report` requires (every run [`Standing::Done`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Standing {
+    /// Finished, at the study's updates, and the run the study asks for.
+    Done,
+    /// Finished with fewer updates than the study now asks for: resumes to them.
+    TrainsFurther {
+        /// The updates it has.
+        trained: usize,
+    },
+    /// Started, with a checkpoint to resume from.
+    Partial,
+    /// Not started (or started and killed before its first checkpoint).
+    Fresh,
+    /// Finished, but loads from a run that is not: checked once that one is done.
+    Waiting,
+    /// Its run dir holds another run than the study asks for ([`Survey::stale`] says why).
+    Stale,
 }
 
-/// What [`stale_runs`] found, and which started runs it checked and found current (their
-/// sources final), so a caller need not check those again.
+impl Standing {
+    /// The word `study status` prints for a run standing so, which asks for `updates`.
+    pub fn describe(self, updates: usize) -> String {
+        match self {
+            Standing::Done => "done".into(),
+            Standing::TrainsFurther { trained } => {
+                format!("trained {trained} of {updates} updates (will resume)")
+            }
+            Standing::Partial => "partial (will resume)".into(),
+            Standing::Fresh => "not started".into(),
+            Standing::Waiting => {
+                "finished, waits for its sources (checked once they are done)".into()
+            }
+            Standing::Stale => "stale (another run than the study asks for)".into(),
+        }
+    }
+}
+
+/// What [`survey`] found: the stale runs, which started runs it checked and found current
+/// (their sources final), so a caller need not check those again, and where every run stands.
 pub struct Survey {
-    /// The stale runs, in wave order.
+    /// Every started run that is not the run the study asks for, in wave order. A run
+    /// loading an agent of a stale run, or of a finished run the study trains further, is
+    /// stale too (its source's checkpoint will change); a run whose sources are not finished
+    /// is not checked yet (the runner checks it when they are).
     pub stale: Vec<Stale>,
     /// Per run: checked and found to be the run the study asks for.
     pub current: Vec<bool>,
+    /// Per run: where it stands.
+    pub standing: Vec<Standing>,
 }
 
-/// [`stale_runs`] with the runs it found current.
+impl Survey {
+    /// The runs not done and not stale, in plan order: what a report waits for.
+    pub fn unfinished(&self) -> Vec<usize> {
+        (0..self.standing.len())
+            .filter(|&i| !matches!(self.standing[i], Standing::Done | Standing::Stale))
+            .collect()
+    }
+}
+
+/// Where every run of `plan` stands, and which are stale: the one reading of the run dirs
+/// that `study status`, `study report` and `study run` share. Only reads.
 ///
 /// # Errors
 /// As [`check`].
 pub fn survey(plan: &Plan) -> Result<Survey, StudyError> {
+    let n = plan.runs.len();
     let mut stale: Vec<Stale> = Vec::new();
-    let mut current = vec![false; plan.runs.len()];
-    let mut bad = vec![false; plan.runs.len()];
+    let mut current = vec![false; n];
+    let mut standing = vec![Standing::Fresh; n];
+    let mut bad = vec![false; n];
     // Finished runs the study asks to train further: their checkpoints will change.
-    let mut extends = vec![false; plan.runs.len()];
+    let mut extends = vec![false; n];
     for wave in &plan.waves {
         for &i in wave {
-            if state(plan, i) == RunState::Fresh {
+            let st = state(plan, i);
+            if st == RunState::Fresh {
                 continue;
             }
+            standing[i] = if st == RunState::Done { Standing::Done } else { Standing::Partial };
             let run = &plan.runs[i];
             if let Some(l) = run.loads.iter().find(|l| bad[l.run] || extends[l.run]) {
                 let why = if bad[l.run] { "is stale" } else { "trains further" };
                 bad[i] = true;
+                standing[i] = Standing::Stale;
                 stale.push(Stale {
                     run: i,
                     differences: vec![format!(
@@ -160,19 +208,29 @@ pub fn survey(plan: &Plan) -> Result<Survey, StudyError> {
                 continue;
             }
             if run.loads.iter().any(|l| state(plan, l.run) != RunState::Done) {
+                if st == RunState::Done {
+                    standing[i] = Standing::Waiting;
+                }
                 continue;
             }
             if let Some(s) = check(plan, i)? {
                 bad[i] = true;
+                standing[i] = Standing::Stale;
                 stale.push(s);
-            } else if state(plan, i) == RunState::Done && trained_updates(&run.dir)? < run.updates {
-                extends[i] = true;
-            } else {
-                current[i] = true;
+                continue;
             }
+            if st == RunState::Done {
+                let trained = trained_updates(&run.dir)?;
+                if trained < run.updates {
+                    extends[i] = true;
+                    standing[i] = Standing::TrainsFurther { trained };
+                    continue;
+                }
+            }
+            current[i] = true;
         }
     }
-    Ok(Survey { stale, current })
+    Ok(Survey { stale, current, standing })
 }
 
 /// The error that lists stale runs and how to retrain them.

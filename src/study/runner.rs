@@ -368,36 +368,41 @@ fn progress_bar(show: bool, total: usize, done: usize) -> indicatif::ProgressBar
 }
 
 /// A table of where each run stands (`rpgc study status`), and the counts; then the runs
-/// whose run dirs hold other runs than the study asks for.
+/// whose run dirs hold other runs than the study asks for. Read from the same
+/// [`survey`](super::identity::survey) as `study report`'s check, so the two agree.
 ///
 /// # Errors
 /// A started run's record or checkpoint cannot be read.
 pub fn status(plan: &Plan) -> Result<String, StudyError> {
+    use super::identity::Standing;
     let mut s = String::new();
-    let stale = super::identity::stale_runs(plan)?;
-    // done, partial, not started, stale (a run dir of another run, whatever its state)
-    let mut counts = [0usize; 4];
+    let survey = super::identity::survey(plan)?;
+    // done, partial (or resuming), not started, stale, waiting for their sources
+    let mut counts = [0usize; 5];
     for (w, wave) in plan.waves.iter().enumerate() {
         s.push_str(&format!("wave {w}:\n"));
         for &i in wave {
-            let (slot, word) = if stale.iter().any(|st| st.run == i) {
-                (3, "stale (another run than the study asks for)")
-            } else {
-                let st = state(plan, i);
-                let word = match st {
-                    RunState::Done => "done",
-                    RunState::Partial => "partial (will resume)",
-                    RunState::Fresh => "not started",
-                };
-                (st as usize, word)
+            let standing = survey.standing[i];
+            let slot = match standing {
+                Standing::Done => 0,
+                Standing::Partial | Standing::TrainsFurther { .. } => 1,
+                Standing::Fresh => 2,
+                Standing::Stale => 3,
+                Standing::Waiting => 4,
             };
             counts[slot] += 1;
+            let word = standing.describe(plan.runs[i].updates);
             s.push_str(&format!("  {:<40} {word}\n", plan.runs[i].id));
         }
     }
     let stale_count = if counts[3] > 0 { format!(", {} stale", counts[3]) } else { String::new() };
+    let waiting = if counts[4] > 0 {
+        format!(", {} waiting for their sources", counts[4])
+    } else {
+        String::new()
+    };
     s.push_str(&format!(
-        "{} runs: {} done, {} partial, {} not started{stale_count}; report: {}\n",
+        "{} runs: {} done, {} partial, {} not started{stale_count}{waiting}; report: {}\n",
         plan.runs.len(),
         counts[0],
         counts[1],
@@ -408,12 +413,12 @@ pub fn status(plan: &Plan) -> Result<String, StudyError> {
             "not written".into()
         }
     ));
-    if !stale.is_empty() {
+    if !survey.stale.is_empty() {
         s.push_str(&format!(
             "{} stale (`study run` refuses them; `--retrain-stale` retrains them):\n",
-            stale.len()
+            survey.stale.len()
         ));
-        for st in &stale {
+        for st in &survey.stale {
             s.push_str(&format!("  {}: {}\n", plan.runs[st.run].id, st.differences.join("; ")));
         }
     }

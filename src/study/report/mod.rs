@@ -274,21 +274,21 @@ pub struct ClaimsFile {
 /// Missing runs (the study has not finished), unreadable run dirs, unwritable outputs.
 pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     // Evaluations are cached; a half-trained run must never be evaluated into the cache.
-    let mut left: Vec<&str> = Vec::new();
-    for (i, run) in plan.runs.iter().enumerate() {
-        let finished = super::runner::state(plan, i) == super::runner::RunState::Done
-            && super::identity::trained_updates(&run.dir)? >= run.updates;
-        if !finished {
-            left.push(run.id.as_str());
-        }
-    }
+    // Where the runs stand is read once, by the survey `study status` prints.
+    let survey = super::identity::survey(plan)?;
+    let left = survey.unfinished();
     if !left.is_empty() {
+        let stale = match survey.stale.len() {
+            0 => String::new(),
+            k => format!(", and {k} stale"),
+        };
         return Err(StudyError::Io {
             path: plan.out.display().to_string(),
             reason: format!(
-                "{} runs are not finished ({}…): run `rpgc study run` first",
+                "{} runs are not finished ({}…){stale}: run `rpgc study run` first (`rpgc study \
+                 status` lists them)",
                 left.len(),
-                left[0]
+                plan.runs[left[0]].id
             ),
         });
     }
@@ -296,9 +296,8 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         plan.check_inside_out(&plan.out.join(sub))?;
     }
     // Only the runs the study asks for are reported.
-    let stale = super::identity::stale_runs(plan)?;
-    if !stale.is_empty() {
-        return Err(super::identity::refusal(plan, &stale));
+    if !survey.stale.is_empty() {
+        return Err(super::identity::refusal(plan, &survey.stale));
     }
     let mut curves = Vec::new();
     for r in &plan.runs {
