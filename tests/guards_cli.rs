@@ -227,3 +227,22 @@ fn a_resume_past_the_asked_updates_says_nothing_was_trained() {
     assert_eq!(code, 0, "{text}");
     assert!(text.contains("already at update 4, past --updates 2"), "{text}");
 }
+
+/// Updates past the documented bound (`rpgc::train::config::MAX_UPDATES`) would train without
+/// end: `--updates` is a bad command line (exit 2), a config file's `updates` bad input (exit 1).
+#[test]
+fn updates_past_the_bound_are_refused() {
+    let dir = setup();
+    let d = dir.path();
+    for updates in ["4294967296", "100000001", "18446744073709551615"] {
+        let args = ["train", "sp.rpg", "--updates", updates, "--out", "x"];
+        let (code, text) = status(&rpgc_within(d, LIMIT, &args));
+        assert_eq!(code, 2, "{args:?}: {text}");
+        assert!(text.contains("--updates") && text.contains("at most 100000000"), "{text}");
+    }
+    std::fs::write(d.join("long.ron"), "(updates: 200000000)").unwrap();
+    let args = ["train", "sp.rpg", "--config", "long.ron", "--out", "x"];
+    let (code, text) = status(&rpgc_within(d, LIMIT, &args));
+    assert_clean_failure(code, &text, &["updates", "at most 100000000"], &args);
+    assert!(!d.join("x").exists());
+}

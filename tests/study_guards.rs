@@ -490,3 +490,30 @@ fn status_and_report_agree_once_the_updates_are_raised() {
     assert_eq!(report.status.code(), Some(1), "{msg}");
     assert!(msg.contains("1 runs are not finished (sp-s0"), "{msg}");
 }
+
+/// Updates, scales and sweeps that would train or plan without end are refused when the study
+/// is read, naming the field: at most `MAX_UPDATES` updates per run, a finite positive scale
+/// keeping them so, at most `MAX_RUNS` planned runs.
+#[test]
+fn updates_scales_and_sweeps_past_their_bounds_are_refused() {
+    study_refused(
+        &study("updates: 18446744073709551615", &sp_group(""), ""),
+        "budgets.smoke.updates",
+        "at most 100000000",
+    );
+    study_refused(
+        &study("updates: 2", &sp_group(r#"updates: {"smoke": 100000001}"#), ""),
+        "runs[0].updates.smoke",
+        "at most 100000000",
+    );
+    study_refused(&study("updates: 2", &sp_group("scale: 1e300"), ""), "runs[0].scale", "at most");
+    study_refused(&study("updates: 2", &sp_group("scale: inf"), ""), "runs[0].scale", "positive");
+    let values: Vec<String> = (0..1000).map(|i| format!("{}", i + 1)).collect();
+    let sweep = format!(
+        r#"sweep: {{"config.num_envs": [{0}], "config.checkpoint_every": [{0}]}}"#,
+        values.join(", ")
+    );
+    let started = std::time::Instant::now();
+    study_refused(&study("updates: 2", &sp_group(&sweep), ""), "runs[0].sweep", "100000 runs");
+    assert!(started.elapsed().as_secs() < 30, "refused at once: {:?}", started.elapsed());
+}

@@ -1,5 +1,5 @@
 //! Argument parsers shared by every subcommand: one `--set NAME=VALUE` parser with one
-//! validation, and `--load NAME=RUN_DIR`.
+//! validation, `--load NAME=RUN_DIR`, and `--updates` within its bound.
 
 /// `--set NAME=VALUE`: a spec param (an identifier) and a finite number.
 pub fn parse_set(s: &str) -> Result<(String, f64), String> {
@@ -13,6 +13,16 @@ pub fn parse_set(s: &str) -> Result<(String, f64), String> {
         return Err(format!("`{v}` is not a finite number"));
     }
     Ok((k.to_string(), v))
+}
+
+/// `--updates N`: a count of at most [`MAX_UPDATES`](crate::train::config::MAX_UPDATES).
+pub fn parse_updates(s: &str) -> Result<usize, String> {
+    let max = crate::train::config::MAX_UPDATES;
+    let n: u128 = s.trim().parse().map_err(|_| format!("`{s}` is not a count of updates"))?;
+    if n > max as u128 {
+        return Err(format!("`{s}` is past the bound: at most {max} updates per run"));
+    }
+    Ok(n as usize)
 }
 
 /// `--load NAME=RUN_DIR` (or `NAME=RUN_DIR:AGENT`).
@@ -46,6 +56,14 @@ mod tests {
         assert!(parse_set("eps=x").unwrap_err().contains("not a number"));
         assert!(parse_set("eps=inf").unwrap_err().contains("finite"));
         assert!(parse_set("eps=NaN").unwrap_err().contains("finite"));
+    }
+
+    #[test]
+    fn updates_are_counts_within_their_bound() {
+        assert_eq!(parse_updates("100000000"), Ok(100_000_000));
+        assert!(parse_updates("100000001").unwrap_err().contains("at most 100000000"));
+        assert!(parse_updates("99999999999999999999999").unwrap_err().contains("at most"));
+        assert!(parse_updates("-1").is_err() && parse_updates("x").is_err());
     }
 
     #[test]

@@ -23,8 +23,8 @@ pub struct TrainArgs {
     /// Lookahead steps N.
     #[arg(long)]
     pub lookahead: Option<usize>,
-    /// Number of updates.
-    #[arg(long)]
+    /// Number of updates (at most 100000000).
+    #[arg(long, value_parser = super::args::parse_updates)]
     pub updates: Option<usize>,
     /// Seed.
     #[arg(long)]

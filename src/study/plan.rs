@@ -10,6 +10,7 @@ use petgraph::graph::DiGraph;
 use super::file::{self, Budget, Evaluation, Figure, Group, StudyFile, SweepKey, Table};
 use super::StudyError;
 use crate::compile::Role;
+use crate::train::config::MAX_UPDATES;
 
 /// A fixed agent of a run and where it comes from.
 #[derive(Clone, Debug, PartialEq)]
@@ -200,7 +201,7 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
     let mut agents: Vec<Vec<(String, Role)>> = vec![Vec::new(); study.runs.len()];
     let mut series: Vec<Vec<String>> = vec![Vec::new(); study.runs.len()];
     for &g in &order {
-        (agents[g], series[g]) = check_group(path, base, &study, g, &b, &agents)?;
+        (agents[g], series[g]) = check_group(path, base, &study, g, (budget, &b), &agents)?;
     }
     if out.is_none() && !is_safe_name(&name) {
         return Err(StudyError::at(
@@ -354,7 +355,7 @@ fn check_group(
     base: &Path,
     study: &StudyFile,
     g: usize,
-    budget: &Budget,
+    (budget_name, budget): (&str, &Budget),
     agents: &[Vec<(String, Role)>],
 ) -> Result<(GroupAgents, Vec<String>), StudyError> {
     let group = &study.runs[g];
@@ -383,6 +384,36 @@ fn check_group(
     if !(group.scale > 0.0 && group.scale.is_finite()) {
         return Err(StudyError::at(path, &field("scale"), "must be a positive number"));
     }
+    for (name, &updates) in &group.updates {
+        if updates > MAX_UPDATES {
+            return Err(StudyError::at(
+                path,
+                &field(&format!("updates.{name}")),
+                format!("must be at most {MAX_UPDATES} (updates per run)"),
+            ));
+        }
+    }
+    let base_updates = group.updates.get(budget_name).copied().unwrap_or(budget.updates);
+    if scaled_updates(base_updates, group.scale).is_none() {
+        return Err(StudyError::at(
+            path,
+            &field("scale"),
+            format!(
+                "makes {base_updates} updates {} updates per run: it must keep them at most \
+                 {MAX_UPDATES}",
+                base_updates as f64 * group.scale
+            ),
+        ));
+    }
+    // The sweep's points times the seeds, before any is checked or planned.
+    let points = group.sweep.values().try_fold(group.seeds.len(), |n, v| n.checked_mul(v.len()));
+    if points.is_none_or(|n| n > MAX_RUNS) {
+        return Err(StudyError::at(
+            path,
+            &field("sweep"),
+            format!("plans more than {MAX_RUNS} runs (the most a study may plan)"),
+        ));
+    }
     check_keys(path, g, group, budget)?;
     let (mut sets, mut config) = first_of_sweeps(path, g, group)?;
     config.extend(budget.config.clone());
@@ -394,6 +425,16 @@ fn check_group(
         schedule.agents.iter().map(|a| (a.name.clone(), a.role.clone())).collect();
     check_loads(path, study, g, &spec, &own, agents)?;
     Ok((own, schedule.series_labels()))
+}
+
+/// The most runs a study may plan at one budget, so that planning and `study status` stay
+/// fast (a sweep's points multiply).
+pub const MAX_RUNS: usize = 100_000;
+
+/// `updates` times a group's `scale`, rounded, at least 1; `None` past [`MAX_UPDATES`].
+fn scaled_updates(updates: usize, scale: f64) -> Option<usize> {
+    let scaled = ((updates as f64) * scale).round().max(1.0);
+    (scaled <= MAX_UPDATES as f64).then_some(scaled as usize)
 }
 
 /// Param values as `(name, value)`, in the order they are set.
@@ -523,6 +564,13 @@ fn check_budget(
 ) -> Result<(), StudyError> {
     let field = |f: &str| format!("budgets.{name}{f}");
     safe_name(path, &field(""), name)?;
+    if b.updates > MAX_UPDATES {
+        return Err(StudyError::at(
+            path,
+            &field(".updates"),
+            format!("must be at most {MAX_UPDATES} (updates per run)"),
+        ));
+    }
     for k in b.config.keys() {
         config_key(path, &field(&format!(".config.{k}")), k)?;
     }
@@ -782,6 +830,14 @@ fn expand_group(
                 .collect(),
         ));
     }
+    let count = (axes.iter()).try_fold(group.seeds.len(), |n, (_, v)| n.checked_mul(v.len()));
+    if count.is_none_or(|c| runs.len().saturating_add(c) > MAX_RUNS) {
+        return Err(StudyError::at(
+            path,
+            &format!("runs[{g}]"),
+            format!("makes the study plan more than {MAX_RUNS} runs (the most a study may plan)"),
+        ));
+    }
     let mut points: Vec<Vec<usize>> = vec![Vec::new()];
     for (_, values) in &axes {
         points = points
@@ -791,7 +847,8 @@ fn expand_group(
     }
     let seeds = &group.seeds[..budget.seeds.unwrap_or(usize::MAX).min(group.seeds.len())];
     let base_updates = group.updates.get(budget_name).copied().unwrap_or(budget.updates);
-    let updates = ((base_updates as f64) * group.scale).round().max(1.0) as usize;
+    // Within the bound: check_group refused the group otherwise.
+    let updates = scaled_updates(base_updates, group.scale).unwrap_or(MAX_UPDATES);
     let env = group
         .env
         .as_deref()

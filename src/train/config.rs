@@ -24,6 +24,12 @@ pub enum Optimizer {
     Adam,
 }
 
+/// The most updates a run may ask for (10^8: about a thousand times the paper's longest run,
+/// Overcooked's 91 553),
+/// so a mistyped count (`--updates 4294967296`, a study's `updates` or `scale`) is refused
+/// instead of training without end.
+pub const MAX_UPDATES: usize = 100_000_000;
+
 /// The resolved training configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -344,6 +350,9 @@ impl Config {
         let bad = |field: &str, why: &str| Err(TrainError::Config(format!("`{field}` {why}")));
         if self.num_envs == 0 {
             return bad("num_envs", "must be positive");
+        }
+        if self.updates > MAX_UPDATES {
+            return bad("updates", &format!("must be at most {MAX_UPDATES}"));
         }
         if self.rollout_len == Some(0) {
             return bad("rollout_len", "must be positive");
