@@ -517,3 +517,12 @@ fn updates_scales_and_sweeps_past_their_bounds_are_refused() {
     study_refused(&study("updates: 2", &sp_group(&sweep), ""), "runs[0].sweep", "100000 runs");
     assert!(started.elapsed().as_secs() < 30, "refused at once: {:?}", started.elapsed());
 }
+
+/// A run id too long for a file name (a long sweep value such as `hidden`) is refused when the
+/// study is read, naming the group, before any folder is made.
+#[test]
+fn a_run_id_too_long_for_a_file_name_is_refused_before_anything_is_written() {
+    let widths = vec!["8"; 150].join(", ");
+    let sweep = format!(r#"sweep: {{"config.hidden": [[{widths}]]}}"#);
+    study_refused(&study("updates: 1", &sp_group(&sweep), ""), "runs[0]", "at most 200 characters");
+}

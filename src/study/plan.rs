@@ -431,6 +431,10 @@ fn check_group(
 /// fast (a sweep's points multiply).
 pub const MAX_RUNS: usize = 100_000;
 
+/// The longest run id: its files (`runs/ID`, `configs/ID.ron`, `logs/ID.log`) stay within
+/// the 255 bytes a file name may have on common file systems.
+pub const MAX_RUN_ID: usize = 200;
+
 /// `updates` times a group's `scale`, rounded, at least 1; `None` past [`MAX_UPDATES`].
 fn scaled_updates(updates: usize, scale: f64) -> Option<usize> {
     let scaled = ((updates as f64) * scale).round().max(1.0);
@@ -830,6 +834,8 @@ fn expand_group(
                 .collect(),
         ));
     }
+    // Ids planned so far, so a repeated one is found without comparing every pair.
+    let mut ids: std::collections::HashSet<String> = runs.iter().map(|r| r.id.clone()).collect();
     let count = (axes.iter()).try_fold(group.seeds.len(), |n, (_, v)| n.checked_mul(v.len()));
     if count.is_none_or(|c| runs.len().saturating_add(c) > MAX_RUNS) {
         return Err(StudyError::at(
@@ -894,8 +900,20 @@ fn expand_group(
             with_budget_sets(&mut run.sets, budget);
             run.id.push_str(&format!("-s{seed}"));
             run.loads = resolve_loads(path, study, g, &run, runs)?;
+            if run.id.len() > MAX_RUN_ID {
+                return Err(StudyError::at(
+                    path,
+                    &format!("runs[{g}]"),
+                    format!(
+                        "run id `{}…` is {} characters, too long for its files (at most \
+                         {MAX_RUN_ID} characters): shorten the group's name or its swept values",
+                        run.id.chars().take(40).collect::<String>(),
+                        run.id.len()
+                    ),
+                ));
+            }
             run.dir = out.join("runs").join(&run.id);
-            if runs.iter().any(|r| r.id == run.id) {
+            if !ids.insert(run.id.clone()) {
                 return Err(StudyError::at(
                     path,
                     &format!("runs[{g}]"),
