@@ -439,3 +439,90 @@ fn study_status_writes_nothing() {
     assert!(o.status.success(), "{}", flat(&o));
     assert!(!out.join("configs").exists(), "no config file made");
 }
+
+/// A victim and an attack loading it, `updates` each, written into `dir`; returns (file, out).
+fn victim_and_attack(dir: &Path, updates: usize) -> (PathBuf, PathBuf) {
+    let file = dir.join("pair.ron");
+    let budget = format!(
+        r#"updates: {updates}, episodes: 4, config: {{"num_envs": 4, "hidden": [4], "checkpoint_every": 1}}"#
+    );
+    let runs = format!(
+        r#"Group(name: "sp", spec: "{}", seeds: [0]), Group(name: "ap", spec: "{}", seeds: [0], load: {{"victim": ["sp:p"]}})"#,
+        spec("sp"),
+        spec("ap_rpg")
+    );
+    std::fs::write(&file, study(&budget, &runs, "")).unwrap();
+    (file, dir.join("out"))
+}
+
+/// The status line of run `id` in `study status`'s wave list.
+fn status_line<'a>(status: &'a str, id: &str) -> &'a str {
+    let line = status.lines().find(|l| l.trim_start().starts_with(&format!("{id} ")));
+    line.unwrap_or_else(|| panic!("no line for {id}: {status}"))
+}
+
+/// `study status` and `study report` read one survey of the runs: once the budget's updates
+/// are raised, no run is listed as done (the victim resumes; the attack, whose victim's
+/// checkpoint will change, is stale), and the report's count of runs not finished is what
+/// status does not call done or stale.
+#[test]
+fn status_and_report_agree_once_the_updates_are_raised() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = victim_and_attack(tmp.path(), 1);
+    let (f, o) = (file.to_str().unwrap(), out.to_str().unwrap());
+    let done = rpgc(&["study", "run", f, "--out", o, "--quiet"]);
+    assert!(done.status.success(), "{}", flat(&done));
+    let st = flat(&rpgc(&["study", "status", f, "--out", o]));
+    assert!(st.contains("2 runs: 2 done, 0 partial, 0 not started;"), "{st}");
+    victim_and_attack(tmp.path(), 2);
+    let st = rpgc(&["study", "status", f, "--out", o]);
+    assert!(st.status.success(), "{}", flat(&st));
+    let st = text(&st);
+    let victim = status_line(&st, "sp-s0");
+    assert!(victim.contains("trained 1 of 2 updates"), "{victim}");
+    assert!(!victim.contains(" done"), "{victim}");
+    let attack = status_line(&st, "ap-victim-sp-s0");
+    assert!(attack.contains("stale"), "{attack}");
+    assert!(flat(&rpgc(&["study", "status", f, "--out", o]))
+        .contains("2 runs: 0 done, 1 partial, 0 not started, 1 stale;"));
+    let report = rpgc(&["study", "report", f, "--out", o]);
+    let msg = flat(&report);
+    assert_eq!(report.status.code(), Some(1), "{msg}");
+    assert!(msg.contains("1 runs are not finished (sp-s0"), "{msg}");
+}
+
+/// Updates, scales and sweeps that would train or plan without end are refused when the study
+/// is read, naming the field: at most `MAX_UPDATES` updates per run, a finite positive scale
+/// keeping them so, at most `MAX_RUNS` planned runs.
+#[test]
+fn updates_scales_and_sweeps_past_their_bounds_are_refused() {
+    study_refused(
+        &study("updates: 18446744073709551615", &sp_group(""), ""),
+        "budgets.smoke.updates",
+        "at most 100000000",
+    );
+    study_refused(
+        &study("updates: 2", &sp_group(r#"updates: {"smoke": 100000001}"#), ""),
+        "runs[0].updates.smoke",
+        "at most 100000000",
+    );
+    study_refused(&study("updates: 2", &sp_group("scale: 1e300"), ""), "runs[0].scale", "at most");
+    study_refused(&study("updates: 2", &sp_group("scale: inf"), ""), "runs[0].scale", "positive");
+    let values: Vec<String> = (0..1000).map(|i| format!("{}", i + 1)).collect();
+    let sweep = format!(
+        r#"sweep: {{"config.num_envs": [{0}], "config.checkpoint_every": [{0}]}}"#,
+        values.join(", ")
+    );
+    let started = std::time::Instant::now();
+    study_refused(&study("updates: 2", &sp_group(&sweep), ""), "runs[0].sweep", "100000 runs");
+    assert!(started.elapsed().as_secs() < 30, "refused at once: {:?}", started.elapsed());
+}
+
+/// A run id too long for a file name (a long sweep value such as `hidden`) is refused when the
+/// study is read, naming the group, before any folder is made.
+#[test]
+fn a_run_id_too_long_for_a_file_name_is_refused_before_anything_is_written() {
+    let widths = vec!["8"; 150].join(", ");
+    let sweep = format!(r#"sweep: {{"config.hidden": [[{widths}]]}}"#);
+    study_refused(&study("updates: 1", &sp_group(&sweep), ""), "runs[0]", "at most 200 characters");
+}
