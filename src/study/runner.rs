@@ -369,7 +369,7 @@ fn progress_bar(show: bool, total: usize, done: usize) -> indicatif::ProgressBar
 
 /// A table of where each run stands (`rpgc study status`), and the counts; then the runs
 /// whose run dirs hold other runs than the study asks for. Read from the same
-/// [`survey`](super::identity::survey) as `study report`'s check, so the two agree.
+/// `identity::survey` as `study report`'s check, so the two agree.
 ///
 /// # Errors
 /// A started run's record or checkpoint cannot be read.

@@ -167,7 +167,7 @@ impl RunDir {
     }
 
     /// The entries of the run dir that rpgc did not write: anything but the files of
-    /// [`WRITTEN_FILES`] (and `more`, written by a caller such as a study), the checkpoints
+    /// `WRITTEN_FILES` (and `more`, written by a caller such as a study), the checkpoints
     /// folder and the temp files rpgc makes beside them. Links count as foreign, whatever
     /// their name. A folder holding none may be removed as a whole; one holding some is the
     /// user's too.
