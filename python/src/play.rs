@@ -148,7 +148,9 @@ impl Policy {
     #[new]
     fn new(py: Python<'_>, dir: PathBuf, name: String) -> PyResult<Self> {
         let inner = py
-            .detach(|| view::Policy::load(&AgentSource { run: dir, agent: Some(name) }, Mode::Sample))
+            .detach(|| {
+                view::Policy::load(&AgentSource { run: dir, agent: Some(name) }, Mode::Sample)
+            })
             .map_err(|e| errors::diagnostic(&e))?;
         Ok(Policy { inner })
     }
