@@ -245,7 +245,7 @@ impl EpsChoice {
             return None;
         }
         let from = match self.source {
-            EpsSource::Set => "from --set (or the study's `set`)",
+            EpsSource::Set => "from `--set eps` or a study's `set`",
             EpsSource::Config => "from the config's `partner_play`",
             EpsSource::Resumed => "from the resumed run's config",
             EpsSource::Spec if spec == self.family_default => return None,
