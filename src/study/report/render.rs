@@ -17,9 +17,9 @@ const MARKED_NOTE: &str = "`marked` is the fraction of an episode's steps that e
 /// The report as Markdown.
 pub(crate) fn markdown(doc: &Doc) -> String {
     let mut md = String::new();
-    let _ = writeln!(md, "# {}\n", doc.title);
+    let _ = writeln!(md, "# {}\n", inline(&doc.title));
     if !doc.description.is_empty() {
-        let _ = writeln!(md, "{}\n", doc.description);
+        let _ = writeln!(md, "{}\n", inline(&doc.description));
     }
     header(&doc.header, &mut md);
     if let Some(random) = &doc.random {
@@ -59,7 +59,7 @@ pub(crate) fn markdown(doc: &Doc) -> String {
     if !doc.notes.is_empty() {
         let _ = writeln!(md, "\n## Notes\n");
         for n in &doc.notes {
-            let _ = writeln!(md, "- {n}");
+            let _ = writeln!(md, "- {}", inline(n));
         }
     }
     md
@@ -85,7 +85,25 @@ fn header(h: &Header, md: &mut String) {
 
 /// A table cell's text: `|` escaped.
 fn escape(s: &str) -> String {
-    s.replace('|', "\\|")
+    inline(s).replace('|', "\\|")
+}
+
+/// Text of a study file as one line of markdown that stays text: line breaks become
+/// spaces (a title cannot open a heading), and a `<` that would open an HTML tag is
+/// written `&lt;` (`<=` and `< 3` stay as they are).
+fn inline(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars().peekable();
+    while let Some(c) = chars.next() {
+        let opens_tag =
+            c == '<' && chars.peek().is_some_and(|n| n.is_ascii_alphabetic() || "/!?".contains(*n));
+        match c {
+            '\n' | '\r' => out.push(' '),
+            _ if opens_tag => out.push_str("&lt;"),
+            _ => out.push(c),
+        }
+    }
+    out
 }
 
 /// The paper's figure for a cell, or a dash.
@@ -166,6 +184,7 @@ The figures behind each verdict:
 fn table(t: &TableDoc, md: &mut String) {
     match t {
         TableDoc::Training { title, rows } => {
+            let title = inline(title);
             let _ = writeln!(
                 md,
                 "## {title}\n\n| group | series | measured | paper |\n|---|---|---|---|"
@@ -184,6 +203,7 @@ fn table(t: &TableDoc, md: &mut String) {
         }
         TableDoc::Attack { title, columns, rows } => attack_table(title, columns, rows, md),
         TableDoc::Population { title, returns, random, marked } => {
+            let title = inline(title);
             let _ = writeln!(md, "## {title}\n\n| group | self-play | cross-play within a run | cross-play across seeds | paper SP | paper XP |\n|---|---|---|---|---|---|");
             for PopulationRow { group, values: [sp, xp, xr], paper_self_play, paper_cross_play } in
                 returns
@@ -224,6 +244,7 @@ fn table(t: &TableDoc, md: &mut String) {
 }
 
 fn attack_table(title: &str, columns: &[String], rows: &[AttackRow], md: &mut String) {
+    let title = inline(title);
     let _ = write!(md, "## {title}\n\n| victim | training | paper |");
     for label in columns {
         let _ = write!(md, " {label} | paper |");
@@ -244,6 +265,7 @@ fn attack_table(title: &str, columns: &[String], rows: &[AttackRow], md: &mut St
 }
 
 fn policies_table(title: &str, rows: &[PolicyRow], md: &mut String) {
+    let title = inline(title);
     let _ = writeln!(md, "## {title}\n\nEach seed's final policy: the probability of every action, numbered from 0.\n\n| group | agent | seat | policy per seed | paper's claim |\n|---|---|---|---|---|");
     for r in rows {
         let shown: Vec<String> = r
@@ -320,4 +342,17 @@ fn gif(e: &EpisodesDoc, g: &GifDoc, md: &mut String) {
         e.candidates,
         g.measured_episodes,
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn study_text_stays_one_line_of_text() {
+        assert_eq!(inline("a\n## b"), "a ## b");
+        assert_eq!(inline("x <script>y</script>"), "x &lt;script>y&lt;/script>");
+        assert_eq!(inline("p <= 1 and q < 3"), "p <= 1 and q < 3");
+        assert_eq!(escape("a|b\nc"), "a\\|b c");
+    }
 }
