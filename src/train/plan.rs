@@ -106,6 +106,22 @@ pub enum PlanError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Train(#[from] TrainError),
+    /// A config's `partner_play`, which trains as the spec's `eps`, is a value the spec refuses.
+    #[error(
+        "the config's `partner_play` = {value} trains as the spec's `eps`, and the spec refuses it"
+    )]
+    #[diagnostic(
+        code(rpgc::train::partner_play),
+        help("give `partner_play` a value the spec's weights allow (a small weight, e.g. 0.1)")
+    )]
+    PartnerPlay {
+        /// The config's value.
+        value: f64,
+        /// Why the spec refuses it.
+        #[source]
+        #[diagnostic_source]
+        source: LangError,
+    },
     /// A config that would run but could not learn anything.
     #[error("{0}")]
     #[diagnostic(code(rpgc::train::degenerate))]
@@ -328,7 +344,14 @@ fn plan_reading(
             Some(EpsChoice { value, source, spec_default, family_default })
         }
     };
-    let schedule = compile_source(&req.spec.display().to_string(), &spec_text, &sets)?;
+    let schedule = compile_source(&req.spec.display().to_string(), &spec_text, &sets).map_err(
+        |e| match eps {
+            Some(EpsChoice { source: EpsSource::Config, value, .. }) => {
+                PlanError::PartnerPlay { value, source: e }
+            }
+            _ => PlanError::Lang(e),
+        },
+    )?;
     let mut config =
         resolve_config(req, family.name(), shaped, file.as_ref(), schedule.is_self_play());
     if let Some(eps) = eps {
@@ -571,6 +594,21 @@ mod tests {
             let set = eps_of(env, &[("eps", 0.3)], file);
             assert_eq!(set, (0.3, 0.3, EpsSource::Set), "{env}");
         }
+    }
+
+    /// A config's `partner_play` the spec refuses (1 - 2·eps < 0) is named as the config's.
+    #[test]
+    fn a_partner_play_the_spec_refuses_is_named_as_the_configs() {
+        let req = PlanRequest {
+            spec: "ad_rpg".into(),
+            env: "matrix:demo".into(),
+            out: Some("unused".into()),
+            ..Default::default()
+        };
+        let err = plan_with_config(&req, Some(ron_options_file("(partner_play: 2.0)")));
+        assert!(matches!(err, Err(PlanError::PartnerPlay { value, .. }) if value == 2.0));
+        let set = PlanRequest { sets: vec![("eps".into(), 2.0)], ..req };
+        assert!(matches!(plan_with_config(&set, None), Err(PlanError::Lang(_))));
     }
 
     #[test]
