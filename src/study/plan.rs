@@ -109,16 +109,6 @@ impl Plan {
         }
     }
 
-    /// The report's label of a group or cohort: the group's label, and the point's values.
-    pub fn cohort_label(&self, name: &str) -> String {
-        let (group, selector) = split_cohort(name);
-        let label = self.file.runs.iter().find(|g| g.name == group).map_or(group, |g| g.label());
-        match name.find('[') {
-            Some(at) if !selector.is_empty() => format!("{label} {}", &name[at..]),
-            _ => label.to_string(),
-        }
-    }
-
     /// The group of run `i`.
     pub fn group_of(&self, i: usize) -> &Group {
         &self.file.runs[self.runs[i].group]
