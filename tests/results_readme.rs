@@ -4,12 +4,13 @@
 
 use std::process::Command;
 
-#[test]
-fn the_readme_results_block_is_generated_from_the_committed_reports() {
-    let root = env!("CARGO_MANIFEST_DIR");
+/// `rpgc study results results ARGS --check FILE`, run from the repository: it must pass.
+fn check(args: &[&str], file: &str) {
     let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
-        .args(["study", "results", "results", "--check", "README.md"])
-        .current_dir(root)
+        .args(["study", "results", "results"])
+        .args(args)
+        .args(["--check", file])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("rpgc runs");
     assert!(
@@ -21,17 +22,11 @@ fn the_readme_results_block_is_generated_from_the_committed_reports() {
 }
 
 #[test]
+fn the_readme_results_block_is_generated_from_the_committed_reports() {
+    check(&[], "README.md");
+}
+
+#[test]
 fn the_results_index_is_generated_from_the_committed_reports() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
-        .args(["study", "results", "results", "--index", "--check", "results/README.md"])
-        .current_dir(root)
-        .output()
-        .expect("rpgc runs");
-    assert!(
-        out.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    check(&["--index"], "results/README.md");
 }

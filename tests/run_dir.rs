@@ -246,23 +246,27 @@ fn metrics_without_times(dir: &Path, run: &str) -> Vec<serde_json::Value> {
 /// A run its observer stops after update 3 (between checkpoints: `checkpoint_every` is 100)
 /// holds the checkpoint and metrics of updates 0..3 and no summary, and resumed it is the
 /// uninterrupted run bit for bit.
+/// The plan of 8 updates of `d/ad_rpg.rpg` on the demo game with config `d/CONFIG` into
+/// `d/OUT` (resumed or fresh).
+fn ad_rpg_plan(d: &Path, config: &str, out: &str, resume: bool) -> rpgc::train::Plan {
+    let request = rpgc::train::PlanRequest {
+        spec: d.join("ad_rpg.rpg"),
+        env: "matrix:demo".into(),
+        config: Some(d.join(config)),
+        updates: Some(8),
+        out: Some(d.join(out)),
+        resume,
+        ..Default::default()
+    };
+    rpgc::train::plan(&request).expect("plan")
+}
+
 #[test]
 fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
-    use rpgc::train::{Flow, PlanRequest};
+    use rpgc::train::Flow;
     let dir = setup();
     let d = dir.path();
-    let plan = |out: &str, resume: bool| {
-        let request = PlanRequest {
-            spec: d.join("ad_rpg.rpg"),
-            env: "matrix:demo".into(),
-            config: Some(d.join("tiny.ron")),
-            updates: Some(8),
-            out: Some(d.join(out)),
-            resume,
-            ..Default::default()
-        };
-        rpgc::train::plan(&request).expect("plan")
-    };
+    let plan = |out: &str, resume: bool| ad_rpg_plan(d, "tiny.ron", out, resume);
     let full = plan("full", false).run(false).expect("full run");
     assert!(!full.stopped && full.updates == 8);
     let mut seen = Vec::new();
@@ -294,7 +298,7 @@ fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
 /// checkpoint's update and reaches the uninterrupted run's records and checkpoint.
 #[test]
 fn metrics_grow_every_update_and_a_resume_cuts_back_what_a_crash_left() {
-    use rpgc::train::{Flow, PlanRequest};
+    use rpgc::train::Flow;
     let dir = setup();
     let d = dir.path();
     std::fs::write(
@@ -302,18 +306,7 @@ fn metrics_grow_every_update_and_a_resume_cuts_back_what_a_crash_left() {
         "(num_envs: 4, rollout_len: 6, hidden: [8], checkpoint_every: 4)",
     )
     .unwrap();
-    let plan = |out: &str, resume: bool| {
-        let request = PlanRequest {
-            spec: d.join("ad_rpg.rpg"),
-            env: "matrix:demo".into(),
-            config: Some(d.join("every4.ron")),
-            updates: Some(8),
-            out: Some(d.join(out)),
-            resume,
-            ..Default::default()
-        };
-        rpgc::train::plan(&request).expect("plan")
-    };
+    let plan = |out: &str, resume: bool| ad_rpg_plan(d, "every4.ron", out, resume);
     plan("full", false).run(false).expect("full run");
     let lines = |run: &str| {
         std::fs::read_to_string(d.join(run).join("metrics.jsonl")).expect("metrics").lines().count()

@@ -3,6 +3,7 @@
 //! carry, and `run_one`'s refusals.
 
 use std::path::{Path, PathBuf};
+use std::process::Output;
 
 use super::*;
 use crate::study::plan;
@@ -180,26 +181,11 @@ fn max_array_size_is_read_from_scontrol_show_config() {
 /// task.sbatch against a fake rpgc.
 #[test]
 fn a_wave_longer_than_the_array_limit_is_split_and_each_task_runs_its_run() {
-    use std::os::unix::fs::PermissionsExt as _;
     let tmp = tempfile::tempdir().unwrap();
     let bin = tmp.path().join("bin");
-    std::fs::create_dir_all(&bin).unwrap();
-    let script = |name: &str, body: &str| {
-        let p = bin.join(name);
-        std::fs::write(&p, body).unwrap();
-        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
-        p
-    };
-    // The fake sbatch logs its arguments, one call a line, and answers job ids 101, 102, ...
     let log = tmp.path().join("sbatch.log");
-    script(
-        "sbatch",
-        &format!(
-            "#!/bin/bash\necho \"$*\" >> {0}\necho $((100 + $(wc -l < {0})))\n",
-            shell_quote(&log.display().to_string())
-        ),
-    );
-    let fake_rpgc = script("rpgc", "#!/bin/bash\nprintf '%s\\n' \"$@\"\n");
+    counting_sbatch(&bin, &log);
+    let fake_rpgc = fake_tool(&bin, "rpgc", "#!/bin/bash\nprintf '%s\\n' \"$@\"\n");
     let file = Path::new("tests/fixtures/slurm/two_waves.ron");
     let plan = plan::plan(file, "smoke", Some(&tmp.path().join("out"))).unwrap();
     let opts = SlurmOptions {
@@ -208,10 +194,7 @@ fn a_wave_longer_than_the_array_limit_is_split_and_each_task_runs_its_run() {
         workdir: std::env::current_dir().unwrap(),
         ..options()
     };
-    let files = Scripts::new(&plan, &opts, &tmp.path().join("slurm")).unwrap().write().unwrap();
-    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
-    let o =
-        std::process::Command::new("bash").arg(&files.submit).env("PATH", &path).output().unwrap();
+    let (files, o) = submit(&plan, &opts, tmp.path(), &bin);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let calls = std::fs::read_to_string(&log).unwrap();
     let calls: Vec<&str> = calls.lines().collect();
@@ -253,6 +236,29 @@ fn fake_tool(bin: &Path, name: &str, body: &str) -> PathBuf {
     p
 }
 
+/// A fake `sbatch` in `bin` that logs its arguments, one call a line, to `log` and answers
+/// job ids 101, 102, ...
+fn counting_sbatch(bin: &Path, log: &Path) {
+    fake_tool(
+        bin,
+        "sbatch",
+        &format!(
+            "#!/bin/bash\necho \"$*\" >> {0}\necho $((100 + $(wc -l < {0})))\n",
+            shell_quote(&log.display().to_string())
+        ),
+    );
+}
+
+/// `plan`'s scripts written under `dir` with `opts`, and submit.sh run with `bin` first on
+/// the PATH: the scripts and bash's output.
+fn submit(plan: &Plan, opts: &SlurmOptions, dir: &Path, bin: &Path) -> (SlurmFiles, Output) {
+    let files = Scripts::new(plan, opts, &dir.join("slurm")).unwrap().write().unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let o =
+        std::process::Command::new("bash").arg(&files.submit).env("PATH", &path).output().unwrap();
+    (files, o)
+}
+
 /// The job ids a `--dependency=` value names, each with its kind (`afterok`, `afterany`).
 fn dependencies(call: &str) -> Vec<(String, String)> {
     let Some(spec) = call.split(' ').find_map(|w| w.strip_prefix("--dependency=")) else {
@@ -277,14 +283,7 @@ fn max_running_bounds_every_task_of_a_wave_across_its_arrays() {
     let tmp = tempfile::tempdir().unwrap();
     let bin = tmp.path().join("bin");
     let log = tmp.path().join("sbatch.log");
-    fake_tool(
-        &bin,
-        "sbatch",
-        &format!(
-            "#!/bin/bash\necho \"$*\" >> {0}\necho $((100 + $(wc -l < {0})))\n",
-            shell_quote(&log.display().to_string())
-        ),
-    );
+    counting_sbatch(&bin, &log);
     let file = Path::new("tests/fixtures/slurm/two_waves.ron");
     let plan = plan::plan(file, "smoke", Some(&tmp.path().join("out"))).unwrap();
     let opts = SlurmOptions {
@@ -293,10 +292,7 @@ fn max_running_bounds_every_task_of_a_wave_across_its_arrays() {
         workdir: std::env::current_dir().unwrap(),
         ..options()
     };
-    let files = Scripts::new(&plan, &opts, &tmp.path().join("slurm")).unwrap().write().unwrap();
-    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
-    let o =
-        std::process::Command::new("bash").arg(&files.submit).env("PATH", &path).output().unwrap();
+    let (_, o) = submit(&plan, &opts, tmp.path(), &bin);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let calls = std::fs::read_to_string(&log).unwrap();
     let calls: Vec<&str> = calls.lines().collect();
@@ -362,10 +358,7 @@ fn a_failing_sbatch_stops_the_submission_naming_the_call() {
     );
     let plan = two_waves();
     let opts = SlurmOptions { workdir: std::env::current_dir().unwrap(), ..options() };
-    let files = Scripts::new(&plan, &opts, &tmp.path().join("slurm")).unwrap().write().unwrap();
-    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
-    let o =
-        std::process::Command::new("bash").arg(&files.submit).env("PATH", &path).output().unwrap();
+    let (_, o) = submit(&plan, &opts, tmp.path(), &bin);
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stdout));
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
