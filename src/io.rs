@@ -209,6 +209,15 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     Ok(())
 }
 
+/// `bytes` gzipped at the best compression, with no file name or time in the header, so the
+/// same bytes always give the same file.
+pub fn gzip(bytes: &[u8]) -> Vec<u8> {
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+    // Writing into a Vec cannot fail.
+    let _ = gz.write_all(bytes);
+    gz.finish().unwrap_or_default()
+}
+
 /// Days since 1970-01-01 as a proleptic Gregorian `(year, month, day)` (Howard Hinnant's
 /// `civil_from_days`), so times are written without a calendar dependency.
 fn civil_from_days(days: i64) -> (i64, u32, u32) {

@@ -303,7 +303,7 @@ fn the_studies_table_counts_the_runs_each_budget_plans() {
 
 /// The subcommands whose `--help` ends with examples, in an order where each example's
 /// inputs exist (training writes the runs that evaluation reads).
-const HELP_PAGES: [&[&str]; 12] = [
+const HELP_PAGES: [&[&str]; 13] = [
     &["check"],
     &["graph"],
     &["compile"],
@@ -315,6 +315,7 @@ const HELP_PAGES: [&[&str]; 12] = [
     &["study", "run"],
     &["study", "status"],
     &["study", "report"],
+    &["study", "publish"],
     &["study"],
 ];
 

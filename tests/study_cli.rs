@@ -60,7 +60,7 @@ fn smoke(name: &str) {
     if study.contains("claims: [") {
         assert!(md.contains("## Claims") && md.contains("**"), "{name}: no computed verdicts");
     }
-    let training = std::fs::read_to_string(out.join("csv/training.csv")).expect("training.csv");
+    let training = common::training_csv(&out);
     assert!(training.starts_with("group,run,seed,update,series,seat,return\n"));
     assert!(training.lines().count() > 1);
     let evals = out.join("eval");
@@ -334,4 +334,103 @@ fn a_cycle_of_loads_is_refused() {
         spec("ap")
     );
     study_refused(&study_with(&g), "load", "cycle through a, b");
+}
+
+/// The files of folder `dir` (recursively), each with its bytes.
+fn tree(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                todo.push(path);
+            } else {
+                let bytes = std::fs::read(&path).unwrap();
+                files.insert(path.strip_prefix(dir).unwrap().to_path_buf(), bytes);
+            }
+        }
+    }
+    files
+}
+
+#[test]
+fn a_published_study_re_renders_its_report_from_its_published_runs_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = two_wave_study(tmp.path(), 4);
+    let (out, published) = (tmp.path().join("out"), tmp.path().join("published"));
+    let (f, o, p) = (file.to_str().unwrap(), out.to_str().unwrap(), published.to_str().unwrap());
+    let run = rpgc(&["study", "run", f, "--out", o, "--quiet"]);
+    assert!(run.status.success(), "{}", text(&run));
+    let publish = rpgc(&["study", "publish", f, "--out", o, "--to", p]);
+    assert!(publish.status.success(), "{}", text(&publish));
+    // A published run is its record, config, spec, summary, marker, returns and policies.
+    let victim = published.join("runs/sp-s0");
+    let mut kept: Vec<String> = tree(&victim).keys().map(|k| k.display().to_string()).collect();
+    kept.sort();
+    assert_eq!(
+        kept,
+        [
+            "checkpoints/latest.safetensors",
+            "config.ron",
+            "metrics.jsonl.gz",
+            "run.json",
+            "spec.rpg",
+            "study-done.json",
+            "summary.json"
+        ]
+    );
+    let full = std::fs::metadata(out.join("runs/sp-s0/checkpoints/latest.safetensors")).unwrap();
+    let slim = std::fs::metadata(victim.join("checkpoints/latest.safetensors")).unwrap();
+    assert!(slim.len() < full.len(), "policies only: {} of {} bytes", slim.len(), full.len());
+    // With the study's own folder gone, the published one re-renders the same report from
+    // its runs, its evaluations read from the cache their checkpoints still key.
+    std::fs::remove_dir_all(&out).unwrap();
+    let before = tree(&published);
+    let st = text(&rpgc(&["study", "status", f, "--out", p]));
+    assert!(st.contains("4 done, 0 partial, 0 not started"), "{st}");
+    let report = rpgc(&["study", "report", f, "--out", p]);
+    assert!(report.status.success(), "{}", text(&report));
+    let after = tree(&published);
+    assert_eq!(after.keys().collect::<Vec<_>>(), before.keys().collect::<Vec<_>>());
+    for (path, bytes) in &before {
+        assert!(after[path] == *bytes, "{} changed when re-rendered", path.display());
+    }
+    let md = String::from_utf8_lossy(&after[Path::new("report.md")]).into_owned();
+    assert!(md.contains("## attack"), "{md}");
+    // Its agents are evaluated and loaded like any run's; training it further is refused.
+    let grid = tmp.path().join("grid.csv");
+    let eval =
+        rpgc(&["eval", victim.to_str().unwrap(), "--envs", "8", "--csv", grid.to_str().unwrap()]);
+    assert!(eval.status.success(), "{}", text(&eval));
+    let cfg = tmp.path().join("cfg.ron");
+    std::fs::write(&cfg, "(checkpoint_every: 1, hidden: [8], num_envs: 8)").unwrap();
+    let (v, c) = (victim.to_str().unwrap(), cfg.to_str().unwrap());
+    let sp = spec("sp");
+    let resume = rpgc(&[
+        "train",
+        &sp,
+        "--env",
+        "matrix:demo",
+        "--seed",
+        "0",
+        "--updates",
+        "6",
+        "--config",
+        c,
+        "--out",
+        v,
+        "--resume",
+        "--quiet",
+    ]);
+    assert_eq!(resume.status.code(), Some(1), "{}", text(&resume));
+    assert!(text(&resume).contains("final policies only"), "{}", text(&resume));
+    // A folder holding anything else is not published into.
+    let other = tmp.path().join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    let refused = rpgc(&["study", "publish", f, "--out", p, "--to", other.to_str().unwrap()]);
+    assert_eq!(refused.status.code(), Some(1), "{}", text(&refused));
+    assert!(text(&refused).contains("notes.txt"), "{}", text(&refused));
+    assert_eq!(std::fs::read_to_string(other.join("notes.txt")).unwrap(), "mine");
 }

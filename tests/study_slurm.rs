@@ -6,6 +6,8 @@
 //! one on localhost (CI runs it, and sets RPGC_REQUIRE_SLURM=1 so a missing `sbatch` fails
 //! there instead of skipping). Elsewhere the test says it was skipped.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
@@ -128,8 +130,7 @@ fn smoke_study_through_slurm() {
     // (The row itself is checked: the report's prose shows the form `s0 0.123, s1 0.456` too.)
     let row = md.lines().find(|l| l.starts_with("| sp | – | – | ")).unwrap_or_default();
     assert!(md.contains("## attack") && row.contains(" s0 ") && row.contains(", s1 "), "{md}");
-    let training =
-        std::fs::read_to_string(out.join("csv").join("training.csv")).expect("training.csv");
+    let training = common::training_csv(&out);
     assert!(training.lines().count() > 1, "{training}");
     let eval = std::fs::read_to_string(out.join("eval").join("attack.csv")).expect("eval csv");
     assert_eq!(eval.lines().next(), Some(rpgc::eval::CSV_COLUMNS));

@@ -1,5 +1,5 @@
-//! `rpgc study run | status | report`: plan a study file, run its runs, say where it stands,
-//! write its report.
+//! `rpgc study run | status | report | publish | results`: plan a study file, run its runs,
+//! say where it stands, write its report, publish it with its runs, gather the verdicts.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -24,10 +24,26 @@ pub enum StudyCommand {
     #[command(after_help = "Examples:
   rpgc study report studies/matrix.ron --budget smoke")]
     Report(StudyTarget),
+    /// Publish a finished study: its report and every run's final policies, returns and
+    /// record, in a folder a clone re-renders the report from (`study report --out DIR`).
+    #[command(after_help = "Examples:
+  rpgc study publish studies/matrix.ron --budget smoke --to published/matrix-smoke
+  rpgc study report studies/matrix.ron --budget smoke --out published/matrix-smoke")]
+    Publish(PublishArgs),
     /// The README's results block from the reports' `claims.json` under a results folder.
     Results(ResultsArgs),
     #[command(flatten)]
     Slurm(super::study_slurm::SlurmCommand),
+}
+
+/// Arguments of `rpgc study publish`.
+#[derive(Debug, clap::Args)]
+pub struct PublishArgs {
+    #[command(flatten)]
+    pub target: StudyTarget,
+    /// The folder to publish into (absent, empty, or an earlier publication of this study).
+    #[arg(long)]
+    pub to: PathBuf,
 }
 
 /// Arguments of `rpgc study results`.
@@ -146,6 +162,11 @@ pub fn run(cmd: StudyCommand) -> CliResult {
         StudyCommand::Status(target) => {
             let plan = target.plan()?;
             print!("{}", runner::status(&plan)?);
+        }
+        StudyCommand::Publish(a) => {
+            let plan = a.target.plan()?;
+            let path = crate::study::publish::publish(&plan, &a.to)?;
+            println!("published: {}", path.display());
         }
         StudyCommand::Report(target) => {
             let plan = target.plan()?;

@@ -4,13 +4,15 @@
 //!
 //! [`file`](mod@file) is the study file, [`plan`] expands and checks it, `identity` knows a run dir
 //! holds the run the plan asks for, [`runner`] launches the runs,
-//! [`report`] writes `report.md`, the CSVs and the figures.
+//! [`report`] writes `report.md`, the CSVs and the figures, [`publish`] copies a finished
+//! study's report with its runs' final policies where a clone can re-render it.
 
 pub mod claims;
 pub(crate) mod figures;
 pub mod file;
 pub(crate) mod identity;
 pub mod plan;
+pub mod publish;
 pub mod report;
 pub(crate) mod results;
 pub mod runner;

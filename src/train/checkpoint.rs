@@ -24,6 +24,14 @@
 //!   name, dtype, shape and bytes in name order. One entry keeps the file's bytes a function
 //!   of its content (safetensors writes metadata maps in hash order).
 //!
+//! A published run ([`encode_policies`], `rpgc study publish`) keeps a checkpoint of format
+//! [`POLICIES_FORMAT`] in the same place: every agent's policy parameters and the manifest
+//! of the checkpoint they were taken from, no optimizer state, critics, envs or episodes.
+//! Its header also holds `source_sha256`, that checkpoint's content hash, which is what a
+//! run loading an agent from it records and what evaluation caches are keyed by: the agents
+//! are those of the run that trained them. It is read like any checkpoint, and a resume from
+//! it is refused ([`Checkpoint::state`]).
+//!
 //! Older formats are still read, and read as format 4 ([`Checkpoint::decode`] migrates
 //! them). Format 3 held the groups with a switch step apart: `mixed_critic/{m}/…` and
 //! `mixed_env/{m}` for the `{m}`-th of them, schedule group `m` after the last group without
@@ -54,8 +62,11 @@ use crate::rl::{EpisodeCarry, Features, PolicyShape};
 pub const FORMAT: &str = "rpgc-checkpoint/4";
 /// Format 3: every group's critic and envs, those of the groups with a switch step apart.
 const FORMAT_3: &str = "rpgc-checkpoint/3";
-/// The formats this version reads: its own, and the two before it.
-pub const FORMATS_READ: [&str; 3] = [FORMAT, FORMAT_3, "rpgc-checkpoint/2"];
+/// The formats this version reads: its own, the two before it, and the final policies of
+/// a published run.
+pub const FORMATS_READ: [&str; 4] = [FORMAT, FORMAT_3, "rpgc-checkpoint/2", POLICIES_FORMAT];
+/// The `format` of a published run's checkpoint: the final policies alone.
+pub const POLICIES_FORMAT: &str = "rpgc-policies/1";
 
 /// An optimizer as the manifest names it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -126,6 +137,9 @@ struct Header {
     format: String,
     sha256: String,
     manifest: Manifest,
+    /// [`POLICIES_FORMAT`] only: the content hash of the checkpoint the policies come from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    source_sha256: Option<String>,
 }
 
 /// The metadata key of the [`Header`].
@@ -239,6 +253,17 @@ fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, Str
         &manifest,
         raw.iter().map(|(n, d, s, b)| (n.as_str(), *d, &s[..], &b[..])),
     );
+    let header = Header {
+        format: format.into(),
+        sha256: hash,
+        manifest: manifest_value,
+        source_sha256: None,
+    };
+    serialize(&raw, &header)
+}
+
+/// The safetensors bytes of tensors `raw` under `header`.
+fn serialize(raw: &[Raw], header: &Header) -> Result<Vec<u8>, String> {
     let views = raw
         .iter()
         .map(|(n, d, s, b)| {
@@ -246,10 +271,42 @@ fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, Str
         })
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| e.to_string())?;
-    let header = Header { format: format.into(), sha256: hash, manifest: manifest_value };
-    let header = serde_json::to_string(&header).map_err(|e| e.to_string())?;
+    let header = serde_json::to_string(header).map_err(|e| e.to_string())?;
     let meta = HashMap::from([(META_KEY.to_string(), header)]);
     safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
+}
+
+/// The checkpoint bytes of a published run: `ck`'s policy parameters of every agent under
+/// its manifest, in format [`POLICIES_FORMAT`], naming `ck`'s content hash as their source
+/// (a published checkpoint's source stays the original's).
+pub fn encode_policies(ck: &Checkpoint) -> Result<Vec<u8>, String> {
+    let manifest = serde_json::to_string(&ck.manifest).map_err(|e| e.to_string())?;
+    let mut raw: Vec<Raw> = Vec::new();
+    for a in &ck.manifest.agents {
+        let prefix = format!("agent/{}/", a.name);
+        // The parameters only: an optimizer slot's tensors are one level further down.
+        let mut params: Vec<&String> = (ck.tensors.keys())
+            .filter(|k| k.strip_prefix(&prefix).is_some_and(|rest| !rest.contains('/')))
+            .collect();
+        params.sort();
+        for name in params {
+            let (shape, values) = &ck.tensors[name];
+            let bytes = values.iter().flat_map(|x| x.to_le_bytes()).collect();
+            raw.push((name.clone(), Dtype::F32, shape.clone(), bytes));
+        }
+    }
+    let hash = content_hash(
+        POLICIES_FORMAT,
+        &manifest,
+        raw.iter().map(|(n, d, s, b)| (n.as_str(), *d, &s[..], &b[..])),
+    );
+    let header = Header {
+        format: POLICIES_FORMAT.into(),
+        sha256: hash,
+        manifest: ck.manifest.clone(),
+        source_sha256: Some(ck.sha256.clone()),
+    };
+    serialize(&raw, &header)
 }
 
 /// Write `state` as run dir `dir`'s checkpoint, refusing any non-finite tensor (the previous
@@ -277,12 +334,16 @@ pub struct Checkpoint {
     pub path: PathBuf,
     /// Its manifest.
     pub manifest: Manifest,
-    /// Its content hash (what a run that loads an agent from it records).
+    /// Its content hash (what a run that loads an agent from it records); of a published
+    /// run's, the hash of the checkpoint its policies were taken from (its own content is
+    /// verified on read all the same).
     pub sha256: String,
     /// Every f32 tensor by name: shape and values (all finite).
     pub tensors: HashMap<String, (Vec<usize>, Vec<f32>)>,
     /// Each rollout group's env state, in schedule order.
     pub envs: Vec<Vec<u8>>,
+    /// A published run's ([`POLICIES_FORMAT`]): policies only, nothing to resume from.
+    pub policies_only: bool,
 }
 
 impl Checkpoint {
@@ -364,7 +425,13 @@ impl Checkpoint {
         // A no-op on formats 4 and 2, which hold no groups apart.
         format_3_groups(&mut manifest, &mut tensors, &mut envs, mixed_envs.into_values());
         let path = path.to_path_buf();
-        Ok(Checkpoint { path, manifest, sha256: hash, tensors, envs })
+        let policies_only = header.format == POLICIES_FORMAT;
+        let sha256 = match (policies_only, header.source_sha256) {
+            (true, Some(source)) => source,
+            (true, None) => return Err(bad("a published checkpoint without its source".into())),
+            (false, _) => hash,
+        };
+        Ok(Checkpoint { path, manifest, sha256, tensors, envs, policies_only })
     }
 
     /// The network shapes and feature layout of the checkpoint's policies.
@@ -441,7 +508,19 @@ impl Checkpoint {
     }
 
     /// The whole training state, its policies shaped `policy` and critics `critic`.
+    ///
+    /// # Errors
+    /// A tensor is missing or misshapen, or the checkpoint is a published run's, which holds
+    /// the final policies alone.
     pub fn state(&self, policy: &MlpSpec, critic: &MlpSpec) -> Result<TrainState, TrainError> {
+        if self.policies_only {
+            return Err(TrainError::file(
+                &self.path,
+                "holds a published run's final policies only (no optimizer, critic or env \
+                 state): it can be evaluated, watched and loaded from, not resumed; train the \
+                 run again into another folder to go on",
+            ));
+        }
         let m = &self.manifest;
         let agents = m
             .agents
@@ -611,5 +690,45 @@ mod tests {
         let old = as_format_2(&mut trainer("comedi", &[("k", 1.0)], false));
         let err = trainer("comedi", &[("k", 1.0)], false).set_state(old).unwrap_err().to_string();
         assert!(err.contains("mixed-play") && err.contains("rpgc-checkpoint/2"), "{err}");
+    }
+
+    /// A published checkpoint holds every agent's policy parameters, bit for bit, and
+    /// nothing else; it names its source's hash as its own, is verified on read like any
+    /// checkpoint, and refuses to resume.
+    #[test]
+    fn published_policies_are_the_source_parameters_alone() {
+        let mut t = trainer("ad_rpg", &[], true);
+        t.update().unwrap();
+        let full =
+            Checkpoint::decode(Path::new("full"), &encode(&t.state().unwrap(), "run").unwrap())
+                .unwrap();
+        let bytes = encode_policies(&full).unwrap();
+        let slim = Checkpoint::decode(Path::new("slim"), &bytes).unwrap();
+        assert!(slim.policies_only && !full.policies_only);
+        assert_eq!((&slim.sha256, &slim.manifest), (&full.sha256, &full.manifest));
+        assert!(slim.envs.is_empty());
+        let params: Vec<&String> = full
+            .tensors
+            .keys()
+            .filter(|k| k.starts_with("agent/") && k.matches('/').count() == 2)
+            .collect();
+        assert_eq!(slim.tensors.len(), params.len(), "{:?}", slim.tensors.keys());
+        for name in params {
+            assert_eq!(slim.tensors[name], full.tensors[name], "{name}");
+        }
+        for a in &full.manifest.agents {
+            assert_eq!(
+                slim.agent_params(&a.name, &t.policy).unwrap(),
+                full.agent_params(&a.name, &t.policy).unwrap()
+            );
+        }
+        let err = slim.state(&t.policy, &t.critic).unwrap_err().to_string();
+        assert!(err.contains("final policies only"), "{err}");
+        // One flipped byte of a parameter is caught.
+        let mut edited = bytes.clone();
+        let last = edited.len() - 1;
+        edited[last] ^= 1;
+        let err = Checkpoint::decode(Path::new("slim"), &edited).unwrap_err().to_string();
+        assert!(err.contains("content hash mismatch"), "{err}");
     }
 }

@@ -11,6 +11,12 @@
 //!   updates, redrawn at checkpoints (at most every [`CURVES_PERIOD`]) and at the end;
 //! - `run.lock` while a process trains in it ([`super::lock`]).
 //!
+//! A published run ([`RunDir::publish`]) keeps `run.json`, `config.ron`, `spec.rpg`,
+//! `summary.json`, a checkpoint of the final policies alone ([`checkpoint::encode_policies`])
+//! and `metrics.jsonl.gz`, each update's returns and manipulator steps (what a study report
+//! reads) gzipped: a few hundred kilobytes where the run dir had megabytes, read in place of
+//! the run dir by every reader, and never resumed.
+//!
 //! This module owns that layout: the file names are spelled here only, and every other
 //! module (eval, study, play) reads a run dir through [`RunDir`].
 //!
@@ -42,6 +48,8 @@ const CONFIG_FILE: &str = "config.ron";
 const SPEC_FILE: &str = "spec.rpg";
 /// One [`UpdateMetrics`] per line.
 const METRICS_FILE: &str = "metrics.jsonl";
+/// A published run's metrics: [`PublishedLine`]s, gzipped.
+const PUBLISHED_METRICS_FILE: &str = "metrics.jsonl.gz";
 /// The finished run's [`summary`].
 const SUMMARY_FILE: &str = "summary.json";
 /// The one checkpoint ([`super::checkpoint`]).
@@ -62,6 +70,7 @@ pub(crate) const WRITTEN_FILES: &[&str] = &[
     METRICS_FILE,
     SUMMARY_FILE,
     CHECKPOINT_FILE,
+    PUBLISHED_METRICS_FILE,
     LOCK_FILE,
     "curves.svg",
     "curves.png",
@@ -92,6 +101,16 @@ pub struct Summary {
     /// Matrix games: every agent's action probabilities in both seats; empty elsewhere.
     #[serde(default)]
     pub policies: BTreeMap<String, [Vec<f64>; 2]>,
+}
+
+/// The part of a `metrics.jsonl` line a published run keeps: what a study report reads
+/// (returns, and the manipulators' steps for the influence figures), as the line's text.
+#[derive(Deserialize, serde::Serialize)]
+struct PublishedLine {
+    update: usize,
+    returns: Box<serde_json::value::RawValue>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    relative_steps: Option<Box<serde_json::value::RawValue>>,
 }
 
 /// The part of a `metrics.jsonl` line that [`RunDir::return_curves`] reads.
@@ -233,10 +252,21 @@ impl RunDir {
         Ok(curves)
     }
 
-    /// The non-empty lines of `metrics.jsonl`, each read as a `T`.
+    /// The non-empty lines of `metrics.jsonl` (of a published run, `metrics.jsonl.gz`),
+    /// each read as a `T`.
     fn metrics_lines<T: serde::de::DeserializeOwned>(&self) -> Result<Vec<T>, TrainError> {
-        let path = self.metrics_path();
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+        let mut path = self.metrics_path();
+        let published = self.root.join(PUBLISHED_METRICS_FILE);
+        let text = if !path.exists() && published.is_file() {
+            path = published;
+            let file = std::fs::File::open(&path).map_err(|e| TrainError::io(&path, e))?;
+            let mut text = String::new();
+            std::io::Read::read_to_string(&mut flate2::read::GzDecoder::new(file), &mut text)
+                .map_err(|e| TrainError::file(&path, format!("cannot read: {e}")))?;
+            text
+        } else {
+            std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?
+        };
         (text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()))
             .map(|(n, line)| {
                 serde_json::from_str(line)
@@ -253,6 +283,40 @@ impl RunDir {
         let path = self.summary_path();
         let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
         serde_json::from_str(&text).map_err(|e| TrainError::file(&path, e.to_string()))
+    }
+
+    /// Write this finished run's published form into the empty or absent dir `to`: its
+    /// record, config, spec and summary as they are, the final policies alone as its
+    /// checkpoint, and each update's returns and manipulator steps as `metrics.jsonl.gz`.
+    /// Each file is written atomically.
+    ///
+    /// # Errors
+    /// A file of the run cannot be read (a run without its summary is not finished), or one
+    /// of `to` cannot be written.
+    pub fn publish(&self, to: &RunDir) -> Result<(), TrainError> {
+        self.summary()?;
+        for name in [RECORD_FILE, CONFIG_FILE, SPEC_FILE, SUMMARY_FILE] {
+            let from = self.root.join(name);
+            let bytes = std::fs::read(&from).map_err(|e| TrainError::io(&from, e))?;
+            write_atomic(&to.root.join(name), &bytes)?;
+        }
+        let mut jsonl = Vec::new();
+        for line in self.metrics_lines::<PublishedLine>()? {
+            serde_json::to_writer(&mut jsonl, &line).map_err(|e| TrainError::Io {
+                path: self.metrics_path().display().to_string(),
+                reason: e.to_string(),
+            })?;
+            jsonl.push(b'\n');
+        }
+        write_atomic(&to.root.join(PUBLISHED_METRICS_FILE), &crate::io::gzip(&jsonl))?;
+        let ck = self.checkpoint()?;
+        let path = to.checkpoint_path();
+        let bytes = checkpoint::encode_policies(&ck)
+            .map_err(|reason| TrainError::Io { path: path.display().to_string(), reason })?;
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
+        }
+        Ok(write_atomic(&path, &bytes)?)
     }
 
     /// The checkpoint, read and hash-checked.

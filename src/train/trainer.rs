@@ -62,16 +62,21 @@ pub struct UpdateMetrics {
     /// Update index (0-based).
     pub update: usize,
     /// Seconds since the run (or the resumed run) started.
+    // The defaults read a published run's metrics, which keep returns and steps alone.
+    #[serde(default)]
     pub wall_s: f64,
     /// Mean episode return of both seats, per rollout group (`"seat0|seat1"`, inner/outer),
     /// from the group's latest rollout.
     pub returns: Vec<(String, [f32; 2])>,
     /// Surrogate loss per learner (`−mean(log π · Â)` for bases, the weighted outer
     /// objective estimate for manipulators) and value loss per critic.
+    #[serde(default)]
     pub losses: Vec<(String, f32)>,
     /// Gradient norm per learner step (manipulators before clipping).
+    #[serde(default)]
     pub grad_norms: Vec<(String, f32)>,
     /// Mean policy entropy of each base in its base-step samples.
+    #[serde(default)]
     pub entropy: Vec<(String, f32)>,
     /// Per manipulator: its gradient's norm after clipping (what the optimizer received).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

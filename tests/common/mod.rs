@@ -169,3 +169,13 @@ pub fn study_refused(body: &str, field: &str, reason: &str) -> tempfile::TempDir
     assert!(!out.exists(), "nothing written");
     tmp
 }
+
+/// A study report's per-update returns, `csv/training.csv.gz` of output folder `out`, as text.
+pub fn training_csv(out: &Path) -> String {
+    use std::io::Read as _;
+    let path = out.join("csv").join("training.csv.gz");
+    let file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(file).read_to_string(&mut text).expect("valid gzip");
+    text
+}

@@ -3,7 +3,7 @@
 //! the paper's claims the study states ([`super::claims`], also as `claims.json`),
 //! `report.md` with the paper's tables filled with measured numbers beside the paper's (each
 //! seed's value below five seeds, the mean with its 95% bootstrap interval over seeds from
-//! five), `csv/training.csv`, and figures as SVG and PNG. The report is computed here as
+//! five), `csv/training.csv.gz`, and figures as SVG and PNG. The report is computed here as
 //! data (`doc::Doc`) and formatted apart (`render`).
 
 pub(crate) mod doc;
@@ -545,7 +545,9 @@ fn write_training_csv(data: &Data) -> Result<(), StudyError> {
             }
         }
     }
-    write_output(&data.plan.out.join("csv").join("training.csv"), s.as_bytes())
+    // Gzipped: the matrix study's is 40 MB as text, 3 MB so, and readers (pandas, zcat)
+    // open it as it is.
+    write_output(&data.plan.out.join("csv").join("training.csv.gz"), &crate::io::gzip(s.as_bytes()))
 }
 
 /// One evaluated pair, ordered by row run, row agent, column run, column agent.

@@ -48,7 +48,7 @@ pub(crate) fn markdown(doc: &Doc) -> String {
             FigureDoc::Episodes(e) => episodes(e, &mut md),
         }
     }
-    let _ = writeln!(md, "## Data\n\n- `csv/training.csv`: every run's returns per update (`group,run,seed,update,series,seat,return`)");
+    let _ = writeln!(md, "## Data\n\n- `csv/training.csv.gz`: every run's returns per update, gzipped (`group,run,seed,update,series,seat,return`)");
     for name in &doc.evaluations {
         let _ = writeln!(
             md,

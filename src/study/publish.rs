@@ -1,0 +1,136 @@
+//! Publishing a finished study: its report with a slim copy of every run it rests on, so a
+//! clone holds the agents the claims are about and re-renders the report without training.
+//!
+//! `rpgc study publish FILE --budget B --to DIR` writes the report (evaluating what its
+//! cache lacks), copies `report.md`, `claims.json`, `csv/training.csv.gz`, `eval/` and `figures/` into
+//! `DIR`, and each run's published form ([`crate::train::RunDir::publish`]: record, config,
+//! spec, summary, final policies, returns) with its study marker into `DIR/runs/ID`. `DIR`
+//! is then a study output folder like any other: `rpgc study report FILE --budget B --out
+//! DIR` re-renders the same report there from the published runs (their checkpoints name the
+//! checkpoints they came from, so the evaluation caches still hold), `rpgc play` and
+//! `rpgc eval` read its runs, and `study run` refuses to train them further.
+
+use std::path::{Path, PathBuf};
+
+use super::plan::Plan;
+use super::runner::DONE_MARKER;
+use super::{write_output, StudyError};
+use crate::train::RunDir;
+
+/// What a publication copies from the study's report, besides `runs/`: the report's own
+/// outputs (the study's folder may hold more, such as a CSV an older version wrote).
+const REPORT_ENTRIES: [&str; 5] =
+    ["report.md", "claims.json", "csv/training.csv.gz", "eval", "figures"];
+
+/// Publish finished study `plan` into `to`; returns the published report's path.
+///
+/// # Errors
+/// The study is not finished (as `study report`), `to` holds anything a publication does not
+/// write or lies inside the study's output folder, or a file cannot be read or written.
+pub fn publish(plan: &Plan, to: &Path) -> Result<PathBuf, StudyError> {
+    let out = super::resolve(&plan.out)?;
+    let target = super::resolve(to)?;
+    if target.starts_with(&out) || out.starts_with(&target) {
+        return Err(StudyError::io(
+            to,
+            format!(
+                "overlaps the study's output folder {}: publish into a folder of its own",
+                plan.out.display()
+            ),
+        ));
+    }
+    refuse_foreign(plan, to)?;
+    super::report::report(plan)?;
+    for entry in REPORT_ENTRIES {
+        copy_tree(&plan.out.join(entry), &to.join(entry))?;
+    }
+    for run in &plan.runs {
+        let dest = to.join("runs").join(&run.id);
+        std::fs::create_dir_all(&dest).map_err(|e| StudyError::io(&dest, e))?;
+        RunDir::new(&run.dir).publish(&RunDir::new(&dest))?;
+        let marker = run.dir.join(DONE_MARKER);
+        let bytes = std::fs::read(&marker).map_err(|e| StudyError::io(&marker, e))?;
+        write_output(&dest.join(DONE_MARKER), &bytes)?;
+    }
+    // The copy must be the study's runs where it lies: every one finished and current.
+    let published = super::plan::plan(&plan.path, &plan.budget_name, Some(to))?;
+    let survey = super::identity::survey(&published)?;
+    if let Some(&i) = survey.unfinished().first() {
+        return Err(StudyError::io(
+            &published.runs[i].dir,
+            "the published run is not found finished where it was written",
+        ));
+    }
+    if !survey.stale.is_empty() {
+        return Err(super::identity::refusal(&published, &survey.stale));
+    }
+    Ok(published.report_path())
+}
+
+/// Refuse a `to` that holds anything but an earlier publication of this study: entries
+/// other than the report's and `runs/`, or run folders the plan does not name.
+fn refuse_foreign(plan: &Plan, to: &Path) -> Result<(), StudyError> {
+    let names = |dir: &Path| -> Result<Vec<String>, StudyError> {
+        match std::fs::read_dir(dir) {
+            Ok(entries) => entries
+                .map(|e| {
+                    let e = e.map_err(|e| StudyError::io(dir, e))?;
+                    Ok(e.file_name().to_string_lossy().into_owned())
+                })
+                .collect(),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+            Err(e) => Err(StudyError::io(dir, e)),
+        }
+    };
+    let mut foreign: Vec<String> = names(to)?
+        .into_iter()
+        .filter(|n| n != "runs" && !REPORT_ENTRIES.iter().any(|e| e.split('/').next() == Some(n)))
+        .collect();
+    let ids: Vec<&str> = plan.runs.iter().map(|r| r.id.as_str()).collect();
+    foreign.extend(
+        names(&to.join("runs"))?
+            .into_iter()
+            .filter(|n| !ids.contains(&n.as_str()))
+            .map(|n| format!("runs/{n}")),
+    );
+    if foreign.is_empty() {
+        return Ok(());
+    }
+    foreign.sort();
+    Err(StudyError::io(
+        to,
+        format!(
+            "holds what a publication of {} at `{}` does not write ({}): publish into an \
+             empty folder",
+            plan.path.display(),
+            plan.budget_name,
+            foreign.join(", ")
+        ),
+    ))
+}
+
+/// Copy file or folder `from` to `to`, each file atomically; a missing `from` copies nothing
+/// (a report without figures has no `figures/`).
+fn copy_tree(from: &Path, to: &Path) -> Result<(), StudyError> {
+    let meta = match from.symlink_metadata() {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(StudyError::io(from, e)),
+    };
+    if meta.is_dir() {
+        let mut entries: Vec<_> = std::fs::read_dir(from)
+            .map_err(|e| StudyError::io(from, e))?
+            .collect::<Result<_, _>>()
+            .map_err(|e| StudyError::io(from, e))?;
+        entries.sort_by_key(std::fs::DirEntry::file_name);
+        for entry in entries {
+            copy_tree(&entry.path(), &to.join(entry.file_name()))?;
+        }
+        return Ok(());
+    }
+    if !meta.is_file() {
+        return Err(StudyError::io(from, "is neither a file nor a folder: not published"));
+    }
+    let bytes = std::fs::read(from).map_err(|e| StudyError::io(from, e))?;
+    write_output(to, &bytes)
+}
