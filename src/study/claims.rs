@@ -102,6 +102,23 @@ pub enum Quantity {
         /// Actions, numbered from 0.
         actions: Vec<usize>,
     },
+    /// How often the probability `agent` puts on `action` in `seat` swung over training:
+    /// the number of moves, alternately up and down, each of at least `min_swing` from the
+    /// extreme before it ([`swings`]). A policy that settles swings at most once; one that
+    /// oscillates, again and again. Read from the policies a run records each update
+    /// (config `record_policies`), so exact.
+    Swings {
+        /// Group.
+        group: String,
+        /// Agent.
+        agent: String,
+        /// Seat.
+        seat: usize,
+        /// Action, numbered from 0.
+        action: usize,
+        /// The least move that counts.
+        min_swing: f64,
+    },
     /// The final training return of a series (mean of the last tenth of updates).
     Training {
         /// Group.
@@ -443,6 +460,25 @@ impl Claim {
         check(&self.holds).or_else(|| self.contrast.as_ref().and_then(check))
     }
 
+    /// The groups whose policies over training the claim reads (its `Swings`): their runs
+    /// must record them.
+    pub fn swing_groups(&self) -> Vec<&str> {
+        let mut qs = Vec::new();
+        self.holds.quantities(&mut qs);
+        if let Some(c) = &self.contrast {
+            c.quantities(&mut qs);
+        }
+        let mut groups: Vec<&str> = (qs.into_iter())
+            .filter_map(|q| match q {
+                Quantity::Swings { group, .. } => Some(group.as_str()),
+                _ => None,
+            })
+            .collect();
+        groups.sort_unstable();
+        groups.dedup();
+        groups
+    }
+
     /// The groups and evaluations the claim names, for the plan's checks.
     pub fn references(&self) -> (Vec<&str>, Vec<&str>) {
         let mut qs = Vec::new();
@@ -488,6 +524,7 @@ type Measured = Vec<(Quantity, BTreeMap<Option<u64>, Estimate>)>;
 fn groups_of(q: &Quantity) -> Vec<&str> {
     match q {
         Quantity::Prob { group, .. }
+        | Quantity::Swings { group, .. }
         | Quantity::Training { group, .. }
         | Quantity::Population { group, .. } => vec![group],
         Quantity::Attack { victim, .. } => vec![victim],
@@ -506,6 +543,12 @@ pub fn describe(q: &Quantity) -> String {
         Quantity::Prob { group, agent, seat, actions } => {
             let acts: Vec<String> = actions.iter().map(usize::to_string).collect();
             format!("{group}: P({agent} plays {} in seat {seat})", acts.join("+"))
+        }
+        Quantity::Swings { group, agent, seat, action, min_swing } => {
+            format!(
+                "{group}: swings of at least {min_swing} in P({agent} plays {action} in seat \
+                 {seat}) over training"
+            )
         }
         Quantity::Training { group, series } => {
             format!("{group}: training `{}` seat {}", series.group, series.seat)
@@ -527,6 +570,37 @@ pub fn describe(q: &Quantity) -> String {
         Quantity::Random { metric: m } => format!("uniform-random pair{}", metric(m)),
         Quantity::Value(v) => format!("{v}"),
     }
+}
+
+/// The moves of `path` that swing by at least `min_swing`: a move starts when the path has
+/// gone `min_swing` from its extreme since the last turn (from its lowest or highest point so
+/// far, at the start) and lasts while it goes on in the same direction; moves alternate up
+/// and down. Noise smaller than `min_swing` never counts.
+pub fn swings(path: &[f64], min_swing: f64) -> usize {
+    #[derive(PartialEq)]
+    enum Going {
+        Up,
+        Down,
+    }
+    let Some(&first) = path.first() else { return 0 };
+    let (mut low, mut high, mut going, mut count) = (first, first, None, 0);
+    for &p in path {
+        match going {
+            None | Some(Going::Down) if p - low >= min_swing => {
+                (going, high, count) = (Some(Going::Up), p, count + 1);
+            }
+            None | Some(Going::Up) if high - p >= min_swing => {
+                (going, low, count) = (Some(Going::Down), p, count + 1);
+            }
+            _ => {}
+        }
+        match going {
+            None => (low, high) = (low.min(p), high.max(p)),
+            Some(Going::Up) => high = high.max(p),
+            Some(Going::Down) => low = low.min(p),
+        }
+    }
+    count
 }
 
 /// The verdict of `claim` on `m`.
@@ -628,6 +702,23 @@ pub fn render_predicate(p: &Predicate) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Hand-worked paths: a policy that settles moves once; one that goes back and forth
+    /// moves each time it turns by the least swing; noise below it never counts.
+    #[test]
+    fn swings_count_the_moves_of_at_least_the_least_swing() {
+        assert_eq!(swings(&[], 0.25), 0);
+        assert_eq!(swings(&[0.33, 0.5, 0.9, 1.0, 1.0], 0.25), 1);
+        assert_eq!(swings(&[0.5, 0.9, 0.5, 0.9, 0.5], 0.25), 4);
+        assert_eq!(swings(&[0.5, 0.6, 0.5, 0.6, 0.45, 0.6], 0.25), 0);
+        // A move is measured from the extreme before it: 0.2 → 0.7 is one move up, the dip
+        // to 0.55 is no turn, 0.7 → 0.3 is the move down, 0.3 → 0.56 the next move up.
+        assert_eq!(swings(&[0.4, 0.2, 0.5, 0.7, 0.55, 0.6, 0.3, 0.5, 0.56], 0.25), 3);
+        // Downward first, from the highest point so far.
+        assert_eq!(swings(&[0.5, 0.6, 0.3, 0.2], 0.25), 1);
+        // Exactly the least swing counts.
+        assert_eq!(swings(&[0.0, 0.25, 0.0], 0.25), 2);
+    }
 
     /// Hand-made measurements: P(agent `a` plays action 0 in seat 0) per seed, a training
     /// return per seed, and the random pair's return.

@@ -1214,6 +1214,23 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
             }
         }
         evals.iter().try_for_each(|e| eval(e, f.clone()))?;
+        for g in c.swing_groups() {
+            let records = |i: &usize| {
+                matches!(plan.runs[*i].config.get("record_policies"), Some(ron::Value::Bool(true)))
+            };
+            if !plan.runs_of(g).iter().all(records) {
+                return Err(StudyError::at(
+                    &plan.path,
+                    &f,
+                    format!(
+                        "claim `{}` reads the swings of group `{g}`'s policies over training, \
+                         which its runs do not record: give the group `config: \
+                         {{\"record_policies\": true}}`",
+                        c.name
+                    ),
+                ));
+            }
+        }
     }
     for (i, fig) in s.figures.iter().enumerate() {
         let f = format!("figures[{i}]");

@@ -131,6 +131,11 @@ pub struct Config {
     /// PPO's value clipping range ε of the critic loss; unset: 0.2 (the reference code: 0.5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub value_clip: Option<f32>,
+    /// Record every agent's action probabilities at the env's reset state after each update
+    /// in `metrics.jsonl` (`policies`): on a matrix game the whole policy, so a study can
+    /// tell a policy that oscillates from one that settles. Training is the same either way.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub record_policies: bool,
 }
 
 /// A config file: any subset of [`Config`]'s fields; unknown keys are errors.
@@ -173,6 +178,7 @@ pub struct ConfigFile {
     base_max_grad_norm: Option<f32>,
     critic_max_grad_norm: Option<f32>,
     value_clip: Option<f32>,
+    record_policies: Option<bool>,
 }
 
 /// The reference implementation's settings per env family (`configs/reference/FAMILY.ron`,
@@ -251,6 +257,7 @@ impl ConfigFile {
             base_max_grad_norm: top.base_max_grad_norm.or(self.base_max_grad_norm),
             critic_max_grad_norm: top.critic_max_grad_norm.or(self.critic_max_grad_norm),
             value_clip: top.value_clip.or(self.value_clip),
+            record_policies: top.record_policies.or(self.record_policies),
         }
     }
 
@@ -350,6 +357,7 @@ impl Config {
             base_max_grad_norm: None,
             critic_max_grad_norm: None,
             value_clip: None,
+            record_policies: false,
         }
     }
 
@@ -396,7 +404,8 @@ impl Config {
             activation,
             max_memory_gib,
             env_options,
-            continue_episodes
+            continue_episodes,
+            record_policies
         );
         macro_rules! set_optional {
             ($($field:ident),*) => { $( if f.$field.is_some() { self.$field = f.$field; } )* };

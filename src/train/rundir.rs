@@ -13,8 +13,8 @@
 //!
 //! A published run ([`RunDir::publish`]) keeps `run.json`, `config.ron`, `spec.rpg`,
 //! `summary.json`, a checkpoint of the final policies alone ([`checkpoint::encode_policies`])
-//! and `metrics.jsonl.gz`, each update's returns and manipulator steps (what a study report
-//! reads) gzipped: a few hundred kilobytes where the run dir had megabytes, read in place of
+//! and `metrics.jsonl.gz`, each update's returns, manipulator steps and recorded policies
+//! (what a study report reads) gzipped: a few hundred kilobytes where the run dir had megabytes, read in place of
 //! the run dir by every reader, and never resumed.
 //!
 //! This module owns that layout: the file names are spelled here only, and every other
@@ -111,7 +111,20 @@ struct PublishedLine {
     returns: Box<serde_json::value::RawValue>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     relative_steps: Option<Box<serde_json::value::RawValue>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    policies: Option<Box<serde_json::value::RawValue>>,
 }
+
+/// The part of a `metrics.jsonl` line that [`RunDir::policy_paths`] reads.
+#[derive(Deserialize)]
+struct PoliciesLine {
+    #[serde(default)]
+    policies: Vec<(String, [Vec<f64>; 2])>,
+}
+
+/// Each agent's recorded action probabilities over updates (`record_policies`): agent →
+/// one `[seat 0, seat 1]` row per update, in update order.
+pub type PolicyPaths = BTreeMap<String, Vec<[Vec<f64>; 2]>>;
 
 /// The part of a `metrics.jsonl` line that [`RunDir::return_curves`] reads.
 #[derive(Deserialize)]
@@ -250,6 +263,21 @@ impl RunDir {
             }
         }
         Ok(curves)
+    }
+
+    /// Each agent's action probabilities over the updates that recorded them (a run with
+    /// `record_policies`; empty for any other), read from the decimal text as f64.
+    ///
+    /// # Errors
+    /// As [`RunDir::metrics`].
+    pub fn policy_paths(&self) -> Result<PolicyPaths, TrainError> {
+        let mut paths = PolicyPaths::new();
+        for line in self.metrics_lines::<PoliciesLine>()? {
+            for (agent, probs) in line.policies {
+                paths.entry(agent).or_default().push(probs);
+            }
+        }
+        Ok(paths)
     }
 
     /// The non-empty lines of `metrics.jsonl` (of a published run, `metrics.jsonl.gz`),
@@ -706,26 +734,22 @@ pub fn summary(trainer: &Trainer, last: Option<&UpdateMetrics>) -> serde_json::V
         "returns": returns,
     });
     if trainer.env_name.starts_with("matrix:") {
-        let policies: BTreeMap<String, [Vec<f32>; 2]> = trainer
-            .schedule
-            .agents
-            .iter()
-            .enumerate()
-            .map(|(i, a)| {
-                (
-                    a.name.clone(),
-                    policy_table(
-                        &trainer.policy,
-                        &trainer.agents[i].params,
-                        trainer.features,
-                        &trainer.env_name,
-                    ),
-                )
-            })
-            .collect();
+        let policies: BTreeMap<String, [Vec<f32>; 2]> = policy_tables(trainer).into_iter().collect();
         s["policies"] = serde_json::json!(policies);
     }
     s
+}
+
+/// Every agent's action probabilities in both seats at the env's reset state, in schedule
+/// order ([`policy_table`]).
+fn policy_tables(trainer: &Trainer) -> Vec<(String, [Vec<f32>; 2])> {
+    (trainer.schedule.agents.iter().enumerate())
+        .map(|(i, a)| {
+            let params = &trainer.agents[i].params;
+            let table = policy_table(&trainer.policy, params, trainer.features, &trainer.env_name);
+            (a.name.clone(), table)
+        })
+        .collect()
 }
 
 /// Draw `curves.svg` and `curves.png` into `dir` from its `metrics.jsonl`: each rollout
@@ -840,7 +864,7 @@ pub fn run_observed(
     let mut drawn: Option<std::time::Instant> = None;
     while trainer.update < total {
         let update = trainer.update;
-        let m = match trainer.update() {
+        let mut m = match trainer.update() {
             Ok(m) => m,
             Err(e) => {
                 let culprit = trainer.first_non_finite().or_else(|| trainer.largest_policy());
@@ -849,6 +873,9 @@ pub fn run_observed(
         };
         if let Some(term) = trainer.first_non_finite() {
             return Err(TrainError::NonFinite { update, term });
+        }
+        if trainer.config.record_policies {
+            m.policies = policy_tables(&trainer);
         }
         // One write per record, flushed before anything else happens, so a watcher
         // (`tail -f`) sees every update as it finishes and a crash loses at most the record

@@ -95,6 +95,10 @@ pub struct UpdateMetrics {
     /// positive when the step serves its objective, 0 for a manipulator that does nothing.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub predicted_gains: Vec<(String, f32)>,
+    /// With `record_policies`: every agent's action probabilities in both seats at the
+    /// env's reset state after this update (on a matrix game, the whole policy).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub policies: Vec<(String, [Vec<f32>; 2])>,
 }
 
 /// Seconds spent in each phase, summed over updates since the trainer was made (or

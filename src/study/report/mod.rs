@@ -23,7 +23,7 @@ use super::plan::Plan;
 use super::{write_output, StudyError};
 use crate::eval::stats::{bootstrap_ci, MeanCi, MeanSe};
 use crate::eval::{self, AgentRef, Cell, RunAgents};
-use crate::train::rundir::{ReturnCurves, RunDir};
+use crate::train::rundir::{PolicyPaths, ReturnCurves, RunDir};
 
 /// One run's training record: per update, the returns of each rollout group.
 type Curves = ReturnCurves;
@@ -60,6 +60,8 @@ struct Data<'a> {
 
     /// Each run's final policies (matrix games; empty elsewhere), read once.
     policies: Vec<Policies>,
+    /// Each run's policies over training (runs with `record_policies`; empty elsewhere).
+    policy_paths: Vec<PolicyPaths>,
 }
 
 /// A run's final policies: agent → seat → action probabilities.
@@ -120,6 +122,22 @@ impl Data<'_> {
     fn policy_prob(&self, i: usize, agent: &str, seat: usize, actions: &[usize]) -> Option<f64> {
         let p = self.policies[i].get(agent)?.get(seat)?;
         Some(actions.iter().map(|&a| p.get(a).copied().unwrap_or(0.0)).sum())
+    }
+
+    /// How often run `i`'s recorded probability of `action` by `agent` in `seat` swung by
+    /// `min_swing` ([`claims::swings`]); `None` where the run recorded no policies.
+    fn policy_swings(
+        &self,
+        i: usize,
+        agent: &str,
+        seat: usize,
+        action: usize,
+        min_swing: f64,
+    ) -> Option<f64> {
+        let rows = self.policy_paths[i].get(agent)?;
+        let path: Vec<f64> =
+            rows.iter().map(|r| r[seat].get(action).copied()).collect::<Option<_>>()?;
+        (!path.is_empty()).then(|| claims::swings(&path, min_swing) as f64)
     }
 
     /// A `Within` evaluation's row agent's `metric` against its run's column agent, per seed,
@@ -216,6 +234,11 @@ impl Measurements for Data<'_> {
             Quantity::Prob { group, agent, seat, actions } => {
                 seeds(self.per_seed_estimates(group, |i| {
                     self.policy_prob(i, agent, *seat, actions).map(Estimate::exact)
+                }))
+            }
+            Quantity::Swings { group, agent, seat, action, min_swing } => {
+                seeds(self.per_seed_estimates(group, |i| {
+                    self.policy_swings(i, agent, *seat, *action, *min_swing).map(Estimate::exact)
                 }))
             }
             Quantity::Training { group, series } => seeds(
@@ -363,7 +386,13 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     }
     let random = random_baselines(plan)?;
     let policies = plan.runs.iter().map(|r| read_policies(&r.dir)).collect::<Result<_, _>>()?;
-    let data = Data { plan, curves, evals, random, policies };
+    let policy_paths = (plan.runs.iter())
+        .map(|r| match r.config.get("record_policies") {
+            Some(ron::Value::Bool(true)) => RunDir::new(&r.dir).policy_paths(),
+            _ => Ok(PolicyPaths::new()),
+        })
+        .collect::<Result<_, _>>()?;
+    let data = Data { plan, curves, evals, random, policies, policy_paths };
     write_training_csv(&data)?;
     let outcomes: Vec<Outcome> = plan.file.claims.iter().map(|c| claims::judge(c, &data)).collect();
     let record = ClaimsFile {
