@@ -1,9 +1,13 @@
-//! Small reliability cases of `rpgc eval` and `rpgc env replay`: a cross-play's
-//! runs are told apart, a CSV that cannot be written names its path, and a replay's actions
-//! after the episode's end are reported rather than dropped silently.
+//! Small reliability cases of `rpgc eval`, `rpgc env replay`, `rpgc train` and a study's
+//! run files: a cross-play's runs are told apart, a CSV that cannot be written names its
+//! path, a replay's actions after the episode's end are reported rather than dropped
+//! silently and its errors name the script; a damaged `summary.json` or `metrics.jsonl` of a
+//! finished study run is named as unreadable (never "cannot write") and repaired or refused;
+//! a RON file nested too deeply, an `--out` that is a file or a dangling link, and a game
+//! path relative to another folder each get a message that says what to do.
 
 mod common;
-use common::{rpgc_in, text};
+use common::{flat, rpgc, rpgc_in, spec, text};
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -145,5 +149,223 @@ fn eval_refuses_a_memory_limit_that_would_disable_its_guard() {
         let t = text(&out);
         assert_eq!(out.status.code(), Some(2), "{limit}: {t}");
         assert!(t.contains("finite positive"), "{limit}: {t}");
+    }
+}
+
+/// A one-run self-play study on `matrix:demo` (3 updates), run into `OUT`; returns the study
+/// file and `OUT`.
+fn finished_study(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let file = dir.join("s.ron");
+    let body = format!(
+        r#"Study(title: "s", env: "matrix:demo",
+    budgets: {{"smoke": Budget(updates: 3, episodes: 8, config: {{"num_envs": 8, "hidden": [8]}})}},
+    runs: [Group(name: "sp", spec: "{}", seeds: [0])],
+    evaluations: [Population(name: "pop", groups: ["sp"])],
+    tables: [Training(title: "t", rows: [("sp", Series(group: "p|p (inner)"))]), Population(title: "pop", eval: "pop")])"#,
+        spec("sp")
+    );
+    std::fs::write(&file, body).unwrap();
+    let out = dir.join("out");
+    let o =
+        rpgc(&["study", "run", file.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    (file, out)
+}
+
+fn study_cmd(cmd: &str, file: &Path, out: &Path) -> std::process::Output {
+    let mut args = vec!["study", cmd, file.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    if cmd == "run" {
+        args.push("--quiet");
+    }
+    rpgc(&args)
+}
+
+/// A finished run whose `summary.json` is gone or cut short is not done: `status` says it
+/// resumes, `report` asks for `study run`, and `study run` writes the summary again (a
+/// resume of the finished run, no training), after which the report is the one before.
+#[test]
+fn a_lost_or_cut_summary_is_written_again_by_study_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (file, out) = finished_study(dir.path());
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let summary = out.join("runs/sp-s0/summary.json");
+    let whole = std::fs::read_to_string(&summary).unwrap();
+    for damage in ["remove", "cut"] {
+        if damage == "remove" {
+            std::fs::remove_file(&summary).unwrap();
+        } else {
+            std::fs::write(&summary, &whole[..whole.len() / 2]).unwrap();
+        }
+        let o = rpgc(&["study", "status", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{damage}: {}", text(&o));
+        assert!(text(&o).contains("partial (will resume)"), "{damage}: {}", text(&o));
+        let o = study_cmd("report", &file, &out);
+        assert_eq!(o.status.code(), Some(1), "{damage}: {}", text(&o));
+        assert!(!text(&o).contains("cannot write"), "{damage}: {}", text(&o));
+        assert!(flat(&o).contains("rpgc study run"), "{damage}: {}", text(&o));
+        let o = study_cmd("run", &file, &out);
+        assert!(o.status.success(), "{damage}: {}", text(&o));
+        assert_eq!(std::fs::read_to_string(&summary).unwrap(), whole, "{damage}");
+        assert_eq!(std::fs::read_to_string(out.join("report.md")).unwrap(), report, "{damage}");
+    }
+}
+
+/// Garbage appended to `metrics.jsonl` is a line that cannot be read, named by its number;
+/// an emptied file is refused, not reported as a run without curves.
+#[test]
+fn a_damaged_metrics_file_is_named_by_line_and_an_emptied_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (file, out) = finished_study(dir.path());
+    let metrics = out.join("runs/sp-s0/metrics.jsonl");
+    let whole = std::fs::read(&metrics).unwrap();
+    let mut garbage = whole.clone();
+    garbage.extend_from_slice(b"\xff\xfe garbage\n");
+    std::fs::write(&metrics, &garbage).unwrap();
+    let o = study_cmd("report", &file, &out);
+    let t = flat(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(t.contains("metrics.jsonl") && t.contains("cannot read line 4"), "{t}");
+    assert!(!t.contains("cannot write"), "{t}");
+    std::fs::write(&metrics, b"").unwrap();
+    let o = study_cmd("report", &file, &out);
+    let t = flat(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(t.contains("metrics.jsonl") && t.contains("0 of the run's 3 updates"), "{t}");
+    std::fs::write(&metrics, &whole).unwrap();
+    let o = study_cmd("report", &file, &out);
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+/// A file nested too deeply says so, without the RON library's advice to programmers.
+#[test]
+fn deep_nesting_in_a_study_file_is_said_plainly() {
+    let dir = tempfile::tempdir().unwrap();
+    let deep = format!("{}8{}", "[".repeat(300), "]".repeat(300));
+    let body = format!(
+        r#"Study(title: "s", env: "matrix:demo", budgets: {{"smoke": Budget(updates: 1, config: {{"hidden": {deep}}})}},
+    runs: [Group(name: "sp", spec: "{}", seeds: [0])])"#,
+        spec("sp")
+    );
+    let file = dir.path().join("deep.ron");
+    std::fs::write(&file, body).unwrap();
+    let o = rpgc(&["study", "status", file.to_str().unwrap()]);
+    let t = flat(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(t.contains("deep.ron") && t.contains("nested too deeply"), "{t}");
+    assert!(!t.contains("serde_stacker") && !t.contains("recursion_limit"), "{t}");
+    // A --config file too.
+    std::fs::write(dir.path().join("deep_config.ron"), format!("(env_options: {{\"x\": {deep}}})"))
+        .unwrap();
+    let o =
+        rpgc_in(dir.path(), &["train", &spec("sp"), "--config", "deep_config.ron", "--dry-run"]);
+    let t = flat(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(!t.contains("serde_stacker") && !t.contains("recursion_limit"), "{t}");
+}
+
+/// Every error of a replay script names the script.
+#[test]
+fn replay_errors_name_the_script() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (name, script, says) in [
+        (
+            "unknown.json",
+            r#"{"env": "matrix:nope", "actions": [[0, 0]]}"#,
+            "unknown environment `matrix:nope`",
+        ),
+        (
+            "range.json",
+            r#"{"env": "matrix:demo", "actions": [[7, 0]]}"#,
+            "action 7 of seat 0 is out of range",
+        ),
+        ("illegal.json", r#"{"env": "matrix:demo", "actions": [[0, 2]]}"#, "illegal"),
+    ] {
+        std::fs::write(d.join(name), script).unwrap();
+        let o = rpgc_in(d, &["env", "replay", name]);
+        let t = flat(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {t}");
+        assert!(t.contains(name) && t.contains(says), "{name}: {t}");
+    }
+}
+
+/// `train --out` that is a file, or a link to nothing, is refused saying so; nothing is
+/// moved or made, with `--force` too.
+#[cfg(unix)]
+#[test]
+fn an_out_that_is_a_file_or_a_dangling_link_is_refused_saying_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("file"), "mine").unwrap();
+    std::os::unix::fs::symlink(d.join("nowhere"), d.join("dangling")).unwrap();
+    for (out, says) in [("file", "is a file, not a run dir"), ("dangling", "which does not exist")]
+    {
+        for force in [false, true] {
+            let mut args = vec![
+                "train",
+                "sp.rpg",
+                "--env",
+                "matrix:demo",
+                "--updates",
+                "1",
+                "--out",
+                out,
+                "--quiet",
+            ];
+            if force {
+                args.push("--force");
+            }
+            std::fs::copy(
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("specs/sp.rpg"),
+                d.join("sp.rpg"),
+            )
+            .unwrap();
+            let o = rpgc_in(d, &args);
+            let t = flat(&o);
+            assert_eq!(o.status.code(), Some(1), "{out} {force}: {t}");
+            assert!(t.contains(says) && !t.contains("not empty"), "{out} {force}: {t}");
+        }
+    }
+    assert_eq!(std::fs::read_to_string(d.join("file")).unwrap(), "mine");
+    assert!(!d.join("nowhere").exists());
+    let left: Vec<_> = std::fs::read_dir(d).unwrap().flatten().map(|e| e.file_name()).collect();
+    assert_eq!(left.len(), 3, "nothing moved aside or made: {left:?}");
+}
+
+/// A run on a relative game path, evaluated from another folder, is refused saying that the
+/// path is relative to the folder it was trained from, not that the game changed.
+#[test]
+fn eval_from_another_folder_of_a_relative_game_says_where_to_run_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    std::fs::create_dir_all(a.join("elsewhere")).unwrap();
+    std::fs::write(a.join("game.ron"), "(common: [[1.0, 0.0], [0.0, 1.0]])").unwrap();
+    let o = rpgc_in(
+        &a,
+        &[
+            "train",
+            &spec("sp"),
+            "--env",
+            "matrix:game.ron",
+            "--updates",
+            "1",
+            "--out",
+            "r",
+            "--quiet",
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let o = rpgc_in(&a, &["eval", "r"]);
+    assert!(o.status.success(), "from its own folder: {}", text(&o));
+    // From a folder without the file, and from one whose `game.ron` is another game.
+    std::fs::write(a.join("elsewhere/game.ron"), "(common: [[0.0, 1.0], [1.0, 0.0]])").unwrap();
+    for (from, run) in [(dir.path().to_path_buf(), "a/r"), (a.join("elsewhere"), "../r")] {
+        let o = rpgc_in(&from, &["eval", run]);
+        let t = flat(&o);
+        assert_eq!(o.status.code(), Some(1), "{t}");
+        assert!(
+            t.contains("relative to the folder") && t.contains("run this command there"),
+            "{t}"
+        );
     }
 }

@@ -50,7 +50,7 @@ pub fn run(cmd: EnvCommand) -> CliResult {
         EnvCommand::Show { name, seed } => println!("{}", env::show(&name, seed)?),
         EnvCommand::Replay { file, render } => {
             let script = env::read_replay(&file)?;
-            let records = env::replay(&script, render)?;
+            let records = env::replay_named(&script, &file, render)?;
             if let Some(warning) = env::unplayed_actions(&script, &records) {
                 eprintln!("warning: {}: {warning}", file.display());
             }

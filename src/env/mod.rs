@@ -378,7 +378,7 @@ impl<G: Game> VecEnv for Vectorized<G> {
         let snap: Snapshot<G::State> =
             serde_json::from_slice(bytes).map_err(|e| RestoreError::Malformed(e.to_string()))?;
         let n = self.games.len();
-        if snap.variant != self.spec.name {
+        if !same_env_name(&snap.variant, &self.spec.name) {
             return Err(RestoreError::Variant {
                 found: snap.variant,
                 expected: self.spec.name.clone(),
@@ -492,6 +492,15 @@ pub fn make(
 pub fn game_file(name: &str) -> Option<&std::path::Path> {
     let variant = name.strip_prefix("matrix:").or_else(|| name.strip_prefix("repeated:"))?;
     matrix::is_game_file(variant).then(|| std::path::Path::new(variant))
+}
+
+/// Whether env names `a` and `b` name one env for a run's saved state: equal, or both a
+/// game file of one family. A game file is known by its content, not its path: a resume
+/// from another folder names the same file by another path, and the run record's content
+/// hash (checked before any state is read) is what tells two games apart.
+pub fn same_env_name(a: &str, b: &str) -> bool {
+    let family = |n: &str| n.split(':').next().unwrap_or("").to_string();
+    a == b || (game_file(a).is_some() && game_file(b).is_some() && family(a) == family(b))
 }
 
 /// A scripted episode: `{"env": NAME, "reset": {...}, "actions": [[a0, a1], ...]}`.
@@ -630,7 +639,35 @@ pub fn read_replay(path: &std::path::Path) -> Result<ReplayScript, EnvError> {
 
 /// Read a replay script file and replay it.
 pub fn replay_file(path: &std::path::Path, render: bool) -> Result<Vec<ReplayRecord>, EnvError> {
-    replay(&read_replay(path)?, render)
+    replay_named(&read_replay(path)?, path, render)
+}
+
+/// [`replay`] of the script read from `path`, its errors naming that file: an unknown env,
+/// a bad option, a bad reset pin or an illegal action is a fault of the script, and the
+/// user needs to know which file to fix. Errors of other files (a matrix game file the
+/// script's env names) keep their own file's name.
+pub fn replay_named(
+    script: &ReplayScript,
+    path: &std::path::Path,
+    render: bool,
+) -> Result<Vec<ReplayRecord>, EnvError> {
+    replay(script, render).map_err(|e| {
+        let reason = match e {
+            EnvError::File { .. } | EnvError::Input(_) => return e,
+            EnvError::Unknown { name, hint, .. } => {
+                let hint = hint.trim_end();
+                let hint = if hint.is_empty() {
+                    " (`rpgc env list` lists them)".to_string()
+                } else {
+                    format!("; {hint}")
+                };
+                format!("env: unknown environment `{name}`{hint}")
+            }
+            EnvError::Replay(reason) => reason,
+            other => other.to_string(),
+        };
+        EnvError::File { path: path.display().to_string(), reason }
+    })
 }
 
 /// The warning for a script with actions after its episode ended: a replay stops at the

@@ -97,14 +97,45 @@ impl RunAgents {
 /// # Errors
 /// A missing or malformed checkpoint or config, each naming the file.
 pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, TrainError> {
-    let policies = RunPolicies::load(dir)?;
+    load_run_with(dir, label, None)
+}
+
+/// [`load_run`], played on `env` in place of the env name its checkpoint holds: the same
+/// game by another path (a study's env, resolved against where the study file is now, after
+/// its folder moved). A game file there must have the content `run.json` recorded.
+///
+/// # Errors
+/// As [`load_run`], and an `env` that is not the run's env.
+pub fn load_run_on(dir: &Path, label: &str, env: &str) -> Result<RunAgents, TrainError> {
+    load_run_with(dir, label, Some(env))
+}
+
+fn load_run_with(dir: &Path, label: &str, env: Option<&str>) -> Result<RunAgents, TrainError> {
     let run = RunDir::new(dir);
+    // The game file first: loading the policies makes the env, and a relative game path
+    // read from another folder would otherwise fail there, naming only the path.
+    if let Ok((record, _)) = run.record() {
+        check_game_file(&run, env.unwrap_or(&record.env))?;
+    }
+    let policies = RunPolicies::load(dir)?;
     // A run dir made by `rpgc train` has its config; one written by other means may hold
     // only the checkpoint, and then plays with the env's default options.
     let env_options =
         if run.config_path().exists() { run.config()?.env_options } else { EnvOptions::default() };
-    check_game_file(&run, &policies.env)?;
-    let RunPolicies { env, shape, features, agents, checkpoint_sha256, .. } = policies;
+    let env = match env {
+        Some(e) if !crate::env::same_env_name(&policies.env, e) => {
+            return Err(TrainError::file(
+                &run.checkpoint_path(),
+                format!("is of `{}`, not `{e}`", policies.env),
+            ))
+        }
+        Some(e) => e.to_string(),
+        None => {
+            check_game_file(&run, &policies.env)?;
+            policies.env.clone()
+        }
+    };
+    let RunPolicies { shape, features, agents, checkpoint_sha256, .. } = policies;
     Ok(RunAgents {
         dir: dir.to_path_buf(),
         label: label.to_string(),
@@ -119,20 +150,39 @@ pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, TrainError> {
 
 /// A run on a game file is evaluated on the game it was trained on: the file its env names
 /// must still have the content `run.json` recorded.
-fn check_game_file(run: &RunDir, env: &str) -> Result<(), TrainError> {
+pub(crate) fn check_game_file(run: &RunDir, env: &str) -> Result<(), TrainError> {
     let Some(file) = crate::env::game_file(env) else { return Ok(()) };
     let (record, _) = run.record()?;
     let Some(recorded) = record.env_file_sha256 else { return Ok(()) };
-    let now = crate::train::record::env_file_sha256(env)?;
+    // A relative game path was relative to the folder the run was trained from; read from
+    // another folder it names another file (or none), which is no change of the game.
+    let elsewhere = if file.is_relative() {
+        format!(
+            "; `{env}` names it relative to the folder {} was trained from: run this command \
+             there",
+            run.root().display()
+        )
+    } else {
+        String::new()
+    };
+    let now = match crate::train::record::env_file_sha256(env) {
+        Ok(now) => now,
+        Err(TrainError::File { path, reason }) => {
+            return Err(TrainError::File { path, reason: format!("{reason}{elsewhere}") })
+        }
+        Err(e) => return Err(e),
+    };
     if now.as_deref() != Some(recorded.as_str()) {
-        return Err(TrainError::file(
-            file,
+        let why = if file.is_relative() {
+            format!("is not the game {} was trained on{elsewhere}", run.root().display())
+        } else {
             format!(
                 "is not the game {} was trained on (its content changed since; run.json \
                  records SHA-256 {recorded})",
                 run.root().display()
-            ),
-        ));
+            )
+        };
+        return Err(TrainError::file(file, why));
     }
     Ok(())
 }

@@ -373,7 +373,7 @@ pub fn read(path: &Path) -> Result<StudyFile, StudyError> {
     })?;
     crate::train::config::ron_options()
         .from_str(&text)
-        .map_err(|e| StudyError::at(path, "", e.to_string()))
+        .map_err(|e| StudyError::at(path, "", crate::train::config::ron_error(&e)))
 }
 
 #[cfg(test)]

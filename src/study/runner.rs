@@ -30,16 +30,27 @@ pub enum RunState {
     Fresh,
 }
 
-/// The state of run `i` of `plan`.
+/// The state of run `i` of `plan`. A run marked done whose `summary.json` is missing or
+/// cut short (a full disk, a hand edit) counts as partial: resuming the finished run writes
+/// the summary again from its checkpoint and metrics without training, so `study run`
+/// repairs it and `study report` asks for that instead of failing on the file.
 pub fn state(plan: &Plan, i: usize) -> RunState {
     let dir = &plan.runs[i].dir;
-    if dir.join(DONE_MARKER).is_file() {
+    let run = RunDir::new(dir);
+    if dir.join(DONE_MARKER).is_file() && summary_readable(&run) {
         RunState::Done
-    } else if RunDir::new(dir).checkpoint_path().is_file() {
+    } else if run.checkpoint_path().is_file() {
         RunState::Partial
     } else {
         RunState::Fresh
     }
+}
+
+/// Whether the run's `summary.json` is there and whole JSON. Only its syntax is checked, so
+/// summaries of earlier versions, whose fields may differ, still count.
+fn summary_readable(run: &RunDir) -> bool {
+    crate::io::read_capped(&run.summary_path(), crate::io::MAX_INPUT_BYTES)
+        .is_ok_and(|b| serde_json::from_slice::<serde::de::IgnoredAny>(&b).is_ok())
 }
 
 /// The `rpgc train` arguments of run `i`. The one place that knows the train command line.

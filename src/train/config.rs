@@ -206,6 +206,23 @@ pub fn ron_options() -> ron::Options {
     ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
 }
 
+/// How deep [`ron_options`] lets brackets nest: the RON library's default, which keeps a
+/// hostile file from overflowing the stack.
+const RON_NESTING: usize = 128;
+
+/// A RON error as rpgc's messages give it: the library's text, except that a file nested
+/// too deeply is said so plainly, without the library's advice to its own programmers
+/// (options and crates a user of rpgc cannot set).
+pub fn ron_error(e: &ron::error::SpannedError) -> String {
+    match e.code {
+        ron::Error::ExceededRecursionLimit => format!(
+            "{}: nested too deeply (brackets may nest at most {RON_NESTING} levels)",
+            e.span
+        ),
+        _ => e.to_string(),
+    }
+}
+
 impl ConfigFile {
     /// This file with every key `top` sets replaced by `top`'s value (`--cfg` over
     /// `--config`).
@@ -288,11 +305,11 @@ impl ConfigFile {
             let field = Path::new("--config (inline)");
             return ron_options()
                 .from_str(text)
-                .map_err(|e| TrainError::file(field, e.to_string()));
+                .map_err(|e| TrainError::file(field, ron_error(&e)));
         }
         let text = crate::io::read_text(path, crate::io::MAX_INPUT_BYTES)
             .map_err(|e| TrainError::file(path, input_reason(&e)))?;
-        ron_options().from_str(&text).map_err(|e| TrainError::file(path, e.to_string()))
+        ron_options().from_str(&text).map_err(|e| TrainError::file(path, ron_error(&e)))
     }
 }
 

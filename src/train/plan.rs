@@ -528,7 +528,15 @@ pub fn check_memory(schedule: &Schedule, config: &Config, spec: &EnvSpec) -> Res
 /// record that cannot be read is left for the evaluation itself to report, naming the file.
 pub fn check_eval(run: &Path, num_envs: usize, limit: f32) -> Result<(), PlanError> {
     let Ok((record, _)) = super::record::RunRecord::read(run) else { return Ok(()) };
-    let probe = env::make(&record.env, 1, 0, &Default::default())?;
+    let probe = match env::make(&record.env, 1, 0, &Default::default()) {
+        Ok(probe) => probe,
+        Err(e) => {
+            // A game file that cannot be read here (a relative path, read from another
+            // folder than the run was trained from) is said as the evaluation says it.
+            crate::eval::check_game_file(&super::RunDir::new(run), &record.env)?;
+            return Err(e.into());
+        }
+    };
     check_eval_memory(probe.spec(), num_envs, limit)
 }
 

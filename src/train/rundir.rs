@@ -233,14 +233,21 @@ impl RunDir {
         Ok(curves)
     }
 
-    /// The non-empty lines of `metrics.jsonl`, each read as a `T`.
+    /// The non-empty lines of `metrics.jsonl`, each read as a `T`. The file is read as bytes
+    /// and each line checked on its own, so a line that is not UTF-8 (garbage appended, a
+    /// disk error) is named by its number like a line that is not a record.
     fn metrics_lines<T: serde::de::DeserializeOwned>(&self) -> Result<Vec<T>, TrainError> {
         let path = self.metrics_path();
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
-        (text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()))
+        let bytes = std::fs::read(&path)
+            .map_err(|e| TrainError::file(&path, format!("cannot read: {e}")))?;
+        (bytes.split(|&b| b == b'\n').enumerate())
+            .filter(|(_, l)| !l.trim_ascii().is_empty())
             .map(|(n, line)| {
-                serde_json::from_str(line)
-                    .map_err(|e| TrainError::file(&path, format!("line {}: {e}", n + 1)))
+                let bad = |why: String| {
+                    TrainError::file(&path, format!("cannot read line {}: {why}", n + 1))
+                };
+                let line = std::str::from_utf8(line).map_err(|e| bad(e.to_string()))?;
+                serde_json::from_str(line).map_err(|e| bad(e.to_string()))
             })
             .collect()
     }
@@ -248,11 +255,19 @@ impl RunDir {
     /// The finished run's summary.
     ///
     /// # Errors
-    /// A missing or malformed `summary.json`, naming it.
+    /// A missing or malformed `summary.json`, naming it and how to write it again
+    /// (a `--resume` of the finished run writes it from the checkpoint and the metrics).
     pub fn summary(&self) -> Result<Summary, TrainError> {
         let path = self.summary_path();
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
-        serde_json::from_str(&text).map_err(|e| TrainError::file(&path, e.to_string()))
+        let again = format!(
+            "`rpgc train --resume --out {}` writes it again from the run's checkpoint",
+            self.root.display()
+        );
+        let text = crate::io::read_text(&path, crate::io::MAX_INPUT_BYTES).map_err(|e| {
+            TrainError::file(&path, format!("cannot read: {}; {again}", input_reason(&e)))
+        })?;
+        serde_json::from_str(&text)
+            .map_err(|e| TrainError::file(&path, format!("cannot read: {e}; {again}")))
     }
 
     /// The checkpoint, read and hash-checked.
@@ -461,6 +476,7 @@ fn start_fresh(
     let occupied = |out: &Path| {
         out.exists() && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true)
     };
+    refuse_non_folder(out)?;
     if occupied(out) && !opts.force {
         return Err(taken(out));
     }
@@ -489,6 +505,29 @@ fn start_fresh(
         }
     };
     Ok((lock.moved_to(out), hash, moved_aside))
+}
+
+/// Refuse an `--out` that is not a folder and cannot become one: a file (or a link to one)
+/// is no run dir, and `--force` would move someone's file aside; a link to nothing would
+/// make the run dir at wherever it points, or fail late. A missing path or a folder (or a
+/// link to one) passes, for the checks that follow.
+fn refuse_non_folder(out: &Path) -> Result<(), TrainError> {
+    let Ok(meta) = std::fs::symlink_metadata(out) else { return Ok(()) };
+    if meta.file_type().is_symlink() && !out.exists() {
+        let to = std::fs::read_link(out).map(|t| t.display().to_string()).unwrap_or_default();
+        return Err(TrainError::RunDir(format!(
+            "--out {} is a symbolic link to `{to}`, which does not exist: give a folder (or a \
+             new path) as --out, or remove the link",
+            out.display()
+        )));
+    }
+    if !out.is_dir() {
+        return Err(TrainError::RunDir(format!(
+            "--out {} is a file, not a run dir: give a folder (or a new path) as --out",
+            out.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Now, as `run.json` records times.

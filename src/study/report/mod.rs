@@ -355,7 +355,24 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     }
     let mut curves = Vec::new();
     for r in &plan.runs {
-        curves.push(RunDir::new(&r.dir).return_curves()?);
+        let run = RunDir::new(&r.dir);
+        let c = run.return_curves()?;
+        // A done run holds one record per update; fewer (an emptied or cut file) would
+        // silently shorten its curves and training tables, so the report refuses instead.
+        let recorded = c.values().flatten().map(|(u, _)| *u).collect::<BTreeSet<_>>().len();
+        if recorded < r.updates {
+            return Err(StudyError::Io {
+                path: run.metrics_path().display().to_string(),
+                reason: format!(
+                    "holds the records of {recorded} of the run's {} updates, so its curves \
+                     and training tables would be cut short; the records cannot be made \
+                     again: remove {} and run `rpgc study run` to train the run again",
+                    r.updates,
+                    r.dir.display()
+                ),
+            });
+        }
+        curves.push(c);
     }
     let mut evals = BTreeMap::new();
     for e in &plan.file.evaluations {
