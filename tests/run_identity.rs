@@ -2,7 +2,9 @@
 //! another run than its file asks for (edited budget, params, config, a shared `--out`), an
 //! evaluation is recomputed when any of its inputs changes, a resume accepts any path to the
 //! same fixed agent and refuses an edited game file, and a finished run resumed keeps its
-//! summary.
+//! summary. Paths are no part of a run: a moved study folder or a resume from another folder
+//! finds the same runs, and a spec edited only in comments or layout is the same spec. A cut
+//! or edited evaluation CSV beside its cache key is evaluated again.
 
 mod common;
 use common::{rpgc, rpgc_in, spec, text};
@@ -243,4 +245,158 @@ fn a_study_reads_a_game_file_relative_to_itself() {
     let out = tmp.path().join("out");
     let o = run(&file, &out, &[]);
     assert!(o.status.success(), "{}", text(&o));
+}
+
+/// An evaluation CSV cut to its header, with a row deleted or a value edited beside its
+/// matching cache key, is evaluated again: the report comes out as before, the CSV too.
+#[test]
+fn a_cut_or_edited_evaluation_csv_is_evaluated_again() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let file = study(tmp.path(), "s", 3, 8, "");
+    let o = run(&file, &out, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let csvs: Vec<PathBuf> = std::fs::read_dir(out.join("eval"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "csv"))
+        .collect();
+    assert!(csvs.len() >= 2, "the attack and the random pair: {csvs:?}");
+    for csv in &csvs {
+        let whole = std::fs::read_to_string(csv).unwrap();
+        let header = whole.lines().next().unwrap();
+        let first_row = whole.lines().nth(1).unwrap();
+        // The row with its `mean` value replaced by 99.0.
+        let cols: Vec<&str> = header.split(',').collect();
+        let at = cols.iter().position(|c| *c == "mean").expect("a mean column");
+        let mut edited: Vec<String> = first_row.split(',').map(String::from).collect();
+        edited[at] = "99.0".into();
+        let damaged = [
+            format!("{header}\n"),
+            whole.replacen(&format!("{first_row}\n"), "", 1),
+            whole.replacen(first_row, &edited.join(","), 1),
+        ];
+        for (k, bad) in damaged.iter().enumerate() {
+            assert_ne!(bad, &whole, "damage {k} of {}", csv.display());
+            std::fs::write(csv, bad).unwrap();
+            let o =
+                rpgc(&["study", "report", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+            assert!(o.status.success(), "{}", text(&o));
+            assert_eq!(
+                std::fs::read_to_string(out.join("report.md")).unwrap(),
+                report,
+                "damage {k} of {}",
+                csv.display()
+            );
+            assert_eq!(std::fs::read_to_string(csv).unwrap(), whole, "damage {k}: evaluated again");
+        }
+    }
+}
+
+/// Moving the study folder (its game file with it) keeps every run current: the env is
+/// known by its game's content, not by the path that names it.
+#[test]
+fn a_moved_study_folder_finds_its_runs_current() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("first");
+    std::fs::create_dir_all(dir.join("games")).unwrap();
+    std::fs::write(dir.join("games/g.ron"), "(common: [[1.0, 0.0], [0.0, 1.0]])").unwrap();
+    std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("specs/sp.rpg"), dir.join("sp.rpg"))
+        .unwrap();
+    let body = r#"Study(title: "g", env: "matrix:games/g.ron",
+    budgets: {"smoke": Budget(updates: 2, episodes: 8, config: {"num_envs": 8, "hidden": [8]})},
+    runs: [Group(name: "sp", spec: "sp.rpg", seeds: [0])],
+    evaluations: [Population(name: "pop", groups: ["sp"])],
+    tables: [Population(title: "pop", eval: "pop")])"#;
+    std::fs::write(dir.join("g.ron"), body).unwrap();
+    let out = tmp.path().join("out");
+    let o = run(&dir.join("g.ron"), &out, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let moved = tmp.path().join("moved");
+    std::fs::rename(&dir, &moved).unwrap();
+    let o = rpgc(&[
+        "study",
+        "status",
+        moved.join("g.ron").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("1 done") && !text(&o).contains("stale"), "{}", text(&o));
+    let o = rpgc(&[
+        "study",
+        "report",
+        moved.join("g.ron").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    // A spec edited in comments and layout only asks for the same run.
+    let spec_text = std::fs::read_to_string(moved.join("sp.rpg")).unwrap();
+    let relaid = format!("// the same spec, laid out anew\n{}\n\n", spec_text.replace(" ", "   "));
+    std::fs::write(moved.join("sp.rpg"), relaid).unwrap();
+    let o = rpgc(&[
+        "study",
+        "status",
+        moved.join("g.ron").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(text(&o).contains("1 done") && !text(&o).contains("stale"), "{}", text(&o));
+    // An edit that changes what the spec computes is still another run.
+    std::fs::write(moved.join("sp.rpg"), spec_text.replace(": 1", ": 0.5")).unwrap();
+    let o = rpgc(&[
+        "study",
+        "status",
+        moved.join("g.ron").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(text(&o).contains("1 stale"), "{}", text(&o));
+}
+
+/// `train --resume` from another folder, naming the same game file and spec by other paths,
+/// continues the run; a spec edited only in comments and layout resumes too.
+#[test]
+fn a_resume_from_another_folder_or_of_a_relaid_spec_continues_the_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    std::fs::create_dir_all(a.join("sub")).unwrap();
+    std::fs::write(a.join("game.ron"), "(common: [[1.0, 0.0], [0.0, 1.0]])").unwrap();
+    std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("specs/sp.rpg"), a.join("sp.rpg"))
+        .unwrap();
+    let o = train(&a, &["sp.rpg", "--env", "matrix:game.ron", "--updates", "2", "--out", "r"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = train(
+        &a.join("sub"),
+        &[
+            "../sp.rpg",
+            "--env",
+            "matrix:../game.ron",
+            "--updates",
+            "3",
+            "--out",
+            "../r",
+            "--resume",
+        ],
+    );
+    assert!(o.status.success(), "from another folder: {}", text(&o));
+    let spec_text = std::fs::read_to_string(a.join("sp.rpg")).unwrap();
+    std::fs::write(a.join("sp.rpg"), format!("// a comment\n\n{spec_text}\n// another\n")).unwrap();
+    let o = train(
+        &a,
+        &["sp.rpg", "--env", "matrix:game.ron", "--updates", "4", "--out", "r", "--resume"],
+    );
+    assert!(o.status.success(), "a spec edited in comments only: {}", text(&o));
+    let m = std::fs::read_to_string(a.join("r/metrics.jsonl")).unwrap();
+    assert_eq!(m.lines().count(), 4);
+    std::fs::write(a.join("sp.rpg"), spec_text.replace(": 1", ": 0.5")).unwrap();
+    let o = train(
+        &a,
+        &["sp.rpg", "--env", "matrix:game.ron", "--updates", "5", "--out", "r", "--resume"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("spec text"), "{}", text(&o));
 }

@@ -91,7 +91,16 @@ pub fn check(plan: &Plan, i: usize) -> Result<Option<Stale>, StudyError> {
         Ok((r, _)) => r,
         Err(e) => return Ok(Some(Stale { run: i, differences: vec![e.to_string()] })),
     };
-    let expected = expected(plan, i)?;
+    let mut expected = expected(plan, i)?;
+    // A spec edited only in comments or layout asks for the same run (compared by parsed
+    // content against the text the run dir was trained on).
+    let (run_dir, spec_now) = (RunDir::new(dir), &plan.runs[i].spec);
+    if let (Ok(then), Ok(now)) = (
+        crate::io::read_text(&run_dir.spec_path(), crate::io::MAX_INPUT_BYTES),
+        crate::io::read_text(spec_now, crate::io::MAX_INPUT_BYTES),
+    ) {
+        recorded.adopt_equivalent_spec(&mut expected, &then, &now);
+    }
     let mut differences = recorded.differences(&expected);
     if recorded.identity() != expected.identity() && differences.is_empty() {
         differences.push("the record's identity (run.json was edited)".into());

@@ -232,7 +232,14 @@ impl RunRecord {
             }
         };
         field("algorithm", self.algorithm.clone(), given.algorithm.clone());
-        field("env", format!("`{}`", self.env), format!("`{}`", given.env));
+        // A file-backed env is known by its game file's content (compared below), as the
+        // identity knows it, not by the path that named it: a moved study folder, a copy of
+        // the file or a resume from another folder names the same game by another path.
+        let env = |r: &RunRecord| match r.env_file_sha256 {
+            Some(_) => format!("`{}:` with a game file", r.env.split(':').next().unwrap_or("")),
+            None => format!("`{}`", r.env),
+        };
+        field("env", env(self), env(given));
         field("seed", self.seed.to_string(), given.seed.to_string());
         for key in
             self.params.keys().chain(given.params.keys().filter(|k| !self.params.contains_key(*k)))
@@ -289,6 +296,36 @@ impl RunRecord {
             field(&format!("config `{key}`"), "unset".into(), v.to_string());
         }
         out
+    }
+}
+
+impl RunRecord {
+    /// Take the recorded spec hash into `given` (the command's record) when the two spec
+    /// texts differ only in comments and layout: both parse, and their canonical forms (the
+    /// pretty-printer's text) are equal. The identity hashes the spec's bytes, and run dirs
+    /// made so must keep theirs; this comparison by parsed content is how an edit that changes
+    /// nothing a run computes is told from one that does, without re-identifying any run.
+    /// `recorded_text` is the run dir's `spec.rpg`, `given_text` the spec now.
+    pub fn adopt_equivalent_spec(
+        &self,
+        given: &mut RunRecord,
+        recorded_text: &str,
+        given_text: &str,
+    ) {
+        if self.spec_sha256 != given.spec_sha256
+            && sha256(recorded_text.as_bytes()) == self.spec_sha256
+            && same_spec_content(recorded_text, given_text)
+        {
+            given.spec_sha256.clone_from(&self.spec_sha256);
+        }
+    }
+}
+
+/// Whether two spec texts are one spec: both parse and print to the same canonical text.
+fn same_spec_content(a: &str, b: &str) -> bool {
+    match (crate::spec::parse(a), crate::spec::parse(b)) {
+        (Ok(a), Ok(b)) => crate::spec::pretty::pretty(&a) == crate::spec::pretty::pretty(&b),
+        _ => false,
     }
 }
 

@@ -588,6 +588,13 @@ fn resume(
     };
     let mut given =
         RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
+    // A spec edited only in comments or layout is the same run (spec.rpg is the text the
+    // run was trained on; a run dir without it is compared by hash alone).
+    if let Ok(recorded_text) =
+        crate::io::read_text(&RunDir::new(out).spec_path(), crate::io::MAX_INPUT_BYTES)
+    {
+        recorded.adopt_equivalent_spec(&mut given, &recorded_text, &opts.spec_text);
+    }
     let diffs = recorded.differences(&given);
     if !diffs.is_empty() {
         return Err(TrainError::RunDir(format!(

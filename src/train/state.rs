@@ -369,7 +369,9 @@ impl Trainer {
                 names.join(", ")
             )));
         }
-        if state.env != self.env_name {
+        // A game file by another path is the same env (its content is checked by the
+        // run record before a state is read).
+        if !crate::env::same_env_name(&state.env, &self.env_name) {
             return Err(mismatch(format!(
                 "is of `{}`, this run of `{}`",
                 state.env, self.env_name

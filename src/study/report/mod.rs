@@ -274,7 +274,7 @@ fn random_baselines(plan: &Plan) -> Result<BTreeMap<String, Vec<Cell>>, StudyErr
         if out.contains_key(&r.env) {
             continue;
         }
-        let mut run = eval::load_run(&plan.runs[i].dir, RANDOM)?;
+        let mut run = eval::load_run_on(&plan.runs[i].dir, RANDOM, &r.env)?;
         let Some((_, params)) = run.agents.first().cloned() else { continue };
         let zero = crate::nn::Params::from_entries(
             params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
@@ -468,7 +468,9 @@ fn evaluation_key(
 /// The cells of evaluation `e`: from its CSV when an earlier report evaluated exactly these
 /// inputs (its key file `eval/NAME.key.json` holds their hash), else evaluated now.
 fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
-    let load = |i: usize| eval::load_run(&plan.runs[i].dir, &plan.runs[i].id);
+    // On the env the study names now (the run's game by its path today), which the survey
+    // found to be the run's.
+    let load = |i: usize| eval::load_run_on(&plan.runs[i].dir, &plan.runs[i].id, &plan.runs[i].env);
     let runs_of =
         |groups: &[String]| -> Vec<usize> { groups.iter().flat_map(|g| plan.runs_of(g)).collect() };
     let mut loaded: Vec<RunAgents> = Vec::new();
