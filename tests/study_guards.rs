@@ -526,3 +526,52 @@ fn a_run_id_too_long_for_a_file_name_is_refused_before_anything_is_written() {
     let sweep = format!(r#"sweep: {{"config.hidden": [[{widths}]]}}"#);
     study_refused(&study("updates: 1", &sp_group(&sweep), ""), "runs[0]", "at most 200 characters");
 }
+
+/// A group's `label` names it in every table and figure of the report (Training and
+/// Population tables, Bars and Curves), as in heatmaps and Attack tables; a swept group's
+/// rows keep their points after the label.
+#[test]
+fn a_group_label_names_the_group_in_every_table_and_figure() {
+    let group = format!(
+        r#"Group(name: "g", label: "Self|play", spec: "{}", seeds: [0], sweep: {{"config.base_lr": [0.01, 0.1]}})"#,
+        spec("sp")
+    );
+    let extra = r#"evaluations: [Population(name: "pop", groups: ["g"])],
+        tables: [Training(title: "Training", rows: [("g", Series(group: "p|p (inner)"))]),
+                 Population(title: "Population", eval: "pop")],
+        figures: [Curves(name: "curves", rows: [("g", Series(group: "p|p (inner)"))]), Bars(name: "bars", eval: "pop")]"#;
+    let body =
+        study(r#"updates: 2, episodes: 4, config: {"num_envs": 4, "hidden": [4]}"#, &group, extra);
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("labelled.ron");
+    std::fs::write(&file, body).unwrap();
+    let out = tmp.path().join("out");
+    let o =
+        rpgc(&["study", "run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for title in ["## Training", "## Population"] {
+        let at = md.find(title).unwrap_or_else(|| panic!("no {title}:\n{md}"));
+        let section = &md[at..];
+        let section = &section[..section[3..].find("\n## ").map_or(section.len(), |e| e + 3)];
+        for point in ["base_lr=0.01", "base_lr=0.1"] {
+            // The label, its `|` escaped so the table keeps its columns.
+            let row = format!("| Self\\|play[{point}] |");
+            assert!(section.contains(&row), "{title}: no row {row}:\n{section}");
+        }
+        assert!(!section.contains("| g["), "{title} names the group, not its label:\n{section}");
+    }
+    for figure in ["curves.svg", "bars.svg"] {
+        let svg = std::fs::read_to_string(out.join("figures").join(figure)).unwrap();
+        assert!(svg.contains("Self|play[base_lr=0.01]"), "{figure} shows the label");
+    }
+}
+
+/// A group name too long for a file name is refused when the study is read, naming the
+/// group, before any folder is made (it is part of every run id).
+#[test]
+fn a_group_name_too_long_for_a_file_name_is_refused_before_anything_is_written() {
+    let group =
+        format!(r#"Group(name: "{}", spec: "{}", seeds: [0])"#, "g".repeat(240), spec("sp"));
+    study_refused(&study("updates: 1", &group, ""), "runs[0]", "at most 200 characters");
+}

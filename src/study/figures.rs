@@ -70,7 +70,13 @@ pub fn curve_lines(plan: &Plan, curves: &[Curves], rows: &[(String, Series)]) ->
             _ => ", thin: each seed".into(),
         };
         out.series.push(plot::Series {
-            name: format!("{g}: {} seat {} (n={}{spread})", s.group, s.seat, runs.len()),
+            name: format!(
+                "{}: {} seat {} (n={}{spread})",
+                plan.cohort_label(&g),
+                s.group,
+                s.seat,
+                runs.len()
+            ),
             points: cis.iter().map(|(x, c)| (*x, c.mean)).collect(),
         });
     }

@@ -109,6 +109,17 @@ impl Plan {
         }
     }
 
+    /// The report's name of cohort `name` (a group, or a group with its swept values,
+    /// `ad_rpg[lambda=0.5]`): the group's `label` in place of its name, the values kept.
+    /// A name of no group is returned as it is.
+    pub fn cohort_label(&self, name: &str) -> String {
+        let (group, _) = split_cohort(name);
+        match self.file.runs.iter().find(|g| g.name == group) {
+            Some(g) => format!("{}{}", g.label(), &name[group.len()..]),
+            None => name.to_string(),
+        }
+    }
+
     /// The group of run `i`.
     pub fn group_of(&self, i: usize) -> &Group {
         &self.file.runs[self.runs[i].group]

@@ -678,7 +678,7 @@ fn table(data: &Data, t: &Table) -> TableDoc {
                 .map(|(g, c, s)| TrainingRow {
                     values: data.per_seed(&c, |i| Some(final_value(&data.curves[i], s))),
                     paper: paper.get(&c).or(paper.get(g)).cloned(),
-                    group: c,
+                    group: data.plan.cohort_label(&c),
                     series: s.clone(),
                 })
                 .collect(),
@@ -692,12 +692,15 @@ fn table(data: &Data, t: &Table) -> TableDoc {
                 .map(|(group, values)| PopulationRow {
                     paper_self_play: paper.get(&format!("{group}/sp")).cloned(),
                     paper_cross_play: paper.get(&format!("{group}/xp")).cloned(),
-                    group,
+                    group: data.plan.cohort_label(&group),
                     values,
                 })
                 .collect();
             let marked = has_marks(&data.evals[e]).then(|| MarkedTable {
-                rows: population(data, e, eval::Metric::MarkedFraction),
+                rows: population(data, e, eval::Metric::MarkedFraction)
+                    .into_iter()
+                    .map(|(g, values)| (data.plan.cohort_label(&g), values))
+                    .collect(),
                 random: data.random_value(eval::Metric::MarkedFraction).map(|m| m.mean),
             });
             TableDoc::Population {
@@ -947,7 +950,7 @@ fn figure(data: &Data, f: &Figure) -> Result<Option<FigureDoc>, StudyError> {
                 let stats: Vec<(String, [MeanCi; 3])> =
                     population(data, e, eval::Metric::ReturnRow)
                         .into_iter()
-                        .map(|(g, per)| (g, intervals(&per)))
+                        .map(|(g, per)| (plan.cohort_label(&g), intervals(&per)))
                         .collect();
                 super::figures::bars(&path, e, &stats)
             }

@@ -193,7 +193,7 @@ fn table(t: &TableDoc, md: &mut String) {
                 let _ = writeln!(
                     md,
                     "| {} | `{}` seat {} | {} | {} |",
-                    r.group,
+                    escape(&r.group),
                     escape(&r.series.group),
                     r.series.seat,
                     render_seeds(&r.values),
@@ -210,7 +210,8 @@ fn table(t: &TableDoc, md: &mut String) {
             {
                 let _ = writeln!(
                     md,
-                    "| {group} | {} | {} | {} | {} | {} |",
+                    "| {} | {} | {} | {} | {} | {} |",
+                    escape(group),
                     render_seeds(sp),
                     render_seeds(xp),
                     render_seeds(xr),
@@ -226,7 +227,8 @@ fn table(t: &TableDoc, md: &mut String) {
                 for (g, [sp, xp, xr]) in &marked.rows {
                     let _ = writeln!(
                         md,
-                        "| {g} | {} | {} | {} |",
+                        "| {} | {} | {} | {} |",
+                        escape(g),
                         render_seeds(sp),
                         render_seeds(xp),
                         render_seeds(xr)
