@@ -101,8 +101,11 @@ fn strings() -> Vec<String> {
     ]
 }
 
+/// Byte spans `[start, end)` of tokens in an input.
+type Spans = Vec<(usize, usize)>;
+
 /// Byte spans of number tokens and of string literals' contents.
-fn tokens(s: &[u8]) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
+fn tokens(s: &[u8]) -> (Spans, Spans) {
     let (mut nums, mut strs) = (Vec::new(), Vec::new());
     let mut i = 0;
     while i < s.len() {
