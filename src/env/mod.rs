@@ -498,7 +498,7 @@ pub fn game_file(name: &str) -> Option<&std::path::Path> {
 /// game file of one family. A game file is known by its content, not its path: a resume
 /// from another folder names the same file by another path, and the run record's content
 /// hash (checked before any state is read) is what tells two games apart.
-pub fn same_env_name(a: &str, b: &str) -> bool {
+pub(crate) fn same_env_name(a: &str, b: &str) -> bool {
     let family = |n: &str| n.split(':').next().unwrap_or("").to_string();
     a == b || (game_file(a).is_some() && game_file(b).is_some() && family(a) == family(b))
 }

@@ -306,7 +306,7 @@ impl RunRecord {
     /// made so must keep theirs; this comparison by parsed content is how an edit that changes
     /// nothing a run computes is told from one that does, without re-identifying any run.
     /// `recorded_text` is the run dir's `spec.rpg`, `given_text` the spec now.
-    pub fn adopt_equivalent_spec(
+    pub(crate) fn adopt_equivalent_spec(
         &self,
         given: &mut RunRecord,
         recorded_text: &str,
