@@ -24,7 +24,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use super::checkpoint::{self, Checkpoint};
-use super::config::{input_reason, ron_options, Config};
+use super::config::{input_reason, ron_error, ron_options, Config};
 use super::lock::RunLock;
 use super::record::{FixedSource, Resume, RunRecord};
 use super::trained::{pick_agent, AgentSource};
@@ -205,7 +205,7 @@ impl RunDir {
         let text = crate::io::read_text(&path, crate::io::MAX_INPUT_BYTES).map_err(|e| {
             TrainError::file(&path, format!("{} (is this a run dir?)", input_reason(&e)))
         })?;
-        ron_options().from_str(&text).map_err(|e| TrainError::file(&path, e.to_string()))
+        ron_options().from_str(&text).map_err(|e| TrainError::file(&path, ron_error(&e)))
     }
 
     /// Every update's record, in order.
