@@ -30,7 +30,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use super::checkpoint::{self, Checkpoint};
-use super::config::{input_reason, ron_options, Config};
+use super::config::{input_reason, ron_error, ron_options, Config};
 use super::lock::RunLock;
 use super::record::{FixedSource, Resume, RunRecord};
 use super::trained::{pick_agent, AgentSource};
@@ -237,7 +237,7 @@ impl RunDir {
         let text = crate::io::read_text(&path, crate::io::MAX_INPUT_BYTES).map_err(|e| {
             TrainError::file(&path, format!("{} (is this a run dir?)", input_reason(&e)))
         })?;
-        ron_options().from_str(&text).map_err(|e| TrainError::file(&path, e.to_string()))
+        ron_options().from_str(&text).map_err(|e| TrainError::file(&path, ron_error(&e)))
     }
 
     /// Every update's record, in order.
@@ -281,24 +281,30 @@ impl RunDir {
     }
 
     /// The non-empty lines of `metrics.jsonl` (of a published run, `metrics.jsonl.gz`),
-    /// each read as a `T`.
+    /// each read as a `T`. The file is read as bytes and each line checked on its own, so a
+    /// line that is not UTF-8 (garbage appended, a disk error) is named by its number like a
+    /// line that is not a record.
     fn metrics_lines<T: serde::de::DeserializeOwned>(&self) -> Result<Vec<T>, TrainError> {
         let mut path = self.metrics_path();
         let published = self.root.join(PUBLISHED_METRICS_FILE);
-        let text = if !path.exists() && published.is_file() {
+        let bytes = if !path.exists() && published.is_file() {
             path = published;
             let file = std::fs::File::open(&path).map_err(|e| TrainError::io(&path, e))?;
-            let mut text = String::new();
-            std::io::Read::read_to_string(&mut flate2::read::GzDecoder::new(file), &mut text)
+            let mut bytes = Vec::new();
+            std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(file), &mut bytes)
                 .map_err(|e| TrainError::file(&path, format!("cannot read: {e}")))?;
-            text
+            bytes
         } else {
-            std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?
+            std::fs::read(&path).map_err(|e| TrainError::file(&path, format!("cannot read: {e}")))?
         };
-        (text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()))
+        (bytes.split(|&b| b == b'\n').enumerate())
+            .filter(|(_, l)| !l.trim_ascii().is_empty())
             .map(|(n, line)| {
-                serde_json::from_str(line)
-                    .map_err(|e| TrainError::file(&path, format!("line {}: {e}", n + 1)))
+                let bad = |why: String| {
+                    TrainError::file(&path, format!("cannot read line {}: {why}", n + 1))
+                };
+                let line = std::str::from_utf8(line).map_err(|e| bad(e.to_string()))?;
+                serde_json::from_str(line).map_err(|e| bad(e.to_string()))
             })
             .collect()
     }
@@ -306,11 +312,19 @@ impl RunDir {
     /// The finished run's summary.
     ///
     /// # Errors
-    /// A missing or malformed `summary.json`, naming it.
+    /// A missing or malformed `summary.json`, naming it and how to write it again
+    /// (a `--resume` of the finished run writes it from the checkpoint and the metrics).
     pub fn summary(&self) -> Result<Summary, TrainError> {
         let path = self.summary_path();
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
-        serde_json::from_str(&text).map_err(|e| TrainError::file(&path, e.to_string()))
+        let again = format!(
+            "`rpgc train --resume --out {}` writes it again from the run's checkpoint",
+            self.root.display()
+        );
+        let text = crate::io::read_text(&path, crate::io::MAX_INPUT_BYTES).map_err(|e| {
+            TrainError::file(&path, format!("cannot read: {}; {again}", input_reason(&e)))
+        })?;
+        serde_json::from_str(&text)
+            .map_err(|e| TrainError::file(&path, format!("cannot read: {e}; {again}")))
     }
 
     /// Write this finished run's published form into the empty or absent dir `to`: its
@@ -553,6 +567,7 @@ fn start_fresh(
     let occupied = |out: &Path| {
         out.exists() && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true)
     };
+    refuse_non_folder(out)?;
     if occupied(out) && !opts.force {
         return Err(taken(out));
     }
@@ -581,6 +596,29 @@ fn start_fresh(
         }
     };
     Ok((lock.moved_to(out), hash, moved_aside))
+}
+
+/// Refuse an `--out` that is not a folder and cannot become one: a file (or a link to one)
+/// is no run dir, and `--force` would move someone's file aside; a link to nothing would
+/// make the run dir at wherever it points, or fail late. A missing path or a folder (or a
+/// link to one) passes, for the checks that follow.
+fn refuse_non_folder(out: &Path) -> Result<(), TrainError> {
+    let Ok(meta) = std::fs::symlink_metadata(out) else { return Ok(()) };
+    if meta.file_type().is_symlink() && !out.exists() {
+        let to = std::fs::read_link(out).map(|t| t.display().to_string()).unwrap_or_default();
+        return Err(TrainError::RunDir(format!(
+            "--out {} is a symbolic link to `{to}`, which does not exist: give a folder (or a \
+             new path) as --out, or remove the link",
+            out.display()
+        )));
+    }
+    if !out.is_dir() {
+        return Err(TrainError::RunDir(format!(
+            "--out {} is a file, not a run dir: give a folder (or a new path) as --out",
+            out.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Now, as `run.json` records times.
@@ -641,6 +679,13 @@ fn resume(
     };
     let mut given =
         RunRecord::new(&trainer.schedule, &opts.spec_text, env, &trainer.config, fixed)?;
+    // A spec edited only in comments or layout is the same run (spec.rpg is the text the
+    // run was trained on; a run dir without it is compared by hash alone).
+    if let Ok(recorded_text) =
+        crate::io::read_text(&RunDir::new(out).spec_path(), crate::io::MAX_INPUT_BYTES)
+    {
+        recorded.adopt_equivalent_spec(&mut given, &recorded_text, &opts.spec_text);
+    }
     let diffs = recorded.differences(&given);
     if !diffs.is_empty() {
         return Err(TrainError::RunDir(format!(

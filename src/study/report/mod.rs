@@ -297,7 +297,7 @@ fn random_baselines(plan: &Plan) -> Result<BTreeMap<String, Vec<Cell>>, StudyErr
         if out.contains_key(&r.env) {
             continue;
         }
-        let mut run = eval::load_run(&plan.runs[i].dir, RANDOM)?;
+        let mut run = eval::load_run_on(&plan.runs[i].dir, RANDOM, &r.env)?;
         let Some((_, params)) = run.agents.first().cloned() else { continue };
         let zero = crate::nn::Params::from_entries(
             params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
@@ -378,7 +378,24 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     }
     let mut curves = Vec::new();
     for r in &plan.runs {
-        curves.push(RunDir::new(&r.dir).return_curves()?);
+        let run = RunDir::new(&r.dir);
+        let c = run.return_curves()?;
+        // A done run holds one record per update; fewer (an emptied or cut file) would
+        // silently shorten its curves and training tables, so the report refuses instead.
+        let recorded = c.values().flatten().map(|(u, _)| *u).collect::<BTreeSet<_>>().len();
+        if recorded < r.updates {
+            return Err(StudyError::Io {
+                path: run.metrics_path().display().to_string(),
+                reason: format!(
+                    "holds the records of {recorded} of the run's {} updates, so its curves \
+                     and training tables would be cut short; the records cannot be made \
+                     again: remove {} and run `rpgc study run` to train the run again",
+                    r.updates,
+                    r.dir.display()
+                ),
+            });
+        }
+        curves.push(c);
     }
     let mut evals = BTreeMap::new();
     for e in &plan.file.evaluations {
@@ -480,7 +497,9 @@ fn evaluation_key(
 /// The cells of evaluation `e`: from its CSV when an earlier report evaluated exactly these
 /// inputs (its key file `eval/NAME.key.json` holds their hash), else evaluated now.
 fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
-    let load = |i: usize| eval::load_run(&plan.runs[i].dir, &plan.runs[i].id);
+    // On the env the study names now (the run's game by its path today), which the survey
+    // found to be the run's.
+    let load = |i: usize| eval::load_run_on(&plan.runs[i].dir, &plan.runs[i].id, &plan.runs[i].env);
     let runs_of =
         |groups: &[String]| -> Vec<usize> { groups.iter().flat_map(|g| plan.runs_of(g)).collect() };
     let mut loaded: Vec<RunAgents> = Vec::new();
@@ -690,7 +709,7 @@ fn table(data: &Data, t: &Table) -> TableDoc {
                 .map(|(g, c, s)| TrainingRow {
                     values: data.per_seed(&c, |i| Some(final_value(&data.curves[i], s))),
                     paper: paper.get(&c).or(paper.get(g)).cloned(),
-                    group: c,
+                    group: data.plan.cohort_label(&c),
                     series: s.clone(),
                 })
                 .collect(),
@@ -704,12 +723,15 @@ fn table(data: &Data, t: &Table) -> TableDoc {
                 .map(|(group, values)| PopulationRow {
                     paper_self_play: paper.get(&format!("{group}/sp")).cloned(),
                     paper_cross_play: paper.get(&format!("{group}/xp")).cloned(),
-                    group,
+                    group: data.plan.cohort_label(&group),
                     values,
                 })
                 .collect();
             let marked = has_marks(&data.evals[e]).then(|| MarkedTable {
-                rows: population(data, e, eval::Metric::MarkedFraction),
+                rows: population(data, e, eval::Metric::MarkedFraction)
+                    .into_iter()
+                    .map(|(g, values)| (data.plan.cohort_label(&g), values))
+                    .collect(),
                 random: data.random_value(eval::Metric::MarkedFraction).map(|m| m.mean),
             });
             TableDoc::Population {
@@ -959,7 +981,7 @@ fn figure(data: &Data, f: &Figure) -> Result<Option<FigureDoc>, StudyError> {
                 let stats: Vec<(String, [MeanCi; 3])> =
                     population(data, e, eval::Metric::ReturnRow)
                         .into_iter()
-                        .map(|(g, per)| (g, intervals(&per)))
+                        .map(|(g, per)| (plan.cohort_label(&g), intervals(&per)))
                         .collect();
                 super::figures::bars(&path, e, &stats)
             }
