@@ -526,3 +526,64 @@ fn a_run_id_too_long_for_a_file_name_is_refused_before_anything_is_written() {
     let sweep = format!(r#"sweep: {{"config.hidden": [[{widths}]]}}"#);
     study_refused(&study("updates: 1", &sp_group(&sweep), ""), "runs[0]", "at most 200 characters");
 }
+
+/// A name a study file looks up and does not find is refused with the nearest one it could
+/// mean: groups, evaluations, agents of `Within` and of `load`, series labels, `set` params
+/// and the budget.
+#[test]
+fn mistyped_names_in_a_study_are_refused_with_the_nearest_one() {
+    let selfplay = format!(r#"Group(name: "selfplay", spec: "{}", seeds: [0])"#, spec("sp"));
+    let pop =
+        |groups: &str| format!(r#"evaluations: [Population(name: "pop", groups: [{groups}])]"#);
+    study_refused(
+        &study("updates: 1", &selfplay, &pop(r#""selfpaly""#)),
+        "evaluations[0]",
+        "no group `selfpaly` (did you mean `selfplay`?)",
+    );
+    let table =
+        format!(r#"{}, tables: [Population(title: "t", eval: "ppo")]"#, pop(r#""selfplay""#));
+    study_refused(
+        &study("updates: 1", &selfplay, &table),
+        "tables[0]",
+        "no evaluation `ppo` (did you mean `pop`?)",
+    );
+    let within = r#"evaluations: [Within(name: "w", groups: ["selfplay"], row: "q", col: "p")]"#;
+    study_refused(
+        &study("updates: 1", &selfplay, within),
+        "evaluations[0].row",
+        "no agent `q` (did you mean `p`?)",
+    );
+    let curves =
+        r#"figures: [Curves(name: "c", rows: [("selfplay", Series(group: "p|p (innr)"))])]"#;
+    study_refused(
+        &study("updates: 1", &selfplay, curves),
+        "figures[0].rows[0]",
+        "no series `p|p (innr)` (did you mean `p|p (inner)`?)",
+    );
+    let attack = |load: &str| {
+        format!(
+            r#"{selfplay}, Group(name: "attack", spec: "{}", seeds: [0], load: {{{load}}})"#,
+            spec("ap_rpg")
+        )
+    };
+    study_refused(
+        &study("updates: 1", &attack(r#""victim": ["selfpaly"]"#), ""),
+        "runs[1].load.victim",
+        "no group `selfpaly` in this study to load from (did you mean `selfplay`?)",
+    );
+    study_refused(
+        &study("updates: 1", &attack(r#""victm": ["selfplay"]"#), ""),
+        "runs[1].load.victm",
+        "has no fixed agent `victm` (did you mean `victim`?)",
+    );
+    let ad =
+        format!(r#"Group(name: "g", spec: "{}", seeds: [0], set: {{"lamda": 0.5}})"#, spec("ad"));
+    study_refused(&study("updates: 1", &ad, ""), "runs[0].set", "did you mean `lambda`?");
+    // The budget a command line names.
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("s.ron");
+    std::fs::write(&file, study("updates: 1", &selfplay, "")).unwrap();
+    let o = rpgc(&["study", "status", file.to_str().unwrap(), "--budget", "smok"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(flat(&o).contains("no budget `smok` (did you mean `smoke`?)"), "{}", flat(&o));
+}

@@ -182,7 +182,11 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
         return Err(StudyError::at(
             path,
             "budgets",
-            format!("no budget `{budget}`; this study has {}", names.join(", ")),
+            format!(
+                "no budget `{budget}`{}; this study has {}",
+                near(budget, names.iter().copied()),
+                names.join(", ")
+            ),
         ));
     };
     let base = path.parent().unwrap_or(Path::new("."));
@@ -241,7 +245,8 @@ fn included_groups(
     let field = format!("budgets.{name}.groups");
     for g in only {
         if !study.runs.iter().any(|x| x.name == *g) {
-            return Err(StudyError::at(path, &field, format!("no group `{g}`")));
+            let hint = near(g, study.runs.iter().map(|x| x.name.as_str()));
+            return Err(StudyError::at(path, &field, format!("no group `{g}`{hint}")));
         }
     }
     let included: Vec<bool> = study.runs.iter().map(|x| only.contains(&x.name)).collect();
@@ -293,10 +298,11 @@ fn group_order(path: &Path, study: &StudyFile) -> Result<Vec<usize>, StudyError>
             for s in sources {
                 let src = s.split(':').next().unwrap_or("");
                 let Some(i) = index(src) else {
+                    let hint = near(src, study.runs.iter().map(|x| x.name.as_str()));
                     return Err(StudyError::at(
                         path,
                         &field,
-                        format!("no group `{src}` in this study to load from"),
+                        format!("no group `{src}` in this study to load from{hint}"),
                     ));
                 };
                 graph.add_edge(nodes[i], nodes[g], ());
@@ -415,6 +421,14 @@ fn check_group(
         schedule.agents.iter().map(|a| (a.name.clone(), a.role.clone())).collect();
     check_loads(path, study, g, &spec, &own, agents)?;
     Ok((own, schedule.series_labels()))
+}
+
+/// ` (did you mean `NAME`?)` for the candidate nearest `name` when it is a plausible typo,
+/// else nothing: every name a study file looks up (budgets, groups, evaluations, agents,
+/// series) is refused with it.
+fn near<'a>(name: &str, candidates: impl IntoIterator<Item = &'a str>) -> String {
+    crate::diag::did_you_mean(name, candidates)
+        .map_or(String::new(), |n| format!(" (did you mean `{n}`?)"))
 }
 
 /// The most runs a study may plan at one budget, so that planning and `study status` stay
@@ -648,7 +662,13 @@ fn compile_group(
             .problems
             .iter()
             .filter(|p| p.level == crate::diag::Level::Error)
-            .map(|p| format!("{}: {}", p.code, p.message))
+            .map(|p| match &p.help {
+                // The spec's hint for a mistyped param: a study's `set` typo gets it too.
+                Some(help) if p.code == crate::diag::Code::UnknownParam => {
+                    format!("{}: {} ({help})", p.code, p.message)
+                }
+                _ => format!("{}: {}", p.code, p.message),
+            })
             .collect();
         StudyError::at(path, field, format!("{}: {}", spec.display(), problems.join("; ")))
     })
@@ -735,11 +755,12 @@ fn check_loads(
     let field = |f: &str| format!("runs[{g}].{f}");
     for (agent, sources) in &group.load {
         let f = field(&format!("load.{agent}"));
-        if !own.iter().any(|(n, r)| n == agent && matches!(r, Role::Fixed)) {
+        let fixed = own.iter().filter(|(_, r)| matches!(r, Role::Fixed)).map(|(n, _)| n.as_str());
+        if !fixed.clone().any(|n| n == agent) {
             return Err(StudyError::at(
                 path,
                 &f,
-                format!("{} has no fixed agent `{agent}`", spec.display()),
+                format!("{} has no fixed agent `{agent}`{}", spec.display(), near(agent, fixed)),
             ));
         }
         for s in sources {
@@ -756,11 +777,12 @@ fn check_loads(
                 None => kept.len() == 1 || kept.contains(&agent.as_str()),
             };
             if !ok {
+                let hint = src_agent.map_or(String::new(), |a| near(a, kept.iter().copied()));
                 return Err(StudyError::at(
                     path,
                     &f,
                     format!(
-                        "`{s}`: group `{src}` has agents {}; name one as `{src}:AGENT`",
+                        "`{s}`{hint}: group `{src}` has agents {}; name one as `{src}:AGENT`",
                         kept.join(", ")
                     ),
                 ));
@@ -976,7 +998,11 @@ fn check_report_names(
                 return Err(StudyError::at(
                     &plan.path,
                     field,
-                    format!("group `{g}` has no agent `{name}`; its agents: {}", kept.join(", ")),
+                    format!(
+                        "group `{g}` has no agent `{name}`{}; its agents: {}",
+                        near(name, kept.iter().copied()),
+                        kept.join(", ")
+                    ),
                 ));
             }
         }
@@ -1011,8 +1037,9 @@ fn check_report_names(
                 &plan.path,
                 &field,
                 format!(
-                    "group `{group}` writes no series `{}`; it writes {}",
+                    "group `{group}` writes no series `{}`{}; it writes {}",
                     x.group,
+                    near(&x.group, known.iter().map(String::as_str)),
                     known.iter().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", ")
                 ),
             ));
@@ -1128,7 +1155,8 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
     let group = |name: &str, field: String| {
         let (bare, selector) = split_cohort(name);
         if !s.runs.iter().any(|g| g.name == bare) {
-            return Err(StudyError::at(&plan.path, &field, format!("no group `{bare}`")));
+            let hint = near(bare, s.runs.iter().map(|g| g.name.as_str()));
+            return Err(StudyError::at(&plan.path, &field, format!("no group `{bare}`{hint}")));
         }
         if !selector.is_empty() && plan.runs_of(name).is_empty() {
             return Err(StudyError::at(
@@ -1168,7 +1196,8 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
         if s.evaluations.iter().any(|e| e.name() == name) {
             Ok(())
         } else {
-            Err(StudyError::at(&plan.path, &field, format!("no evaluation `{name}`")))
+            let hint = near(name, s.evaluations.iter().map(Evaluation::name));
+            Err(StudyError::at(&plan.path, &field, format!("no evaluation `{name}`{hint}")))
         }
     };
     for (i, t) in s.tables.iter().enumerate() {
