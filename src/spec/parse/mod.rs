@@ -173,14 +173,16 @@ fn syntax_problem(src: &str, e: &pest::error::Error<Rule>) -> Problem {
     } else {
         format!("expected {}, found {found_text}", join_or(&expected))
     };
-    let help = if found_text == "`param`" {
+    // A missing `algorithm` line comes first: a spec that opens with `param` or `allow` has
+    // them at the top level already.
+    let help = if expected.iter().any(|w| w.contains("algorithm")) {
+        "a spec starts with `algorithm NAME \"title\"`"
+    } else if found_text == "`param`" {
         "params are declared at the top level, outside loops and `if` blocks"
     } else if found_text == "`allow`" {
         "`allow irrational` is written at the top level"
     } else if expected.iter().any(|w| w.contains("expression")) {
         "an expression is built from numbers, params, loop variables, `+ - * /` and parentheses"
-    } else if expected.iter().any(|w| w.contains("algorithm")) {
-        "a spec starts with `algorithm NAME \"title\"`"
     } else {
         "items are `param`, `base`, `manipulator M shapes B`, `fixed`, `L -> (O, P) : WEIGHT`, \
          `for i in A..B { … }`, `if COND { … }` and `allow irrational`"
