@@ -53,3 +53,26 @@ fn bench_train_names_an_unknown_config_key() {
     assert_eq!(out.status.code(), Some(1), "stderr: {}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("num_envz"));
 }
+
+/// `--algorithm` takes what `train` takes: any shipped spec's name (CoMeDi's too) or a spec
+/// file's path; anything else is refused naming the shipped ones.
+#[test]
+fn bench_train_takes_comedi_and_a_spec_path() {
+    let bench = |algorithm: &str| {
+        Command::new(env!("CARGO_BIN_EXE_rpgc"))
+            .args(["bench", "train", "--algorithm", algorithm, "--env", "matrix:demo"])
+            .args(["--updates", "2", "--warmup", "0"])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("run rpgc")
+    };
+    for algorithm in ["comedi", "comedi_rpg", "specs/at_rpg.rpg"] {
+        let out = bench(algorithm);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{algorithm}: {stderr}");
+        assert!(String::from_utf8_lossy(&out.stdout).starts_with(algorithm), "{algorithm}");
+    }
+    let out = bench("comedy");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("comedi_rpg"));
+}

@@ -41,8 +41,8 @@ pub fn cpu_split() -> Option<(f64, f64)> {
 /// Why a benchmark could not be set up.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]
 pub enum BenchError {
-    /// No shipped spec has that name.
-    #[error("no shipped spec is called `{name}` (known: {known})")]
+    /// No shipped spec has that name, and no spec file that path.
+    #[error("no shipped spec is called `{name}` and no spec file is there (shipped: {known})")]
     #[diagnostic(code(rpgc::bench::unknown_spec))]
     UnknownSpec {
         /// The name asked for.

@@ -6,13 +6,13 @@ use std::time::Instant;
 
 use super::BenchError;
 use crate::autodiff::flops;
-use crate::compile::{builtin_names, builtin_source, compile_source};
+use crate::compile::{builtin_source, compile_source, read_source, shipped_names};
 use crate::train::{Config, ConfigFile, PhaseTimes, Trainer};
 
 /// One training workload.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainWorkload {
-    /// A shipped spec by name (`sp`, `ad_rpg`, ...).
+    /// A shipped spec by name (`sp`, `ad_rpg`, `comedi`, ...) or the path of a spec file.
     pub algorithm: String,
     /// `--set` params of the spec.
     pub sets: Vec<(String, f64)>,
@@ -61,11 +61,19 @@ impl TrainWorkload {
     /// A fresh trainer of the workload (family defaults, self-play's entropy where it applies,
     /// the config file's fields over them, no checkpoints).
     pub fn trainer(&self) -> Result<Trainer, BenchError> {
-        let src = builtin_source(&self.algorithm).ok_or_else(|| BenchError::UnknownSpec {
-            name: self.algorithm.clone(),
-            known: builtin_names(),
-        })?;
-        let schedule = compile_source(&self.algorithm, src, &self.sets)?;
+        let path = std::path::Path::new(&self.algorithm);
+        let src = match builtin_source(&self.algorithm) {
+            Some(src) => src.to_string(),
+            // A name that is no shipped spec is a spec file, when there is one.
+            None if path.exists() => read_source(path)?,
+            None => {
+                return Err(BenchError::UnknownSpec {
+                    name: self.algorithm.clone(),
+                    known: shipped_names(),
+                })
+            }
+        };
+        let schedule = compile_source(&self.algorithm, &src, &self.sets)?;
         let family = crate::env::family::split_name(&self.env).0;
         let mut config = Config::defaults(family, 0.0);
         if schedule.is_self_play() {

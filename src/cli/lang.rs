@@ -11,7 +11,7 @@ use serde_json::json;
 use super::args::SetArgs;
 use super::CliResult;
 use crate::compile::{
-    analyze, check_file, rationalize_source, read_source, schedule, schedule_text, Checked,
+    analyze, check_file, rationalize_source, schedule, schedule_text, spec_source, Checked,
     LangError,
 };
 use crate::graph::render::{to_dot, to_json};
@@ -37,7 +37,7 @@ Examples:
   rpgc check specs/at_rpg.rpg --format json"
 )]
 pub struct CheckArgs {
-    /// Spec files.
+    /// Spec files (a bare name with no such file is the shipped spec of that name, `ad_rpg`).
     #[arg(required = true, value_name = "FILE")]
     pub files: Vec<PathBuf>,
     /// How to print diagnostics.
@@ -65,7 +65,7 @@ Examples:
   rpgc graph specs/ad_rpg.rpg --format json
   rpgc graph specs/ap_rpg.rpg --set eps=0.2")]
 pub struct GraphArgs {
-    /// Spec file.
+    /// Spec file, or the name of a shipped spec (`ad_rpg`) where no such file exists.
     pub file: PathBuf,
     /// Output format.
     #[arg(long, value_enum, default_value = "dot")]
@@ -83,7 +83,7 @@ Examples:
   rpgc compile specs/ap_rpg.rpg
   rpgc compile specs/ad_rpg.rpg --set n=3 --format json")]
 pub struct CompileArgs {
-    /// Spec file.
+    /// Spec file, or the name of a shipped spec (`ad_rpg`) where no such file exists.
     pub file: PathBuf,
     /// Output format: the readable listing, or the schedule as JSON (the trainer's input).
     #[arg(long, value_enum, default_value = "human")]
@@ -100,12 +100,15 @@ pub struct CompileArgs {
 #[command(after_help = "Apply the RPG transform and print the resulting spec: every base with an \
 irrational term gets a manipulator that takes over its objective; the base best-responds to it \
 (weight 1 - k·eps) and keeps partner-play terms of weight eps with each agent it was evaluated with.
+The output keeps `param eps`; its loops are unrolled and its other params fixed at the values given \
+(the spec's defaults, or `--set`), which its header names: rationalize again to change them.
 
 Examples:
   rpgc rationalize specs/at.rpg
-  rpgc rationalize specs/ad.rpg --eps 0.05")]
+  rpgc rationalize specs/ad.rpg --eps 0.05
+  rpgc rationalize specs/comedi.rpg --set k=2")]
 pub struct RationalizeArgs {
-    /// Spec file.
+    /// Spec file, or the name of a shipped spec (`ad_rpg`) where no such file exists.
     pub file: PathBuf,
     /// Partner-play weight of the rationalized bases.
     #[arg(long, default_value_t = 0.1)]
@@ -140,7 +143,7 @@ pub fn check(args: CheckArgs) -> CliResult {
     let mut json_files = Vec::new();
     for path in &args.files {
         let file = path.display().to_string();
-        let (src, problems) = match read_source(path) {
+        let (src, problems) = match spec_source(path) {
             Ok(src) => {
                 let (_, problems) = analyze(&src, &args.set.sets);
                 (src, problems)
@@ -212,7 +215,7 @@ pub fn rationalize(args: RationalizeArgs) -> CliResult {
         return Ok(ExitCode::from(2));
     }
     let file = args.file.display().to_string();
-    let src = match read_source(&args.file) {
+    let src = match spec_source(&args.file) {
         Ok(s) => s,
         Err(e) => {
             report(&e);

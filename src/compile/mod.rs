@@ -10,7 +10,7 @@ pub mod mixed;
 pub mod schedule;
 pub mod text;
 
-pub use builtin::{builtin_names, builtin_source};
+pub use builtin::{builtin_names, builtin_source, shipped_names};
 pub use schedule::*;
 pub use text::schedule_text;
 
@@ -62,10 +62,35 @@ pub fn check_source(name: &str, src: &str, sets: &[(String, f64)]) -> Result<Che
     }
 }
 
-/// [`check_source`] on a file.
+/// [`check_source`] on a file, or on the shipped spec a bare name names ([`spec_source`]).
 pub fn check_file(path: &Path, sets: &[(String, f64)]) -> Result<Checked, LangError> {
-    let src = read_source(path)?;
+    let src = spec_source(path)?;
     check_source(&path.display().to_string(), &src, sets)
+}
+
+/// The text of spec `path`: the file, or where no such file exists and the path is a bare
+/// name (no folder, no extension), the shipped spec of that name (`ad_rpg`), so an installed
+/// rpgc reaches the shipped specs from any directory. A bare name that is neither is refused
+/// with the nearest shipped name.
+pub fn spec_source(path: &Path) -> Result<String, LangError> {
+    let bare = path.components().count() == 1 && path.extension().is_none();
+    if !bare || path.exists() {
+        return read_source(path);
+    }
+    if let Some(text) = path.to_str().and_then(builtin_source) {
+        return Ok(text.to_string());
+    }
+    read_source(path).map_err(|mut e| {
+        let near = path.to_str().and_then(builtin::nearest_shipped);
+        let shipped = match near {
+            Some(n) => format!("did you mean the shipped spec `{n}`?"),
+            None => format!("a bare name trains a shipped spec: {}", shipped_names()),
+        };
+        for p in &mut e.problems {
+            p.help = Some(format!("check the path; {shipped}"));
+        }
+        e
+    })
 }
 
 /// Every problem of a spec, errors and warnings, and its graph when it got that far.

@@ -10,7 +10,7 @@ use serde::Deserialize;
 
 use super::rundir::{Flow, Progress};
 use super::{Config, ConfigFile, RunOptions, TrainError};
-use crate::compile::{compile_source, read_source, LangError, Schedule};
+use crate::compile::{compile_source, LangError, Schedule};
 use crate::env::{self, EnvError, EnvSpec, NUM_AGENTS};
 
 /// What the user asked for (`rpgc train`'s arguments, typed).
@@ -213,18 +213,6 @@ fn default_out(spec: &Path, env: &str, seed: u64) -> PathBuf {
     PathBuf::from("runs").join(format!("{stem}-{slug}-{seed}"))
 }
 
-/// The text of spec `path`: the file, or where no such file exists and the path is a bare
-/// name, the shipped spec of that name (`ad_rpg`), so an installed rpgc trains the paper's
-/// algorithms from any directory.
-fn spec_source(path: &Path) -> Result<String, LangError> {
-    let bare = path.components().count() == 1 && path.extension().is_none();
-    let shipped = path.to_str().and_then(crate::compile::builtin_source);
-    match shipped {
-        Some(text) if bare && !path.exists() => Ok(text.to_string()),
-        _ => read_source(path),
-    }
-}
-
 /// Where the partner-play weight `eps` of a spec that declares `param eps` came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EpsSource {
@@ -309,7 +297,7 @@ fn plan_reading(
     let (family, _) = env::resolve(&req.env)?;
     let probe = env::make(&req.env, 1, 0, &Default::default())?;
     let env_spec = probe.spec().clone();
-    let spec_text = spec_source(&req.spec)?;
+    let spec_text = crate::compile::spec_source(&req.spec)?;
     let mut file = config()?;
     for (key, value) in &req.cfgs {
         let top = ConfigFile::from_key_value(key, value)?;

@@ -344,8 +344,10 @@ fn check_loads(schedule: &Schedule, loads: &[(String, String)]) -> Result<(), Tr
         match schedule.agent_id(agent) {
             None => {
                 let names: Vec<&str> = schedule.agents.iter().map(|a| a.name.as_str()).collect();
+                let near = crate::diag::did_you_mean(agent, names.iter().copied())
+                    .map_or(String::new(), |n| format!("; did you mean `{n}`?"));
                 return Err(TrainError::RunDir(format!(
-                    "--load {agent}=...: the spec has no agent `{agent}` (agents: {})",
+                    "--load {agent}=...: the spec has no agent `{agent}`{near} (agents: {})",
                     names.join(", ")
                 )));
             }

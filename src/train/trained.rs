@@ -63,7 +63,13 @@ pub enum AgentError {
         why: &'static str,
     },
     /// The run dir has no agent of that name.
-    #[error("{} has no agent `{name}` (agents: {})", dir.display(), agents.join(", "))]
+    #[error(
+        "{} has no agent `{name}`{} (agents: {})",
+        dir.display(),
+        crate::diag::did_you_mean(name, agents.iter().map(String::as_str))
+            .map_or(String::new(), |n| format!("; did you mean `{n}`?")),
+        agents.join(", ")
+    )]
     Unknown {
         /// The run dir.
         dir: PathBuf,

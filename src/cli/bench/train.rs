@@ -12,7 +12,8 @@ use crate::bench::train::{TrainReport, TrainWorkload};
 /// Arguments of `rpgc bench train`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// A shipped spec by name (`sp`, `ap`, `at`, `paired`, `ad`, and their `_rpg` versions).
+    /// A shipped spec by name (`sp`, `ap`, `at`, `paired`, `ad`, `comedi`, their `_rpg`
+    /// versions and `paired_a_rpg`), or the path of a spec file.
     #[arg(long, default_value = "ad_rpg")]
     pub algorithm: String,
     #[command(flatten)]
