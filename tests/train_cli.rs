@@ -376,3 +376,39 @@ fn cfg_sets_a_config_key_over_the_file_and_dry_run_trains_nothing() {
     assert!(ok && text.contains("num_envs: 16,") && text.contains("run dir: dry"), "{text}");
     assert!(!d.join("dry").exists(), "a dry run writes nothing");
 }
+
+/// A `--lookahead` (or `--cfg lookahead=N`) that a spec without manipulators cannot use is
+/// named in a note, as train notes every input it does not act on; a spec that has
+/// manipulators gets none. A mistyped env gets the nearest name, and CoMeDi's shipped specs
+/// train by name from a directory without spec files too.
+#[test]
+fn inputs_the_run_cannot_use_are_noted_and_names_resolve() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let dry = |args: &[&str]| outcome(&rpgc_in(d, &[&["train"], args, &["--dry-run"]].concat()));
+    let (ok, text) = dry(&["sp", "--lookahead", "8"]);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("note: --lookahead 8 does nothing here: `sp` has no manipulator"),
+        "{text}"
+    );
+    let (ok, text) = dry(&["sp", "--cfg", "lookahead=3"]);
+    assert!(ok && text.contains("note: --cfg lookahead=3 does nothing here"), "{text}");
+    let (ok, text) = dry(&["ad_rpg", "--lookahead", "2"]);
+    assert!(ok && !text.contains("does nothing"), "{text}");
+    let (ok, text) = dry(&["sp", "--env", "stomr"]);
+    assert!(!ok && text.contains("did you mean `storm`?"), "{text}");
+    let (ok, text) = dry(&["comedi_rpg", "--set", "k=1"]);
+    assert!(ok && text.contains("algorithm: comedi_rpg"), "{text}");
+    let (ok, text) = dry(&["comedy"]);
+    assert!(!ok && text.contains("did you mean the shipped spec `comedi`?"), "{text}");
+    // Agent names: a `--load` of the spec's and a `RUN:AGENT` of a run's.
+    let train = ["train", "sp", "--cfg", "num_envs=8", "--updates", "1", "--out", "r", "--quiet"];
+    let (ok, text) = outcome(&rpgc_in(d, &train));
+    assert!(ok, "{text}");
+    let load = ["train", "ap_rpg", "--load", "victm=r", "--updates", "1", "--out", "a"];
+    let (ok, text) = outcome(&rpgc_in(d, &load));
+    assert!(!ok && text.contains("no agent `victm`; did you mean `victim`?"), "{text}");
+    let (ok, text) = outcome(&rpgc_in(d, &["play", "r:q", "--out", "e"]));
+    assert!(!ok && text.contains("has no agent `q`; did you mean `p`?"), "{text}");
+}

@@ -79,6 +79,9 @@ pub fn train(args: TrainArgs) -> CliResult {
     if let Some(note) = plan.eps.and_then(|eps| eps.note(&plan.env)) {
         eprintln!("note: {note}");
     }
+    if let Some(note) = lookahead_note(&request, &plan) {
+        eprintln!("note: {note}");
+    }
     if args.dry_run {
         print!("{}", plan.describe());
         return Ok(ExitCode::SUCCESS);
@@ -114,6 +117,25 @@ pub fn train(args: TrainArgs) -> CliResult {
         plots.iter().filter(|p| p.exists()).map(|p| p.display().to_string()).collect();
     println!("{}", summary_line(&report, &request.env, &plots));
     Ok(ExitCode::SUCCESS)
+}
+
+/// A lookahead asked for on the command line that the spec cannot use: only manipulators
+/// differentiate through the lookahead, so without one the run is the same at any count.
+fn lookahead_note(request: &PlanRequest, plan: &crate::train::Plan) -> Option<String> {
+    if plan.schedule.has_manipulators() {
+        return None;
+    }
+    let asked = match request.lookahead {
+        Some(n) => format!("--lookahead {n}"),
+        None => {
+            let (_, value) = request.cfgs.iter().rev().find(|(key, _)| key == "lookahead")?;
+            format!("--cfg lookahead={value}")
+        }
+    };
+    Some(format!(
+        "{asked} does nothing here: `{}` has no manipulator, and only manipulators look ahead",
+        plan.schedule.algorithm
+    ))
 }
 
 /// The last line `train` prints: what this command trained (none, for a resume of a finished
