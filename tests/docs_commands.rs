@@ -2,9 +2,9 @@
 //! README.md, CONTRIBUTING.md and docs/*.md are read in order; each command is an `rpgc`
 //! command (or `cargo run --release -- …`, which becomes the built `rpgc`), run with `sh` in a
 //! temporary folder per document that links the repository's `specs/`, `studies/`,
-//! `examples/` and `tests/`, so a command may use what an earlier one of the same document
-//! wrote. `rpgc train` runs at a tiny budget: its `--updates` divided by 50 (1 to 40), or 2
-//! when it gives none. A `console` block holds `$ COMMAND` lines, each followed by the exact
+//! `examples/`, `tests/` and `results/`, so a command may use what an earlier one of the same
+//! document wrote. `rpgc train` runs at a tiny budget: its `--updates` divided by 50 (1 to
+//! 40), or 2 when it gives none. A `console` block holds `$ COMMAND` lines, each followed by the exact
 //! output (stdout, then stderr; a line `...` stands for any number of lines). A command that
 //! cannot run here carries a comment `# needs: WHAT` or `# long: WHY`; any other command line
 //! fails the test, as does a shell command outside an `sh` or `console` block.
@@ -101,7 +101,7 @@ fn runnable(command: &str) -> Result<String, String> {
 /// A folder for one document's commands, with the repository's inputs linked in.
 fn workspace() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
-    for name in ["specs", "studies", "examples", "tests"] {
+    for name in ["specs", "studies", "examples", "tests", "results"] {
         std::os::unix::fs::symlink(root().join(name), dir.path().join(name)).expect("symlink");
     }
     dir
@@ -302,21 +302,66 @@ fn the_studies_table_counts_the_runs_each_budget_plans() {
 }
 
 /// The subcommands whose `--help` ends with examples, in an order where each example's
-/// inputs exist (training writes the runs that evaluation reads).
-const HELP_PAGES: [&[&str]; 12] = [
+/// inputs exist (training writes the runs that evaluation and play read, play the episode
+/// that `env replay` reads, `study slurm` the folder `study run-one` trains in).
+const HELP_PAGES: [&[&str]; 20] = [
     &["check"],
     &["graph"],
     &["compile"],
     &["rationalize"],
     &["train"],
     &["eval"],
+    &["play"],
     &["env", "list"],
     &["env", "show"],
+    &["env", "replay"],
     &["study", "run"],
     &["study", "status"],
     &["study", "report"],
+    &["study", "results"],
+    &["study", "slurm"],
+    &["study", "run-one"],
     &["study"],
+    &["bench", "autodiff"],
+    &["bench", "env"],
+    &["bench", "train"],
 ];
+
+/// Every subcommand without subcommands of its own, found from the `Commands:` lists of
+/// the help pages down from `page`.
+fn leaf_subcommands(page: &[String]) -> Vec<Vec<String>> {
+    let out = Command::new(env!("CARGO_BIN_EXE_rpgc"))
+        .args(page)
+        .arg("--help")
+        .output()
+        .expect("rpgc --help");
+    let help = String::from_utf8_lossy(&out.stdout).into_owned();
+    let Some(at) = help.find("Commands:\n") else { return vec![page.to_vec()] };
+    // A command's line is indented by two spaces; its wrapped description lines by more.
+    let names: Vec<String> = help[at..]
+        .lines()
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .filter_map(|l| l.strip_prefix("  ").filter(|rest| !rest.starts_with(' ')))
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .filter(|name| name != "help")
+        .collect();
+    names.iter().flat_map(|n| leaf_subcommands(&[page, &[n.clone()]].concat())).collect()
+}
+
+/// Every subcommand has its examples: the list above is every leaf of the command tree.
+#[test]
+fn every_subcommand_s_help_has_examples() {
+    let leaves = leaf_subcommands(&[]);
+    assert!(leaves.len() >= 19, "{leaves:?}");
+    for leaf in leaves {
+        assert!(
+            HELP_PAGES.iter().any(|p| p.iter().copied().eq(leaf.iter().map(String::as_str))),
+            "`rpgc {} --help` is not among the pages whose examples run",
+            leaf.join(" ")
+        );
+    }
+}
 
 /// The `  rpgc …` lines under a help page's `Examples:` heading.
 fn help_examples(help: &str) -> Vec<String> {
@@ -358,6 +403,6 @@ fn every_help_example_runs() {
             }
         }
     }
-    assert!(examples >= 20, "examples run: {examples}");
+    assert!(examples >= 35, "examples run: {examples}");
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
 }

@@ -12,8 +12,13 @@ use crate::bench::env::random_play;
 #[derive(Debug, clap::Subcommand)]
 pub enum BenchCommand {
     /// The autodiff engine: first- and second-order steps of MLP policies.
+    #[command(after_help = "Examples:
+  rpgc bench autodiff --shrink 64 --iters 3")]
     Autodiff(autodiff::Args),
     /// Env steps per second under uniformly random legal actions, on all cores.
+    #[command(after_help = "Examples:
+  rpgc bench env --env storm --envs 64 --steps 32
+  rpgc bench env --env overcooked:cramped_room --envs 64 --steps 32")]
     Env {
         /// Env name.
         #[arg(long)]
@@ -29,6 +34,10 @@ pub enum BenchCommand {
         seed: u64,
     },
     /// Training updates per second of a spec on an env.
+    #[command(after_help = "Examples:
+  rpgc bench train --algorithm ad_rpg --env matrix:demo --updates 20 --warmup 2
+  rpgc bench train --algorithm comedi --env matrix:demo --updates 20 --warmup 2
+  rpgc bench train --algorithm specs/at_rpg.rpg --env matrix:explode --lookahead 2 --updates 10")]
     Train(train::Args),
 }
 

@@ -27,6 +27,9 @@ pub enum EnvCommand {
     },
     /// Replay a scripted episode and print one JSON line per step (it stops at the first
     /// done; actions after it are reported on stderr, naming the step).
+    #[command(after_help = "Examples:
+  rpgc env replay runs/episodes/episode-0.json
+  rpgc env replay runs/episodes/episode-0.json --render")]
     Replay {
         /// `{"env": NAME, "reset": {...}, "actions": [[a0, a1], ...]}`.
         file: PathBuf,

@@ -51,6 +51,9 @@ enum Command {
   rpgc eval runs/storm-sp --envs 64 --csv runs/storm-sp/grid.csv")]
     Eval(eval::EvalArgs),
     /// Watch trained agents play (GIF, HTML viewer, replay files) or take a seat yourself.
+    #[command(after_help = "Examples:
+  rpgc play runs/storm-sp --gif
+  rpgc play 'runs/demo:b[0]' 'runs/demo:b[1]' --episodes 4 --greedy --out runs/demo-episodes")]
     Play(play::PlayArgs),
     /// Inspect environments: list, show, replay.
     #[command(subcommand)]

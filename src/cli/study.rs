@@ -25,6 +25,9 @@ pub enum StudyCommand {
   rpgc study report studies/matrix.ron --budget smoke")]
     Report(StudyTarget),
     /// The README's results block from the reports' `claims.json` under a results folder.
+    #[command(after_help = "Examples:
+  rpgc study results results
+  rpgc study results results --index")]
     Results(ResultsArgs),
     #[command(flatten)]
     Slurm(super::study_slurm::SlurmCommand),

@@ -15,9 +15,14 @@ use crate::study::slurm::{self, RunOne, Scripts, SlurmOptions};
 pub enum SlurmCommand {
     /// Write sbatch job-array scripts and a manifest for a study: one array task per run, a
     /// wave after the one it loads from (afterok), then the report. `--submit` submits them.
+    #[command(after_help = "Examples:
+  rpgc study slurm studies/matrix.ron --budget smoke --out runs/cluster
+  rpgc study slurm studies/storm_diversity.ron --budget small --cpus-per-task 8 --time 4:00:00 --mem 8G")]
     Slurm(SlurmArgs),
     /// Run exactly one run of a study (resuming it if it has a checkpoint) and mark it done:
     /// what each SLURM array task runs.
+    #[command(after_help = "Examples:
+  rpgc study run-one studies/matrix.ron --budget smoke --out runs/cluster --run ad_rpg_demo-s0")]
     RunOne(RunOneArgs),
 }
 
