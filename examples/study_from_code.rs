@@ -7,7 +7,7 @@
 //!
 //! The defaults are `studies/matrix.ron`, `smoke` and `runs/study-from-code`. Each run is an
 //! `rpgc train` process, as with `rpgc study run`: the `rpgc` binary is `$RPGC` when set,
-//! else `target/release/rpgc`. A second call resumes what the first left unfinished and
+//! else `release/rpgc` of cargo's target dir (`$CARGO_TARGET_DIR`, else `target`). A second call resumes what the first left unfinished and
 //! reuses what it finished.
 
 use std::path::PathBuf;
@@ -22,7 +22,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let study = PathBuf::from(args.next().unwrap_or_else(|| "studies/matrix.ron".into()));
     let budget = args.next().unwrap_or_else(|| "smoke".into());
     let out = PathBuf::from(args.next().unwrap_or_else(|| "runs/study-from-code".into()));
-    let rpgc = std::env::var_os("RPGC").map_or_else(|| "target/release/rpgc".into(), PathBuf::from);
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| "target".into(), PathBuf::from);
+    let rpgc = std::env::var_os("RPGC").map_or_else(|| target.join("release/rpgc"), PathBuf::from);
 
     // The plan is every run the study file asks for at this budget, in waves: a run that
     // loads another run's agent waits for it.

@@ -23,12 +23,15 @@ def _find_binary() -> Path:
     given = os.environ.get("RPGC_BIN")
     if given:
         return Path(given)
-    built = [REPO / "target" / p / "rpgc" for p in ("release", "debug")]
+    # Cargo builds into CARGO_TARGET_DIR where it is set (relative to the repository, as
+    # cargo reads it there), else into the repository's target/.
+    target = REPO / os.environ.get("CARGO_TARGET_DIR", "target")
+    built = [target / p / "rpgc" for p in ("release", "debug")]
     found = [b for b in built if b.is_file()]
     if not found:
         pytest.fail(
-            "the tests compare the package with the `rpgc` binary: run `cargo build` at the "
-            "repository root first, or set RPGC_BIN"
+            f"the tests compare the package with the `rpgc` binary, and {target} holds none: "
+            "run `cargo build` at the repository root first, or set RPGC_BIN"
         )
     return max(found, key=lambda b: b.stat().st_mtime)
 
