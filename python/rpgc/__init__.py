@@ -195,6 +195,7 @@ def train(
     sets: Sets = None,
     loads: Optional[Mapping[str, str]] = None,
     resume: bool = False,
+    force: bool = False,
 ) -> "Run":
     """Train a spec on an environment (``rpgc train``) and return its run.
 
@@ -210,14 +211,17 @@ def train(
             unknown keys are errors), or the path of a RON config file.
         updates: number of updates (``--updates``; default the env family's).
         seed: seed (``--seed``; default 0).
-        out: run dir (``--out``; default ``runs/<spec>-<env>-<seed>``); a fresh run needs it
-            missing or empty.
+        out: run dir (``--out``; default ``runs/<spec>-<env>-<seed>``, or a fresh
+            ``runs/<spec>-<env>-<seed>-<UTC stamp>`` where that holds a run); a fresh run
+            needs it missing or empty, unless ``resume`` or ``force``.
         progress: draw a progress bar (tqdm's when installed).
         lookahead: lookahead steps (``--lookahead``).
         sets: spec params (``--set``), e.g. ``{"eps": 0.1}``.
         loads: fixed agents, ``{"victim": "runs/sp"}`` (``--load victim=runs/sp``; a value
             ``RUN_DIR:AGENT`` picks the agent).
         resume: continue the run in ``out`` from its checkpoint (``--resume``).
+        force: start afresh in an ``out`` that holds something, moving it aside to
+            ``OUT.old-STAMP`` first; nothing is deleted (``--force``; not with ``resume``).
 
     Returns:
         The :class:`Run` of the run dir.
@@ -228,7 +232,11 @@ def train(
             ``resume=True`` continues it exactly.
         SpecError: the spec has errors.
         RpgcError: any other problem (a bad config, env or run dir), with its ``code``.
+        ValueError: both ``resume`` and ``force``.
     """
+    if resume and force:
+        raise ValueError("resume and force exclude each other: resume continues the run in out, "
+                         "force moves it aside to start afresh")
     config_json = config_path = None
     if isinstance(config, Mapping):
         config_json = json.dumps(dict(config))
@@ -249,6 +257,7 @@ def train(
             _sets(sets),
             load_pairs,
             bool(resume),
+            bool(force),
             bar,
         )
     finally:

@@ -37,6 +37,7 @@ def train(
     sets: Sets,
     loads: List[Tuple[str, str]],
     resume: bool,
+    force: bool,
     on_update: Optional[Callable[[int, int, List[Tuple[str, Tuple[float, float]]]], None]],
 ) -> str:
     """Train; the report as JSON (``algorithm``, ``updates``, ``policies``, ``dir``,

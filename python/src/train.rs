@@ -27,7 +27,7 @@ struct Update {
 #[pyfunction]
 #[pyo3(signature = (
     spec, env, config_json, config_path, updates, seed, out, lookahead, sets, loads, resume,
-    on_update
+    force, on_update
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn train(
@@ -43,6 +43,7 @@ pub fn train(
     sets: Vec<(String, f64)>,
     loads: Vec<(String, String)>,
     resume: bool,
+    force: bool,
     on_update: Option<Py<PyAny>>,
 ) -> PyResult<String> {
     let request = PlanRequest {
@@ -56,7 +57,7 @@ pub fn train(
         out,
         loads,
         resume,
-        force: false,
+        force,
         cfgs: Vec::new(),
     };
     let planned = py.detach(|| match config_json {

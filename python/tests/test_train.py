@@ -130,3 +130,17 @@ def test_the_progress_callback_sees_every_update(tmp_path, monkeypatch):
     monkeypatch.setattr(rpgc._ProgressBar, "__call__", lambda self, d, t, r: seen.append((d, t, len(r))))
     rpgc.train(SPECS / "sp.rpg", "matrix:demo", updates=3, out=tmp_path / "r", progress=True)
     assert [(d, t) for d, t, _ in seen] == [(1, 3), (2, 3), (3, 3)] and all(n > 0 for *_, n in seen)
+
+
+def test_force_moves_a_taken_run_dir_aside_as_the_cli_does(tmp_path):
+    spec, out = SPECS / "sp.rpg", tmp_path / "r"
+    first = rpgc.train(spec, "matrix:demo", updates=2, out=out, progress=False)
+    sha = first.checkpoint_sha256
+    with pytest.raises(rpgc.RpgcError):
+        rpgc.train(spec, "matrix:demo", updates=2, out=out, progress=False)
+    again = rpgc.train(spec, "matrix:demo", updates=3, out=out, progress=False, force=True)
+    assert again.updates == 3
+    aside = [p for p in tmp_path.iterdir() if p.name.startswith("r.old-")]
+    assert len(aside) == 1 and rpgc.Run(aside[0]).checkpoint_sha256 == sha
+    with pytest.raises(ValueError):
+        rpgc.train(spec, "matrix:demo", updates=3, out=out, progress=False, force=True, resume=True)
