@@ -346,7 +346,7 @@ fn leaf_subcommands(page: &[String]) -> Vec<Vec<String>> {
         .filter_map(|l| l.split_whitespace().next().map(str::to_string))
         .filter(|name| name != "help")
         .collect();
-    names.iter().flat_map(|n| leaf_subcommands(&[page, &[n.clone()]].concat())).collect()
+    names.iter().flat_map(|n| leaf_subcommands(&[page, std::slice::from_ref(n)].concat())).collect()
 }
 
 /// Every subcommand has its examples: the list above is every leaf of the command tree.
@@ -405,4 +405,30 @@ fn every_help_example_runs() {
     }
     assert!(examples >= 35, "examples run: {examples}");
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+/// The demo notebook is committed executed, every code cell with its outputs and none with
+/// an error, and the README's first screen links it.
+#[test]
+fn the_demo_notebook_is_committed_executed_and_linked_from_the_readme() {
+    let page = "examples/notebooks/demo.ipynb";
+    let text = std::fs::read_to_string(root().join(page)).expect("the notebook");
+    let notebook: serde_json::Value = serde_json::from_str(&text).expect("notebook JSON");
+    let cells = notebook["cells"].as_array().expect("cells");
+    let code: Vec<&serde_json::Value> = cells.iter().filter(|c| c["cell_type"] == "code").collect();
+    assert!(code.len() >= 5, "{} code cells", code.len());
+    for (i, cell) in code.iter().enumerate() {
+        let outputs = cell["outputs"].as_array().map_or(&[][..], Vec::as_slice);
+        assert!(
+            !outputs.is_empty() && cell["execution_count"].is_u64(),
+            "code cell {i} has no outputs"
+        );
+        assert!(outputs.iter().all(|o| o["output_type"] != "error"), "code cell {i} failed");
+    }
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    let first_screen: String = readme.lines().take(40).collect::<Vec<_>>().join("\n");
+    assert!(
+        first_screen.contains(&format!("]({page})")),
+        "README's first screen does not link {page}"
+    );
 }
