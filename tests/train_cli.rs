@@ -400,6 +400,8 @@ fn inputs_the_run_cannot_use_are_noted_and_names_resolve() {
     assert!(!ok && text.contains("did you mean `storm`?"), "{text}");
     let (ok, text) = dry(&["comedi_rpg", "--set", "k=1"]);
     assert!(ok && text.contains("algorithm: comedi_rpg"), "{text}");
+    let (ok, text) = dry(&["sp", "--set", "base_lr=0.1"]);
+    assert!(!ok && text.contains("`base_lr` is a config key, not a param: --cfg base_lr=0.1"));
     let (ok, text) = dry(&["comedy"]);
     assert!(!ok && text.contains("did you mean the shipped spec `comedi`?"), "{text}");
     // Agent names: a `--load` of the spec's and a `RUN:AGENT` of a run's.

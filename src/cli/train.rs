@@ -74,7 +74,19 @@ pub fn train(args: TrainArgs) -> CliResult {
         force: args.force,
         cfgs: args.cfgs,
     };
-    let mut plan = crate::train::plan(&request)?;
+    let mut plan = match crate::train::plan(&request) {
+        Ok(plan) => plan,
+        Err(e) => {
+            // `--set` reaches spec params only: a config key given there is named with the
+            // flag that sets it (the spec's own error follows).
+            for (key, value) in &request.sets {
+                if crate::train::ConfigFile::from_key_value(key, &value.to_string()).is_ok() {
+                    eprintln!("note: `{key}` is a config key, not a param: --cfg {key}={value}");
+                }
+            }
+            return Err(e.into());
+        }
+    };
     plan.run.command = std::env::args().collect();
     if let Some(note) = plan.eps.and_then(|eps| eps.note(&plan.env)) {
         eprintln!("note: {note}");
