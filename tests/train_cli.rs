@@ -414,3 +414,23 @@ fn inputs_the_run_cannot_use_are_noted_and_names_resolve() {
     let (ok, text) = outcome(&rpgc_in(d, &["play", "r:q", "--out", "e"]));
     assert!(!ok && text.contains("has no agent `q`; did you mean `p`?"), "{text}");
 }
+
+/// `eval --out DIR` is the output folder as every command's `--out` is: made when missing,
+/// the CSV and both heatmaps in it; with `--csv` it is refused.
+#[test]
+fn eval_out_is_the_folder_of_its_outputs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let train = ["train", "sp", "--cfg", "num_envs=8", "--updates", "1", "--out", "r", "--quiet"];
+    let (ok, text) = outcome(&rpgc_in(d, &train));
+    assert!(ok, "{text}");
+    let (ok, text) = outcome(&rpgc_in(d, &["eval", "r", "--envs", "4", "--out", "grids/sp"]));
+    assert!(ok, "{text}");
+    for file in ["crossplay.csv", "crossplay.svg", "crossplay.png"] {
+        assert!(d.join("grids/sp").join(file).is_file(), "no {file}: {text}");
+    }
+    assert!(!d.join("r/crossplay.csv").exists());
+    let both = ["eval", "r", "--envs", "4", "--out", "g", "--csv", "g.csv"];
+    let o = rpgc_in(d, &both);
+    assert_eq!(o.status.code(), Some(2), "{}", outcome(&o).1);
+}

@@ -22,6 +22,10 @@ pub struct EvalArgs {
     /// `crossplay.png` go into the same folder.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Output folder, made when missing, as every command's `--out`: `OUT/crossplay.csv` and
+    /// its heatmaps beside it (the same as `--csv OUT/crossplay.csv`).
+    #[arg(long, conflicts_with = "csv")]
+    pub out: Option<PathBuf>,
     /// Refuse a cross-play whose rollouts would need more than this many GiB (a finite
     /// positive number).
     #[arg(long, default_value_t = 8.0, value_parser = finite_positive)]
@@ -34,7 +38,17 @@ pub fn eval(args: EvalArgs) -> CliResult {
         miette::bail!("--envs must be positive");
     }
     crate::train::plan::check_eval(&args.runs[0], args.envs, args.max_memory_gib)?;
-    let csv = args.csv.clone().unwrap_or_else(|| args.runs[0].join("crossplay.csv"));
+    let csv = match (&args.csv, &args.out) {
+        (Some(csv), _) => csv.clone(),
+        (None, Some(out)) => {
+            std::fs::create_dir_all(out).map_err(|e| crate::io::WriteError {
+                path: out.display().to_string(),
+                reason: e.to_string(),
+            })?;
+            out.join("crossplay.csv")
+        }
+        (None, None) => args.runs[0].join("crossplay.csv"),
+    };
     // Before the evaluation, which can take long: its outputs must be able to land.
     crate::io::check_writable(&csv)?;
     let grid = crate::eval::cross_play(&args.runs, args.envs, args.seed)?;

@@ -48,12 +48,13 @@ enum Command {
     /// Cross-play evaluation of trained runs: a CSV (default in the first run's dir) and heatmaps.
     #[command(after_help = "Examples:
   rpgc eval runs/demo
-  rpgc eval runs/storm-sp --envs 64 --csv runs/storm-sp/grid.csv")]
+  rpgc eval runs/storm-sp --envs 64 --csv runs/storm-sp/grid.csv
+  rpgc eval runs/demo --envs 64 --out runs/grids")]
     Eval(eval::EvalArgs),
     /// Watch trained agents play (GIF, HTML viewer, replay files) or take a seat yourself.
     #[command(after_help = "Examples:
   rpgc play runs/storm-sp --gif
-  rpgc play 'runs/demo:b[0]' 'runs/demo:b[1]' --episodes 4 --greedy --out runs/demo-episodes")]
+  rpgc play runs/storm-sp:p runs/storm-sp:p --episodes 2 --greedy --html --out runs/storm-episodes")]
     Play(play::PlayArgs),
     /// Inspect environments: list, show, replay.
     #[command(subcommand)]
