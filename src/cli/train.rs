@@ -74,9 +74,24 @@ pub fn train(args: TrainArgs) -> CliResult {
         force: args.force,
         cfgs: args.cfgs,
     };
-    let mut plan = crate::train::plan(&request)?;
+    let mut plan = match crate::train::plan(&request) {
+        Ok(plan) => plan,
+        Err(e) => {
+            // `--set` reaches spec params only: a config key given there is named with the
+            // flag that sets it (the spec's own error follows).
+            for (key, value) in &request.sets {
+                if crate::train::ConfigFile::from_key_value(key, &value.to_string()).is_ok() {
+                    eprintln!("note: `{key}` is a config key, not a param: --cfg {key}={value}");
+                }
+            }
+            return Err(e.into());
+        }
+    };
     plan.run.command = std::env::args().collect();
     if let Some(note) = plan.eps.and_then(|eps| eps.note(&plan.env)) {
+        eprintln!("note: {note}");
+    }
+    if let Some(note) = lookahead_note(&request, &plan) {
         eprintln!("note: {note}");
     }
     if args.dry_run {
@@ -114,6 +129,25 @@ pub fn train(args: TrainArgs) -> CliResult {
         plots.iter().filter(|p| p.exists()).map(|p| p.display().to_string()).collect();
     println!("{}", summary_line(&report, &request.env, &plots));
     Ok(ExitCode::SUCCESS)
+}
+
+/// A lookahead asked for on the command line that the spec cannot use: only manipulators
+/// differentiate through the lookahead, so without one the run is the same at any count.
+fn lookahead_note(request: &PlanRequest, plan: &crate::train::Plan) -> Option<String> {
+    if plan.schedule.has_manipulators() {
+        return None;
+    }
+    let asked = match request.lookahead {
+        Some(n) => format!("--lookahead {n}"),
+        None => {
+            let (_, value) = request.cfgs.iter().rev().find(|(key, _)| key == "lookahead")?;
+            format!("--cfg lookahead={value}")
+        }
+    };
+    Some(format!(
+        "{asked} does nothing here: `{}` has no manipulator, and only manipulators look ahead",
+        plan.schedule.algorithm
+    ))
 }
 
 /// The last line `train` prints: what this command trained (none, for a resume of a finished
