@@ -295,7 +295,8 @@ impl RunDir {
                 .map_err(|e| TrainError::file(&path, format!("cannot read: {e}")))?;
             bytes
         } else {
-            std::fs::read(&path).map_err(|e| TrainError::file(&path, format!("cannot read: {e}")))?
+            std::fs::read(&path)
+                .map_err(|e| TrainError::file(&path, format!("cannot read: {e}")))?
         };
         (bytes.split(|&b| b == b'\n').enumerate())
             .filter(|(_, l)| !l.trim_ascii().is_empty())
@@ -781,7 +782,8 @@ pub fn summary(trainer: &Trainer, last: Option<&UpdateMetrics>) -> serde_json::V
         "returns": returns,
     });
     if trainer.env_name.starts_with("matrix:") {
-        let policies: BTreeMap<String, [Vec<f32>; 2]> = policy_tables(trainer).into_iter().collect();
+        let policies: BTreeMap<String, [Vec<f32>; 2]> =
+            policy_tables(trainer).into_iter().collect();
         s["policies"] = serde_json::json!(policies);
     }
     s
