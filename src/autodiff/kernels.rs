@@ -279,10 +279,103 @@ pub fn sum_to<F: Real>(a: ArrayView2<F>, target: (usize, usize)) -> Array2<F> {
             out
         }
         (1, 1) => Array2::from_elem((1, 1), a.iter().copied().sum()),
-        (1, tc) if tc == c => a.sum_axis(Axis(0)).insert_axis(Axis(0)),
+        // Here `r ≥ 2` and `c ≥ 2` (the arms above take the rest), where ndarray's
+        // `sum_axis(Axis(0))` of a contiguous array adds whole rows onto zeros in row order:
+        // `column_sums` adds the same numbers in the same order without a call per row.
+        (1, tc) if tc == c => match a.as_slice() {
+            Some(values) => {
+                let mut out = Array2::zeros((1, c));
+                let sums = out.as_slice_mut().expect("a fresh array is contiguous");
+                column_sums_best(values, sums);
+                out
+            }
+            None => a.sum_axis(Axis(0)).insert_axis(Axis(0)),
+        },
         (tr, 1) if tr == r => a.sum_axis(Axis(1)).insert_axis(Axis(1)),
         t => panic!("sum_to: cannot reduce {:?} to {t:?}", (r, c)),
     }
+}
+
+/// Columns per register block of [`column_sums`]: a 64-wide layer's bias gradient in eight
+/// AVX2 registers, so the sums stay in registers across the rows instead of going through
+/// memory once per row.
+const SUM_BLOCK: usize = 64;
+
+/// The narrow register block of [`column_sums`].
+const SUM_NARROW: usize = 16;
+
+/// `sums[j] += row[j]` over the rows of length `sums.len()` of `values`, in row order: per
+/// column the same additions in the same order as adding one row after the other.
+#[inline(always)]
+fn column_sums<F: Real>(values: &[F], sums: &mut [F]) {
+    let c = sums.len();
+    if c == 0 {
+        return;
+    }
+    let mut j0 = 0;
+    while j0 + SUM_BLOCK <= c {
+        sum_block::<F, SUM_BLOCK>(values, c, j0, sums);
+        j0 += SUM_BLOCK;
+    }
+    while j0 + SUM_NARROW <= c {
+        sum_block::<F, SUM_NARROW>(values, c, j0, sums);
+        j0 += SUM_NARROW;
+    }
+    for row in values.chunks_exact(c) {
+        for (s, &v) in sums[j0..].iter_mut().zip(&row[j0..]) {
+            *s = *s + v;
+        }
+    }
+}
+
+/// Columns `j0 .. j0 + B` of [`column_sums`], accumulated in a fixed-size local array.
+#[inline(always)]
+fn sum_block<F: Real, const B: usize>(values: &[F], c: usize, j0: usize, sums: &mut [F]) {
+    let mut acc = [F::zero(); B];
+    acc.copy_from_slice(&sums[j0..j0 + B]);
+    for row in values.chunks_exact(c) {
+        let part: &[F; B] = row[j0..j0 + B].try_into().expect("one block");
+        for (s, &v) in acc.iter_mut().zip(part) {
+            *s = *s + v;
+        }
+    }
+    sums[j0..j0 + B].copy_from_slice(&acc);
+}
+
+/// [`column_sums`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn column_sums_avx2<F: Real>(values: &[F], sums: &mut [F]) {
+    column_sums(values, sums)
+}
+
+/// [`column_sums`] compiled with AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn column_sums_avx512<F: Real>(values: &[F], sums: &mut [F]) {
+    column_sums(values, sums)
+}
+
+/// [`column_sums`] with the widest vector instructions this CPU has (additions round alike
+/// at every width, so every width gives the same bits).
+fn column_sums_best<F: Real>(values: &[F], sums: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { column_sums_avx512(values, sums) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above, the only requirement of the call.
+        return unsafe { column_sums_avx2(values, sums) };
+    }
+    column_sums(values, sums)
 }
 
 /// Broadcast `a` up to `target`, materialized.
@@ -674,6 +767,57 @@ mod tests {
             // SAFETY: AVX2 was detected just above.
             unsafe { tanh_slice_avx2(&mut avx2) };
             assert_eq!(bits(&avx2), bits(&base));
+        }
+    }
+
+    /// The bias-gradient reduction `sum_to(a, (1, c))` against ndarray's `sum_axis(Axis(0))`
+    /// (a row added after the other onto zeros), bit for bit: widths that take the 64-wide
+    /// block, the 16-wide block and the tail, and values that round differently in another
+    /// order or sign (`±0`, subnormals, huge magnitudes that overflow, infinities, NaNs).
+    #[test]
+    fn column_sums_match_ndarray_row_by_row_bit_for_bit() {
+        let edge = [
+            0.0f32,
+            -0.0,
+            f32::MIN_POSITIVE * 0.5,
+            -f32::MIN_POSITIVE * 0.25,
+            3.0e38,
+            -3.0e38,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            1.0e-7,
+            1.0,
+        ];
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for (r, c) in [(2, 2), (3, 17), (5, 64), (40, 65), (7, 80), (9, 83), (33, 130), (301, 64)] {
+            let a = Array2::from_shape_fn((r, c), |_| {
+                let h = next();
+                if h % 7 == 0 {
+                    edge[(h >> 8) as usize % edge.len()]
+                } else {
+                    ((h >> 11) as f32 / (1u64 << 53) as f32 - 0.5) * 2.0f32.powi((h % 40) as i32 - 20)
+                }
+            });
+            let bits = |v: &Array2<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let want = a.sum_axis(Axis(0)).insert_axis(Axis(0));
+            assert_eq!(bits(&sum_to(a.view(), (1, c))), bits(&want), "{r} x {c}");
+            let mut plain = vec![0.0f32; c];
+            column_sums(a.as_slice().expect("contiguous"), &mut plain);
+            assert_eq!(plain.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), bits(&want));
+            // A strided input keeps ndarray's own loop.
+            let t = a.t().to_owned();
+            assert_eq!(bits(&sum_to(t.t(), (1, c))), bits(&want), "{r} x {c} strided");
+            let d = a.mapv(f64::from);
+            let want64 = d.sum_axis(Axis(0)).insert_axis(Axis(0));
+            let got64 = sum_to(d.view(), (1, c));
+            assert!(got64.iter().zip(&want64).all(|(x, y)| x.to_bits() == y.to_bits()));
         }
     }
 }
