@@ -166,8 +166,17 @@ pub fn linear_into<F: Real>(
         *out = pool::uninit(sh);
     }
     let bias = b.row(0);
-    for mut row in out.rows_mut() {
-        row.assign(&bias);
+    match (out.as_slice_mut(), bias.as_slice()) {
+        // A plain copy per row: one ndarray `assign` per row cost more than the copy itself
+        // on a 20480-row batch.
+        (Some(data), Some(bias)) if !bias.is_empty() => {
+            data.chunks_exact_mut(bias.len()).for_each(|row| row.copy_from_slice(bias))
+        }
+        _ => {
+            for mut row in out.rows_mut() {
+                row.assign(&bias);
+            }
+        }
     }
     flops::add_matmul(x.nrows(), x.ncols(), w.ncols());
     if !thin_f32(x, w, true, out) {
@@ -323,7 +332,7 @@ fn column_sums<F: Real>(values: &[F], sums: &mut [F]) {
     }
     for row in values.chunks_exact(c) {
         for (s, &v) in sums[j0..].iter_mut().zip(&row[j0..]) {
-            *s = *s + v;
+            *s += v;
         }
     }
 }
@@ -336,7 +345,7 @@ fn sum_block<F: Real, const B: usize>(values: &[F], c: usize, j0: usize, sums: &
     for row in values.chunks_exact(c) {
         let part: &[F; B] = row[j0..j0 + B].try_into().expect("one block");
         for (s, &v) in acc.iter_mut().zip(part) {
-            *s = *s + v;
+            *s += v;
         }
     }
     sums[j0..j0 + B].copy_from_slice(&acc);
