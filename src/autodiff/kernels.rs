@@ -523,6 +523,115 @@ pub fn tanh_grad<F: Real>(g: ArrayView2<F>, y: ArrayView2<F>) -> Array2<F> {
     out
 }
 
+/// [`tanh_grad`] and the column sums of its result in one pass, for a dense layer's VJP that
+/// needs both the adjoint `gz` and its bias gradient `sum_to(gz, (1, c))`: the sums are
+/// taken of the rounded `gz` values, each column's in row order onto zeros, so both arrays
+/// have exactly the bits of the two separate kernels. `None` where `sum_to` would not take
+/// [`column_sums`] (fewer than two rows or columns, or an input that is not contiguous).
+pub fn tanh_grad_column_sums<F: Real>(
+    g: ArrayView2<F>,
+    y: ArrayView2<F>,
+) -> Option<(Array2<F>, Array2<F>)> {
+    assert_eq!(g.dim(), y.dim(), "tanh_grad: g {:?} vs y {:?}", g.dim(), y.dim());
+    let (r, c) = g.dim();
+    let (gs, ys) = (g.as_slice()?, y.as_slice()?);
+    if r < 2 || c < 2 {
+        return None;
+    }
+    let mut out = pool::uninit((r, c));
+    let mut sums = Array2::zeros((1, c));
+    let o = out.as_slice_mut().expect("a fresh array is contiguous");
+    let sm = sums.as_slice_mut().expect("a fresh array is contiguous");
+    tanh_grad_sums_best(o, gs, ys, sm);
+    Some((out, sums))
+}
+
+/// `out = g ⊙ (1 − y²)` over rows of length `sums.len()`, adding each row of `out` into
+/// `sums` as it is written (the order of [`column_sums`]).
+#[inline(always)]
+fn tanh_grad_sums<F: Real>(out: &mut [F], g: &[F], y: &[F], sums: &mut [F]) {
+    let c = sums.len();
+    let mut j0 = 0;
+    while j0 + SUM_BLOCK <= c {
+        tanh_grad_sum_block::<F, SUM_BLOCK>(out, g, y, c, j0, sums);
+        j0 += SUM_BLOCK;
+    }
+    while j0 + SUM_NARROW <= c {
+        tanh_grad_sum_block::<F, SUM_NARROW>(out, g, y, c, j0, sums);
+        j0 += SUM_NARROW;
+    }
+    let rows = out.chunks_exact_mut(c).zip(g.chunks_exact(c)).zip(y.chunks_exact(c));
+    for ((o, g), y) in rows {
+        for (((o, &g), &y), s) in
+            o[j0..].iter_mut().zip(&g[j0..]).zip(&y[j0..]).zip(&mut sums[j0..])
+        {
+            *o = g * (F::one() - y * y);
+            *s += *o;
+        }
+    }
+}
+
+/// Columns `j0 .. j0 + B` of [`tanh_grad_sums`], the sums in a fixed-size local array.
+#[inline(always)]
+fn tanh_grad_sum_block<F: Real, const B: usize>(
+    out: &mut [F],
+    g: &[F],
+    y: &[F],
+    c: usize,
+    j0: usize,
+    sums: &mut [F],
+) {
+    let mut acc = [F::zero(); B];
+    acc.copy_from_slice(&sums[j0..j0 + B]);
+    let rows = out.chunks_exact_mut(c).zip(g.chunks_exact(c)).zip(y.chunks_exact(c));
+    for ((o, g), y) in rows {
+        let o: &mut [F; B] = (&mut o[j0..j0 + B]).try_into().expect("one block");
+        let g: &[F; B] = g[j0..j0 + B].try_into().expect("one block");
+        let y: &[F; B] = y[j0..j0 + B].try_into().expect("one block");
+        for j in 0..B {
+            o[j] = g[j] * (F::one() - y[j] * y[j]);
+            acc[j] += o[j];
+        }
+    }
+    sums[j0..j0 + B].copy_from_slice(&acc);
+}
+
+/// [`tanh_grad_sums`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn tanh_grad_sums_avx2<F: Real>(out: &mut [F], g: &[F], y: &[F], sums: &mut [F]) {
+    tanh_grad_sums(out, g, y, sums)
+}
+
+/// [`tanh_grad_sums`] compiled with AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn tanh_grad_sums_avx512<F: Real>(out: &mut [F], g: &[F], y: &[F], sums: &mut [F]) {
+    tanh_grad_sums(out, g, y, sums)
+}
+
+/// [`tanh_grad_sums`] with the widest vector instructions this CPU has (the same operations
+/// at every width, so the same bits).
+fn tanh_grad_sums_best<F: Real>(out: &mut [F], g: &[F], y: &[F], sums: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { tanh_grad_sums_avx512(out, g, y, sums) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above, the only requirement of the call.
+        return unsafe { tanh_grad_sums_avx2(out, g, y, sums) };
+    }
+    tanh_grad_sums(out, g, y, sums)
+}
+
 /// `((a ⊙ b) ⊙ c) · scale` for three arrays of one shape, each product rounded as its own
 /// op would round it.
 pub fn triple<F: Real>(
@@ -811,7 +920,8 @@ mod tests {
                 if h % 7 == 0 {
                     edge[(h >> 8) as usize % edge.len()]
                 } else {
-                    ((h >> 11) as f32 / (1u64 << 53) as f32 - 0.5) * 2.0f32.powi((h % 40) as i32 - 20)
+                    ((h >> 11) as f32 / (1u64 << 53) as f32 - 0.5)
+                        * 2.0f32.powi((h % 40) as i32 - 20)
                 }
             });
             let bits = |v: &Array2<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -828,5 +938,44 @@ mod tests {
             let got64 = sum_to(d.view(), (1, c));
             assert!(got64.iter().zip(&want64).all(|(x, y)| x.to_bits() == y.to_bits()));
         }
+    }
+
+    /// The fused tanh VJP and bias sum against the two kernels it replaces, bit for bit, on
+    /// the widths of `column_sums`' blocks and tail and on edge values; and `None` exactly
+    /// where `sum_to` would not take `column_sums`.
+    #[test]
+    fn fused_tanh_grad_and_bias_sum_match_the_separate_kernels() {
+        let edge = [0.0f32, -0.0, 1.0, -1.0, 1e-20, f32::MIN_POSITIVE * 0.5, 3e38, f32::NAN];
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut value = |h: u64| {
+            if h % 9 == 0 {
+                edge[(h >> 8) as usize % edge.len()]
+            } else {
+                ((h >> 11) as f32 / (1u64 << 53) as f32 - 0.5) * 2.0f32.powi((h % 12) as i32 - 6)
+            }
+        };
+        let bits = |v: &Array2<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (r, c) in [(2, 2), (3, 17), (5, 64), (40, 65), (9, 83), (33, 130), (257, 64)] {
+            let g = Array2::from_shape_fn((r, c), |_| value(next()));
+            let y = Array2::from_shape_fn((r, c), |_| value(next()).clamp(-1.0, 1.0));
+            let gz = tanh_grad(g.view(), y.view());
+            let sums = sum_to(gz.view(), (1, c));
+            let (fused, fused_sums) =
+                tanh_grad_column_sums(g.view(), y.view()).expect("contiguous, 2 × 2 or more");
+            assert_eq!(bits(&fused), bits(&gz), "{r} x {c}");
+            assert_eq!(bits(&fused_sums), bits(&sums), "{r} x {c} sums");
+        }
+        let one_row = Array2::<f32>::ones((1, 8));
+        assert!(tanh_grad_column_sums(one_row.view(), one_row.view()).is_none());
+        let one_col = Array2::<f32>::ones((8, 1));
+        assert!(tanh_grad_column_sums(one_col.view(), one_col.view()).is_none());
+        let wide = Array2::<f32>::ones((8, 6));
+        assert!(tanh_grad_column_sums(wide.t(), wide.t()).is_none());
     }
 }

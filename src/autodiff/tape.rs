@@ -503,6 +503,29 @@ impl<F: Real> Tape<F> {
     }
 
     /// The adjoint contributions of one node to its parents, written with tape ops.
+    /// A dense layer's adjoint before its activation, `gz`, from the adjoint `g` of its
+    /// output `out`; with a tanh and a bias gradient to take (`bias_needed`), also the
+    /// bias gradient's value, summed in the same pass over memory as `gz` is written (the
+    /// bits of `sum_to`, which [`bias_gradient`] then records).
+    fn pre_activation_adjoint<'t>(
+        &'t self,
+        g: Var<'t, F>,
+        out: Var<'t, F>,
+        act: Option<Activation>,
+        b: Var<'t, F>,
+        bias_needed: bool,
+    ) -> (Var<'t, F>, Option<Array2<F>>) {
+        match act {
+            None => (g, None),
+            Some(Activation::Tanh) if bias_needed && b.shape() == (1, g.shape().1) => {
+                g.tanh_grad_summed(out)
+            }
+            Some(Activation::Tanh) => (g.tanh_grad(out), None),
+            // out > 0 exactly where the pre-activation is > 0.
+            Some(Activation::Relu) => (g.relu_grad(out), None),
+        }
+    }
+
     fn node_vjp<'t>(
         &'t self,
         op: &Op<F>,
@@ -559,32 +582,23 @@ impl<F: Real> Tape<F> {
                     return;
                 }
                 // The adjoint before the activation, shared by all three parents.
-                let gz = match act {
-                    None => g,
-                    Some(Activation::Tanh) => g.tanh_grad(out),
-                    // out > 0 exactly where the pre-activation is > 0.
-                    Some(Activation::Relu) => g.relu_grad(out),
-                };
+                let (gz, bias_sum) = self.pre_activation_adjoint(g, out, *act, v(*b), need(*b));
                 give(*x, &|| gz.matmul_t(v(*w), false, true));
                 give(*w, &|| v(*x).matmul_t(gz, true, false));
-                give(*b, &|| gz.sum_to(v(*b).shape()));
+                give(*b, &|| bias_gradient(gz, v(*b), &bias_sum));
             }
             SparseDense { x, rows, w, b, act } => {
                 if !(x.is_some_and(need) || need(*w) || need(*b)) {
                     return;
                 }
-                let gz = match act {
-                    None => g,
-                    Some(Activation::Tanh) => g.tanh_grad(out),
-                    Some(Activation::Relu) => g.relu_grad(out),
-                };
+                let (gz, bias_sum) = self.pre_activation_adjoint(g, out, *act, v(*b), need(*b));
                 if let Some(x) = x {
                     give(*x, &|| gz.matmul_t(v(*w), false, true));
                 }
                 // Xᵀ·gz still depends on x (when x is a node) for later derivatives.
                 let xv = x.map(v);
                 give(*w, &|| self.sparse_t_matmul_of(xv, rows, gz));
-                give(*b, &|| gz.sum_to(v(*b).shape()));
+                give(*b, &|| bias_gradient(gz, v(*b), &bias_sum));
             }
             SparseMatMul { x, rows, a } => {
                 let xv = x.map(v);
@@ -674,5 +688,18 @@ impl<F: Real> Tape<F> {
                 give(*a, &|| g.scan(*lambda, resets, !reverse));
             }
         }
+    }
+}
+
+/// A dense layer's bias gradient `gz.sum_to(b.shape())`, recorded from `known` where the
+/// pass that wrote `gz` already summed it.
+fn bias_gradient<'t, F: Real>(
+    gz: Var<'t, F>,
+    b: Var<'t, F>,
+    known: &Option<Array2<F>>,
+) -> Var<'t, F> {
+    match known {
+        Some(sums) if sums.dim() == b.shape() => gz.sum_to_known(sums.clone()),
+        _ => gz.sum_to(b.shape()),
     }
 }

@@ -232,6 +232,30 @@ impl<'t, F: Real> Var<'t, F> {
         self.tape.push(out, Op::TanhGrad { g: self.id, y: y.id })
     }
 
+    /// [`Var::tanh_grad`] and, in the same pass, the sum of its rows (`1 × cols`), to be
+    /// recorded by [`Var::sum_to_known`] where `sum_to((1, cols))` would be: the nodes and
+    /// values of the two separate ops. `None` for the sum where that op would not reduce rows
+    /// this way (then call `sum_to`).
+    pub(crate) fn tanh_grad_summed(self, y: Self) -> (Self, Option<Array2<F>>) {
+        let fused = {
+            let (gv, yv) = (self.borrow_value(), y.borrow_value());
+            kernels::tanh_grad_column_sums(gv.view(), yv.view())
+        };
+        match fused {
+            Some((out, sums)) => {
+                (self.tape.push(out, Op::TanhGrad { g: self.id, y: y.id }), Some(sums))
+            }
+            None => (self.tanh_grad(y), None),
+        }
+    }
+
+    /// `self.sum_to(value.dim())` whose value is already known: `value` has the bits that
+    /// `kernels::sum_to` gives on this node's value (the node recorded is `sum_to`'s).
+    pub(crate) fn sum_to_known(self, value: Array2<F>) -> Self {
+        assert_ne!(self.shape(), value.dim(), "sum_to_known: nothing to reduce");
+        self.tape.push(value, Op::SumTo(self.id))
+    }
+
     /// Fused `((self ⊙ b) ⊙ c) · scale` (all three the same shape), rounded as the three
     /// separate ops would round it: the adjoint of [`Var::tanh_grad`] with respect to `y`.
     pub fn triple(self, b: Self, c: Self, scale: F) -> Self {
