@@ -917,7 +917,7 @@ mod tests {
         for (r, c) in [(2, 2), (3, 17), (5, 64), (40, 65), (7, 80), (9, 83), (33, 130), (301, 64)] {
             let a = Array2::from_shape_fn((r, c), |_| {
                 let h = next();
-                if h % 7 == 0 {
+                if h.is_multiple_of(7) {
                     edge[(h >> 8) as usize % edge.len()]
                 } else {
                     ((h >> 11) as f32 / (1u64 << 53) as f32 - 0.5)
@@ -953,8 +953,8 @@ mod tests {
             state ^= state << 17;
             state
         };
-        let mut value = |h: u64| {
-            if h % 9 == 0 {
+        let value = |h: u64| {
+            if h.is_multiple_of(9) {
                 edge[(h >> 8) as usize % edge.len()]
             } else {
                 ((h >> 11) as f32 / (1u64 << 53) as f32 - 0.5) * 2.0f32.powi((h % 12) as i32 - 6)
