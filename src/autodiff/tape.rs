@@ -502,7 +502,6 @@ impl<F: Real> Tape<F> {
             .collect()
     }
 
-    /// The adjoint contributions of one node to its parents, written with tape ops.
     /// A dense layer's adjoint before its activation, `gz`, from the adjoint `g` of its
     /// output `out`; with a tanh and a bias gradient to take (`bias_needed`), also the
     /// bias gradient's value, summed in the same pass over memory as `gz` is written (the
@@ -526,6 +525,7 @@ impl<F: Real> Tape<F> {
         }
     }
 
+    /// The adjoint contributions of one node to its parents, written with tape ops.
     fn node_vjp<'t>(
         &'t self,
         op: &Op<F>,
