@@ -166,8 +166,17 @@ pub fn linear_into<F: Real>(
         *out = pool::uninit(sh);
     }
     let bias = b.row(0);
-    for mut row in out.rows_mut() {
-        row.assign(&bias);
+    match (out.as_slice_mut(), bias.as_slice()) {
+        // A plain copy per row: one ndarray `assign` per row cost more than the copy itself
+        // on a 20480-row batch.
+        (Some(data), Some(bias)) if !bias.is_empty() => {
+            data.chunks_exact_mut(bias.len()).for_each(|row| row.copy_from_slice(bias))
+        }
+        _ => {
+            for mut row in out.rows_mut() {
+                row.assign(&bias);
+            }
+        }
     }
     flops::add_matmul(x.nrows(), x.ncols(), w.ncols());
     if !thin_f32(x, w, true, out) {
@@ -279,10 +288,103 @@ pub fn sum_to<F: Real>(a: ArrayView2<F>, target: (usize, usize)) -> Array2<F> {
             out
         }
         (1, 1) => Array2::from_elem((1, 1), a.iter().copied().sum()),
-        (1, tc) if tc == c => a.sum_axis(Axis(0)).insert_axis(Axis(0)),
+        // Here `r ≥ 2` and `c ≥ 2` (the arms above take the rest), where ndarray's
+        // `sum_axis(Axis(0))` of a contiguous array adds whole rows onto zeros in row order:
+        // `column_sums` adds the same numbers in the same order without a call per row.
+        (1, tc) if tc == c => match a.as_slice() {
+            Some(values) => {
+                let mut out = Array2::zeros((1, c));
+                let sums = out.as_slice_mut().expect("a fresh array is contiguous");
+                column_sums_best(values, sums);
+                out
+            }
+            None => a.sum_axis(Axis(0)).insert_axis(Axis(0)),
+        },
         (tr, 1) if tr == r => a.sum_axis(Axis(1)).insert_axis(Axis(1)),
         t => panic!("sum_to: cannot reduce {:?} to {t:?}", (r, c)),
     }
+}
+
+/// Columns per register block of [`column_sums`]: a 64-wide layer's bias gradient in eight
+/// AVX2 registers, so the sums stay in registers across the rows instead of going through
+/// memory once per row.
+const SUM_BLOCK: usize = 64;
+
+/// The narrow register block of [`column_sums`].
+const SUM_NARROW: usize = 16;
+
+/// `sums[j] += row[j]` over the rows of length `sums.len()` of `values`, in row order: per
+/// column the same additions in the same order as adding one row after the other.
+#[inline(always)]
+fn column_sums<F: Real>(values: &[F], sums: &mut [F]) {
+    let c = sums.len();
+    if c == 0 {
+        return;
+    }
+    let mut j0 = 0;
+    while j0 + SUM_BLOCK <= c {
+        sum_block::<F, SUM_BLOCK>(values, c, j0, sums);
+        j0 += SUM_BLOCK;
+    }
+    while j0 + SUM_NARROW <= c {
+        sum_block::<F, SUM_NARROW>(values, c, j0, sums);
+        j0 += SUM_NARROW;
+    }
+    for row in values.chunks_exact(c) {
+        for (s, &v) in sums[j0..].iter_mut().zip(&row[j0..]) {
+            *s += v;
+        }
+    }
+}
+
+/// Columns `j0 .. j0 + B` of [`column_sums`], accumulated in a fixed-size local array.
+#[inline(always)]
+fn sum_block<F: Real, const B: usize>(values: &[F], c: usize, j0: usize, sums: &mut [F]) {
+    let mut acc = [F::zero(); B];
+    acc.copy_from_slice(&sums[j0..j0 + B]);
+    for row in values.chunks_exact(c) {
+        let part: &[F; B] = row[j0..j0 + B].try_into().expect("one block");
+        for (s, &v) in acc.iter_mut().zip(part) {
+            *s += v;
+        }
+    }
+    sums[j0..j0 + B].copy_from_slice(&acc);
+}
+
+/// [`column_sums`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn column_sums_avx2<F: Real>(values: &[F], sums: &mut [F]) {
+    column_sums(values, sums)
+}
+
+/// [`column_sums`] compiled with AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn column_sums_avx512<F: Real>(values: &[F], sums: &mut [F]) {
+    column_sums(values, sums)
+}
+
+/// [`column_sums`] with the widest vector instructions this CPU has (additions round alike
+/// at every width, so every width gives the same bits).
+fn column_sums_best<F: Real>(values: &[F], sums: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { column_sums_avx512(values, sums) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above, the only requirement of the call.
+        return unsafe { column_sums_avx2(values, sums) };
+    }
+    column_sums(values, sums)
 }
 
 /// Broadcast `a` up to `target`, materialized.
@@ -419,6 +521,115 @@ pub fn tanh_grad<F: Real>(g: ArrayView2<F>, y: ArrayView2<F>) -> Array2<F> {
     let mut out = pool::uninit(g.dim());
     zip2(&mut out, g, y, |g, y| g * (F::one() - y * y));
     out
+}
+
+/// [`tanh_grad`] and the column sums of its result in one pass, for a dense layer's VJP that
+/// needs both the adjoint `gz` and its bias gradient `sum_to(gz, (1, c))`: the sums are
+/// taken of the rounded `gz` values, each column's in row order onto zeros, so both arrays
+/// have exactly the bits of the two separate kernels. `None` where `sum_to` would not take
+/// [`column_sums`] (fewer than two rows or columns, or an input that is not contiguous).
+pub fn tanh_grad_column_sums<F: Real>(
+    g: ArrayView2<F>,
+    y: ArrayView2<F>,
+) -> Option<(Array2<F>, Array2<F>)> {
+    assert_eq!(g.dim(), y.dim(), "tanh_grad: g {:?} vs y {:?}", g.dim(), y.dim());
+    let (r, c) = g.dim();
+    let (gs, ys) = (g.as_slice()?, y.as_slice()?);
+    if r < 2 || c < 2 {
+        return None;
+    }
+    let mut out = pool::uninit((r, c));
+    let mut sums = Array2::zeros((1, c));
+    let o = out.as_slice_mut().expect("a fresh array is contiguous");
+    let sm = sums.as_slice_mut().expect("a fresh array is contiguous");
+    tanh_grad_sums_best(o, gs, ys, sm);
+    Some((out, sums))
+}
+
+/// `out = g ⊙ (1 − y²)` over rows of length `sums.len()`, adding each row of `out` into
+/// `sums` as it is written (the order of [`column_sums`]).
+#[inline(always)]
+fn tanh_grad_sums<F: Real>(out: &mut [F], g: &[F], y: &[F], sums: &mut [F]) {
+    let c = sums.len();
+    let mut j0 = 0;
+    while j0 + SUM_BLOCK <= c {
+        tanh_grad_sum_block::<F, SUM_BLOCK>(out, g, y, c, j0, sums);
+        j0 += SUM_BLOCK;
+    }
+    while j0 + SUM_NARROW <= c {
+        tanh_grad_sum_block::<F, SUM_NARROW>(out, g, y, c, j0, sums);
+        j0 += SUM_NARROW;
+    }
+    let rows = out.chunks_exact_mut(c).zip(g.chunks_exact(c)).zip(y.chunks_exact(c));
+    for ((o, g), y) in rows {
+        for (((o, &g), &y), s) in
+            o[j0..].iter_mut().zip(&g[j0..]).zip(&y[j0..]).zip(&mut sums[j0..])
+        {
+            *o = g * (F::one() - y * y);
+            *s += *o;
+        }
+    }
+}
+
+/// Columns `j0 .. j0 + B` of [`tanh_grad_sums`], the sums in a fixed-size local array.
+#[inline(always)]
+fn tanh_grad_sum_block<F: Real, const B: usize>(
+    out: &mut [F],
+    g: &[F],
+    y: &[F],
+    c: usize,
+    j0: usize,
+    sums: &mut [F],
+) {
+    let mut acc = [F::zero(); B];
+    acc.copy_from_slice(&sums[j0..j0 + B]);
+    let rows = out.chunks_exact_mut(c).zip(g.chunks_exact(c)).zip(y.chunks_exact(c));
+    for ((o, g), y) in rows {
+        let o: &mut [F; B] = (&mut o[j0..j0 + B]).try_into().expect("one block");
+        let g: &[F; B] = g[j0..j0 + B].try_into().expect("one block");
+        let y: &[F; B] = y[j0..j0 + B].try_into().expect("one block");
+        for j in 0..B {
+            o[j] = g[j] * (F::one() - y[j] * y[j]);
+            acc[j] += o[j];
+        }
+    }
+    sums[j0..j0 + B].copy_from_slice(&acc);
+}
+
+/// [`tanh_grad_sums`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn tanh_grad_sums_avx2<F: Real>(out: &mut [F], g: &[F], y: &[F], sums: &mut [F]) {
+    tanh_grad_sums(out, g, y, sums)
+}
+
+/// [`tanh_grad_sums`] compiled with AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn tanh_grad_sums_avx512<F: Real>(out: &mut [F], g: &[F], y: &[F], sums: &mut [F]) {
+    tanh_grad_sums(out, g, y, sums)
+}
+
+/// [`tanh_grad_sums`] with the widest vector instructions this CPU has (the same operations
+/// at every width, so the same bits).
+fn tanh_grad_sums_best<F: Real>(out: &mut [F], g: &[F], y: &[F], sums: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F was detected just above, the only requirement of the call.
+        return unsafe { tanh_grad_sums_avx512(out, g, y, sums) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above, the only requirement of the call.
+        return unsafe { tanh_grad_sums_avx2(out, g, y, sums) };
+    }
+    tanh_grad_sums(out, g, y, sums)
 }
 
 /// `((a ⊙ b) ⊙ c) · scale` for three arrays of one shape, each product rounded as its own
@@ -675,5 +886,96 @@ mod tests {
             unsafe { tanh_slice_avx2(&mut avx2) };
             assert_eq!(bits(&avx2), bits(&base));
         }
+    }
+
+    /// The bias-gradient reduction `sum_to(a, (1, c))` against ndarray's `sum_axis(Axis(0))`
+    /// (a row added after the other onto zeros), bit for bit: widths that take the 64-wide
+    /// block, the 16-wide block and the tail, and values that round differently in another
+    /// order or sign (`±0`, subnormals, huge magnitudes that overflow, infinities, NaNs).
+    #[test]
+    fn column_sums_match_ndarray_row_by_row_bit_for_bit() {
+        let edge = [
+            0.0f32,
+            -0.0,
+            f32::MIN_POSITIVE * 0.5,
+            -f32::MIN_POSITIVE * 0.25,
+            3.0e38,
+            -3.0e38,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            1.0e-7,
+            1.0,
+        ];
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for (r, c) in [(2, 2), (3, 17), (5, 64), (40, 65), (7, 80), (9, 83), (33, 130), (301, 64)] {
+            let a = Array2::from_shape_fn((r, c), |_| {
+                let h = next();
+                if h.is_multiple_of(7) {
+                    edge[(h >> 8) as usize % edge.len()]
+                } else {
+                    ((h >> 11) as f32 / (1u64 << 53) as f32 - 0.5)
+                        * 2.0f32.powi((h % 40) as i32 - 20)
+                }
+            });
+            let bits = |v: &Array2<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let want = a.sum_axis(Axis(0)).insert_axis(Axis(0));
+            assert_eq!(bits(&sum_to(a.view(), (1, c))), bits(&want), "{r} x {c}");
+            let mut plain = vec![0.0f32; c];
+            column_sums(a.as_slice().expect("contiguous"), &mut plain);
+            assert_eq!(plain.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), bits(&want));
+            // A strided input keeps ndarray's own loop.
+            let t = a.t().to_owned();
+            assert_eq!(bits(&sum_to(t.t(), (1, c))), bits(&want), "{r} x {c} strided");
+            let d = a.mapv(f64::from);
+            let want64 = d.sum_axis(Axis(0)).insert_axis(Axis(0));
+            let got64 = sum_to(d.view(), (1, c));
+            assert!(got64.iter().zip(&want64).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+    }
+
+    /// The fused tanh VJP and bias sum against the two kernels it replaces, bit for bit, on
+    /// the widths of `column_sums`' blocks and tail and on edge values; and `None` exactly
+    /// where `sum_to` would not take `column_sums`.
+    #[test]
+    fn fused_tanh_grad_and_bias_sum_match_the_separate_kernels() {
+        let edge = [0.0f32, -0.0, 1.0, -1.0, 1e-20, f32::MIN_POSITIVE * 0.5, 3e38, f32::NAN];
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let value = |h: u64| {
+            if h.is_multiple_of(9) {
+                edge[(h >> 8) as usize % edge.len()]
+            } else {
+                ((h >> 11) as f32 / (1u64 << 53) as f32 - 0.5) * 2.0f32.powi((h % 12) as i32 - 6)
+            }
+        };
+        let bits = |v: &Array2<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (r, c) in [(2, 2), (3, 17), (5, 64), (40, 65), (9, 83), (33, 130), (257, 64)] {
+            let g = Array2::from_shape_fn((r, c), |_| value(next()));
+            let y = Array2::from_shape_fn((r, c), |_| value(next()).clamp(-1.0, 1.0));
+            let gz = tanh_grad(g.view(), y.view());
+            let sums = sum_to(gz.view(), (1, c));
+            let (fused, fused_sums) =
+                tanh_grad_column_sums(g.view(), y.view()).expect("contiguous, 2 × 2 or more");
+            assert_eq!(bits(&fused), bits(&gz), "{r} x {c}");
+            assert_eq!(bits(&fused_sums), bits(&sums), "{r} x {c} sums");
+        }
+        let one_row = Array2::<f32>::ones((1, 8));
+        assert!(tanh_grad_column_sums(one_row.view(), one_row.view()).is_none());
+        let one_col = Array2::<f32>::ones((8, 1));
+        assert!(tanh_grad_column_sums(one_col.view(), one_col.view()).is_none());
+        let wide = Array2::<f32>::ones((8, 6));
+        assert!(tanh_grad_column_sums(wide.t(), wide.t()).is_none());
     }
 }
