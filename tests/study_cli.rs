@@ -425,6 +425,27 @@ fn a_published_study_re_renders_its_report_from_its_published_runs_alone() {
     ]);
     assert_eq!(resume.status.code(), Some(1), "{}", text(&resume));
     assert!(text(&resume).contains("final policies only"), "{}", text(&resume));
+    // A published run the study no longer names goes at the next publication; a folder
+    // there holding anything rpgc does not write stops it.
+    let old = published.join("runs/dropped-s0");
+    std::fs::create_dir_all(&old).unwrap();
+    std::fs::copy(victim.join("run.json"), old.join("run.json")).unwrap();
+    let again = rpgc(&["study", "publish", f, "--out", p, "--to", p]);
+    assert_eq!(again.status.code(), Some(1), "its own folder: {}", text(&again));
+    let copy = tmp.path().join("copy");
+    let c2 = copy.to_str().unwrap();
+    let first = rpgc(&["study", "publish", f, "--out", p, "--to", c2]);
+    assert!(first.status.success(), "{}", text(&first));
+    std::fs::create_dir_all(copy.join("runs/dropped-s0")).unwrap();
+    std::fs::copy(victim.join("run.json"), copy.join("runs/dropped-s0/run.json")).unwrap();
+    let second = rpgc(&["study", "publish", f, "--out", p, "--to", c2]);
+    assert!(second.status.success(), "{}", text(&second));
+    assert!(!copy.join("runs/dropped-s0").exists(), "an earlier publication's run is removed");
+    std::fs::create_dir_all(copy.join("runs/mine")).unwrap();
+    std::fs::write(copy.join("runs/mine/data.csv"), "x").unwrap();
+    let third = rpgc(&["study", "publish", f, "--out", p, "--to", c2]);
+    assert_eq!(third.status.code(), Some(1), "{}", text(&third));
+    assert!(copy.join("runs/mine/data.csv").is_file());
     // A folder holding anything else is not published into.
     let other = tmp.path().join("other");
     std::fs::create_dir_all(&other).unwrap();

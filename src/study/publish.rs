@@ -68,7 +68,8 @@ pub fn publish(plan: &Plan, to: &Path) -> Result<PathBuf, StudyError> {
 }
 
 /// Refuse a `to` that holds anything but an earlier publication of this study: entries
-/// other than the report's and `runs/`, or run folders the plan does not name.
+/// other than the report's and `runs/`, or run folders the plan does not name holding
+/// anything rpgc does not write (such folders holding only that are removed).
 fn refuse_foreign(plan: &Plan, to: &Path) -> Result<(), StudyError> {
     let names = |dir: &Path| -> Result<Vec<String>, StudyError> {
         match std::fs::read_dir(dir) {
@@ -87,13 +88,23 @@ fn refuse_foreign(plan: &Plan, to: &Path) -> Result<(), StudyError> {
         .filter(|n| n != "runs" && !REPORT_ENTRIES.iter().any(|e| e.split('/').next() == Some(n)))
         .collect();
     let ids: Vec<&str> = plan.runs.iter().map(|r| r.id.as_str()).collect();
-    foreign.extend(
-        names(&to.join("runs"))?
-            .into_iter()
-            .filter(|n| !ids.contains(&n.as_str()))
-            .map(|n| format!("runs/{n}")),
-    );
+    // A run folder the plan no longer names (a group renamed or dropped since the last
+    // publication) goes when it holds only what rpgc writes into a run; else it is the user's.
+    let mut gone = Vec::new();
+    for n in names(&to.join("runs"))?.into_iter().filter(|n| !ids.contains(&n.as_str())) {
+        let dir = to.join("runs").join(&n);
+        let ours = dir.symlink_metadata().is_ok_and(|m| m.is_dir())
+            && RunDir::new(&dir).foreign_entries(&[DONE_MARKER])?.is_empty();
+        if ours {
+            gone.push(dir);
+        } else {
+            foreign.push(format!("runs/{n}"));
+        }
+    }
     if foreign.is_empty() {
+        for dir in gone {
+            std::fs::remove_dir_all(&dir).map_err(|e| StudyError::io(&dir, e))?;
+        }
         return Ok(());
     }
     foreign.sort();
