@@ -924,19 +924,24 @@ mod tests {
                         * 2.0f32.powi((h % 40) as i32 - 20)
                 }
             });
-            let bits = |v: &Array2<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            // Every bit but a NaN's sign and payload, which follow the operand order of `+`
+            // (commutative on every other value) and differ between builds: a NaN stops a
+            // run whatever its bits.
+            let canon = |x: f32| if x.is_nan() { f32::NAN.to_bits() } else { x.to_bits() };
+            let bits = |v: &Array2<f32>| v.iter().map(|&x| canon(x)).collect::<Vec<_>>();
             let want = a.sum_axis(Axis(0)).insert_axis(Axis(0));
             assert_eq!(bits(&sum_to(a.view(), (1, c))), bits(&want), "{r} x {c}");
             let mut plain = vec![0.0f32; c];
             column_sums(a.as_slice().expect("contiguous"), &mut plain);
-            assert_eq!(plain.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), bits(&want));
+            assert_eq!(plain.iter().map(|&x| canon(x)).collect::<Vec<_>>(), bits(&want));
             // A strided input keeps ndarray's own loop.
             let t = a.t().to_owned();
             assert_eq!(bits(&sum_to(t.t(), (1, c))), bits(&want), "{r} x {c} strided");
             let d = a.mapv(f64::from);
             let want64 = d.sum_axis(Axis(0)).insert_axis(Axis(0));
             let got64 = sum_to(d.view(), (1, c));
-            assert!(got64.iter().zip(&want64).all(|(x, y)| x.to_bits() == y.to_bits()));
+            let same = |x: &f64, y: &f64| (x.is_nan() && y.is_nan()) || x.to_bits() == y.to_bits();
+            assert!(got64.iter().zip(&want64).all(|(x, y)| same(x, y)));
         }
     }
 
