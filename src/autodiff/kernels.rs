@@ -527,7 +527,7 @@ pub fn tanh_grad<F: Real>(g: ArrayView2<F>, y: ArrayView2<F>) -> Array2<F> {
 /// needs both the adjoint `gz` and its bias gradient `sum_to(gz, (1, c))`: the sums are
 /// taken of the rounded `gz` values, each column's in row order onto zeros, so both arrays
 /// have exactly the bits of the two separate kernels. `None` where `sum_to` would not take
-/// [`column_sums`] (fewer than two rows or columns, or an input that is not contiguous).
+/// `column_sums` (fewer than two rows or columns, or an input that is not contiguous).
 pub fn tanh_grad_column_sums<F: Real>(
     g: ArrayView2<F>,
     y: ArrayView2<F>,
