@@ -14,6 +14,7 @@ Classes: :class:`Run`, :class:`Policy`, :class:`Env`. Errors: :mod:`rpgc.errors`
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import os
@@ -283,7 +284,8 @@ def _frame(records: List[Dict[str, Any]], frame: Optional[bool]) -> Any:
 
 def _flat_metrics(m: Dict[str, Any]) -> Dict[str, Any]:
     """One ``metrics.jsonl`` record with its lists of named values as columns."""
-    row: Dict[str, Any] = {"update": m["update"], "wall_s": m["wall_s"]}
+    # A published run's records keep returns, manipulator steps and policies alone.
+    row: Dict[str, Any] = {"update": m["update"], "wall_s": m.get("wall_s")}
     for label, (r0, r1) in m.get("returns", []):
         row[f"returns.{label}.seat0"] = r0
         row[f"returns.{label}.seat1"] = r1
@@ -340,8 +342,14 @@ class Run:
                 DataFrame exactly when pandas is installed (``None``).
         """
         path = self.path / "metrics.jsonl"
-        with open(path, encoding="utf-8") as f:
-            records = [_flat_metrics(json.loads(line)) for line in f if line.strip()]
+        if path.exists() or not (self.path / "metrics.jsonl.gz").is_file():
+            with open(path, encoding="utf-8") as f:
+                records = [_flat_metrics(json.loads(line)) for line in f if line.strip()]
+        else:
+            # A published run (``rpgc study publish``): its records gzipped, without times
+            # (``wall_s`` is ``None``), losses, gradient norms or entropies.
+            with gzip.open(self.path / "metrics.jsonl.gz", "rt", encoding="utf-8") as f:
+                records = [_flat_metrics(json.loads(line)) for line in f if line.strip()]
         return _frame(records, frame)
 
     def summary(self) -> Dict[str, Any]:

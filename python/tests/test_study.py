@@ -52,3 +52,19 @@ def test_a_bad_study_file_is_an_error_with_a_code(tmp_path):
     with pytest.raises(rpgc.RpgcError) as e:
         rpgc.study.status(path, "smoke")
     assert e.value.code == "rpgc::study::file"
+
+
+def test_a_published_run_reads_like_a_run(study_file, tmp_path, cli):
+    out, published = tmp_path / "out", tmp_path / "published"
+    rpgc.study.run(study_file, "smoke", jobs=1, out=out)
+    cli("study", "publish", study_file, "--budget", "smoke", "--out", out, "--to", published)
+    run, slim = rpgc.Run(out / "runs" / "sp-s0"), rpgc.Run(published / "runs" / "sp-s0")
+    # The same agents, from the checkpoint the published policies name as their source.
+    assert (slim.agents, slim.updates) == (run.agents, run.updates)
+    assert slim.checkpoint_sha256 == run.checkpoint_sha256
+    full, kept = run.metrics(frame=False), slim.metrics(frame=False)
+    assert [r["update"] for r in kept] == [r["update"] for r in full] == [0, 1]
+    for a, b in zip(full, kept):
+        returns = {k: v for k, v in a.items() if k.startswith("returns.")}
+        assert returns and {k: b[k] for k in returns} == returns and b["wall_s"] is None
+    assert slim.summary() == run.summary()
