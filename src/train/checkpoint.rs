@@ -248,22 +248,25 @@ fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, Str
         let shape = vec![NUM_AGENTS, e.returns.len() / NUM_AGENTS];
         raw.push((format!("episodes/{g}"), Dtype::F32, shape, bytes));
     }
-    let hash = content_hash(
-        format,
-        &manifest,
-        raw.iter().map(|(n, d, s, b)| (n.as_str(), *d, &s[..], &b[..])),
-    );
-    let header = Header {
-        format: format.into(),
-        sha256: hash,
-        manifest: manifest_value,
-        source_sha256: None,
-    };
-    serialize(&raw, &header)
+    seal(format, manifest_value, &manifest, &raw, None)
 }
 
-/// The safetensors bytes of tensors `raw` under `header`.
-fn serialize(raw: &[Raw], header: &Header) -> Result<Vec<u8>, String> {
+/// The safetensors bytes of tensors `raw` under a header of `format` and `manifest`
+/// (`manifest_text`, its compact JSON, is what the content hash covers), naming `source` as
+/// the checkpoint the tensors came from where there is one.
+fn seal(
+    format: &str,
+    manifest: Manifest,
+    manifest_text: &str,
+    raw: &[Raw],
+    source: Option<String>,
+) -> Result<Vec<u8>, String> {
+    let sha256 = content_hash(
+        format,
+        manifest_text,
+        raw.iter().map(|(n, d, s, b)| (n.as_str(), *d, &s[..], &b[..])),
+    );
+    let header = Header { format: format.into(), sha256, manifest, source_sha256: source };
     let views = raw
         .iter()
         .map(|(n, d, s, b)| {
@@ -271,7 +274,7 @@ fn serialize(raw: &[Raw], header: &Header) -> Result<Vec<u8>, String> {
         })
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| e.to_string())?;
-    let header = serde_json::to_string(header).map_err(|e| e.to_string())?;
+    let header = serde_json::to_string(&header).map_err(|e| e.to_string())?;
     let meta = HashMap::from([(META_KEY.to_string(), header)]);
     safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
 }
@@ -295,18 +298,7 @@ pub fn encode_policies(ck: &Checkpoint) -> Result<Vec<u8>, String> {
             raw.push((name.clone(), Dtype::F32, shape.clone(), bytes));
         }
     }
-    let hash = content_hash(
-        POLICIES_FORMAT,
-        &manifest,
-        raw.iter().map(|(n, d, s, b)| (n.as_str(), *d, &s[..], &b[..])),
-    );
-    let header = Header {
-        format: POLICIES_FORMAT.into(),
-        sha256: hash,
-        manifest: ck.manifest.clone(),
-        source_sha256: Some(ck.sha256.clone()),
-    };
-    serialize(&raw, &header)
+    seal(POLICIES_FORMAT, ck.manifest.clone(), &manifest, &raw, Some(ck.sha256.clone()))
 }
 
 /// Write `state` as run dir `dir`'s checkpoint, refusing any non-finite tensor (the previous
