@@ -50,6 +50,14 @@ pub struct PlannedRun {
     pub dir: PathBuf,
 }
 
+impl PlannedRun {
+    /// Whether its config records every agent's policies each update (`record_policies`),
+    /// which a claim's `Swings` reads.
+    pub fn records_policies(&self) -> bool {
+        matches!(self.config.get("record_policies"), Some(ron::Value::Bool(true)))
+    }
+}
+
 /// A checked study at one budget.
 #[derive(Clone, Debug)]
 pub struct Plan {
@@ -1255,10 +1263,7 @@ fn check_report(plan: &Plan) -> Result<(), StudyError> {
         }
         evals.iter().try_for_each(|e| eval(e, f.clone()))?;
         for g in c.swing_groups() {
-            let records = |i: &usize| {
-                matches!(plan.runs[*i].config.get("record_policies"), Some(ron::Value::Bool(true)))
-            };
-            if !plan.runs_of(g).iter().all(records) {
+            if !plan.runs_of(g).iter().all(|&i| plan.runs[i].records_policies()) {
                 return Err(StudyError::at(
                     &plan.path,
                     &f,

@@ -404,9 +404,9 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     let random = random_baselines(plan)?;
     let policies = plan.runs.iter().map(|r| read_policies(&r.dir)).collect::<Result<_, _>>()?;
     let policy_paths = (plan.runs.iter())
-        .map(|r| match r.config.get("record_policies") {
-            Some(ron::Value::Bool(true)) => RunDir::new(&r.dir).policy_paths(),
-            _ => Ok(PolicyPaths::new()),
+        .map(|r| match r.records_policies() {
+            true => RunDir::new(&r.dir).policy_paths(),
+            false => Ok(PolicyPaths::new()),
         })
         .collect::<Result<_, _>>()?;
     let data = Data { plan, curves, evals, random, policies, policy_paths };
