@@ -13,7 +13,7 @@
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
-use rpgc::study::report::{report, ClaimsFile};
+use rpgc::study::report::{report, ClaimsFile, Scope};
 use rpgc::study::runner::{self, RunnerOptions, TrainProgram};
 use rpgc::study::{plan, StudyError};
 
@@ -45,7 +45,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     // The report evaluates every pair the study names (cached by content), writes report.md
     // with its figures, and claims.json with each claim's verdict and per-seed figures.
-    let report_md = report(&plan)?;
+    let report_md = report(&plan, Scope::Finished)?;
     let claims_json = report_md.with_file_name("claims.json");
     let text =
         std::fs::read_to_string(&claims_json).map_err(|e| StudyError::io(&claims_json, e))?;

@@ -455,3 +455,123 @@ fn a_published_study_re_renders_its_report_from_its_published_runs_alone() {
     assert!(text(&refused).contains("notes.txt"), "{}", text(&refused));
     assert_eq!(std::fs::read_to_string(other.join("notes.txt")).unwrap(), "mine");
 }
+
+/// A study of two self-play runs, `sp-s0` finished and `sp-s1` stopped after 2 of its 4
+/// updates with a record past its checkpoint (as a run still training leaves it).
+fn study_with_a_partial_run(dir: &Path) -> (PathBuf, PathBuf) {
+    let file = dir.join("so_far.ron");
+    let study = format!(
+        r#"Study(
+    title: "so far",
+    env: "matrix:demo",
+    budgets: {{"smoke": Budget(updates: 4, episodes: 16, config: {{"num_envs": 8, "hidden": [8], "checkpoint_every": 1}})}},
+    runs: [Group(name: "sp", spec: "{}", seeds: [0, 1])],
+    evaluations: [Population(name: "pop", groups: ["sp"])],
+    tables: [Training(title: "training", rows: [("sp", Series(group: "p|p (inner)"))])],
+    claims: [Claim(name: "sp_learns", paper: "self-play learns", holds: Compare(Training(group: "sp", series: Series(group: "p|p (inner)")), Above, Random(metric: Return)))],
+)"#,
+        spec("sp")
+    );
+    std::fs::write(&file, study).unwrap();
+    let out = dir.join("out");
+    let (f, o) = (file.to_str().unwrap(), out.to_str().unwrap());
+    let run = rpgc(&["study", "run", f, "--out", o, "--quiet"]);
+    assert!(run.status.success(), "{}", text(&run));
+    let partial = out.join("runs/sp-s1");
+    std::fs::remove_dir_all(&partial).unwrap();
+    std::fs::remove_file(out.join("report.md")).unwrap();
+    let cfg = dir.join("cfg.ron");
+    std::fs::write(&cfg, "(checkpoint_every: 1, hidden: [8], num_envs: 8)").unwrap();
+    let p = rpgc(&[
+        "train",
+        &spec("sp"),
+        "--env",
+        "matrix:demo",
+        "--seed",
+        "1",
+        "--updates",
+        "2",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        partial.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(p.status.success(), "{}", text(&p));
+    // The record of an update the checkpoint does not hold yet, with a return no update had.
+    let metrics = partial.join("metrics.jsonl");
+    let mut records = std::fs::read_to_string(&metrics).unwrap();
+    let last = records.lines().last().unwrap().to_string();
+    let ahead = last.replacen("\"update\":1,", "\"update\":2,", 1);
+    assert_ne!(ahead, last, "{last}");
+    records.push_str(&ahead);
+    records.push('\n');
+    std::fs::write(&metrics, records).unwrap();
+    (file, out)
+}
+
+#[test]
+fn a_partial_report_reads_unfinished_runs_at_their_checkpoint_and_says_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = study_with_a_partial_run(tmp.path());
+    let (f, o) = (file.to_str().unwrap(), out.to_str().unwrap());
+    let st = text(&rpgc(&["study", "status", f, "--out", o]));
+    assert!(st.contains("1 done, 1 partial, 0 not started"), "{st}");
+    // The finished report waits, and names the partial one.
+    let refused = rpgc(&["study", "report", f, "--out", o]);
+    assert_eq!(refused.status.code(), Some(1), "{}", text(&refused));
+    assert!(text(&refused).contains("--partial"), "{}", text(&refused));
+    assert!(!out.join("report.md").exists());
+
+    let so_far = rpgc(&["study", "report", f, "--out", o, "--partial"]);
+    assert!(so_far.status.success(), "{}", text(&so_far));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let banner = "> **A partial report: 1 of its 2 runs are unfinished.** Each is read at its \
+                  latest checkpoint: `sp-s1` at update 2 of 4.";
+    assert!(md.contains(banner), "{md}");
+    assert!(md.find(banner) < md.find("## "), "the banner opens the report");
+    let claims: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("claims.json")).unwrap()).unwrap();
+    assert_eq!(
+        claims["unfinished"],
+        serde_json::json!([{"run": "sp-s1", "trained": 2, "updates": 4}]),
+        "{claims}"
+    );
+    // Records past the checkpoint are left out: the partial run's curve ends at update 1.
+    let training = common::training_csv(&out);
+    let s1_updates: Vec<&str> = (training.lines())
+        .filter(|l| l.starts_with("sp,sp-s1,"))
+        .map(|l| l.split(',').nth(3).unwrap())
+        .collect();
+    assert!(!s1_updates.is_empty(), "{training}");
+    assert!(s1_updates.iter().all(|u| *u == "0" || *u == "1"), "{training}");
+    assert!(training.lines().any(|l| l.starts_with("sp,sp-s0,0,3,")), "{training}");
+    // The results table marks the report partial.
+    let results = rpgc(&["study", "results", tmp.path().to_str().unwrap()]);
+    assert!(results.status.success(), "{}", text(&results));
+    assert!(
+        text(&results).contains("`smoke` (partial: 1 of 2 runs unfinished)"),
+        "{}",
+        text(&results)
+    );
+
+    // Once the run finishes, the finished report has no banner and no unfinished runs.
+    let run = rpgc(&["study", "run", f, "--out", o, "--quiet"]);
+    assert!(run.status.success(), "{}", text(&run));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(!md.contains("partial report"), "{md}");
+    let claims = std::fs::read_to_string(out.join("claims.json")).unwrap();
+    assert!(!claims.contains("unfinished"), "{claims}");
+}
+
+#[test]
+fn a_partial_report_needs_every_run_started() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (file, out) = study_with_a_partial_run(tmp.path());
+    std::fs::remove_dir_all(out.join("runs/sp-s1")).unwrap();
+    let (f, o) = (file.to_str().unwrap(), out.to_str().unwrap());
+    let refused = rpgc(&["study", "report", f, "--out", o, "--partial"]);
+    assert_eq!(refused.status.code(), Some(1), "{}", text(&refused));
+    assert!(text(&refused).contains("sp-s1"), "{}", text(&refused));
+    assert!(!out.join("report.md").exists());
+}

@@ -95,5 +95,5 @@ def study_run(
 def study_status(path: str, budget: str, out: Optional[str]) -> str:
     """Where a study stands, as JSON."""
 
-def study_report(path: str, budget: str, out: Optional[str]) -> str:
-    """Write a finished study's report; its path."""
+def study_report(path: str, budget: str, out: Optional[str], partial: bool = ...) -> str:
+    """Write a finished study's report (or, with ``partial``, the study so far's); its path."""

@@ -58,7 +58,11 @@ def status(path: PathLike, budget: str = "smoke", out: Optional[PathLike] = None
     return json.loads(_native.study_status(os.fspath(path), budget, _out(out)))
 
 
-def report(path: PathLike, budget: str = "smoke", out: Optional[PathLike] = None) -> str:
+def report(
+    path: PathLike, budget: str = "smoke", out: Optional[PathLike] = None, partial: bool = False
+) -> str:
     """Evaluate a finished study and write its report (``report.md``, CSVs, figures);
-    returns the report's path."""
-    return _native.study_report(os.fspath(path), budget, _out(out))
+    returns the report's path. With ``partial=True``, the study so far (``rpgc study report
+    --partial``): every run started, the unfinished ones read at their latest checkpoint, and
+    the report says so."""
+    return _native.study_report(os.fspath(path), budget, _out(out), bool(partial))

@@ -68,7 +68,9 @@ pub fn study_run(
     if !finished {
         return Err(pyo3::exceptions::PyKeyboardInterrupt::new_err("the study was stopped"));
     }
-    let path = py.detach(|| report::report(&plan)).map_err(|e| errors::diagnostic(&e))?;
+    let path = py
+        .detach(|| report::report(&plan, report::Scope::Finished))
+        .map_err(|e| errors::diagnostic(&e))?;
     Ok(path.display().to_string())
 }
 
@@ -103,16 +105,19 @@ pub fn study_status(path: PathBuf, budget: &str, out: Option<PathBuf>) -> PyResu
     Ok(json.to_string())
 }
 
-/// Evaluate a finished study and write its report; returns the report's path.
+/// Evaluate a finished study (with `partial`, the study so far: `rpgc study report
+/// --partial`) and write its report; returns the report's path.
 #[pyfunction]
-#[pyo3(signature = (path, budget, out))]
+#[pyo3(signature = (path, budget, out, partial = false))]
 pub fn study_report(
     py: Python<'_>,
     path: PathBuf,
     budget: &str,
     out: Option<PathBuf>,
+    partial: bool,
 ) -> PyResult<String> {
     let plan = planned(&path, budget, out.as_deref())?;
-    let path = py.detach(|| report::report(&plan)).map_err(|e| errors::diagnostic(&e))?;
+    let scope = if partial { report::Scope::SoFar } else { report::Scope::Finished };
+    let path = py.detach(|| report::report(&plan, scope)).map_err(|e| errors::diagnostic(&e))?;
     Ok(path.display().to_string())
 }

@@ -20,10 +20,12 @@ pub enum StudyCommand {
   rpgc study status studies/matrix.ron --budget smoke
   rpgc study status studies/storm_diversity.ron --budget smoke --out runs/diversity")]
     Status(StudyTarget),
-    /// Evaluate and write the report of a finished study.
+    /// Evaluate and write the report of a finished study (with `--partial`, of the study so
+    /// far).
     #[command(after_help = "Examples:
-  rpgc study report studies/matrix.ron --budget smoke")]
-    Report(StudyTarget),
+  rpgc study report studies/matrix.ron --budget smoke
+  rpgc study report studies/matrix.ron --budget smoke --partial")]
+    Report(ReportArgs),
     /// Publish a finished study: its report and every run's final policies, returns and
     /// record, in a folder a clone re-renders the report from (`study report --out DIR`).
     #[command(after_help = "Examples:
@@ -47,6 +49,17 @@ pub struct PublishArgs {
     /// The folder to publish into (absent, empty, or an earlier publication of this study).
     #[arg(long)]
     pub to: PathBuf,
+}
+
+/// Arguments of `rpgc study report`.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    #[command(flatten)]
+    pub target: StudyTarget,
+    /// Report the study so far: every run started, the unfinished ones read at their latest
+    /// checkpoint, and the report says so at its top and in `claims.json`.
+    #[arg(long)]
+    pub partial: bool,
 }
 
 /// Arguments of `rpgc study results`.
@@ -90,7 +103,7 @@ impl StudyTarget {
     }
 }
 
-/// Arguments of `rpgc study run` (status and report take the [`StudyTarget`] alone).
+/// Arguments of `rpgc study run` (status takes the [`StudyTarget`] alone).
 #[derive(Debug, clap::Args)]
 pub struct StudyArgs {
     #[command(flatten)]
@@ -159,7 +172,7 @@ pub fn run(cmd: StudyCommand) -> CliResult {
                 &plan,
                 runner::RunnerOptions { jobs, progress: !a.quiet, retrain_stale: a.retrain_stale },
             )?;
-            let path = report::report(&plan)?;
+            let path = report::report(&plan, report::Scope::Finished)?;
             println!("report: {}", path.display());
         }
         StudyCommand::Status(target) => {
@@ -171,9 +184,10 @@ pub fn run(cmd: StudyCommand) -> CliResult {
             let path = crate::study::publish::publish(&plan, &a.to)?;
             println!("published: {}", path.display());
         }
-        StudyCommand::Report(target) => {
-            let plan = target.plan()?;
-            let path = report::report(&plan)?;
+        StudyCommand::Report(a) => {
+            let plan = a.target.plan()?;
+            let scope = if a.partial { report::Scope::SoFar } else { report::Scope::Finished };
+            let path = report::report(&plan, scope)?;
             println!("report: {}", path.display());
         }
     }

@@ -40,7 +40,7 @@ pub fn publish(plan: &Plan, to: &Path) -> Result<PathBuf, StudyError> {
         ));
     }
     refuse_foreign(plan, to)?;
-    super::report::report(plan)?;
+    super::report::report(plan, super::report::Scope::Finished)?;
     for entry in REPORT_ENTRIES {
         copy_tree(&plan.out.join(entry), &to.join(entry))?;
     }

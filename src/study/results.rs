@@ -61,9 +61,9 @@ pub fn render_index(dir: &Path) -> Result<String, StudyError> {
         };
         let _ = writeln!(
             md,
-            "| [{name}]({name}/report.md) | `studies/{}.ron` | `{}` | {groups} | {} | {} | {} | {} |",
+            "| [{name}]({name}/report.md) | `studies/{}.ron` | {} | {groups} | {} | {} | {} | {} |",
             file.study,
-            file.budget,
+            budget_cell(&file),
             or_dash(file.seeds),
             or_dash(file.updates),
             or_dash(file.episodes),
@@ -98,9 +98,9 @@ pub fn render(dir: &Path, link_base: &str) -> Result<String, StudyError> {
             .collect();
         let _ = writeln!(
             md,
-            "| [{}]({link_base}/{name}/report.md) | `{}` | {} | {} | {} | {} | {} | {} |",
+            "| [{}]({link_base}/{name}/report.md) | {} | {} | {} | {} | {} | {} | {} |",
             file.title.replace('|', "\\|"),
-            file.budget,
+            budget_cell(&file),
             file.runs,
             count(Verdict::Holds),
             count(Verdict::Fails),
@@ -111,6 +111,15 @@ pub fn render(dir: &Path, link_base: &str) -> Result<String, StudyError> {
     }
     md.push('\n');
     Ok(md)
+}
+
+/// A report's budget as a table cell, marked where the report is partial: `` `reference`
+/// (partial: 2 of 3 runs unfinished) ``.
+fn budget_cell(file: &ClaimsFile) -> String {
+    match file.unfinished.len() {
+        0 => format!("`{}`", file.budget),
+        k => format!("`{}` (partial: {k} of {} runs unfinished)", file.budget, file.runs),
+    }
 }
 
 /// `readme` with the generated block that opens with `begin` (and closes with [`END`])

@@ -51,6 +51,8 @@ pub(crate) struct Header {
     /// The study's next larger budget `(name, updates)` when this one runs at most a tenth of
     /// its updates: a pipeline check, whose verdicts say nothing about the claims.
     pub(crate) pipeline_check_below: Option<(String, usize)>,
+    /// The runs read before they finished (a partial report; none in a finished one).
+    pub(crate) unfinished: Vec<super::UnfinishedRun>,
 }
 
 /// The uniform-random pair: its return, and the fraction of marked steps where the env marks.

@@ -19,6 +19,7 @@ use self::doc::{
 };
 use super::claims::{self, Estimate, Measurements, Metric, Outcome, PopulationStat, Quantity};
 use super::file::{Evaluation, Figure, Series, SweepKey, Table};
+use super::identity::Standing;
 use super::plan::Plan;
 use super::{write_output, StudyError};
 use crate::eval::stats::{bootstrap_ci, MeanCi, MeanSe};
@@ -341,33 +342,77 @@ pub struct ClaimsFile {
     /// Episodes per evaluated pair and seating.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episodes: Option<usize>,
+    /// The runs a partial report read before they finished (none in a finished report).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub unfinished: Vec<UnfinishedRun>,
     /// Each claim's outcome.
     pub claims: Vec<Outcome>,
+}
+
+/// What a report covers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scope {
+    /// The finished study: every run done (`study report`).
+    Finished,
+    /// The study so far (`study report --partial`): every run started, each unfinished one
+    /// read at its latest checkpoint (its evaluations, its records up to that update), and the
+    /// report says which at its top and in `claims.json`.
+    SoFar,
+}
+
+/// A run a partial report reads before it finished.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct UnfinishedRun {
+    /// The run's id.
+    pub run: String,
+    /// The updates of the checkpoint the report read.
+    pub trained: usize,
+    /// The updates the study asks of it.
+    pub updates: usize,
 }
 
 /// Run (or read back) every evaluation and write the report; returns `report.md`'s path.
 ///
 /// # Errors
-/// Missing runs (the study has not finished), unreadable run dirs, unwritable outputs.
-pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
-    // Evaluations are cached; a half-trained run must never be evaluated into the cache.
-    // Where the runs stand is read once, by the survey `study status` prints.
+/// Missing runs (the study has not finished; with [`Scope::SoFar`], a run not started),
+/// unreadable run dirs, unwritable outputs.
+pub fn report(plan: &Plan, scope: Scope) -> Result<PathBuf, StudyError> {
+    // Where the runs stand is read once, by the survey `study status` prints. Evaluations are
+    // cached by the content hash of the checkpoint they read, so a partial report's cells
+    // never stand for the finished run's.
     let survey = super::identity::survey(plan)?;
-    let left = survey.unfinished();
+    let left: Vec<usize> = match scope {
+        Scope::Finished => survey.unfinished(),
+        // A partial run is reported only once checked to be the run the study asks for (a run
+        // whose sources are unfinished is not checked yet).
+        Scope::SoFar => (survey.unfinished().into_iter())
+            .filter(|&i| match survey.standing[i] {
+                Standing::Partial => !survey.current[i],
+                Standing::TrainsFurther { .. } => false,
+                _ => true,
+            })
+            .collect(),
+    };
     if !left.is_empty() {
         let stale = match survey.stale.len() {
             0 => String::new(),
             k => format!(", and {k} stale"),
         };
-        return Err(StudyError::Io {
-            path: plan.out.display().to_string(),
-            reason: format!(
+        let reason = match scope {
+            Scope::Finished => format!(
                 "{} runs are not finished ({}…){stale}: run `rpgc study run` first (`rpgc study \
-                 status` lists them)",
+                 status` lists them), or report the study so far with `--partial`",
                 left.len(),
                 plan.runs[left[0]].id
             ),
-        });
+            Scope::SoFar => format!(
+                "{} runs cannot be reported yet ({}…){stale}: a partial report needs every run \
+                 started and its sources finished (`rpgc study status` lists them)",
+                left.len(),
+                plan.runs[left[0]].id
+            ),
+        };
+        return Err(StudyError::Io { path: plan.out.display().to_string(), reason });
     }
     for sub in ["eval", "csv", "figures", "report.md"] {
         plan.check_inside_out(&plan.out.join(sub))?;
@@ -376,21 +421,41 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     if !survey.stale.is_empty() {
         return Err(super::identity::refusal(plan, &survey.stale));
     }
+    // The updates each run is read at: its checkpoint's. A run still training may have
+    // records past its checkpoint; they are left out, so records and evaluations are of one
+    // moment.
+    let mut unfinished = Vec::new();
+    let mut reads_at = Vec::with_capacity(plan.runs.len());
+    for (i, r) in plan.runs.iter().enumerate() {
+        let at = match survey.standing[i] {
+            Standing::Done => r.updates,
+            _ => {
+                let trained = super::identity::trained_updates(&r.dir)?;
+                unfinished.push(UnfinishedRun { run: r.id.clone(), trained, updates: r.updates });
+                trained
+            }
+        };
+        reads_at.push(at);
+    }
     let mut curves = Vec::new();
-    for r in &plan.runs {
+    for (r, &at) in plan.runs.iter().zip(&reads_at) {
         let run = RunDir::new(&r.dir);
-        let c = run.return_curves()?;
-        // A done run holds one record per update; fewer (an emptied or cut file) would
-        // silently shorten its curves and training tables, so the report refuses instead.
+        let mut c = run.return_curves()?;
+        if at < r.updates {
+            for points in c.values_mut() {
+                points.retain(|(u, _)| *u < at);
+            }
+        }
+        // A run holds one record per update; fewer (an emptied or cut file) would silently
+        // shorten its curves and training tables, so the report refuses instead.
         let recorded = c.values().flatten().map(|(u, _)| *u).collect::<BTreeSet<_>>().len();
-        if recorded < r.updates {
+        if recorded < at {
             return Err(StudyError::Io {
                 path: run.metrics_path().display().to_string(),
                 reason: format!(
-                    "holds the records of {recorded} of the run's {} updates, so its curves \
+                    "holds the records of {recorded} of the run's {at} updates, so its curves \
                      and training tables would be cut short; the records cannot be made \
                      again: remove {} and run `rpgc study run` to train the run again",
-                    r.updates,
                     r.dir.display()
                 ),
             });
@@ -402,10 +467,20 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         evals.insert(e.name().to_string(), evaluation(plan, e)?);
     }
     let random = random_baselines(plan)?;
-    let policies = plan.runs.iter().map(|r| read_policies(&r.dir)).collect::<Result<_, _>>()?;
-    let policy_paths = (plan.runs.iter())
-        .map(|r| match r.records_policies() {
-            true => RunDir::new(&r.dir).policy_paths(),
+    // An unfinished run has no summary, so no final policies (matrix games' policy claims
+    // are not run on it).
+    let policies = (plan.runs.iter().zip(&reads_at))
+        .map(|(r, &at)| match at < r.updates {
+            true => Ok(Policies::new()),
+            false => read_policies(&r.dir),
+        })
+        .collect::<Result<_, _>>()?;
+    let policy_paths = (plan.runs.iter().zip(&reads_at))
+        .map(|(r, &at)| match r.records_policies() {
+            true => RunDir::new(&r.dir).policy_paths().map(|mut paths| {
+                paths.values_mut().for_each(|rows| rows.truncate(at));
+                paths
+            }),
             false => Ok(PolicyPaths::new()),
         })
         .collect::<Result<_, _>>()?;
@@ -430,6 +505,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
         seeds: Some(plan.runs.iter().map(|r| r.seed).collect::<BTreeSet<_>>().len()),
         updates: Some(plan.budget.updates),
         episodes: Some(plan.budget.episodes),
+        unfinished: unfinished.clone(),
         claims: outcomes.clone(),
     };
     let json = serde_json::to_string_pretty(&record).unwrap_or_default();
@@ -437,7 +513,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
     let doc = Doc {
         title: plan.file.title.clone(),
         description: plan.file.description.clone(),
-        header: header(plan),
+        header: header(plan, unfinished),
         random: data.random_value(eval::Metric::ReturnRow).map(|ret| RandomPair {
             env: data.primary_env().unwrap_or_default().to_string(),
             envs: data.random.len(),
@@ -458,7 +534,7 @@ pub fn report(plan: &Plan) -> Result<PathBuf, StudyError> {
             .collect::<Result<Vec<_>, _>>()?
             .into_iter()
             .flatten()
-            .chain(influence_figures(plan)?)
+            .chain(influence_figures(plan, &reads_at)?)
             .collect(),
         evaluations: data.evals.keys().cloned().collect(),
         notes: plan.file.notes.clone(),
@@ -670,7 +746,7 @@ fn has_marks(cells: &[Cell]) -> bool {
 }
 
 /// What the budget runs: the report's header.
-fn header(plan: &Plan) -> Header {
+fn header(plan: &Plan, unfinished: Vec<UnfinishedRun>) -> Header {
     let cut = plan.budget.groups.as_ref().map_or_else(Vec::new, |only| {
         plan.file
             .runs
@@ -695,6 +771,7 @@ fn header(plan: &Plan) -> Header {
         eval_seed: eval::DEFAULT_EVAL_SEED,
         cut,
         pipeline_check_below,
+        unfinished,
     }
 }
 
@@ -924,7 +1001,7 @@ fn policies_table(
 /// each manipulator's step relative to a full Adam step over the updates
 /// (`relative_steps`, docs/training.md "Manipulator influence"), so a reader sees whether
 /// the manipulators do anything. Runs recorded without the metric draw nothing.
-fn influence_figures(plan: &Plan) -> Result<Vec<FigureDoc>, StudyError> {
+fn influence_figures(plan: &Plan, reads_at: &[usize]) -> Result<Vec<FigureDoc>, StudyError> {
     let mut out = Vec::new();
     for group in &plan.file.runs {
         let mut steps = Vec::new();
@@ -932,6 +1009,9 @@ fn influence_figures(plan: &Plan) -> Result<Vec<FigureDoc>, StudyError> {
             let run = &plan.runs[i];
             let mut by_manipulator: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
             for m in RunDir::new(&run.dir).metrics()? {
+                if m.update >= reads_at[i] {
+                    break;
+                }
                 for (name, r) in &m.relative_steps {
                     let points = by_manipulator.entry(name.clone()).or_default();
                     points.push((m.update as f64, f64::from(*r)));

@@ -66,6 +66,18 @@ pub(crate) fn markdown(doc: &Doc) -> String {
 }
 
 fn header(h: &Header, md: &mut String) {
+    if !h.unfinished.is_empty() {
+        let runs: Vec<String> = (h.unfinished.iter())
+            .map(|u| format!("`{}` at update {} of {}", u.run, u.trained, u.updates))
+            .collect();
+        let _ = writeln!(
+            md,
+            "> **A partial report: {} of its {} runs are unfinished.** Each is read at its latest checkpoint: {}. Its figures and verdicts are those of the runs so far, not of the finished study.\n",
+            h.unfinished.len(),
+            h.runs,
+            runs.join(", ")
+        );
+    }
     if let Some((name, updates)) = &h.pipeline_check_below {
         let _ = writeln!(
             md,
