@@ -24,6 +24,8 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::autodiff::sparse::SparseRows;
+
 pub use family::{resolve, Family, MakeRequest, FAMILIES};
 
 /// Every game here has two seats.
@@ -74,6 +76,18 @@ pub trait Game: Clone + Send + Sync {
     fn write_obs(&self, agent: usize, out: &mut [f32]);
     /// Write seat `agent`'s legal-action mask (`num_actions` values).
     fn write_legal(&self, agent: usize, out: &mut [bool]);
+    /// Whether [`Game::push_obs_entries`] writes the non-zeros directly (cheaper than a dense
+    /// observation scanned for them), so [`Vectorized`] offers [`ObsMode::Sparse`].
+    const SPARSE_OBS: bool = false;
+    /// Append the non-zero entries of seat `agent`'s observation to the row `rows` is
+    /// building: exactly what [`SparseRows::push_entries`] finds in [`Game::write_obs`]'s
+    /// values (the same columns in increasing order, the same values). The default writes
+    /// the observation densely and scans it.
+    fn push_obs_entries(&self, agent: usize, rows: &mut SparseRows<f32>) {
+        let mut row = vec![0.0; self.spec().obs_dim];
+        self.write_obs(agent, &mut row);
+        rows.push_entries(&row, 0);
+    }
     /// A small ASCII picture of the current state, for people.
     fn render(&self) -> String;
     /// What changes during play (the static rules and tables excluded), for checkpoints.
@@ -128,6 +142,16 @@ impl Batch {
     }
 }
 
+/// Whether a vectorized env writes its observations into [`Batch::obs`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObsMode {
+    /// Every reset and step writes [`Batch::obs`] (the default).
+    Dense,
+    /// Resets and steps leave [`Batch::obs`] as it was: the observations are read only
+    /// through [`VecEnv::push_obs_rows`], which writes their non-zeros directly.
+    Sparse,
+}
+
 /// B environments stepped together: what the trainer and the benchmarks use.
 pub trait VecEnv: Send + Sync {
     /// The variant.
@@ -156,6 +180,28 @@ pub trait VecEnv: Send + Sync {
     /// # Errors
     /// When the bytes are no snapshot of such an env.
     fn restore(&mut self, bytes: &[u8]) -> Result<(), RestoreError>;
+    /// Switch how observations are written and return the mode now in effect: an env whose
+    /// games have no direct sparse writer stays [`ObsMode::Dense`]. Going back to dense
+    /// writes [`Batch::obs`] for the current states.
+    fn set_obs_mode(&mut self, mode: ObsMode) -> ObsMode {
+        let _ = mode;
+        ObsMode::Dense
+    }
+    /// Append seat `seat`'s observation of every env as of the last call to `rows`, one
+    /// finished row per env in env order, holding the non-zeros of [`Batch::obs`]'s row
+    /// (what [`SparseRows::push_row`] of it stores), in either [`ObsMode`].
+    fn push_obs_rows(&self, seat: usize, rows: &mut SparseRows<f32>) {
+        push_batch_obs_rows(self.batch(), seat, rows);
+    }
+}
+
+/// [`VecEnv::push_obs_rows`] read off [`Batch::obs`].
+fn push_batch_obs_rows(batch: &Batch, seat: usize, rows: &mut SparseRows<f32>) {
+    let od = batch.obs.dim().2;
+    let obs = batch.obs.as_slice().expect("standard layout");
+    for env in obs.chunks_exact(NUM_AGENTS * od) {
+        rows.push_row(&env[seat * od..(seat + 1) * od]);
+    }
 }
 
 /// Why [`VecEnv::restore`] refused a snapshot.
@@ -200,6 +246,7 @@ pub struct Vectorized<G: Game> {
     rngs: Vec<ChaCha8Rng>,
     batch: Batch,
     spec: EnvSpec,
+    mode: ObsMode,
 }
 
 impl<G: Game> Vectorized<G> {
@@ -214,7 +261,7 @@ impl<G: Game> Vectorized<G> {
             })
             .collect();
         let batch = Batch::new(&spec, num_envs);
-        Vectorized { games: vec![game; num_envs], rngs, batch, spec }
+        Vectorized { games: vec![game; num_envs], rngs, batch, spec, mode: ObsMode::Dense }
     }
 
     /// The game instances, for tests and rendering.
@@ -223,11 +270,13 @@ impl<G: Game> Vectorized<G> {
     }
 }
 
-fn write_views<G: Game>(game: &G, obs: &mut [f32], legal: &mut [bool]) {
+fn write_views<G: Game>(game: &G, mode: ObsMode, obs: &mut [f32], legal: &mut [bool]) {
     let od = obs.len() / NUM_AGENTS;
     let la = legal.len() / NUM_AGENTS;
     for agent in 0..NUM_AGENTS {
-        game.write_obs(agent, &mut obs[agent * od..(agent + 1) * od]);
+        if mode == ObsMode::Dense {
+            game.write_obs(agent, &mut obs[agent * od..(agent + 1) * od]);
+        }
         game.write_legal(agent, &mut legal[agent * la..(agent + 1) * la]);
     }
 }
@@ -244,12 +293,12 @@ impl<G: Game> VecEnv for Vectorized<G> {
     fn reset(&mut self) -> &Batch {
         let od = NUM_AGENTS * self.spec.obs_dim;
         let la = NUM_AGENTS * self.spec.num_actions;
-        let b = &mut self.batch;
+        let (b, mode) = (&mut self.batch, self.mode);
         let obs = b.obs.as_slice_mut().expect("standard layout");
         let legal = b.legal.as_slice_mut().expect("standard layout");
         let reset_one = |(((game, rng), obs), legal): (((&mut G, &mut ChaCha8Rng), _), _)| {
             game.reset(rng);
-            write_views(game, obs, legal);
+            write_views(game, mode, obs, legal);
         };
         if self.games.len() < 2 * G::MIN_ENVS_PER_TASK {
             self.games
@@ -280,7 +329,7 @@ impl<G: Game> VecEnv for Vectorized<G> {
         let od = NUM_AGENTS * self.spec.obs_dim;
         let la = NUM_AGENTS * self.spec.num_actions;
         let na = self.spec.num_actions;
-        let b = &mut self.batch;
+        let (b, mode) = (&mut self.batch, self.mode);
         let obs = b.obs.as_slice_mut().expect("standard layout");
         let legal = b.legal.as_slice_mut().expect("standard layout");
         let reward = b.reward.as_slice_mut().expect("standard layout");
@@ -319,7 +368,7 @@ impl<G: Game> VecEnv for Vectorized<G> {
                 shaped.copy_from_slice(&out.shaped_reward);
                 *done = out.done;
                 *marked = out.marked;
-                write_views(game, obs, legal);
+                write_views(game, mode, obs, legal);
             };
         if n < 2 * G::MIN_ENVS_PER_TASK {
             self.games
@@ -399,7 +448,7 @@ impl<G: Game> VecEnv for Vectorized<G> {
         let obs = b.obs.as_slice_mut().expect("standard layout");
         let legal = b.legal.as_slice_mut().expect("standard layout");
         for ((game, obs), legal) in games.iter().zip(obs.chunks_mut(od)).zip(legal.chunks_mut(la)) {
-            write_views(game, obs, legal);
+            write_views(game, self.mode, obs, legal);
         }
         b.reward.iter_mut().zip(&snap.reward).for_each(|(d, s)| *d = *s);
         b.shaped_reward.iter_mut().zip(&snap.shaped_reward).for_each(|(d, s)| *d = *s);
@@ -407,6 +456,31 @@ impl<G: Game> VecEnv for Vectorized<G> {
         self.games = games;
         self.rngs = snap.rngs;
         Ok(())
+    }
+
+    fn set_obs_mode(&mut self, mode: ObsMode) -> ObsMode {
+        let mode = if G::SPARSE_OBS { mode } else { ObsMode::Dense };
+        if mode == ObsMode::Dense && self.mode == ObsMode::Sparse {
+            let od = self.spec.obs_dim;
+            let obs = self.batch.obs.as_slice_mut().expect("standard layout");
+            for (game, env) in self.games.iter().zip(obs.chunks_exact_mut(NUM_AGENTS * od)) {
+                for (agent, out) in env.chunks_exact_mut(od).enumerate() {
+                    game.write_obs(agent, out);
+                }
+            }
+        }
+        self.mode = mode;
+        mode
+    }
+
+    fn push_obs_rows(&self, seat: usize, rows: &mut SparseRows<f32>) {
+        if !G::SPARSE_OBS {
+            return push_batch_obs_rows(&self.batch, seat, rows);
+        }
+        for game in &self.games {
+            game.push_obs_entries(seat, rows);
+            rows.finish_row();
+        }
     }
 }
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use rand_chacha::ChaCha8Rng;
 
 use crate::autodiff::sparse::{SparseRows, MAX_SPARSE_DENSITY};
-use crate::env::{Batch, VecEnv, NUM_AGENTS};
+use crate::env::{Batch, ObsMode, VecEnv, NUM_AGENTS};
 use crate::nn::{categorical, MlpSpec, NnError, Params};
 
 use super::buffer::{densify, scatter_row, Scratch};
@@ -90,19 +90,17 @@ pub fn collect(
             known.start(players.spec, params, n);
         }
     }
-    if reset {
-        env.reset();
+    // Where the feature rows are the observations themselves and the env can write their
+    // non-zeros directly, it does so into the rows instead of writing dense observations
+    // that are then scanned (the same entries either way); the batch is dense again after.
+    let direct =
+        !players.features.append_legal && env.set_obs_mode(ObsMode::Sparse) == ObsMode::Sparse;
+    let stepped = rec.steps(env, players, rollout, direct, reset, rng);
+    if direct {
+        env.set_obs_mode(ObsMode::Dense);
     }
+    stepped?;
     let envs = rollout.envs;
-    let actions = Interleaved { width: 1 };
-    for t in 0..rollout.steps {
-        for seat in 0..NUM_AGENTS {
-            rec.observe(env.batch(), players.features, rollout, t, seat);
-            rec.act(players, rollout, t, seat, rng)?;
-        }
-        let batch = env.step(&rec.actions[actions.samples(t * envs..(t + 1) * envs)]);
-        record_outcome(batch, players.shaped_factor, rollout, t);
-    }
     let batch = env.batch();
     let (obs, legal) = env_layouts(batch);
     let (o, l) =
@@ -154,6 +152,39 @@ struct Recorder {
 }
 
 impl Recorder {
+    /// The rollout's steps, from a reset if `reset`: each seat observes and acts, then the
+    /// envs step. With `direct`, the env is in [`ObsMode::Sparse`] until a seat's rows turn
+    /// dense.
+    fn steps(
+        &mut self,
+        env: &mut dyn VecEnv,
+        players: &Players<'_>,
+        rollout: &mut Rollout,
+        mut direct: bool,
+        reset: bool,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(), NnError> {
+        if reset {
+            env.reset();
+        }
+        let envs = rollout.envs;
+        let actions = Interleaved { width: 1 };
+        for t in 0..rollout.steps {
+            for seat in 0..NUM_AGENTS {
+                if direct && !self.recording[seat] {
+                    // The dense fallback reads the batch's observations.
+                    env.set_obs_mode(ObsMode::Dense);
+                    direct = false;
+                }
+                self.observe(env, direct, players.features, rollout, t, seat);
+                self.act(players, rollout, t, seat, rng)?;
+            }
+            let batch = env.step(&self.actions[actions.samples(t * envs..(t + 1) * envs)]);
+            record_outcome(batch, players.shaped_factor, rollout, t);
+        }
+        Ok(())
+    }
+
     fn take(rollout: &mut Rollout) -> Self {
         let (n, f) = (rollout.len(), rollout.features);
         let cached = std::mem::take(&mut rollout.sparse.seats);
@@ -178,25 +209,34 @@ impl Recorder {
         }
     }
 
-    /// Record `seat`'s legal masks and feature rows of step `t` from the env's batch.
+    /// Record `seat`'s legal masks and feature rows of step `t` from the env's batch, the
+    /// rows written by the env itself if `direct` (then they are the observations).
     fn observe(
         &mut self,
-        batch: &Batch,
+        env: &dyn VecEnv,
+        direct: bool,
         features: Features,
         rollout: &mut Rollout,
         t: usize,
         seat: usize,
     ) {
+        let batch = env.batch();
         let obs = batch.obs.as_slice().expect("standard layout");
         let legal = batch.legal.as_slice().expect("standard layout");
         let (env_obs, env_legal) = env_layouts(batch);
         let (x, masks) = (rollout.row_layout(), rollout.mask_layout());
         let rows = Arc::get_mut(&mut self.seat_rows[seat]).expect("collect owns its rows");
+        let direct = direct && self.recording[seat];
+        if direct {
+            env.push_obs_rows(seat, rows);
+        }
         for b in 0..rollout.envs {
             let i = t * rollout.envs + b;
             let (src, lsrc) = (env_obs.at(seat, b), env_legal.at(seat, b));
             rollout.legal[masks.at(seat, i)].copy_from_slice(&legal[lsrc.clone()]);
-            if self.recording[seat] && !features.append_legal {
+            if direct {
+                // Written above.
+            } else if self.recording[seat] && !features.append_legal {
                 // The feature row is the observation itself: read it where the env wrote it.
                 rows.push_row(&obs[src]);
             } else if self.recording[seat] {

@@ -17,6 +17,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::Variant;
+use crate::autodiff::sparse::SparseRows;
 use crate::env::{EnvSpec, Game, StepOutcome, NUM_AGENTS};
 
 // Actions, with JaxMARL's indices (`Actions`).
@@ -381,6 +382,25 @@ pub struct StormState {
     t: u16,
 }
 
+/// The window channels one item sets, in increasing order (at most two: the partner's
+/// presence and orientation), the rest of the slots unused.
+#[derive(Clone, Copy, Default)]
+struct ChannelSet {
+    channels: [u32; 2],
+    len: usize,
+}
+
+impl ChannelSet {
+    fn push(&mut self, channel: u32) {
+        self.channels[self.len] = channel;
+        self.len += 1;
+    }
+}
+
+/// More than the non-zeros of one observation (at most two per window cell, and the six
+/// inventory features), with room for the two slots a window cell always writes.
+const OBS_ENTRIES: usize = 2 * OBS_SIZE * OBS_SIZE + 6 + 2;
+
 impl Game for Storm {
     type State = StormState;
 
@@ -464,6 +484,57 @@ impl Game for Storm {
             inv[4] = theirs[0] as f32;
             inv[5] = theirs[1] as f32;
         }
+    }
+
+    const SPARSE_OBS: bool = true;
+
+    fn push_obs_entries(&self, agent: usize, rows: &mut SparseRows<f32>) {
+        // `write_obs`'s values, non-zeros only: per item the window channels it sets (in
+        // increasing order), then the inventory's non-zero features. Like `write_obs`, no
+        // branch on what lies under the window: each cell writes two slots and keeps as
+        // many as its item sets.
+        let me = self.agents[agent];
+        let other = self.agents[1 - agent];
+        let (own_item, other_item) =
+            if agent == 0 { (RED_AGENT, BLUE_AGENT) } else { (BLUE_AGENT, RED_AGENT) };
+        let mut look = [ChannelSet::default(); 8];
+        look[own_item as usize].push(0);
+        if self.variant.observe_partner {
+            look[other_item as usize].push(1);
+            look[other_item as usize].push(6 + ((other.dir + 4 - me.dir) % 4) as u32);
+        }
+        for item in [RED_COIN, BLUE_COIN, WALL, MARKER] {
+            look[item as usize].push(item as u32 - 1);
+        }
+        let mut cols = [0u32; OBS_ENTRIES];
+        let mut vals = [1.0f32; OBS_ENTRIES];
+        let mut n = 0;
+        let offsets = &self.variant.window[me.dir as usize];
+        for (cell, &(dx, dy)) in offsets.iter().enumerate() {
+            let set = look[self.item(me.x + dx, me.y + dy) as usize & 7];
+            let base = (cell * CHANNELS) as u32;
+            for (slot, &channel) in cols[n..n + 2].iter_mut().zip(&set.channels) {
+                *slot = base + channel;
+            }
+            n += set.len;
+        }
+        let mine = self.inventory[agent];
+        let theirs = self.inventory[1 - agent];
+        let frozen = self.freeze >= 0;
+        let inv = [
+            mine[0] as f32,
+            mine[1] as f32,
+            if mine[0] + mine[1] > 0 { 1.0 } else { 0.0 },
+            if theirs[0] + theirs[1] > 0 { 1.0 } else { 0.0 },
+            if frozen { theirs[0] as f32 } else { 0.0 },
+            if frozen { theirs[1] as f32 } else { 0.0 },
+        ];
+        let base = (OBS_SIZE * OBS_SIZE * CHANNELS) as u32;
+        for (j, &v) in inv.iter().enumerate() {
+            (cols[n], vals[n]) = (base + j as u32, v);
+            n += usize::from(v != 0.0);
+        }
+        rows.push_sparse((&cols[..n], &vals[..n]), 0);
     }
 
     fn write_legal(&self, _agent: usize, out: &mut [bool]) {

@@ -278,3 +278,59 @@ fn at_a_full_reset_coins_cover_agents_on_coin_cells() {
     assert_eq!(g.inventory(), [[0, 1], [0, 0]], "staying picks the hidden coin up");
     assert_eq!(g.item(5, 6), EMPTY, "leaving drops the other one");
 }
+
+/// Rows `a` and `b` hold the same entries, value bits included.
+fn assert_same_rows(a: &SparseRows<f32>, b: &SparseRows<f32>, what: &str) {
+    assert_eq!(a.dim(), b.dim(), "{what}");
+    for i in 0..a.nrows() {
+        let ((ca, va), (cb, vb)) = (a.row(i), b.row(i));
+        assert_eq!(ca, cb, "{what}: row {i}'s columns");
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(va), bits(vb), "{what}: row {i}'s values");
+    }
+}
+
+/// Random joint actions for `n` envs.
+fn random_actions(n: usize, rng: &mut ChaCha8Rng) -> Vec<u32> {
+    use rand::RngExt;
+    (0..2 * n).map(|_| rng.random_range(0..NUM_ACTIONS as u32)).collect()
+}
+
+#[test]
+fn sparse_observations_are_the_non_zeros_of_the_dense_ones() {
+    use crate::env::{ObsMode, VecEnv, Vectorized};
+    for name in ["", "unobserved", "sabotage", "8x8"] {
+        let n = 64;
+        let mut dense = Vectorized::new(Storm::new(variant(name)), n, 7);
+        let mut sparse = Vectorized::new(Storm::new(variant(name)), n, 7);
+        assert_eq!(sparse.set_obs_mode(ObsMode::Sparse), ObsMode::Sparse);
+        dense.reset();
+        sparse.reset();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (mut frozen, mut holding) = (0, 0);
+        for t in 0..400 {
+            for seat in 0..NUM_AGENTS {
+                let (mut want, mut got) = (SparseRows::new(OBS_DIM), SparseRows::new(OBS_DIM));
+                dense.push_obs_rows(seat, &mut want);
+                sparse.push_obs_rows(seat, &mut got);
+                assert_same_rows(&want, &got, &format!("storm:{name} step {t} seat {seat}"));
+                // The game's own writer against a scan of its dense observation.
+                let mut scanned = SparseRows::new(OBS_DIM);
+                for game in dense.games() {
+                    scanned.push_row(&obs(game, seat));
+                }
+                assert_same_rows(&scanned, &got, &format!("storm:{name} step {t} seat {seat}"));
+            }
+            frozen += dense.games().iter().filter(|g| g.freeze() >= 0).count();
+            holding += dense.games().iter().filter(|g| g.inventory()[0] != [0, 0]).count();
+            let actions = random_actions(n, &mut rng);
+            dense.step(&actions);
+            sparse.step(&actions);
+        }
+        // The states compared include the inventory and freeze features.
+        assert!(frozen > 0 && holding > 0, "storm:{name}: {frozen} frozen, {holding} holding");
+        assert_eq!(sparse.set_obs_mode(ObsMode::Dense), ObsMode::Dense);
+        let bits = |b: &crate::env::Batch| b.obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(dense.batch()), bits(sparse.batch()), "storm:{name}: dense again");
+    }
+}
