@@ -4,7 +4,7 @@
 //! All tensors are 2-D (`Array2`); a scalar is `1 × 1`, a row vector `1 × n`. Shape errors are
 //! bugs in the calling code, not user input, and panic with a message naming the op.
 
-use ndarray::{linalg::general_mat_mul, s, Array2, ArrayView2, Axis, Zip};
+use ndarray::{linalg::general_mat_mul, s, Array2, ArrayView2, ArrayViewMut2, Axis, Zip};
 
 use super::{flops, pool, thin, Real};
 
@@ -123,7 +123,7 @@ pub fn matmul<F: Real>(a: ArrayView2<F>, b: ArrayView2<F>, ta: bool, tb: bool) -
     // β = 0: the product overwrites `out` without reading it.
     let mut out = pool::uninit((a.nrows(), b.ncols()));
     flops::add_matmul(a.nrows(), a.ncols(), b.ncols());
-    if !thin_f32(a, b, false, &mut out) {
+    if !thin_f32(a, b, false, &mut out.view_mut()) {
         general_mat_mul(F::one(), &a, &b, F::zero(), &mut out);
     }
     out
@@ -135,7 +135,7 @@ fn thin_f32<F: Real>(
     a: ArrayView2<F>,
     b: ArrayView2<F>,
     accumulate: bool,
-    out: &mut Array2<F>,
+    out: &mut ArrayViewMut2<F>,
 ) -> bool {
     if std::any::TypeId::of::<F>() != std::any::TypeId::of::<f32>() {
         return false;
@@ -159,12 +159,23 @@ pub fn linear_into<F: Real>(
     b: ArrayView2<F>,
     out: &mut Array2<F>,
 ) {
-    assert_eq!(x.ncols(), w.nrows(), "linear: input {:?} vs weight {:?}", x.dim(), w.dim());
-    assert_eq!(b.dim(), (1, w.ncols()), "linear: bias {:?} vs weight {:?}", b.dim(), w.dim());
     let sh = (x.nrows(), w.ncols());
     if out.dim() != sh {
         *out = pool::uninit(sh);
     }
+    linear_view_into(x, w, b, out.view_mut());
+}
+
+/// [`linear_into`] into a view of the right shape (rows of a larger array, say).
+pub fn linear_view_into<F: Real>(
+    x: ArrayView2<F>,
+    w: ArrayView2<F>,
+    b: ArrayView2<F>,
+    mut out: ArrayViewMut2<F>,
+) {
+    assert_eq!(x.ncols(), w.nrows(), "linear: input {:?} vs weight {:?}", x.dim(), w.dim());
+    assert_eq!(b.dim(), (1, w.ncols()), "linear: bias {:?} vs weight {:?}", b.dim(), w.dim());
+    assert_eq!(out.dim(), (x.nrows(), w.ncols()), "linear: output {:?}", out.dim());
     let bias = b.row(0);
     match (out.as_slice_mut(), bias.as_slice()) {
         // A plain copy per row: one ndarray `assign` per row cost more than the copy itself
@@ -179,8 +190,8 @@ pub fn linear_into<F: Real>(
         }
     }
     flops::add_matmul(x.nrows(), x.ncols(), w.ncols());
-    if !thin_f32(x, w, true, out) {
-        general_mat_mul(F::one(), &x, &w, F::one(), out);
+    if !thin_f32(x, w, true, &mut out) {
+        general_mat_mul(F::one(), &x, &w, F::one(), &mut out);
     }
 }
 
@@ -196,6 +207,11 @@ pub enum Activation {
 impl Activation {
     /// Apply in place.
     pub fn apply_inplace<F: Real>(self, a: &mut Array2<F>) {
+        self.apply_view(a.view_mut());
+    }
+
+    /// Apply in place to a view.
+    pub fn apply_view<F: Real>(self, mut a: ArrayViewMut2<F>) {
         match (self, a.as_slice_mut()) {
             (Activation::Tanh, Some(values)) => tanh_slice_best(values),
             (Activation::Tanh, None) => a.mapv_inplace(F::tanh_kernel),
@@ -258,6 +274,21 @@ pub fn dense_into<F: Real>(
     linear_into(x, w, b, out);
     if let Some(act) = act {
         act.apply_inplace(out);
+    }
+}
+
+/// [`dense_into`] into a view of the right shape (rows of a larger array, say): the same
+/// operations, so the same bits.
+pub fn dense_view_into<F: Real>(
+    x: ArrayView2<F>,
+    w: ArrayView2<F>,
+    b: ArrayView2<F>,
+    act: Option<Activation>,
+    mut out: ArrayViewMut2<F>,
+) {
+    linear_view_into(x, w, b, out.view_mut());
+    if let Some(act) = act {
+        act.apply_view(out);
     }
 }
 

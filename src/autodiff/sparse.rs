@@ -12,7 +12,7 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use ndarray::{Array2, ArrayView2};
+use ndarray::{Array2, ArrayView2, ArrayViewMut2};
 use rayon::prelude::*;
 
 use super::kernels::Activation;
@@ -557,22 +557,36 @@ pub fn dense_into<F: Real>(
     act: Option<Activation>,
     out: &mut Array2<F>,
 ) {
+    let sh = (x.nrows(), w.ncols());
+    if out.dim() != sh || !out.is_standard_layout() {
+        *out = pool::uninit(sh);
+    }
+    dense_view_into(x, w, b, act, out.view_mut());
+}
+
+/// [`dense_into`] into a view of the right shape in standard layout (rows of a larger
+/// array, say): the same kernels on the same rows, so the same bits.
+pub fn dense_view_into<F: Real>(
+    x: SparseView<'_, F>,
+    w: ArrayView2<F>,
+    b: Option<ArrayView2<F>>,
+    act: Option<Activation>,
+    mut out: ArrayViewMut2<F>,
+) {
     assert_eq!(x.ncols(), w.nrows(), "sparse dense: input {:?} vs weight {:?}", x.dim(), w.dim());
     let width = w.ncols();
     if let Some(b) = &b {
         assert_eq!(b.dim(), (1, width), "sparse dense: bias {:?} vs weight {:?}", b.dim(), w.dim());
     }
     let sh = (x.nrows(), width);
+    assert_eq!(out.dim(), sh, "sparse dense: output {:?}", out.dim());
     super::flops::add((2 * x.nnz() * width) as u64);
-    if out.dim() != sh || !out.is_standard_layout() {
-        *out = pool::uninit(sh);
-    }
     if sh.0 == 0 || width == 0 {
         return;
     }
     let w = w.as_standard_layout();
     let w = w.as_slice().expect("standard layout");
-    let bias = b.map(|b| b.as_standard_layout().into_owned());
+    let bias = b.as_ref().map(|b| b.as_standard_layout());
     let bias = bias.as_ref().map(|b| b.as_slice().expect("standard layout"));
     let data = out.as_slice_mut().expect("standard layout");
     let task = |(t, chunk): (usize, &mut [F])| dense_rows_best(x, w, width, bias, act, t, chunk);

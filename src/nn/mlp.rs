@@ -247,6 +247,44 @@ impl MlpSpec {
         &workspace.buffers[layers - 1]
     }
 
+    /// [`MlpSpec::forward_plain_sparse`] as rows `from..` of the pass `known` records: written
+    /// straight into its layers when it takes those rows next (so nothing is copied), else
+    /// into `workspace` and then [`KnownForward::record`]ed. Either way the same kernels on
+    /// the same rows, so the same numbers; returns the output rows.
+    pub fn forward_plain_sparse_kept<'w, F: Real>(
+        &self,
+        params: &Params<F>,
+        x: SparseView<'_, F>,
+        workspace: &'w mut Workspace<F>,
+        known: &'w mut KnownForward<F>,
+        from: usize,
+    ) -> ArrayView2<'w, F> {
+        let dims = self.layer_dims();
+        let layers = dims.len();
+        assert_eq!(params.entries.len(), 2 * layers, "Mlp::forward_plain_sparse: parameter count");
+        let rows = from..from + x.nrows();
+        if !known.takes_next(rows.clone(), &dims) {
+            self.forward_plain_sparse(params, x, workspace);
+            known.record(from, workspace);
+            return workspace.buffers[layers - 1].view();
+        }
+        for i in 0..layers {
+            let (w, b) = (&params.entries[2 * i].1, &params.entries[2 * i + 1].1);
+            let (done, rest) = known.layers.split_at_mut(i);
+            let out = Arc::get_mut(&mut rest[0]).expect("checked by takes_next");
+            let out = out.slice_mut(s![rows.clone(), ..]);
+            let act = (i + 1 < layers).then_some(self.activation);
+            if i == 0 {
+                sparse::dense_view_into(x, w.view(), Some(b.view()), act, out);
+            } else {
+                let input = done[i - 1].slice(s![rows.clone(), ..]);
+                kernels::dense_view_into(input, w.view(), b.view(), act, out);
+            }
+        }
+        known.filled = rows.end;
+        known.layers[layers - 1].slice(s![rows, ..])
+    }
+
     /// [`MlpSpec::dense_stack`] from sparse rows: the first layer by the sparse kernel.
     fn sparse_stack<F: Real>(
         activation: Activation,
@@ -364,6 +402,20 @@ impl<F: Real> KnownForward<F> {
             pool::copy_into(batch.view(), layer.slice_mut(s![from..from + batch.nrows(), ..]));
         }
         self.filled += workspace.buffers.first().map_or(0, Array2::nrows);
+    }
+
+    /// Whether rows `rows` of a network with `dims` layers come next in this pass and every
+    /// layer's buffer is its own to write ([`MlpSpec::forward_plain_sparse_kept`]).
+    fn takes_next(&mut self, rows: std::ops::Range<usize>, dims: &[(usize, usize)]) -> bool {
+        self.whole
+            && rows.start == self.filled
+            && rows.end <= self.rows
+            && self.layers.len() == dims.len()
+            && self
+                .layers
+                .iter_mut()
+                .zip(dims)
+                .all(|(layer, &(_, width))| layer.ncols() == width && Arc::get_mut(layer).is_some())
     }
 
     /// Keep the pass over every row that `workspace` holds from
@@ -712,6 +764,47 @@ mod tests {
         known.start(&spec, &params, rows.nrows());
         known.record(0, &ws);
         assert!(!known.matches(&params.to_tape(&Tape::new()), 600, 3), "out of order");
+    }
+
+    /// A rollout's batches written straight into the kept pass are the bits of the batches
+    /// computed apart and copied in; out of order, the pass is not whole either way.
+    #[test]
+    fn a_pass_written_in_place_is_the_pass_copied_in() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let spec = MlpSpec::policy(40, &[64, 64], 5, Activation::Tanh);
+        let params: Params<f32> = spec.init(&mut rng);
+        let x = Array2::from_shape_fn((600, 40), |(i, j)| match (i * 11 + j * 5) % 17 {
+            0 => 1.0,
+            1 => -0.75,
+            _ => 0.0,
+        });
+        let rows = SparseRows::from_dense_if_sparse(x.view(), MAX_SPARSE_DENSITY).unwrap();
+        let bits = |a: ArrayView2<'_, f32>| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let (mut copied, mut kept) = (KnownForward::default(), KnownForward::default());
+        copied.start(&spec, &params, rows.nrows());
+        kept.start(&spec, &params, rows.nrows());
+        let (mut ws, mut ws_kept) = (Workspace::new(), Workspace::new());
+        for from in (0..600).step_by(200) {
+            let batch = rows.rows_view(from, from + 200);
+            let apart = bits(spec.forward_plain_sparse(&params, batch, &mut ws).view());
+            copied.record(from, &ws);
+            let out = spec.forward_plain_sparse_kept(&params, batch, &mut ws_kept, &mut kept, from);
+            assert_eq!(bits(out), apart, "rows {from}..");
+        }
+        assert!(ws_kept.buffers.is_empty(), "nothing went through the workspace");
+        assert_eq!((kept.filled, kept.whole), (copied.filled, copied.whole));
+        for (a, b) in kept.layers.iter().zip(&copied.layers) {
+            assert_eq!(bits(a.view()), bits(b.view()));
+        }
+        kept.start(&spec, &params, rows.nrows());
+        spec.forward_plain_sparse_kept(
+            &params,
+            rows.rows_view(200, 400),
+            &mut ws_kept,
+            &mut kept,
+            200,
+        );
+        assert!(!kept.whole, "out of order");
     }
 
     #[test]

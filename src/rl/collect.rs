@@ -267,12 +267,14 @@ impl Recorder {
         // dense batch.
         let step_rows = self.recording[seat].then(|| rows.rows_view(t * envs, (t + 1) * envs));
         // Only a pass of the sparse kernels is what the losses' taped pass on the sparse
-        // rows computes (the dense kernels round otherwise).
+        // rows computes (the dense kernels round otherwise): it is kept, written where the
+        // rollout's pass keeps it.
         let mut sparse_pass = false;
         let logits = match step_rows {
             Some(v) if v.nnz() <= self.batch_limit => {
                 sparse_pass = true;
-                spec.forward_plain_sparse(params, v, &mut scratch.workspace)
+                let known = &mut rollout.known.seats[seat];
+                spec.forward_plain_sparse_kept(params, v, &mut scratch.workspace, known, t * envs)
             }
             Some(v) => {
                 scratch.obs.fill(0.0);
@@ -281,7 +283,7 @@ impl Recorder {
                         scatter_row(v.row(b), row);
                     }
                 }
-                spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace)
+                spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace).view()
             }
             None => {
                 let x = rollout.row_layout();
@@ -290,20 +292,13 @@ impl Recorder {
                         row.copy_from_slice(&rollout.x[x.at(seat, t * envs + b)]);
                     }
                 }
-                spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace)
+                spec.forward_plain(params, scratch.obs.view(), &mut scratch.workspace).view()
             }
         };
-        categorical::log_probs_plain(
-            logits.view(),
-            Some(scratch.mask.view()),
-            &mut scratch.log_probs,
-        );
+        categorical::log_probs_plain(logits, Some(scratch.mask.view()), &mut scratch.log_probs);
         categorical::sample(scratch.log_probs.view(), rng, &mut scratch.picked)?;
-        let known = &mut rollout.known.seats[seat];
-        if sparse_pass {
-            known.record(t * envs, &scratch.workspace);
-        } else {
-            known.clear();
+        if !sparse_pass {
+            rollout.known.seats[seat].clear();
         }
         let actions = Interleaved { width: 1 };
         for (b, &a) in scratch.picked.iter().enumerate() {
