@@ -154,21 +154,6 @@ impl<F: Real> SparseRows<F> {
         self.val.extend_from_slice(vals);
     }
 
-    /// Append one stored entry at column `col` to the row being built: for writers that
-    /// know where their non-zeros are (columns in increasing order, values non-zero, as
-    /// [`SparseRows::push_entries`] would find them).
-    #[inline]
-    pub fn push_entry(&mut self, col: usize, val: F) {
-        debug_assert!(col < self.cols, "SparseRows::push_entry: past the last column");
-        debug_assert!(
-            self.col.len() == self.start[self.start.len() - 1]
-                || self.col.last().is_some_and(|&c| (c as usize) < col),
-            "SparseRows::push_entry: columns out of order"
-        );
-        self.col.push(col as u32);
-        self.val.push(val);
-    }
-
     /// Make room for `rows` more rows holding `nnz` more entries.
     pub fn reserve(&mut self, rows: usize, nnz: usize) {
         self.start.reserve(rows);
