@@ -113,7 +113,8 @@ pub trait Game: Clone + Send + Sync {
 /// The buffers of a vectorized env, owned by it and overwritten by every call.
 #[derive(Clone, Debug)]
 pub struct Batch {
-    /// `[B, 2, obs_dim]`: observation of each seat of each env.
+    /// `[B, 2, obs_dim]`: observation of each seat of each env (left as it was while the
+    /// env is in [`ObsMode::Sparse`]).
     pub obs: Array3<f32>,
     /// `[B, 2, num_actions]`: legal actions of each seat.
     pub legal: Array3<bool>,
