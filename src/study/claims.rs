@@ -893,4 +893,60 @@ mod tests {
         let any = Predicate::Any(vec![split, Predicate::Between(prob(vec![0]), 0.9, 1.0)]);
         assert_eq!(judge(&claim(any), &fake(&[0.95], &[])).verdict, Verdict::Holds);
     }
+
+    /// `Between` allows the value's noise at both bounds: 0.45 ± 0.02 is within 0.2..=0.4
+    /// by 3 standard errors (0.06), 0.5 ± 0.02 is not, and an exact 0.41 is not.
+    #[test]
+    fn between_allows_the_value_s_noise_at_its_bounds() {
+        let q =
+            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let c = claim(Predicate::Between(q, 0.2, 0.4));
+        let at = |ret: f64, se: f64| judge(&c, &Fake { ret_se: se, ..fake(&[], &[ret]) }).verdict;
+        assert_eq!(at(0.45, 0.02), Verdict::Holds);
+        assert_eq!(at(0.15, 0.02), Verdict::Holds);
+        assert_eq!(at(0.5, 0.02), Verdict::Fails);
+        assert_eq!(at(0.41, 0.0), Verdict::Fails);
+        assert_eq!(at(0.4, 0.0), Verdict::Holds);
+    }
+
+    /// A claim is judged at the seeds every quantity it reads was measured at: a probability
+    /// at seeds 0 to 2 against a training return at seeds 0 and 1 is judged at 0 and 1; the
+    /// random pair's one value serves every seed. Its figures keep every measured seed.
+    #[test]
+    fn a_claim_is_judged_where_all_its_quantities_were_measured() {
+        let q =
+            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let c = claim(Predicate::All(vec![
+            Predicate::Compare(prob(vec![0]), Cmp::Above, q),
+            Predicate::Compare(
+                prob(vec![0]),
+                Cmp::Above,
+                Quantity::Random { metric: Metric::Return },
+            ),
+        ]));
+        let o = judge(&c, &fake(&[0.9, 0.2, 0.9], &[0.5, 0.5]));
+        assert_eq!(o.seeds, vec![(0, true), (1, false)]);
+        assert_eq!(o.verdict, Verdict::Fails);
+        let figures: Vec<(&str, usize)> =
+            o.figures.iter().map(|(q, v)| (q.as_str(), v.len())).collect();
+        for f in [
+            ("g: P(a plays 0 in seat 0)", 3),
+            ("g: training `x` seat 0", 2),
+            ("uniform-random pair", 1),
+        ] {
+            assert!(figures.contains(&f), "{f:?} in {figures:?}");
+        }
+        assert_eq!(render_predicate(&c.holds), "(g: P(a plays 0 in seat 0) > g: training `x` seat 0 and g: P(a plays 0 in seat 0) > uniform-random pair)");
+    }
+
+    /// Not learned at one seed makes the verdict `not learned` even where the predicate fails
+    /// at another, and lists the group at that seed only.
+    #[test]
+    fn not_learned_outranks_a_failure() {
+        let c = claim(Predicate::Compare(prob(vec![0]), Cmp::AtLeast, Quantity::Value(0.9)));
+        let m = Fake { unlearned: Some(0), ..fake(&[0.95, 0.5], &[]) };
+        let o = judge(&c, &m);
+        assert_eq!((o.verdict, o.not_learned), (Verdict::NotLearned, vec![("g".to_string(), 0)]));
+        assert_eq!(o.seeds, vec![(0, true), (1, false)]);
+    }
 }
