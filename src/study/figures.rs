@@ -3,7 +3,9 @@
 //! [`MIN_SEEDS_FOR_INTERVAL`] seeds and with each seed's own curve below that; cross-play
 //! heatmaps with one row per run and agent; per-group self-play / cross-play bars; and per
 //! pair of an evaluation one animated GIF of an episode chosen to be representative of what
-//! the evaluation measured of that pair.
+//! the evaluation measured of that pair. What a figure shows (its lines, grid, bars, the pairs
+//! and episodes chosen) is computed apart from drawing it, so the report computes it with its
+//! other data and draws last.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
@@ -83,16 +85,11 @@ pub fn curve_lines(plan: &Plan, curves: &[Curves], rows: &[(String, Series)]) ->
     out
 }
 
-/// The mean per (group, series) over the group's runs by update: in a band of its 95%
-/// bootstrap interval from [`MIN_SEEDS_FOR_INTERVAL`] runs, over each run's own thin curve
-/// below that, alone for a single run.
-pub fn curves(
-    path: &Path,
-    plan: &Plan,
-    curves: &[Curves],
-    rows: &[(String, Series)],
-) -> Result<(), PlotError> {
-    let lines = curve_lines(plan, curves, rows);
+/// Draw a curves figure's `lines` ([`curve_lines`]): the mean per (group, series) over the
+/// group's runs by update, in a band of its 95% bootstrap interval from
+/// [`MIN_SEEDS_FOR_INTERVAL`] runs, over each run's own thin curve below that, alone for a
+/// single run.
+pub fn curves(path: &Path, lines: &CurveLines) -> Result<(), PlotError> {
     let title = match (lines.bands.is_empty(), lines.traces.is_empty()) {
         (true, true) => "training returns".to_string(),
         (false, true) => "training returns (mean over seeds, 95% bootstrap band)".into(),
@@ -232,10 +229,9 @@ pub fn agent_labels(plan: &Plan, agents: &[AgentKey]) -> Vec<String> {
     }
 }
 
-/// The row agent's return (both seatings averaged) of every pair of evaluation `name`, one row
-/// per run and agent ([`heatmap_grid`]).
-pub fn heatmap(path: &Path, plan: &Plan, name: &str, cells: &[Cell]) -> Result<(), PlotError> {
-    let grid = heatmap_grid(plan, name, cells);
+/// Draw evaluation `name`'s `grid` ([`heatmap_grid`]): the row agent's return (both seatings
+/// averaged) of every pair, one row per run and agent.
+pub fn heatmap(path: &Path, name: &str, grid: &HeatmapGrid) -> Result<(), PlotError> {
     plot::heatmap_with_axes(
         path,
         &format!("{name}: row agent's return (seatings averaged)"),
@@ -398,20 +394,12 @@ fn file_safe(name: &str) -> String {
     name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
 }
 
-/// One GIF per pair of evaluation `e` (with `cells`) at the study's first seed under
-/// `figures/NAME/`: of [`EPISODE_CANDIDATES`] episodes sampled from the pair's own evaluation
-/// seed ([`episode_seed`]), the one [`choose_episode`] finds representative of the pair's
-/// measured returns and marks; the report links each with which episode it is and why.
-/// `None` when the evaluation has no pair of one seed to show.
-///
-/// # Errors
-/// A run's agents cannot be loaded or played, or a GIF cannot be written; each names the file.
-pub fn episodes(
-    plan: &Plan,
-    name: &str,
-    e: &str,
-    cells: &[Cell],
-) -> Result<Option<EpisodesDoc>, StudyError> {
+/// The pairs of evaluation `e` (with `cells`) whose episodes a figure shows, each by its
+/// seat-0 [`Metric::ReturnRow`] cell: the pairs of runs of one seed (in a population, only
+/// each run's own agents together: its pairs across runs mix seeds), at the smallest such
+/// seed, in the evaluation's order, at most [`super::file::MAX_EPISODE_GIFS`]; with that seed.
+/// `None` when no pair is of runs of one seed.
+pub fn episode_pairs<'c>(plan: &Plan, e: &str, cells: &'c [Cell]) -> Option<(u64, Vec<&'c Cell>)> {
     let run_of = |id: &str| plan.runs.iter().find(|r| r.id == id);
     let population = matches!(
         plan.file.evaluations.iter().find(|x| x.name() == e),
@@ -429,22 +417,94 @@ pub fn episodes(
             pairs.push((c, r.seed));
         }
     }
-    let Some(first) = pairs.iter().map(|(_, s)| *s).min() else { return Ok(None) };
-    pairs.retain(|(_, s)| *s == first);
+    let first = pairs.iter().map(|(_, s)| *s).min()?;
+    let shown = pairs.into_iter().filter(|(_, s)| *s == first).map(|(c, _)| c);
+    Some((first, shown.take(super::file::MAX_EPISODE_GIFS).collect()))
+}
+
+/// The episodes of one `Episodes` figure, played and chosen: what its GIFs show and what the
+/// report says of each.
+pub(crate) struct PlayedEpisodes {
+    /// The figure's name: its GIFs are under `figures/NAME/`.
+    pub(crate) name: String,
+    /// The evaluation.
+    pub(crate) eval: String,
+    /// The study seed whose runs are shown.
+    pub(crate) seed: u64,
+    /// Episodes played per pair to choose from.
+    pub(crate) candidates: usize,
+    /// Whether the env marks states.
+    pub(crate) marks: bool,
+    /// Per pair, the episode chosen.
+    pub(crate) shown: Vec<ShownEpisode>,
+}
+
+/// One pair's chosen episode and what the report says of it.
+pub(crate) struct ShownEpisode {
+    /// The report's account of it (its GIF's file name, which episode, why).
+    pub(crate) doc: GifDoc,
+    /// The episode, drawn into the GIF.
+    pub(crate) episode: crate::view::Episode,
+}
+
+impl PlayedEpisodes {
+    /// What the report says of these episodes.
+    pub(crate) fn doc(&self) -> EpisodesDoc {
+        EpisodesDoc {
+            name: self.name.clone(),
+            eval: self.eval.clone(),
+            seed: self.seed,
+            candidates: self.candidates,
+            eval_seed: eval::DEFAULT_EVAL_SEED,
+            marks: self.marks,
+            gifs: self.shown.iter().map(|s| s.doc.clone()).collect(),
+        }
+    }
+
+    /// Write each chosen episode's GIF under `dir` (`figures/NAME/`).
+    ///
+    /// # Errors
+    /// A GIF cannot be written; the error names it.
+    pub(crate) fn write_gifs(&self, dir: &Path) -> Result<(), StudyError> {
+        std::fs::create_dir_all(dir).map_err(|err| StudyError::io(dir, err))?;
+        for s in &self.shown {
+            let path = dir.join(&s.doc.file);
+            let e = &s.episode;
+            e.write_gif(&path, &e.frames()).map_err(|err| StudyError::io(&path, err))?;
+        }
+        Ok(())
+    }
+}
+
+/// Play the episodes of `Episodes` figure `name` over evaluation `e` (with `cells`): for each
+/// pair of [`episode_pairs`], [`EPISODE_CANDIDATES`] episodes sampled from the pair's own
+/// evaluation seed ([`episode_seed`]), and the one [`choose_episode`] finds representative
+/// of the pair's measured returns and marks. `None` when the evaluation has no pair of one
+/// seed to show. Nothing is written: the GIFs are drawn from the result
+/// ([`PlayedEpisodes::write_gifs`]).
+///
+/// # Errors
+/// A run's agents cannot be loaded or played; each names the GIF it was played for.
+pub(crate) fn play_episodes(
+    plan: &Plan,
+    name: &str,
+    e: &str,
+    cells: &[Cell],
+) -> Result<Option<PlayedEpisodes>, StudyError> {
+    let run_of = |id: &str| plan.runs.iter().find(|r| r.id == id);
+    let Some((first, pairs)) = episode_pairs(plan, e, cells) else { return Ok(None) };
     let dir = plan.out.join("figures").join(name);
-    std::fs::create_dir_all(&dir).map_err(|err| StudyError::io(&dir, err))?;
     let candidates = EPISODE_CANDIDATES.min(plan.budget.episodes).max(1);
     let marks = cells.iter().any(|c| c.metric == Metric::MarkedFraction);
-    let mut doc = EpisodesDoc {
+    let mut played_all = PlayedEpisodes {
         name: name.to_string(),
         eval: e.to_string(),
         seed: first,
         candidates,
-        eval_seed: eval::DEFAULT_EVAL_SEED,
         marks,
-        gifs: Vec::new(),
+        shown: Vec::new(),
     };
-    for (p, (c, _)) in pairs.iter().take(super::file::MAX_EPISODE_GIFS).enumerate() {
+    for (p, c) in pairs.into_iter().enumerate() {
         let (Some(r), Some(k)) = (run_of(&c.row_run), run_of(&c.col_run)) else { continue };
         let file = format!(
             "{}-{}--{}-{}.gif",
@@ -478,9 +538,8 @@ pub fn episodes(
             .collect();
         let measured = pair_measure(cells, c);
         let Some((chosen, pick)) = choose_episode(&measured, &outcomes) else { continue };
-        let episode = &played[chosen];
-        episode.write_gif(&path, &episode.frames()).map_err(failed)?;
-        doc.gifs.push(GifDoc {
+        let episode = played.swap_remove(chosen);
+        let doc = GifDoc {
             row_run: r.id.clone(),
             row_agent: c.row_agent.clone(),
             col_run: k.id.clone(),
@@ -495,9 +554,10 @@ pub fn episodes(
             measured_episodes: measured.episodes,
             marked_fraction: measured.marked.unwrap_or(0.0),
             pick,
-        });
+        };
+        played_all.shown.push(ShownEpisode { doc, episode });
     }
-    Ok(Some(doc))
+    Ok(Some(played_all))
 }
 
 #[cfg(test)]
@@ -731,7 +791,7 @@ mod tests {
         assert!(lines.bands.is_empty() && lines.traces.is_empty());
         // The figure draws.
         let png = tmp.path().join("curves.png");
-        super::curves(&png, &plan, &curves, &row()).unwrap();
+        super::curves(&png, &curve_lines(&plan, &curves, &row())).unwrap();
         assert!(std::fs::metadata(&png).unwrap().len() > 0);
     }
 

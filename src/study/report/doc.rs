@@ -1,5 +1,5 @@
 //! A study's report as data: everything `report.md` says, computed from the runs and the
-//! evaluations ([`super::report`]) before any of it is formatted ([`super::render`]). Values
+//! evaluations ([`super::model`]) before any of it is formatted ([`super::render`]). Values
 //! are numbers and names; the paper's figures are kept as the study file states them.
 
 use super::super::claims::{Estimate, Outcome};
@@ -30,7 +30,7 @@ pub(crate) struct Doc {
     pub(crate) claims: Vec<ClaimRow>,
     /// The study's tables, in its order.
     pub(crate) tables: Vec<TableDoc>,
-    /// The study's figures, in its order (already drawn under `figures/`).
+    /// The study's figures, in its order (drawn under `figures/` from the same data).
     pub(crate) figures: Vec<FigureDoc>,
     /// The evaluations whose cells are under `eval/NAME.csv`, by name.
     pub(crate) evaluations: Vec<String>,
@@ -155,6 +155,7 @@ pub(crate) struct EpisodesDoc {
 }
 
 /// One pair's chosen episode.
+#[derive(Clone)]
 pub(crate) struct GifDoc {
     pub(crate) row_run: String,
     pub(crate) row_agent: String,

@@ -1,5 +1,6 @@
-//! `report.md` from the report's data ([`super::doc::Doc`]): every format string of the
-//! report is here, and nothing here computes, reads or writes.
+//! The report's texts from its data ([`super::model::ReportData`]): `report.md` from its
+//! [`super::doc::Doc`], `claims.json`, and the training CSV. Every format string of the report
+//! is here, and nothing here computes, reads or writes.
 
 use std::fmt::Write as _;
 
@@ -7,9 +8,49 @@ use super::doc::{
     AttackRow, ClaimRow, Doc, EpisodesDoc, FigureDoc, GifDoc, Header, PolicyRow, PopulationRow,
     TableDoc,
 };
+use super::model::{ClaimsFile, ReportData, TrainingRun};
 use crate::eval::stats::{render_seeds, MIN_SEEDS_FOR_INTERVAL};
 use crate::study::claims::NOISE_SE;
 use crate::study::figures::Pick;
+
+/// The texts of the report's files.
+pub(crate) struct Texts {
+    /// `report.md`.
+    pub(crate) markdown: String,
+    /// `claims.json`.
+    pub(crate) claims: String,
+    /// `csv/training.csv.gz` before it is gzipped.
+    pub(crate) training: String,
+}
+
+/// Every text of `report`.
+pub(crate) fn texts(report: &ReportData) -> Texts {
+    Texts {
+        markdown: markdown(&report.doc),
+        claims: claims_json(&report.claims),
+        training: training_csv(&report.training),
+    }
+}
+
+/// `claims.json`, pretty-printed.
+pub(crate) fn claims_json(claims: &ClaimsFile) -> String {
+    serde_json::to_string_pretty(claims).unwrap_or_default()
+}
+
+/// The training CSV: per run, update, rollout group and seat, the return.
+pub(crate) fn training_csv(runs: &[TrainingRun]) -> String {
+    let mut s = String::from("group,run,seed,update,series,seat,return\n");
+    for TrainingRun { group, run, seed, curves } in runs {
+        for (label, points) in *curves {
+            for (u, r) in points {
+                for (seat, v) in r.iter().enumerate() {
+                    let _ = writeln!(s, "{group},{run},{seed},{u},\"{label}\",{seat},{v}");
+                }
+            }
+        }
+    }
+    s
+}
 
 /// What the marked-fraction columns mean, under a table that has them.
 const MARKED_NOTE: &str = "`marked` is the fraction of an episode's steps that end in a state the env marks (`storm:sabotage`: either agent on the sabotage cell, where both lose 0.1 per step), mean over seatings and episodes.";

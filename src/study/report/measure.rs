@@ -1,0 +1,258 @@
+//! The report's first phase: everything that reads runs, evaluates or plays. Each finished
+//! run's curves, policies and manipulator steps are read, every evaluation (and each env's
+//! uniform-random pair) is run or read back from its cache under `eval/` (keyed by a hash of
+//! its inputs), and each `Episodes` figure's episodes are played and chosen; the result is
+//! [`Data`], from which the rest of the report is computed without touching a run.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use super::super::file::{Evaluation, Figure};
+use super::super::plan::Plan;
+use super::super::{write_output, StudyError};
+use super::data::{Data, Policies, RelativeSteps};
+use crate::eval::{self, AgentRef, Cell, RunAgents};
+use crate::train::rundir::{PolicyPaths, RunDir};
+
+/// The name of the random pair's evaluation (`eval/random.csv`) and of its agent.
+const RANDOM: &str = "random";
+
+/// A run's final policies from its summary (matrix games; empty elsewhere).
+fn read_policies(dir: &Path) -> Result<Policies, StudyError> {
+    Ok(RunDir::new(dir).summary()?.policies)
+}
+
+/// The uniform-random pair of every env the study's runs play, evaluated as the trained
+/// pairs are: the networks of the env's first run with every parameter zero (zero logits:
+/// uniform over the legal actions), cached like the other evaluations, as `eval/random.csv`
+/// for the first run's env and `eval/random-ENV.csv` (the env's name made a file name) for
+/// every other, so a study over several envs (or without evaluations, as the matrix games)
+/// judges each run against a random pair of its own env.
+fn random_baselines(plan: &Plan) -> Result<BTreeMap<String, Vec<Cell>>, StudyError> {
+    let mut out = BTreeMap::new();
+    for (i, r) in plan.runs.iter().enumerate() {
+        if out.contains_key(&r.env) {
+            continue;
+        }
+        let mut run = eval::load_run_on(&plan.runs[i].dir, RANDOM, &r.env)?;
+        let Some((_, params)) = run.agents.first().cloned() else { continue };
+        let zero = crate::nn::Params::from_entries(
+            params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
+        );
+        run.agents = vec![(RANDOM.to_string(), zero)];
+        // Its cache key names no checkpoint: the zero networks depend only on the shapes.
+        run.checkpoint_sha256 = format!("uniform {:?} {:?}", run.shape, run.features);
+        let pair = ((0, RANDOM.to_string()), (0, RANDOM.to_string()));
+        let name = if out.is_empty() {
+            RANDOM.to_string()
+        } else {
+            let slug: String =
+                r.env.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+            format!("{RANDOM}-{slug}")
+        };
+        out.insert(r.env.clone(), cached_evaluation(plan, &name, &[run], &[pair])?);
+    }
+    Ok(out)
+}
+
+/// Read every run, run (or read back) every evaluation and play every figure's episodes.
+///
+/// # Errors
+/// Missing runs (the study has not finished), unreadable run dirs, unwritable caches, agents
+/// that cannot be loaded or played.
+pub(crate) fn measure(plan: &Plan) -> Result<Data<'_>, StudyError> {
+    // Evaluations are cached; a half-trained run must never be evaluated into the cache.
+    // Where the runs stand is read once, by the survey `study status` prints.
+    let survey = super::super::identity::survey(plan)?;
+    let left = survey.unfinished();
+    if !left.is_empty() {
+        let stale = match survey.stale.len() {
+            0 => String::new(),
+            k => format!(", and {k} stale"),
+        };
+        return Err(StudyError::Io {
+            path: plan.out.display().to_string(),
+            reason: format!(
+                "{} runs are not finished ({}…){stale}: run `rpgc study run` first (`rpgc study \
+                 status` lists them)",
+                left.len(),
+                plan.runs[left[0]].id
+            ),
+        });
+    }
+    for sub in ["eval", "csv", "figures", "report.md"] {
+        plan.check_inside_out(&plan.out.join(sub))?;
+    }
+    // Only the runs the study asks for are reported.
+    if !survey.stale.is_empty() {
+        return Err(super::super::identity::refusal(plan, &survey.stale));
+    }
+    let mut curves = Vec::new();
+    for r in &plan.runs {
+        let run = RunDir::new(&r.dir);
+        let c = run.return_curves()?;
+        // A done run holds one record per update; fewer (an emptied or cut file) would
+        // silently shorten its curves and training tables, so the report refuses instead.
+        let recorded = c.values().flatten().map(|(u, _)| *u).collect::<BTreeSet<_>>().len();
+        if recorded < r.updates {
+            return Err(StudyError::Io {
+                path: run.metrics_path().display().to_string(),
+                reason: format!(
+                    "holds the records of {recorded} of the run's {} updates, so its curves \
+                     and training tables would be cut short; the records cannot be made \
+                     again: remove {} and run `rpgc study run` to train the run again",
+                    r.updates,
+                    r.dir.display()
+                ),
+            });
+        }
+        curves.push(c);
+    }
+    let mut evals = BTreeMap::new();
+    for e in &plan.file.evaluations {
+        evals.insert(e.name().to_string(), evaluation(plan, e)?);
+    }
+    let random = random_baselines(plan)?;
+    let policies = plan.runs.iter().map(|r| read_policies(&r.dir)).collect::<Result<_, _>>()?;
+    let policy_paths = (plan.runs.iter())
+        .map(|r| match r.records_policies() {
+            true => RunDir::new(&r.dir).policy_paths(),
+            false => Ok(PolicyPaths::new()),
+        })
+        .collect::<Result<_, _>>()?;
+    let relative_steps =
+        plan.runs.iter().map(|r| relative_steps(&r.dir)).collect::<Result<_, _>>()?;
+    let mut episodes = BTreeMap::new();
+    for f in &plan.file.figures {
+        if let Figure::Episodes { name, eval: e } = f {
+            if let Some(played) = super::super::figures::play_episodes(plan, name, e, &evals[e])? {
+                episodes.insert(name.clone(), played);
+            }
+        }
+    }
+    Ok(Data { plan, curves, evals, random, policies, policy_paths, relative_steps, episodes })
+}
+
+/// What decides an evaluation's cells: every pair with the content hash of the checkpoint
+/// each agent is read from, the env, the episodes and the evaluation seed.
+fn evaluation_key(
+    plan: &Plan,
+    loaded: &[RunAgents],
+    pairs: &[(AgentRef, AgentRef)],
+) -> serde_json::Value {
+    let agent = |(k, name): &AgentRef| {
+        serde_json::json!({
+            "run": loaded[*k].label,
+            "agent": name,
+            "checkpoint_sha256": loaded[*k].checkpoint_sha256,
+            "env": loaded[*k].env,
+        })
+    };
+    let pairs: Vec<serde_json::Value> =
+        pairs.iter().map(|(a, b)| serde_json::json!([agent(a), agent(b)])).collect();
+    serde_json::json!({
+        "semantics": crate::train::record::TRAINING_SEMANTICS,
+        "episodes": plan.budget.episodes,
+        "eval_seed": eval::DEFAULT_EVAL_SEED,
+        "pairs": pairs,
+    })
+}
+
+/// The cells of evaluation `e`: from its CSV when an earlier report evaluated exactly these
+/// inputs (its key file `eval/NAME.key.json` holds their hash), else evaluated now.
+fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
+    // On the env the study names now (the run's game by its path today), which the survey
+    // found to be the run's.
+    let load = |i: usize| eval::load_run_on(&plan.runs[i].dir, &plan.runs[i].id, &plan.runs[i].env);
+    let runs_of =
+        |groups: &[String]| -> Vec<usize> { groups.iter().flat_map(|g| plan.runs_of(g)).collect() };
+    let mut loaded: Vec<RunAgents> = Vec::new();
+    let mut pairs: Vec<(AgentRef, AgentRef)> = Vec::new();
+    match e {
+        Evaluation::Population { groups, .. } => {
+            for i in runs_of(groups) {
+                loaded.push(load(i)?);
+            }
+            let refs: Vec<AgentRef> = loaded
+                .iter()
+                .enumerate()
+                .flat_map(|(k, r)| r.agents.iter().map(move |(n, _)| (k, n.clone())))
+                .collect();
+            for (k, a) in refs.iter().enumerate() {
+                pairs.extend(refs[k..].iter().map(|b| (a.clone(), b.clone())));
+            }
+        }
+        Evaluation::Within { groups, row, col, .. } => {
+            for (k, i) in runs_of(groups).into_iter().enumerate() {
+                loaded.push(load(i)?);
+                pairs.push(((k, row.clone()), (k, col.clone())));
+            }
+        }
+        Evaluation::Cross { rows, row_agent, cols, col_agent, same_seed, .. } => {
+            let (r, c) = (runs_of(rows), runs_of(cols));
+            for &i in r.iter().chain(&c) {
+                loaded.push(load(i)?);
+            }
+            for (a, &i) in r.iter().enumerate() {
+                for (b, &j) in c.iter().enumerate() {
+                    if !*same_seed || plan.runs[i].seed == plan.runs[j].seed {
+                        pairs.push(((a, row_agent.clone()), (r.len() + b, col_agent.clone())));
+                    }
+                }
+            }
+        }
+    }
+    cached_evaluation(plan, e.name(), &loaded, &pairs)
+}
+
+/// The cells of `pairs` of `loaded` runs, read from `eval/NAME.csv` when its key file says it
+/// holds exactly these inputs, else evaluated and cached.
+fn cached_evaluation(
+    plan: &Plan,
+    name: &str,
+    loaded: &[RunAgents],
+    pairs: &[(AgentRef, AgentRef)],
+) -> Result<Vec<Cell>, StudyError> {
+    let path = plan.out.join("eval").join(format!("{name}.csv"));
+    let key_path = plan.out.join("eval").join(format!("{name}.key.json"));
+    let inputs = evaluation_key(plan, loaded, pairs);
+    let key = crate::train::checkpoint::sha256(&serde_json::to_vec(&inputs).unwrap_or_default());
+    let record = std::fs::read(&key_path)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
+    // The cache holds when its key names these inputs and the CSV is the one written under
+    // it (its content hash): a truncated, edited or swapped CSV is evaluated again.
+    if let Some(record) = record.filter(|v| v["sha256"] == key) {
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            let content = crate::train::checkpoint::sha256(text.as_bytes());
+            if record["csv_sha256"] == content.as_str() {
+                if let Ok(cells) = eval::from_csv(&text) {
+                    return Ok(cells);
+                }
+            }
+        }
+    }
+    let cells = eval::evaluate(loaded, pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
+    // The key after the CSV: a kill between the two leaves a key that does not match.
+    let _ = std::fs::remove_file(&key_path);
+    let csv = eval::to_csv(&cells);
+    write_output(&path, csv.as_bytes())?;
+    let content = crate::train::checkpoint::sha256(csv.as_bytes());
+    let record = serde_json::json!({ "sha256": key, "csv_sha256": content, "inputs": inputs });
+    write_output(&key_path, serde_json::to_string_pretty(&record).unwrap_or_default().as_bytes())?;
+    Ok(cells)
+}
+
+/// Each manipulator's step relative to a full Adam step over run `dir`'s updates
+/// (`relative_steps`, docs/training.md "Manipulator influence"); empty for a run without
+/// manipulators or recorded without the metric.
+fn relative_steps(dir: &Path) -> Result<RelativeSteps, StudyError> {
+    let mut by_manipulator = RelativeSteps::new();
+    for m in RunDir::new(dir).metrics()? {
+        for (name, r) in &m.relative_steps {
+            let points = by_manipulator.entry(name.clone()).or_default();
+            points.push((m.update as f64, f64::from(*r)));
+        }
+    }
+    Ok(by_manipulator)
+}
