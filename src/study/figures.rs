@@ -564,6 +564,7 @@ pub(crate) fn play_episodes(
 mod tests {
     use std::path::PathBuf;
 
+    use super::super::file::MAX_EPISODE_GIFS;
     use super::*;
 
     /// A bar chart's title says what its bars show: an interval only from five seeds.
@@ -856,5 +857,87 @@ mod tests {
         assert_eq!(m.marked, Some(first(Metric::MarkedFraction).mean));
         assert_eq!(m.episodes, 8);
         assert_ne!(episode_seed(0), episode_seed(1), "pairs start from different draws");
+    }
+
+    /// Both seatings of every pair of `agents` with itself and each later one.
+    fn population_of(agents: &[AgentKey]) -> Vec<(AgentKey, AgentKey)> {
+        let mut pairs = Vec::new();
+        for (i, a) in agents.iter().enumerate() {
+            pairs.extend(agents[i..].iter().map(|b| (a.clone(), b.clone())));
+        }
+        pairs
+    }
+
+    /// A population's GIFs show each run's own agents together, at the first seed only, once
+    /// per pair however many seatings and metrics its cells have.
+    #[test]
+    fn a_population_shows_its_runs_own_pairs_at_the_first_seed() {
+        let (plan, _tmp) = shipped("storm_diversity", "paper");
+        let mut agents = Vec::new();
+        for i in 0..plan.runs.len() {
+            agents.extend(["b[0]", "b[1]"].map(|a| key(&plan.runs[i].id, a)));
+        }
+        let cells = cells_of(&population_of(&agents), false);
+        let (seed, shown) = episode_pairs(&plan, "crossplay", &cells).unwrap();
+        assert_eq!(seed, 0);
+        let got: Vec<(AgentKey, AgentKey)> = shown
+            .iter()
+            .map(|c| (key(&c.row_run, &c.row_agent), key(&c.col_run, &c.col_agent)))
+            .collect();
+        // In the evaluation's order, which is the plan's.
+        let mut want = Vec::new();
+        for r in plan.runs.iter().filter(|r| r.seed == 0) {
+            let run = &r.id;
+            let own = [key(run, "b[0]"), key(run, "b[1]")];
+            want.extend(population_of(&own));
+        }
+        assert_eq!(got, want);
+        assert!(shown
+            .iter()
+            .all(|c| c.seating == Seating::RowFirst && c.metric == Metric::ReturnRow));
+    }
+
+    /// Outside a population, a pair of two runs is shown when both have the first seed; a
+    /// pair that mixes seeds never is, and with nothing else there is nothing to show.
+    #[test]
+    fn other_evaluations_show_their_pairs_of_one_seed() {
+        let (plan, _tmp) = shipped("storm_diversity", "paper");
+        let run = |g: &str, seed: u64| {
+            let i = plan.runs_of(g).into_iter().find(|&i| plan.runs[i].seed == seed).unwrap();
+            plan.runs[i].id.clone()
+        };
+        let (ad0, ad1, rpg0, rpg1) =
+            (run("ad", 0), run("ad", 1), run("ad_rpg", 0), run("ad_rpg", 1));
+        let b = |r: &str| key(r, "b[0]");
+        let mixed = [(b(&ad1), b(&rpg0)), (b(&ad0), b(&rpg1))];
+        let pairs = [mixed[0].clone(), (b(&ad1), b(&rpg1)), (b(&ad0), b(&rpg0)), mixed[1].clone()];
+        let cells = cells_of(&pairs, false);
+        let (seed, shown) = episode_pairs(&plan, "not a population", &cells).unwrap();
+        assert_eq!(seed, 0);
+        assert_eq!(shown.len(), 1);
+        assert_eq!(
+            (shown[0].row_run.as_str(), shown[0].col_run.as_str()),
+            (ad0.as_str(), rpg0.as_str())
+        );
+        assert!(episode_pairs(&plan, "not a population", &cells_of(&mixed, false)).is_none());
+        assert!(
+            episode_pairs(&plan, "crossplay", &cells_of(&[(b(&ad0), b(&rpg0))], false)).is_none()
+        );
+    }
+
+    /// However many pairs a seed has, a figure shows the first [`MAX_EPISODE_GIFS`].
+    #[test]
+    fn a_figure_shows_at_most_its_most_gifs() {
+        let (plan, _tmp) = shipped("storm_diversity", "smoke");
+        let run = &plan.runs[0].id;
+        let agents: Vec<AgentKey> = (0..8).map(|a| key(run, &format!("a{a}"))).collect();
+        let pairs = population_of(&agents);
+        assert_eq!(pairs.len(), 36);
+        let cells = cells_of(&pairs, false);
+        let (_, shown) = episode_pairs(&plan, "crossplay", &cells).unwrap();
+        assert_eq!(shown.len(), MAX_EPISODE_GIFS);
+        for (c, (r, k)) in shown.iter().zip(&pairs) {
+            assert_eq!((&c.row_agent, &c.col_agent), (&r.1, &k.1));
+        }
     }
 }

@@ -380,3 +380,219 @@ pub struct ClaimsFile {
     /// Each claim's outcome.
     pub claims: Vec<Outcome>,
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use super::super::data::RelativeSteps;
+    use super::super::doc::PopulationValues;
+    use super::super::render;
+    use super::*;
+    use crate::eval::{Cell, Seating};
+    use claims::Verdict;
+
+    /// Shipped study `storm_diversity` planned at `smoke` (one seed of `ad` and `ad_rpg`;
+    /// planning runs nothing).
+    fn storm_diversity() -> (Plan, tempfile::TempDir) {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("studies/storm_diversity.ron");
+        (super::super::super::plan::plan(&path, "smoke", Some(tmp.path())).unwrap(), tmp)
+    }
+
+    /// Both seatings of the pair `row` × `col` (`(run, agent)`), each agent's return `ret`,
+    /// with a standard error of 0.01.
+    fn pair(row: (&str, &str), col: (&str, &str), ret: f64) -> Vec<Cell> {
+        let mut cells = Vec::new();
+        for seating in [Seating::RowFirst, Seating::RowSecond] {
+            for metric in [eval::Metric::ReturnRow, eval::Metric::ReturnCol] {
+                cells.push(Cell {
+                    env: "storm".into(),
+                    row_run: row.0.into(),
+                    row_agent: row.1.into(),
+                    col_run: col.0.into(),
+                    col_agent: col.1.into(),
+                    seating,
+                    metric,
+                    mean: ret,
+                    stderr: 0.01,
+                    ci_low: ret - 0.0196,
+                    ci_high: ret + 0.0196,
+                    episodes: 100,
+                    eval_seed: eval::DEFAULT_EVAL_SEED,
+                });
+            }
+        }
+        cells
+    }
+
+    /// 20 updates of each series at its constant return, both seats alike.
+    fn constant(series: &[(&str, f64)]) -> Curves {
+        let points = |v: f64| (0..20).map(|u| (u, [v, v])).collect();
+        series.iter().map(|(s, v)| (s.to_string(), points(*v))).collect()
+    }
+
+    /// A hand-made study's data: `ad`'s bases play themselves at 0.6 and 0.4 (self-play
+    /// 0.5) and each other at 0.55; `ad_rpg`'s at 0.9 and 0.7 (0.8) and 0.5; the random pair
+    /// scores 0.1; `ad_rpg`'s training returns are all `rpg_training`.
+    fn hand_made(plan: &Plan, rpg_training: f64) -> Data<'_> {
+        let id = |g: &str| plan.runs[plan.runs_of(g)[0]].id.clone();
+        let (ad, rpg) = (id("ad"), id("ad_rpg"));
+        let mut cells = Vec::new();
+        for (run, [a, b, x]) in [(&ad, [0.6, 0.4, 0.55]), (&rpg, [0.9, 0.7, 0.5])] {
+            cells.extend(pair((run, "b[0]"), (run, "b[0]"), a));
+            cells.extend(pair((run, "b[0]"), (run, "b[1]"), x));
+            cells.extend(pair((run, "b[1]"), (run, "b[1]"), b));
+        }
+        // Across groups: no statistic of either reads it.
+        cells.extend(pair((&ad, "b[0]"), (&rpg, "b[0]"), 0.3));
+        let curves = plan
+            .runs
+            .iter()
+            .map(|r| match r.id == ad {
+                true => constant(&[("b[0]|b[0] (inner)", 0.6), ("b[0]|b[1] (inner)", 0.3)]),
+                false => constant(&[
+                    ("b[0]|b[0] (outer)", rpg_training),
+                    ("b[0]|b[1] (outer)", rpg_training),
+                    ("b[0]|m[0] (inner)", rpg_training),
+                ]),
+            })
+            .collect();
+        let relative_steps = (plan.runs.iter())
+            .map(|r| match r.id == rpg {
+                true => RelativeSteps::from([("m[0]".into(), vec![(0.0, 0.01), (1.0, 0.02)])]),
+                false => RelativeSteps::new(),
+            })
+            .collect();
+        Data {
+            plan,
+            curves,
+            evals: BTreeMap::from([("crossplay".to_string(), cells)]),
+            random: BTreeMap::from([(
+                "storm".to_string(),
+                pair(("random", "random"), ("random", "random"), 0.1),
+            )]),
+            policies: vec![Default::default(); plan.runs.len()],
+            policy_paths: vec![Default::default(); plan.runs.len()],
+            relative_steps,
+            episodes: BTreeMap::new(),
+        }
+    }
+
+    /// The markdown line of claim `name`.
+    fn verdict_line<'m>(md: &'m str, name: &str) -> &'m str {
+        let start = format!("| `{name}` |");
+        md.lines().find(|l| l.starts_with(&start)).unwrap_or_else(|| panic!("no {name}:\n{md}"))
+    }
+
+    #[test]
+    fn a_hand_made_study_fills_its_tables_and_verdicts() {
+        let (plan, _tmp) = storm_diversity();
+        let data = hand_made(&plan, 0.8);
+        let report = model(&data);
+        let TableDoc::Population { returns, random, marked, .. } = &report.doc.tables[1] else {
+            panic!("the second table is the population's")
+        };
+        let rows: Vec<(&str, PopulationValues)> =
+            returns.iter().map(|r| (r.group.as_str(), r.values.clone())).collect();
+        let close = |a: &[(u64, f64)], b: &[(u64, f64)]| {
+            a.len() == b.len()
+                && a.iter().zip(b).all(|(x, y)| x.0 == y.0 && (x.1 - y.1).abs() < 1e-12)
+        };
+        assert_eq!(rows.len(), 2);
+        assert_eq!((rows[0].0, rows[1].0), ("AD", "AD-RPG"));
+        assert!(close(&rows[0].1[0], &[(0, 0.5)]) && close(&rows[0].1[1], &[(0, 0.55)]));
+        assert!(close(&rows[1].1[0], &[(0, 0.8)]) && close(&rows[1].1[1], &[(0, 0.5)]));
+        assert!(rows.iter().all(|(_, v)| v[2].is_empty()), "one seed: no cross-seed play");
+        assert_eq!((*random, marked.is_none()), (Some(0.1), true));
+        let text = render::texts(&report);
+        let md = &text.markdown;
+        for line in [
+            "| AD | s0 0.500 | s0 0.550 | – | – | – |",
+            "| AD-RPG | s0 0.800 | s0 0.500 | – | – | – |",
+            "| uniform random | 0.100 | – | – | – | – |",
+            "| AD | `b[0]\\|b[0] (inner)` seat 0 | s0 0.600 | – |",
+            "| AD-RPG | `b[0]\\|m[0] (inner)` seat 0 | s0 0.800 | – |",
+        ] {
+            assert!(md.lines().any(|l| l == line), "no line {line}:\n{md}");
+        }
+        assert!(md.contains("return 0.100 ± 0.010"), "the random pair's line:\n{md}");
+        for name in
+            ["ad_rpg_self_play_above_random", "ad_rpg_diverse", "ad_rpg_cross_play_positive"]
+        {
+            assert!(verdict_line(md, name).ends_with("| **holds** | s0 yes |"), "{name}");
+        }
+        // AD's cross-play (0.55) is above AD-RPG's (0.5): no sabotage.
+        let sabotage = verdict_line(md, "ad_sabotages_cross_play");
+        assert!(sabotage.ends_with("| **fails** | s0 no |"), "{sabotage}");
+        assert!(md.contains("  - ad: cross-play within a run in `crossplay`: s0 0.550 ± 0.007"));
+        let verdicts: Vec<Verdict> = report.claims.claims.iter().map(|o| o.verdict).collect();
+        assert_eq!(verdicts, [Verdict::Holds, Verdict::Holds, Verdict::Holds, Verdict::Fails]);
+        assert_eq!(report.claims.runs, 2);
+        let in_plan: Vec<&str> = (0..2).map(|i| plan.group_of(i).name.as_str()).collect();
+        assert_eq!(report.claims.groups, in_plan, "the groups in the order the plan runs them");
+        // The training CSV: one row per run, update, series and seat.
+        let ad = &plan.runs[plan.runs_of("ad")[0]].id;
+        assert!(text.training.starts_with("group,run,seed,update,series,seat,return\n"));
+        assert!(text.training.contains(&format!("\nad,{ad},0,19,\"b[0]|b[1] (inner)\",1,0.3\n")));
+        assert_eq!(text.training.lines().count(), 1 + 20 * 2 * (2 + 3));
+    }
+
+    /// A run that collapsed below the random pair did not learn what a claim above random
+    /// needs, but a comparison between two populations reads it as learned; a run within
+    /// noise of random learned nothing.
+    #[test]
+    fn runs_at_or_below_random_make_their_claims_not_learned() {
+        use Verdict::{Fails, Holds, NotLearned};
+        let (plan, _tmp) = storm_diversity();
+        let verdicts = |rpg_training: f64| -> Vec<Verdict> {
+            let data = hand_made(&plan, rpg_training);
+            model(&data).claims.claims.iter().map(|o| o.verdict).collect()
+        };
+        assert_eq!(verdicts(0.0), [NotLearned, Holds, NotLearned, Fails]);
+        assert_eq!(verdicts(0.1), [NotLearned, NotLearned, NotLearned, NotLearned]);
+        let data = hand_made(&plan, 0.1);
+        let md = render::texts(&model(&data)).markdown;
+        let line = verdict_line(&md, "ad_rpg_diverse");
+        assert!(line.contains("| **not learned** (ad_rpg s0) | s0 yes |"), "{line}");
+    }
+
+    /// The figures the study names, in its order, less the episodes nothing was played for,
+    /// then one influence figure per group with manipulator steps; each with what it shows.
+    #[test]
+    fn figures_are_the_study_s_with_their_data() {
+        let (plan, _tmp) = storm_diversity();
+        let data = hand_made(&plan, 0.8);
+        let report = model(&data);
+        let names: Vec<&str> = (report.doc.figures.iter())
+            .map(|f| match f {
+                FigureDoc::Image(name) => name.as_str(),
+                FigureDoc::Episodes(e) => e.name.as_str(),
+            })
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "ad_rpg_training",
+                "ad_training",
+                "crossplay_grid",
+                "intra_population",
+                "influence_ad_rpg"
+            ]
+        );
+        assert_eq!(report.drawings.len(), names.len());
+        let Drawing::Curves { lines, .. } = &report.drawings[1] else { panic!("curves") };
+        assert_eq!(lines.series.len(), 2, "AD's two series");
+        assert_eq!(lines.series[0].points[19], (19.0, 0.6));
+        let Drawing::Heatmap { eval, grid, .. } = &report.drawings[2] else { panic!("heatmap") };
+        assert_eq!((eval.as_str(), grid.rows.len()), ("crossplay", 4));
+        let Drawing::Bars { stats, .. } = &report.drawings[3] else { panic!("bars") };
+        let means: Vec<(&str, f64, f64)> =
+            stats.iter().map(|(g, [sp, xp, _])| (g.as_str(), sp.mean, xp.mean)).collect();
+        assert_eq!(means.len(), 2);
+        assert!((means[1].1 - 0.8).abs() < 1e-12 && (means[1].2 - 0.5).abs() < 1e-12);
+        let Drawing::Influence { group, steps, .. } = &report.drawings[4] else { panic!() };
+        assert_eq!((group.as_str(), steps.len()), ("ad_rpg", 1));
+        assert_eq!(steps[0].1, "m[0]");
+    }
+}
