@@ -15,7 +15,7 @@ use ndarray::{s, Array2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rpgc::env::{self, EnvOptions, NUM_AGENTS};
-use rpgc::train::{plan, AgentSource, PlanRequest};
+use rpgc::run::{plan, AgentSource, PlanRequest};
 use rpgc::view::agent::choose;
 use rpgc::view::{Mode, Policy};
 

@@ -12,13 +12,16 @@
 //! spec ─▶ graph ─▶ compile ─▶ train ◀─ env
 //!                               ▲  ▲
 //!                   autodiff ─▶ nn ─▶ rl
-//! train ─▶ eval ─▶ study (launches `rpgc train` processes); view (watch and play);
-//! cli drives them all
+//! train ─▶ run ─▶ eval ─▶ study (launches `rpgc train` processes); view (watch and play);
+//! cli and python drive them all
 //! ```
 //!
-//! `eval`, `view` and `train --load` read a run's trained policies one way, through
-//! [`train::trained`] (`RUN[:AGENT]` arguments, the agents a checkpoint holds, their action
-//! probabilities).
+//! `train` is the interpreter alone; `run` is the run dir as a stage of its own: the one
+//! place that knows the files a run dir holds ([`run::Dir`]), the record, checkpoint and
+//! lock, the planner and the driver that starts, resumes and observes a run. `eval`,
+//! `view`, Python and `train --load` read a run's trained policies one way, through
+//! [`run::trained`] (`RUN[:AGENT]` arguments, the agents a checkpoint holds,
+//! [`run::TrainedPolicy`] and its action probabilities).
 
 pub mod autodiff;
 pub mod bench;
@@ -32,6 +35,7 @@ pub mod io;
 pub mod nn;
 pub mod plot;
 pub mod rl;
+pub mod run;
 pub mod spec;
 pub mod study;
 pub mod train;

@@ -8,8 +8,8 @@ use common::{outcome, outcome_flat, rpgc_threads};
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use rpgc::train::checkpoint::{self, Checkpoint};
-use rpgc::train::RunDir;
+use rpgc::run::checkpoint::{self, Checkpoint};
+use rpgc::run::Dir;
 
 fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -26,11 +26,11 @@ fn setup() -> tempfile::TempDir {
 
 /// The content hash of run dir `run`'s checkpoint (the file is its content byte for byte).
 fn ck_hash(dir: &Path, run: &str) -> String {
-    Checkpoint::read(&dir.join(run)).expect("checkpoint").sha256
+    Checkpoint::read(&Dir::new(dir.join(run))).expect("checkpoint").sha256
 }
 
 fn ck_bytes(dir: &Path, run: &str) -> Vec<u8> {
-    std::fs::read(RunDir::new(dir.join(run)).checkpoint_path()).expect("checkpoint")
+    std::fs::read(Dir::new(dir.join(run)).checkpoint_path()).expect("checkpoint")
 }
 
 /// `--updates 2` equals `--updates 1` then `--updates 2 --resume`, bit for bit, for every env
@@ -92,7 +92,7 @@ fn resume_is_exact_with_mixed_play_groups() {
         let resume = [&base[..], &["--set", "k=1", "--updates", "3", "--out", &part, "--resume"]];
         let (ok, text) = outcome(&rpgc_threads(d, threads, &resume.concat()));
         assert!(ok, "{text}");
-        let ck = Checkpoint::read(&d.join(&full)).unwrap();
+        let ck = Checkpoint::read(&Dir::new(d.join(&full))).unwrap();
         let m = &ck.manifest;
         assert_eq!(m.switching.len(), 1, "{m:?}");
         let g = m.switching[0];
@@ -135,7 +135,7 @@ fn checkpoint_every_does_not_change_results() {
     ));
     assert!(ok, "{text}");
     let state = |run: &str| {
-        let ck = Checkpoint::read(&d.join(run)).unwrap();
+        let ck = Checkpoint::read(&Dir::new(d.join(run))).unwrap();
         let (shape, _) = ck.policy();
         ck.state(&shape.policy(), &shape.critic()).unwrap()
     };
@@ -248,8 +248,8 @@ fn metrics_without_times(dir: &Path, run: &str) -> Vec<serde_json::Value> {
 /// uninterrupted run bit for bit.
 /// The plan of 8 updates of `d/ad_rpg.rpg` on the demo game with config `d/CONFIG` into
 /// `d/OUT` (resumed or fresh).
-fn ad_rpg_plan(d: &Path, config: &str, out: &str, resume: bool) -> rpgc::train::Plan {
-    let request = rpgc::train::PlanRequest {
+fn ad_rpg_plan(d: &Path, config: &str, out: &str, resume: bool) -> rpgc::run::Plan {
+    let request = rpgc::run::PlanRequest {
         spec: d.join("ad_rpg.rpg"),
         env: "matrix:demo".into(),
         config: Some(d.join(config)),
@@ -258,12 +258,12 @@ fn ad_rpg_plan(d: &Path, config: &str, out: &str, resume: bool) -> rpgc::train::
         resume,
         ..Default::default()
     };
-    rpgc::train::plan(&request).expect("plan")
+    rpgc::run::plan(&request).expect("plan")
 }
 
 #[test]
 fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
-    use rpgc::train::Flow;
+    use rpgc::run::Flow;
     let dir = setup();
     let d = dir.path();
     let plan = |out: &str, resume: bool| ad_rpg_plan(d, "tiny.ron", out, resume);
@@ -282,7 +282,7 @@ fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
         .expect("stopped run");
     assert!(stopped.stopped && stopped.updates == 3, "{stopped:?}");
     assert_eq!(seen, [(1, 8, 0), (2, 8, 1), (3, 8, 2)]);
-    assert_eq!(Checkpoint::read(&d.join("part")).expect("checkpoint").manifest.update, 3);
+    assert_eq!(Checkpoint::read(&Dir::new(d.join("part"))).expect("checkpoint").manifest.update, 3);
     assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full")[..3]);
     assert!(!d.join("part/summary.json").exists() && !d.join("part/run.lock").exists());
     let resumed = plan("part", true).run(false).expect("resumed run");
@@ -298,7 +298,7 @@ fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
 /// checkpoint's update and reaches the uninterrupted run's records and checkpoint.
 #[test]
 fn metrics_grow_every_update_and_a_resume_cuts_back_what_a_crash_left() {
-    use rpgc::train::Flow;
+    use rpgc::run::Flow;
     let dir = setup();
     let d = dir.path();
     std::fs::write(
@@ -323,7 +323,7 @@ fn metrics_grow_every_update_and_a_resume_cuts_back_what_a_crash_left() {
     assert!(crashed.is_err());
     // The plot is drawn at the first checkpoint (update 4), before the run ends.
     assert_eq!(seen, (1..=6).map(|k| (k, k, k > 4)).collect::<Vec<_>>());
-    assert_eq!(Checkpoint::read(&d.join("part")).expect("checkpoint").manifest.update, 4);
+    assert_eq!(Checkpoint::read(&Dir::new(d.join("part"))).expect("checkpoint").manifest.update, 4);
     plan("part", true).run(false).expect("resumed run");
     assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full"));
     assert!(ck_bytes(d, "full") == ck_bytes(d, "part"), "the resumed run differs");
@@ -402,9 +402,9 @@ fn flipped_bytes_and_edited_counters_are_caught() {
         outcome_flat(&rpgc_threads(d, 1, &[&base[..], &["--updates", "2", "--out", "r"]].concat()));
     assert!(ok, "{text}");
     assert!(!d.join("r/checkpoints/manifest.json").exists());
-    let path = RunDir::new(d.join("r")).checkpoint_path();
+    let path = Dir::new(d.join("r")).checkpoint_path();
     let good = std::fs::read(&path).unwrap();
-    assert_eq!(Checkpoint::read(&d.join("r")).unwrap().manifest.update, 2);
+    assert_eq!(Checkpoint::read(&Dir::new(d.join("r"))).unwrap().manifest.update, 2);
     let mut flipped = good.clone();
     let last = flipped.len() - 3;
     flipped[last] ^= 0x10;
@@ -551,7 +551,8 @@ fn non_finite_steps_stop_the_run_and_never_reach_the_checkpoint() {
         let (ok, text) = outcome_flat(&rpgc_threads(d, 1, &args));
         assert!(!ok, "{cfg}: {text}");
         assert!(text.contains("update ") && text.contains(needle), "{cfg}: {text}");
-        let ck = Checkpoint::read(&d.join(out)).expect("the last good checkpoint is readable");
+        let ck =
+            Checkpoint::read(&Dir::new(d.join(out))).expect("the last good checkpoint is readable");
         assert_eq!(ck.manifest.update, 0, "{cfg}");
     }
     // A non-finite weight in a checkpoint with a valid hash is named with its file.
@@ -573,12 +574,12 @@ fn non_finite_steps_stop_the_run_and_never_reach_the_checkpoint() {
         ],
     ));
     assert!(ok, "{text}");
-    let ck = Checkpoint::read(&d.join("nan")).unwrap();
+    let ck = Checkpoint::read(&Dir::new(d.join("nan"))).unwrap();
     let (shape, _) = ck.policy();
     let mut state = ck.state(&shape.policy(), &shape.critic()).unwrap();
     state.agents[0].net.params.entries[0].1[[0, 0]] = f32::NAN;
     let bytes = checkpoint::encode(&state, &ck.manifest.run).unwrap();
-    std::fs::write(RunDir::new(d.join("nan")).checkpoint_path(), bytes).unwrap();
+    std::fs::write(Dir::new(d.join("nan")).checkpoint_path(), bytes).unwrap();
     let (ok, text) = outcome_flat(&rpgc_threads(d, 1, &["eval", "nan", "--envs", "8"]));
     assert!(!ok && text.contains("latest.safetensors") && text.contains("NaN"), "{text}");
 }

@@ -289,13 +289,13 @@ fn the_record_names_its_command_version_and_times_outside_the_identity() {
         let t = record[key].as_str().unwrap_or_else(|| panic!("{key}: {record}"));
         assert!(t.len() == 20 && t.ends_with('Z') && t.as_bytes()[10] == b'T', "{key}: {t}");
     }
-    let (_, identity) = rpgc::train::RunDir::new(d.join("r")).record().expect("record");
+    let (_, identity) = rpgc::run::Dir::new(d.join("r")).record().expect("record");
     let fields = record.as_object_mut().expect("object");
     for key in ["command", "git_commit", "started", "ended", "resumes"] {
         fields.remove(key);
     }
     std::fs::write(&path, serde_json::to_vec_pretty(&record).unwrap()).unwrap();
-    let (_, old) = rpgc::train::RunDir::new(d.join("r")).record().expect("an older record");
+    let (_, old) = rpgc::run::Dir::new(d.join("r")).record().expect("an older record");
     assert_eq!(old, identity);
     let (ok, text) = outcome(&rpgc_in(d, &[&base[..], &["--updates", "4", "--resume"]].concat()));
     assert!(ok, "{text}");

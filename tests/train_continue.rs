@@ -149,7 +149,7 @@ fn resume_is_exact_when_episodes_continue() {
             }
             let file = |run: &str, name: &str| std::fs::read(d.join(run).join(name)).unwrap();
             let ck = |run: &str| {
-                std::fs::read(rpgc::train::RunDir::new(d.join(run)).checkpoint_path()).unwrap()
+                std::fs::read(rpgc::run::Dir::new(d.join(run)).checkpoint_path()).unwrap()
             };
             assert!(ck(&full) == ck(&part), "{spec} on {env}, {threads} threads");
             let metrics = |run: &str| -> Vec<serde_json::Value> {

@@ -14,7 +14,6 @@ Classes: :class:`Run`, :class:`Policy`, :class:`Env`. Errors: :mod:`rpgc.errors`
 
 from __future__ import annotations
 
-import gzip
 import json
 import math
 import os
@@ -283,7 +282,7 @@ def _frame(records: List[Dict[str, Any]], frame: Optional[bool]) -> Any:
 
 
 def _flat_metrics(m: Dict[str, Any]) -> Dict[str, Any]:
-    """One ``metrics.jsonl`` record with its lists of named values as columns."""
+    """One update's metrics record with its lists of named values as columns."""
     # A published run's records keep returns, manipulator steps and policies alone.
     row: Dict[str, Any] = {"update": m["update"], "wall_s": m.get("wall_s")}
     for label, (r0, r1) in m.get("returns", []):
@@ -331,7 +330,7 @@ class Run:
         return f"Run({str(self.path)!r}: {self.algorithm} on {self.env}, {self.updates} updates)"
 
     def metrics(self, frame: Optional[bool] = None) -> Any:
-        """One record per update from ``metrics.jsonl``: ``update``, ``wall_s`` and one
+        """One record per update of the run's metrics: ``update``, ``wall_s`` and one
         column per value, ``returns.<group>.seat0``/``seat1``, ``losses.<learner>``,
         ``grad_norms.<learner>``, ``entropy.<base>``, and for each manipulator
         ``clipped_grad_norms``, ``step_norms``, ``relative_steps`` and
@@ -341,26 +340,22 @@ class Run:
             frame: a pandas DataFrame (``True``), a list of dicts (``False``), or a
                 DataFrame exactly when pandas is installed (``None``).
         """
-        path = self.path / "metrics.jsonl"
-        if path.exists() or not (self.path / "metrics.jsonl.gz").is_file():
-            with open(path, encoding="utf-8") as f:
-                records = [_flat_metrics(json.loads(line)) for line in f if line.strip()]
-        else:
-            # A published run (``rpgc study publish``): its records gzipped, without times
-            # (``wall_s`` is ``None``), losses, gradient norms or entropies.
-            with gzip.open(self.path / "metrics.jsonl.gz", "rt", encoding="utf-8") as f:
-                records = [_flat_metrics(json.loads(line)) for line in f if line.strip()]
-        return _frame(records, frame)
+        # A published run (``rpgc study publish``) keeps its records without times
+        # (``wall_s`` is ``None``), losses, gradient norms or entropies.
+        raw = json.loads(_native.run_metrics(os.fspath(self.path)))
+        return _frame([_flat_metrics(m) for m in raw], frame)
 
     def summary(self) -> Dict[str, Any]:
-        """``summary.json``: algorithm, env, updates, the last update's returns per group
+        """The run's summary: algorithm, env, updates, the last update's returns per group
         and, on matrix games, every agent's policy in both seats.
 
         Raises:
             FileNotFoundError: the run has not finished (a stopped run has no summary).
         """
-        with open(self.path / "summary.json", encoding="utf-8") as f:
-            return json.load(f)
+        text = _native.run_summary(os.fspath(self.path))
+        if text is None:
+            raise FileNotFoundError(f"{self.path} has no summary: the run has not finished")
+        return json.loads(text)
 
     def policy(self, name: str) -> "Policy":
         """The policy of agent ``name`` (one of :attr:`agents`)."""

@@ -46,6 +46,12 @@ def train(
 def checkpoint_manifest(dir: str) -> str:
     """The verified checkpoint of a run dir: ``{"sha256", "manifest"}`` as JSON."""
 
+def run_metrics(dir: str) -> str:
+    """Every update's metrics record of a run dir, as a JSON array."""
+
+def run_summary(dir: str) -> Optional[str]:
+    """The summary of a run dir as JSON; ``None`` when the run has not finished."""
+
 def eval(runs: List[str], episodes: int, seed: int, max_memory_gib: float) -> List[Dict[str, object]]:
     """``rpgc eval``'s long-format rows."""
 

@@ -4,7 +4,7 @@
 
 use pyo3::prelude::*;
 use rpgc::compile::LangError;
-use rpgc::train::PlanError;
+use rpgc::run::PlanError;
 
 /// An instance of `rpgc.errors.<class>(message, code, help, diagnostics_json)` as a `PyErr`.
 fn raise(

@@ -7,6 +7,7 @@
 mod errors;
 mod lang;
 mod play;
+mod run;
 mod study;
 mod train;
 
@@ -31,6 +32,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lang::rationalize, m)?)?;
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(train::checkpoint_manifest, m)?)?;
+    m.add_function(wrap_pyfunction!(run::run_metrics, m)?)?;
+    m.add_function(wrap_pyfunction!(run::run_summary, m)?)?;
     m.add_function(wrap_pyfunction!(play::eval, m)?)?;
     m.add_class::<play::Env>()?;
     m.add_class::<play::Policy>()?;

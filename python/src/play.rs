@@ -12,7 +12,7 @@ use pyo3::types::PyDict;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rpgc::env::{self, EnvOptions, VecEnv, NUM_AGENTS};
-use rpgc::train::AgentSource;
+use rpgc::run::AgentSource;
 use rpgc::view::{self, Mode};
 
 use crate::errors;
@@ -249,7 +249,7 @@ pub fn eval<'py>(
     if runs.is_empty() {
         return Err(errors::argument("rpgc::python::argument", "give at least one run dir"));
     }
-    py.detach(|| rpgc::train::plan::check_eval(&runs[0], episodes, max_memory_gib))
+    py.detach(|| rpgc::run::plan::check_eval(&runs[0], episodes, max_memory_gib))
         .map_err(|e| errors::plan(&e))?;
     let grid = py
         .detach(|| rpgc::eval::cross_play(&runs, episodes, seed))

@@ -1,4 +1,4 @@
-//! `rpgc train` as a function: the same [`rpgc::train::plan`] and run as `src/cli/train.rs`,
+//! `rpgc train` as a function: the same [`rpgc::run::plan`] and run as `src/cli/train.rs`,
 //! on a thread of its own while the calling thread waits without the GIL, hands each
 //! finished update to a Python callback (the progress bar) and watches for Ctrl-C, which
 //! stops the run at the next update boundary with its checkpoint written.
@@ -10,7 +10,8 @@ use std::time::Duration;
 
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
-use rpgc::train::{Checkpoint, ConfigFile, Flow, PlanRequest, Progress, TrainError};
+use rpgc::run::{Checkpoint, Dir, Flow, PlanRequest, Progress, RunError};
+use rpgc::train::{ConfigFile, TrainError};
 
 use crate::errors;
 
@@ -62,9 +63,9 @@ pub fn train(
     };
     let planned = py.detach(|| match config_json {
         Some(text) => serde_json::from_str::<ConfigFile>(&text)
-            .map_err(|e| rpgc::train::PlanError::Train(TrainError::Config(e.to_string())))
-            .and_then(|file| rpgc::train::plan_with_config(&request, Some(file))),
-        None => rpgc::train::plan(&request),
+            .map_err(|e| rpgc::run::PlanError::Run(RunError::Train(TrainError::Config(e.to_string()))))
+            .and_then(|file| rpgc::run::plan_with_config(&request, Some(file))),
+        None => rpgc::run::plan(&request),
     });
     let plan = planned.map_err(|e| errors::plan(&e))?;
     let stop = AtomicBool::new(false);
@@ -149,7 +150,7 @@ pub fn train(
 /// The verified checkpoint of run dir `dir`: `{"sha256": …, "manifest": {…}}` as JSON.
 #[pyfunction]
 pub fn checkpoint_manifest(py: Python<'_>, dir: PathBuf) -> PyResult<String> {
-    let ck = py.detach(|| Checkpoint::read(&dir)).map_err(|e| errors::diagnostic(&e))?;
+    let ck = py.detach(|| Checkpoint::read(&Dir::new(dir))).map_err(|e| errors::diagnostic(&e))?;
     let json = serde_json::json!({ "sha256": ck.sha256, "manifest": ck.manifest });
     Ok(json.to_string())
 }

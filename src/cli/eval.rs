@@ -37,7 +37,7 @@ pub fn eval(args: EvalArgs) -> CliResult {
     if args.envs == 0 {
         miette::bail!("--envs must be positive");
     }
-    crate::train::plan::check_eval(&args.runs[0], args.envs, args.max_memory_gib)?;
+    crate::run::plan::check_eval(&args.runs[0], args.envs, args.max_memory_gib)?;
     let csv = match (&args.csv, &args.out) {
         (Some(csv), _) => csv.clone(),
         (None, Some(out)) => {
@@ -45,9 +45,9 @@ pub fn eval(args: EvalArgs) -> CliResult {
                 path: out.display().to_string(),
                 reason: e.to_string(),
             })?;
-            out.join("crossplay.csv")
+            crate::run::Dir::new(out).crossplay_path("csv")
         }
-        (None, None) => args.runs[0].join("crossplay.csv"),
+        (None, None) => crate::run::Dir::new(&args.runs[0]).crossplay_path("csv"),
     };
     // Before the evaluation, which can take long: its outputs must be able to land.
     crate::io::check_writable(&csv)?;
@@ -56,7 +56,7 @@ pub fn eval(args: EvalArgs) -> CliResult {
     grid.write_csv(&csv)?;
     println!("cross-play grid: {}", csv.display());
     for ext in ["svg", "png"] {
-        let path = csv.with_file_name(format!("crossplay.{ext}"));
+        let path = crate::run::Dir::crossplay_beside(&csv, ext);
         grid.heatmap(&path)?;
         println!("cross-play plot: {}", path.display());
     }

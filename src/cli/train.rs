@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use super::args::{parse_cfg, parse_load, SetArgs};
 use super::CliResult;
-use crate::train::PlanRequest;
+use crate::run::PlanRequest;
 
 /// Arguments of `rpgc train`.
 #[derive(Debug, clap::Args)]
@@ -74,7 +74,7 @@ pub fn train(args: TrainArgs) -> CliResult {
         force: args.force,
         cfgs: args.cfgs,
     };
-    let mut plan = match crate::train::plan(&request) {
+    let mut plan = match crate::run::plan(&request) {
         Ok(plan) => plan,
         Err(e) => {
             // `--set` reaches spec params only: a config key given there is named with the
@@ -116,7 +116,7 @@ pub fn train(args: TrainArgs) -> CliResult {
         println!("  {agent:>12}: seat 0 [{}]  seat 1 [{}]", seat(&seats[0]), seat(&seats[1]));
     }
     let dir = &report.dir;
-    let run = crate::train::RunDir::new(dir);
+    let run = crate::run::Dir::new(dir);
     if let Some(last) = run.metrics()?.last() {
         print_influence(last);
     }
@@ -133,7 +133,7 @@ pub fn train(args: TrainArgs) -> CliResult {
 
 /// A lookahead asked for on the command line that the spec cannot use: only manipulators
 /// differentiate through the lookahead, so without one the run is the same at any count.
-fn lookahead_note(request: &PlanRequest, plan: &crate::train::Plan) -> Option<String> {
+fn lookahead_note(request: &PlanRequest, plan: &crate::run::Plan) -> Option<String> {
     if plan.schedule.has_manipulators() {
         return None;
     }
@@ -152,7 +152,7 @@ fn lookahead_note(request: &PlanRequest, plan: &crate::train::Plan) -> Option<St
 
 /// The last line `train` prints: what this command trained (none, for a resume of a finished
 /// run) against what the run has, each rollout group's final returns and where the plots are.
-fn summary_line(report: &crate::train::Report, env: &str, plots: &[String]) -> String {
+fn summary_line(report: &crate::run::Report, env: &str, plots: &[String]) -> String {
     let ran = report.updates.saturating_sub(report.updates_before);
     let seat = |r: Option<f64>| r.map_or("nan".to_string(), |r| format!("{r:.3}"));
     let returns: Vec<String> = (report.returns.iter())

@@ -241,7 +241,7 @@ impl Schedule {
         format!("{}|{} ({kind})", seat(0), seat(1))
     }
 
-    /// Every return series a run of this schedule can write to `metrics.jsonl`: each rollout
+    /// Every return series a run of this schedule can write to its metrics: each rollout
     /// group's label, and for a group with a switch step also its parts before and after
     /// the switch (a rollout whose episodes never reach a switch records the whole label).
     pub fn series_labels(&self) -> Vec<String> {

@@ -20,7 +20,42 @@ pub(crate) mod stats;
 use crate::env::{self, EnvOptions};
 use crate::nn::Params;
 use crate::rl::{collect, Features, Players, PolicyShape, Rollout, Start};
-use crate::train::{RunDir, RunPolicies, TrainError};
+use crate::run::{Dir, RunError, RunPolicies};
+use crate::train::TrainError;
+
+/// Why an evaluation could not run.
+#[derive(Debug, thiserror::Error, miette::Diagnostic)]
+pub enum EvalError {
+    /// A run dir could not be read.
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Run(#[from] RunError),
+    /// The env could not be made, or a policy could not act.
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Train(#[from] TrainError),
+    /// The runs given cannot be evaluated together: none, one given twice, runs on
+    /// different envs or network shapes, an agent a run does not keep.
+    #[error("{0}")]
+    #[diagnostic(code(rpgc::eval::runs))]
+    Runs(String),
+    /// An output could not be written.
+    #[error(transparent)]
+    #[diagnostic(code(rpgc::eval::io))]
+    Write(#[from] crate::io::WriteError),
+}
+
+impl From<crate::nn::NnError> for EvalError {
+    fn from(e: crate::nn::NnError) -> Self {
+        EvalError::Train(TrainError::Nn(e))
+    }
+}
+
+impl From<crate::env::EnvError> for EvalError {
+    fn from(e: crate::env::EnvError) -> Self {
+        EvalError::Train(TrainError::Env(e))
+    }
+}
 
 /// Episodes per pair and seating unless asked otherwise (the paper's grids use ≥ 1000).
 pub const DEFAULT_EPISODES: usize = 1024;
@@ -72,7 +107,7 @@ pub struct RunAgents {
     pub label: String,
     /// The env it was trained on.
     pub env: String,
-    /// Its env options (from its `config.ron`), so evaluation plays the same game.
+    /// Its env options (from its resolved config), so evaluation plays the same game.
     pub env_options: EnvOptions,
     /// Network shapes.
     pub shape: PolicyShape,
@@ -96,42 +131,42 @@ impl RunAgents {
 ///
 /// # Errors
 /// A missing or malformed checkpoint or config, each naming the file.
-pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, TrainError> {
+pub fn load_run(dir: &Path, label: &str) -> Result<RunAgents, RunError> {
     load_run_with(dir, label, None)
 }
 
 /// [`load_run`], played on `env` in place of the env name its checkpoint holds: the same
 /// game by another path (a study's env, resolved against where the study file is now, after
-/// its folder moved). A game file there must have the content `run.json` recorded.
+/// its folder moved). A game file there must have the content the run's record holds.
 ///
 /// # Errors
 /// As [`load_run`], and an `env` that is not the run's env.
-pub fn load_run_on(dir: &Path, label: &str, env: &str) -> Result<RunAgents, TrainError> {
+pub fn load_run_on(dir: &Path, label: &str, env: &str) -> Result<RunAgents, RunError> {
     load_run_with(dir, label, Some(env))
 }
 
-fn load_run_with(dir: &Path, label: &str, env: Option<&str>) -> Result<RunAgents, TrainError> {
-    let run = RunDir::new(dir);
+fn load_run_with(dir: &Path, label: &str, env: Option<&str>) -> Result<RunAgents, RunError> {
+    let run = Dir::new(dir);
     // The game file first: loading the policies makes the env, and a relative game path
     // read from another folder would otherwise fail there, naming only the path.
     if let Ok((record, _)) = run.record() {
-        check_game_file(&run, env.unwrap_or(&record.env))?;
+        run.check_game_file(env.unwrap_or(&record.env))?;
     }
-    let policies = RunPolicies::load(dir)?;
+    let policies = RunPolicies::load(&run)?;
     // A run dir made by `rpgc train` has its config; one written by other means may hold
     // only the checkpoint, and then plays with the env's default options.
     let env_options =
-        if run.config_path().exists() { run.config()?.env_options } else { EnvOptions::default() };
+        if run.has_config() { run.config()?.env_options } else { EnvOptions::default() };
     let env = match env {
         Some(e) if !crate::env::same_env_name(&policies.env, e) => {
-            return Err(TrainError::file(
+            return Err(RunError::file(
                 &run.checkpoint_path(),
                 format!("is of `{}`, not `{e}`", policies.env),
             ))
         }
         Some(e) => e.to_string(),
         None => {
-            check_game_file(&run, &policies.env)?;
+            run.check_game_file(&policies.env)?;
             policies.env.clone()
         }
     };
@@ -146,45 +181,6 @@ fn load_run_with(dir: &Path, label: &str, env: Option<&str>) -> Result<RunAgents
         agents: agents.into_iter().filter(|a| a.kept).map(|a| (a.name, a.params)).collect(),
         checkpoint_sha256,
     })
-}
-
-/// A run on a game file is evaluated on the game it was trained on: the file its env names
-/// must still have the content `run.json` recorded.
-pub(crate) fn check_game_file(run: &RunDir, env: &str) -> Result<(), TrainError> {
-    let Some(file) = crate::env::game_file(env) else { return Ok(()) };
-    let (record, _) = run.record()?;
-    let Some(recorded) = record.env_file_sha256 else { return Ok(()) };
-    // A relative game path was relative to the folder the run was trained from; read from
-    // another folder it names another file (or none), which is no change of the game.
-    let elsewhere = if file.is_relative() {
-        format!(
-            "; `{env}` names it relative to the folder {} was trained from: run this command \
-             there",
-            run.root().display()
-        )
-    } else {
-        String::new()
-    };
-    let now = match crate::train::record::env_file_sha256(env) {
-        Ok(now) => now,
-        Err(TrainError::File { path, reason }) => {
-            return Err(TrainError::File { path, reason: format!("{reason}{elsewhere}") })
-        }
-        Err(e) => return Err(e),
-    };
-    if now.as_deref() != Some(recorded.as_str()) {
-        let why = if file.is_relative() {
-            format!("is not the game {} was trained on{elsewhere}", run.root().display())
-        } else {
-            format!(
-                "is not the game {} was trained on (its content changed since; run.json \
-                 records SHA-256 {recorded})",
-                run.root().display()
-            )
-        };
-        return Err(TrainError::file(file, why));
-    }
-    Ok(())
 }
 
 /// Which agent of a pair sits in seat 0.
@@ -381,7 +377,7 @@ pub(crate) fn play(
     seats: [&Params<f32>; 2],
     episodes: usize,
     seed: u64,
-) -> Result<Played, TrainError> {
+) -> Result<Played, EvalError> {
     let mut env = env::make(&run.env, episodes, seed, &run.env_options)?;
     let steps = env.spec().episode_len.max(1);
     let mut rollout = Rollout::new(steps, episodes, run.shape.features, run.shape.actions);
@@ -408,7 +404,7 @@ pub fn evaluate(
     pairs: &[(AgentRef, AgentRef)],
     episodes: usize,
     seed: u64,
-) -> Result<Vec<Cell>, TrainError> {
+) -> Result<Vec<Cell>, EvalError> {
     let mut cells = Vec::new();
     for (row, col) in pairs {
         let (r, c) = (&runs[row.0], &runs[col.0]);
@@ -416,7 +412,7 @@ pub fn evaluate(
             || r.shape != c.shape
             || r.features.append_legal != c.features.append_legal
         {
-            return Err(TrainError::RunDir(format!(
+            return Err(EvalError::Runs(format!(
                 "{} ({}) and {} ({}) cannot play each other: different envs or network shapes",
                 r.dir.display(),
                 r.env,
@@ -458,10 +454,9 @@ pub fn evaluate(
     Ok(cells)
 }
 
-fn find_agent<'a>(run: &'a RunAgents, name: &str) -> Result<&'a Params<f32>, TrainError> {
-    run.agent(name).ok_or_else(|| {
-        TrainError::RunDir(format!("{} has no kept agent `{name}`", run.dir.display()))
-    })
+fn find_agent<'a>(run: &'a RunAgents, name: &str) -> Result<&'a Params<f32>, EvalError> {
+    run.agent(name)
+        .ok_or_else(|| EvalError::Runs(format!("{} has no kept agent `{name}`", run.dir.display())))
 }
 
 /// The cross-play returns of a set of agents (`rpgc eval`).
@@ -487,7 +482,7 @@ impl Grid {
     ///
     /// # Errors
     /// When the file cannot be written; the error names `path` (not the temp file).
-    pub fn write_csv(&self, path: &Path) -> Result<(), TrainError> {
+    pub fn write_csv(&self, path: &Path) -> Result<(), EvalError> {
         Ok(crate::io::write_atomic(path, self.to_csv().as_bytes())?)
     }
 
@@ -531,9 +526,9 @@ impl Grid {
 ///
 /// # Errors
 /// No runs, unreadable run dirs, runs on different envs or shapes.
-pub fn cross_play(runs: &[PathBuf], episodes: usize, seed: u64) -> Result<Grid, TrainError> {
+pub fn cross_play(runs: &[PathBuf], episodes: usize, seed: u64) -> Result<Grid, EvalError> {
     if runs.is_empty() {
-        return Err(TrainError::RunDir("give at least one run dir".into()));
+        return Err(EvalError::Runs("give at least one run dir".into()));
     }
     let labels = run_labels(runs)?;
     let loaded: Vec<RunAgents> =
@@ -588,14 +583,14 @@ pub(crate) fn run_label(dir: &Path) -> String {
 ///
 /// # Errors
 /// A run dir given twice (the same directory, however spelled).
-pub(crate) fn run_labels(runs: &[PathBuf]) -> Result<Vec<String>, TrainError> {
+pub(crate) fn run_labels(runs: &[PathBuf]) -> Result<Vec<String>, EvalError> {
     let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
         _ => a == b,
     };
     for (i, dir) in runs.iter().enumerate() {
         if let Some(j) = runs[..i].iter().position(|earlier| same(earlier, dir)) {
-            return Err(TrainError::RunDir(format!(
+            return Err(EvalError::Runs(format!(
                 "run dir {} is given twice (runs {} and {}); every agent already plays itself",
                 dir.display(),
                 j + 1,

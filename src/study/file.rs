@@ -253,7 +253,7 @@ impl Evaluation {
     }
 }
 
-/// Which return series of `metrics.jsonl` a table or curve reads.
+/// Which return series of a run's metrics a table or curve reads.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Series {
@@ -304,7 +304,7 @@ pub enum Table {
         paper: BTreeMap<String, String>,
     },
     /// Matrix games: each agent's most likely action per seat in the final policy
-    /// (`summary.json`), with its probability over seeds.
+    /// (the run's summary), with its probability over seeds.
     Policies {
         /// Heading.
         title: String,

@@ -1,7 +1,7 @@
 //! A study's runs and evaluations known by their content. Each planned run has an expected
-//! `run.json` record (what `rpgc train` would record for it, its fixed agents read from the
+//! record (what `rpgc train` would record for it, its fixed agents read from the
 //! checkpoints of the runs they come from); a run dir counts for the study only when its
-//! recorded identity is that one ([`crate::train::record::RunRecord::identity`]). A finished
+//! recorded identity is that one ([`crate::run::RunRecord::identity`]). A finished
 //! run whose identity differs is stale: `study run` refuses it, listing what differs, unless
 //! asked to retrain it, and `study report` never reports it.
 
@@ -10,12 +10,12 @@ use std::path::Path;
 use super::plan::Plan;
 use super::runner::{state, RunState};
 use super::StudyError;
+use crate::run::{plan_with_config, Dir, PlanRequest, RunRecord};
 use crate::train::config::ConfigFile;
-use crate::train::record::RunRecord;
-use crate::train::{plan_with_config, PlanRequest, RunDir};
 
-/// The `rpgc train` request of run `i` (the one place besides [`super::runner::train_args`]
-/// that knows how a planned run becomes a training run; both read the same fields).
+/// The `rpgc train` request of run `i`: the one place that knows how a planned run becomes
+/// a training run, planned in memory by the identity check and written out as the child
+/// process's command line by [`super::runner::train_args`].
 pub fn request(plan: &Plan, i: usize) -> PlanRequest {
     let run = &plan.runs[i];
     let loads = run
@@ -63,9 +63,9 @@ pub fn expected(plan: &Plan, i: usize) -> Result<RunRecord, StudyError> {
         }
         None => None,
     };
-    let planned = plan_with_config(&request(plan, i), config).map_err(|e| StudyError::Io {
-        path: plan.runs[i].dir.display().to_string(),
-        reason: format!("cannot plan run {}: {e}", plan.runs[i].id),
+    let planned = plan_with_config(&request(plan, i), config).map_err(|e| {
+        let (dir, run) = (plan.runs[i].dir.display().to_string(), plan.runs[i].id.clone());
+        StudyError::Unplannable { dir, run, source: Box::new(e) }
     })?;
     Ok(planned.record()?)
 }
@@ -87,23 +87,26 @@ pub struct Stale {
 /// The run dir's record or checkpoint cannot be read, or the run no longer plans.
 pub fn check(plan: &Plan, i: usize) -> Result<Option<Stale>, StudyError> {
     let dir = &plan.runs[i].dir;
-    let recorded = match RunDir::new(dir).record() {
+    let run_dir = Dir::new(dir);
+    let recorded = match run_dir.record() {
         Ok((r, _)) => r,
         Err(e) => return Ok(Some(Stale { run: i, differences: vec![e.to_string()] })),
     };
     let mut expected = expected(plan, i)?;
     // A spec edited only in comments or layout asks for the same run (compared by parsed
     // content against the text the run dir was trained on).
-    let (run_dir, spec_now) = (RunDir::new(dir), &plan.runs[i].spec);
-    if let (Ok(then), Ok(now)) = (
-        crate::io::read_text(&run_dir.spec_path(), crate::io::MAX_INPUT_BYTES),
-        crate::io::read_text(spec_now, crate::io::MAX_INPUT_BYTES),
-    ) {
+    let spec_now = &plan.runs[i].spec;
+    if let (Ok(then), Ok(now)) =
+        (run_dir.spec_text(), crate::io::read_text(spec_now, crate::io::MAX_INPUT_BYTES))
+    {
         recorded.adopt_equivalent_spec(&mut expected, &then, &now);
     }
     let mut differences = recorded.differences(&expected);
     if recorded.identity() != expected.identity() && differences.is_empty() {
-        differences.push("the record's identity (run.json was edited)".into());
+        differences.push(format!(
+            "the record's identity ({} was edited)",
+            run_dir.record_path().file_name().unwrap_or_default().to_string_lossy()
+        ));
     }
     if state(plan, i) == RunState::Done {
         let done = trained_updates(dir)?;
@@ -119,7 +122,7 @@ pub fn check(plan: &Plan, i: usize) -> Result<Option<Stale>, StudyError> {
 
 /// The update count of the checkpoint in `dir`.
 pub fn trained_updates(dir: &Path) -> Result<usize, StudyError> {
-    Ok(RunDir::new(dir).checkpoint()?.manifest.update)
+    Ok(Dir::new(dir).checkpoint()?.manifest.update)
 }
 
 /// Where a run stands for the study, as [`survey`] finds it: what `study status` lists and

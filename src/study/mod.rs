@@ -56,10 +56,29 @@ pub enum StudyError {
         /// What happened.
         reason: String,
     },
+    /// A planned run no longer plans (its spec, env or config changed).
+    #[error("{dir}: cannot plan run {run}: {source}")]
+    #[diagnostic(code(rpgc::study::io))]
+    Unplannable {
+        /// The run's dir.
+        dir: String,
+        /// The run's id.
+        run: String,
+        /// Why it does not plan.
+        source: Box<crate::run::PlanError>,
+    },
     /// Training or evaluation code refused.
     #[error(transparent)]
     #[diagnostic(transparent)]
     Train(#[from] crate::train::TrainError),
+    /// A run dir could not be read or written.
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    RunDir(#[from] crate::run::RunError),
+    /// An evaluation failed.
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Eval(#[from] crate::eval::EvalError),
 }
 
 impl From<crate::io::WriteError> for StudyError {

@@ -173,7 +173,7 @@ impl Plan {
     /// The first of them outside (see [`Plan::check_inside_out`]), or the first link.
     pub fn check_run_paths(&self, i: usize) -> Result<(), StudyError> {
         self.check_inside_out(&self.runs[i].dir)?;
-        crate::train::RunDir::new(&self.runs[i].dir).refuse_links(&[super::runner::DONE_MARKER])?;
+        crate::run::Dir::new(&self.runs[i].dir).refuse_links(crate::run::Keeper::Study)?;
         self.check_inside_out(&super::runner::log_path(self, i))?;
         match self.config_file(i) {
             Some(cfg) => self.check_inside_out(&cfg),
@@ -636,8 +636,8 @@ fn check_budget(
     for env in envs {
         // An env that cannot be made is reported by its group's check.
         let Ok(probe) = crate::env::make(&env, 1, 0, &Default::default()) else { continue };
-        if let Err(crate::train::plan::PlanError::Memory { gib, limit, .. }) =
-            crate::train::plan::check_eval_memory(probe.spec(), b.episodes, EVAL_MEMORY_GIB)
+        if let Err(crate::run::PlanError::Memory { gib, limit, .. }) =
+            crate::run::plan::check_eval_memory(probe.spec(), b.episodes, EVAL_MEMORY_GIB)
         {
             return Err(StudyError::at(
                 path,

@@ -3,7 +3,7 @@
 //!
 //! `rpgc study publish FILE --budget B --to DIR` writes the report (evaluating what its
 //! cache lacks), copies `report.md`, `claims.json`, `csv/training.csv.gz`, `eval/` and `figures/` into
-//! `DIR`, and each run's published form ([`crate::train::RunDir::publish`]: record, config,
+//! `DIR`, and each run's published form ([`crate::run::Dir::publish`]: record, config,
 //! spec, summary, final policies, returns) with its study marker into `DIR/runs/ID`. `DIR`
 //! is then a study output folder like any other: `rpgc study report FILE --budget B --out
 //! DIR` re-renders the same report there from the published runs (their checkpoints name the
@@ -13,9 +13,8 @@
 use std::path::{Path, PathBuf};
 
 use super::plan::Plan;
-use super::runner::DONE_MARKER;
 use super::{write_output, StudyError};
-use crate::train::RunDir;
+use crate::run::{Dir, Keeper};
 
 /// What a publication copies from the study's report, besides `runs/`: the report's own
 /// outputs (the study's folder may hold more, such as a CSV an older version wrote).
@@ -47,10 +46,9 @@ pub fn publish(plan: &Plan, to: &Path) -> Result<PathBuf, StudyError> {
     for run in &plan.runs {
         let dest = to.join("runs").join(&run.id);
         std::fs::create_dir_all(&dest).map_err(|e| StudyError::io(&dest, e))?;
-        RunDir::new(&run.dir).publish(&RunDir::new(&dest))?;
-        let marker = run.dir.join(DONE_MARKER);
-        let bytes = std::fs::read(&marker).map_err(|e| StudyError::io(&marker, e))?;
-        write_output(&dest.join(DONE_MARKER), &bytes)?;
+        let (from, dest) = (Dir::new(&run.dir), Dir::new(&dest));
+        from.publish(&dest)?;
+        from.copy_done_marker(&dest)?;
     }
     // The copy must be the study's runs where it lies: every one finished and current.
     let published = super::plan::plan(&plan.path, &plan.budget_name, Some(to))?;
@@ -94,7 +92,7 @@ fn refuse_foreign(plan: &Plan, to: &Path) -> Result<(), StudyError> {
     for n in names(&to.join("runs"))?.into_iter().filter(|n| !ids.contains(&n.as_str())) {
         let dir = to.join("runs").join(&n);
         let ours = dir.symlink_metadata().is_ok_and(|m| m.is_dir())
-            && RunDir::new(&dir).foreign_entries(&[DONE_MARKER])?.is_empty();
+            && Dir::new(&dir).foreign_entries(Keeper::Study)?.is_empty();
         if ours {
             gone.push(dir);
         } else {

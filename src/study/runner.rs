@@ -1,6 +1,6 @@
 //! Running a plan: each run is one `rpgc train` child process (this executable) with its
 //! threads capped, launched when the runs it loads from are done, at most `jobs` at once.
-//! A run is done when its marker `study-done.json` exists (written atomically after the
+//! A run is done when its study marker exists (written atomically after the
 //! process succeeded) and its run dir holds the run the study asks for
 //! (`identity`); a run dir with a checkpoint but no marker is resumed with
 //! `--resume`, and so is a finished run the study now asks to train for more updates.
@@ -14,10 +14,8 @@ use std::time::Duration;
 
 use super::plan::Plan;
 use super::{write_output, StudyError};
-use crate::train::RunDir;
-
-/// The marker of a finished run.
-pub const DONE_MARKER: &str = "study-done.json";
+use crate::run::dir::DoneMarker;
+use crate::run::{Dir, Keeper};
 
 /// Where a run stands.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -30,58 +28,47 @@ pub enum RunState {
     Fresh,
 }
 
-/// The state of run `i` of `plan`. A run marked done whose `summary.json` is missing or
+/// The state of run `i` of `plan`. A run marked done whose summary is missing or
 /// cut short (a full disk, a hand edit) counts as partial: resuming the finished run writes
 /// the summary again from its checkpoint and metrics without training, so `study run`
 /// repairs it and `study report` asks for that instead of failing on the file.
 pub fn state(plan: &Plan, i: usize) -> RunState {
-    let dir = &plan.runs[i].dir;
-    let run = RunDir::new(dir);
-    if dir.join(DONE_MARKER).is_file() && summary_readable(&run) {
+    let run = Dir::new(&plan.runs[i].dir);
+    if run.is_marked_done() && run.summary_readable() {
         RunState::Done
-    } else if run.checkpoint_path().is_file() {
+    } else if run.has_checkpoint() {
         RunState::Partial
     } else {
         RunState::Fresh
     }
 }
 
-/// Whether the run's `summary.json` is there and whole JSON. Only its syntax is checked, so
-/// summaries of earlier versions, whose fields may differ, still count.
-fn summary_readable(run: &RunDir) -> bool {
-    crate::io::read_capped(&run.summary_path(), crate::io::MAX_INPUT_BYTES)
-        .is_ok_and(|b| serde_json::from_slice::<serde::de::IgnoredAny>(&b).is_ok())
-}
-
-/// The `rpgc train` arguments of run `i`. The one place that knows the train command line.
+/// The `rpgc train` arguments of run `i`: its request ([`super::identity::request`], the
+/// one builder of a planned run's training request) as a command line. The one place that
+/// knows the train command line.
 pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {
-    let run = &plan.runs[i];
+    let request = super::identity::request(plan, i);
     let mut args = vec![
         "train".to_string(),
-        run.spec.display().to_string(),
+        request.spec.display().to_string(),
         "--env".into(),
-        run.env.clone(),
+        request.env,
         "--seed".into(),
-        run.seed.to_string(),
+        request.seed.unwrap_or_default().to_string(),
         "--updates".into(),
-        run.updates.to_string(),
+        request.updates.unwrap_or_default().to_string(),
         "--out".into(),
-        run.dir.display().to_string(),
+        request.out.unwrap_or_default().display().to_string(),
         "--quiet".into(),
     ];
-    for (k, v) in &run.sets {
+    for (k, v) in &request.sets {
         args.extend(["--set".into(), format!("{k}={v}")]);
     }
-    if let Some(cfg) = plan.config_file(i) {
+    if let Some(cfg) = request.config {
         args.extend(["--config".into(), cfg.display().to_string()]);
     }
-    for l in &run.loads {
-        let dir = plan.runs[l.run].dir.display().to_string();
-        let src = match &l.source_agent {
-            Some(a) => format!("{dir}:{a}"),
-            None => dir,
-        };
-        args.extend(["--load".into(), format!("{}={src}", l.agent)]);
+    for (agent, source) in &request.loads {
+        args.extend(["--load".into(), format!("{agent}={source}")]);
     }
     if resume {
         args.push("--resume".into());
@@ -119,7 +106,7 @@ pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
 }
 
 /// Remove run `i`'s dir, to train it from scratch: only when it holds nothing but what
-/// rpgc wrote there ([`RunDir::foreign_entries`]), so no file of the user's is ever deleted.
+/// rpgc wrote there ([`Dir::foreign_entries`]), so no file of the user's is ever deleted.
 ///
 /// # Errors
 /// The dir lies outside `--out`, is not a folder, or holds files rpgc did not write, naming
@@ -130,7 +117,7 @@ pub fn remove_run(plan: &Plan, i: usize) -> Result<(), StudyError> {
     if dir.symlink_metadata().is_err() {
         return Ok(());
     }
-    let foreign = RunDir::new(dir).foreign_entries(&[DONE_MARKER])?;
+    let foreign = Dir::new(dir).foreign_entries(Keeper::Study)?;
     if !foreign.is_empty() {
         let names: Vec<String> = foreign
             .iter()
@@ -173,8 +160,7 @@ pub fn launch_with(
     }
     if state(plan, i) == RunState::Done {
         // Trained further: done again when the resumed process succeeds.
-        let marker = run.dir.join(DONE_MARKER);
-        std::fs::remove_file(&marker).map_err(|e| StudyError::io(&marker, e))?;
+        Dir::new(&run.dir).remove_done_marker()?;
     }
     write_config(plan, i)?;
     let log_path = log_path(plan, i);
@@ -206,16 +192,15 @@ pub fn log_path(plan: &Plan, i: usize) -> PathBuf {
 
 /// Mark run `i` done (its marker, written atomically, naming the run's identity).
 pub fn mark_done(plan: &Plan, i: usize) -> Result<(), StudyError> {
-    let run = &plan.runs[i];
-    let (recorded, identity) = RunDir::new(&run.dir).record()?;
-    let record = serde_json::json!({
-        "id": run.id,
-        "identity": identity,
-        "semantics": recorded.semantics,
-        "args": train_args(plan, i, false),
-    });
-    let text = serde_json::to_string_pretty(&record).unwrap_or_default();
-    write_output(&run.dir.join(DONE_MARKER), text.as_bytes())
+    let run = Dir::new(&plan.runs[i].dir);
+    let (recorded, identity) = run.record()?;
+    let marker = DoneMarker {
+        args: train_args(plan, i, false),
+        id: plan.runs[i].id.clone(),
+        identity,
+        semantics: recorded.semantics,
+    };
+    Ok(run.write_done_marker(&marker)?)
 }
 
 /// Options of [`run`].

@@ -132,7 +132,7 @@ pub struct Config {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub value_clip: Option<f32>,
     /// Record every agent's action probabilities at the env's reset state after each update
-    /// in `metrics.jsonl` (`policies`): on a matrix game the whole policy, so a study can
+    /// in the run's metrics (`policies`): on a matrix game the whole policy, so a study can
     /// tell a policy that oscillates from one that settles. Training is the same either way.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub record_policies: bool,

@@ -1,31 +1,18 @@
 //! Training: the interpreter of compiled schedules ([`trainer`]), its configuration
-//! ([`config`]) starting from the paper's per-family defaults ([`TrainingDefaults`]), the
-//! run's state between updates ([`state`]), its one checkpoint file ([`checkpoint`]) and the
-//! run directory with its record, lock and resume ([`rundir`], [`record`], [`lock`]), and a
-//! run's trained policies read back for playing ([`trained`]).
+//! ([`config`]) starting from the paper's per-family defaults ([`TrainingDefaults`]) and the
+//! run's state between updates ([`state`]). Where a run lives on disk, and how it is started,
+//! resumed and read back, is the next stage's, [`crate::run`].
 
-pub mod checkpoint;
 pub mod config;
 mod defaults;
-pub mod lock;
-pub mod plan;
-pub mod record;
-pub mod rundir;
 pub mod state;
-pub mod trained;
 pub mod trainer;
 
 use std::path::Path;
 
-pub use checkpoint::Checkpoint;
 pub use config::{Config, ConfigFile, Optimizer};
 pub use defaults::TrainingDefaults;
-pub use plan::{
-    plan, plan_with_config, EpsChoice, EpsSource, Plan, PlanError, PlanRequest, Report,
-};
-pub use rundir::{run, run_observed, Flow, Progress, RunDir, RunOptions, RunOutcome};
 pub use state::{AgentRole, TrainState};
-pub use trained::{AgentError, AgentSource, RunPolicies};
 pub use trainer::{CriticState, PhaseTimes, Trainer, UpdateMetrics};
 
 use crate::env::EnvError;
@@ -59,19 +46,10 @@ pub enum TrainError {
     #[error("schedule: {0}")]
     #[diagnostic(code(rpgc::train::schedule))]
     Schedule(String),
-    /// `--load` or `--resume` does not fit the run.
+    /// A saved state (a checkpoint's) does not fit this run's schedule and config.
     #[error("{0}")]
     #[diagnostic(code(rpgc::train::run_dir))]
-    RunDir(String),
-    /// `--load AGENT=RUN[:AGENT]` names no agent the source run keeps.
-    #[error("--load {agent}: {source}")]
-    #[diagnostic(code(rpgc::train::run_dir))]
-    Load {
-        /// The agent being loaded.
-        agent: String,
-        /// What is wrong with its source.
-        source: AgentError,
-    },
+    StateMismatch(String),
     /// A loss, gradient, parameter or optimizer state became NaN or infinite, or sampling
     /// found no action (a policy gone non-finite).
     #[error("update {update}: non-finite value in {term}; the last good checkpoint is kept")]

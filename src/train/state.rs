@@ -5,7 +5,7 @@
 //! trainer's other randomness is derived from the seed and the update counter, so this is
 //! all a resume needs to continue bit for bit.
 //!
-//! [`crate::train::checkpoint`] writes and reads it; [`Trainer::state`] and
+//! [`crate::run::checkpoint`] writes and reads it; [`Trainer::state`] and
 //! [`Trainer::set_state`] are the only way in and out of the trainer.
 
 use ndarray::Array2;
@@ -456,5 +456,5 @@ impl Trainer {
 
 /// A checkpoint that does not fit the run, said of the checkpoint.
 fn mismatch(what: String) -> TrainError {
-    TrainError::RunDir(format!("the checkpoint {what}"))
+    TrainError::StateMismatch(format!("the checkpoint {what}"))
 }

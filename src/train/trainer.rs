@@ -35,14 +35,13 @@ mod tests;
 
 use std::time::Instant;
 
-use ndarray::Array2;
+use ndarray::{Array2, ArrayView2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::config::{Config, Optimizer as OptimizerChoice};
-use super::trained::action_probs;
 use super::TrainError;
 use crate::compile::{AgentId, GroupId, Part, Phase, Role, RolloutGroup, Schedule};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
@@ -56,7 +55,7 @@ use lookahead::Batching;
 use losses::View;
 use memory::{check_memory, probe_env};
 
-/// What one update measured (one line of `metrics.jsonl`).
+/// What one update measured (one line of the run dir's metrics, [`crate::run::Dir::metrics`]).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct UpdateMetrics {
     /// Update index (0-based).
@@ -771,6 +770,30 @@ fn agent_optimizer(config: &Config, role: &Role) -> OptimizerChoice {
         Role::Manipulator { .. } => config.manipulator_optimizer,
         _ => config.base_optimizer,
     }
+}
+
+/// The action probabilities of policy `params` (network `spec`, feature layout `features`)
+/// for `n` observation rows: `obs` is `[n, obs_dim]`, `legal` `[n, actions]`. Each row is the
+/// softmax of the network's logits over its legal actions, 0 on illegal ones (NaN for a row
+/// with no legal action). The caller checks the shapes against `features`.
+pub fn action_probs(
+    spec: &MlpSpec,
+    params: &Params<f32>,
+    features: Features,
+    obs: ArrayView2<'_, f32>,
+    legal: ArrayView2<'_, bool>,
+    workspace: &mut Workspace<f32>,
+) -> Array2<f32> {
+    let mut x = Array2::zeros((obs.nrows(), features.len()));
+    for ((o, l), mut out) in obs.rows().into_iter().zip(legal.rows()).zip(x.rows_mut()) {
+        let (o, l) = (o.to_vec(), l.to_vec());
+        features.write(&o, &l, out.as_slice_mut().expect("standard layout"));
+    }
+    let logits = spec.forward_plain(params, x.view(), workspace);
+    let mask = legal.to_owned();
+    let mut log_probs = Array2::zeros((0, 0));
+    nn::categorical::log_probs_plain(logits.view(), Some(mask.view()), &mut log_probs);
+    log_probs.mapv(f32::exp)
 }
 
 /// Per-seat action probabilities of policy `params` on the reset state of `env_name` (for

@@ -7,10 +7,8 @@ use rand_chacha::ChaCha8Rng;
 
 use super::live::State;
 use super::ViewError;
-use crate::nn::{categorical, MlpSpec, Params, Workspace};
-use crate::rl::Features;
-use crate::train::trained::action_probs;
-use crate::train::{AgentSource, RunPolicies};
+use crate::nn::categorical;
+use crate::run::{AgentSource, TrainedPolicy};
 
 /// How a policy picks its action.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -45,35 +43,26 @@ pub trait Player {
     ) -> Result<Choice, ViewError>;
 }
 
-/// A trained policy network.
+/// A trained policy network acting by a [`Mode`].
 #[derive(Clone, Debug)]
 pub struct Policy {
     /// `run/agent`.
     pub label: String,
     /// The env it was trained on.
     pub env: String,
-    spec: MlpSpec,
-    params: Params<f32>,
-    features: Features,
+    trained: TrainedPolicy,
     mode: Mode,
 }
 
 impl Policy {
-    /// Read agent `source` (named, or the run's only kept agent) from its run dir, to act
-    /// by `mode`. The one place play reads a run dir.
+    /// Read agent `source` (named, or the run's only kept agent) from its run dir
+    /// ([`TrainedPolicy::load`]), to act by `mode`.
     ///
     /// # Errors
     /// An unreadable checkpoint, or no such agent (the error lists the agents there are).
     pub fn load(source: &AgentSource, mode: Mode) -> Result<Policy, ViewError> {
-        let run = RunPolicies::load(&source.run)?;
-        let agent = run.pick(source.agent.as_deref())?;
-        let dir = &source.run;
-        let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let label =
-            if name.is_empty() { agent.name.clone() } else { format!("{name}/{}", agent.name) };
-        let params = agent.params.clone();
-        let RunPolicies { env, spec, features, .. } = run;
-        Ok(Policy { label, env, spec, params, features, mode })
+        let trained = TrainedPolicy::load(source)?;
+        Ok(Policy { label: trained.label.clone(), env: trained.env.clone(), trained, mode })
     }
 
     /// The action probabilities in `state` for `seat` (0 on illegal actions).
@@ -83,12 +72,13 @@ impl Policy {
     /// (a run trained with other env options).
     pub fn probs(&self, state: &State, seat: usize, legal: &[bool]) -> Result<Vec<f32>, ViewError> {
         let obs = state.obs(seat);
-        if obs.len() != self.features.obs_dim || legal.len() != self.features.actions {
+        let features = &self.trained.features;
+        if obs.len() != features.obs_dim || legal.len() != features.actions {
             return Err(ViewError::Agent(format!(
                 "{} was trained on observations of {} values and {} actions; `{}` has {} and {}",
                 self.label,
-                self.features.obs_dim,
-                self.features.actions,
+                features.obs_dim,
+                features.actions,
                 state.spec().name,
                 obs.len(),
                 legal.len()
@@ -101,16 +91,16 @@ impl Policy {
 
     /// Observation length the policy was trained on.
     pub fn obs_dim(&self) -> usize {
-        self.features.obs_dim
+        self.trained.features.obs_dim
     }
 
     /// Action count the policy was trained on.
     pub fn num_actions(&self) -> usize {
-        self.features.actions
+        self.trained.features.actions
     }
 
     /// The action probabilities of `n` rows (0 on illegal actions): `obs` is `[n, obs_dim]`,
-    /// `legal` `[n, actions]` (a row with no legal action gets NaN).
+    /// `legal` `[n, actions]` (a row with no legal action gets NaN); [`TrainedPolicy::probs`].
     ///
     /// # Errors
     /// When the shapes are not the policy's.
@@ -119,20 +109,7 @@ impl Policy {
         obs: ArrayView2<'_, f32>,
         legal: ArrayView2<'_, bool>,
     ) -> Result<Array2<f32>, ViewError> {
-        let (n, f) = (obs.nrows(), &self.features);
-        if obs.ncols() != f.obs_dim || legal.dim() != (n, f.actions) {
-            return Err(ViewError::Agent(format!(
-                "{} takes observations of {} values and legal masks of {} actions; got {:?} \
-                 and {:?}",
-                self.label,
-                f.obs_dim,
-                f.actions,
-                obs.dim(),
-                legal.dim()
-            )));
-        }
-        let mut workspace = Workspace::new();
-        Ok(action_probs(&self.spec, &self.params, *f, obs, legal, &mut workspace))
+        Ok(self.trained.probs(obs, legal)?)
     }
 }
 

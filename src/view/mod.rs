@@ -28,10 +28,24 @@ pub use live::State;
 
 use crate::env::NUM_AGENTS;
 
+impl From<crate::run::RunError> for ViewError {
+    /// An agent a run does not have stays an agent error of play's.
+    fn from(e: crate::run::RunError) -> Self {
+        match e {
+            crate::run::RunError::Agent(e) => ViewError::Source(e),
+            other => ViewError::Run(other),
+        }
+    }
+}
+
 /// Why an episode could not be played or written.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]
 pub enum ViewError {
     /// A run dir or checkpoint could not be read.
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Run(crate::run::RunError),
+    /// The interpreter's pieces (a network, a rollout) failed.
     #[error(transparent)]
     #[diagnostic(transparent)]
     Train(#[from] crate::train::TrainError),
@@ -50,7 +64,7 @@ pub enum ViewError {
     /// An agent argument is not `RUN[:AGENT]` or names no agent of its run.
     #[error(transparent)]
     #[diagnostic(code(rpgc::play::agent))]
-    Source(#[from] crate::train::AgentError),
+    Source(#[from] crate::run::AgentError),
     /// The env has no pictures or no live play here.
     #[error("{0}")]
     #[diagnostic(code(rpgc::play::unsupported))]

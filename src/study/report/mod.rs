@@ -23,7 +23,7 @@ use super::plan::Plan;
 use super::{write_output, StudyError};
 use crate::eval::stats::{bootstrap_ci, MeanCi, MeanSe};
 use crate::eval::{self, AgentRef, Cell, RunAgents};
-use crate::train::rundir::{PolicyPaths, ReturnCurves, RunDir};
+use crate::run::{Dir as RunDir, PolicyPaths, ReturnCurves};
 
 /// One run's training record: per update, the returns of each rollout group.
 type Curves = ReturnCurves;
@@ -487,7 +487,7 @@ fn evaluation_key(
     let pairs: Vec<serde_json::Value> =
         pairs.iter().map(|(a, b)| serde_json::json!([agent(a), agent(b)])).collect();
     serde_json::json!({
-        "semantics": crate::train::record::TRAINING_SEMANTICS,
+        "semantics": crate::run::record::TRAINING_SEMANTICS,
         "episodes": plan.budget.episodes,
         "eval_seed": eval::DEFAULT_EVAL_SEED,
         "pairs": pairs,
@@ -552,7 +552,7 @@ fn cached_evaluation(
     let path = plan.out.join("eval").join(format!("{name}.csv"));
     let key_path = plan.out.join("eval").join(format!("{name}.key.json"));
     let inputs = evaluation_key(plan, loaded, pairs);
-    let key = crate::train::checkpoint::sha256(&serde_json::to_vec(&inputs).unwrap_or_default());
+    let key = crate::run::checkpoint::sha256(&serde_json::to_vec(&inputs).unwrap_or_default());
     let record = std::fs::read(&key_path)
         .ok()
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
@@ -560,7 +560,7 @@ fn cached_evaluation(
     // it (its content hash): a truncated, edited or swapped CSV is evaluated again.
     if let Some(record) = record.filter(|v| v["sha256"] == key) {
         if let Ok(text) = std::fs::read_to_string(&path) {
-            let content = crate::train::checkpoint::sha256(text.as_bytes());
+            let content = crate::run::checkpoint::sha256(text.as_bytes());
             if record["csv_sha256"] == content.as_str() {
                 if let Ok(cells) = eval::from_csv(&text) {
                     return Ok(cells);
@@ -573,7 +573,7 @@ fn cached_evaluation(
     let _ = std::fs::remove_file(&key_path);
     let csv = eval::to_csv(&cells);
     write_output(&path, csv.as_bytes())?;
-    let content = crate::train::checkpoint::sha256(csv.as_bytes());
+    let content = crate::run::checkpoint::sha256(csv.as_bytes());
     let record = serde_json::json!({ "sha256": key, "csv_sha256": content, "inputs": inputs });
     write_output(&key_path, serde_json::to_string_pretty(&record).unwrap_or_default().as_bytes())?;
     Ok(cells)

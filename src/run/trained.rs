@@ -1,17 +1,19 @@
 //! A run dir's trained policies, read back for playing: which agent a `RUN[:AGENT]` argument
 //! names ([`AgentSource`]), which agent to take when none is named ([`pick_agent`]), the
-//! policies a run's checkpoint holds ([`RunPolicies`]) and a policy's action probabilities
-//! for a batch of observation rows ([`action_probs`]). Evaluation, viewing and `--load` read
-//! policies through here; the files themselves stay [`RunDir`]'s.
+//! policies a run's checkpoint holds ([`RunPolicies`]), and one agent's policy with its
+//! action probabilities for a batch of observation rows ([`TrainedPolicy`]). Evaluation,
+//! viewing, Python and `--load` read policies through here; the files themselves stay
+//! [`Dir`]'s.
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use ndarray::{Array2, ArrayView2};
 
-use super::{RunDir, TrainError};
-use crate::nn::{categorical, MlpSpec, Params, Workspace};
+use super::{Dir, RunError};
+use crate::nn::{MlpSpec, Params, Workspace};
 use crate::rl::{Features, PolicyShape};
+use crate::train::trainer::action_probs;
 
 /// An agent of a run dir as arguments name it: `RUN` or `RUN:AGENT`.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -49,6 +51,21 @@ impl AgentSource {
     pub fn run(run: impl Into<PathBuf>) -> Self {
         AgentSource { run: run.into(), agent: None }
     }
+
+    /// Agent `agent` of run dir `run`.
+    pub fn agent(run: impl Into<PathBuf>, agent: impl Into<String>) -> Self {
+        AgentSource { run: run.into(), agent: Some(agent.into()) }
+    }
+}
+
+impl std::fmt::Display for AgentSource {
+    /// `RUN` or `RUN:AGENT`, as arguments name it (what [`AgentSource::from_str`] reads).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.agent {
+            Some(agent) => write!(f, "{}:{agent}", self.run.display()),
+            None => write!(f, "{}", self.run.display()),
+        }
+    }
 }
 
 /// Why an agent of a run dir could not be named or found.
@@ -85,6 +102,23 @@ pub enum AgentError {
         dir: PathBuf,
         /// Its kept agents.
         agents: Vec<String>,
+    },
+    /// Observation rows or legal masks of another shape than the policy was trained on.
+    #[error(
+        "{label} takes observations of {obs_dim} values and legal masks of {actions} actions; \
+         got {obs:?} and {legal:?}"
+    )]
+    Shape {
+        /// The policy, `run/agent`.
+        label: String,
+        /// The observation length it was trained on.
+        obs_dim: usize,
+        /// The action count it was trained on.
+        actions: usize,
+        /// The shape of the observation rows given.
+        obs: (usize, usize),
+        /// The shape of the legal masks given.
+        legal: (usize, usize),
     },
 }
 
@@ -151,8 +185,8 @@ impl RunPolicies {
     ///
     /// # Errors
     /// A missing or malformed checkpoint, naming the file.
-    pub fn load(dir: &Path) -> Result<Self, TrainError> {
-        let ck = RunDir::new(dir).checkpoint()?;
+    pub fn load(dir: &Dir) -> Result<Self, RunError> {
+        let ck = dir.checkpoint()?;
         let (shape, features) = ck.policy();
         let spec = shape.policy();
         let agents = ck
@@ -163,9 +197,9 @@ impl RunPolicies {
                 let params = ck.agent_params(&a.name, &spec)?;
                 Ok(TrainedAgent { name: a.name.clone(), kept: a.role.is_kept(), params })
             })
-            .collect::<Result<_, TrainError>>()?;
+            .collect::<Result<_, RunError>>()?;
         Ok(RunPolicies {
-            dir: dir.to_path_buf(),
+            dir: dir.root().to_path_buf(),
             env: ck.manifest.env.clone(),
             shape,
             spec,
@@ -191,28 +225,84 @@ impl RunPolicies {
     }
 }
 
-/// The action probabilities of policy `params` (network `spec`, feature layout `features`)
-/// for `n` observation rows: `obs` is `[n, obs_dim]`, `legal` `[n, actions]`. Each row is the
-/// softmax of the network's logits over its legal actions, 0 on illegal ones (NaN for a row
-/// with no legal action). The caller checks the shapes against `features`.
-pub fn action_probs(
-    spec: &MlpSpec,
-    params: &Params<f32>,
-    features: Features,
-    obs: ArrayView2<'_, f32>,
-    legal: ArrayView2<'_, bool>,
-    workspace: &mut Workspace<f32>,
-) -> Array2<f32> {
-    let mut x = Array2::zeros((obs.nrows(), features.len()));
-    for ((o, l), mut out) in obs.rows().into_iter().zip(legal.rows()).zip(x.rows_mut()) {
-        let (o, l) = (o.to_vec(), l.to_vec());
-        features.write(&o, &l, out.as_slice_mut().expect("standard layout"));
+impl RunPolicies {
+    /// Agent `name` (any agent, manipulators included) as a [`TrainedPolicy`].
+    ///
+    /// # Errors
+    /// As [`pick_agent`].
+    pub fn policy(&self, wanted: Option<&str>) -> Result<TrainedPolicy, AgentError> {
+        let agent = self.pick(wanted)?;
+        let run = self.dir.file_name().map(|n| n.to_string_lossy().into_owned());
+        let label = match run.filter(|n| !n.is_empty()) {
+            Some(run) => format!("{run}/{}", agent.name),
+            None => agent.name.clone(),
+        };
+        Ok(TrainedPolicy {
+            label,
+            name: agent.name.clone(),
+            env: self.env.clone(),
+            shape: self.shape.clone(),
+            spec: self.spec.clone(),
+            features: self.features,
+            params: agent.params.clone(),
+        })
     }
-    let logits = spec.forward_plain(params, x.view(), workspace);
-    let mask = legal.to_owned();
-    let mut log_probs = Array2::zeros((0, 0));
-    categorical::log_probs_plain(logits.view(), Some(mask.view()), &mut log_probs);
-    log_probs.mapv(f32::exp)
+}
+
+/// One agent's trained policy: the one way eval, view, Python and the examples load a policy
+/// and compute its action probabilities.
+#[derive(Clone, Debug)]
+pub struct TrainedPolicy {
+    /// `run/agent` (the agent alone for a run dir without a name).
+    pub label: String,
+    /// The agent's name in its run.
+    pub name: String,
+    /// The env it was trained on.
+    pub env: String,
+    /// Network shapes.
+    pub shape: PolicyShape,
+    /// The policy network (`shape.policy()`).
+    pub spec: MlpSpec,
+    /// Feature layout.
+    pub features: Features,
+    /// Its parameters.
+    pub params: Params<f32>,
+}
+
+impl TrainedPolicy {
+    /// Read agent `source` (named, any agent, manipulators included; or the run's only
+    /// kept agent) from its run dir's checkpoint.
+    ///
+    /// # Errors
+    /// An unreadable checkpoint, or no such agent (the error lists the agents there are).
+    pub fn load(source: &AgentSource) -> Result<Self, RunError> {
+        let run = RunPolicies::load(&Dir::new(&source.run))?;
+        Ok(run.policy(source.agent.as_deref())?)
+    }
+
+    /// The action probabilities of `n` rows (0 on illegal actions): `obs` is `[n, obs_dim]`,
+    /// `legal` `[n, actions]` (a row with no legal action gets NaN).
+    ///
+    /// # Errors
+    /// When the shapes are not the policy's.
+    pub fn probs(
+        &self,
+        obs: ArrayView2<'_, f32>,
+        legal: ArrayView2<'_, bool>,
+    ) -> Result<Array2<f32>, AgentError> {
+        let (n, f) = (obs.nrows(), &self.features);
+        if obs.ncols() != f.obs_dim || legal.dim() != (n, f.actions) {
+            return Err(AgentError::Shape {
+                label: self.label.clone(),
+                obs_dim: f.obs_dim,
+                actions: f.actions,
+                obs: obs.dim(),
+                legal: legal.dim(),
+            });
+        }
+        let mut workspace = Workspace::new();
+        Ok(action_probs(&self.spec, &self.params, *f, obs, legal, &mut workspace))
+    }
 }
 
 #[cfg(test)]

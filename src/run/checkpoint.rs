@@ -50,13 +50,13 @@ use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::rundir::CHECKPOINT_FILE;
-use super::state::{AgentRole, AgentState, NetShape, NetState, OptimizerState, TrainState};
-use super::TrainError;
+use super::{Dir, RunError};
 use crate::compile::GroupId;
 use crate::env::NUM_AGENTS;
 use crate::nn::{MlpSpec, Params};
 use crate::rl::{EpisodeCarry, Features, PolicyShape};
+use crate::train::state::{AgentRole, AgentState, NetShape, NetState, OptimizerState, TrainState};
+use crate::train::TrainError;
 
 /// The `format` metadata this version writes.
 pub const FORMAT: &str = "rpgc-checkpoint/4";
@@ -303,20 +303,50 @@ pub fn encode_policies(ck: &Checkpoint) -> Result<Vec<u8>, String> {
 
 /// Write `state` as run dir `dir`'s checkpoint, refusing any non-finite tensor (the previous
 /// checkpoint is then kept).
-pub fn write(dir: &Path, state: &TrainState, run: &str) -> Result<(), TrainError> {
+pub fn write(dir: &Dir, state: &TrainState, run: &str) -> Result<(), RunError> {
     if let Some(tensor) = state.first_non_finite() {
-        return Err(TrainError::NonFinite {
+        return Err(RunError::Train(TrainError::NonFinite {
             update: state.update.saturating_sub(1),
             term: format!("{tensor} (not written to the checkpoint)"),
-        });
+        }));
     }
-    let path = dir.join(CHECKPOINT_FILE);
+    let path = dir.checkpoint_path();
     if let Some(ck) = path.parent() {
-        std::fs::create_dir_all(ck).map_err(|e| TrainError::io(ck, e))?;
+        std::fs::create_dir_all(ck).map_err(|e| RunError::io(ck, e))?;
     }
     let bytes = encode(state, run)
-        .map_err(|reason| TrainError::Io { path: path.display().to_string(), reason })?;
+        .map_err(|reason| RunError::Io { path: path.display().to_string(), reason })?;
     Ok(crate::io::write_atomic(&path, &bytes)?)
+}
+
+impl Dir {
+    /// The checkpoint, read and hash-checked.
+    ///
+    /// # Errors
+    /// A missing, corrupt or foreign checkpoint, naming it.
+    pub fn checkpoint(&self) -> Result<Checkpoint, RunError> {
+        Checkpoint::read(self)
+    }
+
+    /// Write this finished run's published form into the empty or absent dir `to`: its
+    /// record, config, spec and summary as they are, the final policies alone as its
+    /// checkpoint ([`encode_policies`]), and each update's returns and manipulator steps as
+    /// gzipped metrics. Each file is written atomically.
+    ///
+    /// # Errors
+    /// A file of the run cannot be read (a run without its summary is not finished), or one
+    /// of `to` cannot be written.
+    pub fn publish(&self, to: &Dir) -> Result<(), RunError> {
+        self.copy_published_files(to)?;
+        let ck = self.checkpoint()?;
+        let path = to.checkpoint_path();
+        let bytes = encode_policies(&ck)
+            .map_err(|reason| RunError::Io { path: path.display().to_string(), reason })?;
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
+        }
+        Ok(crate::io::write_atomic(&path, &bytes)?)
+    }
 }
 
 /// A checkpoint read back and verified.
@@ -340,17 +370,16 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     /// Read and verify the checkpoint of run dir `dir`: errors name the file.
-    pub fn read(dir: &Path) -> Result<Self, TrainError> {
-        let path = dir.join(CHECKPOINT_FILE);
-        let bytes = std::fs::read(&path).map_err(|e| {
-            TrainError::file(&path, format!("cannot read (is this a run dir?): {e}"))
-        })?;
+    pub fn read(dir: &Dir) -> Result<Self, RunError> {
+        let path = dir.checkpoint_path();
+        let bytes = std::fs::read(&path)
+            .map_err(|e| RunError::file(&path, format!("cannot read (is this a run dir?): {e}")))?;
         Self::decode(&path, &bytes)
     }
 
     /// Verify and decode checkpoint `bytes` read from `path`.
-    pub fn decode(path: &Path, bytes: &[u8]) -> Result<Self, TrainError> {
-        let bad = |reason: String| TrainError::file(path, reason);
+    pub fn decode(path: &Path, bytes: &[u8]) -> Result<Self, RunError> {
+        let bad = |reason: String| RunError::file(path, reason);
         let st = SafeTensors::deserialize(bytes)
             .map_err(|e| bad(format!("corrupt checkpoint (not safetensors): {e}")))?;
         let (_, header) = SafeTensors::read_metadata(bytes)
@@ -447,14 +476,14 @@ impl Checkpoint {
 
     /// The parameters of network `spec` stored under `prefix/` (`agent/{name}`,
     /// `critic/{group}`, or with a state slot `agent/{name}/adam_m`), checked against `spec`.
-    pub fn params(&self, prefix: &str, spec: &MlpSpec) -> Result<Params<f32>, TrainError> {
+    pub fn params(&self, prefix: &str, spec: &MlpSpec) -> Result<Params<f32>, RunError> {
         let mut entries = Vec::new();
         for (name, (r, c)) in spec.param_shapes() {
             let key = format!("{prefix}/{name}");
             let values = match self.tensors.get(&key) {
                 Some((shape, v)) if shape[..] == [r, c] => v.clone(),
                 Some((shape, _)) => {
-                    return Err(TrainError::file(
+                    return Err(RunError::file(
                         &self.path,
                         format!(
                             "tensor `{key}` has shape {shape:?}, this network needs [{r}, {c}]"
@@ -462,11 +491,11 @@ impl Checkpoint {
                     ))
                 }
                 None => {
-                    return Err(TrainError::file(&self.path, format!("tensor `{key}` is missing")))
+                    return Err(RunError::file(&self.path, format!("tensor `{key}` is missing")))
                 }
             };
             let array = Array2::from_shape_vec((r, c), values)
-                .map_err(|e| TrainError::file(&self.path, e.to_string()))?;
+                .map_err(|e| RunError::file(&self.path, e.to_string()))?;
             entries.push((name, array));
         }
         let params = Params::from_entries(entries);
@@ -475,7 +504,7 @@ impl Checkpoint {
     }
 
     /// The policy parameters of agent `name`.
-    pub fn agent_params(&self, name: &str, spec: &MlpSpec) -> Result<Params<f32>, TrainError> {
+    pub fn agent_params(&self, name: &str, spec: &MlpSpec) -> Result<Params<f32>, RunError> {
         self.params(&format!("agent/{name}"), spec)
     }
 
@@ -484,7 +513,7 @@ impl Checkpoint {
         prefix: &str,
         opt: &OptimizerEntry,
         spec: &MlpSpec,
-    ) -> Result<NetState, TrainError> {
+    ) -> Result<NetState, RunError> {
         let params = self.params(prefix, spec)?;
         let slot = |s: &str| self.params(&format!("{prefix}/{s}"), spec).map(|p| p.arrays());
         let opt = match opt {
@@ -504,9 +533,9 @@ impl Checkpoint {
     /// # Errors
     /// A tensor is missing or misshapen, or the checkpoint is a published run's, which holds
     /// the final policies alone.
-    pub fn state(&self, policy: &MlpSpec, critic: &MlpSpec) -> Result<TrainState, TrainError> {
+    pub fn state(&self, policy: &MlpSpec, critic: &MlpSpec) -> Result<TrainState, RunError> {
         if self.policies_only {
-            return Err(TrainError::file(
+            return Err(RunError::file(
                 &self.path,
                 "holds a published run's final policies only (no optimizer, critic or env \
                  state): it can be evaluated, watched and loaded from, not resumed; train the \
@@ -521,7 +550,7 @@ impl Checkpoint {
                 let net = self.net(&format!("agent/{}", a.name), &a.optimizer, policy)?;
                 Ok(AgentState { name: a.name.clone(), role: a.role, net })
             })
-            .collect::<Result<Vec<_>, TrainError>>()?;
+            .collect::<Result<Vec<_>, RunError>>()?;
         let s = &m.shape;
         let switching = crate::rl::switching_critic_spec(s.features, &s.hidden, s.activation);
         let critics = m
@@ -532,7 +561,7 @@ impl Checkpoint {
                 let spec = if m.switching.contains(&g) { &switching } else { critic };
                 self.net(&format!("critic/{g}"), o, spec)
             })
-            .collect::<Result<Vec<_>, TrainError>>()?;
+            .collect::<Result<Vec<_>, RunError>>()?;
         let episodes = (m.continues.iter().enumerate())
             .map(|(g, &continues)| {
                 let key = format!("episodes/{g}");
@@ -540,14 +569,14 @@ impl Checkpoint {
                     Some((shape, returns)) if shape.first() == Some(&NUM_AGENTS) => {
                         Ok(EpisodeCarry { continues, returns: returns.clone(), clock: None })
                     }
-                    Some((shape, _)) => Err(TrainError::file(
+                    Some((shape, _)) => Err(RunError::file(
                         &self.path,
                         format!("tensor `{key}` has shape {shape:?}, not [{NUM_AGENTS}, envs]"),
                     )),
-                    None => Err(TrainError::file(&self.path, format!("tensor `{key}` is missing"))),
+                    None => Err(RunError::file(&self.path, format!("tensor `{key}` is missing"))),
                 }
             })
-            .collect::<Result<Vec<_>, TrainError>>()?;
+            .collect::<Result<Vec<_>, RunError>>()?;
         Ok(TrainState {
             algorithm: m.algorithm.clone(),
             env: m.env.clone(),

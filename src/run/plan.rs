@@ -6,12 +6,11 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
-
-use super::rundir::{Flow, Progress};
-use super::{Config, ConfigFile, RunOptions, TrainError};
+use super::driver::{Flow, Progress, RunOptions};
+use super::{Dir, RunError};
 use crate::compile::{compile_source, LangError, Schedule};
 use crate::env::{self, EnvError, EnvSpec, NUM_AGENTS};
+use crate::train::{Config, ConfigFile};
 
 /// What the user asked for (`rpgc train`'s arguments, typed).
 #[derive(Clone, Debug, Default)]
@@ -62,33 +61,32 @@ pub struct Plan {
 }
 
 /// What a finished run reports, read from its summary.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Report {
     /// `algorithm NAME` of the spec.
     pub algorithm: String,
     /// Updates done.
     pub updates: usize,
     /// Both seats' mean return per rollout group at the last update (`None`: not finite).
-    #[serde(default)]
     pub returns: BTreeMap<String, [Option<f64>; NUM_AGENTS]>,
     /// Matrix games: every agent's policy in both seats.
-    #[serde(default)]
     pub policies: BTreeMap<String, [Vec<f32>; NUM_AGENTS]>,
     /// The run dir.
-    #[serde(skip)]
     pub dir: PathBuf,
     /// Wall-clock seconds of the run.
-    #[serde(skip)]
     pub seconds: f64,
     /// The run was stopped by its observer before its last update ([`Plan::run_observed`]).
-    #[serde(skip)]
     pub stopped: bool,
     /// The updates the run had before this call (0 for a fresh run).
-    #[serde(skip)]
     pub updates_before: usize,
     /// Where `force` moved what the run dir held before.
-    #[serde(skip)]
     pub moved_aside: Option<PathBuf>,
+}
+
+impl From<crate::train::TrainError> for PlanError {
+    fn from(e: crate::train::TrainError) -> Self {
+        PlanError::Run(RunError::Train(e))
+    }
 }
 
 /// Why a run cannot be planned.
@@ -105,7 +103,7 @@ pub enum PlanError {
     /// A config or run-dir problem.
     #[error(transparent)]
     #[diagnostic(transparent)]
-    Train(#[from] TrainError),
+    Run(#[from] RunError),
     /// A config's `partner_play`, which trains as the spec's `eps`, is a value the spec refuses.
     #[error(
         "the config's `partner_play` = {value} trains as the spec's `eps`, and the spec refuses it"
@@ -188,8 +186,8 @@ fn resumed_config(
     out: &Path,
     req: &PlanRequest,
     file: Option<&ConfigFile>,
-) -> Result<Config, TrainError> {
-    let mut stored = super::rundir::RunDir::new(out).config()?;
+) -> Result<Config, RunError> {
+    let mut stored = Dir::new(out).config()?;
     if let Some(file) = file {
         stored.apply(file.clone());
     }
@@ -267,7 +265,7 @@ impl EpsChoice {
 
 /// Plan the run `req` asks for.
 pub fn plan(req: &PlanRequest) -> Result<Plan, PlanError> {
-    plan_reading(req, || req.config.as_deref().map(ConfigFile::read).transpose())
+    plan_reading(req, || Ok(req.config.as_deref().map(ConfigFile::read).transpose()?))
 }
 
 /// [`plan`] with the config overrides given as a [`ConfigFile`] already parsed (from a RON
@@ -292,7 +290,7 @@ fn param_default(name: &str, src: &str) -> Option<f64> {
 /// family's partner-play setting applies only through a config.
 fn plan_reading(
     req: &PlanRequest,
-    config: impl FnOnce() -> Result<Option<ConfigFile>, TrainError>,
+    config: impl FnOnce() -> Result<Option<ConfigFile>, RunError>,
 ) -> Result<Plan, PlanError> {
     let (family, _) = env::resolve(&req.env)?;
     let probe = env::make(&req.env, 1, 0, &Default::default())?;
@@ -399,8 +397,8 @@ impl Plan {
     ///
     /// # Errors
     /// A fixed agent's source cannot be read, or the env's game file cannot.
-    pub fn record(&self) -> Result<super::record::RunRecord, TrainError> {
-        let fixed = super::rundir::fixed_sources(&self.schedule, &self.env, &self.run.loads)?;
+    pub fn record(&self) -> Result<super::record::RunRecord, RunError> {
+        let fixed = super::driver::fixed_sources(&self.schedule, &self.env, &self.run.loads)?;
         super::record::RunRecord::new(
             &self.schedule,
             &self.run.spec_text,
@@ -411,18 +409,18 @@ impl Plan {
     }
 
     /// Train as planned (with a progress bar when `progress` and stderr is a terminal).
-    pub fn run(self, progress: bool) -> Result<Report, TrainError> {
+    pub fn run(self, progress: bool) -> Result<Report, RunError> {
         let opts = RunOptions { progress, ..self.run.clone() };
         self.run_with(&opts, &mut |_| Flow::Continue)
     }
 
     /// Train as planned without a progress bar, telling `observer` after every update; it
-    /// may stop the run at an update boundary ([`super::rundir::run_observed`]: the
+    /// may stop the run at an update boundary ([`super::driver::run_observed`]: the
     /// checkpoint of the last update done is kept, and the report says `stopped`).
     pub fn run_observed(
         self,
         observer: &mut dyn FnMut(Progress<'_>) -> Flow,
-    ) -> Result<Report, TrainError> {
+    ) -> Result<Report, RunError> {
         let opts = self.run.clone();
         self.run_with(&opts, observer)
     }
@@ -431,19 +429,25 @@ impl Plan {
         self,
         opts: &RunOptions,
         observer: &mut dyn FnMut(Progress<'_>) -> Flow,
-    ) -> Result<Report, TrainError> {
+    ) -> Result<Report, RunError> {
         let start = std::time::Instant::now();
         let (outcome, flow) =
-            super::rundir::run_observed(self.schedule, self.config, &self.env, opts, observer)?;
-        let mut report: Report = serde_json::from_value(outcome.summary).map_err(|e| {
-            let path = super::rundir::RunDir::new(&outcome.dir).summary_path();
-            TrainError::file(&path, format!("unexpected summary: {e}"))
-        })?;
-        report.dir = outcome.dir;
-        (report.updates_before, report.moved_aside) = (outcome.updates_before, outcome.moved_aside);
-        report.seconds = start.elapsed().as_secs_f64();
-        report.stopped = flow == Flow::Stop;
-        Ok(report)
+            super::driver::run_observed(self.schedule, self.config, &self.env, opts, observer)?;
+        let narrow = |p: Vec<f64>| p.into_iter().map(|x| x as f32).collect();
+        let summary = outcome.summary;
+        Ok(Report {
+            algorithm: summary.algorithm,
+            updates: summary.updates,
+            returns: summary.returns,
+            policies: (summary.policies.into_iter())
+                .map(|(agent, [a, b])| (agent, [narrow(a), narrow(b)]))
+                .collect(),
+            dir: outcome.dir,
+            seconds: start.elapsed().as_secs_f64(),
+            stopped: flow == Flow::Stop,
+            updates_before: outcome.updates_before,
+            moved_aside: outcome.moved_aside,
+        })
     }
 }
 
@@ -515,13 +519,13 @@ pub fn check_memory(schedule: &Schedule, config: &Config, spec: &EnvSpec) -> Res
 /// The memory guard of `rpgc eval` on run dir `run` (whose `run.json` names the env): a
 /// record that cannot be read is left for the evaluation itself to report, naming the file.
 pub fn check_eval(run: &Path, num_envs: usize, limit: f32) -> Result<(), PlanError> {
-    let Ok((record, _)) = super::record::RunRecord::read(run) else { return Ok(()) };
+    let Ok((record, _)) = Dir::new(run).record() else { return Ok(()) };
     let probe = match env::make(&record.env, 1, 0, &Default::default()) {
         Ok(probe) => probe,
         Err(e) => {
             // A game file that cannot be read here (a relative path, read from another
             // folder than the run was trained from) is said as the evaluation says it.
-            crate::eval::check_game_file(&super::RunDir::new(run), &record.env)?;
+            Dir::new(run).check_game_file(&record.env)?;
             return Err(e.into());
         }
     };
@@ -577,7 +581,7 @@ mod tests {
     }
 
     fn ron_options_file(text: &str) -> ConfigFile {
-        super::super::config::ron_options().from_str(text).unwrap()
+        crate::train::config::ron_options().from_str(text).unwrap()
     }
 
     #[test]

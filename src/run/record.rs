@@ -18,16 +18,14 @@
 //! records of older runs read and keep their identity.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use super::checkpoint::sha256;
-use super::config::Config;
-use super::rundir::RECORD_FILE;
-use super::TrainError;
+use super::{Dir, RunError};
 use crate::compile::Schedule;
 use crate::io::write_atomic;
+use crate::train::config::Config;
 
 /// The training-semantics version: raised whenever a change alters what a seeded run
 /// computes (a behaviour golden re-blessed), so runs trained before it are known as other
@@ -135,11 +133,64 @@ struct IdentityView<'a> {
 ///
 /// # Errors
 /// The file cannot be read.
-pub fn env_file_sha256(name: &str) -> Result<Option<String>, TrainError> {
+pub fn env_file_sha256(name: &str) -> Result<Option<String>, RunError> {
     let Some(path) = crate::env::game_file(name) else { return Ok(None) };
     let bytes = crate::io::read_capped(path, crate::io::MAX_INPUT_BYTES)
-        .map_err(|e| TrainError::file(path, super::config::input_reason(&e)))?;
+        .map_err(|e| RunError::file(path, crate::train::config::input_reason(&e)))?;
     Ok(Some(sha256(&bytes)))
+}
+
+impl Dir {
+    /// The record and its [`RunRecord::identity`].
+    ///
+    /// # Errors
+    /// A missing or malformed record, naming it.
+    pub fn record(&self) -> Result<(RunRecord, String), RunError> {
+        RunRecord::read(self)
+    }
+
+    /// A run on a game file is played on the game it was trained on: the file `env` names
+    /// must still have the content `run.json` recorded.
+    ///
+    /// # Errors
+    /// The record cannot be read, or the game file cannot, or its content changed.
+    pub fn check_game_file(&self, env: &str) -> Result<(), RunError> {
+        let run = self;
+        let Some(file) = crate::env::game_file(env) else { return Ok(()) };
+        let (record, _) = run.record()?;
+        let Some(recorded) = record.env_file_sha256 else { return Ok(()) };
+        // A relative game path was relative to the folder the run was trained from; read from
+        // another folder it names another file (or none), which is no change of the game.
+        let elsewhere = if file.is_relative() {
+            format!(
+                "; `{env}` names it relative to the folder {} was trained from: run this command \
+                 there",
+                run.root().display()
+            )
+        } else {
+            String::new()
+        };
+        let now = match env_file_sha256(env) {
+            Ok(now) => now,
+            Err(RunError::File { path, reason }) => {
+                return Err(RunError::File { path, reason: format!("{reason}{elsewhere}") })
+            }
+            Err(e) => return Err(e),
+        };
+        if now.as_deref() != Some(recorded.as_str()) {
+            let why = if file.is_relative() {
+                format!("is not the game {} was trained on{elsewhere}", run.root().display())
+            } else {
+                format!(
+                    "is not the game {} was trained on (its content changed since; run.json \
+                     records SHA-256 {recorded})",
+                    run.root().display()
+                )
+            };
+            return Err(RunError::file(file, why));
+        }
+        Ok(())
+    }
 }
 
 impl RunRecord {
@@ -154,7 +205,7 @@ impl RunRecord {
         env: &str,
         config: &Config,
         fixed: Vec<FixedSource>,
-    ) -> Result<Self, TrainError> {
+    ) -> Result<Self, RunError> {
         let env_file_sha256 = env_file_sha256(env)?;
         let schedule_json = serde_json::to_vec(schedule).unwrap_or_default();
         Ok(RunRecord {
@@ -201,22 +252,22 @@ impl RunRecord {
         sha256(&serde_json::to_vec(&view).unwrap_or_default())
     }
 
-    /// Write `dir/run.json`; returns its [`RunRecord::identity`].
-    pub fn write(&self, dir: &Path) -> Result<String, TrainError> {
+    /// Write the record of run dir `dir`; returns its [`RunRecord::identity`].
+    pub fn write(&self, dir: &Dir) -> Result<String, RunError> {
         let mut bytes = serde_json::to_vec_pretty(self).unwrap_or_default();
         bytes.push(b'\n');
-        write_atomic(&dir.join(RECORD_FILE), &bytes)?;
+        write_atomic(&dir.record_path(), &bytes)?;
         Ok(self.identity())
     }
 
-    /// Read `dir/run.json` and its [`RunRecord::identity`].
-    pub fn read(dir: &Path) -> Result<(Self, String), TrainError> {
-        let path = dir.join(RECORD_FILE);
+    /// Read the record of run dir `dir` and its [`RunRecord::identity`].
+    pub fn read(dir: &Dir) -> Result<(Self, String), RunError> {
+        let path = dir.record_path();
         let bytes = std::fs::read(&path).map_err(|e| {
-            TrainError::file(&path, format!("cannot read (is this a run dir of this rpgc?): {e}"))
+            RunError::file(&path, format!("cannot read (is this a run dir of this rpgc?): {e}"))
         })?;
         let record: RunRecord =
-            serde_json::from_slice(&bytes).map_err(|e| TrainError::file(&path, e.to_string()))?;
+            serde_json::from_slice(&bytes).map_err(|e| RunError::file(&path, e.to_string()))?;
         let id = record.identity();
         Ok((record, id))
     }

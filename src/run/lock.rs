@@ -11,9 +11,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use super::TrainError;
-
-use super::rundir::LOCK_FILE;
+use super::{Dir, RunError};
 
 /// A held run dir lock; dropping it removes the file (when it is still this one's).
 #[derive(Debug)]
@@ -187,8 +185,8 @@ impl RunLock {
     /// # Errors
     /// The dir is locked by a live process, by one on another host or boot, or by a lock
     /// file rpgc cannot read, naming the holder and the lock; or the lock cannot be written.
-    pub fn acquire(dir: &Path) -> Result<Self, TrainError> {
-        let path = dir.join(LOCK_FILE);
+    pub fn acquire(run: &Dir) -> Result<Self, RunError> {
+        let (dir, path) = (run.root(), run.lock_path());
         let me = Owner::this_process();
         let text = me.to_text();
         for _ in 0..3 {
@@ -203,7 +201,7 @@ impl RunLock {
                         Some(o) => return Err(in_use(dir, &path, &o, &me)),
                         None if !path.exists() => {} // Removed meanwhile: try again.
                         None => {
-                            return Err(TrainError::RunDir(format!(
+                            return Err(RunError::Refused(format!(
                                 "{} is locked by {}, which names no process rpgc can read; if \
                                  no process trains in the dir, remove {} and run again",
                                 dir.display(),
@@ -213,40 +211,40 @@ impl RunLock {
                         }
                     }
                 }
-                Err(e) => return Err(TrainError::io(&path, e)),
+                Err(e) => return Err(RunError::io(&path, e)),
             }
         }
-        Err(TrainError::RunDir(format!("{}: cannot take the lock", path.display())))
+        Err(RunError::Refused(format!("{}: cannot take the lock", path.display())))
     }
 
     /// The same lock after its run dir was renamed to `dir`.
-    pub fn moved_to(mut self, dir: &Path) -> Self {
-        self.path = dir.join(LOCK_FILE);
+    pub fn moved_to(mut self, dir: &Dir) -> Self {
+        self.path = dir.lock_path();
         self
     }
 }
 
 /// Remove the stale lock at `path` whose text was `judged`: renamed aside first, so a lock
 /// another process made in its place meanwhile is put back, not removed.
-fn take_over(path: &Path, judged: &str) -> Result<(), TrainError> {
+fn take_over(path: &Path, judged: &str) -> Result<(), RunError> {
     let aside = path.with_file_name(format!(".run.lock.stale-{}", std::process::id()));
     match std::fs::rename(path, &aside) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(TrainError::io(path, e)),
+        Err(e) => return Err(RunError::io(path, e)),
     }
     if std::fs::read_to_string(&aside).unwrap_or_default() != judged {
         // Another process's fresh lock: back into place (if a third made one meanwhile,
         // that one stands).
         let _ = std::fs::hard_link(&aside, path);
     }
-    std::fs::remove_file(&aside).map_err(|e| TrainError::io(&aside, e))
+    std::fs::remove_file(&aside).map_err(|e| RunError::io(&aside, e))
 }
 
 /// The error for a lock held by `owner`, who may be alive.
-fn in_use(dir: &Path, path: &Path, owner: &Owner, me: &Owner) -> TrainError {
+fn in_use(dir: &Path, path: &Path, owner: &Owner, me: &Owner) -> RunError {
     if owner.on_this_machine(me) {
-        return TrainError::RunDir(format!(
+        return RunError::Refused(format!(
             "{} is in use: process {} is training in it ({}); wait for it or stop it",
             dir.display(),
             owner.pid,
@@ -257,7 +255,7 @@ fn in_use(dir: &Path, path: &Path, owner: &Owner, me: &Owner) -> TrainError {
     let elsewhere =
         if owner.host == me.host { " (another boot or container of this host)" } else { "" };
     let host = if owner.host.is_empty() { "an unnamed host" } else { &owner.host };
-    TrainError::RunDir(format!(
+    RunError::Refused(format!(
         "{} is in use: process {} on host {host}{boot}{elsewhere} holds its lock {}, and rpgc \
          cannot tell from here whether it still runs; wait for it, or once it is known dead \
          (its job ended, its node rebooted) remove {} and run again",
@@ -283,29 +281,29 @@ mod tests {
 
     /// The `pid` line of the lock in `dir`.
     fn locked_pid(dir: &Path) -> String {
-        let text = std::fs::read_to_string(dir.join(LOCK_FILE)).unwrap();
+        let text = std::fs::read_to_string(Dir::new(dir).lock_path()).unwrap();
         text.lines().find_map(|l| l.strip_prefix("pid ")).unwrap_or_default().to_string()
     }
 
     #[test]
     fn a_live_holder_is_named_and_a_dead_one_is_replaced() {
         let dir = tempfile::tempdir().unwrap();
-        let lock = RunLock::acquire(dir.path()).unwrap();
-        let err = RunLock::acquire(dir.path()).unwrap_err().to_string();
+        let lock = RunLock::acquire(&Dir::new(dir.path())).unwrap();
+        let err = RunLock::acquire(&Dir::new(dir.path())).unwrap_err().to_string();
         assert!(err.contains(&format!("process {}", std::process::id())), "{err}");
         drop(lock);
-        assert!(!dir.path().join(LOCK_FILE).exists());
+        assert!(!Dir::new(dir.path()).lock_path().exists());
         // No process has pid u32::MAX - 1 (Linux caps pids far below).
-        std::fs::write(dir.path().join(LOCK_FILE), format!("{}\n", u32::MAX - 1)).unwrap();
-        let _lock = RunLock::acquire(dir.path()).unwrap();
+        std::fs::write(Dir::new(dir.path()).lock_path(), format!("{}\n", u32::MAX - 1)).unwrap();
+        let _lock = RunLock::acquire(&Dir::new(dir.path())).unwrap();
         assert_eq!(locked_pid(dir.path()), std::process::id().to_string());
     }
 
     #[test]
     fn the_lock_names_its_host_boot_and_process() {
         let dir = tempfile::tempdir().unwrap();
-        let _lock = RunLock::acquire(dir.path()).unwrap();
-        let text = std::fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
+        let _lock = RunLock::acquire(&Dir::new(dir.path())).unwrap();
+        let text = std::fs::read_to_string(Dir::new(dir.path()).lock_path()).unwrap();
         let me = Owner::this_process();
         assert!(!me.host.is_empty());
         assert!(text.contains(&format!("host {}\n", me.host)), "{text}");
@@ -340,9 +338,9 @@ mod tests {
         ];
         for text in refused {
             let dir = tempfile::tempdir().unwrap();
-            let path = dir.path().join(LOCK_FILE);
+            let path = Dir::new(dir.path()).lock_path();
             std::fs::write(&path, &text).unwrap();
-            let err = RunLock::acquire(dir.path()).unwrap_err().to_string();
+            let err = RunLock::acquire(&Dir::new(dir.path())).unwrap_err().to_string();
             assert!(err.contains(&format!("process {dead}")), "{err}");
             assert!(err.contains("remove"), "says how to free it: {err}");
             assert!(err.contains(&path.display().to_string()), "{err}");
@@ -351,15 +349,19 @@ mod tests {
         }
         let err = {
             let dir = tempfile::tempdir().unwrap();
-            std::fs::write(dir.path().join(LOCK_FILE), lock_text("some-other-node", boot, ns))
-                .unwrap();
-            RunLock::acquire(dir.path()).unwrap_err().to_string()
+            std::fs::write(
+                Dir::new(dir.path()).lock_path(),
+                lock_text("some-other-node", boot, ns),
+            )
+            .unwrap();
+            RunLock::acquire(&Dir::new(dir.path())).unwrap_err().to_string()
         };
         assert!(err.contains("host some-other-node"), "{err}");
         if me.boot_id.is_some() {
             let dir = tempfile::tempdir().unwrap();
-            std::fs::write(dir.path().join(LOCK_FILE), lock_text(&me.host, boot, ns)).unwrap();
-            let _lock = RunLock::acquire(dir.path()).unwrap();
+            std::fs::write(Dir::new(dir.path()).lock_path(), lock_text(&me.host, boot, ns))
+                .unwrap();
+            let _lock = RunLock::acquire(&Dir::new(dir.path())).unwrap();
             assert_eq!(locked_pid(dir.path()), std::process::id().to_string());
         }
     }
@@ -367,9 +369,9 @@ mod tests {
     #[test]
     fn an_unreadable_lock_is_refused_not_taken_over() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join(LOCK_FILE);
+        let path = Dir::new(dir.path()).lock_path();
         std::fs::write(&path, "garbage").unwrap();
-        let err = RunLock::acquire(dir.path()).unwrap_err().to_string();
+        let err = RunLock::acquire(&Dir::new(dir.path())).unwrap_err().to_string();
         assert!(err.contains(&path.display().to_string()) && err.contains("remove"), "{err}");
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "garbage");
     }
@@ -378,8 +380,8 @@ mod tests {
     #[test]
     fn dropping_a_lock_leaves_another_holders_lock() {
         let dir = tempfile::tempdir().unwrap();
-        let lock = RunLock::acquire(dir.path()).unwrap();
-        let path = dir.path().join(LOCK_FILE);
+        let lock = RunLock::acquire(&Dir::new(dir.path())).unwrap();
+        let path = Dir::new(dir.path()).lock_path();
         std::fs::write(&path, "pid 1\nhost some-other-node\n").unwrap();
         drop(lock);
         assert!(path.exists());
