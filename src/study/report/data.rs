@@ -13,7 +13,7 @@ use super::super::plan::Plan;
 use super::doc::PopulationValues;
 use crate::eval::stats::{bootstrap_ci, MeanCi, MeanSe};
 use crate::eval::{self, Cell};
-use crate::train::rundir::{PolicyPaths, ReturnCurves};
+use crate::run::{PolicyPaths, ReturnCurves};
 
 pub(crate) type Curves = ReturnCurves;
 
