@@ -3,9 +3,52 @@
 //! actions, both players' probabilities and the rewards beside the picture. It opens from
 //! the file system with no server; `#step=N` in the address opens it at step N.
 
+use serde::Serialize;
+
 use super::canvas::Canvas;
 use super::encode::{base64, png};
-use super::episode::StepsFile;
+use super::episode::{StepRecord, StepsFile};
+use crate::env::NUM_AGENTS;
+
+/// What the page's script reads as `DATA`. Fields are in name order, and numbers are the
+/// f32 values widened exactly to f64 (the numbers JavaScript holds), so a page's bytes are a
+/// function of the episode alone.
+#[derive(Serialize)]
+struct Data<'a> {
+    action_names: &'a [String],
+    agents: &'a [String; NUM_AGENTS],
+    delay_ms: u32,
+    frames: Vec<String>,
+    steps: Vec<Step>,
+}
+
+/// One step as the script reads it ([`StepRecord`], fields in name order).
+#[derive(Serialize)]
+struct Step {
+    actions: [usize; NUM_AGENTS],
+    done: bool,
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    marked: bool,
+    probs: [Option<Vec<f64>>; NUM_AGENTS],
+    reward: [f64; NUM_AGENTS],
+    shaped_reward: [f64; NUM_AGENTS],
+    t: usize,
+}
+
+impl Step {
+    fn of(r: &StepRecord) -> Self {
+        let wide = |x: &[f32; NUM_AGENTS]| x.map(f64::from);
+        Step {
+            actions: r.actions,
+            done: r.done,
+            marked: r.marked,
+            probs: r.probs.clone().map(|p| p.map(|p| p.into_iter().map(f64::from).collect())),
+            reward: wide(&r.reward),
+            shaped_reward: wide(&r.shaped_reward),
+            t: r.t,
+        }
+    }
+}
 
 const STYLE: &str = "body{margin:0;font:14px sans-serif;background:#f6f4ee;color:#1c1c20}\
 #pic{display:block;image-rendering:pixelated}\
@@ -103,16 +146,16 @@ pub fn page(
         .iter()
         .map(|f| png(f).map(|bytes| format!("data:image/png;base64,{}", base64(&bytes))))
         .collect::<Result<Vec<_>, _>>()?;
-    let data = serde_json::json!({
-        "frames": uris,
-        "steps": steps.steps,
-        "agents": steps.agents,
-        "action_names": steps.action_names,
-        "delay_ms": delay_ms,
-    });
+    let data = Data {
+        action_names: &steps.action_names,
+        agents: &steps.agents,
+        delay_ms,
+        frames: uris,
+        steps: steps.steps.iter().map(Step::of).collect(),
+    };
     // `<` appears in JSON only inside strings, where `\u003c` means the same: with no raw `<`
     // left, neither `</script>` nor `<!--` (which would hide the closing tag) can occur.
-    let json = data.to_string().replace('<', "\\u003c");
+    let json = serde_json::to_string(&data).map_err(|e| e.to_string())?.replace('<', "\\u003c");
     let last = frames.len().saturating_sub(1);
     let title = escape_html(title);
     Ok(format!(
