@@ -168,8 +168,7 @@ pub fn play(args: PlayArgs) -> CliResult {
         let episode = match args.human {
             None => view::play(&env, [&mut a, &mut b], &mut env_rng, &mut act_rng, |_, _| {})?,
             Some(seat) => {
-                let names = view::live::Live::start(&env, &mut env_rng.clone())
-                    .map(|l| view::action_names(&l.state))?;
+                let names = view::State::start(&env, &mut env_rng.clone())?.action_names();
                 let stdin = std::io::stdin();
                 let mut person = Human::new(stdin.lock(), std::io::stdout(), names);
                 let players: [&mut dyn Player; 2] =

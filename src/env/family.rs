@@ -1,13 +1,14 @@
 //! The env family interface: each family (matrix, repeated, storm, overcooked, hanabi) declares its
-//! name, its registered variants and how to make and replay a variant. [`FAMILIES`] is the
-//! registry every env name resolves through.
+//! name, its registered variants and how to make, replay and play live a variant.
+//! [`FAMILIES`](super::FAMILIES) is the registry every env name resolves through.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use super::watch::Live;
 use super::{
     record_episode, EnvError, EnvOptions, EnvSpec, Game, ReplayRecord, ReplayScript, VecEnv,
-    NUM_AGENTS,
+    FAMILIES, NUM_AGENTS,
 };
 
 /// What [`Family::make`] is asked for.
@@ -36,8 +37,14 @@ pub trait Family: Sync {
     fn takes_options(&self) -> bool {
         false
     }
-    /// Replay `script` on `variant`, stopping at the first done.
+    /// Replay `script` on `variant`, stopping at the first done; its `reset` holds the pins
+    /// [`Family::live`] wrote.
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult;
+    /// A fresh episode of `variant` for people to watch or play: its reset drawn from `rng`
+    /// exactly as [`Game::reset`] draws it in training, its random draws written down as the
+    /// pins of a replay script that [`Family::replay`] plays again, and what people see of
+    /// it ([`super::watch::Shown`]).
+    fn live(&self, variant: &str, rng: &mut ChaCha8Rng) -> Result<Box<dyn Live>, EnvError>;
 
     /// [`Family::make`] with the request spelled out, refusing options the family does not
     /// take.
@@ -76,15 +83,6 @@ pub trait Family: Sync {
 
 /// The records of a replayed episode.
 pub type ReplayResult = Result<Vec<ReplayRecord>, EnvError>;
-
-/// Every family, in `rpgc env list` order.
-pub static FAMILIES: [&dyn Family; 5] = [
-    &super::matrix::Matrix,
-    &super::repeated::RepeatedFamily,
-    &super::storm::StormFamily,
-    &super::overcooked::OvercookedFamily,
-    &super::hanabi::HanabiFamily,
-];
 
 /// `family:variant` split at the first colon (`variant` is `""` without one).
 pub fn split_name(name: &str) -> (&str, &str) {

@@ -6,9 +6,11 @@
 //! figures; `matrix:path/game.ron` loads a custom one, written either as
 //! `(payoffs: [[(r_row, r_col), ...], ...])` or, for common-payoff games, `(common: [[r, ...], ...])`.
 
+use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
 use super::family::{replay_undrawn, ReplayResult};
+use super::watch::{live_undrawn, Live, Shown};
 use super::{
     EnvError, EnvSpec, Family, Game, MakeRequest, ReplayScript, StepOutcome, VecEnv, Vectorized,
     NUM_AGENTS,
@@ -262,7 +264,15 @@ impl Family for Matrix {
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult {
         replay_undrawn(game(variant)?, &script.actions, render)
     }
+
+    /// Watched through [`Shown`]'s defaults: the ASCII render as the picture.
+    fn live(&self, variant: &str, rng: &mut ChaCha8Rng) -> Result<Box<dyn Live>, EnvError> {
+        Ok(live_undrawn(game(variant)?, rng))
+    }
 }
+
+/// No pictures of its own: [`Shown`]'s defaults.
+impl Shown for MatrixGame {}
 
 #[cfg(test)]
 mod tests {

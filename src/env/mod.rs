@@ -7,14 +7,30 @@
 //!
 //! Names (`--env`) are `family` or `family:variant`: `matrix:NAME|FILE.ron`, `storm`,
 //! `repeated:NAME|FILE.ron`, `storm:unobserved`, `overcooked:LAYOUT`, `hanabi:3x3`, ...;
-//! [`make`] resolves them.
+//! [`make`] resolves them. Each family owns all its game's knowledge behind [`Family`]: its
+//! rules, variants, replay pins, and what people see of it ([`watch`]).
 
 pub mod family;
-pub mod hanabi;
-pub mod matrix;
-pub mod overcooked;
-pub mod repeated;
-pub mod storm;
+pub mod watch;
+
+/// Declares each family's module and registers the family, in `rpgc env list` order: a new
+/// env is its folder (or file) and one line of this list.
+macro_rules! families {
+    ($($module:ident::$family:ident),* $(,)?) => {
+        $(pub mod $module;)*
+
+        /// Every family, in `rpgc env list` order.
+        pub static FAMILIES: &[&dyn Family] = &[$(&$module::$family),*];
+    };
+}
+
+families! {
+    matrix::Matrix,
+    repeated::RepeatedFamily,
+    storm::StormFamily,
+    overcooked::OvercookedFamily,
+    hanabi::HanabiFamily,
+}
 
 use std::collections::BTreeMap;
 
@@ -24,7 +40,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-pub use family::{resolve, Family, MakeRequest, FAMILIES};
+pub use family::{resolve, Family, MakeRequest};
 
 /// Every game here has two seats.
 pub const NUM_AGENTS: usize = 2;
@@ -624,6 +640,13 @@ pub fn replay(script: &ReplayScript, render: bool) -> Result<Vec<ReplayRecord>, 
     family.replay(variant, script, render)
 }
 
+/// A fresh episode of env `name` to watch or play ([`Family::live`]): its reset drawn from
+/// `rng` as training draws it, its draws kept as the pins of a replay script.
+pub fn live(name: &str, rng: &mut ChaCha8Rng) -> Result<Box<dyn watch::Live>, EnvError> {
+    let (family, variant) = resolve(name)?;
+    family.live(variant, rng)
+}
+
 /// Parse the text of replay script `path` (errors name it).
 pub fn parse_replay(text: &str, path: &std::path::Path) -> Result<ReplayScript, EnvError> {
     serde_json::from_str(text)
@@ -689,17 +712,6 @@ pub fn show(name: &str, seed: u64) -> Result<String, EnvError> {
     let mut env = make(name, 1, seed, &EnvOptions::new())?;
     env.reset();
     Ok(env.render(0))
-}
-
-/// Read a family's pinned reset field, with an error naming the field.
-pub fn reset_field<T: serde::de::DeserializeOwned>(
-    reset: &serde_json::Value,
-    field: &str,
-) -> Result<T, EnvError> {
-    let value =
-        reset.get(field).ok_or_else(|| EnvError::Replay(format!("`reset.{field}` is missing")))?;
-    serde_json::from_value(value.clone())
-        .map_err(|e| EnvError::Replay(format!("`reset.{field}`: {e}")))
 }
 
 #[cfg(test)]

@@ -12,9 +12,11 @@
 //! `[seat one-hot (2) | step one-hot (H) | its own last action (A) | its partner's last action (A)]`,
 //! the last-action blocks zero at the first step; the legal mask is the stage game's.
 
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::family::{replay_undrawn, ReplayResult};
+use super::watch::{live_undrawn, Live, Shown};
 use super::matrix::{self, MatrixGame};
 use super::{
     EnvError, EnvOptions, EnvSpec, Family, Game, MakeRequest, ReplayScript, StepOutcome, VecEnv,
@@ -213,7 +215,15 @@ impl Family for RepeatedFamily {
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult {
         replay_undrawn(game(variant, &EnvOptions::new())?, &script.actions, render)
     }
+
+    /// Watched through [`Shown`]'s defaults: the ASCII render as the picture.
+    fn live(&self, variant: &str, rng: &mut ChaCha8Rng) -> Result<Box<dyn Live>, EnvError> {
+        Ok(live_undrawn(game(variant, &EnvOptions::new())?, rng))
+    }
 }
+
+/// No pictures of its own: [`Shown`]'s defaults.
+impl Shown for RepeatedGame {}
 
 #[cfg(test)]
 mod tests {

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::agent::Player;
-use super::live::{Live, State};
+use super::live::State;
 use super::ViewError;
 use crate::env::{ReplayScript, NUM_AGENTS};
 use crate::io::write_atomic;
@@ -69,19 +69,19 @@ pub fn play(
     action_rng: &mut ChaCha8Rng,
     mut watch: impl FnMut(&State, Option<&StepRecord>),
 ) -> Result<Episode, ViewError> {
-    let mut live = Live::start(env, env_rng)?;
-    let spec = live.state.spec().clone();
+    let mut live = State::start(env, env_rng)?;
+    let spec = live.spec().clone();
     let agents = [seats[0].label(), seats[1].label()];
-    let mut states = vec![live.state.clone()];
+    let mut states = vec![live.clone()];
     let mut steps = Vec::new();
     let mut returns = [0.0; NUM_AGENTS];
-    watch(&live.state, None);
+    watch(&live, None);
     for t in 1..=spec.episode_len {
         let mut actions = [0; NUM_AGENTS];
         let mut probs: [Option<Vec<f32>>; NUM_AGENTS] = [None, None];
         for (seat, player) in seats.iter_mut().enumerate() {
-            let legal = live.state.legal(seat);
-            let choice = player.act(&live.state, seat, &legal, action_rng)?;
+            let legal = live.legal(seat);
+            let choice = player.act(&live, seat, &legal, action_rng)?;
             if !legal.get(choice.action).copied().unwrap_or(false) {
                 return Err(ViewError::Agent(format!(
                     "{} chose action {} in seat {seat}, which is illegal there",
@@ -105,8 +105,8 @@ pub fn play(
             done: out.done,
             marked: out.marked,
         };
-        states.push(live.state.clone());
-        watch(&live.state, Some(&record));
+        states.push(live.clone());
+        watch(&live, Some(&record));
         steps.push(record);
         if out.done {
             break;
@@ -117,7 +117,7 @@ pub fn play(
         reset: live.reset_pins(),
         actions: steps.iter().map(|s| s.actions.map(|a| a as i64)).collect(),
     };
-    let action_names = super::action_names(&live.state);
+    let action_names = live.action_names();
     Ok(Episode {
         script,
         steps: StepsFile { env: spec.name, agents, action_names, returns, steps },
@@ -175,7 +175,13 @@ mod tests {
     #[test]
     fn recorded_episodes_replay_to_the_same_rewards() {
         let mut pinned_draws = [false; 2];
-        for (env, episodes) in [("storm", 300), ("overcooked:coord_ring", 2), ("hanabi:3x3", 5)] {
+        let envs = [
+            ("storm", 300),
+            ("overcooked:coord_ring", 2),
+            ("hanabi:3x3", 5),
+            ("repeated:coordination", 3),
+        ];
+        for (env, episodes) in envs {
             for k in 0..episodes {
                 let mut env_rng = ChaCha8Rng::seed_from_u64(k);
                 let mut act_rng = ChaCha8Rng::seed_from_u64(1000 + k);
@@ -195,11 +201,12 @@ mod tests {
                     assert_eq!(rec.obs, [ep.states[step.t].obs(0), ep.states[step.t].obs(1)]);
                 }
                 assert!(ep.steps.steps.last().is_some_and(|s| s.done));
-                if env == "storm" {
-                    let reset = &ep.script.reset;
-                    pinned_draws[0] |= reset["respawns"].as_array().is_some_and(|r| !r.is_empty());
-                    pinned_draws[1] |= reset["flips"].as_array().is_some_and(|f| !f.is_empty());
-                }
+                // STORM's pins: respawn pairs and collision flips, written as they were drawn.
+                let reset = &ep.script.reset;
+                pinned_draws[0] |=
+                    reset.get("respawns").and_then(|r| r.as_array()).is_some_and(|r| !r.is_empty());
+                pinned_draws[1] |=
+                    reset.get("flips").and_then(|f| f.as_array()).is_some_and(|f| !f.is_empty());
             }
         }
         assert_eq!(pinned_draws, [true, true], "some STORM episode respawned and some flipped");

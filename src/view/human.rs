@@ -1,9 +1,9 @@
 //! A person in a seat, in the terminal: the board is redrawn before each of their moves, the
 //! legal moves are listed with their keys (letters, or arrow keys, then Enter), and a key
-//! that names no legal move is refused with a note. In Hanabi they see their own hand only
-//! through the hints it received, as the rules say.
+//! that names no legal move is refused with a note. The board and the keys are the game's
+//! ([`crate::env::watch::Shown`]): in Hanabi a person sees their own hand only through the
+//! hints it received, as the rules say.
 
-use std::fmt::Write as _;
 use std::io::{BufRead, Read as _, Write};
 
 use rand_chacha::ChaCha8Rng;
@@ -11,33 +11,8 @@ use rand_chacha::ChaCha8Rng;
 use super::agent::{Choice, Player};
 use super::live::State;
 use super::ViewError;
-use crate::env::hanabi::Hanabi;
 
-/// Hanabi's colour letters, in its colour order (the env's `COLOR_LABELS`).
-const COLOR_LABELS: [char; 6] = ['R', 'Y', 'G', 'W', 'B', 'M'];
-
-/// The key of every action of `state`'s game, by action index.
-pub fn keys(state: &State) -> Vec<String> {
-    match state {
-        // turn left, turn right, forward, zap, stay
-        State::Storm(_) => ["a", "d", "w", "e", "s"].map(String::from).to_vec(),
-        // up, down, right, left, stay, interact
-        State::Overcooked(_) => ["w", "s", "d", "a", "x", "e"].map(String::from).to_vec(),
-        State::Hanabi(game) => {
-            let r = game.rules();
-            let mut k: Vec<String> = (1..=r.hand_size).map(|s| format!("d{s}")).collect();
-            k.extend((1..=r.hand_size).map(|s| format!("p{s}")));
-            k.extend(
-                COLOR_LABELS[..r.colors].iter().map(|c| format!("c{}", c.to_ascii_lowercase())),
-            );
-            k.extend((1..=r.ranks).map(|n| format!("n{n}")));
-            k.push("-".to_string());
-            k
-        }
-    }
-}
-
-/// The action a typed line names: a key of [`keys`] or an arrow key (up, down, right, left
+/// The action a typed line names: a key of the game's ([`State::keys`]) or an arrow key (up, down, right, left
 /// stand for `w`, `s`, `d`, `a`).
 pub fn parse(state: &State, line: &str) -> Option<usize> {
     let line = line.trim_matches(|c: char| c == '\n' || c == '\r' || c == ' ');
@@ -49,73 +24,12 @@ pub fn parse(state: &State, line: &str) -> Option<usize> {
         _ => None,
     };
     let key: String = arrow.map_or_else(|| line.replace(' ', "").to_lowercase(), String::from);
-    keys(state).iter().position(|k| *k == key)
-}
-
-/// Hanabi as seat `seat` may see it: the partner's cards, and its own only through hints.
-fn hanabi_view(game: &Hanabi, seat: usize) -> String {
-    let r = game.rules();
-    let (current, turn, score) = game.turn();
-    let (info, lives) = game.tokens();
-    let mut s = format!(
-        "{}  turn {turn}  score {score}  info {info}/{}  lives {lives}/{}  deck {}\n",
-        r.spec.name,
-        r.max_info_tokens,
-        r.max_life_tokens,
-        game.deck_left()
-    );
-    let labels = COLOR_LABELS;
-    let fw: Vec<String> =
-        game.fireworks().iter().enumerate().map(|(c, n)| format!("{}{n}", labels[c])).collect();
-    let _ = writeln!(s, "fireworks: {}", fw.join(" "));
-    let discards: Vec<String> = (0..r.identities())
-        .flat_map(|id| std::iter::repeat_n(r.card_label(id as u8), game.discards()[id] as usize))
-        .collect();
-    let _ = writeln!(
-        s,
-        "discards: {}",
-        if discards.is_empty() { "none".into() } else { discards.join(" ") }
-    );
-    if let Some(last) = game.last_move() {
-        let _ = writeln!(s, "last move: {last}");
-    }
-    for player in [seat, 1 - seat] {
-        let who = if player == seat { "you    " } else { "partner" };
-        let mut line = format!("{who} (seat {player}):");
-        for (slot, card) in game.hand(player).iter().enumerate() {
-            let (colours, ranks) = game.hints(player, slot);
-            let c: String =
-                (0..r.colors).filter(|k| colours & (1 << k) != 0).map(|k| labels[k]).collect();
-            let n: String = (0..r.ranks)
-                .filter(|k| ranks & (1 << k) != 0)
-                .map(|k| (k + 1).to_string())
-                .collect();
-            let hint = format!(
-                "{}{}",
-                if c.is_empty() { "?" } else { &c },
-                if n.is_empty() { "?" } else { &n }
-            );
-            let face = match card {
-                None => "--".to_string(),
-                Some(_) if player == seat => "##".to_string(),
-                Some(id) => r.card_label(*id),
-            };
-            let _ = write!(line, " {}:{face}[{hint}]", slot + 1);
-        }
-        if player == current {
-            line.push_str("  <- to move");
-        }
-        let _ = writeln!(s, "{line}");
-    }
-    s
+    state.keys().iter().position(|k| *k == key)
 }
 
 /// What a person in `seat` sees of `state`.
 pub fn board(state: &State, seat: usize) -> String {
-    match state {
-        State::Hanabi(game) => hanabi_view(game, seat),
-        _ => format!("{}\nyou are agent {seat}\n", state.ascii()),
-    }
+    state.board(seat)
 }
 
 /// The longest input line a [`Human`] reads (a key or an action's name is a few bytes).
@@ -145,7 +59,7 @@ impl<R: BufRead, W: Write> Human<R, W> {
         // Clear the screen and go home, so the board is redrawn in place.
         write!(out, "\x1b[2J\x1b[H{}", board(state, seat))?;
         writeln!(out, "legal moves (type the key, then Enter; q quits):")?;
-        for (a, key) in keys(state).iter().enumerate().filter(|(a, _)| legal[*a]) {
+        for (a, key) in state.keys().iter().enumerate().filter(|(a, _)| legal[*a]) {
             writeln!(out, "  {key:<4} {}", self.action_names[a])?;
         }
         if !note.is_empty() {
@@ -204,33 +118,52 @@ impl<R: BufRead, W: Write> Player for Human<R, W> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::hanabi::Rules;
+    use rand::SeedableRng;
+
+    /// A fresh game of `env` (Hanabi's deck shuffled by seed 0).
+    fn start(env: &str) -> State {
+        State::start(env, &mut ChaCha8Rng::seed_from_u64(0)).unwrap()
+    }
 
     #[test]
     fn keys_and_arrows_name_actions_and_hanabi_hides_your_own_cards() {
-        let game = Hanabi::new(Rules::from_variant("3x3", &Default::default()).unwrap());
-        let state = State::Hanabi(Box::new(game));
+        let state = start("hanabi:3x3");
         assert_eq!(parse(&state, "p1\n"), Some(5));
         assert_eq!(parse(&state, "C R"), Some(10));
         assert_eq!(parse(&state, "n3"), Some(15));
         assert_eq!(parse(&state, "zz"), None);
         let view = board(&state, 0);
         assert!(view.contains("you     (seat 0): 1:##[??]"), "{view}");
-        assert!(view.contains("partner (seat 1): 1:R3[??] 2:Y1[??]"), "{view}");
-        let layout = crate::env::overcooked::by_name("").unwrap();
-        let kitchen = State::Overcooked(crate::env::overcooked::Overcooked::new(layout, [0, 0]));
+        assert!(view.contains("partner (seat 1): 1:"), "{view}");
+        let kitchen = start("overcooked");
         assert_eq!(parse(&kitchen, "\x1b[D\n"), Some(3), "the left arrow moves left");
         assert_eq!(parse(&kitchen, "e"), Some(5));
     }
 
+    /// A game without keys of its own is typed by action index, and its board is its ASCII
+    /// render: the defaults every family gets.
+    #[test]
+    fn a_game_without_keys_is_played_by_action_index() {
+        let state = start("repeated:coordination");
+        assert_eq!(
+            (parse(&state, "0"), parse(&state, "1\n"), parse(&state, "2")),
+            (Some(0), Some(1), None)
+        );
+        assert!(board(&state, 1).ends_with("you are agent 1\n"), "{}", board(&state, 1));
+        let mut out = Vec::new();
+        let mut human = Human::new(&b"1\n"[..], &mut out, state.action_names());
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        assert_eq!(human.act(&state, 0, &state.legal(0), &mut rng).unwrap().action, 1);
+        assert!(String::from_utf8(out).unwrap().contains("1    action 1"));
+    }
+
     #[test]
     fn illegal_and_unknown_keys_are_refused_until_a_legal_one_comes() {
-        let game = Hanabi::new(Rules::from_variant("3x3", &Default::default()).unwrap());
-        let state = State::Hanabi(Box::new(game));
+        let state = start("hanabi:3x3");
         let legal = state.legal(0);
         // With all 8 info tokens a discard is illegal.
         assert!(!legal[0] && legal[5]);
-        let names = crate::view::action_names(&state);
+        let names = state.action_names();
         let mut out = Vec::new();
         let mut human = Human::new(&b"xyz\nd1\np1\n"[..], &mut out, names);
         let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
@@ -268,10 +201,9 @@ mod tests {
 
     #[test]
     fn an_overlong_input_line_is_skipped_without_being_kept() {
-        let game = Hanabi::new(Rules::from_variant("3x3", &Default::default()).unwrap());
-        let state = State::Hanabi(Box::new(game));
+        let state = start("hanabi:3x3");
         let legal = state.legal(0);
-        let names = crate::view::action_names(&state);
+        let names = state.action_names();
         let mut typed = vec![b'p'; 1_000_000];
         typed.extend_from_slice(b"\np1\n");
         let input = Counted { inner: &typed, read: 0 };

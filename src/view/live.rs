@@ -1,167 +1,97 @@
-//! One game played live for watching: the typed state of a STORM, Overcooked or Hanabi game
-//! (what pictures are drawn from), plus the random draws it made, kept as the pins a replay
-//! script (`rpgc env replay`) needs to play the same episode again.
-
-use std::convert::Infallible;
+//! One game played live for watching: the state pictures are drawn from, with the random
+//! draws it made kept as the pins a replay script (`rpgc env replay`) needs to play the same
+//! episode again. What it knows of each game it asks the game's family
+//! ([`crate::env::watch::Live`]).
 
 use rand_chacha::ChaCha8Rng;
-use serde_json::json;
 
+use super::canvas::Canvas;
 use super::ViewError;
-use crate::env::hanabi::{Hanabi, Rules};
-use crate::env::overcooked::{self, Overcooked};
-use crate::env::storm::{self, Draws, Pos, Storm};
-use crate::env::{EnvSpec, Game, StepOutcome, NUM_AGENTS};
+use crate::env::watch::{Caption, Live};
+use crate::env::{EnvSpec, StepOutcome};
 
-/// The state of one game, as pictures see it.
-#[derive(Clone, Debug)]
-pub enum State {
-    /// A STORM grid.
-    Storm(Storm),
-    /// An Overcooked kitchen.
-    Overcooked(Overcooked),
-    /// A Hanabi table.
-    Hanabi(Box<Hanabi>),
+/// The state of one game being played, as pictures and players see it.
+pub struct State(Box<dyn Live>);
+
+impl Clone for State {
+    fn clone(&self) -> Self {
+        State(self.0.boxed_clone())
+    }
 }
 
-/// Dispatch one [`Game`] method over the three states.
-macro_rules! each {
-    ($state:expr, $g:ident => $body:expr) => {
-        match $state {
-            State::Storm($g) => $body,
-            State::Overcooked($g) => $body,
-            State::Hanabi($g) => $body,
-        }
-    };
+impl std::fmt::Debug for State {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("State").field(&self.0.spec().name).finish()
+    }
 }
 
 impl State {
+    /// A fresh episode of env `name`, its reset drawn from `rng` exactly as training draws
+    /// it.
+    pub fn start(name: &str, rng: &mut ChaCha8Rng) -> Result<State, ViewError> {
+        Ok(State(crate::env::live(name, rng)?))
+    }
+
     /// The variant played.
     pub fn spec(&self) -> &EnvSpec {
-        each!(self, g => g.spec())
+        self.0.spec()
     }
 
     /// Seat `seat`'s observation.
     pub fn obs(&self, seat: usize) -> Vec<f32> {
         let mut out = vec![0.0; self.spec().obs_dim];
-        each!(self, g => g.write_obs(seat, &mut out));
+        self.0.write_obs(seat, &mut out);
         out
     }
 
     /// Seat `seat`'s legal-action mask.
     pub fn legal(&self, seat: usize) -> Vec<bool> {
         let mut out = vec![false; self.spec().num_actions];
-        each!(self, g => g.write_legal(seat, &mut out));
+        self.0.write_legal(seat, &mut out);
         out
     }
 
     /// The game's own ASCII picture.
     pub fn ascii(&self) -> String {
-        each!(self, g => g.render())
-    }
-}
-
-/// Pins of the draws made so far, in the family's `reset` format.
-#[derive(Clone, Debug)]
-enum Pins {
-    Storm { start: [Pos; NUM_AGENTS], respawns: Vec<[Pos; NUM_AGENTS]>, flips: Vec<bool> },
-    Overcooked { dirs: [usize; NUM_AGENTS] },
-    Hanabi { deck: Vec<[i64; 2]> },
-}
-
-/// A game being played, with the draws it made.
-#[derive(Clone, Debug)]
-pub struct Live {
-    /// The current state.
-    pub state: State,
-    pins: Pins,
-}
-
-/// STORM's draws from a ChaCha stream, written down as they are made.
-struct Recorder<'a> {
-    rng: &'a mut ChaCha8Rng,
-    respawns: &'a mut Vec<[Pos; NUM_AGENTS]>,
-    flips: &'a mut Vec<bool>,
-}
-
-impl Draws for Recorder<'_> {
-    type Error = Infallible;
-
-    fn spawn(&mut self, table: &[[(i8, i8); 2]]) -> Result<[Pos; NUM_AGENTS], Infallible> {
-        let pair = self.rng.spawn(table)?;
-        self.respawns.push(pair);
-        Ok(pair)
-    }
-
-    fn flip(&mut self) -> Result<bool, Infallible> {
-        let flip = self.rng.flip()?;
-        self.flips.push(flip);
-        Ok(flip)
-    }
-}
-
-fn pos_json(p: Pos) -> serde_json::Value {
-    json!([p.x, p.y, p.dir])
-}
-
-impl Live {
-    /// A fresh episode of env `name`, its reset drawn from `rng` exactly as [`Game::reset`]
-    /// draws it in training.
-    pub fn start(name: &str, rng: &mut ChaCha8Rng) -> Result<Live, ViewError> {
-        let (family, variant) = name.split_once(':').unwrap_or((name, ""));
-        match family {
-            "storm" => {
-                let v = storm::lookup(variant)?;
-                let Ok(start) = rng.spawn(&v.spawns);
-                let pins = Pins::Storm { start, respawns: Vec::new(), flips: Vec::new() };
-                Ok(Live { state: State::Storm(Storm::with_agents(v, start)), pins })
-            }
-            "overcooked" => {
-                let layout = overcooked::by_name(variant).ok_or_else(|| {
-                    ViewError::Unsupported(format!("`{name}` is not an Overcooked kitchen"))
-                })?;
-                let mut game = Overcooked::new(layout, [0; NUM_AGENTS]);
-                game.reset(rng);
-                let pins = Pins::Overcooked { dirs: game.facings() };
-                Ok(Live { state: State::Overcooked(game), pins })
-            }
-            "hanabi" => {
-                let rules = Rules::from_variant(variant, &Default::default())?;
-                let mut game = Hanabi::new(rules);
-                game.reset(rng);
-                let pins = Pins::Hanabi { deck: game.deck_pairs() };
-                Ok(Live { state: State::Hanabi(Box::new(game)), pins })
-            }
-            _ => Err(ViewError::Unsupported(format!(
-                "`{name}`: rpgc play shows STORM, Overcooked and Hanabi"
-            ))),
-        }
+        self.0.render()
     }
 
     /// Play one joint action (legal for both seats), drawing from `rng` when the rules do.
-    pub fn step(&mut self, joint: [usize; NUM_AGENTS], rng: &mut ChaCha8Rng) -> StepOutcome {
-        match (&mut self.state, &mut self.pins) {
-            (State::Storm(game), Pins::Storm { respawns, flips, .. }) => {
-                let mut draws = Recorder { rng, respawns, flips };
-                let Ok(outcome) = game.advance(joint, &mut draws);
-                outcome
-            }
-            (State::Overcooked(game), _) => game.step(joint, rng),
-            (State::Hanabi(game), _) => game.step(joint, rng),
-            (State::Storm(game), _) => game.step(joint, rng),
-        }
+    pub fn step(
+        &mut self,
+        joint: [usize; crate::env::NUM_AGENTS],
+        rng: &mut ChaCha8Rng,
+    ) -> StepOutcome {
+        self.0.step(joint, rng)
     }
 
     /// The `reset` object of a replay script that plays this episode again.
     pub fn reset_pins(&self) -> serde_json::Value {
-        match &self.pins {
-            Pins::Storm { start, respawns, flips } => json!({
-                "agents": start.map(pos_json),
-                "respawns": respawns.iter().map(|pair| pair.map(pos_json)).collect::<Vec<_>>(),
-                "flips": flips.iter().map(|&f| u8::from(f)).collect::<Vec<_>>(),
-            }),
-            Pins::Overcooked { dirs } => json!({ "dirs": dirs }),
-            Pins::Hanabi { deck } => json!({ "deck": deck }),
-        }
+        self.0.reset_pins()
+    }
+
+    /// The names of the game's actions, by index.
+    pub fn action_names(&self) -> Vec<String> {
+        self.0.action_names()
+    }
+
+    /// The key a person types for each action, by index.
+    pub fn keys(&self) -> Vec<String> {
+        self.0.keys()
+    }
+
+    /// What a person in `seat` sees in the terminal.
+    pub fn board(&self, seat: usize) -> String {
+        self.0.board(seat)
+    }
+
+    /// The picture of the state.
+    pub fn picture(&self, caption: &Caption) -> Canvas {
+        self.0.picture(caption)
+    }
+
+    /// Time per frame of the GIF and the viewer, in hundredths of a second.
+    pub fn frame_delay_cs(&self) -> u16 {
+        self.0.frame_delay_cs()
     }
 }

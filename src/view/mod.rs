@@ -1,20 +1,24 @@
 //! Watching and playing trained agents: roll out two players (policies from run dirs, or a
-//! person) on STORM, Overcooked or Hanabi, keep the episode as a replay script plus both
-//! players' action probabilities, and show it as pictures drawn by code: PNG frames, an
-//! animated GIF and a self-contained HTML viewer.
+//! person) on any env, keep the episode as a replay script plus both players' action
+//! probabilities, and show it as pictures drawn by code: PNG frames, an animated GIF and a
+//! self-contained HTML viewer.
 //!
 //! `live` plays the game and keeps its random draws; `agent` and `human` take the seats;
-//! `episode` records; `canvas`, `grid` and `cards` draw; `encode` and `html` write files.
+//! `episode` records; `encode` and `html` write files. Everything that knows a game (its
+//! pictures, keys, action names and replay pins) is the game family's, asked through
+//! [`crate::env::watch`]: nothing here names a game.
 
 pub mod agent;
-pub mod canvas;
-pub(crate) mod cards;
 pub(crate) mod encode;
 pub mod episode;
-pub(crate) mod grid;
 pub(crate) mod html;
 pub(crate) mod human;
 pub(crate) mod live;
+
+/// The raster pictures are drawn on (kept under this name for the view's callers).
+pub use crate::env::watch::canvas;
+/// What a picture shows besides the state.
+pub use crate::env::watch::Caption;
 
 use std::path::Path;
 
@@ -51,10 +55,6 @@ pub enum ViewError {
     #[error(transparent)]
     #[diagnostic(code(rpgc::play::agent))]
     Source(#[from] crate::train::AgentError),
-    /// The env has no pictures or no live play here.
-    #[error("{0}")]
-    #[diagnostic(code(rpgc::play::unsupported))]
-    Unsupported(String),
     /// The person at the terminal stopped or the terminal failed.
     #[error("human seat: {0}")]
     #[diagnostic(code(rpgc::play::input))]
@@ -83,57 +83,6 @@ impl ViewError {
     }
 }
 
-/// What a picture shows besides the state: each seat's return so far.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Caption {
-    /// The sum of the game's rewards per seat up to this state.
-    pub returns: [f32; NUM_AGENTS],
-}
-
-/// The picture of `state`.
-pub fn draw(state: &State, caption: &Caption) -> Canvas {
-    match state {
-        State::Storm(g) => grid::draw_storm(g, caption),
-        State::Overcooked(g) => grid::draw_overcooked(g, caption),
-        State::Hanabi(g) => cards::draw_hanabi(g),
-    }
-}
-
-/// The names of the actions of `state`'s game, by index.
-pub fn action_names(state: &State) -> Vec<String> {
-    match state {
-        State::Storm(_) => {
-            ["turn left", "turn right", "forward", "zap", "stay"].map(String::from).to_vec()
-        }
-        State::Overcooked(_) => {
-            ["up", "down", "right", "left", "stay", "interact"].map(String::from).to_vec()
-        }
-        State::Hanabi(game) => {
-            let r = game.rules();
-            let mut names: Vec<String> =
-                (1..=r.hand_size).map(|s| format!("discard {s}")).collect();
-            names.extend((1..=r.hand_size).map(|s| format!("play {s}")));
-            names.extend((0..r.colors).map(|c| {
-                let label = r.card_label((c * r.ranks) as u8);
-                format!("hint {}", &label[..1])
-            }));
-            names.extend((1..=r.ranks).map(|n| format!("hint {n}")));
-            names.push("no-op".to_string());
-            names
-        }
-    }
-}
-
-/// Time per frame in the GIF and the viewer, in hundredths of a second: long Overcooked
-/// episodes play fast, Hanabi turns slowly enough to read.
-pub fn frame_delay_cs(state: &State) -> u16 {
-    match state {
-        State::Storm(_) => 30,
-        State::Overcooked(_) => 8,
-        State::Hanabi(_) => 120,
-    }
-}
-
 impl Episode {
     /// The picture of every state, the reset first, with the returns so far.
     pub fn frames(&self) -> Vec<Canvas> {
@@ -145,21 +94,21 @@ impl Episode {
                     *r += x;
                 }
             }
-            frames.push(draw(state, &caption));
+            frames.push(state.picture(&caption));
         }
         frames
     }
 
     /// Write the animated GIF of the episode to `path`.
     pub fn write_gif(&self, path: &Path, frames: &[Canvas]) -> Result<(), ViewError> {
-        let delay = self.states.first().map_or(10, frame_delay_cs);
+        let delay = self.states.first().map_or(10, State::frame_delay_cs);
         let bytes = encode::gif(frames, delay).map_err(|e| ViewError::io(path, e))?;
         Ok(crate::io::write_atomic(path, &bytes)?)
     }
 
     /// Write the HTML viewer of the episode to `path`.
     pub fn write_html(&self, path: &Path, title: &str, frames: &[Canvas]) -> Result<(), ViewError> {
-        let delay_ms = 10 * u32::from(self.states.first().map_or(10, frame_delay_cs));
+        let delay_ms = 10 * u32::from(self.states.first().map_or(10, State::frame_delay_cs));
         let page =
             html::page(title, &self.steps, frames, delay_ms).map_err(|e| ViewError::io(path, e))?;
         Ok(crate::io::write_atomic(path, page.as_bytes())?)

@@ -9,14 +9,18 @@
 
 mod game;
 mod rules;
+pub mod watch;
 
 pub use game::Hanabi;
 pub use rules::{hle_cards_of_rank, ObsLayout, Rules};
+pub use watch::HanabiPins;
+
+use rand_chacha::ChaCha8Rng;
 
 use super::family::{replay_undrawn, ReplayResult};
+use super::watch::{read_pins, Live};
 use super::{
-    reset_field, EnvError, EnvOptions, EnvSpec, Family, MakeRequest, ReplayScript, VecEnv,
-    Vectorized,
+    EnvError, EnvOptions, EnvSpec, Family, MakeRequest, ReplayScript, VecEnv, Vectorized,
 };
 
 /// The registered variants: the paper's small decks and the full game.
@@ -56,12 +60,16 @@ impl Family for HanabiFamily {
     /// Replays from the pinned deck `reset.deck`.
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult {
         let rules = Rules::from_variant(variant, &EnvOptions::new())?;
-        let deck: Vec<[i64; 2]> = reset_field(&script.reset, "deck")?;
+        let HanabiPins { deck } = read_pins(&script.reset)?;
         let mut game = Hanabi::new(rules);
         game.reset_from_deck(&deck)
             .map_err(|reason| EnvError::Replay(format!("`reset.deck` {reason}")))?;
         // Hanabi draws nothing after the deal.
         replay_undrawn(game, &script.actions, render)
+    }
+
+    fn live(&self, variant: &str, rng: &mut ChaCha8Rng) -> Result<Box<dyn Live>, EnvError> {
+        watch::live(variant, rng)
     }
 }
 

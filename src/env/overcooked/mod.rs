@@ -12,18 +12,20 @@
 
 mod game;
 mod layout;
+pub mod watch;
 
 pub use game::{
     Overcooked, DELIVERY_REWARD, PLACEMENT_IN_POT_REWARD, PLATE_PICKUP_REWARD, POT_EMPTY, POT_FULL,
     POT_READY, SOUP_PICKUP_REWARD,
 };
 pub use layout::{by_name, Cell, Layout, EPISODE_LEN, LAYOUTS};
+pub use watch::OvercookedPins;
+
+use rand_chacha::ChaCha8Rng;
 
 use super::family::{replay_undrawn, unknown_variant, ReplayResult};
-use super::{
-    reset_field, EnvError, EnvSpec, Family, MakeRequest, ReplayScript, VecEnv, Vectorized,
-    NUM_AGENTS,
-};
+use super::watch::{read_pins, Live};
+use super::{EnvError, EnvSpec, Family, MakeRequest, ReplayScript, VecEnv, Vectorized, NUM_AGENTS};
 
 /// Actions: 0 up, 1 down, 2 right, 3 left, 4 stay, 5 interact.
 pub const NUM_ACTIONS: usize = 6;
@@ -120,7 +122,7 @@ impl Family for OvercookedFamily {
     /// Replays from the pinned facings `reset.dirs`.
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult {
         let layout = resolve(variant)?;
-        let dirs: [i64; NUM_AGENTS] = reset_field(&script.reset, "dirs")?;
+        let OvercookedPins { dirs } = read_pins(&script.reset)?;
         let mut facing = [0u8; NUM_AGENTS];
         for (seat, &d) in dirs.iter().enumerate() {
             if !(0..4).contains(&d) {
@@ -132,6 +134,10 @@ impl Family for OvercookedFamily {
         }
         // The facings were the episode's only random draw.
         replay_undrawn(Overcooked::new(layout, facing), &script.actions, render)
+    }
+
+    fn live(&self, variant: &str, rng: &mut ChaCha8Rng) -> Result<Box<dyn Live>, EnvError> {
+        watch::live(variant, rng)
     }
 }
 
@@ -179,7 +185,7 @@ mod tests {
                 .to_string()
         };
         assert!(err(json!({}), &[]).contains("reset.dirs"));
-        assert!(err(json!({"dirs": [0]}), &[]).contains("reset.dirs"));
+        assert!(err(json!({"dirs": [0]}), &[]).contains("`reset`: invalid length 1"));
         assert!(err(json!({"dirs": [0, 4]}), &[]).contains("reset.dirs[1]"));
         assert!(err(json!({"dirs": [0, 1]}), &[[0, 6]]).contains("out of range"));
         assert!(err(json!({"dirs": [0, 1]}), &[[4, 4], [-1, 0]]).contains("step 2"));

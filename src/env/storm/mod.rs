@@ -2,21 +2,25 @@
 //! 5×5 variant (`storm`), its `storm:unobserved` and `storm:sabotage` modifications, and
 //! JaxMARL's own 8×8 sizes (`storm:8x8`), all with the identity payoff.
 //!
-//! [`game`] holds the rules; this module holds the variant table, the registry entry points
-//! (`variants`, `make`, `replay`) and the pinned draws a replay script supplies.
+//! [`game`] holds the rules; [`watch`] what people see and the pins a live game writes; this
+//! module holds the variant table, the registry entry points (`variants`, `make`, `replay`,
+//! `live`) and the pinned draws a replay script supplies.
 
 pub mod game;
+pub mod watch;
 
 use std::sync::LazyLock;
 
-use serde_json::Value;
+use rand_chacha::ChaCha8Rng;
 
 pub use game::{interaction_reward, Draws, Pos, Storm, NUM_ACTIONS, OBS_DIM};
+pub use watch::StormPins;
 
 use super::family::{unknown_variant, ReplayResult};
+use super::watch::{read_pins, Live};
 use super::{
-    record_episode, reset_field, EnvError, EnvSpec, Family, MakeRequest, ReplayRecord,
-    ReplayScript, VecEnv, Vectorized, NUM_AGENTS,
+    record_episode, EnvError, EnvSpec, Family, MakeRequest, ReplayRecord, ReplayScript, VecEnv,
+    Vectorized, NUM_AGENTS,
 };
 
 /// The constants of one registered variant.
@@ -171,7 +175,11 @@ impl Family for StormFamily {
     }
 
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult {
-        replay(variant, &script.reset, &script.actions, render)
+        replay(variant, &read_pins(&script.reset)?, &script.actions, render)
+    }
+
+    fn live(&self, variant: &str, rng: &mut ChaCha8Rng) -> Result<Box<dyn Live>, EnvError> {
+        watch::live(variant, rng)
     }
 }
 
@@ -251,42 +259,21 @@ fn pinned_pair(
     Ok(pair)
 }
 
-/// Replay a scripted episode of `variant`. `reset` is
-/// `{"agents": [[x,y,dir],[x,y,dir]], "respawns": [[[x,y,dir],[x,y,dir]], ...], "flips": [0|1, ...]}`
-/// (`respawns` and `flips` may be left out when the episode needs none); the record of the
-/// step that ends the episode shows its terminal state.
+/// Replay a scripted episode of `variant` from its pins (every cell and direction checked
+/// against the grid); the record of the step that ends the episode shows its terminal state.
 pub fn replay(
     variant: &str,
-    reset: &Value,
+    pins: &StormPins,
     actions: &[[i64; NUM_AGENTS]],
     render: bool,
 ) -> Result<Vec<ReplayRecord>, EnvError> {
     let v = lookup(variant)?;
-    if !reset.is_object() {
-        return Err(EnvError::Replay("`reset` must be an object with `agents`".to_string()));
-    }
-    if let Some(key) = reset
-        .as_object()
-        .and_then(|m| m.keys().find(|k| !["agents", "respawns", "flips"].contains(&k.as_str())))
-    {
-        return Err(EnvError::Replay(format!(
-            "`reset.{key}` is not a STORM pin (agents, respawns, flips)"
-        )));
-    }
-    let agents = pinned_pair(v, "reset.agents", reset_field(reset, "agents")?)?;
-    let respawns: Vec<[[i64; 3]; NUM_AGENTS]> =
-        if reset.get("respawns").is_some() { reset_field(reset, "respawns")? } else { Vec::new() };
-    let respawns = respawns
-        .into_iter()
-        .enumerate()
-        .map(|(k, raw)| pinned_pair(v, &format!("reset.respawns[{k}]"), raw))
+    let agents = pinned_pair(v, "reset.agents", pins.agents)?;
+    let respawns = (pins.respawns.iter().enumerate())
+        .map(|(k, &raw)| pinned_pair(v, &format!("reset.respawns[{k}]"), raw))
         .collect::<Result<Vec<_>, _>>()?;
-    let flips: Vec<i64> =
-        if reset.get("flips").is_some() { reset_field(reset, "flips")? } else { Vec::new() };
-    let flips = flips
-        .into_iter()
-        .enumerate()
-        .map(|(k, f)| match f {
+    let flips = (pins.flips.iter().enumerate())
+        .map(|(k, &f)| match f {
             0 => Ok(false),
             1 => Ok(true),
             _ => Err(EnvError::Replay(format!("`reset.flips[{k}]` is {f}, not 0 or 1"))),
