@@ -13,24 +13,12 @@
 pub mod family;
 pub mod watch;
 
-/// Declares each family's module and registers the family, in `rpgc env list` order: a new
-/// env is its folder (or file) and one line of this list.
-macro_rules! families {
-    ($($module:ident::$family:ident),* $(,)?) => {
-        $(pub mod $module;)*
-
-        /// Every family, in `rpgc env list` order.
-        pub static FAMILIES: &[&dyn Family] = &[$(&$module::$family),*];
-    };
-}
-
-families! {
-    matrix::Matrix,
-    repeated::RepeatedFamily,
-    storm::StormFamily,
-    overcooked::OvercookedFamily,
-    hanabi::HanabiFamily,
-}
+// A family is its module here and its line in `FAMILIES`.
+pub mod hanabi;
+pub mod matrix;
+pub mod overcooked;
+pub mod repeated;
+pub mod storm;
 
 use std::collections::BTreeMap;
 
@@ -41,6 +29,15 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use family::{resolve, Family, MakeRequest};
+
+/// Every family, in `rpgc env list` order: the registry every env name resolves through.
+pub static FAMILIES: &[&dyn Family] = &[
+    &matrix::Matrix,
+    &repeated::RepeatedFamily,
+    &storm::StormFamily,
+    &overcooked::OvercookedFamily,
+    &hanabi::HanabiFamily,
+];
 
 /// Every game here has two seats.
 pub const NUM_AGENTS: usize = 2;

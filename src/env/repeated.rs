@@ -16,8 +16,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::family::{replay_undrawn, ReplayResult};
-use super::watch::{live_undrawn, Live, Shown};
 use super::matrix::{self, MatrixGame};
+use super::watch::{live_undrawn, Live, Shown};
 use super::{
     EnvError, EnvOptions, EnvSpec, Family, Game, MakeRequest, ReplayScript, StepOutcome, VecEnv,
     Vectorized, NUM_AGENTS,

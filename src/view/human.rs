@@ -12,8 +12,8 @@ use super::agent::{Choice, Player};
 use super::live::State;
 use super::ViewError;
 
-/// The action a typed line names: a key of the game's ([`State::keys`]) or an arrow key (up, down, right, left
-/// stand for `w`, `s`, `d`, `a`).
+/// The action a typed line names: a key of the game's ([`State::keys`]) or an arrow key (up,
+/// down, right, left stand for `w`, `s`, `d`, `a`).
 pub fn parse(state: &State, line: &str) -> Option<usize> {
     let line = line.trim_matches(|c: char| c == '\n' || c == '\r' || c == ' ');
     let arrow = match line {

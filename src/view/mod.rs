@@ -96,7 +96,7 @@ impl Episode {
             }
             frames.push(state.picture(&caption));
         }
-        frames
+        same_size(frames)
     }
 
     /// Write the animated GIF of the episode to `path`.
@@ -124,6 +124,26 @@ impl Episode {
         }
         Ok(())
     }
+}
+
+/// `frames` on canvases of one size, the largest, each in the top-left corner: a GIF's frames
+/// share one size, and a picture drawn from text (a game without pictures of its own) grows
+/// with its longest line.
+fn same_size(frames: Vec<Canvas>) -> Vec<Canvas> {
+    let width = frames.iter().map(|f| f.width).max().unwrap_or(0);
+    let height = frames.iter().map(|f| f.height).max().unwrap_or(0);
+    (frames.into_iter())
+        .map(|f| {
+            if (f.width, f.height) == (width, height) {
+                return f;
+            }
+            let mut c = Canvas::new(width, height, canvas::colour::BACKGROUND);
+            for (row, line) in f.pixels.chunks(f.width.max(1)).enumerate() {
+                c.pixels[row * width..][..line.len()].copy_from_slice(line);
+            }
+            c
+        })
+        .collect()
 }
 
 /// Load the two players `RUN[:AGENT]` (seat 0, seat 1), checking they share an env.
@@ -173,4 +193,17 @@ pub fn episode_gif(
     let episode = play_pair(&mut pair, seed, 0)?;
     episode.write_gif(path, &episode.frames())?;
     Ok(episode)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_of_other_sizes_are_padded_to_the_largest() {
+        let frames = same_size(vec![Canvas::new(3, 2, 5), Canvas::new(2, 3, 6)]);
+        assert!(frames.iter().all(|f| (f.width, f.height) == (3, 3)));
+        assert_eq!(frames[0].pixels, [5, 5, 5, 5, 5, 5, 0, 0, 0]);
+        assert_eq!(frames[1].pixels, [6, 6, 0, 6, 6, 0, 6, 6, 0]);
+    }
 }

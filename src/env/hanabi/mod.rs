@@ -19,9 +19,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::family::{replay_undrawn, ReplayResult};
 use super::watch::{read_pins, Live};
-use super::{
-    EnvError, EnvOptions, EnvSpec, Family, MakeRequest, ReplayScript, VecEnv, Vectorized,
-};
+use super::{EnvError, EnvOptions, EnvSpec, Family, MakeRequest, ReplayScript, VecEnv, Vectorized};
 
 /// The registered variants: the paper's small decks and the full game.
 const REGISTERED: [&str; 3] = ["3x3", "4x4", "5x5"];

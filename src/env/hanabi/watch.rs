@@ -140,16 +140,16 @@ fn seat_view(game: &Hanabi, seat: usize) -> String {
 }
 
 /// Card colours in Hanabi's colour order (R, Y, G, W, B, M).
-pub const CARD_COLOURS: [u8; 6] =
+pub(crate) const CARD_COLOURS: [u8; 6] =
     [colour::RED, colour::YELLOW, colour::GREEN, colour::PLATE, colour::BLUE, colour::MAGENTA];
 /// A card's size in pixels.
-pub const CARD: (i64, i64) = (34, 46);
+pub(crate) const CARD: (i64, i64) = (34, 46);
 /// Horizontal distance between cards.
-pub const CARD_STEP: i64 = 40;
+pub(crate) const CARD_STEP: i64 = 40;
 /// Left edge of the cards (after the row labels).
-pub const CARDS_LEFT: i64 = 40;
+pub(crate) const CARDS_LEFT: i64 = 40;
 /// Top of player `p`'s hand.
-pub const HAND_TOP: [i64; 2] = [HEADER + 86, HEADER + 160];
+pub(crate) const HAND_TOP: [i64; 2] = [HEADER + 86, HEADER + 160];
 
 fn ink_on(fill: u8) -> u8 {
     match fill {
@@ -175,7 +175,7 @@ fn tokens(c: &mut Canvas, y: i64, label: &str, left: usize, max: usize, on: u8) 
 }
 
 /// Draw a Hanabi state.
-pub fn draw(game: &Hanabi) -> Canvas {
+pub(crate) fn draw(game: &Hanabi) -> Canvas {
     let rules = game.rules();
     let columns = rules.hand_size.max(rules.colors) as i64;
     let width = (CARDS_LEFT + columns * CARD_STEP + 8).max(320);

@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 
 use super::{resolve, Cell, Item, Overcooked, POT_EMPTY, POT_FULL, POT_READY};
 use crate::env::watch::canvas::{colour, Canvas};
-use crate::env::watch::{arrow, header, Caption, Live, Recorder, Recording, Shown, HEADER, SEAT_COLOURS};
+use crate::env::watch::{
+    arrow, header, Caption, Live, Recorder, Recording, Shown, HEADER, SEAT_COLOURS,
+};
 use crate::env::{EnvError, Game, NUM_AGENTS};
 
 /// A replay script's `reset` for Overcooked: the cooks' initial facings, 0 up, 1 down,
@@ -59,7 +61,7 @@ impl Shown for Overcooked {
 }
 
 /// Side of an Overcooked cell in pixels.
-pub const KITCHEN_CELL: i64 = 48;
+pub(crate) const KITCHEN_CELL: i64 = 48;
 /// Screen steps of an Overcooked facing (up, down, right, left: the layout's `DIR_TO_VEC`).
 const KITCHEN_DIRS: [(i64, i64); 4] = [(0, -1), (0, 1), (1, 0), (-1, 0)];
 
@@ -95,13 +97,13 @@ fn draw_pot(c: &mut Canvas, (cx, cy): (i64, i64), status: u8) {
 }
 
 /// The top-left pixel of kitchen cell `cell`.
-pub fn kitchen_cell_origin(game: &Overcooked, cell: usize) -> (i64, i64) {
+pub(crate) fn kitchen_cell_origin(game: &Overcooked, cell: usize) -> (i64, i64) {
     let w = game.layout().width;
     ((cell % w) as i64 * KITCHEN_CELL, HEADER + (cell / w) as i64 * KITCHEN_CELL)
 }
 
 /// Draw an Overcooked state.
-pub fn draw(game: &Overcooked, caption: &Caption) -> Canvas {
+pub(crate) fn draw(game: &Overcooked, caption: &Caption) -> Canvas {
     let layout = game.layout();
     let (w, h) = (layout.width as i64, layout.height as i64);
     let mut c =

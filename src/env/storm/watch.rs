@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 
 use super::{game, lookup, Draws, Pos, Storm, Variant, VARIANTS};
 use crate::env::watch::canvas::{colour, Canvas};
-use crate::env::watch::{arrow, header, Caption, Live, Recorder, Recording, Shown, HEADER, SEAT_COLOURS};
+use crate::env::watch::{
+    arrow, header, Caption, Live, Recorder, Recording, Shown, HEADER, SEAT_COLOURS,
+};
 use crate::env::{EnvError, Game, StepOutcome, NUM_AGENTS};
 
 /// A replay script's `reset` for STORM: the agents' start, then every soft reset's respawn
@@ -35,7 +37,7 @@ fn pin(p: Pos) -> [i64; 3] {
 
 /// STORM's draws from a ChaCha stream, written down as they are made.
 #[derive(Clone, Debug)]
-pub struct StormRecorder {
+pub(crate) struct StormRecorder {
     pins: StormPins,
 }
 
@@ -64,7 +66,12 @@ impl Draws for Drawn<'_> {
 impl Recorder<Storm> for StormRecorder {
     type Pins = StormPins;
 
-    fn step(&mut self, game: &mut Storm, joint: [usize; NUM_AGENTS], rng: &mut ChaCha8Rng) -> StepOutcome {
+    fn step(
+        &mut self,
+        game: &mut Storm,
+        joint: [usize; NUM_AGENTS],
+        rng: &mut ChaCha8Rng,
+    ) -> StepOutcome {
         let Ok(outcome) = game.advance(joint, &mut Drawn { rng, pins: &mut self.pins });
         outcome
     }
@@ -99,9 +106,9 @@ impl Shown for Storm {
 }
 
 /// Side of a STORM cell in pixels.
-pub const STORM_CELL: i64 = 40;
+pub(crate) const STORM_CELL: i64 = 40;
 /// Thickness of STORM's wall.
-pub const STORM_WALL: i64 = 8;
+pub(crate) const STORM_WALL: i64 = 8;
 
 fn storm_variant(game: &Storm) -> Option<&'static Variant> {
     let name = &game.spec().name;
@@ -114,11 +121,11 @@ fn storm_size(game: &Storm) -> i64 {
 
 /// The cell `storm:sabotage` punishes (both lose 0.1 on every step either agent stands on
 /// it; see `Variant::sabotage`), as (row x, column y).
-pub const SABOTAGE_CELL: (i64, i64) = (0, 0);
+pub(crate) const SABOTAGE_CELL: (i64, i64) = (0, 0);
 
 /// Thickness of the sabotage cell's magenta frame inside its grid line: wider than the gap
 /// an agent's square leaves (3 pixels), so the frame still shows around an agent on the cell.
-pub const SABOTAGE_FRAME: i64 = 5;
+pub(crate) const SABOTAGE_FRAME: i64 = 5;
 
 /// Screen direction of STORM facing `dir` (0 +y right, 1 +x down, 2 left, 3 up).
 fn storm_screen_dir(dir: u8) -> (i64, i64) {
@@ -126,12 +133,12 @@ fn storm_screen_dir(dir: u8) -> (i64, i64) {
 }
 
 /// The top-left pixel of STORM cell `(x, y)` (row x, column y).
-pub fn storm_cell_origin(x: i64, y: i64) -> (i64, i64) {
+pub(crate) fn storm_cell_origin(x: i64, y: i64) -> (i64, i64) {
     (STORM_WALL + y * STORM_CELL, HEADER + STORM_WALL + x * STORM_CELL)
 }
 
 /// Draw a STORM state.
-pub fn draw(game: &Storm, caption: &Caption) -> Canvas {
+pub(crate) fn draw(game: &Storm, caption: &Caption) -> Canvas {
     let g = storm_size(game);
     let side = g * STORM_CELL + 2 * STORM_WALL;
     let mut c = Canvas::new(side as usize, (HEADER + side + 44) as usize, colour::BACKGROUND);

@@ -204,13 +204,19 @@ pub fn read_pins<T: serde::de::DeserializeOwned>(reset: &serde_json::Value) -> R
 }
 
 /// Height of the caption strip above a picture.
-pub const HEADER: i64 = 22;
+pub(crate) const HEADER: i64 = 22;
 
 /// Seat colours: seat 0 red, seat 1 blue (STORM's own agent colours).
-pub const SEAT_COLOURS: [u8; 2] = [colour::RED, colour::BLUE];
+pub(crate) const SEAT_COLOURS: [u8; 2] = [colour::RED, colour::BLUE];
 
 /// A filled arrow head from `(cx, cy)` towards unit direction `(dx, dy)`.
-pub fn arrow(c: &mut Canvas, (cx, cy): (i64, i64), (dx, dy): (i64, i64), len: i64, fill: u8) {
+pub(crate) fn arrow(
+    c: &mut Canvas,
+    (cx, cy): (i64, i64),
+    (dx, dy): (i64, i64),
+    len: i64,
+    fill: u8,
+) {
     let tip = (cx + dx * len, cy + dy * len);
     let back = (cx - dx * len / 2, cy - dy * len / 2);
     let (px, py) = (-dy, dx);
@@ -222,7 +228,7 @@ pub fn arrow(c: &mut Canvas, (cx, cy): (i64, i64), (dx, dy): (i64, i64), len: i6
 }
 
 /// The caption strip: `text` on a panel across the top.
-pub fn header(c: &mut Canvas, text: &str) {
+pub(crate) fn header(c: &mut Canvas, text: &str) {
     c.rect(0, 0, c.width as i64, HEADER, colour::PANEL);
     c.text(6, 4, 2, text, colour::INK);
 }
@@ -230,14 +236,18 @@ pub fn header(c: &mut Canvas, text: &str) {
 /// Pixels per font pixel of [`text_picture`]'s lines.
 const TEXT_SCALE: i64 = 2;
 
+/// The fewest characters a [`text_picture`] line has room for, so that the pictures of one
+/// game's states (whose lines differ in length) are mostly of one size.
+const TEXT_COLUMNS: usize = 48;
+
 /// The picture of a game without one of its own: its ASCII render in the bitmap font under a
 /// caption strip with both seats' returns.
-pub fn text_picture(ascii: &str, caption: &Caption) -> Canvas {
+pub(crate) fn text_picture(ascii: &str, caption: &Caption) -> Canvas {
     use canvas::{GLYPH_ADVANCE, GLYPH_HEIGHT};
     let [r0, r1] = caption.returns;
     let title = format!("R {r0:+.2} / {r1:+.2}");
     let lines: Vec<&str> = ascii.lines().collect();
-    let widest = lines.iter().map(|l| l.chars().count()).chain([title.chars().count()]).max();
+    let widest = lines.iter().map(|l| l.chars().count()).chain([TEXT_COLUMNS]).max();
     let advance = GLYPH_ADVANCE as i64 * TEXT_SCALE;
     let line_height = (GLYPH_HEIGHT as i64 + 3) * TEXT_SCALE;
     let width = 12 + widest.unwrap_or(0) as i64 * advance;
@@ -272,7 +282,7 @@ mod tests {
     #[test]
     fn the_text_picture_holds_every_line_under_the_caption() {
         let c = text_picture("AB\nC", &Caption { returns: [1.0, -0.5] });
-        assert_eq!(c.width as i64, 12 + "R +1.00 / -0.50".len() as i64 * 12);
+        assert_eq!(c.width as i64, 12 + TEXT_COLUMNS as i64 * 12);
         assert_eq!(c.height as i64, HEADER + 12 + 2 * 20);
         assert_eq!(c.get(3, 3), colour::PANEL);
         // 'A' starts at the left of row 0 with its top row's middle pixels.
