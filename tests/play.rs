@@ -196,6 +196,67 @@ fn the_gif_has_one_frame_per_state_and_shows_the_reset() {
     assert_ne!(frames[0], frames[frames.len() - 1], "the step counter at least changes");
 }
 
+/// An env with no pictures or keys of its own (the repeated coordination game) is watched,
+/// played and replayed through the same path as the others, by the defaults its family gets:
+/// the GIF and the viewer show its ASCII render, a person types action indices, and every
+/// episode file replays to the same rewards.
+#[test]
+fn an_env_without_pictures_is_watched_played_and_replayed_by_the_defaults() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = train(tmp.path(), "repeated:coordination");
+    let out = tmp.path().join("episodes");
+    let run_s = run.to_str().unwrap();
+    let args = ["play", run_s, "--seed", "3", "--gif", "--html", "--png", "--out"];
+    ok(&rpgc(&[&args[..], &[out.to_str().unwrap()]].concat()));
+    let steps = steps_file(&out.join("episode-0.steps.json"));
+    assert_eq!(steps.steps.len(), 3, "the horizon");
+    assert_eq!(steps.action_names, ["action 0", "action 1"]);
+    let script = std::fs::read_to_string(out.join("episode-0.json")).unwrap();
+    assert!(script.contains("\"reset\": null"), "nothing to pin: {script}");
+    let lines = ok(&rpgc(&["env", "replay", out.join("episode-0.json").to_str().unwrap()]));
+    let rewards: Vec<[f32; 2]> = (lines.lines().skip(1))
+        .map(|l| {
+            serde_json::from_value(
+                serde_json::from_str::<serde_json::Value>(l).unwrap()["reward"].clone(),
+            )
+            .unwrap()
+        })
+        .collect();
+    assert_eq!(rewards, steps.steps.iter().map(|s| s.reward).collect::<Vec<_>>());
+    let (w, h, frames) = gif_frames(&out.join("episode-0.gif"));
+    assert_eq!(frames.len(), 4, "the reset and three steps");
+    assert_eq!(frames[0][0], colour::PANEL, "the caption strip");
+    assert!(frames[0].contains(&colour::INK) && w > 100 && h > 40, "the ASCII render is drawn");
+    assert_ne!(frames[0], frames[3], "the step counter changes");
+    assert_eq!(std::fs::read_dir(out.join("episode-0-frames")).unwrap().count(), 4);
+    let html = std::fs::read_to_string(out.join("episode-0.html")).unwrap();
+    assert!(html.contains("\"action_names\":[\"action 0\",\"action 1\"]"), "{}", &html[..200]);
+
+    // A person in seat 0 types action indices; a key that names no action is refused.
+    let human = tmp.path().join("human");
+    let mut child = common::command(
+        tmp.path(),
+        None,
+        &["play", run_s, "--human", "0", "--seed", "3", "--out", human.to_str().unwrap()],
+    )
+    .stdin(std::process::Stdio::piped())
+    .stdout(std::process::Stdio::piped())
+    .spawn()
+    .unwrap();
+    use std::io::Write as _;
+    child.stdin.take().unwrap().write_all(b"7\n1\n1\n0\n").unwrap();
+    let played = child.wait_with_output().unwrap();
+    let screen = ok(&played);
+    assert!(screen.contains("`7` is not a key of this game"), "{screen}");
+    assert!(screen.contains("you are agent 0"), "{screen}");
+    let steps = steps_file(&human.join("episode-0.steps.json"));
+    let mine: Vec<usize> = steps.steps.iter().map(|s| s.actions[0]).collect();
+    assert_eq!(mine, [1, 1, 0]);
+    assert_eq!(steps.agents[0], "human");
+    let replayed = ok(&rpgc(&["env", "replay", human.join("episode-0.json").to_str().unwrap()]));
+    assert_eq!(replayed.lines().count(), 4);
+}
+
 fn have(program: &str) -> bool {
     Command::new("sh")
         .arg("-c")
