@@ -1,0 +1,333 @@
+//! Planning: a study file at one budget becomes a list of runs with stable ids, their fixed
+//! agents resolved to other runs, and dependency waves. Every check runs here, before anything
+//! is launched, and each error names the file and the field: [`plan`] orders the work, the
+//! expansion of groups into runs is in `expand`, the checks are in `validate`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use petgraph::graph::DiGraph;
+
+use super::file::{self, Budget, Evaluation, Figure, Group, StudyFile, SweepKey, Table};
+use super::StudyError;
+use crate::compile::Role;
+use crate::train::config::MAX_UPDATES;
+
+mod expand;
+mod validate;
+
+pub use expand::config_text;
+use expand::*;
+pub use validate::EVAL_MEMORY_GIB;
+use validate::*;
+
+/// A fixed agent of a run and where it comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannedLoad {
+    /// The fixed agent of this run's spec.
+    pub agent: String,
+    /// Index of the run it is loaded from.
+    pub run: usize,
+    /// The agent of that run, when it is named.
+    pub source_agent: Option<String>,
+}
+
+/// One `rpgc train` process.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannedRun {
+    /// Stable id from the group, the swept values and the seed; also its dir name.
+    pub id: String,
+    /// Index of its group in the study file.
+    pub group: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Spec file.
+    pub spec: PathBuf,
+    /// Env.
+    pub env: String,
+    /// `--set` params.
+    pub sets: Vec<(String, f64)>,
+    /// Config keys (become the run's `--config` file).
+    pub config: BTreeMap<String, ron::Value>,
+    /// Fixed agents.
+    pub loads: Vec<PlannedLoad>,
+    /// `--updates`.
+    pub updates: usize,
+    /// The swept values: key → value as text (load sweeps as [`SweepKey::Load`] → group).
+    pub point: BTreeMap<SweepKey, String>,
+    /// Its run dir.
+    pub dir: PathBuf,
+}
+
+impl PlannedRun {
+    /// Whether its config records every agent's policies each update (`record_policies`),
+    /// which a claim's `Swings` reads.
+    pub fn records_policies(&self) -> bool {
+        matches!(self.config.get("record_policies"), Some(ron::Value::Bool(true)))
+    }
+}
+
+/// A checked study at one budget.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// The study file.
+    pub file: StudyFile,
+    /// Its path.
+    pub path: PathBuf,
+    /// The study's name (the file stem).
+    pub name: String,
+    /// The budget's name.
+    pub budget_name: String,
+    /// The budget.
+    pub budget: Budget,
+    /// Output folder: `runs/`, `configs/`, `logs/`, `eval/`, `csv/`, `figures/`, `report.md`.
+    pub out: PathBuf,
+    /// Every run.
+    pub runs: Vec<PlannedRun>,
+    /// Runs by dependency level: a run's fixed agents come from earlier waves.
+    pub waves: Vec<Vec<usize>>,
+}
+
+impl Plan {
+    /// Runs of group `name`, or of one sweep point of it: a cohort name
+    /// `NAME[KEY=VALUE, …]` ([`Plan::cohorts`]) selects the runs whose swept values are those.
+    pub fn runs_of(&self, name: &str) -> Vec<usize> {
+        let (group, selector) = split_cohort(name);
+        (0..self.runs.len())
+            .filter(|&i| self.file.runs[self.runs[i].group].name == group)
+            .filter(|&i| {
+                let point = &self.runs[i].point;
+                selector
+                    .iter()
+                    .all(|(k, v)| point.iter().any(|(pk, pv)| pk.name() == *k && pv == v))
+            })
+            .collect()
+    }
+
+    /// What the report shows of `name` as one row, curve, bar or population: `name` itself
+    /// when its runs are one sweep point (or it already names one), else one cohort per
+    /// point, `NAME[KEY=VALUE, …]` in the plan's order, so that runs of different points
+    /// are never pooled as if they were seeds.
+    pub fn cohorts(&self, name: &str) -> Vec<String> {
+        let (group, selector) = split_cohort(name);
+        if !selector.is_empty() {
+            return vec![name.to_string()];
+        }
+        let mut points: Vec<String> = Vec::new();
+        for i in self.runs_of(group) {
+            let p = point_text(&self.runs[i].point);
+            if !points.contains(&p) {
+                points.push(p);
+            }
+        }
+        match points.len() {
+            0 | 1 => vec![name.to_string()],
+            _ => points.into_iter().map(|p| format!("{group}[{p}]")).collect(),
+        }
+    }
+
+    /// The report's name of cohort `name` (a group, or a group with its swept values,
+    /// `ad_rpg[lambda=0.5]`): the group's `label` in place of its name, the values kept.
+    /// A name of no group is returned as it is.
+    pub fn cohort_label(&self, name: &str) -> String {
+        let (group, _) = split_cohort(name);
+        match self.file.runs.iter().find(|g| g.name == group) {
+            Some(g) => format!("{}{}", g.label(), &name[group.len()..]),
+            None => name.to_string(),
+        }
+    }
+
+    /// The group of run `i`.
+    pub fn group_of(&self, i: usize) -> &Group {
+        &self.file.runs[self.runs[i].group]
+    }
+
+    /// The config file of run `i`, when it has config keys.
+    pub fn config_file(&self, i: usize) -> Option<PathBuf> {
+        (!self.runs[i].config.is_empty())
+            .then(|| self.out.join("configs").join(format!("{}.ron", self.runs[i].id)))
+    }
+
+    /// The report's path.
+    pub fn report_path(&self) -> PathBuf {
+        self.out.join("report.md")
+    }
+
+    /// Refuse `path` unless it lies inside the output folder once links and `..` are
+    /// resolved: a study writes and deletes only under `--out`.
+    ///
+    /// # Errors
+    /// A path outside, or one whose links cannot be resolved (a dangling link).
+    pub fn check_inside_out(&self, path: &Path) -> Result<(), StudyError> {
+        let out = super::resolve(&self.out)?;
+        let resolved = super::resolve(path)?;
+        if resolved.starts_with(&out) {
+            return Ok(());
+        }
+        Err(StudyError::io(
+            path,
+            format!(
+                "resolves to {}, outside the study's output folder {}: refusing to write or \
+                 delete it",
+                resolved.display(),
+                out.display()
+            ),
+        ))
+    }
+
+    /// Refuse to launch run `i` unless its dir, log and config file lie inside `--out`, and
+    /// no file or folder rpgc writes inside its run dir is a link.
+    ///
+    /// # Errors
+    /// The first of them outside (see [`Plan::check_inside_out`]), or the first link.
+    pub fn check_run_paths(&self, i: usize) -> Result<(), StudyError> {
+        self.check_inside_out(&self.runs[i].dir)?;
+        crate::run::Dir::new(&self.runs[i].dir).refuse_links(crate::run::Keeper::Study)?;
+        self.check_inside_out(&super::runner::log_path(self, i))?;
+        match self.config_file(i) {
+            Some(cfg) => self.check_inside_out(&cfg),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The default output folder of a study at a budget.
+pub fn default_out(name: &str, budget: &str) -> PathBuf {
+    PathBuf::from("runs").join("studies").join(name).join(budget)
+}
+
+/// Read, check and expand study `path` at `budget` into `out` (default [`default_out`]).
+///
+/// # Errors
+/// Any problem of the file, naming the field: unknown keys, a budget it does not have, an
+/// unknown spec, env, param or config key, a load of a group or agent that does not exist, a
+/// cycle of loads, evaluations or tables naming what does not exist.
+pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, StudyError> {
+    let study = file::read(path)?;
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let Some(b) = study.budgets.get(budget).cloned() else {
+        let names: Vec<&str> = study.budgets.keys().map(String::as_str).collect();
+        return Err(StudyError::at(
+            path,
+            "budgets",
+            format!(
+                "no budget `{budget}`{}; this study has {}",
+                near(budget, names.iter().copied()),
+                names.join(", ")
+            ),
+        ));
+    };
+    let base = path.parent().unwrap_or(Path::new("."));
+    check_budget(path, base, &study, budget, &b)?;
+    let order = group_order(path, &study)?;
+    let mut agents: Vec<Vec<(String, Role)>> = vec![Vec::new(); study.runs.len()];
+    let mut series: Vec<Vec<String>> = vec![Vec::new(); study.runs.len()];
+    for &g in &order {
+        (agents[g], series[g]) = check_group(path, base, &study, g, (budget, &b), &agents)?;
+    }
+    if out.is_none() && !is_safe_name(&name) {
+        return Err(StudyError::at(
+            path,
+            "",
+            format!(
+                "`{name}` cannot name the default output folder: rename the file or give --out"
+            ),
+        ));
+    }
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| default_out(&name, budget));
+    let included = included_groups(path, &study, budget, &b)?;
+    let mut runs: Vec<PlannedRun> = Vec::new();
+    for &g in order.iter().filter(|&&g| included[g]) {
+        expand_group(path, base, &study, g, (budget, &b), (&out, &included), &mut runs)?;
+    }
+    let mut level = vec![0usize; runs.len()];
+    for i in 0..runs.len() {
+        level[i] = runs[i].loads.iter().map(|l| level[l.run] + 1).max().unwrap_or(0);
+    }
+    let depth = level.iter().max().map_or(0, |m| m + 1);
+    let waves = (0..depth).map(|w| (0..runs.len()).filter(|&i| level[i] == w).collect()).collect();
+    let plan = Plan {
+        file: study,
+        path: path.to_path_buf(),
+        name,
+        budget_name: budget.into(),
+        budget: b,
+        out,
+        runs,
+        waves,
+    };
+    check_report(&plan)?;
+    check_report_names(&plan, &agents, &series)?;
+    Ok(plan)
+}
+
+/// The most runs a study may plan at one budget, so that planning and `study status` stay
+/// fast (a sweep's points multiply).
+pub const MAX_RUNS: usize = 100_000;
+
+/// The longest run id: its files (`runs/ID`, `configs/ID.ron`, `logs/ID.log`) stay within
+/// the 255 bytes a file name may have on common file systems.
+pub const MAX_RUN_ID: usize = 200;
+
+/// Whether `s` may be part of a run id, a file name or a script word: ASCII letters, digits,
+/// `_`, `.` and `-`, not empty and not starting with `.` or `-` (no hidden files, no options,
+/// no path separators, nothing a shell expands).
+pub fn is_safe_name(s: &str) -> bool {
+    !s.is_empty()
+        && !s.starts_with(['.', '-'])
+        && s.len() <= 128
+        && s.chars().all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c))
+}
+
+/// A group or cohort name split into the group and the point it selects:
+/// `g[lambda=0.5, base_lr=0.1]` → (`g`, [(`lambda`, `0.5`), (`base_lr`, `0.1`)]).
+pub fn split_cohort(name: &str) -> (&str, Vec<(&str, &str)>) {
+    let Some((group, rest)) = name.split_once('[') else { return (name, Vec::new()) };
+    let inner = rest.strip_suffix(']').unwrap_or(rest);
+    let pairs = inner
+        .split(", ")
+        .filter_map(|kv| kv.split_once('='))
+        .map(|(k, v)| (k.trim(), v.trim()))
+        .collect();
+    (group, pairs)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    /// A spec's `param eps` trains as the spec writes it unless something sets it, while the
+    /// paper's partner-play weight is a per-env hyperparameter: so every run of a shipped
+    /// study whose spec declares `eps` states it (`set: {"eps": …}` or config
+    /// `partner_play`), and none trains the spec's default by omission.
+    #[test]
+    fn shipped_studies_state_partner_play_wherever_a_spec_declares_eps() {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let mut unstated = Vec::new();
+        let mut checked = 0;
+        for entry in std::fs::read_dir(root.join("studies")).unwrap() {
+            let path = entry.unwrap().path();
+            let file = super::super::file::read(&path).unwrap();
+            for budget in file.budgets.keys() {
+                let tmp = tempfile::tempdir().unwrap();
+                let plan = super::plan(&path, budget, Some(tmp.path())).unwrap();
+                for run in &plan.runs {
+                    let text = std::fs::read_to_string(&run.spec).unwrap();
+                    let declares = crate::spec::parse(&text).unwrap().items.iter().any(|item| {
+                        matches!(item, crate::spec::ast::TopItem::Param { name, .. } if name.text == "eps")
+                    });
+                    if !declares {
+                        continue;
+                    }
+                    checked += 1;
+                    let set = run.sets.iter().any(|(k, _)| k == "eps");
+                    if !set && !run.config.contains_key("partner_play") {
+                        unstated.push(format!("{} {budget} {}", path.display(), run.id));
+                    }
+                }
+            }
+        }
+        assert!(checked > 50, "runs checked: {checked}");
+        assert!(unstated.is_empty(), "{} runs:\n{}", unstated.len(), unstated.join("\n"));
+    }
+}
