@@ -63,7 +63,9 @@ pub fn train(
     };
     let planned = py.detach(|| match config_json {
         Some(text) => serde_json::from_str::<ConfigFile>(&text)
-            .map_err(|e| rpgc::run::PlanError::Run(RunError::Train(TrainError::Config(e.to_string()))))
+            .map_err(|e| {
+                rpgc::run::PlanError::Run(RunError::Train(TrainError::Config(e.to_string())))
+            })
             .and_then(|file| rpgc::run::plan_with_config(&request, Some(file))),
         None => rpgc::run::plan(&request),
     });

@@ -175,6 +175,8 @@ impl Family for StormFamily {
     }
 
     fn replay(&self, variant: &str, script: &ReplayScript, render: bool) -> ReplayResult {
+        // An unknown variant is the script's first fault, before its pins are read.
+        lookup(variant)?;
         replay(variant, &read_pins(&script.reset)?, &script.actions, render)
     }
 
