@@ -1,6 +1,6 @@
 //! The env family interface: each family (matrix, repeated, storm, overcooked, hanabi) declares its
 //! name, its registered variants and how to make, replay and play live a variant.
-//! [`FAMILIES`](super::FAMILIES) is the registry every env name resolves through.
+//! [`super::FAMILIES`] is the registry every env name resolves through.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

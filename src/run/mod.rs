@@ -2,7 +2,7 @@
 //! that reads a run back (eval, view, study, the CLI, Python): [`Dir`] knows every file a run
 //! dir holds and reads and writes each as a typed value; the run's record ([`record`]), its
 //! one checkpoint ([`checkpoint`]) and the lock of the process training in it ([`lock`]) sit
-//! on a `Dir`; [`plan`] turns a request into a typed [`Plan`], the driver ([`driver`]) starts,
+//! on a `Dir`; [`plan()`] turns a request into a typed [`Plan`], the driver ([`driver`]) starts,
 //! resumes and observes a run, and [`TrainedPolicy`] is the one way to load a trained policy.
 
 pub mod checkpoint;

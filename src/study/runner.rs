@@ -43,7 +43,7 @@ pub fn state(plan: &Plan, i: usize) -> RunState {
     }
 }
 
-/// The `rpgc train` arguments of run `i`: its request ([`super::identity::request`], the
+/// The `rpgc train` arguments of run `i`: its request (`identity::request`, the
 /// one builder of a planned run's training request) as a command line. The one place that
 /// knows the train command line.
 pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {

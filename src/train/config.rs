@@ -77,7 +77,7 @@ pub struct Config {
     pub manipulator_max_grad_norm: f32,
     /// Partner-play weight. Where the spec declares `param eps`, this is the `eps` the run
     /// trains with: the spec's own default unless `--set eps=…` or a config file's
-    /// `partner_play` gives another ([`crate::train::EpsSource`]).
+    /// `partner_play` gives another ([`crate::run::EpsSource`]).
     pub partner_play: f64,
     /// Reference-code option: add 1 to bases' normalized advantages.
     pub base_advantage_shift: bool,

@@ -1,12 +1,12 @@
-//! The report of a study, in three phases. [`measure`] reads the finished runs and computes
+//! The report of a study, in three phases. `measure` reads the finished runs and computes
 //! what needs computing: the evaluations (cached as long CSVs under `eval/`, each under a hash
 //! of its inputs), a uniform-random pair per env evaluated the same way, and the episodes the
-//! figures show. [`model`] is a pure function of that data: the verdict of each of the
+//! figures show. `model` is a pure function of that data: the verdict of each of the
 //! paper's claims the study states ([`super::claims`]), the paper's tables filled with
 //! measured numbers beside the paper's (each seed's value below five seeds, the mean with its
 //! 95% bootstrap interval over seeds from five) and what every figure shows. Last, the texts
-//! are formatted ([`render`]: `report.md`, `claims.json`, `csv/training.csv.gz`) and the
-//! figures drawn ([`draw`]: SVG and PNG, GIFs) from the model, and written.
+//! are formatted (`render`: `report.md`, `claims.json`, `csv/training.csv.gz`) and the
+//! figures drawn (`draw`: SVG and PNG, GIFs) from the model, and written.
 
 mod data;
 pub(crate) mod doc;
