@@ -14,7 +14,10 @@ use crate::errors;
 pub fn run_metrics(py: Python<'_>, dir: PathBuf) -> PyResult<String> {
     let records = py.detach(|| Dir::new(dir).metric_records());
     let records = records.map_err(|e| errors::diagnostic(&e))?;
-    Ok(serde_json::Value::Array(records).to_string())
+    // Each record as the file spells it: a parse to f64 and back may move a long decimal's
+    // last digit.
+    let texts: Vec<&str> = records.iter().map(|r| r.get()).collect();
+    Ok(format!("[{}]", texts.join(",")))
 }
 
 /// The summary of run dir `dir` as JSON, or `None` when it has none (the run has not
@@ -25,6 +28,6 @@ pub fn run_summary(py: Python<'_>, dir: PathBuf) -> PyResult<Option<String>> {
     if !run.has_summary() {
         return Ok(None);
     }
-    let summary = py.detach(|| run.summary()).map_err(|e| errors::diagnostic(&e))?;
-    Ok(Some(serde_json::to_string(&summary).unwrap_or_default()))
+    let text = py.detach(|| run.summary_text()).map_err(|e| errors::diagnostic(&e))?;
+    Ok(Some(text))
 }

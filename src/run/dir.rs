@@ -355,12 +355,13 @@ impl Dir {
         self.metrics_lines()
     }
 
-    /// Every update's record as the file holds it, each line as JSON (of a published run, the
-    /// parts it keeps): for readers that take every field as it is, such as Python's.
+    /// Every update's record as the file spells it, each line's text checked to be JSON (of a
+    /// published run, the parts it keeps): for readers that parse every field themselves,
+    /// such as Python's, so each number reaches them as written.
     ///
     /// # Errors
     /// As [`Dir::metrics`].
-    pub fn metric_records(&self) -> Result<Vec<serde_json::Value>, RunError> {
+    pub fn metric_records(&self) -> Result<Vec<Box<serde_json::value::RawValue>>, RunError> {
         self.metrics_lines()
     }
 
@@ -490,6 +491,21 @@ impl Dir {
     /// A missing or malformed `summary.json`, naming it and how to write it again
     /// (a `--resume` of the finished run writes it from the checkpoint and the metrics).
     pub fn summary(&self) -> Result<Summary, RunError> {
+        Ok(self.summary_checked()?.1)
+    }
+
+    /// The summary's text as written, checked to be a summary: for readers that parse the
+    /// numbers themselves (Python), so each reaches them as the file spells it (a parse to
+    /// f64 and back may move a long decimal's last digit).
+    ///
+    /// # Errors
+    /// As [`Dir::summary`].
+    pub fn summary_text(&self) -> Result<String, RunError> {
+        Ok(self.summary_checked()?.0)
+    }
+
+    /// The summary's text and its typed reading.
+    fn summary_checked(&self) -> Result<(String, Summary), RunError> {
         let path = self.summary_path();
         let again = format!(
             "`rpgc train --resume --out {}` writes it again from the run's checkpoint",
@@ -498,8 +514,9 @@ impl Dir {
         let text = crate::io::read_text(&path, crate::io::MAX_INPUT_BYTES).map_err(|e| {
             RunError::file(&path, format!("cannot read: {}; {again}", input_reason(&e)))
         })?;
-        serde_json::from_str(&text)
-            .map_err(|e| RunError::file(&path, format!("cannot read: {e}; {again}")))
+        let summary = serde_json::from_str(&text)
+            .map_err(|e| RunError::file(&path, format!("cannot read: {e}; {again}")))?;
+        Ok((text, summary))
     }
 
     /// Whether the summary is there and whole JSON. Only its syntax is checked, so
