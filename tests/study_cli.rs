@@ -188,6 +188,29 @@ fn two_wave_study(dir: &Path, victim_updates: usize) -> PathBuf {
     file
 }
 
+/// Train the self-play victim of seed 1 into `run` for 2 updates with a two-wave study's
+/// config, as a kill after its second checkpoint leaves a run of 4 updates.
+fn train_partial_victim(tmp: &Path, run: &Path) {
+    let cfg = tmp.join("cfg.ron");
+    std::fs::write(&cfg, "(checkpoint_every: 1, hidden: [8], num_envs: 8)").unwrap();
+    let p = rpgc(&[
+        "train",
+        &spec("sp"),
+        "--env",
+        "matrix:demo",
+        "--seed",
+        "1",
+        "--updates",
+        "2",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(p.status.success(), "{}", text(&p));
+}
+
 fn first_metrics_line(dir: &Path) -> String {
     let text = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
     text.lines().next().unwrap_or_default().to_string()
@@ -205,24 +228,7 @@ fn an_interrupted_study_resumes_without_redoing_finished_runs() {
     // A partial run, as a kill after its second checkpoint leaves it: the victim of seed 1
     // trained for 2 of its 4 updates with the study's config.
     let partial = out.join("runs/sp-s1");
-    let cfg = tmp.path().join("cfg.ron");
-    std::fs::write(&cfg, "(checkpoint_every: 1, hidden: [8], num_envs: 8)").unwrap();
-    let p = rpgc(&[
-        "train",
-        &spec("sp"),
-        "--env",
-        "matrix:demo",
-        "--seed",
-        "1",
-        "--updates",
-        "2",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        partial.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(p.status.success(), "{}", text(&p));
+    train_partial_victim(tmp.path(), &partial);
     let partial_first = first_metrics_line(&partial);
     let st = text(&rpgc(&["study", "status", f, "--out", o]));
     assert!(st.contains("0 done, 1 partial, 3 not started"), "{st}");
@@ -480,24 +486,7 @@ fn study_with_a_partial_run(dir: &Path) -> (PathBuf, PathBuf) {
     let partial = out.join("runs/sp-s1");
     std::fs::remove_dir_all(&partial).unwrap();
     std::fs::remove_file(out.join("report.md")).unwrap();
-    let cfg = dir.join("cfg.ron");
-    std::fs::write(&cfg, "(checkpoint_every: 1, hidden: [8], num_envs: 8)").unwrap();
-    let p = rpgc(&[
-        "train",
-        &spec("sp"),
-        "--env",
-        "matrix:demo",
-        "--seed",
-        "1",
-        "--updates",
-        "2",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        partial.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(p.status.success(), "{}", text(&p));
+    train_partial_victim(dir, &partial);
     // The record of an update the checkpoint does not hold yet, with a return no update had.
     let metrics = partial.join("metrics.jsonl");
     let mut records = std::fs::read_to_string(&metrics).unwrap();
