@@ -225,6 +225,37 @@ fn a_game_file_is_known_by_its_content() {
     assert!(text(&o).contains("is not the game"), "{}", text(&o));
 }
 
+/// A game file edited only in comments and layout, or with its table spelled another way
+/// (`payoffs` for the equal `common`), is the game the run was trained on: `--resume`
+/// continues it, `eval` plays it and a study finds its run current. A changed payoff is not.
+#[test]
+fn a_game_file_edited_in_comments_or_layout_is_the_same_game() {
+    let tmp = tempfile::tempdir().unwrap();
+    let game = tmp.path().join("game.ron");
+    std::fs::write(&game, "(common: [[1.0, 0.0], [0.0, 1.0]])").unwrap();
+    let env = "matrix:game.ron";
+    let o = train(tmp.path(), &[&spec("sp"), "--env", env, "--updates", "2", "--out", "r"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let relaid = "// the coordination game\n(\n    common: [\n        [1.0, 0.0],\n        \
+                  [0.0, 1.0],\n    ],\n)\n";
+    std::fs::write(&game, relaid).unwrap();
+    let o =
+        train(tmp.path(), &[&spec("sp"), "--env", env, "--updates", "3", "--out", "r", "--resume"]);
+    assert!(o.status.success(), "comments and layout: {}", text(&o));
+    std::fs::write(&game, "(payoffs: [[(1.0, 1.0), (0.0, 0.0)], [(0.0, 0.0), (1.0, 1.0)]])")
+        .unwrap();
+    let o =
+        train(tmp.path(), &[&spec("sp"), "--env", env, "--updates", "4", "--out", "r", "--resume"]);
+    assert!(o.status.success(), "the same table as payoffs: {}", text(&o));
+    let o = rpgc_in(tmp.path(), &["eval", "r"]);
+    assert!(o.status.success(), "{}", text(&o));
+    std::fs::write(&game, "(common: [[1.0, 0.0], [0.0, 0.5]])").unwrap();
+    let o =
+        train(tmp.path(), &[&spec("sp"), "--env", env, "--updates", "5", "--out", "r", "--resume"]);
+    assert_eq!(o.status.code(), Some(1), "a changed payoff: {}", text(&o));
+    assert!(text(&o).contains("env game file"), "{}", text(&o));
+}
+
 #[test]
 fn a_study_reads_a_game_file_relative_to_itself() {
     let tmp = tempfile::tempdir().unwrap();
@@ -296,7 +327,8 @@ fn a_cut_or_edited_evaluation_csv_is_evaluated_again() {
 }
 
 /// Moving the study folder (its game file with it) keeps every run current: the env is
-/// known by its game's content, not by the path that names it.
+/// known by its game's content, not by the path that names it, and a game file or spec
+/// edited only in comments or layout is the same input.
 #[test]
 fn a_moved_study_folder_finds_its_runs_current() {
     let tmp = tempfile::tempdir().unwrap();
@@ -333,6 +365,17 @@ fn a_moved_study_folder_finds_its_runs_current() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
+    // A game file that gains a comment and a new layout is the same game.
+    let game = "// the coordination game\n(common: [\n  [1.0, 0.0],\n  [0.0, 1.0],\n])\n";
+    std::fs::write(moved.join("games/g.ron"), game).unwrap();
+    let o = rpgc(&[
+        "study",
+        "status",
+        moved.join("g.ron").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(text(&o).contains("1 done") && !text(&o).contains("stale"), "{}", text(&o));
     // A spec edited in comments and layout only asks for the same run.
     let spec_text = std::fs::read_to_string(moved.join("sp.rpg")).unwrap();
     let relaid = format!("// the same spec, laid out anew\n{}\n\n", spec_text.replace(" ", "   "));

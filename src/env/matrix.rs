@@ -80,6 +80,19 @@ impl MatrixGame {
     pub fn payoff(&self, row: usize, col: usize) -> [f32; NUM_AGENTS] {
         self.payoffs[row * self.cols + col]
     }
+
+    /// The game as bytes that depend on its table alone, exactly (each payoff's bits): two
+    /// game files that differ only in comments, layout or spelling (`common` against the
+    /// equal `payoffs`) give the same bytes, so a run on one is the run on the other.
+    pub fn canonical_bytes(&self) -> Vec<u8> {
+        let mut out = format!("{}x{}:", self.rows, self.cols).into_bytes();
+        for cell in &self.payoffs {
+            for v in cell {
+                out.extend_from_slice(&v.to_bits().to_le_bytes());
+            }
+        }
+        out
+    }
 }
 
 impl Game for MatrixGame {

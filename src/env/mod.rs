@@ -582,6 +582,17 @@ pub fn game_file(name: &str) -> Option<&std::path::Path> {
     matrix::is_game_file(variant).then(|| std::path::Path::new(variant))
 }
 
+/// The game behind a file-backed env `name`, as [`matrix::MatrixGame::canonical_bytes`]:
+/// what the file means, not how it is written. `None` for any other env.
+///
+/// # Errors
+/// The file cannot be read or is not a game.
+pub fn game_file_content(name: &str) -> Result<Option<Vec<u8>>, EnvError> {
+    let Some(file) = game_file(name) else { return Ok(None) };
+    let variant = file.to_str().unwrap_or_default();
+    Ok(Some(matrix::game(variant)?.canonical_bytes()))
+}
+
 /// Whether env names `a` and `b` name one env for a run's saved state: equal, or both a
 /// game file of one family. A game file is known by its content, not its path: a resume
 /// from another folder names the same file by another path, and the run record's content

@@ -287,6 +287,7 @@ fn resume(
     if let Ok(recorded_text) = run.spec_text() {
         recorded.adopt_equivalent_spec(&mut given, &recorded_text, &opts.spec_text);
     }
+    recorded.adopt_equivalent_game(&mut given);
     let diffs = recorded.differences(&given);
     if !diffs.is_empty() {
         return Err(RunError::Refused(format!(

@@ -96,6 +96,12 @@ pub struct RunRecord {
     /// SHA-256 of the game file of a file-backed env (`matrix:FILE.ron`), absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub env_file_sha256: Option<String>,
+    /// SHA-256 of that game's parsed content ([`crate::env::game_file_content`]), so a game
+    /// file edited only in comments or layout is known as the same game. Outside the
+    /// identity, which keeps hashing the file's bytes; absent for other envs and in records
+    /// written before it was kept (those runs are compared by the file's bytes alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_game_sha256: Option<String>,
     /// The git commit the binary that started the run was built from, where the build knew
     /// it (`RPGC_GIT_COMMIT` set at build time).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -140,6 +146,17 @@ pub fn env_file_sha256(name: &str) -> Result<Option<String>, RunError> {
     Ok(Some(sha256(&bytes)))
 }
 
+/// The content hash of the game behind env `name` as parsed, when the env reads a game file.
+///
+/// # Errors
+/// The file cannot be read or is not a game.
+pub fn env_game_sha256(name: &str) -> Result<Option<String>, RunError> {
+    let Some(path) = crate::env::game_file(name) else { return Ok(None) };
+    let content = crate::env::game_file_content(name)
+        .map_err(|e| RunError::file(path, format!("is not a game: {e}")))?;
+    Ok(content.map(|bytes| sha256(&bytes)))
+}
+
 impl Dir {
     /// The record and its [`RunRecord::identity`].
     ///
@@ -177,7 +194,12 @@ impl Dir {
             }
             Err(e) => return Err(e),
         };
-        if now.as_deref() != Some(recorded.as_str()) {
+        // A file edited only in comments or layout is still the game the run was trained on.
+        let same_game = || {
+            record.env_game_sha256.is_some()
+                && env_game_sha256(env).ok().flatten() == record.env_game_sha256
+        };
+        if now.as_deref() != Some(recorded.as_str()) && !same_game() {
             let why = if file.is_relative() {
                 format!("is not the game {} was trained on{elsewhere}", run.root().display())
             } else {
@@ -207,6 +229,7 @@ impl RunRecord {
         fixed: Vec<FixedSource>,
     ) -> Result<Self, RunError> {
         let env_file_sha256 = env_file_sha256(env)?;
+        let env_game_sha256 = env_game_sha256(env)?;
         let schedule_json = serde_json::to_vec(schedule).unwrap_or_default();
         Ok(RunRecord {
             rpgc_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -221,6 +244,7 @@ impl RunRecord {
             fixed,
             semantics: TRAINING_SEMANTICS,
             env_file_sha256,
+            env_game_sha256,
             git_commit: option_env!("RPGC_GIT_COMMIT").map(str::to_string),
             command: None,
             started: None,
@@ -368,6 +392,24 @@ impl RunRecord {
             && same_spec_content(recorded_text, given_text)
         {
             given.spec_sha256.clone_from(&self.spec_sha256);
+        }
+    }
+}
+
+impl RunRecord {
+    /// Take the recorded game file hash into `given` (the command's record) when both
+    /// records know their game's parsed content and it is the same: the file was edited only
+    /// in comments or layout (or spelled its table another way). Like
+    /// [`RunRecord::adopt_equivalent_spec`], this keeps every run's identity while an edit
+    /// that changes nothing a run computes keeps the run. A record without the parsed hash
+    /// (written before it was kept) is compared by the file's bytes alone.
+    pub(crate) fn adopt_equivalent_game(&self, given: &mut RunRecord) {
+        if self.env_file_sha256.is_some()
+            && self.env_file_sha256 != given.env_file_sha256
+            && self.env_game_sha256.is_some()
+            && self.env_game_sha256 == given.env_game_sha256
+        {
+            given.env_file_sha256.clone_from(&self.env_file_sha256);
         }
     }
 }

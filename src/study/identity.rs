@@ -101,6 +101,7 @@ pub fn check(plan: &Plan, i: usize) -> Result<Option<Stale>, StudyError> {
     {
         recorded.adopt_equivalent_spec(&mut expected, &then, &now);
     }
+    recorded.adopt_equivalent_game(&mut expected);
     let mut differences = recorded.differences(&expected);
     if recorded.identity() != expected.identity() && differences.is_empty() {
         differences.push(format!(
