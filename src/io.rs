@@ -191,7 +191,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     tmp.push(format!(".{}-{n}.tmp", std::process::id()));
     let tmp = PathBuf::from(tmp);
     let written = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = create_new(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()
     })()
@@ -207,6 +207,153 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
         let _ = d.sync_all();
     }
     Ok(())
+}
+
+/// A new file at `path`, never opened through a link: a name already taken (a temp file a
+/// killed process left behind with this process's id, or a link someone put there) is
+/// removed (the link itself, never what it points to) and the file made anew, once.
+pub(crate) fn create_new(path: &Path) -> std::io::Result<std::fs::File> {
+    let open = || {
+        let mut options = std::fs::OpenOptions::new();
+        options.write(true).create_new(true);
+        #[cfg(unix)]
+        std::os::unix::fs::OpenOptionsExt::custom_flags(&mut options, libc::O_NOFOLLOW);
+        options.open(path)
+    };
+    match open() {
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            std::fs::remove_file(path)?;
+            open()
+        }
+        other => other,
+    }
+}
+
+/// [`write_atomic`] for `root.join(rel)`, without following a symbolic link in any folder
+/// between `root` and the file, even one made while the file is written: each folder below
+/// `root` is opened relative to the one above with `O_NOFOLLOW`, missing ones are made, and
+/// the temp file is made and renamed inside the last one opened. `root` itself is the
+/// caller's to check. [`refuse_links_below`] checks the same ahead of long work, to refuse
+/// before it; this closes the gap between that check and the write.
+///
+/// # Errors
+/// A folder on the way is a link or cannot be made or opened, or the file cannot be
+/// written; the temp file is removed then.
+#[cfg(unix)]
+pub fn write_atomic_below(root: &Path, rel: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    use std::os::fd::{AsRawFd, FromRawFd};
+    let target = root.join(rel);
+    let err = |e: std::io::Error| WriteError::at(&target, e);
+    let name = rel.file_name().ok_or_else(|| err(std::io::ErrorKind::InvalidInput.into()))?;
+    let mut dir =
+        std::fs::File::open(if root.as_os_str().is_empty() { Path::new(".") } else { root })
+            .map_err(err)?;
+    let folders = rel.parent().into_iter().flat_map(Path::components);
+    for folder in folders {
+        let std::path::Component::Normal(folder) = folder else {
+            return Err(err(std::io::ErrorKind::InvalidInput.into()));
+        };
+        let c = c_name(folder.as_encoded_bytes()).map_err(err)?;
+        // SAFETY: `dir` is an open directory and `c` a NUL-terminated name; the call only
+        // makes a folder (an existing one is fine, checked by the open below).
+        let made = unsafe { libc::mkdirat(dir.as_raw_fd(), c.as_ptr(), 0o777) };
+        if made != 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() != std::io::ErrorKind::AlreadyExists {
+                return Err(err(e));
+            }
+        }
+        let flags = libc::O_RDONLY | libc::O_DIRECTORY | libc::O_NOFOLLOW | libc::O_CLOEXEC;
+        // SAFETY: as above; a non-negative result is a new descriptor this code owns.
+        let fd = unsafe { libc::openat(dir.as_raw_fd(), c.as_ptr(), flags) };
+        if fd < 0 {
+            let e = std::io::Error::last_os_error();
+            return Err(
+                if e.raw_os_error() == Some(libc::ELOOP) || e.raw_os_error() == Some(libc::ENOTDIR)
+                {
+                    WriteError {
+                        path: root.join(rel.parent().unwrap_or(rel)).display().to_string(),
+                        reason: "a folder on the way is a symbolic link or not a folder, and rpgc \
+                             writes nothing through a link inside a folder it owns"
+                            .into(),
+                    }
+                } else {
+                    err(e)
+                },
+            );
+        }
+        // SAFETY: `fd` was just opened and is owned by nobody else.
+        dir = unsafe { std::fs::File::from_raw_fd(fd) };
+    }
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let mut tmp = name.to_owned();
+    tmp.push(format!(".{}-{n}.tmp", std::process::id()));
+    let tmp = c_name(tmp.as_encoded_bytes()).map_err(err)?;
+    let final_name = c_name(name.as_encoded_bytes()).map_err(err)?;
+    let open_tmp = || {
+        let flags =
+            libc::O_WRONLY | libc::O_CREAT | libc::O_EXCL | libc::O_NOFOLLOW | libc::O_CLOEXEC;
+        // SAFETY: `dir` is an open directory, `tmp` NUL-terminated; the mode is what
+        // `File::create` gives, before the umask.
+        let fd =
+            unsafe { libc::openat(dir.as_raw_fd(), tmp.as_ptr(), flags, 0o666 as libc::c_uint) };
+        if fd < 0 {
+            Err(std::io::Error::last_os_error())
+        } else {
+            // SAFETY: `fd` was just opened and is owned by nobody else.
+            Ok(unsafe { std::fs::File::from_raw_fd(fd) })
+        }
+    };
+    let unlink_tmp = || {
+        // SAFETY: removes the temp name inside `dir` (never a folder, never through a link).
+        unsafe { libc::unlinkat(dir.as_raw_fd(), tmp.as_ptr(), 0) };
+    };
+    let written = (|| {
+        let mut f = match open_tmp() {
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                unlink_tmp();
+                open_tmp()?
+            }
+            other => other?,
+        };
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        let (d, t, n) = (dir.as_raw_fd(), tmp.as_ptr(), final_name.as_ptr());
+        // SAFETY: both names are inside the open directory `dir`; rename replaces a link at
+        // the final name instead of following it.
+        if unsafe { libc::renameat(d, t, d, n) } != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok(())
+    })();
+    if let Err(e) = written {
+        unlink_tmp();
+        return Err(err(e));
+    }
+    let _ = dir.sync_all();
+    Ok(())
+}
+
+/// [`write_atomic`] for `root.join(rel)`, folders made as needed (platforms without
+/// `openat` check each folder for a link first, which leaves a gap the Unix version closes).
+///
+/// # Errors
+/// As [`write_atomic`], or a folder on the way is a link.
+#[cfg(not(unix))]
+pub fn write_atomic_below(root: &Path, rel: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    refuse_links_below(root, rel)?;
+    let path = root.join(rel);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| WriteError::at(&path, e))?;
+    }
+    write_atomic(&path, bytes)
+}
+
+/// A path component as the C string a system call takes.
+#[cfg(unix)]
+fn c_name(bytes: &[u8]) -> std::io::Result<std::ffi::CString> {
+    std::ffi::CString::new(bytes).map_err(|_| std::io::ErrorKind::InvalidInput.into())
 }
 
 /// `bytes` gzipped at the best compression, with no file name or time in the header, so the
@@ -292,6 +439,50 @@ mod tests {
         assert_eq!(utc_rfc3339(at(951_782_400)), "2000-02-29T00:00:00Z");
         assert_eq!(utc_rfc3339(at(1_798_074_599)), "2026-12-24T01:09:59Z");
         assert_eq!(utc_stamp(at(1_798_074_599)), "20261224-010959");
+    }
+
+    /// A link put in place of a folder below the root, after any check, sends no write out
+    /// of the root: the write is refused and the folder the link points to stays empty.
+    /// Missing folders are made; a link at the file's own name is replaced, not followed.
+    #[cfg(unix)]
+    #[test]
+    fn writes_below_a_root_never_follow_a_link() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (root, outside) = (tmp.path().join("run"), tmp.path().join("outside"));
+        std::fs::create_dir_all(&root).unwrap();
+        std::fs::create_dir_all(&outside).unwrap();
+        write_atomic_below(&root, Path::new("a/b/f.bin"), b"one").unwrap();
+        assert_eq!(std::fs::read(root.join("a/b/f.bin")).unwrap(), b"one");
+        std::fs::remove_dir_all(root.join("a")).unwrap();
+        std::os::unix::fs::symlink(&outside, root.join("a")).unwrap();
+        let e = write_atomic_below(&root, Path::new("a/f.bin"), b"two").unwrap_err();
+        assert!(e.reason.contains("symbolic link"), "{e}");
+        assert_eq!(std::fs::read_dir(&outside).unwrap().count(), 0, "nothing written outside");
+        let victim = outside.join("victim");
+        std::fs::write(&victim, "keep").unwrap();
+        std::os::unix::fs::symlink(&victim, root.join("f.bin")).unwrap();
+        write_atomic_below(&root, Path::new("f.bin"), b"three").unwrap();
+        assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
+        assert!(!root.join("f.bin").symlink_metadata().unwrap().file_type().is_symlink());
+        assert_eq!(std::fs::read(root.join("f.bin")).unwrap(), b"three");
+    }
+
+    /// A link waiting at the temp file's name (the names are predictable: the pid and a
+    /// counter) is removed, never written through.
+    #[cfg(unix)]
+    #[test]
+    fn a_link_at_a_temp_name_is_not_written_through() {
+        let tmp = tempfile::tempdir().unwrap();
+        let victim = tmp.path().join("victim");
+        std::fs::write(&victim, "keep").unwrap();
+        let path = tmp.path().join("f");
+        let planted = tmp.path().join(format!(".lock.{}.tmp", std::process::id()));
+        std::os::unix::fs::symlink(&victim, &planted).unwrap();
+        let mut f = create_new(&planted).unwrap();
+        f.write_all(b"mine").unwrap();
+        assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
+        write_atomic(&path, b"new").unwrap();
+        assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
     }
 
     #[test]

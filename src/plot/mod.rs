@@ -4,14 +4,11 @@
 //!
 //! Text in PNGs is rasterised from a font compiled into the binary (an ASCII, Latin-1 and Greek
 //! subset of DejaVu Sans, see `DejaVuSans-LICENSE.txt` beside this file), so plotting works on a
-//! machine with no fonts installed. Every file is written atomically: the picture goes to a
-//! temporary file in the target's directory and is renamed into place only once it is complete,
-//! so a failure never leaves a half-written plot behind.
+//! machine with no fonts installed. Every file is drawn and encoded in memory and then written
+//! with [`crate::io::write_atomic`], so a failure never leaves a half-written plot behind.
 
-use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::OnceLock;
 
 use ndarray::Array2;
@@ -154,16 +151,9 @@ pub enum PlotError {
         /// The drawing library's description.
         message: String,
     },
-    /// Writing, or renaming the finished file into place, failed.
-    #[error("{path}: {action}: {source}")]
-    Io {
-        /// The file the operation was on.
-        path: PathBuf,
-        /// What was being done.
-        action: &'static str,
-        /// The operating system's error.
-        source: io::Error,
-    },
+    /// The finished file could not be written into place.
+    #[error(transparent)]
+    Write(#[from] crate::io::WriteError),
 }
 
 /// Output formats, chosen by extension.
@@ -394,71 +384,48 @@ pub fn heatmap_with_axes(
     render(path, format, layout.size, |root| grid.draw(root, &layout))
 }
 
-/// Renders with the backend `format` asks for into a temporary file beside `path`, then
-/// renames it into place; any failure removes the temporary file.
+/// Renders with the backend `format` asks for into memory, encodes it, and writes the file
+/// with [`crate::io::write_atomic`], the one atomic writer: a failure never leaves a
+/// half-written plot, and nothing is written through a link. A PNG is encoded exactly as the
+/// drawing library's file backend encodes it (the `image` crate's PNG encoder at its
+/// defaults), so the bytes are the ones it would write.
 fn render<F>(path: &Path, format: Format, size: (u32, u32), draw: F) -> Result<(), PlotError>
 where
     F: FnOnce(&dyn AnyArea) -> Result<(), String>,
 {
-    let temporary = temporary_path(path, format);
-    let written = match format {
+    let drawing_failed = |message| PlotError::Draw { path: path.to_path_buf(), message };
+    let bytes = match format {
         Format::Svg => {
             let mut svg = String::new();
-            let drawn = {
+            {
                 let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
                 draw(&root).and_then(|()| root.present().map_err(|e| e.to_string()))
-            };
-            drawn.map_err(|message| PlotError::Draw { path: path.to_path_buf(), message }).and_then(
-                |()| {
-                    fs::write(&temporary, svg.as_bytes()).map_err(|source| PlotError::Io {
-                        path: path.to_path_buf(),
-                        action: "writing the plot",
-                        source,
-                    })
-                },
-            )
+            }
+            .map_err(drawing_failed)?;
+            svg.into_bytes()
         }
         Format::Png => {
-            let root = BitMapBackend::new(&temporary, size).into_drawing_area();
-            let drawn = draw(&root).and_then(|()| root.present().map_err(|e| e.to_string()));
-            // The backend saves again when dropped; drop it before the rename.
-            drop(root);
-            drawn.map_err(|message| PlotError::Draw { path: path.to_path_buf(), message })
+            let (width, height) = size;
+            let mut pixels = vec![0u8; width as usize * height as usize * 3];
+            {
+                let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
+                draw(&root).and_then(|()| root.present().map_err(|e| e.to_string()))
+            }
+            .map_err(drawing_failed)?;
+            let mut png = io::Cursor::new(Vec::new());
+            image::write_buffer_with_format(
+                &mut png,
+                &pixels,
+                width,
+                height,
+                image::ColorType::Rgb8,
+                image::ImageFormat::Png,
+            )
+            .map_err(|e| drawing_failed(e.to_string()))?;
+            png.into_inner()
         }
     };
-    let io_error =
-        |action| move |source| PlotError::Io { path: path.to_path_buf(), action, source };
-    // Flush the contents to disk before the rename publishes them, so even a crash right
-    // after leaves either the old file or the whole new one.
-    let renamed = written
-        .and_then(|()| {
-            fs::File::open(&temporary)
-                .and_then(|file| file.sync_all())
-                .map_err(io_error("flushing the plot to disk"))
-        })
-        .and_then(|()| {
-            fs::rename(&temporary, path).map_err(io_error("moving the finished plot into place"))
-        });
-    if renamed.is_err() {
-        // Best effort: the temporary may never have been created.
-        let _ = fs::remove_file(&temporary);
-    }
-    renamed
-}
-
-/// A hidden name in `path`'s directory (so the rename stays on one file system), unique per
-/// process and call, ending in the format's extension because the PNG encoder picks the
-/// encoding from it.
-fn temporary_path(path: &Path, format: Format) -> PathBuf {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("plot");
-    let extension = match format {
-        Format::Svg => "svg",
-        Format::Png => "png",
-    };
-    let unique = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let name = format!(".{stem}.{}.{unique}.tmp.{extension}", std::process::id());
-    path.with_file_name(name)
+    Ok(crate::io::write_atomic(path, &bytes)?)
 }
 
 /// The operations both drawing areas offer, so one drawing routine serves SVG and PNG.

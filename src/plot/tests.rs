@@ -2,6 +2,7 @@
 
 use super::*;
 use ndarray::array;
+use std::fs;
 use std::io::Read;
 
 fn curves() -> Vec<Series> {
@@ -258,10 +259,10 @@ fn a_failed_write_leaves_no_file_behind() {
         fs::create_dir(&target).unwrap();
         fs::write(target.join("keep"), b"x").unwrap();
         let error = line_plot(&target, "t", "x", "y", &curves()).unwrap_err();
-        assert!(matches!(error, PlotError::Io { .. }), "{error}");
+        assert!(matches!(error, PlotError::Write(_)), "{error}");
         assert!(error.to_string().contains(name), "{error}");
         let error = heatmap(&target, "t", &agents("r", 3), &agents("c", 3), &grid()).unwrap_err();
-        assert!(matches!(error, PlotError::Io { .. }), "{error}");
+        assert!(matches!(error, PlotError::Write(_)), "{error}");
     }
     let mut left: Vec<String> = fs::read_dir(dir.path())
         .unwrap()

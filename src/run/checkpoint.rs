@@ -311,12 +311,10 @@ pub fn write(dir: &Dir, state: &TrainState, run: &str) -> Result<(), RunError> {
         }));
     }
     let path = dir.checkpoint_path();
-    if let Some(ck) = path.parent() {
-        std::fs::create_dir_all(ck).map_err(|e| RunError::io(ck, e))?;
-    }
     let bytes = encode(state, run)
         .map_err(|reason| RunError::Io { path: path.display().to_string(), reason })?;
-    Ok(crate::io::write_atomic(&path, &bytes)?)
+    // Through no link below the run dir, even one made after the run's start-up check.
+    Ok(dir.write_checkpoint_file(&bytes)?)
 }
 
 impl Dir {
@@ -342,10 +340,7 @@ impl Dir {
         let path = to.checkpoint_path();
         let bytes = encode_policies(&ck)
             .map_err(|reason| RunError::Io { path: path.display().to_string(), reason })?;
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
-        }
-        Ok(crate::io::write_atomic(&path, &bytes)?)
+        Ok(to.write_checkpoint_file(&bytes)?)
     }
 }
 

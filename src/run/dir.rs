@@ -231,6 +231,13 @@ impl Dir {
         self.root.join(CHECKPOINT_FILE)
     }
 
+    /// Write `bytes` as the checkpoint file, its folder made as needed, through no link
+    /// below the run dir ([`crate::io::write_atomic_below`]): a link put in place of the
+    /// checkpoints folder after a run's start-up check sends no write out of the run dir.
+    pub(crate) fn write_checkpoint_file(&self, bytes: &[u8]) -> Result<(), crate::io::WriteError> {
+        crate::io::write_atomic_below(&self.root, Path::new(CHECKPOINT_FILE), bytes)
+    }
+
     /// The folder the checkpoint lies in.
     pub fn checkpoints_dir(&self) -> PathBuf {
         let path = self.checkpoint_path();
@@ -384,10 +391,12 @@ impl Dir {
     /// The file cannot be opened, naming it.
     pub fn append_metrics(&self) -> Result<MetricsLog, RunError> {
         let path = self.metrics_path();
-        let file = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&path)
-            .map_err(|e| RunError::io(&path, e))?;
+        let mut options = std::fs::OpenOptions::new();
+        options.append(true);
+        // Never through a link put in its place after the run's start-up check.
+        #[cfg(unix)]
+        std::os::unix::fs::OpenOptionsExt::custom_flags(&mut options, libc::O_NOFOLLOW);
+        let file = options.open(&path).map_err(|e| RunError::io(&path, e))?;
         Ok(MetricsLog { path, file })
     }
 
@@ -618,7 +627,8 @@ fn foreign_in(
 }
 
 /// Whether file `name` is one of `known` or a temp file rpgc writes beside one: `NAME.*.tmp`
-/// ([`crate::io::write_atomic`]), `.STEM.*.tmp.EXT` (plots), `.run.lock.*` (the lock's).
+/// ([`crate::io::write_atomic`]), `.STEM.*.tmp.EXT` (plots, as binaries before plots went
+/// through `write_atomic` left them), `.run.lock.*` (the lock's).
 fn is_written_name(name: &str, known: &[&str]) -> bool {
     if known.contains(&name) {
         return true;
@@ -670,5 +680,28 @@ mod tests {
                 dir.path().join("summary.json")
             ]
         );
+    }
+
+    /// The checkpoints folder swapped for a link after a run's start-up check (the check
+    /// is not repeated here) gets no checkpoint: the write is refused inside the run dir.
+    #[test]
+    fn a_checkpoint_is_never_written_through_a_link_made_after_the_check() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (root, outside) = (tmp.path().join("r"), tmp.path().join("outside"));
+        std::fs::create_dir_all(&outside).unwrap();
+        let run = Dir::new(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        run.write_checkpoint_file(b"ck").unwrap();
+        assert_eq!(std::fs::read(run.checkpoint_path()).unwrap(), b"ck");
+        std::fs::remove_dir_all(run.checkpoints_dir()).unwrap();
+        std::os::unix::fs::symlink(&outside, run.checkpoints_dir()).unwrap();
+        assert!(run.write_checkpoint_file(b"ck2").is_err());
+        assert_eq!(std::fs::read_dir(&outside).unwrap().count(), 0);
+        std::fs::remove_file(run.checkpoints_dir()).unwrap();
+        std::fs::write(run.metrics_path(), "").unwrap();
+        std::fs::remove_file(run.metrics_path()).unwrap();
+        std::os::unix::fs::symlink(outside.join("m"), run.metrics_path()).unwrap();
+        std::fs::write(outside.join("m"), "").unwrap();
+        assert!(run.append_metrics().is_err(), "metrics are never appended through a link");
     }
 }

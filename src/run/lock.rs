@@ -149,7 +149,7 @@ fn create_whole(path: &Path, text: &str) -> std::io::Result<()> {
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
     let written = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = crate::io::create_new(&tmp)?;
         f.write_all(text.as_bytes())?;
         f.sync_all()
     })();
