@@ -13,6 +13,15 @@ use std::path::{Path, PathBuf};
 /// The cap on every text input (specs, configs, replays, game files): 1 MiB.
 pub const MAX_INPUT_BYTES: u64 = 1 << 20;
 
+/// The cap on a file a run dir holds in bulk (its metrics, its checkpoint): 64 GiB, past
+/// anything a run within the update bound writes, so the cap refuses what is not a run's
+/// file (a device, a FIFO, a file grown without end) rather than any real run.
+pub const MAX_RUN_FILE_BYTES: u64 = 1 << 36;
+
+/// The cap on one line of a run's records (`metrics.jsonl`): 16 MiB, a thousand times the
+/// longest record rpgc writes, so a line past it is damage, not a record.
+pub const MAX_RECORD_LINE_BYTES: usize = 1 << 24;
+
 /// Why an input file could not be read.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error, miette::Diagnostic)]
 pub enum InputError {

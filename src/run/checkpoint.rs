@@ -367,8 +367,11 @@ impl Checkpoint {
     /// Read and verify the checkpoint of run dir `dir`: errors name the file.
     pub fn read(dir: &Dir) -> Result<Self, RunError> {
         let path = dir.checkpoint_path();
-        let bytes = std::fs::read(&path)
-            .map_err(|e| RunError::file(&path, format!("cannot read (is this a run dir?): {e}")))?;
+        let bytes = super::dir::read_run_file_or(
+            &path,
+            crate::io::MAX_RUN_FILE_BYTES,
+            " (is this a run dir?)",
+        )?;
         Self::decode(&path, &bytes)
     }
 

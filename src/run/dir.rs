@@ -409,7 +409,7 @@ impl Dir {
     pub fn truncate_metrics(&self, update: usize) -> Result<(), RunError> {
         let path = self.metrics_path();
         // Lossy: a kill mid-record may have cut a character in two, past the kept lines.
-        let bytes = std::fs::read(&path).unwrap_or_default();
+        let bytes = read_run_file(&path, crate::io::MAX_RUN_FILE_BYTES).unwrap_or_default();
         let text = String::from_utf8_lossy(&bytes);
         let mut kept = String::new();
         for (i, line) in text.lines().enumerate().take(update) {
@@ -474,13 +474,18 @@ impl Dir {
         let published = self.root.join(PUBLISHED_METRICS_FILE);
         let bytes = if !path.exists() && published.is_file() {
             path = published;
-            let file = std::fs::File::open(&path).map_err(|e| RunError::io(&path, e))?;
+            let gz = read_run_file(&path, crate::io::MAX_RUN_FILE_BYTES)?;
             let mut bytes = Vec::new();
-            std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(file), &mut bytes)
+            let cap = crate::io::MAX_RUN_FILE_BYTES;
+            let unzipped = flate2::read::GzDecoder::new(gz.as_slice());
+            std::io::Read::read_to_end(&mut std::io::Read::take(unzipped, cap + 1), &mut bytes)
                 .map_err(|e| RunError::file(&path, format!("cannot read: {e}")))?;
+            if bytes.len() as u64 > cap {
+                return Err(RunError::file(&path, format!("unzips to more than {cap} bytes")));
+            }
             bytes
         } else {
-            std::fs::read(&path).map_err(|e| RunError::file(&path, format!("cannot read: {e}")))?
+            read_run_file(&path, crate::io::MAX_RUN_FILE_BYTES)?
         };
         (bytes.split(|&b| b == b'\n').enumerate())
             .filter(|(_, l)| !l.trim_ascii().is_empty())
@@ -488,6 +493,13 @@ impl Dir {
                 let bad = |why: String| {
                     RunError::file(&path, format!("cannot read line {}: {why}", n + 1))
                 };
+                if line.len() > crate::io::MAX_RECORD_LINE_BYTES {
+                    return Err(bad(format!(
+                        "{} bytes, more than the {} of any record rpgc writes",
+                        line.len(),
+                        crate::io::MAX_RECORD_LINE_BYTES
+                    )));
+                }
                 let line = std::str::from_utf8(line).map_err(|e| bad(e.to_string()))?;
                 serde_json::from_str(line).map_err(|e| bad(e.to_string()))
             })
@@ -573,7 +585,7 @@ impl Dir {
     /// The marker cannot be read here or written there, naming the file.
     pub fn copy_done_marker(&self, to: &Dir) -> Result<(), RunError> {
         let from = self.done_marker_path();
-        let bytes = std::fs::read(&from).map_err(|e| RunError::io(&from, e))?;
+        let bytes = read_run_file(&from, crate::io::MAX_INPUT_BYTES)?;
         Ok(write_atomic(&to.done_marker_path(), &bytes)?)
     }
 
@@ -588,7 +600,7 @@ impl Dir {
         self.summary()?;
         for name in [RECORD_FILE, CONFIG_FILE, SPEC_FILE, SUMMARY_FILE] {
             let from = self.root.join(name);
-            let bytes = std::fs::read(&from).map_err(|e| RunError::io(&from, e))?;
+            let bytes = read_run_file(&from, crate::io::MAX_INPUT_BYTES)?;
             write_atomic(&to.root.join(name), &bytes)?;
         }
         let mut jsonl = Vec::new();
@@ -624,6 +636,26 @@ fn foreign_in(
     }
     foreign.sort();
     Ok(foreign)
+}
+
+/// The bytes of run-dir file `path`, through the capped reader: a regular file of at most
+/// `cap` bytes.
+///
+/// # Errors
+/// Missing, not a regular file, or larger, naming the file.
+pub(crate) fn read_run_file(path: &Path, cap: u64) -> Result<Vec<u8>, RunError> {
+    read_run_file_or(path, cap, "")
+}
+
+/// [`read_run_file`], with `hint` (say ` (is this a run dir?)`) after "cannot read" when
+/// the file cannot be opened.
+pub(crate) fn read_run_file_or(path: &Path, cap: u64, hint: &str) -> Result<Vec<u8>, RunError> {
+    crate::io::read_capped(path, cap).map_err(|e| match e {
+        crate::io::InputError::Open { reason, .. } => {
+            RunError::file(path, format!("cannot read{hint}: {reason}"))
+        }
+        other => RunError::file(path, crate::train::config::input_reason(&other)),
+    })
 }
 
 /// Whether file `name` is one of `known` or a temp file rpgc writes beside one: `NAME.*.tmp`
@@ -680,6 +712,24 @@ mod tests {
                 dir.path().join("summary.json")
             ]
         );
+    }
+
+    /// A record line longer than any rpgc writes is damage, named by its line; a FIFO in
+    /// place of the metrics is refused before it is opened (opening one would block).
+    #[test]
+    fn run_files_are_read_through_the_capped_reader() {
+        let tmp = tempfile::tempdir().unwrap();
+        let run = Dir::new(tmp.path());
+        let long = format!("{{\"update\": 0, \"pad\": \"{}\"}}\n", "x".repeat(1 << 24));
+        std::fs::write(run.metrics_path(), long).unwrap();
+        let e = run.metrics().unwrap_err().to_string();
+        assert!(e.contains("line 1") && e.contains("more than the"), "{e}");
+        std::fs::remove_file(run.metrics_path()).unwrap();
+        let fifo = std::ffi::CString::new(run.metrics_path().as_os_str().as_encoded_bytes());
+        // SAFETY: a NUL-free path; mkfifo only makes the FIFO.
+        assert_eq!(unsafe { libc::mkfifo(fifo.unwrap().as_ptr(), 0o600) }, 0);
+        let e = run.metrics().unwrap_err().to_string();
+        assert!(e.contains("FIFO"), "{e}");
     }
 
     /// The checkpoints folder swapped for a link after a run's start-up check (the check

@@ -287,9 +287,11 @@ impl RunRecord {
     /// Read the record of run dir `dir` and its [`RunRecord::identity`].
     pub fn read(dir: &Dir) -> Result<(Self, String), RunError> {
         let path = dir.record_path();
-        let bytes = std::fs::read(&path).map_err(|e| {
-            RunError::file(&path, format!("cannot read (is this a run dir of this rpgc?): {e}"))
-        })?;
+        let bytes = super::dir::read_run_file_or(
+            &path,
+            crate::io::MAX_INPUT_BYTES,
+            " (is this a run dir of this rpgc?)",
+        )?;
         let record: RunRecord =
             serde_json::from_slice(&bytes).map_err(|e| RunError::file(&path, e.to_string()))?;
         let id = record.identity();

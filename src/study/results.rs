@@ -33,7 +33,8 @@ fn reports(dir: &Path) -> Result<Vec<(String, ClaimsFile)>, StudyError> {
         .into_iter()
         .map(|folder| {
             let path = folder.join("claims.json");
-            let text = std::fs::read_to_string(&path).map_err(|e| StudyError::io(&path, e))?;
+            let text = crate::io::read_text(&path, crate::io::MAX_INPUT_BYTES)
+                .map_err(|e| StudyError::io(&path, crate::train::config::input_reason(&e)))?;
             let file: ClaimsFile =
                 serde_json::from_str(&text).map_err(|e| StudyError::io(&path, e))?;
             let name =

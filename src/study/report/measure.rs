@@ -281,13 +281,13 @@ fn cached_evaluation(
     let key_path = plan.out.join("eval").join(format!("{name}.key.json"));
     let inputs = evaluation_key(plan, loaded, pairs);
     let key = crate::run::checkpoint::sha256(&serde_json::to_vec(&inputs).unwrap_or_default());
-    let record = std::fs::read(&key_path)
+    let record = crate::io::read_capped(&key_path, crate::io::MAX_INPUT_BYTES)
         .ok()
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
     // The cache holds when its key names these inputs and the CSV is the one written under
     // it (its content hash): a truncated, edited or swapped CSV is evaluated again.
     if let Some(record) = record.filter(|v| v["sha256"] == key) {
-        if let Ok(text) = std::fs::read_to_string(&path) {
+        if let Ok(text) = crate::io::read_text(&path, crate::io::MAX_RUN_FILE_BYTES) {
             let content = crate::run::checkpoint::sha256(text.as_bytes());
             if record["csv_sha256"] == content.as_str() {
                 if let Ok(cells) = eval::from_csv(&text) {
