@@ -141,7 +141,9 @@ fn checkpoint_every_does_not_change_results() {
     };
     let (a, b) = (state("a"), state("b"));
     assert_eq!(a.agents, b.agents);
-    assert_eq!(a.envs, b.envs);
+    let envs =
+        |s: &rpgc::train::TrainState| s.groups.iter().map(|g| g.envs.clone()).collect::<Vec<_>>();
+    assert_eq!(envs(&a), envs(&b));
 }
 
 /// Kill a training process at `kills` points (after 5 + `jitter_ms` ms at most), resume each

@@ -55,7 +55,9 @@ use crate::compile::GroupId;
 use crate::env::NUM_AGENTS;
 use crate::nn::{MlpSpec, Params};
 use crate::rl::{EpisodeCarry, Features, PolicyShape};
-use crate::train::state::{AgentRole, AgentState, NetShape, NetState, OptimizerState, TrainState};
+use crate::train::state::{
+    AgentRole, AgentState, GroupSnapshot, NetShape, NetState, OptimizerState, TrainState,
+};
 use crate::train::TrainError;
 
 /// The `format` metadata this version writes.
@@ -211,6 +213,17 @@ pub fn encode(state: &TrainState, run: &str) -> Result<Vec<u8>, String> {
 /// [`encode`] with format tag `format` (tests write format 2 files this way: a state with
 /// no episodes and no mixed-play groups encodes as format 2 did).
 fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, String> {
+    // The manifest's `continues` and the `episodes/{g}` tensors number the groups that hold
+    // episodes from 0: those must lead.
+    let episodes: Vec<&EpisodeCarry> =
+        state.groups.iter().map_while(|s| s.episodes.as_ref()).collect();
+    if let Some(g) = state.groups.iter().skip(episodes.len()).position(|s| s.episodes.is_some()) {
+        return Err(format!(
+            "group {} holds its episodes but group {} before it does not",
+            episodes.len() + g,
+            episodes.len()
+        ));
+    }
     let manifest = Manifest {
         algorithm: state.algorithm.clone(),
         env: state.env.clone(),
@@ -225,10 +238,10 @@ fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, Str
                 optimizer: entry(&a.net.opt),
             })
             .collect(),
-        critics: state.critics.iter().map(|c| entry(&c.opt)).collect(),
-        continues: state.episodes.iter().map(|e| e.continues).collect(),
+        critics: state.groups.iter().map(|s| entry(&s.critic.opt)).collect(),
+        continues: episodes.iter().map(|e| e.continues).collect(),
         mixed_critics: Vec::new(),
-        switching: state.switching.clone(),
+        switching: state.switching(),
         run: run.to_string(),
     };
     let manifest_value = manifest;
@@ -237,13 +250,13 @@ fn encode_as(format: &str, state: &TrainState, run: &str) -> Result<Vec<u8>, Str
     for a in &state.agents {
         push_net(&mut raw, &format!("agent/{}", a.name), &a.net);
     }
-    for (g, c) in state.critics.iter().enumerate() {
-        push_net(&mut raw, &format!("critic/{g}"), c);
+    for (g, s) in state.groups.iter().enumerate() {
+        push_net(&mut raw, &format!("critic/{g}"), &s.critic);
     }
-    for (g, bytes) in state.envs.iter().enumerate() {
-        raw.push((format!("env/{g}"), Dtype::U8, vec![bytes.len()], bytes.clone()));
+    for (g, s) in state.groups.iter().enumerate() {
+        raw.push((format!("env/{g}"), Dtype::U8, vec![s.envs.len()], s.envs.clone()));
     }
-    for (g, e) in state.episodes.iter().enumerate() {
+    for (g, e) in episodes.iter().enumerate() {
         let bytes = e.returns.iter().flat_map(|x| x.to_le_bytes()).collect();
         let shape = vec![NUM_AGENTS, e.returns.len() / NUM_AGENTS];
         raw.push((format!("episodes/{g}"), Dtype::F32, shape, bytes));
@@ -551,30 +564,43 @@ impl Checkpoint {
                 Ok(AgentState { name: a.name.clone(), role: a.role, net })
             })
             .collect::<Result<Vec<_>, RunError>>()?;
+        let bad = |what: String| RunError::file(&self.path, what);
+        let (critics, envs, continues) = (m.critics.len(), self.envs.len(), m.continues.len());
+        if critics != envs || continues > critics {
+            return Err(bad(format!(
+                "holds {envs} env groups, the critics of {critics} and the episodes of \
+                 {continues}: one of each per rollout group"
+            )));
+        }
+        if let Some(g) = m.switching.iter().find(|&&g| g >= critics) {
+            return Err(bad(format!(
+                "names group {g} as one with a switch step, of {critics} rollout groups"
+            )));
+        }
         let s = &m.shape;
         let switching = crate::rl::switching_critic_spec(s.features, &s.hidden, s.activation);
-        let critics = m
-            .critics
-            .iter()
-            .enumerate()
-            .map(|(g, o)| {
-                let spec = if m.switching.contains(&g) { &switching } else { critic };
-                self.net(&format!("critic/{g}"), o, spec)
-            })
-            .collect::<Result<Vec<_>, RunError>>()?;
-        let episodes = (m.continues.iter().enumerate())
-            .map(|(g, &continues)| {
-                let key = format!("episodes/{g}");
-                match self.tensors.get(&key) {
-                    Some((shape, returns)) if shape.first() == Some(&NUM_AGENTS) => {
-                        Ok(EpisodeCarry { continues, returns: returns.clone(), clock: None })
-                    }
-                    Some((shape, _)) => Err(RunError::file(
-                        &self.path,
-                        format!("tensor `{key}` has shape {shape:?}, not [{NUM_AGENTS}, envs]"),
-                    )),
-                    None => Err(RunError::file(&self.path, format!("tensor `{key}` is missing"))),
+        let episodes = |g: usize, continues: bool| {
+            let key = format!("episodes/{g}");
+            match self.tensors.get(&key) {
+                Some((shape, returns)) if shape.first() == Some(&NUM_AGENTS) => {
+                    Ok(EpisodeCarry { continues, returns: returns.clone(), clock: None })
                 }
+                Some((shape, _)) => Err(bad(format!(
+                    "tensor `{key}` has shape {shape:?}, not [{NUM_AGENTS}, envs]"
+                ))),
+                None => Err(bad(format!("tensor `{key}` is missing"))),
+            }
+        };
+        let groups = (m.critics.iter().zip(&self.envs).enumerate())
+            .map(|(g, (opt, envs))| {
+                let has_switch = m.switching.contains(&g);
+                let spec = if has_switch { &switching } else { critic };
+                Ok(GroupSnapshot {
+                    critic: self.net(&format!("critic/{g}"), opt, spec)?,
+                    has_switch,
+                    envs: envs.clone(),
+                    episodes: m.continues.get(g).map(|&c| episodes(g, c)).transpose()?,
+                })
             })
             .collect::<Result<Vec<_>, RunError>>()?;
         Ok(TrainState {
@@ -583,10 +609,7 @@ impl Checkpoint {
             update: m.update,
             shape: m.shape.clone(),
             agents,
-            critics,
-            switching: m.switching.clone(),
-            envs: self.envs.clone(),
-            episodes,
+            groups,
         })
     }
 }
@@ -646,10 +669,8 @@ mod tests {
         t.update().unwrap();
         let mut state = t.state().unwrap();
         // The groups with a switch step come last (the schedule numbers them so).
-        let plain = state.critics.len() - state.switching.len();
-        state.critics.truncate(plain);
-        state.envs.truncate(plain);
-        (state.episodes, state.switching) = (vec![], vec![]);
+        state.groups.retain(|s| !s.has_switch);
+        state.groups.iter_mut().for_each(|s| s.episodes = None);
         let bytes = encode_as("rpgc-checkpoint/2", &state, "run").unwrap();
         let text = String::from_utf8_lossy(&bytes);
         assert!(!text.contains("continues") && !text.contains("episodes/"), "{text}");
@@ -663,8 +684,9 @@ mod tests {
         let mut t = trainer("comedi", &[("k", 1.0)], true);
         t.update().unwrap();
         let state = t.state().unwrap();
-        assert_eq!((state.critics.len(), state.envs.len(), &state.switching[..]), (4, 4, &[3][..]));
-        assert!(state.episodes.iter().all(|e| e.continues && e.returns.len() == 6));
+        assert_eq!((state.groups.len(), &state.switching()[..]), (4, &[3][..]));
+        assert!(state.groups.iter().all(|s| s.episodes.as_ref().is_some_and(|e| e.continues)));
+        assert!(state.groups.iter().all(|s| s.episodes.as_ref().unwrap().returns.len() == 6));
         let bytes = encode(&state, "run").unwrap();
         let ck = Checkpoint::decode(Path::new("new.safetensors"), &bytes).unwrap();
         assert_eq!(ck.state(&t.policy, &t.critic).unwrap(), state);
@@ -685,18 +707,18 @@ mod tests {
         let old = ck.state(&t.policy, &t.critic).unwrap();
         t.update().unwrap();
         let now = t.state().unwrap();
-        assert_eq!(old.switching, vec![3]);
+        assert_eq!(old.switching(), vec![3]);
         assert_eq!(old, now);
         let mut resumed = trainer("comedi", &[("k", 1.0)], true);
         resumed.set_state(old).unwrap();
         let again = resumed.state().unwrap();
-        assert_eq!(
-            (&again.agents, &again.critics, &again.envs, &again.switching),
-            (&now.agents, &now.critics, &now.envs, &now.switching)
-        );
+        assert_eq!(again.agents, now.agents);
+        for (a, n) in again.groups.iter().zip(&now.groups) {
+            assert_eq!((&a.critic, a.has_switch, &a.envs), (&n.critic, n.has_switch, &n.envs));
+        }
         // The mixed-play group's episodes restart: no checkpoint holds its switch clocks.
-        assert_eq!(again.episodes[..3], now.episodes[..3]);
-        assert!(!again.episodes[3].continues);
+        assert_eq!(again.groups[..3], now.groups[..3]);
+        assert!(!again.groups[3].episodes.as_ref().unwrap().continues);
     }
 
     /// Format 2 still resumes what it holds all of, and refuses, saying why, a run with

@@ -12,7 +12,7 @@ use std::path::Path;
 
 pub use config::{Config, ConfigFile, Optimizer};
 pub use defaults::TrainingDefaults;
-pub use state::{AgentRole, TrainState};
+pub use state::{AgentRole, GroupSnapshot, TrainState};
 pub use trainer::{CriticState, PhaseTimes, Trainer, UpdateMetrics};
 
 use crate::env::EnvError;

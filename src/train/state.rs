@@ -148,6 +148,23 @@ pub struct NetShape {
     pub activation: Activation,
 }
 
+/// One rollout group between two updates: what its next rollout and critic step go on from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroupSnapshot {
+    /// Its critic.
+    pub critic: NetState,
+    /// The group has a switch step (mixed play): its critic also reads the switch flag
+    /// (`rl::switching_critic_spec`).
+    pub has_switch: bool,
+    /// Its envs as [`crate::env::VecEnv::snapshot`] bytes.
+    pub envs: Vec<u8>,
+    /// Its episodes between rollouts (`Rollout::episodes`): what a continued rollout takes
+    /// over besides the envs. `None` when read from a checkpoint that did not hold them
+    /// (`rpgc-checkpoint/2` holds no group's; the groups of a checkpoint that holds some
+    /// are a leading run of the schedule's), which then starts new episodes.
+    pub episodes: Option<EpisodeCarry>,
+}
+
 /// The state of a run between two updates.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainState {
@@ -161,18 +178,9 @@ pub struct TrainState {
     pub shape: NetShape,
     /// Agents in schedule order.
     pub agents: Vec<AgentState>,
-    /// Critics, one per rollout group, in schedule order.
-    pub critics: Vec<NetState>,
-    /// The rollout groups with a switch step (mixed play), whose critics also read the
-    /// switch flag (`rl::switching_critic_spec`).
-    pub switching: Vec<GroupId>,
-    /// Each rollout group's envs as [`crate::env::VecEnv::snapshot`] bytes, in schedule
-    /// order.
-    pub envs: Vec<Vec<u8>>,
-    /// Each rollout group's episodes between rollouts (`Rollout::episodes`):
-    /// what a continued rollout takes over besides the envs. Empty when read from a
-    /// checkpoint written before they were saved (`rpgc-checkpoint/2`).
-    pub episodes: Vec<EpisodeCarry>,
+    /// The rollout groups in schedule order (a checkpoint of `rpgc-checkpoint/2` holds only
+    /// those without a switch step, which the schedule numbers first).
+    pub groups: Vec<GroupSnapshot>,
 }
 
 impl TrainState {
@@ -180,7 +188,8 @@ impl TrainState {
     pub fn tensors(&self) -> Vec<(String, &Array2<f32>)> {
         let mut out = Vec::new();
         let nets = self.agents.iter().map(|a| (format!("agent `{}`", a.name), &a.net));
-        let critics = self.critics.iter().enumerate().map(|(g, c)| (format!("critic {g}"), c));
+        let critics =
+            self.groups.iter().enumerate().map(|(g, s)| (format!("critic {g}"), &s.critic));
         for (who, net) in nets.chain(critics) {
             for (name, value) in &net.params.entries {
                 out.push((format!("{who} {name}"), value));
@@ -198,10 +207,23 @@ impl TrainState {
     pub fn first_non_finite(&self) -> Option<String> {
         let tensor = self.tensors().into_iter().find(|(_, v)| v.iter().any(|x| !x.is_finite()));
         let episodes = || {
-            let bad = self.episodes.iter().position(|e| e.returns.iter().any(|x| !x.is_finite()));
+            let bad = self.groups.iter().position(|s| {
+                s.episodes.as_ref().is_some_and(|e| e.returns.iter().any(|x| !x.is_finite()))
+            });
             bad.map(|g| format!("episode returns of group {g}"))
         };
         tensor.map(|(name, _)| name).or_else(episodes)
+    }
+
+    /// The groups with a switch step, in schedule order.
+    pub fn switching(&self) -> Vec<GroupId> {
+        (self.groups.iter().enumerate()).filter(|(_, s)| s.has_switch).map(|(g, _)| g).collect()
+    }
+
+    /// How many groups hold their episodes (a leading run of the groups, see
+    /// [`GroupSnapshot::episodes`]).
+    fn groups_with_episodes(&self) -> usize {
+        self.groups.iter().filter(|s| s.episodes.is_some()).count()
     }
 }
 
@@ -215,8 +237,14 @@ impl Trainer {
             params: params.clone(),
             opt: OptimizerState::from_opt(opt),
         };
-        let critic = |g: &GroupState| net(&g.critic.params, &g.critic.opt);
-        let envs = |g: &GroupState| g.envs.as_ref().map(|e| e.snapshot()).unwrap_or_default();
+        let group = |(g, state): (usize, &GroupState)| GroupSnapshot {
+            critic: net(&state.critic.params, &state.critic.opt),
+            has_switch: self.schedule.groups[g].has_switch(),
+            envs: state.envs.as_ref().map(|e| e.snapshot()).unwrap_or_default(),
+            // A checkpoint does not hold the switch clocks: such groups start new episodes
+            // on a resume.
+            episodes: Some(EpisodeCarry { clock: None, ..state.rollout.episodes() }),
+        };
         Ok(TrainState {
             algorithm: self.schedule.algorithm.clone(),
             env: self.env_name.clone(),
@@ -240,14 +268,7 @@ impl Trainer {
                     net: net(&p.params, &p.opt),
                 })
                 .collect(),
-            critics: self.groups.iter().map(critic).collect(),
-            switching: self.switching(),
-            envs: self.groups.iter().map(envs).collect(),
-            // A checkpoint does not hold the switch clocks: such groups start new episodes
-            // on a resume.
-            episodes: (self.groups.iter())
-                .map(|g| EpisodeCarry { clock: None, ..g.rollout.episodes() })
-                .collect(),
+            groups: self.groups.iter().enumerate().map(group).collect(),
         })
     }
 
@@ -318,38 +339,34 @@ impl Trainer {
     /// the optimizer kinds must be the ones this run's config chooses).
     pub fn set_state(&mut self, state: TrainState) -> Result<(), TrainError> {
         self.check_state(&state)?;
-        let make_envs = |saved: &[Vec<u8>], what: &str| {
-            let mut envs = Vec::with_capacity(saved.len());
-            for (g, bytes) in saved.iter().enumerate() {
-                let (cfg, name) = (&self.config, &self.env_name);
-                let mut env = crate::env::make(name, cfg.num_envs, cfg.seed, &cfg.env_options)?;
-                env.restore(bytes).map_err(|e| mismatch(format!("{what} {g}: {e}")))?;
-                envs.push(env);
-            }
-            Ok::<_, TrainError>(envs)
-        };
-        let envs = make_envs(&state.envs, "group")?;
+        // Every group's envs first: a snapshot that does not restore leaves the trainer as
+        // it was.
+        let mut envs = Vec::with_capacity(state.groups.len());
+        for (g, saved) in state.groups.iter().enumerate() {
+            let (cfg, name) = (&self.config, &self.env_name);
+            let mut env = crate::env::make(name, cfg.num_envs, cfg.seed, &cfg.env_options)?;
+            env.restore(&saved.envs).map_err(|e| mismatch(format!("group {g}: {e}")))?;
+            envs.push(env);
+        }
         for (agent, a) in self.agents.iter_mut().zip(state.agents) {
             self.policy.check(&a.net.params)?;
             agent.params = a.net.params;
             agent.opt = a.net.opt.into_opt();
         }
-        for (group, c) in self.groups.iter_mut().zip(state.critics) {
+        for ((g, group), (saved, envs)) in
+            self.groups.iter_mut().enumerate().zip(state.groups.into_iter().zip(envs))
+        {
             let critic = &mut group.critic;
-            critic.spec.check(&c.params)?;
-            critic.params = c.params;
-            critic.opt = c.opt.into_opt();
-        }
-        for group in &mut self.groups {
+            critic.spec.check(&saved.critic.params)?;
+            critic.params = saved.critic.params;
+            critic.opt = saved.critic.opt.into_opt();
             group.rollout.restart_episodes();
-        }
-        for (g, carry) in state.episodes.into_iter().enumerate() {
-            self.groups[g]
-                .rollout
-                .resume_episodes(carry)
-                .map_err(|e| mismatch(format!("group {g}: {e}")))?;
-        }
-        for (group, envs) in self.groups.iter_mut().zip(envs) {
+            if let Some(carry) = saved.episodes {
+                group
+                    .rollout
+                    .resume_episodes(carry)
+                    .map_err(|e| mismatch(format!("group {g}: {e}")))?;
+            }
             group.envs = Some(envs);
         }
         self.update = state.update;
@@ -401,7 +418,7 @@ impl Trainer {
         let policies = self.agents.iter().map(|a| &a.opt);
         let ours: Vec<&str> = policies.chain(critics).map(kind).collect();
         let saved: Vec<&str> = (state.agents.iter().map(|a| &a.net))
-            .chain(&state.critics)
+            .chain(state.groups.iter().map(|s| &s.critic))
             .map(|n| n.opt.kind())
             .collect();
         if ours != saved {
@@ -421,25 +438,24 @@ impl Trainer {
         let old = "it was written by an rpgc version that did not save them \
                    (`rpgc-checkpoint/2`), and resuming would restart them: train this run \
                    again into a new --out";
-        if state.critics.len() != all || state.envs.len() != all || state.switching != switching {
+        let theirs = state.switching();
+        if state.groups.len() != all || theirs != switching {
             // Format 2 holds the groups without a switch step (the schedule numbers them
             // first) and none of the others.
-            let plain_only = state.critics.len() == groups && state.envs.len() == groups;
-            if plain_only && state.switching.is_empty() && !switching.is_empty() {
+            let plain_only = state.groups.len() == groups && theirs.is_empty();
+            if plain_only && !switching.is_empty() {
                 return Err(mismatch(format!(
                     "holds no state of this run's {} mixed-play groups (critics, envs): {old}",
                     switching.len()
                 )));
             }
             return Err(mismatch(format!(
-                "has {} critics and {} env groups (with a switch step: {:?}), this run {all} \
+                "has {} rollout groups (with a switch step: {theirs:?}), this run {all} \
                  rollout groups (with a switch step: {switching:?})",
-                state.critics.len(),
-                state.envs.len(),
-                state.switching,
+                state.groups.len(),
             )));
         }
-        match state.episodes.len() {
+        match state.groups_with_episodes() {
             0 if self.config.continue_episodes => Err(mismatch(format!(
                 "holds no episodes in progress, which `continue_episodes: true` goes on with: \
                  {old}"
