@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 
 use rpgc::run::checkpoint::{self, Checkpoint};
-use rpgc::run::Dir;
+use rpgc::run::{Dir, ProgressBar};
 
 fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -269,7 +269,7 @@ fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
     let dir = setup();
     let d = dir.path();
     let plan = |out: &str, resume: bool| ad_rpg_plan(d, "tiny.ron", out, resume);
-    let full = plan("full", false).run(false).expect("full run");
+    let full = plan("full", false).run(ProgressBar::Hidden).expect("full run");
     assert!(!full.stopped && full.updates == 8);
     let mut seen = Vec::new();
     let stopped = plan("part", false)
@@ -287,7 +287,7 @@ fn a_run_stopped_by_its_observer_resumes_to_the_uninterrupted_run() {
     assert_eq!(Checkpoint::read(&Dir::new(d.join("part"))).expect("checkpoint").manifest.update, 3);
     assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full")[..3]);
     assert!(!d.join("part/summary.json").exists() && !d.join("part/run.lock").exists());
-    let resumed = plan("part", true).run(false).expect("resumed run");
+    let resumed = plan("part", true).run(ProgressBar::Hidden).expect("resumed run");
     assert!(!resumed.stopped && resumed.updates == 8);
     assert!(ck_bytes(d, "full") == ck_bytes(d, "part"), "the resumed run differs");
     assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full"));
@@ -309,7 +309,7 @@ fn metrics_grow_every_update_and_a_resume_cuts_back_what_a_crash_left() {
     )
     .unwrap();
     let plan = |out: &str, resume: bool| ad_rpg_plan(d, "every4.ron", out, resume);
-    plan("full", false).run(false).expect("full run");
+    plan("full", false).run(ProgressBar::Hidden).expect("full run");
     let lines = |run: &str| {
         std::fs::read_to_string(d.join(run).join("metrics.jsonl")).expect("metrics").lines().count()
     };
@@ -326,7 +326,7 @@ fn metrics_grow_every_update_and_a_resume_cuts_back_what_a_crash_left() {
     // The plot is drawn at the first checkpoint (update 4), before the run ends.
     assert_eq!(seen, (1..=6).map(|k| (k, k, k > 4)).collect::<Vec<_>>());
     assert_eq!(Checkpoint::read(&Dir::new(d.join("part"))).expect("checkpoint").manifest.update, 4);
-    plan("part", true).run(false).expect("resumed run");
+    plan("part", true).run(ProgressBar::Hidden).expect("resumed run");
     assert_eq!(metrics_without_times(d, "part"), metrics_without_times(d, "full"));
     assert!(ck_bytes(d, "full") == ck_bytes(d, "part"), "the resumed run differs");
 }

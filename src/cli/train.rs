@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use super::args::{parse_cfg, parse_load, SetArgs};
 use super::CliResult;
-use crate::run::PlanRequest;
+use crate::run::{PlanRequest, ProgressBar};
 
 /// Arguments of `rpgc train`.
 #[derive(Debug, clap::Args)]
@@ -98,7 +98,8 @@ pub fn train(args: TrainArgs) -> CliResult {
         print!("{}", plan.describe());
         return Ok(ExitCode::SUCCESS);
     }
-    let report = plan.run(!args.quiet)?;
+    let bar = if args.quiet { ProgressBar::Hidden } else { ProgressBar::Shown };
+    let report = plan.run(bar)?;
     if let Some(aside) = &report.moved_aside {
         eprintln!("note: moved what {} held aside to {}", report.dir.display(), aside.display());
     }

@@ -14,6 +14,7 @@ use crate::env::NUM_AGENTS;
 use crate::nn::{KnownForward, Workspace};
 
 use super::layout::{Interleaved, SeatMajor};
+use super::Start;
 
 /// The buffers of one rollout of one group: `T` vectorized steps of `B` envs, plus the
 /// scratch the tape-free policy forward passes reuse (nothing is allocated per step).
@@ -491,14 +492,25 @@ impl Rollout {
         total / count as f32
     }
 
-    /// Set `carry` for a rollout that follows this one on the same envs (`continuing`: the
-    /// rewards since each env's last episode end are carried on), or zero it (a reset).
-    pub(super) fn carry_episodes(&mut self, continuing: bool) {
+    /// How a collect asked to start from `start` starts (from a reset where the episodes
+    /// were restarted since the last one), with `carry` set for it.
+    pub(super) fn begin_collect(&mut self, start: Start) -> Start {
+        let start = if self.restart { Start::Reset } else { start };
+        // The returns of the episodes this rollout takes over, before its rewards overwrite
+        // them.
+        self.carry_episodes(start);
+        self.restart = false;
+        start
+    }
+
+    /// Set `carry` for a rollout that follows this one on the same envs: continued, the
+    /// rewards since each env's last episode end are carried on; after a reset, zero.
+    pub(super) fn carry_episodes(&mut self, start: Start) {
         let resumed = self.resumed.take();
-        self.carry = match (continuing, resumed) {
-            (true, Some(saved)) => saved,
-            (true, None) => self.returns_in_progress(),
-            (false, _) => vec![0.0; SeatMajor { len: self.envs }.total()],
+        self.carry = match (start, resumed) {
+            (Start::Continue, Some(saved)) => saved,
+            (Start::Continue, None) => self.returns_in_progress(),
+            (Start::Reset, _) => vec![0.0; SeatMajor { len: self.envs }.total()],
         };
     }
 

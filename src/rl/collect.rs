@@ -79,10 +79,7 @@ pub fn collect(
     if let Some(seats) = players.switching {
         return collect_switching(env, players, seats, start, rollout, rng);
     }
-    let reset = start == Start::Reset || rollout.restart;
-    // The returns of the episodes this rollout takes over, before its rewards overwrite them.
-    rollout.carry_episodes(!reset);
-    rollout.restart = false;
+    let start = rollout.begin_collect(start);
     let mut rec = Recorder::take(rollout);
     if rollout.known.keep {
         let n = rollout.len();
@@ -95,7 +92,7 @@ pub fn collect(
     // that are then scanned (the same entries either way); the batch is dense again after.
     let direct =
         !players.features.append_legal && env.set_obs_mode(ObsMode::Sparse) == ObsMode::Sparse;
-    let stepped = rec.steps(env, players, rollout, direct, reset, rng);
+    let stepped = rec.steps(env, players, rollout, direct, start, rng);
     if direct {
         env.set_obs_mode(ObsMode::Dense);
     }
@@ -152,8 +149,7 @@ struct Recorder {
 }
 
 impl Recorder {
-    /// The rollout's steps, from a reset if `reset`: each seat observes and acts, then the
-    /// envs step. With `direct`, the env is in [`ObsMode::Sparse`] until a seat's rows turn
+    /// The rollout's steps from `start`: each seat observes and acts, then the envs step. With `direct`, the env is in [`ObsMode::Sparse`] until a seat's rows turn
     /// dense.
     fn steps(
         &mut self,
@@ -161,10 +157,10 @@ impl Recorder {
         players: &Players<'_>,
         rollout: &mut Rollout,
         mut direct: bool,
-        reset: bool,
+        start: Start,
         rng: &mut ChaCha8Rng,
     ) -> Result<(), NnError> {
-        if reset {
+        if start == Start::Reset {
             env.reset();
         }
         let envs = rollout.envs;

@@ -25,6 +25,7 @@
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
+use crate::compile::Part;
 use crate::env::{VecEnv, NUM_AGENTS};
 use crate::nn::{categorical, MlpSpec, NnError, Params, Workspace};
 
@@ -160,13 +161,18 @@ impl Rollout {
         self.switches.as_ref().is_some_and(|s| s.after[i])
     }
 
-    /// Mean return per episode of `seat` over the part of the episodes before the switch
-    /// (`after` false) or from it.
-    pub(crate) fn mean_part_return(&self, seat: usize, after: bool) -> f32 {
+    /// Whether sample `i` lies in part `part` of its episode (without a switch step every
+    /// sample lies before it).
+    pub(crate) fn in_part(&self, i: usize, part: Part) -> bool {
+        self.after_switch(i) == (part == Part::After)
+    }
+
+    /// Mean return per episode of `seat` over part `part` of the episodes.
+    pub(crate) fn mean_part_return(&self, seat: usize, part: Part) -> f32 {
         let episodes = self.switches.as_ref().map_or(0, |s| s.episodes);
         let rewards = self.reward_of(seat);
         let total: f32 =
-            (0..self.len()).filter(|&i| self.after_switch(i) == after).map(|i| rewards[i]).sum();
+            (0..self.len()).filter(|&i| self.in_part(i, part)).map(|i| rewards[i]).sum();
         total / episodes.max(1) as f32
     }
 }
@@ -181,9 +187,7 @@ pub(super) fn collect_switching(
     rollout: &mut Rollout,
     rng: &mut ChaCha8Rng,
 ) -> Result<(), NnError> {
-    let reset = start == Start::Reset || rollout.restart;
-    rollout.carry_episodes(!reset);
-    rollout.restart = false;
+    let reset = rollout.begin_collect(start) == Start::Reset;
     let mut sw = rollout.switches.take().expect("a rollout with switches");
     let (steps, envs) = (rollout.steps, rollout.envs);
     let n = steps * envs;

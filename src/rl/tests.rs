@@ -307,7 +307,7 @@ fn gae_dice_and_returns_across_two_continued_rollouts() {
     assert_eq!((starts[(0, 0)], starts[(1, 0)]), (true, false));
     // Second rollout on the same envs: reward 3 ends the episode, 4 starts the next (cut);
     // V(s2) 0.75 (the first rollout's bootstrap), V(s3) 0.1, bootstrap V(s4) 0.2.
-    r.carry_episodes(true);
+    r.carry_episodes(Start::Continue);
     assert_eq!(r.carry[0], 3.0);
     r.reward[..2].copy_from_slice(&[3.0, 4.0]);
     r.done.copy_from_slice(&[true, false]);
@@ -330,7 +330,7 @@ fn gae_dice_and_returns_across_two_continued_rollouts() {
     let w = tape.leaf(ndarray::arr2(&[[0.3f32], [-0.7]])).scan(0.5, &first, false);
     assert!((w.value()[(1, 0)] - (-0.7 + 0.5 * 0.3)).abs() < 1e-7);
     // A rollout that resets carries nothing.
-    r.carry_episodes(false);
+    r.carry_episodes(Start::Reset);
     assert_eq!(r.carry, vec![0.0; NUM_AGENTS]);
 }
 

@@ -32,10 +32,20 @@ pub struct RunOptions {
     /// A fresh run into an `out` that holds something moves that aside first (to
     /// `OUT.old-STAMP`) instead of refusing.
     pub force: bool,
-    /// Show a progress bar (only drawn on a terminal anyway).
-    pub progress: bool,
+    /// Whether to draw a progress bar (only drawn on a terminal anyway).
+    pub progress: ProgressBar,
     /// The command line, recorded in `run.json` (empty: none recorded).
     pub command: Vec<String>,
+}
+
+/// Whether a run draws a progress bar on stderr.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ProgressBar {
+    /// No bar (a quiet run, a library caller, a study's child process).
+    #[default]
+    Hidden,
+    /// A bar of updates done, where stderr is a terminal.
+    Shown,
 }
 
 /// What a finished run reports.
@@ -465,7 +475,7 @@ pub fn run_observed(
     trainer.restart_clock();
     let mut metrics = run.append_metrics()?;
     let total = trainer.config.updates;
-    let bar = if opts.progress {
+    let bar = if opts.progress == ProgressBar::Shown {
         let b = indicatif::ProgressBar::new(total as u64);
         if let Ok(style) =
             indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {per_sec} {msg}")

@@ -15,7 +15,7 @@ pub mod trained;
 
 pub use checkpoint::Checkpoint;
 pub use dir::{Dir, Keeper, PolicyPaths, ReturnCurves, Summary, CURVES_PERIOD};
-pub use driver::{run, run_observed, Flow, Progress, RunOptions, RunOutcome};
+pub use driver::{run, run_observed, Flow, Progress, ProgressBar, RunOptions, RunOutcome};
 pub use plan::{
     plan, plan_with_config, EpsChoice, EpsSource, Plan, PlanError, PlanRequest, Report,
 };

@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::driver::{Flow, Progress, RunOptions};
+use super::driver::{Flow, Progress, ProgressBar, RunOptions};
 use super::{Dir, RunError};
 use crate::compile::{compile_source, LangError, Schedule};
 use crate::env::{self, EnvError, EnvSpec, NUM_AGENTS};
@@ -367,7 +367,7 @@ fn plan_reading(
         loads: req.loads.clone(),
         resume: req.resume,
         force: req.force,
-        progress: false,
+        progress: ProgressBar::Hidden,
         command: Vec::new(),
     };
     Ok(Plan { schedule, config, env: req.env.clone(), env_spec, run, eps })
@@ -408,8 +408,9 @@ impl Plan {
         )
     }
 
-    /// Train as planned (with a progress bar when `progress` and stderr is a terminal).
-    pub fn run(self, progress: bool) -> Result<Report, RunError> {
+    /// Train as planned (with a progress bar where `progress` shows one and stderr is a
+    /// terminal).
+    pub fn run(self, progress: ProgressBar) -> Result<Report, RunError> {
         let opts = RunOptions { progress, ..self.run.clone() };
         self.run_with(&opts, &mut |_| Flow::Continue)
     }

@@ -576,8 +576,7 @@ impl Trainer {
                 continue;
             }
             for (part, name) in [(Part::Before, "before"), (Part::After, "after")] {
-                let after = part == Part::After;
-                let means = [0, 1].map(|s| r.mean_part_return(s, after));
+                let means = [0, 1].map(|s| r.mean_part_return(s, part));
                 metrics.returns.push((format!("{label} ({name})"), means));
             }
         }

@@ -18,7 +18,7 @@ use ndarray::Array2;
 
 use super::{GroupState, PolicyState};
 use crate::autodiff::{Tape, Var};
-use crate::compile::{AgentId, Learner, LossTerm, Part, Schedule};
+use crate::compile::{AgentId, Learner, LossTerm, Schedule};
 use crate::nn::{categorical, MlpSpec};
 use crate::rl::{normalize, Rollout};
 use crate::train::Config;
@@ -85,12 +85,7 @@ impl<'a> View<'a> {
     fn counted(&self, t: &LossTerm, agent: AgentId, seat: usize) -> Option<Vec<bool>> {
         let part = t.part?;
         let r = self.rollout(t.group);
-        let after = part == Part::After;
-        Some(
-            (0..r.len())
-                .map(|i| r.after_switch(i) == after && r.actor(i, seat) == Some(agent))
-                .collect(),
-        )
+        Some((0..r.len()).map(|i| r.in_part(i, part) && r.actor(i, seat) == Some(agent)).collect())
     }
 
     /// Each term's `weight · Â` of its seat over its counted samples (see
@@ -101,7 +96,7 @@ impl<'a> View<'a> {
         &self,
         l: &Learner,
         acting: AgentId,
-        shift: bool,
+        shift: AdvantageShift,
     ) -> (Vec<Vec<f32>>, usize) {
         let counted: Vec<Option<Vec<bool>>> =
             l.terms.iter().map(|t| self.counted(t, acting, self.own_seat(t, acting))).collect();
@@ -159,7 +154,8 @@ impl<'a> View<'a> {
     /// A base learner's jointly normalized advantages over the whole batch and its loss's
     /// mean factor.
     pub(super) fn inner_advantages(&self, l: &Learner) -> (Vec<Vec<f32>>, f32) {
-        let (advs, total) = self.joint_advantages(l, l.agent, self.config.base_advantage_shift);
+        let (advs, total) =
+            self.joint_advantages(l, l.agent, AdvantageShift::of_bases(self.config));
         (advs, 1.0 / total.max(1) as f32)
     }
 
@@ -241,7 +237,7 @@ impl<'a> View<'a> {
         base: AgentId,
         theta: &[Var<'t, f32>],
     ) -> (Var<'t, f32>, f32) {
-        let (advs, _) = self.joint_advantages(l, base, false);
+        let (advs, _) = self.joint_advantages(l, base, AdvantageShift::Unshifted);
         let loss = self.outer_loss_with(l, base, theta, advs, 1.0 / self.outer_count(l, base));
         (loss, self.outer_objective(l))
     }
@@ -253,7 +249,7 @@ impl<'a> View<'a> {
             let r = self.rollout(t.group);
             match t.part {
                 None => r.mean_return(t.seat),
-                Some(part) => r.mean_part_return(t.seat, part == Part::After),
+                Some(part) => r.mean_part_return(t.seat, part),
             }
         };
         l.terms.iter().map(|t| t.weight as f32 * mean(t)).sum()
@@ -353,11 +349,30 @@ fn indicator(counted: &[bool]) -> Array2<f32> {
     Array2::from_shape_vec((counted.len(), 1), values).expect("one per sample")
 }
 
-/// Normalize a learner's advantages jointly over all its terms, then add the reference code's
-/// +1 shift where it is chosen.
-pub(super) fn normalize_jointly(all: &mut [f32], shift: bool) {
+/// What is added to a learner's advantages once they are normalized.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum AdvantageShift {
+    /// Nothing: manipulators' outer losses, and bases' by default.
+    Unshifted,
+    /// The reference code's +1 of bases' advantages (`base_advantage_shift`).
+    PlusOne,
+}
+
+impl AdvantageShift {
+    /// The shift of base learners' inner losses that `config` chooses.
+    pub(super) fn of_bases(config: &Config) -> Self {
+        if config.base_advantage_shift {
+            AdvantageShift::PlusOne
+        } else {
+            AdvantageShift::Unshifted
+        }
+    }
+}
+
+/// Normalize a learner's advantages jointly over all its terms, then add `shift`.
+pub(super) fn normalize_jointly(all: &mut [f32], shift: AdvantageShift) {
     normalize(all);
-    if shift {
+    if shift == AdvantageShift::PlusOne {
         all.iter_mut().for_each(|a| *a += 1.0);
     }
 }

@@ -12,7 +12,7 @@ use ndarray::Array2;
 use rayon::prelude::*;
 
 use super::lookahead::{values, LookaheadSteps, Shaping};
-use super::losses::{BaseGrad, InnerLoss, View};
+use super::losses::{AdvantageShift, BaseGrad, InnerLoss, View};
 use super::{base_optimizer, Trainer};
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, Learner, LookaheadBlock, ShapingStep};
@@ -180,7 +180,7 @@ impl View<'_> {
             return Ok((zeros, objective));
         }
         // u = ∇_θ' L_outer(θ').
-        let (advs, _) = ctx.joint_advantages(lm, b, false);
+        let (advs, _) = ctx.joint_advantages(lm, b, AdvantageShift::Unshifted);
         let inv = 1.0 / ctx.outer_count(lm, b);
         let looked_ahead = &self.agents[b].looked_ahead;
         let (u, _) = sum_chunks(&ctx, &term_groups(lm), chunk, |c, range| {
