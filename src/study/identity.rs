@@ -164,25 +164,33 @@ impl Standing {
     }
 }
 
-/// What [`survey`] found: the stale runs, which started runs it checked and found current
-/// (their sources final), so a caller need not check those again, and where every run stands.
+/// What [`survey`] found: the stale runs, and of every run where it stands and whether it
+/// was checked and found current (its sources final), so a caller need not check it again.
 pub struct Survey {
     /// Every started run that is not the run the study asks for, in wave order. A run
     /// loading an agent of a stale run, or of a finished run the study trains further, is
     /// stale too (its source's checkpoint will change); a run whose sources are not finished
     /// is not checked yet (the runner checks it when they are).
     pub stale: Vec<Stale>,
-    /// Per run: checked and found to be the run the study asks for.
-    pub current: Vec<bool>,
-    /// Per run: where it stands.
-    pub standing: Vec<Standing>,
+    /// Every run of the plan, in plan order.
+    pub runs: Vec<Surveyed>,
+}
+
+/// One run as [`survey`] found it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Surveyed {
+    /// Where it stands.
+    pub standing: Standing,
+    /// Started, checked, and found to be the run the study asks for.
+    pub current: bool,
 }
 
 impl Survey {
     /// The runs not done and not stale, in plan order: what a report waits for.
     pub fn unfinished(&self) -> Vec<usize> {
-        (0..self.standing.len())
-            .filter(|&i| !matches!(self.standing[i], Standing::Done | Standing::Stale))
+        (self.runs.iter().enumerate())
+            .filter(|(_, r)| !matches!(r.standing, Standing::Done | Standing::Stale))
+            .map(|(i, _)| i)
             .collect()
     }
 }
@@ -193,25 +201,27 @@ impl Survey {
 /// # Errors
 /// As [`check`].
 pub fn survey(plan: &Plan) -> Result<Survey, StudyError> {
-    let n = plan.runs.len();
     let mut stale: Vec<Stale> = Vec::new();
-    let mut current = vec![false; n];
-    let mut standing = vec![Standing::Fresh; n];
-    let mut bad = vec![false; n];
-    // Finished runs the study asks to train further: their checkpoints will change.
-    let mut extends = vec![false; n];
+    let fresh = Surveyed { standing: Standing::Fresh, current: false };
+    let mut runs = vec![fresh; plan.runs.len()];
     for wave in &plan.waves {
         for &i in wave {
             let st = state(plan, i);
             if st == RunState::Fresh {
                 continue;
             }
-            standing[i] = if st == RunState::Done { Standing::Done } else { Standing::Partial };
+            let standing = &mut runs[i].standing;
+            *standing = if st == RunState::Done { Standing::Done } else { Standing::Partial };
             let run = &plan.runs[i];
-            if let Some(l) = run.loads.iter().find(|l| bad[l.run] || extends[l.run]) {
-                let why = if bad[l.run] { "is stale" } else { "trains further" };
-                bad[i] = true;
-                standing[i] = Standing::Stale;
+            // A stale source, or a finished one the study asks to train further: its
+            // checkpoint will change.
+            let changing = run.loads.iter().find(|l| {
+                matches!(runs[l.run].standing, Standing::Stale | Standing::TrainsFurther { .. })
+            });
+            if let Some(l) = changing {
+                let stale_source = runs[l.run].standing == Standing::Stale;
+                let why = if stale_source { "is stale" } else { "trains further" };
+                runs[i].standing = Standing::Stale;
                 stale.push(Stale {
                     run: i,
                     differences: vec![format!(
@@ -223,28 +233,26 @@ pub fn survey(plan: &Plan) -> Result<Survey, StudyError> {
             }
             if run.loads.iter().any(|l| state(plan, l.run) != RunState::Done) {
                 if st == RunState::Done {
-                    standing[i] = Standing::Waiting;
+                    runs[i].standing = Standing::Waiting;
                 }
                 continue;
             }
             if let Some(s) = check(plan, i)? {
-                bad[i] = true;
-                standing[i] = Standing::Stale;
+                runs[i].standing = Standing::Stale;
                 stale.push(s);
                 continue;
             }
             if st == RunState::Done {
                 let trained = trained_updates(&run.dir)?;
                 if trained < run.updates {
-                    extends[i] = true;
-                    standing[i] = Standing::TrainsFurther { trained };
+                    runs[i].standing = Standing::TrainsFurther { trained };
                     continue;
                 }
             }
-            current[i] = true;
+            runs[i].current = true;
         }
     }
-    Ok(Survey { stale, current, standing })
+    Ok(Survey { stale, runs })
 }
 
 /// The error that lists stale runs and how to retrain them.

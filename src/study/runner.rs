@@ -43,10 +43,20 @@ pub fn state(plan: &Plan, i: usize) -> RunState {
     }
 }
 
-/// The `rpgc train` arguments of run `i`: its request (`identity::request`, the
-/// one builder of a planned run's training request) as a command line. The one place that
-/// knows the train command line.
-pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {
+/// Where a run's `rpgc train` process starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrainFrom {
+    /// From nothing: the command line that trains the run whole (also what its study
+    /// marker records).
+    Scratch,
+    /// From the run dir's checkpoint (`--resume`).
+    Checkpoint,
+}
+
+/// The `rpgc train` arguments of run `i` started `from`: its request (`identity::request`,
+/// the one builder of a planned run's training request) as a command line. The one place
+/// that knows the train command line.
+pub fn train_args(plan: &Plan, i: usize, from: TrainFrom) -> Vec<String> {
     let request = super::identity::request(plan, i);
     let mut args = vec![
         "train".to_string(),
@@ -70,7 +80,7 @@ pub fn train_args(plan: &Plan, i: usize, resume: bool) -> Vec<String> {
     for (agent, source) in &request.loads {
         args.extend(["--load".into(), format!("{agent}={source}")]);
     }
-    if resume {
+    if from == TrainFrom::Checkpoint {
         args.push("--resume".into());
     }
     args
@@ -153,8 +163,11 @@ pub fn launch_with(
 ) -> Result<Child, StudyError> {
     let run = &plan.runs[i];
     plan.check_run_paths(i)?;
-    let resume = state(plan, i) != RunState::Fresh;
-    if !resume && run.dir.exists() {
+    let from = match state(plan, i) {
+        RunState::Fresh => TrainFrom::Scratch,
+        RunState::Partial | RunState::Done => TrainFrom::Checkpoint,
+    };
+    if from == TrainFrom::Scratch && run.dir.exists() {
         // Killed before its first checkpoint: nothing to keep.
         remove_run(plan, i)?;
     }
@@ -176,7 +189,7 @@ pub fn launch_with(
     let mut command = Command::new(&program.program);
     super::die_with_parent(&mut command)
         .args(&program.prefix)
-        .args(train_args(plan, i, resume))
+        .args(train_args(plan, i, from))
         .env("RAYON_NUM_THREADS", threads.to_string())
         .stdin(Stdio::null())
         .stdout(log)
@@ -195,7 +208,7 @@ pub fn mark_done(plan: &Plan, i: usize) -> Result<(), StudyError> {
     let run = Dir::new(&plan.runs[i].dir);
     let (recorded, identity) = run.record()?;
     let marker = DoneMarker {
-        args: train_args(plan, i, false),
+        args: train_args(plan, i, TrainFrom::Scratch),
         id: plan.runs[i].id.clone(),
         identity,
         semantics: recorded.semantics,
@@ -259,31 +272,29 @@ pub fn run_with(
             remove_run(plan, s.run)?;
         }
     }
-    let mut done = vec![false; n];
-    let mut started = vec![false; n];
-    let mut running: Vec<(usize, Child)> = Vec::new();
+    let mut runs: Vec<Progress> = (0..n).map(|_| Progress::Waiting).collect();
     let mut failure: Option<StudyError> = None;
     let bar = progress_bar(opts.progress, n, 0);
     loop {
         // Runs found finished make their dependents ready: pass again until nothing starts.
         let mut progressed = true;
-        while failure.is_none() && progressed && running.len() < jobs {
+        while failure.is_none() && progressed && running(&runs) < jobs {
             progressed = false;
             for (i, run) in plan.runs.iter().enumerate() {
-                if running.len() >= jobs {
+                if running(&runs) >= jobs {
                     break;
                 }
-                let ready = run.loads.iter().all(|l| done[l.run]);
-                if started[i] || !ready {
+                let ready = run.loads.iter().all(|l| matches!(runs[l.run], Progress::Done));
+                if !matches!(runs[i], Progress::Waiting) || !ready {
                     continue;
                 }
-                started[i] = true;
                 progressed = true;
                 // Checked now that its sources are final (unless the survey already found it
                 // current): a run started earlier must be the run the study asks for.
-                if state(plan, i) != RunState::Fresh && !survey.current[i] {
+                if state(plan, i) != RunState::Fresh && !survey.runs[i].current {
                     if let Some(s) = super::identity::check(plan, i)? {
                         if !opts.retrain_stale {
+                            runs[i] = Progress::Failed;
                             failure = Some(super::identity::refusal(plan, &[s]));
                             break;
                         }
@@ -293,39 +304,40 @@ pub fn run_with(
                 if state(plan, i) == RunState::Done
                     && super::identity::trained_updates(&run.dir)? >= run.updates
                 {
-                    done[i] = true;
+                    runs[i] = Progress::Done;
                     bar.inc(1);
                     continue;
                 }
-                running.push((i, launch_with(plan, i, threads, program)?));
+                runs[i] = Progress::Running(launch_with(plan, i, threads, program)?);
             }
         }
-        if running.is_empty() {
+        if running(&runs) == 0 {
             break;
         }
         if stop.load(Ordering::Relaxed) {
-            for (_, child) in &mut running {
-                // Killed like a terminal's Ctrl-C kills them; their checkpoints are kept.
-                let _ = child.kill();
-                let _ = child.wait();
+            for progress in &mut runs {
+                if let Progress::Running(child) = progress {
+                    // Killed like a terminal's Ctrl-C kills them; their checkpoints are kept.
+                    let _ = child.kill();
+                    let _ = child.wait();
+                }
             }
             bar.finish_and_clear();
             return Ok(false);
         }
-        let mut k = 0;
-        while k < running.len() {
-            let (i, child) = &mut running[k];
-            let status = child.try_wait().map_err(|e| StudyError::io(&log_path(plan, *i), e))?;
+        for (i, progress) in runs.iter_mut().enumerate() {
+            let Progress::Running(child) = progress else { continue };
+            let status = child.try_wait().map_err(|e| StudyError::io(&log_path(plan, i), e))?;
             match status {
-                None => k += 1,
+                None => {}
+                Some(s) if s.success() => {
+                    *progress = Progress::Done;
+                    mark_done(plan, i)?;
+                    bar.inc(1);
+                }
                 Some(s) => {
-                    let i = *i;
-                    running.remove(k);
-                    if s.success() {
-                        mark_done(plan, i)?;
-                        done[i] = true;
-                        bar.inc(1);
-                    } else if failure.is_none() {
+                    *progress = Progress::Failed;
+                    if failure.is_none() {
                         failure = Some(StudyError::Run {
                             id: plan.runs[i].id.clone(),
                             status: s.to_string(),
@@ -335,9 +347,13 @@ pub fn run_with(
                 }
             }
         }
-        let names: Vec<&str> = running.iter().map(|(i, _)| plan.runs[*i].id.as_str()).collect();
-        let left = n - done.iter().filter(|&&d| d).count() - running.len();
-        bar.set_message(format!("running {} ({}), {left} left", running.len(), names.join(", ")));
+        let names: Vec<&str> = (runs.iter().zip(&plan.runs))
+            .filter(|(p, _)| matches!(p, Progress::Running(_)))
+            .map(|(_, run)| run.id.as_str())
+            .collect();
+        let left = runs.iter().filter(|p| matches!(p, Progress::Waiting | Progress::Failed));
+        let left = left.count();
+        bar.set_message(format!("running {} ({}), {left} left", names.len(), names.join(", ")));
         std::thread::sleep(Duration::from_millis(100));
     }
     bar.finish_and_clear();
@@ -345,6 +361,24 @@ pub fn run_with(
         Some(e) => Err(e),
         None => Ok(true),
     }
+}
+
+/// Where one run of a plan stands while [`run_with`] works through it.
+enum Progress {
+    /// Not started: waiting for its sources or for a free job.
+    Waiting,
+    /// Its `rpgc train` process runs.
+    Running(Child),
+    /// Done: found done, or its process succeeded and it was marked so.
+    Done,
+    /// Its process failed, or its run dir holds another run: the study fails once the
+    /// running ones end.
+    Failed,
+}
+
+/// How many of `runs` have a process running.
+fn running(runs: &[Progress]) -> usize {
+    runs.iter().filter(|p| matches!(p, Progress::Running(_))).count()
 }
 
 fn progress_bar(show: bool, total: usize, done: usize) -> indicatif::ProgressBar {
@@ -373,36 +407,35 @@ pub fn status(plan: &Plan) -> Result<String, StudyError> {
     use super::identity::Standing;
     let mut s = String::new();
     let survey = super::identity::survey(plan)?;
-    // done, partial (or resuming), not started, stale, waiting for their sources
-    let mut counts = [0usize; 5];
+    let mut counts = Counts::default();
     for (w, wave) in plan.waves.iter().enumerate() {
         s.push_str(&format!("wave {w}:\n"));
         for &i in wave {
-            let standing = survey.standing[i];
-            let slot = match standing {
-                Standing::Done => 0,
-                Standing::Partial | Standing::TrainsFurther { .. } => 1,
-                Standing::Fresh => 2,
-                Standing::Stale => 3,
-                Standing::Waiting => 4,
-            };
-            counts[slot] += 1;
+            let standing = survey.runs[i].standing;
+            *match standing {
+                Standing::Done => &mut counts.done,
+                Standing::Partial | Standing::TrainsFurther { .. } => &mut counts.partial,
+                Standing::Fresh => &mut counts.fresh,
+                Standing::Stale => &mut counts.stale,
+                Standing::Waiting => &mut counts.waiting,
+            } += 1;
             let word = standing.describe(plan.runs[i].updates);
             s.push_str(&format!("  {:<40} {word}\n", plan.runs[i].id));
         }
     }
-    let stale_count = if counts[3] > 0 { format!(", {} stale", counts[3]) } else { String::new() };
-    let waiting = if counts[4] > 0 {
-        format!(", {} waiting for their sources", counts[4])
+    let stale_count =
+        if counts.stale > 0 { format!(", {} stale", counts.stale) } else { String::new() };
+    let waiting = if counts.waiting > 0 {
+        format!(", {} waiting for their sources", counts.waiting)
     } else {
         String::new()
     };
     s.push_str(&format!(
         "{} runs: {} done, {} partial, {} not started{stale_count}{waiting}; report: {}\n",
         plan.runs.len(),
-        counts[0],
-        counts[1],
-        counts[2],
+        counts.done,
+        counts.partial,
+        counts.fresh,
         if plan.report_path().is_file() {
             plan.report_path().display().to_string()
         } else {
@@ -419,4 +452,19 @@ pub fn status(plan: &Plan) -> Result<String, StudyError> {
         }
     }
     Ok(s)
+}
+
+/// How many runs of a plan stand where, as `rpgc study status` counts them.
+#[derive(Default)]
+struct Counts {
+    /// Done.
+    done: usize,
+    /// Partial, or done and asked to train further.
+    partial: usize,
+    /// Not started.
+    fresh: usize,
+    /// Holding another run than the study asks for.
+    stale: usize,
+    /// Waiting for their sources.
+    waiting: usize,
 }

@@ -75,8 +75,8 @@ pub(crate) fn measure(plan: &Plan, scope: Scope) -> Result<Data<'_>, StudyError>
         // A partial run is reported only once checked to be the run the study asks for (a
         // run whose sources are unfinished is not checked yet).
         Scope::SoFar => (survey.unfinished().into_iter())
-            .filter(|&i| match survey.standing[i] {
-                Standing::Partial => !survey.current[i],
+            .filter(|&i| match survey.runs[i].standing {
+                Standing::Partial => !survey.runs[i].current,
                 Standing::TrainsFurther { .. } => false,
                 _ => true,
             })
@@ -116,7 +116,7 @@ pub(crate) fn measure(plan: &Plan, scope: Scope) -> Result<Data<'_>, StudyError>
     let mut unfinished = Vec::new();
     let mut reads_at = Vec::with_capacity(plan.runs.len());
     for (i, r) in plan.runs.iter().enumerate() {
-        let at = match survey.standing[i] {
+        let at = match survey.runs[i].standing {
             Standing::Done => r.updates,
             _ => {
                 let trained = super::super::identity::trained_updates(&r.dir)?;
