@@ -66,7 +66,7 @@ pub fn run(root: &Root, data: &[u8]) -> Reached {
     };
     let Ok(plan) = plan::plan(&root.study, &budget, Some(&root.out)) else { return Reached::Read };
     for i in 0..plan.runs.len() {
-        let _ = runner::train_args(&plan, i, false);
+        let _ = runner::train_args(&plan, i, runner::TrainFrom::Scratch);
     }
     let _ = runner::status(&plan);
     // `status` is read-only: the temp `--out` must still be empty.
