@@ -1,6 +1,9 @@
 //! Training configuration: the paper's per-environment defaults (appendix table "RPG
 //! hyperparameters"), overridden by a RON file (`--config`) and then by individual flags.
 //! The resolved config is what the run dir records.
+//!
+//! Every max gradient norm (`manipulator_max_grad_norm`, `base_max_grad_norm`,
+//! `critic_max_grad_norm`) means no clipping when it is 0 or unset.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -73,7 +76,7 @@ pub struct Config {
     pub vf_coef: f32,
     /// Entropy coefficient of base agents.
     pub ent_coef: f32,
-    /// Max gradient norm of manipulator steps.
+    /// Max gradient norm of manipulator steps; 0: no clipping.
     pub manipulator_max_grad_norm: f32,
     /// Partner-play weight. Where the spec declares `param eps`, this is the `eps` the run
     /// trains with: the spec's own default unless `--set eps=…` or a config file's

@@ -755,8 +755,8 @@ pub fn manipulator_optimizer(config: &Config, lr: f32) -> nn::Optimizer {
 }
 
 /// `grads` scaled to global norm `max_norm` when above it; unclipped when `max_norm` is
-/// unset or 0.
-fn clipped(grads: &[Array2<f32>], max_norm: Option<f32>) -> Vec<Array2<f32>> {
+/// unset or 0: the one reading of every max gradient norm of the config.
+pub(super) fn clipped(grads: &[Array2<f32>], max_norm: Option<f32>) -> Vec<Array2<f32>> {
     match max_norm {
         Some(max) if max > 0.0 => nn::optim::clip_by_global_norm(grads, f64::from(max)),
         _ => grads.to_vec(),

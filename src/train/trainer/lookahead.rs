@@ -9,12 +9,12 @@ use ndarray::Array2;
 use super::losses::BaseGrad;
 use super::stream::StreamedLookahead;
 use super::{
-    base_optimizer, global_norm, manipulator_optimizer, value_clip, At, RolloutStream, Trainer,
-    UpdateMetrics, View,
+    base_optimizer, clipped, global_norm, manipulator_optimizer, value_clip, At, RolloutStream,
+    Trainer, UpdateMetrics, View,
 };
 use crate::autodiff::{Tape, Var};
 use crate::compile::{AgentId, LookaheadBlock, ShapingStep};
-use crate::nn::{optim, OptState};
+use crate::nn::OptState;
 use crate::rl::critic_loss;
 use crate::train::TrainError;
 
@@ -196,11 +196,7 @@ impl Trainer {
             self.ensure_finite(&format!("manipulator step of `{name}`"), &grads)?;
             metrics.losses.push((name.clone(), -objective));
             metrics.grad_norms.push((name, global_norm(&grads)));
-            let clipped = if max > 0.0 {
-                optim::clip_by_global_norm(&grads, max as f64)
-            } else {
-                grads.clone()
-            };
+            let clipped = clipped(&grads, Some(max));
             steps.push((agent, grads, clipped));
         }
         let lr = self.config.manipulator_lr;
