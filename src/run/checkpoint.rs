@@ -721,6 +721,22 @@ mod tests {
         assert!(!again.groups[3].episodes.as_ref().unwrap().continues);
     }
 
+    /// The format numbers the groups that hold episodes from 0, so a state whose first
+    /// group lacks them but a later one holds them is refused rather than misnumbered.
+    #[test]
+    fn episodes_after_a_group_without_are_refused() {
+        let mut t = trainer("comedi", &[("k", 1.0)], true);
+        t.update().unwrap();
+        let mut state = t.state().unwrap();
+        state.groups[0].episodes = None;
+        let err = encode(&state, "run").unwrap_err();
+        assert!(err.contains("group 1") && err.contains("group 0"), "{err}");
+        state.groups.iter_mut().for_each(|s| s.episodes = None);
+        let ck = Checkpoint::decode(Path::new("none"), &encode(&state, "run").unwrap()).unwrap();
+        assert!(ck.manifest.continues.is_empty());
+        assert_eq!(ck.state(&t.policy, &t.critic).unwrap(), state);
+    }
+
     /// Format 2 still resumes what it holds all of, and refuses, saying why, a run with
     /// mixed-play groups or continued episodes.
     #[test]

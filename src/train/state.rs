@@ -159,9 +159,10 @@ pub struct GroupSnapshot {
     /// Its envs as [`crate::env::VecEnv::snapshot`] bytes.
     pub envs: Vec<u8>,
     /// Its episodes between rollouts (`Rollout::episodes`): what a continued rollout takes
-    /// over besides the envs. `None` when read from a checkpoint that did not hold them
-    /// (`rpgc-checkpoint/2` holds no group's; the groups of a checkpoint that holds some
-    /// are a leading run of the schedule's), which then starts new episodes.
+    /// over besides the envs. `None` when read from a checkpoint that did not hold them: the
+    /// group then starts new episodes. A checkpoint holds the episodes of no group
+    /// (`rpgc-checkpoint/2`), or of the first groups in schedule order, as its format numbers
+    /// them.
     pub episodes: Option<EpisodeCarry>,
 }
 
