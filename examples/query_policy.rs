@@ -15,7 +15,7 @@ use ndarray::{s, Array2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rpgc::env::{self, EnvOptions, NUM_AGENTS};
-use rpgc::run::{plan, AgentSource, PlanRequest};
+use rpgc::run::{plan, AgentSource, PlanRequest, ProgressBar};
 use rpgc::view::agent::choose;
 use rpgc::view::{Mode, Policy};
 
@@ -34,7 +34,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         out: Some(out.clone()),
         ..Default::default()
     };
-    let report = plan(&request)?.run(true)?;
+    let report = plan(&request)?.run(ProgressBar::Shown)?;
     println!("{} trained for {} updates into {}", report.algorithm, report.updates, out.display());
 
     // The self-play agent is `p`; `rpgc play` reads policies the same way (`RUN:AGENT`).
