@@ -38,18 +38,22 @@ fn main() {
         let mut config = Config::defaults("matrix", 0.0);
         config.seed = seed;
         config.updates = updates;
-        config.lookahead = lookahead;
+        config.optimizer.lookahead = lookahead;
         if let Ok(v) = std::env::var("LR") {
             let v: Vec<f32> = v.split(',').filter_map(|x| x.parse().ok()).collect();
             if v.len() == 3 {
-                (config.manipulator_lr, config.base_lr, config.lookahead_lr) = (v[0], v[1], v[2]);
+                (
+                    config.optimizer.manipulator_lr,
+                    config.optimizer.base_lr,
+                    config.optimizer.lookahead_lr,
+                ) = (v[0], v[1], v[2]);
             }
         }
         if let Ok(v) = std::env::var("HIDDEN") {
-            config.hidden = v.split(',').filter_map(|x| x.parse().ok()).collect();
+            config.network.hidden = v.split(',').filter_map(|x| x.parse().ok()).collect();
         }
         if let Ok(v) = std::env::var("ENVS") {
-            config.num_envs = v.parse().unwrap_or(config.num_envs);
+            config.rollout.num_envs = v.parse().unwrap_or(config.rollout.num_envs);
         }
         let mut t = match Trainer::new(schedule, config, &format!("matrix:{game}")) {
             Ok(t) => t,

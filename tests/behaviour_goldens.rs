@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use ndarray::Array2;
 use rpgc::compile::{GroupKind, Phase, Role, Schedule};
 use rpgc::nn::OptState;
-use rpgc::train::{Config, Optimizer, Trainer, UpdateMetrics};
+use rpgc::train::{Config, MaxGradNorm, Optimizer, Trainer, UpdateMetrics};
 
 fn fixtures() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/behaviour")
@@ -213,11 +213,11 @@ fn tiny_config(env: &str, seed: u64) -> Config {
     let probe = rpgc::env::make(env, 1, 0, &Default::default()).expect("env registered");
     let mut c = Config::defaults(family, probe.spec().default_shaped_reward_factor);
     c.seed = seed;
-    c.num_envs = 7;
-    c.hidden = vec![8];
-    c.checkpoint_every = 2;
+    c.rollout.num_envs = 7;
+    c.network.hidden = vec![8];
+    c.run.checkpoint_every = 2;
     if family != "matrix" {
-        c.rollout_len = Some(6);
+        c.rollout.rollout_len = Some(6);
     }
     c
 }
@@ -286,11 +286,11 @@ fn runs() -> Vec<Run> {
         Run { updates: 3, ..run("matrix_sp", "sp", &[], "matrix:demo") },
         Run { updates: 3, ..run("matrix_ad_rpg_sgd", "ad_rpg", AD, "matrix:demo") },
         Run {
-            tweak: |c| c.base_optimizer = Optimizer::Optimistic,
+            tweak: |c| c.optimizer.base_optimizer = Optimizer::Optimistic,
             ..run("matrix_ad_rpg_optimistic", "ad_rpg", AD, "matrix:demo")
         },
         Run {
-            tweak: |c| c.lookahead = 3,
+            tweak: |c| c.optimizer.lookahead = 3,
             ..run("matrix_ad_rpg_lookahead3", "ad_rpg", AD, "matrix:demo")
         },
         Run { ..run("matrix_at_rpg", "at_rpg", EPS, "matrix:bach_stravinsky") },
@@ -300,9 +300,9 @@ fn runs() -> Vec<Run> {
         },
         Run {
             tweak: |c| {
-                c.reuse_lookahead_rollouts = true;
-                c.base_advantage_shift = true;
-                c.manipulator_max_grad_norm = 0.0;
+                c.rollout.reuse_lookahead_rollouts = true;
+                c.loss.base_advantage_shift = true;
+                c.clipping.manipulator_max_grad_norm = MaxGradNorm::at(0.0);
             },
             ..run("matrix_ad_rpg_reference_options", "ad_rpg", AD, "matrix:demo")
         },
@@ -313,16 +313,16 @@ fn runs() -> Vec<Run> {
         Run { ..run("storm_ad_rpg_adam", "ad_rpg", AD, "storm") },
         Run { stream: Some(3), ..run("storm_ad_rpg_adam_streamed", "ad_rpg", AD, "storm") },
         Run {
-            tweak: |c| c.lookahead = 2,
+            tweak: |c| c.optimizer.lookahead = 2,
             ..run("storm_ad_rpg_adam_lookahead2", "ad_rpg", AD, "storm")
         },
         Run {
-            tweak: |c| c.base_optimizer = Optimizer::Sgd,
+            tweak: |c| c.optimizer.base_optimizer = Optimizer::Sgd,
             stream: Some(3),
             ..run("storm_ad_rpg_sgd_streamed", "ad_rpg", AD, "storm")
         },
         Run {
-            tweak: |c| c.lookahead = 2,
+            tweak: |c| c.optimizer.lookahead = 2,
             stream: Some(3),
             ..run("storm_ad_rpg_lookahead2_streamed", "ad_rpg", AD, "storm")
         },
@@ -330,7 +330,7 @@ fn runs() -> Vec<Run> {
         // Episodes continued across updates (6-step rollouts of 20-step episodes), the outer
         // rollouts starting where their inner groups started.
         Run {
-            tweak: |c| c.continue_episodes = true,
+            tweak: |c| c.rollout.continue_episodes = true,
             updates: 3,
             ..run("storm_ad_rpg_continue", "ad_rpg", AD, "storm")
         },

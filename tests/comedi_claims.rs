@@ -24,7 +24,7 @@ fn trainer(k: usize, seed: u64) -> Trainer {
     let schedule = rpgc::compile::compile_file(&spec, &sets).expect("spec compiles");
     let mut config = Config::defaults("matrix", 0.0);
     config.seed = seed;
-    config.hidden = vec![16, 16];
+    config.network.hidden = vec![16, 16];
     config.updates = UPDATES;
     Trainer::new(schedule, config, "matrix:ad").expect("trainer")
 }

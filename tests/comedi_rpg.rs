@@ -17,11 +17,11 @@ fn trainer(env: &str, continue_episodes: bool) -> Trainer {
     let probe = rpgc::env::make(env, 1, 0, &Default::default()).expect("env registered");
     let mut config = Config::defaults(family, probe.spec().default_shaped_reward_factor);
     config.seed = 3;
-    config.num_envs = 7;
-    config.hidden = vec![8];
-    config.continue_episodes = continue_episodes;
+    config.rollout.num_envs = 7;
+    config.network.hidden = vec![8];
+    config.rollout.continue_episodes = continue_episodes;
     if family != "matrix" {
-        config.rollout_len = Some(6);
+        config.rollout.rollout_len = Some(6);
     }
     Trainer::new(schedule, config, env).expect("trainer")
 }

@@ -51,8 +51,8 @@ fn train(algorithm: &str, game: &str, seed: u64, s: Setting) -> Policies {
     assert_eq!(names, expected, "agent order the tests index by");
     let mut config = Config::defaults("matrix", 0.0);
     config.seed = seed;
-    config.hidden = vec![16, 16];
-    config.lookahead = s.lookahead;
+    config.network.hidden = vec![16, 16];
+    config.optimizer.lookahead = s.lookahead;
     config.updates = s.updates;
     let mut t = Trainer::new(schedule, config, &format!("matrix:{game}")).expect("trainer");
     t.first_order_only = s.first_order;

@@ -23,10 +23,10 @@ fn tiny(env: &str) -> Config {
     let probe = rpgc::env::make(env, 1, 0, &Default::default()).expect("env registered");
     let mut c = Config::defaults(family, probe.spec().default_shaped_reward_factor);
     c.seed = 3;
-    c.num_envs = 6;
-    c.hidden = vec![8];
+    c.rollout.num_envs = 6;
+    c.network.hidden = vec![8];
     if family != "matrix" {
-        c.rollout_len = Some(5);
+        c.rollout.rollout_len = Some(5);
     }
     c
 }
@@ -47,10 +47,10 @@ fn one_step(step: Step, grads: &[f64]) -> Vec<f64> {
 #[test]
 fn adam_eps_root_goes_under_the_square_root_of_base_and_lookahead_steps_only() {
     let mut c = tiny("storm");
-    c.base_optimizer = Optimizer::Adam;
-    c.base_adam_eps_root = Some(1e-5);
+    c.optimizer.base_optimizer = Optimizer::Adam;
+    c.optimizer.base_adam_eps_root = Some(1e-5);
     let grads = [1e-5, 1e-3, 0.5, -2.0];
-    let (lr, eps) = (f64::from(0.1f32), f64::from(c.adam_eps));
+    let (lr, eps) = (f64::from(0.1f32), f64::from(c.optimizer.adam_eps));
     let eps_root = f64::from(1e-5f32);
     for (k, moved) in one_step(base_optimizer(&c, 0.1), &grads).into_iter().enumerate() {
         let expected = first_adam_step(lr, eps, eps_root, grads[k]);
@@ -64,7 +64,7 @@ fn adam_eps_root_goes_under_the_square_root_of_base_and_lookahead_steps_only() {
     let manip = one_step(optimizer(&c, Optimizer::Adam, 0.1), &[1e-5])[0];
     assert!((manip - without).abs() <= 1e-15, "{manip} vs {without}");
     // ... which `adam_eps_root` sets.
-    c.adam_eps_root = Some(0.0);
+    c.optimizer.adam_eps_root = Some(0.0);
     let manip = one_step(optimizer(&c, Optimizer::Adam, 0.1), &[1e-5])[0];
     assert!((manip - first_adam_step(lr, eps, 0.0, 1e-5)).abs() <= 1e-15);
     // Unset, the base optimizer is the default Adam exactly.
@@ -110,10 +110,10 @@ fn assert_clipped(clipped: &[f64], free: &[f64], lr: f64, max: f64) {
 #[test]
 fn base_and_critic_clips_cap_the_norm_of_their_steps() {
     let mut c = tiny("storm");
-    c.base_optimizer = Optimizer::Sgd;
-    c.critic_optimizer = Optimizer::Sgd;
-    c.base_lr = 1.0;
-    c.critic_lr = 1.0;
+    c.optimizer.base_optimizer = Optimizer::Sgd;
+    c.optimizer.critic_optimizer = Optimizer::Sgd;
+    c.optimizer.base_lr = 1.0;
+    c.optimizer.critic_lr = 1.0;
     let [(p0, w0), (p1, w1)] = one_update(c.clone(), "storm");
     let (free_policy, free_critic) = (delta(&p0, &p1), delta(&w0, &w1));
 
@@ -209,15 +209,15 @@ fn every_reference_preset_parses_validates_and_trains_one_update() {
         config.apply(file);
         config.validate().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         // The reference code's matrix and deep-RL settings all clip at 0.5.
-        assert_eq!(config.base_max_grad_norm, Some(0.5), "{}", path.display());
-        assert_eq!(config.critic_max_grad_norm, Some(0.5), "{}", path.display());
-        assert_eq!(config.value_clip, Some(0.5), "{}", path.display());
-        assert!(config.base_advantage_shift && config.reuse_lookahead_rollouts);
+        assert_eq!(config.clipping.base_max_grad_norm.limit(), Some(0.5), "{}", path.display());
+        assert_eq!(config.clipping.critic_max_grad_norm.limit(), Some(0.5), "{}", path.display());
+        assert_eq!(config.clipping.value_clip, Some(0.5), "{}", path.display());
+        assert!(config.loss.base_advantage_shift && config.rollout.reuse_lookahead_rollouts);
         // Tiny sizes, the preset's every other setting.
-        config.num_envs = 4;
-        config.hidden = vec![8];
+        config.rollout.num_envs = 4;
+        config.network.hidden = vec![8];
         if family != "matrix" {
-            config.rollout_len = Some(5);
+            config.rollout.rollout_len = Some(5);
         }
         let mut t = Trainer::new(compile("ad_rpg"), config, env)
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));

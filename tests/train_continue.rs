@@ -23,10 +23,10 @@ fn urgency_seen(continue_episodes: bool, updates: usize) -> bool {
     let env = "overcooked:cramped_room";
     let probe = rpgc::env::make(env, 1, 0, &Default::default()).expect("env");
     let mut config = Config::defaults("overcooked", probe.spec().default_shaped_reward_factor);
-    config.num_envs = 2;
-    config.rollout_len = Some(128);
-    config.hidden = vec![8];
-    config.continue_episodes = continue_episodes;
+    config.rollout.num_envs = 2;
+    config.rollout.rollout_len = Some(128);
+    config.network.hidden = vec![8];
+    config.rollout.continue_episodes = continue_episodes;
     let mut t = Trainer::new(schedule, config, env).expect("trainer");
     let mut seen = false;
     for _ in 0..updates {
@@ -61,12 +61,12 @@ fn continued(spec: &str, sets: &[(&str, f64)], env: &str) -> Trainer {
     let family = env.split(':').next().unwrap_or("");
     let probe = rpgc::env::make(env, 1, 0, &Default::default()).expect("env");
     let mut config = Config::defaults(family, probe.spec().default_shaped_reward_factor);
-    config.num_envs = 4;
-    config.rollout_len = Some(6);
-    config.hidden = vec![8];
-    config.continue_episodes = true;
+    config.rollout.num_envs = 4;
+    config.rollout.rollout_len = Some(6);
+    config.network.hidden = vec![8];
+    config.rollout.continue_episodes = true;
     // The inner groups' buffers then keep the inner rollouts (no base-step rollout after).
-    config.reuse_lookahead_rollouts = true;
+    config.rollout.reuse_lookahead_rollouts = true;
     Trainer::new(schedule, config, env).expect("trainer")
 }
 

@@ -21,9 +21,9 @@ fn train_tiny(algorithm: &str, env: &str) {
     let probe = rpgc::env::make(env, 1, 0, &Default::default())
         .unwrap_or_else(|e| panic!("{env} must be registered: {e}"));
     let mut config = Config::defaults(family, probe.spec().default_shaped_reward_factor);
-    config.num_envs = 3;
-    config.rollout_len = Some(6);
-    config.hidden = vec![8, 8];
+    config.rollout.num_envs = 3;
+    config.rollout.rollout_len = Some(6);
+    config.network.hidden = vec![8, 8];
     let mut t = Trainer::new(schedule, config, env).expect("trainer");
     let before: Vec<_> = (0..t.schedule.agents.len()).map(|a| t.params(a).clone()).collect();
     for _ in 0..2 {

@@ -57,7 +57,7 @@ fuzz_target!(|data: &[u8]| {
                     continue;
                 }
                 // One env only: the batch size is the memory guard's business, checked above.
-                let _ = rpgc::env::make(name, 1, config.seed, &config.env_options);
+                let _ = rpgc::env::make(name, 1, config.seed, &config.rollout.env_options);
             }
         }
     }

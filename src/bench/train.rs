@@ -79,7 +79,7 @@ impl TrainWorkload {
         if schedule.is_self_play() {
             config = config.for_self_play(family);
         }
-        config.lookahead = self.lookahead;
+        config.optimizer.lookahead = self.lookahead;
         if self.reference {
             let preset = ConfigFile::reference_preset(family).ok_or_else(|| {
                 crate::train::TrainError::Config(format!(
@@ -87,12 +87,12 @@ impl TrainWorkload {
                 ))
             })??;
             config.apply(preset);
-            config.lookahead = self.lookahead;
+            config.optimizer.lookahead = self.lookahead;
         }
         if let Some(path) = &self.config {
             config.apply(ConfigFile::read(path)?);
         }
-        config.checkpoint_every = usize::MAX;
+        config.run.checkpoint_every = usize::MAX;
         Ok(Trainer::new(schedule, config, &self.env)?)
     }
 

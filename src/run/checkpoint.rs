@@ -656,10 +656,10 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("specs/{spec}.rpg"));
         let schedule = crate::compile::compile_file(&path, &sets).unwrap();
         let mut config = Config::defaults("storm", 0.0);
-        config.num_envs = 3;
-        config.rollout_len = Some(4);
-        config.hidden = vec![4];
-        config.continue_episodes = continue_episodes;
+        config.rollout.num_envs = 3;
+        config.rollout.rollout_len = Some(4);
+        config.network.hidden = vec![4];
+        config.rollout.continue_episodes = continue_episodes;
         Trainer::new(schedule, config, "storm").unwrap()
     }
 

@@ -501,13 +501,13 @@ pub fn run_observed(
         if let Some(term) = trainer.first_non_finite() {
             return Err(TrainError::NonFinite { update, term }.into());
         }
-        if trainer.config.record_policies {
+        if trainer.config.run.record_policies {
             m.policies = policy_tables(&trainer);
         }
         metrics.append(&m)?;
         let flow = observer(Progress { done: trainer.update, total, metrics: &m });
         let checkpoint_due =
-            trainer.update % trainer.config.checkpoint_every == 0 || trainer.update == total;
+            trainer.update % trainer.config.run.checkpoint_every == 0 || trainer.update == total;
         if checkpoint_due || flow == Flow::Stop {
             checkpoint::write(&run, &trainer.state()?, &run_hash)?;
             if trainer.update < total && drawn.is_none_or(|t| t.elapsed() >= CURVES_PERIOD) {

@@ -169,7 +169,7 @@ fn resolve_config(
         config.apply(f.clone());
     }
     if let Some(v) = req.lookahead {
-        config.lookahead = v;
+        config.optimizer.lookahead = v;
     }
     if let Some(v) = req.updates {
         config.updates = v;
@@ -326,7 +326,7 @@ fn plan_reading(
             if set.is_none() && source != EpsSource::Spec {
                 sets.push(("eps".into(), value));
             }
-            let family_default = Config::defaults(family.name(), shaped).partner_play;
+            let family_default = Config::defaults(family.name(), shaped).loss.partner_play;
             Some(EpsChoice { value, source, spec_default, family_default })
         }
     };
@@ -342,7 +342,7 @@ fn plan_reading(
         resolve_config(req, family.name(), shaped, file.as_ref(), schedule.is_self_play());
     if let Some(eps) = eps {
         // The recorded partner-play weight is the one the run trains with.
-        config.partner_play = eps.value;
+        config.loss.partner_play = eps.value;
     }
     config.validate()?;
     if let Some(stored) = resumed {
@@ -353,7 +353,7 @@ fn plan_reading(
             return Err(PlanError::Degenerate(format!("--load {name}=… is given twice")));
         }
     }
-    if config.lookahead == 0 && schedule.has_manipulators() {
+    if config.optimizer.lookahead == 0 && schedule.has_manipulators() {
         return Err(PlanError::Degenerate(format!(
             "`{}` has manipulators, and with lookahead 0 their gradients are exactly 0: \
              use --lookahead 1 or more",
@@ -467,13 +467,13 @@ fn mlp_params(input: usize, hidden: &[usize], output: usize) -> f64 {
 /// differentiable copies, and the extra lookahead steps' rollouts and tapes (the trainer's own
 /// guard covers one step's rollouts, the dominant cost at lookahead 1).
 pub fn check_memory(schedule: &Schedule, config: &Config, spec: &EnvSpec) -> Result<(), PlanError> {
-    let limit = config.max_memory_gib;
-    let features = spec.obs_dim + if config.append_legal { spec.num_actions } else { 0 };
-    let lookahead = config.lookahead as f64;
+    let limit = config.run.max_memory_gib;
+    let features = spec.obs_dim + if config.network.append_legal { spec.num_actions } else { 0 };
+    let lookahead = config.optimizer.lookahead as f64;
     // Per agent: parameters, gradients, two optimizer moments, the lookahead's starting copy,
     // and per lookahead step the stepped parameters and their gradient on the tape.
-    let policy = mlp_params(features, &config.hidden, spec.num_actions);
-    let critic = mlp_params(NUM_AGENTS * features, &config.hidden, 1);
+    let policy = mlp_params(features, &config.network.hidden, spec.num_actions);
+    let critic = mlp_params(NUM_AGENTS * features, &config.network.hidden, 1);
     let agents = schedule.agents.len() as f64;
     let groups = schedule.groups.len() as f64;
     let nets = 4.0 * (agents * policy * (5.0 + 3.0 * lookahead) + groups * critic * 5.0) / GIB;
@@ -483,9 +483,9 @@ pub fn check_memory(schedule: &Schedule, config: &Config, spec: &EnvSpec) -> Res
                 "{} policies and {} critics of widths {:?} on `{}` (lookahead {})",
                 schedule.agents.len(),
                 schedule.groups.len(),
-                config.hidden,
+                config.network.hidden,
                 spec.name,
-                config.lookahead
+                config.optimizer.lookahead
             ),
             gib: nets,
             limit,
@@ -494,9 +494,9 @@ pub fn check_memory(schedule: &Schedule, config: &Config, spec: &EnvSpec) -> Res
     }
     // Each extra lookahead step rolls every group out again and keeps its tape: per seat and
     // sample at least the activations (values and gradients) and the action distribution.
-    let rollout_len = config.rollout_len.unwrap_or(spec.episode_len).max(1) as f64;
-    let samples = groups * rollout_len * config.num_envs as f64 * NUM_AGENTS as f64;
-    let hidden: f64 = config.hidden.iter().map(|&h| h as f64).sum();
+    let rollout_len = config.rollout.rollout_len.unwrap_or(spec.episode_len).max(1) as f64;
+    let samples = groups * rollout_len * config.rollout.num_envs as f64 * NUM_AGENTS as f64;
+    let hidden: f64 = config.network.hidden.iter().map(|&h| h as f64).sum();
     let per_sample = 4.0 * (2.0 * hidden + 3.0 * spec.num_actions as f64) + spec.num_actions as f64;
     let extra = (lookahead - 1.0).max(0.0) * samples * per_sample / GIB;
     let rollouts = samples * per_sample / GIB;
@@ -506,8 +506,8 @@ pub fn check_memory(schedule: &Schedule, config: &Config, spec: &EnvSpec) -> Res
                 "`{}` with {} rollout groups of {} envs × {rollout_len} steps and lookahead {}",
                 spec.name,
                 schedule.groups.len(),
-                config.num_envs,
-                config.lookahead
+                config.rollout.num_envs,
+                config.optimizer.lookahead
             ),
             gib: nets + rollouts + extra,
             limit,
@@ -578,7 +578,7 @@ mod tests {
         let plan = plan_with_config(&req, file).unwrap();
         let eps = plan.eps.unwrap();
         assert_eq!(plan.schedule.params["eps"], eps.value);
-        (eps.value, plan.config.partner_play, eps.source)
+        (eps.value, plan.config.loss.partner_play, eps.source)
     }
 
     fn ron_options_file(text: &str) -> ConfigFile {
@@ -637,13 +637,16 @@ mod tests {
         let (schedule, spec) = (ad_rpg(), demo());
         let config = Config::defaults("matrix", 0.0);
         assert!(check_memory(&schedule, &config, &spec).is_ok());
-        let wide = Config { hidden: vec![100_000, 100_000], ..config.clone() };
+        let mut wide = config.clone();
+        wide.network.hidden = vec![100_000, 100_000];
         let err = check_memory(&schedule, &wide, &spec).unwrap_err().to_string();
         assert!(err.contains("hidden") && err.contains("max_memory_gib"), "{err}");
-        let deep = Config { lookahead: 1_000_000, ..config.clone() };
+        let mut deep = config.clone();
+        deep.optimizer.lookahead = 1_000_000;
         let err = check_memory(&schedule, &deep, &spec).unwrap_err().to_string();
         assert!(err.contains("lookahead"), "{err}");
-        let paper = Config { lookahead: 8, ..config };
+        let mut paper = config;
+        paper.optimizer.lookahead = 8;
         assert!(check_memory(&schedule, &paper, &spec).is_ok());
         let hanabi = env::make("hanabi:5x5", 1, 0, &Default::default()).unwrap().spec().clone();
         let h = Config::defaults("hanabi", 0.0);

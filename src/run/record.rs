@@ -214,7 +214,7 @@ impl RunRecord {
             env: env.to_string(),
             seed: config.seed,
             params: schedule.params.clone(),
-            env_options: config.env_options.clone(),
+            env_options: config.rollout.env_options.clone(),
             spec_sha256: sha256(spec_text.as_bytes()),
             schedule_sha256: sha256(&schedule_json),
             config: config.clone(),
@@ -235,7 +235,7 @@ impl RunRecord {
     /// uninterrupted run.
     pub fn identity(&self) -> String {
         let mut config = self.config.clone();
-        (config.updates, config.checkpoint_every, config.max_memory_gib) = (0, 0, 0.0);
+        (config.updates, config.run.checkpoint_every, config.run.max_memory_gib) = (0, 0, 0.0);
         let view = IdentityView {
             semantics: self.semantics,
             spec_sha256: &self.spec_sha256,
@@ -394,7 +394,7 @@ mod tests {
         let schedule = crate::compile::compile_source("sp.rpg", src, &[]);
         let mut config = Config::defaults("matrix", 1.0);
         config.seed = seed;
-        config.base_lr = lr;
+        config.optimizer.base_lr = lr;
         match schedule {
             Ok(s) => RunRecord::new(&s, "text", "matrix:demo", &config, Vec::new()).unwrap(),
             Err(e) => panic!("{e:?}"),
@@ -407,7 +407,7 @@ mod tests {
         assert!(a.differences(&a).is_empty());
         let mut b = record(2, 0.2);
         b.config.updates += 5;
-        b.config.checkpoint_every += 5;
+        b.config.run.checkpoint_every += 5;
         let d = a.differences(&b);
         assert_eq!(d.len(), 3, "{d:?}");
         assert!(d[0].starts_with("seed: the run dir has 1, this command 2"), "{d:?}");

@@ -2,8 +2,10 @@
 //! hyperparameters"), overridden by a RON file (`--config`) and then by individual flags.
 //! The resolved config is what the run dir records.
 //!
-//! Every max gradient norm (`manipulator_max_grad_norm`, `base_max_grad_norm`,
-//! `critic_max_grad_norm`) means no clipping when it is 0 or unset.
+//! [`Config`] holds its fields in sections (rollout, optimizer, loss, clipping, network,
+//! run), each field named as its key; files, `--cfg`, `config.ron` and `run.json` know only
+//! the flat keys, which [`ConfigFile`] reads and the private `ConfigRecord` writes and reads
+//! back. Every max gradient norm is a [`MaxGradNorm`]: 0 or unset means no clipping.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -33,18 +35,52 @@ pub enum Optimizer {
 /// instead of training without end.
 pub const MAX_UPDATES: usize = 100_000_000;
 
-/// The resolved training configuration.
+/// The resolved training configuration, in sections. Its serialized form is the flat
+/// `ConfigRecord`, keyed as config files are; each field keeps its key's name.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(from = "ConfigRecord", into = "ConfigRecord")]
 pub struct Config {
     /// Seed of every random draw of the run.
     pub seed: u64,
     /// Number of updates.
     pub updates: usize,
+    /// How rollouts are collected.
+    pub rollout: RolloutConfig,
+    /// The optimizers, their learning rates and the lookahead.
+    pub optimizer: OptimizerConfig,
+    /// Discounts and the losses' coefficients.
+    pub loss: LossConfig,
+    /// Gradient and value clipping.
+    pub clipping: ClippingConfig,
+    /// The networks and their inputs.
+    pub network: NetworkConfig,
+    /// What the run writes, and what it may ask of the machine.
+    pub run: RunConfig,
+}
+
+/// How rollouts are collected.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RolloutConfig {
     /// Parallel envs per rollout group (the paper's batch size).
     pub num_envs: usize,
     /// Vectorized steps per rollout (default: the env's episode length).
     pub rollout_len: Option<usize>,
+    /// Episodes run on across updates: each rollout group's envs keep their states from one
+    /// rollout to the next (the reference code's batches) instead of resetting at every
+    /// rollout (the default, `false`).
+    pub continue_episodes: bool,
+    /// Reference-code option: the base step reuses the first lookahead step's rollouts
+    /// instead of rolling out again after the manipulator step.
+    pub reuse_lookahead_rollouts: bool,
+    /// Factor on the env's shaping reward.
+    pub shaped_reward_factor: f32,
+    /// Family-specific env options.
+    pub env_options: BTreeMap<String, f64>,
+}
+
+/// The optimizers, their learning rates and the lookahead.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptimizerConfig {
     /// Differentiable lookahead steps N.
     pub lookahead: usize,
     /// Optimizer of base steps and of the lookahead (the paper's table: SGD for matrix games,
@@ -56,8 +92,6 @@ pub struct Config {
     pub manipulator_optimizer: Optimizer,
     /// Optimizer of critic steps (the reference code: Adam).
     pub critic_optimizer: Optimizer,
-    /// Adam's ε (the reference code passes 1e-5 to every Adam).
-    pub adam_eps: f32,
     /// Manipulator learning rate.
     pub manipulator_lr: f32,
     /// Base learning rate (the real step).
@@ -66,6 +100,25 @@ pub struct Config {
     pub lookahead_lr: f32,
     /// Critic learning rate.
     pub critic_lr: f32,
+    /// Adam's ε (the reference code passes 1e-5 to every Adam).
+    pub adam_eps: f32,
+    /// Adam's `eps_root` (added under the square root) of base steps and lookahead steps;
+    /// unset: 1e-12. The reference code's bases use 1e-5, which shrinks steps of parameters
+    /// whose gradients are small (early in training) by up to a few hundred times.
+    pub base_adam_eps_root: Option<f32>,
+    /// Adam's `eps_root` of manipulator and critic steps; unset: 1e-12 (the reference
+    /// code: 0, optax's default).
+    pub adam_eps_root: Option<f32>,
+    /// Adam's ε of manipulator steps; unset: `adam_eps`. A manipulator's gradient through
+    /// the lookahead is often far smaller per parameter than `adam_eps` (STORM: ~1e-7
+    /// against 1e-5), so its Adam step is a small fraction of its learning rate (the
+    /// `relative_steps` metric); a smaller ε gives it full steps.
+    pub manipulator_adam_eps: Option<f32>,
+}
+
+/// Discounts and the losses' coefficients.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LossConfig {
     /// Discount γ.
     pub gamma: f32,
     /// GAE λ.
@@ -76,69 +129,192 @@ pub struct Config {
     pub vf_coef: f32,
     /// Entropy coefficient of base agents.
     pub ent_coef: f32,
-    /// Max gradient norm of manipulator steps; 0: no clipping.
-    pub manipulator_max_grad_norm: f32,
     /// Partner-play weight. Where the spec declares `param eps`, this is the `eps` the run
     /// trains with: the spec's own default unless `--set eps=…` or a config file's
     /// `partner_play` gives another ([`crate::run::EpsSource`]).
     pub partner_play: f64,
     /// Reference-code option: add 1 to bases' normalized advantages.
     pub base_advantage_shift: bool,
-    /// Reference-code option: the base step reuses the first lookahead step's rollouts
-    /// instead of rolling out again after the manipulator step.
-    pub reuse_lookahead_rollouts: bool,
-    /// Append the legal mask to the observation (the paper's Hanabi agents).
-    pub append_legal: bool,
-    /// Factor on the env's shaping reward.
-    pub shaped_reward_factor: f32,
-    /// Write a checkpoint every this many updates (and at the end).
-    pub checkpoint_every: usize,
+}
+
+/// Gradient and value clipping. Every max gradient norm is a [`MaxGradNorm`]: 0 or unset
+/// means no clipping.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClippingConfig {
+    /// Max gradient norm of manipulator steps.
+    pub manipulator_max_grad_norm: MaxGradNorm,
+    /// Max gradient norm of each base's real step (never of lookahead steps). The reference
+    /// code clips at 0.5, over all bases' gradients together.
+    pub base_max_grad_norm: MaxGradNorm,
+    /// Max gradient norm of each critic's step. The reference code clips at 0.5, over all
+    /// critics' gradients together.
+    pub critic_max_grad_norm: MaxGradNorm,
+    /// PPO's value clipping range ε of the critic loss; unset: 0.2 (the reference code: 0.5).
+    pub value_clip: Option<f32>,
+}
+
+/// The networks and their inputs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetworkConfig {
     /// Hidden layer widths of every policy and critic MLP (paper: 64x64; Hanabi 512x512).
     pub hidden: Vec<usize>,
     /// Nonlinearity of the hidden layers (`Tanh` or `Relu`).
     pub activation: Activation,
+    /// Append the legal mask to the observation (the paper's Hanabi agents).
+    pub append_legal: bool,
+}
+
+/// What the run writes, and what it may ask of the machine.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunConfig {
+    /// Write a checkpoint every this many updates (and at the end).
+    pub checkpoint_every: usize,
     /// Refuse to start a run whose rollouts and loss tapes are estimated to need more than
     /// this many GiB (the machine is shared; an Overcooked AD-RPG run at the paper's batch of
     /// 512 full 400-step episodes per group needs about 20 GiB).
     pub max_memory_gib: f32,
+    /// Record every agent's action probabilities at the env's reset state after each update
+    /// in the run's metrics (`policies`): on a matrix game the whole policy, so a study can
+    /// tell a policy that oscillates from one that settles. Training is the same either way.
+    pub record_policies: bool,
+}
+
+/// A max gradient norm: a step's gradients are scaled down to it where their global norm is
+/// above it. The one convention of every max norm key: 0 or unset is no clipping. The value
+/// is kept as the config spelled it (unset, 0 or a norm), so that the record reads back the
+/// same.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MaxGradNorm(Option<f32>);
+
+impl MaxGradNorm {
+    /// No clipping (the key unset).
+    pub const UNSET: MaxGradNorm = MaxGradNorm(None);
+
+    /// Clip at `norm` (0: no clipping).
+    pub fn at(norm: f32) -> Self {
+        MaxGradNorm(Some(norm))
+    }
+
+    /// The norm to clip at; `None`: no clipping.
+    pub fn limit(self) -> Option<f32> {
+        self.0.filter(|&norm| norm > 0.0)
+    }
+
+    /// The value as the config spelled it (`None`: unset).
+    pub fn spelled(self) -> Option<f32> {
+        self.0
+    }
+}
+
+/// The config as a run dir records it (`config.ron`, and `run.json`'s `config`): one flat
+/// struct whose keys are those a config file writes, in this order. Its serialized form must
+/// never change (a run dir's identity hashes it); [`Config`] reads and writes itself through
+/// it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigRecord {
+    /// Seed of every random draw of the run.
+    seed: u64,
+    /// Number of updates.
+    updates: usize,
+    /// Parallel envs per rollout group (the paper's batch size).
+    num_envs: usize,
+    /// Vectorized steps per rollout (default: the env's episode length).
+    rollout_len: Option<usize>,
+    /// Differentiable lookahead steps N.
+    lookahead: usize,
+    /// Optimizer of base steps and of the lookahead (the paper's table: SGD for matrix games,
+    /// Adam elsewhere).
+    base_optimizer: Optimizer,
+    /// Optimizer of manipulator steps. The paper does not name it; the reference code uses
+    /// Adam for every env (its manipulators' second-order gradients are small, and Adam's
+    /// per-parameter scaling is what lets a manipulator move at `manipulator_lr`).
+    manipulator_optimizer: Optimizer,
+    /// Optimizer of critic steps (the reference code: Adam).
+    critic_optimizer: Optimizer,
+    /// Adam's ε (the reference code passes 1e-5 to every Adam).
+    adam_eps: f32,
+    /// Manipulator learning rate.
+    manipulator_lr: f32,
+    /// Base learning rate (the real step).
+    base_lr: f32,
+    /// Base learning rate inside the lookahead.
+    lookahead_lr: f32,
+    /// Critic learning rate.
+    critic_lr: f32,
+    /// Discount γ.
+    gamma: f32,
+    /// GAE λ.
+    gae_lambda: f32,
+    /// Loaded DiCE λ.
+    dice_lambda: f32,
+    /// Value-loss coefficient.
+    vf_coef: f32,
+    /// Entropy coefficient of base agents.
+    ent_coef: f32,
+    /// Max gradient norm of manipulator steps; 0: no clipping.
+    manipulator_max_grad_norm: f32,
+    /// Partner-play weight. Where the spec declares `param eps`, this is the `eps` the run
+    /// trains with: the spec's own default unless `--set eps=…` or a config file's
+    /// `partner_play` gives another ([`crate::run::EpsSource`]).
+    partner_play: f64,
+    /// Reference-code option: add 1 to bases' normalized advantages.
+    base_advantage_shift: bool,
+    /// Reference-code option: the base step reuses the first lookahead step's rollouts
+    /// instead of rolling out again after the manipulator step.
+    reuse_lookahead_rollouts: bool,
+    /// Append the legal mask to the observation (the paper's Hanabi agents).
+    append_legal: bool,
+    /// Factor on the env's shaping reward.
+    shaped_reward_factor: f32,
+    /// Write a checkpoint every this many updates (and at the end).
+    checkpoint_every: usize,
+    /// Hidden layer widths of every policy and critic MLP (paper: 64x64; Hanabi 512x512).
+    hidden: Vec<usize>,
+    /// Nonlinearity of the hidden layers (`Tanh` or `Relu`).
+    activation: Activation,
+    /// Refuse to start a run whose rollouts and loss tapes are estimated to need more than
+    /// this many GiB (the machine is shared; an Overcooked AD-RPG run at the paper's batch of
+    /// 512 full 400-step episodes per group needs about 20 GiB).
+    max_memory_gib: f32,
     /// Family-specific env options.
-    pub env_options: BTreeMap<String, f64>,
+    env_options: BTreeMap<String, f64>,
     /// Episodes run on across updates: each rollout group's envs keep their states from one
     /// rollout to the next (the reference code's batches) instead of resetting at every
     /// rollout (the default, `false`).
     #[serde(default)]
-    pub continue_episodes: bool,
+    continue_episodes: bool,
     /// Adam's `eps_root` (added under the square root) of base steps and lookahead steps;
     /// unset: 1e-12. The reference code's bases use 1e-5, which shrinks steps of parameters
     /// whose gradients are small (early in training) by up to a few hundred times.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub base_adam_eps_root: Option<f32>,
+    base_adam_eps_root: Option<f32>,
     /// Adam's `eps_root` of manipulator and critic steps; unset: 1e-12 (the reference
     /// code: 0, optax's default).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub adam_eps_root: Option<f32>,
+    adam_eps_root: Option<f32>,
     /// Adam's ε of manipulator steps; unset: `adam_eps`. A manipulator's gradient through
     /// the lookahead is often far smaller per parameter than `adam_eps` (STORM: ~1e-7
     /// against 1e-5), so its Adam step is a small fraction of its learning rate (the
     /// `relative_steps` metric); a smaller ε gives it full steps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub manipulator_adam_eps: Option<f32>,
+    manipulator_adam_eps: Option<f32>,
     /// Max gradient norm of each base's real step (never of lookahead steps); unset or 0:
     /// no clipping. The reference code clips at 0.5, over all bases' gradients together.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub base_max_grad_norm: Option<f32>,
+    base_max_grad_norm: Option<f32>,
     /// Max gradient norm of each critic's step; unset or 0: no clipping. The reference code
     /// clips at 0.5, over all critics' gradients together.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub critic_max_grad_norm: Option<f32>,
+    critic_max_grad_norm: Option<f32>,
     /// PPO's value clipping range ε of the critic loss; unset: 0.2 (the reference code: 0.5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub value_clip: Option<f32>,
+    value_clip: Option<f32>,
     /// Record every agent's action probabilities at the env's reset state after each update
     /// in the run's metrics (`policies`): on a matrix game the whole policy, so a study can
     /// tell a policy that oscillates from one that settles. Training is the same either way.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub record_policies: bool,
+    record_policies: bool,
 }
 
 /// A config file: any subset of [`Config`]'s fields; unknown keys are errors.
@@ -343,41 +519,49 @@ impl Config {
         Config {
             seed: 0,
             updates: column.updates,
-            num_envs: column.num_envs,
-            rollout_len: None,
-            lookahead: 1,
-            base_optimizer: if column.adam_bases { Optimizer::Adam } else { Optimizer::Sgd },
-            manipulator_optimizer: Optimizer::Adam,
-            critic_optimizer: Optimizer::Adam,
-            adam_eps: 1e-5,
-            manipulator_lr: column.manipulator_lr,
-            base_lr: column.base_lr,
-            lookahead_lr: column.lookahead_lr,
-            critic_lr: column.base_lr,
-            gamma: column.discount,
-            gae_lambda: column.discount,
-            dice_lambda: column.discount,
-            vf_coef: 0.5,
-            ent_coef: column.ent_coef,
-            manipulator_max_grad_norm: 0.5,
-            partner_play: column.partner_play,
-            base_advantage_shift: false,
-            reuse_lookahead_rollouts: false,
-            append_legal: column.append_legal,
-            shaped_reward_factor,
-            checkpoint_every: 100,
-            hidden: column.hidden.to_vec(),
-            activation: column.activation,
-            max_memory_gib: 8.0,
-            env_options: BTreeMap::new(),
-            continue_episodes: false,
-            base_adam_eps_root: None,
-            adam_eps_root: None,
-            manipulator_adam_eps: None,
-            base_max_grad_norm: None,
-            critic_max_grad_norm: None,
-            value_clip: None,
-            record_policies: false,
+            rollout: RolloutConfig {
+                num_envs: column.num_envs,
+                rollout_len: None,
+                continue_episodes: false,
+                reuse_lookahead_rollouts: false,
+                shaped_reward_factor,
+                env_options: BTreeMap::new(),
+            },
+            optimizer: OptimizerConfig {
+                lookahead: 1,
+                base_optimizer: if column.adam_bases { Optimizer::Adam } else { Optimizer::Sgd },
+                manipulator_optimizer: Optimizer::Adam,
+                critic_optimizer: Optimizer::Adam,
+                manipulator_lr: column.manipulator_lr,
+                base_lr: column.base_lr,
+                lookahead_lr: column.lookahead_lr,
+                critic_lr: column.base_lr,
+                adam_eps: 1e-5,
+                base_adam_eps_root: None,
+                adam_eps_root: None,
+                manipulator_adam_eps: None,
+            },
+            loss: LossConfig {
+                gamma: column.discount,
+                gae_lambda: column.discount,
+                dice_lambda: column.discount,
+                vf_coef: 0.5,
+                ent_coef: column.ent_coef,
+                partner_play: column.partner_play,
+                base_advantage_shift: false,
+            },
+            clipping: ClippingConfig {
+                manipulator_max_grad_norm: MaxGradNorm::at(0.5),
+                base_max_grad_norm: MaxGradNorm::UNSET,
+                critic_max_grad_norm: MaxGradNorm::UNSET,
+                value_clip: None,
+            },
+            network: NetworkConfig {
+                hidden: column.hidden.to_vec(),
+                activation: column.activation,
+                append_legal: column.append_legal,
+            },
+            run: RunConfig { checkpoint_every: 100, max_memory_gib: 8.0, record_policies: false },
         }
     }
 
@@ -385,118 +569,230 @@ impl Config {
     /// coefficient on Overcooked and Hanabi (0.05 instead of 0.01); elsewhere nothing changes.
     pub fn for_self_play(mut self, family: &str) -> Self {
         if let Some(column) = TrainingDefaults::of(family) {
-            self.ent_coef = column.self_play_ent_coef;
+            self.loss.ent_coef = column.self_play_ent_coef;
         }
         self
     }
 
     /// Apply every field the file sets.
     pub fn apply(&mut self, f: ConfigFile) {
+        // `section.key`: the file's `key` sets that field; `?` marks a field that is itself
+        // optional (set only where the file sets it).
         macro_rules! set {
-            ($($field:ident),*) => { $( if let Some(v) = f.$field { self.$field = v; } )* };
+            ($($section:ident . $field:ident),* $(,)?) => {
+                $( if let Some(v) = f.$field { self.$section.$field = v; } )*
+            };
+        }
+        macro_rules! set_optional {
+            ($($section:ident . $field:ident),* $(,)?) => {
+                $( if f.$field.is_some() { self.$section.$field = f.$field; } )*
+            };
+        }
+        macro_rules! set_max_norm {
+            ($($field:ident),* $(,)?) => {
+                $( if let Some(v) = f.$field { self.clipping.$field = MaxGradNorm::at(v); } )*
+            };
+        }
+        if let Some(v) = f.seed {
+            self.seed = v;
+        }
+        if let Some(v) = f.updates {
+            self.updates = v;
         }
         set!(
-            seed,
-            updates,
-            num_envs,
-            lookahead,
-            base_optimizer,
-            manipulator_optimizer,
-            critic_optimizer,
-            adam_eps,
-            manipulator_lr,
-            base_lr,
-            lookahead_lr,
-            critic_lr,
-            gamma,
-            gae_lambda,
-            dice_lambda,
-            vf_coef,
-            ent_coef,
-            manipulator_max_grad_norm,
-            partner_play,
-            base_advantage_shift,
-            reuse_lookahead_rollouts,
-            append_legal,
-            shaped_reward_factor,
-            checkpoint_every,
-            hidden,
-            activation,
-            max_memory_gib,
-            env_options,
-            continue_episodes,
-            record_policies
+            rollout.num_envs,
+            rollout.continue_episodes,
+            rollout.reuse_lookahead_rollouts,
+            rollout.shaped_reward_factor,
+            rollout.env_options,
+            optimizer.lookahead,
+            optimizer.base_optimizer,
+            optimizer.manipulator_optimizer,
+            optimizer.critic_optimizer,
+            optimizer.manipulator_lr,
+            optimizer.base_lr,
+            optimizer.lookahead_lr,
+            optimizer.critic_lr,
+            optimizer.adam_eps,
+            loss.gamma,
+            loss.gae_lambda,
+            loss.dice_lambda,
+            loss.vf_coef,
+            loss.ent_coef,
+            loss.partner_play,
+            loss.base_advantage_shift,
+            network.hidden,
+            network.activation,
+            network.append_legal,
+            run.checkpoint_every,
+            run.max_memory_gib,
+            run.record_policies,
         );
-        macro_rules! set_optional {
-            ($($field:ident),*) => { $( if f.$field.is_some() { self.$field = f.$field; } )* };
-        }
         set_optional!(
-            rollout_len,
-            base_adam_eps_root,
-            adam_eps_root,
-            manipulator_adam_eps,
-            base_max_grad_norm,
-            critic_max_grad_norm,
-            value_clip
+            rollout.rollout_len,
+            optimizer.base_adam_eps_root,
+            optimizer.adam_eps_root,
+            optimizer.manipulator_adam_eps,
+            clipping.value_clip,
         );
+        set_max_norm!(manipulator_max_grad_norm, base_max_grad_norm, critic_max_grad_norm);
     }
 
     /// Reject values no run can use, naming the field.
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |field: &str, why: &str| Err(TrainError::Config(format!("`{field}` {why}")));
-        if self.num_envs == 0 {
+        let (r, o, l, c) = (&self.rollout, &self.optimizer, &self.loss, &self.clipping);
+        if r.num_envs == 0 {
             return bad("num_envs", "must be positive");
         }
         if self.updates > MAX_UPDATES {
             return bad("updates", &format!("must be at most {MAX_UPDATES}"));
         }
-        if self.rollout_len == Some(0) {
+        if r.rollout_len == Some(0) {
             return bad("rollout_len", "must be positive");
         }
-        if self.checkpoint_every == 0 {
+        if self.run.checkpoint_every == 0 {
             return bad("checkpoint_every", "must be positive");
         }
         let rates = [
-            ("manipulator_lr", self.manipulator_lr),
-            ("base_lr", self.base_lr),
-            ("lookahead_lr", self.lookahead_lr),
-            ("critic_lr", self.critic_lr),
-            ("vf_coef", self.vf_coef),
-            ("ent_coef", self.ent_coef),
-            ("max_memory_gib", self.max_memory_gib),
-            ("manipulator_max_grad_norm", self.manipulator_max_grad_norm),
-            ("adam_eps", self.adam_eps),
+            ("manipulator_lr", Some(o.manipulator_lr)),
+            ("base_lr", Some(o.base_lr)),
+            ("lookahead_lr", Some(o.lookahead_lr)),
+            ("critic_lr", Some(o.critic_lr)),
+            ("vf_coef", Some(l.vf_coef)),
+            ("ent_coef", Some(l.ent_coef)),
+            ("max_memory_gib", Some(self.run.max_memory_gib)),
+            ("manipulator_max_grad_norm", c.manipulator_max_grad_norm.spelled()),
+            ("adam_eps", Some(o.adam_eps)),
+            ("base_adam_eps_root", o.base_adam_eps_root),
+            ("adam_eps_root", o.adam_eps_root),
+            ("manipulator_adam_eps", o.manipulator_adam_eps),
+            ("base_max_grad_norm", c.base_max_grad_norm.spelled()),
+            ("critic_max_grad_norm", c.critic_max_grad_norm.spelled()),
+            ("value_clip", c.value_clip),
         ];
-        let optional = [
-            ("base_adam_eps_root", self.base_adam_eps_root),
-            ("adam_eps_root", self.adam_eps_root),
-            ("manipulator_adam_eps", self.manipulator_adam_eps),
-            ("base_max_grad_norm", self.base_max_grad_norm),
-            ("critic_max_grad_norm", self.critic_max_grad_norm),
-            ("value_clip", self.value_clip),
-        ];
-        let set = optional.into_iter().filter_map(|(name, v)| v.map(|v| (name, v)));
-        for (name, v) in rates.into_iter().chain(set) {
+        let set = rates.into_iter().filter_map(|(name, v)| v.map(|v| (name, v)));
+        for (name, v) in set {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, "must be a finite non-negative number");
             }
         }
-        for (name, v) in [
-            ("gamma", self.gamma),
-            ("gae_lambda", self.gae_lambda),
-            ("dice_lambda", self.dice_lambda),
-        ] {
+        for (name, v) in
+            [("gamma", l.gamma), ("gae_lambda", l.gae_lambda), ("dice_lambda", l.dice_lambda)]
+        {
             if !(0.0..=1.0).contains(&v) {
                 return bad(name, "must lie in [0, 1]");
             }
         }
-        if self.hidden.contains(&0) {
+        if self.network.hidden.contains(&0) {
             return bad("hidden", "widths must be positive");
         }
-        if !self.partner_play.is_finite() {
+        if !l.partner_play.is_finite() {
             return bad("partner_play", "must be finite");
         }
         Ok(())
+    }
+}
+
+impl From<ConfigRecord> for Config {
+    fn from(r: ConfigRecord) -> Self {
+        Config {
+            seed: r.seed,
+            updates: r.updates,
+            rollout: RolloutConfig {
+                num_envs: r.num_envs,
+                rollout_len: r.rollout_len,
+                continue_episodes: r.continue_episodes,
+                reuse_lookahead_rollouts: r.reuse_lookahead_rollouts,
+                shaped_reward_factor: r.shaped_reward_factor,
+                env_options: r.env_options,
+            },
+            optimizer: OptimizerConfig {
+                lookahead: r.lookahead,
+                base_optimizer: r.base_optimizer,
+                manipulator_optimizer: r.manipulator_optimizer,
+                critic_optimizer: r.critic_optimizer,
+                manipulator_lr: r.manipulator_lr,
+                base_lr: r.base_lr,
+                lookahead_lr: r.lookahead_lr,
+                critic_lr: r.critic_lr,
+                adam_eps: r.adam_eps,
+                base_adam_eps_root: r.base_adam_eps_root,
+                adam_eps_root: r.adam_eps_root,
+                manipulator_adam_eps: r.manipulator_adam_eps,
+            },
+            loss: LossConfig {
+                gamma: r.gamma,
+                gae_lambda: r.gae_lambda,
+                dice_lambda: r.dice_lambda,
+                vf_coef: r.vf_coef,
+                ent_coef: r.ent_coef,
+                partner_play: r.partner_play,
+                base_advantage_shift: r.base_advantage_shift,
+            },
+            clipping: ClippingConfig {
+                manipulator_max_grad_norm: MaxGradNorm::at(r.manipulator_max_grad_norm),
+                base_max_grad_norm: MaxGradNorm(r.base_max_grad_norm),
+                critic_max_grad_norm: MaxGradNorm(r.critic_max_grad_norm),
+                value_clip: r.value_clip,
+            },
+            network: NetworkConfig {
+                hidden: r.hidden,
+                activation: r.activation,
+                append_legal: r.append_legal,
+            },
+            run: RunConfig {
+                checkpoint_every: r.checkpoint_every,
+                max_memory_gib: r.max_memory_gib,
+                record_policies: r.record_policies,
+            },
+        }
+    }
+}
+
+impl From<Config> for ConfigRecord {
+    fn from(c: Config) -> Self {
+        let Config { seed, updates, rollout, optimizer, loss, clipping, network, run } = c;
+        ConfigRecord {
+            seed,
+            updates,
+            num_envs: rollout.num_envs,
+            rollout_len: rollout.rollout_len,
+            lookahead: optimizer.lookahead,
+            base_optimizer: optimizer.base_optimizer,
+            manipulator_optimizer: optimizer.manipulator_optimizer,
+            critic_optimizer: optimizer.critic_optimizer,
+            adam_eps: optimizer.adam_eps,
+            manipulator_lr: optimizer.manipulator_lr,
+            base_lr: optimizer.base_lr,
+            lookahead_lr: optimizer.lookahead_lr,
+            critic_lr: optimizer.critic_lr,
+            gamma: loss.gamma,
+            gae_lambda: loss.gae_lambda,
+            dice_lambda: loss.dice_lambda,
+            vf_coef: loss.vf_coef,
+            ent_coef: loss.ent_coef,
+            // The record's manipulator norm is always written: unset reads as no clipping.
+            manipulator_max_grad_norm: clipping.manipulator_max_grad_norm.spelled().unwrap_or(0.0),
+            partner_play: loss.partner_play,
+            base_advantage_shift: loss.base_advantage_shift,
+            reuse_lookahead_rollouts: rollout.reuse_lookahead_rollouts,
+            append_legal: network.append_legal,
+            shaped_reward_factor: rollout.shaped_reward_factor,
+            checkpoint_every: run.checkpoint_every,
+            hidden: network.hidden,
+            activation: network.activation,
+            max_memory_gib: run.max_memory_gib,
+            env_options: rollout.env_options,
+            continue_episodes: rollout.continue_episodes,
+            base_adam_eps_root: optimizer.base_adam_eps_root,
+            adam_eps_root: optimizer.adam_eps_root,
+            manipulator_adam_eps: optimizer.manipulator_adam_eps,
+            base_max_grad_norm: clipping.base_max_grad_norm.spelled(),
+            critic_max_grad_norm: clipping.critic_max_grad_norm.spelled(),
+            value_clip: clipping.value_clip,
+            record_policies: run.record_policies,
+        }
     }
 }
 
@@ -507,24 +803,37 @@ mod tests {
     #[test]
     fn defaults_follow_the_papers_table() {
         let c = Config::defaults("matrix", 0.0);
-        assert_eq!((c.base_optimizer, c.num_envs, c.lookahead), (Optimizer::Sgd, 128, 1));
         assert_eq!(
-            (c.manipulator_optimizer, c.critic_optimizer),
+            (c.optimizer.base_optimizer, c.rollout.num_envs, c.optimizer.lookahead),
+            (Optimizer::Sgd, 128, 1)
+        );
+        assert_eq!(
+            (c.optimizer.manipulator_optimizer, c.optimizer.critic_optimizer),
             (Optimizer::Adam, Optimizer::Adam)
         );
-        assert_eq!((c.manipulator_lr, c.base_lr, c.lookahead_lr), (1e-2, 1e-2, 1e-1));
-        assert_eq!((c.hidden.as_slice(), c.activation), (&[64, 64][..], Activation::Tanh));
-        assert_eq!((c.gamma, c.gae_lambda, c.dice_lambda, c.ent_coef), (0.95, 0.95, 0.95, 0.0));
-        assert_eq!((c.manipulator_max_grad_norm, c.partner_play), (0.5, 0.0));
+        let o = &c.optimizer;
+        assert_eq!((o.manipulator_lr, o.base_lr, o.lookahead_lr), (1e-2, 1e-2, 1e-1));
+        assert_eq!(
+            (c.network.hidden.as_slice(), c.network.activation),
+            (&[64, 64][..], Activation::Tanh)
+        );
+        let l = &c.loss;
+        assert_eq!((l.gamma, l.gae_lambda, l.dice_lambda, l.ent_coef), (0.95, 0.95, 0.95, 0.0));
+        assert_eq!(
+            (c.clipping.manipulator_max_grad_norm.limit(), l.partner_play),
+            (Some(0.5), 0.0)
+        );
+        assert_eq!(c.clipping.base_max_grad_norm.limit(), None);
         let h = Config::defaults("hanabi", 0.0);
-        assert!(h.append_legal && h.base_optimizer == Optimizer::Adam && h.lookahead_lr == 5e-3);
-        assert_eq!(h.hidden, vec![512, 512]);
-        assert_eq!(h.ent_coef, 0.01);
-        assert_eq!(h.for_self_play("hanabi").ent_coef, 0.05);
+        assert!(h.network.append_legal && h.optimizer.base_optimizer == Optimizer::Adam);
+        assert_eq!(h.optimizer.lookahead_lr, 5e-3);
+        assert_eq!(h.network.hidden, vec![512, 512]);
+        assert_eq!(h.loss.ent_coef, 0.01);
+        assert_eq!(h.for_self_play("hanabi").loss.ent_coef, 0.05);
         let o = Config::defaults("overcooked", 0.0).for_self_play("overcooked");
-        assert_eq!(o.ent_coef, 0.05);
+        assert_eq!(o.loss.ent_coef, 0.05);
         let s = Config::defaults("storm", 0.0).for_self_play("storm");
-        assert_eq!(s.ent_coef, 0.01);
+        assert_eq!(s.loss.ent_coef, 0.01);
     }
 
     #[test]
@@ -546,17 +855,42 @@ mod tests {
         let f: ConfigFile = ron_options().from_str("(lookahead: 8, base_lr: 0.5)").unwrap();
         let mut c = Config::defaults("matrix", 0.0);
         c.apply(f);
-        assert_eq!((c.lookahead, c.base_lr, c.manipulator_lr), (8, 0.5, 1e-2));
+        let o = &c.optimizer;
+        assert_eq!((o.lookahead, o.base_lr, o.manipulator_lr), (8, 0.5, 1e-2));
         let f: ConfigFile = ron_options().from_str("(hidden: [16], activation: Relu)").unwrap();
         c.apply(f);
-        assert_eq!((c.hidden.as_slice(), c.activation), (&[16][..], Activation::Relu));
+        assert_eq!(
+            (c.network.hidden.as_slice(), c.network.activation),
+            (&[16][..], Activation::Relu)
+        );
         let inline = ConfigFile::read(Path::new("(num_envs: 16, lookahead: 2)")).unwrap();
         assert_eq!((inline.num_envs, inline.lookahead), (Some(16), Some(2)));
         let bad = ConfigFile::read(Path::new("(num_env: 16)")).unwrap_err().to_string();
         assert!(bad.contains("--config") && bad.contains("num_env"), "{bad}");
         let err = ron_options().from_str::<ConfigFile>("(lookahed: 8)").unwrap_err().to_string();
         assert!(err.contains("lookahed"), "{err}");
-        c.gamma = 2.0;
+        c.loss.gamma = 2.0;
         assert!(c.validate().unwrap_err().to_string().contains("gamma"));
+    }
+
+    /// The record is the flat form config files write, key for key, and reads back to the
+    /// same config: a max norm spelled 0 stays 0 and an unset one stays unset, though both
+    /// mean no clipping.
+    #[test]
+    fn the_record_is_flat_and_keeps_each_norm_as_spelled() {
+        let mut c = Config::defaults("storm", 0.0);
+        c.apply(ron_options().from_str("(base_max_grad_norm: 0, value_clip: 0.5)").unwrap());
+        let text = ron::ser::to_string_pretty(&c, ron::ser::PrettyConfig::default()).unwrap();
+        assert!(text.starts_with("(\n    seed: 0,\n    updates: "), "{text}");
+        assert!(text.contains("    manipulator_max_grad_norm: 0.5,\n"), "{text}");
+        assert!(text.contains("    base_max_grad_norm: Some(0.0),\n"), "{text}");
+        assert!(!text.contains("critic_max_grad_norm") && !text.contains("rollout:"), "{text}");
+        let back: Config = ron::from_str(&text).unwrap();
+        assert_eq!(back, c);
+        assert_eq!(back.clipping.base_max_grad_norm.limit(), None);
+        assert_eq!(back.clipping.critic_max_grad_norm, MaxGradNorm::UNSET);
+        let json = serde_json::to_string(&c).unwrap();
+        assert!(json.starts_with(r#"{"seed":0,"updates":"#), "{json}");
+        assert_eq!(serde_json::from_str::<Config>(&json).unwrap(), c);
     }
 }

@@ -10,7 +10,7 @@ pub mod trainer;
 
 use std::path::Path;
 
-pub use config::{Config, ConfigFile, Optimizer};
+pub use config::{Config, ConfigFile, MaxGradNorm, Optimizer};
 pub use defaults::TrainingDefaults;
 pub use state::{AgentRole, GroupSnapshot, TrainState};
 pub use trainer::{CriticState, PhaseTimes, Trainer, UpdateMetrics};

@@ -345,7 +345,8 @@ impl Trainer {
         let mut envs = Vec::with_capacity(state.groups.len());
         for (g, saved) in state.groups.iter().enumerate() {
             let (cfg, name) = (&self.config, &self.env_name);
-            let mut env = crate::env::make(name, cfg.num_envs, cfg.seed, &cfg.env_options)?;
+            let mut env =
+                crate::env::make(name, cfg.rollout.num_envs, cfg.seed, &cfg.rollout.env_options)?;
             env.restore(&saved.envs).map_err(|e| mismatch(format!("group {g}: {e}")))?;
             envs.push(env);
         }
@@ -457,7 +458,7 @@ impl Trainer {
             )));
         }
         match state.groups_with_episodes() {
-            0 if self.config.continue_episodes => Err(mismatch(format!(
+            0 if self.config.rollout.continue_episodes => Err(mismatch(format!(
                 "holds no episodes in progress, which `continue_episodes: true` goes on with: \
                  {old}"
             ))),

@@ -41,7 +41,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::config::{Config, Optimizer as OptimizerChoice};
+use super::config::{Config, MaxGradNorm, Optimizer as OptimizerChoice};
 use super::TrainError;
 use crate::compile::{AgentId, GroupId, Part, Phase, Role, RolloutGroup, Schedule};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
@@ -252,7 +252,7 @@ const VALUE_CLIP: f32 = 0.2;
 
 /// The value clipping range of the critic loss (`value_clip`, else PPO's).
 pub(super) fn value_clip(config: &Config) -> f32 {
-    config.value_clip.unwrap_or(VALUE_CLIP)
+    config.clipping.value_clip.unwrap_or(VALUE_CLIP)
 }
 
 /// Random stream of agent `a`'s initial parameters (critics count down below the agents).
@@ -264,7 +264,7 @@ fn init_rng(seed: u64, stream: u64) -> ChaCha8Rng {
 
 /// How every rollout starts: from a reset, or where the group's last rollout left its envs.
 fn rollout_start(config: &Config) -> Start {
-    if config.continue_episodes {
+    if config.rollout.continue_episodes {
         Start::Continue
     } else {
         Start::Reset
@@ -293,16 +293,16 @@ impl Trainer {
         let (env_spec, probe_nnz) = probe_env(env_name, &config)?;
         let features = Features {
             obs_dim: env_spec.obs_dim,
-            append_legal: config.append_legal,
+            append_legal: config.network.append_legal,
             actions: env_spec.num_actions,
         };
         let shape = PolicyShape {
             actions: env_spec.num_actions,
             features: features.len(),
-            hidden: config.hidden.clone(),
-            activation: config.activation,
+            hidden: config.network.hidden.clone(),
+            activation: config.network.activation,
         };
-        let rollout_len = config.rollout_len.unwrap_or(env_spec.episode_len).max(1);
+        let rollout_len = config.rollout.rollout_len.unwrap_or(env_spec.episode_len).max(1);
         if let Some(w) =
             cut_episodes_warning(rollout_len, env_spec.episode_len, rollout_start(&config))
         {
@@ -324,10 +324,10 @@ impl Trainer {
                 PolicyState { looked_ahead: params.clone(), params, opt }
             })
             .collect();
-        let critic_step = optimizer(&config, config.critic_optimizer, 1.0);
+        let critic_step = optimizer(&config, config.optimizer.critic_optimizer, 1.0);
         let groups = (schedule.groups.iter().enumerate())
             .map(|(g, group)| {
-                let (f, a, b) = (shape.features, shape.actions, config.num_envs);
+                let (f, a, b) = (shape.features, shape.actions, config.rollout.num_envs);
                 let (spec, rollout) = if group.has_switch() {
                     let spec = switching_critic_spec(f, &shape.hidden, shape.activation);
                     (spec, Rollout::with_switches(rollout_len, b, f, a))
@@ -369,7 +369,7 @@ impl Trainer {
                 .wrapping_mul(0x9E37_79B9_7F4A_7C15)
                 .wrapping_add(((self.update as u64) << 16) | g as u64);
             let (cfg, name) = (&self.config, &self.env_name);
-            let envs = env::make(name, cfg.num_envs, seed, &cfg.env_options)?;
+            let envs = env::make(name, cfg.rollout.num_envs, seed, &cfg.rollout.env_options)?;
             let group = &mut self.groups[g];
             group.envs = Some(envs);
             group.rollout.restart_episodes();
@@ -424,7 +424,7 @@ impl Trainer {
     ) -> Result<(), TrainError> {
         let rngs: Vec<ChaCha8Rng> = groups.iter().map(|&g| self.rng(stream, g)).collect();
         let steps = self.groups.first().map_or(1, |g| g.rollout.steps());
-        let samples = groups.len() * self.config.num_envs * steps;
+        let samples = groups.len() * self.config.rollout.num_envs * steps;
         let agents = &self.agents;
         let params = |a: AgentId| agents[a].at(at);
         let schedule = &self.schedule;
@@ -449,7 +449,7 @@ impl Trainer {
                 spec: policy,
                 seats,
                 features,
-                shaped_factor: cfg.shaped_reward_factor,
+                shaped_factor: cfg.rollout.shaped_reward_factor,
                 switching: switching.as_ref(),
             };
             let Some(envs) = state.envs.as_mut() else {
@@ -462,8 +462,8 @@ impl Trainer {
                 &critic.spec,
                 &critic.params,
                 &mut state.rollout,
-                cfg.gamma,
-                cfg.gae_lambda,
+                cfg.loss.gamma,
+                cfg.loss.gae_lambda,
             );
             Ok::<(), NnError>(())
         };
@@ -541,7 +541,7 @@ impl Trainer {
                 Phase::InnerRollouts { groups } => self.inner_rollouts(groups)?,
                 Phase::Lookahead(block) => self.lookahead_block(block, batching, &mut metrics)?,
                 Phase::BaseStep { learners, rollout_again } => {
-                    if !rollout_again.is_empty() && !self.config.reuse_lookahead_rollouts {
+                    if !rollout_again.is_empty() && !self.config.rollout.reuse_lookahead_rollouts {
                         self.rollout(rollout_again, At::Current, RolloutStream::BaseAgain)?;
                     }
                     let metrics = &mut metrics;
@@ -586,7 +586,7 @@ impl Trainer {
     /// judged by the samples of every group together.
     fn too_small_to_parallelize(&self) -> bool {
         let steps = self.groups.first().map_or(1, |g| g.rollout.steps());
-        self.groups.len() * self.config.num_envs * steps < PARALLEL_MIN_SAMPLES
+        self.groups.len() * self.config.rollout.num_envs * steps < PARALLEL_MIN_SAMPLES
     }
 
     /// The base step: each base's inner-loss gradient at the current parameters (computed
@@ -613,8 +613,8 @@ impl Trainer {
             metrics.losses.push((name.clone(), grad.surrogate));
             metrics.grad_norms.push((name.clone(), global_norm(&grad.grads)));
             metrics.entropy.push((name, grad.entropy));
-            let step = base_optimizer(&self.config, self.config.base_lr);
-            let grads = clipped(&grad.grads, self.config.base_max_grad_norm);
+            let step = base_optimizer(&self.config, self.config.optimizer.base_lr);
+            let grads = clipped(&grad.grads, self.config.clipping.base_max_grad_norm);
             let base = &mut self.agents[b];
             Self::apply(step, &mut base.params, &grads, &mut base.opt)?;
         }
@@ -642,8 +642,12 @@ impl Trainer {
                     term: format!("critic loss of {label}"),
                 });
             }
-            let step = optimizer(&self.config, self.config.critic_optimizer, self.config.critic_lr);
-            let grads = clipped(&grads, self.config.critic_max_grad_norm);
+            let step = optimizer(
+                &self.config,
+                self.config.optimizer.critic_optimizer,
+                self.config.optimizer.critic_lr,
+            );
+            let grads = clipped(&grads, self.config.clipping.critic_max_grad_norm);
             let critic = &mut self.groups[g].critic;
             Self::apply(step, &mut critic.params, &grads, &mut critic.opt)?;
             metrics.losses.push((format!("critic {label}"), loss));
@@ -724,8 +728,12 @@ pub fn optimizer(config: &Config, choice: OptimizerChoice, lr: f32) -> nn::Optim
         }
         OptimizerChoice::Adam => {
             let adam = nn::Adam::new(lr);
-            let eps_root = config.adam_eps_root.map_or(adam.eps_root, f64::from);
-            nn::Optimizer::Adam(nn::Adam { eps: config.adam_eps as f64, eps_root, ..adam })
+            let eps_root = config.optimizer.adam_eps_root.map_or(adam.eps_root, f64::from);
+            nn::Optimizer::Adam(nn::Adam {
+                eps: config.optimizer.adam_eps as f64,
+                eps_root,
+                ..adam
+            })
         }
     }
 }
@@ -733,9 +741,12 @@ pub fn optimizer(config: &Config, choice: OptimizerChoice, lr: f32) -> nn::Optim
 /// The optimizer of base steps and lookahead steps (`base_optimizer`) at learning rate `lr`:
 /// as [`optimizer`], with Adam's `eps_root` from `base_adam_eps_root`.
 pub fn base_optimizer(config: &Config, lr: f32) -> nn::Optimizer {
-    match optimizer(config, config.base_optimizer, lr) {
+    match optimizer(config, config.optimizer.base_optimizer, lr) {
         nn::Optimizer::Adam(adam) => nn::Optimizer::Adam(nn::Adam {
-            eps_root: config.base_adam_eps_root.map_or(nn::Adam::new(adam.lr).eps_root, f64::from),
+            eps_root: config
+                .optimizer
+                .base_adam_eps_root
+                .map_or(nn::Adam::new(adam.lr).eps_root, f64::from),
             ..adam
         }),
         other => other,
@@ -745,29 +756,28 @@ pub fn base_optimizer(config: &Config, lr: f32) -> nn::Optimizer {
 /// The optimizer of manipulator steps (`manipulator_optimizer`) at learning rate `lr`: as
 /// [`optimizer`], with Adam's ε from `manipulator_adam_eps` when set.
 pub fn manipulator_optimizer(config: &Config, lr: f32) -> nn::Optimizer {
-    match optimizer(config, config.manipulator_optimizer, lr) {
+    match optimizer(config, config.optimizer.manipulator_optimizer, lr) {
         nn::Optimizer::Adam(adam) => nn::Optimizer::Adam(nn::Adam {
-            eps: config.manipulator_adam_eps.map_or(adam.eps, f64::from),
+            eps: config.optimizer.manipulator_adam_eps.map_or(adam.eps, f64::from),
             ..adam
         }),
         other => other,
     }
 }
 
-/// `grads` scaled to global norm `max_norm` when above it; unclipped when `max_norm` is
-/// unset or 0: the one reading of every max gradient norm of the config.
-pub(super) fn clipped(grads: &[Array2<f32>], max_norm: Option<f32>) -> Vec<Array2<f32>> {
-    match max_norm {
-        Some(max) if max > 0.0 => nn::optim::clip_by_global_norm(grads, f64::from(max)),
-        _ => grads.to_vec(),
+/// `grads` scaled to global norm `max_norm` when above it; unclipped where it sets no limit.
+pub(super) fn clipped(grads: &[Array2<f32>], max_norm: MaxGradNorm) -> Vec<Array2<f32>> {
+    match max_norm.limit() {
+        Some(max) => nn::optim::clip_by_global_norm(grads, f64::from(max)),
+        None => grads.to_vec(),
     }
 }
 
 /// The optimizer that steps `agent`'s parameters: manipulators have their own.
 fn agent_optimizer(config: &Config, role: &Role) -> OptimizerChoice {
     match role {
-        Role::Manipulator { .. } => config.manipulator_optimizer,
-        _ => config.base_optimizer,
+        Role::Manipulator { .. } => config.optimizer.manipulator_optimizer,
+        _ => config.optimizer.base_optimizer,
     }
 }
 

@@ -27,7 +27,7 @@ impl Trainer {
     /// starts from stands (nothing when rollouts reset).
     pub(super) fn record_update_starts(&mut self, inner: &[GroupId]) {
         self.update_starts.clear();
-        if !self.config.continue_episodes {
+        if !self.config.rollout.continue_episodes {
             return;
         }
         for g in 0..self.schedule.groups.len() {

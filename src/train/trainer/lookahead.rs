@@ -96,7 +96,7 @@ impl Batching {
                     &critic.spec,
                     &w,
                     t.rollout(g),
-                    t.config.vf_coef,
+                    t.config.loss.vf_coef,
                     value_clip(t.config),
                 );
                 Ok((values(&tape.grad(loss, &w)), loss.item()))
@@ -141,7 +141,7 @@ impl Trainer {
         f: impl FnOnce(&mut Self, &mut dyn LookaheadSteps) -> Result<R, TrainError>,
     ) -> Result<R, TrainError> {
         match batching {
-            Batching::Streamed { chunk } if self.config.lookahead == 1 => {
+            Batching::Streamed { chunk } if self.config.optimizer.lookahead == 1 => {
                 f(self, &mut StreamedLookahead::new(chunk))
             }
             _ => {
@@ -189,17 +189,17 @@ impl Trainer {
         grads: Vec<ManipulatorGrad>,
         metrics: &mut UpdateMetrics,
     ) -> Result<(), TrainError> {
-        let max = self.config.manipulator_max_grad_norm;
+        let max = self.config.clipping.manipulator_max_grad_norm;
         let mut steps = Vec::with_capacity(grads.len());
         for ManipulatorGrad { agent, grads, objective } in grads {
             let name = self.schedule.agents[agent].name.clone();
             self.ensure_finite(&format!("manipulator step of `{name}`"), &grads)?;
             metrics.losses.push((name.clone(), -objective));
             metrics.grad_norms.push((name, global_norm(&grads)));
-            let clipped = clipped(&grads, Some(max));
+            let clipped = clipped(&grads, max);
             steps.push((agent, grads, clipped));
         }
-        let lr = self.config.manipulator_lr;
+        let lr = self.config.optimizer.manipulator_lr;
         let step = manipulator_optimizer(&self.config, lr);
         for (m, grads, clipped) in steps {
             let before = self.agents[m].params.arrays();
@@ -251,8 +251,8 @@ impl<'t> OneTapeLookahead<'t> {
 
 impl LookaheadSteps for OneTapeLookahead<'_> {
     fn steps(&mut self, t: &mut Trainer, block: &LookaheadBlock) -> Result<(), TrainError> {
-        let step = base_optimizer(&t.config, t.config.lookahead_lr);
-        for k in 0..t.config.lookahead {
+        let step = base_optimizer(&t.config, t.config.optimizer.lookahead_lr);
+        for k in 0..t.config.optimizer.lookahead {
             if k > 0 {
                 let stream = RolloutStream::LookaheadStep(k);
                 t.rollout(&block.inner_groups, At::LookedAhead, stream)?;

@@ -199,7 +199,7 @@ impl<'a> View<'a> {
                 };
             }
             let s = s.reshape((r.steps(), r.envs()));
-            let w = s.scan(self.config.dice_lambda, &r.episode_starts(), false);
+            let w = s.scan(self.config.loss.dice_lambda, &r.episode_starts(), false);
             let ratio = (w.magic_box() - (w - s).magic_box()).reshape((r.len(), 1));
             let a = tape
                 .leaf(Array2::from_shape_vec((r.len(), 1), adv).expect("one advantage per sample"));
@@ -214,7 +214,7 @@ impl<'a> View<'a> {
             sums.add(term, h, readable);
         }
         let (surrogate, entropy) = whole.vars(tape);
-        let c = self.config.ent_coef;
+        let c = self.config.loss.ent_coef;
         let mut out = InnerLoss {
             loss: -surrogate.scale(inv) - entropy.scale(c * inv),
             surrogate: -(whole.readable as f32) * inv,
@@ -361,7 +361,7 @@ pub(super) enum AdvantageShift {
 impl AdvantageShift {
     /// The shift of base learners' inner losses that `config` chooses.
     pub(super) fn of_bases(config: &Config) -> Self {
-        if config.base_advantage_shift {
+        if config.loss.base_advantage_shift {
             AdvantageShift::PlusOne
         } else {
             AdvantageShift::Unshifted

@@ -10,7 +10,7 @@ use crate::train::{Config, TrainError};
 /// The env's description and the non-zeros of a first observation (rollouts keep sparse
 /// rows sparse).
 pub(super) fn probe_env(env_name: &str, config: &Config) -> Result<(EnvSpec, usize), TrainError> {
-    let mut probe = env::make(env_name, 1, config.seed, &config.env_options)?;
+    let mut probe = env::make(env_name, 1, config.seed, &config.rollout.env_options)?;
     let spec = probe.spec().clone();
     let nnz = probe.reset().obs.iter().filter(|v| **v != 0.0).count();
     Ok((spec, nnz))
@@ -31,9 +31,9 @@ pub(super) fn check_memory(
     // copy them into every loss's tape on top (measured on dense Overcooked rows: 4.4×
     // the rollouts' size); streamed losses (big groups, lookahead 1) hold a few chunks'
     // tapes (measured 2.2×).
-    let samples = (groups * rollout_len * config.num_envs) as f64;
-    let streamed =
-        rollout_len * config.num_envs >= stream::STREAM_MIN_SAMPLES && config.lookahead == 1;
+    let samples = (groups * rollout_len * config.rollout.num_envs) as f64;
+    let streamed = rollout_len * config.rollout.num_envs >= stream::STREAM_MIN_SAMPLES
+        && config.optimizer.lookahead == 1;
     let copies = if streamed { 2.25 } else { 4.5 };
     let dense_row = 4.0 * shape.features as f64;
     let nnz_row = probe_nnz as f64 / NUM_AGENTS as f64;
@@ -45,12 +45,12 @@ pub(super) fn check_memory(
         dense_row
     };
     let gib = copies * samples * NUM_AGENTS as f64 * row_bytes / (1u64 << 30) as f64;
-    if gib > f64::from(config.max_memory_gib) {
+    if gib > f64::from(config.run.max_memory_gib) {
         return Err(TrainError::Config(format!(
             "`{env_name}` with {groups} rollout groups of {} envs × {rollout_len} steps needs \
              about {gib:.1} GiB (more than `max_memory_gib` = {}): lower `num_envs` or \
              `rollout_len`, or raise `max_memory_gib`",
-            config.num_envs, config.max_memory_gib
+            config.rollout.num_envs, config.run.max_memory_gib
         )));
     }
     Ok(())

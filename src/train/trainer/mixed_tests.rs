@@ -55,9 +55,9 @@ fn trainer(part: &str) -> Trainer {
     );
     let schedule = crate::compile::compile_source("mp", &src, &[]).unwrap();
     let mut config = Config::defaults("matrix", 0.0);
-    config.num_envs = N_ENVS;
-    config.hidden = vec![3];
-    config.ent_coef = 0.0;
+    config.rollout.num_envs = N_ENVS;
+    config.network.hidden = vec![3];
+    config.loss.ent_coef = 0.0;
     let mut t = Trainer::new(schedule, config, "matrix:ad").unwrap();
     for a in 0..2 {
         let mut values = t.agents[a].params.arrays();

@@ -250,7 +250,7 @@ fn replicate(
     let s = &t.schedule;
     let exact = Exact { dims: t.policy.layer_dims() };
     let params: Vec<Vec<f64>> = t.agents.iter().map(|a| flat(&a.params.arrays())).collect();
-    let alpha = f64::from(t.config.lookahead_lr);
+    let alpha = f64::from(t.config.optimizer.lookahead_lr);
     let manipulator_of = |b: AgentId| {
         (0..s.agents.len()).find(|&m| s.agents[m].role == Role::Manipulator { shapes: b })
     };
@@ -406,12 +406,12 @@ fn check_agreements(agreements: [(&'static str, Agreement); 2], spec: &str) {
 /// 4096 envs per group, a 4-unit hidden layer.
 fn config() -> Config {
     let mut c = Config::defaults("repeated", 0.0);
-    c.num_envs = 4096;
-    c.hidden = vec![4];
-    c.lookahead_lr = 1.0;
-    c.gamma = 1.0;
-    c.gae_lambda = 1.0;
-    c.dice_lambda = 1.0;
+    c.rollout.num_envs = 4096;
+    c.network.hidden = vec![4];
+    c.optimizer.lookahead_lr = 1.0;
+    c.loss.gamma = 1.0;
+    c.loss.gae_lambda = 1.0;
+    c.loss.dice_lambda = 1.0;
     c
 }
 
@@ -428,7 +428,8 @@ fn ad_rpg_manipulator_gradient_matches_the_exact_one_over_three_steps() {
 /// biases the product by O(rate/B)).
 #[test]
 fn paired_a_rpg_manipulator_gradient_matches_the_exact_one_over_three_steps() {
-    let config = Config { num_envs: 16384, lookahead_lr: 0.25, ..config() };
+    let mut config = config();
+    (config.rollout.num_envs, config.optimizer.lookahead_lr) = (16384, 0.25);
     let spec = "paired_a_rpg";
     check_agreements(agreements(16, spec, &[("eps", 0.1)], &config, Critic::Off, 0), spec);
 }
@@ -439,12 +440,9 @@ fn paired_a_rpg_manipulator_gradient_matches_the_exact_one_over_three_steps() {
 /// their inner groups did.
 #[test]
 fn gradients_stay_exact_with_episodes_continuing_across_rollouts() {
-    let config = Config {
-        rollout_len: Some(2 * HORIZON),
-        continue_episodes: true,
-        num_envs: 2048,
-        ..config()
-    };
+    let mut config = config();
+    let r = &mut config.rollout;
+    (r.rollout_len, r.continue_episodes, r.num_envs) = (Some(2 * HORIZON), true, 2048);
     check_unbiased("ad_rpg", &[("lambda", 0.5), ("eps", 0.05)], &config, Critic::Off, 1);
 }
 
@@ -462,7 +460,9 @@ fn a_critic_as_baseline_keeps_the_gradients_exact() {
 /// measured here: 7% and 2% (against 5% and 1% at λ = 1, the noise of the mean).
 #[test]
 fn the_papers_discounts_bias_the_gradients_within_stated_bounds() {
-    let config = Config { gamma: 0.95, gae_lambda: 0.95, dice_lambda: 0.95, ..config() };
+    let mut config = config();
+    let l = &mut config.loss;
+    (l.gamma, l.gae_lambda, l.dice_lambda) = (0.95, 0.95, 0.95);
     let [(_, manipulator), (_, base)] =
         agreements(REPLICATES, "ad_rpg", &[("lambda", 0.5), ("eps", 0.05)], &config, Critic::On, 0);
     eprintln!("discounted: manipulator {manipulator:?}, base {base:?}");

@@ -64,7 +64,7 @@ fn sum_chunks<F>(
 where
     F: Fn(&View<'_>, &Range<usize>) -> Result<ChunkSum, TrainError> + Sync,
 {
-    let envs = ctx.config.num_envs;
+    let envs = ctx.config.rollout.num_envs;
     let ranges: Vec<Range<usize>> =
         (0..envs).step_by(chunk).map(|e| e..(e + chunk).min(envs)).collect();
     let one = |range: &Range<usize>| {
@@ -101,7 +101,7 @@ impl Trainer {
     /// [`Trainer::stream_chunk_envs`], else when a group holds at least
     /// [`STREAM_MIN_SAMPLES`] samples.
     pub(super) fn stream_chunk(&self) -> Option<usize> {
-        let envs = self.config.num_envs;
+        let envs = self.config.rollout.num_envs;
         let steps = self.groups.first().map_or(1, |g| g.rollout.steps()).max(1);
         match self.stream_chunk_envs {
             Some(chunk) => Some(chunk.clamp(1, envs)),
@@ -124,7 +124,7 @@ impl View<'_> {
         let ctx = *self;
         let l = ctx.learner_of(b);
         let (advs, inv) = ctx.inner_advantages(l);
-        let (steps, envs) = (self.rollout(0).steps(), self.config.num_envs);
+        let (steps, envs) = (self.rollout(0).steps(), self.config.rollout.num_envs);
         let agents = self.agents;
         let groups = term_groups(l);
         let (grads, [surrogate, entropy]) = sum_chunks(&ctx, &groups, chunk, |c, range| {
@@ -148,9 +148,9 @@ impl View<'_> {
         clip: f32,
     ) -> Result<(Vec<Array2<f32>>, f32), TrainError> {
         let ctx = *self;
-        let envs = self.config.num_envs as f32;
+        let envs = self.config.rollout.num_envs as f32;
         let critic = &self.groups[g].critic;
-        let (spec, weights, vf) = (&critic.spec, &critic.params, self.config.vf_coef);
+        let (spec, weights, vf) = (&critic.spec, &critic.params, self.config.loss.vf_coef);
         let (grads, [loss, _]) = sum_chunks(&ctx, &[g], chunk, |c, range| {
             let share = range.len() as f32 / envs;
             let tape = Tape::<f32>::new();
@@ -172,7 +172,7 @@ impl View<'_> {
     ) -> Result<(Vec<Array2<f32>>, f32), TrainError> {
         let ctx = *self;
         let (lm, lb) = (ctx.learner_of(m), ctx.learner_of(b));
-        let (steps, envs) = (self.rollout(0).steps(), self.config.num_envs);
+        let (steps, envs) = (self.rollout(0).steps(), self.config.rollout.num_envs);
         let objective = ctx.outer_objective(lm);
         if self.first_order_only {
             // θ' does not depend on φ: the manipulator gets no gradient.
@@ -195,7 +195,7 @@ impl View<'_> {
             let th = self.agents[b].params.to_tape(&tape);
             let gv: Vec<Var<'_, f32>> = g.iter().map(|a| tape.leaf(a.clone())).collect();
             let state = self.agents[b].opt.to_tape(&tape);
-            let step = base_optimizer(self.config, self.config.lookahead_lr);
+            let step = base_optimizer(self.config, self.config.optimizer.lookahead_lr);
             let (next, _) = step.step(&th, &gv, &state);
             values(&tape.grad(dot(&tape, &next, &u), &gv))
         };
@@ -240,7 +240,7 @@ impl StreamedLookahead {
 impl LookaheadSteps for StreamedLookahead {
     fn steps(&mut self, t: &mut Trainer, block: &LookaheadBlock) -> Result<(), TrainError> {
         self.inner = vec![None; t.schedule.agents.len()];
-        let step = base_optimizer(&t.config, t.config.lookahead_lr);
+        let step = base_optimizer(&t.config, t.config.optimizer.lookahead_lr);
         for l in &block.learners {
             let b = l.agent;
             let g = t.view().streamed_inner_grad(b, l.manipulator, self.chunk)?.grads;
@@ -281,12 +281,16 @@ mod tests {
         let src = crate::compile::builtin_source(spec).unwrap();
         let schedule = crate::compile::compile_source(spec, src, &sets).unwrap();
         let mut config = Config::defaults(env.split(':').next().unwrap(), 0.0);
-        config.num_envs = 10;
-        config.rollout_len = steps;
-        config.hidden = vec![8];
-        config.manipulator_optimizer = Optimizer::Sgd;
-        config.base_optimizer = base;
-        (config.manipulator_lr, config.base_lr, config.lookahead_lr) = (10.0, 0.1, 1.0);
+        config.rollout.num_envs = 10;
+        config.rollout.rollout_len = steps;
+        config.network.hidden = vec![8];
+        config.optimizer.manipulator_optimizer = Optimizer::Sgd;
+        config.optimizer.base_optimizer = base;
+        (
+            config.optimizer.manipulator_lr,
+            config.optimizer.base_lr,
+            config.optimizer.lookahead_lr,
+        ) = (10.0, 0.1, 1.0);
         Trainer::new(schedule, config, env).unwrap()
     }
 

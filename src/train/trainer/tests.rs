@@ -40,7 +40,7 @@ fn outer_through_lookahead(
     let theta = t.agents[base].params.to_tape(&tape);
     let inner = ctx.inner_loss(ctx.learner_of(base), &theta, Some((manip, &phi)));
     let grads = tape.grad(inner.loss, &theta);
-    let sgd = nn::Sgd { lr: f64::from(t.config.lookahead_lr) };
+    let sgd = nn::Sgd { lr: f64::from(t.config.optimizer.lookahead_lr) };
     let theta2 = sgd.step(&theta, &grads);
     let (outer, _) = ctx.outer_loss(ctx.learner_of(manip), base, &theta2);
     let g = tape.grad(outer, &phi).iter().map(|v| (*v.value()).clone()).collect();
@@ -57,9 +57,9 @@ fn manipulator_gradient_flows_through_the_lookahead_and_the_ablation_removes_it(
     let src = crate::compile::builtin_source("ad_rpg").unwrap();
     let schedule = crate::compile::compile_source("ad_rpg", src, &sets).unwrap();
     let mut config = Config::defaults("matrix", 0.0);
-    config.num_envs = 16;
-    config.hidden = vec![4];
-    config.lookahead_lr = 20.0;
+    config.rollout.num_envs = 16;
+    config.network.hidden = vec![4];
+    config.optimizer.lookahead_lr = 20.0;
     let mut t = Trainer::new(schedule, config, "matrix:demo").unwrap();
     t.remake_envs().unwrap();
     let inner: Vec<usize> = (0..t.schedule.groups.len())
@@ -189,9 +189,9 @@ mod exact_gradient {
         let names: Vec<&str> = schedule.agents.iter().map(|a| a.name.as_str()).collect();
         assert_eq!(names, ["victim", "adversary", "adversary_m"]);
         let mut config = Config::defaults("matrix", 0.0);
-        config.num_envs = 1 << 15;
-        config.hidden = vec![4];
-        config.lookahead_lr = 1e-3;
+        config.rollout.num_envs = 1 << 15;
+        config.network.hidden = vec![4];
+        config.optimizer.lookahead_lr = 1e-3;
         let env = format!("matrix:{}", game.display());
         let mut t = Trainer::new(schedule, config, &env).unwrap();
         t.remake_envs().unwrap();
@@ -239,9 +239,9 @@ fn manipulator_influence_is_recorded_and_finite() {
     let schedule = crate::compile::compile_source("ad_rpg", src, &[]).unwrap();
     for lr in [1e-2, 0.0] {
         let mut config = Config::defaults("matrix", 0.0);
-        config.num_envs = 16;
-        config.hidden = vec![4];
-        config.manipulator_lr = lr;
+        config.rollout.num_envs = 16;
+        config.network.hidden = vec![4];
+        config.optimizer.manipulator_lr = lr;
         let mut t = Trainer::new(schedule.clone(), config, "matrix:demo").unwrap();
         let m = t.update().unwrap();
         let names: Vec<&str> = m.relative_steps.iter().map(|(n, _)| n.as_str()).collect();
