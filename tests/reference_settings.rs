@@ -10,7 +10,7 @@ use ndarray::Array2;
 use rpgc::compile::Schedule;
 use rpgc::nn::Optimizer as Step;
 use rpgc::train::trainer::{base_optimizer, optimizer};
-use rpgc::train::{Config, ConfigFile, Optimizer, Trainer};
+use rpgc::train::{Config, ConfigFile, MaxGradNorm, Optimizer, Trainer};
 
 fn compile(spec: &str) -> Schedule {
     let src = rpgc::compile::builtin_source(spec).expect("shipped spec");
@@ -118,19 +118,19 @@ fn base_and_critic_clips_cap_the_norm_of_their_steps() {
     let (free_policy, free_critic) = (delta(&p0, &p1), delta(&w0, &w1));
 
     let mut clipped = c.clone();
-    clipped.base_max_grad_norm = Some((norm(&free_policy) / 4.0) as f32);
-    clipped.critic_max_grad_norm = Some((norm(&free_critic) / 4.0) as f32);
+    clipped.clipping.base_max_grad_norm = MaxGradNorm::at((norm(&free_policy) / 4.0) as f32);
+    clipped.clipping.critic_max_grad_norm = MaxGradNorm::at((norm(&free_critic) / 4.0) as f32);
     let [(q0, v0), (q1, v1)] = one_update(clipped.clone(), "storm");
     assert_eq!((&p0, &w0), (&q0, &v0), "the same initial parameters");
-    let max = f64::from(clipped.base_max_grad_norm.expect("set"));
+    let max = f64::from(clipped.clipping.base_max_grad_norm.limit().expect("set"));
     assert_clipped(&delta(&q0, &q1), &free_policy, 1.0, max);
-    let max = f64::from(clipped.critic_max_grad_norm.expect("set"));
+    let max = f64::from(clipped.clipping.critic_max_grad_norm.limit().expect("set"));
     assert_clipped(&delta(&v0, &v1), &free_critic, 1.0, max);
 
     // A bound above the gradient's norm, or 0, leaves the step as it was, bit for bit.
     let mut loose = c.clone();
-    loose.base_max_grad_norm = Some(1e6);
-    loose.critic_max_grad_norm = Some(0.0);
+    loose.clipping.base_max_grad_norm = MaxGradNorm::at(1e6);
+    loose.clipping.critic_max_grad_norm = MaxGradNorm::at(0.0);
     let [_, (r1, u1)] = one_update(loose, "storm");
     assert_eq!((&r1, &u1), (&p1, &w1));
 }
@@ -142,9 +142,9 @@ fn value_clip_is_inactive_when_the_critic_steps_once_per_rollout() {
     // and the reference code's alike). Any range trains the same parameters.
     let c = tiny("storm");
     let mut wide = c.clone();
-    wide.value_clip = Some(0.5);
+    wide.clipping.value_clip = Some(0.5);
     let mut narrow = c.clone();
-    narrow.value_clip = Some(1e-3);
+    narrow.clipping.value_clip = Some(1e-3);
     let mut reference = Vec::new();
     for config in [c, wide, narrow] {
         let mut t = Trainer::new(compile("sp"), config, "storm").expect("trainer");
@@ -167,7 +167,7 @@ fn unset_reference_keys_leave_the_serialized_config_unchanged() {
     }
     assert!(!text.contains("value_clip"));
     let mut set = c.clone();
-    set.value_clip = Some(0.5);
+    set.clipping.value_clip = Some(0.5);
     let text = ron::ser::to_string(&set).expect("serializes");
     let back: Config = rpgc::train::config::ron_options().from_str(&text).expect("parses");
     assert_eq!(back, set);

@@ -156,7 +156,7 @@ fn load_run_with(dir: &Path, label: &str, env: Option<&str>) -> Result<RunAgents
     // A run dir made by `rpgc train` has its config; one written by other means may hold
     // only the checkpoint, and then plays with the env's default options.
     let env_options =
-        if run.has_config() { run.config()?.env_options } else { EnvOptions::default() };
+        if run.has_config() { run.config()?.rollout.env_options } else { EnvOptions::default() };
     let env = match env {
         Some(e) if !crate::env::same_env_name(&policies.env, e) => {
             return Err(RunError::file(

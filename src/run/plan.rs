@@ -192,7 +192,7 @@ fn resumed_config(
         stored.apply(file.clone());
     }
     if let Some(v) = req.lookahead {
-        stored.lookahead = v;
+        stored.optimizer.lookahead = v;
     }
     if let Some(v) = req.seed {
         stored.seed = v;
@@ -319,7 +319,7 @@ fn plan_reading(
             let (value, source) =
                 match (set, &resumed, file.as_ref().and_then(|f| f.partner_play())) {
                     (Some(v), _, _) => (v, EpsSource::Set),
-                    (None, Some(stored), _) => (stored.partner_play, EpsSource::Resumed),
+                    (None, Some(stored), _) => (stored.loss.partner_play, EpsSource::Resumed),
                     (None, None, Some(v)) => (v, EpsSource::Config),
                     (None, None, None) => (spec_default, EpsSource::Spec),
                 };
