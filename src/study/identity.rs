@@ -210,8 +210,8 @@ pub fn survey(plan: &Plan) -> Result<Survey, StudyError> {
             if st == RunState::Fresh {
                 continue;
             }
-            let standing = &mut runs[i].standing;
-            *standing = if st == RunState::Done { Standing::Done } else { Standing::Partial };
+            runs[i].standing =
+                if st == RunState::Done { Standing::Done } else { Standing::Partial };
             let run = &plan.runs[i];
             // A stale source, or a finished one the study asks to train further: its
             // checkpoint will change.

@@ -209,110 +209,53 @@ impl MaxGradNorm {
 /// The config as a run dir records it (`config.ron`, and `run.json`'s `config`): one flat
 /// struct whose keys are those a config file writes, in this order. Its serialized form must
 /// never change (a run dir's identity hashes it); [`Config`] reads and writes itself through
-/// it.
+/// it. Each field is documented where [`Config`]'s sections hold it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ConfigRecord {
-    /// Seed of every random draw of the run.
     seed: u64,
-    /// Number of updates.
     updates: usize,
-    /// Parallel envs per rollout group (the paper's batch size).
     num_envs: usize,
-    /// Vectorized steps per rollout (default: the env's episode length).
     rollout_len: Option<usize>,
-    /// Differentiable lookahead steps N.
     lookahead: usize,
-    /// Optimizer of base steps and of the lookahead (the paper's table: SGD for matrix games,
-    /// Adam elsewhere).
     base_optimizer: Optimizer,
-    /// Optimizer of manipulator steps. The paper does not name it; the reference code uses
-    /// Adam for every env (its manipulators' second-order gradients are small, and Adam's
-    /// per-parameter scaling is what lets a manipulator move at `manipulator_lr`).
     manipulator_optimizer: Optimizer,
-    /// Optimizer of critic steps (the reference code: Adam).
     critic_optimizer: Optimizer,
-    /// Adam's ε (the reference code passes 1e-5 to every Adam).
     adam_eps: f32,
-    /// Manipulator learning rate.
     manipulator_lr: f32,
-    /// Base learning rate (the real step).
     base_lr: f32,
-    /// Base learning rate inside the lookahead.
     lookahead_lr: f32,
-    /// Critic learning rate.
     critic_lr: f32,
-    /// Discount γ.
     gamma: f32,
-    /// GAE λ.
     gae_lambda: f32,
-    /// Loaded DiCE λ.
     dice_lambda: f32,
-    /// Value-loss coefficient.
     vf_coef: f32,
-    /// Entropy coefficient of base agents.
     ent_coef: f32,
-    /// Max gradient norm of manipulator steps; 0: no clipping.
     manipulator_max_grad_norm: f32,
-    /// Partner-play weight. Where the spec declares `param eps`, this is the `eps` the run
-    /// trains with: the spec's own default unless `--set eps=…` or a config file's
-    /// `partner_play` gives another ([`crate::run::EpsSource`]).
     partner_play: f64,
-    /// Reference-code option: add 1 to bases' normalized advantages.
     base_advantage_shift: bool,
-    /// Reference-code option: the base step reuses the first lookahead step's rollouts
-    /// instead of rolling out again after the manipulator step.
     reuse_lookahead_rollouts: bool,
-    /// Append the legal mask to the observation (the paper's Hanabi agents).
     append_legal: bool,
-    /// Factor on the env's shaping reward.
     shaped_reward_factor: f32,
-    /// Write a checkpoint every this many updates (and at the end).
     checkpoint_every: usize,
-    /// Hidden layer widths of every policy and critic MLP (paper: 64x64; Hanabi 512x512).
     hidden: Vec<usize>,
-    /// Nonlinearity of the hidden layers (`Tanh` or `Relu`).
     activation: Activation,
-    /// Refuse to start a run whose rollouts and loss tapes are estimated to need more than
-    /// this many GiB (the machine is shared; an Overcooked AD-RPG run at the paper's batch of
-    /// 512 full 400-step episodes per group needs about 20 GiB).
     max_memory_gib: f32,
-    /// Family-specific env options.
     env_options: BTreeMap<String, f64>,
-    /// Episodes run on across updates: each rollout group's envs keep their states from one
-    /// rollout to the next (the reference code's batches) instead of resetting at every
-    /// rollout (the default, `false`).
     #[serde(default)]
     continue_episodes: bool,
-    /// Adam's `eps_root` (added under the square root) of base steps and lookahead steps;
-    /// unset: 1e-12. The reference code's bases use 1e-5, which shrinks steps of parameters
-    /// whose gradients are small (early in training) by up to a few hundred times.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     base_adam_eps_root: Option<f32>,
-    /// Adam's `eps_root` of manipulator and critic steps; unset: 1e-12 (the reference
-    /// code: 0, optax's default).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     adam_eps_root: Option<f32>,
-    /// Adam's ε of manipulator steps; unset: `adam_eps`. A manipulator's gradient through
-    /// the lookahead is often far smaller per parameter than `adam_eps` (STORM: ~1e-7
-    /// against 1e-5), so its Adam step is a small fraction of its learning rate (the
-    /// `relative_steps` metric); a smaller ε gives it full steps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     manipulator_adam_eps: Option<f32>,
-    /// Max gradient norm of each base's real step (never of lookahead steps); unset or 0:
-    /// no clipping. The reference code clips at 0.5, over all bases' gradients together.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     base_max_grad_norm: Option<f32>,
-    /// Max gradient norm of each critic's step; unset or 0: no clipping. The reference code
-    /// clips at 0.5, over all critics' gradients together.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     critic_max_grad_norm: Option<f32>,
-    /// PPO's value clipping range ε of the critic loss; unset: 0.2 (the reference code: 0.5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     value_clip: Option<f32>,
-    /// Record every agent's action probabilities at the env's reset state after each update
-    /// in the run's metrics (`policies`): on a matrix game the whole policy, so a study can
-    /// tell a policy that oscillates from one that settles. Training is the same either way.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     record_policies: bool,
 }
