@@ -32,10 +32,20 @@ pub struct RunOptions {
     /// A fresh run into an `out` that holds something moves that aside first (to
     /// `OUT.old-STAMP`) instead of refusing.
     pub force: bool,
-    /// Show a progress bar (only drawn on a terminal anyway).
-    pub progress: bool,
+    /// Whether to draw a progress bar (only drawn on a terminal anyway).
+    pub progress: ProgressBar,
     /// The command line, recorded in `run.json` (empty: none recorded).
     pub command: Vec<String>,
+}
+
+/// Whether a run draws a progress bar on stderr.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ProgressBar {
+    /// No bar (a quiet run, a library caller, a study's child process).
+    #[default]
+    Hidden,
+    /// A bar of updates done, where stderr is a terminal.
+    Shown,
 }
 
 /// What a finished run reports.
@@ -466,7 +476,7 @@ pub fn run_observed(
     trainer.restart_clock();
     let mut metrics = run.append_metrics()?;
     let total = trainer.config.updates;
-    let bar = if opts.progress {
+    let bar = if opts.progress == ProgressBar::Shown {
         let b = indicatif::ProgressBar::new(total as u64);
         if let Ok(style) =
             indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {per_sec} {msg}")
@@ -492,13 +502,13 @@ pub fn run_observed(
         if let Some(term) = trainer.first_non_finite() {
             return Err(TrainError::NonFinite { update, term }.into());
         }
-        if trainer.config.record_policies {
+        if trainer.config.run.record_policies {
             m.policies = policy_tables(&trainer);
         }
         metrics.append(&m)?;
         let flow = observer(Progress { done: trainer.update, total, metrics: &m });
         let checkpoint_due =
-            trainer.update % trainer.config.checkpoint_every == 0 || trainer.update == total;
+            trainer.update % trainer.config.run.checkpoint_every == 0 || trainer.update == total;
         if checkpoint_due || flow == Flow::Stop {
             checkpoint::write(&run, &trainer.state()?, &run_hash)?;
             if trainer.update < total && drawn.is_none_or(|t| t.elapsed() >= CURVES_PERIOD) {
