@@ -1,6 +1,6 @@
 //! Fuzz target: any bytes as a training config, read the way `rpgc train` reads them. As a
 //! `--config` file (any subset of keys) over every env family's defaults, then the checks
-//! `train::plan` runs before anything is allocated: `Config::validate`, the memory guard for a
+//! `run::plan` runs before anything is allocated: `Config::validate`, the memory guard for a
 //! self-play and a manipulator spec, and the env made with the file's `env_options`. As a run
 //! dir's `config.ron` (the whole config, read on `--resume` and by `rpgc eval`): a config that
 //! reads must write back to text that reads to the same config.
@@ -12,7 +12,8 @@ use libfuzzer_sys::fuzz_target;
 use rpgc::compile::Schedule;
 use rpgc::env::{EnvSpec, FAMILIES};
 use rpgc::train::config::ron_options;
-use rpgc::train::{plan::check_memory, Config, ConfigFile};
+use rpgc::run::plan::check_memory;
+use rpgc::train::{Config, ConfigFile};
 
 /// One env of each family (with its spec), and two shipped specs' schedules.
 struct Fixture {
