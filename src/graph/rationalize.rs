@@ -12,6 +12,8 @@
 //! Also here: [`same_shape`], graph isomorphism with weights, seats and roles, which tests
 //! use to compare a rationalized baseline with the hand-written RPG spec.
 
+pub(crate) mod structured;
+
 use petgraph::algo::is_isomorphic_matching;
 use petgraph::graph::{DiGraph, NodeIndex};
 
