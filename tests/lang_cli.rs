@@ -118,6 +118,25 @@ fn rationalize_prints_a_spec_that_checks() {
     assert_eq!(code(&rpgc(&["rationalize", "tests/fixtures/graph/err/unknown_agent.rpg"])), 1);
 }
 
+/// The rationalized AD spec keeps `for` and `param lambda`, so it sweeps like the
+/// hand-written AD-RPG: `--set n=3` checks and compiles to six agents.
+#[test]
+fn rationalized_ad_keeps_its_loops_and_params_and_sweeps_with_set() {
+    let o = rpgc(&["rationalize", "specs/ad.rpg"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("for i in 0..n {") && text.contains("param lambda = 0.25"), "{text}");
+    assert!(text.contains("b[i] -> (b[i], b_m[i]) : 1 - n * eps"), "{text}");
+    let (_dir, path) = temp_file("ad_rpg.rpg", &o.stdout);
+    let path = path.to_str().expect("utf-8 path");
+    let o = rpgc(&["check", path, "--set", "n=3", "--set", "lambda=0.5"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let o = rpgc(&["compile", path, "--set", "n=3", "--format", "json"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let s: rpgc::compile::Schedule = serde_json::from_str(&stdout(&o)).expect("schedule json");
+    assert_eq!(s.agents.len(), 6, "three bases and their manipulators");
+}
+
 #[test]
 fn bad_input_is_an_error_never_a_crash() {
     let garbage: Vec<u8> =

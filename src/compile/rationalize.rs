@@ -32,21 +32,24 @@ pub fn rationalize_source(
     let expanded = rationalize(&alg, eps).map_err(|p| LangError::new(name, src, vec![p]))?;
     let expanded_text = pretty(&expanded);
     let set_flags = flags(sets);
+    let defaults = if sets.is_empty() { "" } else { " (the `--set`s above are its defaults)" };
     let (note, body) = match kept(&spec, &alg, eps, sets, &expanded_text) {
         Ok((text, 0)) => (
-            "// Params, loops and guards are kept; no base has an irrational term at these params, \
-             so no manipulator was added."
-                .to_string(),
+            format!(
+                "// Params, loops and guards kept{defaults}; no base has an irrational term at \
+                 these params, so none has a manipulator."
+            ),
             text,
         ),
         Ok((text, _)) => (
-            "// Params, loops and guards are kept (the `--set`s are the defaults): sweep them with \
-             `--set`; the bases with irrational terms at these params have manipulators."
-                .to_string(),
+            format!(
+                "// Params, loops and guards kept{defaults}: sweep them with `--set`; the bases \
+                 with irrational terms at these params have manipulators."
+            ),
             text,
         ),
         Err(why) => {
-            (format!("// Loops unrolled and params fixed at these values: {why}."), expanded_text)
+            (format!("// Loops unrolled and params fixed at these values, since {why}."), expanded_text)
         }
     };
     let text = format!(

@@ -433,8 +433,9 @@ fn plan<'a>(
     let base = || pretty::name(decl.name);
     let depth = decl.site.frames.len();
     let mut partners: Vec<Partner> = Vec::new();
-    // Seats the base holds in its plain terms, with whether the term is in every iteration.
-    let mut seats: Vec<(Option<u8>, bool)> = Vec::new();
+    // Seats the base holds in its plain terms, with whether the term is in every iteration
+    // and the body it is written in.
+    let mut seats: Vec<(Option<u8>, bool, &[usize])> = Vec::new();
     for e in edges {
         let ctx = Ctx::new(&e.site.frames, depth);
         let t = e.edge;
@@ -466,7 +467,7 @@ fn plan<'a>(
         } else {
             continue;
         };
-        seats.push((seat, e.site.frames.len() == depth));
+        seats.push((seat, e.site.frames.len() == depth, &e.site.path[..e.site.path.len() - 1]));
         partners.push(Partner {
             layout: Layout::Plain,
             names: vec![with.clone()],
@@ -560,12 +561,19 @@ fn cleared(e: &Edge) -> Edge {
 
 /// The seat of the best response, as the expanded transform picks it: the one seat the base
 /// holds in all its plain partner terms, else unpinned. `None` when that depends on which
-/// terms the params let exist (`seats` says per term whether it exists in every iteration).
-fn best_response_seat(seats: &[(Option<u8>, bool)]) -> Option<Option<u8>> {
-    let all: BTreeSet<Option<u8>> = seats.iter().map(|(s, _)| *s).collect();
+/// terms the params let exist. Each seat comes with whether its term exists in every
+/// iteration and the path of the body it is written in (terms of one body exist together).
+fn best_response_seat(seats: &[(Option<u8>, bool, &[usize])]) -> Option<Option<u8>> {
+    let all: BTreeSet<Option<u8>> = seats.iter().map(|(s, ..)| *s).collect();
     let always: BTreeSet<Option<u8>> =
-        seats.iter().filter(|(_, always)| *always).map(|(s, _)| *s).collect();
-    if always.contains(&None) || always.len() >= 2 || all.iter().all(Option::is_none) {
+        seats.iter().filter(|(_, always, _)| *always).map(|(s, ..)| *s).collect();
+    // Unpinned whichever terms exist: each body that has terms has an unpinned one or two seats.
+    let every_body_mixes = seats.iter().all(|(_, _, body)| {
+        let here: BTreeSet<Option<u8>> =
+            seats.iter().filter(|(_, _, b)| b == body).map(|(s, ..)| *s).collect();
+        here.contains(&None) || here.len() >= 2
+    });
+    if always.contains(&None) || always.len() >= 2 || every_body_mixes {
         return Some(None);
     }
     match (always.iter().next(), all.len()) {
