@@ -100,8 +100,12 @@ pub struct CompileArgs {
 #[command(after_help = "Apply the RPG transform and print the resulting spec: every base with an \
 irrational term gets a manipulator that takes over its objective; the base best-responds to it \
 (weight 1 - k·eps) and keeps partner-play terms of weight eps with each agent it was evaluated with.
-The output keeps `param eps`; its loops are unrolled and its other params fixed at the values given \
-(the spec's defaults, or `--set`), which its header names: rationalize again to change them.
+The output keeps the spec's params, `for` loops, `if` guards and weight expressions, adds \
+`param eps`, and takes the `--set` values as its defaults, so it sweeps with `--set` like a \
+hand-written RPG spec. Which bases get a manipulator is decided at the params given. Where the \
+structure admits no provably equal rewrite (a declaration irrational in some iterations only, a \
+partner count that is no expression of the params), the output is unrolled at those params \
+instead, and its header says why.
 
 Examples:
   rpgc rationalize specs/at.rpg
