@@ -1097,3 +1097,82 @@ fn project(items: &[(usize, &Item)], prefix: &[usize], pp: &[(Vec<usize>, Item)]
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{expand, parse};
+
+    fn kept(src: &str) -> Result<Kept, Fallback> {
+        let spec = parse(src).expect("parses");
+        let (ex, problems) = expand(&spec, &[]);
+        assert!(problems.is_empty(), "{problems:?}");
+        let (alg, _) = Algorithm::build(&ex);
+        rationalize(&spec, &alg, 0.1, &[])
+    }
+
+    fn param_expr(text: &str) -> Expr {
+        let spec = parse(&format!("algorithm a\nparam x = {text}")).expect("parses");
+        match &spec.items[0] {
+            TopItem::Param { value, .. } => value.clone(),
+            _ => unreachable!("one param"),
+        }
+    }
+
+    #[test]
+    fn counts_print_as_a_person_writes_them() {
+        let print = |text: &str| pretty::expr(&Poly::of(&param_expr(text)).to_expr());
+        assert_eq!(print("k + 1 + k"), "1 + 2 * k");
+        assert_eq!(print("1 + (n - 1)"), "n");
+        assert_eq!(print("n - (i + 1) + 1"), "n - i");
+        assert_eq!(print("(n - 1) * n + 1"), "1 + n * n - n");
+        assert_eq!(print("n / 2 - 1"), "n / 2 - 1");
+        assert_eq!(print("i - i"), "0");
+    }
+
+    #[test]
+    fn the_best_response_seat_is_the_one_seat_or_unpinned() {
+        let top: &[usize] = &[];
+        let inner: &[usize] = &[3];
+        assert_eq!(best_response_seat(&[]), Some(None));
+        assert_eq!(best_response_seat(&[(Some(1), true, top)]), Some(Some(1)));
+        assert_eq!(best_response_seat(&[(Some(1), true, top), (Some(1), false, inner)]), Some(Some(1)));
+        assert_eq!(best_response_seat(&[(Some(1), true, top), (Some(0), true, top)]), Some(None));
+        // Siblings with two seats: unpinned whenever they exist, and unpinned without them.
+        assert_eq!(best_response_seat(&[(Some(1), false, inner), (Some(0), false, inner)]), Some(None));
+        // Pinned while the loop runs, unpinned when it runs no iteration.
+        assert_eq!(best_response_seat(&[(Some(1), false, inner)]), None);
+        assert_eq!(best_response_seat(&[(Some(1), true, top), (Some(0), false, inner)]), None);
+    }
+
+    #[test]
+    fn ranges_count_only_where_they_are_provably_not_reversed() {
+        let with_inner = |range: &str| {
+            kept(&format!(
+                "algorithm a\nallow irrational\nparam n = 3\nparam m = 2\nfixed x[9]\n\
+                 for i in 0..n {{\n base b[i]\n b[i] -> (b[i], b[i]) : -1\n\
+                 for j in {range} {{ b[i] -> (b[i], x[j]) : 1 }}\n}}\n"
+            ))
+        };
+        let weight = |k: Kept| {
+            let text = pretty::pretty(&k.spec);
+            text.lines().find(|l| l.contains("b_m[i]) :")).map(str::to_string).unwrap_or(text)
+        };
+        // Outside every loop a reversed range is an error, inside it only runs no iteration.
+        assert!(weight(with_inner("0..n").expect("kept")).ends_with(": 1 - (1 + n) * eps"));
+        assert!(weight(with_inner("i + 1..n").expect("kept")).ends_with(": 1 - (n - i) * eps"));
+        assert!(weight(with_inner("0..i").expect("kept")).ends_with(": 1 - (1 + i) * eps"));
+        assert!(weight(with_inner("2..5").expect("kept")).ends_with(": 1 - 4 * eps"));
+        assert!(matches!(with_inner("0..m"), Err(Fallback::Count { .. })));
+        assert!(matches!(with_inner("n..i"), Err(Fallback::Count { .. })));
+    }
+
+    #[test]
+    fn the_partner_param_avoids_the_specs_own_names() {
+        let k = kept("algorithm a\nallow irrational\nparam eps = 0.2\nbase b\nb -> (b, b) : -eps\n")
+            .expect("kept");
+        let text = pretty::pretty(&k.spec);
+        assert!(text.contains("param rpg_eps = 0.1") && text.contains("1 - rpg_eps"), "{text}");
+        assert!(text.contains("b_m -> (b, b) : -eps"), "{text}");
+    }
+}
