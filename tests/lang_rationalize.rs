@@ -143,7 +143,12 @@ fn kept_structure_equals_the_expanded_transform_of_every_shipped_baseline() {
         &[("k", &[1.0, 2.0, 3.0]), ("alpha", &[1.0, 0.5]), ("beta", &[0.1, 0.3]), ("eps", eps)],
     );
     for name in ["ap", "at", "paired"] {
-        assert_kept_equivalent(name, &spec_text(&format!("specs/{name}.rpg")), &[], &[("eps", eps)]);
+        assert_kept_equivalent(
+            name,
+            &spec_text(&format!("specs/{name}.rpg")),
+            &[],
+            &[("eps", eps)],
+        );
     }
 }
 
@@ -179,10 +184,14 @@ fn kept_structure_counts_partners_through_nested_and_triangular_loops() {
     assert!(text.contains("a -> (a, a_m) : 1 - (1 + n * n - n) * eps"), "{text}");
     assert_kept_equivalent("nest", grid_of_fixed, &[], &[("n", &[1.0, 2.0, 3.0])]);
 
-    let seats = "algorithm s\nallow irrational\nparam n = 2\nfor i in 0..n { fixed v[i] }\nbase a\n\
+    let seats =
+        "algorithm s\nallow irrational\nparam n = 2\nfor i in 0..n { fixed v[i] }\nbase a\n\
         for i in 0..n {\n a -> (v[i]@0, a) : -1\n a -> (a@0, v[i]) : -1\n}\n";
     let text = rationalize_source("s", seats, &[], 0.1).expect("rationalizes");
-    assert!(text.contains("a -> (a, v[i]) : eps"), "one unpinned partner-play term per v[i]:\n{text}");
+    assert!(
+        text.contains("a -> (a, v[i]) : eps"),
+        "one unpinned partner-play term per v[i]:\n{text}"
+    );
     assert_kept_equivalent("s", seats, &[], &[("n", &[1.0, 2.0, 3.0])]);
 }
 

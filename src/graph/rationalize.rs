@@ -1,7 +1,9 @@
 //! The RPG transform as a compiler pass (paper §4 and appendix "A Graphical Language for RPG Algorithms"): every base with
 //! an irrational term gets a manipulator that takes over the base's whole objective, and the
 //! base keeps only a best response to that manipulator plus partner-play terms. The result
-//! is a flat spec (an AST, printed with the pretty-printer) that `check` accepts.
+//! is a flat spec (an AST, printed with the pretty-printer) that `check` accepts: loops
+//! unrolled, params fixed. `structured` writes the same rewrite on the input's syntax tree,
+//! params and loops kept, and `rpgc rationalize` prints that where it applies.
 //!
 //! Mixed partners (beyond the paper): a mixed term moves to the manipulator unchanged, and
 //! the base gets, besides its plain partner-play terms, one partner-play term per mixed

@@ -263,9 +263,10 @@ fn edge_names(e: &Edge) -> impl Iterator<Item = &Name> {
 /// in the declaration's body (at any depth) and names the learner exactly as declared, so in
 /// every iteration it names the base that iteration declared.
 fn owner_decl(sites: &Sites, e: &EdgeSite) -> Option<usize> {
-    sites.bases.iter().position(|d| {
-        e.site.path.starts_with(d.container()) && same_name(d.name, &e.edge.learner)
-    })
+    sites
+        .bases
+        .iter()
+        .position(|d| e.site.path.starts_with(d.container()) && same_name(d.name, &e.edge.learner))
 }
 
 /// The fresh identifier of the manipulators of base identifier `base` (shared by all its
@@ -302,7 +303,9 @@ fn fresh_param(spec: &SpecFile, nothing_rewritten: bool) -> Option<String> {
     if nothing_rewritten {
         return None;
     }
-    (0..).map(|i| if i == 0 { "rpg_eps".to_string() } else { format!("rpg_eps{i}") }).find(|n| !used.contains(n))
+    (0..)
+        .map(|i| if i == 0 { "rpg_eps".to_string() } else { format!("rpg_eps{i}") })
+        .find(|n| !used.contains(n))
 }
 
 fn item_vars(item: &Item, used: &mut BTreeSet<String>) {
@@ -442,7 +445,14 @@ fn plan<'a>(
         if is_mixed(t) {
             let (layout, edge) = mixed_partner_play(t, decl.name, eps);
             let names = edge_names(&edge).skip(1).cloned().collect();
-            partners.push(Partner { layout, names, site: &e.site, ctx, seat: None, mixed: Some(edge) });
+            partners.push(Partner {
+                layout,
+                names,
+                site: &e.site,
+                ctx,
+                seat: None,
+                mixed: Some(edge),
+            });
             continue;
         }
         let me = decl.name;
@@ -481,7 +491,9 @@ fn plan<'a>(
     let mut k = Poly::constant(0.0);
     for (i, p) in partners.iter().enumerate() {
         let nest = &p.site.frames[depth..];
-        k = k.add(&count(&decl.site.frames, nest).map_err(|why| Fallback::Count { base: base(), why })?);
+        k = k.add(
+            &count(&decl.site.frames, nest).map_err(|why| Fallback::Count { base: base(), why })?,
+        );
         let injective = nest.iter().all(|f| match f {
             Item::For { var, .. } => p.names.iter().any(|n| {
                 n.indices.iter().any(|x| matches!(&x.kind, ExprKind::Var(v) if *v == var.text))
@@ -490,7 +502,10 @@ fn plan<'a>(
         });
         let apart = |q: &Partner| {
             p.layout != q.layout
-                || p.names.iter().zip(&q.names).any(|(a, b)| distinct_name(a, &p.ctx, b, &q.ctx, false))
+                || p.names
+                    .iter()
+                    .zip(&q.names)
+                    .any(|(a, b)| distinct_name(a, &p.ctx, b, &q.ctx, false))
         };
         if !injective || !partners[i + 1..].iter().all(apart) {
             return Err(Fallback::Overlap { base: base() });
@@ -501,7 +516,7 @@ fn plan<'a>(
     manipulator.ident = ident(&manipulator_ident);
     let one_minus = |k: Expr| Expr::binary(BinOp::Sub, Expr::number(1.0), k);
     let weight = match k.as_constant() {
-        Some(c) if c == 1.0 => one_minus(Expr::var(eps)),
+        Some(1.0) => one_minus(Expr::var(eps)),
         _ => one_minus(Expr::binary(BinOp::Mul, k.to_expr(), Expr::var(eps))),
     };
     let best = Item::Edge(plain(decl.name, best_seat, &manipulator, weight));
@@ -605,7 +620,8 @@ fn mixed_partner_play(t: &Edge, base: &Name, eps: &str) -> (Layout, Edge) {
     }
     let pin = owner_pin(t);
     owner.pin = pin.map(|value| Spanned { value, span: Span::default() });
-    let partner = Seat { before: t.partner.before.clone(), name: t.partner.name.clone(), pin: None };
+    let partner =
+        Seat { before: t.partner.before.clone(), name: t.partner.name.clone(), pin: None };
     let layout = Layout::Mixed {
         before: [owner.before.len(), partner.before.len()],
         pin,
@@ -692,17 +708,18 @@ fn never_reversed(around: &[(&str, &Expr, &Expr)], from: &Expr, to: &Expr) -> bo
     }
     let up_to_v = |v: &str| matches!(&to.kind, ExprKind::Var(x) if x == v);
     around.iter().any(|(v, a, b)| {
-        (up_to_v(v) && same_expr(a, from)) || same_expr(b, to) && {
-            let from_v = match &from.kind {
-                ExprKind::Var(x) => x == v,
-                ExprKind::Binary(BinOp::Add, x, one) => {
-                    matches!(&x.kind, ExprKind::Var(x) if x == v)
-                        && matches!(one.kind, ExprKind::Number(c) if c == 1.0)
-                }
-                _ => false,
-            };
-            from_v || same_expr(a, from)
-        }
+        (up_to_v(v) && same_expr(a, from))
+            || same_expr(b, to) && {
+                let from_v = match &from.kind {
+                    ExprKind::Var(x) => x == v,
+                    ExprKind::Binary(BinOp::Add, x, one) => {
+                        matches!(&x.kind, ExprKind::Var(x) if x == v)
+                            && matches!(one.kind, ExprKind::Number(c) if c == 1.0)
+                    }
+                    _ => false,
+                };
+                from_v || same_expr(a, from)
+            }
     })
 }
 
@@ -729,10 +746,7 @@ fn left_out(
         return Some(if x.fract() == 0.0 && lo <= x && x < hi { 1.0 } else { 0.0 });
     }
     let ExprKind::Var(x) = &other.kind else { return None };
-    around
-        .iter()
-        .any(|(v, a, b)| v == x && same_expr(a, from) && same_expr(b, to))
-        .then_some(1.0)
+    around.iter().any(|(v, a, b)| v == x && same_expr(a, from) && same_expr(b, to)).then_some(1.0)
 }
 
 /// Whether two names are the same text (so the same agent, in one iteration).
@@ -773,8 +787,7 @@ fn distinct_name(a: &Name, ca: &Ctx, b: &Name, cb: &Ctx, same: bool) -> bool {
 /// both iterations.
 fn guarded_apart(x: &Expr, cx: &Ctx, y: &Expr, cy: &Ctx, same: bool) -> bool {
     let ExprKind::Var(j) = &x.kind else { return false };
-    let shared = same
-        || vars(y).iter().all(|v| !cx.locals.contains(v) && !cy.locals.contains(v));
+    let shared = same || vars(y).iter().all(|v| !cx.locals.contains(v) && !cy.locals.contains(v));
     shared && cx.facts.iter().any(|(v, e)| v == j && same_expr(e, y))
 }
 
@@ -923,9 +936,9 @@ impl Poly {
         let mut terms = self.terms.clone();
         terms.sort_by_key(rank);
         let monomial = |m: &[String], c: f64| -> Expr {
-            let atoms = m.iter().filter_map(|k| {
-                self.atoms.iter().find(|(j, _)| j == k).map(|(_, e)| e.clone())
-            });
+            let atoms = m
+                .iter()
+                .filter_map(|k| self.atoms.iter().find(|(j, _)| j == k).map(|(_, e)| e.clone()));
             let mut factors: Vec<Expr> = Vec::new();
             if c != 1.0 || m.is_empty() {
                 factors.push(Expr::number(c));
@@ -938,10 +951,9 @@ impl Poly {
         let mut out: Option<Expr> = None;
         for (m, c) in &terms {
             out = Some(match out {
-                None if *c < 0.0 => Expr {
-                    kind: ExprKind::Neg(Box::new(monomial(m, -c))),
-                    span: Span::default(),
-                },
+                None if *c < 0.0 => {
+                    Expr { kind: ExprKind::Neg(Box::new(monomial(m, -c))), span: Span::default() }
+                }
                 None => monomial(m, *c),
                 Some(e) if *c < 0.0 => Expr::binary(BinOp::Sub, e, monomial(m, -c)),
                 Some(e) => Expr::binary(BinOp::Add, e, monomial(m, *c)),
@@ -1072,7 +1084,9 @@ fn project(items: &[(usize, &Item)], prefix: &[usize], pp: &[(Vec<usize>, Item)]
             project(&body, &path, pp)
         };
         match item {
-            Item::Edge(_) => out.extend(pp.iter().filter(|(p, _)| *p == path).map(|(_, e)| e.clone())),
+            Item::Edge(_) => {
+                out.extend(pp.iter().filter(|(p, _)| *p == path).map(|(_, e)| e.clone()))
+            }
             Item::For { var, from, to, guard, body, span } => {
                 let body = inner(body);
                 if !body.is_empty() {
@@ -1136,10 +1150,16 @@ mod tests {
         let inner: &[usize] = &[3];
         assert_eq!(best_response_seat(&[]), Some(None));
         assert_eq!(best_response_seat(&[(Some(1), true, top)]), Some(Some(1)));
-        assert_eq!(best_response_seat(&[(Some(1), true, top), (Some(1), false, inner)]), Some(Some(1)));
+        assert_eq!(
+            best_response_seat(&[(Some(1), true, top), (Some(1), false, inner)]),
+            Some(Some(1))
+        );
         assert_eq!(best_response_seat(&[(Some(1), true, top), (Some(0), true, top)]), Some(None));
         // Siblings with two seats: unpinned whenever they exist, and unpinned without them.
-        assert_eq!(best_response_seat(&[(Some(1), false, inner), (Some(0), false, inner)]), Some(None));
+        assert_eq!(
+            best_response_seat(&[(Some(1), false, inner), (Some(0), false, inner)]),
+            Some(None)
+        );
         // Pinned while the loop runs, unpinned when it runs no iteration.
         assert_eq!(best_response_seat(&[(Some(1), false, inner)]), None);
         assert_eq!(best_response_seat(&[(Some(1), true, top), (Some(0), false, inner)]), None);
@@ -1169,8 +1189,9 @@ mod tests {
 
     #[test]
     fn the_partner_param_avoids_the_specs_own_names() {
-        let k = kept("algorithm a\nallow irrational\nparam eps = 0.2\nbase b\nb -> (b, b) : -eps\n")
-            .expect("kept");
+        let k =
+            kept("algorithm a\nallow irrational\nparam eps = 0.2\nbase b\nb -> (b, b) : -eps\n")
+                .expect("kept");
         let text = pretty::pretty(&k.spec);
         assert!(text.contains("param rpg_eps = 0.1") && text.contains("1 - rpg_eps"), "{text}");
         assert!(text.contains("b_m -> (b, b) : -eps"), "{text}");
