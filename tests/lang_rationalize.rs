@@ -150,6 +150,11 @@ fn kept_structure_equals_the_expanded_transform_of_every_shipped_baseline() {
             &[("eps", eps)],
         );
     }
+    // Fixtures whose only errors are rationality errors.
+    let src = spec_text("tests/fixtures/graph/err/rationality.rpg");
+    assert_kept_equivalent("rationality", &src, &[], &[("eps", eps)]);
+    let src = spec_text("tests/fixtures/graph/err/comedi_rational.rpg");
+    assert_kept_equivalent("comedi_rational", &src, &[], &[("alpha", &[1.0, 2.0]), ("eps", eps)]);
 }
 
 #[test]
@@ -167,8 +172,8 @@ fn kept_structure_leaves_rational_specs_and_fixtures_as_they_were() {
 }
 
 /// Loops the kept transform counts: a triangle (`i + 1..n`, so `1 - (n - i) * eps`), a
-/// product of two loops with a `!=` guard, partners with the base in either seat, and a
-/// loop whose range is the declaration's.
+/// product of two loops with a `!=` guard, a mixed term in a loop, and partners with the
+/// base in either seat.
 #[test]
 fn kept_structure_counts_partners_through_nested_and_triangular_loops() {
     let triangle = "algorithm tri\nallow irrational\nparam n = 3\nfor i in 0..n {\n base b[i]\n\
@@ -183,6 +188,14 @@ fn kept_structure_counts_partners_through_nested_and_triangular_loops() {
     let text = rationalize_source("nest", grid_of_fixed, &[], 0.05).expect("rationalizes");
     assert!(text.contains("a -> (a, a_m) : 1 - (1 + n * n - n) * eps"), "{text}");
     assert_kept_equivalent("nest", grid_of_fixed, &[], &[("n", &[1.0, 2.0, 3.0])]);
+
+    let mixed =
+        "algorithm mb\nallow irrational\nparam n = 2\nfor i in 0..n { fixed x[i] }\nbase b\n\
+        b -> (b, b) : 1\nfor i in 0..n { b -> (x[i] ~> b, b@1) after : -0.5 }\n";
+    let text = rationalize_source("mb", mixed, &[], 0.1).expect("rationalizes");
+    assert!(text.contains("b -> (b, b_m) : 1 - (1 + n) * eps"), "{text}");
+    assert!(text.contains("b -> (x[i] ~> b@0, b) after : eps"), "{text}");
+    assert_kept_equivalent("mb", mixed, &[], &[("n", &[1.0, 2.0, 4.0])]);
 
     let seats =
         "algorithm s\nallow irrational\nparam n = 2\nfor i in 0..n { fixed v[i] }\nbase a\n\
