@@ -14,6 +14,7 @@
 //! Also here: [`same_shape`], graph isomorphism with weights, seats and roles, which tests
 //! use to compare a rationalized baseline with the hand-written RPG spec.
 
+mod poly;
 pub(crate) mod structured;
 
 use petgraph::algo::is_isomorphic_matching;
