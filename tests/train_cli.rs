@@ -434,3 +434,29 @@ fn eval_out_is_the_folder_of_its_outputs() {
     let o = rpgc_in(d, &both);
     assert_eq!(o.status.code(), Some(2), "{}", outcome(&o).1);
 }
+
+/// The shipped command with no flags (AD-RPG on the demo game at the spec's λ 0.25) ends
+/// with every base's self-play at 0, and says so: no kept agent beats a uniform-random pair,
+/// at the settings it names. The random pair's return is the demo table's mean, 0.317 (the
+/// six cells `[[1, 0], [0.9, -1], [0, 1]]` averaged), within four of its standard errors. At
+/// λ 1 the bases learn and nothing is noted.
+#[test]
+fn a_run_that_learned_nothing_says_so_beside_a_random_pair() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let (ok, text) = outcome(&rpgc_in(d, &["train", "ad_rpg", "--out", "r"]));
+    assert!(ok, "{text}");
+    let note =
+        text.lines().find(|l| l.contains("did not learn")).unwrap_or_else(|| panic!("{text}"));
+    assert!(note.contains("lambda = 0.25") && note.contains("781 updates"), "{note}");
+    let random = note.split("uniform random ").nth(1).expect("random pair");
+    let numbers: Vec<f64> = (random.split(|c: char| !(c.is_ascii_digit() || c == '.')))
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    let [mean, se, ..] = numbers[..] else { panic!("{note}") };
+    let exact = (1.0 + 0.0 + 0.9 - 1.0 + 0.0 + 1.0) / 6.0;
+    assert!((mean - exact).abs() < 4.0 * se, "{mean} ± {se} against {exact}");
+    let args = ["train", "ad_rpg", "--out", "s", "--set", "lambda=1"];
+    let (ok, text) = outcome(&rpgc_in(d, &args));
+    assert!(ok && !text.contains("did not learn"), "{text}");
+}

@@ -99,6 +99,7 @@ pub fn train(args: TrainArgs) -> CliResult {
         return Ok(ExitCode::SUCCESS);
     }
     let bar = if args.quiet { ProgressBar::Hidden } else { ProgressBar::Shown };
+    let params = plan.schedule.params.clone();
     let report = plan.run(bar)?;
     if let Some(aside) = &report.moved_aside {
         eprintln!("note: moved what {} held aside to {}", report.dir.display(), aside.display());
@@ -129,7 +130,45 @@ pub fn train(args: TrainArgs) -> CliResult {
     let plots: Vec<String> =
         plots.iter().filter(|p| p.exists()).map(|p| p.display().to_string()).collect();
     println!("{}", summary_line(&report, &request.env, &plots));
+    if !args.quiet {
+        if let Some(note) = not_learned_note(&report, &params) {
+            eprintln!("note: {note}");
+        }
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Episodes per pair of the check that a run learned something.
+const CHECK_EPISODES: usize = 256;
+
+/// A note when no kept agent's self-play beats a uniform-random pair on the run's env,
+/// both evaluated the same way ([`crate::eval::self_play_check`]): a run that learned
+/// nothing says so and names the settings it ran at, rather than ending at a return no
+/// better than chance without a word. Nothing when the run learned, or cannot be played.
+fn not_learned_note(
+    report: &crate::run::Report,
+    params: &std::collections::BTreeMap<String, f64>,
+) -> Option<String> {
+    let check = crate::eval::self_play_check(&report.dir, CHECK_EPISODES, 0).ok()?;
+    if check.agents.iter().any(|(_, r)| r.clearly_above(&check.random)) {
+        return None;
+    }
+    let show = |r: &crate::eval::MeanReturn| format!("{:.3} ± {:.3}", r.mean, r.stderr);
+    let agents: Vec<String> =
+        check.agents.iter().map(|(a, r)| format!("{a} {}", show(r))).collect();
+    let params: Vec<String> = params.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+    let settings =
+        if params.is_empty() { String::new() } else { format!("{}, ", params.join(", ")) };
+    Some(format!(
+        "no kept agent's self-play beats a uniform-random pair on this env ({} episodes each, \
+         both seats' mean return ± standard error: {}; uniform random {}): this run did not \
+         learn at these settings ({settings}{} updates); `rpgc eval {}` plays it again",
+        check.episodes,
+        agents.join(", "),
+        show(&check.random),
+        report.updates,
+        report.dir.display()
+    ))
 }
 
 /// A lookahead asked for on the command line that the spec cannot use: only manipulators

@@ -521,6 +521,77 @@ impl Grid {
     }
 }
 
+/// A mean return and its standard error.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeanReturn {
+    /// The mean of both seats' returns over the episodes.
+    pub mean: f64,
+    /// Its standard error: the mean of the seats' standard errors, exact when the seats'
+    /// returns move together (a common payoff) and an upper bound otherwise.
+    pub stderr: f64,
+}
+
+impl MeanReturn {
+    /// Whether this is above `other` by more than twice the standard error of the
+    /// difference: the one-sided test a study's "learned" uses against a random pair.
+    pub fn clearly_above(&self, other: &MeanReturn) -> bool {
+        self.mean - other.mean > 2.0 * self.stderr.hypot(other.stderr)
+    }
+}
+
+/// Each kept agent of a run in self-play, beside a uniform-random pair played the same way.
+#[derive(Clone, Debug)]
+pub struct SelfPlayCheck {
+    /// Each kept agent playing itself.
+    pub agents: Vec<(String, MeanReturn)>,
+    /// The uniform-random pair: the run's networks with every parameter zero (zero logits,
+    /// so uniform over the legal actions), as a study's random baseline.
+    pub random: MeanReturn,
+    /// Episodes per pair.
+    pub episodes: usize,
+}
+
+/// Each kept agent of run `dir` playing itself, and a uniform-random pair of the same
+/// networks, for `episodes` episodes on evaluation seed `seed` (one seating: a self-pair's
+/// two seatings are the same episodes): whether the run learned anything a random pair
+/// does not do.
+///
+/// # Errors
+/// The run cannot be read or played.
+pub fn self_play_check(dir: &Path, episodes: usize, seed: u64) -> Result<SelfPlayCheck, EvalError> {
+    const RANDOM: &str = "uniform random";
+    let mut run = load_run(dir, &run_label(dir))?;
+    let zero = run.agents.first().map(|(_, p)| {
+        Params::from_entries(p.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect())
+    });
+    let Some(zero) = zero else {
+        return Err(EvalError::Runs(format!("{} keeps no agent to play", dir.display())));
+    };
+    let kept: Vec<String> = run.agents.iter().map(|(n, _)| n.clone()).collect();
+    run.agents.push((RANDOM.to_string(), zero));
+    let pairs: Vec<(AgentRef, AgentRef)> = (kept.iter().map(String::as_str))
+        .chain([RANDOM])
+        .map(|n| ((0, n.to_string()), (0, n.to_string())))
+        .collect();
+    let cells = evaluate(std::slice::from_ref(&run), &pairs, episodes, seed)?;
+    let of = |agent: &str| {
+        let seats: Vec<&Cell> = (cells.iter())
+            .filter(|c| c.row_agent == agent && c.seating == Seating::RowFirst)
+            .filter(|c| matches!(c.metric, Metric::ReturnRow | Metric::ReturnCol))
+            .collect();
+        let n = seats.len().max(1) as f64;
+        MeanReturn {
+            mean: seats.iter().map(|c| c.mean).sum::<f64>() / n,
+            stderr: seats.iter().map(|c| c.stderr).sum::<f64>() / n,
+        }
+    };
+    Ok(SelfPlayCheck {
+        agents: kept.iter().map(|a| (a.clone(), of(a))).collect(),
+        random: of(RANDOM),
+        episodes,
+    })
+}
+
 /// Play every pair of kept agents of `runs` (each agent with itself too) for `episodes`
 /// episodes in both seatings on evaluation seed `seed`.
 ///
