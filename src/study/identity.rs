@@ -275,3 +275,39 @@ pub fn refusal(plan: &Plan, stale: &[Stale]) -> StudyError {
         ),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The record a planned run expects is what its file says (seed, updates, config), a run
+    /// dir holding exactly it is current, and one that differs in a key the identity hashes
+    /// is stale, naming the key; planning it wrote nothing.
+    #[test]
+    fn a_run_dir_is_current_exactly_when_it_holds_the_expected_record() {
+        let tmp = tempfile::tempdir().unwrap();
+        let sp = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs/sp.rpg");
+        let study = format!(
+            r#"Study(title: "t", env: "matrix:demo",
+    budgets: {{"b": Budget(updates: 5, episodes: 4, config: {{"num_envs": 8, "base_lr": 0.25}})}},
+    runs: [Group(name: "sp", spec: "{}", seeds: [4])])"#,
+            sp.display()
+        );
+        let file = tmp.path().join("t.ron");
+        std::fs::write(&file, study).unwrap();
+        let out = tmp.path().join("out");
+        let plan = crate::study::plan::plan(&file, "b", Some(&out)).unwrap();
+        let mut record = expected(&plan, 0).unwrap();
+        assert!(!out.exists(), "planning and the expected record write nothing");
+        assert_eq!((record.seed, record.config.rollout.num_envs), (4, 8));
+        assert_eq!(record.config.updates, 5);
+        let dir = Dir::new(&plan.runs[0].dir);
+        std::fs::create_dir_all(dir.root()).unwrap();
+        record.write(&dir).unwrap();
+        assert!(check(&plan, 0).unwrap().is_none(), "the expected record is current");
+        record.config.optimizer.base_lr = 0.5;
+        record.write(&dir).unwrap();
+        let stale = check(&plan, 0).unwrap().expect("stale");
+        assert!(stale.differences.iter().any(|d| d.contains("base_lr")), "{stale:?}");
+    }
+}

@@ -468,3 +468,66 @@ struct Counts {
     /// Waiting for their sources.
     waiting: usize,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A study with a swept param, a swept config key and a loaded
+    /// victim, planned from its file: each run's train command carries exactly the values its
+    /// sweep point and group name, the budget's updates, its own seed and run dir, the
+    /// victim's run dir and agent, and `--resume` only when it continues a checkpoint. The
+    /// request the identity check plans is the same one ([`super::super::identity::request`]).
+    #[test]
+    fn each_planned_run_trains_with_what_its_file_says() {
+        let tmp = tempfile::tempdir().unwrap();
+        let specs = Path::new(env!("CARGO_MANIFEST_DIR")).join("specs");
+        let study = format!(
+            r#"Study(title: "t", env: "matrix:demo",
+    budgets: {{"b": Budget(updates: 7, episodes: 4, config: {{"num_envs": 8}})}},
+    runs: [
+        Group(name: "sp", spec: "{sp}", seeds: [3]),
+        Group(name: "ap", spec: "{ap}", seeds: [3],
+              sweep: {{"set.eps": [0.1, 0.2], "config.ent_coef": [0.01]}},
+              load: {{"victim": ["sp:p"]}}),
+    ])"#,
+            sp = specs.join("sp.rpg").display(),
+            ap = specs.join("ap_rpg.rpg").display(),
+        );
+        let file = tmp.path().join("t.ron");
+        std::fs::write(&file, study).unwrap();
+        let out = tmp.path().join("out");
+        let plan = crate::study::plan::plan(&file, "b", Some(&out)).unwrap();
+        let ids: Vec<&str> = plan.runs.iter().map(|r| r.id.as_str()).collect();
+        assert_eq!(ids.len(), 3, "{ids:?}");
+        let sp = plan.runs.iter().position(|r| r.id == "sp-s3").unwrap();
+        for (i, run) in plan.runs.iter().enumerate().filter(|(i, _)| *i != sp) {
+            let args = train_args(&plan, i, TrainFrom::Scratch);
+            let has =
+                |flag: &str, value: &str| args.windows(2).any(|w| w[0] == flag && w[1] == value);
+            let eps = run.sets.iter().find(|(k, _)| k == "eps").map(|(_, v)| *v).unwrap();
+            assert!([0.1, 0.2].contains(&eps), "{:?}", run.sets);
+            assert!(has("--set", &format!("eps={eps}")), "{args:?}");
+            assert!(has("--seed", "3") && has("--updates", "7"), "{args:?}");
+            assert!(has("--env", "matrix:demo"), "{args:?}");
+            assert!(has("--out", &run.dir.display().to_string()), "{args:?}");
+            assert!(run.dir.starts_with(out.join("runs")), "{}", run.dir.display());
+            let victim = format!("victim={}:p", plan.runs[sp].dir.display());
+            assert!(has("--load", &victim), "{args:?}");
+            assert!(!args.contains(&"--resume".to_string()), "{args:?}");
+            let config = plan.config_file(i).unwrap();
+            assert!(has("--config", &config.display().to_string()), "{args:?}");
+            let text = crate::study::plan::config_text(&run.config);
+            assert!(text.contains("ent_coef: 0.01") && text.contains("num_envs: 8"), "{text}");
+            let request = super::super::identity::request(&plan, i);
+            assert_eq!((request.seed, request.updates), (Some(3), Some(7)));
+            assert_eq!(request.sets, run.sets);
+            assert!(train_args(&plan, i, TrainFrom::Checkpoint).contains(&"--resume".into()));
+        }
+        let points: std::collections::BTreeSet<String> = (plan.runs.iter())
+            .filter_map(|r| r.sets.iter().find(|(k, _)| k == "eps"))
+            .map(|(_, v)| v.to_string())
+            .collect();
+        assert_eq!(points.into_iter().collect::<Vec<_>>(), ["0.1", "0.2"]);
+    }
+}
