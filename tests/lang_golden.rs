@@ -131,7 +131,8 @@ fn every_diagnostic_code_has_a_fixture() {
         "tests/fixtures/compile/err",
     ]);
     // `rpgc::input` is about reading the file, not its text: tests/lang_cli.rs covers it.
-    for code in Code::ALL.iter().filter(|&&c| c != Code::Input) {
+    // `rpgc::python::argument` is about a Python call's arguments: python/tests covers it.
+    for code in Code::ALL.iter().filter(|&&c| !matches!(c, Code::Input | Code::PythonArgument)) {
         assert!(codes.contains(code), "no fixture produces {code}; got {codes:?}");
     }
 }

@@ -26,7 +26,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from . import _native
-from .errors import ArgumentError, Diagnostic, RpgcError, SpecError
+from .errors import ARGUMENT, ArgumentError, Diagnostic, RpgcError, SpecError
 
 __version__ = _native.__version__
 
@@ -63,11 +63,11 @@ def _sets(sets: Sets) -> List[Tuple[str, float]]:
     for name, value in pairs:
         name = str(name).strip()
         if not name or not all(c.isascii() and (c.isalnum() or c == "_") for c in name):
-            raise ArgumentError(f"`{name}` is not a param name", "rpgc::python::argument")
+            raise ArgumentError(f"`{name}` is not a param name", ARGUMENT)
         value = float(value)
         if not math.isfinite(value):
             raise ArgumentError(
-                f"param `{name}`: `{value}` is not a finite number", "rpgc::python::argument"
+                f"param `{name}`: `{value}` is not a finite number", ARGUMENT
             )
         out.append((name, value))
     return out
@@ -126,7 +126,7 @@ def graph(source_or_path: Any, sets: Sets = None, format: str = "json") -> Union
         SpecError: the spec has errors.
     """
     if format not in ("json", "dot"):
-        raise ArgumentError(f"format must be 'json' or 'dot', got {format!r}", "rpgc::python::argument")
+        raise ArgumentError(f"format must be 'json' or 'dot', got {format!r}", ARGUMENT)
     path, source = _spec(source_or_path)
     text = _native.graph(path, source, SOURCE_NAME, _sets(sets), format == "dot")
     return text if format == "dot" else json.loads(text)
@@ -245,7 +245,7 @@ def train(
     load_pairs = [(str(k), str(v)) for k, v in (loads or {}).items()]
     bar = _ProgressBar(f"{Path(os.fspath(spec)).stem} on {env}") if progress else None
     try:
-        text = _native.train(
+        report = _native.train(
             os.fspath(spec),
             env,
             config_json,
@@ -263,8 +263,7 @@ def train(
     finally:
         if bar is not None:
             bar.close()
-    report = json.loads(text)
-    return Run(report["dir"])
+    return Run(report.dir)
 
 
 def _frame(records: List[Dict[str, Any]], frame: Optional[bool]) -> Any:
@@ -317,14 +316,13 @@ class Run:
 
     def __init__(self, path: PathLike) -> None:
         self.path = Path(os.fspath(path))
-        ck = json.loads(_native.checkpoint_manifest(os.fspath(self.path)))
-        manifest = ck["manifest"]
-        self.checkpoint_sha256: str = ck["sha256"]
-        self.algorithm: str = manifest["algorithm"]
-        self.env: str = manifest["env"]
-        self.updates: int = manifest["update"]
-        self.agents: List[str] = [a["name"] for a in manifest["agents"]]
-        self.roles: Dict[str, str] = {a["name"]: a["role"] for a in manifest["agents"]}
+        ck = _native.checkpoint_manifest(os.fspath(self.path))
+        self.checkpoint_sha256: str = ck.sha256
+        self.algorithm: str = ck.algorithm
+        self.env: str = ck.env
+        self.updates: int = ck.update
+        self.agents: List[str] = [name for name, _ in ck.agents]
+        self.roles: Dict[str, str] = dict(ck.agents)
 
     def __repr__(self) -> str:
         return f"Run({str(self.path)!r}: {self.algorithm} on {self.env}, {self.updates} updates)"
@@ -370,7 +368,7 @@ def _rows(x: Any, width: int, dtype: Any, what: str) -> Tuple[np.ndarray, bool]:
     if a.ndim != 2 or a.shape[1] != width:
         raise ArgumentError(
             f"{what} must have shape ({width},) or (n, {width}), got {np.shape(x)}",
-            "rpgc::python::argument",
+            ARGUMENT,
         )
     return a, single
 
@@ -406,7 +404,7 @@ class Policy:
             mask, _ = _rows(legal, self.num_actions, bool, "legal")
             if mask.shape[0] != x.shape[0]:
                 raise ArgumentError(
-                    f"obs has {x.shape[0]} rows, legal {mask.shape[0]}", "rpgc::python::argument"
+                    f"obs has {x.shape[0]} rows, legal {mask.shape[0]}", ARGUMENT
                 )
         return x, mask, single
 
@@ -475,10 +473,10 @@ class Env:
             a = a.reshape(1, 2)
         if a.ndim != 2 or a.shape != (self.num_envs, 2):
             raise ArgumentError(
-                f"actions must have shape ({self.num_envs}, 2), got {a.shape}", "rpgc::python::argument"
+                f"actions must have shape ({self.num_envs}, 2), got {a.shape}", ARGUMENT
             )
         if not np.issubdtype(a.dtype, np.integer):
-            raise ArgumentError(f"actions must be integers, got {a.dtype}", "rpgc::python::argument")
+            raise ArgumentError(f"actions must be integers, got {a.dtype}", ARGUMENT)
         obs, legal, reward, shaped, done = self._native.step(np.ascontiguousarray(a, dtype=np.int64))
         self.shaped_rewards = shaped
         return obs, legal, reward, done

@@ -1,12 +1,40 @@
 """Type stubs of ``rpgc._native``, the compiled half of ``rpgc`` (use the ``rpgc`` module:
 these functions take and return the raw forms its wrappers shape)."""
 
+from pathlib import Path
 from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
+ARGUMENT_CODE: str
+
+class TrainReport:
+    algorithm: str
+    updates: int
+    policies: Dict[str, List[List[float]]]
+    dir: Path
+    seconds: float
+    stopped: bool
+
+class CheckpointSummary:
+    sha256: str
+    algorithm: str
+    env: str
+    update: int
+    agents: List[Tuple[str, str]]
+
+class StudyRun:
+    id: str
+    wave: int
+    state: str
+    dir: Path
+
+class StudyStatus:
+    runs: List[StudyRun]
+    report: Optional[Path]
+    text: str
 
 Sets = List[Tuple[str, float]]
 
@@ -39,12 +67,11 @@ def train(
     resume: bool,
     force: bool,
     on_update: Optional[Callable[[int, int, List[Tuple[str, Tuple[float, float]]]], None]],
-) -> str:
-    """Train; the report as JSON (``algorithm``, ``updates``, ``policies``, ``dir``,
-    ``seconds``, ``stopped``). Raises ``KeyboardInterrupt`` after stopping on Ctrl-C."""
+) -> TrainReport:
+    """Train; the run's report. Raises ``KeyboardInterrupt`` after stopping on Ctrl-C."""
 
-def checkpoint_manifest(dir: str) -> str:
-    """The verified checkpoint of a run dir: ``{"sha256", "manifest"}`` as JSON."""
+def checkpoint_manifest(dir: str) -> CheckpointSummary:
+    """The verified checkpoint of a run dir."""
 
 def run_metrics(dir: str) -> str:
     """Every update's metrics record of a run dir, as a JSON array."""
@@ -98,8 +125,8 @@ def study_run(
 ) -> str:
     """Run a study's runs and write its report; the report's path."""
 
-def study_status(path: str, budget: str, out: Optional[str]) -> str:
-    """Where a study stands, as JSON."""
+def study_status(path: str, budget: str, out: Optional[str]) -> StudyStatus:
+    """Where a study stands."""
 
 def study_report(path: str, budget: str, out: Optional[str], partial: bool = ...) -> str:
     """Write a finished study's report (or, with ``partial``, the study so far's); its path."""

@@ -10,7 +10,13 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional
 
+from ._native import ARGUMENT_CODE
+
 __all__ = ["Diagnostic", "RpgcError", "SpecError", "ArgumentError"]
+
+#: The code of a bad argument of a Python call, ``rpgc::python::argument``: the library's
+#: own constant, so the text lives in one place.
+ARGUMENT: str = ARGUMENT_CODE
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,6 @@ Each run is a ``python -m rpgc train …`` process of this interpreter, the same
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from typing import Any, Dict, Optional, Union
@@ -55,7 +54,10 @@ def status(path: PathLike, budget: str = "smoke", out: Optional[PathLike] = None
     "text"}``, ``state`` being ``"done"``, ``"partial"`` (will resume) or ``"not_started"``,
     ``report`` the report's path once written (else ``None``) and ``text`` the table
     ``rpgc study status`` prints."""
-    return json.loads(_native.study_status(os.fspath(path), budget, _out(out)))
+    st = _native.study_status(os.fspath(path), budget, _out(out))
+    runs = [{"id": r.id, "wave": r.wave, "state": r.state, "dir": os.fspath(r.dir)} for r in st.runs]
+    report = None if st.report is None else os.fspath(st.report)
+    return {"runs": runs, "report": report, "text": st.text}
 
 
 def report(

@@ -3,21 +3,41 @@
 //! …), the help and, for specs, every diagnostic as the JSON of `rpgc check --format json`.
 
 use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::PyType;
 use rpgc::compile::LangError;
+use rpgc::diag::Code;
 use rpgc::run::PlanError;
+
+/// One class of `rpgc.errors`, imported on its first use and kept: the classes are defined
+/// in Python (their constructors parse the diagnostics), so they are looked up, once.
+struct Class {
+    name: &'static str,
+    cell: PyOnceLock<Py<PyType>>,
+}
+
+impl Class {
+    const fn new(name: &'static str) -> Self {
+        Self { name, cell: PyOnceLock::new() }
+    }
+}
+
+static RPGC_ERROR: Class = Class::new("RpgcError");
+static SPEC_ERROR: Class = Class::new("SpecError");
+static ARGUMENT_ERROR: Class = Class::new("ArgumentError");
 
 /// An instance of `rpgc.errors.<class>(message, code, help, diagnostics_json)` as a `PyErr`.
 fn raise(
-    class: &str,
+    class: &Class,
     message: String,
     code: Option<String>,
     help: Option<String>,
     diagnostics: Option<String>,
 ) -> PyErr {
     Python::attach(|py| {
-        let made = py
-            .import("rpgc.errors")
-            .and_then(|m| m.getattr(class))
+        let made = class
+            .cell
+            .import(py, "rpgc.errors", class.name)
             .and_then(|c| c.call1((message, code, help, diagnostics)));
         match made {
             Ok(instance) => PyErr::from_value(instance),
@@ -30,7 +50,7 @@ fn raise(
 pub fn diagnostic(e: &dyn miette::Diagnostic) -> PyErr {
     let code = e.code().map(|c| c.to_string());
     let help = e.help().map(|h| h.to_string());
-    raise("RpgcError", e.to_string(), code, help, None)
+    raise(&RPGC_ERROR, e.to_string(), code, help, None)
 }
 
 /// A spec with errors: `rpgc.errors.SpecError` with every diagnostic.
@@ -43,7 +63,7 @@ pub fn spec(e: &LangError) -> PyErr {
         Some(p) => format!("{}: {}", e.summary(), p.message),
         None => e.summary(),
     };
-    raise("SpecError", message, code, help, Some(json))
+    raise(&SPEC_ERROR, message, code, help, Some(json))
 }
 
 /// A planning error: a bad spec as [`spec`], anything else as [`diagnostic`].
@@ -55,7 +75,12 @@ pub fn plan(e: &PlanError) -> PyErr {
 }
 
 /// A bad argument of a binding's own (shapes, ranges): `rpgc.errors.ArgumentError`, also a
-/// `ValueError`.
-pub fn argument(code: &str, message: impl Into<String>) -> PyErr {
-    raise("ArgumentError", message.into(), Some(code.to_string()), None, None)
+/// `ValueError`, with code `rpgc::python::argument`.
+pub fn argument(message: impl Into<String>) -> PyErr {
+    invalid(Code::PythonArgument.as_str(), message)
+}
+
+/// A bad argument with a code of its own (`rpgc::python::action`, …): `ArgumentError`.
+pub fn invalid(code: &str, message: impl Into<String>) -> PyErr {
+    raise(&ARGUMENT_ERROR, message.into(), Some(code.to_string()), None, None)
 }

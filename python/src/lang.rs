@@ -64,7 +64,7 @@ pub fn compile(
 ) -> PyResult<String> {
     let c = checked(path, source, name, &sets)?;
     serde_json::to_string(&schedule(&c.algorithm)).map_err(|e| {
-        errors::argument("rpgc::python::json", format!("cannot print the schedule: {e}"))
+        errors::invalid("rpgc::python::json", format!("cannot print the schedule: {e}"))
     })
 }
 
@@ -97,10 +97,7 @@ pub fn rationalize(
     eps: f64,
 ) -> PyResult<String> {
     if !(eps.is_finite() && (0.0..1.0).contains(&eps)) {
-        return Err(errors::argument(
-            "rpgc::python::argument",
-            format!("eps must be a number in [0, 1), got {eps}"),
-        ));
+        return Err(errors::argument(format!("eps must be a number in [0, 1), got {eps}")));
     }
     let (file, src) = load(path, source, name).map_err(|e| errors::spec(&e))?;
     rationalize_source(&file, &src, &sets, eps).map_err(|e| errors::spec(&e))

@@ -1,6 +1,7 @@
 //! `rpgc._native`: the compiled half of the Python package `rpgc`. Each function calls one
-//! entry point of the `rpgc` library, the ones the command line calls, and hands back plain
-//! data (JSON text the Python half parses, strings, numpy arrays); the Python half
+//! entry point of the `rpgc` library, the ones the command line calls, and hands back typed
+//! values (classes with attributes, strings, numpy arrays; JSON text only for documents the
+//! CLI prints as JSON); the Python half
 //! (`python/rpgc/`) shapes it into the documented API. Errors become the exceptions of
 //! `rpgc.errors`, carrying the library's diagnostic code.
 
@@ -17,14 +18,14 @@ use pyo3::prelude::*;
 /// `python -m rpgc …`, which the study runner also launches for each run.
 #[pyfunction]
 fn cli_main(py: Python<'_>, args: Vec<String>) -> u8 {
-    let code = py.detach(|| rpgc::cli::main_with_args(args));
-    (0..=u8::MAX).find(|&k| std::process::ExitCode::from(k) == code).unwrap_or(1)
+    py.detach(|| rpgc::cli::main_with_args(args)).code()
 }
 
 /// The module.
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("ARGUMENT_CODE", rpgc::diag::Code::PythonArgument.as_str())?;
     m.add_function(wrap_pyfunction!(cli_main, m)?)?;
     m.add_function(wrap_pyfunction!(lang::check, m)?)?;
     m.add_function(wrap_pyfunction!(lang::compile, m)?)?;
@@ -32,6 +33,10 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lang::rationalize, m)?)?;
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(train::checkpoint_manifest, m)?)?;
+    m.add_class::<train::TrainReport>()?;
+    m.add_class::<train::CheckpointSummary>()?;
+    m.add_class::<study::StudyStatus>()?;
+    m.add_class::<study::StudyRun>()?;
     m.add_function(wrap_pyfunction!(run::run_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(run::run_summary, m)?)?;
     m.add_function(wrap_pyfunction!(play::eval, m)?)?;

@@ -34,7 +34,7 @@ impl Env {
     #[pyo3(signature = (name, num_envs, seed, options))]
     fn new(name: &str, num_envs: usize, seed: u64, options: EnvOptions) -> PyResult<Self> {
         if num_envs == 0 {
-            return Err(errors::argument("rpgc::python::argument", "num_envs must be positive"));
+            return Err(errors::argument("num_envs must be positive"));
         }
         let inner =
             env::make(name, num_envs, seed, &options).map_err(|e| errors::diagnostic(&e))?;
@@ -78,14 +78,11 @@ impl Env {
     )> {
         let actions = actions.as_array();
         if actions.dim() != (self.num_envs, NUM_AGENTS) {
-            return Err(errors::argument(
-                "rpgc::python::argument",
-                format!(
-                    "actions must have shape ({}, {NUM_AGENTS}), got {:?}",
-                    self.num_envs,
-                    actions.dim()
-                ),
-            ));
+            return Err(errors::argument(format!(
+                "actions must have shape ({}, {NUM_AGENTS}), got {:?}",
+                self.num_envs,
+                actions.dim()
+            )));
         }
         let mut guard = self.lock()?;
         let env: &mut dyn VecEnv = &mut **guard;
@@ -94,13 +91,13 @@ impl Env {
         let mut flat = Vec::with_capacity(actions.len());
         for ((b, seat), &a) in actions.indexed_iter() {
             if a < 0 || a as usize >= n {
-                return Err(errors::argument(
+                return Err(errors::invalid(
                     "rpgc::env::action",
                     format!("env {b}, seat {seat}: action {a} is out of range (0..{n})"),
                 ));
             }
             if !legal[[b, seat, a as usize]] {
-                return Err(errors::argument(
+                return Err(errors::invalid(
                     "rpgc::env::action",
                     format!("env {b}, seat {seat}: action {a} is illegal in that state"),
                 ));
@@ -120,10 +117,10 @@ impl Env {
     /// An ASCII picture of game `index`.
     fn render(&self, index: usize) -> PyResult<String> {
         if index >= self.num_envs {
-            return Err(errors::argument(
-                "rpgc::python::argument",
-                format!("index {index} is out of range (0..{})", self.num_envs),
-            ));
+            return Err(errors::argument(format!(
+                "index {index} is out of range (0..{})",
+                self.num_envs
+            )));
         }
         Ok(self.lock()?.render(index))
     }
@@ -207,9 +204,9 @@ impl Policy {
         for (i, (p, l)) in probs.rows().into_iter().zip(legal.rows()).enumerate() {
             let (p, l) = (p.to_vec(), l.to_vec());
             let picked = view::agent::choose(&p, &l, mode, &mut rng)
-                .map_err(|e| errors::argument("rpgc::python::action", format!("row {i}: {e}")))?;
+                .map_err(|e| errors::invalid("rpgc::python::action", format!("row {i}: {e}")))?;
             let a = picked.ok_or_else(|| {
-                errors::argument("rpgc::python::action", format!("row {i} has no legal action"))
+                errors::invalid("rpgc::python::action", format!("row {i} has no legal action"))
             })?;
             actions[i] = a as i64;
         }
@@ -225,10 +222,7 @@ impl Policy {
     ) -> PyResult<Array2<f32>> {
         let (obs, legal) = (obs.as_array(), legal.as_array());
         if let Some(row) = legal.rows().into_iter().position(|r| !r.iter().any(|&l| l)) {
-            return Err(errors::argument(
-                "rpgc::python::argument",
-                format!("legal mask row {row} has no legal action"),
-            ));
+            return Err(errors::argument(format!("legal mask row {row} has no legal action")));
         }
         self.inner.probs_rows(obs, legal).map_err(|e| errors::diagnostic(&e))
     }
@@ -244,10 +238,10 @@ pub fn eval<'py>(
     max_memory_gib: f32,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     if episodes == 0 {
-        return Err(errors::argument("rpgc::python::argument", "episodes must be positive"));
+        return Err(errors::argument("episodes must be positive"));
     }
     if runs.is_empty() {
-        return Err(errors::argument("rpgc::python::argument", "give at least one run dir"));
+        return Err(errors::argument("give at least one run dir"));
     }
     py.detach(|| rpgc::run::plan::check_eval(&runs[0], episodes, max_memory_gib))
         .map_err(|e| errors::plan(&e))?;

@@ -32,7 +32,7 @@ pub fn study_run(
     let plan = planned(&path, budget, out.as_deref())?;
     let jobs = jobs.unwrap_or_else(runner::default_jobs);
     if jobs == 0 {
-        return Err(errors::argument("rpgc::python::argument", "jobs must be positive"));
+        return Err(errors::argument("jobs must be positive"));
     }
     let program =
         runner::TrainProgram { program: python, prefix: vec!["-m".into(), "rpgc".into()] };
@@ -74,11 +74,40 @@ pub fn study_run(
     Ok(path.display().to_string())
 }
 
-/// Where a study stands as JSON: `{"runs": [{"id", "wave", "state", "dir"}], "report",
-/// "text"}` (`text` is what `rpgc study status` prints).
+/// One run of a study and where it stands.
+#[pyclass(frozen, get_all, module = "rpgc._native")]
+pub struct StudyRun {
+    /// The run's id in the study.
+    id: String,
+    /// The wave it runs in (0 first).
+    wave: usize,
+    /// `done`, `partial` (will resume) or `not_started`.
+    state: &'static str,
+    /// Its run dir.
+    dir: PathBuf,
+}
+
+/// Where a study stands: its runs, the report's path once written, and the table `rpgc
+/// study status` prints.
+#[pyclass(frozen, get_all, module = "rpgc._native")]
+pub struct StudyStatus {
+    /// Every run, wave by wave.
+    runs: Vec<Py<StudyRun>>,
+    /// The report's path, once written.
+    report: Option<PathBuf>,
+    /// What `rpgc study status` prints.
+    text: String,
+}
+
+/// Where a study stands, as a [`StudyStatus`].
 #[pyfunction]
 #[pyo3(signature = (path, budget, out))]
-pub fn study_status(path: PathBuf, budget: &str, out: Option<PathBuf>) -> PyResult<String> {
+pub fn study_status(
+    py: Python<'_>,
+    path: PathBuf,
+    budget: &str,
+    out: Option<PathBuf>,
+) -> PyResult<StudyStatus> {
     let plan = planned(&path, budget, out.as_deref())?;
     let mut runs = Vec::new();
     for (w, wave) in plan.waves.iter().enumerate() {
@@ -88,21 +117,17 @@ pub fn study_status(path: PathBuf, budget: &str, out: Option<PathBuf>) -> PyResu
                 runner::RunState::Partial => "partial",
                 runner::RunState::Fresh => "not_started",
             };
-            runs.push(serde_json::json!({
-                "id": plan.runs[i].id,
-                "wave": w,
-                "state": state,
-                "dir": plan.runs[i].dir.display().to_string(),
-            }));
+            let run = &plan.runs[i];
+            let run = StudyRun { id: run.id.clone(), wave: w, state, dir: run.dir.clone() };
+            runs.push(Py::new(py, run)?);
         }
     }
     let report = plan.report_path();
-    let json = serde_json::json!({
-        "runs": runs,
-        "report": report.is_file().then(|| report.display().to_string()),
-        "text": runner::status(&plan).map_err(|e| errors::diagnostic(&e))?,
-    });
-    Ok(json.to_string())
+    Ok(StudyStatus {
+        runs,
+        report: report.is_file().then_some(report),
+        text: runner::status(&plan).map_err(|e| errors::diagnostic(&e))?,
+    })
 }
 
 /// Evaluate a finished study (with `partial`, the study so far: `rpgc study report

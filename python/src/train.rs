@@ -3,6 +3,7 @@
 //! finished update to a Python callback (the progress bar) and watches for Ctrl-C, which
 //! stops the run at the next update boundary with its checkpoint written.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
@@ -11,7 +12,7 @@ use std::time::Duration;
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use rpgc::run::{Checkpoint, Dir, Flow, PlanRequest, Progress, RunError};
-use rpgc::train::{ConfigFile, TrainError};
+use rpgc::train::{AgentRole, ConfigFile, TrainError};
 
 use crate::errors;
 
@@ -22,8 +23,39 @@ struct Update {
     returns: Vec<(String, [f32; 2])>,
 }
 
-/// Train a spec; returns the report as JSON (`algorithm`, `updates`, `policies`, `dir`,
-/// `seconds`, `stopped`). `config_json` holds config keys as JSON (a `ConfigFile`), or
+/// What a finished `train` reports (the library's `TrainReport`, as Python attributes).
+#[pyclass(frozen, get_all, module = "rpgc._native")]
+pub struct TrainReport {
+    /// The spec's `algorithm` name.
+    algorithm: String,
+    /// Updates done.
+    updates: usize,
+    /// Matrix games: every agent's policy in both seats (`{agent: [seat 0's, seat 1's]}`).
+    policies: BTreeMap<String, Vec<Vec<f32>>>,
+    /// The run dir.
+    dir: PathBuf,
+    /// Wall-clock seconds of the training.
+    seconds: f64,
+    /// Whether the run stopped before its last update.
+    stopped: bool,
+}
+
+/// A run dir's verified checkpoint: its hash and the manifest fields the Python half reads.
+#[pyclass(frozen, get_all, module = "rpgc._native")]
+pub struct CheckpointSummary {
+    /// The checkpoint's content hash.
+    sha256: String,
+    /// The spec's `algorithm` name.
+    algorithm: String,
+    /// The env it was trained on.
+    env: String,
+    /// Updates done when it was written.
+    update: usize,
+    /// Every agent, in schedule order: `(name, role)`, the role as the manifest spells it.
+    agents: Vec<(String, String)>,
+}
+
+/// Train a spec; returns its [`TrainReport`]. `config_json` holds config keys as JSON (a `ConfigFile`), or
 /// `config_path` names a RON config file.
 #[pyfunction]
 #[pyo3(signature = (
@@ -46,7 +78,7 @@ pub fn train(
     resume: bool,
     force: bool,
     on_update: Option<Py<PyAny>>,
-) -> PyResult<String> {
+) -> PyResult<TrainReport> {
     let request = PlanRequest {
         spec,
         sets,
@@ -138,21 +170,38 @@ pub fn train(
         // The callback failed on the last update: the run finished all the same.
         return Err(e);
     }
-    let json = serde_json::json!({
-        "algorithm": report.algorithm,
-        "updates": report.updates,
-        "policies": report.policies,
-        "dir": report.dir.display().to_string(),
-        "seconds": report.seconds,
-        "stopped": report.stopped,
-    });
-    Ok(json.to_string())
+    Ok(TrainReport {
+        algorithm: report.algorithm,
+        updates: report.updates,
+        policies: report.policies.into_iter().map(|(k, v)| (k, v.to_vec())).collect(),
+        dir: report.dir,
+        seconds: report.seconds,
+        stopped: report.stopped,
+    })
 }
 
-/// The verified checkpoint of run dir `dir`: `{"sha256": …, "manifest": {…}}` as JSON.
+/// The verified checkpoint of run dir `dir`, as a [`CheckpointSummary`].
 #[pyfunction]
-pub fn checkpoint_manifest(py: Python<'_>, dir: PathBuf) -> PyResult<String> {
+pub fn checkpoint_manifest(py: Python<'_>, dir: PathBuf) -> PyResult<CheckpointSummary> {
     let ck = py.detach(|| Checkpoint::read(&Dir::new(dir))).map_err(|e| errors::diagnostic(&e))?;
-    let json = serde_json::json!({ "sha256": ck.sha256, "manifest": ck.manifest });
-    Ok(json.to_string())
+    let agents = ck
+        .manifest
+        .agents
+        .iter()
+        .map(|a| {
+            let role = match a.role {
+                AgentRole::Base => "base",
+                AgentRole::Manipulator => "manipulator",
+                AgentRole::Fixed => "fixed",
+            };
+            (a.name.clone(), role.to_string())
+        })
+        .collect();
+    Ok(CheckpointSummary {
+        sha256: ck.sha256,
+        algorithm: ck.manifest.algorithm,
+        env: ck.manifest.env,
+        update: ck.manifest.update,
+        agents,
+    })
 }

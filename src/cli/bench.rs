@@ -3,7 +3,7 @@
 mod autodiff;
 mod train;
 
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use super::CliResult;
 use crate::bench::env::random_play;
@@ -54,7 +54,7 @@ pub fn run(cmd: BenchCommand) -> CliResult {
             let t = random_play(&env, envs, steps, seed)?;
             println!("{} envs={} steps={} seconds={:.3}", t.env, envs, steps, t.seconds);
             println!("steps/s: {:.0}", t.steps_per_second());
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::SUCCESS)
         }
     }
 }

@@ -1,7 +1,7 @@
 //! `rpgc env list | show | replay`.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use miette::IntoDiagnostic;
 
@@ -65,5 +65,5 @@ pub fn run(cmd: EnvCommand) -> CliResult {
             }
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }

@@ -2,7 +2,7 @@
 //! and a heatmap.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use super::CliResult;
 
@@ -60,7 +60,7 @@ pub fn eval(args: EvalArgs) -> CliResult {
         grid.heatmap(&path)?;
         println!("cross-play plot: {}", path.display());
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
 
 /// A finite positive number: NaN or infinity would turn the memory guard off.

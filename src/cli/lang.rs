@@ -4,7 +4,7 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use serde_json::json;
 
@@ -177,24 +177,24 @@ pub fn check(args: CheckArgs) -> CliResult {
             serde_json::to_string_pretty(&json!({ "files": json_files })).unwrap_or_default()
         );
     }
-    Ok(if any_errors { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if any_errors { Exit::FAILURE } else { Exit::SUCCESS })
 }
 
 /// `rpgc graph FILE --format dot|json`.
 pub fn graph(args: GraphArgs) -> CliResult {
-    let Some(c) = load(&args.file, &args.set.sets) else { return Ok(ExitCode::from(1)) };
+    let Some(c) = load(&args.file, &args.set.sets) else { return Ok(Exit::FAILURE) };
     match args.format {
         GraphFormat::Dot => print!("{}", to_dot(&c.algorithm)),
         GraphFormat::Json => {
             println!("{}", serde_json::to_string_pretty(&to_json(&c.algorithm)).unwrap_or_default())
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
 
 /// `rpgc compile FILE [--format human|json]`.
 pub fn compile(args: CompileArgs) -> CliResult {
-    let Some(c) = load(&args.file, &args.set.sets) else { return Ok(ExitCode::from(1)) };
+    let Some(c) = load(&args.file, &args.set.sets) else { return Ok(Exit::FAILURE) };
     let s = schedule(&c.algorithm);
     if args.json || matches!(args.format, CheckFormat::Json) {
         println!(
@@ -205,32 +205,32 @@ pub fn compile(args: CompileArgs) -> CliResult {
     } else {
         print!("{}", schedule_text(&s));
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
 
 /// `rpgc rationalize FILE [--eps X]`.
 pub fn rationalize(args: RationalizeArgs) -> CliResult {
     if !(args.eps.is_finite() && args.eps >= 0.0 && args.eps < 1.0) {
         eprintln!("error: --eps must be a number in [0, 1), got {}", args.eps);
-        return Ok(ExitCode::from(2));
+        return Ok(Exit::USAGE);
     }
     let file = args.file.display().to_string();
     let src = match spec_source(&args.file) {
         Ok(s) => s,
         Err(e) => {
             report(&e);
-            return Ok(ExitCode::from(1));
+            return Ok(Exit::FAILURE);
         }
     };
     match rationalize_source(&file, &src, &args.set.sets, args.eps) {
         Ok(text) => {
             print!("{text}");
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::SUCCESS)
         }
         Err(e) => {
             report(&e);
             eprintln!("{}", e.summary());
-            Ok(ExitCode::from(1))
+            Ok(Exit::FAILURE)
         }
     }
 }

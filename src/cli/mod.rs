@@ -68,16 +68,41 @@ enum Command {
 }
 
 /// Outcome of a subcommand that did not fail outright.
-type CliResult = miette::Result<ExitCode>;
+type CliResult = miette::Result<Exit>;
+
+/// The exit status of a command line: 0 success, 1 invalid input, 2 bad command line. A
+/// number a host can read ([`Exit::code`]), which `std::process::ExitCode` is not.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Exit(u8);
+
+impl Exit {
+    /// Success: 0.
+    pub const SUCCESS: Exit = Exit(0);
+    /// Invalid input (a spec with errors, a bad file, a failed run): 1.
+    pub const FAILURE: Exit = Exit(1);
+    /// A bad command line: 2.
+    pub const USAGE: Exit = Exit(2);
+
+    /// The process exit status.
+    pub const fn code(self) -> u8 {
+        self.0
+    }
+}
+
+impl From<Exit> for ExitCode {
+    fn from(exit: Exit) -> ExitCode {
+        ExitCode::from(exit.0)
+    }
+}
 
 /// Parse the command line, run it, map the outcome to an exit code.
 pub fn main() -> ExitCode {
-    main_with_args(std::env::args_os())
+    main_with_args(std::env::args_os()).into()
 }
 
 /// [`main`] on the command line `args` (the program name first), for a host that is not
 /// this binary: the Python package's `rpgc` command and the study runs it launches.
-pub fn main_with_args<I, T>(args: I) -> ExitCode
+pub fn main_with_args<I, T>(args: I) -> Exit
 where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
@@ -88,8 +113,8 @@ where
             let printed = e.print().and_then(|()| std::io::stdout().flush());
             return match printed {
                 Err(err) if !e.use_stderr() => stdout_failed(&err.to_string()),
-                _ if e.use_stderr() => ExitCode::from(2),
-                _ => ExitCode::SUCCESS,
+                _ if e.use_stderr() => Exit::USAGE,
+                _ => Exit::SUCCESS,
             };
         }
     };
@@ -126,13 +151,13 @@ fn stdout_failure(payload: &(dyn std::any::Any + Send)) -> Option<String> {
 }
 
 /// Report that stdout could not be written, and exit 1.
-fn stdout_failed(cause: &str) -> ExitCode {
+fn stdout_failed(cause: &str) -> Exit {
     eprintln!("error: cannot write to standard output: {cause}");
-    ExitCode::from(1)
+    Exit::FAILURE
 }
 
 /// Run a parsed command line.
-fn run(cli: Cli) -> ExitCode {
+fn run(cli: Cli) -> Exit {
     let outcome = match cli.command {
         Command::Check(args) => lang::check(args),
         Command::Graph(args) => lang::graph(args),
@@ -149,7 +174,7 @@ fn run(cli: Cli) -> ExitCode {
         Ok(code) => code,
         Err(report) => {
             eprintln!("{report:?}");
-            ExitCode::from(1)
+            Exit::FAILURE
         }
     }
 }

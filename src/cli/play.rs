@@ -2,7 +2,7 @@
 //! replay scripts, step records, GIFs, PNG frames and HTML viewers.
 
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use super::CliResult;
 use crate::view::{self, human::Human, Mode, Player, ViewError};
@@ -215,5 +215,5 @@ pub fn play(args: PlayArgs) -> CliResult {
             written.join(", ")
         );
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }

@@ -2,7 +2,7 @@
 //! say where it stands, write its report, publish it with its runs, gather the verdicts.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use super::CliResult;
 use crate::study::{plan, report, runner};
@@ -133,7 +133,7 @@ pub fn run(cmd: StudyCommand) -> CliResult {
             };
             let Some(file) = a.write.as_ref().or(a.check.as_ref()) else {
                 print!("{block}");
-                return Ok(ExitCode::SUCCESS);
+                return Ok(Exit::SUCCESS);
             };
             let text =
                 std::fs::read_to_string(file).map_err(|e| crate::study::StudyError::io(file, e))?;
@@ -191,5 +191,5 @@ pub fn run(cmd: StudyCommand) -> CliResult {
             println!("report: {}", path.display());
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }

@@ -2,7 +2,7 @@
 //! array task runs. Flattened into `rpgc study`'s subcommands.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use miette::IntoDiagnostic as _;
 
@@ -87,7 +87,7 @@ pub fn run(cmd: SlurmCommand) -> CliResult {
             }
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
 
 fn write(a: SlurmArgs) -> miette::Result<()> {

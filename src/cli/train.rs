@@ -1,7 +1,7 @@
 //! `rpgc train`: parse, call the library's planner and runner, print.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use super::args::{parse_cfg, parse_load, SetArgs};
 use super::CliResult;
@@ -96,7 +96,7 @@ pub fn train(args: TrainArgs) -> CliResult {
     }
     if args.dry_run {
         print!("{}", plan.describe());
-        return Ok(ExitCode::SUCCESS);
+        return Ok(Exit::SUCCESS);
     }
     let bar = if args.quiet { ProgressBar::Hidden } else { ProgressBar::Shown };
     let report = plan.run(bar)?;
@@ -129,7 +129,7 @@ pub fn train(args: TrainArgs) -> CliResult {
     let plots: Vec<String> =
         plots.iter().filter(|p| p.exists()).map(|p| p.display().to_string()).collect();
     println!("{}", summary_line(&report, &request.env, &plots));
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
 
 /// A lookahead asked for on the command line that the spec cannot use: only manipulators

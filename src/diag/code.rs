@@ -79,6 +79,9 @@ codes! {
     MixedRational => "rpgc::mixed_rational",
     /// The algorithm trains nothing: no agents, or no agent with an objective.
     NoLearner => "rpgc::no_learner",
+    /// A bad argument of a call through the Python package (a shape, a range, a param
+    /// name): a problem of the call, not of a spec's text.
+    PythonArgument => "rpgc::python::argument",
 }
 
 impl fmt::Display for Code {

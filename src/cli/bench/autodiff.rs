@@ -1,7 +1,7 @@
 //! `rpgc bench autodiff`: the engine's first- and second-order steps at the paper's sizes,
 //! beside a hand-written ndarray step and a plain matrix product measured in the same run.
 
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use super::super::CliResult;
 use crate::bench::autodiff::{
@@ -75,5 +75,5 @@ pub fn run(args: Args) -> CliResult {
         storm_ratio.unwrap_or(f64::NAN),
         second / first
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }

@@ -2,7 +2,7 @@
 //! family defaults or any sizes a `train` config file sets, with where the time goes.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
+use crate::cli::Exit;
 
 use super::super::args::SetArgs;
 use super::super::CliResult;
@@ -64,7 +64,7 @@ pub fn run(args: Args) -> CliResult {
     // The yardstick in the same process, after the updates (the same threads, warm caches).
     let gflops = matmul_gflops(1024, 5);
     print_report(&args.algorithm, &args.env, args.lookahead, &report, gflops);
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
 
 fn print_report(algorithm: &str, env: &str, lookahead: usize, r: &TrainReport, gflops: f64) {
