@@ -3,10 +3,9 @@
 mod autodiff;
 mod train;
 
-use crate::cli::Exit;
-
 use super::CliResult;
 use crate::bench::env::random_play;
+use crate::cli::Exit;
 
 /// Benchmarks.
 #[derive(Debug, clap::Subcommand)]

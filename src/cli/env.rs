@@ -1,11 +1,11 @@
 //! `rpgc env list | show | replay`.
 
 use std::path::PathBuf;
-use crate::cli::Exit;
 
 use miette::IntoDiagnostic;
 
 use super::CliResult;
+use crate::cli::Exit;
 use crate::env;
 
 /// Environment inspection.

@@ -2,9 +2,9 @@
 //! and a heatmap.
 
 use std::path::PathBuf;
-use crate::cli::Exit;
 
 use super::CliResult;
+use crate::cli::Exit;
 
 /// Arguments of `rpgc eval`.
 #[derive(Debug, clap::Args)]

@@ -4,12 +4,12 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use crate::cli::Exit;
 
 use serde_json::json;
 
 use super::args::SetArgs;
 use super::CliResult;
+use crate::cli::Exit;
 use crate::compile::{
     analyze, check_file, rationalize_source, schedule, schedule_text, spec_source, Checked,
     LangError,

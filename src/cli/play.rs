@@ -2,9 +2,9 @@
 //! replay scripts, step records, GIFs, PNG frames and HTML viewers.
 
 use std::path::{Path, PathBuf};
-use crate::cli::Exit;
 
 use super::CliResult;
+use crate::cli::Exit;
 use crate::view::{self, human::Human, Mode, Player, ViewError};
 
 /// Arguments of `rpgc play`.

@@ -2,9 +2,9 @@
 //! say where it stands, write its report, publish it with its runs, gather the verdicts.
 
 use std::path::PathBuf;
-use crate::cli::Exit;
 
 use super::CliResult;
+use crate::cli::Exit;
 use crate::study::{plan, report, runner};
 
 /// `rpgc study` subcommands.

@@ -2,12 +2,12 @@
 //! array task runs. Flattened into `rpgc study`'s subcommands.
 
 use std::path::PathBuf;
-use crate::cli::Exit;
 
 use miette::IntoDiagnostic as _;
 
 use super::study::StudyTarget;
 use super::CliResult;
+use crate::cli::Exit;
 use crate::study::slurm::{self, RunOne, Scripts, SlurmOptions};
 
 /// The SLURM subcommands of `rpgc study`.

@@ -1,10 +1,10 @@
 //! `rpgc train`: parse, call the library's planner and runner, print.
 
 use std::path::PathBuf;
-use crate::cli::Exit;
 
 use super::args::{parse_cfg, parse_load, SetArgs};
 use super::CliResult;
+use crate::cli::Exit;
 use crate::run::{PlanRequest, ProgressBar};
 
 /// Arguments of `rpgc train`.

@@ -1,13 +1,12 @@
 //! `rpgc bench autodiff`: the engine's first- and second-order steps at the paper's sizes,
 //! beside a hand-written ndarray step and a plain matrix product measured in the same run.
 
-use crate::cli::Exit;
-
 use super::super::CliResult;
 use crate::bench::autodiff::{
     handwritten_first_order, interleaved_best, matmul_gflops, max_relative_gap, second_order,
     taped_first_order, Workload,
 };
+use crate::cli::Exit;
 
 /// Arguments of `rpgc bench autodiff`.
 #[derive(Debug, clap::Args)]

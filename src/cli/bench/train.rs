@@ -2,12 +2,12 @@
 //! family defaults or any sizes a `train` config file sets, with where the time goes.
 
 use std::path::PathBuf;
-use crate::cli::Exit;
 
 use super::super::args::SetArgs;
 use super::super::CliResult;
 use crate::bench::autodiff::matmul_gflops;
 use crate::bench::train::{TrainReport, TrainWorkload};
+use crate::cli::Exit;
 
 /// Arguments of `rpgc bench train`.
 #[derive(Debug, clap::Args)]
