@@ -3,10 +3,9 @@
 mod autodiff;
 mod train;
 
-use std::process::ExitCode;
-
 use super::CliResult;
 use crate::bench::env::random_play;
+use crate::cli::Exit;
 
 /// Benchmarks.
 #[derive(Debug, clap::Subcommand)]
@@ -54,7 +53,7 @@ pub fn run(cmd: BenchCommand) -> CliResult {
             let t = random_play(&env, envs, steps, seed)?;
             println!("{} envs={} steps={} seconds={:.3}", t.env, envs, steps, t.seconds);
             println!("steps/s: {:.0}", t.steps_per_second());
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::SUCCESS)
         }
     }
 }

@@ -1,11 +1,11 @@
 //! `rpgc env list | show | replay`.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
 
 use miette::IntoDiagnostic;
 
 use super::CliResult;
+use crate::cli::Exit;
 use crate::env;
 
 /// Environment inspection.
@@ -65,5 +65,5 @@ pub fn run(cmd: EnvCommand) -> CliResult {
             }
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }

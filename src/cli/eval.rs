@@ -2,9 +2,9 @@
 //! and a heatmap.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
 
 use super::CliResult;
+use crate::cli::Exit;
 
 /// Arguments of `rpgc eval`.
 #[derive(Debug, clap::Args)]
@@ -60,7 +60,7 @@ pub fn eval(args: EvalArgs) -> CliResult {
         grid.heatmap(&path)?;
         println!("cross-play plot: {}", path.display());
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
 
 /// A finite positive number: NaN or infinity would turn the memory guard off.

@@ -2,9 +2,9 @@
 //! replay scripts, step records, GIFs, PNG frames and HTML viewers.
 
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 use super::CliResult;
+use crate::cli::Exit;
 use crate::view::{self, human::Human, Mode, Player, ViewError};
 
 /// Arguments of `rpgc play`.
@@ -215,5 +215,5 @@ pub fn play(args: PlayArgs) -> CliResult {
             written.join(", ")
         );
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }

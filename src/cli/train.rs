@@ -1,10 +1,10 @@
 //! `rpgc train`: parse, call the library's planner and runner, print.
 
 use std::path::PathBuf;
-use std::process::ExitCode;
 
 use super::args::{parse_cfg, parse_load, SetArgs};
 use super::CliResult;
+use crate::cli::Exit;
 use crate::run::{PlanRequest, ProgressBar};
 
 /// Arguments of `rpgc train`.
@@ -96,7 +96,7 @@ pub fn train(args: TrainArgs) -> CliResult {
     }
     if args.dry_run {
         print!("{}", plan.describe());
-        return Ok(ExitCode::SUCCESS);
+        return Ok(Exit::SUCCESS);
     }
     let bar = if args.quiet { ProgressBar::Hidden } else { ProgressBar::Shown };
     let params = plan.schedule.params.clone();
@@ -135,7 +135,7 @@ pub fn train(args: TrainArgs) -> CliResult {
             eprintln!("note: {note}");
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
 
 /// Episodes per pair of the check that a run learned something.

@@ -1,13 +1,12 @@
 //! `rpgc bench autodiff`: the engine's first- and second-order steps at the paper's sizes,
 //! beside a hand-written ndarray step and a plain matrix product measured in the same run.
 
-use std::process::ExitCode;
-
 use super::super::CliResult;
 use crate::bench::autodiff::{
     handwritten_first_order, interleaved_best, matmul_gflops, max_relative_gap, second_order,
     taped_first_order, Workload,
 };
+use crate::cli::Exit;
 
 /// Arguments of `rpgc bench autodiff`.
 #[derive(Debug, clap::Args)]
@@ -75,5 +74,5 @@ pub fn run(args: Args) -> CliResult {
         storm_ratio.unwrap_or(f64::NAN),
         second / first
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::SUCCESS)
 }
