@@ -192,13 +192,7 @@ pub fn refuse_links_below(root: &Path, rel: &Path) -> Result<(), WriteError> {
 /// The temp file cannot be written or the rename fails; the temp file is removed then.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
-    // The pid and a counter keep two writers (two processes on one folder, or two threads)
-    // off each other's temp file; the rename still makes the last one win whole.
-    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".{}-{n}.tmp", std::process::id()));
-    let tmp = PathBuf::from(tmp);
+    let tmp = PathBuf::from(temp_name(path.as_os_str()));
     let written = (|| {
         let mut f = create_new(&tmp)?;
         f.write_all(bytes)?;
@@ -216,6 +210,18 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
         let _ = d.sync_all();
     }
     Ok(())
+}
+
+/// The temp file name [`write_atomic`] and [`write_atomic_below`] write `name` through:
+/// `NAME.PID-N.tmp`. The pid and a counter keep two writers (two processes on one folder,
+/// or two threads) off each other's temp file; the rename still makes the last one win
+/// whole.
+fn temp_name(name: &std::ffi::OsStr) -> std::ffi::OsString {
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let mut tmp = name.to_owned();
+    tmp.push(format!(".{}-{n}.tmp", std::process::id()));
+    tmp
 }
 
 /// A new file at `path`, never opened through a link: a name already taken (a temp file a
@@ -294,11 +300,7 @@ pub fn write_atomic_below(root: &Path, rel: &Path, bytes: &[u8]) -> Result<(), W
         // SAFETY: `fd` was just opened and is owned by nobody else.
         dir = unsafe { std::fs::File::from_raw_fd(fd) };
     }
-    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let mut tmp = name.to_owned();
-    tmp.push(format!(".{}-{n}.tmp", std::process::id()));
-    let tmp = c_name(tmp.as_encoded_bytes()).map_err(err)?;
+    let tmp = c_name(temp_name(name).as_encoded_bytes()).map_err(err)?;
     let final_name = c_name(name.as_encoded_bytes()).map_err(err)?;
     let open_tmp = || {
         let flags =

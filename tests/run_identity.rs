@@ -42,6 +42,11 @@ fn run(file: &Path, out: &Path, more: &[&str]) -> Output {
     rpgc(&args)
 }
 
+/// `rpgc study CMD DIR/g.ron --out OUT`.
+fn study_g(dir: &Path, out: &Path, cmd: &str) -> Output {
+    rpgc(&["study", cmd, dir.join("g.ron").to_str().unwrap(), "--out", out.to_str().unwrap()])
+}
+
 fn modified(path: &Path) -> std::time::SystemTime {
     path.metadata().unwrap().modified().unwrap()
 }
@@ -348,55 +353,25 @@ fn a_moved_study_folder_finds_its_runs_current() {
     assert!(o.status.success(), "{}", text(&o));
     let moved = tmp.path().join("moved");
     std::fs::rename(&dir, &moved).unwrap();
-    let o = rpgc(&[
-        "study",
-        "status",
-        moved.join("g.ron").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = study_g(&moved, &out, "status");
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("1 done") && !text(&o).contains("stale"), "{}", text(&o));
-    let o = rpgc(&[
-        "study",
-        "report",
-        moved.join("g.ron").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = study_g(&moved, &out, "report");
     assert!(o.status.success(), "{}", text(&o));
     // A game file that gains a comment and a new layout is the same game.
     let game = "// the coordination game\n(common: [\n  [1.0, 0.0],\n  [0.0, 1.0],\n])\n";
     std::fs::write(moved.join("games/g.ron"), game).unwrap();
-    let o = rpgc(&[
-        "study",
-        "status",
-        moved.join("g.ron").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = study_g(&moved, &out, "status");
     assert!(text(&o).contains("1 done") && !text(&o).contains("stale"), "{}", text(&o));
     // A spec edited in comments and layout only asks for the same run.
     let spec_text = std::fs::read_to_string(moved.join("sp.rpg")).unwrap();
     let relaid = format!("// the same spec, laid out anew\n{}\n\n", spec_text.replace(" ", "   "));
     std::fs::write(moved.join("sp.rpg"), relaid).unwrap();
-    let o = rpgc(&[
-        "study",
-        "status",
-        moved.join("g.ron").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = study_g(&moved, &out, "status");
     assert!(text(&o).contains("1 done") && !text(&o).contains("stale"), "{}", text(&o));
     // An edit that changes what the spec computes is still another run.
     std::fs::write(moved.join("sp.rpg"), spec_text.replace(": 1", ": 0.5")).unwrap();
-    let o = rpgc(&[
-        "study",
-        "status",
-        moved.join("g.ron").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = study_g(&moved, &out, "status");
     assert!(text(&o).contains("1 stale"), "{}", text(&o));
 }
 

@@ -120,6 +120,16 @@ pub struct RunAgents {
 }
 
 impl RunAgents {
+    /// The run's first network with every parameter zero: zero logits, so uniform over the
+    /// legal actions, the uniform-random agent its runs are judged against. `None` for a run
+    /// that keeps no agent.
+    pub fn uniform_random(&self) -> Option<Params<f32>> {
+        let (_, params) = self.agents.first()?;
+        Some(Params::from_entries(
+            params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
+        ))
+    }
+
     /// The parameters of agent `name`.
     pub fn agent(&self, name: &str) -> Option<&Params<f32>> {
         self.agents.iter().find(|(n, _)| n == name).map(|(_, p)| p)
@@ -561,10 +571,7 @@ pub struct SelfPlayCheck {
 pub fn self_play_check(dir: &Path, episodes: usize, seed: u64) -> Result<SelfPlayCheck, EvalError> {
     const RANDOM: &str = "uniform random";
     let mut run = load_run(dir, &run_label(dir))?;
-    let zero = run.agents.first().map(|(_, p)| {
-        Params::from_entries(p.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect())
-    });
-    let Some(zero) = zero else {
+    let Some(zero) = run.uniform_random() else {
         return Err(EvalError::Runs(format!("{} keeps no agent to play", dir.display())));
     };
     let kept: Vec<String> = run.agents.iter().map(|(n, _)| n.clone()).collect();

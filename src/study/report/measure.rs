@@ -37,10 +37,7 @@ fn random_baselines(plan: &Plan) -> Result<BTreeMap<String, Vec<Cell>>, StudyErr
             continue;
         }
         let mut run = eval::load_run_on(&plan.runs[i].dir, RANDOM, &r.env)?;
-        let Some((_, params)) = run.agents.first().cloned() else { continue };
-        let zero = crate::nn::Params::from_entries(
-            params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
-        );
+        let Some(zero) = run.uniform_random() else { continue };
         run.agents = vec![(RANDOM.to_string(), zero)];
         // Its cache key names no checkpoint: the zero networks depend only on the shapes.
         run.checkpoint_sha256 = format!("uniform {:?} {:?}", run.shape, run.features);
