@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
-use rpgc::run::{Checkpoint, Dir, Flow, PlanRequest, Progress, RunError};
+use rpgc::run::{AgentSource, Checkpoint, Dir, FixedLoad, Flow, PlanRequest, Progress, RunError};
 use rpgc::train::{AgentRole, ConfigFile, TrainError};
 
 use crate::errors;
@@ -79,6 +79,13 @@ pub fn train(
     force: bool,
     on_update: Option<Py<PyAny>>,
 ) -> PyResult<TrainReport> {
+    let loads = loads
+        .into_iter()
+        .map(|(agent, source)| match source.parse::<AgentSource>() {
+            Ok(source) => Ok(FixedLoad::new(agent, source)),
+            Err(e) => Err(errors::argument(format!("loads[{agent:?}]: {e}"))),
+        })
+        .collect::<PyResult<Vec<_>>>()?;
     let request = PlanRequest {
         spec,
         sets,

@@ -26,13 +26,8 @@ pub fn parse_updates(s: &str) -> Result<usize, String> {
 }
 
 /// `--load NAME=RUN_DIR` (or `NAME=RUN_DIR:AGENT`).
-pub fn parse_load(s: &str) -> Result<(String, String), String> {
-    match s.split_once('=') {
-        Some((k, v)) if !k.trim().is_empty() && !v.trim().is_empty() => {
-            Ok((k.trim().to_string(), v.trim().to_string()))
-        }
-        _ => Err(format!("`{s}` is not of the form NAME=RUN_DIR")),
-    }
+pub fn parse_load(s: &str) -> Result<crate::run::FixedLoad, String> {
+    s.parse().map_err(|e: crate::run::AgentError| e.to_string())
 }
 
 /// `--cfg KEY=VALUE`: a config key and its value as RON text (typed when the config reads it).
@@ -78,7 +73,11 @@ mod tests {
 
     #[test]
     fn loads_need_a_name_and_a_dir() {
-        assert_eq!(parse_load("v=runs/a:b"), Ok(("v".into(), "runs/a:b".into())));
+        let load = crate::run::FixedLoad::new("v", crate::run::AgentSource::agent("runs/a", "b"));
+        assert_eq!(parse_load("v=runs/a:b"), Ok(load));
+        let plain = crate::run::FixedLoad::new("v", crate::run::AgentSource::run("runs/a"));
+        assert_eq!(parse_load(" v = runs/a "), Ok(plain));
+        assert!(parse_load("v=runs/a:").is_err() && parse_load("v=:b").is_err());
         assert!(parse_load("v=").is_err() && parse_load("=d").is_err() && parse_load("v").is_err());
     }
 }

@@ -43,7 +43,7 @@ pub struct TrainArgs {
     pub out: Option<PathBuf>,
     /// Load a fixed agent: `NAME=RUN_DIR` (or `NAME=RUN_DIR:AGENT`).
     #[arg(long = "load", value_name = "NAME=RUN_DIR", value_parser = parse_load)]
-    pub loads: Vec<(String, String)>,
+    pub loads: Vec<crate::run::FixedLoad>,
     #[command(flatten)]
     pub set: SetArgs,
     /// Continue the run in `--out` from its last checkpoint.

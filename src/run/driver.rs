@@ -11,7 +11,7 @@ use super::checkpoint::{self, Checkpoint};
 use super::dir::Summary;
 use super::lock::RunLock;
 use super::record::{FixedSource, Resume, RunRecord};
-use super::trained::{pick_agent, AgentSource};
+use super::trained::{pick_agent, AgentSource, FixedLoad};
 use super::{Dir, Keeper, RunError, CURVES_PERIOD};
 use crate::compile::{Role, Schedule};
 use crate::train::trainer::{policy_table, Trainer, UpdateMetrics};
@@ -24,9 +24,9 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// Text of the spec, copied into the run dir.
     pub spec_text: String,
-    /// Fixed agents: `(agent, run dir)`, optionally `run dir:AGENT` to pick another name.
-    /// A resume reads them from its checkpoint; given again, they must match `run.json`.
-    pub loads: Vec<(String, String)>,
+    /// Fixed agents and the trained agents they are loaded from. A resume reads them from
+    /// its checkpoint; given again, they must match `run.json`.
+    pub loads: Vec<FixedLoad>,
     /// Continue the run in `out` from its last checkpoint.
     pub resume: bool,
     /// A fresh run into an `out` that holds something moves that aside first (to
@@ -63,8 +63,8 @@ pub struct RunOutcome {
 
 /// Check `loads` against the schedule's fixed agents: each names a fixed agent, once, and
 /// every fixed agent is loaded.
-fn check_loads(schedule: &Schedule, loads: &[(String, String)]) -> Result<(), RunError> {
-    for (i, (agent, _)) in loads.iter().enumerate() {
+fn check_loads(schedule: &Schedule, loads: &[FixedLoad]) -> Result<(), RunError> {
+    for (i, FixedLoad { agent, .. }) in loads.iter().enumerate() {
         match schedule.agent_id(agent) {
             None => {
                 let names: Vec<&str> = schedule.agents.iter().map(|a| a.name.as_str()).collect();
@@ -80,14 +80,14 @@ fn check_loads(schedule: &Schedule, loads: &[(String, String)]) -> Result<(), Ru
                     "--load {agent}=...: `{agent}` is not a fixed agent"
                 )));
             }
-            Some(_) if loads[..i].iter().any(|(a, _)| a == agent) => {
+            Some(_) if loads[..i].iter().any(|l| l.agent == *agent) => {
                 return Err(RunError::Refused(format!("--load {agent}=... is given twice")));
             }
             Some(_) => {}
         }
     }
     for a in &schedule.agents {
-        if a.role == Role::Fixed && !loads.iter().any(|(n, _)| *n == a.name) {
+        if a.role == Role::Fixed && !loads.iter().any(|l| l.agent == a.name) {
             return Err(RunError::Refused(format!(
                 "fixed agent `{}` needs --load {}=RUN_DIR",
                 a.name, a.name
@@ -101,11 +101,11 @@ fn check_loads(schedule: &Schedule, loads: &[(String, String)]) -> Result<(), Ru
 /// source's checkpoint (read and hash-checked) and where the agent comes from.
 pub(crate) fn resolve_load(
     env: &str,
-    agent: &str,
-    source: &str,
+    load: &FixedLoad,
 ) -> Result<(Checkpoint, FixedSource), RunError> {
+    let agent = load.agent.as_str();
     let load_error = |source| RunError::Load { agent: agent.to_string(), source };
-    let AgentSource { run: dir, agent: pick } = source.parse().map_err(load_error)?;
+    let AgentSource { run: dir, agent: pick } = &load.source;
     let ck = Dir::new(&dir).checkpoint()?;
     if ck.manifest.env != env {
         return Err(RunError::Refused(format!(
@@ -117,10 +117,10 @@ pub(crate) fn resolve_load(
     let kept = ck.kept_agents();
     // Unnamed, the source's agent of the same name is taken before its only kept one.
     let wanted = pick.as_deref().or(kept.contains(&agent).then_some(agent));
-    let name = pick_agent(&dir, wanted, &kept, &kept).map_err(load_error)?;
+    let name = pick_agent(dir, wanted, &kept, &kept).map_err(load_error)?;
     let fixed = FixedSource {
         agent: agent.to_string(),
-        load: source.to_string(),
+        load: load.source.to_string(),
         from_agent: name,
         checkpoint_sha256: ck.sha256.clone(),
         checkpoint_update: ck.manifest.update,
@@ -132,22 +132,19 @@ pub(crate) fn resolve_load(
 pub(crate) fn fixed_sources(
     schedule: &Schedule,
     env: &str,
-    loads: &[(String, String)],
+    loads: &[FixedLoad],
 ) -> Result<Vec<FixedSource>, RunError> {
     check_loads(schedule, loads)?;
-    loads.iter().map(|(agent, source)| resolve_load(env, agent, source).map(|(_, f)| f)).collect()
+    loads.iter().map(|load| resolve_load(env, load).map(|(_, f)| f)).collect()
 }
 
 /// Load the fixed agents named in `loads` into `trainer`; returns where each came from.
-fn load_fixed(
-    trainer: &mut Trainer,
-    loads: &[(String, String)],
-) -> Result<Vec<FixedSource>, RunError> {
+fn load_fixed(trainer: &mut Trainer, loads: &[FixedLoad]) -> Result<Vec<FixedSource>, RunError> {
     check_loads(&trainer.schedule, loads)?;
     let mut sources = Vec::new();
-    for (agent, source) in loads {
-        let (ck, fixed) = resolve_load(&trainer.env_name, agent, source)?;
-        let id = trainer.schedule.agent_id(agent).unwrap_or(0);
+    for load in loads {
+        let (ck, fixed) = resolve_load(&trainer.env_name, load)?;
+        let id = trainer.schedule.agent_id(&load.agent).unwrap_or(0);
         trainer.agents[id].params = ck.agent_params(&fixed.from_agent, &trainer.policy)?;
         sources.push(fixed);
     }

@@ -20,7 +20,7 @@ pub use plan::{
     plan, plan_with_config, EpsChoice, EpsSource, Plan, PlanError, PlanRequest, Report,
 };
 pub use record::RunRecord;
-pub use trained::{AgentError, AgentSource, RunPolicies, TrainedPolicy};
+pub use trained::{AgentError, AgentSource, FixedLoad, RunPolicies, TrainedPolicy};
 
 use std::path::Path;
 

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::driver::{Flow, Progress, ProgressBar, RunOptions};
-use super::{Dir, RunError};
+use super::{Dir, FixedLoad, RunError};
 use crate::compile::{compile_source, LangError, Schedule};
 use crate::env::{self, EnvError, EnvSpec, NUM_AGENTS};
 use crate::train::{Config, ConfigFile};
@@ -32,8 +32,8 @@ pub struct PlanRequest {
     /// Run dir (default `runs/<spec>-<env>-<seed>`; for a fresh run, when that holds
     /// something, a fresh `runs/<spec>-<env>-<seed>-<UTC stamp>`).
     pub out: Option<PathBuf>,
-    /// Fixed agents: `(agent, run dir)`.
-    pub loads: Vec<(String, String)>,
+    /// Fixed agents and the trained agents they are loaded from.
+    pub loads: Vec<FixedLoad>,
     /// Continue the run in `out`.
     pub resume: bool,
     /// `--cfg KEY=VALUE` config keys (the value in RON), over the config file's.
@@ -348,8 +348,8 @@ fn plan_reading(
     if let Some(stored) = resumed {
         config = stored;
     }
-    for (i, (name, _)) in req.loads.iter().enumerate() {
-        if req.loads[..i].iter().any(|(n, _)| n == name) {
+    for (i, FixedLoad { agent: name, .. }) in req.loads.iter().enumerate() {
+        if req.loads[..i].iter().any(|l| l.agent == *name) {
             return Err(PlanError::Degenerate(format!("--load {name}=… is given twice")));
         }
     }

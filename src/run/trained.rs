@@ -68,6 +68,45 @@ impl std::fmt::Display for AgentSource {
     }
 }
 
+/// A fixed agent of a run and the trained agent it is loaded from, as `--load` names it:
+/// `AGENT=RUN[:AGENT]`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FixedLoad {
+    /// The fixed agent of the run's spec.
+    pub agent: String,
+    /// Where its parameters come from.
+    pub source: AgentSource,
+}
+
+impl FixedLoad {
+    /// Fixed agent `agent` loaded from `source`.
+    pub fn new(agent: impl Into<String>, source: AgentSource) -> Self {
+        FixedLoad { agent: agent.into(), source }
+    }
+}
+
+impl FromStr for FixedLoad {
+    type Err = AgentError;
+
+    /// Split `AGENT=RUN[:AGENT]` at its first `=` (both sides trimmed and non-empty), the
+    /// source as [`AgentSource::from_str`] reads it.
+    fn from_str(text: &str) -> Result<Self, AgentError> {
+        match text.split_once('=') {
+            Some((agent, source)) if !agent.trim().is_empty() && !source.trim().is_empty() => {
+                Ok(FixedLoad::new(agent.trim(), source.trim().parse()?))
+            }
+            _ => Err(AgentError::MalformedLoad { input: text.to_string() }),
+        }
+    }
+}
+
+impl std::fmt::Display for FixedLoad {
+    /// `AGENT=RUN[:AGENT]`, as `--load` takes it (what [`FixedLoad::from_str`] reads).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}={}", self.agent, self.source)
+    }
+}
+
 /// Why an agent of a run dir could not be named or found.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum AgentError {
@@ -78,6 +117,12 @@ pub enum AgentError {
         input: String,
         /// What is wrong with it.
         why: &'static str,
+    },
+    /// The argument is not `NAME=RUN[:AGENT]`.
+    #[error("`{input}` is not of the form NAME=RUN_DIR (or NAME=RUN_DIR:AGENT)")]
+    MalformedLoad {
+        /// The argument as given.
+        input: String,
     },
     /// The run dir has no agent of that name.
     #[error(

@@ -10,7 +10,7 @@ use std::path::Path;
 use super::plan::Plan;
 use super::runner::{state, RunState};
 use super::StudyError;
-use crate::run::{plan_with_config, Dir, PlanRequest, RunRecord};
+use crate::run::{plan_with_config, AgentSource, Dir, FixedLoad, PlanRequest, RunRecord};
 use crate::train::config::ConfigFile;
 
 /// The `rpgc train` request of run `i`: the one place that knows how a planned run becomes
@@ -22,12 +22,9 @@ pub fn request(plan: &Plan, i: usize) -> PlanRequest {
         .loads
         .iter()
         .map(|l| {
-            let dir = plan.runs[l.run].dir.display().to_string();
-            let src = match &l.source_agent {
-                Some(a) => format!("{dir}:{a}"),
-                None => dir,
-            };
-            (l.agent.clone(), src)
+            let source =
+                AgentSource { run: plan.runs[l.run].dir.clone(), agent: l.source_agent.clone() };
+            FixedLoad::new(l.agent.clone(), source)
         })
         .collect();
     PlanRequest {

@@ -77,8 +77,8 @@ pub fn train_args(plan: &Plan, i: usize, from: TrainFrom) -> Vec<String> {
     if let Some(cfg) = request.config {
         args.extend(["--config".into(), cfg.display().to_string()]);
     }
-    for (agent, source) in &request.loads {
-        args.extend(["--load".into(), format!("{agent}={source}")]);
+    for load in &request.loads {
+        args.extend(["--load".into(), load.to_string()]);
     }
     if from == TrainFrom::Checkpoint {
         args.push("--resume".into());
