@@ -11,7 +11,6 @@ use super::plan::Plan;
 use super::runner::{state, RunState};
 use super::StudyError;
 use crate::run::{plan_with_config, AgentSource, Dir, FixedLoad, PlanRequest, RunRecord};
-use crate::train::config::ConfigFile;
 
 /// The `rpgc train` request of run `i`: the one place that knows how a planned run becomes
 /// a training run, planned in memory by the identity check and written out as the child
@@ -44,22 +43,13 @@ pub fn request(plan: &Plan, i: usize) -> PlanRequest {
 }
 
 /// The record run `i` gets when trained now. Its fixed agents' runs must be finished.
-/// Nothing is written: the config file the run will be given is planned from its text, so
+/// Nothing is written: the run is planned with the config its `--config` file will hold, so
 /// `study status` only reads.
 ///
 /// # Errors
 /// The spec, env or config no longer plan, or a source checkpoint cannot be read.
 pub fn expected(plan: &Plan, i: usize) -> Result<RunRecord, StudyError> {
-    let config = match plan.config_file(i) {
-        Some(path) => {
-            let text = super::plan::config_text(&plan.runs[i].config);
-            let file: ConfigFile = crate::train::config::ron_options()
-                .from_str(&text)
-                .map_err(|e| StudyError::io(&path, e))?;
-            Some(file)
-        }
-        None => None,
-    };
+    let config = plan.config_file(i).map(|_| plan.runs[i].config.clone());
     let planned = plan_with_config(&request(plan, i), config).map_err(|e| {
         let (dir, run) = (plan.runs[i].dir.display().to_string(), plan.runs[i].id.clone());
         StudyError::Unplannable { dir, run, source: Box::new(e) }

@@ -109,7 +109,7 @@ pub fn write_config(plan: &Plan, i: usize) -> Result<(), StudyError> {
     match plan.config_file(i) {
         Some(cfg) => {
             plan.check_inside_out(&cfg)?;
-            write_output(&cfg, super::plan::config_text(&plan.runs[i].config).as_bytes())
+            write_output(&cfg, plan.runs[i].config.to_ron().as_bytes())
         }
         None => Ok(()),
     }
@@ -517,7 +517,7 @@ mod tests {
             assert!(!args.contains(&"--resume".to_string()), "{args:?}");
             let config = plan.config_file(i).unwrap();
             assert!(has("--config", &config.display().to_string()), "{args:?}");
-            let text = crate::study::plan::config_text(&run.config);
+            let text = run.config.to_ron();
             assert!(text.contains("ent_coef: 0.01") && text.contains("num_envs: 8"), "{text}");
             let request = super::super::identity::request(&plan, i);
             assert_eq!((request.seed, request.updates), (Some(3), Some(7)));

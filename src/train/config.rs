@@ -260,46 +260,84 @@ struct ConfigRecord {
     record_policies: bool,
 }
 
-/// A config file: any subset of [`Config`]'s fields; unknown keys are errors.
-#[derive(Clone, Debug, Default, Deserialize)]
+/// A config file: any subset of [`Config`]'s fields; unknown keys are errors. Written
+/// back ([`ConfigFile::to_ron`]) with only the keys it sets.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConfigFile {
+    #[serde(skip_serializing_if = "Option::is_none")]
     seed: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     updates: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     num_envs: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     rollout_len: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     lookahead: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     base_optimizer: Option<Optimizer>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     manipulator_optimizer: Option<Optimizer>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     critic_optimizer: Option<Optimizer>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     adam_eps: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     manipulator_lr: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     base_lr: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     lookahead_lr: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     critic_lr: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     gamma: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     gae_lambda: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     dice_lambda: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     vf_coef: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     ent_coef: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     manipulator_max_grad_norm: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     partner_play: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     base_advantage_shift: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     reuse_lookahead_rollouts: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     append_legal: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     shaped_reward_factor: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     checkpoint_every: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     hidden: Option<Vec<usize>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     activation: Option<Activation>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     max_memory_gib: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     env_options: Option<BTreeMap<String, f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     continue_episodes: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     base_adam_eps_root: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     adam_eps_root: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     manipulator_adam_eps: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     base_max_grad_norm: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     critic_max_grad_norm: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     value_clip: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     record_policies: Option<bool>,
 }
 
@@ -312,6 +350,29 @@ const REFERENCE_PRESETS: [(&str, &str); 4] = [
     ("overcooked", include_str!("../../configs/reference/overcooked.ron")),
     ("hanabi", include_str!("../../configs/reference/hanabi.ron")),
 ];
+
+impl ConfigFile {
+    /// Whether it sets no key.
+    pub fn is_empty(&self) -> bool {
+        *self == ConfigFile::default()
+    }
+
+    /// As a config file's text: the keys it sets, one per line, in RON with implicit `Some`
+    /// (what [`ron_options`] reads back to this same value).
+    pub fn to_ron(&self) -> String {
+        let pretty = ron::ser::PrettyConfig::default()
+            .extensions(ron::extensions::Extensions::IMPLICIT_SOME);
+        // Serializing plain data (numbers, names, lists and maps of them) cannot fail.
+        let mut text = ron::ser::to_string_pretty(self, pretty).unwrap_or_default();
+        text.push('\n');
+        text
+    }
+
+    /// Whether it records every agent's policies each update (`record_policies`), when set.
+    pub fn record_policies(&self) -> Option<bool> {
+        self.record_policies
+    }
+}
 
 impl ConfigFile {
     /// The reference implementation's settings for env family `family`, if it has them.

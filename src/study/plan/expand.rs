@@ -101,8 +101,17 @@ pub(super) fn group_order(path: &Path, study: &StudyFile) -> Result<Vec<usize>, 
     }
 }
 
-/// The group's config keys at `budget` (the budget's keys win), as one config file's text.
-pub fn config_text(config: &BTreeMap<String, ron::Value>) -> String {
+/// A run's config keys as the study file writes them (a group's, its sweep point's and its
+/// budget's, the budget's winning), read as the config they set: the study file's RON values
+/// become the run's typed config once, here.
+pub(super) fn config_of(
+    config: &BTreeMap<String, ron::Value>,
+) -> Result<ConfigFile, ron::error::SpannedError> {
+    crate::train::config::ron_options().from_str(&config_text(config))
+}
+
+/// Config keys as one config file's text, each value as the study file wrote it.
+fn config_text(config: &BTreeMap<String, ron::Value>) -> String {
     let fields: Vec<String> = config
         .iter()
         .map(|(k, v)| match v {
@@ -209,12 +218,13 @@ pub(super) fn expand_group(
                 spec: base.join(&group.spec),
                 env: env.clone(),
                 sets: group.set.iter().map(|(k, v)| (k.clone(), *v)).collect(),
-                config: group.config.clone(),
+                config: ConfigFile::default(),
                 loads: Vec::new(),
                 updates,
                 point: BTreeMap::new(),
                 dir: PathBuf::new(),
             };
+            let mut config = group.config.clone();
             for ((key, values), &i) in axes.iter().zip(p) {
                 let v = &values[i];
                 match key {
@@ -223,7 +233,7 @@ pub(super) fn expand_group(
                         run.sets.push((k.clone(), number(path, &key.to_string(), v)?));
                     }
                     SweepKey::Config(k) => {
-                        run.config.insert(k.clone(), v.clone());
+                        config.insert(k.clone(), v.clone());
                     }
                     SweepKey::Load(_) => {}
                 }
@@ -235,7 +245,11 @@ pub(super) fn expand_group(
                 run.id.push_str(&format!("-{}{sep}{text}", key.name()));
                 run.point.insert(key.clone(), text);
             }
-            run.config.extend(budget.config.clone());
+            config.extend(budget.config.clone());
+            // Checked by `check_config` with these same keys: an error here names the group.
+            run.config = config_of(&config).map_err(|e| {
+                StudyError::at(path, &format!("runs[{g}].config"), e.code.to_string())
+            })?;
             with_budget_sets(&mut run.sets, budget);
             run.id.push_str(&format!("-s{seed}"));
             run.loads = resolve_loads(path, study, g, &run, runs)?;

@@ -12,11 +12,11 @@ use super::file::{self, Budget, Evaluation, Figure, Group, StudyFile, SweepKey, 
 use super::StudyError;
 use crate::compile::Role;
 use crate::train::config::MAX_UPDATES;
+use crate::train::ConfigFile;
 
 mod expand;
 mod validate;
 
-pub use expand::config_text;
 use expand::*;
 pub use validate::EVAL_MEMORY_GIB;
 use validate::*;
@@ -47,8 +47,9 @@ pub struct PlannedRun {
     pub env: String,
     /// `--set` params.
     pub sets: Vec<(String, f64)>,
-    /// Config keys (become the run's `--config` file).
-    pub config: BTreeMap<String, ron::Value>,
+    /// Its config: the group's keys, its sweep point's and its budget's, the budget's
+    /// winning (written as the run's `--config` file when it sets any).
+    pub config: ConfigFile,
     /// Fixed agents.
     pub loads: Vec<PlannedLoad>,
     /// `--updates`.
@@ -63,7 +64,7 @@ impl PlannedRun {
     /// Whether its config records every agent's policies each update (`record_policies`),
     /// which a claim's `Swings` reads.
     pub fn records_policies(&self) -> bool {
-        matches!(self.config.get("record_policies"), Some(ron::Value::Bool(true)))
+        self.config.record_policies() == Some(true)
     }
 }
 
@@ -296,6 +297,31 @@ pub fn split_cohort(name: &str) -> (&str, Vec<(&str, &str)>) {
 mod tests {
     use std::path::PathBuf;
 
+    /// A study run's config is planned once, typed, and its `--config` file is that value
+    /// written out: the file a run's process reads back is the config the identity check
+    /// planned with, for every run of every shipped study.
+    #[test]
+    fn every_shipped_run_reads_back_the_config_it_was_planned_with() {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let mut configured = 0;
+        for entry in std::fs::read_dir(root.join("studies")).unwrap() {
+            let path = entry.unwrap().path();
+            let file = super::super::file::read(&path).unwrap();
+            for budget in file.budgets.keys() {
+                let tmp = tempfile::tempdir().unwrap();
+                let plan = super::plan(&path, budget, Some(tmp.path())).unwrap();
+                for run in plan.runs.iter().filter(|r| !r.config.is_empty()) {
+                    configured += 1;
+                    let text = run.config.to_ron();
+                    let back: crate::train::ConfigFile =
+                        crate::train::config::ron_options().from_str(&text).unwrap();
+                    assert_eq!(back, run.config, "{} {budget} {}:\n{text}", path.display(), run.id);
+                }
+            }
+        }
+        assert!(configured > 50, "runs with a config: {configured}");
+    }
+
     /// A spec's `param eps` trains as the spec writes it unless something sets it, while the
     /// paper's partner-play weight is a per-env hyperparameter: so every run of a shipped
     /// study whose spec declares `eps` states it (`set: {"eps": …}` or config
@@ -321,7 +347,7 @@ mod tests {
                     }
                     checked += 1;
                     let set = run.sets.iter().any(|(k, _)| k == "eps");
-                    if !set && !run.config.contains_key("partner_play") {
+                    if !set && run.config.partner_play().is_none() {
                         unstated.push(format!("{} {budget} {}", path.display(), run.id));
                     }
                 }

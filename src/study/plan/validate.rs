@@ -281,8 +281,7 @@ pub(super) fn check_config(
     config: &BTreeMap<String, ron::Value>,
     note: &str,
 ) -> Result<(), StudyError> {
-    crate::train::config::ron_options()
-        .from_str::<crate::train::ConfigFile>(&config_text(config))
+    config_of(config)
         .map(drop)
         .map_err(|e| StudyError::at(path, field, format!("{}{note}", e.code)))
 }
