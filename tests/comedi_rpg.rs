@@ -54,7 +54,8 @@ fn comedi_rpg_trains_on_a_matrix_game_and_on_storm() {
                 let g = norm(who).unwrap_or_else(|| panic!("{env}: no step of {who}"));
                 assert!(g.is_finite() && g > 0.0, "{env}: {who}'s gradient {g}");
             }
-            let mixed = m.returns.iter().filter(|(label, _)| label.contains("mixed outer"));
+            let mixed = (m.returns.iter())
+                .filter(|(key, _)| key.kind == rpgc::compile::SeriesKind::MixedOuter);
             assert_eq!(mixed.count(), 2, "{env}: the outer mixed group's parts are logged");
         }
         assert_ne!(before[c], *t.params(c), "{env}: c did not move");

@@ -607,7 +607,7 @@ fn mistyped_names_in_a_study_are_refused_with_the_nearest_one() {
     study_refused(
         &study("updates: 1", &selfplay, curves),
         "figures[0].rows[0]",
-        "no series `p|p (innr)` (did you mean `p|p (inner)`?)",
+        "`p|p (innr)` is not a return series (did you mean `p|p (inner)`?)",
     );
     let attack = |load: &str| {
         format!(

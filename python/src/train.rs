@@ -118,7 +118,9 @@ pub fn train(
             let stop = &stop;
             let worker = scope.spawn(move || {
                 let mut observer = |p: Progress<'_>| {
-                    let returns = p.metrics.returns.clone();
+                    // Python names a series by its label.
+                    let returns =
+                        (p.metrics.returns.iter()).map(|(key, r)| (key.to_string(), *r)).collect();
                     let _ = tx.send(Update { done: p.done, total: p.total, returns });
                     if stop.load(Ordering::Relaxed) {
                         Flow::Stop

@@ -501,4 +501,42 @@ adversary_m -> (victim, adversary)      : -1
             .expect("warning only");
         assert_eq!(ok.warnings.problems[0].code, Code::Untrained);
     }
+
+    /// A series key reads back from its label, for every series of every shipped spec, and
+    /// the label's parts are the ones the language names (hand-written labels below).
+    #[test]
+    fn series_keys_read_back_from_their_labels() {
+        let mut checked = 0;
+        for (name, src) in builtin::BUILTIN_SPECS.iter().chain(builtin::COMEDI_SPECS) {
+            let schedule = compile_source(name, src, &[]).unwrap();
+            for key in schedule.series_keys() {
+                assert_eq!(key.to_string().parse::<SeriesKey>(), Ok(key.clone()), "{name}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 20, "series checked: {checked}");
+        let mixed: SeriesKey = "{c,x}~>c|c (mixed outer) (before)".parse().unwrap();
+        assert_eq!(mixed.seats, ["{c,x}~>c".to_string(), "c".to_string()]);
+        assert_eq!((mixed.kind, mixed.part), (SeriesKind::MixedOuter, Some(Part::Before)));
+        let whole: SeriesKey = "p|p (outer)".parse().unwrap();
+        assert_eq!((whole.kind, whole.part), (SeriesKind::Outer, None));
+        assert_eq!(whole.with_part(Part::After).to_string(), "p|p (outer) (after)");
+        let near = "p|p (innr)".parse::<SeriesKey>().unwrap_err();
+        assert_eq!(near.near.as_deref(), Some("p|p (inner)"));
+        for bad in ["p|p", "p (inner)", "|p (inner)", "p| (outer)", "p|q|r (inner)", ""] {
+            assert!(bad.parse::<SeriesKey>().is_err(), "{bad:?} read as a series");
+        }
+    }
+
+    /// Maps keyed by series list them in their labels' order, the order metrics and
+    /// summaries have always been written in.
+    #[test]
+    fn series_keys_order_as_their_labels() {
+        let labels = ["q|p (inner)", "p|p (outer)", "p|q (inner)", "{a,b}~>p|p (mixed)"];
+        let keys: std::collections::BTreeSet<SeriesKey> =
+            labels.iter().map(|l| l.parse().unwrap()).collect();
+        let mut sorted = labels.to_vec();
+        sorted.sort_unstable();
+        assert_eq!(keys.iter().map(ToString::to_string).collect::<Vec<_>>(), sorted);
+    }
 }

@@ -93,6 +93,148 @@ pub enum Part {
     After,
 }
 
+impl Part {
+    /// The word a series label writes for it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Part::Before => "before",
+            Part::After => "after",
+        }
+    }
+}
+
+/// The rollouts a return series reads, as its label names them: a group's kind, and
+/// whether its episodes switch agents (`mixed`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SeriesKind {
+    /// An inner group's rollouts.
+    Inner,
+    /// An outer group's rollouts (after the lookahead).
+    Outer,
+    /// An inner group with a switch step.
+    Mixed,
+    /// An outer group with a switch step.
+    MixedOuter,
+}
+
+impl SeriesKind {
+    const ALL: [SeriesKind; 4] =
+        [SeriesKind::Inner, SeriesKind::Outer, SeriesKind::Mixed, SeriesKind::MixedOuter];
+
+    /// The word a series label writes for it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SeriesKind::Inner => "inner",
+            SeriesKind::Outer => "outer",
+            SeriesKind::Mixed => "mixed",
+            SeriesKind::MixedOuter => "mixed outer",
+        }
+    }
+}
+
+/// One return series of a run's metrics: a rollout group's two seats, its kind, and for a
+/// group with a switch step the part of its episodes (whole episodes when `None`). Files,
+/// displays and study files write it as its label, `p|p (outer)` or
+/// `{c,x}~>c|c (mixed) (before)` ([`Schedule::series_keys`] lists a schedule's); everything
+/// else compares the typed key.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(into = "String", try_from = "String")]
+pub struct SeriesKey {
+    /// Each seat as the label writes it: the agent's name, or `{a,b}~>c` for a seat whose
+    /// agent switches (the agents before the switch, then the one from it).
+    pub seats: [String; 2],
+    /// The group's kind.
+    pub kind: SeriesKind,
+    /// The part of each episode, for a group with a switch step.
+    pub part: Option<Part>,
+}
+
+impl SeriesKey {
+    /// The same group's series of part `part` of its episodes.
+    pub fn with_part(&self, part: Part) -> SeriesKey {
+        SeriesKey { part: Some(part), ..self.clone() }
+    }
+}
+
+impl std::fmt::Display for SeriesKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}|{} ({})", self.seats[0], self.seats[1], self.kind.as_str())?;
+        match self.part {
+            Some(part) => write!(f, " ({})", part.as_str()),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Text that is not a return series' label.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "`{text}` is not a return series{}: write SEAT|SEAT (KIND), KIND one of inner, outer, \
+     mixed, mixed outer, and for a mixed group optionally ` (before)` or ` (after)`",
+    near.as_ref().map_or(String::new(), |n| format!(" (did you mean `{n}`?)"))
+)]
+pub struct SeriesKeyError {
+    /// The text given.
+    pub text: String,
+    /// The label it nearly is, where only its kind is misspelt.
+    pub near: Option<String>,
+}
+
+impl std::str::FromStr for SeriesKey {
+    type Err = SeriesKeyError;
+
+    fn from_str(text: &str) -> Result<Self, SeriesKeyError> {
+        let bad = |near| SeriesKeyError { text: text.to_string(), near };
+        let (rest, part) = [Part::Before, Part::After]
+            .into_iter()
+            .find_map(|p| text.strip_suffix(&format!(" ({})", p.as_str())).map(|r| (r, Some(p))))
+            .filter(|(rest, _)| rest.ends_with(')'))
+            .unwrap_or((text, None));
+        let (seats, kind) =
+            rest.strip_suffix(')').and_then(|r| r.rsplit_once(" (")).ok_or_else(|| bad(None))?;
+        let (a, b) = seats.split_once('|').ok_or_else(|| bad(None))?;
+        if a.is_empty() || b.is_empty() || b.contains('|') {
+            return Err(bad(None));
+        }
+        let Some(kind) = SeriesKind::ALL.into_iter().find(|k| k.as_str() == kind) else {
+            let names = SeriesKind::ALL.map(SeriesKind::as_str);
+            let near = crate::diag::did_you_mean(kind, names.into_iter())
+                .and_then(|k| SeriesKind::ALL.into_iter().find(|x| x.as_str() == k))
+                .map(|kind| SeriesKey { seats: [a.into(), b.into()], kind, part }.to_string());
+            return Err(bad(near));
+        };
+        Ok(SeriesKey { seats: [a.to_string(), b.to_string()], kind, part })
+    }
+}
+
+impl From<SeriesKey> for String {
+    fn from(key: SeriesKey) -> String {
+        key.to_string()
+    }
+}
+
+impl TryFrom<String> for SeriesKey {
+    type Error = SeriesKeyError;
+
+    fn try_from(text: String) -> Result<Self, SeriesKeyError> {
+        text.parse()
+    }
+}
+
+impl PartialOrd for SeriesKey {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for SeriesKey {
+    /// By label text, so that maps keyed by series list them in the order their files
+    /// have always had.
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.to_string().cmp(&other.to_string())
+    }
+}
+
 /// `weight · (return of seat `seat` in group `group`)`, one summand of a learner's objective
 /// (to be maximized). An unpinned edge `L -> (O, P) : w` yields two terms of weight `w / 2`,
 /// one per seat order; with `O == P` both terms name the same group. In a group with a
@@ -218,11 +360,11 @@ impl Schedule {
         self.learners.iter().find(|l| l.agent == agent)
     }
 
-    /// Rollout group `g`'s label in metrics: `seat0|seat1 (inner)` or `(outer)`; in a group
-    /// with a switch step each mixed seat written `{c,x}~>c` (the language's `c | x ~> c`,
-    /// with `,` rather than the language's `|`, which separates the seats of a label) and
-    /// the kind `(mixed)` or `(mixed outer)`.
-    pub fn group_label(&self, g: usize) -> String {
+    /// Rollout group `g`'s return series (whole episodes): label `seat0|seat1 (inner)` or
+    /// `(outer)`; in a group with a switch step each mixed seat written `{c,x}~>c` (the
+    /// language's `c | x ~> c`, with `,` rather than the language's `|`, which separates the
+    /// seats of a label) and the kind `(mixed)` or `(mixed outer)`.
+    pub fn series_key(&self, g: usize) -> SeriesKey {
         let grp = &self.groups[g];
         let name = |a: AgentId| self.agents[a].name.as_str();
         let seat = |s: usize| {
@@ -233,27 +375,32 @@ impl Schedule {
             format!("{{{}}}~>{}", before.join(","), name(grp.seats[s]))
         };
         let kind = match (grp.has_switch(), grp.kind) {
-            (false, GroupKind::Inner) => "inner",
-            (false, GroupKind::Outer) => "outer",
-            (true, GroupKind::Inner) => "mixed",
-            (true, GroupKind::Outer) => "mixed outer",
+            (false, GroupKind::Inner) => SeriesKind::Inner,
+            (false, GroupKind::Outer) => SeriesKind::Outer,
+            (true, GroupKind::Inner) => SeriesKind::Mixed,
+            (true, GroupKind::Outer) => SeriesKind::MixedOuter,
         };
-        format!("{}|{} ({kind})", seat(0), seat(1))
+        SeriesKey { seats: [seat(0), seat(1)], kind, part: None }
+    }
+
+    /// Rollout group `g`'s label in metrics: its [`Schedule::series_key`] as text.
+    pub fn group_label(&self, g: usize) -> String {
+        self.series_key(g).to_string()
     }
 
     /// Every return series a run of this schedule can write to its metrics: each rollout
-    /// group's label, and for a group with a switch step also its parts before and after
-    /// the switch (a rollout whose episodes never reach a switch records the whole label).
-    pub fn series_labels(&self) -> Vec<String> {
-        let mut labels = Vec::new();
+    /// group's, and for a group with a switch step also its parts before and after the
+    /// switch (a rollout whose episodes never reach a switch records the whole group's).
+    pub fn series_keys(&self) -> Vec<SeriesKey> {
+        let mut keys = Vec::new();
         for (g, grp) in self.groups.iter().enumerate() {
-            let label = self.group_label(g);
+            let key = self.series_key(g);
             if grp.has_switch() {
-                labels.extend(["before", "after"].map(|part| format!("{label} ({part})")));
+                keys.extend([Part::Before, Part::After].map(|part| key.with_part(part)));
             }
-            labels.push(label);
+            keys.push(key);
         }
-        labels
+        keys
     }
 
     /// Checks what [`Phase`] promises the trainer, for a schedule that [`crate::compile`]

@@ -29,6 +29,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::RunError;
+use crate::compile::SeriesKey;
 use crate::io::write_atomic;
 use crate::train::config::{input_reason, ron_error, ron_options};
 use crate::train::{Config, UpdateMetrics};
@@ -99,8 +100,8 @@ pub struct Dir {
     root: PathBuf,
 }
 
-/// Each rollout group's returns over updates: label → `(update, [seat 0, seat 1])`.
-pub type ReturnCurves = BTreeMap<String, Vec<(usize, [f64; 2])>>;
+/// Each return series over updates: series → `(update, [seat 0, seat 1])`.
+pub type ReturnCurves = BTreeMap<SeriesKey, Vec<(usize, [f64; 2])>>;
 
 /// What `summary.json` says: the trainer's `f32`s widened to `f64` (as the file has always
 /// written them), read back as the file's decimal text reads in `f64`, which is what study
@@ -118,7 +119,7 @@ pub struct Summary {
     /// Both seats' mean return per rollout group at the last update (`None`: not finite,
     /// which JSON writes as `null`).
     #[serde(default)]
-    pub returns: BTreeMap<String, [Option<f64>; 2]>,
+    pub returns: BTreeMap<SeriesKey, [Option<f64>; 2]>,
     /// Updates done.
     pub updates: usize,
 }
@@ -164,7 +165,7 @@ pub type PolicyPaths = BTreeMap<String, Vec<[Vec<f64>; 2]>>;
 #[derive(Deserialize)]
 struct ReturnsLine {
     update: usize,
-    returns: Vec<(String, [Option<f64>; 2])>,
+    returns: Vec<(SeriesKey, [Option<f64>; 2])>,
 }
 
 /// The metrics file of a run being trained, open for appending one record per update.

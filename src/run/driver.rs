@@ -392,12 +392,12 @@ pub fn write_curves(run: &Dir) -> Result<(), RunError> {
     for m in run.metrics()? {
         for (label, r) in &m.returns {
             let x = m.update as f64;
-            match series.iter_mut().find(|s| s.name == *label) {
+            let name = label.to_string();
+            match series.iter_mut().find(|s| s.name == name) {
                 Some(s) => s.points.push((x, f64::from(r[0]))),
-                None => series.push(crate::plot::Series {
-                    name: label.clone(),
-                    points: vec![(x, f64::from(r[0]))],
-                }),
+                None => {
+                    series.push(crate::plot::Series { name, points: vec![(x, f64::from(r[0]))] })
+                }
             }
         }
     }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use super::driver::{Flow, Progress, ProgressBar, RunOptions};
 use super::{Dir, FixedLoad, RunError};
-use crate::compile::{compile_source, LangError, Schedule};
+use crate::compile::{compile_source, LangError, Schedule, SeriesKey};
 use crate::env::{self, EnvError, EnvSpec, NUM_AGENTS};
 use crate::train::{Config, ConfigFile};
 
@@ -68,7 +68,7 @@ pub struct Report {
     /// Updates done.
     pub updates: usize,
     /// Both seats' mean return per rollout group at the last update (`None`: not finite).
-    pub returns: BTreeMap<String, [Option<f64>; NUM_AGENTS]>,
+    pub returns: BTreeMap<SeriesKey, [Option<f64>; NUM_AGENTS]>,
     /// Matrix games: every agent's policy in both seats.
     pub policies: BTreeMap<String, [Vec<f32>; NUM_AGENTS]>,
     /// The run dir.

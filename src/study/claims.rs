@@ -811,8 +811,10 @@ mod tests {
     /// random (0.2, 0.3 against 0.1), but the contrast (above 0.5) never emerged.
     #[test]
     fn a_hold_without_its_contrast_says_so() {
-        let q =
-            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let q = Quantity::Training {
+            group: "g".into(),
+            series: Series { group: "x|x (inner)".parse().unwrap(), seat: 0 },
+        };
         let random = Quantity::Random { metric: Metric::Return };
         let contrast = Predicate::Compare(q.clone(), Cmp::Above, Quantity::Value(0.5));
         let c =
@@ -828,8 +830,10 @@ mod tests {
 
     #[test]
     fn a_random_baseline_is_compared_at_every_seed() {
-        let q =
-            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let q = Quantity::Training {
+            group: "g".into(),
+            series: Series { group: "x|x (inner)".parse().unwrap(), seat: 0 },
+        };
         let c =
             claim(Predicate::Compare(q, Cmp::Above, Quantity::Random { metric: Metric::Return }));
         assert_eq!(judge(&c, &fake(&[], &[0.2, 0.3])).verdict, Verdict::Holds);
@@ -841,8 +845,10 @@ mod tests {
     /// shown to be at most; with 0.01 (noise 0.03) it is above.
     #[test]
     fn a_difference_within_noise_is_no_difference() {
-        let q =
-            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let q = Quantity::Training {
+            group: "g".into(),
+            series: Series { group: "x|x (inner)".parse().unwrap(), seat: 0 },
+        };
         let random = || Quantity::Random { metric: Metric::Return };
         let above = claim(Predicate::Compare(q.clone(), Cmp::Above, random()));
         let at_most = claim(Predicate::Compare(q, Cmp::AtMost, random()));
@@ -898,8 +904,10 @@ mod tests {
     /// by 3 standard errors (0.06), 0.5 ± 0.02 is not, and an exact 0.41 is not.
     #[test]
     fn between_allows_the_value_s_noise_at_its_bounds() {
-        let q =
-            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let q = Quantity::Training {
+            group: "g".into(),
+            series: Series { group: "x|x (inner)".parse().unwrap(), seat: 0 },
+        };
         let c = claim(Predicate::Between(q, 0.2, 0.4));
         let at = |ret: f64, se: f64| judge(&c, &Fake { ret_se: se, ..fake(&[], &[ret]) }).verdict;
         assert_eq!(at(0.45, 0.02), Verdict::Holds);
@@ -914,8 +922,10 @@ mod tests {
     /// random pair's one value serves every seed. Its figures keep every measured seed.
     #[test]
     fn a_claim_is_judged_where_all_its_quantities_were_measured() {
-        let q =
-            Quantity::Training { group: "g".into(), series: Series { group: "x".into(), seat: 0 } };
+        let q = Quantity::Training {
+            group: "g".into(),
+            series: Series { group: "x|x (inner)".parse().unwrap(), seat: 0 },
+        };
         let c = claim(Predicate::All(vec![
             Predicate::Compare(prob(vec![0]), Cmp::Above, q),
             Predicate::Compare(

@@ -21,7 +21,7 @@ use crate::eval::stats::{bootstrap_ci, MeanCi};
 use crate::eval::{self, Cell, Metric, Seating};
 use crate::plot::{self, PlotError};
 
-type Curves = BTreeMap<String, Vec<(usize, [f64; 2])>>;
+type Curves = crate::run::ReturnCurves;
 
 /// The fewest seeds an interval over seeds is drawn for: over fewer, a bootstrap interval has
 /// (nearly) zero width or misleads, so figures show each seed's own value instead.
@@ -738,20 +738,25 @@ mod tests {
         assert_ne!(labels[0], labels[1]);
     }
 
-    /// One run's curve of group `x`: seat 0 `run + update / 10`, seat 1 its negative.
+    /// The series the synthetic curves are of.
+    fn series_x() -> crate::compile::SeriesKey {
+        "x|x (inner)".parse().unwrap()
+    }
+
+    /// One run's curve of series `x|x (inner)`: seat 0 `run + update / 10`, seat 1 its negative.
     fn synthetic_curves(plan: &Plan) -> Vec<Curves> {
         (0..plan.runs.len())
             .map(|i| {
                 let points =
                     (0..4).map(|u| (u, [i as f64 + u as f64 / 10.0, -(i as f64)])).collect();
-                Curves::from([("x".to_string(), points)])
+                Curves::from([(series_x(), points)])
             })
             .collect()
     }
 
     #[test]
     fn curves_below_five_seeds_are_each_seeds_line_and_from_five_a_band() {
-        let row = || vec![("ad".to_string(), Series { group: "x".into(), seat: 0 })];
+        let row = || vec![("ad".to_string(), Series { group: series_x(), seat: 0 })];
         // storm_diversity at paper, cut to 3 seeds.
         let (mut plan, _tmp) = shipped("storm_diversity", "paper");
         plan.runs.retain(|r| r.seed < 3);

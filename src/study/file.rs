@@ -257,8 +257,8 @@ impl Evaluation {
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Series {
-    /// Rollout group label as the trainer writes it, e.g. `p|p (outer)`.
-    pub group: String,
+    /// The return series, written as its label, e.g. `p|p (outer)`.
+    pub group: crate::compile::SeriesKey,
     /// Seat whose return is read.
     #[serde(default)]
     pub seat: usize,
@@ -371,9 +371,40 @@ pub fn read(path: &Path) -> Result<StudyFile, StudyError> {
         };
         StudyError::at(path, "", reason)
     })?;
-    crate::train::config::ron_options()
-        .from_str(&text)
-        .map_err(|e| StudyError::at(path, "", crate::train::config::ron_error(&e)))
+    let refused = |field: &str, e: ron::error::SpannedError| {
+        StudyError::at(path, field, crate::train::config::ron_error(&e))
+    };
+    let options = crate::train::config::ron_options();
+    let mut de =
+        ron::Deserializer::from_str_with_options(&text, &options).map_err(|e| refused("", e))?;
+    // Through the path tracker, so that a value of the wrong kind is named by its field
+    // (`figures[0].rows[0][1].group`) as well as its position.
+    let file = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let field = field_path(e.path());
+        refused(&field, de.span_error(e.into_inner()))
+    })?;
+    de.end().map_err(|e| refused("", de.span_error(e)))?;
+    Ok(file)
+}
+
+/// A study file's field as its errors name it, `figures[0].rows[0][1].group`: fields and
+/// indices, without the enum variants between them (the plan's checks name fields so too).
+fn field_path(path: &serde_path_to_error::Path) -> String {
+    use serde_path_to_error::Segment;
+    let mut field = String::new();
+    for segment in path.iter() {
+        match segment {
+            Segment::Seq { index } => field.push_str(&format!("[{index}]")),
+            Segment::Map { key } => {
+                if !field.is_empty() {
+                    field.push('.');
+                }
+                field.push_str(key);
+            }
+            Segment::Enum { .. } | Segment::Unknown => {}
+        }
+    }
+    field
 }
 
 #[cfg(test)]

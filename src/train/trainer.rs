@@ -43,7 +43,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{Config, MaxGradNorm, Optimizer as OptimizerChoice};
 use super::TrainError;
-use crate::compile::{AgentId, GroupId, Part, Phase, Role, RolloutGroup, Schedule};
+use crate::compile::{AgentId, GroupId, Part, Phase, Role, RolloutGroup, Schedule, SeriesKey};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
 use crate::nn::{self, MlpSpec, NnError, OptState, Params, Workspace};
 use crate::rl::{
@@ -66,7 +66,7 @@ pub struct UpdateMetrics {
     pub wall_s: f64,
     /// Mean episode return of both seats, per rollout group (`"seat0|seat1"`, inner/outer),
     /// from the group's latest rollout.
-    pub returns: Vec<(String, [f32; 2])>,
+    pub returns: Vec<(SeriesKey, [f32; 2])>,
     /// Surrogate loss per learner (`−mean(log π · Â)` for bases, the weighted outer
     /// objective estimate for manipulators) and value loss per critic.
     #[serde(default)]
@@ -570,14 +570,14 @@ impl Trainer {
     /// episodes, or before and from the switch in a group with a switch step.
     fn record_returns(&self, metrics: &mut UpdateMetrics) {
         for (g, group) in self.groups.iter().enumerate() {
-            let (r, label) = (&group.rollout, self.group_label(g));
+            let (r, key) = (&group.rollout, self.schedule.series_key(g));
             if !r.has_switches() {
-                metrics.returns.push((label, [r.mean_return(0), r.mean_return(1)]));
+                metrics.returns.push((key, [r.mean_return(0), r.mean_return(1)]));
                 continue;
             }
-            for (part, name) in [(Part::Before, "before"), (Part::After, "after")] {
+            for part in [Part::Before, Part::After] {
                 let means = [0, 1].map(|s| r.mean_part_return(s, part));
-                metrics.returns.push((format!("{label} ({name})"), means));
+                metrics.returns.push((key.with_part(part), means));
             }
         }
     }

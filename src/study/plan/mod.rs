@@ -222,7 +222,7 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
     check_budget(path, base, &study, budget, &b)?;
     let order = group_order(path, &study)?;
     let mut agents: Vec<Vec<(String, Role)>> = vec![Vec::new(); study.runs.len()];
-    let mut series: Vec<Vec<String>> = vec![Vec::new(); study.runs.len()];
+    let mut series: Vec<Vec<crate::compile::SeriesKey>> = vec![Vec::new(); study.runs.len()];
     for &g in &order {
         (agents[g], series[g]) = check_group(path, base, &study, g, (budget, &b), &agents)?;
     }

@@ -20,7 +20,7 @@ pub(super) fn check_group(
     g: usize,
     (budget_name, budget): (&str, &Budget),
     agents: &[Vec<(String, Role)>],
-) -> Result<(GroupAgents, Vec<String>), StudyError> {
+) -> Result<(GroupAgents, Vec<crate::compile::SeriesKey>), StudyError> {
     let group = &study.runs[g];
     let field = |f: &str| format!("runs[{g}].{f}");
     let spec = base.join(&group.spec);
@@ -87,7 +87,7 @@ pub(super) fn check_group(
     let own: Vec<(String, Role)> =
         schedule.agents.iter().map(|a| (a.name.clone(), a.role.clone())).collect();
     check_loads(path, study, g, &spec, &own, agents)?;
-    Ok((own, schedule.series_labels()))
+    Ok((own, schedule.series_keys()))
 }
 
 /// ` (did you mean `NAME`?)` for the candidate nearest `name` when it is a plausible typo,
@@ -445,7 +445,7 @@ pub(super) fn fragment(v: &ron::Value) -> String {
 pub(super) fn check_report_names(
     plan: &Plan,
     agents: &[Vec<(String, Role)>],
-    series: &[Vec<String>],
+    series: &[Vec<crate::compile::SeriesKey>],
 ) -> Result<(), StudyError> {
     let s = &plan.file;
     let index =
@@ -496,13 +496,14 @@ pub(super) fn check_report_names(
         }
         let known = &series[index(group)];
         if !known.contains(&x.group) {
+            let known: Vec<String> = known.iter().map(ToString::to_string).collect();
             return Err(StudyError::at(
                 &plan.path,
                 &field,
                 format!(
                     "group `{group}` writes no series `{}`{}; it writes {}",
                     x.group,
-                    near(&x.group, known.iter().map(String::as_str)),
+                    near(&x.group.to_string(), known.iter().map(String::as_str)),
                     known.iter().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", ")
                 ),
             ));

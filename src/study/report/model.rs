@@ -435,7 +435,7 @@ mod tests {
     /// 20 updates of each series at its constant return, both seats alike.
     fn constant(series: &[(&str, f64)]) -> Curves {
         let points = |v: f64| (0..20).map(|u| (u, [v, v])).collect();
-        series.iter().map(|(s, v)| (s.to_string(), points(*v))).collect()
+        series.iter().map(|(s, v)| (s.parse().unwrap(), points(*v))).collect()
     }
 
     /// A hand-made study's data: `ad`'s bases play themselves at 0.6 and 0.4 (self-play

@@ -247,7 +247,7 @@ fn table(t: &TableDoc, md: &mut String) {
                     md,
                     "| {} | `{}` seat {} | {} | {} |",
                     escape(&r.group),
-                    escape(&r.series.group),
+                    escape(&r.series.group.to_string()),
                     r.series.seat,
                     render_seeds(&r.values),
                     paper(&r.paper)
