@@ -207,8 +207,9 @@ def train(
         spec: the ``.rpg`` spec file.
         env: environment, e.g. ``"matrix:demo"``, ``"storm"``, ``"overcooked:cramped_room"``.
         config: config overrides: a dict of the keys of a RON config file (``{"num_envs":
-            64, "hidden": [32, 32], "base_optimizer": "adam", "activation": "Tanh"}``;
-            unknown keys are errors), or the path of a RON config file.
+            64, "hidden": [32, 32], "base_optimizer": "adam", "activation": "Tanh"}``), each
+            value read as ``--cfg KEY=VALUE`` reads it (a ``str`` is a name; unknown keys
+            are errors), or the path of a RON config file.
         updates: number of updates (``--updates``; default the env family's).
         seed: seed (``--seed``; default 0).
         out: run dir (``--out``; default ``runs/<spec>-<env>-<seed>``, or a fresh
@@ -234,32 +235,23 @@ def train(
         RpgcError: any other problem (a bad config, env or run dir), with its ``code``.
         ValueError: both ``resume`` and ``force``.
     """
-    if resume and force:
-        raise ValueError("resume and force exclude each other: resume continues the run in out, "
-                         "force moves it aside to start afresh")
-    config_json = config_path = None
-    if isinstance(config, Mapping):
-        config_json = json.dumps(dict(config))
-    elif config is not None:
-        config_path = os.fspath(config)
-    load_pairs = [(str(k), str(v)) for k, v in (loads or {}).items()]
+    request = _native.TrainRequest(
+        os.fspath(spec),
+        env,
+        config=dict(config) if isinstance(config, Mapping) else None,
+        config_path=None if config is None or isinstance(config, Mapping) else os.fspath(config),
+        updates=updates,
+        seed=seed,
+        out=None if out is None else os.fspath(out),
+        lookahead=lookahead,
+        sets=_sets(sets),
+        loads=[(str(k), str(v)) for k, v in (loads or {}).items()],
+        resume=bool(resume),
+        force=bool(force),
+    )
     bar = _ProgressBar(f"{Path(os.fspath(spec)).stem} on {env}") if progress else None
     try:
-        report = _native.train(
-            os.fspath(spec),
-            env,
-            config_json,
-            config_path,
-            updates,
-            seed,
-            None if out is None else os.fspath(out),
-            lookahead,
-            _sets(sets),
-            load_pairs,
-            bool(resume),
-            bool(force),
-            bar,
-        )
+        report = _native.train(request, bar)
     finally:
         if bar is not None:
             bar.close()

@@ -2,7 +2,7 @@
 these functions take and return the raw forms its wrappers shape)."""
 
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 import numpy.typing as npt
@@ -53,19 +53,29 @@ def graph(path: Optional[str], source: Optional[str], name: str, sets: Sets, dot
 def rationalize(path: Optional[str], source: Optional[str], name: str, sets: Sets, eps: float) -> str:
     """``rpgc rationalize --eps EPS``: the rationalized spec text."""
 
+class TrainRequest:
+    """One ``rpgc train`` request, checked where it is made: ``config`` is read key by key
+    as ``--cfg KEY=VALUE`` reads its value; ``resume`` and ``force`` exclude each other."""
+
+    def __init__(
+        self,
+        spec: str,
+        env: str,
+        *,
+        config: Optional[Dict[str, Any]] = None,
+        config_path: Optional[str] = None,
+        updates: Optional[int] = None,
+        seed: Optional[int] = None,
+        out: Optional[str] = None,
+        lookahead: Optional[int] = None,
+        sets: Sets = ...,
+        loads: List[Tuple[str, str]] = ...,
+        resume: bool = False,
+        force: bool = False,
+    ) -> None: ...
+
 def train(
-    spec: str,
-    env: str,
-    config_json: Optional[str],
-    config_path: Optional[str],
-    updates: Optional[int],
-    seed: Optional[int],
-    out: Optional[str],
-    lookahead: Optional[int],
-    sets: Sets,
-    loads: List[Tuple[str, str]],
-    resume: bool,
-    force: bool,
+    request: TrainRequest,
     on_update: Optional[Callable[[int, int, List[Tuple[str, Tuple[float, float]]]], None]],
 ) -> TrainReport:
     """Train; the run's report. Raises ``KeyboardInterrupt`` after stopping on Ctrl-C."""

@@ -33,6 +33,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lang::rationalize, m)?)?;
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(train::checkpoint_manifest, m)?)?;
+    m.add_class::<train::TrainRequest>()?;
     m.add_class::<train::TrainReport>()?;
     m.add_class::<train::CheckpointSummary>()?;
     m.add_class::<study::StudyStatus>()?;

@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use rpgc::run::{AgentSource, Checkpoint, Dir, FixedLoad, Flow, PlanRequest, Progress, RunError};
 use rpgc::train::{AgentRole, ConfigFile, TrainError};
 
@@ -55,58 +56,150 @@ pub struct CheckpointSummary {
     agents: Vec<(String, String)>,
 }
 
-/// Train a spec; returns its [`TrainReport`]. `config_json` holds config keys as JSON (a `ConfigFile`), or
-/// `config_path` names a RON config file.
+/// One `rpgc train` request, checked once where Python makes it: the spec, env and flags
+/// of [`PlanRequest`], and a config dict read key by key as `--cfg KEY=VALUE` reads its
+/// value, or the path of a RON config file.
+#[pyclass(frozen, module = "rpgc._native")]
+pub struct TrainRequest {
+    request: PlanRequest,
+    config: Option<ConfigFile>,
+}
+
+#[pymethods]
+impl TrainRequest {
+    #[new]
+    #[pyo3(signature = (
+        spec, env, *, config=None, config_path=None, updates=None, seed=None, out=None,
+        lookahead=None, sets=Vec::new(), loads=Vec::new(), resume=false, force=false
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        spec: PathBuf,
+        env: String,
+        config: Option<Bound<'_, PyDict>>,
+        config_path: Option<PathBuf>,
+        updates: Option<usize>,
+        seed: Option<u64>,
+        out: Option<PathBuf>,
+        lookahead: Option<usize>,
+        sets: Vec<(String, f64)>,
+        loads: Vec<(String, String)>,
+        resume: bool,
+        force: bool,
+    ) -> PyResult<Self> {
+        if resume && force {
+            return Err(errors::argument(
+                "resume and force exclude each other: resume continues the run in out, force \
+                 moves it aside to start afresh",
+            ));
+        }
+        let loads = loads
+            .into_iter()
+            .map(|(agent, source)| match source.parse::<AgentSource>() {
+                Ok(source) => Ok(FixedLoad::new(agent, source)),
+                Err(e) => Err(errors::argument(format!("loads[{agent:?}]: {e}"))),
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let config = config.map(|dict| config_of(&dict)).transpose()?;
+        let request = PlanRequest {
+            spec,
+            sets,
+            env,
+            config: config_path,
+            lookahead,
+            updates,
+            seed,
+            out,
+            loads,
+            resume,
+            force,
+            cfgs: Vec::new(),
+        };
+        Ok(TrainRequest { request, config })
+    }
+}
+
+/// A config dict as the config it sets: each key read as `--cfg KEY=VALUE` reads it, its
+/// value written as RON ([`ron_value`]), so a dict trains exactly as the same RON file; a
+/// `None` value leaves its key unset.
+fn config_of(dict: &Bound<'_, PyDict>) -> PyResult<ConfigFile> {
+    let mut config = ConfigFile::default();
+    for (key, value) in dict.iter() {
+        let key: String = key.extract().map_err(|_| errors::argument("config keys are names"))?;
+        if value.is_none() {
+            continue;
+        }
+        let text = ron_value(&value).map_err(|why| {
+            errors::argument(format!("config[{key:?}]: {why} (numbers, booleans, names, lists)"))
+        })?;
+        let one = ConfigFile::from_key_value(&key, &text).map_err(|e| {
+            let reason = match e {
+                TrainError::File { reason, .. } => reason,
+                other => other.to_string(),
+            };
+            let e = TrainError::Config(format!("config[{key:?}]: {reason}"));
+            errors::plan(&rpgc::run::PlanError::Run(RunError::Train(e)))
+        })?;
+        config = config.overlay(one);
+    }
+    Ok(config)
+}
+
+/// A Python config value as RON text: a bool, int or float as its literal, a `str` as a
+/// bare name (an enum variant such as `adam`; no config key takes text), a list or tuple as
+/// a list, a dict (`env_options`) as a map.
+fn ron_value(value: &Bound<'_, PyAny>) -> Result<String, String> {
+    if let Ok(b) = value.cast::<PyBool>() {
+        return Ok(b.is_true().to_string());
+    }
+    if let Ok(i) = value.cast::<PyInt>() {
+        return i.extract::<i128>().map(|i| i.to_string()).map_err(|e| e.to_string());
+    }
+    if let Ok(x) = value.cast::<PyFloat>() {
+        // Debug writes the shortest text that reads back to the same f64, always with a
+        // point or an exponent, as RON's floats are written.
+        return Ok(format!("{:?}", x.value()));
+    }
+    if let Ok(text) = value.cast::<PyString>() {
+        let name = text.to_string();
+        let bare = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        return if bare { Ok(name) } else { Err(format!("{name:?} is not a name")) };
+    }
+    if let Ok(dict) = value.cast::<PyDict>() {
+        let mut entries = Vec::new();
+        for (k, v) in dict.iter() {
+            let k: String = k.extract().map_err(|_| "map keys are names".to_string())?;
+            entries.push(format!("{k:?}: {}", ron_value(&v)?));
+        }
+        return Ok(format!("{{{}}}", entries.join(", ")));
+    }
+    if value.cast::<PyList>().is_ok() || value.cast::<PyTuple>().is_ok() {
+        let items: Vec<String> = value
+            .try_iter()
+            .map_err(|e| e.to_string())?
+            .map(|v| v.map_err(|e| e.to_string()).and_then(|v| ron_value(&v)))
+            .collect::<Result<_, _>>()?;
+        return Ok(format!("[{}]", items.join(", ")));
+    }
+    Err(format!(
+        "a {} is not a config value",
+        value.get_type().name().map_or("value".into(), |n| n.to_string())
+    ))
+}
+
+/// Train as `request` says; returns its [`TrainReport`]. `on_update(done, total, returns)`
+/// is called after each update, `returns` as `[(series label, [seat 0, seat 1])]`.
 #[pyfunction]
-#[pyo3(signature = (
-    spec, env, config_json, config_path, updates, seed, out, lookahead, sets, loads, resume,
-    force, on_update
-))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (request, on_update))]
 pub fn train(
     py: Python<'_>,
-    spec: PathBuf,
-    env: String,
-    config_json: Option<String>,
-    config_path: Option<PathBuf>,
-    updates: Option<usize>,
-    seed: Option<u64>,
-    out: Option<PathBuf>,
-    lookahead: Option<usize>,
-    sets: Vec<(String, f64)>,
-    loads: Vec<(String, String)>,
-    resume: bool,
-    force: bool,
+    request: &TrainRequest,
     on_update: Option<Py<PyAny>>,
 ) -> PyResult<TrainReport> {
-    let loads = loads
-        .into_iter()
-        .map(|(agent, source)| match source.parse::<AgentSource>() {
-            Ok(source) => Ok(FixedLoad::new(agent, source)),
-            Err(e) => Err(errors::argument(format!("loads[{agent:?}]: {e}"))),
-        })
-        .collect::<PyResult<Vec<_>>>()?;
-    let request = PlanRequest {
-        spec,
-        sets,
-        env,
-        config: config_path,
-        lookahead,
-        updates,
-        seed,
-        out,
-        loads,
-        resume,
-        force,
-        cfgs: Vec::new(),
-    };
-    let planned = py.detach(|| match config_json {
-        Some(text) => serde_json::from_str::<ConfigFile>(&text)
-            .map_err(|e| {
-                rpgc::run::PlanError::Run(RunError::Train(TrainError::Config(e.to_string())))
-            })
-            .and_then(|file| rpgc::run::plan_with_config(&request, Some(file))),
-        None => rpgc::run::plan(&request),
+    let planned = py.detach(|| match &request.config {
+        Some(file) => rpgc::run::plan_with_config(&request.request, Some(file.clone())),
+        None => rpgc::run::plan(&request.request),
     });
     let plan = planned.map_err(|e| errors::plan(&e))?;
     let stop = AtomicBool::new(false);

@@ -53,6 +53,27 @@ def test_a_config_dict_trains_as_the_same_ron_file(tmp_path, cli):
     assert from_file.checkpoint_sha256 == rpgc.Run(tmp_path / "cli").checkpoint_sha256
 
 
+def test_a_config_dict_reads_each_value_as_the_command_line_does(tmp_path, cli):
+    # A float the f32 config key rounds, a name, a list: the same run as the same --cfg flags.
+    spec = SPECS / "sp.rpg"
+    config = {"num_envs": 4, "hidden": [8], "ent_coef": 0.0123456789, "activation": "Tanh",
+              "critic_lr": None}
+    rpgc.train(spec, "matrix:demo", config=config, updates=2, out=tmp_path / "py", progress=False)
+    cli(
+        "train", spec, "--env", "matrix:demo", "--updates", 2, "--out", tmp_path / "cli", "--quiet",
+        "--cfg", "num_envs=4", "--cfg", "hidden=[8]", "--cfg", "ent_coef=0.0123456789",
+        "--cfg", "activation=Tanh",
+    )
+    assert checkpoint_sha256(tmp_path / "py") == checkpoint_sha256(tmp_path / "cli")
+    with pytest.raises(rpgc.RpgcError) as e:
+        rpgc.train(spec, "matrix:demo", config={"num_env": 4}, out=tmp_path / "a", progress=False)
+    assert e.value.code == "rpgc::train::config" and "did you mean `num_envs`?" in e.value.message
+    with pytest.raises(ValueError) as e:
+        rpgc.train(spec, "matrix:demo", config={"activation": "not a name"}, out=tmp_path / "b", progress=False)
+    assert "config['activation']" in str(e.value) or 'config["activation"]' in str(e.value)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
 def test_run_reads_metrics_summary_and_agents(matrix_runs):
     run = rpgc.Run(matrix_runs["ad_rpg"])
     assert run.agents == ["b[0]", "m[0]", "b[1]", "m[1]"]
