@@ -198,7 +198,7 @@ impl std::str::FromStr for SeriesKey {
         }
         let Some(kind) = SeriesKind::ALL.into_iter().find(|k| k.as_str() == kind) else {
             let names = SeriesKind::ALL.map(SeriesKind::as_str);
-            let near = crate::diag::did_you_mean(kind, names.into_iter())
+            let near = crate::diag::did_you_mean(kind, names)
                 .and_then(|k| SeriesKind::ALL.into_iter().find(|x| x.as_str() == k))
                 .map(|kind| SeriesKey { seats: [a.into(), b.into()], kind, part }.to_string());
             return Err(bad(near));

@@ -106,7 +106,7 @@ pub(crate) fn resolve_load(
     let agent = load.agent.as_str();
     let load_error = |source| RunError::Load { agent: agent.to_string(), source };
     let AgentSource { run: dir, agent: pick } = &load.source;
-    let ck = Dir::new(&dir).checkpoint()?;
+    let ck = Dir::new(dir).checkpoint()?;
     if ck.manifest.env != env {
         return Err(RunError::Refused(format!(
             "--load {agent}: {} was trained on `{}`, this run uses `{env}`",
