@@ -15,7 +15,6 @@ Classes: :class:`Run`, :class:`Policy`, :class:`Env`. Errors: :mod:`rpgc.errors`
 from __future__ import annotations
 
 import json
-import math
 import os
 import random
 import sys
@@ -55,22 +54,11 @@ SOURCE_NAME = "<source>"
 
 
 def _sets(sets: Sets) -> List[Tuple[str, float]]:
-    """``--set NAME=VALUE`` pairs: identifiers and finite numbers."""
+    """``--set NAME=VALUE`` pairs, as the native side checks them (names, finite numbers)."""
     if sets is None:
         return []
     pairs = sets.items() if isinstance(sets, Mapping) else sets
-    out = []
-    for name, value in pairs:
-        name = str(name).strip()
-        if not name or not all(c.isascii() and (c.isalnum() or c == "_") for c in name):
-            raise ArgumentError(f"`{name}` is not a param name", ARGUMENT)
-        value = float(value)
-        if not math.isfinite(value):
-            raise ArgumentError(
-                f"param `{name}`: `{value}` is not a finite number", ARGUMENT
-            )
-        out.append((name, value))
-    return out
+    return [(str(name).strip(), float(value)) for name, value in pairs]
 
 
 def _spec(source_or_path: Any) -> Tuple[Optional[str], Optional[str]]:

@@ -74,6 +74,14 @@ pub fn plan(e: &PlanError) -> PyErr {
     }
 }
 
+/// `sets` checked as `--set` checks each param ([`rpgc::compile::check_set`]).
+pub fn sets(sets: Vec<(String, f64)>) -> PyResult<Vec<(String, f64)>> {
+    for (name, value) in &sets {
+        rpgc::compile::check_set(name, *value).map_err(argument)?;
+    }
+    Ok(sets)
+}
+
 /// A bad argument of a binding's own (shapes, ranges): `rpgc.errors.ArgumentError`, also a
 /// `ValueError`, with code `rpgc::python::argument`.
 pub fn argument(message: impl Into<String>) -> PyErr {

@@ -31,7 +31,8 @@ pub fn check(
     source: Option<String>,
     name: &str,
     sets: Vec<(String, f64)>,
-) -> String {
+) -> PyResult<String> {
+    let sets = errors::sets(sets)?;
     let err = match load(path, source, name) {
         Ok((file, src)) => {
             let (_, problems) = analyze(&src, &sets);
@@ -39,7 +40,7 @@ pub fn check(
         }
         Err(e) => e,
     };
-    serde_json::to_string(&err.to_json()).unwrap_or_default()
+    Ok(serde_json::to_string(&err.to_json()).unwrap_or_default())
 }
 
 /// The checked graph of a spec, or `SpecError`.
@@ -62,7 +63,7 @@ pub fn compile(
     name: &str,
     sets: Vec<(String, f64)>,
 ) -> PyResult<String> {
-    let c = checked(path, source, name, &sets)?;
+    let c = checked(path, source, name, &errors::sets(sets)?)?;
     serde_json::to_string(&schedule(&c.algorithm)).map_err(|e| {
         errors::invalid("rpgc::python::json", format!("cannot print the schedule: {e}"))
     })
@@ -78,7 +79,7 @@ pub fn graph(
     sets: Vec<(String, f64)>,
     dot: bool,
 ) -> PyResult<String> {
-    let c = checked(path, source, name, &sets)?;
+    let c = checked(path, source, name, &errors::sets(sets)?)?;
     Ok(if dot {
         to_dot(&c.algorithm)
     } else {
@@ -99,6 +100,7 @@ pub fn rationalize(
     if !(eps.is_finite() && (0.0..1.0).contains(&eps)) {
         return Err(errors::argument(format!("eps must be a number in [0, 1), got {eps}")));
     }
+    let sets = errors::sets(sets)?;
     let (file, src) = load(path, source, name).map_err(|e| errors::spec(&e))?;
     rationalize_source(&file, &src, &sets, eps).map_err(|e| errors::spec(&e))
 }

@@ -100,6 +100,7 @@ impl TrainRequest {
                 Err(e) => Err(errors::argument(format!("loads[{agent:?}]: {e}"))),
             })
             .collect::<PyResult<Vec<_>>>()?;
+        let sets = errors::sets(sets)?;
         let config = config.map(|dict| config_of(&dict)).transpose()?;
         let request = PlanRequest {
             spec,

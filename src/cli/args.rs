@@ -5,13 +5,9 @@
 pub fn parse_set(s: &str) -> Result<(String, f64), String> {
     let (k, v) = s.split_once('=').ok_or_else(|| format!("`{s}` is not of the form NAME=VALUE"))?;
     let k = k.trim();
-    if k.is_empty() || !k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
-        return Err(format!("`{k}` is not a param name"));
-    }
+    crate::compile::check_set(k, 0.0)?;
     let v: f64 = v.trim().parse().map_err(|_| format!("`{}` is not a number", v.trim()))?;
-    if !v.is_finite() {
-        return Err(format!("`{v}` is not a finite number"));
-    }
+    crate::compile::check_set(k, v)?;
     Ok((k.to_string(), v))
 }
 

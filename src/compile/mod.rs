@@ -145,6 +145,22 @@ fn merge_loop_repeats(problems: Vec<Problem>) -> Vec<Problem> {
         .collect()
 }
 
+/// Checks one `--set NAME=VALUE` param as every front end takes it: `NAME` an identifier
+/// (letters, digits, `_`), `VALUE` a finite number. Whether the spec declares `NAME` is the
+/// compiler's to say, with the spec's own diagnostics.
+///
+/// # Errors
+/// The reason, as one line.
+pub fn check_set(name: &str, value: f64) -> Result<(), String> {
+    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        return Err(format!("`{name}` is not a param name"));
+    }
+    if !value.is_finite() {
+        return Err(format!("param `{name}`: `{value}` is not a finite number"));
+    }
+    Ok(())
+}
+
 /// Compiles spec text to a schedule. `name` labels diagnostics (usually the file name).
 /// Warnings do not make it fail.
 pub fn compile_source(
