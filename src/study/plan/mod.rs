@@ -297,6 +297,51 @@ pub fn split_cohort(name: &str) -> (&str, Vec<(&str, &str)>) {
 mod tests {
     use std::path::PathBuf;
 
+    /// A rollout shorter than its env's episode trains only the episode's first steps unless
+    /// episodes continue across rollouts (as the reference code's do): no shipped budget that
+    /// trains (more than one update) cuts its episodes so.
+    #[test]
+    fn no_shipped_budget_cuts_its_episodes_at_the_rollout() {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let (mut cut, mut checked) = (Vec::new(), 0);
+        for entry in std::fs::read_dir(root.join("studies")).unwrap() {
+            let path = entry.unwrap().path();
+            let file = super::super::file::read(&path).unwrap();
+            for (name, _) in file.budgets.iter().filter(|(_, b)| b.updates > 1) {
+                let tmp = tempfile::tempdir().unwrap();
+                let plan = super::plan(&path, name, Some(tmp.path())).unwrap();
+                let mut seen = std::collections::BTreeSet::new();
+                for (i, run) in plan.runs.iter().enumerate() {
+                    if !seen.insert((run.group, run.env.clone())) {
+                        continue;
+                    }
+                    let request = super::super::identity::request(&plan, i);
+                    // Memory is not what this test is about (a paper-scale Hanabi run needs more
+                    // than the default guard allows).
+                    let roomy =
+                        crate::train::ConfigFile::from_key_value("max_memory_gib", "4096").unwrap();
+                    let config = run.config.clone().overlay(roomy);
+                    let planned = crate::run::plan_with_config(&request, Some(config))
+                        .unwrap_or_else(|e| panic!("{} {name} {}: {e}", path.display(), run.id));
+                    let rollout = &planned.config.rollout;
+                    let episode = planned.env_spec.episode_len;
+                    checked += 1;
+                    if rollout.rollout_len.is_some_and(|t| t < episode)
+                        && !rollout.continue_episodes
+                    {
+                        cut.push(format!(
+                            "{} {name} {} ({episode}-step episodes)",
+                            path.display(),
+                            run.id
+                        ));
+                    }
+                }
+            }
+        }
+        assert!(checked > 50, "groups checked: {checked}");
+        assert!(cut.is_empty(), "{} groups:\n{}", cut.len(), cut.join("\n"));
+    }
+
     /// A study run's config is planned once, typed, and its `--config` file is that value
     /// written out: the file a run's process reads back is the config the identity check
     /// planned with, for every run of every shipped study.
