@@ -821,7 +821,7 @@ mod tests {
             Claim { contrast: Some(contrast), ..claim(Predicate::Compare(q, Cmp::Above, random)) };
         let o = judge(&c, &fake(&[], &[0.2, 0.3]));
         assert_eq!(o.verdict, Verdict::Holds);
-        assert_eq!(o.vacuous.as_deref(), Some("g: training `x` seat 0 > 0.5"), "{o:?}");
+        assert_eq!(o.vacuous.as_deref(), Some("g: training `x|x (inner)` seat 0 > 0.5"), "{o:?}");
         let o = judge(&c, &fake(&[], &[0.6, 0.7]));
         assert_eq!((o.verdict, o.vacuous), (Verdict::Holds, None));
         // A claim that fails is not qualified.
@@ -941,12 +941,12 @@ mod tests {
             o.figures.iter().map(|(q, v)| (q.as_str(), v.len())).collect();
         for f in [
             ("g: P(a plays 0 in seat 0)", 3),
-            ("g: training `x` seat 0", 2),
+            ("g: training `x|x (inner)` seat 0", 2),
             ("uniform-random pair", 1),
         ] {
             assert!(figures.contains(&f), "{f:?} in {figures:?}");
         }
-        assert_eq!(render_predicate(&c.holds), "(g: P(a plays 0 in seat 0) > g: training `x` seat 0 and g: P(a plays 0 in seat 0) > uniform-random pair)");
+        assert_eq!(render_predicate(&c.holds), "(g: P(a plays 0 in seat 0) > g: training `x|x (inner)` seat 0 and g: P(a plays 0 in seat 0) > uniform-random pair)");
     }
 
     /// Not learned at one seed makes the verdict `not learned` even where the predicate fails
