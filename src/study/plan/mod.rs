@@ -297,44 +297,52 @@ pub fn split_cohort(name: &str) -> (&str, Vec<(&str, &str)>) {
 mod tests {
     use std::path::PathBuf;
 
+    /// Every shipped study planned at each of its budgets: the study file, the budget's name
+    /// and the plan, with the temporary output folder it was planned into.
+    fn shipped_plans() -> Vec<(PathBuf, String, super::Plan, tempfile::TempDir)> {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let mut plans = Vec::new();
+        for entry in std::fs::read_dir(root.join("studies")).unwrap() {
+            let path = entry.unwrap().path();
+            let file = super::super::file::read(&path).unwrap();
+            for budget in file.budgets.keys() {
+                let tmp = tempfile::tempdir().unwrap();
+                let plan = super::plan(&path, budget, Some(tmp.path())).unwrap();
+                plans.push((path.clone(), budget.clone(), plan, tmp));
+            }
+        }
+        plans
+    }
+
     /// A rollout shorter than its env's episode trains only the episode's first steps unless
     /// episodes continue across rollouts (as the reference code's do): no shipped budget that
     /// trains (more than one update) cuts its episodes so.
     #[test]
     fn no_shipped_budget_cuts_its_episodes_at_the_rollout() {
-        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
         let (mut cut, mut checked) = (Vec::new(), 0);
-        for entry in std::fs::read_dir(root.join("studies")).unwrap() {
-            let path = entry.unwrap().path();
-            let file = super::super::file::read(&path).unwrap();
-            for (name, _) in file.budgets.iter().filter(|(_, b)| b.updates > 1) {
-                let tmp = tempfile::tempdir().unwrap();
-                let plan = super::plan(&path, name, Some(tmp.path())).unwrap();
-                let mut seen = std::collections::BTreeSet::new();
-                for (i, run) in plan.runs.iter().enumerate() {
-                    if !seen.insert((run.group, run.env.clone())) {
-                        continue;
-                    }
-                    let request = super::super::identity::request(&plan, i);
-                    // Memory is not what this test is about (a paper-scale Hanabi run needs more
-                    // than the default guard allows).
-                    let roomy =
-                        crate::train::ConfigFile::from_key_value("max_memory_gib", "4096").unwrap();
-                    let config = run.config.clone().overlay(roomy);
-                    let planned = crate::run::plan_with_config(&request, Some(config))
-                        .unwrap_or_else(|e| panic!("{} {name} {}: {e}", path.display(), run.id));
-                    let rollout = &planned.config.rollout;
-                    let episode = planned.env_spec.episode_len;
-                    checked += 1;
-                    if rollout.rollout_len.is_some_and(|t| t < episode)
-                        && !rollout.continue_episodes
-                    {
-                        cut.push(format!(
-                            "{} {name} {} ({episode}-step episodes)",
-                            path.display(),
-                            run.id
-                        ));
-                    }
+        for (path, name, plan, _tmp) in shipped_plans().iter().filter(|p| p.2.budget.updates > 1) {
+            let mut seen = std::collections::BTreeSet::new();
+            for (i, run) in plan.runs.iter().enumerate() {
+                if !seen.insert((run.group, run.env.clone())) {
+                    continue;
+                }
+                let request = super::super::identity::request(plan, i);
+                // Memory is not what this test is about (a paper-scale Hanabi run needs more
+                // than the default guard allows).
+                let roomy =
+                    crate::train::ConfigFile::from_key_value("max_memory_gib", "4096").unwrap();
+                let config = run.config.clone().overlay(roomy);
+                let planned = crate::run::plan_with_config(&request, Some(config))
+                    .unwrap_or_else(|e| panic!("{} {name} {}: {e}", path.display(), run.id));
+                let rollout = &planned.config.rollout;
+                let episode = planned.env_spec.episode_len;
+                checked += 1;
+                if rollout.rollout_len.is_some_and(|t| t < episode) && !rollout.continue_episodes {
+                    cut.push(format!(
+                        "{} {name} {} ({episode}-step episodes)",
+                        path.display(),
+                        run.id
+                    ));
                 }
             }
         }
@@ -347,21 +355,14 @@ mod tests {
     /// planned with, for every run of every shipped study.
     #[test]
     fn every_shipped_run_reads_back_the_config_it_was_planned_with() {
-        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
         let mut configured = 0;
-        for entry in std::fs::read_dir(root.join("studies")).unwrap() {
-            let path = entry.unwrap().path();
-            let file = super::super::file::read(&path).unwrap();
-            for budget in file.budgets.keys() {
-                let tmp = tempfile::tempdir().unwrap();
-                let plan = super::plan(&path, budget, Some(tmp.path())).unwrap();
-                for run in plan.runs.iter().filter(|r| !r.config.is_empty()) {
-                    configured += 1;
-                    let text = run.config.to_ron();
-                    let back: crate::train::ConfigFile =
-                        crate::train::config::ron_options().from_str(&text).unwrap();
-                    assert_eq!(back, run.config, "{} {budget} {}:\n{text}", path.display(), run.id);
-                }
+        for (path, budget, plan, _tmp) in shipped_plans() {
+            for run in plan.runs.iter().filter(|r| !r.config.is_empty()) {
+                configured += 1;
+                let text = run.config.to_ron();
+                let back: crate::train::ConfigFile =
+                    crate::train::config::ron_options().from_str(&text).unwrap();
+                assert_eq!(back, run.config, "{} {budget} {}:\n{text}", path.display(), run.id);
             }
         }
         assert!(configured > 50, "runs with a config: {configured}");
@@ -373,28 +374,21 @@ mod tests {
     /// `partner_play`), and none trains the spec's default by omission.
     #[test]
     fn shipped_studies_state_partner_play_wherever_a_spec_declares_eps() {
-        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
         let mut unstated = Vec::new();
         let mut checked = 0;
-        for entry in std::fs::read_dir(root.join("studies")).unwrap() {
-            let path = entry.unwrap().path();
-            let file = super::super::file::read(&path).unwrap();
-            for budget in file.budgets.keys() {
-                let tmp = tempfile::tempdir().unwrap();
-                let plan = super::plan(&path, budget, Some(tmp.path())).unwrap();
-                for run in &plan.runs {
-                    let text = std::fs::read_to_string(&run.spec).unwrap();
-                    let declares = crate::spec::parse(&text).unwrap().items.iter().any(|item| {
-                        matches!(item, crate::spec::ast::TopItem::Param { name, .. } if name.text == "eps")
-                    });
-                    if !declares {
-                        continue;
-                    }
-                    checked += 1;
-                    let set = run.sets.iter().any(|(k, _)| k == "eps");
-                    if !set && run.config.partner_play().is_none() {
-                        unstated.push(format!("{} {budget} {}", path.display(), run.id));
-                    }
+        for (path, budget, plan, _tmp) in shipped_plans() {
+            for run in &plan.runs {
+                let text = std::fs::read_to_string(&run.spec).unwrap();
+                let declares = crate::spec::parse(&text).unwrap().items.iter().any(|item| {
+                    matches!(item, crate::spec::ast::TopItem::Param { name, .. } if name.text == "eps")
+                });
+                if !declares {
+                    continue;
+                }
+                checked += 1;
+                let set = run.sets.iter().any(|(k, _)| k == "eps");
+                if !set && run.config.partner_play().is_none() {
+                    unstated.push(format!("{} {budget} {}", path.display(), run.id));
                 }
             }
         }
