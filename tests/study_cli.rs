@@ -3,7 +3,7 @@
 //! partial one from its checkpoint; broken study files are refused before anything runs.
 
 mod common;
-use common::{rpgc, spec, study_refused, text, BIN, ROOT};
+use common::{rpgc, spec, study_refused, text, tree, BIN, ROOT};
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -342,24 +342,6 @@ fn a_cycle_of_loads_is_refused() {
     study_refused(&study_with(&g), "load", "cycle through a, b");
 }
 
-/// The files of folder `dir` (recursively), each with its bytes.
-fn tree(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = std::collections::BTreeMap::new();
-    let mut todo = vec![dir.to_path_buf()];
-    while let Some(d) = todo.pop() {
-        for entry in std::fs::read_dir(&d).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                todo.push(path);
-            } else {
-                let bytes = std::fs::read(&path).unwrap();
-                files.insert(path.strip_prefix(dir).unwrap().to_path_buf(), bytes);
-            }
-        }
-    }
-    files
-}
-
 #[test]
 fn a_published_study_re_renders_its_report_from_its_published_runs_alone() {
     let tmp = tempfile::tempdir().unwrap();
@@ -536,7 +518,8 @@ fn a_partial_report_reads_unfinished_runs_at_their_checkpoint_and_says_so() {
     assert!(s1_updates.iter().all(|u| *u == "0" || *u == "1"), "{training}");
     assert!(training.lines().any(|l| l.starts_with("sp,sp-s0,0,3,")), "{training}");
     // The results table marks the report partial.
-    let results = rpgc(&["study", "results", tmp.path().to_str().unwrap()]);
+    let t = tmp.path().to_str().unwrap();
+    let results = rpgc(&["study", "results", t, "--studies", t]);
     assert!(results.status.success(), "{}", text(&results));
     assert!(
         text(&results).contains("`smoke` (partial: 1 of 2 runs unfinished)"),

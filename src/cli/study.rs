@@ -77,6 +77,10 @@ pub struct ResultsArgs {
     /// `results/README.md`, instead of the verdicts' table.
     #[arg(long)]
     pub index: bool,
+    /// The folder of the study files the reports name (`NAME.ron`), each report read against
+    /// its file as it stands: one whose claims or pairs the file no longer states is `stale`.
+    #[arg(long, default_value = "studies")]
+    pub studies: PathBuf,
 }
 
 /// Which study, at which budget, in which folder: what every study subcommand names.
@@ -126,9 +130,16 @@ pub fn run(cmd: StudyCommand) -> CliResult {
         StudyCommand::Slurm(c) => return super::study_slurm::run(c),
         StudyCommand::Results(a) => {
             let (block, begin) = if a.index {
-                (crate::study::results::render_index(&a.dir)?, crate::study::results::INDEX_BEGIN)
+                (
+                    crate::study::results::render_index(&a.dir, &a.studies)?,
+                    crate::study::results::INDEX_BEGIN,
+                )
             } else {
-                let table = crate::study::results::render(&a.dir, &a.dir.display().to_string())?;
+                let table = crate::study::results::render(
+                    &a.dir,
+                    &a.dir.display().to_string(),
+                    &a.studies,
+                )?;
                 (table, crate::study::results::BEGIN)
             };
             let Some(file) = a.write.as_ref().or(a.check.as_ref()) else {
