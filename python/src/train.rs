@@ -138,7 +138,7 @@ fn config_of(dict: &Bound<'_, PyDict>) -> PyResult<ConfigFile> {
                 TrainError::File { reason, .. } => reason,
                 other => other.to_string(),
             };
-            let e = TrainError::Config(format!("config[{key:?}]: {reason}"));
+            let e = TrainError::Config { field: format!("config[{key:?}]"), why: reason };
             errors::plan(&rpgc::run::PlanError::Run(RunError::Train(e)))
         })?;
         config = config.overlay(one);

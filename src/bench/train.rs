@@ -82,9 +82,7 @@ impl TrainWorkload {
         config.optimizer.lookahead = self.lookahead;
         if self.reference {
             let preset = ConfigFile::reference_preset(family).ok_or_else(|| {
-                crate::train::TrainError::Config(format!(
-                    "`{family}` has no reference preset (matrix, storm, overcooked and hanabi do)"
-                ))
+                crate::train::TrainError::NoReferencePreset { family: family.to_string() }
             })??;
             config.apply(preset);
             config.optimizer.lookahead = self.lookahead;

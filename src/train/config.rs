@@ -644,7 +644,9 @@ impl Config {
 
     /// Reject values no run can use, naming the field.
     pub fn validate(&self) -> Result<(), TrainError> {
-        let bad = |field: &str, why: &str| Err(TrainError::Config(format!("`{field}` {why}")));
+        let bad = |field: &str, why: &str| {
+            Err(TrainError::Config { field: field.to_string(), why: why.to_string() })
+        };
         let (r, o, l, c) = (&self.rollout, &self.optimizer, &self.loss, &self.clipping);
         if r.num_envs == 0 {
             return bad("num_envs", "must be positive");

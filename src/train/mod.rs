@@ -39,13 +39,60 @@ pub enum TrainError {
         reason: String,
     },
     /// A config value no run can use.
-    #[error("config: {0}")]
+    #[error("config: `{field}` {why}")]
     #[diagnostic(code(rpgc::train::config))]
-    Config(String),
+    Config {
+        /// The config key (or, from Python, the argument) that holds it.
+        field: String,
+        /// What is wrong with its value.
+        why: String,
+    },
+    /// The rollouts a run keeps for its losses would need more memory than the config allows.
+    #[error(
+        "config: `{env}` with {groups} rollout groups of {num_envs} envs × {rollout_len} steps \
+         needs about {need_gib:.1} GiB (more than `max_memory_gib` = {max_gib}): lower \
+         `num_envs` or `rollout_len`, or raise `max_memory_gib`"
+    )]
+    #[diagnostic(code(rpgc::train::config))]
+    Memory {
+        /// The env.
+        env: String,
+        /// Rollout groups of the schedule.
+        groups: usize,
+        /// Envs per group.
+        num_envs: usize,
+        /// Steps per rollout.
+        rollout_len: usize,
+        /// The estimate, in GiB.
+        need_gib: f64,
+        /// The config's `max_memory_gib`.
+        max_gib: f32,
+    },
+    /// `--reference` for an env family without a reference preset.
+    #[error(
+        "config: `{family}` has no reference preset (matrix, storm, overcooked and hanabi do)"
+    )]
+    #[diagnostic(code(rpgc::train::config))]
+    NoReferencePreset {
+        /// The env family.
+        family: String,
+    },
     /// The schedule is inconsistent (a bug of whoever built it).
     #[error("schedule: {0}")]
     #[diagnostic(code(rpgc::train::schedule))]
-    Schedule(String),
+    Schedule(#[from] crate::compile::ScheduleError),
+    /// A rollout group that starts where another group started the update could not be put
+    /// there (the recorded envs or episodes do not fit it).
+    #[error("schedule: group {group} from group {from}: {reason}")]
+    #[diagnostic(code(rpgc::train::schedule))]
+    GroupStart {
+        /// The group that starts from another.
+        group: usize,
+        /// The group it starts from.
+        from: usize,
+        /// Why its recorded start does not fit.
+        reason: String,
+    },
     /// A saved state (a checkpoint's) does not fit this run's schedule and config.
     #[error("{0}")]
     #[diagnostic(code(rpgc::train::run_dir))]

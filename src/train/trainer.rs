@@ -289,7 +289,7 @@ impl Trainer {
     /// A fresh trainer: orthogonally initialized policies and critics, fresh optimizer states.
     pub fn new(schedule: Schedule, config: Config, env_name: &str) -> Result<Self, TrainError> {
         config.validate()?;
-        schedule.validate().map_err(|e| TrainError::Schedule(e.to_string()))?;
+        schedule.validate()?;
         let (env_spec, probe_nnz) = probe_env(env_name, &config)?;
         let features = Features {
             obs_dim: env_spec.obs_dim,

@@ -52,8 +52,10 @@ impl Trainer {
             let Some(start) = self.update_starts.iter().find(|s| s.group == from) else {
                 continue;
             };
-            let bad = |e: &dyn std::fmt::Display| {
-                TrainError::Schedule(format!("group {g} from group {from}: {e}"))
+            let bad = |e: &dyn std::fmt::Display| TrainError::GroupStart {
+                group: g,
+                from,
+                reason: e.to_string(),
             };
             let state = &mut self.groups[g];
             if let Some(envs) = state.envs.as_mut() {

@@ -46,12 +46,14 @@ pub(super) fn check_memory(
     };
     let gib = copies * samples * NUM_AGENTS as f64 * row_bytes / (1u64 << 30) as f64;
     if gib > f64::from(config.run.max_memory_gib) {
-        return Err(TrainError::Config(format!(
-            "`{env_name}` with {groups} rollout groups of {} envs × {rollout_len} steps needs \
-             about {gib:.1} GiB (more than `max_memory_gib` = {}): lower `num_envs` or \
-             `rollout_len`, or raise `max_memory_gib`",
-            config.rollout.num_envs, config.run.max_memory_gib
-        )));
+        return Err(TrainError::Memory {
+            env: env_name.to_string(),
+            groups,
+            num_envs: config.rollout.num_envs,
+            rollout_len,
+            need_gib: gib,
+            max_gib: config.run.max_memory_gib,
+        });
     }
     Ok(())
 }

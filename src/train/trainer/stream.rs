@@ -93,7 +93,10 @@ where
             }
         });
     }
-    total.ok_or_else(|| TrainError::Config("`num_envs` must be positive".into()))
+    total.ok_or_else(|| TrainError::Config {
+        field: "num_envs".into(),
+        why: "must be positive".into(),
+    })
 }
 
 impl Trainer {
