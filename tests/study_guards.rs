@@ -636,3 +636,46 @@ fn mistyped_names_in_a_study_are_refused_with_the_nearest_one() {
     assert_eq!(o.status.code(), Some(1));
     assert!(flat(&o).contains("no budget `smok` (did you mean `smoke`?)"), "{}", flat(&o));
 }
+
+#[test]
+fn a_training_return_counted_with_reward_shaping_is_not_compared_with_an_evaluation() {
+    // Overcooked trains with its dense shaping rewards (factor 1 by default), which training
+    // returns count and evaluations do not.
+    let claim = |side: &str| {
+        format!(
+            r#"Study(title: "t", env: "overcooked:cramped_room", budgets: {{"smoke": Budget(updates: 1)}},
+            runs: [{}], evaluations: [Population(name: "pop", groups: ["g"])],
+            claims: [Claim(name: "c", paper: "p", holds: Compare(Training(group: "g", series: Series(group: "p|p (inner)")), Above, {side}))])"#,
+            sp_group("")
+        )
+    };
+    study_refused(&claim("Random(metric: Return)"), "claims[0]", "reward shaping");
+    study_refused(
+        &claim("Population(eval: \"pop\", group: \"g\", stat: SelfPlay, metric: Return)"),
+        "claims[0]",
+        "counts the game's reward alone",
+    );
+    // Without shaping the same comparison stands: it reaches the run, which then fails for a
+    // reason of its own (or trains), not this check.
+    let unshaped = claim("Random(metric: Return)").replace(
+        "Budget(updates: 1)",
+        r#"Budget(updates: 1, config: {"shaped_reward_factor": 0.0})"#,
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("s.ron");
+    std::fs::write(&file, unshaped).unwrap();
+    let out = Command::new(BIN)
+        .args(["study", "status"])
+        .arg(&file)
+        .args(["--out"])
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+}
+
+#[test]
+fn a_learning_budget_must_be_one_of_the_study_budgets() {
+    let body = study("updates: 1", &sp_group(""), r#"learning_budget: "smal""#);
+    study_refused(&body, "learning_budget", "no budget `smal`");
+}

@@ -78,6 +78,12 @@ pub enum Metric {
     /// (`env::Game::marks`; `storm:sabotage`: an agent on the sabotage cell), `marked_fraction`.
     /// Only for envs that mark something; one row per seating.
     MarkedFraction,
+    /// The row agent's return as training counts it: the game's rewards plus the reward
+    /// shaping the runs trained with (Overcooked's dense rewards at `shaped_reward_factor`),
+    /// `return_shaped_row`. Only in the random pair's evaluation of an env whose runs train
+    /// with shaping, so that a training return is judged against a random pair's measured the
+    /// same way.
+    ReturnShapedRow,
 }
 
 impl Metric {
@@ -87,12 +93,13 @@ impl Metric {
             Metric::ReturnRow => "return_row",
             Metric::ReturnCol => "return_col",
             Metric::MarkedFraction => "marked_fraction",
+            Metric::ReturnShapedRow => "return_shaped_row",
         }
     }
 
     /// Parse the CSV spelling.
     pub fn parse(s: &str) -> Option<Self> {
-        [Metric::ReturnRow, Metric::ReturnCol, Metric::MarkedFraction]
+        [Metric::ReturnRow, Metric::ReturnCol, Metric::MarkedFraction, Metric::ReturnShapedRow]
             .into_iter()
             .find(|m| m.as_str() == s)
     }
@@ -109,6 +116,9 @@ pub struct RunAgents {
     pub env: String,
     /// Its env options (from its resolved config), so evaluation plays the same game.
     pub env_options: EnvOptions,
+    /// The reward-shaping factor it trained with (its config's `shaped_reward_factor`; 0 for
+    /// a run dir without a config): what its training returns count beyond the game's reward.
+    pub shaped_factor: f32,
     /// Network shapes.
     pub shape: PolicyShape,
     /// Feature layout.
@@ -165,8 +175,12 @@ fn load_run_with(dir: &Path, label: &str, env: Option<&str>) -> Result<RunAgents
     let policies = RunPolicies::load(&run)?;
     // A run dir made by `rpgc train` has its config; one written by other means may hold
     // only the checkpoint, and then plays with the env's default options.
-    let env_options =
-        if run.has_config() { run.config()?.rollout.env_options } else { EnvOptions::default() };
+    let (env_options, shaped_factor) = if run.has_config() {
+        let config = run.config()?;
+        (config.rollout.env_options, config.rollout.shaped_reward_factor)
+    } else {
+        (EnvOptions::default(), 0.0)
+    };
     let env = match env {
         Some(e) if !crate::env::same_env_name(&policies.env, e) => {
             return Err(RunError::file(
@@ -186,6 +200,7 @@ fn load_run_with(dir: &Path, label: &str, env: Option<&str>) -> Result<RunAgents
         label: label.to_string(),
         env,
         env_options,
+        shaped_factor,
         shape,
         features,
         agents: agents.into_iter().filter(|a| a.kept).map(|a| (a.name, a.params)).collect(),
@@ -388,14 +403,26 @@ pub(crate) fn play(
     episodes: usize,
     seed: u64,
 ) -> Result<Played, EvalError> {
+    // Shaping factor 0: the score is the game's reward (Overcooked's sparse delivery reward).
+    play_with_shaping(run, seats, episodes, seed, 0.0)
+}
+
+/// [`play`] with the rewards counted as training counts them: the game's plus `shaped_factor`
+/// times the env's shaped reward.
+fn play_with_shaping(
+    run: &RunAgents,
+    seats: [&Params<f32>; 2],
+    episodes: usize,
+    seed: u64,
+    shaped_factor: f32,
+) -> Result<Played, EvalError> {
     let mut env = env::make(&run.env, episodes, seed, &run.env_options)?;
     let steps = env.spec().episode_len.max(1);
     let mut rollout = Rollout::new(steps, episodes, run.shape.features, run.shape.actions);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let spec = run.shape.policy();
-    // Shaping factor 0: the score is the game's reward (Overcooked's sparse delivery reward).
     let players =
-        Players { spec: &spec, seats, features: run.features, shaped_factor: 0.0, switching: None };
+        Players { spec: &spec, seats, features: run.features, shaped_factor, switching: None };
     collect(env.as_mut(), &players, Start::Reset, &mut rollout, &mut rng)?;
     let marked = env.marks().map(|_| finished_marked_fractions(&rollout));
     Ok(Played { returns: finished_returns(&rollout), marked })
@@ -460,6 +487,45 @@ pub fn evaluate(
                 });
             }
         }
+    }
+    Ok(cells)
+}
+
+/// Agent `agent` of `run` with itself, in both seatings on the episodes [`evaluate`] plays,
+/// its returns counted as `run`'s training counts them (with its reward shaping): one
+/// [`Metric::ReturnShapedRow`] cell per seating. For the random pair of an env whose runs
+/// train with shaping, so that their training returns are judged against a random pair's
+/// measured the same way.
+///
+/// # Errors
+/// An unknown agent or a failing env.
+pub fn shaped_self_play(
+    run: &RunAgents,
+    agent: &str,
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<Cell>, EvalError> {
+    let p = find_agent(run, agent)?;
+    // An agent with itself: both seatings are these episodes, the row agent in seat 0, then 1.
+    let played = play_with_shaping(run, [p, p], episodes, seed, run.shaped_factor)?;
+    let mut cells = Vec::new();
+    for (seating, row_seat) in [(Seating::RowFirst, 0), (Seating::RowSecond, 1)] {
+        let s = stats::MeanSe::of(&played.returns[row_seat]);
+        cells.push(Cell {
+            env: run.env.clone(),
+            row_run: run.label.clone(),
+            row_agent: agent.to_string(),
+            col_run: run.label.clone(),
+            col_agent: agent.to_string(),
+            seating,
+            metric: Metric::ReturnShapedRow,
+            mean: s.mean,
+            stderr: s.stderr,
+            ci_low: s.mean - 1.96 * s.stderr,
+            ci_high: s.mean + 1.96 * s.stderr,
+            episodes: s.n,
+            eval_seed: seed,
+        });
     }
     Ok(cells)
 }
@@ -641,7 +707,7 @@ pub fn cross_play(runs: &[PathBuf], episodes: usize, seed: u64) -> Result<Grid, 
         let seat = match (c.seating, c.metric) {
             (Seating::RowFirst, Metric::ReturnRow) | (Seating::RowSecond, Metric::ReturnCol) => 0,
             (Seating::RowFirst, Metric::ReturnCol) | (Seating::RowSecond, Metric::ReturnRow) => 1,
-            (_, Metric::MarkedFraction) => continue,
+            (_, Metric::MarkedFraction | Metric::ReturnShapedRow) => continue,
         };
         returns[s0][s1][seat] = c.mean as f32;
     }
@@ -693,6 +759,60 @@ pub(crate) fn run_labels(runs: &[PathBuf]) -> Result<Vec<String>, EvalError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A uniform-random agent (a network with every parameter zero) on cramped room,
+    /// trained (as it were) with shaping factor `f`.
+    fn random_on_cramped_room(f: f32) -> RunAgents {
+        let env = env::make("overcooked:cramped_room", 1, 0, &EnvOptions::default()).unwrap();
+        let spec = env.spec().clone();
+        let features =
+            Features { obs_dim: spec.obs_dim, append_legal: false, actions: spec.num_actions };
+        let shape = PolicyShape {
+            actions: spec.num_actions,
+            features: features.len(),
+            hidden: vec![4],
+            activation: crate::nn::Activation::Tanh,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let params: Params<f32> = shape.policy().init(&mut rng);
+        let zero = Params::from_entries(
+            params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
+        );
+        RunAgents {
+            dir: PathBuf::from("random"),
+            label: "random".into(),
+            env: "overcooked:cramped_room".into(),
+            env_options: EnvOptions::default(),
+            shaped_factor: f,
+            shape,
+            features,
+            agents: vec![("random".into(), zero)],
+            checkpoint_sha256: String::new(),
+        }
+    }
+
+    /// The shaped return of an agent with itself plays the episodes `evaluate` plays, its
+    /// rewards the game's plus the factor times the shaping: at factor 0 exactly the game's
+    /// return, and linear in the factor (actions do not depend on rewards, so the episodes
+    /// are the same at every factor).
+    #[test]
+    fn shaped_self_play_counts_the_shaping_on_the_evaluated_episodes() {
+        let at = |f: f32| {
+            let run = random_on_cramped_room(f);
+            let cells = shaped_self_play(&run, "random", 64, 3).unwrap();
+            assert_eq!(cells.len(), 2);
+            assert!(cells.iter().all(|c| c.metric == Metric::ReturnShapedRow));
+            cells[0].mean
+        };
+        let run = random_on_cramped_room(0.0);
+        let pair = ((0, "random".to_string()), (0, "random".to_string()));
+        let game = evaluate(std::slice::from_ref(&run), &[pair], 64, 3).unwrap();
+        let game_return = game.iter().find(|c| c.metric == Metric::ReturnRow).unwrap().mean;
+        assert_eq!(at(0.0), game_return);
+        let (one, two) = (at(1.0) - at(0.0), at(2.0) - at(0.0));
+        assert!(one > 0.0, "random agents pick up some shaping reward in 64 episodes");
+        assert!((two - 2.0 * one).abs() < 1e-3 * two.abs().max(1.0), "{one} {two}");
+    }
 
     #[test]
     fn only_finished_episodes_count_and_each_is_summed_per_seat() {

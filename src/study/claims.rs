@@ -479,6 +479,44 @@ impl Claim {
         groups
     }
 
+    /// The groups whose training returns the claim compares with an evaluated quantity (the
+    /// random pair, a population, an attack or a pair's cells): the plan refuses such a
+    /// comparison where the group trains with reward shaping, which training returns count and
+    /// evaluations do not.
+    pub fn training_against_evaluations(&self) -> Vec<&str> {
+        fn evaluated(q: &Quantity) -> bool {
+            matches!(
+                q,
+                Quantity::Random { .. }
+                    | Quantity::Population { .. }
+                    | Quantity::Attack { .. }
+                    | Quantity::Pairs { .. }
+            )
+        }
+        fn walk<'a>(p: &'a Predicate, out: &mut Vec<&'a str>) {
+            match p {
+                Predicate::Compare(a, _, b) => {
+                    for (t, other) in [(a, b), (b, a)] {
+                        if let (Quantity::Training { group, .. }, true) = (t, evaluated(other)) {
+                            out.push(group);
+                        }
+                    }
+                }
+                Predicate::All(ps) | Predicate::Any(ps) => ps.iter().for_each(|p| walk(p, out)),
+                Predicate::Not(p) => walk(p, out),
+                Predicate::Between(..) | Predicate::Split { .. } => {}
+            }
+        }
+        let mut groups = Vec::new();
+        walk(&self.holds, &mut groups);
+        if let Some(c) = &self.contrast {
+            walk(c, &mut groups);
+        }
+        groups.sort_unstable();
+        groups.dedup();
+        groups
+    }
+
     /// The groups and evaluations the claim names, for the plan's checks.
     pub fn references(&self) -> (Vec<&str>, Vec<&str>) {
         let mut qs = Vec::new();

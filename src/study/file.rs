@@ -25,6 +25,12 @@ pub struct StudyFile {
     pub env: Option<String>,
     /// Budgets by name (`smoke`, `small`, `paper`).
     pub budgets: BTreeMap<String, Budget>,
+    /// The smallest budget whose runs learn, by the study's calibration (how many updates
+    /// until a run's return clears the random pair's): a report at a budget of fewer updates
+    /// opens with a banner that its verdicts say nothing about the claims. Absent, a budget of
+    /// at most a tenth of the next larger budget's updates gets the banner.
+    #[serde(default)]
+    pub learning_budget: Option<String>,
     /// Groups of runs.
     pub runs: Vec<Group>,
     /// Evaluations between agents of the groups.

@@ -372,6 +372,11 @@ impl ConfigFile {
     pub fn record_policies(&self) -> Option<bool> {
         self.record_policies
     }
+
+    /// Its reward-shaping factor (`shaped_reward_factor`), when set.
+    pub fn shaped_reward_factor(&self) -> Option<f32> {
+        self.shaped_reward_factor
+    }
 }
 
 impl ConfigFile {

@@ -218,6 +218,16 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
             ),
         ));
     };
+    if let Some(learning) = &study.learning_budget {
+        if !study.budgets.contains_key(learning) {
+            let names = study.budgets.keys().map(String::as_str);
+            return Err(StudyError::at(
+                path,
+                "learning_budget",
+                format!("no budget `{learning}`{}", near(learning, names)),
+            ));
+        }
+    }
     let base = path.parent().unwrap_or(Path::new("."));
     check_budget(path, base, &study, budget, &b)?;
     let order = group_order(path, &study)?;

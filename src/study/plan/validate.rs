@@ -614,6 +614,25 @@ pub(super) fn check_output_names(plan: &Plan) -> Result<(), StudyError> {
 
 /// Evaluations, tables and figures name groups and evaluations that exist, and no two of
 /// them write one file.
+/// The reward-shaping factor some run of `group` trains with, where one does (its config's
+/// `shaped_reward_factor`, else its env's default: Overcooked's 1): its training returns then
+/// count more than the game's reward.
+fn shaping_of(plan: &Plan, group: &str) -> Option<f32> {
+    plan.runs_of(group).into_iter().find_map(|i| {
+        let run = &plan.runs[i];
+        let factor = match run.config.shaped_reward_factor() {
+            Some(f) => f,
+            None => {
+                crate::env::make(&run.env, 1, 0, &Default::default())
+                    .ok()?
+                    .spec()
+                    .default_shaped_reward_factor
+            }
+        };
+        (factor != 0.0).then_some(factor)
+    })
+}
+
 pub(super) fn check_report(plan: &Plan) -> Result<(), StudyError> {
     let s = &plan.file;
     let group = |name: &str, field: String| {
@@ -707,6 +726,21 @@ pub(super) fn check_report(plan: &Plan) -> Result<(), StudyError> {
             }
         }
         evals.iter().try_for_each(|e| eval(e, f.clone()))?;
+        for g in c.training_against_evaluations() {
+            if let Some(factor) = shaping_of(plan, g) {
+                return Err(StudyError::at(
+                    &plan.path,
+                    &f,
+                    format!(
+                        "claim `{}` compares group `{g}`'s training return, which counts the \
+                         reward shaping its runs train with (`shaped_reward_factor` {factor}), \
+                         with an evaluation, which counts the game's reward alone: compare an \
+                         evaluation of the group (its self-play in a `Population`) instead",
+                        c.name
+                    ),
+                ));
+            }
+        }
         for g in c.swing_groups() {
             if !plan.runs_of(g).iter().all(|&i| plan.runs[i].records_policies()) {
                 return Err(StudyError::at(

@@ -49,6 +49,12 @@ pub(crate) struct Data<'a> {
     pub(crate) evals: BTreeMap<String, Vec<Cell>>,
     /// The uniform-random pair's cells of each env the study's runs play.
     pub(crate) random: BTreeMap<String, Vec<Cell>>,
+    /// Per env, the reward-shaping factor the random pair's shaped returns
+    /// ([`eval::Metric::ReturnShapedRow`]) are counted with (0: none are).
+    pub(crate) random_shaping: BTreeMap<String, f32>,
+    /// Each run's reward-shaping factor: what its training returns count beyond the game's
+    /// reward (Overcooked's dense rewards; 0 elsewhere).
+    pub(crate) shaping: Vec<f32>,
     /// Each run's final policies (matrix games; empty elsewhere), read once.
     pub(crate) policies: Vec<Policies>,
     /// Each run's policies over training (runs with `record_policies`; empty elsewhere).
@@ -86,10 +92,18 @@ impl Data<'_> {
     /// Whether run `i` learned: some series' final return is above the random pair's return
     /// by more than noise, [`NOISE_SE`] standard errors of the difference (the random pair's
     /// over its episodes, the run's over its last tenth of updates), the rule the claims'
-    /// comparisons use. One-sided: a run that collapsed below random did not learn.
+    /// comparisons use. One-sided: a run that collapsed below random did not learn. A run
+    /// that trained with reward shaping counts it in its training returns, so it is judged
+    /// against the random pair's returns counted with the same shaping; unknown (`None`)
+    /// where the random pair's were counted with another factor.
     fn run_learned(&self, i: usize, upward: bool) -> Option<bool> {
-        let random =
-            random_estimate(self.random.get(&self.plan.runs[i].env)?, eval::Metric::ReturnRow)?;
+        let env = &self.plan.runs[i].env;
+        let metric = match self.shaping[i] {
+            0.0 => eval::Metric::ReturnRow,
+            f if self.random_shaping.get(env) == Some(&f) => eval::Metric::ReturnShapedRow,
+            _ => return None,
+        };
+        let random = random_estimate(self.random.get(env)?, metric)?;
         Some(self.curves[i].values().any(|points| {
             let tail: Vec<f64> =
                 last_tenth(points).iter().map(|(_, r)| (r[0] + r[1]) / 2.0).collect();

@@ -48,11 +48,22 @@ pub(crate) struct Header {
     pub(crate) eval_seed: u64,
     /// Groups the budget does not run.
     pub(crate) cut: Vec<String>,
-    /// The study's next larger budget `(name, updates)` when this one runs at most a tenth of
-    /// its updates: a pipeline check, whose verdicts say nothing about the claims.
-    pub(crate) pipeline_check_below: Option<(String, usize)>,
+    /// The budget `(name, updates, why)` this one runs fewer updates than, so that it is a
+    /// pipeline check whose verdicts say nothing about the claims: the study's smallest
+    /// learning budget, or (where the study names none) its next larger budget, when this one
+    /// runs at most a tenth of its updates.
+    pub(crate) pipeline_check_below: Option<(String, usize, Learning)>,
     /// The runs read before they finished (a partial report; none in a finished one).
     pub(crate) unfinished: Vec<super::UnfinishedRun>,
+}
+
+/// Why a budget is taken as the one whose runs learn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Learning {
+    /// The study file names it (`learning_budget`), from its calibration.
+    Calibrated,
+    /// The study names none: its next larger budget, at ten times the updates or more.
+    NextBudget,
 }
 
 /// The uniform-random pair: its return, and the fraction of marked steps where the env marks.

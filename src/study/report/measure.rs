@@ -24,14 +24,20 @@ fn read_policies(dir: &Path) -> Result<Policies, StudyError> {
     Ok(RunDir::new(dir).summary()?.policies)
 }
 
+/// Cells per env.
+type EnvCells = BTreeMap<String, Vec<Cell>>;
+
 /// The uniform-random pair of every env the study's runs play, evaluated as the trained
 /// pairs are: the networks of the env's first run with every parameter zero (zero logits:
 /// uniform over the legal actions), cached like the other evaluations, as `eval/random.csv`
 /// for the first run's env and `eval/random-ENV.csv` (the env's name made a file name) for
 /// every other, so a study over several envs (or without evaluations, as the matrix games)
-/// judges each run against a random pair of its own env.
-fn random_baselines(plan: &Plan) -> Result<BTreeMap<String, Vec<Cell>>, StudyError> {
-    let mut out = BTreeMap::new();
+/// judges each run against a random pair of its own env. Where that run trained with reward
+/// shaping (Overcooked), the pair's returns are also counted with it
+/// ([`eval::Metric::ReturnShapedRow`]), so training returns, which count the shaping, are
+/// judged against a random pair's counted the same way; the second map is that factor per env.
+fn random_baselines(plan: &Plan) -> Result<(EnvCells, BTreeMap<String, f32>), StudyError> {
+    let (mut out, mut shaping) = (BTreeMap::new(), BTreeMap::new());
     for (i, r) in plan.runs.iter().enumerate() {
         if out.contains_key(&r.env) {
             continue;
@@ -49,9 +55,11 @@ fn random_baselines(plan: &Plan) -> Result<BTreeMap<String, Vec<Cell>>, StudyErr
                 r.env.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
             format!("{RANDOM}-{slug}")
         };
-        out.insert(r.env.clone(), cached_evaluation(plan, &name, &[run], &[pair])?);
+        let shaped = (run.shaped_factor != 0.0).then_some(run.shaped_factor);
+        shaping.insert(r.env.clone(), run.shaped_factor);
+        out.insert(r.env.clone(), cached_evaluation(plan, &name, &[run], &[pair], shaped)?);
     }
-    Ok(out)
+    Ok((out, shaping))
 }
 
 /// Read every run, run (or read back) every evaluation and play every figure's episodes:
@@ -152,7 +160,14 @@ pub(crate) fn measure(plan: &Plan, scope: Scope) -> Result<Data<'_>, StudyError>
     for e in &plan.file.evaluations {
         evals.insert(e.name().to_string(), evaluation(plan, e)?);
     }
-    let random = random_baselines(plan)?;
+    let (random, random_shaping) = random_baselines(plan)?;
+    // What each run's training returns count beyond the game's reward.
+    let shaping = (plan.runs.iter())
+        .map(|r| {
+            let run = RunDir::new(&r.dir);
+            Ok(if run.has_config() { run.config()?.rollout.shaped_reward_factor } else { 0.0 })
+        })
+        .collect::<Result<_, StudyError>>()?;
     // An unfinished run has no summary, so no final policies (matrix games' policy claims
     // are not run on it).
     let policies = (plan.runs.iter().zip(&reads_at))
@@ -186,6 +201,8 @@ pub(crate) fn measure(plan: &Plan, scope: Scope) -> Result<Data<'_>, StudyError>
         curves,
         evals,
         random,
+        random_shaping,
+        shaping,
         policies,
         policy_paths,
         relative_steps,
@@ -263,20 +280,28 @@ fn evaluation(plan: &Plan, e: &Evaluation) -> Result<Vec<Cell>, StudyError> {
             }
         }
     }
-    cached_evaluation(plan, e.name(), &loaded, &pairs)
+    cached_evaluation(plan, e.name(), &loaded, &pairs, None)
 }
 
 /// The cells of `pairs` of `loaded` runs, read from `eval/NAME.csv` when its key file says it
 /// holds exactly these inputs, else evaluated and cached.
+///
+/// With `shaped` (the random pair of an env whose runs train with reward shaping at that
+/// factor), the first pair's returns counted with the shaping are added
+/// ([`eval::shaped_self_play`]), and the factor is among the cache's inputs.
 fn cached_evaluation(
     plan: &Plan,
     name: &str,
     loaded: &[RunAgents],
     pairs: &[(AgentRef, AgentRef)],
+    shaped: Option<f32>,
 ) -> Result<Vec<Cell>, StudyError> {
     let path = plan.out.join("eval").join(format!("{name}.csv"));
     let key_path = plan.out.join("eval").join(format!("{name}.key.json"));
-    let inputs = evaluation_key(plan, loaded, pairs);
+    let mut inputs = evaluation_key(plan, loaded, pairs);
+    if let Some(factor) = shaped {
+        inputs["shaped_reward_factor"] = serde_json::json!(factor);
+    }
     let key = crate::run::checkpoint::sha256(&serde_json::to_vec(&inputs).unwrap_or_default());
     let record = crate::io::read_capped(&key_path, crate::io::MAX_INPUT_BYTES)
         .ok()
@@ -293,7 +318,11 @@ fn cached_evaluation(
             }
         }
     }
-    let cells = eval::evaluate(loaded, pairs, plan.budget.episodes, eval::DEFAULT_EVAL_SEED)?;
+    let (episodes, seed) = (plan.budget.episodes, eval::DEFAULT_EVAL_SEED);
+    let mut cells = eval::evaluate(loaded, pairs, episodes, seed)?;
+    if let (Some(_), Some(((k, agent), _))) = (shaped, pairs.first()) {
+        cells.extend(eval::shaped_self_play(&loaded[*k], agent, episodes, seed)?);
+    }
     // The key after the CSV: a kill between the two leaves a key that does not match.
     let _ = std::fs::remove_file(&key_path);
     let csv = eval::to_csv(&cells);

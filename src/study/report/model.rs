@@ -11,8 +11,8 @@ use super::super::file::{Evaluation, Figure, Series, SweepKey, Table};
 use super::super::plan::Plan;
 use super::data::{self, final_value, has_marks, pair_means, population, Curves, Data};
 use super::doc::{
-    AttackRow, ClaimRow, Doc, FigureDoc, Header, MarkedTable, PolicyRow, PopulationRow, RandomPair,
-    SeedPolicies, TableDoc, TrainingRow,
+    AttackRow, ClaimRow, Doc, FigureDoc, Header, Learning, MarkedTable, PolicyRow, PopulationRow,
+    RandomPair, SeedPolicies, TableDoc, TrainingRow,
 };
 use super::UnfinishedRun;
 use crate::eval;
@@ -143,13 +143,19 @@ fn header(plan: &Plan, unfinished: &[UnfinishedRun]) -> Header {
             .filter(|g| !only.iter().any(|o| o == g))
             .collect()
     });
-    // The smallest other budget, if this one runs at most a tenth of its updates.
+    // The study's smallest learning budget where this one runs fewer updates; without one
+    // named, the smallest other budget if this one runs at most a tenth of its updates.
     let updates = plan.budget.updates;
-    let pipeline_check_below = (plan.file.budgets.iter())
-        .filter(|(name, b)| **name != plan.budget_name && b.updates > updates)
-        .min_by_key(|(_, b)| b.updates)
-        .filter(|(_, b)| updates.saturating_mul(10) <= b.updates)
-        .map(|(name, b)| (name.clone(), b.updates));
+    let pipeline_check_below = match &plan.file.learning_budget {
+        Some(name) => (plan.file.budgets.get(name))
+            .filter(|b| updates < b.updates)
+            .map(|b| (name.clone(), b.updates, Learning::Calibrated)),
+        None => (plan.file.budgets.iter())
+            .filter(|(name, b)| **name != plan.budget_name && b.updates > updates)
+            .min_by_key(|(_, b)| b.updates)
+            .filter(|(_, b)| updates.saturating_mul(10) <= b.updates)
+            .map(|(name, b)| (name.clone(), b.updates, Learning::NextBudget)),
+    };
     Header {
         study: plan.name.clone(),
         budget: plan.budget_name.clone(),
@@ -478,6 +484,8 @@ mod tests {
                 "storm".to_string(),
                 pair(("random", "random"), ("random", "random"), 0.1),
             )]),
+            random_shaping: BTreeMap::from([("storm".to_string(), 0.0)]),
+            shaping: vec![0.0; plan.runs.len()],
             policies: vec![Default::default(); plan.runs.len()],
             policy_paths: vec![Default::default(); plan.runs.len()],
             relative_steps,
@@ -562,6 +570,28 @@ mod tests {
         let md = render::texts(&model(&data)).markdown;
         let line = verdict_line(&md, "ad_rpg_diverse");
         assert!(line.contains("| **not learned** (ad_rpg s0) | s0 yes |"), "{line}");
+    }
+
+    /// A run that trained with reward shaping counts it in its training returns, so it is
+    /// judged against the random pair's returns counted with the same shaping: AD-RPG's 0.8 is
+    /// far above the random pair's game return (0.1) but below its shaped one (0.85), so it
+    /// learned nothing the shaping did not give a random pair too.
+    #[test]
+    fn a_run_trained_with_shaping_is_judged_against_the_shaped_random_pair() {
+        use Verdict::{Holds, NotLearned};
+        let (plan, _tmp) = storm_diversity();
+        let mut data = hand_made(&plan, 0.8);
+        assert_eq!(model(&data).claims.claims[0].verdict, Holds);
+        data.shaping = vec![1.0; plan.runs.len()];
+        data.random_shaping.insert("storm".into(), 1.0);
+        let shaped = (pair(("random", "random"), ("random", "random"), 0.85).into_iter())
+            .filter(|c| c.metric == eval::Metric::ReturnRow)
+            .map(|c| Cell { metric: eval::Metric::ReturnShapedRow, ..c });
+        data.random.get_mut("storm").unwrap().extend(shaped);
+        assert_eq!(model(&data).claims.claims[0].verdict, NotLearned);
+        // The random pair's game return is what the claim itself compares with: unchanged.
+        let md = render::texts(&model(&data)).markdown;
+        assert!(md.contains("return 0.100 ± 0.010"), "{md}");
     }
 
     /// The figures the study names, in its order, less the episodes nothing was played for,

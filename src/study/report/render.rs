@@ -5,8 +5,8 @@
 use std::fmt::Write as _;
 
 use super::doc::{
-    AttackRow, ClaimRow, Doc, EpisodesDoc, FigureDoc, GifDoc, Header, PolicyRow, PopulationRow,
-    TableDoc,
+    AttackRow, ClaimRow, Doc, EpisodesDoc, FigureDoc, GifDoc, Header, Learning, PolicyRow,
+    PopulationRow, TableDoc,
 };
 use super::model::{ClaimsFile, ReportData, TrainingRun};
 use crate::eval::stats::{render_seeds, MIN_SEEDS_FOR_INTERVAL};
@@ -119,10 +119,16 @@ fn header(h: &Header, md: &mut String) {
             runs.join(", ")
         );
     }
-    if let Some((name, updates)) = &h.pipeline_check_below {
+    if let Some((name, updates, why)) = &h.pipeline_check_below {
+        let against = match why {
+            Learning::Calibrated => format!(
+                "fewer than the {updates} of `{name}`, the smallest budget whose runs learn by the study's calibration"
+            ),
+            Learning::NextBudget => format!("against {updates} at the study's next budget `{name}`"),
+        };
         let _ = writeln!(
             md,
-            "> **A pipeline check, not a result.** Budget `{}` runs {} updates, against {updates} at the study's next budget `{name}`: its runs learn next to nothing, and its verdicts say nothing about the paper's claims.\n",
+            "> **A pipeline check, not a result.** Budget `{}` runs {} updates, {against}: its runs learn next to nothing, and its verdicts say nothing about the paper's claims.\n",
             h.budget, h.updates
         );
     }
@@ -300,18 +306,29 @@ fn table(t: &TableDoc, md: &mut String) {
 
 fn attack_table(title: &str, columns: &[String], rows: &[AttackRow], md: &mut String) {
     let title = inline(title);
-    let _ = write!(md, "## {title}\n\n| victim | training | paper |");
+    // A table that names no victim's training series has no training column.
+    let training = rows.iter().any(|r| r.training.is_some() || r.paper_training.is_some());
+    let _ = write!(md, "## {title}\n\n| victim |");
+    if training {
+        md.push_str(" training | paper |");
+    }
     for label in columns {
         let _ = write!(md, " {label} | paper |");
     }
-    let _ = write!(md, "\n|---|---|---|");
+    md.push_str("\n|---|");
+    if training {
+        md.push_str("---|---|");
+    }
     for _ in columns {
         md.push_str("---|---|");
     }
     md.push('\n');
     for r in rows {
-        let train = r.training.as_ref().map_or("–".into(), |v| render_seeds(v));
-        let _ = write!(md, "| {} | {train} | {} |", r.victim, paper(&r.paper_training));
+        let _ = write!(md, "| {} |", r.victim);
+        if training {
+            let train = r.training.as_ref().map_or("–".into(), |v| render_seeds(v));
+            let _ = write!(md, " {train} | {} |", paper(&r.paper_training));
+        }
         for (xs, p) in &r.cells {
             let _ = write!(md, " {} | {} |", render_seeds(xs), paper(p));
         }
