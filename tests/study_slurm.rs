@@ -128,7 +128,8 @@ fn smoke_study_through_slurm() {
     let md = std::fs::read_to_string(&report).expect("report.md");
     // Below five seeds the report prints each seed's value: both seeds of the attack are there.
     // (The row itself is checked: the report's prose shows the form `s0 0.123, s1 0.456` too.)
-    let row = md.lines().find(|l| l.starts_with("| sp | – | – | ")).unwrap_or_default();
+    // (The table names no training series, so it has no training column.)
+    let row = md.lines().find(|l| l.starts_with("| sp | s0 ")).unwrap_or_default();
     assert!(md.contains("## attack") && row.contains(" s0 ") && row.contains(", s1 "), "{md}");
     let training = common::training_csv(&out);
     assert!(training.lines().count() > 1, "{training}");
