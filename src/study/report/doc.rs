@@ -53,6 +53,9 @@ pub(crate) struct Header {
     /// learning budget, or (where the study names none) its next larger budget, when this one
     /// runs at most a tenth of its updates.
     pub(crate) pipeline_check_below: Option<(String, usize, Learning)>,
+    /// The reward-shaping factor the runs train with, where any does (the largest): their
+    /// training returns count it, evaluations do not.
+    pub(crate) shaped_reward_factor: Option<f32>,
     /// The runs read before they finished (a partial report; none in a finished one).
     pub(crate) unfinished: Vec<super::UnfinishedRun>,
 }

@@ -80,7 +80,7 @@ pub(crate) fn model<'a>(data: &'a Data<'_>) -> ReportData<'a> {
     let doc = Doc {
         title: plan.file.title.clone(),
         description: plan.file.description.clone(),
-        header: header(plan, &data.unfinished),
+        header: header(plan, &data.unfinished, &data.shaping),
         random: data.random_value(eval::Metric::ReturnRow).map(|ret| RandomPair {
             env: data.primary_env().unwrap_or_default().to_string(),
             envs: data.random.len(),
@@ -134,7 +134,7 @@ fn claims_file(plan: &Plan, outcomes: &[Outcome], unfinished: &[UnfinishedRun]) 
 }
 
 /// What the budget runs: the report's header.
-fn header(plan: &Plan, unfinished: &[UnfinishedRun]) -> Header {
+fn header(plan: &Plan, unfinished: &[UnfinishedRun], shaping: &[f32]) -> Header {
     let cut = plan.budget.groups.as_ref().map_or_else(Vec::new, |only| {
         plan.file
             .runs
@@ -165,6 +165,7 @@ fn header(plan: &Plan, unfinished: &[UnfinishedRun]) -> Header {
         eval_seed: eval::DEFAULT_EVAL_SEED,
         cut,
         pipeline_check_below,
+        shaped_reward_factor: shaping.iter().copied().filter(|f| *f != 0.0).reduce(f32::max),
         unfinished: unfinished.to_vec(),
     }
 }
@@ -592,6 +593,9 @@ mod tests {
         // The random pair's game return is what the claim itself compares with: unchanged.
         let md = render::texts(&model(&data)).markdown;
         assert!(md.contains("return 0.100 ± 0.010"), "{md}");
+        assert!(md.contains("Training returns count the reward shaping"), "says so: {md}");
+        let unshaped = render::texts(&model(&hand_made(&plan, 0.8))).markdown;
+        assert!(!unshaped.contains("reward shaping"), "{unshaped}");
     }
 
     /// The figures the study names, in its order, less the episodes nothing was played for,

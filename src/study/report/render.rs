@@ -76,7 +76,11 @@ pub(crate) fn markdown(doc: &Doc) -> String {
         let _ = writeln!(md, "Uniform-random pair on `{env}` (zero-parameter networks, evaluated with the same episodes and seeds): return {r:.3} ± {se:.3}{marked}{others}.\n");
     }
     claims(&doc.claims, &mut md);
-    let _ = writeln!(md, "Numbers are each seed's value (`s0 0.123, s1 0.456`) below {MIN_SEEDS_FOR_INTERVAL} seeds, `mean [95% bootstrap interval over seeds] (n = seeds)` from there; the paper's are beside them. Evaluation scores are each seat's sum of game rewards over a finished episode (JaxMARL `LogWrapper`'s `returned_episode_returns`, which the reference implementation logs; Overcooked's shaping off), averaged over both seatings.\n");
+    let _ = write!(md, "Numbers are each seed's value (`s0 0.123, s1 0.456`) below {MIN_SEEDS_FOR_INTERVAL} seeds, `mean [95% bootstrap interval over seeds] (n = seeds)` from there; the paper's are beside them. Evaluation scores are each seat's sum of game rewards over a finished episode (JaxMARL `LogWrapper`'s `returned_episode_returns`, which the reference implementation logs; Overcooked's shaping off), averaged over both seatings.");
+    if let Some(f) = doc.header.shaped_reward_factor {
+        let _ = write!(md, " Training returns count the reward shaping the runs train with (`shaped_reward_factor` {f}), which evaluations do not: they are not comparable with evaluation scores, and a run's learning is judged against the random pair's returns counted with the same shaping.");
+    }
+    md.push_str("\n\n");
     for t in &doc.tables {
         table(t, &mut md);
     }
