@@ -469,22 +469,8 @@ pub fn evaluate(
             ];
             metrics.extend(played.marked.as_ref().map(|m| (Metric::MarkedFraction, m)));
             for (metric, values) in metrics {
-                let s = stats::MeanSe::of(values);
-                cells.push(Cell {
-                    env: r.env.clone(),
-                    row_run: r.label.clone(),
-                    row_agent: row.1.clone(),
-                    col_run: c.label.clone(),
-                    col_agent: col.1.clone(),
-                    seating,
-                    metric,
-                    mean: s.mean,
-                    stderr: s.stderr,
-                    ci_low: s.mean - 1.96 * s.stderr,
-                    ci_high: s.mean + 1.96 * s.stderr,
-                    episodes: s.n,
-                    eval_seed: seed,
-                });
+                let pair = [(r, row.1.as_str()), (c, col.1.as_str())];
+                cells.push(cell_of(pair, seating, metric, values, seed));
             }
         }
     }
@@ -508,26 +494,40 @@ pub fn shaped_self_play(
     let p = find_agent(run, agent)?;
     // An agent with itself: both seatings are these episodes, the row agent in seat 0, then 1.
     let played = play_with_shaping(run, [p, p], episodes, seed, run.shaped_factor)?;
-    let mut cells = Vec::new();
-    for (seating, row_seat) in [(Seating::RowFirst, 0), (Seating::RowSecond, 1)] {
-        let s = stats::MeanSe::of(&played.returns[row_seat]);
-        cells.push(Cell {
-            env: run.env.clone(),
-            row_run: run.label.clone(),
-            row_agent: agent.to_string(),
-            col_run: run.label.clone(),
-            col_agent: agent.to_string(),
-            seating,
-            metric: Metric::ReturnShapedRow,
-            mean: s.mean,
-            stderr: s.stderr,
-            ci_low: s.mean - 1.96 * s.stderr,
-            ci_high: s.mean + 1.96 * s.stderr,
-            episodes: s.n,
-            eval_seed: seed,
-        });
+    let seatings = [(Seating::RowFirst, 0), (Seating::RowSecond, 1)];
+    Ok((seatings.into_iter())
+        .map(|(seating, row_seat)| {
+            let values = &played.returns[row_seat];
+            cell_of([(run, agent), (run, agent)], seating, Metric::ReturnShapedRow, values, seed)
+        })
+        .collect())
+}
+
+/// The cell of `metric` over `values` (one per episode) of the pair `[(row run, agent), (column
+/// run, agent)]` in `seating`: their mean, standard error and 95% interval.
+fn cell_of(
+    [(row, row_agent), (col, col_agent)]: [(&RunAgents, &str); 2],
+    seating: Seating,
+    metric: Metric,
+    values: &[f64],
+    seed: u64,
+) -> Cell {
+    let s = stats::MeanSe::of(values);
+    Cell {
+        env: row.env.clone(),
+        row_run: row.label.clone(),
+        row_agent: row_agent.to_string(),
+        col_run: col.label.clone(),
+        col_agent: col_agent.to_string(),
+        seating,
+        metric,
+        mean: s.mean,
+        stderr: s.stderr,
+        ci_low: s.mean - 1.96 * s.stderr,
+        ci_high: s.mean + 1.96 * s.stderr,
+        episodes: s.n,
+        eval_seed: seed,
     }
-    Ok(cells)
 }
 
 fn find_agent<'a>(run: &'a RunAgents, name: &str) -> Result<&'a Params<f32>, EvalError> {
