@@ -775,10 +775,7 @@ mod tests {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let params: Params<f32> = shape.policy().init(&mut rng);
-        let zero = Params::from_entries(
-            params.entries.iter().map(|(n, t)| (n.clone(), t.mapv(|_| 0.0))).collect(),
-        );
-        RunAgents {
+        let mut run = RunAgents {
             dir: PathBuf::from("random"),
             label: "random".into(),
             env: "overcooked:cramped_room".into(),
@@ -786,9 +783,12 @@ mod tests {
             shaped_factor: f,
             shape,
             features,
-            agents: vec![("random".into(), zero)],
+            agents: vec![("trained".into(), params)],
             checkpoint_sha256: String::new(),
-        }
+        };
+        let zero = run.uniform_random().expect("one agent");
+        run.agents = vec![("random".into(), zero)];
+        run
     }
 
     /// The shaped return of an agent with itself plays the episodes `evaluate` plays, its
