@@ -1,7 +1,8 @@
 //! Planning a run: spec file, `--set` params, env name, config file and command-line
 //! overrides become one typed [`Plan`] (schedule, resolved config, run dir, fixed agents),
 //! with the spec compiled once and every check that needs no training done before anything
-//! is allocated or written: degenerate configs and the memory guard ([`check_memory`]).
+//! is allocated or written: degenerate configs and the memory guard (the trainer's model,
+//! [`Footprint`]).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -10,6 +11,7 @@ use super::driver::{Flow, Progress, ProgressBar, RunOptions};
 use super::{Dir, FixedLoad, RunError};
 use crate::compile::{compile_source, LangError, Schedule, SeriesKey};
 use crate::env::{self, EnvError, EnvSpec, NUM_AGENTS};
+use crate::train::memory::{self, Footprint, MemoryError};
 use crate::train::{Config, ConfigFile};
 
 /// What the user asked for (`rpgc train`'s arguments, typed).
@@ -124,22 +126,11 @@ pub enum PlanError {
     #[error("{0}")]
     #[diagnostic(code(rpgc::train::degenerate))]
     Degenerate(String),
-    /// The run would need more memory than `max_memory_gib` allows.
-    #[error(
-        "{what} needs about {gib:.1} GiB (more than `max_memory_gib` = {limit}); {remedy}, or \
-         raise `max_memory_gib`"
-    )]
-    #[diagnostic(code(rpgc::train::memory))]
-    Memory {
-        /// What scales.
-        what: String,
-        /// The estimate.
-        gib: f64,
-        /// The limit.
-        limit: f32,
-        /// What to lower.
-        remedy: String,
-    },
+    /// The run would need more memory than `max_memory_gib` allows (the trainer's model,
+    /// [`Footprint`]).
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Memory(#[from] MemoryError),
 }
 
 /// Whether spec text declares `param NAME` (read from the syntax tree, so comments and
@@ -360,7 +351,10 @@ fn plan_reading(
             schedule.algorithm
         )));
     }
-    check_memory(&schedule, &config, &env_spec)?;
+    // The trainer's own model and figures, so a run refused there is refused here first,
+    // before its run dir is made.
+    let (_, first_obs_nnz) = memory::probe(&req.env, &config)?;
+    Footprint::of(&schedule, &config, &env_spec, first_obs_nnz).check(config.run.max_memory_gib)?;
     let run = RunOptions {
         out,
         spec_text,
@@ -452,71 +446,6 @@ impl Plan {
     }
 }
 
-const GIB: f64 = (1u64 << 30) as f64;
-
-/// Parameters of an MLP `input → hidden… → output`.
-fn mlp_params(input: usize, hidden: &[usize], output: usize) -> f64 {
-    let mut widths = vec![input as f64];
-    widths.extend(hidden.iter().map(|&h| h as f64));
-    widths.push(output as f64);
-    widths.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
-}
-
-/// The memory guard of a run, before anything that scales with user input is allocated:
-/// networks (`hidden`, the env's sizes) with their optimizer state and the lookahead's
-/// differentiable copies, and the extra lookahead steps' rollouts and tapes (the trainer's own
-/// guard covers one step's rollouts, the dominant cost at lookahead 1).
-pub fn check_memory(schedule: &Schedule, config: &Config, spec: &EnvSpec) -> Result<(), PlanError> {
-    let limit = config.run.max_memory_gib;
-    let features = spec.obs_dim + if config.network.append_legal { spec.num_actions } else { 0 };
-    let lookahead = config.optimizer.lookahead as f64;
-    // Per agent: parameters, gradients, two optimizer moments, the lookahead's starting copy,
-    // and per lookahead step the stepped parameters and their gradient on the tape.
-    let policy = mlp_params(features, &config.network.hidden, spec.num_actions);
-    let critic = mlp_params(NUM_AGENTS * features, &config.network.hidden, 1);
-    let agents = schedule.agents.len() as f64;
-    let groups = schedule.groups.len() as f64;
-    let nets = 4.0 * (agents * policy * (5.0 + 3.0 * lookahead) + groups * critic * 5.0) / GIB;
-    if nets > f64::from(limit) {
-        return Err(PlanError::Memory {
-            what: format!(
-                "{} policies and {} critics of widths {:?} on `{}` (lookahead {})",
-                schedule.agents.len(),
-                schedule.groups.len(),
-                config.network.hidden,
-                spec.name,
-                config.optimizer.lookahead
-            ),
-            gib: nets,
-            limit,
-            remedy: "lower `hidden` or `lookahead`".into(),
-        });
-    }
-    // Each extra lookahead step rolls every group out again and keeps its tape: per seat and
-    // sample at least the activations (values and gradients) and the action distribution.
-    let rollout_len = config.rollout.rollout_len.unwrap_or(spec.episode_len).max(1) as f64;
-    let samples = groups * rollout_len * config.rollout.num_envs as f64 * NUM_AGENTS as f64;
-    let hidden: f64 = config.network.hidden.iter().map(|&h| h as f64).sum();
-    let per_sample = 4.0 * (2.0 * hidden + 3.0 * spec.num_actions as f64) + spec.num_actions as f64;
-    let extra = (lookahead - 1.0).max(0.0) * samples * per_sample / GIB;
-    let rollouts = samples * per_sample / GIB;
-    if nets + rollouts + extra > f64::from(limit) {
-        return Err(PlanError::Memory {
-            what: format!(
-                "`{}` with {} rollout groups of {} envs × {rollout_len} steps and lookahead {}",
-                spec.name,
-                schedule.groups.len(),
-                config.rollout.num_envs,
-                config.optimizer.lookahead
-            ),
-            gib: nets + rollouts + extra,
-            limit,
-            remedy: "lower `lookahead`, `num_envs`, `rollout_len` or `hidden`".into(),
-        });
-    }
-    Ok(())
-}
-
 /// The memory guard of `rpgc eval` on run dir `run` (whose `run.json` names the env): a
 /// record that cannot be read is left for the evaluation itself to report, naming the file.
 pub fn check_eval(run: &Path, num_envs: usize, limit: f32) -> Result<(), PlanError> {
@@ -530,39 +459,13 @@ pub fn check_eval(run: &Path, num_envs: usize, limit: f32) -> Result<(), PlanErr
             return Err(e.into());
         }
     };
-    check_eval_memory(probe.spec(), num_envs, limit)
-}
-
-/// The memory guard of `rpgc eval`: `num_envs` parallel episodes of `spec` per pair, each
-/// seat's features and action distribution kept for the episode.
-pub fn check_eval_memory(spec: &EnvSpec, num_envs: usize, limit: f32) -> Result<(), PlanError> {
-    let per_env = spec.episode_len.max(1) as f64
-        * NUM_AGENTS as f64
-        * (4.0 * (spec.obs_dim + 3 * spec.num_actions) as f64 + spec.num_actions as f64);
-    let gib = num_envs as f64 * per_env / GIB;
-    if gib > f64::from(limit) {
-        return Err(PlanError::Memory {
-            what: format!("cross-play of {num_envs} parallel `{}` episodes", spec.name),
-            gib,
-            limit,
-            remedy: "lower --envs".into(),
-        });
-    }
-    Ok(())
+    Ok(memory::check_evaluation(probe.spec(), num_envs, limit)?)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::compile::builtin_source;
-
-    fn ad_rpg() -> Schedule {
-        compile_source("ad_rpg", builtin_source("ad_rpg").unwrap(), &[]).unwrap()
-    }
-
-    fn demo() -> EnvSpec {
-        env::make("matrix:demo", 1, 0, &Default::default()).unwrap().spec().clone()
-    }
 
     /// `(eps trained, recorded partner_play, source)` of `ad_rpg` (spec default 0.05) on
     /// `env` with `sets` and config text `config`.
@@ -623,41 +526,6 @@ mod tests {
         assert_eq!(choice(0.05, EpsSource::Set).note("storm"), None);
         let agreeing = EpsChoice { family_default: 0.05, ..choice(0.05, EpsSource::Spec) };
         assert_eq!(agreeing.note("storm"), None);
-    }
-
-    #[test]
-    fn mlp_parameter_counts_match_a_hand_count() {
-        // 2→3: 6 weights + 3 biases; 3→4: 12 + 4; 4→1: 4 + 1.
-        assert_eq!(mlp_params(2, &[3, 4], 1), 30.0);
-        assert_eq!(mlp_params(5, &[], 2), 12.0);
-    }
-
-    #[test]
-    fn the_memory_guard_refuses_huge_networks_and_lookaheads_only() {
-        let (schedule, spec) = (ad_rpg(), demo());
-        let config = Config::defaults("matrix", 0.0);
-        assert!(check_memory(&schedule, &config, &spec).is_ok());
-        let mut wide = config.clone();
-        wide.network.hidden = vec![100_000, 100_000];
-        let err = check_memory(&schedule, &wide, &spec).unwrap_err().to_string();
-        assert!(err.contains("hidden") && err.contains("max_memory_gib"), "{err}");
-        let mut deep = config.clone();
-        deep.optimizer.lookahead = 1_000_000;
-        let err = check_memory(&schedule, &deep, &spec).unwrap_err().to_string();
-        assert!(err.contains("lookahead"), "{err}");
-        let mut paper = config;
-        paper.optimizer.lookahead = 8;
-        assert!(check_memory(&schedule, &paper, &spec).is_ok());
-        let hanabi = env::make("hanabi:5x5", 1, 0, &Default::default()).unwrap().spec().clone();
-        let h = Config::defaults("hanabi", 0.0);
-        assert!(check_memory(&schedule, &h, &hanabi).is_ok());
-    }
-
-    #[test]
-    fn eval_memory_scales_with_envs() {
-        let storm = env::make("storm", 1, 0, &Default::default()).unwrap().spec().clone();
-        assert!(check_eval_memory(&storm, 1024, 8.0).is_ok());
-        assert!(check_eval_memory(&storm, 1_000_000_000, 8.0).is_err());
     }
 
     #[test]

@@ -1,10 +1,12 @@
 //! Training: the interpreter of compiled schedules ([`trainer`]), its configuration
 //! ([`config`]) starting from the paper's per-family defaults ([`TrainingDefaults`]) and the
-//! run's state between updates ([`state`]). Where a run lives on disk, and how it is started,
+//! run's state between updates ([`state`]), and the one memory model by which a run too big
+//! for `max_memory_gib` is refused ([`memory`]). Where a run lives on disk, and how it is started,
 //! resumed and read back, is the next stage's, [`crate::run`].
 
 pub mod config;
 mod defaults;
+pub mod memory;
 pub mod state;
 pub mod trainer;
 
@@ -12,6 +14,7 @@ use std::path::Path;
 
 pub use config::{Config, ConfigFile, MaxGradNorm, Optimizer};
 pub use defaults::TrainingDefaults;
+pub use memory::{Footprint, MemoryError};
 pub use state::{AgentRole, GroupSnapshot, TrainState};
 pub use trainer::{CriticState, PhaseTimes, Trainer, UpdateMetrics};
 
@@ -47,27 +50,11 @@ pub enum TrainError {
         /// What is wrong with its value.
         why: String,
     },
-    /// The rollouts a run keeps for its losses would need more memory than the config allows.
-    #[error(
-        "config: `{env}` with {groups} rollout groups of {num_envs} envs × {rollout_len} steps \
-         needs about {need_gib:.1} GiB (more than `max_memory_gib` = {max_gib}): lower \
-         `num_envs` or `rollout_len`, or raise `max_memory_gib`"
-    )]
-    #[diagnostic(code(rpgc::train::config))]
-    Memory {
-        /// The env.
-        env: String,
-        /// Rollout groups of the schedule.
-        groups: usize,
-        /// Envs per group.
-        num_envs: usize,
-        /// Steps per rollout.
-        rollout_len: usize,
-        /// The estimate, in GiB.
-        need_gib: f64,
-        /// The config's `max_memory_gib`.
-        max_gib: f32,
-    },
+    /// The run would need more memory than `max_memory_gib` allows (the planner's refusal,
+    /// with the same figures).
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Memory(#[from] MemoryError),
     /// `--reference` for an env family without a reference preset.
     #[error(
         "config: `{family}` has no reference preset (matrix, storm, overcooked and hanabi do)"

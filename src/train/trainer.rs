@@ -24,7 +24,6 @@
 mod episodes;
 mod lookahead;
 mod losses;
-mod memory;
 #[cfg(test)]
 mod mixed_tests;
 #[cfg(test)]
@@ -42,6 +41,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::config::{Config, MaxGradNorm, Optimizer as OptimizerChoice};
+use super::memory::Footprint;
 use super::TrainError;
 use crate::compile::{AgentId, GroupId, Part, Phase, Role, RolloutGroup, Schedule, SeriesKey};
 use crate::env::{self, EnvSpec, VecEnv, NUM_AGENTS};
@@ -53,7 +53,6 @@ use crate::rl::{
 use episodes::UpdateStart;
 use lookahead::Batching;
 use losses::View;
-use memory::{check_memory, probe_env};
 
 /// What one update measured (one line of the run dir's metrics, [`crate::run::Dir::metrics`]).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
@@ -290,7 +289,7 @@ impl Trainer {
     pub fn new(schedule: Schedule, config: Config, env_name: &str) -> Result<Self, TrainError> {
         config.validate()?;
         schedule.validate()?;
-        let (env_spec, probe_nnz) = probe_env(env_name, &config)?;
+        let (env_spec, probe_nnz) = crate::train::memory::probe(env_name, &config)?;
         let features = Features {
             obs_dim: env_spec.obs_dim,
             append_legal: config.network.append_legal,
@@ -308,11 +307,7 @@ impl Trainer {
         {
             eprintln!("warning: {w}");
         }
-        // A group with a switch step holds its rows densely, twice (the policies' and the
-        // critic's view).
-        let switching = schedule.groups.iter().filter(|g| g.has_switch()).count();
-        let held = schedule.groups.len() + switching;
-        check_memory(env_name, &config, &shape, held, rollout_len, probe_nnz)?;
+        Footprint::of(&schedule, &config, &env_spec, probe_nnz).check(config.run.max_memory_gib)?;
         let policy = shape.policy();
         let critic = shape.critic();
         let n_agents = schedule.agents.len();

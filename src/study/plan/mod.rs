@@ -326,7 +326,8 @@ mod tests {
 
     /// A rollout shorter than its env's episode trains only the episode's first steps unless
     /// episodes continue across rollouts (as the reference code's do): no shipped budget that
-    /// trains (more than one update) cuts its episodes so.
+    /// trains (more than one update) cuts its episodes so, and each of its runs plans within
+    /// the memory guard.
     #[test]
     fn no_shipped_budget_cuts_its_episodes_at_the_rollout() {
         let (mut cut, mut checked) = (Vec::new(), 0);
@@ -337,12 +338,9 @@ mod tests {
                     continue;
                 }
                 let request = super::super::identity::request(plan, i);
-                // Memory is not what this test is about (a paper-scale Hanabi run needs more
-                // than the default guard allows).
-                let roomy =
-                    crate::train::ConfigFile::from_key_value("max_memory_gib", "4096").unwrap();
-                let config = run.config.clone().overlay(roomy);
-                let planned = crate::run::plan_with_config(&request, Some(config))
+                // Planned as `study run` plans it, so every shipped run also fits its memory
+                // guard (the paper's Hanabi AD-RPG is the largest, about 6.4 GiB estimated).
+                let planned = crate::run::plan_with_config(&request, Some(run.config.clone()))
                     .unwrap_or_else(|e| panic!("{} {name} {}: {e}", path.display(), run.id));
                 let rollout = &planned.config.rollout;
                 let episode = planned.env_spec.episode_len;

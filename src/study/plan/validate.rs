@@ -254,8 +254,8 @@ pub(super) fn check_budget(
     for env in envs {
         // An env that cannot be made is reported by its group's check.
         let Ok(probe) = crate::env::make(&env, 1, 0, &Default::default()) else { continue };
-        if let Err(crate::run::PlanError::Memory { gib, limit, .. }) =
-            crate::run::plan::check_eval_memory(probe.spec(), b.episodes, EVAL_MEMORY_GIB)
+        if let Err(crate::train::MemoryError { need_gib: gib, max_gib: limit, .. }) =
+            crate::train::memory::check_evaluation(probe.spec(), b.episodes, EVAL_MEMORY_GIB)
         {
             return Err(StudyError::at(
                 path,

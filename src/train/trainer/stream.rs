@@ -19,8 +19,7 @@ use crate::compile::{AgentId, Learner, LookaheadBlock, ShapingStep};
 use crate::rl::{critic_loss, Rollout};
 use crate::train::TrainError;
 
-/// Samples per rollout group from which a run streams its losses.
-pub(super) const STREAM_MIN_SAMPLES: usize = 32768;
+pub(super) use crate::train::memory::STREAM_MIN_SAMPLES;
 /// Samples per chunk of a streamed loss.
 const CHUNK_SAMPLES: usize = 8192;
 
