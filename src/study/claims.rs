@@ -15,8 +15,6 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 
-use super::file::Series;
-
 /// How many standard errors of a difference make it significant, for comparisons and for
 /// whether a run learned.
 pub const NOISE_SE: f64 = 3.0;
@@ -63,6 +61,17 @@ impl Estimate {
     pub fn noise_against(self, other: Estimate) -> f64 {
         NOISE_SE * (self.stderr.powi(2) + other.stderr.powi(2)).sqrt()
     }
+}
+
+/// Which return series of a run's metrics a table, curve or claim reads.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Series {
+    /// The return series, written as its label, e.g. `p|p (outer)`.
+    pub group: crate::compile::SeriesKey,
+    /// Seat whose return is read.
+    #[serde(default)]
+    pub seat: usize,
 }
 
 /// One claim of the paper.

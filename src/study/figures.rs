@@ -15,7 +15,6 @@ use ndarray::Array2;
 
 use super::file::{Evaluation, Series};
 use super::plan::Plan;
-use super::report::doc::{EpisodesDoc, GifDoc};
 use super::StudyError;
 use crate::eval::stats::{bootstrap_ci, MeanCi};
 use crate::eval::{self, Cell, Metric, Seating};
@@ -420,6 +419,48 @@ pub fn episode_pairs<'c>(plan: &Plan, e: &str, cells: &'c [Cell]) -> Option<(u64
     let first = pairs.iter().map(|(_, s)| *s).min()?;
     let shown = pairs.into_iter().filter(|(_, s)| *s == first).map(|(c, _)| c);
     Some((first, shown.take(super::file::MAX_EPISODE_GIFS).collect()))
+}
+
+/// The episode GIFs of one evaluation at its first seed.
+pub(crate) struct EpisodesDoc {
+    /// The figure's name: its GIFs are under `figures/NAME/`.
+    pub(crate) name: String,
+    /// The evaluation.
+    pub(crate) eval: String,
+    /// The study seed whose runs are shown.
+    pub(crate) seed: u64,
+    /// Episodes played per pair to choose from.
+    pub(crate) candidates: usize,
+    /// The evaluation's seed.
+    pub(crate) eval_seed: u64,
+    /// Whether the env marks states.
+    pub(crate) marks: bool,
+    pub(crate) gifs: Vec<GifDoc>,
+}
+
+/// One pair's chosen episode.
+#[derive(Clone)]
+pub(crate) struct GifDoc {
+    pub(crate) row_run: String,
+    pub(crate) row_agent: String,
+    pub(crate) col_run: String,
+    pub(crate) col_agent: String,
+    /// The GIF's file name under `figures/NAME/`.
+    pub(crate) file: String,
+    /// Which episode of the evaluation seed `seed` it is.
+    pub(crate) chosen: usize,
+    pub(crate) seed: u64,
+    /// Its returns, seat 0 and seat 1.
+    pub(crate) returns: [f32; 2],
+    pub(crate) steps: usize,
+    pub(crate) marked_steps: usize,
+    /// The pair's measured mean returns (row agent in seat 0), over `measured_episodes`.
+    pub(crate) measured: [f64; 2],
+    pub(crate) measured_episodes: usize,
+    /// The fraction of the pair's steps that are marked (0 where none are measured).
+    pub(crate) marked_fraction: f64,
+    /// Why this episode.
+    pub(crate) pick: Pick,
 }
 
 /// The episodes of one `Episodes` figure, played and chosen: what its GIFs show and what the

@@ -4,9 +4,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
 use super::claims::Claim;
+pub use super::claims::Series;
 use super::StudyError;
 
 /// A study: groups of runs, evaluations between their agents, and the report's tables and
@@ -257,17 +258,6 @@ impl Evaluation {
             | Evaluation::Cross { name, .. } => name,
         }
     }
-}
-
-/// Which return series of a run's metrics a table or curve reads.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct Series {
-    /// The return series, written as its label, e.g. `p|p (outer)`.
-    pub group: crate::compile::SeriesKey,
-    /// Seat whose return is read.
-    #[serde(default)]
-    pub seat: usize,
 }
 
 /// A table of the report.

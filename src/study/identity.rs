@@ -8,9 +8,34 @@
 use std::path::Path;
 
 use super::plan::Plan;
-use super::runner::{state, RunState};
 use super::StudyError;
 use crate::run::{plan_with_config, AgentSource, Dir, FixedLoad, PlanRequest, RunRecord};
+
+/// Where a run stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunState {
+    /// Finished (marker written).
+    Done,
+    /// Started, with a checkpoint to resume from.
+    Partial,
+    /// Not started (or started and killed before its first checkpoint).
+    Fresh,
+}
+
+/// The state of run `i` of `plan`. A run marked done whose summary is missing or
+/// cut short (a full disk, a hand edit) counts as partial: resuming the finished run writes
+/// the summary again from its checkpoint and metrics without training, so `study run`
+/// repairs it and `study report` asks for that instead of failing on the file.
+pub fn state(plan: &Plan, i: usize) -> RunState {
+    let run = Dir::new(&plan.runs[i].dir);
+    if run.is_marked_done() && run.summary_readable() {
+        RunState::Done
+    } else if run.has_checkpoint() {
+        RunState::Partial
+    } else {
+        RunState::Fresh
+    }
+}
 
 /// The `rpgc train` request of run `i`: the one place that knows how a planned run becomes
 /// a training run, planned in memory by the identity check and written out as the child

@@ -12,36 +12,11 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+pub use super::identity::{state, RunState};
 use super::plan::Plan;
 use super::{write_output, StudyError};
 use crate::run::dir::DoneMarker;
 use crate::run::{Dir, Keeper};
-
-/// Where a run stands.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RunState {
-    /// Finished (marker written).
-    Done,
-    /// Started, with a checkpoint to resume from.
-    Partial,
-    /// Not started (or started and killed before its first checkpoint).
-    Fresh,
-}
-
-/// The state of run `i` of `plan`. A run marked done whose summary is missing or
-/// cut short (a full disk, a hand edit) counts as partial: resuming the finished run writes
-/// the summary again from its checkpoint and metrics without training, so `study run`
-/// repairs it and `study report` asks for that instead of failing on the file.
-pub fn state(plan: &Plan, i: usize) -> RunState {
-    let run = Dir::new(&plan.runs[i].dir);
-    if run.is_marked_done() && run.summary_readable() {
-        RunState::Done
-    } else if run.has_checkpoint() {
-        RunState::Partial
-    } else {
-        RunState::Fresh
-    }
-}
 
 /// Where a run's `rpgc train` process starts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -176,7 +151,7 @@ pub fn launch_with(
         Dir::new(&run.dir).remove_done_marker()?;
     }
     write_config(plan, i)?;
-    let log_path = log_path(plan, i);
+    let log_path = plan.log_path(i);
     if let Some(d) = log_path.parent() {
         std::fs::create_dir_all(d).map_err(|e| StudyError::io(d, e))?;
     }
@@ -196,11 +171,6 @@ pub fn launch_with(
         .stderr(err)
         .spawn()
         .map_err(|e| StudyError::io(&log_path, e))
-}
-
-/// The log file of run `i`.
-pub fn log_path(plan: &Plan, i: usize) -> PathBuf {
-    plan.out.join("logs").join(format!("{}.log", plan.runs[i].id))
 }
 
 /// Mark run `i` done (its marker, written atomically, naming the run's identity).
@@ -327,7 +297,7 @@ pub fn run_with(
         }
         for (i, progress) in runs.iter_mut().enumerate() {
             let Progress::Running(child) = progress else { continue };
-            let status = child.try_wait().map_err(|e| StudyError::io(&log_path(plan, i), e))?;
+            let status = child.try_wait().map_err(|e| StudyError::io(&plan.log_path(i), e))?;
             match status {
                 None => {}
                 Some(s) if s.success() => {
@@ -341,7 +311,7 @@ pub fn run_with(
                         failure = Some(StudyError::Run {
                             id: plan.runs[i].id.clone(),
                             status: s.to_string(),
-                            log: log_path(plan, i).display().to_string(),
+                            log: plan.log_path(i).display().to_string(),
                         });
                     }
                 }

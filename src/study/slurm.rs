@@ -8,8 +8,9 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+use super::identity::{state, RunState};
 use super::plan::Plan;
-use super::runner::{self, RunState};
+use super::runner;
 use super::{write_output, StudyError};
 
 /// The job-array script, submitted once per wave.
@@ -552,19 +553,17 @@ pub fn run_one(plan: &Plan, id: &str) -> Result<RunOne, SlurmError> {
             known: known.join(", "),
         });
     };
-    if runner::state(plan, i) == RunState::Done {
+    if state(plan, i) == RunState::Done {
         return Ok(RunOne::AlreadyDone);
     }
-    if let Some(l) =
-        plan.runs[i].loads.iter().find(|l| runner::state(plan, l.run) != RunState::Done)
-    {
+    if let Some(l) = plan.runs[i].loads.iter().find(|l| state(plan, l.run) != RunState::Done) {
         return Err(SlurmError::NotReady {
             id: id.into(),
             source_run: plan.runs[l.run].id.clone(),
         });
     }
     let mut child = runner::launch(plan, i, threads())?;
-    let log = runner::log_path(plan, i);
+    let log = plan.log_path(i);
     let status = child.wait().map_err(|e| StudyError::io(&log, e))?;
     if !status.success() {
         let text = std::fs::read_to_string(&log).unwrap_or_default();

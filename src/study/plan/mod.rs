@@ -149,6 +149,11 @@ impl Plan {
             .then(|| self.out.join("configs").join(format!("{}.ron", self.runs[i].id)))
     }
 
+    /// The log of run `i`'s training process (its stdout and stderr).
+    pub fn log_path(&self, i: usize) -> PathBuf {
+        self.out.join("logs").join(format!("{}.log", self.runs[i].id))
+    }
+
     /// The report's path.
     pub fn report_path(&self) -> PathBuf {
         self.out.join("report.md")
@@ -184,7 +189,7 @@ impl Plan {
     pub fn check_run_paths(&self, i: usize) -> Result<(), StudyError> {
         self.check_inside_out(&self.runs[i].dir)?;
         crate::run::Dir::new(&self.runs[i].dir).refuse_links(crate::run::Keeper::Study)?;
-        self.check_inside_out(&super::runner::log_path(self, i))?;
+        self.check_inside_out(&self.log_path(i))?;
         match self.config_file(i) {
             Some(cfg) => self.check_inside_out(&cfg),
             None => Ok(()),

@@ -3,7 +3,7 @@
 //! are numbers and names; the paper's figures are kept as the study file states them.
 
 use super::super::claims::{Estimate, Outcome};
-use super::super::figures::Pick;
+pub(crate) use super::super::figures::{EpisodesDoc, GifDoc};
 use super::super::file::Series;
 
 /// `(seed, value)` per seed, in seed order.
@@ -151,46 +151,4 @@ pub(crate) enum FigureDoc {
     Image(String),
     /// Episode GIFs of an evaluation.
     Episodes(EpisodesDoc),
-}
-
-/// The episode GIFs of one evaluation at its first seed.
-pub(crate) struct EpisodesDoc {
-    /// The figure's name: its GIFs are under `figures/NAME/`.
-    pub(crate) name: String,
-    /// The evaluation.
-    pub(crate) eval: String,
-    /// The study seed whose runs are shown.
-    pub(crate) seed: u64,
-    /// Episodes played per pair to choose from.
-    pub(crate) candidates: usize,
-    /// The evaluation's seed.
-    pub(crate) eval_seed: u64,
-    /// Whether the env marks states.
-    pub(crate) marks: bool,
-    pub(crate) gifs: Vec<GifDoc>,
-}
-
-/// One pair's chosen episode.
-#[derive(Clone)]
-pub(crate) struct GifDoc {
-    pub(crate) row_run: String,
-    pub(crate) row_agent: String,
-    pub(crate) col_run: String,
-    pub(crate) col_agent: String,
-    /// The GIF's file name under `figures/NAME/`.
-    pub(crate) file: String,
-    /// Which episode of the evaluation seed `seed` it is.
-    pub(crate) chosen: usize,
-    pub(crate) seed: u64,
-    /// Its returns, seat 0 and seat 1.
-    pub(crate) returns: [f32; 2],
-    pub(crate) steps: usize,
-    pub(crate) marked_steps: usize,
-    /// The pair's measured mean returns (row agent in seat 0), over `measured_episodes`.
-    pub(crate) measured: [f64; 2],
-    pub(crate) measured_episodes: usize,
-    /// The fraction of the pair's steps that are marked (0 where none are measured).
-    pub(crate) marked_fraction: f64,
-    /// Why this episode.
-    pub(crate) pick: Pick,
 }
