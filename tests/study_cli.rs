@@ -426,9 +426,21 @@ fn a_published_study_re_renders_its_report_from_its_published_runs_alone() {
     assert!(first.status.success(), "{}", text(&first));
     std::fs::create_dir_all(copy.join("runs/dropped-s0")).unwrap();
     std::fs::copy(victim.join("run.json"), copy.join("runs/dropped-s0/run.json")).unwrap();
+    // So do the figures and evaluations of an earlier report that this one does not write.
+    std::fs::create_dir_all(copy.join("figures/episodes_dropped")).unwrap();
+    std::fs::write(copy.join("figures/episodes_dropped/a--b.gif"), "GIF89a").unwrap();
+    std::fs::write(copy.join("eval/dropped.csv"), "row_run\n").unwrap();
     let second = rpgc(&["study", "publish", f, "--out", p, "--to", c2]);
     assert!(second.status.success(), "{}", text(&second));
     assert!(!copy.join("runs/dropped-s0").exists(), "an earlier publication's run is removed");
+    assert!(!copy.join("figures/episodes_dropped").exists(), "and its figures' folder");
+    assert!(!copy.join("eval/dropped.csv").exists(), "and its evaluations");
+    assert!(copy.join("report.md").is_file() && copy.join("figures").is_dir());
+    std::fs::write(copy.join("figures/notes.txt"), "mine").unwrap();
+    let kept = rpgc(&["study", "publish", f, "--out", p, "--to", c2]);
+    assert_eq!(kept.status.code(), Some(1), "{}", text(&kept));
+    assert!(text(&kept).contains("figures/notes.txt"), "{}", text(&kept));
+    std::fs::remove_file(copy.join("figures/notes.txt")).unwrap();
     std::fs::create_dir_all(copy.join("runs/mine")).unwrap();
     std::fs::write(copy.join("runs/mine/data.csv"), "x").unwrap();
     let third = rpgc(&["study", "publish", f, "--out", p, "--to", c2]);

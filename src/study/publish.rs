@@ -66,8 +66,10 @@ pub fn publish(plan: &Plan, to: &Path) -> Result<PathBuf, StudyError> {
 }
 
 /// Refuse a `to` that holds anything but an earlier publication of this study: entries
-/// other than the report's and `runs/`, or run folders the plan does not name holding
-/// anything rpgc does not write (such folders holding only that are removed).
+/// other than the report's and `runs/`, run folders the plan does not name holding
+/// anything rpgc does not write (such folders holding only that are removed), or files in
+/// the report's folders that this report does not write and no report writes (those a
+/// report writes are removed, so a publication holds its own report's files alone).
 fn refuse_foreign(plan: &Plan, to: &Path) -> Result<(), StudyError> {
     let names = |dir: &Path| -> Result<Vec<String>, StudyError> {
         match std::fs::read_dir(dir) {
@@ -99,9 +101,24 @@ fn refuse_foreign(plan: &Plan, to: &Path) -> Result<(), StudyError> {
             foreign.push(format!("runs/{n}"));
         }
     }
+    // A figure or evaluation of the earlier publication that this report does not write
+    // (a GIF of a pair the study file no longer plays) goes too, when it is of a kind a
+    // report writes; anything else there is the user's.
+    let mut left = Vec::new();
+    for entry in REPORT_ENTRIES.iter().filter(|e| !e.contains('.')) {
+        leftovers(&plan.out.join(entry), &to.join(entry), entry, &mut left, &mut foreign)?;
+    }
     if foreign.is_empty() {
         for dir in gone {
             std::fs::remove_dir_all(&dir).map_err(|e| StudyError::io(&dir, e))?;
+        }
+        for file in left {
+            std::fs::remove_file(&file).map_err(|e| StudyError::io(&file, e))?;
+            // The folders it leaves empty go with it (a non-empty one stays).
+            let mut dir = file.parent();
+            while let Some(d) = dir.filter(|d| *d != to && std::fs::remove_dir(d).is_ok()) {
+                dir = d.parent();
+            }
         }
         return Ok(());
     }
@@ -116,6 +133,40 @@ fn refuse_foreign(plan: &Plan, to: &Path) -> Result<(), StudyError> {
             foreign.join(", ")
         ),
     ))
+}
+
+/// The files under the earlier publication's folder `to` (shown as `shown`) that the report's
+/// folder `from` does not hold: into `ours` when their names end as a report's outputs do
+/// (figures, GIFs, evaluation CSVs and their keys), into `foreign` otherwise.
+fn leftovers(
+    from: &Path,
+    to: &Path,
+    shown: &str,
+    ours: &mut Vec<PathBuf>,
+    foreign: &mut Vec<String>,
+) -> Result<(), StudyError> {
+    const OUTPUTS: [&str; 5] = [".png", ".svg", ".gif", ".csv", ".key.json"];
+    let entries = match std::fs::read_dir(to) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(StudyError::io(to, e)),
+    };
+    for entry in entries {
+        let entry = entry.map_err(|e| StudyError::io(to, e))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let (path, shown) = (entry.path(), format!("{shown}/{name}"));
+        let kind = entry.file_type().map_err(|e| StudyError::io(&path, e))?;
+        if kind.is_dir() {
+            leftovers(&from.join(&name), &path, &shown, ours, foreign)?;
+        } else if from.join(&name).symlink_metadata().is_err() {
+            if kind.is_file() && OUTPUTS.iter().any(|ext| name.ends_with(ext)) {
+                ours.push(path);
+            } else {
+                foreign.push(shown);
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Copy file or folder `from` to `to`, each file atomically; a missing `from` copies nothing
