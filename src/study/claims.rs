@@ -173,11 +173,16 @@ pub enum Quantity {
         #[serde(default)]
         metric: Metric,
     },
-    /// The uniform-random pair, evaluated as the trained pairs are (one value).
+    /// The uniform-random pair, evaluated as the trained pairs are (one value), on `env`: in
+    /// a study of several envs, the env of what it is compared with unless the study file
+    /// names one (the study's plan fills it in); in a study of one env, that env.
     Random {
         /// Return or marked fraction.
         #[serde(default)]
         metric: Metric,
+        /// The env whose random pair is read.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        env: Option<String>,
     },
     /// A constant.
     Value(f64),
@@ -564,11 +569,45 @@ impl Claim {
     }
 }
 
+impl Predicate {
+    /// Every `Random` of the predicate, as its `env` (to read or fill in) with the quantity it
+    /// is compared with (a `Value` where it is compared with none).
+    pub(crate) fn compared_randoms(&mut self) -> Vec<(&mut Option<String>, Quantity)> {
+        let mut out = Vec::new();
+        self.collect_randoms(&mut out);
+        out
+    }
+
+    fn collect_randoms<'a>(&'a mut self, out: &mut Vec<(&'a mut Option<String>, Quantity)>) {
+        match self {
+            Predicate::Compare(a, _, b) => {
+                let (qa, qb) = (a.clone(), b.clone());
+                if let Quantity::Random { env, .. } = a {
+                    out.push((env, qb));
+                }
+                if let Quantity::Random { env, .. } = b {
+                    out.push((env, qa));
+                }
+            }
+            Predicate::Between(q, ..) => {
+                if let Quantity::Random { env, .. } = q {
+                    out.push((env, Quantity::Value(0.0)));
+                }
+            }
+            Predicate::Split { .. } => {}
+            Predicate::All(ps) | Predicate::Any(ps) => {
+                ps.iter_mut().for_each(|p| p.collect_randoms(out))
+            }
+            Predicate::Not(p) => p.collect_randoms(out),
+        }
+    }
+}
+
 /// Each quantity a claim reads with its values per seed.
 type Measured = Vec<(Quantity, BTreeMap<Option<u64>, Estimate>)>;
 
 /// The group a quantity reads runs of, if any.
-fn groups_of(q: &Quantity) -> Vec<&str> {
+pub(crate) fn groups_of(q: &Quantity) -> Vec<&str> {
     match q {
         Quantity::Prob { group, .. }
         | Quantity::Swings { group, .. }
@@ -614,7 +653,10 @@ pub fn describe(q: &Quantity) -> String {
         Quantity::Pairs { eval, row, col, metric: m } => {
             format!("{row} (seat 0) with {col} (seat 1) in `{eval}`{}", metric(m))
         }
-        Quantity::Random { metric: m } => format!("uniform-random pair{}", metric(m)),
+        Quantity::Random { metric: m, env: None } => format!("uniform-random pair{}", metric(m)),
+        Quantity::Random { metric: m, env: Some(env) } => {
+            format!("uniform-random pair on `{env}`{}", metric(m))
+        }
         Quantity::Value(v) => format!("{v}"),
     }
 }
@@ -835,7 +877,7 @@ mod tests {
     /// random pair's, not those of sabotage (at most random) or of policies.
     #[test]
     fn claims_above_random_need_upward_learning() {
-        let ret = || Quantity::Random { metric: Metric::Return };
+        let ret = || Quantity::Random { metric: Metric::Return, env: None };
         let above = Predicate::Compare(prob(vec![0]), Cmp::Above, ret());
         let at_most = Predicate::Compare(prob(vec![0]), Cmp::AtMost, ret());
         let random_below = Predicate::Compare(ret(), Cmp::Below, prob(vec![0]));
@@ -862,7 +904,7 @@ mod tests {
             group: "g".into(),
             series: Series { group: "x|x (inner)".parse().unwrap(), seat: 0 },
         };
-        let random = Quantity::Random { metric: Metric::Return };
+        let random = Quantity::Random { metric: Metric::Return, env: None };
         let contrast = Predicate::Compare(q.clone(), Cmp::Above, Quantity::Value(0.5));
         let c =
             Claim { contrast: Some(contrast), ..claim(Predicate::Compare(q, Cmp::Above, random)) };
@@ -881,8 +923,11 @@ mod tests {
             group: "g".into(),
             series: Series { group: "x|x (inner)".parse().unwrap(), seat: 0 },
         };
-        let c =
-            claim(Predicate::Compare(q, Cmp::Above, Quantity::Random { metric: Metric::Return }));
+        let c = claim(Predicate::Compare(
+            q,
+            Cmp::Above,
+            Quantity::Random { metric: Metric::Return, env: None },
+        ));
         assert_eq!(judge(&c, &fake(&[], &[0.2, 0.3])).verdict, Verdict::Holds);
         assert_eq!(judge(&c, &fake(&[], &[0.2, 0.05])).verdict, Verdict::Fails);
     }
@@ -896,7 +941,7 @@ mod tests {
             group: "g".into(),
             series: Series { group: "x|x (inner)".parse().unwrap(), seat: 0 },
         };
-        let random = || Quantity::Random { metric: Metric::Return };
+        let random = || Quantity::Random { metric: Metric::Return, env: None };
         let above = claim(Predicate::Compare(q.clone(), Cmp::Above, random()));
         let at_most = claim(Predicate::Compare(q, Cmp::AtMost, random()));
         let noisy = Fake { ret_se: 0.05, ..fake(&[], &[0.2]) };
@@ -978,7 +1023,7 @@ mod tests {
             Predicate::Compare(
                 prob(vec![0]),
                 Cmp::Above,
-                Quantity::Random { metric: Metric::Return },
+                Quantity::Random { metric: Metric::Return, env: None },
             ),
         ]));
         let o = judge(&c, &fake(&[0.9, 0.2, 0.9], &[0.5, 0.5]));

@@ -322,3 +322,81 @@ pub(super) fn resolve_loads(
 pub(super) fn point_text(point: &BTreeMap<SweepKey, String>) -> String {
     point.iter().map(|(k, v)| format!("{}={v}", k.name())).collect::<Vec<_>>().join(", ")
 }
+
+/// In a study of several envs, give each claim's `Random` the env of what it is compared
+/// with, so a claim on one env is never judged against another env's random pair; a
+/// `Random` that names its env must name one of the study's. A study of one env keeps
+/// `Random` as written (its one random pair).
+///
+/// # Errors
+/// A `Random` compared with no group's quantity or with groups of several envs, or naming an
+/// env no group runs on: the study file must name the env.
+pub(super) fn resolve_random_envs(
+    path: &Path,
+    base: &Path,
+    study: &mut StudyFile,
+) -> Result<(), StudyError> {
+    let env_of_group: BTreeMap<String, String> = (study.runs.iter())
+        .filter_map(|g| {
+            let env = g.env.as_deref().or(study.env.as_deref())?;
+            Some((g.name.clone(), resolve_env(base, env)))
+        })
+        .collect();
+    let envs: std::collections::BTreeSet<&String> = env_of_group.values().collect();
+    let several = envs.len() > 1;
+    let known: Vec<String> = envs.into_iter().cloned().collect();
+    for (i, claim) in study.claims.iter_mut().enumerate() {
+        let field = |part: &str| format!("claims[{i}].{part}");
+        let predicates = std::iter::once(("holds", &mut claim.holds))
+            .chain(claim.contrast.as_mut().map(|c| ("contrast", c)));
+        for (part, predicate) in predicates {
+            for (env, partner) in predicate.compared_randoms() {
+                if let Some(named) = env.as_mut() {
+                    let resolved = resolve_env(base, named);
+                    if !known.contains(&resolved) {
+                        return Err(StudyError::at(
+                            path,
+                            &field(part),
+                            format!(
+                                "`Random` names env `{named}`, on which no group runs; the study's \
+                                 envs: {}",
+                                known.join(", ")
+                            ),
+                        ));
+                    }
+                    *named = resolved;
+                    continue;
+                }
+                if !several {
+                    continue;
+                }
+                let mut on: Vec<&String> = crate::study::claims::groups_of(&partner)
+                    .into_iter()
+                    .filter_map(|g| env_of_group.get(split_cohort(g).0))
+                    .collect();
+                on.sort();
+                on.dedup();
+                match on.as_slice() {
+                    [one] => *env = Some((*one).clone()),
+                    _ => {
+                        return Err(StudyError::at(
+                            path,
+                            &field(part),
+                            format!(
+                                "`Random` is compared with {}: in a study of several envs, name \
+                                 the env whose random pair it reads (`Random(env: \"…\")`)",
+                                if on.is_empty() {
+                                    "no group's quantity".to_string()
+                                } else {
+                                    let on: Vec<&str> = on.iter().map(|e| e.as_str()).collect();
+                                    format!("groups on several envs ({})", on.join(", "))
+                                }
+                            ),
+                        ))
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}

@@ -209,7 +209,7 @@ pub fn default_out(name: &str, budget: &str) -> PathBuf {
 /// unknown spec, env, param or config key, a load of a group or agent that does not exist, a
 /// cycle of loads, evaluations or tables naming what does not exist.
 pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, StudyError> {
-    let study = file::read(path)?;
+    let mut study = file::read(path)?;
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let Some(b) = study.budgets.get(budget).cloned() else {
         let names: Vec<&str> = study.budgets.keys().map(String::as_str).collect();
@@ -241,6 +241,7 @@ pub fn plan(path: &Path, budget: &str, out: Option<&Path>) -> Result<Plan, Study
     for &g in &order {
         (agents[g], series[g]) = check_group(path, base, &study, g, (budget, &b), &agents)?;
     }
+    resolve_random_envs(path, base, &mut study)?;
     if out.is_none() && !is_safe_name(&name) {
         return Err(StudyError::at(
             path,
@@ -311,6 +312,36 @@ pub fn split_cohort(name: &str) -> (&str, Vec<(&str, &str)>) {
 #[cfg(test)]
 mod tests {
     use std::path::PathBuf;
+
+    /// In a study of several envs a claim's random pair is that of the env it is compared
+    /// with: crossplay_grids' forced-coordination claims read forced coordination's, not the
+    /// first group's cramped room; a `Random` compared with no group is refused there.
+    #[test]
+    fn a_random_pair_is_read_on_the_env_of_what_it_is_compared_with() {
+        use crate::study::claims::{Predicate, Quantity};
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let path = root.join("studies/crossplay_grids.ron");
+        let tmp = tempfile::tempdir().unwrap();
+        let plan = super::plan(&path, "small", Some(tmp.path())).unwrap();
+        let claim =
+            plan.file.claims.iter().find(|c| c.name == "forced_coord_ad_rpg_column_with_ad");
+        let Predicate::Compare(_, _, Quantity::Random { env, .. }) = &claim.unwrap().holds else {
+            panic!("the claim compares with a random pair")
+        };
+        assert_eq!(env.as_deref(), Some("overcooked:forced_coord"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let specs = format!("{}/specs/", root.display());
+        let alone = text.replace("../specs/", &specs).replacen(
+            "holds: Compare(Pairs(eval: \"forced_coord\", row: \"ad_forced_coord\", col: \"ad_rpg_forced_coord\", metric: Return), Above, Random(metric: Return))",
+            "holds: Compare(Value(1.0), Above, Random(metric: Return))",
+            1,
+        );
+        assert_ne!(alone, text, "the fixture names the claim");
+        let file = tmp.path().join("crossplay_grids.ron");
+        std::fs::write(&file, alone).unwrap();
+        let err = super::plan(&file, "small", Some(tmp.path())).unwrap_err().to_string();
+        assert!(err.contains("name the env"), "{err}");
+    }
 
     /// Every shipped study planned at each of its budgets: the study file, the budget's name
     /// and the plan, with the temporary output folder it was planned into.

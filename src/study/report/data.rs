@@ -80,11 +80,20 @@ impl Data<'_> {
     /// The random pair's `metric`: the mean over seatings, with its standard error (the
     /// seatings of a pair that plays itself are the same episodes: one sample, not two).
     pub(crate) fn random_value(&self, metric: eval::Metric) -> Option<Estimate> {
-        random_estimate(self.random.get(self.primary_env()?)?, metric)
+        self.random_value_on(None, metric)
     }
 
-    /// The env a claim's `Random` quantity and the report's random-pair line read: the first
-    /// run's.
+    /// The random pair's `metric` on `env` (the primary env's where `None`).
+    pub(crate) fn random_value_on(
+        &self,
+        env: Option<&str>,
+        metric: eval::Metric,
+    ) -> Option<Estimate> {
+        random_estimate(self.random.get(env.or_else(|| self.primary_env())?)?, metric)
+    }
+
+    /// The env the report's random-pair line reads, and a claim's `Random` quantity where it
+    /// names none (a study of one env): the first run's.
     pub(crate) fn primary_env(&self) -> Option<&str> {
         self.plan.runs.first().map(|r| r.env.as_str())
     }
@@ -275,8 +284,8 @@ impl Measurements for Data<'_> {
             Quantity::Pairs { eval: e, row, col, metric } => {
                 seeds(self.block(e, row, col, eval_metric(*metric)))
             }
-            Quantity::Random { metric } => self
-                .random_value(eval_metric(*metric))
+            Quantity::Random { metric, env } => self
+                .random_value_on(env.as_deref(), eval_metric(*metric))
                 .map(|x| BTreeMap::from([(None, x)]))
                 .unwrap_or_default(),
             Quantity::Value(v) => BTreeMap::from([(None, Estimate::exact(*v))]),

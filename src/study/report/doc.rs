@@ -32,6 +32,8 @@ pub(crate) struct Doc {
     pub(crate) tables: Vec<TableDoc>,
     /// The study's figures, in its order (drawn under `figures/` from the same data).
     pub(crate) figures: Vec<FigureDoc>,
+    /// The study's figures with nothing to show at this budget (none of their groups run).
+    pub(crate) figures_not_drawn: Vec<String>,
     /// The evaluations whose cells are under `eval/NAME.csv`, by name.
     pub(crate) evaluations: Vec<String>,
     /// The study file's notes.
@@ -44,6 +46,8 @@ pub(crate) struct Header {
     pub(crate) budget: String,
     pub(crate) runs: usize,
     pub(crate) updates: usize,
+    /// The groups that set their own updates for this budget, with them (before their scale).
+    pub(crate) own_updates: Vec<(String, usize)>,
     pub(crate) episodes: usize,
     pub(crate) eval_seed: u64,
     /// Groups the budget does not run.

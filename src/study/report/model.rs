@@ -57,6 +57,33 @@ pub(crate) enum Drawing<'a> {
 }
 
 impl Drawing<'_> {
+    /// The figure's name.
+    fn name(&self) -> &str {
+        match self {
+            Drawing::Curves { name, .. }
+            | Drawing::Heatmap { name, .. }
+            | Drawing::Bars { name, .. }
+            | Drawing::Influence { name, .. } => name,
+            Drawing::Episodes(played) => &played.name,
+        }
+    }
+
+    /// Whether it has no finite value to show (every group it reads is one the budget does not
+    /// run).
+    fn is_blank(&self) -> bool {
+        match self {
+            Drawing::Curves { lines, .. } => {
+                lines.series.iter().all(|s| s.points.iter().all(|(_, y)| !y.is_finite()))
+            }
+            Drawing::Heatmap { grid, .. } => grid.values.iter().all(|v| !v.is_finite()),
+            Drawing::Bars { stats, .. } => {
+                stats.iter().all(|(_, per)| per.iter().all(|m| !m.mean.is_finite()))
+            }
+            Drawing::Influence { steps, .. } => steps.is_empty(),
+            Drawing::Episodes(_) => false,
+        }
+    }
+
     /// How `report.md` shows it.
     fn doc(&self) -> FigureDoc {
         match self {
@@ -74,8 +101,9 @@ pub(crate) fn model<'a>(data: &'a Data<'_>) -> ReportData<'a> {
     let plan = data.plan;
     let outcomes: Vec<Outcome> = plan.file.claims.iter().map(|c| claims::judge(c, data)).collect();
     let claims = claims_file(plan, &outcomes, &data.unfinished);
-    let mut drawings: Vec<Drawing> =
-        plan.file.figures.iter().filter_map(|f| figure(data, f)).collect();
+    // A figure of groups this budget does not run has nothing to show: it is named, not drawn.
+    let (mut drawings, blank): (Vec<Drawing>, Vec<Drawing>) =
+        plan.file.figures.iter().filter_map(|f| figure(data, f)).partition(|d| !d.is_blank());
     drawings.extend(influence_figures(data));
     let doc = Doc {
         title: plan.file.title.clone(),
@@ -94,6 +122,7 @@ pub(crate) fn model<'a>(data: &'a Data<'_>) -> ReportData<'a> {
             .collect(),
         tables: plan.file.tables.iter().map(|t| table(data, t)).collect(),
         figures: drawings.iter().map(Drawing::doc).collect(),
+        figures_not_drawn: blank.iter().map(|d| d.name().to_string()).collect(),
         evaluations: data.evals.keys().cloned().collect(),
         notes: plan.file.notes.clone(),
     };
@@ -145,10 +174,22 @@ fn header(plan: &Plan, unfinished: &[UnfinishedRun], shaping: &[f32]) -> Header 
     });
     // The study's smallest learning budget where this one runs fewer updates; without one
     // named, the smallest other budget if this one runs at most a tenth of its updates.
+    // A group may set its own updates per budget: the calibrated budget is compared group by
+    // group, each at the updates it runs here and there.
     let updates = plan.budget.updates;
+    let run_groups: Vec<&crate::study::file::Group> =
+        plan.file.runs.iter().filter(|g| !plan.runs_of(&g.name).is_empty()).collect();
+    let own_updates: Vec<(String, usize)> = (run_groups.iter())
+        .filter_map(|g| Some((g.name.clone(), *g.updates.get(&plan.budget_name)?)))
+        .collect();
     let pipeline_check_below = match &plan.file.learning_budget {
         Some(name) => (plan.file.budgets.get(name))
-            .filter(|b| updates < b.updates)
+            .filter(|b| {
+                run_groups.iter().any(|g| {
+                    let here = g.updates.get(&plan.budget_name).copied().unwrap_or(updates);
+                    here < g.updates.get(name).copied().unwrap_or(b.updates)
+                })
+            })
             .map(|b| (name.clone(), b.updates, Learning::Calibrated)),
         None => (plan.file.budgets.iter())
             .filter(|(name, b)| **name != plan.budget_name && b.updates > updates)
@@ -161,6 +202,7 @@ fn header(plan: &Plan, unfinished: &[UnfinishedRun], shaping: &[f32]) -> Header 
         budget: plan.budget_name.clone(),
         runs: plan.runs.len(),
         updates,
+        own_updates,
         episodes: plan.budget.episodes,
         eval_seed: eval::DEFAULT_EVAL_SEED,
         cut,

@@ -93,6 +93,14 @@ pub(crate) fn markdown(doc: &Doc) -> String {
             FigureDoc::Episodes(e) => episodes(e, &mut md),
         }
     }
+    if !doc.figures_not_drawn.is_empty() {
+        let names: Vec<String> = doc.figures_not_drawn.iter().map(|n| format!("`{n}`")).collect();
+        let _ = writeln!(
+            md,
+            "Not drawn: {}, since this budget runs none of the groups they show.\n",
+            names.join(", ")
+        );
+    }
     let _ = writeln!(md, "## Data\n\n- `csv/training.csv.gz`: every run's returns per update, gzipped (`group,run,seed,update,series,seat,return`)");
     for name in &doc.evaluations {
         let _ = writeln!(
@@ -136,9 +144,15 @@ fn header(h: &Header, md: &mut String) {
             h.budget, h.updates
         );
     }
+    let own = if h.own_updates.is_empty() {
+        String::new()
+    } else {
+        let groups: Vec<String> = h.own_updates.iter().map(|(g, n)| format!("`{g}` {n}")).collect();
+        format!(" unless the group sets its own for this budget ({})", groups.join(", "))
+    };
     let _ = writeln!(
         md,
-        "Study `{}` at budget `{}`: {} runs, {} updates each (times the group's scale), {} evaluation episodes per pair and seating, evaluation seed {}.\n",
+        "Study `{}` at budget `{}`: {} runs, {} updates each (times the group's scale){own}, {} evaluation episodes per pair and seating, evaluation seed {}.\n",
         h.study, h.budget, h.runs, h.updates, h.episodes, h.eval_seed
     );
     if !h.cut.is_empty() {
