@@ -543,6 +543,36 @@ mod tests {
         md.lines().find(|l| l.starts_with(&start)).unwrap_or_else(|| panic!("no {name}:\n{md}"))
     }
 
+
+    /// A figure whose every value is NaN (its groups not run at this budget) is blank, so the
+    /// report names it instead of failing to draw it; one finite value draws it.
+    #[test]
+    fn a_figure_without_a_finite_value_is_blank() {
+        use crate::eval::stats::MeanCi;
+        let nan = MeanCi { mean: f64::NAN, low: f64::NAN, high: f64::NAN, n: 0 };
+        let bars = |per: [MeanCi; 3]| Drawing::Bars {
+            name: "b".into(),
+            eval: "e".into(),
+            stats: vec![("g".into(), per)],
+        };
+        assert!(bars([nan; 3]).is_blank());
+        assert!(!bars([MeanCi { mean: 0.5, low: 0.4, high: 0.6, n: 2 }, nan, nan]).is_blank());
+        let grid = |values: ndarray::Array2<f64>| Drawing::Heatmap {
+            name: "h".into(),
+            eval: "e".into(),
+            grid: figures::HeatmapGrid {
+                rows: vec![("r".into(), "a".into())],
+                cols: vec![("c".into(), "a".into())],
+                row_labels: vec!["r".into()],
+                col_labels: vec!["c".into()],
+                values,
+            },
+        };
+        assert!(grid(ndarray::Array2::from_elem((1, 1), f64::NAN)).is_blank());
+        assert!(grid(ndarray::Array2::zeros((0, 0))).is_blank());
+        assert!(!grid(ndarray::Array2::from_elem((1, 1), 0.0)).is_blank());
+        assert_eq!(grid(ndarray::Array2::zeros((1, 1))).name(), "h");
+    }
     #[test]
     fn a_hand_made_study_fills_its_tables_and_verdicts() {
         let (plan, _tmp) = storm_diversity();
