@@ -543,7 +543,6 @@ mod tests {
         md.lines().find(|l| l.starts_with(&start)).unwrap_or_else(|| panic!("no {name}:\n{md}"))
     }
 
-
     /// A figure whose every value is NaN (its groups not run at this budget) is blank, so the
     /// report names it instead of failing to draw it; one finite value draws it.
     #[test]
