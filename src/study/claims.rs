@@ -582,11 +582,10 @@ impl Predicate {
         match self {
             Predicate::Compare(a, _, b) => {
                 let (qa, qb) = (a.clone(), b.clone());
-                if let Quantity::Random { env, .. } = a {
-                    out.push((env, qb));
-                }
-                if let Quantity::Random { env, .. } = b {
-                    out.push((env, qa));
+                for (q, partner) in [(a, qb), (b, qa)] {
+                    if let Quantity::Random { env, .. } = q {
+                        out.push((env, partner));
+                    }
                 }
             }
             Predicate::Between(q, ..) => {

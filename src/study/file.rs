@@ -207,6 +207,12 @@ impl Group {
     pub fn label(&self) -> &str {
         self.label.as_deref().unwrap_or(&self.name)
     }
+
+    /// The updates this group runs at budget `name` (`budget`), before its `scale`: its own
+    /// for that budget where it sets them, else the budget's.
+    pub fn updates_at(&self, name: &str, budget: &Budget) -> usize {
+        self.updates.get(name).copied().unwrap_or(budget.updates)
+    }
 }
 
 /// An evaluation: pairs of agents played for the budget's episodes in both seatings.

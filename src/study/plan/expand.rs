@@ -140,6 +140,12 @@ pub(super) fn with_budget_sets(sets: &mut Sets, budget: &Budget) {
     }
 }
 
+/// The env group `group` of `study` (in folder `base`) plays, resolved: its own, else the
+/// study's; `None` where neither names one.
+pub(super) fn group_env(base: &Path, study: &StudyFile, group: &Group) -> Option<String> {
+    group.env.as_deref().or(study.env.as_deref()).map(|e| resolve_env(base, e))
+}
+
 /// Env `name` of a study file in folder `base`: a game file's relative path is relative to the
 /// study file, like every other path in it.
 pub(super) fn resolve_env(base: &Path, name: &str) -> String {
@@ -200,15 +206,10 @@ pub(super) fn expand_group(
             .collect();
     }
     let seeds = &group.seeds[..budget.seeds.unwrap_or(usize::MAX).min(group.seeds.len())];
-    let base_updates = group.updates.get(budget_name).copied().unwrap_or(budget.updates);
+    let base_updates = group.updates_at(budget_name, budget);
     // Within the bound: check_group refused the group otherwise.
     let updates = scaled_updates(base_updates, group.scale).unwrap_or(MAX_UPDATES);
-    let env = group
-        .env
-        .as_deref()
-        .or(study.env.as_deref())
-        .map(|e| resolve_env(base, e))
-        .unwrap_or_default();
+    let env = group_env(base, study, group).unwrap_or_default();
     for &seed in seeds {
         for p in &points {
             let mut run = PlannedRun {
@@ -337,10 +338,7 @@ pub(super) fn resolve_random_envs(
     study: &mut StudyFile,
 ) -> Result<(), StudyError> {
     let env_of_group: BTreeMap<String, String> = (study.runs.iter())
-        .filter_map(|g| {
-            let env = g.env.as_deref().or(study.env.as_deref())?;
-            Some((g.name.clone(), resolve_env(base, env)))
-        })
+        .filter_map(|g| Some((g.name.clone(), group_env(base, study, g)?)))
         .collect();
     let envs: std::collections::BTreeSet<&String> = env_of_group.values().collect();
     let several = envs.len() > 1;

@@ -31,14 +31,9 @@ pub(super) fn check_group(
             format!("no spec file {}", spec.display()),
         ));
     }
-    let env = group
-        .env
-        .as_deref()
-        .or(study.env.as_deref())
-        .map(|e| resolve_env(base, e))
-        .ok_or_else(|| {
-            StudyError::at(path, &field("env"), "no env: give one here or at the top of the study")
-        })?;
+    let env = group_env(base, study, group).ok_or_else(|| {
+        StudyError::at(path, &field("env"), "no env: give one here or at the top of the study")
+    })?;
     crate::env::make(&env, 1, 0, &Default::default())
         .map_err(|e| StudyError::at(path, &field("env"), e.to_string()))?;
     if group.seeds.is_empty() {
@@ -56,7 +51,7 @@ pub(super) fn check_group(
             ));
         }
     }
-    let base_updates = group.updates.get(budget_name).copied().unwrap_or(budget.updates);
+    let base_updates = group.updates_at(budget_name, budget);
     if scaled_updates(base_updates, group.scale).is_none() {
         return Err(StudyError::at(
             path,
@@ -247,10 +242,8 @@ pub(super) fn check_budget(
             "must be at least 1 (each pair plays this many episodes per seating)",
         ));
     }
-    let envs: std::collections::BTreeSet<String> = (study.runs.iter())
-        .filter_map(|g| g.env.as_deref().or(study.env.as_deref()))
-        .map(|e| resolve_env(base, e))
-        .collect();
+    let envs: std::collections::BTreeSet<String> =
+        (study.runs.iter()).filter_map(|g| group_env(base, study, g)).collect();
     for env in envs {
         // An env that cannot be made is reported by its group's check.
         let Ok(probe) = crate::env::make(&env, 1, 0, &Default::default()) else { continue };

@@ -185,10 +185,8 @@ fn header(plan: &Plan, unfinished: &[UnfinishedRun], shaping: &[f32]) -> Header 
     let pipeline_check_below = match &plan.file.learning_budget {
         Some(name) => (plan.file.budgets.get(name))
             .filter(|b| {
-                run_groups.iter().any(|g| {
-                    let here = g.updates.get(&plan.budget_name).copied().unwrap_or(updates);
-                    here < g.updates.get(name).copied().unwrap_or(b.updates)
-                })
+                (run_groups.iter())
+                    .any(|g| g.updates_at(&plan.budget_name, &plan.budget) < g.updates_at(name, b))
             })
             .map(|b| (name.clone(), b.updates, Learning::Calibrated)),
         None => (plan.file.budgets.iter())
@@ -572,6 +570,7 @@ mod tests {
         assert!(!grid(ndarray::Array2::from_elem((1, 1), 0.0)).is_blank());
         assert_eq!(grid(ndarray::Array2::zeros((1, 1))).name(), "h");
     }
+
     #[test]
     fn a_hand_made_study_fills_its_tables_and_verdicts() {
         let (plan, _tmp) = storm_diversity();
